@@ -1,0 +1,203 @@
+//! The robot description file.
+
+use std::path::Path;
+
+use config_io::{ConfigError, Invalid, Validate, check};
+use serde::Deserialize;
+use shm_types::{JOINTS_PER_LEG, Leg};
+
+/// Mass properties of one rigid link. `com_m` is in the link's joint frame, given for the left
+/// front leg; other legs mirror it.
+#[derive(Clone, Debug, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct LinkInertia {
+    pub mass_kg: f64,
+    /// Principal moments about the centre of mass, kg·m².
+    pub inertia_diag_kgm2: [f64; 3],
+    pub com_m: [f64; 3],
+}
+
+/// The trunk.
+#[derive(Clone, Debug, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct TrunkDescription {
+    pub mass_kg: f64,
+    pub inertia_diag_kgm2: [f64; 3],
+    pub com_m: [f64; 3],
+    /// Collision box half-extents, m.
+    pub half_extents_m: [f64; 3],
+}
+
+/// Leg geometry, shared by all four legs (mirrored).
+#[derive(Clone, Debug, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct LegGeometry {
+    /// Hip roll joint in the trunk frame for the left front leg, (|x|, |y|, z), m.
+    pub hip_offset_m: [f64; 3],
+    /// Lateral distance from the hip roll joint to the thigh (pitch) joint, m (l1).
+    pub thigh_offset_m: f64,
+    /// Thigh length, hip pitch joint → knee, m (l2).
+    pub thigh_length_m: f64,
+    /// Calf length, knee → foot centre, m (l3).
+    pub calf_length_m: f64,
+    pub foot_radius_m: f64,
+}
+
+/// Actuator limits, the same on every joint, and joint ranges.
+#[derive(Clone, Debug, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct JointLimits {
+    pub torque_limit_nm: f64,
+    pub speed_limit_rad_s: f64,
+    pub hip_roll_range_rad: (f64, f64),
+    pub hip_pitch_range_rad: (f64, f64),
+    pub knee_range_rad: (f64, f64),
+}
+
+impl JointLimits {
+    /// Range of joint `j` (0 hip roll, 1 hip pitch, 2 knee).
+    pub fn range(&self, j: usize) -> (f64, f64) {
+        match j {
+            0 => self.hip_roll_range_rad,
+            1 => self.hip_pitch_range_rad,
+            _ => self.knee_range_rad,
+        }
+    }
+}
+
+/// The home (stand) posture.
+#[derive(Clone, Debug, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct Home {
+    /// Joint angles of every leg, (hip roll, hip pitch, knee), rad.
+    pub q_rad: [f64; JOINTS_PER_LEG],
+    /// Trunk height of this posture on flat ground, m.
+    pub trunk_height_m: f64,
+}
+
+/// The whole robot description, `configs/robots/*.ron`.
+#[derive(Clone, Debug, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct RobotDescription {
+    pub name: String,
+    pub trunk: TrunkDescription,
+    pub legs: LegGeometry,
+    pub hip: LinkInertia,
+    pub thigh: LinkInertia,
+    pub calf: LinkInertia,
+    pub joints: JointLimits,
+    pub home: Home,
+    pub foot_friction: f64,
+}
+
+impl RobotDescription {
+    /// Loads and validates a robot description file.
+    pub fn load(path: &Path) -> Result<Self, ConfigError> {
+        config_io::load(path)
+    }
+
+    /// Total mass, kg.
+    pub fn total_mass_kg(&self) -> f64 {
+        self.trunk.mass_kg + 4.0 * (self.hip.mass_kg + self.thigh.mass_kg + self.calf.mass_kg)
+    }
+
+    /// Hip roll joint of `leg` in the trunk frame, m.
+    pub fn hip_position_m(&self, leg: Leg) -> [f64; 3] {
+        let [x, y, z] = self.legs.hip_offset_m;
+        [x * leg.fore_aft_sign(), y * leg.side_sign(), z]
+    }
+
+    /// A link's centre of mass for `leg`, mirrored from the left front values.
+    pub fn mirrored_com_m(link: &LinkInertia, leg: Leg) -> [f64; 3] {
+        let [x, y, z] = link.com_m;
+        [x * leg.fore_aft_sign(), y * leg.side_sign(), z]
+    }
+}
+
+fn link(name: &str, l: &LinkInertia) -> Result<(), Invalid> {
+    check::positive(&format!("{name}.mass_kg"), l.mass_kg)?;
+    for (i, v) in l.inertia_diag_kgm2.iter().enumerate() {
+        check::positive(&format!("{name}.inertia_diag_kgm2[{i}]"), *v)?;
+    }
+    check::finite(&format!("{name}.com_m"), &l.com_m)
+}
+
+impl Validate for RobotDescription {
+    fn validate(&self) -> Result<(), Invalid> {
+        let t = &self.trunk;
+        link(
+            "trunk",
+            &LinkInertia {
+                mass_kg: t.mass_kg,
+                inertia_diag_kgm2: t.inertia_diag_kgm2,
+                com_m: t.com_m,
+            },
+        )?;
+        for (i, v) in t.half_extents_m.iter().enumerate() {
+            check::positive(&format!("trunk.half_extents_m[{i}]"), *v)?;
+        }
+        link("hip", &self.hip)?;
+        link("thigh", &self.thigh)?;
+        link("calf", &self.calf)?;
+        let g = &self.legs;
+        check::finite("legs.hip_offset_m", &g.hip_offset_m)?;
+        check::non_negative("legs.thigh_offset_m", g.thigh_offset_m)?;
+        check::positive("legs.thigh_length_m", g.thigh_length_m)?;
+        check::positive("legs.calf_length_m", g.calf_length_m)?;
+        check::positive("legs.foot_radius_m", g.foot_radius_m)?;
+        let j = &self.joints;
+        check::positive("joints.torque_limit_nm", j.torque_limit_nm)?;
+        check::positive("joints.speed_limit_rad_s", j.speed_limit_rad_s)?;
+        let names = [
+            "joints.hip_roll_range_rad",
+            "joints.hip_pitch_range_rad",
+            "joints.knee_range_rad",
+        ];
+        for (k, name) in names.iter().enumerate() {
+            let (lo, hi) = j.range(k);
+            check::range(name, lo, hi)?;
+            let q = self.home.q_rad[k];
+            if !(lo..=hi).contains(&q) {
+                return Err(Invalid::new(
+                    format!("home.q_rad[{k}]"),
+                    format!("{q} is outside {name} ({lo}, {hi})"),
+                ));
+            }
+        }
+        check::positive("home.trunk_height_m", self.home.trunk_height_m)?;
+        check::non_negative("foot_friction", self.foot_friction)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn a1_text() -> String {
+        let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../../configs/robots/a1.ron");
+        std::fs::read_to_string(path).expect("the repository's A1 file")
+    }
+
+    #[test]
+    fn a1_loads_with_the_documented_mass() {
+        let r: RobotDescription = config_io::parse(Path::new("a1.ron"), &a1_text()).unwrap();
+        assert!((r.total_mass_kg() - 12.453).abs() < 0.01, "{}", r.total_mass_kg());
+        assert_eq!(r.hip_position_m(Leg::RH), [-0.183, -0.047, 0.0]);
+    }
+
+    #[test]
+    fn physically_invalid_values_are_refused_by_field() {
+        let cases = [
+            ("mass_kg: 4.713", "mass_kg: 0.0", "trunk.mass_kg"),
+            ("thigh_length_m: 0.2", "thigh_length_m: -0.2", "legs.thigh_length_m"),
+            ("torque_limit_nm: 33.5", "torque_limit_nm: 0.0", "joints.torque_limit_nm"),
+        ];
+        for (from, to, field) in cases {
+            let text = a1_text().replacen(from, to, 1);
+            let e = config_io::parse::<RobotDescription>(Path::new("a1.ron"), &text)
+                .unwrap_err()
+                .to_string();
+            assert!(e.contains(&format!("`{field}`")), "{e}");
+        }
+    }
+}

@@ -1,0 +1,12 @@
+//! The robot: its description ([`RobotDescription`], read from `configs/robots/*.ron`) and the
+//! analytic kinematics of its legs ([`LegKinematics`]): the paper's eq. (1)–(3), derived for the
+//! geometry actually modelled (hip roll about body x, a lateral offset to the thigh, hip pitch and
+//! knee about y), not copied from the printed forms.
+
+mod description;
+mod kinematics;
+
+pub use description::{
+    Home, JointLimits, LegGeometry, LinkInertia, RobotDescription, TrunkDescription,
+};
+pub use kinematics::{IkError, Kinematics, LegKinematics};

@@ -1,0 +1,55 @@
+//! The command line every process of the stack takes; the supervisor fills it in.
+
+use std::path::PathBuf;
+
+use clap::{Args, ValueEnum};
+
+/// How simulated time relates to wall-clock time.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum, serde::Deserialize, serde::Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum ClockMode {
+    /// The sim advances tick k only when the command for tick k has arrived: deterministic,
+    /// faster than real time.
+    Lockstep,
+    /// The sim steps on a fixed wall-clock period; a late command is counted and the previous
+    /// one held.
+    Realtime,
+}
+
+impl ClockMode {
+    pub fn as_str(self) -> &'static str {
+        match self {
+            ClockMode::Lockstep => "lockstep",
+            ClockMode::Realtime => "realtime",
+        }
+    }
+}
+
+/// Arguments common to every process.
+#[derive(Args, Clone, Debug)]
+pub struct ProcessArgs {
+    /// Domain of the run: isolates its iceoryx2 services and files from every other run.
+    #[arg(long)]
+    pub domain: String,
+    /// Robot description (RON).
+    #[arg(long)]
+    pub robot: PathBuf,
+    /// Scenario (RON).
+    #[arg(long)]
+    pub scenario: PathBuf,
+    /// Clock mode of the run.
+    #[arg(long, value_enum, default_value_t = ClockMode::Lockstep)]
+    pub mode: ClockMode,
+    /// Instance number (distinguishes two planners during a hot swap).
+    #[arg(long, default_value_t = 0)]
+    pub instance: u32,
+    /// SCHED_FIFO priority (1–99); none: the default scheduler.
+    #[arg(long)]
+    pub rt_priority: Option<u8>,
+    /// CPU to pin the process to.
+    #[arg(long)]
+    pub cpu: Option<usize>,
+    /// Lock all memory (mlockall) to avoid page faults in the loop.
+    #[arg(long, default_value_t = false)]
+    pub lock_memory: bool,
+}

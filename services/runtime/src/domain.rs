@@ -1,0 +1,121 @@
+//! A run's domain: the iceoryx2 configuration whose file prefix isolates it, and its service
+//! names.
+
+use anyhow::{Context, Result};
+use iceoryx2::config::Config;
+use iceoryx2::node::NodeView;
+use iceoryx2::prelude::*;
+use shm_types::ServiceNames;
+
+/// The iceoryx2 world of one run.
+#[derive(Clone, Debug)]
+pub struct Domain {
+    names: ServiceNames,
+    config: Config,
+}
+
+impl Domain {
+    /// The domain named `name` (letters, digits, `_` and `-` only).
+    pub fn new(name: &str) -> Result<Self> {
+        if name.is_empty()
+            || name.len() > 64
+            || !name
+                .chars()
+                .all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '-')
+        {
+            anyhow::bail!(
+                "domain `{name}`: use 1–64 letters, digits, `_` or `-` (it names files and services)"
+            );
+        }
+        let names = ServiceNames::new(name);
+        let mut config = Config::default();
+        config.global.prefix = FileName::new(names.file_prefix().as_bytes())
+            .map_err(|e| anyhow::anyhow!("domain `{name}`: not a valid file prefix: {e:?}"))?;
+        Ok(Self { names, config })
+    }
+
+    pub fn names(&self) -> &ServiceNames {
+        &self.names
+    }
+
+    pub fn config(&self) -> &Config {
+        &self.config
+    }
+
+    /// A node of this domain for `process`; iceoryx2 turns SIGINT/SIGTERM into termination
+    /// requests seen by the node's WaitSets.
+    pub fn node(&self, process: &str) -> Result<Node<ipc::Service>> {
+        let name = NodeName::new(&self.names.node_name(process))
+            .map_err(|e| anyhow::anyhow!("node name for `{process}`: {e:?}"))?;
+        NodeBuilder::new()
+            .name(&name)
+            .config(&self.config)
+            .create::<ipc::Service>()
+            .map_err(|e| anyhow::anyhow!("{e:?}"))
+            .with_context(|| format!("creating the iceoryx2 node of `{process}`"))
+    }
+
+    /// Removes the resources of this domain's dead nodes (processes that died without cleaning
+    /// up). Returns how many were removed.
+    pub fn remove_dead_nodes(&self) -> usize {
+        let mut removed = 0;
+        let _ = Node::<ipc::Service>::list(&self.config, |state| {
+            if let NodeState::Dead(view) = state
+                && view.try_remove_stale_resources().is_ok()
+            {
+                removed += 1;
+            }
+            CallbackProgression::Continue
+        });
+        removed
+    }
+
+    /// Names of this domain's nodes that are alive.
+    pub fn alive_nodes(&self) -> Vec<String> {
+        let mut names = Vec::new();
+        let _ = Node::<ipc::Service>::list(&self.config, |state| {
+            if let NodeState::Alive(view) = state
+                && let Some(details) = view.details().as_ref()
+            {
+                names.push(details.name().as_str().to_owned());
+            }
+            CallbackProgression::Continue
+        });
+        names
+    }
+
+    /// Removes the domain's global management segment once no node of it is left (iceoryx2
+    /// creates one per prefix; without this every run would leave one behind).
+    pub fn remove_global_segment(&self) -> Result<()> {
+        // SAFETY: called by the supervisor after every process of the domain has exited.
+        unsafe { iceoryx2::testing::remove_global_mgmt_segment::<ipc::Service>(&self.config) }
+            .map_err(|e| anyhow::anyhow!("{e:?}"))?;
+        Ok(())
+    }
+
+    /// Files of this domain left in /dev/shm and in iceoryx2's root folder.
+    pub fn leftover_files(&self) -> Vec<std::path::PathBuf> {
+        let prefix = self.names.file_prefix();
+        let root = self.config.global.root_path().to_string();
+        let mut out = Vec::new();
+        for dir in ["/dev/shm", root.as_str()] {
+            collect_with_prefix(std::path::Path::new(dir), &prefix, &mut out);
+        }
+        out
+    }
+}
+
+fn collect_with_prefix(dir: &std::path::Path, prefix: &str, out: &mut Vec<std::path::PathBuf>) {
+    let Ok(entries) = std::fs::read_dir(dir) else {
+        return;
+    };
+    for entry in entries.flatten() {
+        let path = entry.path();
+        let name = entry.file_name().to_string_lossy().into_owned();
+        if name.starts_with(prefix) {
+            out.push(path);
+        } else if path.is_dir() {
+            collect_with_prefix(&path, prefix, out);
+        }
+    }
+}

@@ -1,0 +1,37 @@
+//! What every process of the stack shares: the per-run [`Domain`] (iceoryx2 configuration and
+//! service names), typed [`Outbox`]/[`Inbox`] ports built from the contract, a [`StatusReporter`]
+//! heartbeat, the common command line ([`ProcessArgs`]) and [`realtime`] set-up.
+//!
+//! Processes wait on an iceoryx2 `WaitSet` attached to their inboxes' listeners: no busy loops.
+//! iceoryx2's signal handling turns SIGINT/SIGTERM into a `TerminationRequest` of the WaitSet,
+//! on which a process leaves its loop and drops its ports, so nothing is left behind.
+
+pub mod args;
+pub mod domain;
+pub mod ports;
+pub mod realtime;
+pub mod status;
+
+pub use args::{ClockMode, ProcessArgs};
+pub use domain::Domain;
+pub use iceoryx2;
+pub use ports::{Inbox, Outbox, Received};
+pub use status::StatusReporter;
+
+/// Sets up logging to stderr for a process (`RUST_LOG` overrides the level).
+pub fn init_logging(process: &str) {
+    let filter = tracing_subscriber::EnvFilter::try_from_default_env()
+        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info"));
+    let _ = tracing_subscriber::fmt()
+        .with_env_filter(filter)
+        .with_writer(std::io::stderr)
+        .with_target(false)
+        .try_init();
+    tracing::debug!(process, "logging ready");
+}
+
+/// Quiets iceoryx2's own console logger unless asked for (its warnings about e.g. dead nodes are
+/// handled by the supervisor).
+pub fn quiet_iceoryx2() {
+    iceoryx2::prelude::set_log_level_from_env_or(iceoryx2::prelude::LogLevel::Error);
+}

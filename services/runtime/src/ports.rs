@@ -1,0 +1,207 @@
+//! Typed ports from the contract: a publish-subscribe service for the samples and an event
+//! service of the same name that wakes the readers' WaitSets.
+
+use anyhow::{Context, Result, anyhow};
+use iceoryx2::port::listener::Listener;
+use iceoryx2::port::notifier::Notifier;
+use iceoryx2::port::publisher::Publisher;
+use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::prelude::*;
+use shm_types::{Header, ProducerId, Sample, monotonic_ns};
+
+/// Quality of service of one sample service. One function decides it for every opener, so all
+/// processes agree on the service's settings.
+#[derive(Clone, Copy, Debug)]
+pub struct Qos {
+    /// Samples a subscriber can hold before the oldest is overwritten.
+    pub buffer: usize,
+    /// Samples a late subscriber receives on connecting.
+    pub history: usize,
+    pub max_publishers: usize,
+    pub max_subscribers: usize,
+}
+
+impl Qos {
+    /// Control-loop samples: a small buffer; readers want the newest.
+    pub const CONTROL: Qos = Qos {
+        buffer: 16,
+        history: 1,
+        max_publishers: 4,
+        max_subscribers: 8,
+    };
+    /// Samples that are recorded whole (ground truth, status): a large buffer, drained in
+    /// batches by the supervisor.
+    pub const RECORDED: Qos = Qos {
+        buffer: 8192,
+        history: 16,
+        max_publishers: 16,
+        max_subscribers: 8,
+    };
+}
+
+fn service<T: Sample>(
+    node: &Node<ipc::Service>,
+    name: &str,
+    qos: Qos,
+) -> Result<iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, T, ()>> {
+    let service_name = ServiceName::new(name).map_err(|e| anyhow!("service name {name}: {e:?}"))?;
+    node.service_builder(&service_name)
+        .publish_subscribe::<T>()
+        .enable_safe_overflow(true)
+        .subscriber_max_buffer_size(qos.buffer)
+        .history_size(qos.history)
+        .max_publishers(qos.max_publishers)
+        .max_subscribers(qos.max_subscribers)
+        .subscriber_max_borrowed_samples(2)
+        .max_nodes(32)
+        .open_or_create()
+        .map_err(|e| anyhow!("{e:?}"))
+        .with_context(|| format!("opening sample service {name}"))
+}
+
+fn event(
+    node: &Node<ipc::Service>,
+    name: &str,
+    qos: Qos,
+) -> Result<iceoryx2::service::port_factory::event::PortFactory<ipc::Service>> {
+    let service_name = ServiceName::new(name).map_err(|e| anyhow!("service name {name}: {e:?}"))?;
+    node.service_builder(&service_name)
+        .event()
+        .max_notifiers(qos.max_publishers)
+        .max_listeners(qos.max_subscribers)
+        .max_nodes(32)
+        .open_or_create()
+        .map_err(|e| anyhow!("{e:?}"))
+        .with_context(|| format!("opening event service {name}"))
+}
+
+/// Publishes samples of one type and wakes their readers.
+pub struct Outbox<T: Sample> {
+    publisher: Publisher<ipc::Service, T, ()>,
+    notifier: Notifier<ipc::Service>,
+    producer: ProducerId,
+}
+
+impl<T: Sample> Outbox<T> {
+    pub fn new(node: &Node<ipc::Service>, name: &str, qos: Qos, producer: ProducerId) -> Result<Self> {
+        let publisher = service::<T>(node, name, qos)?
+            .publisher_builder()
+            .create()
+            .map_err(|e| anyhow!("{e:?}"))
+            .with_context(|| format!("creating a publisher on {name}"))?;
+        let notifier = event(node, name, qos)?
+            .notifier_builder()
+            .create()
+            .map_err(|e| anyhow!("{e:?}"))
+            .with_context(|| format!("creating a notifier on {name}"))?;
+        Ok(Self {
+            publisher,
+            notifier,
+            producer,
+        })
+    }
+
+    pub fn producer(&self) -> ProducerId {
+        self.producer
+    }
+
+    /// A header for a sample of this outbox.
+    pub fn header(&self, tick: u64, sim_time_s: f64, inputs: shm_types::Provenance) -> Header {
+        Header::new(tick, sim_time_s, self.producer, inputs)
+    }
+
+    /// Stamps `sample` (CLOCK_MONOTONIC, producer) and publishes it; returns its stamp.
+    pub fn publish(&self, mut sample: T) -> Result<u64> {
+        let stamp = monotonic_ns();
+        {
+            let h = sample.header_mut();
+            h.stamp_ns = stamp;
+            h.producer = self.producer;
+            h.contract_version = shm_types::CONTRACT_VERSION;
+        }
+        let slot = self.publisher.loan_uninit().map_err(|e| anyhow!("loan: {e:?}"))?;
+        slot.write_payload(sample)
+            .send()
+            .map_err(|e| anyhow!("send: {e:?}"))?;
+        self.notifier.notify().map_err(|e| anyhow!("notify: {e:?}"))?;
+        Ok(stamp)
+    }
+}
+
+/// What an [`Inbox`] made of a received sample.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Received<T> {
+    Valid(T),
+    /// Wrong contract version or a non-finite value: counted, never used.
+    Rejected,
+}
+
+/// Receives samples of one type; its listener wakes a WaitSet when they arrive.
+pub struct Inbox<T: Sample> {
+    subscriber: Subscriber<ipc::Service, T, ()>,
+    listener: Listener<ipc::Service>,
+    rejected: u64,
+}
+
+impl<T: Sample> Inbox<T> {
+    pub fn new(node: &Node<ipc::Service>, name: &str, qos: Qos) -> Result<Self> {
+        let subscriber = service::<T>(node, name, qos)?
+            .subscriber_builder()
+            .buffer_size(qos.buffer)
+            .create()
+            .map_err(|e| anyhow!("{e:?}"))
+            .with_context(|| format!("creating a subscriber on {name}"))?;
+        let listener = event(node, name, qos)?
+            .listener_builder()
+            .create()
+            .map_err(|e| anyhow!("{e:?}"))
+            .with_context(|| format!("creating a listener on {name}"))?;
+        Ok(Self {
+            subscriber,
+            listener,
+            rejected: 0,
+        })
+    }
+
+    /// The listener to attach to a WaitSet.
+    pub fn listener(&self) -> &Listener<ipc::Service> {
+        &self.listener
+    }
+
+    /// Consumes pending wake-ups (else the WaitSet would wake again at once).
+    pub fn clear_events(&self) {
+        let _ = self.listener.try_wait(|_| {});
+    }
+
+    /// Next sample in arrival order, copied out of shared memory and checked.
+    pub fn receive(&mut self) -> Result<Option<Received<T>>> {
+        let Some(sample) = self.subscriber.receive().map_err(|e| anyhow!("receive: {e:?}"))?
+        else {
+            return Ok(None);
+        };
+        let value = *sample.payload();
+        if value.header().is_compatible() && value.is_finite() {
+            Ok(Some(Received::Valid(value)))
+        } else {
+            self.rejected += 1;
+            Ok(Some(Received::Rejected))
+        }
+    }
+
+    /// The newest valid sample among those pending, if any (older ones are dropped, invalid ones
+    /// counted).
+    pub fn latest(&mut self) -> Result<Option<T>> {
+        let mut newest = None;
+        while let Some(r) = self.receive()? {
+            if let Received::Valid(v) = r {
+                newest = Some(v);
+            }
+        }
+        Ok(newest)
+    }
+
+    /// Samples rejected so far.
+    pub fn rejected(&self) -> u64 {
+        self.rejected
+    }
+}

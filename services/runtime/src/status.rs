@@ -1,0 +1,77 @@
+//! The heartbeat every process publishes: life-cycle state and counters.
+
+use std::time::{Duration, Instant};
+
+use anyhow::Result;
+use iceoryx2::prelude::*;
+use shm_types::{ProcessState, ProcessStatus, ProducerId, Provenance, WireEnum};
+
+use crate::ports::{Outbox, Qos};
+
+/// How often a running process reports.
+const REPORT_PERIOD: Duration = Duration::from_millis(100);
+
+/// Counts a process's cycles and publishes its [`ProcessStatus`].
+pub struct StatusReporter {
+    outbox: Outbox<ProcessStatus>,
+    status: ProcessStatus,
+    last_report: Instant,
+}
+
+impl StatusReporter {
+    pub fn new(node: &Node<ipc::Service>, names: &shm_types::ServiceNames, producer: ProducerId) -> Result<Self> {
+        let outbox = Outbox::new(node, &names.status(), Qos::RECORDED, producer)?;
+        let status = ProcessStatus {
+            header: outbox.header(0, 0.0, Provenance::default()),
+            pid: u64::from(std::process::id()),
+            ..Default::default()
+        };
+        Ok(Self {
+            outbox,
+            status,
+            last_report: Instant::now(),
+        })
+    }
+
+    /// Announces a state change at once.
+    pub fn set_state(&mut self, state: ProcessState) -> Result<()> {
+        self.status.state = state.to_wire();
+        self.publish()
+    }
+
+    /// Records one cycle that took `compute_ns` at `tick`; reports when due.
+    pub fn cycle(&mut self, tick: u64, sim_time_s: f64, compute_ns: u64) -> Result<()> {
+        let s = &mut self.status;
+        s.cycles += 1;
+        s.total_compute_ns += compute_ns;
+        s.max_compute_ns = s.max_compute_ns.max(compute_ns);
+        s.header.tick = tick;
+        s.header.sim_time_s = sim_time_s;
+        if s.state == ProcessState::Ready.to_wire() {
+            return self.set_state(ProcessState::Running);
+        }
+        if self.last_report.elapsed() >= REPORT_PERIOD {
+            self.publish()?;
+        }
+        Ok(())
+    }
+
+    /// Sets the rejected and late input counters.
+    pub fn set_input_counters(&mut self, rejected: u64, late: u64) {
+        self.status.rejected_samples = rejected;
+        self.status.late_samples = late;
+    }
+
+    fn publish(&mut self) -> Result<()> {
+        self.last_report = Instant::now();
+        self.outbox.publish(self.status)?;
+        Ok(())
+    }
+}
+
+impl Drop for StatusReporter {
+    fn drop(&mut self) {
+        self.status.state = ProcessState::Stopping.to_wire();
+        let _ = self.outbox.publish(self.status);
+    }
+}

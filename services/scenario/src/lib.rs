@@ -1,0 +1,370 @@
+//! A scenario (`configs/scenarios/*.ron`): what the world is and what happens in it — the
+//! terrain, the simulator's settings, sensor noise, pushes, and the command timeline the planner
+//! follows. [`TerrainMap`] turns the terrain description into heights; the simulator builds its
+//! colliders from the same map, so the planner's height patch and the physics agree exactly.
+
+mod terrain;
+
+use std::path::Path;
+
+use config_io::{ConfigError, Invalid, Validate, check};
+use serde::Deserialize;
+
+pub use terrain::{TerrainMap, TerrainMesh};
+
+/// The scenario file.
+#[derive(Clone, Debug, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct Scenario {
+    pub name: String,
+    /// Simulated duration of the run, s.
+    pub duration_s: f64,
+    /// Seed of every random choice (sensor noise, rough terrain).
+    pub seed: u64,
+    pub sim: SimSettings,
+    pub terrain: Terrain,
+    /// Ground friction coefficient (combined with the feet's by the mean).
+    #[serde(default = "default_friction")]
+    pub ground_friction: f64,
+    #[serde(default)]
+    pub initial: Initial,
+    #[serde(default)]
+    pub sensors: SensorNoise,
+    /// Pushes on the trunk.
+    #[serde(default)]
+    pub disturbances: Vec<Push>,
+    /// The command timeline: each entry holds from its time until the next.
+    #[serde(default)]
+    pub commands: Vec<CommandPoint>,
+    /// Time after start-up from which the stand/trot figures are measured, s.
+    #[serde(default = "default_settle")]
+    pub settle_s: f64,
+}
+
+fn default_friction() -> f64 {
+    0.8
+}
+
+fn default_settle() -> f64 {
+    1.0
+}
+
+/// Simulator settings.
+#[derive(Clone, Debug, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct SimSettings {
+    /// Physics and control period, s (1 kHz: 0.001).
+    pub dt_s: f64,
+    /// Solver substeps per step (rapier's `num_solver_iterations`).
+    pub substeps: usize,
+    /// Lockstep: how long the sim waits for the command of a tick before holding the last one, ms.
+    #[serde(default = "default_lockstep_wait")]
+    pub lockstep_wait_ms: f64,
+    /// Hardware watchdog: after this long without a fresh command the drives apply damping, s.
+    #[serde(default = "default_watchdog")]
+    pub watchdog_s: f64,
+    /// Joint damping the drives apply under the watchdog, N·m·s/rad.
+    #[serde(default = "default_watchdog_damping")]
+    pub watchdog_damping_nms_rad: f64,
+    /// Rate of the terrain height patch, Hz.
+    #[serde(default = "default_patch_rate")]
+    pub patch_rate_hz: f64,
+    /// Cell size of the terrain height patch, m.
+    #[serde(default = "default_patch_cell")]
+    pub patch_cell_m: f64,
+}
+
+fn default_lockstep_wait() -> f64 {
+    200.0
+}
+fn default_watchdog() -> f64 {
+    0.05
+}
+fn default_watchdog_damping() -> f64 {
+    1.0
+}
+fn default_patch_rate() -> f64 {
+    10.0
+}
+fn default_patch_cell() -> f64 {
+    0.05
+}
+
+impl SimSettings {
+    /// Ticks between two terrain patches.
+    pub fn patch_period_ticks(&self) -> u64 {
+        ((1.0 / (self.patch_rate_hz * self.dt_s)).round() as u64).max(1)
+    }
+}
+
+/// The ground.
+#[derive(Clone, Debug, Deserialize, PartialEq)]
+pub enum Terrain {
+    /// Flat ground at z = 0.
+    Flat,
+    /// Piecewise-linear profile along world x: flat at z = 0 before `start_x_m`, then each segment
+    /// rises (or falls, for a negative angle) at its angle over its horizontal length, then flat.
+    Slopes {
+        start_x_m: f64,
+        segments: Vec<SlopeSegment>,
+    },
+    /// Seeded random heights in ±`amplitude_m` on a grid of `cell_m`, over a square of `size_m`
+    /// centred on the origin; flat within `flat_radius_m` of the origin so the robot starts level.
+    Rough {
+        amplitude_m: f64,
+        cell_m: f64,
+        size_m: f64,
+        #[serde(default)]
+        flat_radius_m: f64,
+    },
+    /// Boxes standing on flat ground.
+    Steps { boxes: Vec<BoxStep> },
+}
+
+#[derive(Clone, Debug, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct SlopeSegment {
+    pub name: String,
+    /// Horizontal length, m.
+    pub length_m: f64,
+    /// Inclination, rad (positive uphill in +x).
+    pub angle_rad: f64,
+}
+
+#[derive(Clone, Debug, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct BoxStep {
+    /// Centre of the box's footprint, world (x, y), m.
+    pub center_m: [f64; 2],
+    /// Footprint (length along x, width along y), m.
+    pub size_m: [f64; 2],
+    pub height_m: f64,
+}
+
+/// Where and how the robot starts.
+#[derive(Clone, Debug, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct Initial {
+    /// Trunk (x, y) in the world, m.
+    pub xy_m: [f64; 2],
+    pub yaw_rad: f64,
+    /// Gap between the lowest foot and the terrain at start, m.
+    pub clearance_m: f64,
+    /// Joint angles of every leg at start (hip roll, hip pitch, knee); the robot's home posture
+    /// when absent.
+    pub q_rad: Option<[f64; 3]>,
+}
+
+impl Default for Initial {
+    fn default() -> Self {
+        Self {
+            xy_m: [0.0; 2],
+            yaw_rad: 0.0,
+            clearance_m: 0.01,
+            q_rad: None,
+        }
+    }
+}
+
+/// Sensor noise (Gaussian, standard deviations) and constant biases.
+#[derive(Clone, Debug, Deserialize, PartialEq, Default)]
+#[serde(deny_unknown_fields, default)]
+pub struct SensorNoise {
+    pub joint_position_std_rad: f64,
+    pub joint_velocity_std_rad_s: f64,
+    pub gyro_std_rad_s: f64,
+    pub gyro_bias_rad_s: [f64; 3],
+    pub accel_std_mps2: f64,
+    pub accel_bias_mps2: [f64; 3],
+    /// Orientation noise, applied as a small random rotation, rad.
+    pub orientation_std_rad: f64,
+    pub foot_force_std_n: f64,
+}
+
+/// A push on the trunk: a constant world-frame force at a point of the trunk over a duration.
+#[derive(Clone, Debug, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct Push {
+    pub at_s: f64,
+    pub duration_s: f64,
+    pub force_n: [f64; 3],
+    /// Point of application in the trunk frame, m.
+    #[serde(default)]
+    pub point_m: [f64; 3],
+}
+
+/// Gait named in a command.
+#[derive(Clone, Copy, Debug, Deserialize, PartialEq, Eq, Default)]
+pub enum GaitCommand {
+    #[default]
+    Stand,
+    Trot,
+}
+
+/// One entry of the command timeline.
+#[derive(Clone, Debug, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct CommandPoint {
+    pub at_s: f64,
+    #[serde(default)]
+    pub gait: GaitCommand,
+    #[serde(default)]
+    pub forward_mps: f64,
+    #[serde(default)]
+    pub lateral_mps: f64,
+    #[serde(default)]
+    pub yaw_rate_rad_s: f64,
+}
+
+impl Scenario {
+    pub fn load(path: &Path) -> Result<Self, ConfigError> {
+        config_io::load(path)
+    }
+
+    /// Number of ticks of the run (the last published tick is `ticks()`).
+    pub fn ticks(&self) -> u64 {
+        (self.duration_s / self.sim.dt_s).round() as u64
+    }
+
+    /// The command in force at `t_s`.
+    pub fn command_at(&self, t_s: f64) -> Option<&CommandPoint> {
+        self.commands.iter().rev().find(|c| c.at_s <= t_s)
+    }
+}
+
+impl Validate for Scenario {
+    fn validate(&self) -> Result<(), Invalid> {
+        check::positive("duration_s", self.duration_s)?;
+        let s = &self.sim;
+        check::positive("sim.dt_s", s.dt_s)?;
+        if s.dt_s > 0.01 {
+            return Err(Invalid::new(
+                "sim.dt_s",
+                format!("{} s is too coarse for a legged robot (at most 0.01)", s.dt_s),
+            ));
+        }
+        if s.substeps == 0 {
+            return Err(Invalid::new("sim.substeps", "must be ≥ 1"));
+        }
+        check::positive("sim.lockstep_wait_ms", s.lockstep_wait_ms)?;
+        check::positive("sim.watchdog_s", s.watchdog_s)?;
+        check::non_negative("sim.watchdog_damping_nms_rad", s.watchdog_damping_nms_rad)?;
+        check::positive("sim.patch_rate_hz", s.patch_rate_hz)?;
+        check::positive("sim.patch_cell_m", s.patch_cell_m)?;
+        check::non_negative("ground_friction", self.ground_friction)?;
+        check::non_negative("settle_s", self.settle_s)?;
+        match &self.terrain {
+            Terrain::Flat => {}
+            Terrain::Slopes {
+                start_x_m,
+                segments,
+            } => {
+                check::finite("terrain.start_x_m", &[*start_x_m])?;
+                for (i, seg) in segments.iter().enumerate() {
+                    check::positive(&format!("terrain.segments[{i}].length_m"), seg.length_m)?;
+                    if !(seg.angle_rad.is_finite() && seg.angle_rad.abs() < 1.0) {
+                        return Err(Invalid::new(
+                            format!("terrain.segments[{i}].angle_rad"),
+                            format!("must be within ±1 rad, got {}", seg.angle_rad),
+                        ));
+                    }
+                }
+            }
+            Terrain::Rough {
+                amplitude_m,
+                cell_m,
+                size_m,
+                flat_radius_m,
+            } => {
+                check::non_negative("terrain.amplitude_m", *amplitude_m)?;
+                check::positive("terrain.cell_m", *cell_m)?;
+                check::positive("terrain.size_m", *size_m)?;
+                check::non_negative("terrain.flat_radius_m", *flat_radius_m)?;
+                if size_m / cell_m > 2000.0 {
+                    return Err(Invalid::new(
+                        "terrain.cell_m",
+                        "more than 2000 cells per side; use larger cells",
+                    ));
+                }
+            }
+            Terrain::Steps { boxes } => {
+                for (i, b) in boxes.iter().enumerate() {
+                    check::finite(&format!("terrain.boxes[{i}].center_m"), &b.center_m)?;
+                    check::positive(&format!("terrain.boxes[{i}].size_m[0]"), b.size_m[0])?;
+                    check::positive(&format!("terrain.boxes[{i}].size_m[1]"), b.size_m[1])?;
+                    check::positive(&format!("terrain.boxes[{i}].height_m"), b.height_m)?;
+                }
+            }
+        }
+        check::finite("initial.xy_m", &self.initial.xy_m)?;
+        check::non_negative("initial.clearance_m", self.initial.clearance_m)?;
+        let n = &self.sensors;
+        for (f, v) in [
+            ("sensors.joint_position_std_rad", n.joint_position_std_rad),
+            ("sensors.joint_velocity_std_rad_s", n.joint_velocity_std_rad_s),
+            ("sensors.gyro_std_rad_s", n.gyro_std_rad_s),
+            ("sensors.accel_std_mps2", n.accel_std_mps2),
+            ("sensors.orientation_std_rad", n.orientation_std_rad),
+            ("sensors.foot_force_std_n", n.foot_force_std_n),
+        ] {
+            check::non_negative(f, v)?;
+        }
+        for (i, p) in self.disturbances.iter().enumerate() {
+            check::non_negative(&format!("disturbances[{i}].at_s"), p.at_s)?;
+            check::positive(&format!("disturbances[{i}].duration_s"), p.duration_s)?;
+            check::finite(&format!("disturbances[{i}].force_n"), &p.force_n)?;
+            check::finite(&format!("disturbances[{i}].point_m"), &p.point_m)?;
+        }
+        let mut last = f64::NEG_INFINITY;
+        for (i, c) in self.commands.iter().enumerate() {
+            let field = format!("commands[{i}]");
+            check::non_negative(&format!("{field}.at_s"), c.at_s)?;
+            if c.at_s < last {
+                return Err(Invalid::new(
+                    format!("{field}.at_s"),
+                    "commands must be in time order",
+                ));
+            }
+            last = c.at_s;
+            check::finite(
+                &field,
+                &[c.forward_mps, c.lateral_mps, c.yaw_rate_rad_s],
+            )?;
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const MINIMAL: &str = "Scenario(name: \"t\", duration_s: 1.0, seed: 1, sim: (dt_s: 0.001, substeps: 4), terrain: Flat)";
+
+    #[test]
+    fn minimal_scenario_gets_defaults() {
+        let s: Scenario = config_io::parse(Path::new("t.ron"), MINIMAL).unwrap();
+        assert_eq!(s.ticks(), 1000);
+        assert_eq!(s.sim.patch_period_ticks(), 100);
+        assert_eq!(s.ground_friction, 0.8);
+    }
+
+    #[test]
+    fn zero_dt_is_refused() {
+        let e = config_io::parse::<Scenario>(Path::new("t.ron"), &MINIMAL.replace("0.001", "0.0"))
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("`sim.dt_s`"), "{e}");
+    }
+
+    #[test]
+    fn command_timeline_holds_until_the_next_entry() {
+        let text = MINIMAL.replace(
+            "terrain: Flat",
+            "terrain: Flat, commands: [(at_s: 0.0), (at_s: 2.0, gait: Trot, forward_mps: 0.3)]",
+        );
+        let s: Scenario = config_io::parse(Path::new("t.ron"), &text).unwrap();
+        assert_eq!(s.command_at(1.0).unwrap().gait, GaitCommand::Stand);
+        assert_eq!(s.command_at(2.5).unwrap().forward_mps, 0.3);
+    }
+}

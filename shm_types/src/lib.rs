@@ -1,0 +1,730 @@
+//! The wire contract: every sample that crosses a process boundary.
+//!
+//! Rules that hold for every type here:
+//! - `#[repr(C)]`, [`ZeroCopySend`], fixed size: no heap, no pointers, so a sample lives in
+//!   iceoryx2 shared memory as is and every process reads it without copying or parsing.
+//! - SI units, named in the field (`_m`, `_mps`, `_rad`, `_rad_s`, `_nm`, `_n`, `_s`, `_ns`).
+//! - Frames: **world** is z up, x forward at the start, right-handed. **Body** (trunk) is x forward,
+//!   y left, z up, origin at the trunk's reference point (the robot base origin, RBO).
+//! - Leg order is the paper's: [`Leg::RF`], [`Leg::LF`], [`Leg::RH`], [`Leg::LH`]; joint order
+//!   inside a leg is hip roll, hip pitch, knee. Joint `j` of leg `l` is index `3 l + j`.
+//! - Quaternions are `[w, x, y, z]`, rotating body vectors into the world frame.
+//! - Every sample starts with a [`Header`]; its [`Provenance`] names the inputs it was computed
+//!   from, so each hop's latency can be measured downstream.
+//!
+//! Service names live in [`ServiceNames`], under a per-run domain, so two stacks on one machine
+//! never see each other.
+
+use iceoryx2::prelude::ZeroCopySend;
+
+/// Version of this contract; bumped on any change of layout or meaning.
+pub const CONTRACT_VERSION: u32 = 1;
+/// Legs of the robot.
+pub const NUM_LEGS: usize = 4;
+/// Actuated joints in one leg: hip roll, hip pitch, knee.
+pub const JOINTS_PER_LEG: usize = 3;
+/// Actuated joints of the robot.
+pub const NUM_JOINTS: usize = NUM_LEGS * JOINTS_PER_LEG;
+/// Cells per side of the square terrain height patch.
+pub const PATCH_CELLS: usize = 16;
+
+/// The paper's leg order (right front, left front, right hind, left hind).
+#[repr(usize)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum Leg {
+    RF = 0,
+    LF = 1,
+    RH = 2,
+    LH = 3,
+}
+
+impl Leg {
+    /// All legs in contract order.
+    pub const ALL: [Leg; NUM_LEGS] = [Leg::RF, Leg::LF, Leg::RH, Leg::LH];
+
+    /// Index of this leg in every per-leg array of the contract.
+    pub const fn index(self) -> usize {
+        self as usize
+    }
+
+    /// Short paper name: "RF", "LF", "RH", "LH".
+    pub const fn name(self) -> &'static str {
+        match self {
+            Leg::RF => "RF",
+            Leg::LF => "LF",
+            Leg::RH => "RH",
+            Leg::LH => "LH",
+        }
+    }
+
+    /// +1 for a front leg, −1 for a hind leg (sign of the hip's body x).
+    pub const fn fore_aft_sign(self) -> f64 {
+        match self {
+            Leg::RF | Leg::LF => 1.0,
+            Leg::RH | Leg::LH => -1.0,
+        }
+    }
+
+    /// +1 for a left leg, −1 for a right leg (sign of the hip's body y).
+    pub const fn side_sign(self) -> f64 {
+        match self {
+            Leg::LF | Leg::LH => 1.0,
+            Leg::RF | Leg::RH => -1.0,
+        }
+    }
+}
+
+/// Index of joint `joint` (0 hip roll, 1 hip pitch, 2 knee) of `leg` in a joint array.
+pub const fn joint_index(leg: Leg, joint: usize) -> usize {
+    leg.index() * JOINTS_PER_LEG + joint
+}
+
+/// Which kind of process produced a sample.
+#[repr(u32)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum ProducerKind {
+    #[default]
+    Unknown = 0,
+    Sim = 1,
+    Estimator = 2,
+    Planner = 3,
+    Vmc = 4,
+    Supervisor = 5,
+}
+
+impl ProducerKind {
+    /// Process name as used in launch files and node names.
+    pub const fn process_name(self) -> &'static str {
+        match self {
+            ProducerKind::Unknown => "unknown",
+            ProducerKind::Sim => "sim",
+            ProducerKind::Estimator => "estimator",
+            ProducerKind::Planner => "planner",
+            ProducerKind::Vmc => "vmc",
+            ProducerKind::Supervisor => "supervisor",
+        }
+    }
+}
+
+/// The producer of a sample: its kind and an instance number (two planners during a hot swap
+/// have different instances).
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, ZeroCopySend)]
+pub struct ProducerId {
+    /// A [`ProducerKind`] as `u32`.
+    pub kind: u32,
+    pub instance: u32,
+}
+
+/// Tick and publish stamp of the inputs a sample was computed from. Fields of inputs a producer
+/// does not use stay zero. `sensor_*` is carried through every stage, so the end-to-end latency
+/// sensor → command is measurable at the command.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, ZeroCopySend)]
+pub struct Provenance {
+    pub sensor_tick: u64,
+    /// CLOCK_MONOTONIC at the sensor sample's publish, ns.
+    pub sensor_stamp_ns: u64,
+    pub estimate_tick: u64,
+    pub estimate_stamp_ns: u64,
+    pub plan_tick: u64,
+    pub plan_stamp_ns: u64,
+}
+
+/// The header every sample starts with.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, ZeroCopySend)]
+pub struct Header {
+    /// Simulation tick this sample belongs to (the control tick for commands).
+    pub tick: u64,
+    /// Simulated time of that tick, s.
+    pub sim_time_s: f64,
+    /// CLOCK_MONOTONIC at publish, ns.
+    pub stamp_ns: u64,
+    pub producer: ProducerId,
+    pub contract_version: u32,
+    pub _pad: u32,
+    pub inputs: Provenance,
+}
+
+impl Header {
+    /// A header for `tick` from `producer`; the stamp is set at publish.
+    pub fn new(tick: u64, sim_time_s: f64, producer: ProducerId, inputs: Provenance) -> Self {
+        Self {
+            tick,
+            sim_time_s,
+            stamp_ns: 0,
+            producer,
+            contract_version: CONTRACT_VERSION,
+            _pad: 0,
+            inputs,
+        }
+    }
+
+    /// Whether the producer speaks this contract version.
+    pub fn is_compatible(&self) -> bool {
+        self.contract_version == CONTRACT_VERSION
+    }
+}
+
+/// Implemented by every sample type: access to its header and a finiteness check of its
+/// floating-point payload (a sample with a NaN or inf is rejected, never acted on).
+pub trait Sample: Copy + core::fmt::Debug + ZeroCopySend + 'static {
+    fn header(&self) -> &Header;
+    fn header_mut(&mut self) -> &mut Header;
+    /// True when every floating-point value of the payload is finite.
+    fn is_finite(&self) -> bool;
+}
+
+fn all_finite<const N: usize>(values: &[f64; N]) -> bool {
+    values.iter().all(|v| v.is_finite())
+}
+
+fn all_finite3<const N: usize>(values: &[[f64; 3]; N]) -> bool {
+    values.iter().all(all_finite)
+}
+
+/// Joint state as measured by the encoders, in contract joint order.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, ZeroCopySend)]
+pub struct JointState {
+    pub position_rad: [f64; NUM_JOINTS],
+    pub velocity_rad_s: [f64; NUM_JOINTS],
+    /// Torque applied during the step that ended at this tick, N·m.
+    pub torque_nm: [f64; NUM_JOINTS],
+}
+
+/// The trunk IMU.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, ZeroCopySend)]
+pub struct Imu {
+    /// Trunk orientation, body → world, `[w, x, y, z]`.
+    pub orientation_wxyz: [f64; 4],
+    /// Angular velocity in the body frame, rad/s (gyro).
+    pub angular_velocity_rad_s: [f64; 3],
+    /// Specific force (acceleration minus gravity) in the body frame, m/s² (accelerometer).
+    pub linear_acceleration_mps2: [f64; 3],
+}
+
+/// What the robot's hardware measures every tick. Service [`ServiceNames::sensors`].
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, ZeroCopySend)]
+#[type_name("qv::SensorSample")]
+pub struct SensorSample {
+    pub header: Header,
+    pub joints: JointState,
+    pub imu: Imu,
+    /// Contact normal force of each foot, N (foot force sensor).
+    pub foot_force_n: [f64; NUM_LEGS],
+}
+
+impl Sample for SensorSample {
+    fn header(&self) -> &Header {
+        &self.header
+    }
+    fn header_mut(&mut self) -> &mut Header {
+        &mut self.header
+    }
+    fn is_finite(&self) -> bool {
+        all_finite(&self.joints.position_rad)
+            && all_finite(&self.joints.velocity_rad_s)
+            && all_finite(&self.joints.torque_nm)
+            && all_finite(&self.imu.orientation_wxyz)
+            && all_finite(&self.imu.angular_velocity_rad_s)
+            && all_finite(&self.imu.linear_acceleration_mps2)
+            && all_finite(&self.foot_force_n)
+            && self.header.sim_time_s.is_finite()
+    }
+}
+
+/// Bit flags of [`GroundTruth::flags`].
+pub mod truth_flags {
+    /// The hardware watchdog is applying joint damping (no fresh command).
+    pub const WATCHDOG: u32 = 1;
+    /// The command applied during the step ending at this tick was held from an earlier tick.
+    pub const COMMAND_HELD: u32 = 2;
+}
+
+/// The simulator's ground truth, every tick. Service [`ServiceNames::ground_truth`]. For
+/// evaluation and the estimator's pass-through mode, never for control by default.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, ZeroCopySend)]
+#[type_name("qv::GroundTruth")]
+pub struct GroundTruth {
+    pub header: Header,
+    /// Trunk reference point in the world, m.
+    pub trunk_position_m: [f64; 3],
+    /// Trunk orientation, body → world, `[w, x, y, z]`.
+    pub trunk_orientation_wxyz: [f64; 4],
+    /// Trunk linear velocity in the world frame, m/s.
+    pub trunk_linear_velocity_mps: [f64; 3],
+    /// Trunk angular velocity in the world frame, rad/s.
+    pub trunk_angular_velocity_rad_s: [f64; 3],
+    /// Foot sphere centres in the world, m.
+    pub foot_position_m: [[f64; 3]; NUM_LEGS],
+    /// Contact force on each foot in the world frame, N.
+    pub foot_contact_force_n: [[f64; 3]; NUM_LEGS],
+    pub joints: JointState,
+    /// Height of the terrain under the trunk reference point, m.
+    pub terrain_height_m: f64,
+    /// [`truth_flags`].
+    pub flags: u32,
+    pub _pad: u32,
+    /// Ticks so far at which no fresh command had arrived in time.
+    pub late_commands: u64,
+    /// Ticks so far spent under the hardware watchdog.
+    pub watchdog_ticks: u64,
+}
+
+impl Sample for GroundTruth {
+    fn header(&self) -> &Header {
+        &self.header
+    }
+    fn header_mut(&mut self) -> &mut Header {
+        &mut self.header
+    }
+    fn is_finite(&self) -> bool {
+        all_finite(&self.trunk_position_m)
+            && all_finite(&self.trunk_orientation_wxyz)
+            && all_finite(&self.trunk_linear_velocity_mps)
+            && all_finite(&self.trunk_angular_velocity_rad_s)
+            && all_finite3(&self.foot_position_m)
+            && all_finite3(&self.foot_contact_force_n)
+            && all_finite(&self.joints.position_rad)
+            && all_finite(&self.joints.velocity_rad_s)
+            && all_finite(&self.joints.torque_nm)
+            && self.terrain_height_m.is_finite()
+    }
+}
+
+/// Bit flags of [`StateEstimate::flags`].
+pub mod estimate_flags {
+    /// Predicted forward without a fresh sensor sample.
+    pub const PREDICTED: u32 = 1;
+    /// Passed through from the simulator's ground truth (debugging only).
+    pub const FROM_TRUTH: u32 = 2;
+}
+
+/// The estimated trunk state. Service [`ServiceNames::estimate`].
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, ZeroCopySend)]
+#[type_name("qv::StateEstimate")]
+pub struct StateEstimate {
+    pub header: Header,
+    /// Trunk reference point in the world, m.
+    pub position_m: [f64; 3],
+    /// Trunk orientation, body → world, `[w, x, y, z]`.
+    pub orientation_wxyz: [f64; 4],
+    /// Trunk linear velocity in the world frame, m/s.
+    pub linear_velocity_mps: [f64; 3],
+    /// Trunk angular velocity in the body frame, rad/s.
+    pub angular_velocity_rad_s: [f64; 3],
+    /// Foot positions relative to the trunk in the body frame, m.
+    pub foot_position_body_m: [[f64; 3]; NUM_LEGS],
+    /// Foot positions in the world, m.
+    pub foot_position_world_m: [[f64; 3]; NUM_LEGS],
+    /// Joint state, copied from the sensor sample it was computed from.
+    pub joints: JointState,
+    /// Contact normal force of each foot, N, copied from the sensor sample.
+    pub foot_force_n: [f64; NUM_LEGS],
+    /// Contact state per leg: 1 in contact, 0 not.
+    pub contact: [u8; NUM_LEGS],
+    /// [`estimate_flags`].
+    pub flags: u32,
+}
+
+impl Sample for StateEstimate {
+    fn header(&self) -> &Header {
+        &self.header
+    }
+    fn header_mut(&mut self) -> &mut Header {
+        &mut self.header
+    }
+    fn is_finite(&self) -> bool {
+        all_finite(&self.position_m)
+            && all_finite(&self.orientation_wxyz)
+            && all_finite(&self.linear_velocity_mps)
+            && all_finite(&self.angular_velocity_rad_s)
+            && all_finite3(&self.foot_position_body_m)
+            && all_finite3(&self.foot_position_world_m)
+            && all_finite(&self.joints.position_rad)
+            && all_finite(&self.joints.velocity_rad_s)
+            && all_finite(&self.joints.torque_nm)
+            && all_finite(&self.foot_force_n)
+    }
+}
+
+/// Gait the planner asks for.
+#[repr(u32)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum Gait {
+    /// Four-leg stand.
+    #[default]
+    Stand = 0,
+    /// Trot (diagonal pairs RF+LH and LF+RH).
+    Trot = 1,
+}
+
+/// The upper controller's plan, latched by the VMC. Service [`ServiceNames::plan`].
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, ZeroCopySend)]
+#[type_name("qv::PlanSample")]
+pub struct PlanSample {
+    pub header: Header,
+    /// A [`Gait`] as `u32`.
+    pub gait: u32,
+    pub _pad: u32,
+    /// Desired forward velocity in the heading frame, m/s.
+    pub forward_mps: f64,
+    /// Desired lateral velocity in the heading frame, m/s.
+    pub lateral_mps: f64,
+    /// Desired yaw rate, rad/s.
+    pub yaw_rate_rad_s: f64,
+    /// Desired trunk height above the terrain, m.
+    pub height_m: f64,
+    /// Swing foot lift height, m.
+    pub step_height_m: f64,
+    /// Stance duration of one leg pair, s.
+    pub stance_s: f64,
+    /// Swing duration of one leg pair, s.
+    pub swing_s: f64,
+    /// How long after its sim time this plan may be used before it is stale, s.
+    pub valid_for_s: f64,
+}
+
+impl Sample for PlanSample {
+    fn header(&self) -> &Header {
+        &self.header
+    }
+    fn header_mut(&mut self) -> &mut Header {
+        &mut self.header
+    }
+    fn is_finite(&self) -> bool {
+        all_finite(&[
+            self.forward_mps,
+            self.lateral_mps,
+            self.yaw_rate_rad_s,
+            self.height_m,
+            self.step_height_m,
+            self.stance_s,
+            self.swing_s,
+            self.valid_for_s,
+        ])
+    }
+}
+
+/// What the bottom controller is doing.
+#[repr(u32)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum ControlMode {
+    /// Joint-space PD stand holding the home posture (also the safe fallback).
+    #[default]
+    PdStand = 0,
+    /// Joint damping only.
+    Damping = 1,
+    /// Whole-body virtual model control.
+    Vmc = 2,
+}
+
+/// Joint torques for one tick. Service [`ServiceNames::command`].
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, ZeroCopySend)]
+#[type_name("qv::JointCommand")]
+pub struct JointCommand {
+    pub header: Header,
+    /// A [`ControlMode`] as `u32`.
+    pub mode: u32,
+    pub _pad: u32,
+    /// Joint torques, N·m, contract joint order.
+    pub torque_nm: [f64; NUM_JOINTS],
+}
+
+impl Sample for JointCommand {
+    fn header(&self) -> &Header {
+        &self.header
+    }
+    fn header_mut(&mut self) -> &mut Header {
+        &mut self.header
+    }
+    fn is_finite(&self) -> bool {
+        all_finite(&self.torque_nm)
+    }
+}
+
+/// A square patch of terrain heights around the trunk: the planner's "perception" for the
+/// terrain complexity index. Service [`ServiceNames::terrain_patch`].
+#[repr(C)]
+#[derive(Clone, Copy, Debug, PartialEq, ZeroCopySend)]
+#[type_name("qv::TerrainPatch")]
+pub struct TerrainPatch {
+    pub header: Header,
+    /// World x, y of the patch centre, m.
+    pub center_m: [f64; 2],
+    /// Cell size, m.
+    pub cell_m: f64,
+    /// Heights, row-major, row = y index, column = x index; cell (i, j) is at
+    /// `center + ((j − N/2 + 0.5) cell, (i − N/2 + 0.5) cell)`.
+    pub height_m: [f64; PATCH_CELLS * PATCH_CELLS],
+}
+
+impl Default for TerrainPatch {
+    fn default() -> Self {
+        Self {
+            header: Header::default(),
+            center_m: [0.0; 2],
+            cell_m: 0.0,
+            height_m: [0.0; PATCH_CELLS * PATCH_CELLS],
+        }
+    }
+}
+
+impl Sample for TerrainPatch {
+    fn header(&self) -> &Header {
+        &self.header
+    }
+    fn header_mut(&mut self) -> &mut Header {
+        &mut self.header
+    }
+    fn is_finite(&self) -> bool {
+        all_finite(&self.center_m) && self.cell_m.is_finite() && all_finite(&self.height_m)
+    }
+}
+
+/// Life-cycle state of a process.
+#[repr(u32)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum ProcessState {
+    /// Ports created, waiting for inputs.
+    #[default]
+    Ready = 0,
+    /// Cycling.
+    Running = 1,
+    /// The sim only: the scenario's last tick has been published.
+    Finished = 2,
+    /// Shutting down.
+    Stopping = 3,
+}
+
+/// Heartbeat and counters of one process, published at readiness, a few times a second while
+/// running, and at shutdown. Service [`ServiceNames::status`] (one service, many publishers).
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, ZeroCopySend)]
+#[type_name("qv::ProcessStatus")]
+pub struct ProcessStatus {
+    pub header: Header,
+    /// A [`ProcessState`] as `u32`.
+    pub state: u32,
+    pub _pad: u32,
+    /// Operating-system process id.
+    pub pid: u64,
+    /// Cycles (samples produced) so far.
+    pub cycles: u64,
+    /// Input samples rejected so far (non-finite, wrong contract version, out of range).
+    pub rejected_samples: u64,
+    /// Input samples that arrived too late to be used.
+    pub late_samples: u64,
+    /// Worst compute time of one cycle so far, ns.
+    pub max_compute_ns: u64,
+    /// Sum of compute times, ns (mean = sum / cycles).
+    pub total_compute_ns: u64,
+}
+
+impl Sample for ProcessStatus {
+    fn header(&self) -> &Header {
+        &self.header
+    }
+    fn header_mut(&mut self) -> &mut Header {
+        &mut self.header
+    }
+    fn is_finite(&self) -> bool {
+        self.header.sim_time_s.is_finite()
+    }
+}
+
+/// The names of every service of one stack, under its domain. The single place service names
+/// are spelled.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct ServiceNames {
+    domain: String,
+}
+
+impl ServiceNames {
+    /// Names for the stack of `domain` (e.g. the run's unique id).
+    pub fn new(domain: &str) -> Self {
+        Self {
+            domain: domain.to_owned(),
+        }
+    }
+
+    pub fn domain(&self) -> &str {
+        &self.domain
+    }
+
+    fn name(&self, leaf: &str) -> String {
+        format!("qv/{}/{}", self.domain, leaf)
+    }
+
+    /// [`SensorSample`], sim → estimator.
+    pub fn sensors(&self) -> String {
+        self.name("sim/sensors")
+    }
+    /// [`GroundTruth`], sim → evaluation (supervisor) and the estimator's truth mode.
+    pub fn ground_truth(&self) -> String {
+        self.name("sim/ground_truth")
+    }
+    /// [`TerrainPatch`], sim → planner.
+    pub fn terrain_patch(&self) -> String {
+        self.name("sim/terrain_patch")
+    }
+    /// [`StateEstimate`], estimator → planner, vmc.
+    pub fn estimate(&self) -> String {
+        self.name("estimator/estimate")
+    }
+    /// [`PlanSample`], planner → vmc.
+    pub fn plan(&self) -> String {
+        self.name("planner/plan")
+    }
+    /// [`JointCommand`], vmc → sim.
+    pub fn command(&self) -> String {
+        self.name("vmc/command")
+    }
+    /// [`ProcessStatus`], every process → supervisor.
+    pub fn status(&self) -> String {
+        self.name("status")
+    }
+
+    /// Prefix of every iceoryx2 file of this domain, in /dev/shm and iceoryx2's root folder.
+    /// It contains `iox2` so that leak checks that look for iceoryx2 files see ours too.
+    pub fn file_prefix(&self) -> String {
+        format!("iox2_qv_{}_", self.domain)
+    }
+
+    /// Node name of a process of this domain.
+    pub fn node_name(&self, process: &str) -> String {
+        format!("qv/{}/{}", self.domain, process)
+    }
+}
+
+/// CLOCK_MONOTONIC now, ns: the clock of every stamp in the contract.
+pub fn monotonic_ns() -> u64 {
+    // std's Instant is CLOCK_MONOTONIC on Linux but opaque; read the clock directly so stamps
+    // are comparable across processes.
+    let mut ts = Timespec::default();
+    // SAFETY: clock_gettime writes a timespec into the valid pointer we pass.
+    unsafe { clock_gettime(CLOCK_MONOTONIC, &mut ts) };
+    ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
+}
+
+#[repr(C)]
+#[derive(Default)]
+struct Timespec {
+    tv_sec: i64,
+    tv_nsec: i64,
+}
+
+const CLOCK_MONOTONIC: i32 = 1;
+
+unsafe extern "C" {
+    fn clock_gettime(clk_id: i32, tp: *mut Timespec) -> i32;
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn leg_and_joint_order_is_the_papers() {
+        assert_eq!(Leg::ALL.map(Leg::name), ["RF", "LF", "RH", "LH"]);
+        assert_eq!(joint_index(Leg::RH, 2), 8);
+        assert_eq!(Leg::RF.side_sign(), -1.0);
+        assert_eq!(Leg::LH.fore_aft_sign(), -1.0);
+    }
+
+    #[test]
+    fn services_of_two_domains_differ() {
+        let a = ServiceNames::new("a");
+        let b = ServiceNames::new("b");
+        for (x, y) in [
+            (a.sensors(), b.sensors()),
+            (a.command(), b.command()),
+            (a.status(), b.status()),
+            (a.file_prefix(), b.file_prefix()),
+        ] {
+            assert_ne!(x, y);
+        }
+    }
+
+    #[test]
+    fn non_finite_payload_is_detected() {
+        let mut c = JointCommand::default();
+        assert!(c.is_finite());
+        c.torque_nm[5] = f64::NAN;
+        assert!(!c.is_finite());
+        let mut s = SensorSample::default();
+        s.imu.angular_velocity_rad_s[1] = f64::INFINITY;
+        assert!(!s.is_finite());
+    }
+
+    #[test]
+    fn monotonic_clock_advances() {
+        let a = monotonic_ns();
+        let b = monotonic_ns();
+        assert!(a > 0 && b >= a);
+    }
+}
+
+/// Enums travel as `u32` (an out-of-range value from a faulty or rogue publisher must be a
+/// rejected sample, not undefined behaviour); this converts them back.
+pub trait WireEnum: Sized + Copy + 'static {
+    const ALL: &'static [Self];
+    fn to_wire(self) -> u32;
+    fn from_wire(raw: u32) -> Option<Self> {
+        Self::ALL.iter().copied().find(|v| v.to_wire() == raw)
+    }
+}
+
+macro_rules! wire_enum {
+    ($t:ty, [$($v:expr),* $(,)?]) => {
+        impl WireEnum for $t {
+            const ALL: &'static [Self] = &[$($v),*];
+            fn to_wire(self) -> u32 {
+                self as u32
+            }
+        }
+    };
+}
+
+wire_enum!(
+    ProducerKind,
+    [
+        ProducerKind::Unknown,
+        ProducerKind::Sim,
+        ProducerKind::Estimator,
+        ProducerKind::Planner,
+        ProducerKind::Vmc,
+        ProducerKind::Supervisor
+    ]
+);
+wire_enum!(Gait, [Gait::Stand, Gait::Trot]);
+wire_enum!(
+    ControlMode,
+    [ControlMode::PdStand, ControlMode::Damping, ControlMode::Vmc]
+);
+wire_enum!(
+    ProcessState,
+    [
+        ProcessState::Ready,
+        ProcessState::Running,
+        ProcessState::Finished,
+        ProcessState::Stopping
+    ]
+);
+
+impl ProducerId {
+    pub fn new(kind: ProducerKind, instance: u32) -> Self {
+        Self {
+            kind: kind.to_wire(),
+            instance,
+        }
+    }
+}
