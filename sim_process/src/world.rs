@@ -1,0 +1,444 @@
+//! The simulation: world, robot, terrain, actuation, sensors.
+
+use rapier3d::prelude::*;
+use robot_model::{Kinematics, RobotDescription};
+use scenario::{Scenario, SensorNoise, TerrainMap};
+use shm_types::{
+    GroundTruth, Imu, JointState, NUM_JOINTS, NUM_LEGS, PATCH_CELLS, SensorSample, TerrainPatch,
+    truth_flags,
+};
+
+use crate::noise::Noise;
+use crate::robot::{self, GROUND_GROUP, RobotBodies};
+
+const GRAVITY_MPS2: f64 = 9.81;
+/// Half-extent of the flat ground slab, m.
+const GROUND_HALF_M: f32 = 100.0;
+
+/// What drives one step.
+#[derive(Clone, Copy, Debug)]
+pub enum StepInput {
+    /// Joint torques from the controller, N·m (clamped to the robot's limits here).
+    Torques([f64; NUM_JOINTS]),
+    /// The hardware watchdog: the drives apply joint damping only.
+    Watchdog,
+}
+
+/// The simulated robot and its world.
+pub struct Simulation {
+    world: PhysicsWorld,
+    bodies: RobotBodies,
+    robot: RobotDescription,
+    scenario: Scenario,
+    terrain: TerrainMap,
+    noise: Noise,
+    gyro_bias: [f64; 3],
+    accel_bias: [f64; 3],
+    tick: u64,
+    applied_torque: [f64; NUM_JOINTS],
+    /// Trunk reference-point velocity at the previous tick (for the accelerometer).
+    prev_velocity: [f64; 3],
+    acceleration: [f64; 3],
+    last_flags: u32,
+    late_commands: u64,
+    watchdog_ticks: u64,
+}
+
+fn to64(a: Vector) -> [f64; 3] {
+    [a.x as f64, a.y as f64, a.z as f64]
+}
+
+fn quat_wxyz(q: &Rotation) -> [f64; 4] {
+    [q.w as f64, q.x as f64, q.y as f64, q.z as f64]
+}
+
+impl Simulation {
+    /// Builds the world of `scenario` with `robot` in its start posture above its start point.
+    pub fn new(robot: &RobotDescription, scenario: &Scenario) -> Self {
+        let q_leg = scenario.initial.q_rad.unwrap_or(robot.home.q_rad);
+        let q = std::array::from_fn(|k| q_leg[k % shm_types::JOINTS_PER_LEG]);
+        Self::with_joint_angles(robot, scenario, &q)
+    }
+
+    /// Builds the world of `scenario` with the robot's joints at `q` (contract order).
+    pub fn with_joint_angles(
+        robot: &RobotDescription,
+        scenario: &Scenario,
+        q: &[f64; NUM_JOINTS],
+    ) -> Self {
+        let mut world = PhysicsWorld::new();
+        world.gravity = Vector::new(0.0, 0.0, -GRAVITY_MPS2 as f32);
+        world.integration_parameters.dt = scenario.sim.dt_s as f32;
+        world.integration_parameters.num_solver_iterations = scenario.sim.substeps;
+
+        let terrain = TerrainMap::new(&scenario.terrain, scenario.seed);
+        build_ground(&mut world, &terrain, scenario);
+
+        let kin = Kinematics::new(robot);
+        let leg_q = |i: usize| -> [f64; 3] { std::array::from_fn(|j| q[3 * i + j]) };
+        // Lowest foot below the trunk at the start posture, with the foot's radius.
+        let lowest = kin
+            .legs
+            .iter()
+            .enumerate()
+            .map(|(i, l)| l.foot(&leg_q(i)).z)
+            .fold(f64::INFINITY, f64::min)
+            - robot.legs.foot_radius_m;
+        let [x, y] = scenario.initial.xy_m;
+        let ground = kin
+            .legs
+            .iter()
+            .enumerate()
+            .map(|(i, l)| {
+                let p = l.foot(&leg_q(i));
+                terrain.height_at(x + p.x, y + p.y)
+            })
+            .fold(f64::NEG_INFINITY, f64::max);
+        let z = ground - lowest + scenario.initial.clearance_m;
+        let pose = Pose::from_parts(
+            Vector::new(x as f32, y as f32, z as f32),
+            Rotation::from_rotation_z(scenario.initial.yaw_rad as f32),
+        );
+        let bodies = robot::build(&mut world, robot, pose, q);
+
+        let noise = Noise::new(scenario.seed);
+        let gyro_bias = scenario.sensors.gyro_bias_rad_s;
+        let accel_bias = scenario.sensors.accel_bias_mps2;
+        Self {
+            world,
+            bodies,
+            robot: robot.clone(),
+            scenario: scenario.clone(),
+            terrain,
+            noise,
+            gyro_bias,
+            accel_bias,
+            tick: 0,
+            applied_torque: [0.0; NUM_JOINTS],
+            prev_velocity: [0.0; 3],
+            acceleration: [0.0; 3],
+            last_flags: 0,
+            late_commands: 0,
+            watchdog_ticks: 0,
+        }
+    }
+
+    /// Current tick (number of steps taken).
+    pub fn tick(&self) -> u64 {
+        self.tick
+    }
+
+    /// Simulated time of the current tick, s.
+    pub fn time_s(&self) -> f64 {
+        self.tick as f64 * self.scenario.sim.dt_s
+    }
+
+    pub fn terrain(&self) -> &TerrainMap {
+        &self.terrain
+    }
+
+    /// Counts a tick whose command did not arrive in time (its predecessor is held).
+    pub fn count_late_command(&mut self) {
+        self.late_commands += 1;
+    }
+
+    /// Advances one tick under `input`; `held` marks a command held from an earlier tick.
+    pub fn step(&mut self, input: StepInput, held: bool) {
+        let limit = self.robot.joints.torque_limit_nm;
+        let speed_limit = self.robot.joints.speed_limit_rad_s;
+        let (_, qd) = self.joint_state();
+        let mut tau = [0.0; NUM_JOINTS];
+        self.last_flags = if held { truth_flags::COMMAND_HELD } else { 0 };
+        match input {
+            StepInput::Torques(t) => {
+                for k in 0..NUM_JOINTS {
+                    let mut v = if t[k].is_finite() { t[k].clamp(-limit, limit) } else { 0.0 };
+                    // A motor at its speed limit cannot push further in that direction.
+                    if qd[k].abs() >= speed_limit && v * qd[k] > 0.0 {
+                        v = 0.0;
+                    }
+                    tau[k] = v;
+                }
+            }
+            StepInput::Watchdog => {
+                self.watchdog_ticks += 1;
+                self.last_flags |= truth_flags::WATCHDOG;
+                let c = self.scenario.sim.watchdog_damping_nms_rad;
+                for k in 0..NUM_JOINTS {
+                    tau[k] = (-c * qd[k]).clamp(-limit, limit);
+                }
+            }
+        }
+        self.applied_torque = tau;
+
+        for (_, rb) in self.world.bodies.iter_mut() {
+            rb.reset_forces(false);
+            rb.reset_torques(false);
+        }
+        for k in 0..NUM_JOINTS {
+            let parent = self.bodies.joint_parent[k];
+            let axis = *self.world.bodies[parent].rotation() * self.bodies.joint_axis[k];
+            let torque = axis * tau[k] as f32;
+            self.world.bodies[self.bodies.joint_child[k]].add_torque(torque, false);
+            self.world.bodies[parent].add_torque(-torque, false);
+        }
+        let t = self.time_s();
+        for push in &self.scenario.disturbances {
+            if t >= push.at_s && t < push.at_s + push.duration_s {
+                let trunk = &mut self.world.bodies[self.bodies.trunk];
+                let point = trunk.position().transform_point(Vector::new(
+                    push.point_m[0] as f32,
+                    push.point_m[1] as f32,
+                    push.point_m[2] as f32,
+                ));
+                let force = Vector::new(
+                    push.force_n[0] as f32,
+                    push.force_n[1] as f32,
+                    push.force_n[2] as f32,
+                );
+                trunk.add_force_at_point(force, point, false);
+            }
+        }
+
+        self.world.step();
+        self.tick += 1;
+
+        let v = self.trunk_velocity();
+        let dt = self.scenario.sim.dt_s;
+        self.acceleration = std::array::from_fn(|i| (v[i] - self.prev_velocity[i]) / dt);
+        self.prev_velocity = v;
+    }
+
+    /// Joint angles and rates, contract order.
+    pub fn joint_state(&self) -> ([f64; NUM_JOINTS], [f64; NUM_JOINTS]) {
+        let (mb, _) = self
+            .world
+            .multibody_joints
+            .get(self.bodies.multibody)
+            .expect("the robot's multibody");
+        let mut q = [0.0; NUM_JOINTS];
+        let mut qd = [0.0; NUM_JOINTS];
+        for k in 0..NUM_JOINTS {
+            let link = mb.link(self.bodies.joint_link[k]).expect("joint link");
+            q[k] = link.joint().coords()[3] as f64;
+            qd[k] = mb.joint_velocity(link)[0] as f64;
+        }
+        (q, qd)
+    }
+
+    /// Velocity of the trunk's reference point (body origin) in the world, m/s.
+    fn trunk_velocity(&self) -> [f64; 3] {
+        let trunk = &self.world.bodies[self.bodies.trunk];
+        to64(trunk.velocity_at_point(trunk.translation()))
+    }
+
+    /// Contact force on each foot in the world frame, N.
+    fn foot_forces(&self) -> [[f64; 3]; NUM_LEGS] {
+        let dt = self.scenario.sim.dt_s;
+        std::array::from_fn(|i| {
+            let foot = self.bodies.feet[i];
+            let mut impulse = Vector::ZERO;
+            for pair in self.world.narrow_phase.contact_pairs_with(foot) {
+                let sign = if pair.collider1 == foot { -1.0 } else { 1.0 };
+                impulse += pair.total_impulse() * sign;
+            }
+            to64(impulse).map(|c| c / dt)
+        })
+    }
+
+    /// Foot centres in the world, m.
+    fn foot_positions(&self) -> [[f64; 3]; NUM_LEGS] {
+        std::array::from_fn(|i| {
+            let calf = self.bodies.joint_child[shm_types::joint_index(shm_types::Leg::ALL[i], 2)];
+            to64(
+                self.world.bodies[calf]
+                    .position()
+                    .transform_point(self.bodies.foot_offset),
+            )
+        })
+    }
+
+    /// The ground truth of the current tick (header left for the caller).
+    pub fn ground_truth(&self) -> GroundTruth {
+        let trunk = &self.world.bodies[self.bodies.trunk];
+        let (q, qd) = self.joint_state();
+        let p = to64(trunk.translation());
+        GroundTruth {
+            trunk_position_m: p,
+            trunk_orientation_wxyz: quat_wxyz(trunk.rotation()),
+            trunk_linear_velocity_mps: self.trunk_velocity(),
+            trunk_angular_velocity_rad_s: to64(trunk.angvel()),
+            foot_position_m: self.foot_positions(),
+            foot_contact_force_n: self.foot_forces(),
+            joints: JointState {
+                position_rad: q,
+                velocity_rad_s: qd,
+                torque_nm: self.applied_torque,
+            },
+            terrain_height_m: self.terrain.height_at(p[0], p[1]),
+            flags: self.last_flags,
+            late_commands: self.late_commands,
+            watchdog_ticks: self.watchdog_ticks,
+            ..Default::default()
+        }
+    }
+
+    /// What the sensors read at the current tick, with the scenario's noise and biases.
+    pub fn sensors(&mut self) -> SensorSample {
+        let truth = self.ground_truth();
+        let n: SensorNoise = self.scenario.sensors.clone();
+        let trunk = &self.world.bodies[self.bodies.trunk];
+        let rot = *trunk.rotation();
+        let inv = rot.inverse();
+        let w_body = to64(inv * trunk.angvel());
+        let a = self.acceleration;
+        let specific = Vector::new(a[0] as f32, a[1] as f32, (a[2] + GRAVITY_MPS2) as f32);
+        let a_body = to64(inv * specific);
+        let noisy_rot = if n.orientation_std_rad > 0.0 {
+            let e = Vector::new(
+                self.noise.gauss(n.orientation_std_rad) as f32,
+                self.noise.gauss(n.orientation_std_rad) as f32,
+                self.noise.gauss(n.orientation_std_rad) as f32,
+            );
+            rot * Rotation::from_scaled_axis(e)
+        } else {
+            rot
+        };
+        let mut s = SensorSample {
+            joints: truth.joints,
+            imu: Imu {
+                orientation_wxyz: quat_wxyz(&noisy_rot),
+                angular_velocity_rad_s: std::array::from_fn(|i| {
+                    w_body[i] + self.gyro_bias[i] + self.noise.gauss(n.gyro_std_rad_s)
+                }),
+                linear_acceleration_mps2: std::array::from_fn(|i| {
+                    a_body[i] + self.accel_bias[i] + self.noise.gauss(n.accel_std_mps2)
+                }),
+            },
+            foot_force_n: std::array::from_fn(|i| {
+                let f = truth.foot_contact_force_n[i];
+                let normal = (f[0] * f[0] + f[1] * f[1] + f[2] * f[2]).sqrt();
+                (normal + self.noise.gauss(n.foot_force_std_n)).max(0.0)
+            }),
+            ..Default::default()
+        };
+        for k in 0..NUM_JOINTS {
+            s.joints.position_rad[k] += self.noise.gauss(n.joint_position_std_rad);
+            s.joints.velocity_rad_s[k] += self.noise.gauss(n.joint_velocity_std_rad_s);
+        }
+        s
+    }
+
+    /// The terrain height patch centred under the trunk (header left for the caller).
+    pub fn terrain_patch(&self) -> TerrainPatch {
+        let p = to64(self.world.bodies[self.bodies.trunk].translation());
+        let cell = self.scenario.sim.patch_cell_m;
+        let mut patch = TerrainPatch {
+            center_m: [p[0], p[1]],
+            cell_m: cell,
+            ..Default::default()
+        };
+        let half = PATCH_CELLS as f64 / 2.0;
+        for i in 0..PATCH_CELLS {
+            for j in 0..PATCH_CELLS {
+                let x = p[0] + (j as f64 - half + 0.5) * cell;
+                let y = p[1] + (i as f64 - half + 0.5) * cell;
+                patch.height_m[i * PATCH_CELLS + j] = self.terrain.height_at(x, y);
+            }
+        }
+        patch
+    }
+
+    /// Sets gravity, m/s² (for tests; scenarios use Earth's).
+    pub fn set_gravity_mps2(&mut self, g: [f64; 3]) {
+        self.world.gravity = Vector::new(g[0] as f32, g[1] as f32, g[2] as f32);
+    }
+
+    /// World pose of the child body of joint `k`: position of its joint (m), rotation.
+    pub fn joint_child_pose(&self, k: usize) -> ([f64; 3], [f64; 4]) {
+        let b = &self.world.bodies[self.bodies.joint_child[k]];
+        (to64(b.translation()), quat_wxyz(b.rotation()))
+    }
+
+    /// Sets the trunk fixed in the world (for tests of the legs alone) or free again.
+    pub fn set_trunk_fixed(&mut self, fixed: bool) {
+        let body_type = if fixed {
+            RigidBodyType::Fixed
+        } else {
+            RigidBodyType::Dynamic
+        };
+        self.world.bodies[self.bodies.trunk].set_body_type(body_type, true);
+    }
+
+    /// Raises the trunk by `dz_m` (for tests of the lifted robot).
+    pub fn lift_trunk(&mut self, dz_m: f64) {
+        let trunk = &mut self.world.bodies[self.bodies.trunk];
+        let t = trunk.translation() + Vector::new(0.0, 0.0, dz_m as f32);
+        trunk.set_translation(t, true);
+        if let Some((mb, _)) = self.world.multibody_joints.get_mut(self.bodies.multibody) {
+            mb.forward_kinematics(&self.world.bodies, true);
+            mb.update_rigid_bodies(&mut self.world.bodies, true);
+        }
+    }
+
+    /// Trunk pose: position (m) and orientation `[w, x, y, z]`.
+    pub fn trunk_pose(&self) -> ([f64; 3], [f64; 4]) {
+        let trunk = &self.world.bodies[self.bodies.trunk];
+        (to64(trunk.translation()), quat_wxyz(trunk.rotation()))
+    }
+}
+
+fn build_ground(world: &mut PhysicsWorld, terrain: &TerrainMap, scenario: &Scenario) {
+    let groups = InteractionGroups::new(GROUND_GROUP, Group::ALL, InteractionTestMode::And);
+    let friction = scenario.ground_friction as f32;
+    match terrain.mesh() {
+        Some(mesh) => {
+            let vertices = mesh
+                .vertices
+                .iter()
+                .map(|p| Vector::new(p[0] as f32, p[1] as f32, p[2] as f32))
+                .collect();
+            let collider = ColliderBuilder::trimesh(vertices, mesh.triangles)
+                .expect("terrain meshes are built valid")
+                .friction(friction)
+                .collision_groups(groups);
+            world.insert_collider(collider, None);
+            // Flat ground beyond the mesh.
+            world.insert_collider(
+                ColliderBuilder::cuboid(GROUND_HALF_M, GROUND_HALF_M, 0.5)
+                    .translation(Vector::new(0.0, 0.0, -0.5 - 0.001))
+                    .friction(friction)
+                    .collision_groups(groups),
+                None,
+            );
+        }
+        None => {
+            world.insert_collider(
+                ColliderBuilder::cuboid(GROUND_HALF_M, GROUND_HALF_M, 0.5)
+                    .translation(Vector::new(0.0, 0.0, -0.5))
+                    .friction(friction)
+                    .collision_groups(groups),
+                None,
+            );
+            if let scenario::Terrain::Steps { boxes } = &scenario.terrain {
+                for b in boxes {
+                    world.insert_collider(
+                        ColliderBuilder::cuboid(
+                            (b.size_m[0] / 2.0) as f32,
+                            (b.size_m[1] / 2.0) as f32,
+                            (b.height_m / 2.0) as f32,
+                        )
+                        .translation(Vector::new(
+                            b.center_m[0] as f32,
+                            b.center_m[1] as f32,
+                            (b.height_m / 2.0) as f32,
+                        ))
+                        .friction(friction)
+                        .collision_groups(groups),
+                        None,
+                    );
+                }
+            }
+        }
+    }
+}

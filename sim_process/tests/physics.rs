@@ -1,0 +1,152 @@
+//! The simulator against the robot model: feet where the kinematics put them, joints that answer
+//! torques as rigid-body dynamics says, feet that carry the robot's weight, and determinism.
+
+use std::path::Path;
+
+use rand::{RngExt, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use robot_model::{Kinematics, RobotDescription};
+use scenario::Scenario;
+use shm_types::{JOINTS_PER_LEG, Leg, NUM_JOINTS, joint_index};
+use sim::{Simulation, StepInput};
+
+fn robot() -> RobotDescription {
+    RobotDescription::load(Path::new(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../configs/robots/a1.ron"
+    )))
+    .unwrap()
+}
+
+fn flat() -> Scenario {
+    config_io_parse(
+        "Scenario(name: \"t\", duration_s: 1.0, seed: 5, sim: (dt_s: 0.001, substeps: 4), terrain: Flat)",
+    )
+}
+
+fn config_io_parse(text: &str) -> Scenario {
+    config_io::parse(Path::new("inline.ron"), text).unwrap()
+}
+
+fn quat_rotate(q: [f64; 4], v: [f64; 3]) -> [f64; 3] {
+    let [w, x, y, z] = q;
+    let u = [x, y, z];
+    let cross = |a: [f64; 3], b: [f64; 3]| {
+        [
+            a[1] * b[2] - a[2] * b[1],
+            a[2] * b[0] - a[0] * b[2],
+            a[0] * b[1] - a[1] * b[0],
+        ]
+    };
+    let t = cross(u, v).map(|c| 2.0 * c);
+    let c = cross(u, t);
+    std::array::from_fn(|i| v[i] + w * t[i] + c[i])
+}
+
+#[test]
+fn feet_are_where_the_kinematics_put_them() {
+    let r = robot();
+    let kin = Kinematics::new(&r);
+    let mut rng = ChaCha8Rng::seed_from_u64(9);
+    for _ in 0..20 {
+        let q: [f64; NUM_JOINTS] = std::array::from_fn(|k| {
+            let (lo, hi) = r.joints.range(k % JOINTS_PER_LEG);
+            rng.random_range(lo..hi)
+        });
+        let sim = Simulation::with_joint_angles(&r, &flat(), &q);
+        let truth = sim.ground_truth();
+        let (p, rot) = sim.trunk_pose();
+        for leg in Leg::ALL {
+            let i = leg.index();
+            let ql = [q[3 * i], q[3 * i + 1], q[3 * i + 2]];
+            let body = kin.leg(leg).foot(&ql);
+            let world = quat_rotate(rot, [body.x, body.y, body.z]);
+            for c in 0..3 {
+                let err = (p[c] + world[c] - truth.foot_position_m[i][c]).abs();
+                assert!(err < 1e-5, "{leg:?} q={ql:?} axis {c}: error {err} m");
+            }
+            // The simulator reads back the joint angles it was built with.
+            for j in 0..3 {
+                let k = joint_index(leg, j);
+                assert!((truth.joints.position_rad[k] - q[k]).abs() < 1e-5);
+            }
+        }
+    }
+}
+
+#[test]
+fn a_known_torque_moves_the_lifted_knee_as_expected() {
+    let r = robot();
+    let home: [f64; NUM_JOINTS] = std::array::from_fn(|k| r.home.q_rad[k % 3]);
+    let mut sim = Simulation::with_joint_angles(&r, &flat(), &home);
+    sim.set_gravity_mps2([0.0; 3]);
+    sim.lift_trunk(0.5);
+    sim.set_trunk_fixed(true);
+    let knee = joint_index(Leg::LF, 2);
+    // The calf alone turns about the knee axis while a stiff rig clamp (joint PD) holds every
+    // other joint: I = I_yy + m·(x² + z²) of the calf about the knee.
+    let calf = &r.calf;
+    let inertia = calf.inertia_diag_kgm2[1]
+        + calf.mass_kg * (calf.com_m[0] * calf.com_m[0] + calf.com_m[2] * calf.com_m[2]);
+    let tau_nm = 0.2;
+    let steps = 100;
+    for _ in 0..steps {
+        let s = sim.ground_truth().joints;
+        let mut tau: [f64; NUM_JOINTS] = std::array::from_fn(|k| {
+            300.0 * (home[k] - s.position_rad[k]) - 3.0 * s.velocity_rad_s[k]
+        });
+        tau[knee] = tau_nm;
+        sim.step(StepInput::Torques(tau), false);
+    }
+    let t = steps as f64 * 0.001;
+    let expected = 0.5 * tau_nm / inertia * t * t;
+    let q = sim.ground_truth().joints.position_rad;
+    let moved = q[knee] - home[knee];
+    assert!(moved > 0.0, "positive torque must turn the knee positively, moved {moved}");
+    assert!(
+        (moved - expected).abs() < 0.03 * expected,
+        "moved {moved:.5} rad, expected {expected:.5} rad (I = {inertia:.6} kg·m²)"
+    );
+    let thigh = joint_index(Leg::LF, 1);
+    assert!((q[thigh] - home[thigh]).abs() < 0.01, "the clamp held the thigh");
+}
+
+#[test]
+fn standing_feet_carry_the_robots_weight() {
+    let r = robot();
+    let mut sim = Simulation::new(&r, &flat());
+    let home: [f64; NUM_JOINTS] = std::array::from_fn(|k| r.home.q_rad[k % 3]);
+    // A stiff joint PD holds the home posture while the robot settles.
+    for _ in 0..1500 {
+        let s = sim.ground_truth();
+        let tau = std::array::from_fn(|k| {
+            80.0 * (home[k] - s.joints.position_rad[k]) - 2.0 * s.joints.velocity_rad_s[k]
+        });
+        sim.step(StepInput::Torques(tau), false);
+    }
+    let truth = sim.ground_truth();
+    let total: f64 = truth.foot_contact_force_n.iter().map(|f| f[2]).sum();
+    let weight = r.total_mass_kg() * 9.81;
+    assert!(
+        (total - weight).abs() < 0.05 * weight,
+        "feet carry {total:.1} N, the robot weighs {weight:.1} N"
+    );
+    let height = truth.trunk_position_m[2];
+    assert!((height - r.home.trunk_height_m).abs() < 0.02, "trunk at {height}");
+}
+
+#[test]
+fn same_scenario_same_trace() {
+    let r = robot();
+    let run = || {
+        let mut sim = Simulation::new(&r, &flat());
+        let mut trace = Vec::new();
+        for k in 0..300 {
+            let tau = std::array::from_fn(|j| ((k + j) as f64 * 0.37).sin() * 3.0);
+            sim.step(StepInput::Torques(tau), false);
+            trace.push(sim.ground_truth());
+        }
+        trace
+    };
+    assert_eq!(run(), run());
+}
