@@ -390,6 +390,9 @@ pub struct PlanSample {
     pub swing_s: f64,
     /// How long after its sim time this plan may be used before it is stale, s.
     pub valid_for_s: f64,
+    /// Tick at which the planner publishes its next plan (lockstep: the VMC waits for it there,
+    /// which keeps runs deterministic).
+    pub next_tick: u64,
 }
 
 impl Sample for PlanSample {
@@ -726,5 +729,29 @@ impl ProducerId {
             kind: kind.to_wire(),
             instance,
         }
+    }
+}
+
+/// Roll, pitch, yaw (rad, ZYX Tait–Bryan: yaw about world z, then pitch, then roll) of a
+/// contract quaternion `[w, x, y, z]`.
+pub fn roll_pitch_yaw(q: &[f64; 4]) -> [f64; 3] {
+    let [w, x, y, z] = *q;
+    let roll = (2.0 * (w * x + y * z)).atan2(1.0 - 2.0 * (x * x + y * y));
+    let pitch = (2.0 * (w * y - z * x)).clamp(-1.0, 1.0).asin();
+    let yaw = (2.0 * (w * z + x * y)).atan2(1.0 - 2.0 * (y * y + z * z));
+    [roll, pitch, yaw]
+}
+
+#[cfg(test)]
+mod euler_tests {
+    #[test]
+    fn roll_pitch_yaw_of_elementary_rotations() {
+        let (s, c) = (0.3f64 / 2.0).sin_cos();
+        let r = super::roll_pitch_yaw(&[c, s, 0.0, 0.0]);
+        assert!((r[0] - 0.3).abs() < 1e-12 && r[1].abs() < 1e-12);
+        let p = super::roll_pitch_yaw(&[c, 0.0, s, 0.0]);
+        assert!((p[1] - 0.3).abs() < 1e-12);
+        let y = super::roll_pitch_yaw(&[c, 0.0, 0.0, s]);
+        assert!((y[2] - 0.3).abs() < 1e-12);
     }
 }

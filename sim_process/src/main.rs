@@ -1,1 +1,235 @@
-fn main() {}
+//! `sim_process`: the robot's hardware. Publishes ground truth, the terrain patch and the sensors
+//! of tick k, takes the joint command of tick k, steps, and does it again — in lockstep (waits
+//! for the command) or in real time (a fixed wall-clock period, late commands held). A hardware
+//! watchdog applies joint damping when commands stop coming.
+
+use std::process::ExitCode;
+use std::time::{Duration, Instant};
+
+use anyhow::{Context, Result};
+use clap::Parser;
+use runtime::iceoryx2::prelude::*;
+use runtime::iceoryx2::waitset::WaitSetRunResult;
+use robot_model::RobotDescription;
+use runtime::ports::Qos;
+use runtime::{ClockMode, Inbox, Outbox, ProcessArgs, Received, StatusReporter};
+use scenario::Scenario;
+use shm_types::{
+    ControlMode, GroundTruth, JointCommand, ProcessState, ProducerId, ProducerKind, Provenance,
+    SensorSample, TerrainPatch, WireEnum,
+};
+use sim::{Simulation, StepInput};
+
+#[derive(Parser, Debug)]
+#[command(about = "The simulated quadruped (rapier3d), torque-driven, with sensors.")]
+struct Cli {
+    #[command(flatten)]
+    common: ProcessArgs,
+}
+
+fn main() -> ExitCode {
+    runtime::init_logging("sim");
+    runtime::quiet_iceoryx2();
+    match run(Cli::parse()) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            tracing::error!("sim: {e:#}");
+            ExitCode::from(2)
+        }
+    }
+}
+
+struct Ports {
+    sensors: Outbox<SensorSample>,
+    truth: Outbox<GroundTruth>,
+    patch: Outbox<TerrainPatch>,
+    commands: Inbox<JointCommand>,
+    status: StatusReporter,
+}
+
+fn run(cli: Cli) -> Result<()> {
+    let args = cli.common;
+    let robot = RobotDescription::load(&args.robot)?;
+    let scenario = Scenario::load(&args.scenario)?;
+    for w in runtime::realtime::apply(&args) {
+        tracing::warn!("sim: {w}");
+    }
+    let domain = runtime::Domain::new(&args.domain)?;
+    let names = domain.names();
+    let node = domain.node("sim")?;
+    let me = ProducerId::new(ProducerKind::Sim, args.instance);
+    let mut ports = Ports {
+        truth: Outbox::new(&node, &names.ground_truth(), Qos::RECORDED, me)?,
+        patch: Outbox::new(&node, &names.terrain_patch(), Qos::CONTROL, me)?,
+        sensors: Outbox::new(&node, &names.sensors(), Qos::CONTROL, me)?,
+        commands: Inbox::new(&node, &names.command(), Qos::CONTROL)?,
+        status: StatusReporter::new(&node, names, me)?,
+    };
+    let waitset = WaitSetBuilder::new()
+        .create::<ipc::Service>()
+        .map_err(|e| anyhow::anyhow!("{e:?}"))?;
+    let _guard = waitset
+        .attach_notification(ports.commands.listener())
+        .map_err(|e| anyhow::anyhow!("{e:?}"))?;
+
+    let mut sim = Simulation::new(&robot, &scenario);
+    ports.status.set_state(ProcessState::Ready)?;
+    tracing::info!(
+        "sim: {} on {:?}, {} ticks of {} s, {} substeps, {}",
+        scenario.name,
+        scenario.terrain,
+        scenario.ticks(),
+        scenario.sim.dt_s,
+        scenario.sim.substeps,
+        args.mode.as_str()
+    );
+
+    let dt = scenario.sim.dt_s;
+    let watchdog_ticks = (scenario.sim.watchdog_s / dt).ceil() as u64;
+    let lockstep_wait = Duration::from_secs_f64(scenario.sim.lockstep_wait_ms / 1000.0);
+    let patch_period = scenario.sim.patch_period_ticks();
+    let period_ns = (dt * 1e9) as u64;
+    let start_ns = shm_types::monotonic_ns();
+    let mut last_torques: Option<[f64; shm_types::NUM_JOINTS]> = None;
+    let mut ticks_without_command: u64 = 0;
+    let mut late: u64 = 0;
+
+    loop {
+        let k = sim.tick();
+        let t = sim.time_s();
+        let started = Instant::now();
+        let mut truth = sim.ground_truth();
+        truth.header = ports.truth.header(k, t, Provenance::default());
+        ports.truth.publish(truth)?;
+        if k % patch_period == 0 {
+            let mut patch = sim.terrain_patch();
+            patch.header = ports.patch.header(k, t, Provenance::default());
+            ports.patch.publish(patch)?;
+        }
+        let mut sensors = sim.sensors();
+        sensors.header = ports.sensors.header(k, t, Provenance::default());
+        let sensor_stamp = ports.sensors.publish(sensors)?;
+        let compute_ns = started.elapsed().as_nanos() as u64;
+
+        if k >= scenario.ticks() {
+            ports.status.set_state(ProcessState::Finished)?;
+            tracing::info!("sim: scenario done at tick {k}; waiting to be stopped");
+            wait_for_termination(&node);
+            return Ok(());
+        }
+
+        let fresh = match args.mode {
+            ClockMode::Lockstep => {
+                command_lockstep(&waitset, &ports.commands, k, lockstep_wait)?
+            }
+            ClockMode::Realtime => {
+                sleep_until_ns(start_ns + (k + 1) * period_ns);
+                if node.wait(Duration::ZERO).is_err() {
+                    return Ok(());
+                }
+                command_for_tick(&ports.commands, k)?
+            }
+        };
+        if let Some(StepOutcome::Terminate) = fresh.as_ref().err() {
+            return Ok(());
+        }
+        let fresh = fresh.ok().flatten();
+        let (input, held) = match fresh {
+            Some(torques) => {
+                ticks_without_command = 0;
+                last_torques = Some(torques);
+                (StepInput::Torques(torques), false)
+            }
+            None => {
+                ticks_without_command += 1;
+                late += 1;
+                sim.count_late_command();
+                match last_torques {
+                    Some(t) if ticks_without_command < watchdog_ticks => (StepInput::Torques(t), true),
+                    _ => (StepInput::Watchdog, true),
+                }
+            }
+        };
+        let _ = sensor_stamp;
+        let step_started = Instant::now();
+        sim.step(input, held);
+        let step_ns = step_started.elapsed().as_nanos() as u64;
+        ports.status.set_input_counters(ports.commands.rejected(), late);
+        ports.status.cycle(k, t, compute_ns + step_ns)?;
+    }
+}
+
+/// Why the wait for a command ended without one.
+#[derive(Debug)]
+enum StepOutcome {
+    Terminate,
+}
+
+/// The torques of the valid command for tick `k` among those pending, if it is there.
+fn command_for_tick(
+    commands: &Inbox<JointCommand>,
+    k: u64,
+) -> Result<Result<Option<[f64; shm_types::NUM_JOINTS]>, StepOutcome>> {
+    commands.clear_events();
+    let mut found = None;
+    while let Some(received) = commands.receive()? {
+        if let Received::Valid(c) = received
+            && c.header.tick == k
+            && ControlMode::from_wire(c.mode).is_some()
+        {
+            found = Some(c.torque_nm);
+        }
+    }
+    Ok(Ok(found))
+}
+
+/// Lockstep: waits until the command of tick `k` arrives, at most `wait`.
+fn command_lockstep(
+    waitset: &WaitSet<ipc::Service>,
+    commands: &Inbox<JointCommand>,
+    k: u64,
+    wait: Duration,
+) -> Result<Result<Option<[f64; shm_types::NUM_JOINTS]>, StepOutcome>> {
+    let deadline = Instant::now() + wait;
+    loop {
+        if let Ok(Some(t)) = command_for_tick(commands, k)? {
+            return Ok(Ok(Some(t)));
+        }
+        let left = deadline.saturating_duration_since(Instant::now());
+        if left.is_zero() {
+            return Ok(Ok(None));
+        }
+        match waitset
+            .wait_and_process_once_with_timeout(|_| CallbackProgression::Continue, left)
+            .map_err(|e| anyhow::anyhow!("{e:?}"))
+            .context("waiting for the joint command")?
+        {
+            WaitSetRunResult::TerminationRequest | WaitSetRunResult::Interrupt => {
+                return Ok(Err(StepOutcome::Terminate));
+            }
+            _ => {}
+        }
+    }
+}
+
+/// Sleeps until CLOCK_MONOTONIC reaches `deadline_ns` (absolute, so periods do not drift).
+fn sleep_until_ns(deadline_ns: u64) {
+    let ts = libc::timespec {
+        tv_sec: (deadline_ns / 1_000_000_000) as libc::time_t,
+        tv_nsec: (deadline_ns % 1_000_000_000) as libc::c_long,
+    };
+    // SAFETY: valid timespec pointer; a null remainder is allowed with TIMER_ABSTIME.
+    unsafe {
+        libc::clock_nanosleep(
+            libc::CLOCK_MONOTONIC,
+            libc::TIMER_ABSTIME,
+            &ts,
+            std::ptr::null_mut(),
+        );
+    }
+}
+
+/// Holds the finished scenario until SIGTERM/SIGINT.
+fn wait_for_termination(node: &Node<ipc::Service>) {
+    while node.wait(Duration::from_millis(50)).is_ok() {}
+}

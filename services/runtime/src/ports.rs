@@ -140,7 +140,7 @@ pub enum Received<T> {
 pub struct Inbox<T: Sample> {
     subscriber: Subscriber<ipc::Service, T, ()>,
     listener: Listener<ipc::Service>,
-    rejected: u64,
+    rejected: std::cell::Cell<u64>,
 }
 
 impl<T: Sample> Inbox<T> {
@@ -159,7 +159,7 @@ impl<T: Sample> Inbox<T> {
         Ok(Self {
             subscriber,
             listener,
-            rejected: 0,
+            rejected: std::cell::Cell::new(0),
         })
     }
 
@@ -174,7 +174,7 @@ impl<T: Sample> Inbox<T> {
     }
 
     /// Next sample in arrival order, copied out of shared memory and checked.
-    pub fn receive(&mut self) -> Result<Option<Received<T>>> {
+    pub fn receive(&self) -> Result<Option<Received<T>>> {
         let Some(sample) = self.subscriber.receive().map_err(|e| anyhow!("receive: {e:?}"))?
         else {
             return Ok(None);
@@ -183,14 +183,14 @@ impl<T: Sample> Inbox<T> {
         if value.header().is_compatible() && value.is_finite() {
             Ok(Some(Received::Valid(value)))
         } else {
-            self.rejected += 1;
+            self.rejected.set(self.rejected.get() + 1);
             Ok(Some(Received::Rejected))
         }
     }
 
     /// The newest valid sample among those pending, if any (older ones are dropped, invalid ones
     /// counted).
-    pub fn latest(&mut self) -> Result<Option<T>> {
+    pub fn latest(&self) -> Result<Option<T>> {
         let mut newest = None;
         while let Some(r) = self.receive()? {
             if let Received::Valid(v) = r {
@@ -202,6 +202,6 @@ impl<T: Sample> Inbox<T> {
 
     /// Samples rejected so far.
     pub fn rejected(&self) -> u64 {
-        self.rejected
+        self.rejected.get()
     }
 }

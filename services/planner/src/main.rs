@@ -1,0 +1,99 @@
+//! `planner`: publishes the plan the VMC latches, at its own rate, on the estimator's ticks.
+
+use std::process::ExitCode;
+use std::time::Instant;
+
+use anyhow::Result;
+use clap::Parser;
+use planner::{PlannerConfig, constant_command};
+use runtime::iceoryx2::prelude::*;
+use runtime::iceoryx2::waitset::WaitSetRunResult;
+use runtime::ports::Qos;
+use runtime::{Inbox, Outbox, ProcessArgs, StatusReporter};
+use scenario::Scenario;
+use shm_types::{PlanSample, ProcessState, ProducerId, ProducerKind, Provenance, StateEstimate};
+
+#[derive(Parser, Debug)]
+#[command(about = "The upper controller: plans velocity, height and gait timing for the VMC.")]
+struct Cli {
+    #[command(flatten)]
+    common: ProcessArgs,
+    /// Planner settings (RON).
+    #[arg(long)]
+    config: std::path::PathBuf,
+}
+
+fn main() -> ExitCode {
+    runtime::init_logging("planner");
+    runtime::quiet_iceoryx2();
+    match run(Cli::parse()) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            tracing::error!("planner: {e:#}");
+            ExitCode::from(2)
+        }
+    }
+}
+
+fn run(cli: Cli) -> Result<()> {
+    let cfg = PlannerConfig::load(&cli.config)?;
+    let args = cli.common;
+    let scenario = Scenario::load(&args.scenario)?;
+    for w in runtime::realtime::apply(&args) {
+        tracing::warn!("planner: {w}");
+    }
+    let domain = runtime::Domain::new(&args.domain)?;
+    let names = domain.names();
+    let node = domain.node(&format!("planner{}", args.instance))?;
+    let me = ProducerId::new(ProducerKind::Planner, args.instance);
+    let estimates = Inbox::<StateEstimate>::new(&node, &names.estimate(), Qos::CONTROL)?;
+    let plans = Outbox::<PlanSample>::new(&node, &names.plan(), Qos::CONTROL, me)?;
+    let mut status = StatusReporter::new(&node, names, me)?;
+    let waitset = WaitSetBuilder::new()
+        .create::<ipc::Service>()
+        .map_err(|e| anyhow::anyhow!("{e:?}"))?;
+    let _guard = waitset
+        .attach_notification(estimates.listener())
+        .map_err(|e| anyhow::anyhow!("{e:?}"))?;
+    status.set_state(ProcessState::Ready)?;
+
+    let period = cfg.period_ticks(scenario.sim.dt_s);
+    let mut next_tick = 0;
+    loop {
+        match waitset
+            .wait_and_process_once(|_| CallbackProgression::Continue)
+            .map_err(|e| anyhow::anyhow!("{e:?}"))?
+        {
+            WaitSetRunResult::TerminationRequest | WaitSetRunResult::Interrupt => return Ok(()),
+            _ => {}
+        }
+        estimates.clear_events();
+        let Some(estimate) = estimates.latest()? else {
+            continue;
+        };
+        let tick = estimate.header.tick;
+        if tick < next_tick {
+            continue;
+        }
+        let started = Instant::now();
+        // Plans fall on multiples of the period, whatever tick this planner started at.
+        next_tick = (tick / period + 1) * period;
+        let t = estimate.header.sim_time_s;
+        let mut plan = constant_command(&cfg, &scenario, t);
+        plan.next_tick = next_tick;
+        plan.header = plans.header(
+            tick,
+            t,
+            Provenance {
+                sensor_tick: estimate.header.inputs.sensor_tick,
+                sensor_stamp_ns: estimate.header.inputs.sensor_stamp_ns,
+                estimate_tick: tick,
+                estimate_stamp_ns: estimate.header.stamp_ns,
+                ..Default::default()
+            },
+        );
+        plans.publish(plan)?;
+        status.set_input_counters(estimates.rejected(), 0);
+        status.cycle(tick, t, started.elapsed().as_nanos() as u64)?;
+    }
+}

@@ -1,0 +1,154 @@
+//! `vmc`: on every state estimate, joint torques from the bottom controller, with the latched
+//! plan of the planner.
+
+use std::process::ExitCode;
+use std::time::{Duration, Instant};
+
+use anyhow::Result;
+use clap::Parser;
+use robot_model::RobotDescription;
+use runtime::iceoryx2::prelude::*;
+use runtime::iceoryx2::waitset::WaitSetRunResult;
+use runtime::ports::Qos;
+use runtime::{ClockMode, Inbox, Outbox, ProcessArgs, StatusReporter};
+use scenario::Scenario;
+use shm_types::{
+    JointCommand, PlanSample, ProcessState, ProducerId, ProducerKind, Provenance, StateEstimate,
+    WireEnum,
+};
+use vmc::{Controller, VmcConfig};
+
+#[derive(Parser, Debug)]
+#[command(about = "The bottom controller: joint torques from the state estimate and the plan.")]
+struct Cli {
+    #[command(flatten)]
+    common: ProcessArgs,
+    /// Controller settings (RON).
+    #[arg(long)]
+    config: std::path::PathBuf,
+}
+
+fn main() -> ExitCode {
+    runtime::init_logging("vmc");
+    runtime::quiet_iceoryx2();
+    match run(Cli::parse()) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            tracing::error!("vmc: {e:#}");
+            ExitCode::from(2)
+        }
+    }
+}
+
+/// Result of waiting for the WaitSet.
+enum Wake {
+    Events,
+    Timeout,
+    Terminate,
+}
+
+fn wait(waitset: &WaitSet<ipc::Service>, timeout: Option<Duration>) -> Result<Wake> {
+    let mut fired = false;
+    let on_event = |_| {
+        fired = true;
+        CallbackProgression::Continue
+    };
+    let result = match timeout {
+        Some(t) => waitset.wait_and_process_once_with_timeout(on_event, t),
+        None => waitset.wait_and_process_once(on_event),
+    }
+    .map_err(|e| anyhow::anyhow!("{e:?}"))?;
+    Ok(match result {
+        WaitSetRunResult::TerminationRequest | WaitSetRunResult::Interrupt => Wake::Terminate,
+        _ if fired => Wake::Events,
+        _ => Wake::Timeout,
+    })
+}
+
+fn run(cli: Cli) -> Result<()> {
+    let cfg = VmcConfig::load(&cli.config)?;
+    let args = cli.common;
+    let robot = RobotDescription::load(&args.robot)?;
+    let scenario = Scenario::load(&args.scenario)?;
+    for w in runtime::realtime::apply(&args) {
+        tracing::warn!("vmc: {w}");
+    }
+    let domain = runtime::Domain::new(&args.domain)?;
+    let names = domain.names();
+    let node = domain.node("vmc")?;
+    let me = ProducerId::new(ProducerKind::Vmc, args.instance);
+    let estimates = Inbox::<StateEstimate>::new(&node, &names.estimate(), Qos::CONTROL)?;
+    let plans = Inbox::<PlanSample>::new(&node, &names.plan(), Qos::CONTROL)?;
+    let commands = Outbox::<JointCommand>::new(&node, &names.command(), Qos::CONTROL, me)?;
+    let mut status = StatusReporter::new(&node, names, me)?;
+    let waitset = WaitSetBuilder::new()
+        .create::<ipc::Service>()
+        .map_err(|e| anyhow::anyhow!("{e:?}"))?;
+    let _g1 = waitset
+        .attach_notification(estimates.listener())
+        .map_err(|e| anyhow::anyhow!("{e:?}"))?;
+    let _g2 = waitset
+        .attach_notification(plans.listener())
+        .map_err(|e| anyhow::anyhow!("{e:?}"))?;
+    status.set_state(ProcessState::Ready)?;
+
+    let lockstep_wait = Duration::from_secs_f64(scenario.sim.lockstep_wait_ms / 1000.0);
+    let mut controller = Controller::new(cfg, &robot);
+    let mut plan: Option<PlanSample> = None;
+    let mut late_plans = 0;
+    loop {
+        if let Wake::Terminate = wait(&waitset, None)? {
+            return Ok(());
+        }
+        estimates.clear_events();
+        plans.clear_events();
+        if let Some(p) = plans.latest()? {
+            plan = Some(p);
+        }
+        let Some(estimate) = estimates.latest()? else {
+            continue;
+        };
+        let tick = estimate.header.tick;
+        // Lockstep: the plan due at this tick must be the one used, for determinism.
+        if args.mode == ClockMode::Lockstep {
+            let deadline = Instant::now() + lockstep_wait;
+            while plan.is_none_or(|p| p.next_tick <= tick) {
+                let left = deadline.saturating_duration_since(Instant::now());
+                if left.is_zero() {
+                    late_plans += 1;
+                    break;
+                }
+                match wait(&waitset, Some(left))? {
+                    Wake::Terminate => return Ok(()),
+                    Wake::Timeout | Wake::Events => {}
+                }
+                plans.clear_events();
+                if let Some(p) = plans.latest()? {
+                    plan = Some(p);
+                }
+            }
+        }
+        let started = Instant::now();
+        let (mode, torque_nm) = controller.update(&estimate, plan.as_ref());
+        let inputs = Provenance {
+            sensor_tick: estimate.header.inputs.sensor_tick,
+            sensor_stamp_ns: estimate.header.inputs.sensor_stamp_ns,
+            estimate_tick: tick,
+            estimate_stamp_ns: estimate.header.stamp_ns,
+            plan_tick: plan.map_or(0, |p| p.header.tick),
+            plan_stamp_ns: plan.map_or(0, |p| p.header.stamp_ns),
+        };
+        commands.publish(JointCommand {
+            header: commands.header(tick, estimate.header.sim_time_s, inputs),
+            mode: mode.to_wire(),
+            _pad: 0,
+            torque_nm,
+        })?;
+        status.set_input_counters(estimates.rejected() + plans.rejected(), late_plans);
+        status.cycle(
+            tick,
+            estimate.header.sim_time_s,
+            started.elapsed().as_nanos() as u64,
+        )?;
+    }
+}

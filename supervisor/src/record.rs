@@ -1,0 +1,176 @@
+//! The run's record: every ground-truth sample into `truth.csv`, and the figures of
+//! `summary.json` computed from them.
+
+use std::fs::File;
+use std::io::{BufWriter, Write};
+use std::path::Path;
+
+use anyhow::{Context, Result};
+use serde::Serialize;
+use shm_types::{GroundTruth, NUM_JOINTS, roll_pitch_yaw};
+
+/// Beyond this |roll| or |pitch| the robot has fallen, rad.
+const FALL_TILT_RAD: f64 = 0.8;
+
+/// Minimum, mean and maximum of a series.
+#[derive(Clone, Copy, Debug, Default, Serialize, PartialEq)]
+pub struct Stats {
+    pub min: f64,
+    pub mean: f64,
+    pub max: f64,
+}
+
+#[derive(Clone, Copy, Debug, Default)]
+struct Accumulator {
+    n: u64,
+    sum: f64,
+    min: f64,
+    max: f64,
+}
+
+impl Accumulator {
+    fn add(&mut self, v: f64) {
+        if self.n == 0 {
+            self.min = v;
+            self.max = v;
+        }
+        self.n += 1;
+        self.sum += v;
+        self.min = self.min.min(v);
+        self.max = self.max.max(v);
+    }
+
+    fn stats(&self) -> Option<Stats> {
+        (self.n > 0).then(|| Stats {
+            min: self.min,
+            mean: self.sum / self.n as f64,
+            max: self.max,
+        })
+    }
+}
+
+/// Consumes the ground truth of a run.
+pub struct Recorder {
+    csv: BufWriter<File>,
+    nominal_height_m: f64,
+    settle_s: f64,
+    height: Accumulator,
+    fell: bool,
+    fell_at_s: Option<f64>,
+    samples: u64,
+    lost: u64,
+    last_tick: Option<u64>,
+    last: Option<GroundTruth>,
+}
+
+impl Recorder {
+    /// Records into `dir/truth.csv`; heights are judged against `nominal_height_m`, figures are
+    /// taken after `settle_s`.
+    pub fn new(dir: &Path, nominal_height_m: f64, settle_s: f64) -> Result<Self> {
+        let path = dir.join("truth.csv");
+        let file = File::create(&path).with_context(|| format!("creating {}", path.display()))?;
+        let mut csv = BufWriter::new(file);
+        write!(csv, "tick,sim_time_s,x_m,y_m,z_m,qw,qx,qy,qz,vx_mps,vy_mps,vz_mps,wx_rad_s,wy_rad_s,wz_rad_s")?;
+        for k in 0..NUM_JOINTS {
+            write!(csv, ",q{k}_rad")?;
+        }
+        for k in 0..NUM_JOINTS {
+            write!(csv, ",qd{k}_rad_s")?;
+        }
+        for k in 0..NUM_JOINTS {
+            write!(csv, ",tau{k}_nm")?;
+        }
+        writeln!(csv, ",flags")?;
+        Ok(Self {
+            csv,
+            nominal_height_m,
+            settle_s,
+            height: Accumulator::default(),
+            fell: false,
+            fell_at_s: None,
+            samples: 0,
+            lost: 0,
+            last_tick: None,
+            last: None,
+        })
+    }
+
+    /// Adds one sample (in tick order); a gap in ticks is counted as lost samples.
+    pub fn add(&mut self, s: &GroundTruth) -> Result<()> {
+        let tick = s.header.tick;
+        if let Some(last) = self.last_tick {
+            if tick <= last {
+                return Ok(());
+            }
+            self.lost += tick - last - 1;
+        }
+        self.last_tick = Some(tick);
+        self.samples += 1;
+        let t = s.header.sim_time_s;
+        let height = s.trunk_position_m[2] - s.terrain_height_m;
+        let [roll, pitch, _] = roll_pitch_yaw(&s.trunk_orientation_wxyz);
+        if (height < self.nominal_height_m / 2.0
+            || roll.abs() > FALL_TILT_RAD
+            || pitch.abs() > FALL_TILT_RAD)
+            && !self.fell
+        {
+            self.fell = true;
+            self.fell_at_s = Some(t);
+        }
+        if t >= self.settle_s {
+            self.height.add(height);
+        }
+        let p = s.trunk_position_m;
+        let q = s.trunk_orientation_wxyz;
+        let v = s.trunk_linear_velocity_mps;
+        let w = s.trunk_angular_velocity_rad_s;
+        write!(
+            self.csv,
+            "{tick},{t},{},{},{},{},{},{},{},{},{},{},{},{},{}",
+            p[0], p[1], p[2], q[0], q[1], q[2], q[3], v[0], v[1], v[2], w[0], w[1], w[2]
+        )?;
+        for x in s
+            .joints
+            .position_rad
+            .iter()
+            .chain(&s.joints.velocity_rad_s)
+            .chain(&s.joints.torque_nm)
+        {
+            write!(self.csv, ",{x}")?;
+        }
+        writeln!(self.csv, ",{}", s.flags)?;
+        self.last = Some(*s);
+        Ok(())
+    }
+
+    pub fn last(&self) -> Option<&GroundTruth> {
+        self.last.as_ref()
+    }
+
+    /// Flushes the trace and returns the figures.
+    pub fn finish(mut self) -> Result<RecordFigures> {
+        self.csv.flush()?;
+        Ok(RecordFigures {
+            fell: self.fell,
+            fell_at_s: self.fell_at_s,
+            trunk_height_m: self.height.stats(),
+            truth_samples: self.samples,
+            truth_samples_lost: self.lost,
+            late_commands: self.last.map_or(0, |l| l.late_commands),
+            watchdog_ticks: self.last.map_or(0, |l| l.watchdog_ticks),
+        })
+    }
+}
+
+/// What the ground truth says about a run.
+#[derive(Clone, Debug, Serialize)]
+pub struct RecordFigures {
+    pub fell: bool,
+    pub fell_at_s: Option<f64>,
+    /// Trunk height above the terrain after settling, m.
+    pub trunk_height_m: Option<Stats>,
+    pub truth_samples: u64,
+    pub truth_samples_lost: u64,
+    pub late_commands: u64,
+    pub watchdog_ticks: u64,
+}
