@@ -1,0 +1,65 @@
+//! The foundation standing: the whole stack of real processes over real shared memory.
+
+mod common;
+
+use common::*;
+
+fn f(v: &serde_json::Value, key: &str) -> f64 {
+    v[key].as_f64().unwrap_or_else(|| panic!("summary field {key} in {v}"))
+}
+
+#[test]
+fn demo_stands_at_the_stand_height_and_leaves_nothing_behind() {
+    let run = run_launch("configs/launch/demo.ron", "demo", &[]);
+    assert!(run.output.status.success(), "supervisor failed:\n{}", run.stderr());
+    let s = run.summary();
+    assert_eq!(s["outcome"], "completed");
+    assert_eq!(s["fell"], false);
+    assert!(f(&s, "sim_time_s") >= 5.0, "{s}");
+    assert_eq!(s["truth_samples_lost"], 0);
+    assert_eq!(s["late_commands"], 0, "lockstep never holds a command");
+    let stand = f(&s, "stand_height_m");
+    let h = &s["trunk_height_m"];
+    for k in ["min", "mean", "max"] {
+        let v = f(h, k);
+        assert!((v - stand).abs() <= 0.01, "trunk height {k} {v} m, stand {stand} m");
+    }
+    for p in ["sim", "estimator", "planner", "vmc"] {
+        assert!(s["processes"].as_array().unwrap().iter().any(|x| x == p));
+        assert!(s["process_figures"][p]["cycles"].as_u64().unwrap() > 0, "{p} ran");
+    }
+    assert!(f(&s, "real_time_factor") > 0.0);
+    assert!(s["leftover_files"].as_array().unwrap().is_empty());
+    assert_clean(&run);
+}
+
+#[test]
+fn two_lockstep_runs_give_identical_ground_truth() {
+    let a = run_launch("configs/launch/demo.ron", "deta", &[]);
+    let b = run_launch("configs/launch/demo.ron", "detb", &[]);
+    assert!(a.output.status.success() && b.output.status.success());
+    let (ta, tb) = (a.truth(), b.truth());
+    assert!(ta.len() > 100_000, "a full trace");
+    assert!(ta == tb, "ground-truth traces differ");
+    assert_clean(&a);
+    assert_clean(&b);
+}
+
+#[test]
+fn two_runs_in_parallel_do_not_interfere() {
+    let handles: Vec<_> = (0..2)
+        .map(|i| std::thread::spawn(move || run_launch("configs/launch/demo.ron", &format!("par{i}"), &[])))
+        .collect();
+    let runs: Vec<Run> = handles.into_iter().map(|h| h.join().unwrap()).collect();
+    for r in &runs {
+        assert!(r.output.status.success(), "{}", r.stderr());
+        let s = r.summary();
+        assert_eq!(s["outcome"], "completed");
+        assert_eq!(s["truth_samples_lost"], 0);
+        // Each stack saw exactly its own samples: one cycle of the estimator per sim tick.
+        let ticks = s["ticks"].as_u64().unwrap();
+        assert_eq!(s["process_figures"]["estimator"]["cycles"].as_u64().unwrap(), ticks + 1);
+        assert_clean(r);
+    }
+    assert!(runs[0].truth() == runs[1].truth(), "same scenario, same trace, even side by side");
+}
