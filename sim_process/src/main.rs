@@ -8,9 +8,9 @@ use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result};
 use clap::Parser;
+use robot_model::RobotDescription;
 use runtime::iceoryx2::prelude::*;
 use runtime::iceoryx2::waitset::WaitSetRunResult;
-use robot_model::RobotDescription;
 use runtime::ports::Qos;
 use runtime::{ClockMode, Inbox, Outbox, ProcessArgs, Received, StatusReporter};
 use scenario::Scenario;
@@ -90,7 +90,7 @@ fn run(cli: Cli) -> Result<()> {
     let patch_period = scenario.sim.patch_period_ticks();
     let period_ns = (dt * 1e9) as u64;
     let start_ns = shm_types::monotonic_ns();
-    let mut last_torques: Option<[f64; shm_types::NUM_JOINTS]> = None;
+    let mut last_torques: Option<Torques> = None;
     let mut ticks_without_command: u64 = 0;
     let mut late: u64 = 0;
 
@@ -101,14 +101,14 @@ fn run(cli: Cli) -> Result<()> {
         let mut truth = sim.ground_truth();
         truth.header = ports.truth.header(k, t, Provenance::default());
         ports.truth.publish(truth)?;
-        if k % patch_period == 0 {
+        if k.is_multiple_of(patch_period) {
             let mut patch = sim.terrain_patch();
             patch.header = ports.patch.header(k, t, Provenance::default());
             ports.patch.publish(patch)?;
         }
         let mut sensors = sim.sensors();
         sensors.header = ports.sensors.header(k, t, Provenance::default());
-        let sensor_stamp = ports.sensors.publish(sensors)?;
+        ports.sensors.publish(sensors)?;
         let compute_ns = started.elapsed().as_nanos() as u64;
 
         if k >= scenario.ticks() {
@@ -120,7 +120,11 @@ fn run(cli: Cli) -> Result<()> {
 
         let fresh = match args.mode {
             ClockMode::Lockstep => {
-                command_lockstep(&waitset, &ports.commands, k, lockstep_wait)?
+                match command_lockstep(&waitset, &ports.commands, k, lockstep_wait)? {
+                    Wait::Terminate => return Ok(()),
+                    Wait::Command(t) => Some(t),
+                    Wait::Missing => None,
+                }
             }
             ClockMode::Realtime => {
                 sleep_until_ns(start_ns + (k + 1) * period_ns);
@@ -130,10 +134,6 @@ fn run(cli: Cli) -> Result<()> {
                 command_for_tick(&ports.commands, k)?
             }
         };
-        if let Some(StepOutcome::Terminate) = fresh.as_ref().err() {
-            return Ok(());
-        }
-        let fresh = fresh.ok().flatten();
         let (input, held) = match fresh {
             Some(torques) => {
                 ticks_without_command = 0;
@@ -145,31 +145,35 @@ fn run(cli: Cli) -> Result<()> {
                 late += 1;
                 sim.count_late_command();
                 match last_torques {
-                    Some(t) if ticks_without_command < watchdog_ticks => (StepInput::Torques(t), true),
+                    Some(t) if ticks_without_command < watchdog_ticks => {
+                        (StepInput::Torques(t), true)
+                    }
                     _ => (StepInput::Watchdog, true),
                 }
             }
         };
-        let _ = sensor_stamp;
         let step_started = Instant::now();
         sim.step(input, held);
         let step_ns = step_started.elapsed().as_nanos() as u64;
-        ports.status.set_input_counters(ports.commands.rejected(), late);
+        ports
+            .status
+            .set_input_counters(ports.commands.rejected(), late);
         ports.status.cycle(k, t, compute_ns + step_ns)?;
     }
 }
 
-/// Why the wait for a command ended without one.
-#[derive(Debug)]
-enum StepOutcome {
+type Torques = [f64; shm_types::NUM_JOINTS];
+
+/// How the lockstep wait for a command ended.
+enum Wait {
+    Command(Torques),
+    /// Not there within the wait: the previous command is held.
+    Missing,
     Terminate,
 }
 
 /// The torques of the valid command for tick `k` among those pending, if it is there.
-fn command_for_tick(
-    commands: &Inbox<JointCommand>,
-    k: u64,
-) -> Result<Result<Option<[f64; shm_types::NUM_JOINTS]>, StepOutcome>> {
+fn command_for_tick(commands: &Inbox<JointCommand>, k: u64) -> Result<Option<Torques>> {
     commands.clear_events();
     let mut found = None;
     while let Some(received) = commands.receive()? {
@@ -180,7 +184,7 @@ fn command_for_tick(
             found = Some(c.torque_nm);
         }
     }
-    Ok(Ok(found))
+    Ok(found)
 }
 
 /// Lockstep: waits until the command of tick `k` arrives, at most `wait`.
@@ -189,15 +193,15 @@ fn command_lockstep(
     commands: &Inbox<JointCommand>,
     k: u64,
     wait: Duration,
-) -> Result<Result<Option<[f64; shm_types::NUM_JOINTS]>, StepOutcome>> {
+) -> Result<Wait> {
     let deadline = Instant::now() + wait;
     loop {
-        if let Ok(Some(t)) = command_for_tick(commands, k)? {
-            return Ok(Ok(Some(t)));
+        if let Some(t) = command_for_tick(commands, k)? {
+            return Ok(Wait::Command(t));
         }
         let left = deadline.saturating_duration_since(Instant::now());
         if left.is_zero() {
-            return Ok(Ok(None));
+            return Ok(Wait::Missing);
         }
         match waitset
             .wait_and_process_once_with_timeout(|_| CallbackProgression::Continue, left)
@@ -205,7 +209,7 @@ fn command_lockstep(
             .context("waiting for the joint command")?
         {
             WaitSetRunResult::TerminationRequest | WaitSetRunResult::Interrupt => {
-                return Ok(Err(StepOutcome::Terminate));
+                return Ok(Wait::Terminate);
             }
             _ => {}
         }

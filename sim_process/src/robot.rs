@@ -109,14 +109,16 @@ pub fn build(
             joint_axis[k] = axes[j];
             parent = body;
         }
-        feet.push(world.insert_collider(
-            ColliderBuilder::ball(g.foot_radius_m as f32)
-                .translation(foot_offset)
-                .density(0.0)
-                .friction(robot.foot_friction as f32)
-                .collision_groups(robot_groups),
-            Some(parent),
-        ));
+        feet.push(
+            world.insert_collider(
+                ColliderBuilder::ball(g.foot_radius_m as f32)
+                    .translation(foot_offset)
+                    .density(0.0)
+                    .friction(robot.foot_friction as f32)
+                    .collision_groups(robot_groups),
+                Some(parent),
+            ),
+        );
     }
     let multibody = multibody.expect("the robot has joints");
 

@@ -152,7 +152,11 @@ impl Simulation {
         match input {
             StepInput::Torques(t) => {
                 for k in 0..NUM_JOINTS {
-                    let mut v = if t[k].is_finite() { t[k].clamp(-limit, limit) } else { 0.0 };
+                    let mut v = if t[k].is_finite() {
+                        t[k].clamp(-limit, limit)
+                    } else {
+                        0.0
+                    };
                     // A motor at its speed limit cannot push further in that direction.
                     if qd[k].abs() >= speed_limit && v * qd[k] > 0.0 {
                         v = 0.0;
@@ -175,11 +179,12 @@ impl Simulation {
             rb.reset_forces(false);
             rb.reset_torques(false);
         }
-        for k in 0..NUM_JOINTS {
-            let parent = self.bodies.joint_parent[k];
-            let axis = *self.world.bodies[parent].rotation() * self.bodies.joint_axis[k];
-            let torque = axis * tau[k] as f32;
-            self.world.bodies[self.bodies.joint_child[k]].add_torque(torque, false);
+        let b = &self.bodies;
+        for (k, t) in tau.iter().enumerate() {
+            let parent = b.joint_parent[k];
+            let axis = *self.world.bodies[parent].rotation() * b.joint_axis[k];
+            let torque = axis * *t as f32;
+            self.world.bodies[b.joint_child[k]].add_torque(torque, false);
             self.world.bodies[parent].add_torque(-torque, false);
         }
         let t = self.time_s();

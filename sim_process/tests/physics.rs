@@ -102,13 +102,19 @@ fn a_known_torque_moves_the_lifted_knee_as_expected() {
     let expected = 0.5 * tau_nm / inertia * t * t;
     let q = sim.ground_truth().joints.position_rad;
     let moved = q[knee] - home[knee];
-    assert!(moved > 0.0, "positive torque must turn the knee positively, moved {moved}");
+    assert!(
+        moved > 0.0,
+        "positive torque must turn the knee positively, moved {moved}"
+    );
     assert!(
         (moved - expected).abs() < 0.03 * expected,
         "moved {moved:.5} rad, expected {expected:.5} rad (I = {inertia:.6} kg·m²)"
     );
     let thigh = joint_index(Leg::LF, 1);
-    assert!((q[thigh] - home[thigh]).abs() < 0.01, "the clamp held the thigh");
+    assert!(
+        (q[thigh] - home[thigh]).abs() < 0.01,
+        "the clamp held the thigh"
+    );
 }
 
 #[test]
@@ -132,7 +138,10 @@ fn standing_feet_carry_the_robots_weight() {
         "feet carry {total:.1} N, the robot weighs {weight:.1} N"
     );
     let height = truth.trunk_position_m[2];
-    assert!((height - r.home.trunk_height_m).abs() < 0.02, "trunk at {height}");
+    assert!(
+        (height - r.home.trunk_height_m).abs() < 0.02,
+        "trunk at {height}"
+    );
 }
 
 #[test]

@@ -124,7 +124,10 @@ impl Validate for LaunchFile {
                     None => {
                         return Err(Invalid::new(
                             format!("processes[{i}].after"),
-                            format!("`{}` waits for `{dep}`, which is not in the launch file", p.name),
+                            format!(
+                                "`{}` waits for `{dep}`, which is not in the launch file",
+                                p.name
+                            ),
                         ));
                     }
                     Some(j) if *j >= i => {

@@ -70,7 +70,10 @@ impl Recorder {
         let path = dir.join("truth.csv");
         let file = File::create(&path).with_context(|| format!("creating {}", path.display()))?;
         let mut csv = BufWriter::new(file);
-        write!(csv, "tick,sim_time_s,x_m,y_m,z_m,qw,qx,qy,qz,vx_mps,vy_mps,vz_mps,wx_rad_s,wy_rad_s,wz_rad_s")?;
+        write!(
+            csv,
+            "tick,sim_time_s,x_m,y_m,z_m,qw,qx,qy,qz,vx_mps,vy_mps,vz_mps,wx_rad_s,wy_rad_s,wz_rad_s"
+        )?;
         for k in 0..NUM_JOINTS {
             write!(csv, ",q{k}_rad")?;
         }

@@ -159,7 +159,9 @@ fn execute(args: &RunArgs, launch: &Launch) -> Result<SummaryOut> {
         let waitset = WaitSetBuilder::new()
             .create::<ipc::Service>()
             .map_err(|e| anyhow!("{e:?}"))?;
-        let _tick = waitset.attach_interval(POLL).map_err(|e| anyhow!("{e:?}"))?;
+        let _tick = waitset
+            .attach_interval(POLL)
+            .map_err(|e| anyhow!("{e:?}"))?;
         let mut watch = Watch {
             waitset: &waitset,
             ports: &ports,
@@ -168,7 +170,14 @@ fn execute(args: &RunArgs, launch: &Launch) -> Result<SummaryOut> {
             sim_finished: false,
             ready: Vec::new(),
         };
-        let outcome = start_and_run(launch, &domain_name, mode, &out_dir, &mut children, &mut watch);
+        let outcome = start_and_run(
+            launch,
+            &domain_name,
+            mode,
+            &out_dir,
+            &mut children,
+            &mut watch,
+        );
         stop_all(&mut children);
         // Final counters arrive with each process's Stopping status.
         let _ = watch.drain();
@@ -190,7 +199,17 @@ fn execute(args: &RunArgs, launch: &Launch) -> Result<SummaryOut> {
         Ok(Ended::Interrupted) => ("interrupted", "stopped by a signal".to_owned()),
         Err(e) => ("failed", format!("{e:#}")),
     };
-    let summary = summarize(launch, mode, &domain_name, outcome, reason, wall, rec, figures, leftover);
+    let summary = summarize(
+        launch,
+        mode,
+        &domain_name,
+        outcome,
+        reason,
+        wall,
+        rec,
+        figures,
+        leftover,
+    );
     let path = out_dir.join("summary.json");
     std::fs::write(&path, serde_json::to_string_pretty(&summary)? + "\n")
         .with_context(|| format!("writing {}", path.display()))?;
@@ -231,12 +250,20 @@ fn summarize(
         sim_time_s,
         wall_time_s,
         ticks,
-        real_time_factor: if wall_time_s > 0.0 { sim_time_s / wall_time_s } else { 0.0 },
+        real_time_factor: if wall_time_s > 0.0 {
+            sim_time_s / wall_time_s
+        } else {
+            0.0
+        },
         fell: rec.fell,
         fell_at_s: rec.fell_at_s,
         trunk_height_m: rec.trunk_height_m,
         stand_height_m: launch.robot.home.trunk_height_m,
-        processes: launch.processes.iter().map(|p| p.spec.name.clone()).collect(),
+        processes: launch
+            .processes
+            .iter()
+            .map(|p| p.spec.name.clone())
+            .collect(),
         rejected_samples: figures.values().map(|f| f.rejected_samples).sum(),
         late_commands: rec.late_commands,
         watchdog_ticks: rec.watchdog_ticks,
@@ -278,7 +305,9 @@ impl Watch<'_> {
     fn drain(&mut self) -> Result<()> {
         self.ports.status.clear_events();
         while let Some(r) = self.ports.status.receive()? {
-            let runtime::Received::Valid(s) = r else { continue };
+            let runtime::Received::Valid(s) = r else {
+                continue;
+            };
             let Some(kind) = ProducerKind::from_wire(s.header.producer.kind) else {
                 continue;
             };
@@ -289,7 +318,10 @@ impl Watch<'_> {
             if kind == ProducerKind::Sim && state == Some(ProcessState::Finished) {
                 self.sim_finished = true;
             }
-            let f = self.figures.entry(kind.process_name().to_owned()).or_default();
+            let f = self
+                .figures
+                .entry(kind.process_name().to_owned())
+                .or_default();
             f.cycles = s.cycles;
             f.rejected_samples = s.rejected_samples;
             f.late_samples = s.late_samples;
@@ -337,7 +369,10 @@ fn start_and_run(
                     "process `{}` did not become ready within {} s (see {})",
                     p.spec.name,
                     launch.file.ready_timeout_s,
-                    out_dir.join("logs").join(format!("{}.log", p.spec.name)).display()
+                    out_dir
+                        .join("logs")
+                        .join(format!("{}.log", p.spec.name))
+                        .display()
                 );
             }
         }
@@ -430,7 +465,10 @@ fn check_children(children: &mut [Running], out_dir: &Path) -> Result<()> {
             bail!(
                 "process `{}` exited unexpectedly ({status}); see {}",
                 c.name,
-                out_dir.join("logs").join(format!("{}.log", c.name)).display()
+                out_dir
+                    .join("logs")
+                    .join(format!("{}.log", c.name))
+                    .display()
             );
         }
     }

@@ -23,7 +23,10 @@ fn refuse(launch: &std::path::Path) -> (i32, String) {
     assert!(!out.join("summary.json").exists(), "nothing ran");
     assert!(processes_of(&domain).is_empty());
     assert!(leftover_files(&domain).is_empty());
-    (o.status.code().unwrap_or(-1), String::from_utf8_lossy(&o.stderr).into_owned())
+    (
+        o.status.code().unwrap_or(-1),
+        String::from_utf8_lossy(&o.stderr).into_owned(),
+    )
 }
 
 fn configs() -> std::path::PathBuf {
@@ -35,7 +38,10 @@ fn launch_with(body: &str) -> std::path::PathBuf {
     let c = configs();
     let text = body
         .replace("ROBOT", &c.join("robots/a1.ron").display().to_string())
-        .replace("SCENARIO", &c.join("scenarios/stand.ron").display().to_string())
+        .replace(
+            "SCENARIO",
+            &c.join("scenarios/stand.ron").display().to_string(),
+        )
         .replace("CTRL", &c.join("controllers").display().to_string());
     temp_file("launch.ron", &text)
 }
@@ -59,7 +65,10 @@ fn malformed_launch_file_names_file_line_and_column() {
     let (code, err) = refuse(&path);
     assert_eq!(code, 2);
     assert!(err.contains(&format!("{}:", path.display())), "{err}");
-    assert!(err.contains(":4:") || err.contains(":5:"), "line named: {err}");
+    assert!(
+        err.contains(":4:") || err.contains(":5:"),
+        "line named: {err}"
+    );
 }
 
 #[test]
@@ -71,9 +80,14 @@ fn incomplete_launch_file_names_the_missing_field() {
 
 #[test]
 fn unknown_process_is_refused() {
-    let (code, err) = refuse(&launch_with(&GOOD.replace("(name: \"sim\")", "(name: \"simulator\")")));
+    let (code, err) = refuse(&launch_with(
+        &GOOD.replace("(name: \"sim\")", "(name: \"simulator\")"),
+    ));
     assert_eq!(code, 2);
-    assert!(err.contains("processes[3].name") && err.contains("simulator"), "{err}");
+    assert!(
+        err.contains("processes[3].name") && err.contains("simulator"),
+        "{err}"
+    );
 }
 
 #[test]
@@ -89,21 +103,46 @@ fn dependency_on_a_later_process_is_refused() {
 
 #[test]
 fn missing_command_is_refused() {
-    let text = GOOD.replace("(name: \"sim\")", "(name: \"sim\", command: Some(\"no-such-program-qv\"))");
+    let text = GOOD.replace(
+        "(name: \"sim\")",
+        "(name: \"sim\", command: Some(\"no-such-program-qv\"))",
+    );
     let (code, err) = refuse(&launch_with(&text));
     assert_eq!(code, 2);
     assert!(err.contains("no-such-program-qv"), "{err}");
 }
 
 /// A copy of a repository config with one replacement, and a launch file that uses it.
-fn launch_with_changed(file: &str, from: &str, to: &str) -> (std::path::PathBuf, std::path::PathBuf) {
+fn launch_with_changed(
+    file: &str,
+    from: &str,
+    to: &str,
+) -> (std::path::PathBuf, std::path::PathBuf) {
     let original = std::fs::read_to_string(configs().join(file)).unwrap();
     assert!(original.contains(from), "{file} contains {from}");
     let changed = temp_file("changed.ron", &original.replacen(from, to, 1));
     let c = configs();
     let launch = GOOD
-        .replace("ROBOT", &if file.starts_with("robots") { changed.clone() } else { c.join("robots/a1.ron") }.display().to_string())
-        .replace("SCENARIO", &if file.starts_with("scenarios") { changed.clone() } else { c.join("scenarios/stand.ron") }.display().to_string())
+        .replace(
+            "ROBOT",
+            &if file.starts_with("robots") {
+                changed.clone()
+            } else {
+                c.join("robots/a1.ron")
+            }
+            .display()
+            .to_string(),
+        )
+        .replace(
+            "SCENARIO",
+            &if file.starts_with("scenarios") {
+                changed.clone()
+            } else {
+                c.join("scenarios/stand.ron")
+            }
+            .display()
+            .to_string(),
+        )
         .replace("CTRL", &c.join("controllers").display().to_string());
     (temp_file("launch.ron", &launch), changed)
 }
@@ -111,16 +150,39 @@ fn launch_with_changed(file: &str, from: &str, to: &str) -> (std::path::PathBuf,
 #[test]
 fn physically_invalid_values_are_refused_naming_the_field() {
     let cases = [
-        ("robots/a1.ron", "mass_kg: 4.713", "mass_kg: 0.0", "trunk.mass_kg"),
-        ("robots/a1.ron", "calf_length_m: 0.2", "calf_length_m: 0.0", "legs.calf_length_m"),
-        ("robots/a1.ron", "torque_limit_nm: 33.5", "torque_limit_nm: -1.0", "joints.torque_limit_nm"),
-        ("scenarios/stand.ron", "dt_s: 0.001", "dt_s: 0.0", "sim.dt_s"),
+        (
+            "robots/a1.ron",
+            "mass_kg: 4.713",
+            "mass_kg: 0.0",
+            "trunk.mass_kg",
+        ),
+        (
+            "robots/a1.ron",
+            "calf_length_m: 0.2",
+            "calf_length_m: 0.0",
+            "legs.calf_length_m",
+        ),
+        (
+            "robots/a1.ron",
+            "torque_limit_nm: 33.5",
+            "torque_limit_nm: -1.0",
+            "joints.torque_limit_nm",
+        ),
+        (
+            "scenarios/stand.ron",
+            "dt_s: 0.001",
+            "dt_s: 0.0",
+            "sim.dt_s",
+        ),
     ];
     for (file, from, to, field) in cases {
         let (launch, changed) = launch_with_changed(file, from, to);
         let (code, err) = refuse(&launch);
         assert_eq!(code, 2, "{file}: {err}");
-        assert!(err.contains(&changed.display().to_string()), "names the file: {err}");
+        assert!(
+            err.contains(&changed.display().to_string()),
+            "names the file: {err}"
+        );
         assert!(err.contains(&format!("`{field}`")), "names {field}: {err}");
     }
 }
@@ -128,7 +190,11 @@ fn physically_invalid_values_are_refused_naming_the_field() {
 #[test]
 fn malformed_robot_and_scenario_files_name_line_and_column() {
     for (file, from, to) in [
-        ("robots/a1.ron", "foot_friction: 0.8,", "foot_friction: 0.8,,"),
+        (
+            "robots/a1.ron",
+            "foot_friction: 0.8,",
+            "foot_friction: 0.8,,",
+        ),
         ("scenarios/stand.ron", "terrain: Flat,", "terrain: Flatt,"),
     ] {
         let (launch, changed) = launch_with_changed(file, from, to);

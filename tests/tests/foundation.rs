@@ -5,13 +5,19 @@ mod common;
 use common::*;
 
 fn f(v: &serde_json::Value, key: &str) -> f64 {
-    v[key].as_f64().unwrap_or_else(|| panic!("summary field {key} in {v}"))
+    v[key]
+        .as_f64()
+        .unwrap_or_else(|| panic!("summary field {key} in {v}"))
 }
 
 #[test]
 fn demo_stands_at_the_stand_height_and_leaves_nothing_behind() {
     let run = run_launch("configs/launch/demo.ron", "demo", &[]);
-    assert!(run.output.status.success(), "supervisor failed:\n{}", run.stderr());
+    assert!(
+        run.output.status.success(),
+        "supervisor failed:\n{}",
+        run.stderr()
+    );
     let s = run.summary();
     assert_eq!(s["outcome"], "completed");
     assert_eq!(s["fell"], false);
@@ -22,11 +28,17 @@ fn demo_stands_at_the_stand_height_and_leaves_nothing_behind() {
     let h = &s["trunk_height_m"];
     for k in ["min", "mean", "max"] {
         let v = f(h, k);
-        assert!((v - stand).abs() <= 0.01, "trunk height {k} {v} m, stand {stand} m");
+        assert!(
+            (v - stand).abs() <= 0.01,
+            "trunk height {k} {v} m, stand {stand} m"
+        );
     }
     for p in ["sim", "estimator", "planner", "vmc"] {
         assert!(s["processes"].as_array().unwrap().iter().any(|x| x == p));
-        assert!(s["process_figures"][p]["cycles"].as_u64().unwrap() > 0, "{p} ran");
+        assert!(
+            s["process_figures"][p]["cycles"].as_u64().unwrap() > 0,
+            "{p} ran"
+        );
     }
     assert!(f(&s, "real_time_factor") > 0.0);
     assert!(s["leftover_files"].as_array().unwrap().is_empty());
@@ -48,7 +60,11 @@ fn two_lockstep_runs_give_identical_ground_truth() {
 #[test]
 fn two_runs_in_parallel_do_not_interfere() {
     let handles: Vec<_> = (0..2)
-        .map(|i| std::thread::spawn(move || run_launch("configs/launch/demo.ron", &format!("par{i}"), &[])))
+        .map(|i| {
+            std::thread::spawn(move || {
+                run_launch("configs/launch/demo.ron", &format!("par{i}"), &[])
+            })
+        })
         .collect();
     let runs: Vec<Run> = handles.into_iter().map(|h| h.join().unwrap()).collect();
     for r in &runs {
@@ -58,8 +74,16 @@ fn two_runs_in_parallel_do_not_interfere() {
         assert_eq!(s["truth_samples_lost"], 0);
         // Each stack saw exactly its own samples: one cycle of the estimator per sim tick.
         let ticks = s["ticks"].as_u64().unwrap();
-        assert_eq!(s["process_figures"]["estimator"]["cycles"].as_u64().unwrap(), ticks + 1);
+        assert_eq!(
+            s["process_figures"]["estimator"]["cycles"]
+                .as_u64()
+                .unwrap(),
+            ticks + 1
+        );
         assert_clean(r);
     }
-    assert!(runs[0].truth() == runs[1].truth(), "same scenario, same trace, even side by side");
+    assert!(
+        runs[0].truth() == runs[1].truth(),
+        "same scenario, same trace, even side by side"
+    );
 }

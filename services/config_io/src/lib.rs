@@ -64,14 +64,15 @@ pub fn load<T: DeserializeOwned + Validate>(path: &Path) -> Result<T, ConfigErro
 
 /// Parses and validates RON `text` that came from `path` (named in errors).
 pub fn parse<T: DeserializeOwned + Validate>(path: &Path, text: &str) -> Result<T, ConfigError> {
-    let value: T = ron::Options::default()
-        .from_str(text)
-        .map_err(|e: ron::error::SpannedError| ConfigError::Parse {
-            path: path.to_owned(),
-            line: e.span.start.line,
-            column: e.span.start.col,
-            message: e.code.to_string(),
-        })?;
+    let value: T =
+        ron::Options::default()
+            .from_str(text)
+            .map_err(|e: ron::error::SpannedError| ConfigError::Parse {
+                path: path.to_owned(),
+                line: e.span.start.line,
+                column: e.span.start.col,
+                message: e.code.to_string(),
+            })?;
     value.validate().map_err(|i| ConfigError::Invalid {
         path: path.to_owned(),
         field: i.field,

@@ -69,7 +69,11 @@ impl ContactDetector {
 
 /// The estimate of `Truth` mode: trunk state from the ground truth, joints and forces from the
 /// sensors, contacts from `contact`. The caller fills in the header.
-pub fn from_truth(sensor: &SensorSample, truth: &GroundTruth, contact: [bool; NUM_LEGS]) -> StateEstimate {
+pub fn from_truth(
+    sensor: &SensorSample,
+    truth: &GroundTruth,
+    contact: [bool; NUM_LEGS],
+) -> StateEstimate {
     let [w, x, y, z] = truth.trunk_orientation_wxyz;
     let rot = UnitQuaternion::from_quaternion(Quaternion::new(w, x, y, z));
     let p = Vector3::from(truth.trunk_position_m);
@@ -107,7 +111,10 @@ mod tests {
     #[test]
     fn contact_has_hysteresis() {
         let mut d = ContactDetector::default();
-        assert_eq!(d.update(&cfg(), &[20.0, 10.0, 0.0, 0.0])[..2], [true, false]);
+        assert_eq!(
+            d.update(&cfg(), &[20.0, 10.0, 0.0, 0.0])[..2],
+            [true, false]
+        );
         // 10 N is between the thresholds: the first leg stays in contact.
         assert!(d.update(&cfg(), &[10.0, 10.0, 0.0, 0.0])[0]);
         assert!(!d.update(&cfg(), &[4.0, 10.0, 0.0, 0.0])[0]);

@@ -107,6 +107,10 @@ fn run(cli: Cli) -> Result<()> {
         );
         estimate.publish(e)?;
         status.set_input_counters(sensors.rejected() + truth.rejected(), 0);
-        status.cycle(tick, sensor.header.sim_time_s, started.elapsed().as_nanos() as u64)?;
+        status.cycle(
+            tick,
+            sensor.header.sim_time_s,
+            started.elapsed().as_nanos() as u64,
+        )?;
     }
 }

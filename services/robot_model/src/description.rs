@@ -181,7 +181,11 @@ mod tests {
     #[test]
     fn a1_loads_with_the_documented_mass() {
         let r: RobotDescription = config_io::parse(Path::new("a1.ron"), &a1_text()).unwrap();
-        assert!((r.total_mass_kg() - 12.453).abs() < 0.01, "{}", r.total_mass_kg());
+        assert!(
+            (r.total_mass_kg() - 12.453).abs() < 0.01,
+            "{}",
+            r.total_mass_kg()
+        );
         assert_eq!(r.hip_position_m(Leg::RH), [-0.183, -0.047, 0.0]);
     }
 
@@ -189,8 +193,16 @@ mod tests {
     fn physically_invalid_values_are_refused_by_field() {
         let cases = [
             ("mass_kg: 4.713", "mass_kg: 0.0", "trunk.mass_kg"),
-            ("thigh_length_m: 0.2", "thigh_length_m: -0.2", "legs.thigh_length_m"),
-            ("torque_limit_nm: 33.5", "torque_limit_nm: 0.0", "joints.torque_limit_nm"),
+            (
+                "thigh_length_m: 0.2",
+                "thigh_length_m: -0.2",
+                "legs.thigh_length_m",
+            ),
+            (
+                "torque_limit_nm: 33.5",
+                "torque_limit_nm: 0.0",
+                "joints.torque_limit_nm",
+            ),
         ];
         for (from, to, field) in cases {
             let text = a1_text().replacen(from, to, 1);

@@ -83,7 +83,12 @@ pub struct Outbox<T: Sample> {
 }
 
 impl<T: Sample> Outbox<T> {
-    pub fn new(node: &Node<ipc::Service>, name: &str, qos: Qos, producer: ProducerId) -> Result<Self> {
+    pub fn new(
+        node: &Node<ipc::Service>,
+        name: &str,
+        qos: Qos,
+        producer: ProducerId,
+    ) -> Result<Self> {
         let publisher = service::<T>(node, name, qos)?
             .publisher_builder()
             .create()
@@ -119,11 +124,16 @@ impl<T: Sample> Outbox<T> {
             h.producer = self.producer;
             h.contract_version = shm_types::CONTRACT_VERSION;
         }
-        let slot = self.publisher.loan_uninit().map_err(|e| anyhow!("loan: {e:?}"))?;
+        let slot = self
+            .publisher
+            .loan_uninit()
+            .map_err(|e| anyhow!("loan: {e:?}"))?;
         slot.write_payload(sample)
             .send()
             .map_err(|e| anyhow!("send: {e:?}"))?;
-        self.notifier.notify().map_err(|e| anyhow!("notify: {e:?}"))?;
+        self.notifier
+            .notify()
+            .map_err(|e| anyhow!("notify: {e:?}"))?;
         Ok(stamp)
     }
 }
@@ -175,7 +185,10 @@ impl<T: Sample> Inbox<T> {
 
     /// Next sample in arrival order, copied out of shared memory and checked.
     pub fn receive(&self) -> Result<Option<Received<T>>> {
-        let Some(sample) = self.subscriber.receive().map_err(|e| anyhow!("receive: {e:?}"))?
+        let Some(sample) = self
+            .subscriber
+            .receive()
+            .map_err(|e| anyhow!("receive: {e:?}"))?
         else {
             return Ok(None);
         };

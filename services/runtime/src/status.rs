@@ -19,7 +19,11 @@ pub struct StatusReporter {
 }
 
 impl StatusReporter {
-    pub fn new(node: &Node<ipc::Service>, names: &shm_types::ServiceNames, producer: ProducerId) -> Result<Self> {
+    pub fn new(
+        node: &Node<ipc::Service>,
+        names: &shm_types::ServiceNames,
+        producer: ProducerId,
+    ) -> Result<Self> {
         let outbox = Outbox::new(node, &names.status(), Qos::RECORDED, producer)?;
         let status = ProcessStatus {
             header: outbox.header(0, 0.0, Provenance::default()),

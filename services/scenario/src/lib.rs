@@ -240,7 +240,10 @@ impl Validate for Scenario {
         if s.dt_s > 0.01 {
             return Err(Invalid::new(
                 "sim.dt_s",
-                format!("{} s is too coarse for a legged robot (at most 0.01)", s.dt_s),
+                format!(
+                    "{} s is too coarse for a legged robot (at most 0.01)",
+                    s.dt_s
+                ),
             ));
         }
         if s.substeps == 0 {
@@ -301,7 +304,10 @@ impl Validate for Scenario {
         let n = &self.sensors;
         for (f, v) in [
             ("sensors.joint_position_std_rad", n.joint_position_std_rad),
-            ("sensors.joint_velocity_std_rad_s", n.joint_velocity_std_rad_s),
+            (
+                "sensors.joint_velocity_std_rad_s",
+                n.joint_velocity_std_rad_s,
+            ),
             ("sensors.gyro_std_rad_s", n.gyro_std_rad_s),
             ("sensors.accel_std_mps2", n.accel_std_mps2),
             ("sensors.orientation_std_rad", n.orientation_std_rad),
@@ -326,10 +332,7 @@ impl Validate for Scenario {
                 ));
             }
             last = c.at_s;
-            check::finite(
-                &field,
-                &[c.forward_mps, c.lateral_mps, c.yaw_rate_rad_s],
-            )?;
+            check::finite(&field, &[c.forward_mps, c.lateral_mps, c.yaw_rate_rad_s])?;
         }
         Ok(())
     }

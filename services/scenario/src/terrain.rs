@@ -204,7 +204,11 @@ mod tests {
         };
         let t = Terrain::Slopes {
             start_x_m: 1.0,
-            segments: vec![seg("up", 1.5, 0.2), seg("top", 1.0, 0.0), seg("down", 1.5, -0.2)],
+            segments: vec![
+                seg("up", 1.5, 0.2),
+                seg("top", 1.0, 0.0),
+                seg("down", 1.5, -0.2),
+            ],
         };
         let m = TerrainMap::new(&t, 0);
         assert_eq!(m.height_at(0.0, 0.0), 0.0);

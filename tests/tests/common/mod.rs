@@ -62,7 +62,12 @@ impl Run {
 pub fn unique(label: &str) -> String {
     use std::sync::atomic::{AtomicU32, Ordering};
     static N: AtomicU32 = AtomicU32::new(0);
-    format!("t{}{}{}", std::process::id(), label, N.fetch_add(1, Ordering::Relaxed))
+    format!(
+        "t{}{}{}",
+        std::process::id(),
+        label,
+        N.fetch_add(1, Ordering::Relaxed)
+    )
 }
 
 /// Runs `supervisor run <launch>` (relative to the workspace root) to its end.
@@ -99,7 +104,9 @@ pub fn leftover_files(domain: &str) -> Vec<PathBuf> {
 }
 
 fn collect(dir: &Path, prefix: &str, out: &mut Vec<PathBuf>) {
-    let Ok(entries) = std::fs::read_dir(dir) else { return };
+    let Ok(entries) = std::fs::read_dir(dir) else {
+        return;
+    };
     for e in entries.flatten() {
         let p = e.path();
         if e.file_name().to_string_lossy().starts_with(prefix) {
@@ -113,7 +120,9 @@ fn collect(dir: &Path, prefix: &str, out: &mut Vec<PathBuf>) {
 /// Processes whose command line mentions `domain`.
 pub fn processes_of(domain: &str) -> Vec<String> {
     let mut found = Vec::new();
-    let Ok(entries) = std::fs::read_dir("/proc") else { return found };
+    let Ok(entries) = std::fs::read_dir("/proc") else {
+        return found;
+    };
     for e in entries.flatten() {
         let cmdline = e.path().join("cmdline");
         if let Ok(bytes) = std::fs::read(&cmdline) {
