@@ -159,3 +159,51 @@ fn same_scenario_same_trace() {
     };
     assert_eq!(run(), run());
 }
+
+#[test]
+fn the_watchdog_applies_joint_damping_only_and_says_so() {
+    let r = robot();
+    let mut sim = Simulation::new(&r, &flat());
+    for _ in 0..20 {
+        sim.step(StepInput::Watchdog, true);
+    }
+    let t = sim.ground_truth();
+    assert_eq!(t.watchdog_ticks, 20);
+    assert_ne!(t.flags & shm_types::truth_flags::WATCHDOG, 0);
+    // The applied torques are damping of the joint rates of the step, well inside the limits.
+    let c = flat().sim.watchdog_damping_nms_rad;
+    assert!(
+        t.joints
+            .torque_nm
+            .iter()
+            .all(|tau| tau.abs() <= c * r.joints.speed_limit_rad_s)
+    );
+    assert!(
+        t.joints.torque_nm.iter().any(|tau| *tau != 0.0),
+        "the falling legs are damped"
+    );
+}
+
+#[test]
+fn a_lateral_push_moves_the_trunk_sideways() {
+    let r = robot();
+    let base = "Scenario(name: \"push\", duration_s: 1.0, seed: 5, sim: (dt_s: 0.001, substeps: 4), terrain: Flat";
+    let pushed = format!(
+        "{base}, disturbances: [(at_s: 0.5, duration_s: 0.1, force_n: (0.0, 60.0, 0.0), point_m: (0.0, 0.0, 0.0))])"
+    );
+    let home: [f64; NUM_JOINTS] = std::array::from_fn(|k| r.home.q_rad[k % 3]);
+    let lateral_after = |text: &str| {
+        let mut sim = Simulation::new(&r, &config_io_parse(text));
+        for _ in 0..700 {
+            let s = sim.ground_truth().joints;
+            let tau = std::array::from_fn(|j| {
+                180.0 * (home[j] - s.position_rad[j]) - 3.0 * s.velocity_rad_s[j]
+            });
+            sim.step(StepInput::Torques(tau), false);
+        }
+        sim.ground_truth().trunk_position_m[1]
+    };
+    // 6 N·s on 12.45 kg: the push moves the trunk left (+y) against the standing posture.
+    let moved = lateral_after(&pushed) - lateral_after(&format!("{base})"));
+    assert!(moved > 0.005, "the push moved the trunk {moved} m");
+}
