@@ -1,0 +1,178 @@
+//! `configs/controllers/vmc.ron`: every gain, named with the paper's symbol and equation.
+
+use std::path::Path;
+
+use config_io::{ConfigError, Invalid, Validate, check};
+use serde::Deserialize;
+
+/// Stance-phase virtual spring-damper per stance leg, eq. (10)/(20).
+#[derive(Clone, Debug, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct StanceGains {
+    /// k_x^sp, N/m: spring on the forward position along the commanded motion (the paper sets
+    /// it to 0; with it, velocity biases do not add up to drift).
+    pub k_x_n_m: f64,
+    /// k_y^sp, N/m: the same, lateral.
+    pub k_y_n_m: f64,
+    /// Largest position error the springs act on, m (the reference is pulled along beyond it).
+    pub position_error_limit_m: f64,
+    /// k_z^sp, N/m.
+    pub k_z_n_m: f64,
+    /// d_x^sp, N·s/m.
+    pub d_x_ns_m: f64,
+    /// d_y^sp, N·s/m.
+    pub d_y_ns_m: f64,
+    /// d_z^sp, N·s/m.
+    pub d_z_ns_m: f64,
+}
+
+/// Gravity compensation of the stance legs.
+#[derive(Clone, Debug, Deserialize, PartialEq)]
+pub enum Gravity {
+    /// Eq. (24): ΔF_z = m g / (number of stance legs).
+    MassShare,
+    /// Eq. (25): ΔF_z = the leg's measured foot force, low-pass filtered.
+    FootForce { cutoff_hz: f64 },
+}
+
+/// Roll control, eq. (15), per stance leg.
+#[derive(Clone, Debug, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct RollGains {
+    /// k_α, N·m/rad.
+    pub k_alpha_nm_rad: f64,
+    /// d_α, N·m·s/rad.
+    pub d_alpha_nms_rad: f64,
+}
+
+/// Pitch control through the stance hip heights, eq. (16).
+#[derive(Clone, Debug, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct PitchGains {
+    /// k_β, m (initially L/2).
+    pub k_beta_m: f64,
+    /// d_β, m·s.
+    pub d_beta_m_s: f64,
+}
+
+/// Yaw control, eq. (19).
+#[derive(Clone, Debug, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct YawGains {
+    /// k_γ = K_γ / W, N/rad.
+    pub k_gamma_n_rad: f64,
+    /// d_γ = D_γ / W, N·s/rad.
+    pub d_gamma_ns_rad: f64,
+}
+
+/// Swing-phase virtual spring-damper on the foot, eq. (8).
+#[derive(Clone, Debug, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct SwingGains {
+    /// (k_x^sw, k_y^sw, k_z^sw), N/m.
+    pub k_n_m: [f64; 3],
+    /// (d_x^sw, d_y^sw, d_z^sw), N·s/m.
+    pub d_ns_m: [f64; 3],
+    /// Upward feed-forward on the swing foot for the leg's own weight, N.
+    pub weight_ff_n: f64,
+}
+
+/// Raibert foothold gains, eq. (22).
+#[derive(Clone, Debug, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct FootholdGains {
+    /// k_vx, s.
+    pub k_vx_s: f64,
+    /// k_vy, s.
+    pub k_vy_s: f64,
+}
+
+/// Joint PD gains.
+#[derive(Clone, Debug, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct PdGains {
+    pub kp_nm_rad: f64,
+    pub kd_nms_rad: f64,
+}
+
+/// Damping gain.
+#[derive(Clone, Debug, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct DampingGains {
+    pub kd_nms_rad: f64,
+}
+
+/// The whole file.
+#[derive(Clone, Debug, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct VmcConfig {
+    pub stance: StanceGains,
+    pub gravity: Gravity,
+    pub roll: RollGains,
+    pub pitch: PitchGains,
+    pub yaw: YawGains,
+    pub swing: SwingGains,
+    pub foothold: FootholdGains,
+    /// k_sw of eq. (27), m/s.
+    pub k_sw_mps: f64,
+    pub touchdown_min_fraction: f64,
+    pub touchdown_timeout_s: f64,
+    pub stand_ramp_s: f64,
+    pub accel_limit_mps2: f64,
+    pub yaw_accel_limit_rad_s2: f64,
+    pub safe_stand: PdGains,
+    /// Time over which the safe PD stand moves from its start posture to home, s.
+    pub stand_pd_ramp_s: f64,
+    pub damping: DampingGains,
+    pub tilt_limit_rad: f64,
+}
+
+impl VmcConfig {
+    pub fn load(path: &Path) -> Result<Self, ConfigError> {
+        config_io::load(path)
+    }
+}
+
+impl Validate for VmcConfig {
+    fn validate(&self) -> Result<(), Invalid> {
+        let s = &self.stance;
+        check::non_negative("stance.k_x_n_m", s.k_x_n_m)?;
+        check::non_negative("stance.k_y_n_m", s.k_y_n_m)?;
+        check::positive("stance.position_error_limit_m", s.position_error_limit_m)?;
+        check::non_negative("stance.k_z_n_m", s.k_z_n_m)?;
+        check::non_negative("stance.d_x_ns_m", s.d_x_ns_m)?;
+        check::non_negative("stance.d_y_ns_m", s.d_y_ns_m)?;
+        check::non_negative("stance.d_z_ns_m", s.d_z_ns_m)?;
+        if let Gravity::FootForce { cutoff_hz } = self.gravity {
+            check::positive("gravity.cutoff_hz", cutoff_hz)?;
+        }
+        check::non_negative("roll.k_alpha_nm_rad", self.roll.k_alpha_nm_rad)?;
+        check::non_negative("roll.d_alpha_nms_rad", self.roll.d_alpha_nms_rad)?;
+        check::non_negative("pitch.k_beta_m", self.pitch.k_beta_m)?;
+        check::non_negative("pitch.d_beta_m_s", self.pitch.d_beta_m_s)?;
+        check::non_negative("yaw.k_gamma_n_rad", self.yaw.k_gamma_n_rad)?;
+        check::non_negative("yaw.d_gamma_ns_rad", self.yaw.d_gamma_ns_rad)?;
+        for i in 0..3 {
+            check::non_negative(&format!("swing.k_n_m[{i}]"), self.swing.k_n_m[i])?;
+            check::non_negative(&format!("swing.d_ns_m[{i}]"), self.swing.d_ns_m[i])?;
+        }
+        check::finite("swing.weight_ff_n", &[self.swing.weight_ff_n])?;
+        check::finite(
+            "foothold",
+            &[self.foothold.k_vx_s, self.foothold.k_vy_s],
+        )?;
+        check::non_negative("k_sw_mps", self.k_sw_mps)?;
+        if !(0.0..=1.0).contains(&self.touchdown_min_fraction) {
+            return Err(Invalid::new("touchdown_min_fraction", "must be within 0…1"));
+        }
+        check::positive("touchdown_timeout_s", self.touchdown_timeout_s)?;
+        check::non_negative("stand_ramp_s", self.stand_ramp_s)?;
+        check::positive("accel_limit_mps2", self.accel_limit_mps2)?;
+        check::positive("yaw_accel_limit_rad_s2", self.yaw_accel_limit_rad_s2)?;
+        check::positive("safe_stand.kp_nm_rad", self.safe_stand.kp_nm_rad)?;
+        check::non_negative("safe_stand.kd_nms_rad", self.safe_stand.kd_nms_rad)?;
+        check::non_negative("stand_pd_ramp_s", self.stand_pd_ramp_s)?;
+        check::non_negative("damping.kd_nms_rad", self.damping.kd_nms_rad)?;
+        check::positive("tilt_limit_rad", self.tilt_limit_rad)
+    }
+}

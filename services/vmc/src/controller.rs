@@ -1,0 +1,466 @@
+//! The whole-body VMC of §VI (Fig. 11): the state machine switches the legs between the stance
+//! VMC with attitude control (eq. 20) and the swing VMC following the velocity control's cycloid
+//! (eq. 8–9, 22–23); a four-leg stand VMC starts and stops the trot; the safe modes stay below.
+//!
+//! Frames: the stance and swing laws are written in the **heading frame** — world axes turned by
+//! the trunk's yaw — relative to each leg's hip roll joint; forces are turned into the body frame
+//! for τ = ±Jᵀ F, the leg Jacobian being in the body frame.
+
+use nalgebra::{Matrix3, Rotation3, UnitQuaternion, Vector3};
+use robot_model::{Kinematics, RobotDescription};
+use shm_types::{ControlMode, Gait, Leg, NUM_JOINTS, NUM_LEGS, PlanSample, StateEstimate, WireEnum};
+
+use crate::config::{Gravity, VmcConfig};
+use crate::gait::{MainState, StateMachine};
+use crate::trajectory::{cycloid, raibert};
+
+const GRAVITY_MPS2: f64 = 9.81;
+/// Longest step of the controller's clock (a gap in estimates is not integrated as one step), s.
+const MAX_DT_S: f64 = 0.01;
+
+/// What the controller is doing.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Phase {
+    /// Four-leg stand VMC (start-up squat/stand, and after a stop command).
+    Stand,
+    /// Trot under the state machine.
+    Trot,
+    /// Safe joint PD stand (fallback).
+    SafeStand,
+    /// Damping only (after a tilt beyond the limit).
+    Damping,
+}
+
+/// The leg quantities of one cycle, in the heading frame relative to the hip roll joint.
+#[derive(Clone, Copy, Debug)]
+struct LegState {
+    /// Foot relative to the hip, heading frame, m.
+    foot: Vector3<f64>,
+    /// Foot velocity relative to the hip, heading frame, m/s.
+    foot_velocity: Vector3<f64>,
+    /// Hip in the heading frame relative to the trunk origin, m.
+    hip: Vector3<f64>,
+    jacobian: Matrix3<f64>,
+}
+
+/// Trunk quantities of one cycle.
+#[derive(Clone, Copy, Debug)]
+struct Trunk {
+    /// Body → world.
+    body: UnitQuaternion<f64>,
+    /// Heading (yaw only) → world.
+    heading: Rotation3<f64>,
+    roll: f64,
+    pitch: f64,
+    yaw: f64,
+    /// Body angular velocity, rad/s.
+    omega_body: Vector3<f64>,
+    /// Yaw rate (world z), rad/s.
+    yaw_rate: f64,
+    /// Trunk velocity in the heading frame, m/s.
+    velocity: Vector3<f64>,
+    /// Trunk position, world, m.
+    position: Vector3<f64>,
+}
+
+/// The bottom controller.
+#[derive(Clone, Debug)]
+pub struct Controller {
+    cfg: VmcConfig,
+    kin: Kinematics,
+    mass_kg: f64,
+    foot_radius_m: f64,
+    torque_limit_nm: f64,
+    home: [f64; NUM_JOINTS],
+    phase: Phase,
+    machine: StateMachine,
+    /// Swing start (foot relative to hip, heading frame) of each leg.
+    liftoff: [Vector3<f64>; NUM_LEGS],
+    last_t: Option<f64>,
+    /// Ramped commands: forward, lateral velocity (heading frame), yaw rate.
+    v_cmd: [f64; 2],
+    yaw_rate_cmd: f64,
+    yaw_desired: f64,
+    /// Reference position (world x, y): ∫ of the commanded velocity since the trot began.
+    position_ref: [f64; 2],
+    /// Stand: start height, start time.
+    stand_from_m: f64,
+    stand_t0: f64,
+    /// Safe PD stand ramp start.
+    pd_start: Option<([f64; NUM_JOINTS], f64)>,
+    /// Filtered foot forces for eq. (25), N.
+    foot_force_filtered: [f64; NUM_LEGS],
+    /// Whether the start-up stand has begun.
+    started: bool,
+    /// Switches of the state machine by timeout (counted for the summary).
+    pub timeouts: u64,
+    /// Switches by touchdown.
+    pub touchdowns: u64,
+}
+
+fn leg_q(q: &[f64; NUM_JOINTS], leg: Leg) -> [f64; 3] {
+    let i = 3 * leg.index();
+    [q[i], q[i + 1], q[i + 2]]
+}
+
+fn approach(current: f64, target: f64, max_step: f64) -> f64 {
+    current + (target - current).clamp(-max_step, max_step)
+}
+
+impl Controller {
+    pub fn new(cfg: VmcConfig, robot: &RobotDescription) -> Self {
+        Self {
+            kin: Kinematics::new(robot),
+            mass_kg: robot.total_mass_kg(),
+            foot_radius_m: robot.legs.foot_radius_m,
+            torque_limit_nm: robot.joints.torque_limit_nm,
+            home: std::array::from_fn(|k| robot.home.q_rad[k % 3]),
+            cfg,
+            phase: Phase::Stand,
+            machine: StateMachine::new(MainState::S2),
+            liftoff: [Vector3::zeros(); NUM_LEGS],
+            last_t: None,
+            v_cmd: [0.0; 2],
+            yaw_rate_cmd: 0.0,
+            yaw_desired: 0.0,
+            position_ref: [0.0; 2],
+            stand_from_m: 0.0,
+            stand_t0: 0.0,
+            pd_start: None,
+            foot_force_filtered: [0.0; NUM_LEGS],
+            started: false,
+            timeouts: 0,
+            touchdowns: 0,
+        }
+    }
+
+    pub fn phase(&self) -> Phase {
+        self.phase
+    }
+
+    /// Main state of the trot's state machine.
+    pub fn main_state(&self) -> MainState {
+        self.machine.state
+    }
+
+    /// Switches to the safe joint PD stand (e.g. when the estimate is stale).
+    pub fn enter_safe_stand(&mut self) {
+        if self.phase != Phase::Damping && self.phase != Phase::SafeStand {
+            self.phase = Phase::SafeStand;
+            self.pd_start = None;
+        }
+    }
+
+    fn trunk(estimate: &StateEstimate) -> Trunk {
+        let [w, x, y, z] = estimate.orientation_wxyz;
+        let body = UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(w, x, y, z));
+        let [roll, pitch, yaw] = shm_types::roll_pitch_yaw(&estimate.orientation_wxyz);
+        let heading = Rotation3::from_axis_angle(&Vector3::z_axis(), yaw);
+        let omega_body = Vector3::from(estimate.angular_velocity_rad_s);
+        let omega_world = body * omega_body;
+        Trunk {
+            body,
+            heading,
+            roll,
+            pitch,
+            yaw,
+            omega_body,
+            yaw_rate: omega_world.z,
+            velocity: heading.inverse() * Vector3::from(estimate.linear_velocity_mps),
+            position: Vector3::from(estimate.position_m),
+        }
+    }
+
+    fn legs(&self, estimate: &StateEstimate, trunk: &Trunk) -> [LegState; NUM_LEGS] {
+        let to_heading = trunk.heading.inverse() * trunk.body;
+        Leg::ALL.map(|leg| {
+            let k = self.kin.leg(leg);
+            let q = leg_q(&estimate.joints.position_rad, leg);
+            let qd = Vector3::from(leg_q(&estimate.joints.velocity_rad_s, leg));
+            let jacobian = k.jacobian(&q);
+            LegState {
+                foot: to_heading * k.foot_from_hip(&q),
+                foot_velocity: to_heading * (jacobian * qd),
+                hip: to_heading * k.hip_m,
+                jacobian,
+            }
+        })
+    }
+
+    /// Joint torques for one estimate and the latched plan.
+    pub fn update(&mut self, estimate: &StateEstimate, plan: Option<&PlanSample>) -> (ControlMode, [f64; NUM_JOINTS]) {
+        let t = estimate.header.sim_time_s;
+        let dt = self.last_t.map_or(0.0, |l| (t - l).clamp(0.0, MAX_DT_S));
+        self.last_t = Some(t);
+        let trunk = Self::trunk(estimate);
+        if trunk.roll.abs() > self.cfg.tilt_limit_rad || trunk.pitch.abs() > self.cfg.tilt_limit_rad {
+            self.phase = Phase::Damping;
+        }
+        match self.phase {
+            Phase::Damping => return (ControlMode::Damping, self.damping(&estimate.joints.velocity_rad_s)),
+            Phase::SafeStand => return (ControlMode::PdStand, self.pd_stand(estimate)),
+            _ => {}
+        }
+        let Some(plan) = plan else {
+            // No plan yet: hold the posture safely.
+            return (ControlMode::PdStand, self.pd_stand(estimate));
+        };
+        self.filter_foot_forces(&estimate.foot_force_n, dt);
+        let legs = self.legs(estimate, &trunk);
+        let contact = estimate.contact.map(|c| c != 0);
+        let z_leg = plan.height_m - self.foot_radius_m;
+        let want_trot = Gait::from_wire(plan.gait) == Some(Gait::Trot);
+
+        if !self.started {
+            self.started = true;
+            self.begin_stand(&trunk, &legs, t);
+        }
+        // Commands ramp towards the plan (in stand, towards zero).
+        let (vx, vy, wz) = if self.phase == Phase::Trot && want_trot {
+            (plan.forward_mps, plan.lateral_mps, plan.yaw_rate_rad_s)
+        } else {
+            (0.0, 0.0, 0.0)
+        };
+        let a = self.cfg.accel_limit_mps2 * dt;
+        self.v_cmd = [approach(self.v_cmd[0], vx, a), approach(self.v_cmd[1], vy, a)];
+        self.yaw_rate_cmd = approach(self.yaw_rate_cmd, wz, self.cfg.yaw_accel_limit_rad_s2 * dt);
+        self.yaw_desired += self.yaw_rate_cmd * dt;
+        let (s_yaw, c_yaw) = self.yaw_desired.sin_cos();
+        self.position_ref[0] += (c_yaw * self.v_cmd[0] - s_yaw * self.v_cmd[1]) * dt;
+        self.position_ref[1] += (s_yaw * self.v_cmd[0] + c_yaw * self.v_cmd[1]) * dt;
+        // Anti-windup: the reference waits for a robot that cannot follow.
+        let limit = self.cfg.stance.position_error_limit_m;
+        for (r, p) in self.position_ref.iter_mut().zip([trunk.position.x, trunk.position.y]) {
+            *r = p + (*r - p).clamp(-limit, limit);
+        }
+
+        match self.phase {
+            Phase::Stand => {
+                let ramp_done = t - self.stand_t0 >= self.cfg.stand_ramp_s;
+                if want_trot && ramp_done {
+                    self.begin_trot(&trunk, &legs);
+                } else {
+                    let s = if self.cfg.stand_ramp_s > 0.0 {
+                        ((t - self.stand_t0) / self.cfg.stand_ramp_s).clamp(0.0, 1.0)
+                    } else {
+                        1.0
+                    };
+                    let z_d = self.stand_from_m + s * (z_leg - self.stand_from_m);
+                    return (ControlMode::Vmc, self.stand_torques(&trunk, &legs, z_d));
+                }
+            }
+            Phase::Trot => {}
+            Phase::SafeStand | Phase::Damping => unreachable!("returned above"),
+        }
+
+        // Trot.
+        if let Some(switch) = self.machine.advance(
+            dt,
+            &contact,
+            plan.swing_s,
+            self.cfg.touchdown_min_fraction,
+            self.cfg.touchdown_timeout_s,
+        ) {
+            match switch {
+                crate::gait::Switch::Touchdown => self.touchdowns += 1,
+                crate::gait::Switch::Timeout => self.timeouts += 1,
+            }
+            if !want_trot && self.v_cmd == [0.0, 0.0] {
+                self.begin_stand(&trunk, &legs, t);
+                self.stand_from_m = z_leg;
+                return (ControlMode::Vmc, self.stand_torques(&trunk, &legs, z_leg));
+            }
+            for leg in self.machine.state.swing_legs() {
+                self.liftoff[leg.index()] = legs[leg.index()].foot;
+            }
+        }
+        let mut tau = [0.0; NUM_JOINTS];
+        for leg in Leg::ALL {
+            let l = &legs[leg.index()];
+            let t_leg = if self.machine.state.is_stance(leg) {
+                self.stance_leg(leg, l, &trunk, z_leg, 2.0)
+            } else {
+                self.swing_leg(leg, l, &trunk, plan)
+            };
+            for j in 0..3 {
+                tau[3 * leg.index() + j] = self.saturate(t_leg[j]);
+            }
+        }
+        (ControlMode::Vmc, tau)
+    }
+
+    fn begin_stand(&mut self, trunk: &Trunk, legs: &[LegState; NUM_LEGS], t: f64) {
+        self.phase = Phase::Stand;
+        self.position_ref = [trunk.position.x, trunk.position.y];
+        self.stand_from_m = legs.iter().map(|l| -l.foot.z).sum::<f64>() / NUM_LEGS as f64;
+        self.stand_t0 = t;
+        self.yaw_desired = trunk.yaw;
+    }
+
+    fn begin_trot(&mut self, trunk: &Trunk, legs: &[LegState; NUM_LEGS]) {
+        self.phase = Phase::Trot;
+        self.position_ref = [trunk.position.x, trunk.position.y];
+        self.machine = StateMachine::new(MainState::S2);
+        self.yaw_desired = trunk.yaw;
+        for leg in self.machine.state.swing_legs() {
+            self.liftoff[leg.index()] = legs[leg.index()].foot;
+        }
+    }
+
+    /// Stance-phase VMC of one leg with attitude control, eq. (20): returns τ = −Jᵀ F − Δτ1.
+    /// `share` is the number of legs the trunk's weight is divided among (eq. 12–13, 24).
+    fn stance_force(&self, leg: Leg, l: &LegState, trunk: &Trunk, z_leg: f64, share: f64) -> Vector3<f64> {
+        let c = &self.cfg;
+        let s = &c.stance;
+        // Pitch through the hip heights, eq. (16): front hips up when the nose dips (β > 0).
+        let beta_err = 0.0 - trunk.pitch;
+        let beta_rate_err = 0.0 - trunk.omega_body.y;
+        let dz = c.pitch.k_beta_m * beta_err.sin() + c.pitch.d_beta_m_s * beta_rate_err;
+        let z_d = z_leg - leg.fore_aft_sign() * dz;
+        let z = -l.foot.z;
+        // Yaw through opposite forward forces, eq. (18)–(19): right legs push forward for +yaw.
+        let mu = -leg.side_sign();
+        let yaw_term = c.yaw.k_gamma_n_rad * wrap(self.yaw_desired - trunk.yaw)
+            + c.yaw.d_gamma_ns_rad * (self.yaw_rate_cmd - trunk.yaw_rate);
+        // The hip's velocity includes the yaw rotation: track v_d + ω_d × r at each hip.
+        let hip_v = trunk.velocity + Vector3::new(-trunk.yaw_rate * l.hip.y, trunk.yaw_rate * l.hip.x, 0.0);
+        let hip_v_d = Vector3::new(
+            self.v_cmd[0] - self.yaw_rate_cmd * l.hip.y,
+            self.v_cmd[1] + self.yaw_rate_cmd * l.hip.x,
+            0.0,
+        );
+        // Position along the commanded motion, heading frame (k_x^sp, k_y^sp of eq. 20).
+        let e = trunk.heading.inverse()
+            * Vector3::new(
+                self.position_ref[0] - trunk.position.x,
+                self.position_ref[1] - trunk.position.y,
+                0.0,
+            );
+        let gravity = match c.gravity {
+            Gravity::MassShare => self.mass_kg * GRAVITY_MPS2 / share,
+            Gravity::FootForce { .. } => self.foot_force_filtered[leg.index()],
+        };
+        Vector3::new(
+            s.k_x_n_m * e.x + s.d_x_ns_m * (hip_v_d.x - hip_v.x) + mu * yaw_term,
+            s.k_y_n_m * e.y + s.d_y_ns_m * (hip_v_d.y - hip_v.y),
+            s.k_z_n_m * (z_d - z) + s.d_z_ns_m * (0.0 - trunk.velocity.z) + gravity,
+        )
+    }
+
+    /// τ = −Jᵀ F (eq. 11) plus, with `roll`, the roll control of eq. (15) on the hip roll joint.
+    fn stance_torques(&self, l: &LegState, trunk: &Trunk, force_heading: Vector3<f64>, roll: bool) -> [f64; 3] {
+        let force_body = trunk.body.inverse() * (trunk.heading * force_heading);
+        let tau = -(l.jacobian.transpose() * force_body);
+        if !roll {
+            return [tau.x, tau.y, tau.z];
+        }
+        // −Δτ1 with Δτ1 = k_α (α_d − α) + d_α (α̇_d − α̇).
+        let c = &self.cfg.roll;
+        let d_tau1 = c.k_alpha_nm_rad * (0.0 - trunk.roll) + c.d_alpha_nms_rad * (0.0 - trunk.omega_body.x);
+        [tau.x - d_tau1, tau.y, tau.z]
+    }
+
+    fn stance_leg(&self, leg: Leg, l: &LegState, trunk: &Trunk, z_leg: f64, share: f64) -> [f64; 3] {
+        let f = self.stance_force(leg, l, trunk, z_leg, share);
+        self.stance_torques(l, trunk, f, true)
+    }
+
+    /// Four-leg stand: every leg in stance VMC sharing the weight by four; x, y held at the
+    /// reference by the k_x^sp, k_y^sp springs.
+    fn stand_torques(&self, trunk: &Trunk, legs: &[LegState; NUM_LEGS], z_leg: f64) -> [f64; NUM_JOINTS] {
+        let mut tau = [0.0; NUM_JOINTS];
+        for leg in Leg::ALL {
+            let l = &legs[leg.index()];
+            let f = self.stance_force(leg, l, trunk, z_leg, NUM_LEGS as f64);
+            // Four legs on the ground hold the roll through their heights; the hip-roll torque
+            // of eq. (15) is for the two-leg stance of the trot (with four legs it pushes all
+            // feet sideways together and drives the trunk over).
+            let t = self.stance_torques(l, trunk, f, false);
+            for j in 0..3 {
+                tau[3 * leg.index() + j] = self.saturate(t[j]);
+            }
+        }
+        tau
+    }
+
+    /// Swing-phase VMC of one leg, eq. (8)–(9), along the cycloid (23) to the Raibert foothold (22).
+    fn swing_leg(&self, leg: Leg, l: &LegState, trunk: &Trunk, plan: &PlanSample) -> [f64; 3] {
+        let c = &self.cfg;
+        let hip_v = trunk.velocity + Vector3::new(-trunk.yaw_rate * l.hip.y, trunk.yaw_rate * l.hip.x, 0.0);
+        let hip_v_d = Vector3::new(
+            self.v_cmd[0] - self.yaw_rate_cmd * l.hip.y,
+            self.v_cmd[1] + self.yaw_rate_cmd * l.hip.x,
+            0.0,
+        );
+        let offset = self.kin.leg(leg).offset_m;
+        let end = [
+            raibert(hip_v.x, hip_v_d.x, plan.stance_s, c.foothold.k_vx_s),
+            offset + raibert(hip_v.y, hip_v_d.y, plan.stance_s, c.foothold.k_vy_s),
+            -(plan.height_m - self.foot_radius_m),
+        ];
+        let start = self.liftoff[leg.index()];
+        let p = cycloid(
+            [start.x, start.y, start.z],
+            end,
+            plan.step_height_m,
+            plan.swing_s,
+            self.machine.phase_s,
+            c.k_sw_mps,
+        );
+        let k = &c.swing.k_n_m;
+        let d = &c.swing.d_ns_m;
+        let f = Vector3::new(
+            k[0] * (p.position[0] - l.foot.x) + d[0] * (p.velocity[0] - l.foot_velocity.x),
+            k[1] * (p.position[1] - l.foot.y) + d[1] * (p.velocity[1] - l.foot_velocity.y),
+            k[2] * (p.position[2] - l.foot.z) + d[2] * (p.velocity[2] - l.foot_velocity.z) + c.swing.weight_ff_n,
+        );
+        let force_body = trunk.body.inverse() * (trunk.heading * f);
+        let tau = l.jacobian.transpose() * force_body;
+        [tau.x, tau.y, tau.z]
+    }
+
+    fn filter_foot_forces(&mut self, force: &[f64; NUM_LEGS], dt: f64) {
+        if let Gravity::FootForce { cutoff_hz } = self.cfg.gravity {
+            let alpha = 1.0 - (-std::f64::consts::TAU * cutoff_hz * dt).exp();
+            for (f, m) in self.foot_force_filtered.iter_mut().zip(force) {
+                *f += alpha * (m - *f);
+            }
+        }
+    }
+
+    /// Safe joint PD stand towards the home posture, ramped from where it started.
+    fn pd_stand(&mut self, estimate: &StateEstimate) -> [f64; NUM_JOINTS] {
+        let q = estimate.joints.position_rad;
+        let qd = estimate.joints.velocity_rad_s;
+        let t = estimate.header.sim_time_s;
+        let (q0, t0) = *self.pd_start.get_or_insert((q, t));
+        let s = if self.cfg.stand_pd_ramp_s > 0.0 {
+            ((t - t0) / self.cfg.stand_pd_ramp_s).clamp(0.0, 1.0)
+        } else {
+            1.0
+        };
+        let g = &self.cfg.safe_stand;
+        std::array::from_fn(|k| {
+            let target = q0[k] + s * (self.home[k] - q0[k]);
+            self.saturate(g.kp_nm_rad * (target - q[k]) - g.kd_nms_rad * qd[k])
+        })
+    }
+
+    /// Damping only: τ = −kd q̇.
+    pub fn damping(&self, qd: &[f64; NUM_JOINTS]) -> [f64; NUM_JOINTS] {
+        std::array::from_fn(|k| self.saturate(-self.cfg.damping.kd_nms_rad * qd[k]))
+    }
+
+    /// Torque saturation at the robot's limit; a non-finite value becomes 0.
+    fn saturate(&self, tau: f64) -> f64 {
+        if tau.is_finite() {
+            tau.clamp(-self.torque_limit_nm, self.torque_limit_nm)
+        } else {
+            0.0
+        }
+    }
+}
+
+fn wrap(a: f64) -> f64 {
+    (a + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU) - std::f64::consts::PI
+}
