@@ -173,6 +173,8 @@ pub struct Launch {
     pub robot: RobotDescription,
     pub scenario: Scenario,
     pub processes: Vec<ResolvedProcess>,
+    /// Gait cycle (stance + swing) of the planner's config, s: the window of eq. (38).
+    pub gait_cycle_s: f64,
 }
 
 impl Launch {
@@ -186,10 +188,14 @@ impl Launch {
         let robot = RobotDescription::load(&robot_path)?;
         let scenario = Scenario::load(&scenario_path)?;
         let mut processes = Vec::new();
+        let mut gait_cycle_s = DEFAULT_GAIT_CYCLE_S;
         for spec in &file.processes {
             let config = spec.config.as_ref().map(|c| base.join(c));
-            check_process_config(&spec.name, config.as_deref())
-                .with_context(|| format!("{}: process `{}`", path.display(), spec.name))?;
+            if let Some(cycle) = check_process_config(&spec.name, config.as_deref())
+                .with_context(|| format!("{}: process `{}`", path.display(), spec.name))?
+            {
+                gait_cycle_s = cycle;
+            }
             let program = match &spec.command {
                 Some(c) => find_program(c, base)
                     .with_context(|| format!("{}: process `{}`", path.display(), spec.name))?,
@@ -225,26 +231,27 @@ impl Launch {
             robot,
             scenario,
             processes,
+            gait_cycle_s,
         })
     }
 }
 
+/// Gait cycle used for eq. (38) when no planner config gives one, s.
+const DEFAULT_GAIT_CYCLE_S: f64 = 0.5;
+
 /// Parses a process's config with that process's own type, so a bad file is refused before
-/// anything starts.
-fn check_process_config(name: &str, config: Option<&Path>) -> Result<()> {
+/// anything starts; returns the planner's gait cycle (stance + swing), s.
+fn check_process_config(name: &str, config: Option<&Path>) -> Result<Option<f64>> {
     let needs = matches!(name, "estimator" | "planner" | "vmc");
     match (config, needs) {
         (None, true) => bail!("needs a `config` file"),
         (Some(_), false) => bail!("takes no `config` file"),
-        (None, false) => Ok(()),
-        (Some(c), true) => {
-            match name {
-                "estimator" => estimator::EstimatorConfig::load(c).map(drop)?,
-                "planner" => planner::PlannerConfig::load(c).map(drop)?,
-                _ => vmc::VmcConfig::load(c).map(drop)?,
-            }
-            Ok(())
-        }
+        (None, false) => Ok(None),
+        (Some(c), true) => Ok(match name {
+            "estimator" => estimator::EstimatorConfig::load(c).map(|_| None)?,
+            "planner" => planner::PlannerConfig::load(c).map(|p| Some(p.stance_s + p.swing_s))?,
+            _ => vmc::VmcConfig::load(c).map(|_| None)?,
+        }),
     }
 }
 

@@ -5,6 +5,7 @@
 //! supervisor run configs/launch/demo.ron [--out DIR] [--mode lockstep|realtime]
 //! ```
 
+mod figures;
 mod launch;
 mod record;
 mod run;

@@ -9,6 +9,8 @@ use anyhow::{Context, Result};
 use serde::Serialize;
 use shm_types::{GroundTruth, NUM_JOINTS, roll_pitch_yaw};
 
+use crate::figures::{Locomotion, LocomotionMeter};
+
 /// Beyond this |roll| or |pitch| the robot has fallen, rad.
 const FALL_TILT_RAD: f64 = 0.8;
 
@@ -61,12 +63,18 @@ pub struct Recorder {
     lost: u64,
     last_tick: Option<u64>,
     last: Option<GroundTruth>,
+    locomotion: LocomotionMeter,
 }
 
 impl Recorder {
     /// Records into `dir/truth.csv`; heights are judged against `nominal_height_m`, figures are
     /// taken after `settle_s`.
-    pub fn new(dir: &Path, nominal_height_m: f64, settle_s: f64) -> Result<Self> {
+    pub fn new(
+        dir: &Path,
+        nominal_height_m: f64,
+        settle_s: f64,
+        locomotion: LocomotionMeter,
+    ) -> Result<Self> {
         let path = dir.join("truth.csv");
         let file = File::create(&path).with_context(|| format!("creating {}", path.display()))?;
         let mut csv = BufWriter::new(file);
@@ -95,6 +103,7 @@ impl Recorder {
             lost: 0,
             last_tick: None,
             last: None,
+            locomotion,
         })
     }
 
@@ -143,6 +152,7 @@ impl Recorder {
         }
         writeln!(self.csv, ",{}", s.flags)?;
         self.last = Some(*s);
+        self.locomotion.add(s);
         Ok(())
     }
 
@@ -161,6 +171,7 @@ impl Recorder {
             truth_samples_lost: self.lost,
             late_commands: self.last.map_or(0, |l| l.late_commands),
             watchdog_ticks: self.last.map_or(0, |l| l.watchdog_ticks),
+            locomotion: self.locomotion.finish(),
         })
     }
 }
@@ -176,4 +187,5 @@ pub struct RecordFigures {
     pub truth_samples_lost: u64,
     pub late_commands: u64,
     pub watchdog_ticks: u64,
+    pub locomotion: Option<Locomotion>,
 }

@@ -15,6 +15,7 @@ use serde::Serialize;
 use shm_types::{GroundTruth, ProcessState, ProcessStatus, ProducerKind, WireEnum};
 
 use crate::RunArgs;
+use crate::figures::{Locomotion, LocomotionMeter};
 use crate::launch::{Launch, ResolvedProcess};
 use crate::record::{RecordFigures, Recorder};
 
@@ -114,6 +115,10 @@ struct Summary {
     late_commands: u64,
     watchdog_ticks: u64,
     truth_samples_lost: u64,
+    /// Velocity, attitude, distance, CoT (eq. 37), dynamic stability (eq. 38) over the
+    /// scenario's measurement window; flattened into the summary.
+    #[serde(flatten)]
+    locomotion: Option<Locomotion>,
     process_figures: BTreeMap<String, ProcessFigures>,
     leftover_files: Vec<String>,
 }
@@ -146,6 +151,11 @@ fn execute(args: &RunArgs, launch: &Launch) -> Result<SummaryOut> {
         &out_dir,
         launch.robot.home.trunk_height_m,
         launch.scenario.settle_s,
+        LocomotionMeter::new(
+            &launch.scenario,
+            launch.robot.total_mass_kg(),
+            launch.gait_cycle_s,
+        ),
     )?;
     let mut children: Vec<Running> = Vec::new();
     let mut figures: BTreeMap<String, ProcessFigures> = BTreeMap::new();
@@ -268,6 +278,7 @@ fn summarize(
         late_commands: rec.late_commands,
         watchdog_ticks: rec.watchdog_ticks,
         truth_samples_lost: rec.truth_samples_lost,
+        locomotion: rec.locomotion,
         process_figures: figures,
         leftover_files,
     }

@@ -11,8 +11,8 @@ fn f(v: &serde_json::Value, key: &str) -> f64 {
 }
 
 #[test]
-fn demo_stands_at_the_stand_height_and_leaves_nothing_behind() {
-    let run = run_launch("configs/launch/demo.ron", "demo", &[]);
+fn stand_holds_the_stand_height_and_leaves_nothing_behind() {
+    let run = run_launch("configs/launch/stand.ron", "stand", &[]);
     assert!(
         run.output.status.success(),
         "supervisor failed:\n{}",
@@ -62,7 +62,7 @@ fn two_runs_in_parallel_do_not_interfere() {
     let handles: Vec<_> = (0..2)
         .map(|i| {
             std::thread::spawn(move || {
-                run_launch("configs/launch/demo.ron", &format!("par{i}"), &[])
+                run_launch("configs/launch/stand.ron", &format!("par{i}"), &[])
             })
         })
         .collect();

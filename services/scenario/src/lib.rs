@@ -36,9 +36,13 @@ pub struct Scenario {
     /// The command timeline: each entry holds from its time until the next.
     #[serde(default)]
     pub commands: Vec<CommandPoint>,
-    /// Time after start-up from which the stand/trot figures are measured, s.
+    /// Time after start-up from which the stand figures (trunk height) are measured, s.
     #[serde(default = "default_settle")]
     pub settle_s: f64,
+    /// Time from which the locomotion figures (velocity, attitude, CoT, stability) are
+    /// measured, s; default `settle_s`.
+    #[serde(default)]
+    pub measure_from_s: Option<f64>,
 }
 
 fn default_friction() -> f64 {
@@ -226,6 +230,11 @@ impl Scenario {
         (self.duration_s / self.sim.dt_s).round() as u64
     }
 
+    /// Start of the locomotion figures' window, s.
+    pub fn measure_from(&self) -> f64 {
+        self.measure_from_s.unwrap_or(self.settle_s)
+    }
+
     /// The command in force at `t_s`.
     pub fn command_at(&self, t_s: f64) -> Option<&CommandPoint> {
         self.commands.iter().rev().find(|c| c.at_s <= t_s)
@@ -256,6 +265,9 @@ impl Validate for Scenario {
         check::positive("sim.patch_cell_m", s.patch_cell_m)?;
         check::non_negative("ground_friction", self.ground_friction)?;
         check::non_negative("settle_s", self.settle_s)?;
+        if let Some(m) = self.measure_from_s {
+            check::non_negative("measure_from_s", m)?;
+        }
         match &self.terrain {
             Terrain::Flat => {}
             Terrain::Slopes {

@@ -157,10 +157,7 @@ impl Validate for VmcConfig {
             check::non_negative(&format!("swing.d_ns_m[{i}]"), self.swing.d_ns_m[i])?;
         }
         check::finite("swing.weight_ff_n", &[self.swing.weight_ff_n])?;
-        check::finite(
-            "foothold",
-            &[self.foothold.k_vx_s, self.foothold.k_vy_s],
-        )?;
+        check::finite("foothold", &[self.foothold.k_vx_s, self.foothold.k_vy_s])?;
         check::non_negative("k_sw_mps", self.k_sw_mps)?;
         if !(0.0..=1.0).contains(&self.touchdown_min_fraction) {
             return Err(Invalid::new("touchdown_min_fraction", "must be within 0…1"));

@@ -8,7 +8,9 @@
 
 use nalgebra::{Matrix3, Rotation3, UnitQuaternion, Vector3};
 use robot_model::{Kinematics, RobotDescription};
-use shm_types::{ControlMode, Gait, Leg, NUM_JOINTS, NUM_LEGS, PlanSample, StateEstimate, WireEnum};
+use shm_types::{
+    ControlMode, Gait, Leg, NUM_JOINTS, NUM_LEGS, PlanSample, StateEstimate, WireEnum,
+};
 
 use crate::config::{Gravity, VmcConfig};
 use crate::gait::{MainState, StateMachine};
@@ -188,16 +190,26 @@ impl Controller {
     }
 
     /// Joint torques for one estimate and the latched plan.
-    pub fn update(&mut self, estimate: &StateEstimate, plan: Option<&PlanSample>) -> (ControlMode, [f64; NUM_JOINTS]) {
+    pub fn update(
+        &mut self,
+        estimate: &StateEstimate,
+        plan: Option<&PlanSample>,
+    ) -> (ControlMode, [f64; NUM_JOINTS]) {
         let t = estimate.header.sim_time_s;
         let dt = self.last_t.map_or(0.0, |l| (t - l).clamp(0.0, MAX_DT_S));
         self.last_t = Some(t);
         let trunk = Self::trunk(estimate);
-        if trunk.roll.abs() > self.cfg.tilt_limit_rad || trunk.pitch.abs() > self.cfg.tilt_limit_rad {
+        if trunk.roll.abs() > self.cfg.tilt_limit_rad || trunk.pitch.abs() > self.cfg.tilt_limit_rad
+        {
             self.phase = Phase::Damping;
         }
         match self.phase {
-            Phase::Damping => return (ControlMode::Damping, self.damping(&estimate.joints.velocity_rad_s)),
+            Phase::Damping => {
+                return (
+                    ControlMode::Damping,
+                    self.damping(&estimate.joints.velocity_rad_s),
+                );
+            }
             Phase::SafeStand => return (ControlMode::PdStand, self.pd_stand(estimate)),
             _ => {}
         }
@@ -222,7 +234,10 @@ impl Controller {
             (0.0, 0.0, 0.0)
         };
         let a = self.cfg.accel_limit_mps2 * dt;
-        self.v_cmd = [approach(self.v_cmd[0], vx, a), approach(self.v_cmd[1], vy, a)];
+        self.v_cmd = [
+            approach(self.v_cmd[0], vx, a),
+            approach(self.v_cmd[1], vy, a),
+        ];
         self.yaw_rate_cmd = approach(self.yaw_rate_cmd, wz, self.cfg.yaw_accel_limit_rad_s2 * dt);
         self.yaw_desired += self.yaw_rate_cmd * dt;
         let (s_yaw, c_yaw) = self.yaw_desired.sin_cos();
@@ -230,7 +245,11 @@ impl Controller {
         self.position_ref[1] += (s_yaw * self.v_cmd[0] + c_yaw * self.v_cmd[1]) * dt;
         // Anti-windup: the reference waits for a robot that cannot follow.
         let limit = self.cfg.stance.position_error_limit_m;
-        for (r, p) in self.position_ref.iter_mut().zip([trunk.position.x, trunk.position.y]) {
+        for (r, p) in self
+            .position_ref
+            .iter_mut()
+            .zip([trunk.position.x, trunk.position.y])
+        {
             *r = p + (*r - p).clamp(-limit, limit);
         }
 
@@ -309,7 +328,14 @@ impl Controller {
 
     /// Stance-phase VMC of one leg with attitude control, eq. (20): returns τ = −Jᵀ F − Δτ1.
     /// `share` is the number of legs the trunk's weight is divided among (eq. 12–13, 24).
-    fn stance_force(&self, leg: Leg, l: &LegState, trunk: &Trunk, z_leg: f64, share: f64) -> Vector3<f64> {
+    fn stance_force(
+        &self,
+        leg: Leg,
+        l: &LegState,
+        trunk: &Trunk,
+        z_leg: f64,
+        share: f64,
+    ) -> Vector3<f64> {
         let c = &self.cfg;
         let s = &c.stance;
         // Pitch through the hip heights, eq. (16): front hips up when the nose dips (β > 0).
@@ -323,7 +349,8 @@ impl Controller {
         let yaw_term = c.yaw.k_gamma_n_rad * wrap(self.yaw_desired - trunk.yaw)
             + c.yaw.d_gamma_ns_rad * (self.yaw_rate_cmd - trunk.yaw_rate);
         // The hip's velocity includes the yaw rotation: track v_d + ω_d × r at each hip.
-        let hip_v = trunk.velocity + Vector3::new(-trunk.yaw_rate * l.hip.y, trunk.yaw_rate * l.hip.x, 0.0);
+        let hip_v =
+            trunk.velocity + Vector3::new(-trunk.yaw_rate * l.hip.y, trunk.yaw_rate * l.hip.x, 0.0);
         let hip_v_d = Vector3::new(
             self.v_cmd[0] - self.yaw_rate_cmd * l.hip.y,
             self.v_cmd[1] + self.yaw_rate_cmd * l.hip.x,
@@ -348,7 +375,13 @@ impl Controller {
     }
 
     /// τ = −Jᵀ F (eq. 11) plus, with `roll`, the roll control of eq. (15) on the hip roll joint.
-    fn stance_torques(&self, l: &LegState, trunk: &Trunk, force_heading: Vector3<f64>, roll: bool) -> [f64; 3] {
+    fn stance_torques(
+        &self,
+        l: &LegState,
+        trunk: &Trunk,
+        force_heading: Vector3<f64>,
+        roll: bool,
+    ) -> [f64; 3] {
         let force_body = trunk.body.inverse() * (trunk.heading * force_heading);
         let tau = -(l.jacobian.transpose() * force_body);
         if !roll {
@@ -356,18 +389,31 @@ impl Controller {
         }
         // −Δτ1 with Δτ1 = k_α (α_d − α) + d_α (α̇_d − α̇).
         let c = &self.cfg.roll;
-        let d_tau1 = c.k_alpha_nm_rad * (0.0 - trunk.roll) + c.d_alpha_nms_rad * (0.0 - trunk.omega_body.x);
+        let d_tau1 =
+            c.k_alpha_nm_rad * (0.0 - trunk.roll) + c.d_alpha_nms_rad * (0.0 - trunk.omega_body.x);
         [tau.x - d_tau1, tau.y, tau.z]
     }
 
-    fn stance_leg(&self, leg: Leg, l: &LegState, trunk: &Trunk, z_leg: f64, share: f64) -> [f64; 3] {
+    fn stance_leg(
+        &self,
+        leg: Leg,
+        l: &LegState,
+        trunk: &Trunk,
+        z_leg: f64,
+        share: f64,
+    ) -> [f64; 3] {
         let f = self.stance_force(leg, l, trunk, z_leg, share);
         self.stance_torques(l, trunk, f, true)
     }
 
     /// Four-leg stand: every leg in stance VMC sharing the weight by four; x, y held at the
     /// reference by the k_x^sp, k_y^sp springs.
-    fn stand_torques(&self, trunk: &Trunk, legs: &[LegState; NUM_LEGS], z_leg: f64) -> [f64; NUM_JOINTS] {
+    fn stand_torques(
+        &self,
+        trunk: &Trunk,
+        legs: &[LegState; NUM_LEGS],
+        z_leg: f64,
+    ) -> [f64; NUM_JOINTS] {
         let mut tau = [0.0; NUM_JOINTS];
         for leg in Leg::ALL {
             let l = &legs[leg.index()];
@@ -386,7 +432,8 @@ impl Controller {
     /// Swing-phase VMC of one leg, eq. (8)–(9), along the cycloid (23) to the Raibert foothold (22).
     fn swing_leg(&self, leg: Leg, l: &LegState, trunk: &Trunk, plan: &PlanSample) -> [f64; 3] {
         let c = &self.cfg;
-        let hip_v = trunk.velocity + Vector3::new(-trunk.yaw_rate * l.hip.y, trunk.yaw_rate * l.hip.x, 0.0);
+        let hip_v =
+            trunk.velocity + Vector3::new(-trunk.yaw_rate * l.hip.y, trunk.yaw_rate * l.hip.x, 0.0);
         let hip_v_d = Vector3::new(
             self.v_cmd[0] - self.yaw_rate_cmd * l.hip.y,
             self.v_cmd[1] + self.yaw_rate_cmd * l.hip.x,
@@ -412,7 +459,9 @@ impl Controller {
         let f = Vector3::new(
             k[0] * (p.position[0] - l.foot.x) + d[0] * (p.velocity[0] - l.foot_velocity.x),
             k[1] * (p.position[1] - l.foot.y) + d[1] * (p.velocity[1] - l.foot_velocity.y),
-            k[2] * (p.position[2] - l.foot.z) + d[2] * (p.velocity[2] - l.foot_velocity.z) + c.swing.weight_ff_n,
+            k[2] * (p.position[2] - l.foot.z)
+                + d[2] * (p.velocity[2] - l.foot_velocity.z)
+                + c.swing.weight_ff_n,
         );
         let force_body = trunk.body.inverse() * (trunk.heading * f);
         let tau = l.jacobian.transpose() * force_body;

@@ -109,7 +109,10 @@ mod tests {
         }
         // S4: the other (RH) too, past the minimum fraction: swap.
         contact[Leg::RH.index()] = true;
-        assert_eq!(m.advance(0.001, &contact, 0.25, 0.6, 0.08), Some(Switch::Touchdown));
+        assert_eq!(
+            m.advance(0.001, &contact, 0.25, 0.6, 0.08),
+            Some(Switch::Touchdown)
+        );
         assert_eq!(m.state, MainState::S2Prime);
         assert_eq!(m.phase_s, 0.0);
     }

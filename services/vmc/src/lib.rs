@@ -48,7 +48,10 @@ mod tests {
             ..Default::default()
         };
         let (_, tau0) = c.update(&e, None);
-        assert!(tau0.iter().all(|t| t.abs() < 1e-12), "ramp starts at the start posture");
+        assert!(
+            tau0.iter().all(|t| t.abs() < 1e-12),
+            "ramp starts at the start posture"
+        );
         e.header.sim_time_s = 10.0;
         let (mode, tau) = c.update(&e, None);
         assert_eq!(mode, ControlMode::PdStand);

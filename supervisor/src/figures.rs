@@ -1,0 +1,265 @@
+//! Locomotion figures of a run from its ground truth, over the measurement window: velocity
+//! tracking, attitude ranges, distance, cost of transport (eq. 37) and dynamic stability (eq. 38).
+
+use scenario::Scenario;
+use serde::Serialize;
+use shm_types::{GroundTruth, roll_pitch_yaw};
+
+const GRAVITY_MPS2: f64 = 9.81;
+/// Below this walked distance the cost of transport is not defined, m.
+const MIN_DISTANCE_M: f64 = 0.01;
+
+#[derive(Clone, Debug, Serialize, PartialEq)]
+pub struct Velocity {
+    /// Mean commanded forward velocity over the window, m/s.
+    pub command_mps: f64,
+    pub command_lateral_mps: f64,
+    /// Mean forward / lateral velocity in the heading frame, m/s.
+    pub mean_forward_mps: f64,
+    pub mean_lateral_mps: f64,
+    /// RMS of the heading-frame velocity error (forward and lateral together), m/s.
+    pub rmse_mps: f64,
+    /// Mean commanded and achieved yaw rate, rad/s.
+    pub command_yaw_rate_rad_s: f64,
+    pub mean_yaw_rate_rad_s: f64,
+}
+
+#[derive(Clone, Debug, Serialize, PartialEq)]
+pub struct Attitude {
+    pub roll: [f64; 2],
+    pub pitch: [f64; 2],
+    /// Yaw range (unwrapped), rad.
+    pub yaw: [f64; 2],
+}
+
+/// What summary.json reports of the locomotion.
+#[derive(Clone, Debug, Serialize, PartialEq)]
+pub struct Locomotion {
+    pub window_s: [f64; 2],
+    pub velocity: Velocity,
+    pub attitude_rad: Attitude,
+    /// Horizontal path length of the trunk over the window, m.
+    pub distance_m: f64,
+    /// Straight-line horizontal displacement over the window, m.
+    pub displacement_m: f64,
+    /// Largest horizontal distance from the window's start point, m (drift when marking time).
+    pub max_excursion_m: f64,
+    /// Largest |yaw − commanded yaw| (the command integrated from the window's start), rad.
+    pub yaw_drift_rad: f64,
+    /// Mechanical work ∫ Σ |τ θ̇| dt over the window, J.
+    pub work_j: f64,
+    /// Cost of transport, eq. (37): work / (m g s); null when the robot did not travel.
+    pub cot: Option<f64>,
+    /// Dynamic stability, eq. (38), per gait cycle, averaged.
+    pub dynamic_stability: Option<f64>,
+}
+
+/// Accumulates the figures sample by sample.
+pub struct LocomotionMeter {
+    from_s: f64,
+    mass_kg: f64,
+    cycle_s: f64,
+    scenario: Scenario,
+    n: u64,
+    sum_v: [f64; 2],
+    sum_cmd: [f64; 3],
+    sum_err2: f64,
+    roll: [f64; 2],
+    pitch: [f64; 2],
+    yaw: [f64; 2],
+    yaw_prev: Option<f64>,
+    yaw_unwrapped: f64,
+    yaw_start: f64,
+    cmd_yaw: f64,
+    yaw_drift: f64,
+    start_xy: Option<[f64; 2]>,
+    last: Option<(f64, [f64; 2])>,
+    distance: f64,
+    excursion: f64,
+    work: f64,
+    cycle: Vec<[f64; 3]>,
+    cycle_start: f64,
+    stability: Vec<f64>,
+    end_t: f64,
+}
+
+impl LocomotionMeter {
+    pub fn new(scenario: &Scenario, mass_kg: f64, cycle_s: f64) -> Self {
+        Self {
+            from_s: scenario.measure_from(),
+            mass_kg,
+            cycle_s,
+            scenario: scenario.clone(),
+            n: 0,
+            sum_v: [0.0; 2],
+            sum_cmd: [0.0; 3],
+            sum_err2: 0.0,
+            roll: [f64::INFINITY, f64::NEG_INFINITY],
+            pitch: [f64::INFINITY, f64::NEG_INFINITY],
+            yaw: [f64::INFINITY, f64::NEG_INFINITY],
+            yaw_prev: None,
+            yaw_unwrapped: 0.0,
+            yaw_start: 0.0,
+            cmd_yaw: 0.0,
+            yaw_drift: 0.0,
+            start_xy: None,
+            last: None,
+            distance: 0.0,
+            excursion: 0.0,
+            work: 0.0,
+            cycle: Vec::new(),
+            cycle_start: 0.0,
+            stability: Vec::new(),
+            end_t: 0.0,
+        }
+    }
+
+    pub fn add(&mut self, s: &GroundTruth) {
+        let t = s.header.sim_time_s;
+        if t < self.from_s {
+            return;
+        }
+        let dt = self.scenario.sim.dt_s;
+        let [roll, pitch, yaw_wrapped] = roll_pitch_yaw(&s.trunk_orientation_wxyz);
+        let yaw = match self.yaw_prev {
+            None => {
+                self.yaw_start = yaw_wrapped;
+                self.cycle_start = t;
+                yaw_wrapped
+            }
+            Some(prev) => {
+                let d = (yaw_wrapped - prev + std::f64::consts::PI)
+                    .rem_euclid(std::f64::consts::TAU)
+                    - std::f64::consts::PI;
+                self.yaw_unwrapped + d
+            }
+        };
+        self.yaw_prev = Some(yaw_wrapped);
+        self.yaw_unwrapped = yaw;
+        let cmd = self.scenario.command_at(t);
+        let (cf, cl, cw) = cmd.map_or((0.0, 0.0, 0.0), |c| {
+            (c.forward_mps, c.lateral_mps, c.yaw_rate_rad_s)
+        });
+        if self.n > 0 {
+            self.cmd_yaw += cw * dt;
+        }
+        self.yaw_drift = self
+            .yaw_drift
+            .max((yaw - self.yaw_start - self.cmd_yaw).abs());
+        let (sy, cy) = yaw_wrapped.sin_cos();
+        let v = s.trunk_linear_velocity_mps;
+        let forward = cy * v[0] + sy * v[1];
+        let lateral = -sy * v[0] + cy * v[1];
+        self.n += 1;
+        self.sum_v[0] += forward;
+        self.sum_v[1] += lateral;
+        self.sum_cmd[0] += cf;
+        self.sum_cmd[1] += cl;
+        self.sum_cmd[2] += cw;
+        self.sum_err2 += (forward - cf).powi(2) + (lateral - cl).powi(2);
+        for (range, value) in [
+            (&mut self.roll, roll),
+            (&mut self.pitch, pitch),
+            (&mut self.yaw, yaw),
+        ] {
+            range[0] = range[0].min(value);
+            range[1] = range[1].max(value);
+        }
+        let xy = [s.trunk_position_m[0], s.trunk_position_m[1]];
+        let start = *self.start_xy.get_or_insert(xy);
+        self.excursion = self
+            .excursion
+            .max(((xy[0] - start[0]).powi(2) + (xy[1] - start[1]).powi(2)).sqrt());
+        if let Some((_, p)) = self.last {
+            self.distance += ((xy[0] - p[0]).powi(2) + (xy[1] - p[1]).powi(2)).sqrt();
+        }
+        self.last = Some((t, xy));
+        self.work += s
+            .joints
+            .torque_nm
+            .iter()
+            .zip(&s.joints.velocity_rad_s)
+            .map(|(tau, w)| (tau * w).abs())
+            .sum::<f64>()
+            * dt;
+        self.cycle.push([roll, pitch, yaw]);
+        if t - self.cycle_start >= self.cycle_s {
+            if let Some(sd) = stability(&self.cycle) {
+                self.stability.push(sd);
+            }
+            self.cycle.clear();
+            self.cycle_start = t;
+        }
+        self.end_t = t;
+    }
+
+    pub fn finish(&self) -> Option<Locomotion> {
+        if self.n == 0 {
+            return None;
+        }
+        let n = self.n as f64;
+        let displacement = match (self.start_xy, self.last) {
+            (Some(a), Some((_, b))) => ((b[0] - a[0]).powi(2) + (b[1] - a[1]).powi(2)).sqrt(),
+            _ => 0.0,
+        };
+        Some(Locomotion {
+            window_s: [self.from_s, self.end_t],
+            velocity: Velocity {
+                command_mps: self.sum_cmd[0] / n,
+                command_lateral_mps: self.sum_cmd[1] / n,
+                mean_forward_mps: self.sum_v[0] / n,
+                mean_lateral_mps: self.sum_v[1] / n,
+                rmse_mps: (self.sum_err2 / n).sqrt(),
+                command_yaw_rate_rad_s: self.sum_cmd[2] / n,
+                mean_yaw_rate_rad_s: if self.end_t > self.from_s {
+                    (self.yaw_unwrapped - self.yaw_start) / (self.end_t - self.from_s)
+                } else {
+                    0.0
+                },
+            },
+            attitude_rad: Attitude {
+                roll: self.roll,
+                pitch: self.pitch,
+                yaw: self.yaw,
+            },
+            distance_m: self.distance,
+            displacement_m: displacement,
+            max_excursion_m: self.excursion,
+            yaw_drift_rad: self.yaw_drift,
+            work_j: self.work,
+            cot: (self.distance >= MIN_DISTANCE_M)
+                .then(|| self.work / (self.mass_kg * GRAVITY_MPS2 * self.distance)),
+            dynamic_stability: (!self.stability.is_empty())
+                .then(|| self.stability.iter().sum::<f64>() / self.stability.len() as f64),
+        })
+    }
+}
+
+/// Eq. (38) over one gait cycle's attitude samples.
+fn stability(samples: &[[f64; 3]]) -> Option<f64> {
+    if samples.len() < 2 {
+        return None;
+    }
+    let n = samples.len() as f64;
+    let var = |k: usize| {
+        let mean = samples.iter().map(|s| s[k]).sum::<f64>() / n;
+        samples.iter().map(|s| (s[k] - mean).powi(2)).sum::<f64>() / n
+    };
+    let total = var(0) + var(1) + var(2);
+    (total > 0.0).then(|| 1.0 / total.sqrt())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn stability_is_the_reciprocal_of_the_attitude_spread() {
+        // Roll alternating ±0.01: σ = 0.01 → S_d = 100.
+        let samples: Vec<[f64; 3]> = (0..100)
+            .map(|i| [if i % 2 == 0 { 0.01 } else { -0.01 }, 0.0, 0.0])
+            .collect();
+        assert!((stability(&samples).unwrap() - 100.0).abs() < 1e-9);
+        assert_eq!(stability(&[[0.0; 3]; 10]), None);
+    }
+}
