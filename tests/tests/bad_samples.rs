@@ -1,0 +1,142 @@
+//! A NaN or inf in an input sample never becomes a torque: a rogue publisher in the test injects
+//! non-finite samples into a running stack over real shared memory; every one is rejected and
+//! counted by each process that receives it, and the robot stands on.
+
+mod common;
+
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
+
+use common::*;
+use runtime::iceoryx2::prelude::*;
+use runtime::ports::Qos;
+use runtime::{Domain, Inbox, Outbox, Received};
+use shm_types::{
+    PlanSample, ProcessState, ProcessStatus, ProducerId, ProducerKind, SensorSample, StateEstimate,
+    WireEnum,
+};
+
+const ESTIMATES: u64 = 3;
+const SENSORS: u64 = 2;
+const PLANS: u64 = 1;
+
+#[test]
+fn non_finite_samples_are_rejected_counted_and_never_become_torques() {
+    let domain_name = unique("nan");
+    let out = std::env::temp_dir().join(format!("qv-test-{domain_name}"));
+    let supervisor = Command::new(supervisor())
+        .current_dir(root())
+        .args([
+            "run",
+            "configs/launch/stand.ron",
+            "--domain",
+            &domain_name,
+            "--out",
+        ])
+        .arg(&out)
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+
+    {
+        let domain = Domain::new(&domain_name).unwrap();
+        let names = domain.names();
+        let node = domain.node("rogue").unwrap();
+        let status = Inbox::<ProcessStatus>::new(&node, &names.status(), Qos::RECORDED).unwrap();
+        let waitset = WaitSetBuilder::new().create::<ipc::Service>().unwrap();
+        let _guard = waitset.attach_notification(status.listener()).unwrap();
+        // Wait (on the status events, not on a clock) until the sim is cycling.
+        let deadline = Instant::now() + Duration::from_secs(60);
+        let mut running = false;
+        while !running {
+            assert!(Instant::now() < deadline, "the stack never started");
+            waitset
+                .wait_and_process_once_with_timeout(
+                    |_| CallbackProgression::Continue,
+                    Duration::from_secs(1),
+                )
+                .unwrap();
+            status.clear_events();
+            while let Some(Received::Valid(s)) = status.receive().unwrap() {
+                running |= s.header.producer.kind == ProducerKind::Sim.to_wire()
+                    && s.state == ProcessState::Running.to_wire();
+            }
+        }
+        let me = ProducerId::new(ProducerKind::Unknown, 99);
+        let estimates =
+            Outbox::<StateEstimate>::new(&node, &names.estimate(), Qos::CONTROL, me).unwrap();
+        let sensors =
+            Outbox::<SensorSample>::new(&node, &names.sensors(), Qos::CONTROL, me).unwrap();
+        let plans = Outbox::<PlanSample>::new(&node, &names.plan(), Qos::CONTROL, me).unwrap();
+        for k in 0..ESTIMATES {
+            let mut e = StateEstimate::default();
+            e.joints.velocity_rad_s[k as usize] = f64::NAN;
+            e.orientation_wxyz = [1.0, 0.0, 0.0, 0.0];
+            estimates.publish(e).unwrap();
+        }
+        for _ in 0..SENSORS {
+            let mut s = SensorSample::default();
+            s.imu.angular_velocity_rad_s[2] = f64::INFINITY;
+            sensors.publish(s).unwrap();
+        }
+        for _ in 0..PLANS {
+            let p = PlanSample {
+                forward_mps: f64::NAN,
+                ..Default::default()
+            };
+            plans.publish(p).unwrap();
+        }
+        // The rogue node leaves before the run ends, so the supervisor's clean-up sees only its
+        // own stack.
+    }
+
+    let result = supervisor.wait_with_output().unwrap();
+    assert!(
+        result.status.success(),
+        "{}",
+        String::from_utf8_lossy(&result.stderr)
+    );
+    let run = Run {
+        domain: domain_name,
+        out,
+        output: result,
+    };
+    let s = run.summary();
+    assert_eq!(s["fell"], false);
+    let rejected = |p: &str| {
+        s["process_figures"][p]["rejected_samples"]
+            .as_u64()
+            .unwrap()
+    };
+    assert_eq!(
+        rejected("estimator"),
+        SENSORS,
+        "estimator: the inf sensor samples"
+    );
+    assert_eq!(rejected("planner"), ESTIMATES, "planner: the NaN estimates");
+    assert_eq!(
+        rejected("vmc"),
+        ESTIMATES + PLANS,
+        "vmc: the NaN estimates and plan"
+    );
+    assert_eq!(
+        s["rejected_samples"].as_u64().unwrap(),
+        SENSORS + 2 * ESTIMATES + PLANS
+    );
+    // Every applied torque of the run is finite.
+    let trace = String::from_utf8(run.truth()).unwrap();
+    let header: Vec<&str> = trace.lines().next().unwrap().split(',').collect();
+    let tau: Vec<usize> = (0..header.len())
+        .filter(|&i| header[i].starts_with("tau"))
+        .collect();
+    assert_eq!(tau.len(), 12);
+    for line in trace.lines().skip(1) {
+        let cols: Vec<&str> = line.split(',').collect();
+        for &i in &tau {
+            let v: f64 = cols[i].parse().unwrap();
+            assert!(v.is_finite(), "non-finite torque in {line}");
+        }
+    }
+    assert_clean(&run);
+}
