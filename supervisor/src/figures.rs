@@ -263,3 +263,105 @@ mod tests {
         assert_eq!(stability(&[[0.0; 3]; 10]), None);
     }
 }
+
+/// How the state estimate compared with the ground truth (`estimator` in summary.json).
+#[derive(Clone, Debug, Serialize, PartialEq)]
+pub struct EstimatorFigures {
+    pub mode: String,
+    /// Estimates compared (the supervisor samples the estimate stream; every tick of the truth).
+    pub compared: u64,
+    /// RMS of the horizontal velocity error over the measurement window, m/s.
+    pub velocity_rmse_mps: f64,
+    /// Horizontal position error at the end of the run, m.
+    pub position_drift_m: f64,
+    /// Largest horizontal position error, m.
+    pub max_position_error_m: f64,
+    /// Largest |yaw error|, rad.
+    pub yaw_drift_rad: f64,
+    /// Input samples the estimator rejected.
+    pub rejected_samples: u64,
+}
+
+/// Matches estimates with the ground truth of the same tick.
+pub struct EstimatorMeter {
+    mode: String,
+    from_s: f64,
+    truth: std::collections::VecDeque<(u64, [f64; 2], [f64; 2], f64)>,
+    n: u64,
+    n_window: u64,
+    sum_v2: f64,
+    last_error: f64,
+    max_error: f64,
+    yaw: f64,
+}
+
+/// Truth entries kept for matching, ticks.
+const MATCH_WINDOW: usize = 4096;
+
+impl EstimatorMeter {
+    pub fn new(mode: &str, scenario: &Scenario) -> Self {
+        Self {
+            mode: mode.to_owned(),
+            from_s: scenario.measure_from(),
+            truth: std::collections::VecDeque::with_capacity(MATCH_WINDOW),
+            n: 0,
+            n_window: 0,
+            sum_v2: 0.0,
+            last_error: 0.0,
+            max_error: 0.0,
+            yaw: 0.0,
+        }
+    }
+
+    pub fn add_truth(&mut self, s: &GroundTruth) {
+        if self.truth.len() == MATCH_WINDOW {
+            self.truth.pop_front();
+        }
+        let yaw = roll_pitch_yaw(&s.trunk_orientation_wxyz)[2];
+        self.truth.push_back((
+            s.header.tick,
+            [s.trunk_position_m[0], s.trunk_position_m[1]],
+            [
+                s.trunk_linear_velocity_mps[0],
+                s.trunk_linear_velocity_mps[1],
+            ],
+            yaw,
+        ));
+    }
+
+    pub fn add_estimate(&mut self, e: &shm_types::StateEstimate) {
+        let tick = e.header.tick;
+        let Some((_, p, v, yaw)) = self.truth.iter().rev().find(|t| t.0 == tick).copied() else {
+            return;
+        };
+        self.n += 1;
+        let ep = ((e.position_m[0] - p[0]).powi(2) + (e.position_m[1] - p[1]).powi(2)).sqrt();
+        self.last_error = ep;
+        self.max_error = self.max_error.max(ep);
+        let ey = roll_pitch_yaw(&e.orientation_wxyz)[2] - yaw;
+        let ey =
+            (ey + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU) - std::f64::consts::PI;
+        self.yaw = self.yaw.max(ey.abs());
+        if e.header.sim_time_s >= self.from_s {
+            self.n_window += 1;
+            self.sum_v2 += (e.linear_velocity_mps[0] - v[0]).powi(2)
+                + (e.linear_velocity_mps[1] - v[1]).powi(2);
+        }
+    }
+
+    pub fn finish(&self, rejected_samples: u64) -> Option<EstimatorFigures> {
+        (self.n > 0).then(|| EstimatorFigures {
+            mode: self.mode.clone(),
+            compared: self.n,
+            velocity_rmse_mps: if self.n_window > 0 {
+                (self.sum_v2 / self.n_window as f64).sqrt()
+            } else {
+                0.0
+            },
+            position_drift_m: self.last_error,
+            max_position_error_m: self.max_error,
+            yaw_drift_rad: self.yaw,
+            rejected_samples,
+        })
+    }
+}

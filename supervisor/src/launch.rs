@@ -175,6 +175,8 @@ pub struct Launch {
     pub processes: Vec<ResolvedProcess>,
     /// Gait cycle (stance + swing) of the planner's config, s: the window of eq. (38).
     pub gait_cycle_s: f64,
+    /// The estimator's mode, from its config.
+    pub estimator_mode: String,
 }
 
 impl Launch {
@@ -189,12 +191,15 @@ impl Launch {
         let scenario = Scenario::load(&scenario_path)?;
         let mut processes = Vec::new();
         let mut gait_cycle_s = DEFAULT_GAIT_CYCLE_S;
+        let mut estimator_mode = String::new();
         for spec in &file.processes {
             let config = spec.config.as_ref().map(|c| base.join(c));
-            if let Some(cycle) = check_process_config(&spec.name, config.as_deref())
+            match check_process_config(&spec.name, config.as_deref())
                 .with_context(|| format!("{}: process `{}`", path.display(), spec.name))?
             {
-                gait_cycle_s = cycle;
+                ProcessFacts::GaitCycle(cycle) => gait_cycle_s = cycle,
+                ProcessFacts::EstimatorMode(mode) => estimator_mode = mode,
+                ProcessFacts::None => {}
             }
             let program = match &spec.command {
                 Some(c) => find_program(c, base)
@@ -232,6 +237,7 @@ impl Launch {
             scenario,
             processes,
             gait_cycle_s,
+            estimator_mode,
         })
     }
 }
@@ -239,18 +245,31 @@ impl Launch {
 /// Gait cycle used for eq. (38) when no planner config gives one, s.
 const DEFAULT_GAIT_CYCLE_S: f64 = 0.5;
 
+/// What the supervisor learns from a process's config.
+enum ProcessFacts {
+    None,
+    /// The planner's gait cycle (stance + swing), s.
+    GaitCycle(f64),
+    EstimatorMode(String),
+}
+
 /// Parses a process's config with that process's own type, so a bad file is refused before
-/// anything starts; returns the planner's gait cycle (stance + swing), s.
-fn check_process_config(name: &str, config: Option<&Path>) -> Result<Option<f64>> {
+/// anything starts.
+fn check_process_config(name: &str, config: Option<&Path>) -> Result<ProcessFacts> {
     let needs = matches!(name, "estimator" | "planner" | "vmc");
     match (config, needs) {
         (None, true) => bail!("needs a `config` file"),
         (Some(_), false) => bail!("takes no `config` file"),
-        (None, false) => Ok(None),
+        (None, false) => Ok(ProcessFacts::None),
         (Some(c), true) => Ok(match name {
-            "estimator" => estimator::EstimatorConfig::load(c).map(|_| None)?,
-            "planner" => planner::PlannerConfig::load(c).map(|p| Some(p.stance_s + p.swing_s))?,
-            _ => vmc::VmcConfig::load(c).map(|_| None)?,
+            "estimator" => ProcessFacts::EstimatorMode(
+                estimator::EstimatorConfig::load(c)?.mode.name().to_owned(),
+            ),
+            "planner" => {
+                let p = planner::PlannerConfig::load(c)?;
+                ProcessFacts::GaitCycle(p.stance_s + p.swing_s)
+            }
+            _ => vmc::VmcConfig::load(c).map(|_| ProcessFacts::None)?,
         }),
     }
 }

@@ -15,7 +15,7 @@ use serde::Serialize;
 use shm_types::{GroundTruth, ProcessState, ProcessStatus, ProducerKind, WireEnum};
 
 use crate::RunArgs;
-use crate::figures::{Locomotion, LocomotionMeter};
+use crate::figures::{EstimatorFigures, EstimatorMeter, Locomotion, LocomotionMeter};
 use crate::launch::{Launch, ResolvedProcess};
 use crate::record::{RecordFigures, Recorder};
 
@@ -119,6 +119,8 @@ struct Summary {
     /// scenario's measurement window; flattened into the summary.
     #[serde(flatten)]
     locomotion: Option<Locomotion>,
+    /// The state estimate against the ground truth.
+    estimator: Option<EstimatorFigures>,
     process_figures: BTreeMap<String, ProcessFigures>,
     leftover_files: Vec<String>,
 }
@@ -127,6 +129,8 @@ struct Summary {
 struct Ports {
     status: Inbox<ProcessStatus>,
     truth: Inbox<GroundTruth>,
+    /// Sampled (a small buffer, drained every poll): enough for the estimator's error figures.
+    estimate: Inbox<shm_types::StateEstimate>,
 }
 
 fn execute(args: &RunArgs, launch: &Launch) -> Result<SummaryOut> {
@@ -157,6 +161,7 @@ fn execute(args: &RunArgs, launch: &Launch) -> Result<SummaryOut> {
             launch.gait_cycle_s,
         ),
     )?;
+    let mut estimator_meter = EstimatorMeter::new(&launch.estimator_mode, &launch.scenario);
     let mut children: Vec<Running> = Vec::new();
     let mut figures: BTreeMap<String, ProcessFigures> = BTreeMap::new();
     let started = Instant::now();
@@ -165,6 +170,7 @@ fn execute(args: &RunArgs, launch: &Launch) -> Result<SummaryOut> {
         let ports = Ports {
             status: Inbox::new(&node, &domain.names().status(), Qos::RECORDED)?,
             truth: Inbox::new(&node, &domain.names().ground_truth(), Qos::RECORDED)?,
+            estimate: Inbox::new(&node, &domain.names().estimate(), Qos::CONTROL)?,
         };
         let waitset = WaitSetBuilder::new()
             .create::<ipc::Service>()
@@ -176,6 +182,7 @@ fn execute(args: &RunArgs, launch: &Launch) -> Result<SummaryOut> {
             waitset: &waitset,
             ports: &ports,
             recorder: &mut recorder,
+            estimator: &mut estimator_meter,
             figures: &mut figures,
             sim_finished: false,
             ready: Vec::new(),
@@ -209,6 +216,8 @@ fn execute(args: &RunArgs, launch: &Launch) -> Result<SummaryOut> {
         Ok(Ended::Interrupted) => ("interrupted", "stopped by a signal".to_owned()),
         Err(e) => ("failed", format!("{e:#}")),
     };
+    let estimator_rejected = figures.get("estimator").map_or(0, |f| f.rejected_samples);
+    let estimator = estimator_meter.finish(estimator_rejected);
     let summary = summarize(
         launch,
         mode,
@@ -217,6 +226,7 @@ fn execute(args: &RunArgs, launch: &Launch) -> Result<SummaryOut> {
         reason,
         wall,
         rec,
+        estimator,
         figures,
         leftover,
     );
@@ -245,6 +255,7 @@ fn summarize(
     reason: String,
     wall_time_s: f64,
     rec: RecordFigures,
+    estimator: Option<EstimatorFigures>,
     figures: BTreeMap<String, ProcessFigures>,
     leftover_files: Vec<String>,
 ) -> Summary {
@@ -279,6 +290,7 @@ fn summarize(
         watchdog_ticks: rec.watchdog_ticks,
         truth_samples_lost: rec.truth_samples_lost,
         locomotion: rec.locomotion,
+        estimator,
         process_figures: figures,
         leftover_files,
     }
@@ -294,6 +306,7 @@ struct Watch<'a> {
     waitset: &'a WaitSet<ipc::Service>,
     ports: &'a Ports,
     recorder: &'a mut Recorder,
+    estimator: &'a mut EstimatorMeter,
     figures: &'a mut BTreeMap<String, ProcessFigures>,
     sim_finished: bool,
     ready: Vec<ProducerKind>,
@@ -346,6 +359,12 @@ impl Watch<'_> {
         while let Some(r) = self.ports.truth.receive()? {
             if let runtime::Received::Valid(t) = r {
                 self.recorder.add(&t)?;
+                self.estimator.add_truth(&t);
+            }
+        }
+        while let Some(r) = self.ports.estimate.receive()? {
+            if let runtime::Received::Valid(e) = r {
+                self.estimator.add_estimate(&e);
             }
         }
         Ok(())

@@ -1,19 +1,58 @@
-//! Trunk state estimation, without IPC. For now the `Truth` mode (the simulator's ground truth
-//! passed through, for debugging and comparison) and contact detection from the foot force
-//! sensors; the Kalman filter of the estimation issue joins here.
+//! Trunk state estimation, without IPC (§III-B-4: position "by a back-calculation of foot
+//! position", attitude "via an on-body IMU").
+//!
+//! Modes: [`EstimatorMode::Kalman`] (default) fuses the stance feet's kinematics with the IMU's
+//! acceleration in a linear Kalman filter ([`kalman`]); [`EstimatorMode::Kinematic`] is the
+//! paper's back-calculation alone; [`EstimatorMode::Truth`] passes the simulator's ground truth
+//! through, for debugging and comparison only. Attitude and angular rate come from the IMU in
+//! every mode but `Truth`; contacts from the foot force sensors with hysteresis.
+
+pub mod kalman;
 
 use std::path::Path;
 
 use config_io::{ConfigError, Invalid, Validate, check};
 use nalgebra::{Quaternion, UnitQuaternion, Vector3};
+use robot_model::{Kinematics, RobotDescription};
 use serde::Deserialize;
-use shm_types::{GroundTruth, NUM_LEGS, SensorSample, StateEstimate, estimate_flags};
+use shm_types::{GroundTruth, Leg, NUM_LEGS, SensorSample, StateEstimate, estimate_flags};
+
+pub use kalman::{Kalman, KalmanNoise, LegMeasurement};
+
+const GRAVITY_MPS2: f64 = 9.81;
 
 /// Where the estimate comes from.
 #[derive(Clone, Copy, Debug, Deserialize, PartialEq, Eq)]
 pub enum EstimatorMode {
-    /// The simulator's ground truth, passed through.
+    /// Linear Kalman filter: kinematics of the stance feet + IMU acceleration.
+    Kalman,
+    /// The paper's back-calculation from the stance feet alone.
+    Kinematic,
+    /// The simulator's ground truth, passed through (debugging only).
     Truth,
+}
+
+impl EstimatorMode {
+    pub fn name(self) -> &'static str {
+        match self {
+            EstimatorMode::Kalman => "kalman",
+            EstimatorMode::Kinematic => "kinematic",
+            EstimatorMode::Truth => "truth",
+        }
+    }
+}
+
+/// Plausible ranges of sensor values; a sample outside them is rejected.
+#[derive(Clone, Debug, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct SensorLimits {
+    pub joint_position_rad: f64,
+    pub joint_velocity_rad_s: f64,
+    pub gyro_rad_s: f64,
+    pub accel_mps2: f64,
+    pub foot_force_n: f64,
+    /// Allowed deviation of the IMU quaternion's norm from 1.
+    pub quaternion_norm_tolerance: f64,
 }
 
 /// `configs/controllers/estimator.ron`.
@@ -25,6 +64,12 @@ pub struct EstimatorConfig {
     pub contact_on_n: f64,
     /// Contact is released when a foot's force falls below this, N.
     pub contact_off_n: f64,
+    pub kalman: KalmanNoise,
+    pub limits: SensorLimits,
+    /// Realtime: without a sensor sample for this many periods the estimate is predicted.
+    pub missing_after_periods: f64,
+    /// At most this many predictions in a row; then the estimator waits (the sensors are gone).
+    pub max_consecutive_predictions: u64,
 }
 
 impl EstimatorConfig {
@@ -43,27 +88,96 @@ impl Validate for EstimatorConfig {
                 "must be ≥ contact_off_n (hysteresis)",
             ));
         }
-        Ok(())
+        let k = &self.kalman;
+        for (f, v) in [
+            ("kalman.accel_std_mps2", k.accel_std_mps2),
+            ("kalman.position_std_m", k.position_std_m),
+            ("kalman.foot_stance_std_m", k.foot_stance_std_m),
+            ("kalman.foot_swing_std_m", k.foot_swing_std_m),
+            ("kalman.kinematics_std_m", k.kinematics_std_m),
+            ("kalman.foot_velocity_std_mps", k.foot_velocity_std_mps),
+            ("kalman.swing_measurement_std", k.swing_measurement_std),
+        ] {
+            check::positive(f, v)?;
+        }
+        if !(k.touchdown_inflation >= 1.0) {
+            return Err(Invalid::new("kalman.touchdown_inflation", "must be ≥ 1"));
+        }
+        check::non_negative("kalman.touchdown_blend_s", k.touchdown_blend_s)?;
+        let l = &self.limits;
+        for (f, v) in [
+            ("limits.joint_position_rad", l.joint_position_rad),
+            ("limits.joint_velocity_rad_s", l.joint_velocity_rad_s),
+            ("limits.gyro_rad_s", l.gyro_rad_s),
+            ("limits.accel_mps2", l.accel_mps2),
+            ("limits.foot_force_n", l.foot_force_n),
+            (
+                "limits.quaternion_norm_tolerance",
+                l.quaternion_norm_tolerance,
+            ),
+        ] {
+            check::positive(f, v)?;
+        }
+        check::positive("missing_after_periods", self.missing_after_periods)
     }
 }
 
-/// Contact state per leg from the foot force sensors, with hysteresis.
+impl SensorLimits {
+    /// Whether every value of `s` is within range (finiteness is checked on receipt).
+    pub fn accepts(&self, s: &SensorSample) -> bool {
+        let within = |v: &[f64], limit: f64| v.iter().all(|x| x.abs() <= limit);
+        let norm = s
+            .imu
+            .orientation_wxyz
+            .iter()
+            .map(|x| x * x)
+            .sum::<f64>()
+            .sqrt();
+        within(&s.joints.position_rad, self.joint_position_rad)
+            && within(&s.joints.velocity_rad_s, self.joint_velocity_rad_s)
+            && within(&s.imu.angular_velocity_rad_s, self.gyro_rad_s)
+            && within(&s.imu.linear_acceleration_mps2, self.accel_mps2)
+            && s.foot_force_n
+                .iter()
+                .all(|f| (-1e-9..=self.foot_force_n).contains(f))
+            && (norm - 1.0).abs() <= self.quaternion_norm_tolerance
+    }
+}
+
+/// Contact state per leg from the foot force sensors, with hysteresis; also the time since each
+/// leg's last touchdown.
 #[derive(Clone, Debug, Default)]
 pub struct ContactDetector {
     contact: [bool; NUM_LEGS],
+    since_touchdown_s: [f64; NUM_LEGS],
 }
 
 impl ContactDetector {
-    /// Updates with the forces of one sample; returns the contact state.
-    pub fn update(&mut self, cfg: &EstimatorConfig, force_n: &[f64; NUM_LEGS]) -> [bool; NUM_LEGS] {
-        for (c, f) in self.contact.iter_mut().zip(force_n) {
-            if *f >= cfg.contact_on_n {
-                *c = true;
-            } else if *f < cfg.contact_off_n {
-                *c = false;
+    /// Updates with the forces of one sample `dt_s` after the last; returns the contact state.
+    pub fn update(
+        &mut self,
+        cfg: &EstimatorConfig,
+        force_n: &[f64; NUM_LEGS],
+        dt_s: f64,
+    ) -> [bool; NUM_LEGS] {
+        for i in 0..NUM_LEGS {
+            let was = self.contact[i];
+            if force_n[i] >= cfg.contact_on_n {
+                self.contact[i] = true;
+            } else if force_n[i] < cfg.contact_off_n {
+                self.contact[i] = false;
+            }
+            if self.contact[i] && !was {
+                self.since_touchdown_s[i] = 0.0;
+            } else {
+                self.since_touchdown_s[i] += dt_s;
             }
         }
         self.contact
+    }
+
+    pub fn since_touchdown_s(&self) -> [f64; NUM_LEGS] {
+        self.since_touchdown_s
     }
 }
 
@@ -74,8 +188,7 @@ pub fn from_truth(
     truth: &GroundTruth,
     contact: [bool; NUM_LEGS],
 ) -> StateEstimate {
-    let [w, x, y, z] = truth.trunk_orientation_wxyz;
-    let rot = UnitQuaternion::from_quaternion(Quaternion::new(w, x, y, z));
+    let rot = quaternion(&truth.trunk_orientation_wxyz);
     let p = Vector3::from(truth.trunk_position_m);
     let w_body = rot.inverse() * Vector3::from(truth.trunk_angular_velocity_rad_s);
     let foot_body = truth
@@ -96,28 +209,273 @@ pub fn from_truth(
     }
 }
 
+fn quaternion(wxyz: &[f64; 4]) -> UnitQuaternion<f64> {
+    let [w, x, y, z] = *wxyz;
+    UnitQuaternion::from_quaternion(Quaternion::new(w, x, y, z))
+}
+
+/// One leg's kinematics in one sample.
+#[derive(Clone, Copy, Debug)]
+struct LegKin {
+    /// Foot in the body frame, m.
+    body: Vector3<f64>,
+    /// Foot minus trunk, world frame, m.
+    relative: Vector3<f64>,
+    /// Its rate (trunk rotation included), world frame, m/s.
+    relative_velocity: Vector3<f64>,
+    /// Velocity of the foot centre rolling on the ground, world frame, m/s.
+    rolling: Vector3<f64>,
+}
+
+/// The estimator's state between samples (Kalman and Kinematic modes).
+#[derive(Clone, Debug)]
+pub struct Estimator {
+    cfg: EstimatorConfig,
+    kin: Kinematics,
+    foot_radius_m: f64,
+    start_xy: [f64; 2],
+    contacts: ContactDetector,
+    kalman: Option<Kalman>,
+    /// Kinematic mode: position, velocity, stance foot anchors (world).
+    position: Vector3<f64>,
+    velocity: Vector3<f64>,
+    anchors: [Option<Vector3<f64>>; NUM_LEGS],
+    last: Option<StateEstimate>,
+    last_t: Option<f64>,
+}
+
+impl Estimator {
+    /// An estimator for `robot` that starts at world (x, y) = `start_xy` (where the robot was
+    /// put down; the trunk height comes from the legs).
+    pub fn new(cfg: EstimatorConfig, robot: &RobotDescription, start_xy: [f64; 2]) -> Self {
+        Self {
+            cfg,
+            kin: Kinematics::new(robot),
+            foot_radius_m: robot.legs.foot_radius_m,
+            start_xy,
+            contacts: ContactDetector::default(),
+            kalman: None,
+            position: Vector3::zeros(),
+            velocity: Vector3::zeros(),
+            anchors: [None; NUM_LEGS],
+            last: None,
+            last_t: None,
+        }
+    }
+
+    pub fn config(&self) -> &EstimatorConfig {
+        &self.cfg
+    }
+
+    /// Contacts from one sample's foot forces.
+    pub fn contacts(&mut self, sensor: &SensorSample, dt_s: f64) -> [bool; NUM_LEGS] {
+        self.contacts.update(&self.cfg, &sensor.foot_force_n, dt_s)
+    }
+
+    /// Per leg: the foot in the body frame; foot minus trunk and its rate in the world frame;
+    /// the rolling velocity of the foot centre in stance.
+    fn leg_kinematics(
+        &self,
+        sensor: &SensorSample,
+        rot: &UnitQuaternion<f64>,
+    ) -> [LegKin; NUM_LEGS] {
+        let omega = Vector3::from(sensor.imu.angular_velocity_rad_s);
+        Leg::ALL.map(|leg| {
+            let i = 3 * leg.index();
+            let q = [
+                sensor.joints.position_rad[i],
+                sensor.joints.position_rad[i + 1],
+                sensor.joints.position_rad[i + 2],
+            ];
+            let qd = Vector3::new(
+                sensor.joints.velocity_rad_s[i],
+                sensor.joints.velocity_rad_s[i + 1],
+                sensor.joints.velocity_rad_s[i + 2],
+            );
+            let k = self.kin.leg(leg);
+            let body = k.foot(&q);
+            let v_body = k.jacobian(&q) * qd + omega.cross(&body);
+            // The calf turns with the trunk, about x by the hip roll rate, and about the rolled
+            // y axis by the hip pitch and knee rates; its sphere rolls on the ground under it.
+            let (s1, c1) = q[0].sin_cos();
+            let calf_omega =
+                omega + Vector3::x() * qd.x + Vector3::new(0.0, c1, s1) * (qd.y + qd.z);
+            let rolling = (rot * calf_omega).cross(&Vector3::new(0.0, 0.0, self.foot_radius_m));
+            LegKin {
+                body,
+                relative: rot * body,
+                relative_velocity: rot * v_body,
+                rolling,
+            }
+        })
+    }
+
+    /// The estimate for one valid sensor sample (Kalman or Kinematic mode; `Truth` is the
+    /// caller's, with [`from_truth`], and is filtered like `Kalman` here).
+    pub fn update(&mut self, sensor: &SensorSample) -> StateEstimate {
+        let t = sensor.header.sim_time_s;
+        let dt = self.last_t.map_or(0.0, |l| (t - l).max(0.0));
+        self.last_t = Some(t);
+        let contact = self.contacts(sensor, dt);
+        let rot = quaternion(&sensor.imu.orientation_wxyz);
+        let legs = self.leg_kinematics(sensor, &rot);
+        if self.kalman.is_none() && self.last.is_none() {
+            self.initialize(&legs);
+        }
+        let since = self.contacts.since_touchdown_s();
+        let (position, velocity) = match self.cfg.mode {
+            EstimatorMode::Kalman | EstimatorMode::Truth => {
+                let blend = self.cfg.kalman.touchdown_blend_s;
+                let accel = rot * Vector3::from(sensor.imu.linear_acceleration_mps2)
+                    + Vector3::new(0.0, 0.0, -GRAVITY_MPS2);
+                let measurements: [LegMeasurement; NUM_LEGS] =
+                    std::array::from_fn(|i| LegMeasurement {
+                        foot_relative_m: legs[i].relative,
+                        foot_relative_velocity_mps: legs[i].relative_velocity,
+                        rolling_velocity_mps: legs[i].rolling,
+                        trust: if !contact[i] {
+                            0.0
+                        } else if blend > 0.0 {
+                            (since[i] / blend).clamp(1e-3, 1.0)
+                        } else {
+                            1.0
+                        },
+                    });
+                let kf = self.kalman.as_mut().expect("initialized above");
+                if dt > 0.0 {
+                    kf.predict(dt, &accel, &contact, &legs.map(|l| l.rolling));
+                }
+                kf.update(&measurements);
+                (kf.position(), kf.velocity())
+            }
+            EstimatorMode::Kinematic => self.back_calculate(&legs, &contact, dt),
+        };
+        let mut e = StateEstimate {
+            position_m: position.into(),
+            orientation_wxyz: sensor.imu.orientation_wxyz,
+            linear_velocity_mps: velocity.into(),
+            angular_velocity_rad_s: sensor.imu.angular_velocity_rad_s,
+            joints: sensor.joints,
+            foot_force_n: sensor.foot_force_n,
+            contact: contact.map(u8::from),
+            ..Default::default()
+        };
+        for i in 0..NUM_LEGS {
+            e.foot_position_body_m[i] = legs[i].body.into();
+            e.foot_position_world_m[i] = (position + legs[i].relative).into();
+        }
+        self.last = Some(e);
+        e
+    }
+
+    /// The estimate `dt_s` after the last one without a sensor sample: moved on at the last
+    /// velocity, flagged as predicted. None before the first sample.
+    pub fn predict(&mut self, dt_s: f64) -> Option<StateEstimate> {
+        let mut e = self.last?;
+        for i in 0..3 {
+            e.position_m[i] += e.linear_velocity_mps[i] * dt_s;
+        }
+        e.header.sim_time_s += dt_s;
+        e.flags |= estimate_flags::PREDICTED;
+        self.last = Some(e);
+        Some(e)
+    }
+
+    fn initialize(&mut self, legs: &[LegKin; NUM_LEGS]) {
+        // The feet stand on the ground (z = 0 at the start point): the trunk is as high above
+        // them as the legs say.
+        let mean_z = legs.iter().map(|l| l.relative.z).sum::<f64>() / NUM_LEGS as f64;
+        let p = Vector3::new(
+            self.start_xy[0],
+            self.start_xy[1],
+            self.foot_radius_m - mean_z,
+        );
+        self.position = p;
+        let feet = std::array::from_fn(|i| p + legs[i].relative);
+        self.kalman = Some(Kalman::new(self.cfg.kalman.clone(), p, feet));
+    }
+
+    /// The paper's back-calculation: the trunk is where the anchored stance feet say, moving as
+    /// their kinematics say.
+    fn back_calculate(
+        &mut self,
+        legs: &[LegKin; NUM_LEGS],
+        contact: &[bool; NUM_LEGS],
+        dt: f64,
+    ) -> (Vector3<f64>, Vector3<f64>) {
+        let stance: Vec<usize> = (0..NUM_LEGS).filter(|i| contact[*i]).collect();
+        if stance.is_empty() {
+            self.position += self.velocity * dt;
+        } else {
+            let n = stance.len() as f64;
+            self.velocity = stance
+                .iter()
+                .map(|i| legs[*i].rolling - legs[*i].relative_velocity)
+                .sum::<Vector3<f64>>()
+                / n;
+            let predicted = self.position + self.velocity * dt;
+            // Feet touching down are anchored where the predicted trunk puts them; anchored feet
+            // roll on.
+            for i in 0..NUM_LEGS {
+                if contact[i] {
+                    let anchor = self.anchors[i].get_or_insert(predicted + legs[i].relative);
+                    *anchor += legs[i].rolling * dt;
+                } else {
+                    self.anchors[i] = None;
+                }
+            }
+            self.position = stance
+                .iter()
+                .map(|i| {
+                    self.anchors[*i].unwrap_or(predicted + legs[*i].relative) - legs[*i].relative
+                })
+                .sum::<Vector3<f64>>()
+                / n;
+        }
+        (self.position, self.velocity)
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
 
     fn cfg() -> EstimatorConfig {
-        EstimatorConfig {
-            mode: EstimatorMode::Truth,
-            contact_on_n: 15.0,
-            contact_off_n: 5.0,
-        }
+        let path = concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/../../configs/controllers/estimator.ron"
+        );
+        EstimatorConfig::load(Path::new(path)).unwrap()
     }
 
     #[test]
-    fn contact_has_hysteresis() {
+    fn contact_has_hysteresis_and_counts_time_since_touchdown() {
         let mut d = ContactDetector::default();
         assert_eq!(
-            d.update(&cfg(), &[20.0, 10.0, 0.0, 0.0])[..2],
+            d.update(&cfg(), &[20.0, 10.0, 0.0, 0.0], 0.001)[..2],
             [true, false]
         );
         // 10 N is between the thresholds: the first leg stays in contact.
-        assert!(d.update(&cfg(), &[10.0, 10.0, 0.0, 0.0])[0]);
-        assert!(!d.update(&cfg(), &[4.0, 10.0, 0.0, 0.0])[0]);
+        assert!(d.update(&cfg(), &[10.0, 10.0, 0.0, 0.0], 0.001)[0]);
+        assert!((d.since_touchdown_s()[0] - 0.001).abs() < 1e-12);
+        assert!(!d.update(&cfg(), &[4.0, 10.0, 0.0, 0.0], 0.001)[0]);
+    }
+
+    #[test]
+    fn out_of_range_sensor_values_are_refused() {
+        let limits = cfg().limits;
+        let mut s = SensorSample::default();
+        s.imu.orientation_wxyz = [1.0, 0.0, 0.0, 0.0];
+        assert!(limits.accepts(&s));
+        let mut bad = s;
+        bad.joints.position_rad[4] = 40.0;
+        assert!(!limits.accepts(&bad));
+        let mut bad = s;
+        bad.imu.orientation_wxyz = [0.5, 0.0, 0.0, 0.0];
+        assert!(!limits.accepts(&bad));
+        let mut bad = s;
+        bad.foot_force_n[1] = -3.0;
+        assert!(!limits.accepts(&bad));
     }
 
     #[test]

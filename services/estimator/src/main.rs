@@ -1,22 +1,26 @@
-//! `estimator`: turns each sensor sample into a state estimate for the planner and the VMC.
+//! `estimator`: turns each sensor sample into a state estimate for the planner and the VMC. A
+//! sample out of range is rejected and counted (the state is kept); in realtime mode a missing
+//! sample is bridged by a prediction flagged as such.
 
 use std::collections::VecDeque;
 use std::process::ExitCode;
-use std::time::Instant;
+use std::time::{Duration, Instant};
 
 use anyhow::Result;
 use clap::Parser;
-use estimator::{ContactDetector, EstimatorConfig, from_truth};
+use estimator::{Estimator, EstimatorConfig, EstimatorMode, from_truth};
+use robot_model::RobotDescription;
 use runtime::iceoryx2::prelude::*;
 use runtime::iceoryx2::waitset::WaitSetRunResult;
 use runtime::ports::Qos;
-use runtime::{Inbox, Outbox, ProcessArgs, StatusReporter};
+use runtime::{ClockMode, Inbox, Outbox, ProcessArgs, Received, StatusReporter};
+use scenario::Scenario;
 use shm_types::{
     GroundTruth, ProcessState, ProducerId, ProducerKind, Provenance, SensorSample, StateEstimate,
     estimate_flags,
 };
 
-/// Ground-truth samples kept to match a sensor sample's tick.
+/// Ground-truth samples kept to match a sensor sample's tick (truth mode).
 const TRUTH_WINDOW: usize = 64;
 
 #[derive(Parser, Debug)]
@@ -44,6 +48,8 @@ fn main() -> ExitCode {
 fn run(cli: Cli) -> Result<()> {
     let cfg = EstimatorConfig::load(&cli.config)?;
     let args = cli.common;
+    let robot = RobotDescription::load(&args.robot)?;
+    let scenario = Scenario::load(&args.scenario)?;
     for w in runtime::realtime::apply(&args) {
         tracing::warn!("estimator: {w}");
     }
@@ -63,53 +69,113 @@ fn run(cli: Cli) -> Result<()> {
         .map_err(|e| anyhow::anyhow!("{e:?}"))?;
     status.set_state(ProcessState::Ready)?;
 
-    let mut contacts = ContactDetector::default();
+    let mode = cfg.mode;
+    let limits = cfg.limits.clone();
+    let dt = scenario.sim.dt_s;
+    // Realtime: a sample missing for this long is bridged by a prediction.
+    let missing_after = Duration::from_secs_f64(cfg.missing_after_periods * dt);
+    let mut estimator = Estimator::new(cfg, &robot, scenario.initial.xy_m);
     let mut recent_truth: VecDeque<GroundTruth> = VecDeque::with_capacity(TRUTH_WINDOW);
+    let mut out_of_range: u64 = 0;
+    let mut predicted: u64 = 0;
+    let max_predictions = estimator.config().max_consecutive_predictions;
+    let mut consecutive: u64 = 0;
+    let mut last_tick: Option<u64> = None;
     loop {
-        match waitset
-            .wait_and_process_once(|_| CallbackProgression::Continue)
-            .map_err(|e| anyhow::anyhow!("{e:?}"))?
-        {
-            WaitSetRunResult::TerminationRequest | WaitSetRunResult::Interrupt => return Ok(()),
-            _ => {}
+        let bridging = consecutive < max_predictions;
+        let result = if args.mode == ClockMode::Realtime && last_tick.is_some() && bridging {
+            waitset.wait_and_process_once_with_timeout(
+                |_| CallbackProgression::Continue,
+                missing_after,
+            )
+        } else {
+            waitset.wait_and_process_once(|_| CallbackProgression::Continue)
+        }
+        .map_err(|e| anyhow::anyhow!("{e:?}"))?;
+        if matches!(
+            result,
+            WaitSetRunResult::TerminationRequest | WaitSetRunResult::Interrupt
+        ) {
+            return Ok(());
         }
         sensors.clear_events();
         truth.clear_events();
-        let Some(sensor) = sensors.latest()? else {
-            continue;
-        };
         let started = Instant::now();
+        let mut newest = None;
+        while let Some(r) = sensors.receive()? {
+            if let Received::Valid(s) = r {
+                if limits.accepts(&s) {
+                    newest = Some(s);
+                } else {
+                    out_of_range += 1;
+                }
+            }
+        }
         if let Some(t) = truth.latest()? {
             if recent_truth.len() == TRUTH_WINDOW {
                 recent_truth.pop_front();
             }
             recent_truth.push_back(t);
         }
-        let tick = sensor.header.tick;
-        let matched = recent_truth.iter().rev().find(|t| t.header.tick == tick);
-        let (reference, predicted) = match matched.or(recent_truth.back()) {
-            Some(t) => (t, matched.is_none()),
-            None => continue,
+        let e = match newest {
+            Some(sensor) => {
+                let tick = sensor.header.tick;
+                let mut e = if mode == EstimatorMode::Truth {
+                    let contact = estimator.contacts(&sensor, dt);
+                    let matched = recent_truth.iter().rev().find(|t| t.header.tick == tick);
+                    let Some(reference) = matched.or(recent_truth.back()) else {
+                        continue;
+                    };
+                    let mut e = from_truth(&sensor, reference, contact);
+                    if matched.is_none() {
+                        e.flags |= estimate_flags::PREDICTED;
+                    }
+                    e
+                } else {
+                    estimator.update(&sensor)
+                };
+                e.header = estimate.header(
+                    tick,
+                    sensor.header.sim_time_s,
+                    Provenance {
+                        sensor_tick: tick,
+                        sensor_stamp_ns: sensor.header.stamp_ns,
+                        ..Default::default()
+                    },
+                );
+                last_tick = Some(tick);
+                consecutive = 0;
+                e
+            }
+            None => {
+                // Nothing valid arrived: in realtime after the timeout, bridge the gap.
+                let (Some(tick), true) = (last_tick, args.mode == ClockMode::Realtime) else {
+                    status.set_input_counters(
+                        sensors.rejected() + truth.rejected() + out_of_range,
+                        predicted,
+                    );
+                    continue;
+                };
+                let Some(mut e) = estimator.predict(dt) else {
+                    continue;
+                };
+                predicted += 1;
+                consecutive += 1;
+                let t = e.header.sim_time_s;
+                e.header = estimate.header(tick + 1, t, e.header.inputs);
+                e.flags |= estimate_flags::PREDICTED;
+                last_tick = Some(tick + 1);
+                e
+            }
         };
-        let contact = contacts.update(&cfg, &sensor.foot_force_n);
-        let mut e = from_truth(&sensor, reference, contact);
-        if predicted {
-            e.flags |= estimate_flags::PREDICTED;
-        }
-        e.header = estimate.header(
-            tick,
-            sensor.header.sim_time_s,
-            Provenance {
-                sensor_tick: tick,
-                sensor_stamp_ns: sensor.header.stamp_ns,
-                ..Default::default()
-            },
-        );
         estimate.publish(e)?;
-        status.set_input_counters(sensors.rejected() + truth.rejected(), 0);
+        status.set_input_counters(
+            sensors.rejected() + truth.rejected() + out_of_range,
+            predicted,
+        );
         status.cycle(
-            tick,
-            sensor.header.sim_time_s,
+            e.header.tick,
+            e.header.sim_time_s,
             started.elapsed().as_nanos() as u64,
         )?;
     }

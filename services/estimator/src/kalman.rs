@@ -1,0 +1,303 @@
+//! The linear Kalman filter of the trunk position and velocity, the standard of quadruped
+//! stacks: state = trunk position, trunk velocity (world) and the four foot positions (world);
+//! prediction from the IMU's acceleration; the stance feet's kinematics are the measurements —
+//! the paper's "back-calculation of foot position" (§III-B-4) fused with the IMU.
+
+use nalgebra::{SMatrix, SVector, Vector3};
+use shm_types::NUM_LEGS;
+
+/// State size: position 3, velocity 3, feet 4 × 3.
+pub const N: usize = 18;
+/// Measurement size: per leg, foot relative position 3 and foot velocity 3.
+pub const M: usize = 24;
+
+type StateVec = SVector<f64, N>;
+type StateMat = SMatrix<f64, N, N>;
+
+/// Noise settings (standard deviations).
+#[derive(Clone, Debug, PartialEq, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct KalmanNoise {
+    /// Accelerometer noise driving the velocity, m/s².
+    pub accel_std_mps2: f64,
+    /// Position process noise, m/√s.
+    pub position_std_m: f64,
+    /// Stance foot slip, m/√s.
+    pub foot_stance_std_m: f64,
+    /// Swing foot motion, m/√s (large: a swing foot goes anywhere).
+    pub foot_swing_std_m: f64,
+    /// Foot position from the leg kinematics, m.
+    pub kinematics_std_m: f64,
+    /// Stance foot velocity from the leg kinematics, m/s.
+    pub foot_velocity_std_mps: f64,
+    /// Measurement noise of a leg not in stance (it is effectively ignored), m or m/s.
+    pub swing_measurement_std: f64,
+    /// After a touchdown the leg's measurement noise starts this many times higher and falls
+    /// back linearly over `touchdown_blend_s`.
+    pub touchdown_inflation: f64,
+    pub touchdown_blend_s: f64,
+}
+
+/// One leg's kinematic measurement, in the world frame relative to the trunk.
+#[derive(Clone, Copy, Debug)]
+pub struct LegMeasurement {
+    /// Foot minus trunk position, world frame, m.
+    pub foot_relative_m: Vector3<f64>,
+    /// Foot velocity relative to the trunk, world frame (trunk rotation included), m/s.
+    pub foot_relative_velocity_mps: Vector3<f64>,
+    /// World velocity of the foot centre when its sphere rolls on the ground (ω_calf × r n), m/s:
+    /// a stance foot does not stand still, it rolls.
+    pub rolling_velocity_mps: Vector3<f64>,
+    /// Weight of the measurement: 1 in firm stance, 0 in swing, between just after touchdown.
+    pub trust: f64,
+}
+
+/// The filter.
+#[derive(Clone, Debug)]
+pub struct Kalman {
+    pub x: StateVec,
+    pub p: StateMat,
+    noise: KalmanNoise,
+}
+
+impl Kalman {
+    /// A filter at `position`, at rest, with the feet at `feet` (world).
+    pub fn new(noise: KalmanNoise, position: Vector3<f64>, feet: [Vector3<f64>; NUM_LEGS]) -> Self {
+        let mut x = StateVec::zeros();
+        x.fixed_rows_mut::<3>(0).copy_from(&position);
+        for (i, f) in feet.iter().enumerate() {
+            x.fixed_rows_mut::<3>(6 + 3 * i).copy_from(f);
+        }
+        let mut p = StateMat::identity() * 1e-4;
+        for i in 3..6 {
+            p[(i, i)] = 1e-2;
+        }
+        Self { x, p, noise }
+    }
+
+    pub fn position(&self) -> Vector3<f64> {
+        self.x.fixed_rows::<3>(0).into()
+    }
+
+    pub fn velocity(&self) -> Vector3<f64> {
+        self.x.fixed_rows::<3>(3).into()
+    }
+
+    pub fn foot(&self, i: usize) -> Vector3<f64> {
+        self.x.fixed_rows::<3>(6 + 3 * i).into()
+    }
+
+    /// Prediction over `dt_s` with the world acceleration `accel_world` (gravity removed);
+    /// `stance[i]` selects the foot process noise; stance feet move at their rolling velocity.
+    pub fn predict(
+        &mut self,
+        dt_s: f64,
+        accel_world: &Vector3<f64>,
+        stance: &[bool; NUM_LEGS],
+        rolling: &[Vector3<f64>; NUM_LEGS],
+    ) {
+        let mut f = StateMat::identity();
+        for i in 0..3 {
+            f[(i, 3 + i)] = dt_s;
+        }
+        let mut x = f * self.x;
+        for i in 0..3 {
+            x[i] += 0.5 * dt_s * dt_s * accel_world[i];
+            x[3 + i] += dt_s * accel_world[i];
+        }
+        for (leg, s) in stance.iter().enumerate() {
+            if *s {
+                for k in 0..3 {
+                    x[6 + 3 * leg + k] += rolling[leg][k] * dt_s;
+                }
+            }
+        }
+        self.x = x;
+        let n = &self.noise;
+        let mut q = StateMat::zeros();
+        for i in 0..3 {
+            q[(i, i)] = n.position_std_m.powi(2) * dt_s;
+            q[(3 + i, 3 + i)] = n.accel_std_mps2.powi(2) * dt_s;
+        }
+        for (leg, s) in stance.iter().enumerate() {
+            let std = if *s {
+                n.foot_stance_std_m
+            } else {
+                n.foot_swing_std_m
+            };
+            for k in 0..3 {
+                let j = 6 + 3 * leg + k;
+                q[(j, j)] = std * std * dt_s;
+            }
+        }
+        self.p = f * self.p * f.transpose() + q;
+    }
+
+    /// Update with the legs' kinematics. Each measurement: foot − trunk = measured relative
+    /// position; −trunk velocity = measured relative velocity of a stance foot (its world velocity
+    /// is zero).
+    pub fn update(&mut self, legs: &[LegMeasurement; NUM_LEGS]) {
+        let mut h = SMatrix::<f64, M, N>::zeros();
+        let mut y = SVector::<f64, M>::zeros();
+        let mut r = SMatrix::<f64, M, M>::zeros();
+        let n = &self.noise;
+        for (i, l) in legs.iter().enumerate() {
+            let trust = l.trust.clamp(0.0, 1.0);
+            // Low trust: noise grows towards the swing value.
+            let scale = if trust <= 0.0 {
+                None
+            } else {
+                Some(1.0 + (n.touchdown_inflation - 1.0) * (1.0 - trust))
+            };
+            for k in 0..3 {
+                let row = 6 * i + k;
+                h[(row, 6 + 3 * i + k)] = 1.0;
+                h[(row, k)] = -1.0;
+                y[row] = l.foot_relative_m[k];
+                r[(row, row)] = match scale {
+                    Some(s) => (n.kinematics_std_m * s).powi(2),
+                    None => n.swing_measurement_std.powi(2),
+                };
+                let vrow = 6 * i + 3 + k;
+                h[(vrow, 3 + k)] = -1.0;
+                // foot velocity = trunk velocity + relative velocity = rolling velocity.
+                y[vrow] = l.foot_relative_velocity_mps[k] - l.rolling_velocity_mps[k];
+                r[(vrow, vrow)] = match scale {
+                    Some(s) => (n.foot_velocity_std_mps * s).powi(2),
+                    None => n.swing_measurement_std.powi(2),
+                };
+            }
+        }
+        let innovation = y - h * self.x;
+        let s = h * self.p * h.transpose() + r;
+        let Some(chol) = s.cholesky() else {
+            return;
+        };
+        // K = P Hᵀ S⁻¹, computed as (S⁻¹ H P)ᵀ.
+        let k = chol.solve(&(h * self.p)).transpose();
+        self.x += k * innovation;
+        let i_kh = StateMat::identity() - k * h;
+        self.p = i_kh * self.p * i_kh.transpose() + k * r * k.transpose();
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn noise() -> KalmanNoise {
+        KalmanNoise {
+            accel_std_mps2: 0.5,
+            position_std_m: 0.002,
+            foot_stance_std_m: 0.002,
+            foot_swing_std_m: 2.0,
+            kinematics_std_m: 0.005,
+            foot_velocity_std_mps: 0.05,
+            swing_measurement_std: 100.0,
+            touchdown_inflation: 10.0,
+            touchdown_blend_s: 0.03,
+        }
+    }
+
+    const DT: f64 = 0.001;
+
+    /// Feet on the ground under the hips of a trunk at the origin, 0.27 m high.
+    fn feet() -> [Vector3<f64>; NUM_LEGS] {
+        [(0.18, -0.13), (0.18, 0.13), (-0.18, -0.13), (-0.18, 0.13)]
+            .map(|(x, y)| Vector3::new(x, y, 0.0))
+    }
+
+    /// Synthetic trot: the trunk moves at `v`; the feet of the stance pair stand still; the
+    /// swing pair is carried along; pairs alternate every 0.25 s. The accelerometer reads
+    /// `accel_bias`.
+    fn run(
+        v: Vector3<f64>,
+        accel_bias: Vector3<f64>,
+        seconds: f64,
+        mut each: impl FnMut(f64, &Kalman, Vector3<f64>),
+    ) {
+        let p0 = Vector3::new(0.0, 0.0, 0.27);
+        let mut feet = feet();
+        let mut kf = Kalman::new(noise(), p0, feet);
+        let steps = (seconds / DT) as usize;
+        let mut since = [1.0; NUM_LEGS];
+        for k in 1..=steps {
+            let t = k as f64 * DT;
+            let p = p0 + v * t;
+            let pair = ((t / 0.25) as usize) % 2;
+            let stance: [bool; NUM_LEGS] =
+                std::array::from_fn(|i| (i == 0 || i == 3) == (pair == 0));
+            for i in 0..NUM_LEGS {
+                if stance[i] {
+                    since[i] += DT;
+                } else {
+                    // Swing feet land ahead of where they lifted.
+                    feet[i] += v * DT * 2.0;
+                    since[i] = 0.0;
+                }
+            }
+            kf.predict(DT, &accel_bias, &stance, &[Vector3::zeros(); NUM_LEGS]);
+            let legs = std::array::from_fn(|i| LegMeasurement {
+                foot_relative_m: feet[i] - p,
+                foot_relative_velocity_mps: if stance[i] { -v } else { v },
+                rolling_velocity_mps: Vector3::zeros(),
+                trust: if stance[i] {
+                    (since[i] / 0.03).clamp(1e-3, 1.0)
+                } else {
+                    0.0
+                },
+            });
+            kf.update(&legs);
+            each(t, &kf, p);
+        }
+    }
+
+    #[test]
+    fn known_motion_converges() {
+        let v = Vector3::new(0.3, -0.1, 0.0);
+        let mut last = (f64::INFINITY, f64::INFINITY);
+        run(v, Vector3::zeros(), 3.0, |t, kf, p| {
+            if t > 2.0 {
+                last = ((kf.velocity() - v).norm(), (kf.position() - p).norm());
+            }
+        });
+        assert!(last.0 < 0.005, "velocity error {} m/s", last.0);
+        assert!(last.1 < 0.01, "position error {} m", last.1);
+    }
+
+    #[test]
+    fn a_biased_accelerometer_gives_a_bounded_error() {
+        let v = Vector3::new(0.3, 0.0, 0.0);
+        let mut worst: f64 = 0.0;
+        run(v, Vector3::new(0.3, -0.2, 0.1), 5.0, |t, kf, p| {
+            if t > 1.0 {
+                worst = worst.max((kf.velocity() - v).norm());
+                assert!((kf.position() - p).norm() < 0.05, "position error grows");
+            }
+        });
+        assert!(
+            worst < 0.03,
+            "velocity error up to {worst} m/s with a 0.3 m/s² bias"
+        );
+    }
+
+    #[test]
+    fn a_contact_switch_does_not_make_the_estimate_jump() {
+        let v = Vector3::new(0.3, 0.0, 0.0);
+        let mut previous: Option<Vector3<f64>> = None;
+        let mut largest: f64 = 0.0;
+        run(v, Vector3::zeros(), 2.0, |t, kf, _| {
+            if let Some(prev) = previous
+                && t > 0.5
+            {
+                largest = largest.max((kf.position() - prev).norm());
+            }
+            previous = Some(kf.position());
+        });
+        // One tick at 0.3 m/s moves 0.3 mm; across every switch the estimate moves at most 1 mm.
+        assert!(
+            largest < 0.001,
+            "the estimate jumped {largest} m in one tick"
+        );
+    }
+}
