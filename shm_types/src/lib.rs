@@ -393,6 +393,23 @@ pub struct PlanSample {
     /// Tick at which the planner publishes its next plan (lockstep: the VMC waits for it there,
     /// which keeps runs deterministic).
     pub next_tick: u64,
+    /// 1: `yaw_rad` is the desired heading (path following); 0: integrate `yaw_rate_rad_s`.
+    pub yaw_absolute: u32,
+    /// 1: exploratory swing, eq. (27) — end the swing on early touchdown.
+    pub exploratory: u32,
+    /// Desired heading, rad (with `yaw_absolute`).
+    pub yaw_rad: f64,
+    /// Foothold offset of the attitude adjustment, eq. (28)–(29), heading frame (x, y), m.
+    pub foothold_offset_m: [f64; 2],
+    /// Slope feed-forward proportions of eq. (30), k_Fx, k_Fy ∈ [0, 1].
+    pub k_fx: f64,
+    pub k_fy: f64,
+    /// Descent speed after a late touchdown, eq. (27), m/s.
+    pub k_sw_mps: f64,
+    /// Terrain complexity index of eq. (32) behind this plan, m.
+    pub s_tci_m: f64,
+    /// Planned speed of eq. (31), m/s.
+    pub planned_speed_mps: f64,
 }
 
 impl Sample for PlanSample {
@@ -412,6 +429,14 @@ impl Sample for PlanSample {
             self.stance_s,
             self.swing_s,
             self.valid_for_s,
+            self.yaw_rad,
+            self.foothold_offset_m[0],
+            self.foothold_offset_m[1],
+            self.k_fx,
+            self.k_fy,
+            self.k_sw_mps,
+            self.s_tci_m,
+            self.planned_speed_mps,
         ])
     }
 }

@@ -365,3 +365,184 @@ impl EstimatorMeter {
         })
     }
 }
+
+/// Mean forward velocity on one stretch of the course.
+#[derive(Clone, Debug, Serialize, PartialEq)]
+pub struct Segment {
+    pub name: String,
+    /// World x range of the stretch, m.
+    pub x_m: [f64; 2],
+    pub mean_forward_mps: f64,
+    pub samples: u64,
+}
+
+/// Path tracking against the desired point of the scenario's path.
+#[derive(Clone, Debug, Serialize, PartialEq)]
+pub struct PathTracking {
+    /// Mean |lateral error| (perpendicular to the path at the desired point) once steady, m.
+    pub lateral_steady_m: f64,
+    /// Mean |forward error| (along the path) once steady, m.
+    pub forward_steady_m: f64,
+    /// Largest distance to the desired point while following, m.
+    pub max_m: f64,
+    /// Attitude errors once steady (roll, pitch against 0; yaw against the path heading).
+    pub roll_error_rad: [f64; 2],
+    pub pitch_error_rad: [f64; 2],
+    pub yaw_error_rad: [f64; 2],
+}
+
+/// What the planner planned (sampled from its plans).
+#[derive(Clone, Debug, Serialize, PartialEq)]
+pub struct PlannerFigures {
+    pub plans_seen: u64,
+    pub s_tci_mean_m: f64,
+    pub s_tci_max_m: f64,
+    pub planned_speed_mean_mps: f64,
+    pub planned_speed_min_mps: f64,
+}
+
+/// Time after the path's start from which its tracking counts as steady (the robot starts
+/// facing +x, the path at up to 38°: the heading is caught up first), s.
+const PATH_STEADY_AFTER_S: f64 = 10.0;
+
+/// Course figures: segments of a sloped course, lateral deviation, path tracking, plans.
+pub struct CourseMeter {
+    from_s: f64,
+    segments: Vec<(String, [f64; 2], f64, u64)>,
+    y0: Option<f64>,
+    lateral_deviation: f64,
+    path: Option<scenario::Path>,
+    steady: (f64, f64, u64),
+    track_max: f64,
+    att: [[f64; 2]; 3],
+    plans: (u64, f64, f64, f64, f64),
+}
+
+fn widen(r: &mut [f64; 2], v: f64) {
+    r[0] = r[0].min(v);
+    r[1] = r[1].max(v);
+}
+
+impl CourseMeter {
+    pub fn new(scenario: &Scenario) -> Self {
+        let mut segments = Vec::new();
+        if let scenario::Terrain::Slopes {
+            start_x_m,
+            segments: segs,
+        } = &scenario.terrain
+        {
+            let mut x = *start_x_m;
+            segments.push(("flat_before".to_owned(), [f64::NEG_INFINITY, x], 0.0, 0));
+            for s in segs {
+                segments.push((s.name.clone(), [x, x + s.length_m], 0.0, 0));
+                x += s.length_m;
+            }
+            segments.push(("flat_after".to_owned(), [x, f64::INFINITY], 0.0, 0));
+        }
+        Self {
+            from_s: scenario.measure_from(),
+            segments,
+            y0: None,
+            lateral_deviation: 0.0,
+            path: scenario.path.as_ref().map(scenario::Path::new),
+            steady: (0.0, 0.0, 0),
+            track_max: 0.0,
+            att: [[f64::INFINITY, f64::NEG_INFINITY]; 3],
+            plans: (0, 0.0, 0.0, 0.0, f64::INFINITY),
+        }
+    }
+
+    pub fn add(&mut self, s: &GroundTruth) {
+        let t = s.header.sim_time_s;
+        if t < self.from_s {
+            return;
+        }
+        let [x, y] = [s.trunk_position_m[0], s.trunk_position_m[1]];
+        let [roll, pitch, yaw] = roll_pitch_yaw(&s.trunk_orientation_wxyz);
+        let (sy, cy) = yaw.sin_cos();
+        let forward = cy * s.trunk_linear_velocity_mps[0] + sy * s.trunk_linear_velocity_mps[1];
+        for seg in &mut self.segments {
+            if x >= seg.1[0] && x < seg.1[1] {
+                seg.2 += forward;
+                seg.3 += 1;
+            }
+        }
+        let y0 = *self.y0.get_or_insert(y);
+        self.lateral_deviation = self.lateral_deviation.max((y - y0).abs());
+        if let Some(path) = &self.path
+            && t >= path.spec().start_s
+        {
+            let d = path.desired_at(t);
+            let (sh, ch) = d.heading_rad.sin_cos();
+            let (ex, ey) = (x - d.position_m[0], y - d.position_m[1]);
+            let along = ch * ex + sh * ey;
+            let across = -sh * ex + ch * ey;
+            self.track_max = self.track_max.max(along.hypot(across));
+            if t >= path.spec().start_s + PATH_STEADY_AFTER_S {
+                self.steady.0 += across.abs();
+                self.steady.1 += along.abs();
+                self.steady.2 += 1;
+                let yaw_err = (yaw - d.heading_rad + std::f64::consts::PI)
+                    .rem_euclid(std::f64::consts::TAU)
+                    - std::f64::consts::PI;
+                widen(&mut self.att[0], roll);
+                widen(&mut self.att[1], pitch);
+                widen(&mut self.att[2], yaw_err);
+            }
+        }
+    }
+
+    pub fn add_plan(&mut self, p: &shm_types::PlanSample) {
+        if p.header.sim_time_s < self.from_s {
+            return;
+        }
+        let pl = &mut self.plans;
+        pl.0 += 1;
+        pl.1 += p.s_tci_m;
+        pl.2 = pl.2.max(p.s_tci_m);
+        pl.3 += p.planned_speed_mps;
+        pl.4 = pl.4.min(p.planned_speed_mps);
+    }
+
+    pub fn segments(&self) -> Option<Vec<Segment>> {
+        (!self.segments.is_empty()).then(|| {
+            self.segments
+                .iter()
+                .map(|(name, x, sum, n)| Segment {
+                    name: name.clone(),
+                    x_m: *x,
+                    mean_forward_mps: if *n > 0 { sum / *n as f64 } else { 0.0 },
+                    samples: *n,
+                })
+                .collect()
+        })
+    }
+
+    pub fn lateral_deviation_m(&self) -> f64 {
+        self.lateral_deviation
+    }
+
+    pub fn path_tracking(&self) -> Option<PathTracking> {
+        self.path.as_ref()?;
+        let n = self.steady.2.max(1) as f64;
+        Some(PathTracking {
+            lateral_steady_m: self.steady.0 / n,
+            forward_steady_m: self.steady.1 / n,
+            max_m: self.track_max,
+            roll_error_rad: self.att[0],
+            pitch_error_rad: self.att[1],
+            yaw_error_rad: self.att[2],
+        })
+    }
+
+    pub fn planner(&self) -> Option<PlannerFigures> {
+        let p = &self.plans;
+        (p.0 > 0).then(|| PlannerFigures {
+            plans_seen: p.0,
+            s_tci_mean_m: p.1 / p.0 as f64,
+            s_tci_max_m: p.2,
+            planned_speed_mean_mps: p.3 / p.0 as f64,
+            planned_speed_min_mps: p.4,
+        })
+    }
+}

@@ -15,7 +15,10 @@ use serde::Serialize;
 use shm_types::{GroundTruth, ProcessState, ProcessStatus, ProducerKind, WireEnum};
 
 use crate::RunArgs;
-use crate::figures::{EstimatorFigures, EstimatorMeter, Locomotion, LocomotionMeter};
+use crate::figures::{
+    CourseMeter, EstimatorFigures, EstimatorMeter, Locomotion, LocomotionMeter, PathTracking,
+    PlannerFigures, Segment,
+};
 use crate::launch::{Launch, ResolvedProcess};
 use crate::record::{RecordFigures, Recorder};
 
@@ -121,6 +124,16 @@ struct Summary {
     locomotion: Option<Locomotion>,
     /// The state estimate against the ground truth.
     estimator: Option<EstimatorFigures>,
+    /// Mean forward velocity per stretch of a sloped course.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    segments: Option<Vec<Segment>>,
+    /// Largest lateral distance from where the measurement window began, m.
+    lateral_deviation_m: f64,
+    /// Tracking of the scenario's path.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    path_tracking: Option<PathTracking>,
+    /// What the planner planned (S_TCI, planned speed).
+    planner: Option<PlannerFigures>,
     process_figures: BTreeMap<String, ProcessFigures>,
     leftover_files: Vec<String>,
 }
@@ -131,6 +144,8 @@ struct Ports {
     truth: Inbox<GroundTruth>,
     /// Sampled (a small buffer, drained every poll): enough for the estimator's error figures.
     estimate: Inbox<shm_types::StateEstimate>,
+    /// Sampled likewise: what the planner planned.
+    plan: Inbox<shm_types::PlanSample>,
 }
 
 fn execute(args: &RunArgs, launch: &Launch) -> Result<SummaryOut> {
@@ -162,6 +177,7 @@ fn execute(args: &RunArgs, launch: &Launch) -> Result<SummaryOut> {
         ),
     )?;
     let mut estimator_meter = EstimatorMeter::new(&launch.estimator_mode, &launch.scenario);
+    let mut course = CourseMeter::new(&launch.scenario);
     let mut children: Vec<Running> = Vec::new();
     let mut figures: BTreeMap<String, ProcessFigures> = BTreeMap::new();
     let started = Instant::now();
@@ -171,6 +187,7 @@ fn execute(args: &RunArgs, launch: &Launch) -> Result<SummaryOut> {
             status: Inbox::new(&node, &domain.names().status(), Qos::RECORDED)?,
             truth: Inbox::new(&node, &domain.names().ground_truth(), Qos::RECORDED)?,
             estimate: Inbox::new(&node, &domain.names().estimate(), Qos::CONTROL)?,
+            plan: Inbox::new(&node, &domain.names().plan(), Qos::CONTROL)?,
         };
         let waitset = WaitSetBuilder::new()
             .create::<ipc::Service>()
@@ -183,6 +200,7 @@ fn execute(args: &RunArgs, launch: &Launch) -> Result<SummaryOut> {
             ports: &ports,
             recorder: &mut recorder,
             estimator: &mut estimator_meter,
+            course: &mut course,
             figures: &mut figures,
             sim_finished: false,
             ready: Vec::new(),
@@ -227,6 +245,7 @@ fn execute(args: &RunArgs, launch: &Launch) -> Result<SummaryOut> {
         wall,
         rec,
         estimator,
+        &course,
         figures,
         leftover,
     );
@@ -256,6 +275,7 @@ fn summarize(
     wall_time_s: f64,
     rec: RecordFigures,
     estimator: Option<EstimatorFigures>,
+    course: &CourseMeter,
     figures: BTreeMap<String, ProcessFigures>,
     leftover_files: Vec<String>,
 ) -> Summary {
@@ -291,6 +311,10 @@ fn summarize(
         truth_samples_lost: rec.truth_samples_lost,
         locomotion: rec.locomotion,
         estimator,
+        segments: course.segments(),
+        lateral_deviation_m: course.lateral_deviation_m(),
+        path_tracking: course.path_tracking(),
+        planner: course.planner(),
         process_figures: figures,
         leftover_files,
     }
@@ -307,6 +331,7 @@ struct Watch<'a> {
     ports: &'a Ports,
     recorder: &'a mut Recorder,
     estimator: &'a mut EstimatorMeter,
+    course: &'a mut CourseMeter,
     figures: &'a mut BTreeMap<String, ProcessFigures>,
     sim_finished: bool,
     ready: Vec<ProducerKind>,
@@ -360,11 +385,17 @@ impl Watch<'_> {
             if let runtime::Received::Valid(t) = r {
                 self.recorder.add(&t)?;
                 self.estimator.add_truth(&t);
+                self.course.add(&t);
             }
         }
         while let Some(r) = self.ports.estimate.receive()? {
             if let runtime::Received::Valid(e) = r {
                 self.estimator.add_estimate(&e);
+            }
+        }
+        while let Some(r) = self.ports.plan.receive()? {
+            if let runtime::Received::Valid(p) = r {
+                self.course.add_plan(&p);
             }
         }
         Ok(())

@@ -21,13 +21,16 @@ fn bench(c: &mut Criterion) {
     // Trot contact pattern: one diagonal loaded.
     s.foot_force_n = [60.0, 0.0, 0.0, 60.0];
     let mut t = 0.0;
-    c.bench_function("estimator update (Kalman, 18 states, 24 measurements)", |b| {
-        b.iter(|| {
-            t += 0.001;
-            s.header.sim_time_s = t;
-            black_box(est.update(black_box(&s)))
-        })
-    });
+    c.bench_function(
+        "estimator update (Kalman, 18 states, 24 measurements)",
+        |b| {
+            b.iter(|| {
+                t += 0.001;
+                s.header.sim_time_s = t;
+                black_box(est.update(black_box(&s)))
+            })
+        },
+    );
 }
 
 criterion_group!(benches, bench);

@@ -1,13 +1,45 @@
-//! The upper controller, without IPC. For now a constant-command planner: the plan is the
-//! scenario's command timeline entry in force, with the gait timing of the config. The paper's
-//! trajectory tracking and anti-disturbance control (§IV–§V) join here.
+//! The upper controller, without IPC (§IV–§V): velocity planning, eq. (31), with the terrain
+//! complexity index of eq. (32); trajectory tracking, eq. (33), with turning planning, eq.
+//! (34)–(35), and slanting, eq. (36); and the anti-disturbance settings the bottom controller
+//! executes: step length, eq. (26), exploratory swing, eq. (27), attitude adjustment, eq.
+//! (28)–(29), virtual force adjustment, eq. (30). Two modes: the scenario's command timeline
+//! (velocities and yaw rate), or following the scenario's path.
 
-use std::path::Path;
+use std::path::Path as FilePath;
 
 use config_io::{ConfigError, Invalid, Validate, check};
-use scenario::{GaitCommand, Scenario};
+use scenario::{GaitCommand, Path, Scenario};
 use serde::Deserialize;
-use shm_types::{Gait, PlanSample, WireEnum};
+use shm_types::{
+    Gait, PATCH_CELLS, PlanSample, StateEstimate, TerrainPatch, WireEnum, roll_pitch_yaw,
+};
+
+/// Velocity planning, eq. (31): V_tp = min(k_TCI / S_TCI, k_R √R, k_X |X_t X_f|, V_max).
+#[derive(Clone, Debug, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct VelocityPlanning {
+    /// k_TCI, m²/s.
+    pub k_tci: f64,
+    /// k_R, m^½/s.
+    pub k_r: f64,
+    /// k_X, 1/s.
+    pub k_x: f64,
+    /// V_max, m/s.
+    pub v_max_mps: f64,
+    /// Area around the RBO whose heights make S_TCI, eq. (32): (length along x, width), m.
+    pub tci_area_m: [f64; 2],
+}
+
+/// Trajectory tracking, eq. (33): the desired velocity points at the path's tangent, turned by
+/// the angle φ that brings the robot back to the desired point.
+#[derive(Clone, Debug, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct Tracking {
+    /// Gain from position error to corrective velocity, 1/s.
+    pub k_position_per_s: f64,
+    /// Largest corrective velocity, m/s.
+    pub max_correction_mps: f64,
+}
 
 /// `configs/controllers/planner.ron`.
 #[derive(Clone, Debug, Deserialize, PartialEq)]
@@ -19,12 +51,25 @@ pub struct PlannerConfig {
     pub valid_for_s: f64,
     pub height_m: f64,
     pub step_height_m: f64,
+    /// T_sp0 of eq. (26), s.
     pub stance_s: f64,
     pub swing_s: f64,
+    /// k_sp of eq. (26).
+    pub k_sp: f64,
+    /// Eq. (27): end the swing on an early touchdown, descend at k_sw on a late one.
+    pub exploratory: bool,
+    pub k_sw_mps: f64,
+    /// Eq. (28)–(29): shift the footholds by (z_d tan β, −z_d tan α).
+    pub attitude_adjustment: bool,
+    /// Eq. (30): k_Fx, k_Fy ∈ [0, 1].
+    pub k_fx: f64,
+    pub k_fy: f64,
+    pub velocity: VelocityPlanning,
+    pub tracking: Tracking,
 }
 
 impl PlannerConfig {
-    pub fn load(path: &Path) -> Result<Self, ConfigError> {
+    pub fn load(path: &FilePath) -> Result<Self, ConfigError> {
         config_io::load(path)
     }
 
@@ -41,28 +86,213 @@ impl Validate for PlannerConfig {
         check::positive("height_m", self.height_m)?;
         check::non_negative("step_height_m", self.step_height_m)?;
         check::positive("stance_s", self.stance_s)?;
-        check::positive("swing_s", self.swing_s)
+        check::positive("swing_s", self.swing_s)?;
+        check::non_negative("k_sp", self.k_sp)?;
+        check::non_negative("k_sw_mps", self.k_sw_mps)?;
+        for (f, v) in [("k_fx", self.k_fx), ("k_fy", self.k_fy)] {
+            if !(0.0..=1.0).contains(&v) {
+                return Err(Invalid::new(f, format!("must be within 0…1, got {v}")));
+            }
+        }
+        let v = &self.velocity;
+        check::positive("velocity.k_tci", v.k_tci)?;
+        check::positive("velocity.k_r", v.k_r)?;
+        check::positive("velocity.k_x", v.k_x)?;
+        check::positive("velocity.v_max_mps", v.v_max_mps)?;
+        check::positive("velocity.tci_area_m[0]", v.tci_area_m[0])?;
+        check::positive("velocity.tci_area_m[1]", v.tci_area_m[1])?;
+        check::non_negative("tracking.k_position_per_s", self.tracking.k_position_per_s)?;
+        check::non_negative(
+            "tracking.max_correction_mps",
+            self.tracking.max_correction_mps,
+        )
     }
 }
 
-/// The constant-command plan at sim time `t_s` (header left for the caller).
-pub fn constant_command(cfg: &PlannerConfig, scenario: &Scenario, t_s: f64) -> PlanSample {
-    let cmd = scenario.command_at(t_s);
-    let gait = match cmd.map(|c| c.gait) {
-        Some(GaitCommand::Trot) => Gait::Trot,
-        _ => Gait::Stand,
+/// Terrain complexity index, eq. (32): the standard deviation of the heights of the patch cells
+/// inside `area` (length, width) around the patch centre. The best-fit plane is removed first
+/// (ours): a uniform slope is not complex terrain, and must not slow the robot the way
+/// roughness does.
+pub fn terrain_complexity(patch: &TerrainPatch, area_m: [f64; 2]) -> f64 {
+    let half = PATCH_CELLS as f64 / 2.0;
+    let mut pts = Vec::with_capacity(PATCH_CELLS * PATCH_CELLS);
+    for i in 0..PATCH_CELLS {
+        for j in 0..PATCH_CELLS {
+            let x = (j as f64 - half + 0.5) * patch.cell_m;
+            let y = (i as f64 - half + 0.5) * patch.cell_m;
+            if x.abs() <= area_m[0] / 2.0 && y.abs() <= area_m[1] / 2.0 {
+                pts.push((x, y, patch.height_m[i * PATCH_CELLS + j]));
+            }
+        }
+    }
+    let n = pts.len() as f64;
+    if n < 3.0 {
+        return 0.0;
+    }
+    let (mx, my, mh) = pts.iter().fold((0.0, 0.0, 0.0), |a, p| {
+        (a.0 + p.0 / n, a.1 + p.1 / n, a.2 + p.2 / n)
+    });
+    // Least-squares plane through the centred points (the grid is symmetric, so x and y
+    // decouple up to the window).
+    let (sxx, syy, sxy, sxh, syh) = pts.iter().fold((0.0, 0.0, 0.0, 0.0, 0.0), |a, p| {
+        let (x, y, h) = (p.0 - mx, p.1 - my, p.2 - mh);
+        (
+            a.0 + x * x,
+            a.1 + y * y,
+            a.2 + x * y,
+            a.3 + x * h,
+            a.4 + y * h,
+        )
+    });
+    let det = sxx * syy - sxy * sxy;
+    let (b, c) = if det.abs() > 1e-12 {
+        ((sxh * syy - syh * sxy) / det, (syh * sxx - sxh * sxy) / det)
+    } else {
+        (0.0, 0.0)
     };
-    PlanSample {
-        gait: gait.to_wire(),
-        forward_mps: cmd.map_or(0.0, |c| c.forward_mps),
-        lateral_mps: cmd.map_or(0.0, |c| c.lateral_mps),
-        yaw_rate_rad_s: cmd.map_or(0.0, |c| c.yaw_rate_rad_s),
-        height_m: cfg.height_m,
-        step_height_m: cfg.step_height_m,
-        stance_s: cfg.stance_s,
-        swing_s: cfg.swing_s,
-        valid_for_s: cfg.valid_for_s,
-        ..Default::default()
+    let var = pts
+        .iter()
+        .map(|p| (p.2 - mh - b * (p.0 - mx) - c * (p.1 - my)).powi(2))
+        .sum::<f64>()
+        / n;
+    var.sqrt()
+}
+
+/// The planner's state between plans.
+#[derive(Clone, Debug)]
+pub struct Planner {
+    cfg: PlannerConfig,
+    path: Option<Path>,
+    s_tci_m: f64,
+}
+
+impl Planner {
+    pub fn new(cfg: PlannerConfig, scenario: &Scenario) -> Self {
+        Self {
+            path: scenario.path.as_ref().map(Path::new),
+            cfg,
+            s_tci_m: 0.0,
+        }
+    }
+
+    pub fn config(&self) -> &PlannerConfig {
+        &self.cfg
+    }
+
+    /// Takes the newest terrain patch: S_TCI of eq. (32).
+    pub fn set_terrain(&mut self, patch: &TerrainPatch) {
+        self.s_tci_m = terrain_complexity(patch, self.cfg.velocity.tci_area_m);
+    }
+
+    pub fn terrain_complexity_m(&self) -> f64 {
+        self.s_tci_m
+    }
+
+    /// The terrain and speed limit terms of eq. (31): min(k_TCI / S_TCI, V_max).
+    fn speed_cap(&self) -> f64 {
+        let v = &self.cfg.velocity;
+        let tci = if self.s_tci_m > 0.0 {
+            v.k_tci / self.s_tci_m
+        } else {
+            f64::INFINITY
+        };
+        tci.min(v.v_max_mps)
+    }
+
+    /// The plan at sim time `t_s` for the state `estimate` (header left for the caller).
+    pub fn plan(&self, scenario: &Scenario, estimate: &StateEstimate, t_s: f64) -> PlanSample {
+        let cfg = &self.cfg;
+        let [roll, pitch, yaw] = roll_pitch_yaw(&estimate.orientation_wxyz);
+        let mut plan = PlanSample {
+            height_m: cfg.height_m,
+            step_height_m: cfg.step_height_m,
+            // Step length adjustment, eq. (26): shorter stance on slopes.
+            stance_s: cfg.stance_s * (cfg.k_sp * pitch).cos(),
+            swing_s: cfg.swing_s,
+            valid_for_s: cfg.valid_for_s,
+            exploratory: u32::from(cfg.exploratory),
+            k_sw_mps: cfg.k_sw_mps,
+            k_fx: cfg.k_fx,
+            k_fy: cfg.k_fy,
+            s_tci_m: self.s_tci_m,
+            ..Default::default()
+        };
+        if cfg.attitude_adjustment {
+            // Eq. (28): Δx = z_d tan β, Δy = −z_d tan α.
+            plan.foothold_offset_m = [cfg.height_m * pitch.tan(), -cfg.height_m * roll.tan()];
+        }
+        let following = self.path.as_ref().filter(|p| t_s >= p.spec().start_s);
+        match following {
+            Some(path) => self.follow(path, estimate, yaw, t_s, &mut plan),
+            None => {
+                let cmd = scenario.command_at(t_s);
+                let trot = cmd.map(|c| c.gait) == Some(GaitCommand::Trot);
+                plan.gait = if trot { Gait::Trot } else { Gait::Stand }.to_wire();
+                let (f, l) = cmd.map_or((0.0, 0.0), |c| (c.forward_mps, c.lateral_mps));
+                let speed = f.hypot(l);
+                let cap = self.speed_cap();
+                let scale = if speed > cap { cap / speed } else { 1.0 };
+                plan.forward_mps = f * scale;
+                plan.lateral_mps = l * scale;
+                plan.yaw_rate_rad_s = cmd.map_or(0.0, |c| c.yaw_rate_rad_s);
+                plan.planned_speed_mps = speed * scale;
+            }
+        }
+        plan
+    }
+
+    /// Trajectory tracking, eq. (31)–(35).
+    fn follow(
+        &self,
+        path: &Path,
+        estimate: &StateEstimate,
+        yaw: f64,
+        t_s: f64,
+        plan: &mut PlanSample,
+    ) {
+        let cfg = &self.cfg;
+        let d = path.desired_at(t_s);
+        let p = [estimate.position_m[0], estimate.position_m[1]];
+        let end = path.end();
+        let to_end = (end[0] - p[0]).hypot(end[1] - p[1]);
+        let radius = if d.curvature_per_m.abs() > 1e-6 {
+            1.0 / d.curvature_per_m.abs()
+        } else {
+            f64::INFINITY
+        };
+        // Eq. (31).
+        let v_tp = self
+            .speed_cap()
+            .min(cfg.velocity.k_r * radius.sqrt())
+            .min(cfg.velocity.k_x * to_end);
+        // The desired point's own speed along the path.
+        let (sh, ch) = d.heading_rad.sin_cos();
+        let along = match path.spec().time_law {
+            scenario::TimeLaw::AlongPath => path.spec().speed_mps,
+            scenario::TimeLaw::AlongX => path.spec().speed_mps / ch.abs().max(0.2),
+        };
+        let at_end = d.arc_length_m >= path.length_m() - 1e-6;
+        let v_ff = if at_end { 0.0 } else { along.min(v_tp) };
+        // Back to the desired point: the angle φ of eq. (33) as a corrective velocity.
+        let e = [d.position_m[0] - p[0], d.position_m[1] - p[1]];
+        let k = cfg.tracking.k_position_per_s;
+        let mut corr = [k * e[0], k * e[1]];
+        let norm = corr[0].hypot(corr[1]);
+        if norm > cfg.tracking.max_correction_mps {
+            let s = cfg.tracking.max_correction_mps / norm;
+            corr = [corr[0] * s, corr[1] * s];
+        }
+        let v_world = [v_ff * ch + corr[0], v_ff * sh + corr[1]];
+        // Eq. (33): the desired velocity in the body's heading frame; γ_td = γ_tp.
+        let (sy, cy) = yaw.sin_cos();
+        plan.gait = Gait::Trot.to_wire();
+        plan.forward_mps = cy * v_world[0] + sy * v_world[1];
+        plan.lateral_mps = -sy * v_world[0] + cy * v_world[1];
+        plan.yaw_absolute = 1;
+        plan.yaw_rad = d.heading_rad;
+        // Turning planning, eq. (35): Δγ = V_d / R.
+        plan.yaw_rate_rad_s = v_ff * d.curvature_per_m;
+        plan.planned_speed_mps = v_tp.min(v_world[0].hypot(v_world[1]));
     }
 }
 
@@ -70,21 +300,83 @@ pub fn constant_command(cfg: &PlannerConfig, scenario: &Scenario, t_s: f64) -> P
 mod tests {
     use super::*;
 
-    #[test]
-    fn period_follows_the_rate() {
-        let cfg = PlannerConfig {
-            rate_hz: 200.0,
-            valid_for_s: 0.05,
-            height_m: 0.27,
-            step_height_m: 0.06,
-            stance_s: 0.25,
-            swing_s: 0.25,
+    fn cfg() -> PlannerConfig {
+        let path = concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/../../configs/controllers/planner.ron"
+        );
+        PlannerConfig::load(FilePath::new(path)).unwrap()
+    }
+
+    fn patch(f: impl Fn(f64, f64) -> f64) -> TerrainPatch {
+        let mut p = TerrainPatch {
+            cell_m: 0.05,
+            ..Default::default()
         };
-        assert_eq!(cfg.period_ticks(0.001), 5);
-        let text = "Scenario(name: \"t\", duration_s: 1.0, seed: 1, sim: (dt_s: 0.001, substeps: 4), terrain: Flat, commands: [(at_s: 0.5, gait: Trot, forward_mps: 0.3)])";
-        let s: Scenario = config_io::parse(Path::new("t.ron"), text).unwrap();
-        assert_eq!(constant_command(&cfg, &s, 0.1).gait, Gait::Stand.to_wire());
-        let p = constant_command(&cfg, &s, 0.7);
-        assert_eq!((p.gait, p.forward_mps), (Gait::Trot.to_wire(), 0.3));
+        let half = PATCH_CELLS as f64 / 2.0;
+        for i in 0..PATCH_CELLS {
+            for j in 0..PATCH_CELLS {
+                let x = (j as f64 - half + 0.5) * 0.05;
+                let y = (i as f64 - half + 0.5) * 0.05;
+                p.height_m[i * PATCH_CELLS + j] = f(x, y);
+            }
+        }
+        p
+    }
+
+    #[test]
+    fn complexity_is_roughness_not_slope() {
+        let area = [0.8, 0.8];
+        assert!(terrain_complexity(&patch(|_, _| 0.3), area) < 1e-12);
+        assert!(terrain_complexity(&patch(|x, y| 0.2 * x - 0.1 * y), area) < 1e-9);
+        // A checkerboard of ±2 cm: σ = 2 cm.
+        let rough = patch(|x, y| {
+            if ((x / 0.05).round() + (y / 0.05).round()) as i64 % 2 == 0 {
+                0.02
+            } else {
+                -0.02
+            }
+        });
+        assert!((terrain_complexity(&rough, area) - 0.02).abs() < 1e-3);
+    }
+
+    #[test]
+    fn rough_terrain_caps_the_commanded_speed() {
+        let text = "Scenario(name: \"t\", duration_s: 1.0, seed: 1, sim: (dt_s: 0.001, substeps: 4), terrain: Flat, commands: [(at_s: 0.0, gait: Trot, forward_mps: 0.3)])";
+        let s: Scenario = config_io::parse(FilePath::new("t.ron"), text).unwrap();
+        let mut planner = Planner::new(cfg(), &s);
+        let e = StateEstimate {
+            orientation_wxyz: [1.0, 0.0, 0.0, 0.0],
+            ..Default::default()
+        };
+        assert_eq!(planner.plan(&s, &e, 0.5).forward_mps, 0.3);
+        planner.set_terrain(&patch(|x, y| {
+            if ((x / 0.05).round() + (y / 0.05).round()) as i64 % 2 == 0 {
+                0.02
+            } else {
+                -0.02
+            }
+        }));
+        let p = planner.plan(&s, &e, 0.5);
+        let cap = cfg().velocity.k_tci / planner.terrain_complexity_m();
+        assert!(
+            p.forward_mps < 0.3 && (p.forward_mps - cap).abs() < 1e-9,
+            "{}",
+            p.forward_mps
+        );
+    }
+
+    #[test]
+    fn step_length_shrinks_on_a_slope() {
+        let text = "Scenario(name: \"t\", duration_s: 1.0, seed: 1, sim: (dt_s: 0.001, substeps: 4), terrain: Flat)";
+        let s: Scenario = config_io::parse(FilePath::new("t.ron"), text).unwrap();
+        let planner = Planner::new(cfg(), &s);
+        let (sn, cs) = (-0.1f64).sin_cos();
+        let e = StateEstimate {
+            orientation_wxyz: [cs, 0.0, sn, 0.0],
+            ..Default::default()
+        };
+        let p = planner.plan(&s, &e, 0.0);
+        assert!((p.stance_s - cfg().stance_s * (cfg().k_sp * 0.2).cos()).abs() < 1e-9);
     }
 }

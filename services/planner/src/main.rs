@@ -5,13 +5,15 @@ use std::time::Instant;
 
 use anyhow::Result;
 use clap::Parser;
-use planner::{PlannerConfig, constant_command};
+use planner::{Planner, PlannerConfig};
 use runtime::iceoryx2::prelude::*;
 use runtime::iceoryx2::waitset::WaitSetRunResult;
 use runtime::ports::Qos;
 use runtime::{Inbox, Outbox, ProcessArgs, StatusReporter};
 use scenario::Scenario;
-use shm_types::{PlanSample, ProcessState, ProducerId, ProducerKind, Provenance, StateEstimate};
+use shm_types::{
+    PlanSample, ProcessState, ProducerId, ProducerKind, Provenance, StateEstimate, TerrainPatch,
+};
 
 #[derive(Parser, Debug)]
 #[command(about = "The upper controller: plans velocity, height and gait timing for the VMC.")]
@@ -47,6 +49,7 @@ fn run(cli: Cli) -> Result<()> {
     let node = domain.node(&format!("planner{}", args.instance))?;
     let me = ProducerId::new(ProducerKind::Planner, args.instance);
     let estimates = Inbox::<StateEstimate>::new(&node, &names.estimate(), Qos::CONTROL)?;
+    let patches = Inbox::<TerrainPatch>::new(&node, &names.terrain_patch(), Qos::CONTROL)?;
     let plans = Outbox::<PlanSample>::new(&node, &names.plan(), Qos::CONTROL, me)?;
     let mut status = StatusReporter::new(&node, names, me)?;
     let waitset = WaitSetBuilder::new()
@@ -58,6 +61,7 @@ fn run(cli: Cli) -> Result<()> {
     status.set_state(ProcessState::Ready)?;
 
     let period = cfg.period_ticks(scenario.sim.dt_s);
+    let mut planner = Planner::new(cfg, &scenario);
     let mut next_tick = 0;
     loop {
         match waitset
@@ -68,6 +72,10 @@ fn run(cli: Cli) -> Result<()> {
             _ => {}
         }
         estimates.clear_events();
+        patches.clear_events();
+        if let Some(p) = patches.latest()? {
+            planner.set_terrain(&p);
+        }
         let Some(estimate) = estimates.latest()? else {
             continue;
         };
@@ -79,7 +87,7 @@ fn run(cli: Cli) -> Result<()> {
         // Plans fall on multiples of the period, whatever tick this planner started at.
         next_tick = (tick / period + 1) * period;
         let t = estimate.header.sim_time_s;
-        let mut plan = constant_command(&cfg, &scenario, t);
+        let mut plan = planner.plan(&scenario, &estimate, t);
         plan.next_tick = next_tick;
         plan.header = plans.header(
             tick,
@@ -93,7 +101,7 @@ fn run(cli: Cli) -> Result<()> {
             },
         );
         plans.publish(plan)?;
-        status.set_input_counters(estimates.rejected(), 0);
+        status.set_input_counters(estimates.rejected() + patches.rejected(), 0);
         status.cycle(tick, t, started.elapsed().as_nanos() as u64)?;
     }
 }

@@ -3,13 +3,15 @@
 //! follows. [`TerrainMap`] turns the terrain description into heights; the simulator builds its
 //! colliders from the same map, so the planner's height patch and the physics agree exactly.
 
+mod path;
 mod terrain;
 
-use std::path::Path;
+use std::path::Path as FilePath;
 
 use config_io::{ConfigError, Invalid, Validate, check};
 use serde::Deserialize;
 
+pub use path::{Curve, Path, PathPoint, PathSpec, TimeLaw};
 pub use terrain::{TerrainMap, TerrainMesh};
 
 /// The scenario file.
@@ -36,6 +38,9 @@ pub struct Scenario {
     /// The command timeline: each entry holds from its time until the next.
     #[serde(default)]
     pub commands: Vec<CommandPoint>,
+    /// A path to follow (path-following mode of the planner) from its start time on.
+    #[serde(default)]
+    pub path: Option<PathSpec>,
     /// Time after start-up from which the stand figures (trunk height) are measured, s.
     #[serde(default = "default_settle")]
     pub settle_s: f64,
@@ -221,7 +226,7 @@ pub struct CommandPoint {
 }
 
 impl Scenario {
-    pub fn load(path: &Path) -> Result<Self, ConfigError> {
+    pub fn load(path: &FilePath) -> Result<Self, ConfigError> {
         config_io::load(path)
     }
 
@@ -333,6 +338,20 @@ impl Validate for Scenario {
             check::finite(&format!("disturbances[{i}].force_n"), &p.force_n)?;
             check::finite(&format!("disturbances[{i}].point_m"), &p.point_m)?;
         }
+        if let Some(p) = &self.path {
+            check::non_negative("path.start_s", p.start_s)?;
+            check::positive("path.speed_mps", p.speed_mps)?;
+            match &p.curve {
+                Curve::Arc { radius_m, .. } => check::positive("path.curve.radius_m", *radius_m)?,
+                Curve::Sine { wavelength_m, .. } => {
+                    check::positive("path.curve.wavelength_m", *wavelength_m)?
+                }
+                Curve::Waypoints(w) if w.len() < 2 => {
+                    return Err(Invalid::new("path.curve", "needs at least two waypoints"));
+                }
+                _ => {}
+            }
+        }
         let mut last = f64::NEG_INFINITY;
         for (i, c) in self.commands.iter().enumerate() {
             let field = format!("commands[{i}]");
@@ -358,7 +377,7 @@ mod tests {
 
     #[test]
     fn minimal_scenario_gets_defaults() {
-        let s: Scenario = config_io::parse(Path::new("t.ron"), MINIMAL).unwrap();
+        let s: Scenario = config_io::parse(FilePath::new("t.ron"), MINIMAL).unwrap();
         assert_eq!(s.ticks(), 1000);
         assert_eq!(s.sim.patch_period_ticks(), 100);
         assert_eq!(s.ground_friction, 0.8);
@@ -366,9 +385,10 @@ mod tests {
 
     #[test]
     fn zero_dt_is_refused() {
-        let e = config_io::parse::<Scenario>(Path::new("t.ron"), &MINIMAL.replace("0.001", "0.0"))
-            .unwrap_err()
-            .to_string();
+        let e =
+            config_io::parse::<Scenario>(FilePath::new("t.ron"), &MINIMAL.replace("0.001", "0.0"))
+                .unwrap_err()
+                .to_string();
         assert!(e.contains("`sim.dt_s`"), "{e}");
     }
 
@@ -378,7 +398,7 @@ mod tests {
             "terrain: Flat",
             "terrain: Flat, commands: [(at_s: 0.0), (at_s: 2.0, gait: Trot, forward_mps: 0.3)]",
         );
-        let s: Scenario = config_io::parse(Path::new("t.ron"), &text).unwrap();
+        let s: Scenario = config_io::parse(FilePath::new("t.ron"), &text).unwrap();
         assert_eq!(s.command_at(1.0).unwrap().gait, GaitCommand::Stand);
         assert_eq!(s.command_at(2.5).unwrap().forward_mps, 0.3);
     }

@@ -75,6 +75,8 @@ pub struct SwingGains {
     pub d_ns_m: [f64; 3],
     /// Upward feed-forward on the swing foot for the leg's own weight, N.
     pub weight_ff_n: f64,
+    /// Downward press of a swing foot that touched down early (eq. 27), N.
+    pub touchdown_press_n: f64,
 }
 
 /// Raibert foothold gains, eq. (22).
@@ -113,18 +115,20 @@ pub struct VmcConfig {
     pub yaw: YawGains,
     pub swing: SwingGains,
     pub foothold: FootholdGains,
-    /// k_sw of eq. (27), m/s.
-    pub k_sw_mps: f64,
     pub touchdown_min_fraction: f64,
     pub touchdown_timeout_s: f64,
     pub stand_ramp_s: f64,
     pub accel_limit_mps2: f64,
     pub yaw_accel_limit_rad_s2: f64,
+    /// Rate at which a jump of the planner's desired heading is caught up, rad/s.
+    pub yaw_catch_up_rad_s: f64,
     pub safe_stand: PdGains,
     /// Time over which the safe PD stand moves from its start posture to home, s.
     pub stand_pd_ramp_s: f64,
     pub damping: DampingGains,
     pub tilt_limit_rad: f64,
+    /// A plan older than its validity is held this long, then the robot stops and stands, s.
+    pub stale_plan_hold_s: f64,
 }
 
 impl VmcConfig {
@@ -157,8 +161,8 @@ impl Validate for VmcConfig {
             check::non_negative(&format!("swing.d_ns_m[{i}]"), self.swing.d_ns_m[i])?;
         }
         check::finite("swing.weight_ff_n", &[self.swing.weight_ff_n])?;
+        check::non_negative("swing.touchdown_press_n", self.swing.touchdown_press_n)?;
         check::finite("foothold", &[self.foothold.k_vx_s, self.foothold.k_vy_s])?;
-        check::non_negative("k_sw_mps", self.k_sw_mps)?;
         if !(0.0..=1.0).contains(&self.touchdown_min_fraction) {
             return Err(Invalid::new("touchdown_min_fraction", "must be within 0…1"));
         }
@@ -166,10 +170,12 @@ impl Validate for VmcConfig {
         check::non_negative("stand_ramp_s", self.stand_ramp_s)?;
         check::positive("accel_limit_mps2", self.accel_limit_mps2)?;
         check::positive("yaw_accel_limit_rad_s2", self.yaw_accel_limit_rad_s2)?;
+        check::positive("yaw_catch_up_rad_s", self.yaw_catch_up_rad_s)?;
         check::positive("safe_stand.kp_nm_rad", self.safe_stand.kp_nm_rad)?;
         check::non_negative("safe_stand.kd_nms_rad", self.safe_stand.kd_nms_rad)?;
         check::non_negative("stand_pd_ramp_s", self.stand_pd_ramp_s)?;
         check::non_negative("damping.kd_nms_rad", self.damping.kd_nms_rad)?;
+        check::non_negative("stale_plan_hold_s", self.stale_plan_hold_s)?;
         check::positive("tilt_limit_rad", self.tilt_limit_rad)
     }
 }

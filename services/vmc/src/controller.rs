@@ -78,6 +78,10 @@ pub struct Controller {
     machine: StateMachine,
     /// Swing start (foot relative to hip, heading frame) of each leg.
     liftoff: [Vector3<f64>; NUM_LEGS],
+    /// Where (world) a swing foot touched down early (eq. 27), until the pairs switch.
+    touchdown: [Option<Vector3<f64>>; NUM_LEGS],
+    /// Whether each swing foot has left the ground in this swing.
+    lifted: [bool; NUM_LEGS],
     last_t: Option<f64>,
     /// Ramped commands: forward, lateral velocity (heading frame), yaw rate.
     v_cmd: [f64; 2],
@@ -121,6 +125,8 @@ impl Controller {
             phase: Phase::Stand,
             machine: StateMachine::new(MainState::S2),
             liftoff: [Vector3::zeros(); NUM_LEGS],
+            touchdown: [None; NUM_LEGS],
+            lifted: [false; NUM_LEGS],
             last_t: None,
             v_cmd: [0.0; 2],
             yaw_rate_cmd: 0.0,
@@ -239,7 +245,14 @@ impl Controller {
             approach(self.v_cmd[1], vy, a),
         ];
         self.yaw_rate_cmd = approach(self.yaw_rate_cmd, wz, self.cfg.yaw_accel_limit_rad_s2 * dt);
-        self.yaw_desired += self.yaw_rate_cmd * dt;
+        if self.phase == Phase::Trot && plan.yaw_absolute == 1 {
+            // Path following: the planner gives the heading (γ_td = γ_tp, eq. 33); a jump in it
+            // (a path starting at an angle) is caught up at a bounded rate.
+            let step = (self.yaw_rate_cmd.abs() + self.cfg.yaw_catch_up_rad_s) * dt;
+            self.yaw_desired += wrap(plan.yaw_rad - self.yaw_desired).clamp(-step, step);
+        } else {
+            self.yaw_desired += self.yaw_rate_cmd * dt;
+        }
         let (s_yaw, c_yaw) = self.yaw_desired.sin_cos();
         self.position_ref[0] += (c_yaw * self.v_cmd[0] - s_yaw * self.v_cmd[1]) * dt;
         self.position_ref[1] += (s_yaw * self.v_cmd[0] + c_yaw * self.v_cmd[1]) * dt;
@@ -292,13 +305,29 @@ impl Controller {
             for leg in self.machine.state.swing_legs() {
                 self.liftoff[leg.index()] = legs[leg.index()].foot;
             }
+            self.touchdown = [None; NUM_LEGS];
+            self.lifted = [false; NUM_LEGS];
         }
         let mut tau = [0.0; NUM_JOINTS];
         for leg in Leg::ALL {
             let l = &legs[leg.index()];
             let t_leg = if self.machine.state.is_stance(leg) {
-                self.stance_leg(leg, l, &trunk, z_leg, 2.0)
+                self.stance_leg(leg, l, &trunk, z_leg, 2.0, [plan.k_fx, plan.k_fy])
             } else {
+                // Exploratory gait, eq. (27): a swing foot that touches down early stays there.
+                let i = leg.index();
+                let early = self.machine.phase_s >= self.cfg.touchdown_min_fraction * plan.swing_s;
+                // Only a foot that has left the ground can touch down.
+                self.lifted[i] |= !contact[i];
+                if plan.exploratory == 1
+                    && contact[i]
+                    && early
+                    && self.lifted[i]
+                    && self.touchdown[i].is_none()
+                {
+                    // Remember the landing point in the world.
+                    self.touchdown[i] = Some(trunk.position + trunk.heading * (l.hip + l.foot));
+                }
                 self.swing_leg(leg, l, &trunk, plan)
             };
             for j in 0..3 {
@@ -327,7 +356,8 @@ impl Controller {
     }
 
     /// Stance-phase VMC of one leg with attitude control, eq. (20): returns τ = −Jᵀ F − Δτ1.
-    /// `share` is the number of legs the trunk's weight is divided among (eq. 12–13, 24).
+    /// `share` is the number of legs the trunk's weight is divided among (eq. 12–13, 24);
+    /// `slope_ff` is (k_Fx, k_Fy) of eq. (30).
     fn stance_force(
         &self,
         leg: Leg,
@@ -335,6 +365,7 @@ impl Controller {
         trunk: &Trunk,
         z_leg: f64,
         share: f64,
+        slope_ff: [f64; 2],
     ) -> Vector3<f64> {
         let c = &self.cfg;
         let s = &c.stance;
@@ -367,9 +398,14 @@ impl Controller {
             Gravity::MassShare => self.mass_kg * GRAVITY_MPS2 / share,
             Gravity::FootForce { .. } => self.foot_force_filtered[leg.index()],
         };
+        // Virtual force adjustment, eq. (30): −k_Fx m g sin β and +k_Fy m g sin α, shared by
+        // the stance legs.
+        let weight = self.mass_kg * GRAVITY_MPS2 / share;
+        let fx_slope = -slope_ff[0] * weight * trunk.pitch.sin();
+        let fy_slope = slope_ff[1] * weight * trunk.roll.sin();
         Vector3::new(
-            s.k_x_n_m * e.x + s.d_x_ns_m * (hip_v_d.x - hip_v.x) + mu * yaw_term,
-            s.k_y_n_m * e.y + s.d_y_ns_m * (hip_v_d.y - hip_v.y),
+            s.k_x_n_m * e.x + s.d_x_ns_m * (hip_v_d.x - hip_v.x) + mu * yaw_term + fx_slope,
+            s.k_y_n_m * e.y + s.d_y_ns_m * (hip_v_d.y - hip_v.y) + fy_slope,
             s.k_z_n_m * (z_d - z) + s.d_z_ns_m * (0.0 - trunk.velocity.z) + gravity,
         )
     }
@@ -394,6 +430,7 @@ impl Controller {
         [tau.x - d_tau1, tau.y, tau.z]
     }
 
+    #[allow(clippy::too_many_arguments)]
     fn stance_leg(
         &self,
         leg: Leg,
@@ -401,8 +438,9 @@ impl Controller {
         trunk: &Trunk,
         z_leg: f64,
         share: f64,
+        slope_ff: [f64; 2],
     ) -> [f64; 3] {
-        let f = self.stance_force(leg, l, trunk, z_leg, share);
+        let f = self.stance_force(leg, l, trunk, z_leg, share, slope_ff);
         self.stance_torques(l, trunk, f, true)
     }
 
@@ -417,7 +455,7 @@ impl Controller {
         let mut tau = [0.0; NUM_JOINTS];
         for leg in Leg::ALL {
             let l = &legs[leg.index()];
-            let f = self.stance_force(leg, l, trunk, z_leg, NUM_LEGS as f64);
+            let f = self.stance_force(leg, l, trunk, z_leg, NUM_LEGS as f64, [0.0; 2]);
             // Four legs on the ground hold the roll through their heights; the hip-roll torque
             // of eq. (15) is for the two-leg stance of the trot (with four legs it pushes all
             // feet sideways together and drives the trunk over).
@@ -440,19 +478,38 @@ impl Controller {
             0.0,
         );
         let offset = self.kin.leg(leg).offset_m;
+        // Raibert foothold, eq. (22), with the attitude adjustment of eq. (29).
         let end = [
-            raibert(hip_v.x, hip_v_d.x, plan.stance_s, c.foothold.k_vx_s),
-            offset + raibert(hip_v.y, hip_v_d.y, plan.stance_s, c.foothold.k_vy_s),
+            raibert(hip_v.x, hip_v_d.x, plan.stance_s, c.foothold.k_vx_s)
+                + plan.foothold_offset_m[0],
+            offset
+                + raibert(hip_v.y, hip_v_d.y, plan.stance_s, c.foothold.k_vy_s)
+                + plan.foothold_offset_m[1],
             -(plan.height_m - self.foot_radius_m),
         ];
         let start = self.liftoff[leg.index()];
+        if let Some(at_world) = self.touchdown[leg.index()] {
+            // Eq. (27): the swing ended on an early touchdown. The rest of the trajectory is not
+            // executed: the foot is held where it landed, in the world, until the switch.
+            let target = trunk.heading.inverse() * (at_world - trunk.position) - l.hip;
+            let k = &c.swing.k_n_m;
+            let d = &c.swing.d_ns_m;
+            let f = Vector3::new(
+                k[0] * (target.x - l.foot.x) + d[0] * (-hip_v.x - l.foot_velocity.x),
+                k[1] * (target.y - l.foot.y) + d[1] * (-hip_v.y - l.foot_velocity.y),
+                k[2] * (target.z - l.foot.z) - c.swing.touchdown_press_n,
+            );
+            let force_body = trunk.body.inverse() * (trunk.heading * f);
+            let tau = l.jacobian.transpose() * force_body;
+            return [tau.x, tau.y, tau.z];
+        }
         let p = cycloid(
             [start.x, start.y, start.z],
             end,
             plan.step_height_m,
             plan.swing_s,
             self.machine.phase_s,
-            c.k_sw_mps,
+            plan.k_sw_mps,
         );
         let k = &c.swing.k_n_m;
         let d = &c.swing.d_ns_m;

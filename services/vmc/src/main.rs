@@ -93,7 +93,9 @@ fn run(cli: Cli) -> Result<()> {
     status.set_state(ProcessState::Ready)?;
 
     let lockstep_wait = Duration::from_secs_f64(scenario.sim.lockstep_wait_ms / 1000.0);
+    let stale_hold_s = cfg.stale_plan_hold_s;
     let mut controller = Controller::new(cfg, &robot);
+    let mut stale_plans: u64 = 0;
     let mut plan: Option<PlanSample> = None;
     let mut late_plans = 0;
     loop {
@@ -129,7 +131,28 @@ fn run(cli: Cli) -> Result<()> {
             }
         }
         let started = Instant::now();
-        let (mode, torque_nm) = controller.update(&estimate, plan.as_ref());
+        // A stale plan (older than its validity) is held, then replaced by a stop-and-stand.
+        let t = estimate.header.sim_time_s;
+        let used = plan.map(|p| {
+            let age = t - p.header.sim_time_s;
+            if age <= p.valid_for_s {
+                return p;
+            }
+            stale_plans += 1;
+            if age <= p.valid_for_s + stale_hold_s {
+                p
+            } else {
+                PlanSample {
+                    gait: shm_types::Gait::Stand.to_wire(),
+                    forward_mps: 0.0,
+                    lateral_mps: 0.0,
+                    yaw_rate_rad_s: 0.0,
+                    yaw_absolute: 0,
+                    ..p
+                }
+            }
+        });
+        let (mode, torque_nm) = controller.update(&estimate, used.as_ref());
         let inputs = Provenance {
             sensor_tick: estimate.header.inputs.sensor_tick,
             sensor_stamp_ns: estimate.header.inputs.sensor_stamp_ns,
@@ -144,7 +167,10 @@ fn run(cli: Cli) -> Result<()> {
             _pad: 0,
             torque_nm,
         })?;
-        status.set_input_counters(estimates.rejected() + plans.rejected(), late_plans);
+        status.set_input_counters(
+            estimates.rejected() + plans.rejected(),
+            late_plans + stale_plans,
+        );
         status.cycle(
             tick,
             estimate.header.sim_time_s,

@@ -1,0 +1,285 @@
+//! Paths the planner follows: a line, a circular arc, the paper's sine y = A sin(2π x / λ), or
+//! waypoints; all become one polyline with arc length, heading and curvature.
+
+use serde::Deserialize;
+
+/// Polyline resolution, m.
+const STEP_M: f64 = 0.01;
+
+/// A path's shape.
+#[derive(Clone, Debug, Deserialize, PartialEq)]
+pub enum Curve {
+    Line {
+        from_m: [f64; 2],
+        to_m: [f64; 2],
+    },
+    /// Counter-clockwise for `end_angle_rad` > `start_angle_rad`.
+    Arc {
+        center_m: [f64; 2],
+        radius_m: f64,
+        start_angle_rad: f64,
+        end_angle_rad: f64,
+    },
+    /// y = y0 + A sin(2π (x − x0) / λ) from x0 to `x_end_m`.
+    Sine {
+        origin_m: [f64; 2],
+        amplitude_m: f64,
+        wavelength_m: f64,
+        x_end_m: f64,
+    },
+    Waypoints(Vec<[f64; 2]>),
+}
+
+/// How the desired point moves along the path.
+#[derive(Clone, Copy, Debug, Deserialize, PartialEq, Eq, Default)]
+pub enum TimeLaw {
+    /// At `speed_mps` along the path.
+    #[default]
+    AlongPath,
+    /// At `speed_mps` along world x (the paper's x = 0.1 (t − 6)).
+    AlongX,
+}
+
+/// A path to follow from a time on.
+#[derive(Clone, Debug, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct PathSpec {
+    /// When the desired point starts moving, s.
+    pub start_s: f64,
+    pub speed_mps: f64,
+    #[serde(default)]
+    pub time_law: TimeLaw,
+    pub curve: Curve,
+}
+
+/// A sampled path.
+#[derive(Clone, Debug)]
+pub struct Path {
+    points: Vec<[f64; 2]>,
+    /// Arc length at each point, m.
+    s: Vec<f64>,
+    spec: PathSpec,
+}
+
+/// A point of the path with its heading and curvature.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct PathPoint {
+    pub position_m: [f64; 2],
+    pub heading_rad: f64,
+    /// Signed curvature (left turn positive), 1/m.
+    pub curvature_per_m: f64,
+    pub arc_length_m: f64,
+}
+
+impl Path {
+    pub fn new(spec: &PathSpec) -> Self {
+        let mut points = Vec::new();
+        match &spec.curve {
+            Curve::Line { from_m, to_m } => {
+                let len = ((to_m[0] - from_m[0]).powi(2) + (to_m[1] - from_m[1]).powi(2)).sqrt();
+                let n = (len / STEP_M).ceil().max(1.0) as usize;
+                for k in 0..=n {
+                    let t = k as f64 / n as f64;
+                    points.push([
+                        from_m[0] + t * (to_m[0] - from_m[0]),
+                        from_m[1] + t * (to_m[1] - from_m[1]),
+                    ]);
+                }
+            }
+            Curve::Arc {
+                center_m,
+                radius_m,
+                start_angle_rad,
+                end_angle_rad,
+            } => {
+                let len = radius_m * (end_angle_rad - start_angle_rad).abs();
+                let n = (len / STEP_M).ceil().max(1.0) as usize;
+                for k in 0..=n {
+                    let a =
+                        start_angle_rad + (end_angle_rad - start_angle_rad) * k as f64 / n as f64;
+                    points.push([
+                        center_m[0] + radius_m * a.cos(),
+                        center_m[1] + radius_m * a.sin(),
+                    ]);
+                }
+            }
+            Curve::Sine {
+                origin_m,
+                amplitude_m,
+                wavelength_m,
+                x_end_m,
+            } => {
+                let n = ((x_end_m - origin_m[0]) / (STEP_M / 4.0)).ceil().max(1.0) as usize;
+                for k in 0..=n {
+                    let x = origin_m[0] + (x_end_m - origin_m[0]) * k as f64 / n as f64;
+                    let y = origin_m[1]
+                        + amplitude_m
+                            * (std::f64::consts::TAU * (x - origin_m[0]) / wavelength_m).sin();
+                    points.push([x, y]);
+                }
+            }
+            Curve::Waypoints(w) => {
+                for pair in w.windows(2) {
+                    let (a, b) = (pair[0], pair[1]);
+                    let len = ((b[0] - a[0]).powi(2) + (b[1] - a[1]).powi(2)).sqrt();
+                    let n = (len / STEP_M).ceil().max(1.0) as usize;
+                    for k in 0..n {
+                        let t = k as f64 / n as f64;
+                        points.push([a[0] + t * (b[0] - a[0]), a[1] + t * (b[1] - a[1])]);
+                    }
+                }
+                if let Some(last) = w.last() {
+                    points.push(*last);
+                }
+            }
+        }
+        let mut s = vec![0.0; points.len()];
+        for k in 1..points.len() {
+            let (a, b) = (points[k - 1], points[k]);
+            s[k] = s[k - 1] + ((b[0] - a[0]).powi(2) + (b[1] - a[1]).powi(2)).sqrt();
+        }
+        Self {
+            points,
+            s,
+            spec: spec.clone(),
+        }
+    }
+
+    pub fn spec(&self) -> &PathSpec {
+        &self.spec
+    }
+
+    pub fn length_m(&self) -> f64 {
+        self.s.last().copied().unwrap_or(0.0)
+    }
+
+    pub fn end(&self) -> [f64; 2] {
+        self.points.last().copied().unwrap_or([0.0; 2])
+    }
+
+    fn index_at(&self, arc_m: f64) -> usize {
+        match self.s.binary_search_by(|v| v.total_cmp(&arc_m)) {
+            Ok(i) => i,
+            Err(i) => i.min(self.points.len().saturating_sub(1)),
+        }
+    }
+
+    /// The point at arc length `arc_m` (clamped to the path).
+    pub fn at(&self, arc_m: f64) -> PathPoint {
+        let n = self.points.len();
+        let i = self.index_at(arc_m.clamp(0.0, self.length_m()));
+        let (a, b) = if i + 1 < n {
+            (i, i + 1)
+        } else {
+            (i.saturating_sub(1), i)
+        };
+        let heading = |a: usize, b: usize| {
+            (self.points[b][1] - self.points[a][1]).atan2(self.points[b][0] - self.points[a][0])
+        };
+        let h = heading(a, b);
+        // Curvature from the heading change over ±10 cm.
+        let span = (0.1 / STEP_M) as usize;
+        let (ia, ib) = (i.saturating_sub(span), (i + span).min(n - 1));
+        let curvature = if ib > ia + 1 {
+            let h0 = heading(ia, ia + 1);
+            let h1 = heading(ib - 1, ib);
+            let d = (h1 - h0 + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU)
+                - std::f64::consts::PI;
+            // Between the midpoints of the two segments.
+            let between = (self.s[ib - 1] + self.s[ib]) / 2.0 - (self.s[ia] + self.s[ia + 1]) / 2.0;
+            d / between.max(1e-9)
+        } else {
+            0.0
+        };
+        PathPoint {
+            position_m: self.points[i],
+            heading_rad: h,
+            curvature_per_m: curvature,
+            arc_length_m: self.s[i],
+        }
+    }
+
+    /// Where the desired point is at time `t_s`.
+    pub fn desired_at(&self, t_s: f64) -> PathPoint {
+        let dt = (t_s - self.spec.start_s).max(0.0);
+        match self.spec.time_law {
+            TimeLaw::AlongPath => self.at(self.spec.speed_mps * dt),
+            TimeLaw::AlongX => {
+                let x = self.points.first().map_or(0.0, |p| p[0]) + self.spec.speed_mps * dt;
+                let i = self
+                    .points
+                    .iter()
+                    .position(|p| p[0] >= x)
+                    .unwrap_or(self.points.len() - 1);
+                self.at(self.s[i])
+            }
+        }
+    }
+
+    /// The closest point of the path to `p` (its arc length and signed lateral offset, left
+    /// positive).
+    pub fn closest(&self, p: [f64; 2]) -> (PathPoint, f64) {
+        let (i, _) = self
+            .points
+            .iter()
+            .enumerate()
+            .map(|(i, q)| (i, (q[0] - p[0]).powi(2) + (q[1] - p[1]).powi(2)))
+            .min_by(|a, b| a.1.total_cmp(&b.1))
+            .unwrap_or((0, 0.0));
+        let pt = self.at(self.s[i]);
+        let (sh, ch) = pt.heading_rad.sin_cos();
+        let lateral = -sh * (p[0] - pt.position_m[0]) + ch * (p[1] - pt.position_m[1]);
+        (pt, lateral)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn sine_path_has_the_papers_shape() {
+        let spec = PathSpec {
+            start_s: 6.0,
+            speed_mps: 0.1,
+            time_law: TimeLaw::AlongX,
+            curve: Curve::Sine {
+                origin_m: [0.0, 0.0],
+                amplitude_m: 0.5,
+                wavelength_m: 4.0,
+                x_end_m: 4.0,
+            },
+        };
+        let p = Path::new(&spec);
+        let d = p.desired_at(16.0);
+        // x = 0.1 (16 − 6) = 1: y = 0.5 sin(π/2) = 0.5, heading 0, curving right.
+        assert!((d.position_m[0] - 1.0).abs() < 0.01 && (d.position_m[1] - 0.5).abs() < 0.001);
+        assert!(d.heading_rad.abs() < 0.01);
+        let expected = -0.5 * (std::f64::consts::PI / 2.0).powi(2);
+        assert!(
+            (d.curvature_per_m - expected).abs() < 0.1,
+            "{}",
+            d.curvature_per_m
+        );
+        let (c, lateral) = p.closest([1.0, 0.6]);
+        assert!((c.position_m[0] - 1.0).abs() < 0.02 && (lateral - 0.1).abs() < 0.005);
+    }
+
+    #[test]
+    fn arc_curvature_is_one_over_radius() {
+        let spec = PathSpec {
+            start_s: 0.0,
+            speed_mps: 0.2,
+            time_law: TimeLaw::AlongPath,
+            curve: Curve::Arc {
+                center_m: [0.0, 1.0],
+                radius_m: 1.0,
+                start_angle_rad: -std::f64::consts::FRAC_PI_2,
+                end_angle_rad: 0.0,
+            },
+        };
+        let p = Path::new(&spec);
+        assert!((p.length_m() - std::f64::consts::FRAC_PI_2).abs() < 1e-3);
+        assert!((p.at(0.5).curvature_per_m - 1.0).abs() < 0.02);
+    }
+}

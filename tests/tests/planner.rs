@@ -1,0 +1,144 @@
+//! The upper planner and anti-disturbance control: the paper's three simulations and rough
+//! ground, full stack, lockstep, Kalman estimator.
+
+mod common;
+
+use common::*;
+use serde_json::Value;
+
+fn f(v: &Value, path: &[&str]) -> f64 {
+    let mut x = v;
+    for p in path {
+        x = &x[*p];
+    }
+    x.as_f64().unwrap_or_else(|| panic!("{path:?} in {v}"))
+}
+
+fn run(launch: &str, label: &str) -> (Run, Value) {
+    let run = run_launch(launch, label, &[]);
+    assert!(run.output.status.success(), "{launch}: {}", run.stderr());
+    let s = run.summary();
+    assert_eq!(s["outcome"], "completed");
+    assert_eq!(s["fell"], false, "{launch} fell at {}", s["fell_at_s"]);
+    assert_eq!(s["estimator"]["mode"], "kalman");
+    assert_clean(&run);
+    (run, s)
+}
+
+#[test]
+fn slope_up_and_down_at_a_tenth_of_a_metre_per_second() {
+    let (_, s) = run("configs/launch/slope.ron", "slope");
+    let segments = s["segments"].as_array().expect("segments");
+    let names: Vec<&str> = segments
+        .iter()
+        .map(|g| g["name"].as_str().unwrap())
+        .collect();
+    assert_eq!(names, ["flat_before", "up", "top", "down", "flat_after"]);
+    for g in segments {
+        let v = g["mean_forward_mps"].as_f64().unwrap();
+        assert!(g["samples"].as_u64().unwrap() > 1000, "{g}");
+        assert!((v - 0.1).abs() <= 0.02, "segment {}: {v} m/s", g["name"]);
+    }
+    assert!(f(&s, &["cot"]) > 0.0);
+}
+
+#[test]
+fn slope_without_the_virtual_force_adjustment_is_reported() {
+    let (_, s) = run("configs/launch/slope_no_kf.ron", "slopenokf");
+    let segments = s["segments"].as_array().expect("segments");
+    assert_eq!(segments.len(), 5);
+    assert!(
+        segments
+            .iter()
+            .all(|g| g["mean_forward_mps"].as_f64().unwrap() > 0.0)
+    );
+}
+
+/// Roll and lateral velocity from truth.csv between `from` and `to` s.
+fn settled(run: &Run, from: f64, to: f64) -> (f64, f64) {
+    let text = String::from_utf8(run.truth()).unwrap();
+    let mut lines = text.lines();
+    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+    let col = |n: &str| header.iter().position(|h| *h == n).unwrap();
+    let (t, qw, qx, qy, qz, vy) = (
+        col("sim_time_s"),
+        col("qw"),
+        col("qx"),
+        col("qy"),
+        col("qz"),
+        col("vy_mps"),
+    );
+    let (mut roll_max, mut vy_max) = (0.0f64, 0.0f64);
+    for line in lines {
+        let c: Vec<f64> = line.split(',').map(|x| x.parse().unwrap()).collect();
+        if c[t] < from || c[t] > to {
+            continue;
+        }
+        let roll = (2.0 * (c[qw] * c[qx] + c[qy] * c[qz]))
+            .atan2(1.0 - 2.0 * (c[qx] * c[qx] + c[qy] * c[qy]));
+        roll_max = roll_max.max(roll.abs());
+        vy_max = vy_max.max(c[vy].abs());
+    }
+    (roll_max, vy_max)
+}
+
+#[test]
+fn hits_are_shrugged_off() {
+    let (run, s) = run("configs/launch/hits.ron", "hits");
+    // Steady trot again within 2 s of each hit: attitude and sideways speed back to the
+    // undisturbed trot's.
+    let (roll_before, vy_before) = settled(&run, 6.0, 13.0);
+    for hit in [13.2, 16.4, 19.0] {
+        let (roll, vy) = settled(&run, hit + 2.0, hit + 3.0);
+        assert!(
+            roll <= roll_before.max(0.1),
+            "roll {roll} rad 2 s after the hit at {hit} s"
+        );
+        assert!(
+            vy <= vy_before.max(0.15) * 1.5,
+            "lateral speed {vy} m/s 2 s after the hit at {hit} s"
+        );
+    }
+    assert!(f(&s, &["lateral_deviation_m"]) > 0.0);
+    assert!(f(&s, &["cot"]) > 0.0);
+}
+
+#[test]
+fn sine_path_is_tracked() {
+    let (_, s) = run("configs/launch/sine.ron", "sine");
+    let t = &s["path_tracking"];
+    let lateral = f(t, &["lateral_steady_m"]);
+    let forward = f(t, &["forward_steady_m"]);
+    assert!(
+        lateral <= 0.03,
+        "steady lateral error {lateral} m (paper 0.02)"
+    );
+    assert!(
+        forward <= 0.05,
+        "steady forward error {forward} m (paper 0.003)"
+    );
+    assert!(f(t, &["max_m"]) <= 0.2);
+    for (k, limit) in [("roll_error_rad", 0.15), ("pitch_error_rad", 0.05)] {
+        let r = &t[k];
+        assert!(
+            r[0].as_f64().unwrap() >= -limit && r[1].as_f64().unwrap() <= limit,
+            "{k} {r}"
+        );
+    }
+}
+
+#[test]
+fn rough_ground_slows_the_plan_and_is_crossed() {
+    let (_, s) = run("configs/launch/rough.ron", "rough");
+    assert!(
+        f(&s, &["displacement_m"]) >= 5.0,
+        "crossed {} m",
+        s["displacement_m"]
+    );
+    let p = &s["planner"];
+    assert!(f(p, &["s_tci_mean_m"]) > 0.0);
+    assert!(
+        f(p, &["planned_speed_mean_mps"]) < 0.3,
+        "the requested 0.3 m/s is lowered: {p}"
+    );
+}
