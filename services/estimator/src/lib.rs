@@ -100,7 +100,7 @@ impl Validate for EstimatorConfig {
         ] {
             check::positive(f, v)?;
         }
-        if !(k.touchdown_inflation >= 1.0) {
+        if k.touchdown_inflation.is_nan() || k.touchdown_inflation < 1.0 {
             return Err(Invalid::new("kalman.touchdown_inflation", "must be ≥ 1"));
         }
         check::non_negative("kalman.touchdown_blend_s", k.touchdown_blend_s)?;
@@ -160,17 +160,22 @@ impl ContactDetector {
         force_n: &[f64; NUM_LEGS],
         dt_s: f64,
     ) -> [bool; NUM_LEGS] {
-        for i in 0..NUM_LEGS {
-            let was = self.contact[i];
-            if force_n[i] >= cfg.contact_on_n {
-                self.contact[i] = true;
-            } else if force_n[i] < cfg.contact_off_n {
-                self.contact[i] = false;
+        for ((contact, since), force) in self
+            .contact
+            .iter_mut()
+            .zip(self.since_touchdown_s.iter_mut())
+            .zip(force_n)
+        {
+            let was = *contact;
+            if *force >= cfg.contact_on_n {
+                *contact = true;
+            } else if *force < cfg.contact_off_n {
+                *contact = false;
             }
-            if self.contact[i] && !was {
-                self.since_touchdown_s[i] = 0.0;
+            if *contact && !was {
+                *since = 0.0;
             } else {
-                self.since_touchdown_s[i] += dt_s;
+                *since += dt_s;
             }
         }
         self.contact
@@ -360,9 +365,9 @@ impl Estimator {
             contact: contact.map(u8::from),
             ..Default::default()
         };
-        for i in 0..NUM_LEGS {
-            e.foot_position_body_m[i] = legs[i].body.into();
-            e.foot_position_world_m[i] = (position + legs[i].relative).into();
+        for (i, leg) in legs.iter().enumerate() {
+            e.foot_position_body_m[i] = leg.body.into();
+            e.foot_position_world_m[i] = (position + leg.relative).into();
         }
         self.last = Some(e);
         e
