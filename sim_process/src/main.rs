@@ -28,15 +28,7 @@ struct Cli {
 }
 
 fn main() -> ExitCode {
-    runtime::init_logging("sim");
-    runtime::quiet_iceoryx2();
-    match run(Cli::parse()) {
-        Ok(()) => ExitCode::SUCCESS,
-        Err(e) => {
-            tracing::error!("sim: {e:#}");
-            ExitCode::from(2)
-        }
-    }
+    runtime::process_main("sim", || run(Cli::parse()))
 }
 
 struct Ports {
@@ -65,9 +57,7 @@ fn run(cli: Cli) -> Result<()> {
         commands: Inbox::new(&node, &names.command(), Qos::CONTROL)?,
         status: StatusReporter::new(&node, names, me)?,
     };
-    let waitset = WaitSetBuilder::new()
-        .create::<ipc::Service>()
-        .map_err(|e| anyhow::anyhow!("{e:?}"))?;
+    let waitset = runtime::waitset()?;
     let _guard = waitset
         .attach_notification(ports.commands.listener())
         .map_err(|e| anyhow::anyhow!("{e:?}"))?;

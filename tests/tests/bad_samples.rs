@@ -87,8 +87,35 @@ fn non_finite_samples_are_rejected_counted_and_never_become_torques() {
             };
             plans.publish(p).unwrap();
         }
-        // The rogue node leaves before the run ends, so the supervisor's clean-up sees only its
-        // own stack.
+        // Stay until every process has reported the rejections (its heartbeat carries the
+        // counters): samples of a publisher that leaves may be dropped unread. Then leave before
+        // the run ends, so the supervisor's clean-up sees only its own stack.
+        let expected = [
+            (ProducerKind::Estimator, SENSORS),
+            (ProducerKind::Planner, ESTIMATES),
+            (ProducerKind::Vmc, ESTIMATES + PLANS),
+        ];
+        let mut seen = [0u64; 3];
+        while seen.iter().zip(&expected).any(|(s, (_, n))| s < n) {
+            assert!(
+                Instant::now() < deadline,
+                "rejections reported so far: {seen:?}"
+            );
+            waitset
+                .wait_and_process_once_with_timeout(
+                    |_| CallbackProgression::Continue,
+                    Duration::from_secs(1),
+                )
+                .unwrap();
+            status.clear_events();
+            while let Some(Received::Valid(s)) = status.receive().unwrap() {
+                for (k, (kind, _)) in expected.iter().enumerate() {
+                    if s.header.producer.kind == kind.to_wire() {
+                        seen[k] = seen[k].max(s.rejected_samples);
+                    }
+                }
+            }
+        }
     }
 
     let result = supervisor.wait_with_output().unwrap();

@@ -34,15 +34,7 @@ struct Cli {
 }
 
 fn main() -> ExitCode {
-    runtime::init_logging("estimator");
-    runtime::quiet_iceoryx2();
-    match run(Cli::parse()) {
-        Ok(()) => ExitCode::SUCCESS,
-        Err(e) => {
-            tracing::error!("estimator: {e:#}");
-            ExitCode::from(2)
-        }
-    }
+    runtime::process_main("estimator", || run(Cli::parse()))
 }
 
 fn run(cli: Cli) -> Result<()> {
@@ -61,9 +53,7 @@ fn run(cli: Cli) -> Result<()> {
     let truth = Inbox::<GroundTruth>::new(&node, &names.ground_truth(), Qos::CONTROL)?;
     let estimate = Outbox::<StateEstimate>::new(&node, &names.estimate(), Qos::CONTROL, me)?;
     let mut status = StatusReporter::new(&node, names, me)?;
-    let waitset = WaitSetBuilder::new()
-        .create::<ipc::Service>()
-        .map_err(|e| anyhow::anyhow!("{e:?}"))?;
+    let waitset = runtime::waitset()?;
     let _guard = waitset
         .attach_notification(sensors.listener())
         .map_err(|e| anyhow::anyhow!("{e:?}"))?;

@@ -26,15 +26,7 @@ struct Cli {
 }
 
 fn main() -> ExitCode {
-    runtime::init_logging("planner");
-    runtime::quiet_iceoryx2();
-    match run(Cli::parse()) {
-        Ok(()) => ExitCode::SUCCESS,
-        Err(e) => {
-            tracing::error!("planner: {e:#}");
-            ExitCode::from(2)
-        }
-    }
+    runtime::process_main("planner", || run(Cli::parse()))
 }
 
 fn run(cli: Cli) -> Result<()> {
@@ -52,9 +44,7 @@ fn run(cli: Cli) -> Result<()> {
     let patches = Inbox::<TerrainPatch>::new(&node, &names.terrain_patch(), Qos::CONTROL)?;
     let plans = Outbox::<PlanSample>::new(&node, &names.plan(), Qos::CONTROL, me)?;
     let mut status = StatusReporter::new(&node, names, me)?;
-    let waitset = WaitSetBuilder::new()
-        .create::<ipc::Service>()
-        .map_err(|e| anyhow::anyhow!("{e:?}"))?;
+    let waitset = runtime::waitset()?;
     let _guard = waitset
         .attach_notification(estimates.listener())
         .map_err(|e| anyhow::anyhow!("{e:?}"))?;

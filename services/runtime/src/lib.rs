@@ -18,6 +18,30 @@ pub use iceoryx2;
 pub use ports::{Inbox, Outbox, Received};
 pub use status::StatusReporter;
 
+/// The `main` of every process of the stack: logging set up, iceoryx2 quieted, `run` called;
+/// an error is logged with the process's name and exits with code 2.
+pub fn process_main(
+    process: &str,
+    run: impl FnOnce() -> anyhow::Result<()>,
+) -> std::process::ExitCode {
+    init_logging(process);
+    quiet_iceoryx2();
+    match run() {
+        Ok(()) => std::process::ExitCode::SUCCESS,
+        Err(e) => {
+            tracing::error!("{process}: {e:#}");
+            std::process::ExitCode::from(2)
+        }
+    }
+}
+
+/// A WaitSet for a process loop (SIGINT/SIGTERM end its waits with a termination request).
+pub fn waitset() -> anyhow::Result<iceoryx2::prelude::WaitSet<iceoryx2::prelude::ipc::Service>> {
+    iceoryx2::prelude::WaitSetBuilder::new()
+        .create::<iceoryx2::prelude::ipc::Service>()
+        .map_err(|e| anyhow::anyhow!("creating a WaitSet: {e:?}"))
+}
+
 /// Sets up logging to stderr for a process (`RUST_LOG` overrides the level).
 pub fn init_logging(process: &str) {
     let filter = tracing_subscriber::EnvFilter::try_from_default_env()

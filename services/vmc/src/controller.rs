@@ -355,6 +355,19 @@ impl Controller {
         }
     }
 
+    /// A hip's velocity and desired velocity in the heading frame: the trunk's plus ω × r, so a
+    /// yaw rate is followed by the legs too.
+    fn hip_velocities(&self, l: &LegState, trunk: &Trunk) -> (Vector3<f64>, Vector3<f64>) {
+        let hip_v =
+            trunk.velocity + Vector3::new(-trunk.yaw_rate * l.hip.y, trunk.yaw_rate * l.hip.x, 0.0);
+        let hip_v_d = Vector3::new(
+            self.v_cmd[0] - self.yaw_rate_cmd * l.hip.y,
+            self.v_cmd[1] + self.yaw_rate_cmd * l.hip.x,
+            0.0,
+        );
+        (hip_v, hip_v_d)
+    }
+
     /// Stance-phase VMC of one leg with attitude control, eq. (20): returns τ = −Jᵀ F − Δτ1.
     /// `share` is the number of legs the trunk's weight is divided among (eq. 12–13, 24);
     /// `slope_ff` is (k_Fx, k_Fy) of eq. (30).
@@ -379,14 +392,8 @@ impl Controller {
         let mu = -leg.side_sign();
         let yaw_term = c.yaw.k_gamma_n_rad * wrap(self.yaw_desired - trunk.yaw)
             + c.yaw.d_gamma_ns_rad * (self.yaw_rate_cmd - trunk.yaw_rate);
-        // The hip's velocity includes the yaw rotation: track v_d + ω_d × r at each hip.
-        let hip_v =
-            trunk.velocity + Vector3::new(-trunk.yaw_rate * l.hip.y, trunk.yaw_rate * l.hip.x, 0.0);
-        let hip_v_d = Vector3::new(
-            self.v_cmd[0] - self.yaw_rate_cmd * l.hip.y,
-            self.v_cmd[1] + self.yaw_rate_cmd * l.hip.x,
-            0.0,
-        );
+
+        let (hip_v, hip_v_d) = self.hip_velocities(l, trunk);
         // Position along the commanded motion, heading frame (k_x^sp, k_y^sp of eq. 20).
         let e = trunk.heading.inverse()
             * Vector3::new(
@@ -470,13 +477,7 @@ impl Controller {
     /// Swing-phase VMC of one leg, eq. (8)–(9), along the cycloid (23) to the Raibert foothold (22).
     fn swing_leg(&self, leg: Leg, l: &LegState, trunk: &Trunk, plan: &PlanSample) -> [f64; 3] {
         let c = &self.cfg;
-        let hip_v =
-            trunk.velocity + Vector3::new(-trunk.yaw_rate * l.hip.y, trunk.yaw_rate * l.hip.x, 0.0);
-        let hip_v_d = Vector3::new(
-            self.v_cmd[0] - self.yaw_rate_cmd * l.hip.y,
-            self.v_cmd[1] + self.yaw_rate_cmd * l.hip.x,
-            0.0,
-        );
+        let (hip_v, hip_v_d) = self.hip_velocities(l, trunk);
         let offset = self.kin.leg(leg).offset_m;
         // Raibert foothold, eq. (22), with the attitude adjustment of eq. (29).
         let end = [

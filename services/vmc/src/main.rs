@@ -29,15 +29,7 @@ struct Cli {
 }
 
 fn main() -> ExitCode {
-    runtime::init_logging("vmc");
-    runtime::quiet_iceoryx2();
-    match run(Cli::parse()) {
-        Ok(()) => ExitCode::SUCCESS,
-        Err(e) => {
-            tracing::error!("vmc: {e:#}");
-            ExitCode::from(2)
-        }
-    }
+    runtime::process_main("vmc", || run(Cli::parse()))
 }
 
 /// Result of waiting for the WaitSet.
@@ -81,9 +73,7 @@ fn run(cli: Cli) -> Result<()> {
     let plans = Inbox::<PlanSample>::new(&node, &names.plan(), Qos::CONTROL)?;
     let commands = Outbox::<JointCommand>::new(&node, &names.command(), Qos::CONTROL, me)?;
     let mut status = StatusReporter::new(&node, names, me)?;
-    let waitset = WaitSetBuilder::new()
-        .create::<ipc::Service>()
-        .map_err(|e| anyhow::anyhow!("{e:?}"))?;
+    let waitset = runtime::waitset()?;
     let _g1 = waitset
         .attach_notification(estimates.listener())
         .map_err(|e| anyhow::anyhow!("{e:?}"))?;
