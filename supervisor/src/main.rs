@@ -6,6 +6,7 @@
 //! ```
 
 mod figures;
+mod latency;
 mod launch;
 mod record;
 mod run;

@@ -19,6 +19,7 @@ use crate::figures::{
     CourseMeter, EstimatorFigures, EstimatorMeter, Locomotion, LocomotionMeter, PathTracking,
     PlannerFigures, Segment,
 };
+use crate::latency::{LatencyMeter, Percentiles};
 use crate::launch::{Launch, ResolvedProcess};
 use crate::record::{RecordFigures, Recorder};
 
@@ -134,6 +135,8 @@ struct Summary {
     path_tracking: Option<PathTracking>,
     /// What the planner planned (S_TCI, planned speed).
     planner: Option<PlannerFigures>,
+    /// Per-hop latency from the samples' stamps, µs (sampled streams).
+    latency_us: BTreeMap<String, Percentiles>,
     process_figures: BTreeMap<String, ProcessFigures>,
     leftover_files: Vec<String>,
 }
@@ -146,6 +149,8 @@ struct Ports {
     estimate: Inbox<shm_types::StateEstimate>,
     /// Sampled likewise: what the planner planned.
     plan: Inbox<shm_types::PlanSample>,
+    /// Sampled likewise: the commands' provenance for the latency figures.
+    command: Inbox<shm_types::JointCommand>,
 }
 
 fn execute(args: &RunArgs, launch: &Launch) -> Result<SummaryOut> {
@@ -178,6 +183,7 @@ fn execute(args: &RunArgs, launch: &Launch) -> Result<SummaryOut> {
     )?;
     let mut estimator_meter = EstimatorMeter::new(&launch.estimator_mode, &launch.scenario);
     let mut course = CourseMeter::new(&launch.scenario);
+    let mut latency = LatencyMeter::new();
     let mut children: Vec<Running> = Vec::new();
     let mut figures: BTreeMap<String, ProcessFigures> = BTreeMap::new();
     let started = Instant::now();
@@ -188,6 +194,7 @@ fn execute(args: &RunArgs, launch: &Launch) -> Result<SummaryOut> {
             truth: Inbox::new(&node, &domain.names().ground_truth(), Qos::RECORDED)?,
             estimate: Inbox::new(&node, &domain.names().estimate(), Qos::CONTROL)?,
             plan: Inbox::new(&node, &domain.names().plan(), Qos::CONTROL)?,
+            command: Inbox::new(&node, &domain.names().command(), Qos::CONTROL)?,
         };
         let waitset = WaitSetBuilder::new()
             .create::<ipc::Service>()
@@ -201,6 +208,7 @@ fn execute(args: &RunArgs, launch: &Launch) -> Result<SummaryOut> {
             recorder: &mut recorder,
             estimator: &mut estimator_meter,
             course: &mut course,
+            latency: &mut latency,
             figures: &mut figures,
             sim_finished: false,
             ready: Vec::new(),
@@ -246,6 +254,7 @@ fn execute(args: &RunArgs, launch: &Launch) -> Result<SummaryOut> {
         rec,
         estimator,
         &course,
+        &latency,
         figures,
         leftover,
     );
@@ -276,6 +285,7 @@ fn summarize(
     rec: RecordFigures,
     estimator: Option<EstimatorFigures>,
     course: &CourseMeter,
+    latency: &LatencyMeter,
     figures: BTreeMap<String, ProcessFigures>,
     leftover_files: Vec<String>,
 ) -> Summary {
@@ -315,6 +325,7 @@ fn summarize(
         lateral_deviation_m: course.lateral_deviation_m(),
         path_tracking: course.path_tracking(),
         planner: course.planner(),
+        latency_us: latency.finish(),
         process_figures: figures,
         leftover_files,
     }
@@ -332,6 +343,7 @@ struct Watch<'a> {
     recorder: &'a mut Recorder,
     estimator: &'a mut EstimatorMeter,
     course: &'a mut CourseMeter,
+    latency: &'a mut LatencyMeter,
     figures: &'a mut BTreeMap<String, ProcessFigures>,
     sim_finished: bool,
     ready: Vec<ProducerKind>,
@@ -391,6 +403,12 @@ impl Watch<'_> {
         while let Some(r) = self.ports.estimate.receive()? {
             if let runtime::Received::Valid(e) = r {
                 self.estimator.add_estimate(&e);
+                self.latency.add_estimate(&e);
+            }
+        }
+        while let Some(r) = self.ports.command.receive()? {
+            if let runtime::Received::Valid(c) = r {
+                self.latency.add_command(&c);
             }
         }
         while let Some(r) = self.ports.plan.receive()? {

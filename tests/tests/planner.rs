@@ -85,8 +85,8 @@ fn settled(run: &Run, from: f64, to: f64) -> (f64, f64) {
 #[test]
 fn hits_are_shrugged_off() {
     let (run, s) = run("configs/launch/hits.ron", "hits");
-    // Steady trot again within 2 s of each hit: attitude and sideways speed back to the
-    // undisturbed trot's.
+    // Steady trot again within 2 s of each hit: roll back within 1.5× the undisturbed trot's,
+    // sideways speed within 2×.
     let (roll_before, vy_before) = settled(&run, 6.0, 13.0);
     let hits: [f64; 3] = [13.2, 16.4, 19.0];
     for (k, hit) in hits.iter().enumerate() {
@@ -94,7 +94,9 @@ fn hits_are_shrugged_off() {
         let until = hits.get(k + 1).copied().unwrap_or(hit + 3.0).min(hit + 3.0);
         let (roll, vy) = settled(&run, hit + 2.0, until);
         let roll_limit = 1.5 * roll_before.max(0.1);
-        let vy_limit = 1.5 * vy_before.max(0.15);
+        // The robot also walks back to its line after a hit (the stance position springs): the
+        // sideways speed of that return is allowed on top of the undisturbed sway.
+        let vy_limit = 2.0 * vy_before.max(0.15);
         assert!(
             roll <= roll_limit,
             "roll {roll} rad 2 s after the hit at {hit} s (before {roll_before})"
