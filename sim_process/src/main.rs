@@ -12,11 +12,11 @@ use robot_model::RobotDescription;
 use runtime::iceoryx2::prelude::*;
 use runtime::iceoryx2::waitset::WaitSetRunResult;
 use runtime::ports::Qos;
-use runtime::{ClockMode, Inbox, Outbox, ProcessArgs, Received, StatusReporter};
+use runtime::{ClockMode, Inbox, Outbox, Process, ProcessArgs, Received, StatusReporter};
 use scenario::Scenario;
 use shm_types::{
-    ControlMode, GroundTruth, JointCommand, ProcessState, ProducerId, ProducerKind, Provenance,
-    SensorSample, TerrainPatch, WireEnum,
+    ControlMode, GroundTruth, JointCommand, ProcessState, ProducerKind, Provenance, SensorSample,
+    TerrainPatch, WireEnum,
 };
 use sim::{Simulation, StepInput};
 
@@ -43,24 +43,22 @@ fn run(cli: Cli) -> Result<()> {
     let args = cli.common;
     let robot = RobotDescription::load(&args.robot)?;
     let scenario = Scenario::load(&args.scenario)?;
-    for w in runtime::realtime::apply(&args) {
-        tracing::warn!("sim: {w}");
-    }
-    let domain = runtime::Domain::new(&args.domain)?;
+    let Process {
+        status,
+        me,
+        node,
+        domain,
+    } = Process::start(&args, "sim", ProducerKind::Sim)?;
     let names = domain.names();
-    let node = domain.node("sim")?;
-    let me = ProducerId::new(ProducerKind::Sim, args.instance);
     let mut ports = Ports {
         truth: Outbox::new(&node, &names.ground_truth(), Qos::RECORDED, me)?,
         patch: Outbox::new(&node, &names.terrain_patch(), Qos::CONTROL, me)?,
         sensors: Outbox::new(&node, &names.sensors(), Qos::CONTROL, me)?,
         commands: Inbox::new(&node, &names.command(), Qos::CONTROL)?,
-        status: StatusReporter::new(&node, names, me)?,
+        status,
     };
     let waitset = runtime::waitset()?;
-    let _guard = waitset
-        .attach_notification(ports.commands.listener())
-        .map_err(|e| anyhow::anyhow!("{e:?}"))?;
+    let _guard = runtime::attach(&waitset, &ports.commands)?;
 
     let mut sim = Simulation::new(&robot, &scenario);
     ports.status.set_state(ProcessState::Ready)?;

@@ -13,10 +13,10 @@ use robot_model::RobotDescription;
 use runtime::iceoryx2::prelude::*;
 use runtime::iceoryx2::waitset::WaitSetRunResult;
 use runtime::ports::Qos;
-use runtime::{ClockMode, Inbox, Outbox, ProcessArgs, Received, StatusReporter};
+use runtime::{ClockMode, Inbox, Outbox, Process, ProcessArgs, Received};
 use scenario::Scenario;
 use shm_types::{
-    GroundTruth, ProcessState, ProducerId, ProducerKind, Provenance, SensorSample, StateEstimate,
+    GroundTruth, ProcessState, ProducerKind, Provenance, SensorSample, StateEstimate,
     estimate_flags,
 };
 
@@ -42,21 +42,18 @@ fn run(cli: Cli) -> Result<()> {
     let args = cli.common;
     let robot = RobotDescription::load(&args.robot)?;
     let scenario = Scenario::load(&args.scenario)?;
-    for w in runtime::realtime::apply(&args) {
-        tracing::warn!("estimator: {w}");
-    }
-    let domain = runtime::Domain::new(&args.domain)?;
+    let Process {
+        mut status,
+        me,
+        node,
+        domain,
+    } = Process::start(&args, "estimator", ProducerKind::Estimator)?;
     let names = domain.names();
-    let node = domain.node("estimator")?;
-    let me = ProducerId::new(ProducerKind::Estimator, args.instance);
     let sensors = Inbox::<SensorSample>::new(&node, &names.sensors(), Qos::CONTROL)?;
     let truth = Inbox::<GroundTruth>::new(&node, &names.ground_truth(), Qos::CONTROL)?;
     let estimate = Outbox::<StateEstimate>::new(&node, &names.estimate(), Qos::CONTROL, me)?;
-    let mut status = StatusReporter::new(&node, names, me)?;
     let waitset = runtime::waitset()?;
-    let _guard = waitset
-        .attach_notification(sensors.listener())
-        .map_err(|e| anyhow::anyhow!("{e:?}"))?;
+    let _guard = runtime::attach(&waitset, &sensors)?;
     status.set_state(ProcessState::Ready)?;
 
     let mode = cfg.mode;

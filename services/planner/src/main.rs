@@ -9,11 +9,9 @@ use planner::{Planner, PlannerConfig};
 use runtime::iceoryx2::prelude::*;
 use runtime::iceoryx2::waitset::WaitSetRunResult;
 use runtime::ports::Qos;
-use runtime::{Inbox, Outbox, ProcessArgs, StatusReporter};
+use runtime::{Inbox, Outbox, Process, ProcessArgs};
 use scenario::Scenario;
-use shm_types::{
-    PlanSample, ProcessState, ProducerId, ProducerKind, Provenance, StateEstimate, TerrainPatch,
-};
+use shm_types::{PlanSample, ProcessState, ProducerKind, Provenance, StateEstimate, TerrainPatch};
 
 #[derive(Parser, Debug)]
 #[command(about = "The upper controller: plans velocity, height and gait timing for the VMC.")]
@@ -33,21 +31,22 @@ fn run(cli: Cli) -> Result<()> {
     let cfg = PlannerConfig::load(&cli.config)?;
     let args = cli.common;
     let scenario = Scenario::load(&args.scenario)?;
-    for w in runtime::realtime::apply(&args) {
-        tracing::warn!("planner: {w}");
-    }
-    let domain = runtime::Domain::new(&args.domain)?;
+    let Process {
+        mut status,
+        me,
+        node,
+        domain,
+    } = Process::start(
+        &args,
+        &format!("planner{}", args.instance),
+        ProducerKind::Planner,
+    )?;
     let names = domain.names();
-    let node = domain.node(&format!("planner{}", args.instance))?;
-    let me = ProducerId::new(ProducerKind::Planner, args.instance);
     let estimates = Inbox::<StateEstimate>::new(&node, &names.estimate(), Qos::CONTROL)?;
     let patches = Inbox::<TerrainPatch>::new(&node, &names.terrain_patch(), Qos::CONTROL)?;
     let plans = Outbox::<PlanSample>::new(&node, &names.plan(), Qos::CONTROL, me)?;
-    let mut status = StatusReporter::new(&node, names, me)?;
     let waitset = runtime::waitset()?;
-    let _guard = waitset
-        .attach_notification(estimates.listener())
-        .map_err(|e| anyhow::anyhow!("{e:?}"))?;
+    let _guard = runtime::attach(&waitset, &estimates)?;
     status.set_state(ProcessState::Ready)?;
 
     let period = cfg.period_ticks(scenario.sim.dt_s);

@@ -9,6 +9,7 @@
 pub mod args;
 pub mod domain;
 pub mod ports;
+pub mod process;
 pub mod realtime;
 pub mod status;
 
@@ -16,6 +17,7 @@ pub use args::{ClockMode, ProcessArgs};
 pub use domain::Domain;
 pub use iceoryx2;
 pub use ports::{Inbox, Outbox, Received};
+pub use process::{Process, attach};
 pub use status::StatusReporter;
 
 /// The `main` of every process of the stack: logging set up, iceoryx2 quieted, `run` called;

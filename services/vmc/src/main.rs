@@ -10,11 +10,10 @@ use robot_model::RobotDescription;
 use runtime::iceoryx2::prelude::*;
 use runtime::iceoryx2::waitset::WaitSetRunResult;
 use runtime::ports::Qos;
-use runtime::{ClockMode, Inbox, Outbox, ProcessArgs, StatusReporter};
+use runtime::{ClockMode, Inbox, Outbox, Process, ProcessArgs};
 use scenario::Scenario;
 use shm_types::{
-    JointCommand, PlanSample, ProcessState, ProducerId, ProducerKind, Provenance, StateEstimate,
-    WireEnum,
+    JointCommand, PlanSample, ProcessState, ProducerKind, Provenance, StateEstimate, WireEnum,
 };
 use vmc::{Controller, VmcConfig};
 
@@ -62,24 +61,19 @@ fn run(cli: Cli) -> Result<()> {
     let args = cli.common;
     let robot = RobotDescription::load(&args.robot)?;
     let scenario = Scenario::load(&args.scenario)?;
-    for w in runtime::realtime::apply(&args) {
-        tracing::warn!("vmc: {w}");
-    }
-    let domain = runtime::Domain::new(&args.domain)?;
+    let Process {
+        mut status,
+        me,
+        node,
+        domain,
+    } = Process::start(&args, "vmc", ProducerKind::Vmc)?;
     let names = domain.names();
-    let node = domain.node("vmc")?;
-    let me = ProducerId::new(ProducerKind::Vmc, args.instance);
     let estimates = Inbox::<StateEstimate>::new(&node, &names.estimate(), Qos::CONTROL)?;
     let plans = Inbox::<PlanSample>::new(&node, &names.plan(), Qos::CONTROL)?;
     let commands = Outbox::<JointCommand>::new(&node, &names.command(), Qos::CONTROL, me)?;
-    let mut status = StatusReporter::new(&node, names, me)?;
     let waitset = runtime::waitset()?;
-    let _g1 = waitset
-        .attach_notification(estimates.listener())
-        .map_err(|e| anyhow::anyhow!("{e:?}"))?;
-    let _g2 = waitset
-        .attach_notification(plans.listener())
-        .map_err(|e| anyhow::anyhow!("{e:?}"))?;
+    let _g1 = runtime::attach(&waitset, &estimates)?;
+    let _g2 = runtime::attach(&waitset, &plans)?;
     status.set_state(ProcessState::Ready)?;
 
     let lockstep_wait = Duration::from_secs_f64(scenario.sim.lockstep_wait_ms / 1000.0);
