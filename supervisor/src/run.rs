@@ -167,8 +167,17 @@ fn execute(args: &RunArgs, launch: &Launch) -> Result<SummaryOut> {
     std::fs::create_dir_all(out_dir.join("logs"))
         .with_context(|| format!("creating {}", out_dir.display()))?;
     let domain_name = args.domain.clone().unwrap_or_else(unique_domain);
+    // Resources of earlier runs that died (a killed supervisor, a crashed test): remove before
+    // starting, this domain's and every abandoned one's.
+    for stale in runtime::domain::abandoned_domains() {
+        let files = stale.remove_abandoned();
+        tracing::info!(
+            "supervisor: removed the abandoned domain {} ({files} files)",
+            stale.names().domain()
+        );
+    }
     let domain = Domain::new(&domain_name)?;
-    // Resources of an earlier run of this domain that died: remove before starting.
+    domain.claim()?;
     domain.remove_dead_nodes();
 
     let mut recorder = Recorder::new(
@@ -231,6 +240,7 @@ fn execute(args: &RunArgs, launch: &Launch) -> Result<SummaryOut> {
     if let Err(e) = domain.remove_global_segment() {
         tracing::debug!("supervisor: global segment: {e:#}");
     }
+    domain.release();
     let leftover: Vec<String> = domain
         .leftover_files()
         .iter()

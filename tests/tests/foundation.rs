@@ -87,3 +87,62 @@ fn two_runs_in_parallel_do_not_interfere() {
         "same scenario, same trace, even side by side"
     );
 }
+
+#[test]
+fn a_killed_supervisors_children_exit_and_the_next_run_starts_clean() {
+    use std::process::{Command, Stdio};
+    use std::time::{Duration, Instant};
+
+    let domain = unique("kill");
+    let out = std::env::temp_dir().join(format!("qv-test-{domain}"));
+    let mut supervisor = Command::new(supervisor())
+        .current_dir(root())
+        .args([
+            "run",
+            "configs/launch/trot_in_place.ron",
+            "--domain",
+            &domain,
+            "--out",
+        ])
+        .arg(&out)
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    // The run is under way once the sim has written its log and all four children exist.
+    let deadline = Instant::now() + Duration::from_secs(60);
+    while processes_of(&domain).len() < 4 {
+        assert!(Instant::now() < deadline, "the stack never started");
+        assert!(
+            supervisor.try_wait().unwrap().is_none(),
+            "the supervisor ended early"
+        );
+        std::thread::yield_now();
+    }
+    supervisor.kill().unwrap();
+    supervisor.wait().unwrap();
+    // The children notice (PR_SET_PDEATHSIG) and exit on their own within 1 s.
+    let killed = Instant::now();
+    while !processes_of(&domain).is_empty() {
+        assert!(
+            killed.elapsed() < Duration::from_secs(1),
+            "children still running 1 s after the supervisor was killed: {:?}",
+            processes_of(&domain)
+        );
+        std::thread::yield_now();
+    }
+    // The killed supervisor could not clean its own node up.
+    assert!(
+        !leftover_files(&domain).is_empty(),
+        "a SIGKILLed supervisor leaves its node's files"
+    );
+    // The next run removes what the killed one left behind before it starts.
+    let next = run_launch("configs/launch/stand.ron", "afterkill", &[]);
+    assert!(next.output.status.success(), "{}", next.stderr());
+    assert!(
+        leftover_files(&domain).is_empty(),
+        "files of the killed run remain: {:?}",
+        leftover_files(&domain)
+    );
+    assert_clean(&next);
+}

@@ -15,16 +15,15 @@ pub struct Domain {
 }
 
 impl Domain {
-    /// The domain named `name` (letters, digits, `_` and `-` only).
+    /// The domain named `name` (letters, digits and `-` only: `_` separates the domain from the
+    /// rest of its file names).
     pub fn new(name: &str) -> Result<Self> {
         if name.is_empty()
             || name.len() > 64
-            || !name
-                .chars()
-                .all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '-')
+            || !name.chars().all(|c| c.is_ascii_alphanumeric() || c == '-')
         {
             anyhow::bail!(
-                "domain `{name}`: use 1–64 letters, digits, `_` or `-` (it names files and services)"
+                "domain `{name}`: use 1–64 letters, digits or `-` (it names files and services)"
             );
         }
         let names = ServiceNames::new(name);
@@ -102,6 +101,84 @@ impl Domain {
             collect_with_prefix(std::path::Path::new(dir), &prefix, &mut out);
         }
         out
+    }
+}
+
+/// Prefix shared by the files of every domain of the stack.
+const STACK_FILE_PREFIX: &str = "iox2_qv_";
+
+/// Domains of earlier runs whose owner (the supervisor that claimed them) is dead and none of
+/// whose nodes is alive: what a killed supervisor or a crashed test left behind. A run that is
+/// starting or ending has a live owner and is never taken.
+pub fn abandoned_domains() -> Vec<Domain> {
+    let root = Config::default().global.root_path().to_string();
+    let mut files = Vec::new();
+    for dir in ["/dev/shm", root.as_str()] {
+        collect_with_prefix(std::path::Path::new(dir), STACK_FILE_PREFIX, &mut files);
+    }
+    let mut names: Vec<String> = files
+        .iter()
+        .filter_map(|p| p.file_name()?.to_str().map(str::to_owned))
+        .filter_map(|f| {
+            // iox2_qv_<domain>_<rest>; a domain has no `_`.
+            let rest = f.strip_prefix(STACK_FILE_PREFIX)?;
+            Some(rest.split('_').next()?.to_owned())
+        })
+        .collect();
+    names.sort();
+    names.dedup();
+    names
+        .into_iter()
+        .filter_map(|n| Domain::new(&n).ok())
+        .filter(|d| d.owner_is_dead() && d.alive_nodes().is_empty())
+        .collect()
+}
+
+impl Domain {
+    fn owner_file(&self) -> std::path::PathBuf {
+        std::path::Path::new("/dev/shm").join(format!("{}owner", self.names.file_prefix()))
+    }
+
+    /// Marks this process (the supervisor) as the domain's owner until [`Domain::release`].
+    pub fn claim(&self) -> Result<()> {
+        let path = self.owner_file();
+        std::fs::write(&path, std::process::id().to_string())
+            .with_context(|| format!("writing {}", path.display()))
+    }
+
+    /// Gives the domain up (its last step, after the clean-up).
+    pub fn release(&self) {
+        let _ = std::fs::remove_file(self.owner_file());
+    }
+
+    /// Whether the domain was claimed by a process that no longer exists.
+    fn owner_is_dead(&self) -> bool {
+        let Some(pid) = std::fs::read_to_string(self.owner_file())
+            .ok()
+            .and_then(|s| s.trim().parse::<libc::pid_t>().ok())
+        else {
+            return false;
+        };
+        // SAFETY: signal 0 only checks whether the process exists.
+        (unsafe { libc::kill(pid, 0) } != 0)
+            && std::io::Error::last_os_error().raw_os_error() == Some(libc::ESRCH)
+    }
+
+    /// Removes everything an abandoned domain left: its dead nodes' resources, its global
+    /// segment, and any remaining file of its prefix. Returns the files removed by the last step.
+    pub fn remove_abandoned(&self) -> usize {
+        self.remove_dead_nodes();
+        let _ = self.remove_global_segment();
+        let mut removed = 0;
+        for f in self.leftover_files() {
+            let ok = if f.is_dir() {
+                std::fs::remove_dir_all(&f).is_ok()
+            } else {
+                std::fs::remove_file(&f).is_ok()
+            };
+            removed += usize::from(ok);
+        }
+        removed
     }
 }
 
