@@ -76,7 +76,10 @@ fn run(cli: Cli) -> Result<()> {
                 missing_after,
             )
         } else {
-            waitset.wait_and_process_once(|_| CallbackProgression::Continue)
+            waitset.wait_and_process_once_with_timeout(
+                |_| CallbackProgression::Continue,
+                runtime::WAIT_SLICE,
+            )
         }
         .map_err(|e| anyhow::anyhow!("{e:?}"))?;
         if matches!(

@@ -54,7 +54,10 @@ fn run(cli: Cli) -> Result<()> {
     let mut next_tick = 0;
     loop {
         match waitset
-            .wait_and_process_once(|_| CallbackProgression::Continue)
+            .wait_and_process_once_with_timeout(
+                |_| CallbackProgression::Continue,
+                runtime::WAIT_SLICE,
+            )
             .map_err(|e| anyhow::anyhow!("{e:?}"))?
         {
             WaitSetRunResult::TerminationRequest | WaitSetRunResult::Interrupt => return Ok(()),

@@ -30,6 +30,11 @@ impl Domain {
         let mut config = Config::default();
         config.global.prefix = FileName::new(names.file_prefix().as_bytes())
             .map_err(|e| anyhow::anyhow!("domain `{name}`: not a valid file prefix: {e:?}"))?;
+        // Dead nodes are the supervisor's to clean (before and after a run). A process that
+        // cleans them itself on the way out can block on a dead node's resources, and must exit
+        // at once when its supervisor dies.
+        config.global.node.cleanup_dead_nodes_on_creation = false;
+        config.global.node.cleanup_dead_nodes_on_destruction = false;
         Ok(Self { names, config })
     }
 

@@ -37,6 +37,12 @@ pub fn process_main(
     }
 }
 
+/// Longest single wait of a process loop. A termination signal that lands between the WaitSet's
+/// check of the flag and its blocking call would otherwise go unseen until the next event, which
+/// never comes once the supervisor and the sim are gone; every loop waits at most this long and
+/// looks again.
+pub const WAIT_SLICE: std::time::Duration = std::time::Duration::from_millis(50);
+
 /// A WaitSet for a process loop (SIGINT/SIGTERM end its waits with a termination request).
 pub fn waitset() -> anyhow::Result<iceoryx2::prelude::WaitSet<iceoryx2::prelude::ipc::Service>> {
     iceoryx2::prelude::WaitSetBuilder::new()

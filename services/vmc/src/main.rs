@@ -38,17 +38,15 @@ enum Wake {
     Terminate,
 }
 
-fn wait(waitset: &WaitSet<ipc::Service>, timeout: Option<Duration>) -> Result<Wake> {
+fn wait(waitset: &WaitSet<ipc::Service>, timeout: Duration) -> Result<Wake> {
     let mut fired = false;
     let on_event = |_| {
         fired = true;
         CallbackProgression::Continue
     };
-    let result = match timeout {
-        Some(t) => waitset.wait_and_process_once_with_timeout(on_event, t),
-        None => waitset.wait_and_process_once(on_event),
-    }
-    .map_err(|e| anyhow::anyhow!("{e:?}"))?;
+    let result = waitset
+        .wait_and_process_once_with_timeout(on_event, timeout)
+        .map_err(|e| anyhow::anyhow!("{e:?}"))?;
     Ok(match result {
         WaitSetRunResult::TerminationRequest | WaitSetRunResult::Interrupt => Wake::Terminate,
         _ if fired => Wake::Events,
@@ -83,7 +81,7 @@ fn run(cli: Cli) -> Result<()> {
     let mut plan: Option<PlanSample> = None;
     let mut late_plans = 0;
     loop {
-        if let Wake::Terminate = wait(&waitset, None)? {
+        if let Wake::Terminate = wait(&waitset, runtime::WAIT_SLICE)? {
             return Ok(());
         }
         estimates.clear_events();
@@ -104,7 +102,7 @@ fn run(cli: Cli) -> Result<()> {
                     late_plans += 1;
                     break;
                 }
-                match wait(&waitset, Some(left))? {
+                match wait(&waitset, left.min(runtime::WAIT_SLICE))? {
                     Wake::Terminate => return Ok(()),
                     Wake::Timeout | Wake::Events => {}
                 }
