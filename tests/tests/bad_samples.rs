@@ -44,25 +44,18 @@ fn non_finite_samples_are_rejected_counted_and_never_become_torques() {
         let names = domain.names();
         let node = domain.node("rogue").unwrap();
         let status = Inbox::<ProcessStatus>::new(&node, &names.status(), Qos::RECORDED).unwrap();
-        let waitset = WaitSetBuilder::new().create::<ipc::Service>().unwrap();
-        let _guard = waitset.attach_notification(status.listener()).unwrap();
-        // Wait (on the status events, not on a clock) until the sim is cycling.
+        let waitset = runtime::waitset().unwrap();
+        let _guard = runtime::attach(&waitset, &status).unwrap();
         let deadline = Instant::now() + Duration::from_secs(60);
+        // Wait (on the status events, not on a clock) until the sim is cycling.
         let mut running = false;
-        while !running {
-            assert!(Instant::now() < deadline, "the stack never started");
-            waitset
-                .wait_and_process_once_with_timeout(
-                    |_| CallbackProgression::Continue,
-                    Duration::from_secs(1),
-                )
-                .unwrap();
-            status.clear_events();
-            while let Some(Received::Valid(s)) = status.receive().unwrap() {
-                running |= s.header.producer.kind == ProducerKind::Sim.to_wire()
-                    && s.state == ProcessState::Running.to_wire();
-            }
-        }
+        watch_status(&waitset, &status, deadline, |s| {
+            running |= s.header.producer.kind == ProducerKind::Sim.to_wire()
+                && s.state == ProcessState::Running.to_wire();
+            running
+                .then_some(())
+                .ok_or("the stack never started".to_owned())
+        });
         let me = ProducerId::new(ProducerKind::Unknown, 99);
         let estimates =
             Outbox::<StateEstimate>::new(&node, &names.estimate(), Qos::CONTROL, me).unwrap();
@@ -96,26 +89,16 @@ fn non_finite_samples_are_rejected_counted_and_never_become_torques() {
             (ProducerKind::Vmc, ESTIMATES + PLANS),
         ];
         let mut seen = [0u64; 3];
-        while seen.iter().zip(&expected).any(|(s, (_, n))| s < n) {
-            assert!(
-                Instant::now() < deadline,
-                "rejections reported so far: {seen:?}"
-            );
-            waitset
-                .wait_and_process_once_with_timeout(
-                    |_| CallbackProgression::Continue,
-                    Duration::from_secs(1),
-                )
-                .unwrap();
-            status.clear_events();
-            while let Some(Received::Valid(s)) = status.receive().unwrap() {
-                for (k, (kind, _)) in expected.iter().enumerate() {
-                    if s.header.producer.kind == kind.to_wire() {
-                        seen[k] = seen[k].max(s.rejected_samples);
-                    }
+        watch_status(&waitset, &status, deadline, |s| {
+            for (k, (kind, _)) in expected.iter().enumerate() {
+                if s.header.producer.kind == kind.to_wire() {
+                    seen[k] = seen[k].max(s.rejected_samples);
                 }
             }
-        }
+            let done = seen.iter().zip(&expected).all(|(s, (_, n))| s >= n);
+            done.then_some(())
+                .ok_or(format!("rejections reported so far: {seen:?}"))
+        });
     }
 
     let result = supervisor.wait_with_output().unwrap();
@@ -166,4 +149,33 @@ fn non_finite_samples_are_rejected_counted_and_never_become_torques() {
         }
     }
     assert_clean(&run);
+}
+
+/// Feeds every status sample to `check` until it says done (`Ok`); fails with its last message
+/// after `deadline`.
+fn watch_status(
+    waitset: &WaitSet<ipc::Service>,
+    status: &Inbox<ProcessStatus>,
+    deadline: Instant,
+    mut check: impl FnMut(&ProcessStatus) -> Result<(), String>,
+) {
+    let mut last = "no status yet".to_owned();
+    loop {
+        assert!(Instant::now() < deadline, "{last}");
+        waitset
+            .wait_and_process_once_with_timeout(
+                |_| CallbackProgression::Continue,
+                Duration::from_secs(1),
+            )
+            .unwrap();
+        status.clear_events();
+        while let Some(r) = status.receive().unwrap() {
+            if let Received::Valid(s) = r {
+                match check(&s) {
+                    Ok(()) => return,
+                    Err(why) => last = why,
+                }
+            }
+        }
+    }
 }
