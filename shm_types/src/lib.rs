@@ -18,7 +18,7 @@
 use iceoryx2::prelude::ZeroCopySend;
 
 /// Version of this contract; bumped on any change of layout or meaning.
-pub const CONTRACT_VERSION: u32 = 1;
+pub const CONTRACT_VERSION: u32 = 2;
 /// Legs of the robot.
 pub const NUM_LEGS: usize = 4;
 /// Actuated joints in one leg: hip roll, hip pitch, knee.
@@ -129,6 +129,9 @@ pub struct Provenance {
     pub estimate_stamp_ns: u64,
     pub plan_tick: u64,
     pub plan_stamp_ns: u64,
+    /// Instance of the planner whose plan was used (changes at a hot swap).
+    pub plan_instance: u32,
+    pub _pad: u32,
 }
 
 /// The header every sample starts with.
@@ -555,6 +558,11 @@ pub struct ProcessStatus {
     pub max_compute_ns: u64,
     /// Sum of compute times, ns (mean = sum / cycles).
     pub total_compute_ns: u64,
+    /// Outputs an injected fault ([`FaultOrder`]) was applied to.
+    pub faults_applied: u64,
+    /// Periods overrun (the realtime sim: a step that ended after the next step was due slips
+    /// the clock by the overrun).
+    pub overruns: u64,
 }
 
 impl Sample for ProcessStatus {
@@ -567,6 +575,189 @@ impl Sample for ProcessStatus {
     fn is_finite(&self) -> bool {
         self.header.sim_time_s.is_finite()
     }
+}
+
+/// What the stack as a whole is doing, decided by the supervisor from the deadlines it watches.
+#[repr(u32)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum SystemMode {
+    /// Every stage on time.
+    #[default]
+    Nominal = 0,
+    /// The planner is late: the VMC holds the last plan (until its validity runs out).
+    HoldPlan = 1,
+    /// The state estimate is late beyond the launch file's limit: the VMC holds its safe stand.
+    SafeStand = 2,
+    /// The VMC is silent: the sim's watchdog damps the joints.
+    Watchdog = 3,
+}
+
+impl SystemMode {
+    pub const fn name(self) -> &'static str {
+        match self {
+            SystemMode::Nominal => "nominal",
+            SystemMode::HoldPlan => "hold_plan",
+            SystemMode::SafeStand => "safe_stand",
+            SystemMode::Watchdog => "watchdog",
+        }
+    }
+}
+
+/// The supervisor's orders to the stack, published on every change and twice a second (a
+/// process that (re)starts gets the last one from the service's history). Service
+/// [`ServiceNames::control`].
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, ZeroCopySend)]
+#[type_name("qv::Control")]
+pub struct Control {
+    pub header: Header,
+    /// A [`SystemMode`] as `u32`.
+    pub mode: u32,
+    /// The planner instance whose plans the VMC uses from tick `active_from_tick` on.
+    pub active_planner: u32,
+    /// Tick boundary of a planner switch (0: from the start).
+    pub active_from_tick: u64,
+    /// The planner instance used before `active_from_tick`.
+    pub previous_planner: u32,
+    pub _pad: u32,
+}
+
+impl Control {
+    /// The planner instance whose plan serves `tick`.
+    pub fn planner_for(&self, tick: u64) -> u32 {
+        if tick >= self.active_from_tick {
+            self.active_planner
+        } else {
+            self.previous_planner
+        }
+    }
+}
+
+impl Sample for Control {
+    fn header(&self) -> &Header {
+        &self.header
+    }
+    fn header_mut(&mut self) -> &mut Header {
+        &mut self.header
+    }
+    fn is_finite(&self) -> bool {
+        self.header.sim_time_s.is_finite()
+    }
+}
+
+/// A fault a process applies to its own output (fault injection and the deadline tests).
+#[repr(u32)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum FaultKind {
+    /// Publish each output `delay_us` late.
+    #[default]
+    Delay = 0,
+    /// Do not publish the output.
+    Drop = 1,
+    /// Publish the output with a NaN in its payload.
+    Corrupt = 2,
+}
+
+/// An order to one process: apply `kind` to its outputs of ticks `from_tick` up to
+/// `from_tick + ticks` (exclusive). Service [`ServiceNames::fault`].
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, ZeroCopySend)]
+#[type_name("qv::FaultOrder")]
+pub struct FaultOrder {
+    pub header: Header,
+    /// Who applies it.
+    pub target: ProducerId,
+    /// A [`FaultKind`] as `u32`.
+    pub kind: u32,
+    pub _pad: u32,
+    pub from_tick: u64,
+    pub ticks: u64,
+    /// For [`FaultKind::Delay`], µs.
+    pub delay_us: u64,
+}
+
+impl FaultOrder {
+    /// Whether the order covers the output of `tick`.
+    pub fn covers(&self, tick: u64) -> bool {
+        tick >= self.from_tick && tick - self.from_tick < self.ticks
+    }
+}
+
+impl Sample for FaultOrder {
+    fn header(&self) -> &Header {
+        &self.header
+    }
+    fn header_mut(&mut self) -> &mut Header {
+        &mut self.header
+    }
+    fn is_finite(&self) -> bool {
+        self.header.sim_time_s.is_finite()
+    }
+}
+
+/// Bytes of a text field of the control protocol.
+pub const CTL_TEXT_BYTES: usize = 4096;
+/// Bytes of a name or path field of the control protocol.
+pub const CTL_ARG_BYTES: usize = 512;
+
+/// What `supervisor ctl` asks.
+#[repr(u32)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum CtlCommand {
+    /// The run's state as JSON.
+    #[default]
+    Status = 0,
+    /// Hot swap of `process` to the config `path` (and the program `program`, if given).
+    Swap = 1,
+    /// Ends the run (as SIGTERM does).
+    Stop = 2,
+    /// Injects the fault described (as RON) in `path`.
+    Inject = 3,
+}
+
+/// A request to the running supervisor. Service [`ServiceNames::ctl`].
+#[repr(C)]
+#[derive(Clone, Copy, Debug, PartialEq, ZeroCopySend)]
+#[type_name("qv::CtlRequest")]
+pub struct CtlRequest {
+    pub contract_version: u32,
+    /// A [`CtlCommand`] as `u32`.
+    pub command: u32,
+    /// Process name, NUL-padded UTF-8.
+    pub process: [u8; CTL_ARG_BYTES],
+    /// Config file (absolute), or the fault as RON, NUL-padded UTF-8.
+    pub path: [u8; CTL_ARG_BYTES],
+    /// Program to run instead of the project's own binary, NUL-padded UTF-8 (empty: default).
+    pub program: [u8; CTL_ARG_BYTES],
+}
+
+/// The supervisor's answer.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, PartialEq, ZeroCopySend)]
+#[type_name("qv::CtlResponse")]
+pub struct CtlResponse {
+    /// 1: done; 0: refused or failed (the reason is in `text`).
+    pub ok: u32,
+    pub _pad: u32,
+    /// JSON for `status`, a message otherwise; NUL-padded UTF-8.
+    pub text: [u8; CTL_TEXT_BYTES],
+}
+
+/// Writes `s` into a NUL-padded fixed field; `None` when it does not fit.
+pub fn put_text<const N: usize>(s: &str) -> Option<[u8; N]> {
+    let bytes = s.as_bytes();
+    if bytes.len() > N || bytes.contains(&0) {
+        return None;
+    }
+    let mut out = [0u8; N];
+    out[..bytes.len()].copy_from_slice(bytes);
+    Some(out)
+}
+
+/// Reads a NUL-padded fixed field; `None` when it is not UTF-8.
+pub fn get_text(field: &[u8]) -> Option<&str> {
+    let end = field.iter().position(|&b| b == 0).unwrap_or(field.len());
+    core::str::from_utf8(&field[..end]).ok()
 }
 
 /// The names of every service of one stack, under its domain. The single place service names
@@ -619,6 +810,22 @@ impl ServiceNames {
     /// [`ProcessStatus`], every process → supervisor.
     pub fn status(&self) -> String {
         self.name("status")
+    }
+    /// [`Control`], supervisor → every process: the system mode and the active planner.
+    pub fn control(&self) -> String {
+        self.name("supervisor/control")
+    }
+    /// [`FaultOrder`], supervisor → the process it targets.
+    pub fn fault(&self) -> String {
+        self.name("supervisor/fault")
+    }
+    /// Request-response [`CtlRequest`] → [`CtlResponse`]: `supervisor ctl` → the supervisor.
+    pub fn ctl(&self) -> String {
+        self.name("supervisor/ctl")
+    }
+    /// Event service that wakes the supervisor when one of its children exits.
+    pub fn child_exit(&self) -> String {
+        self.name("supervisor/child_exit")
     }
 
     /// Prefix of every iceoryx2 file of this domain, in /dev/shm and iceoryx2's root folder.
@@ -734,6 +941,32 @@ wire_enum!(
     ]
 );
 wire_enum!(Gait, [Gait::Stand, Gait::Trot]);
+wire_enum!(
+    SystemMode,
+    [
+        SystemMode::Nominal,
+        SystemMode::HoldPlan,
+        SystemMode::SafeStand,
+        SystemMode::Watchdog
+    ]
+);
+wire_enum!(
+    FaultKind,
+    [
+        FaultKind::Delay,
+        FaultKind::Drop,
+        FaultKind::Corrupt
+    ]
+);
+wire_enum!(
+    CtlCommand,
+    [
+        CtlCommand::Status,
+        CtlCommand::Swap,
+        CtlCommand::Stop,
+        CtlCommand::Inject
+    ]
+);
 wire_enum!(
     ControlMode,
     [ControlMode::PdStand, ControlMode::Damping, ControlMode::Vmc]

@@ -77,7 +77,11 @@ fn run(cli: Cli) -> Result<()> {
     let lockstep_wait = Duration::from_secs_f64(scenario.sim.lockstep_wait_ms / 1000.0);
     let patch_period = scenario.sim.patch_period_ticks();
     let period_ns = (dt * 1e9) as u64;
-    let start_ns = shm_types::monotonic_ns();
+    // Realtime: the wall-clock instant the next step is due. A step that overran a whole period
+    // slips the clock instead of catching up in a burst of back-to-back steps (which, at the
+    // sim's priority, would starve the stack of the CPU while the robot runs blind).
+    let mut due_ns = shm_types::monotonic_ns() + period_ns;
+    let mut slips: u64 = 0;
     let mut last_torques: Option<Torques> = None;
     let mut ticks_without_command: u64 = 0;
     let mut late: u64 = 0;
@@ -115,7 +119,14 @@ fn run(cli: Cli) -> Result<()> {
                 }
             }
             ClockMode::Realtime => {
-                sleep_until_ns(start_ns + (k + 1) * period_ns);
+                sleep_until_ns(due_ns);
+                due_ns += period_ns;
+                let now = shm_types::monotonic_ns();
+                if now > due_ns {
+                    slips += 1;
+                    tracing::debug!("sim: tick {k} overran by {} µs; clock slipped", (now - due_ns) / 1000);
+                    due_ns = now + period_ns;
+                }
                 if node.wait(Duration::ZERO).is_err() {
                     return Ok(());
                 }
@@ -146,6 +157,7 @@ fn run(cli: Cli) -> Result<()> {
         ports
             .status
             .set_input_counters(ports.commands.rejected(), late);
+        ports.status.set_overruns(slips);
         ports.status.cycle(k, t, compute_ns + step_ns)?;
     }
 }

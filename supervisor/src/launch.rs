@@ -65,6 +65,140 @@ pub struct ProcessSpec {
     pub after: Vec<String>,
     #[serde(default)]
     pub rt: RtSettings,
+    /// Per-tick budget and what a miss does (realtime runs; lockstep has no wall-clock
+    /// deadlines, the sim waits).
+    #[serde(default)]
+    pub deadline: Option<Deadline>,
+    /// What to do when the process dies; default: restart on failure, except the sim (whose
+    /// world cannot be restarted: its death ends the run).
+    #[serde(default)]
+    pub restart: Option<Restart>,
+}
+
+/// A stage's budget per tick: its output must be published within `budget_us` of the sensor
+/// sample it was computed from.
+#[derive(Clone, Debug, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct Deadline {
+    pub budget_us: f64,
+    pub on_miss: MissPolicy,
+    /// On-time outputs in a row after which the policy's mode ends.
+    #[serde(default = "default_recover_after")]
+    pub recover_after: u32,
+}
+
+fn default_recover_after() -> u32 {
+    50
+}
+
+/// What a deadline miss does beyond being counted and logged.
+#[derive(Clone, Copy, Debug, Deserialize, PartialEq, Eq)]
+pub enum MissPolicy {
+    /// Counted and logged only.
+    Count,
+    /// The planner: the VMC holds the last plan (system mode `hold_plan`).
+    HoldPlan,
+    /// The estimator: after `after` misses in a row the VMC holds its safe stand (system mode
+    /// `safe_stand`) until the estimates are on time again.
+    SafeStand { after: u32 },
+    /// The VMC: the sim's watchdog takes over (system mode `watchdog`).
+    Watchdog,
+}
+
+/// When a process that died is started again.
+#[derive(Clone, Copy, Debug, Deserialize, PartialEq, Eq)]
+pub enum RestartWhen {
+    Never,
+    /// After a signal or a non-zero exit code.
+    OnFailure,
+    /// After any exit before the run ends.
+    Always,
+}
+
+/// Restart policy of one process.
+#[derive(Clone, Debug, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct Restart {
+    pub when: RestartWhen,
+    /// Restarts allowed within `window_s`; one more ends the run.
+    #[serde(default = "default_max_restarts")]
+    pub max_restarts: u32,
+    #[serde(default = "default_restart_window")]
+    pub window_s: f64,
+    /// Wait before the first restart in the window, doubled for each further one, ms.
+    #[serde(default = "default_backoff_ms")]
+    pub backoff_ms: f64,
+    /// Longest wait, ms.
+    #[serde(default = "default_max_backoff_ms")]
+    pub max_backoff_ms: f64,
+}
+
+fn default_max_restarts() -> u32 {
+    5
+}
+fn default_restart_window() -> f64 {
+    60.0
+}
+fn default_backoff_ms() -> f64 {
+    20.0
+}
+fn default_max_backoff_ms() -> f64 {
+    2000.0
+}
+
+impl Restart {
+    /// The policy of a process the launch file gives none.
+    pub fn default_for(process: &str) -> Self {
+        Self {
+            when: if process == "sim" {
+                RestartWhen::Never
+            } else {
+                RestartWhen::OnFailure
+            },
+            max_restarts: default_max_restarts(),
+            window_s: default_restart_window(),
+            backoff_ms: default_backoff_ms(),
+            max_backoff_ms: default_max_backoff_ms(),
+        }
+    }
+}
+
+/// A hot swap at a scheduled sim time.
+#[derive(Clone, Debug, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct ScheduledSwap {
+    pub at_s: f64,
+    pub process: String,
+    /// The new process's config (relative to the launch file).
+    pub config: String,
+    /// Program to run instead of the project's own binary.
+    #[serde(default)]
+    pub command: Option<String>,
+}
+
+/// A fault injected at a scheduled sim time.
+#[derive(Clone, Debug, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct ScheduledFault {
+    pub at_s: f64,
+    pub process: String,
+    pub fault: Fault,
+}
+
+/// The faults the supervisor can inject.
+#[derive(Clone, Copy, Debug, Deserialize, PartialEq)]
+pub enum Fault {
+    /// Each output of `ticks` ticks published `delay_ms` late.
+    Delay { delay_ms: f64, ticks: u64 },
+    /// The outputs of `ticks` ticks not published.
+    Drop { ticks: u64 },
+    /// The outputs of `ticks` ticks published with a NaN.
+    Corrupt { ticks: u64 },
+    /// The process killed with SIGKILL (`sigterm: true`: SIGTERM).
+    Kill {
+        #[serde(default)]
+        sigterm: bool,
+    },
 }
 
 fn default_ready_timeout() -> f64 {
@@ -86,6 +220,17 @@ pub struct LaunchFile {
     /// Wall-clock limit of the whole run, s; default 60 s plus 20 × the scenario's duration.
     #[serde(default)]
     pub wall_timeout_s: Option<f64>,
+    /// Sim time a swapped-in process publishes valid outputs before the switch, s.
+    #[serde(default = "default_swap_warmup")]
+    pub swap_warmup_s: f64,
+    #[serde(default)]
+    pub swaps: Vec<ScheduledSwap>,
+    #[serde(default)]
+    pub faults: Vec<ScheduledFault>,
+}
+
+fn default_swap_warmup() -> f64 {
+    0.2
 }
 
 impl Validate for LaunchFile {
@@ -108,6 +253,42 @@ impl Validate for LaunchFile {
                     format!("processes[{i}].name"),
                     format!("process `{}` is listed twice", p.name),
                 ));
+            }
+            if let Some(d) = &p.deadline {
+                config_io::check::positive(&format!("processes[{i}].deadline.budget_us"), d.budget_us)?;
+                let fits = match d.on_miss {
+                    MissPolicy::Count => true,
+                    MissPolicy::HoldPlan => p.name == "planner",
+                    MissPolicy::SafeStand { .. } => p.name == "estimator",
+                    MissPolicy::Watchdog => p.name == "vmc",
+                };
+                if !fits {
+                    return Err(Invalid::new(
+                        format!("processes[{i}].deadline.on_miss"),
+                        format!(
+                            "{:?} does not apply to `{}` (HoldPlan: planner, SafeStand: estimator, Watchdog: vmc, Count: any)",
+                            d.on_miss, p.name
+                        ),
+                    ));
+                }
+                if p.name == "sim" {
+                    return Err(Invalid::new(
+                        format!("processes[{i}].deadline"),
+                        "the sim is the clock: it has no deadline",
+                    ));
+                }
+            }
+            if let Some(r) = &p.restart {
+                let f = |n: &str| format!("processes[{i}].restart.{n}");
+                config_io::check::positive(&f("window_s"), r.window_s)?;
+                config_io::check::positive(&f("backoff_ms"), r.backoff_ms)?;
+                config_io::check::positive(&f("max_backoff_ms"), r.max_backoff_ms)?;
+                if p.name == "sim" && r.when != RestartWhen::Never {
+                    return Err(Invalid::new(
+                        f("when"),
+                        "the sim cannot be restarted (its world would start over): use Never",
+                    ));
+                }
             }
             if let Some(prio) = p.rt.priority
                 && !(1..=99).contains(&prio)
@@ -141,6 +322,34 @@ impl Validate for LaunchFile {
                     }
                     Some(_) => {}
                 }
+            }
+        }
+        config_io::check::positive("swap_warmup_s", self.swap_warmup_s)?;
+        for (i, sw) in self.swaps.iter().enumerate() {
+            if sw.process != "planner" {
+                return Err(Invalid::new(
+                    format!("swaps[{i}].process"),
+                    "only the planner can be hot-swapped",
+                ));
+            }
+            config_io::check::non_negative(&format!("swaps[{i}].at_s"), sw.at_s)?;
+        }
+        for (i, f) in self.faults.iter().enumerate() {
+            if !seen.contains_key(f.process.as_str()) {
+                return Err(Invalid::new(
+                    format!("faults[{i}].process"),
+                    format!("`{}` is not in the launch file", f.process),
+                ));
+            }
+            config_io::check::non_negative(&format!("faults[{i}].at_s"), f.at_s)?;
+            if let Fault::Delay { delay_ms, .. } = f.fault {
+                config_io::check::positive(&format!("faults[{i}].fault.delay_ms"), delay_ms)?;
+            }
+            if f.process == "sim" && !matches!(f.fault, Fault::Kill { .. }) {
+                return Err(Invalid::new(
+                    format!("faults[{i}].fault"),
+                    "the sim takes only Kill faults",
+                ));
             }
         }
         for required in ["sim", "estimator", "vmc"] {
@@ -177,6 +386,34 @@ pub struct Launch {
     pub gait_cycle_s: f64,
     /// The estimator's mode, from its config.
     pub estimator_mode: String,
+    /// The planner's period in ticks (its plans fall on multiples of it).
+    pub planner_period_ticks: u64,
+    /// Scheduled swaps with their resolved paths (configs checked like the launch file's).
+    pub swaps: Vec<ResolvedSwap>,
+}
+
+/// A swap with its config and program resolved.
+#[derive(Clone, Debug)]
+pub struct ResolvedSwap {
+    pub at_s: f64,
+    pub process: String,
+    pub config: PathBuf,
+    pub program: Option<PathBuf>,
+}
+
+/// Checks the config a swap names (the same check as at launch) and resolves its program.
+pub fn resolve_swap(
+    process: &str,
+    config: &Path,
+    command: Option<&str>,
+    base: &Path,
+) -> Result<(PathBuf, Option<PathBuf>)> {
+    if process != "planner" {
+        bail!("only the planner can be hot-swapped (asked: `{process}`)");
+    }
+    check_process_config(process, Some(config))?;
+    let program = command.map(|c| find_program(c, base)).transpose()?;
+    Ok((config.to_owned(), program))
 }
 
 impl Launch {
@@ -191,13 +428,18 @@ impl Launch {
         let scenario = Scenario::load(&scenario_path)?;
         let mut processes = Vec::new();
         let mut gait_cycle_s = DEFAULT_GAIT_CYCLE_S;
+        let mut planner_period_ticks = 1;
         let mut estimator_mode = String::new();
         for spec in &file.processes {
             let config = spec.config.as_ref().map(|c| base.join(c));
             match check_process_config(&spec.name, config.as_deref())
                 .with_context(|| format!("{}: process `{}`", path.display(), spec.name))?
             {
-                ProcessFacts::GaitCycle(cycle) => gait_cycle_s = cycle,
+                ProcessFacts::Planner { gait_cycle_s: c, period_s } => {
+                    gait_cycle_s = c;
+                    planner_period_ticks =
+                        ((period_s / scenario.sim.dt_s).round() as u64).max(1);
+                }
                 ProcessFacts::EstimatorMode(mode) => estimator_mode = mode,
                 ProcessFacts::None => {}
             }
@@ -228,7 +470,21 @@ impl Launch {
                 config,
             });
         }
+        let mut swaps = Vec::new();
+        for (i, sw) in file.swaps.iter().enumerate() {
+            let (config, program) =
+                resolve_swap(&sw.process, &base.join(&sw.config), sw.command.as_deref(), base)
+                    .with_context(|| format!("{}: swaps[{i}]", path.display()))?;
+            swaps.push(ResolvedSwap {
+                at_s: sw.at_s,
+                process: sw.process.clone(),
+                config,
+                program,
+            });
+        }
         Ok(Self {
+            planner_period_ticks,
+            swaps,
             file,
             path: path.to_owned(),
             robot_path,
@@ -248,8 +504,8 @@ const DEFAULT_GAIT_CYCLE_S: f64 = 0.5;
 /// What the supervisor learns from a process's config.
 enum ProcessFacts {
     None,
-    /// The planner's gait cycle (stance + swing), s.
-    GaitCycle(f64),
+    /// The planner's gait cycle (stance + swing) and planning period, s.
+    Planner { gait_cycle_s: f64, period_s: f64 },
     EstimatorMode(String),
 }
 
@@ -267,7 +523,10 @@ fn check_process_config(name: &str, config: Option<&Path>) -> Result<ProcessFact
             ),
             "planner" => {
                 let p = planner::PlannerConfig::load(c)?;
-                ProcessFacts::GaitCycle(p.stance_s + p.swing_s)
+                ProcessFacts::Planner {
+                    gait_cycle_s: p.stance_s + p.swing_s,
+                    period_s: 1.0 / p.rate_hz,
+                }
             }
             _ => vmc::VmcConfig::load(c).map(|_| ProcessFacts::None)?,
         }),

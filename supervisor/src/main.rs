@@ -5,6 +5,10 @@
 //! supervisor run configs/launch/demo.ron [--out DIR] [--mode lockstep|realtime]
 //! ```
 
+mod children;
+mod ctl;
+mod deadlines;
+mod events;
 mod figures;
 mod latency;
 mod launch;
@@ -27,6 +31,39 @@ struct Cli {
 enum Command {
     /// Runs a launch file to the end of its scenario and writes DIR/summary.json.
     Run(RunArgs),
+    /// Talks to a running supervisor: status, hot swap, fault injection, stop.
+    Ctl(CtlArgs),
+}
+
+#[derive(clap::Args, Debug)]
+pub struct CtlArgs {
+    /// Domain of the run (default: the only run going on).
+    #[arg(long)]
+    pub domain: Option<String>,
+    /// Seconds to wait for the answer (a swap answers when it has completed or rolled back).
+    #[arg(long, default_value_t = 60.0)]
+    pub timeout_s: f64,
+    #[command(subcommand)]
+    pub command: CtlCommand,
+}
+
+#[derive(Subcommand, Debug)]
+pub enum CtlCommand {
+    /// Prints the run's state as JSON.
+    Status,
+    /// Ends the run (children stop in reverse order, the summary is written).
+    Stop,
+    /// Hot-swaps a process (the planner) to a new config while the robot runs.
+    Swap {
+        process: String,
+        #[arg(long)]
+        config: PathBuf,
+        /// Program to run instead of the project's own binary.
+        #[arg(long)]
+        command: Option<PathBuf>,
+    },
+    /// Injects a fault, given in the launch file's RON syntax, e.g. `Delay(delay_ms: 5.0, ticks: 10)`.
+    Inject { process: String, fault: String },
 }
 
 #[derive(clap::Args, Debug)]
@@ -53,5 +90,88 @@ fn main() -> ExitCode {
     let cli = Cli::parse();
     match cli.command {
         Command::Run(args) => run::main(args),
+        Command::Ctl(args) => ctl_main(args),
+    }
+}
+
+/// `supervisor ctl`: exit code 0 when the supervisor did it, 1 when it refused or failed, 2 when
+/// it could not be reached.
+fn ctl_main(args: CtlArgs) -> ExitCode {
+    let domain = match args.domain.clone() {
+        Some(d) => d,
+        None => match runtime::domain::live_domains().as_slice() {
+            [one] => one.clone(),
+            [] => {
+                eprintln!("supervisor ctl: no run is going on (no live supervisor found)");
+                return ExitCode::from(2);
+            }
+            many => {
+                eprintln!(
+                    "supervisor ctl: {} runs are going on; pick one with --domain: {}",
+                    many.len(),
+                    many.join(", ")
+                );
+                return ExitCode::from(2);
+            }
+        },
+    };
+    let absolute = |p: &std::path::Path| -> Result<String, String> {
+        std::fs::canonicalize(p)
+            .map(|p| p.display().to_string())
+            .map_err(|e| format!("{}: {e}", p.display()))
+    };
+    let request = match args.command {
+        CtlCommand::Status => ctl::Request::Status,
+        CtlCommand::Stop => ctl::Request::Stop,
+        CtlCommand::Swap {
+            process,
+            config,
+            command,
+        } => {
+            let config = match absolute(&config) {
+                Ok(c) => c,
+                Err(e) => {
+                    eprintln!("supervisor ctl: the config {e}");
+                    return ExitCode::from(2);
+                }
+            };
+            let program = match command.as_deref().map(absolute).transpose() {
+                Ok(p) => p,
+                Err(e) => {
+                    eprintln!("supervisor ctl: the command {e}");
+                    return ExitCode::from(2);
+                }
+            };
+            ctl::Request::Swap {
+                process,
+                config,
+                program,
+            }
+        }
+        CtlCommand::Inject { process, fault } => ctl::Request::Inject {
+            process,
+            fault_ron: fault,
+        },
+    };
+    let result = runtime::Domain::new(&domain).and_then(|d| {
+        ctl::call(
+            &d,
+            &request,
+            std::time::Duration::from_secs_f64(args.timeout_s.max(0.0)),
+        )
+    });
+    match result {
+        Ok((true, text)) => {
+            println!("{text}");
+            ExitCode::SUCCESS
+        }
+        Ok((false, text)) => {
+            eprintln!("supervisor ctl: {text}");
+            ExitCode::from(1)
+        }
+        Err(e) => {
+            eprintln!("supervisor ctl: {e:#}");
+            ExitCode::from(2)
+        }
     }
 }

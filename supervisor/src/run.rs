@@ -1,32 +1,43 @@
-//! `supervisor run`: the life of one run.
+//! `supervisor run`: the life of one run — start the stack in order, watch it (deadlines,
+//! crashes, restarts, swaps, ctl requests, scheduled faults), stop it, write the summary.
 
 use std::collections::BTreeMap;
-use std::os::unix::process::CommandExt;
+use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, ExitCode, Stdio};
+use std::process::ExitCode;
 use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result, anyhow, bail};
 use runtime::iceoryx2::prelude::*;
 use runtime::iceoryx2::waitset::WaitSetRunResult;
 use runtime::ports::Qos;
-use runtime::{ClockMode, Domain, Inbox};
+use runtime::{ClockMode, Domain, Inbox, Outbox};
 use serde::Serialize;
-use shm_types::{GroundTruth, ProcessState, ProcessStatus, ProducerKind, WireEnum};
+use serde_json::json;
+use shm_types::{
+    Control, FaultKind, FaultOrder, GroundTruth, JointCommand, PlanSample, ProcessState,
+    ProcessStatus, ProducerId, ProducerKind, Provenance, StateEstimate, SystemMode, WireEnum,
+};
 
 use crate::RunArgs;
+use crate::children::{AfterExit, Children, Life, SpawnContext};
+use crate::ctl::{self, CtlServer, Pending, Request};
+use crate::deadlines::{Deadlines, MissCounts};
+use crate::events::EventLog;
 use crate::figures::{
     CourseMeter, EstimatorFigures, EstimatorMeter, Locomotion, LocomotionMeter, PathTracking,
     PlannerFigures, Segment,
 };
 use crate::latency::{LatencyMeter, Percentiles};
-use crate::launch::{Launch, ResolvedProcess};
-use crate::record::{RecordFigures, Recorder};
+use crate::launch::{Fault, Launch, ResolvedProcess, ResolvedSwap};
+use crate::record::Recorder;
 
-/// How often the supervisor drains its inboxes and checks its children.
+/// Longest wait of the supervisor's loop; a child's exit or a sample wakes it sooner.
 const POLL: Duration = Duration::from_millis(5);
-/// How long a process gets to exit after SIGTERM before SIGKILL.
-const STOP_GRACE: Duration = Duration::from_secs(3);
+/// How often the control sample is repeated (a restarted process reads the last one).
+const CONTROL_REPEAT: Duration = Duration::from_millis(500);
+/// How often the live status line is redrawn.
+const STATUS_LINE_PERIOD: Duration = Duration::from_millis(500);
 
 /// Exit codes: 0 the run completed, 1 it failed while running, 2 bad input (nothing started).
 pub fn main(args: RunArgs) -> ExitCode {
@@ -72,12 +83,6 @@ fn unique_domain() -> String {
     format!("r{}x{:08x}", std::process::id(), nanos)
 }
 
-/// A started process.
-struct Running {
-    name: String,
-    child: Child,
-}
-
 fn kind_of(name: &str) -> ProducerKind {
     match name {
         "sim" => ProducerKind::Sim,
@@ -93,8 +98,54 @@ struct ProcessFigures {
     cycles: u64,
     rejected_samples: u64,
     late_samples: u64,
+    faults_applied: u64,
+    overruns: u64,
     mean_compute_us: f64,
     max_compute_us: f64,
+}
+
+/// A process that died, and how the run got over it.
+#[derive(Clone, Debug, Serialize)]
+struct Incident {
+    process: String,
+    /// How it ended: "signal 9", "exit code 2", …
+    cause: String,
+    /// Sim time when it was detected, s.
+    detected_at_s: f64,
+    /// From the injected kill (when the supervisor sent it) to the detection, ms.
+    detection_ms: Option<f64>,
+    /// From the detection to the restarted process's first output, ms.
+    recovery_ms: Option<f64>,
+    /// Sim time of that first output, s.
+    recovered_at_s: Option<f64>,
+    restarted: bool,
+    #[serde(skip)]
+    detected: Option<Instant>,
+}
+
+/// A change of the system mode.
+#[derive(Clone, Debug, Serialize)]
+struct ModeChange {
+    at_s: f64,
+    from: &'static str,
+    to: &'static str,
+}
+
+/// One hot swap.
+#[derive(Clone, Debug, Serialize)]
+struct SwapRecord {
+    process: String,
+    config: String,
+    requested_at_s: f64,
+    from_instance: u32,
+    to_instance: u32,
+    /// "completed" or "rolled_back".
+    outcome: &'static str,
+    reason: String,
+    /// The first tick served by the new process.
+    switch_tick: Option<u64>,
+    /// From the request to the switch, ms.
+    switch_ms: Option<f64>,
 }
 
 /// `summary.json`.
@@ -135,22 +186,49 @@ struct Summary {
     path_tracking: Option<PathTracking>,
     /// What the planner planned (S_TCI, planned speed).
     planner: Option<PlannerFigures>,
-    /// Per-hop latency from the samples' stamps, µs (sampled streams).
+    /// Per-hop latency from the samples' stamps, µs.
     latency_us: BTreeMap<String, Percentiles>,
+    /// Deadline misses per process with a deadline (late + missing outputs).
+    deadline_misses: BTreeMap<String, u64>,
+    /// The same, in detail.
+    deadlines: BTreeMap<String, MissCounts>,
+    mode_changes: Vec<ModeChange>,
+    restarts: BTreeMap<String, u32>,
+    incidents: Vec<Incident>,
+    swaps: Vec<SwapRecord>,
+    /// Commands whose plan was missing or older than its validity, after the first plan.
+    ticks_without_valid_plan: u64,
+    /// Commands seen by the supervisor (every one, unless its buffer overflowed).
+    commands_seen: u64,
     process_figures: BTreeMap<String, ProcessFigures>,
     leftover_files: Vec<String>,
 }
 
-/// The stack's iceoryx2 ports, dropped before the domain is cleaned.
+/// The stack's iceoryx2 ports, dropped before the domain is cleaned. The streams are watched
+/// whole (the largest subscriber buffer the services allow, drained every poll).
 struct Ports {
     status: Inbox<ProcessStatus>,
     truth: Inbox<GroundTruth>,
-    /// Sampled (a small buffer, drained every poll): enough for the estimator's error figures.
-    estimate: Inbox<shm_types::StateEstimate>,
-    /// Sampled likewise: what the planner planned.
-    plan: Inbox<shm_types::PlanSample>,
-    /// Sampled likewise: the commands' provenance for the latency figures.
-    command: Inbox<shm_types::JointCommand>,
+    estimate: Inbox<StateEstimate>,
+    plan: Inbox<PlanSample>,
+    command: Inbox<JointCommand>,
+    control: Outbox<Control>,
+    fault: Outbox<FaultOrder>,
+}
+
+enum Ended {
+    Completed,
+    Interrupted,
+    Stopped,
+}
+
+/// The measurements of a run.
+struct Meters {
+    recorder: Recorder,
+    estimator: EstimatorMeter,
+    course: CourseMeter,
+    latency: LatencyMeter,
+    figures: BTreeMap<String, ProcessFigures>,
 }
 
 fn execute(args: &RunArgs, launch: &Launch) -> Result<SummaryOut> {
@@ -180,60 +258,64 @@ fn execute(args: &RunArgs, launch: &Launch) -> Result<SummaryOut> {
     domain.claim()?;
     domain.remove_dead_nodes();
 
-    let mut recorder = Recorder::new(
-        &out_dir,
-        launch.robot.home.trunk_height_m,
-        launch.scenario.settle_s,
-        LocomotionMeter::new(
-            &launch.scenario,
-            launch.robot.total_mass_kg(),
-            launch.gait_cycle_s,
-        ),
-    )?;
-    let mut estimator_meter = EstimatorMeter::new(&launch.estimator_mode, &launch.scenario);
-    let mut course = CourseMeter::new(&launch.scenario);
-    let mut latency = LatencyMeter::new();
-    let mut children: Vec<Running> = Vec::new();
-    let mut figures: BTreeMap<String, ProcessFigures> = BTreeMap::new();
     let started = Instant::now();
-    let result = {
+    let mut meters = Meters {
+        recorder: Recorder::new(
+            &out_dir,
+            launch.robot.home.trunk_height_m,
+            launch.scenario.settle_s,
+            LocomotionMeter::new(
+                &launch.scenario,
+                launch.robot.total_mass_kg(),
+                launch.gait_cycle_s,
+            ),
+        )?,
+        estimator: EstimatorMeter::new(&launch.estimator_mode, &launch.scenario),
+        course: CourseMeter::new(&launch.scenario),
+        latency: LatencyMeter::new(),
+        figures: BTreeMap::new(),
+    };
+    let mut log = EventLog::create(&out_dir, started)?;
+    tracing::info!(
+        "supervisor: run `{}` in domain {domain_name}, {}; output in {}",
+        launch.file.name,
+        mode.as_str(),
+        out_dir.display()
+    );
+    let (result, sup_figures) = {
         let node = domain.node("supervisor")?;
+        let names = domain.names();
+        let me = ProducerId::new(ProducerKind::Supervisor, 0);
         let ports = Ports {
-            status: Inbox::new(&node, &domain.names().status(), Qos::RECORDED)?,
-            truth: Inbox::new(&node, &domain.names().ground_truth(), Qos::RECORDED)?,
-            estimate: Inbox::new(&node, &domain.names().estimate(), Qos::CONTROL)?,
-            plan: Inbox::new(&node, &domain.names().plan(), Qos::CONTROL)?,
-            command: Inbox::new(&node, &domain.names().command(), Qos::CONTROL)?,
+            status: Inbox::new(&node, &names.status(), Qos::RECORDED)?,
+            truth: Inbox::new(&node, &names.ground_truth(), Qos::RECORDED)?,
+            estimate: Inbox::new(&node, &names.estimate(), Qos::CONTROL.watched())?,
+            plan: Inbox::new(&node, &names.plan(), Qos::CONTROL.watched())?,
+            command: Inbox::new(&node, &names.command(), Qos::CONTROL.watched())?,
+            control: Outbox::new(&node, &names.control(), Qos::CONTROL, me)?,
+            fault: Outbox::new(&node, &names.fault(), Qos::CONTROL, me)?,
         };
+        let ctl = CtlServer::new(&node, &domain)?;
         let waitset = WaitSetBuilder::new()
             .create::<ipc::Service>()
             .map_err(|e| anyhow!("{e:?}"))?;
         let _tick = waitset
             .attach_interval(POLL)
             .map_err(|e| anyhow!("{e:?}"))?;
-        let mut watch = Watch {
-            waitset: &waitset,
-            ports: &ports,
-            recorder: &mut recorder,
-            estimator: &mut estimator_meter,
-            course: &mut course,
-            latency: &mut latency,
-            figures: &mut figures,
-            sim_finished: false,
-            ready: Vec::new(),
-        };
-        let outcome = start_and_run(
+        let _status = runtime::attach(&waitset, &ports.status)?;
+        let ctx = SpawnContext {
             launch,
-            &domain_name,
+            domain: &domain_name,
             mode,
-            &out_dir,
-            &mut children,
-            &mut watch,
-        );
-        stop_all(&mut children);
+            out_dir: &out_dir,
+        };
+        let mut sup = Supervisor::new(launch, mode, &ctx, &ports, &waitset, ctl, &mut meters, &mut log);
+        let outcome = sup.run();
+        sup.children.stop_all();
         // Final counters arrive with each process's Stopping status.
-        let _ = watch.drain();
-        outcome
+        let _ = sup.drain();
+        let figures = sup.finish();
+        (outcome, figures)
     };
     let wall = started.elapsed().as_secs_f64();
     domain.remove_dead_nodes();
@@ -246,28 +328,68 @@ fn execute(args: &RunArgs, launch: &Launch) -> Result<SummaryOut> {
         .iter()
         .map(|p| p.display().to_string())
         .collect();
-    let rec = recorder.finish()?;
     let (outcome, reason) = match &result {
         Ok(Ended::Completed) => ("completed", String::new()),
         Ok(Ended::Interrupted) => ("interrupted", "stopped by a signal".to_owned()),
+        Ok(Ended::Stopped) => ("stopped", "stopped by `supervisor ctl stop`".to_owned()),
         Err(e) => ("failed", format!("{e:#}")),
     };
-    let estimator_rejected = figures.get("estimator").map_or(0, |f| f.rejected_samples);
-    let estimator = estimator_meter.finish(estimator_rejected);
-    let summary = summarize(
-        launch,
-        mode,
-        &domain_name,
+    log.log("run_ended", "supervisor", json!({"outcome": outcome, "reason": reason}));
+    log.flush();
+    let rec = meters.recorder.finish()?;
+    let estimator_rejected = meters
+        .figures
+        .get("estimator")
+        .map_or(0, |f| f.rejected_samples);
+    let estimator = meters.estimator.finish(estimator_rejected);
+    let ticks = rec.truth_samples.saturating_sub(1);
+    let sim_time_s = ticks as f64 * launch.scenario.sim.dt_s;
+    let summary = Summary {
+        scenario: launch.scenario.name.clone(),
+        launch: launch.path.display().to_string(),
+        mode: mode.as_str(),
+        domain: domain_name.clone(),
         outcome,
         reason,
-        wall,
-        rec,
+        sim_time_s,
+        wall_time_s: wall,
+        ticks,
+        real_time_factor: if wall > 0.0 { sim_time_s / wall } else { 0.0 },
+        fell: rec.fell,
+        fell_at_s: rec.fell_at_s,
+        trunk_height_m: rec.trunk_height_m,
+        stand_height_m: launch.robot.home.trunk_height_m,
+        processes: launch
+            .processes
+            .iter()
+            .map(|p| p.spec.name.clone())
+            .collect(),
+        rejected_samples: meters.figures.values().map(|f| f.rejected_samples).sum(),
+        late_commands: rec.late_commands,
+        watchdog_ticks: rec.watchdog_ticks,
+        truth_samples_lost: rec.truth_samples_lost,
+        locomotion: rec.locomotion,
         estimator,
-        &course,
-        &latency,
-        figures,
-        leftover,
-    );
+        segments: meters.course.segments(),
+        lateral_deviation_m: meters.course.lateral_deviation_m(),
+        path_tracking: meters.course.path_tracking(),
+        planner: meters.course.planner(),
+        latency_us: meters.latency.finish(),
+        deadline_misses: sup_figures
+            .deadlines
+            .iter()
+            .map(|(k, v)| (k.clone(), v.total))
+            .collect(),
+        deadlines: sup_figures.deadlines,
+        mode_changes: sup_figures.mode_changes,
+        restarts: sup_figures.restarts,
+        incidents: sup_figures.incidents,
+        swaps: sup_figures.swaps,
+        ticks_without_valid_plan: sup_figures.ticks_without_valid_plan,
+        commands_seen: sup_figures.commands_seen,
+        process_figures: meters.figures,
+        leftover_files: leftover,
+    };
     let path = out_dir.join("summary.json");
     std::fs::write(&path, serde_json::to_string_pretty(&summary)? + "\n")
         .with_context(|| format!("writing {}", path.display()))?;
@@ -284,308 +406,881 @@ struct SummaryOut {
     reason: String,
 }
 
-#[allow(clippy::too_many_arguments)]
-fn summarize(
-    launch: &Launch,
-    mode: ClockMode,
-    domain: &str,
-    outcome: &'static str,
-    reason: String,
-    wall_time_s: f64,
-    rec: RecordFigures,
-    estimator: Option<EstimatorFigures>,
-    course: &CourseMeter,
-    latency: &LatencyMeter,
-    figures: BTreeMap<String, ProcessFigures>,
-    leftover_files: Vec<String>,
-) -> Summary {
-    let ticks = rec.truth_samples.saturating_sub(1);
-    let sim_time_s = ticks as f64 * launch.scenario.sim.dt_s;
-    Summary {
-        scenario: launch.scenario.name.clone(),
-        launch: launch.path.display().to_string(),
-        mode: mode.as_str(),
-        domain: domain.to_owned(),
-        outcome,
-        reason,
-        sim_time_s,
-        wall_time_s,
-        ticks,
-        real_time_factor: if wall_time_s > 0.0 {
-            sim_time_s / wall_time_s
-        } else {
-            0.0
-        },
-        fell: rec.fell,
-        fell_at_s: rec.fell_at_s,
-        trunk_height_m: rec.trunk_height_m,
-        stand_height_m: launch.robot.home.trunk_height_m,
-        processes: launch
+/// What the supervisor itself measured, for the summary.
+struct SupervisorFigures {
+    deadlines: BTreeMap<String, MissCounts>,
+    mode_changes: Vec<ModeChange>,
+    restarts: BTreeMap<String, u32>,
+    incidents: Vec<Incident>,
+    swaps: Vec<SwapRecord>,
+    ticks_without_valid_plan: u64,
+    commands_seen: u64,
+}
+
+/// A hot swap in progress.
+struct Swap {
+    candidate: usize,
+    old: Option<usize>,
+    from_instance: u32,
+    to_instance: u32,
+    config: PathBuf,
+    requested: Instant,
+    requested_at_s: f64,
+    /// Valid plans the candidate has published.
+    valid_plans: u64,
+    /// Set once the control sample announced the switch.
+    switch_tick: Option<u64>,
+    answer: Option<Pending>,
+}
+
+/// The watching part of a run.
+struct Supervisor<'a> {
+    launch: &'a Launch,
+    ctx: &'a SpawnContext<'a>,
+    ports: &'a Ports,
+    waitset: &'a WaitSet<ipc::Service>,
+    ctl: CtlServer,
+    meters: &'a mut Meters,
+    log: &'a mut EventLog,
+    children: Children,
+    deadlines: Deadlines,
+    control: Control,
+    last_control: Instant,
+    swap: Option<Swap>,
+    next_instance: u32,
+    swaps_done: Vec<SwapRecord>,
+    incidents: Vec<Incident>,
+    mode_changes: Vec<ModeChange>,
+    scheduled_faults: Vec<crate::launch::ScheduledFault>,
+    scheduled_swaps: Vec<ResolvedSwap>,
+    /// Kills the supervisor sent: (child index, when), for the detection time.
+    kills: Vec<(usize, Instant)>,
+    sim_finished: bool,
+    stop_requested: bool,
+    /// Sim time of the newest truth, s, and its tick.
+    sim_time_s: f64,
+    sim_tick: u64,
+    watchdog_ticks: u64,
+    watchdog_active: bool,
+    had_plan: bool,
+    ticks_without_valid_plan: u64,
+    commands_seen: u64,
+    plan_valid_for_s: f64,
+    last_status_line: Instant,
+    status_line: bool,
+    /// A reason to end the run as failed.
+    fatal: Option<String>,
+}
+
+impl<'a> Supervisor<'a> {
+    #[allow(clippy::too_many_arguments)]
+    fn new(
+        launch: &'a Launch,
+        mode: ClockMode,
+        ctx: &'a SpawnContext<'a>,
+        ports: &'a Ports,
+        waitset: &'a WaitSet<ipc::Service>,
+        ctl: CtlServer,
+        meters: &'a mut Meters,
+        log: &'a mut EventLog,
+    ) -> Self {
+        let specs: Vec<_> = launch
             .processes
             .iter()
-            .map(|p| p.spec.name.clone())
-            .collect(),
-        rejected_samples: figures.values().map(|f| f.rejected_samples).sum(),
-        late_commands: rec.late_commands,
-        watchdog_ticks: rec.watchdog_ticks,
-        truth_samples_lost: rec.truth_samples_lost,
-        locomotion: rec.locomotion,
-        estimator,
-        segments: course.segments(),
-        lateral_deviation_m: course.lateral_deviation_m(),
-        path_tracking: course.path_tracking(),
-        planner: course.planner(),
-        latency_us: latency.finish(),
-        process_figures: figures,
-        leftover_files,
+            .map(|p| (p.spec.name.clone(), p.spec.deadline.clone()))
+            .collect();
+        let mut faults = launch.file.faults.clone();
+        faults.sort_by(|a, b| a.at_s.total_cmp(&b.at_s));
+        let mut swaps = launch.swaps.clone();
+        swaps.sort_by(|a, b| a.at_s.total_cmp(&b.at_s));
+        Self {
+            launch,
+            ctx,
+            ports,
+            waitset,
+            ctl,
+            meters,
+            log,
+            children: Children::default(),
+            deadlines: Deadlines::new(
+                mode == ClockMode::Realtime,
+                launch.planner_period_ticks,
+                &specs,
+            ),
+            control: Control::default(),
+            last_control: Instant::now(),
+            swap: None,
+            next_instance: 1,
+            swaps_done: Vec::new(),
+            incidents: Vec::new(),
+            mode_changes: Vec::new(),
+            scheduled_faults: faults,
+            scheduled_swaps: swaps,
+            kills: Vec::new(),
+            sim_finished: false,
+            stop_requested: false,
+            sim_time_s: 0.0,
+            sim_tick: 0,
+            watchdog_ticks: 0,
+            watchdog_active: false,
+            had_plan: false,
+            ticks_without_valid_plan: 0,
+            commands_seen: 0,
+            plan_valid_for_s: f64::INFINITY,
+            last_status_line: Instant::now(),
+            status_line: std::io::stderr().is_terminal(),
+            fatal: None,
+        }
     }
-}
 
-enum Ended {
-    Completed,
-    Interrupted,
-}
+    fn finish(&mut self) -> SupervisorFigures {
+        if self.status_line {
+            eprintln!();
+        }
+        if let Some(sw) = self.swap.take() {
+            self.end_swap(sw, "rolled_back", "the run ended during the swap".into());
+        }
+        let mut restarts = BTreeMap::new();
+        for c in &self.children.list {
+            *restarts.entry(c.name.clone()).or_insert(0) += c.restarts;
+        }
+        SupervisorFigures {
+            deadlines: self.deadlines.summary(),
+            mode_changes: std::mem::take(&mut self.mode_changes),
+            restarts,
+            incidents: std::mem::take(&mut self.incidents),
+            swaps: std::mem::take(&mut self.swaps_done),
+            ticks_without_valid_plan: self.ticks_without_valid_plan,
+            commands_seen: self.commands_seen,
+        }
+    }
 
-/// What the supervisor watches while the stack runs.
-struct Watch<'a> {
-    waitset: &'a WaitSet<ipc::Service>,
-    ports: &'a Ports,
-    recorder: &'a mut Recorder,
-    estimator: &'a mut EstimatorMeter,
-    course: &'a mut CourseMeter,
-    latency: &'a mut LatencyMeter,
-    figures: &'a mut BTreeMap<String, ProcessFigures>,
-    sim_finished: bool,
-    ready: Vec<ProducerKind>,
-}
-
-impl Watch<'_> {
-    /// Waits one poll period; false on a termination request to the supervisor.
+    /// Waits one poll period (or until a child exits or a status arrives); false on a
+    /// termination request to the supervisor.
     fn wait(&self) -> Result<bool> {
+        let guards: Vec<_> = self
+            .children
+            .pidfds()
+            .filter_map(|fd| self.waitset.attach_notification(fd).ok())
+            .collect();
         let r = self
             .waitset
             .wait_and_process_once(|_| CallbackProgression::Continue)
             .map_err(|e| anyhow!("{e:?}"))?;
+        drop(guards);
         Ok(!matches!(
             r,
             WaitSetRunResult::TerminationRequest | WaitSetRunResult::Interrupt
         ))
     }
 
+    fn run(&mut self) -> Result<Ended> {
+        self.publish_control()?;
+        let ready_timeout = Duration::from_secs_f64(self.launch.file.ready_timeout_s);
+        for p in &self.launch.processes {
+            let index = self.children.spawn(self.ctx, p, 0)?;
+            let deadline = Instant::now() + ready_timeout;
+            while self.children.list[index].life != Life::Up {
+                if !self.wait()? {
+                    return Ok(Ended::Interrupted);
+                }
+                self.drain()?;
+                if let Some(e) = self.children.reap().first() {
+                    bail!(
+                        "process `{}` exited while starting ({}); see {}",
+                        p.spec.name,
+                        e.status,
+                        self.children.list[e.index]
+                            .log_path(self.ctx.out_dir)
+                            .display()
+                    );
+                }
+                if Instant::now() > deadline {
+                    bail!(
+                        "process `{}` did not become ready within {} s (see {})",
+                        p.spec.name,
+                        self.launch.file.ready_timeout_s,
+                        self.children.list[index]
+                            .log_path(self.ctx.out_dir)
+                            .display()
+                    );
+                }
+            }
+            tracing::info!("supervisor: {} ready", p.spec.name);
+            self.log.log("ready", &p.spec.name, json!({"pid": self.children.list[index].pid}));
+        }
+        let wall_limit = Duration::from_secs_f64(
+            self.launch
+                .file
+                .wall_timeout_s
+                .unwrap_or(60.0 + 20.0 * self.launch.scenario.duration_s),
+        );
+        let started = Instant::now();
+        let last_tick = self.launch.scenario.ticks();
+        loop {
+            if !self.wait()? {
+                return Ok(Ended::Interrupted);
+            }
+            self.drain()?;
+            self.handle_exits()?;
+            if let Some(reason) = self.fatal.take() {
+                bail!(reason);
+            }
+            self.restart_due()?;
+            self.update_mode()?;
+            self.scheduled()?;
+            self.serve_ctl()?;
+            self.step_swap()?;
+            self.children.enforce_grace();
+            self.draw_status_line();
+            if self.stop_requested {
+                return Ok(Ended::Stopped);
+            }
+            let done = self.sim_finished
+                && self
+                    .meters
+                    .recorder
+                    .last()
+                    .is_some_and(|t| t.header.tick >= last_tick);
+            if done {
+                return Ok(Ended::Completed);
+            }
+            if started.elapsed() > wall_limit {
+                bail!(
+                    "the scenario did not finish within the wall-clock limit of {} s",
+                    wall_limit.as_secs_f64()
+                );
+            }
+        }
+    }
+
     /// Takes in everything pending.
     fn drain(&mut self) -> Result<()> {
         self.ports.status.clear_events();
         while let Some(r) = self.ports.status.receive()? {
-            let runtime::Received::Valid(s) = r else {
-                continue;
-            };
-            let Some(kind) = ProducerKind::from_wire(s.header.producer.kind) else {
-                continue;
-            };
-            let state = ProcessState::from_wire(s.state);
-            if !self.ready.contains(&kind) {
-                self.ready.push(kind);
+            if let runtime::Received::Valid(s) = r {
+                self.on_status(&s);
             }
-            if kind == ProducerKind::Sim && state == Some(ProcessState::Finished) {
-                self.sim_finished = true;
-            }
-            let f = self
-                .figures
-                .entry(kind.process_name().to_owned())
-                .or_default();
-            f.cycles = s.cycles;
-            f.rejected_samples = s.rejected_samples;
-            f.late_samples = s.late_samples;
-            f.max_compute_us = s.max_compute_ns as f64 / 1e3;
-            f.mean_compute_us = if s.cycles > 0 {
-                s.total_compute_ns as f64 / s.cycles as f64 / 1e3
-            } else {
-                0.0
-            };
         }
         while let Some(r) = self.ports.truth.receive()? {
             if let runtime::Received::Valid(t) = r {
-                self.recorder.add(&t)?;
-                self.estimator.add_truth(&t);
-                self.course.add(&t);
+                self.meters.recorder.add(&t)?;
+                self.meters.estimator.add_truth(&t);
+                self.meters.course.add(&t);
+                self.sim_time_s = t.header.sim_time_s;
+                self.sim_tick = t.header.tick;
+                self.log.sim_time_s = self.sim_time_s;
+                self.watchdog_active = t.watchdog_ticks > self.watchdog_ticks;
+                self.watchdog_ticks = t.watchdog_ticks;
             }
         }
         while let Some(r) = self.ports.estimate.receive()? {
             if let runtime::Received::Valid(e) = r {
-                self.estimator.add_estimate(&e);
-                self.latency.add_estimate(&e);
-            }
-        }
-        while let Some(r) = self.ports.command.receive()? {
-            if let runtime::Received::Valid(c) = r {
-                self.latency.add_command(&c);
+                self.meters.estimator.add_estimate(&e);
+                self.meters.latency.add_estimate(&e);
+                self.deadlines.on_estimate(&e, self.log);
             }
         }
         while let Some(r) = self.ports.plan.receive()? {
             if let runtime::Received::Valid(p) = r {
-                self.course.add_plan(&p);
+                self.on_plan(&p);
+            }
+        }
+        while let Some(r) = self.ports.command.receive()? {
+            if let runtime::Received::Valid(c) = r {
+                self.on_command(&c);
             }
         }
         Ok(())
     }
-}
 
-fn start_and_run(
-    launch: &Launch,
-    domain: &str,
-    mode: ClockMode,
-    out_dir: &Path,
-    children: &mut Vec<Running>,
-    watch: &mut Watch,
-) -> Result<Ended> {
-    let ready_timeout = Duration::from_secs_f64(launch.file.ready_timeout_s);
-    for p in &launch.processes {
-        let child = spawn(p, launch, domain, mode, out_dir)?;
-        let kind = kind_of(&p.spec.name);
-        children.push(Running {
-            name: p.spec.name.clone(),
-            child,
-        });
-        let deadline = Instant::now() + ready_timeout;
-        while !watch.ready.contains(&kind) {
-            if !watch.wait()? {
-                return Ok(Ended::Interrupted);
+    fn on_status(&mut self, s: &ProcessStatus) {
+        let Some(kind) = ProducerKind::from_wire(s.header.producer.kind) else {
+            return;
+        };
+        let state = ProcessState::from_wire(s.state);
+        if kind == ProducerKind::Sim && state == Some(ProcessState::Finished) {
+            self.sim_finished = true;
+        }
+        let instance = s.header.producer.instance;
+        let key = if instance == 0 {
+            kind.process_name().to_owned()
+        } else {
+            format!("{}{instance}", kind.process_name())
+        };
+        let f = self.meters.figures.entry(key).or_default();
+        f.cycles = s.cycles;
+        f.rejected_samples = s.rejected_samples;
+        f.late_samples = s.late_samples;
+        f.faults_applied = s.faults_applied;
+        f.overruns = s.overruns;
+        f.max_compute_us = s.max_compute_ns as f64 / 1e3;
+        f.mean_compute_us = if s.cycles > 0 {
+            s.total_compute_ns as f64 / s.cycles as f64 / 1e3
+        } else {
+            0.0
+        };
+        let Some(index) = self.children.by_pid(s.pid) else {
+            return;
+        };
+        let c = &mut self.children.list[index];
+        if matches!(c.life, Life::Starting { .. })
+            && matches!(state, Some(ProcessState::Ready | ProcessState::Running))
+        {
+            c.life = Life::Up;
+        }
+        if state == Some(ProcessState::Running) && !c.running {
+            c.running = true;
+            let name = c.name.clone();
+            let restarted = c.restarts > 0;
+            if restarted
+                && let Some(inc) = self
+                    .incidents
+                    .iter_mut()
+                    .rev()
+                    .find(|i| i.process == name && i.recovery_ms.is_none() && i.restarted)
+            {
+                let ms = inc.detected.map(|d| d.elapsed().as_secs_f64() * 1e3);
+                inc.recovery_ms = ms;
+                inc.recovered_at_s = Some(self.sim_time_s);
+                self.log.log("recovered", &name, json!({"recovery_ms": ms}));
             }
-            watch.drain()?;
-            check_children(children, out_dir)?;
-            if Instant::now() > deadline {
-                bail!(
-                    "process `{}` did not become ready within {} s (see {})",
-                    p.spec.name,
-                    launch.file.ready_timeout_s,
-                    out_dir
-                        .join("logs")
-                        .join(format!("{}.log", p.spec.name))
-                        .display()
+        }
+    }
+
+    fn on_plan(&mut self, p: &PlanSample) {
+        let instance = p.header.producer.instance;
+        if let Some(sw) = self.swap.as_mut()
+            && instance == sw.to_instance
+        {
+            sw.valid_plans += 1;
+        }
+        if instance == self.control.planner_for(p.header.tick) {
+            self.plan_valid_for_s = p.valid_for_s;
+            self.meters.course.add_plan(p);
+            self.deadlines.on_plan(p, self.log);
+        }
+    }
+
+    fn on_command(&mut self, c: &JointCommand) {
+        self.commands_seen += 1;
+        self.meters.latency.add_command(c);
+        self.deadlines.on_command(c, self.log);
+        let i = &c.header.inputs;
+        if i.plan_stamp_ns != 0 {
+            self.had_plan = true;
+        }
+        let dt = self.launch.scenario.sim.dt_s;
+        let age_s = c.header.tick.saturating_sub(i.plan_tick) as f64 * dt;
+        if self.had_plan && (i.plan_stamp_ns == 0 || age_s > self.plan_valid_for_s + 1e-9) {
+            self.ticks_without_valid_plan += 1;
+        }
+        if let Some(sw) = self.swap.as_mut()
+            && sw.switch_tick.is_some()
+            && i.plan_instance == sw.to_instance
+            && i.plan_stamp_ns != 0
+        {
+            sw.switch_tick = Some(sw.switch_tick.map_or(c.header.tick, |t| t.min(c.header.tick)));
+            if let Some(sw) = self.swap.take() {
+                self.retire_old(sw, c.header.tick);
+            }
+        }
+    }
+
+    /// Children that exited: log, clean their iceoryx2 resources, apply the restart policy.
+    fn handle_exits(&mut self) -> Result<()> {
+        let exits = self.children.reap();
+        if exits.is_empty() {
+            return Ok(());
+        }
+        let removed = self.ctx_domain_cleanup();
+        for e in exits {
+            let name = self.children.list[e.index].name.clone();
+            let instance = self.children.list[e.index].instance;
+            let cause = describe(e.status);
+            if e.requested {
+                self.log.log("stopped", &name, json!({"instance": instance, "status": cause}));
+                continue;
+            }
+            let detection_ms = self
+                .kills
+                .iter()
+                .position(|(i, _)| *i == e.index)
+                .map(|k| self.kills.remove(k).1.elapsed().as_secs_f64() * 1e3);
+            self.log.log(
+                "process_exited",
+                &name,
+                json!({"instance": instance, "status": cause, "detection_ms": detection_ms, "dead_nodes_removed": removed}),
+            );
+            // A swap candidate that dies is rolled back, not restarted.
+            if self.swap.as_ref().is_some_and(|s| s.candidate == e.index) {
+                if let Some(sw) = self.swap.take() {
+                    self.end_swap(sw, "rolled_back", format!("the new {name} exited ({cause})"));
+                }
+                continue;
+            }
+            if name == "sim" {
+                self.fatal = Some(format!(
+                    "the sim exited ({cause}): the robot's world is gone, so the run ends; see {}",
+                    self.children.list[e.index].log_path(self.ctx.out_dir).display()
+                ));
+                return Ok(());
+            }
+            let decision = self.children.after_exit(e.index, e.status);
+            let restarted = matches!(decision, AfterExit::Restart(_));
+            self.incidents.push(Incident {
+                process: name.clone(),
+                cause: cause.clone(),
+                detected_at_s: self.sim_time_s,
+                detection_ms,
+                recovery_ms: None,
+                recovered_at_s: None,
+                restarted,
+                detected: Some(Instant::now()),
+            });
+            match decision {
+                AfterExit::Restart(wait) => {
+                    self.log.log(
+                        "restart_scheduled",
+                        &name,
+                        json!({"backoff_ms": wait.as_secs_f64() * 1e3}),
+                    );
+                }
+                AfterExit::Stay => {
+                    self.fatal = Some(format!(
+                        "process `{name}` exited ({cause}) and its restart policy does not restart it"
+                    ));
+                }
+                AfterExit::Exhausted => {
+                    self.fatal = Some(format!(
+                        "process `{name}` exited ({cause}) once more than its restart policy allows"
+                    ));
+                }
+            }
+        }
+        Ok(())
+    }
+
+    fn ctx_domain_cleanup(&self) -> usize {
+        Domain::new(self.ctx.domain).map_or(0, |d| d.remove_dead_nodes())
+    }
+
+    fn restart_due(&mut self) -> Result<()> {
+        for index in 0..self.children.list.len() {
+            let Life::Backoff { at } = self.children.list[index].life else {
+                continue;
+            };
+            if Instant::now() < at {
+                continue;
+            }
+            let name = self.children.list[index].name.clone();
+            self.children.respawn(index, self.ctx)?;
+            if let Some(stage) = self.deadlines.stage_mut(&name) {
+                stage.restart();
+            }
+            if name == "planner" {
+                self.deadlines.planner_changed();
+            }
+            let c = &self.children.list[index];
+            self.log.log("restarted", &name, json!({"pid": c.pid, "restarts": c.restarts}));
+        }
+        Ok(())
+    }
+
+    /// Whether the current process called `name` is up (not dead, not restarting).
+    fn is_running(&self, name: &str) -> bool {
+        self.children
+            .current(name)
+            .is_some_and(|i| self.children.list[i].life == Life::Up)
+    }
+
+    /// The system mode from the deadlines' policies and the processes that are down.
+    fn update_mode(&mut self) -> Result<()> {
+        let engaged = |s: &Option<crate::deadlines::Stage>| s.as_ref().is_some_and(|s| s.engaged);
+        let has_planner = self.launch.processes.iter().any(|p| p.spec.name == "planner");
+        let mode = if engaged(&self.deadlines.estimator) || !self.is_running("estimator") {
+            SystemMode::SafeStand
+        } else if engaged(&self.deadlines.vmc) || !self.is_running("vmc") || self.watchdog_active
+        {
+            SystemMode::Watchdog
+        } else if engaged(&self.deadlines.planner) || (has_planner && !self.is_running("planner"))
+        {
+            SystemMode::HoldPlan
+        } else {
+            SystemMode::Nominal
+        };
+        let old = SystemMode::from_wire(self.control.mode).unwrap_or_default();
+        if mode != old {
+            self.control.mode = mode.to_wire();
+            self.mode_changes.push(ModeChange {
+                at_s: self.sim_time_s,
+                from: old.name(),
+                to: mode.name(),
+            });
+            self.log.log(
+                "mode_change",
+                "supervisor",
+                json!({"from": old.name(), "to": mode.name()}),
+            );
+            self.publish_control()?;
+        } else if self.last_control.elapsed() >= CONTROL_REPEAT {
+            self.publish_control()?;
+        }
+        Ok(())
+    }
+
+    fn publish_control(&mut self) -> Result<()> {
+        self.last_control = Instant::now();
+        let mut c = self.control;
+        c.header = self
+            .ports
+            .control
+            .header(self.sim_tick, self.sim_time_s, Provenance::default());
+        self.ports.control.publish(c)?;
+        Ok(())
+    }
+
+    /// Scheduled faults and swaps whose sim time has come.
+    fn scheduled(&mut self) -> Result<()> {
+        while self
+            .scheduled_faults
+            .first()
+            .is_some_and(|f| f.at_s <= self.sim_time_s)
+        {
+            let f = self.scheduled_faults.remove(0);
+            if let Err(e) = self.inject(&f.process, f.fault) {
+                self.log.log("fault_refused", &f.process, json!({"reason": format!("{e:#}")}));
+            }
+        }
+        while self
+            .scheduled_swaps
+            .first()
+            .is_some_and(|s| s.at_s <= self.sim_time_s)
+        {
+            let s = self.scheduled_swaps.remove(0);
+            if let Err(e) = self.begin_swap(&s.process, s.config.clone(), s.program.clone(), None)
+            {
+                self.log.log("swap_refused", &s.process, json!({"reason": format!("{e:#}")}));
+            }
+        }
+        Ok(())
+    }
+
+    /// Injects `fault` into the current process `process`.
+    fn inject(&mut self, process: &str, fault: Fault) -> Result<()> {
+        let index = self
+            .children
+            .current(process)
+            .with_context(|| format!("no running process `{process}`"))?;
+        let instance = self.children.list[index].instance;
+        // Faults on outputs start a few ticks ahead, so the order is there before its tick.
+        let from_tick = self.sim_tick + 2 * self.launch.planner_period_ticks.max(5);
+        let order = |kind: FaultKind, ticks: u64, delay_us: u64| FaultOrder {
+            target: ProducerId::new(kind_of(process), instance),
+            kind: kind.to_wire(),
+            from_tick,
+            ticks,
+            delay_us,
+            ..Default::default()
+        };
+        let o = match fault {
+            Fault::Kill { sigterm } => {
+                let sig = if sigterm { libc::SIGTERM } else { libc::SIGKILL };
+                if !self.children.signal(index, sig) {
+                    bail!("`{process}` is not running");
+                }
+                self.kills.push((index, Instant::now()));
+                self.log.log(
+                    "fault_injected",
+                    process,
+                    json!({"fault": format!("{fault:?}"), "pid": self.children.list[index].pid}),
                 );
+                return Ok(());
             }
-        }
-        tracing::info!("supervisor: {} ready", p.spec.name);
+            Fault::Delay { delay_ms, ticks } => {
+                order(FaultKind::Delay, ticks, (delay_ms * 1e3) as u64)
+            }
+            Fault::Drop { ticks } => order(FaultKind::Drop, ticks, 0),
+            Fault::Corrupt { ticks } => order(FaultKind::Corrupt, ticks, 0),
+        };
+        let mut o = o;
+        o.header = self
+            .ports
+            .fault
+            .header(self.sim_tick, self.sim_time_s, Provenance::default());
+        self.ports.fault.publish(o)?;
+        self.log.log(
+            "fault_injected",
+            process,
+            json!({"fault": format!("{fault:?}"), "from_tick": from_tick}),
+        );
+        Ok(())
     }
-    let wall_limit = Duration::from_secs_f64(
-        launch
-            .file
-            .wall_timeout_s
-            .unwrap_or(60.0 + 20.0 * launch.scenario.duration_s),
-    );
-    let started = Instant::now();
-    let last_tick = launch.scenario.ticks();
-    loop {
-        if !watch.wait()? {
-            return Ok(Ended::Interrupted);
-        }
-        watch.drain()?;
-        let done = watch.sim_finished
-            && watch
-                .recorder
-                .last()
-                .is_some_and(|t| t.header.tick >= last_tick);
-        if done {
-            return Ok(Ended::Completed);
-        }
-        check_children(children, out_dir)?;
-        if started.elapsed() > wall_limit {
-            bail!(
-                "the scenario did not finish within the wall-clock limit of {} s",
-                wall_limit.as_secs_f64()
-            );
-        }
-    }
-}
 
-fn spawn(
-    p: &ResolvedProcess,
-    launch: &Launch,
-    domain: &str,
-    mode: ClockMode,
-    out_dir: &Path,
-) -> Result<Child> {
-    let log_path = out_dir.join("logs").join(format!("{}.log", p.spec.name));
-    let log = std::fs::File::create(&log_path)
-        .with_context(|| format!("creating {}", log_path.display()))?;
-    let mut cmd = Command::new(&p.program);
-    cmd.arg("--domain")
-        .arg(domain)
-        .arg("--robot")
-        .arg(&launch.robot_path)
-        .arg("--scenario")
-        .arg(&launch.scenario_path)
-        .arg("--mode")
-        .arg(mode.as_str());
-    if let Some(c) = &p.config {
-        cmd.arg("--config").arg(c);
-    }
-    if let Some(prio) = p.spec.rt.priority {
-        cmd.arg("--rt-priority").arg(prio.to_string());
-    }
-    if let Some(cpu) = p.spec.rt.cpu {
-        cmd.arg("--cpu").arg(cpu.to_string());
-    }
-    if p.spec.rt.lock_memory {
-        cmd.arg("--lock-memory");
-    }
-    cmd.args(&p.spec.args)
-        .stdin(Stdio::null())
-        .stdout(log.try_clone()?)
-        .stderr(log);
-    // SAFETY: prctl is async-signal-safe; it runs in the child between fork and exec.
-    unsafe {
-        cmd.pre_exec(|| {
-            // The child gets SIGTERM when the supervisor dies, however it dies.
-            if libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGTERM) != 0 {
-                return Err(std::io::Error::last_os_error());
+    fn serve_ctl(&mut self) -> Result<()> {
+        while let Some((request, pending)) = self.ctl.next()? {
+            match request {
+                Request::Status => {
+                    let text = self.status_json().to_string();
+                    ctl::answer(pending, true, &text);
+                }
+                Request::Stop => {
+                    self.log.log("stop_requested", "supervisor", json!({}));
+                    self.stop_requested = true;
+                    ctl::answer(pending, true, "stopping");
+                }
+                Request::Swap {
+                    process,
+                    config,
+                    program,
+                } => {
+                    let base = self.launch.path.parent().unwrap_or(Path::new("."));
+                    let checked = crate::launch::resolve_swap(
+                        &process,
+                        Path::new(&config),
+                        program.as_deref(),
+                        base,
+                    );
+                    match checked {
+                        Ok((config, program)) => {
+                            if let Err(e) =
+                                self.begin_swap(&process, config, program, Some(pending))
+                            {
+                                tracing::warn!("supervisor: swap refused: {e:#}");
+                            }
+                        }
+                        Err(e) => ctl::answer(pending, false, &format!("refused: {e:#}")),
+                    }
+                }
+                Request::Inject { process, fault_ron } => {
+                    let parsed: Result<Fault, _> = ron::from_str(&fault_ron);
+                    match parsed {
+                        Ok(f) => match self.inject(&process, f) {
+                            Ok(()) => ctl::answer(pending, true, "injected"),
+                            Err(e) => ctl::answer(pending, false, &format!("{e:#}")),
+                        },
+                        Err(e) => ctl::answer(pending, false, &format!("bad fault `{fault_ron}`: {e}")),
+                    }
+                }
             }
-            Ok(())
+        }
+        Ok(())
+    }
+
+    fn status_json(&self) -> serde_json::Value {
+        let processes: Vec<_> = self
+            .children
+            .list
+            .iter()
+            .filter(|c| c.is_alive() || matches!(c.life, Life::Backoff { .. }))
+            .map(|c| {
+                json!({
+                    "name": c.name, "instance": c.instance, "pid": c.pid,
+                    "life": format!("{:?}", c.life).split([' ', '{']).next().unwrap_or("").to_owned(),
+                    "running": c.running, "restarts": c.restarts,
+                })
+            })
+            .collect();
+        json!({
+            "sim_time_s": self.sim_time_s,
+            "tick": self.sim_tick,
+            "wall_s": self.log.wall_s(),
+            "mode": SystemMode::from_wire(self.control.mode).unwrap_or_default().name(),
+            "active_planner": self.control.active_planner,
+            "swap_in_progress": self.swap.is_some(),
+            "deadline_misses": self.deadlines.summary().iter().map(|(k, v)| (k.clone(), v.total)).collect::<BTreeMap<_, _>>(),
+            "processes": processes,
+        })
+    }
+
+    /// Starts a hot swap of `process` to `config`; `answer` is answered when it ends.
+    fn begin_swap(
+        &mut self,
+        process: &str,
+        config: PathBuf,
+        program: Option<PathBuf>,
+        answer: Option<Pending>,
+    ) -> Result<()> {
+        let refuse = |answer: Option<Pending>, why: String| {
+            if let Some(a) = answer {
+                ctl::answer(a, false, &why);
+            }
+            anyhow!(why)
+        };
+        if self.swap.is_some() {
+            return Err(refuse(answer, "refused: a swap is already in progress".into()));
+        }
+        let Some(old) = self.children.current(process) else {
+            return Err(refuse(answer, format!("refused: no running `{process}`")));
+        };
+        let base: &ResolvedProcess = &self.children.list[old].spec;
+        let spec = ResolvedProcess {
+            program: program.unwrap_or_else(|| base.program.clone()),
+            config: Some(config.clone()),
+            spec: base.spec.clone(),
+        };
+        let from_instance = self.children.list[old].instance;
+        let to_instance = self.next_instance;
+        self.next_instance += 1;
+        let candidate = match self.children.spawn(self.ctx, &spec, to_instance) {
+            Ok(i) => i,
+            Err(e) => return Err(refuse(answer, format!("failed: {e:#}"))),
+        };
+        self.log.log(
+            "swap_started",
+            process,
+            json!({"config": config.display().to_string(), "program": spec.program.display().to_string(), "from_instance": from_instance, "to_instance": to_instance, "pid": self.children.list[candidate].pid}),
+        );
+        self.swap = Some(Swap {
+            candidate,
+            old: Some(old),
+            from_instance,
+            to_instance,
+            config,
+            requested: Instant::now(),
+            requested_at_s: self.sim_time_s,
+            valid_plans: 0,
+            switch_tick: None,
+            answer,
+        });
+        Ok(())
+    }
+
+    /// Advances the swap in progress: warm-up, the switch at a tick boundary, rollback on
+    /// timeout.
+    fn step_swap(&mut self) -> Result<()> {
+        let Some(sw) = self.swap.as_mut() else {
+            return Ok(());
+        };
+        let timeout = Duration::from_secs_f64(self.launch.file.ready_timeout_s);
+        let period = self.launch.planner_period_ticks;
+        let warmup_plans = ((self.launch.file.swap_warmup_s
+            / (period as f64 * self.launch.scenario.sim.dt_s))
+            .ceil() as u64)
+            .max(1);
+        let candidate_up = self.children.list[sw.candidate].life == Life::Up;
+        if sw.switch_tick.is_none() {
+            if candidate_up && sw.valid_plans >= warmup_plans {
+                // The switch falls on a plan boundary a period ahead of the newest tick seen.
+                let at = (self.sim_tick / period + 2) * period;
+                sw.switch_tick = Some(at);
+                self.control.previous_planner = sw.from_instance;
+                self.control.active_planner = sw.to_instance;
+                self.control.active_from_tick = at;
+                self.log.log(
+                    "swap_switching",
+                    "planner",
+                    json!({"at_tick": at, "warmup_plans": sw.valid_plans}),
+                );
+                self.deadlines.planner_changed();
+                self.publish_control()?;
+            } else if sw.requested.elapsed() > timeout {
+                let why = if candidate_up {
+                    format!(
+                        "the new planner published {} valid plans of the {warmup_plans} of its warm-up within {} s",
+                        sw.valid_plans,
+                        timeout.as_secs_f64()
+                    )
+                } else {
+                    format!(
+                        "the new planner did not become ready within {} s",
+                        timeout.as_secs_f64()
+                    )
+                };
+                if let Some(sw) = self.swap.take() {
+                    self.children.request_stop(sw.candidate);
+                    self.end_swap(sw, "rolled_back", why);
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// The VMC used the new planner's plan: stop the old one.
+    fn retire_old(&mut self, sw: Swap, first_tick: u64) {
+        if let Some(old) = sw.old {
+            self.children.request_stop(old);
+        }
+        let mut sw = sw;
+        sw.switch_tick = Some(first_tick);
+        self.end_swap(sw, "completed", String::new());
+    }
+
+    fn end_swap(&mut self, sw: Swap, outcome: &'static str, reason: String) {
+        let ms = sw.requested.elapsed().as_secs_f64() * 1e3;
+        let completed = outcome == "completed";
+        self.log.log(
+            if completed { "swap_completed" } else { "swap_rolled_back" },
+            "planner",
+            json!({"to_instance": sw.to_instance, "first_tick": sw.switch_tick, "ms": ms, "reason": reason}),
+        );
+        if !completed && self.control.active_planner == sw.to_instance {
+            self.control.active_planner = sw.from_instance;
+            self.control.active_from_tick = 0;
+            let _ = self.publish_control();
+        }
+        let text = if completed {
+            format!(
+                "swapped: planner instance {} serves from tick {} ({ms:.0} ms)",
+                sw.to_instance,
+                sw.switch_tick.unwrap_or(0)
+            )
+        } else {
+            format!("rolled back: {reason}")
+        };
+        if let Some(a) = sw.answer {
+            ctl::answer(a, completed, &text);
+        }
+        self.swaps_done.push(SwapRecord {
+            process: "planner".into(),
+            config: sw.config.display().to_string(),
+            requested_at_s: sw.requested_at_s,
+            from_instance: sw.from_instance,
+            to_instance: sw.to_instance,
+            outcome,
+            reason,
+            switch_tick: if completed { sw.switch_tick } else { None },
+            switch_ms: completed.then_some(ms),
         });
     }
-    cmd.spawn()
-        .with_context(|| format!("starting `{}` ({})", p.spec.name, p.program.display()))
-}
 
-/// Fails when a child has exited.
-fn check_children(children: &mut [Running], out_dir: &Path) -> Result<()> {
-    for c in children.iter_mut() {
-        if let Some(status) = c.child.try_wait()? {
-            bail!(
-                "process `{}` exited unexpectedly ({status}); see {}",
-                c.name,
-                out_dir
-                    .join("logs")
-                    .join(format!("{}.log", c.name))
-                    .display()
-            );
+    /// `sim 12.3 s | RTF 2.1 | 1000 Hz | misses 0 | mode nominal | restarts 0` on a terminal.
+    fn draw_status_line(&mut self) {
+        if !self.status_line || self.last_status_line.elapsed() < STATUS_LINE_PERIOD {
+            return;
         }
+        let wall = self.log.wall_s();
+        let misses: u64 = self.deadlines.summary().values().map(|m| m.total).sum();
+        let restarts: u32 = self.children.list.iter().map(|c| c.restarts).sum();
+        let rate = self.sim_tick as f64 / wall.max(1e-9);
+        eprint!(
+            "\r\x1b[2Ksim {:7.2} s | RTF {:5.2} | {:6.0} Hz | misses {} | mode {} | restarts {}",
+            self.sim_time_s,
+            self.sim_time_s / wall.max(1e-9),
+            rate,
+            misses,
+            SystemMode::from_wire(self.control.mode).unwrap_or_default().name(),
+            restarts
+        );
+        self.last_status_line = Instant::now();
     }
-    Ok(())
 }
 
-/// Stops the children in reverse start order: SIGTERM, then SIGKILL after a grace period.
-fn stop_all(children: &mut Vec<Running>) {
-    while let Some(mut c) = children.pop() {
-        if matches!(c.child.try_wait(), Ok(Some(_))) {
-            continue;
+/// "exit code 2", "signal 9 (SIGKILL)".
+fn describe(status: std::process::ExitStatus) -> String {
+    use std::os::unix::process::ExitStatusExt;
+    match (status.code(), status.signal()) {
+        (Some(c), _) => format!("exit code {c}"),
+        (None, Some(s)) => {
+            let name = match s {
+                libc::SIGKILL => " (SIGKILL)",
+                libc::SIGTERM => " (SIGTERM)",
+                libc::SIGSEGV => " (SIGSEGV)",
+                libc::SIGABRT => " (SIGABRT)",
+                _ => "",
+            };
+            format!("signal {s}{name}")
         }
-        // SAFETY: plain kill(2) on our own child's pid.
-        unsafe { libc::kill(c.child.id() as libc::pid_t, libc::SIGTERM) };
-        let deadline = Instant::now() + STOP_GRACE;
-        loop {
-            match c.child.try_wait() {
-                Ok(Some(_)) => break,
-                Ok(None) if Instant::now() < deadline => {
-                    std::thread::sleep(Duration::from_millis(2));
-                }
-                _ => {
-                    tracing::warn!("supervisor: {} ignored SIGTERM; killing it", c.name);
-                    let _ = c.child.kill();
-                    let _ = c.child.wait();
-                    break;
-                }
-            }
-        }
+        _ => status.to_string(),
     }
 }

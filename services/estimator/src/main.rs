@@ -13,7 +13,7 @@ use robot_model::RobotDescription;
 use runtime::iceoryx2::prelude::*;
 use runtime::iceoryx2::waitset::WaitSetRunResult;
 use runtime::ports::Qos;
-use runtime::{ClockMode, Inbox, Outbox, Process, ProcessArgs, Received};
+use runtime::{Action, ClockMode, Faults, Inbox, Outbox, Process, ProcessArgs, Received};
 use scenario::Scenario;
 use shm_types::{
     GroundTruth, ProcessState, ProducerKind, Provenance, SensorSample, StateEstimate,
@@ -52,6 +52,7 @@ fn run(cli: Cli) -> Result<()> {
     let sensors = Inbox::<SensorSample>::new(&node, &names.sensors(), Qos::CONTROL)?;
     let truth = Inbox::<GroundTruth>::new(&node, &names.ground_truth(), Qos::CONTROL)?;
     let estimate = Outbox::<StateEstimate>::new(&node, &names.estimate(), Qos::CONTROL, me)?;
+    let mut faults = Faults::new(&node, names, me)?;
     let waitset = runtime::waitset()?;
     let _guard = runtime::attach(&waitset, &sensors)?;
     status.set_state(ProcessState::Ready)?;
@@ -107,7 +108,7 @@ fn run(cli: Cli) -> Result<()> {
             }
             recent_truth.push_back(t);
         }
-        let e = match newest {
+        let mut e = match newest {
             Some(sensor) => {
                 let tick = sensor.header.tick;
                 let mut e = if mode == EstimatorMode::Truth {
@@ -158,15 +159,22 @@ fn run(cli: Cli) -> Result<()> {
                 e
             }
         };
-        estimate.publish(e)?;
+        let compute_ns = started.elapsed().as_nanos() as u64;
+        match faults.apply(e.header.tick)? {
+            Action::Drop => {}
+            Action::Corrupt => {
+                e.position_m[2] = f64::NAN;
+                estimate.publish(e)?;
+            }
+            Action::Publish => {
+                estimate.publish(e)?;
+            }
+        }
+        status.set_faults_applied(faults.applied());
         status.set_input_counters(
             sensors.rejected() + truth.rejected() + out_of_range,
             predicted,
         );
-        status.cycle(
-            e.header.tick,
-            e.header.sim_time_s,
-            started.elapsed().as_nanos() as u64,
-        )?;
+        status.cycle(e.header.tick, e.header.sim_time_s, compute_ns)?;
     }
 }

@@ -9,7 +9,7 @@ use planner::{Planner, PlannerConfig};
 use runtime::iceoryx2::prelude::*;
 use runtime::iceoryx2::waitset::WaitSetRunResult;
 use runtime::ports::Qos;
-use runtime::{Inbox, Outbox, Process, ProcessArgs};
+use runtime::{Action, Faults, Inbox, Outbox, Process, ProcessArgs};
 use scenario::Scenario;
 use shm_types::{PlanSample, ProcessState, ProducerKind, Provenance, StateEstimate, TerrainPatch};
 
@@ -45,6 +45,7 @@ fn run(cli: Cli) -> Result<()> {
     let estimates = Inbox::<StateEstimate>::new(&node, &names.estimate(), Qos::CONTROL)?;
     let patches = Inbox::<TerrainPatch>::new(&node, &names.terrain_patch(), Qos::CONTROL)?;
     let plans = Outbox::<PlanSample>::new(&node, &names.plan(), Qos::CONTROL, me)?;
+    let mut faults = Faults::new(&node, names, me)?;
     let waitset = runtime::waitset()?;
     let _guard = runtime::attach(&waitset, &estimates)?;
     status.set_state(ProcessState::Ready)?;
@@ -92,8 +93,19 @@ fn run(cli: Cli) -> Result<()> {
                 ..Default::default()
             },
         );
-        plans.publish(plan)?;
+        let compute_ns = started.elapsed().as_nanos() as u64;
+        match faults.apply(tick)? {
+            Action::Drop => {}
+            Action::Corrupt => {
+                plan.forward_mps = f64::NAN;
+                plans.publish(plan)?;
+            }
+            Action::Publish => {
+                plans.publish(plan)?;
+            }
+        }
+        status.set_faults_applied(faults.applied());
         status.set_input_counters(estimates.rejected() + patches.rejected(), 0);
-        status.cycle(tick, t, started.elapsed().as_nanos() as u64)?;
+        status.cycle(tick, t, compute_ns)?;
     }
 }

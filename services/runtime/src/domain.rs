@@ -139,6 +139,23 @@ pub fn abandoned_domains() -> Vec<Domain> {
         .collect()
 }
 
+/// Domains claimed by a supervisor that is alive: the runs going on now.
+pub fn live_domains() -> Vec<String> {
+    let mut out = Vec::new();
+    collect_with_prefix(std::path::Path::new("/dev/shm"), STACK_FILE_PREFIX, &mut out);
+    let mut names: Vec<String> = out
+        .iter()
+        .filter_map(|p| p.file_name()?.to_str().map(str::to_owned))
+        .filter_map(|f| {
+            let rest = f.strip_prefix(STACK_FILE_PREFIX)?;
+            rest.strip_suffix("_owner").map(str::to_owned)
+        })
+        .filter(|n| Domain::new(n).is_ok_and(|d| !d.owner_is_dead()))
+        .collect();
+    names.sort();
+    names
+}
+
 impl Domain {
     fn owner_file(&self) -> std::path::PathBuf {
         std::path::Path::new("/dev/shm").join(format!("{}owner", self.names.file_prefix()))

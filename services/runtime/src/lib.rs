@@ -8,6 +8,7 @@
 
 pub mod args;
 pub mod domain;
+pub mod faults;
 pub mod ports;
 pub mod process;
 pub mod realtime;
@@ -15,6 +16,7 @@ pub mod status;
 
 pub use args::{ClockMode, ProcessArgs};
 pub use domain::Domain;
+pub use faults::{Action, Faults};
 pub use iceoryx2;
 pub use ports::{Inbox, Outbox, Received};
 pub use process::{Process, attach};

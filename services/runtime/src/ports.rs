@@ -13,8 +13,11 @@ use shm_types::{Header, ProducerId, Sample, monotonic_ns};
 /// processes agree on the service's settings.
 #[derive(Clone, Copy, Debug)]
 pub struct Qos {
-    /// Samples a subscriber can hold before the oldest is overwritten.
+    /// Samples a subscriber holds before the oldest is overwritten.
     pub buffer: usize,
+    /// The largest buffer a subscriber of the service may ask for (the supervisor watches whole
+    /// streams with it).
+    pub max_buffer: usize,
     /// Samples a late subscriber receives on connecting.
     pub history: usize,
     pub max_publishers: usize,
@@ -22,9 +25,19 @@ pub struct Qos {
 }
 
 impl Qos {
+    /// The same service, read with the largest buffer it allows: a watcher that drains in
+    /// batches and must see every sample.
+    pub const fn watched(self) -> Qos {
+        Qos {
+            buffer: self.max_buffer,
+            ..self
+        }
+    }
+
     /// Control-loop samples: a small buffer; readers want the newest.
     pub const CONTROL: Qos = Qos {
         buffer: 16,
+        max_buffer: 256,
         history: 1,
         max_publishers: 4,
         max_subscribers: 8,
@@ -33,6 +46,7 @@ impl Qos {
     /// batches by the supervisor.
     pub const RECORDED: Qos = Qos {
         buffer: 8192,
+        max_buffer: 8192,
         history: 16,
         max_publishers: 16,
         max_subscribers: 8,
@@ -48,7 +62,7 @@ fn service<T: Sample>(
     node.service_builder(&service_name)
         .publish_subscribe::<T>()
         .enable_safe_overflow(true)
-        .subscriber_max_buffer_size(qos.buffer)
+        .subscriber_max_buffer_size(qos.max_buffer)
         .history_size(qos.history)
         .max_publishers(qos.max_publishers)
         .max_subscribers(qos.max_subscribers)

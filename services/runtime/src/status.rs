@@ -66,6 +66,16 @@ impl StatusReporter {
         self.status.late_samples = late;
     }
 
+    /// Sets the count of outputs an injected fault was applied to.
+    pub fn set_faults_applied(&mut self, applied: u64) {
+        self.status.faults_applied = applied;
+    }
+
+    /// Sets the count of overrun periods.
+    pub fn set_overruns(&mut self, overruns: u64) {
+        self.status.overruns = overruns;
+    }
+
     fn publish(&mut self) -> Result<()> {
         self.last_report = Instant::now();
         self.outbox.publish(self.status)?;

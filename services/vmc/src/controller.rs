@@ -159,6 +159,15 @@ impl Controller {
         }
     }
 
+    /// Leaves the safe stand for the four-leg stand VMC (which stands up from where the legs are
+    /// and trots again when the plan asks for it). Damping after a tilt is never left.
+    pub fn leave_safe_stand(&mut self) {
+        if self.phase == Phase::SafeStand {
+            self.started = false;
+            self.phase = Phase::Stand;
+        }
+    }
+
     fn trunk(estimate: &StateEstimate) -> Trunk {
         let [w, x, y, z] = estimate.orientation_wxyz;
         let body = UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(w, x, y, z));

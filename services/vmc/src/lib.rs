@@ -16,10 +16,12 @@
 pub mod config;
 pub mod controller;
 pub mod gait;
+pub mod plans;
 pub mod trajectory;
 
 pub use config::VmcConfig;
 pub use controller::{Controller, Phase};
+pub use plans::{PlanLatch, PlanUse};
 
 #[cfg(test)]
 mod tests {

@@ -10,12 +10,13 @@ use robot_model::RobotDescription;
 use runtime::iceoryx2::prelude::*;
 use runtime::iceoryx2::waitset::WaitSetRunResult;
 use runtime::ports::Qos;
-use runtime::{ClockMode, Inbox, Outbox, Process, ProcessArgs};
+use runtime::{Action, ClockMode, Faults, Inbox, Outbox, Process, ProcessArgs, Received};
 use scenario::Scenario;
 use shm_types::{
-    JointCommand, PlanSample, ProcessState, ProducerKind, Provenance, StateEstimate, WireEnum,
+    Control, JointCommand, PlanSample, ProcessState, ProducerKind, Provenance, StateEstimate,
+    SystemMode, WireEnum,
 };
-use vmc::{Controller, VmcConfig};
+use vmc::{Controller, PlanLatch, PlanUse, VmcConfig};
 
 #[derive(Parser, Debug)]
 #[command(about = "The bottom controller: joint torques from the state estimate and the plan.")]
@@ -68,7 +69,9 @@ fn run(cli: Cli) -> Result<()> {
     let names = domain.names();
     let estimates = Inbox::<StateEstimate>::new(&node, &names.estimate(), Qos::CONTROL)?;
     let plans = Inbox::<PlanSample>::new(&node, &names.plan(), Qos::CONTROL)?;
+    let controls = Inbox::<Control>::new(&node, &names.control(), Qos::CONTROL)?;
     let commands = Outbox::<JointCommand>::new(&node, &names.command(), Qos::CONTROL, me)?;
+    let mut faults = Faults::new(&node, names, me)?;
     let waitset = runtime::waitset()?;
     let _g1 = runtime::attach(&waitset, &estimates)?;
     let _g2 = runtime::attach(&waitset, &plans)?;
@@ -77,17 +80,28 @@ fn run(cli: Cli) -> Result<()> {
     let lockstep_wait = Duration::from_secs_f64(scenario.sim.lockstep_wait_ms / 1000.0);
     let stale_hold_s = cfg.stale_plan_hold_s;
     let mut controller = Controller::new(cfg, &robot);
+    let mut latch = PlanLatch::default();
+    // Until the supervisor says otherwise: planner instance 0, nominal.
+    let mut control = Control::default();
     let mut stale_plans: u64 = 0;
-    let mut plan: Option<PlanSample> = None;
     let mut late_plans = 0;
+    let take_plans = |latch: &mut PlanLatch| -> Result<()> {
+        plans.clear_events();
+        while let Some(r) = plans.receive()? {
+            if let Received::Valid(p) = r {
+                latch.offer(p);
+            }
+        }
+        Ok(())
+    };
     loop {
         if let Wake::Terminate = wait(&waitset, runtime::WAIT_SLICE)? {
             return Ok(());
         }
         estimates.clear_events();
-        plans.clear_events();
-        if let Some(p) = plans.latest()? {
-            plan = Some(p);
+        take_plans(&mut latch)?;
+        if let Some(c) = controls.latest()? {
+            control = c;
         }
         let Some(estimate) = estimates.latest()? else {
             continue;
@@ -96,7 +110,10 @@ fn run(cli: Cli) -> Result<()> {
         // Lockstep: the plan due at this tick must be the one used, for determinism.
         if args.mode == ClockMode::Lockstep {
             let deadline = Instant::now() + lockstep_wait;
-            while plan.is_none_or(|p| p.next_tick <= tick) {
+            while latch
+                .for_tick(&control, tick)
+                .is_none_or(|p| p.next_tick <= tick)
+            {
                 let left = deadline.saturating_duration_since(Instant::now());
                 if left.is_zero() {
                     late_plans += 1;
@@ -106,33 +123,25 @@ fn run(cli: Cli) -> Result<()> {
                     Wake::Terminate => return Ok(()),
                     Wake::Timeout | Wake::Events => {}
                 }
-                plans.clear_events();
-                if let Some(p) = plans.latest()? {
-                    plan = Some(p);
+                take_plans(&mut latch)?;
+                if let Some(c) = controls.latest()? {
+                    control = c;
                 }
             }
         }
         let started = Instant::now();
-        // A stale plan (older than its validity) is held, then replaced by a stop-and-stand.
-        let t = estimate.header.sim_time_s;
+        // The supervisor's safe stand (the estimate has been late) overrides the plan.
+        match SystemMode::from_wire(control.mode) {
+            Some(SystemMode::SafeStand) => controller.enter_safe_stand(),
+            _ => controller.leave_safe_stand(),
+        }
+        let plan = latch.for_tick(&control, tick);
         let used = plan.map(|p| {
-            let age = t - p.header.sim_time_s;
-            if age <= p.valid_for_s {
-                return p;
+            let (used, how) = vmc::plans::usable(&p, estimate.header.sim_time_s, stale_hold_s);
+            if how != PlanUse::Fresh {
+                stale_plans += 1;
             }
-            stale_plans += 1;
-            if age <= p.valid_for_s + stale_hold_s {
-                p
-            } else {
-                PlanSample {
-                    gait: shm_types::Gait::Stand.to_wire(),
-                    forward_mps: 0.0,
-                    lateral_mps: 0.0,
-                    yaw_rate_rad_s: 0.0,
-                    yaw_absolute: 0,
-                    ..p
-                }
-            }
+            used
         });
         let (mode, torque_nm) = controller.update(&estimate, used.as_ref());
         let inputs = Provenance {
@@ -142,21 +151,31 @@ fn run(cli: Cli) -> Result<()> {
             estimate_stamp_ns: estimate.header.stamp_ns,
             plan_tick: plan.map_or(0, |p| p.header.tick),
             plan_stamp_ns: plan.map_or(0, |p| p.header.stamp_ns),
+            plan_instance: plan.map_or(0, |p| p.header.producer.instance),
+            _pad: 0,
         };
-        commands.publish(JointCommand {
+        let mut command = JointCommand {
             header: commands.header(tick, estimate.header.sim_time_s, inputs),
             mode: mode.to_wire(),
             _pad: 0,
             torque_nm,
-        })?;
+        };
+        let compute_ns = started.elapsed().as_nanos() as u64;
+        match faults.apply(tick)? {
+            Action::Drop => {}
+            Action::Corrupt => {
+                command.torque_nm[0] = f64::NAN;
+                commands.publish(command)?;
+            }
+            Action::Publish => {
+                commands.publish(command)?;
+            }
+        }
         status.set_input_counters(
-            estimates.rejected() + plans.rejected(),
+            estimates.rejected() + plans.rejected() + controls.rejected(),
             late_plans + stale_plans,
         );
-        status.cycle(
-            tick,
-            estimate.header.sim_time_s,
-            started.elapsed().as_nanos() as u64,
-        )?;
+        status.set_faults_applied(faults.applied());
+        status.cycle(tick, estimate.header.sim_time_s, compute_ns)?;
     }
 }

@@ -1,0 +1,71 @@
+//! Fault injection at the source: a process applies the supervisor's [`FaultOrder`]s addressed to
+//! it to its own outputs (late, dropped or corrupted samples), so the faults the fault tests
+//! inject travel the real shared memory and are found by the real detectors.
+
+use std::time::Duration;
+
+use anyhow::Result;
+use iceoryx2::prelude::*;
+use shm_types::{FaultKind, FaultOrder, ProducerId, ServiceNames, WireEnum};
+
+use crate::ports::{Inbox, Qos};
+
+/// Orders kept at once (older ones that are over are dropped first).
+const MAX_ORDERS: usize = 16;
+
+/// What to do with one output.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Action {
+    Publish,
+    Drop,
+    Corrupt,
+}
+
+/// The fault orders addressed to one process.
+pub struct Faults {
+    inbox: Inbox<FaultOrder>,
+    me: ProducerId,
+    orders: Vec<FaultOrder>,
+    applied: u64,
+}
+
+impl Faults {
+    pub fn new(node: &Node<ipc::Service>, names: &ServiceNames, me: ProducerId) -> Result<Self> {
+        Ok(Self {
+            inbox: Inbox::new(node, &names.fault(), Qos::CONTROL)?,
+            me,
+            orders: Vec::new(),
+            applied: 0,
+        })
+    }
+
+    /// Applies the orders covering the output of `tick`: sleeps out a delay, and says whether to
+    /// publish, drop or corrupt it.
+    pub fn apply(&mut self, tick: u64) -> Result<Action> {
+        while let Some(crate::Received::Valid(o)) = self.inbox.receive()? {
+            if o.target == self.me && FaultKind::from_wire(o.kind).is_some() {
+                if self.orders.len() == MAX_ORDERS {
+                    self.orders.remove(0);
+                }
+                self.orders.push(o);
+            }
+        }
+        self.orders.retain(|o| o.from_tick + o.ticks > tick);
+        let mut action = Action::Publish;
+        for o in self.orders.iter().filter(|o| o.covers(tick)) {
+            self.applied += 1;
+            match FaultKind::from_wire(o.kind) {
+                Some(FaultKind::Delay) => std::thread::sleep(Duration::from_micros(o.delay_us)),
+                Some(FaultKind::Drop) => action = Action::Drop,
+                Some(FaultKind::Corrupt) if action == Action::Publish => action = Action::Corrupt,
+                _ => {}
+            }
+        }
+        Ok(action)
+    }
+
+    /// Outputs a fault was applied to so far.
+    pub fn applied(&self) -> u64 {
+        self.applied
+    }
+}

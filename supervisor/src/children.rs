@@ -1,0 +1,368 @@
+//! The supervisor's children: starting them with their command line, noticing at once when one
+//! exits (a pidfd per child, attached to the supervisor's WaitSet), restarting with backoff,
+//! and stopping them.
+
+use std::collections::VecDeque;
+use std::os::unix::process::CommandExt;
+use std::path::{Path, PathBuf};
+use std::process::{Command, ExitStatus, Stdio};
+use std::time::{Duration, Instant};
+
+use anyhow::{Context, Result};
+use iceoryx2_bb_posix::file_descriptor::{FileDescriptor, FileDescriptorBased};
+use iceoryx2_bb_posix::file_descriptor_set::SynchronousMultiplexing;
+use runtime::ClockMode;
+
+use crate::launch::{Launch, ResolvedProcess, Restart, RestartWhen};
+
+/// How long a process gets to exit after SIGTERM before SIGKILL.
+pub const STOP_GRACE: Duration = Duration::from_secs(3);
+
+/// A file descriptor that becomes readable when its process exits (Linux ≥ 5.3).
+#[derive(Debug)]
+pub struct PidFd(FileDescriptor);
+
+impl PidFd {
+    fn open(pid: u32) -> Option<Self> {
+        // SAFETY: pidfd_open takes a pid and flags and returns a new descriptor or −1.
+        let fd = unsafe { libc::syscall(libc::SYS_pidfd_open, pid as libc::pid_t, 0) };
+        FileDescriptor::new(i32::try_from(fd).ok()?).map(PidFd)
+    }
+}
+
+impl FileDescriptorBased for PidFd {
+    fn file_descriptor(&self) -> &FileDescriptor {
+        &self.0
+    }
+}
+
+impl SynchronousMultiplexing for PidFd {}
+
+/// Where a child is in its life.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Life {
+    /// Started, not yet ready.
+    Starting { since: Instant },
+    /// Ready (its ports exist and it said so).
+    Up,
+    /// Asked to stop; SIGKILL after the grace.
+    Stopping { kill_at: Instant },
+    /// Died; to be started again at `at`.
+    Backoff { at: Instant },
+    /// Gone for good (stopped, or died without a restart).
+    Gone,
+}
+
+/// One child process of the run.
+pub struct Child {
+    pub name: String,
+    pub instance: u32,
+    pub spec: ResolvedProcess,
+    pub restart: Restart,
+    pub life: Life,
+    pub pid: u32,
+    /// Whether it has reported Running since its (re)start.
+    pub running: bool,
+    /// Restarts so far.
+    pub restarts: u32,
+    recent_restarts: VecDeque<Instant>,
+    proc: Option<std::process::Child>,
+    pidfd: Option<PidFd>,
+}
+
+impl Child {
+    /// Log file of this child (restarts append to it).
+    pub fn log_path(&self, out_dir: &Path) -> PathBuf {
+        log_path(out_dir, &self.name, self.instance)
+    }
+
+    pub fn is_alive(&self) -> bool {
+        self.proc.is_some()
+    }
+}
+
+pub fn log_path(out_dir: &Path, name: &str, instance: u32) -> PathBuf {
+    let file = if instance == 0 {
+        format!("{name}.log")
+    } else {
+        format!("{name}{instance}.log")
+    };
+    out_dir.join("logs").join(file)
+}
+
+/// A child that exited.
+#[derive(Debug)]
+pub struct Exit {
+    pub index: usize,
+    pub status: ExitStatus,
+    /// Whether the supervisor had asked it to stop.
+    pub requested: bool,
+}
+
+/// What to do after a child died.
+#[derive(Debug, PartialEq)]
+pub enum AfterExit {
+    /// Restart after this backoff.
+    Restart(Duration),
+    /// No restart (policy Never, a clean exit under OnFailure).
+    Stay,
+    /// The restart budget of the window is spent.
+    Exhausted,
+}
+
+/// What every child's command line shares.
+pub struct SpawnContext<'a> {
+    pub launch: &'a Launch,
+    pub domain: &'a str,
+    pub mode: ClockMode,
+    pub out_dir: &'a Path,
+}
+
+#[derive(Default)]
+pub struct Children {
+    pub list: Vec<Child>,
+}
+
+impl Children {
+    /// Starts `spec` as instance `instance`; returns its index.
+    pub fn spawn(
+        &mut self,
+        ctx: &SpawnContext,
+        spec: &ResolvedProcess,
+        instance: u32,
+    ) -> Result<usize> {
+        let restart = spec
+            .spec
+            .restart
+            .clone()
+            .unwrap_or_else(|| Restart::default_for(&spec.spec.name));
+        let mut child = Child {
+            name: spec.spec.name.clone(),
+            instance,
+            spec: spec.clone(),
+            restart,
+            life: Life::Gone,
+            pid: 0,
+            running: false,
+            restarts: 0,
+            recent_restarts: VecDeque::new(),
+            proc: None,
+            pidfd: None,
+        };
+        start(&mut child, ctx)?;
+        self.list.push(child);
+        Ok(self.list.len() - 1)
+    }
+
+    /// Starts a child that died again (its restart count goes up).
+    pub fn respawn(&mut self, index: usize, ctx: &SpawnContext) -> Result<()> {
+        let c = &mut self.list[index];
+        c.restarts += 1;
+        c.recent_restarts.push_back(Instant::now());
+        start(c, ctx)
+    }
+
+    /// The pidfds of the live children, to wait on.
+    pub fn pidfds(&self) -> impl Iterator<Item = &PidFd> {
+        self.list.iter().filter_map(|c| c.pidfd.as_ref())
+    }
+
+    /// Reaps the children that exited.
+    pub fn reap(&mut self) -> Vec<Exit> {
+        let mut exits = Vec::new();
+        for (index, c) in self.list.iter_mut().enumerate() {
+            let Some(p) = c.proc.as_mut() else { continue };
+            if let Ok(Some(status)) = p.try_wait() {
+                let requested = matches!(c.life, Life::Stopping { .. });
+                c.proc = None;
+                c.pidfd = None;
+                c.running = false;
+                c.life = Life::Gone;
+                exits.push(Exit {
+                    index,
+                    status,
+                    requested,
+                });
+            }
+        }
+        exits
+    }
+
+    /// The restart decision for a child that died with `status`.
+    pub fn after_exit(&mut self, index: usize, status: ExitStatus) -> AfterExit {
+        let c = &mut self.list[index];
+        let failed = !status.success();
+        let restart = match c.restart.when {
+            RestartWhen::Never => false,
+            RestartWhen::OnFailure => failed,
+            RestartWhen::Always => true,
+        };
+        if !restart {
+            return AfterExit::Stay;
+        }
+        let window = Duration::from_secs_f64(c.restart.window_s);
+        while c
+            .recent_restarts
+            .front()
+            .is_some_and(|t| t.elapsed() > window)
+        {
+            c.recent_restarts.pop_front();
+        }
+        let n = c.recent_restarts.len() as u32;
+        if n >= c.restart.max_restarts {
+            return AfterExit::Exhausted;
+        }
+        let ms = (c.restart.backoff_ms * 2f64.powi(n as i32)).min(c.restart.max_backoff_ms);
+        let wait = Duration::from_secs_f64(ms / 1000.0);
+        c.life = Life::Backoff {
+            at: Instant::now() + wait,
+        };
+        AfterExit::Restart(wait)
+    }
+
+    /// Asks child `index` to stop (SIGTERM now, SIGKILL after the grace); its exit is reaped
+    /// like any other and marked as requested.
+    pub fn request_stop(&mut self, index: usize) {
+        let c = &mut self.list[index];
+        if let Some(p) = &c.proc {
+            signal(p.id(), libc::SIGTERM);
+            c.life = Life::Stopping {
+                kill_at: Instant::now() + STOP_GRACE,
+            };
+        } else {
+            c.life = Life::Gone;
+        }
+    }
+
+    /// SIGKILLs children whose grace is over.
+    pub fn enforce_grace(&mut self) {
+        for c in &mut self.list {
+            if let (Life::Stopping { kill_at }, Some(p)) = (c.life, c.proc.as_mut())
+                && Instant::now() >= kill_at
+            {
+                tracing::warn!("supervisor: {} ignored SIGTERM; killing it", c.name);
+                let _ = p.kill();
+            }
+        }
+    }
+
+    /// Sends `sig` to child `index` (fault injection); false if it is not running.
+    pub fn signal(&self, index: usize, sig: libc::c_int) -> bool {
+        match &self.list[index].proc {
+            Some(p) => signal(p.id(), sig),
+            None => false,
+        }
+    }
+
+    /// The live (or restarting) child called `name` that the run currently uses.
+    pub fn current(&self, name: &str) -> Option<usize> {
+        self.list
+            .iter()
+            .rposition(|c| c.name == name && !matches!(c.life, Life::Gone | Life::Stopping { .. }))
+    }
+
+    /// The child whose process has `pid`.
+    pub fn by_pid(&self, pid: u64) -> Option<usize> {
+        self.list
+            .iter()
+            .position(|c| c.proc.is_some() && u64::from(c.pid) == pid)
+    }
+
+    /// Stops every child in reverse start order: SIGTERM, SIGKILL after the grace.
+    pub fn stop_all(&mut self) {
+        for c in self.list.iter_mut().rev() {
+            let Some(mut p) = c.proc.take() else { continue };
+            c.pidfd = None;
+            c.life = Life::Gone;
+            if matches!(p.try_wait(), Ok(Some(_))) {
+                continue;
+            }
+            signal(p.id(), libc::SIGTERM);
+            let deadline = Instant::now() + STOP_GRACE;
+            loop {
+                match p.try_wait() {
+                    Ok(Some(_)) => break,
+                    Ok(None) if Instant::now() < deadline => {
+                        std::thread::sleep(Duration::from_millis(2));
+                    }
+                    _ => {
+                        tracing::warn!("supervisor: {} ignored SIGTERM; killing it", c.name);
+                        let _ = p.kill();
+                        let _ = p.wait();
+                        break;
+                    }
+                }
+            }
+        }
+    }
+}
+
+fn signal(pid: u32, sig: libc::c_int) -> bool {
+    // SAFETY: plain kill(2) on our own child's pid (not yet reaped, so not reused).
+    unsafe { libc::kill(pid as libc::pid_t, sig) == 0 }
+}
+
+fn start(c: &mut Child, ctx: &SpawnContext) -> Result<()> {
+    let p = &c.spec;
+    let log_path = c.log_path(ctx.out_dir);
+    let log = std::fs::OpenOptions::new()
+        .create(true)
+        .append(true)
+        .open(&log_path)
+        .with_context(|| format!("opening {}", log_path.display()))?;
+    let mut cmd = Command::new(&p.program);
+    cmd.arg("--domain")
+        .arg(ctx.domain)
+        .arg("--robot")
+        .arg(&ctx.launch.robot_path)
+        .arg("--scenario")
+        .arg(&ctx.launch.scenario_path)
+        .arg("--mode")
+        .arg(ctx.mode.as_str());
+    if c.instance != 0 {
+        cmd.arg("--instance").arg(c.instance.to_string());
+    }
+    if let Some(cfg) = &p.config {
+        cmd.arg("--config").arg(cfg);
+    }
+    if let Some(prio) = p.spec.rt.priority {
+        cmd.arg("--rt-priority").arg(prio.to_string());
+    }
+    if let Some(cpu) = p.spec.rt.cpu {
+        cmd.arg("--cpu").arg(cpu.to_string());
+    }
+    if p.spec.rt.lock_memory {
+        cmd.arg("--lock-memory");
+    }
+    cmd.args(&p.spec.args)
+        .stdin(Stdio::null())
+        .stdout(log.try_clone()?)
+        .stderr(log);
+    // SAFETY: prctl is async-signal-safe; it runs in the child between fork and exec.
+    unsafe {
+        cmd.pre_exec(|| {
+            // The child gets SIGTERM when the supervisor dies, however it dies.
+            if libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGTERM) != 0 {
+                return Err(std::io::Error::last_os_error());
+            }
+            Ok(())
+        });
+    }
+    let proc = cmd
+        .spawn()
+        .with_context(|| format!("starting `{}` ({})", c.name, p.program.display()))?;
+    c.pid = proc.id();
+    c.pidfd = PidFd::open(c.pid);
+    if c.pidfd.is_none() {
+        tracing::warn!(
+            "supervisor: no pidfd for {} (kernel < 5.3?): its exit is seen at the next poll",
+            c.name
+        );
+    }
+    c.proc = Some(proc);
+    c.running = false;
+    c.life = Life::Starting {
+        since: Instant::now(),
+    };
+    Ok(())
+}
