@@ -97,6 +97,8 @@ pub struct Exit {
     pub status: ExitStatus,
     /// Whether the supervisor had asked it to stop.
     pub requested: bool,
+    /// When the supervisor saw it.
+    pub seen: Instant,
 }
 
 /// What to do after a child died.
@@ -182,6 +184,7 @@ impl Children {
                     index,
                     status,
                     requested,
+                    seen: Instant::now(),
                 });
             }
         }

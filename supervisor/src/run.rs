@@ -806,7 +806,10 @@ impl<'a> Supervisor<'a> {
                 .kills
                 .iter()
                 .position(|(i, _)| *i == e.index)
-                .map(|k| self.kills.remove(k).1.elapsed().as_secs_f64() * 1e3);
+                .map(|k| {
+                    let sent = self.kills.remove(k).1;
+                    e.seen.saturating_duration_since(sent).as_secs_f64() * 1e3
+                });
             self.log.log(
                 "process_exited",
                 &name,
@@ -836,7 +839,7 @@ impl<'a> Supervisor<'a> {
                 recovery_ms: None,
                 recovered_at_s: None,
                 restarted,
-                detected: Some(Instant::now()),
+                detected: Some(e.seen),
             });
             match decision {
                 AfterExit::Restart(wait) => {

@@ -240,7 +240,19 @@ impl Controller {
 
         if !self.started {
             self.started = true;
-            self.begin_stand(&trunk, &legs, t);
+            match joined_trot(want_trot, &contact) {
+                // Started (or restarted) under a robot that is trotting: join its gait with the
+                // diagonal that is in the air as the swing pair, rather than stand on two legs.
+                Some(state) => {
+                    self.v_cmd = [trunk.velocity.x, trunk.velocity.y];
+                    self.begin_trot(&trunk, &legs);
+                    self.machine = StateMachine::new(state);
+                    for leg in state.swing_legs() {
+                        self.liftoff[leg.index()] = legs[leg.index()].foot;
+                    }
+                }
+                None => self.begin_stand(&trunk, &legs, t),
+            }
         }
         // Commands ramp towards the plan (in stand, towards zero).
         let (vx, vy, wz) = if self.phase == Phase::Trot && want_trot {
@@ -579,4 +591,40 @@ impl Controller {
 
 fn wrap(a: f64) -> f64 {
     (a + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU) - std::f64::consts::PI
+}
+
+/// The trot state to join when the controller starts under a trotting robot: the plan asks for a
+/// trot and one diagonal is off the ground. None: start from the four-leg stand.
+pub fn joined_trot(want_trot: bool, contact: &[bool; NUM_LEGS]) -> Option<MainState> {
+    if !want_trot {
+        return None;
+    }
+    // This state's swing pair is (partly) in the air while its stance pair carries the robot.
+    let fits = |state: MainState| {
+        let swing = state.swing_legs();
+        let stance = state.other().swing_legs();
+        swing.iter().any(|l| !contact[l.index()]) && stance.iter().all(|l| contact[l.index()])
+    };
+    [MainState::S2, MainState::S2Prime].into_iter().find(|s| fits(*s))
+}
+
+#[cfg(test)]
+mod join_tests {
+    use super::*;
+
+    #[test]
+    fn a_restarted_controller_joins_the_diagonal_in_the_air() {
+        // LF and RH in the air: S2 (LF, RH swing).
+        assert_eq!(
+            joined_trot(true, &[true, false, false, true]),
+            Some(MainState::S2)
+        );
+        assert_eq!(
+            joined_trot(true, &[false, true, true, true]),
+            Some(MainState::S2Prime)
+        );
+        // Four feet down, or a stand planned: the four-leg stand.
+        assert_eq!(joined_trot(true, &[true; 4]), None);
+        assert_eq!(joined_trot(false, &[true, false, false, true]), None);
+    }
 }
