@@ -152,3 +152,121 @@ pub fn temp_file(name: &str, text: &str) -> PathBuf {
     std::fs::write(&p, text).unwrap();
     p
 }
+
+/// A run started in the background, to be driven with `supervisor ctl` while it goes on.
+pub struct Background {
+    pub domain: String,
+    pub out: PathBuf,
+    child: std::process::Child,
+}
+
+impl Background {
+    pub fn start(launch: &str, label: &str) -> Self {
+        let domain = unique(label);
+        let out = std::env::temp_dir().join(format!("qv-test-{domain}"));
+        let _ = std::fs::remove_dir_all(&out);
+        std::fs::create_dir_all(&out).expect("output folder");
+        // Files, not pipes: a pipe nobody reads would block the supervisor once full.
+        let file = |n: &str| std::fs::File::create(out.join(n)).expect("log file");
+        let child = Command::new(supervisor())
+            .current_dir(root())
+            .arg("run")
+            .arg(launch)
+            .arg("--out")
+            .arg(&out)
+            .arg("--domain")
+            .arg(&domain)
+            .stdout(file("supervisor.stdout"))
+            .stderr(file("supervisor.stderr"))
+            .spawn()
+            .expect("supervisor starts");
+        Self { domain, out, child }
+    }
+
+    /// `supervisor ctl --domain D <args>`: exit success and its stdout or stderr.
+    pub fn ctl(&self, args: &[&str]) -> (bool, String) {
+        let o = Command::new(supervisor())
+            .current_dir(root())
+            .arg("ctl")
+            .arg("--domain")
+            .arg(&self.domain)
+            .args(args)
+            .output()
+            .expect("supervisor ctl runs");
+        let text = if o.status.success() { o.stdout } else { o.stderr };
+        (o.status.success(), String::from_utf8_lossy(&text).into_owned())
+    }
+
+    /// The run's status (`ctl status`), once the supervisor answers.
+    pub fn status(&self) -> Option<serde_json::Value> {
+        let (ok, text) = self.ctl(&["--timeout-s", "5", "status"]);
+        ok.then(|| serde_json::from_str(&text).expect("status is JSON"))
+    }
+
+    /// Polls the status until the sim time reaches `t_s` (the run's own progress is the
+    /// condition; the pause between polls only spaces them out).
+    pub fn wait_for_sim_time(&mut self, t_s: f64) -> serde_json::Value {
+        let started = std::time::Instant::now();
+        loop {
+            if let Some(s) = self.status()
+                && s["sim_time_s"].as_f64().unwrap_or(0.0) >= t_s
+            {
+                return s;
+            }
+            assert!(
+                self.child.try_wait().expect("try_wait").is_none(),
+                "the run ended before sim time {t_s} s"
+            );
+            assert!(
+                started.elapsed().as_secs() < 300,
+                "sim time {t_s} s not reached in 300 s"
+            );
+            std::thread::sleep(std::time::Duration::from_millis(50));
+        }
+    }
+
+    /// Waits for the run to end.
+    pub fn finish(mut self) -> Run {
+        let status = self.child.wait().expect("supervisor exits");
+        let read = |n: &str| std::fs::read(self.out.join(n)).unwrap_or_default();
+        let output = Output {
+            status,
+            stdout: read("supervisor.stdout"),
+            stderr: read("supervisor.stderr"),
+        };
+        Run {
+            domain: self.domain,
+            out: self.out,
+            output,
+        }
+    }
+}
+
+/// Mean forward speed (world x) of the trunk between `from` and `to` s, from truth.csv.
+pub fn mean_forward_mps(run: &Run, from: f64, to: f64) -> f64 {
+    let text = String::from_utf8(run.truth()).expect("truth.csv is text");
+    let mut lines = text.lines();
+    let header: Vec<&str> = lines.next().expect("header").split(',').collect();
+    let col = |n: &str| header.iter().position(|h| *h == n).expect("column");
+    let (t, x) = (col("sim_time_s"), col("x_m"));
+    let mut first = None;
+    let mut last = None;
+    for line in lines {
+        let c: Vec<f64> = line.split(',').map(|v| v.parse().unwrap()).collect();
+        if c[t] >= from && c[t] <= to {
+            first.get_or_insert((c[t], c[x]));
+            last = Some((c[t], c[x]));
+        }
+    }
+    let ((t0, x0), (t1, x1)) = (first.expect("samples"), last.expect("samples"));
+    (x1 - x0) / (t1 - t0)
+}
+
+/// The run's events.jsonl.
+pub fn events(run: &Run) -> Vec<serde_json::Value> {
+    std::fs::read_to_string(run.out.join("events.jsonl"))
+        .expect("events.jsonl")
+        .lines()
+        .map(|l| serde_json::from_str(l).expect("an event is JSON"))
+        .collect()
+}

@@ -1,0 +1,130 @@
+//! The supervisor under change and failure, full stack, lockstep: hot swaps of the planner
+//! (completed and rolled back), killed processes restarted, `supervisor ctl`.
+
+mod common;
+
+use common::*;
+use serde_json::Value;
+
+fn events_of<'a>(events: &'a [Value], kind: &str) -> Vec<&'a Value> {
+    events.iter().filter(|e| e["kind"] == kind).collect()
+}
+
+#[test]
+fn a_hot_swap_changes_the_velocity_and_no_tick_lacks_a_plan() {
+    let run = run_launch("configs/launch/hot_swap.ron", "swap", &[]);
+    assert!(run.output.status.success(), "{}", run.stderr());
+    let s = run.summary();
+    assert_eq!(s["fell"], false, "fell at {}", s["fell_at_s"]);
+    let swaps = s["swaps"].as_array().expect("swaps");
+    assert_eq!(swaps.len(), 1, "{swaps:?}");
+    let sw = &swaps[0];
+    assert_eq!(sw["outcome"], "completed", "{sw}");
+    assert_eq!(sw["from_instance"], 0);
+    assert_eq!(sw["to_instance"], 1);
+    let switch_s = sw["switch_tick"].as_u64().expect("switch tick") as f64 * 0.001;
+    assert!((10.0..11.0).contains(&switch_s), "switched at {switch_s} s");
+    // Every command had a valid plan, before, during and after the switch; the supervisor saw
+    // every command.
+    assert_eq!(s["ticks_without_valid_plan"], 0);
+    assert_eq!(s["commands_seen"].as_u64(), s["ticks"].as_u64().map(|t| t + 1));
+    // The velocity follows the new planner's cap.
+    let before = mean_forward_mps(&run, 5.0, 10.0);
+    let after = mean_forward_mps(&run, switch_s + 4.0, 30.0);
+    assert!((before - 0.3).abs() < 0.03, "before the swap: {before} m/s");
+    assert!((after - 0.15).abs() < 0.03, "after the swap: {after} m/s");
+    // The old planner was stopped once the VMC used the new one, and it is gone.
+    let ev = events(&run);
+    let stopped: Vec<_> = events_of(&ev, "stopped")
+        .into_iter()
+        .filter(|e| e["process"] == "planner" && e["instance"] == 0)
+        .collect();
+    assert_eq!(stopped.len(), 1, "{ev:?}");
+    assert!(stopped[0]["sim_time_s"].as_f64().unwrap() < 12.0);
+    assert!(s["process_figures"]["planner1"]["cycles"].as_u64().unwrap() > 3000);
+    assert_eq!(s["restarts"]["planner"], 0);
+    assert_clean(&run);
+}
+
+#[test]
+fn a_swap_to_a_planner_that_never_becomes_ready_is_rolled_back() {
+    let mut bg = Background::start("configs/launch/trot_30s.ron", "rollback");
+    bg.wait_for_sim_time(4.0);
+    let (ok, text) = bg.ctl(&[
+        "swap",
+        "planner",
+        "--config",
+        "configs/controllers/planner_slow.ron",
+        "--command",
+        "tests/fixtures/never_ready.sh",
+    ]);
+    assert!(!ok, "the swap should fail: {text}");
+    assert!(text.contains("rolled back"), "{text}");
+    // A swap with a config that does not parse is refused before anything starts.
+    let bad = temp_file("planner_bad.ron", "PlannerConfig(rate_hz: -1.0)");
+    let (ok, text) = bg.ctl(&["swap", "planner", "--config", bad.to_str().unwrap()]);
+    assert!(!ok && text.contains("refused"), "{text}");
+    // The old planner goes on: the status lists it, and only it.
+    let status = bg.status().expect("status");
+    let planners: Vec<&Value> = status["processes"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|p| p["name"] == "planner")
+        .collect();
+    assert_eq!(planners.len(), 1, "{status}");
+    assert_eq!(planners[0]["instance"], 0);
+    assert_eq!(status["active_planner"], 0);
+    let t_stop = bg.wait_for_sim_time(14.0)["sim_time_s"].as_f64().unwrap();
+    let (ok, text) = bg.ctl(&["stop"]);
+    assert!(ok, "{text}");
+    let run = bg.finish();
+    let s = run.summary();
+    assert_eq!(s["outcome"], "stopped", "{}", run.stderr());
+    assert_eq!(s["fell"], false, "fell at {}", s["fell_at_s"]);
+    let sw = &s["swaps"][0];
+    assert_eq!(sw["outcome"], "rolled_back", "{sw}");
+    assert!(
+        sw["reason"].as_str().unwrap().contains("did not become ready"),
+        "{sw}"
+    );
+    assert_eq!(s["ticks_without_valid_plan"], 0);
+    // The trot went on at its speed through the attempt.
+    let v = mean_forward_mps(&run, 5.0, t_stop);
+    assert!((v - 0.3).abs() < 0.03, "{v} m/s");
+    assert_clean(&run);
+}
+
+#[test]
+fn killed_processes_are_detected_restarted_and_the_trot_resumes() {
+    let run = run_launch("configs/launch/kill_and_restart.ron", "kill", &[]);
+    assert!(run.output.status.success(), "{}", run.stderr());
+    let s = run.summary();
+    assert_eq!(s["fell"], false, "fell at {}", s["fell_at_s"]);
+    let incidents = s["incidents"].as_array().expect("incidents");
+    let names: Vec<&str> = incidents
+        .iter()
+        .map(|i| i["process"].as_str().unwrap())
+        .collect();
+    assert_eq!(names, ["vmc", "estimator", "planner"]);
+    for (i, at) in incidents.iter().zip([6.0, 12.0, 18.0]) {
+        assert!(i["cause"].as_str().unwrap().contains("SIGKILL"), "{i}");
+        assert_eq!(i["restarted"], true, "{i}");
+        let detected = i["detected_at_s"].as_f64().unwrap();
+        assert!((at..at + 0.05).contains(&detected), "{i}");
+        // Timed from the kill the supervisor sent; its figures go in the closing note.
+        assert!(i["detection_ms"].as_f64().unwrap() >= 0.0, "{i}");
+        let recovered = i["recovered_at_s"].as_f64().expect("recovered");
+        assert!(recovered >= detected && recovered < detected + 0.5, "{i}");
+    }
+    for p in ["vmc", "estimator", "planner"] {
+        assert_eq!(s["restarts"][p], 1, "{p}");
+    }
+    // The trot resumed after the last restart.
+    let v = mean_forward_mps(&run, 22.0, 30.0);
+    assert!((v - 0.3).abs() < 0.03, "{v} m/s after the restarts");
+    let ev = events(&run);
+    assert_eq!(events_of(&ev, "process_exited").len(), 3);
+    assert_eq!(events_of(&ev, "restarted").len(), 3);
+    assert_clean(&run);
+}
