@@ -952,11 +952,7 @@ wire_enum!(
 );
 wire_enum!(
     FaultKind,
-    [
-        FaultKind::Delay,
-        FaultKind::Drop,
-        FaultKind::Corrupt
-    ]
+    [FaultKind::Delay, FaultKind::Drop, FaultKind::Corrupt]
 );
 wire_enum!(
     CtlCommand,

@@ -124,7 +124,10 @@ fn run(cli: Cli) -> Result<()> {
                 let now = shm_types::monotonic_ns();
                 if now > due_ns {
                     slips += 1;
-                    tracing::debug!("sim: tick {k} overran by {} µs; clock slipped", (now - due_ns) / 1000);
+                    tracing::debug!(
+                        "sim: tick {k} overran by {} µs; clock slipped",
+                        (now - due_ns) / 1000
+                    );
                     due_ns = now + period_ns;
                 }
                 if node.wait(Duration::ZERO).is_err() {

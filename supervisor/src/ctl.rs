@@ -176,7 +176,10 @@ pub fn call(domain: &Domain, request: &Request, timeout: Duration) -> Result<(bo
             return Ok((r.ok == 1, text));
         }
         if pending.number_of_server_connections() == 0 {
-            bail!("the supervisor of domain `{}` is gone", domain.names().domain());
+            bail!(
+                "the supervisor of domain `{}` is gone",
+                domain.names().domain()
+            );
         }
         if Instant::now() > deadline {
             bail!("no answer within {} s", timeout.as_secs_f64());

@@ -166,7 +166,11 @@ impl Deadlines {
         s.last_tick = Some(tick);
         if gap > 0 {
             s.missing += gap;
-            s.miss(gap, log, json!({"cause": "missing", "tick": tick, "ticks": gap}));
+            s.miss(
+                gap,
+                log,
+                json!({"cause": "missing", "tick": tick, "ticks": gap}),
+            );
         }
         if late {
             s.late += 1;
@@ -232,7 +236,11 @@ impl Deadlines {
         let gap = gap_ticks.len() as u64;
         if gap > 0 {
             s.missing += gap;
-            s.miss(gap, log, json!({"cause": "missing", "tick": tick, "ticks": gap}));
+            s.miss(
+                gap,
+                log,
+                json!({"cause": "missing", "tick": tick, "ticks": gap}),
+            );
         }
         if late {
             s.late += 1;

@@ -23,7 +23,8 @@ pub struct EventLog {
 impl EventLog {
     pub fn create(dir: &Path, started: Instant) -> Result<Self> {
         let path = dir.join("events.jsonl");
-        let f = std::fs::File::create(&path).with_context(|| format!("creating {}", path.display()))?;
+        let f =
+            std::fs::File::create(&path).with_context(|| format!("creating {}", path.display()))?;
         Ok(Self {
             out: std::io::BufWriter::new(f),
             started,

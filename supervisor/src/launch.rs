@@ -255,7 +255,10 @@ impl Validate for LaunchFile {
                 ));
             }
             if let Some(d) = &p.deadline {
-                config_io::check::positive(&format!("processes[{i}].deadline.budget_us"), d.budget_us)?;
+                config_io::check::positive(
+                    &format!("processes[{i}].deadline.budget_us"),
+                    d.budget_us,
+                )?;
                 let fits = match d.on_miss {
                     MissPolicy::Count => true,
                     MissPolicy::HoldPlan => p.name == "planner",
@@ -435,10 +438,12 @@ impl Launch {
             match check_process_config(&spec.name, config.as_deref())
                 .with_context(|| format!("{}: process `{}`", path.display(), spec.name))?
             {
-                ProcessFacts::Planner { gait_cycle_s: c, period_s } => {
+                ProcessFacts::Planner {
+                    gait_cycle_s: c,
+                    period_s,
+                } => {
                     gait_cycle_s = c;
-                    planner_period_ticks =
-                        ((period_s / scenario.sim.dt_s).round() as u64).max(1);
+                    planner_period_ticks = ((period_s / scenario.sim.dt_s).round() as u64).max(1);
                 }
                 ProcessFacts::EstimatorMode(mode) => estimator_mode = mode,
                 ProcessFacts::None => {}
@@ -472,9 +477,13 @@ impl Launch {
         }
         let mut swaps = Vec::new();
         for (i, sw) in file.swaps.iter().enumerate() {
-            let (config, program) =
-                resolve_swap(&sw.process, &base.join(&sw.config), sw.command.as_deref(), base)
-                    .with_context(|| format!("{}: swaps[{i}]", path.display()))?;
+            let (config, program) = resolve_swap(
+                &sw.process,
+                &base.join(&sw.config),
+                sw.command.as_deref(),
+                base,
+            )
+            .with_context(|| format!("{}: swaps[{i}]", path.display()))?;
             swaps.push(ResolvedSwap {
                 at_s: sw.at_s,
                 process: sw.process.clone(),
@@ -505,7 +514,10 @@ const DEFAULT_GAIT_CYCLE_S: f64 = 0.5;
 enum ProcessFacts {
     None,
     /// The planner's gait cycle (stance + swing) and planning period, s.
-    Planner { gait_cycle_s: f64, period_s: f64 },
+    Planner {
+        gait_cycle_s: f64,
+        period_s: f64,
+    },
     EstimatorMode(String),
 }
 

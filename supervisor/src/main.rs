@@ -115,6 +115,19 @@ fn ctl_main(args: CtlArgs) -> ExitCode {
             }
         },
     };
+    let live = runtime::domain::live_domains();
+    if !live.contains(&domain) {
+        // Checked before opening anything: a node of a domain nobody owns would leave files.
+        eprintln!(
+            "supervisor ctl: no run is going on in domain `{domain}` (runs going on: {})",
+            if live.is_empty() {
+                "none".to_owned()
+            } else {
+                live.join(", ")
+            }
+        );
+        return ExitCode::from(2);
+    }
     let absolute = |p: &std::path::Path| -> Result<String, String> {
         std::fs::canonicalize(p)
             .map(|p| p.display().to_string())

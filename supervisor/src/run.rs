@@ -309,7 +309,16 @@ fn execute(args: &RunArgs, launch: &Launch) -> Result<SummaryOut> {
             mode,
             out_dir: &out_dir,
         };
-        let mut sup = Supervisor::new(launch, mode, &ctx, &ports, &waitset, ctl, &mut meters, &mut log);
+        let mut sup = Supervisor::new(
+            launch,
+            mode,
+            &ctx,
+            &ports,
+            &waitset,
+            ctl,
+            &mut meters,
+            &mut log,
+        );
         let outcome = sup.run();
         sup.children.stop_all();
         // Final counters arrive with each process's Stopping status.
@@ -334,7 +343,11 @@ fn execute(args: &RunArgs, launch: &Launch) -> Result<SummaryOut> {
         Ok(Ended::Stopped) => ("stopped", "stopped by `supervisor ctl stop`".to_owned()),
         Err(e) => ("failed", format!("{e:#}")),
     };
-    log.log("run_ended", "supervisor", json!({"outcome": outcome, "reason": reason}));
+    log.log(
+        "run_ended",
+        "supervisor",
+        json!({"outcome": outcome, "reason": reason}),
+    );
     log.flush();
     let rec = meters.recorder.finish()?;
     let estimator_rejected = meters
@@ -607,7 +620,11 @@ impl<'a> Supervisor<'a> {
                 }
             }
             tracing::info!("supervisor: {} ready", p.spec.name);
-            self.log.log("ready", &p.spec.name, json!({"pid": self.children.list[index].pid}));
+            self.log.log(
+                "ready",
+                &p.spec.name,
+                json!({"pid": self.children.list[index].pid}),
+            );
         }
         let wall_limit = Duration::from_secs_f64(
             self.launch
@@ -780,7 +797,10 @@ impl<'a> Supervisor<'a> {
             && i.plan_instance == sw.to_instance
             && i.plan_stamp_ns != 0
         {
-            sw.switch_tick = Some(sw.switch_tick.map_or(c.header.tick, |t| t.min(c.header.tick)));
+            sw.switch_tick = Some(
+                sw.switch_tick
+                    .map_or(c.header.tick, |t| t.min(c.header.tick)),
+            );
             if let Some(sw) = self.swap.take() {
                 self.retire_old(sw, c.header.tick);
             }
@@ -799,17 +819,17 @@ impl<'a> Supervisor<'a> {
             let instance = self.children.list[e.index].instance;
             let cause = describe(e.status);
             if e.requested {
-                self.log.log("stopped", &name, json!({"instance": instance, "status": cause}));
+                self.log.log(
+                    "stopped",
+                    &name,
+                    json!({"instance": instance, "status": cause}),
+                );
                 continue;
             }
-            let detection_ms = self
-                .kills
-                .iter()
-                .position(|(i, _)| *i == e.index)
-                .map(|k| {
-                    let sent = self.kills.remove(k).1;
-                    e.seen.saturating_duration_since(sent).as_secs_f64() * 1e3
-                });
+            let detection_ms = self.kills.iter().position(|(i, _)| *i == e.index).map(|k| {
+                let sent = self.kills.remove(k).1;
+                e.seen.saturating_duration_since(sent).as_secs_f64() * 1e3
+            });
             self.log.log(
                 "process_exited",
                 &name,
@@ -818,14 +838,20 @@ impl<'a> Supervisor<'a> {
             // A swap candidate that dies is rolled back, not restarted.
             if self.swap.as_ref().is_some_and(|s| s.candidate == e.index) {
                 if let Some(sw) = self.swap.take() {
-                    self.end_swap(sw, "rolled_back", format!("the new {name} exited ({cause})"));
+                    self.end_swap(
+                        sw,
+                        "rolled_back",
+                        format!("the new {name} exited ({cause})"),
+                    );
                 }
                 continue;
             }
             if name == "sim" {
                 self.fatal = Some(format!(
                     "the sim exited ({cause}): the robot's world is gone, so the run ends; see {}",
-                    self.children.list[e.index].log_path(self.ctx.out_dir).display()
+                    self.children.list[e.index]
+                        .log_path(self.ctx.out_dir)
+                        .display()
                 ));
                 return Ok(());
             }
@@ -885,7 +911,11 @@ impl<'a> Supervisor<'a> {
                 self.deadlines.planner_changed();
             }
             let c = &self.children.list[index];
-            self.log.log("restarted", &name, json!({"pid": c.pid, "restarts": c.restarts}));
+            self.log.log(
+                "restarted",
+                &name,
+                json!({"pid": c.pid, "restarts": c.restarts}),
+            );
         }
         Ok(())
     }
@@ -900,14 +930,16 @@ impl<'a> Supervisor<'a> {
     /// The system mode from the deadlines' policies and the processes that are down.
     fn update_mode(&mut self) -> Result<()> {
         let engaged = |s: &Option<crate::deadlines::Stage>| s.as_ref().is_some_and(|s| s.engaged);
-        let has_planner = self.launch.processes.iter().any(|p| p.spec.name == "planner");
+        let has_planner = self
+            .launch
+            .processes
+            .iter()
+            .any(|p| p.spec.name == "planner");
         let mode = if engaged(&self.deadlines.estimator) || !self.is_running("estimator") {
             SystemMode::SafeStand
-        } else if engaged(&self.deadlines.vmc) || !self.is_running("vmc") || self.watchdog_active
-        {
+        } else if engaged(&self.deadlines.vmc) || !self.is_running("vmc") || self.watchdog_active {
             SystemMode::Watchdog
-        } else if engaged(&self.deadlines.planner) || (has_planner && !self.is_running("planner"))
-        {
+        } else if engaged(&self.deadlines.planner) || (has_planner && !self.is_running("planner")) {
             SystemMode::HoldPlan
         } else {
             SystemMode::Nominal
@@ -952,7 +984,11 @@ impl<'a> Supervisor<'a> {
         {
             let f = self.scheduled_faults.remove(0);
             if let Err(e) = self.inject(&f.process, f.fault) {
-                self.log.log("fault_refused", &f.process, json!({"reason": format!("{e:#}")}));
+                self.log.log(
+                    "fault_refused",
+                    &f.process,
+                    json!({"reason": format!("{e:#}")}),
+                );
             }
         }
         while self
@@ -961,9 +997,12 @@ impl<'a> Supervisor<'a> {
             .is_some_and(|s| s.at_s <= self.sim_time_s)
         {
             let s = self.scheduled_swaps.remove(0);
-            if let Err(e) = self.begin_swap(&s.process, s.config.clone(), s.program.clone(), None)
-            {
-                self.log.log("swap_refused", &s.process, json!({"reason": format!("{e:#}")}));
+            if let Err(e) = self.begin_swap(&s.process, s.config.clone(), s.program.clone(), None) {
+                self.log.log(
+                    "swap_refused",
+                    &s.process,
+                    json!({"reason": format!("{e:#}")}),
+                );
             }
         }
         Ok(())
@@ -988,7 +1027,11 @@ impl<'a> Supervisor<'a> {
         };
         let o = match fault {
             Fault::Kill { sigterm } => {
-                let sig = if sigterm { libc::SIGTERM } else { libc::SIGKILL };
+                let sig = if sigterm {
+                    libc::SIGTERM
+                } else {
+                    libc::SIGKILL
+                };
                 if !self.children.signal(index, sig) {
                     bail!("`{process}` is not running");
                 }
@@ -1062,7 +1105,9 @@ impl<'a> Supervisor<'a> {
                             Ok(()) => ctl::answer(pending, true, "injected"),
                             Err(e) => ctl::answer(pending, false, &format!("{e:#}")),
                         },
-                        Err(e) => ctl::answer(pending, false, &format!("bad fault `{fault_ron}`: {e}")),
+                        Err(e) => {
+                            ctl::answer(pending, false, &format!("bad fault `{fault_ron}`: {e}"))
+                        }
                     }
                 }
             }
@@ -1111,7 +1156,10 @@ impl<'a> Supervisor<'a> {
             anyhow!(why)
         };
         if self.swap.is_some() {
-            return Err(refuse(answer, "refused: a swap is already in progress".into()));
+            return Err(refuse(
+                answer,
+                "refused: a swap is already in progress".into(),
+            ));
         }
         let Some(old) = self.children.current(process) else {
             return Err(refuse(answer, format!("refused: no running `{process}`")));
@@ -1262,7 +1310,9 @@ impl<'a> Supervisor<'a> {
             self.sim_time_s / wall.max(1e-9),
             rate,
             misses,
-            SystemMode::from_wire(self.control.mode).unwrap_or_default().name(),
+            SystemMode::from_wire(self.control.mode)
+                .unwrap_or_default()
+                .name(),
             restarts
         );
         self.last_status_line = Instant::now();

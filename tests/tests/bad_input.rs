@@ -209,3 +209,67 @@ fn malformed_robot_and_scenario_files_name_line_and_column() {
         assert!(line > 1 && col >= 1, "{err}");
     }
 }
+
+#[test]
+fn deadline_restart_swap_and_fault_settings_that_cannot_apply_are_refused() {
+    let est = "(name: \"estimator\", config: Some(\"CTRL/estimator.ron\"))";
+    let sim = "(name: \"sim\")";
+    let end = "    ],\n)";
+    let cases: [(&str, &str, &str); 6] = [
+        (
+            est,
+            "(name: \"estimator\", config: Some(\"CTRL/estimator.ron\"), deadline: Some((budget_us: 200, on_miss: HoldPlan)))",
+            "processes[0].deadline.on_miss",
+        ),
+        (
+            est,
+            "(name: \"estimator\", config: Some(\"CTRL/estimator.ron\"), deadline: Some((budget_us: -5, on_miss: Count)))",
+            "processes[0].deadline.budget_us",
+        ),
+        (
+            sim,
+            "(name: \"sim\", restart: Some((when: Always)))",
+            "processes[3].restart.when",
+        ),
+        (
+            end,
+            "    ],\n    swaps: [(at_s: 1.0, process: \"vmc\", config: \"CTRL/vmc.ron\")],\n)",
+            "swaps[0].process",
+        ),
+        (
+            end,
+            "    ],\n    swaps: [(at_s: 1.0, process: \"planner\", config: \"CTRL/no-such-planner.ron\")],\n)",
+            "swaps[0]",
+        ),
+        (
+            end,
+            "    ],\n    faults: [(at_s: 1.0, process: \"mapper\", fault: Kill())],\n)",
+            "faults[0].process",
+        ),
+    ];
+    for (from, to, field) in cases {
+        assert!(GOOD.contains(from), "{from}");
+        let (code, err) = refuse(&launch_with(&GOOD.replacen(from, to, 1)));
+        assert_eq!(code, 2, "{field}: {err}");
+        assert!(err.contains(field), "names {field}: {err}");
+    }
+}
+
+#[test]
+fn ctl_without_a_run_says_so() {
+    let out = std::process::Command::new(supervisor())
+        .args([
+            "ctl",
+            "--domain",
+            "qv-no-such-run",
+            "--timeout-s",
+            "1",
+            "status",
+        ])
+        .output()
+        .expect("supervisor ctl runs");
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("no run is going on"), "{err}");
+    assert!(leftover_files("qv-no-such-run").is_empty());
+}

@@ -34,17 +34,25 @@ fn a_minute_of_realtime_trot_keeps_its_deadlines() {
     let mut total = 0;
     for p in ["estimator", "planner", "vmc"] {
         let m = misses(&s, p, "total");
-        assert!(m <= ticks / 100, "{p}: {m} deadline misses in {ticks} ticks");
+        assert!(
+            m <= ticks / 100,
+            "{p}: {m} deadline misses in {ticks} ticks"
+        );
         assert_eq!(m, misses(&s, p, "late") + misses(&s, p, "missing"));
         total += m;
     }
     let ev = events(&run);
     let miss_events = ev.iter().filter(|e| e["kind"] == "deadline_miss").count() as u64;
     assert!(miss_events > 0 || total == 0);
-    assert!(miss_events <= total, "{miss_events} events for {total} misses");
+    assert!(
+        miss_events <= total,
+        "{miss_events} events for {total} misses"
+    );
     // The sim held a command it did not get in time on at most 1 % of ticks.
     assert!(s["late_commands"].as_u64().unwrap() <= ticks / 100);
-    let p99 = s["latency_us"]["sensor_to_command"]["p99"].as_f64().unwrap();
+    let p99 = s["latency_us"]["sensor_to_command"]["p99"]
+        .as_f64()
+        .unwrap();
     assert!(p99 > 0.0);
     assert_clean(&run);
 }

@@ -27,7 +27,10 @@ fn a_hot_swap_changes_the_velocity_and_no_tick_lacks_a_plan() {
     // Every command had a valid plan, before, during and after the switch; the supervisor saw
     // every command.
     assert_eq!(s["ticks_without_valid_plan"], 0);
-    assert_eq!(s["commands_seen"].as_u64(), s["ticks"].as_u64().map(|t| t + 1));
+    assert_eq!(
+        s["commands_seen"].as_u64(),
+        s["ticks"].as_u64().map(|t| t + 1)
+    );
     // The velocity follows the new planner's cap.
     let before = mean_forward_mps(&run, 5.0, 10.0);
     let after = mean_forward_mps(&run, switch_s + 4.0, 30.0);
@@ -85,7 +88,10 @@ fn a_swap_to_a_planner_that_never_becomes_ready_is_rolled_back() {
     let sw = &s["swaps"][0];
     assert_eq!(sw["outcome"], "rolled_back", "{sw}");
     assert!(
-        sw["reason"].as_str().unwrap().contains("did not become ready"),
+        sw["reason"]
+            .as_str()
+            .unwrap()
+            .contains("did not become ready"),
         "{sw}"
     );
     assert_eq!(s["ticks_without_valid_plan"], 0);

@@ -142,7 +142,11 @@ pub fn abandoned_domains() -> Vec<Domain> {
 /// Domains claimed by a supervisor that is alive: the runs going on now.
 pub fn live_domains() -> Vec<String> {
     let mut out = Vec::new();
-    collect_with_prefix(std::path::Path::new("/dev/shm"), STACK_FILE_PREFIX, &mut out);
+    collect_with_prefix(
+        std::path::Path::new("/dev/shm"),
+        STACK_FILE_PREFIX,
+        &mut out,
+    );
     let mut names: Vec<String> = out
         .iter()
         .filter_map(|p| p.file_name()?.to_str().map(str::to_owned))

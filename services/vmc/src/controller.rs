@@ -605,7 +605,9 @@ pub fn joined_trot(want_trot: bool, contact: &[bool; NUM_LEGS]) -> Option<MainSt
         let stance = state.other().swing_legs();
         swing.iter().any(|l| !contact[l.index()]) && stance.iter().all(|l| contact[l.index()])
     };
-    [MainState::S2, MainState::S2Prime].into_iter().find(|s| fits(*s))
+    [MainState::S2, MainState::S2Prime]
+        .into_iter()
+        .find(|s| fits(*s))
 }
 
 #[cfg(test)]

@@ -193,8 +193,15 @@ impl Background {
             .args(args)
             .output()
             .expect("supervisor ctl runs");
-        let text = if o.status.success() { o.stdout } else { o.stderr };
-        (o.status.success(), String::from_utf8_lossy(&text).into_owned())
+        let text = if o.status.success() {
+            o.stdout
+        } else {
+            o.stderr
+        };
+        (
+            o.status.success(),
+            String::from_utf8_lossy(&text).into_owned(),
+        )
     }
 
     /// The run's status (`ctl status`), once the supervisor answers.
