@@ -177,6 +177,17 @@ pub trait Sample: Copy + core::fmt::Debug + ZeroCopySend + 'static {
     fn header_mut(&mut self) -> &mut Header;
     /// True when every floating-point value of the payload is finite.
     fn is_finite(&self) -> bool;
+    /// True when the payload keeps its type's invariants (a unit quaternion, positive
+    /// durations, an enum in range): an out-of-range sample is rejected like a non-finite one.
+    fn is_consistent(&self) -> bool {
+        true
+    }
+}
+
+/// Whether `q` is a unit quaternion (to the tolerance a producer's rounding needs).
+pub fn is_unit_quaternion(q: &[f64; 4]) -> bool {
+    let n2: f64 = q.iter().map(|v| v * v).sum();
+    (n2 - 1.0).abs() < 1e-3
 }
 
 fn all_finite<const N: usize>(values: &[f64; N]) -> bool {
@@ -237,6 +248,9 @@ impl Sample for SensorSample {
             && all_finite(&self.imu.linear_acceleration_mps2)
             && all_finite(&self.foot_force_n)
             && self.header.sim_time_s.is_finite()
+    }
+    fn is_consistent(&self) -> bool {
+        is_unit_quaternion(&self.imu.orientation_wxyz)
     }
 }
 
@@ -355,6 +369,9 @@ impl Sample for StateEstimate {
             && all_finite(&self.joints.torque_nm)
             && all_finite(&self.foot_force_n)
     }
+    fn is_consistent(&self) -> bool {
+        is_unit_quaternion(&self.orientation_wxyz)
+    }
 }
 
 /// Gait the planner asks for.
@@ -442,6 +459,13 @@ impl Sample for PlanSample {
             self.planned_speed_mps,
         ])
     }
+    fn is_consistent(&self) -> bool {
+        Gait::from_wire(self.gait).is_some()
+            && self.height_m > 0.0
+            && self.stance_s > 0.0
+            && self.swing_s > 0.0
+            && self.valid_for_s > 0.0
+    }
 }
 
 /// What the bottom controller is doing.
@@ -479,6 +503,9 @@ impl Sample for JointCommand {
     }
     fn is_finite(&self) -> bool {
         all_finite(&self.torque_nm)
+    }
+    fn is_consistent(&self) -> bool {
+        ControlMode::from_wire(self.mode).is_some()
     }
 }
 
@@ -643,6 +670,9 @@ impl Sample for Control {
     fn is_finite(&self) -> bool {
         self.header.sim_time_s.is_finite()
     }
+    fn is_consistent(&self) -> bool {
+        SystemMode::from_wire(self.mode).is_some()
+    }
 }
 
 /// A fault a process applies to its own output (fault injection and the deadline tests).
@@ -658,6 +688,17 @@ pub enum FaultKind {
     Corrupt = 2,
 }
 
+/// What a corrupted output carries.
+#[repr(u32)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum Corruption {
+    #[default]
+    Nan = 0,
+    Inf = 1,
+    /// Finite but outside the type's invariants or the consumer's limits.
+    OutOfRange = 2,
+}
+
 /// An order to one process: apply `kind` to its outputs of ticks `from_tick` up to
 /// `from_tick + ticks` (exclusive). Service [`ServiceNames::fault`].
 #[repr(C)]
@@ -669,7 +710,8 @@ pub struct FaultOrder {
     pub target: ProducerId,
     /// A [`FaultKind`] as `u32`.
     pub kind: u32,
-    pub _pad: u32,
+    /// For [`FaultKind::Corrupt`], a [`Corruption`] as `u32`.
+    pub corruption: u32,
     pub from_tick: u64,
     pub ticks: u64,
     /// For [`FaultKind::Delay`], µs.
@@ -953,6 +995,10 @@ wire_enum!(
 wire_enum!(
     FaultKind,
     [FaultKind::Delay, FaultKind::Drop, FaultKind::Corrupt]
+);
+wire_enum!(
+    Corruption,
+    [Corruption::Nan, Corruption::Inf, Corruption::OutOfRange]
 );
 wire_enum!(
     CtlCommand,

@@ -9,6 +9,7 @@ use std::time::{Duration, Instant};
 use anyhow::{Context, Result};
 use clap::Parser;
 use robot_model::RobotDescription;
+use runtime::iceoryx2::node::NodeWaitFailure;
 use runtime::iceoryx2::prelude::*;
 use runtime::iceoryx2::waitset::WaitSetRunResult;
 use runtime::ports::Qos;
@@ -54,12 +55,17 @@ fn run(cli: Cli) -> Result<()> {
         truth: Outbox::new(&node, &names.ground_truth(), Qos::RECORDED, me)?,
         patch: Outbox::new(&node, &names.terrain_patch(), Qos::CONTROL, me)?,
         sensors: Outbox::new(&node, &names.sensors(), Qos::CONTROL, me)?,
-        commands: Inbox::new(&node, &names.command(), Qos::CONTROL)?,
+        commands: Inbox::new(&node, &names.command(), Qos::CONTROL)?.only_from(ProducerKind::Vmc),
         status,
     };
     let waitset = runtime::waitset()?;
     let _guard = runtime::attach(&waitset, &ports.commands)?;
 
+    let mut gate = CommandGate {
+        inbox: &ports.commands,
+        limit_nm: robot.joints.torque_limit_nm,
+        over_limit: 0,
+    };
     let mut sim = Simulation::new(&robot, &scenario);
     ports.status.set_state(ProcessState::Ready)?;
     tracing::info!(
@@ -112,7 +118,7 @@ fn run(cli: Cli) -> Result<()> {
 
         let fresh = match args.mode {
             ClockMode::Lockstep => {
-                match command_lockstep(&waitset, &ports.commands, k, lockstep_wait)? {
+                match command_lockstep(&waitset, &mut gate, k, lockstep_wait)? {
                     Wait::Terminate => return Ok(()),
                     Wait::Command(t) => Some(t),
                     Wait::Missing => None,
@@ -130,10 +136,10 @@ fn run(cli: Cli) -> Result<()> {
                     );
                     due_ns = now + period_ns;
                 }
-                if node.wait(Duration::ZERO).is_err() {
+                if terminating(&node) {
                     return Ok(());
                 }
-                command_for_tick(&ports.commands, k)?
+                gate.for_tick(k)?
             }
         };
         let (input, held) = match fresh {
@@ -159,7 +165,7 @@ fn run(cli: Cli) -> Result<()> {
         let step_ns = step_started.elapsed().as_nanos() as u64;
         ports
             .status
-            .set_input_counters(ports.commands.rejected(), late);
+            .set_input_counters(gate.rejected(), late);
         ports.status.set_overruns(slips);
         ports.status.cycle(k, t, compute_ns + step_ns)?;
     }
@@ -175,31 +181,49 @@ enum Wait {
     Terminate,
 }
 
-/// The torques of the valid command for tick `k` among those pending, if it is there.
-fn command_for_tick(commands: &Inbox<JointCommand>, k: u64) -> Result<Option<Torques>> {
-    commands.clear_events();
-    let mut found = None;
-    while let Some(received) = commands.receive()? {
-        if let Received::Valid(c) = received
-            && c.header.tick == k
-            && ControlMode::from_wire(c.mode).is_some()
-        {
-            found = Some(c.torque_nm);
-        }
+/// Takes in commands: a command beyond the drives' torque limit is refused (counted), not
+/// saturated — a controller saturates its own output, so such a command is a faulty sample.
+struct CommandGate<'a> {
+    inbox: &'a Inbox<JointCommand>,
+    limit_nm: f64,
+    over_limit: u64,
+}
+
+impl CommandGate<'_> {
+    fn rejected(&self) -> u64 {
+        self.inbox.rejected() + self.over_limit
     }
-    Ok(found)
+
+    /// The torques of the valid command for tick `k` among those pending, if it is there.
+    fn for_tick(&mut self, k: u64) -> Result<Option<Torques>> {
+        self.inbox.clear_events();
+        let mut found = None;
+        while let Some(received) = self.inbox.receive()? {
+            let Received::Valid(c) = received else {
+                continue;
+            };
+            if c.torque_nm.iter().any(|t| t.abs() > self.limit_nm) {
+                self.over_limit += 1;
+                continue;
+            }
+            if c.header.tick == k && ControlMode::from_wire(c.mode).is_some() {
+                found = Some(c.torque_nm);
+            }
+        }
+        Ok(found)
+    }
 }
 
 /// Lockstep: waits until the command of tick `k` arrives, at most `wait`.
 fn command_lockstep(
     waitset: &WaitSet<ipc::Service>,
-    commands: &Inbox<JointCommand>,
+    commands: &mut CommandGate,
     k: u64,
     wait: Duration,
 ) -> Result<Wait> {
     let deadline = Instant::now() + wait;
     loop {
-        if let Some(t) = command_for_tick(commands, k)? {
+        if let Some(t) = commands.for_tick(k)? {
             return Ok(Wait::Command(t));
         }
         let left = deadline.saturating_duration_since(Instant::now());
@@ -211,7 +235,7 @@ fn command_lockstep(
             .map_err(|e| anyhow::anyhow!("{e:?}"))
             .context("waiting for the joint command")?
         {
-            WaitSetRunResult::TerminationRequest | WaitSetRunResult::Interrupt => {
+            WaitSetRunResult::TerminationRequest => {
                 return Ok(Wait::Terminate);
             }
             _ => {}
@@ -238,5 +262,17 @@ fn sleep_until_ns(deadline_ns: u64) {
 
 /// Holds the finished scenario until SIGTERM/SIGINT.
 fn wait_for_termination(node: &Node<ipc::Service>) {
-    while node.wait(Duration::from_millis(50)).is_ok() {}
+    while !matches!(
+        node.wait(Duration::from_millis(50)),
+        Err(NodeWaitFailure::TerminationRequest)
+    ) {}
+}
+
+/// Whether SIGTERM/SIGINT asked the process to end (another signal, e.g. SIGCONT after a
+/// stall, is not a reason to stop).
+fn terminating(node: &Node<ipc::Service>) -> bool {
+    matches!(
+        node.wait(Duration::ZERO),
+        Err(NodeWaitFailure::TerminationRequest)
+    )
 }

@@ -65,6 +65,10 @@ pub struct Child {
     pub running: bool,
     /// Restarts so far.
     pub restarts: u32,
+    /// When its last status arrived.
+    pub last_heard: Instant,
+    /// No status for longer than the heartbeat timeout (stalled).
+    pub unresponsive: bool,
     recent_restarts: VecDeque<Instant>,
     proc: Option<std::process::Child>,
     pidfd: Option<PidFd>,
@@ -147,6 +151,8 @@ impl Children {
             pid: 0,
             running: false,
             restarts: 0,
+            last_heard: Instant::now(),
+            unresponsive: false,
             recent_restarts: VecDeque::new(),
             proc: None,
             pidfd: None,
@@ -228,6 +234,8 @@ impl Children {
     pub fn request_stop(&mut self, index: usize) {
         let c = &mut self.list[index];
         if let Some(p) = &c.proc {
+            // A stopped (stalled) process would not see the SIGTERM.
+            signal(p.id(), libc::SIGCONT);
             signal(p.id(), libc::SIGTERM);
             c.life = Life::Stopping {
                 kill_at: Instant::now() + STOP_GRACE,
@@ -280,6 +288,7 @@ impl Children {
             if matches!(p.try_wait(), Ok(Some(_))) {
                 continue;
             }
+            signal(p.id(), libc::SIGCONT);
             signal(p.id(), libc::SIGTERM);
             let deadline = Instant::now() + STOP_GRACE;
             loop {
@@ -364,6 +373,8 @@ fn start(c: &mut Child, ctx: &SpawnContext) -> Result<()> {
     }
     c.proc = Some(proc);
     c.running = false;
+    c.unresponsive = false;
+    c.last_heard = Instant::now();
     c.life = Life::Starting {
         since: Instant::now(),
     };

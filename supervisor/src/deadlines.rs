@@ -14,6 +14,20 @@ use crate::launch::{Deadline, MissPolicy};
 
 /// Estimate ticks remembered to tell a VMC's missing command from a missing estimate.
 const RECENT_TICKS: usize = 512;
+/// A stage whose outputs are this many of its periods behind the sim is silent (stalled, dead):
+/// its policy engages before its next output would show the gap.
+const SILENT_AFTER_PERIODS: u64 = 20;
+
+/// Misses of one stage over a span of ticks, for the fault records.
+#[derive(Clone, Copy, Debug)]
+pub struct MissNote {
+    pub process: &'static str,
+    /// Late outputs (else missing ones).
+    pub late: bool,
+    pub first_tick: u64,
+    pub last_tick: u64,
+    pub count: u64,
+}
 
 /// One stage's deadline and its counts.
 #[derive(Debug)]
@@ -30,12 +44,25 @@ pub struct Stage {
     consecutive_ok: u32,
     /// The policy's mode is on.
     pub engaged: bool,
+    /// Ticks the consumers had been without a fresh output at the last miss.
+    stale: u64,
     last_tick: Option<u64>,
+    /// The newest tick served on time.
+    pub last_on_time: Option<u64>,
+    /// Ticks between two outputs.
+    period: u64,
+    silent: bool,
+    /// Misses since the supervisor last took them.
+    pub notes: Vec<MissNote>,
 }
 
 impl Stage {
-    fn new(process: &'static str, d: &Deadline) -> Self {
+    fn new(process: &'static str, d: &Deadline, period: u64) -> Self {
         Self {
+            last_on_time: None,
+            period,
+            silent: false,
+            notes: Vec::new(),
             process,
             budget_ns: (d.budget_us * 1e3) as u64,
             policy: d.on_miss,
@@ -45,6 +72,7 @@ impl Stage {
             consecutive_misses: 0,
             consecutive_ok: 0,
             engaged: false,
+            stale: 0,
             last_tick: None,
         }
     }
@@ -53,30 +81,93 @@ impl Stage {
         self.late + self.missing
     }
 
-    fn miss(&mut self, n: u64, log: &mut EventLog, fields: serde_json::Value) {
+    /// A miss of `n` outputs over `ticks`, after which the consumers had been `stale` ticks
+    /// without a fresh output.
+    fn miss(
+        &mut self,
+        ticks: (u64, u64),
+        n: u64,
+        stale: u64,
+        log: &mut EventLog,
+        fields: serde_json::Value,
+    ) {
         if n == 0 {
             return;
         }
+        self.stale = stale;
+        self.notes.push(MissNote {
+            process: self.process,
+            late: fields["cause"] == "late",
+            first_tick: ticks.0,
+            last_tick: ticks.1,
+            count: n,
+        });
         self.consecutive_misses = self.consecutive_misses.saturating_add(n as u32);
-        self.consecutive_ok = 0;
         log.log("deadline_miss", self.process, fields);
+        match self.policy {
+            // A late estimate that is still fresh (stale by fewer ticks than the limit) keeps
+            // the safe stand away, and counts towards leaving it.
+            MissPolicy::SafeStand { after } if stale < u64::from(after) => self.fresh(log),
+            _ => {
+                self.consecutive_ok = 0;
+                self.engage_if_due(log);
+            }
+        }
+    }
+
+    fn engage_if_due(&mut self, log: &mut EventLog) {
         let engage = match self.policy {
             MissPolicy::Count => false,
             MissPolicy::HoldPlan | MissPolicy::Watchdog => true,
-            MissPolicy::SafeStand { after } => self.consecutive_misses >= after,
+            // "Late beyond N ticks": the VMC has had no fresh estimate for N ticks.
+            MissPolicy::SafeStand { after } => self.stale >= u64::from(after),
         };
         if engage && !self.engaged {
             self.engaged = true;
             log.log(
                 "policy_engaged",
                 self.process,
-                json!({"policy": format!("{:?}", self.policy), "misses_in_a_row": self.consecutive_misses}),
+                json!({"policy": format!("{:?}", self.policy), "misses_in_a_row": self.consecutive_misses, "stale_ticks": self.stale}),
             );
         }
     }
 
-    fn on_time(&mut self, log: &mut EventLog) {
+    /// Called with the sim's newest tick: a stage far behind it is silent.
+    fn on_clock(&mut self, tick: u64, log: &mut EventLog) -> bool {
+        let after = match self.policy {
+            MissPolicy::SafeStand { after } => u64::from(after),
+            _ => SILENT_AFTER_PERIODS,
+        } * self.period;
+        let Some(last) = self.last_tick else {
+            return false;
+        };
+        if !self.silent && tick > last + after {
+            self.silent = true;
+            self.consecutive_misses = self
+                .consecutive_misses
+                .saturating_add(((tick - last) / self.period) as u32);
+            self.stale = tick - last;
+            self.consecutive_ok = 0;
+            log.log("stage_silent", self.process, json!({"last_tick": last, "tick": tick}));
+            self.engage_if_due(log);
+            return true;
+        }
+        false
+    }
+
+    fn output(&mut self) {
+        self.silent = false;
+    }
+
+    fn on_time(&mut self, tick: u64, log: &mut EventLog) {
+        self.last_on_time = Some(tick);
         self.consecutive_misses = 0;
+        self.stale = 0;
+        self.fresh(log);
+    }
+
+    /// An output the consumers can use: towards releasing the policy.
+    fn fresh(&mut self, log: &mut EventLog) {
         self.consecutive_ok = self.consecutive_ok.saturating_add(1);
         if self.engaged && self.consecutive_ok >= self.recover_after {
             self.engaged = false;
@@ -100,6 +191,8 @@ impl Stage {
 pub struct Deadlines {
     /// Wall-clock lateness counts (realtime runs).
     wall_clock: bool,
+    /// One tick, ns.
+    tick_ns: u64,
     pub estimator: Option<Stage>,
     pub planner: Option<Stage>,
     pub vmc: Option<Stage>,
@@ -111,24 +204,63 @@ pub struct Deadlines {
 impl Deadlines {
     pub fn new(
         wall_clock: bool,
+        tick_s: f64,
         planner_period: u64,
         specs: &[(String, Option<Deadline>)],
     ) -> Self {
         let find = |name: &'static str| {
+            let period = if name == "planner" { planner_period } else { 1 };
             specs
                 .iter()
                 .find(|(n, _)| n == name)
                 .and_then(|(_, d)| d.as_ref())
-                .map(|d| Stage::new(name, d))
+                .map(|d| Stage::new(name, d, period))
         };
         Self {
             wall_clock,
+            tick_ns: ((tick_s * 1e9) as u64).max(1),
             estimator: find("estimator"),
             planner: find("planner"),
             vmc: find("vmc"),
             planner_period,
             last_plan_next_tick: None,
             recent_estimates: VecDeque::with_capacity(RECENT_TICKS),
+        }
+    }
+
+    /// The sim's newest tick: stages far behind it are silent. Returns those that just fell
+    /// silent.
+    pub fn on_clock(&mut self, tick: u64, log: &mut EventLog) -> Vec<&'static str> {
+        let mut silent = Vec::new();
+        for s in [&mut self.estimator, &mut self.planner, &mut self.vmc]
+            .into_iter()
+            .flatten()
+        {
+            if s.on_clock(tick, log) {
+                silent.push(s.process);
+            }
+        }
+        silent
+    }
+
+    /// The misses noted since the last call.
+    pub fn take_notes(&mut self) -> Vec<MissNote> {
+        let mut out = Vec::new();
+        for s in [&mut self.estimator, &mut self.planner, &mut self.vmc]
+            .into_iter()
+            .flatten()
+        {
+            out.append(&mut s.notes);
+        }
+        out
+    }
+
+    pub fn stage(&self, process: &str) -> Option<&Stage> {
+        match process {
+            "estimator" => self.estimator.as_ref(),
+            "planner" => self.planner.as_ref(),
+            "vmc" => self.vmc.as_ref(),
+            _ => None,
         }
     }
 
@@ -159,25 +291,25 @@ impl Deadlines {
         let predicted = e.flags & estimate_flags::PREDICTED != 0;
         let latency = Self::latency_ns(e.header.stamp_ns, e.header.inputs.sensor_stamp_ns);
         let late = !predicted && self.over(&self.estimator, latency);
+        let tick_ns = self.tick_ns;
         let Some(s) = self.estimator.as_mut() else {
             return;
         };
         let gap = s.last_tick.map_or(0, |l| tick.saturating_sub(l + 1));
         s.last_tick = Some(tick);
+        s.output();
         if gap > 0 {
             s.missing += gap;
-            s.miss(
-                gap,
-                log,
-                json!({"cause": "missing", "tick": tick, "ticks": gap}),
-            );
+            let fields = json!({"cause": "missing", "tick": tick, "ticks": gap});
+            s.miss((tick - gap, tick - 1), gap, gap + 1, log, fields);
         }
         if late {
             s.late += 1;
             let budget = s.budget_ns as f64 / 1e3;
-            s.miss(1, log, json!({"cause": "late", "tick": tick, "latency_us": latency as f64 / 1e3, "budget_us": budget}));
+            let fields = json!({"cause": "late", "tick": tick, "latency_us": latency as f64 / 1e3, "budget_us": budget});
+            s.miss((tick, tick), 1, latency / tick_ns, log, fields);
         } else if !predicted && gap == 0 {
-            s.on_time(log);
+            s.on_time(tick, log);
         }
     }
 
@@ -185,26 +317,34 @@ impl Deadlines {
     pub fn on_plan(&mut self, p: &PlanSample, log: &mut EventLog) {
         let latency = Self::latency_ns(p.header.stamp_ns, p.header.inputs.sensor_stamp_ns);
         let late = self.over(&self.planner, latency);
+        let tick_ns = self.tick_ns;
         let period = self.planner_period;
         let due = self.last_plan_next_tick.replace(p.next_tick);
         let Some(s) = self.planner.as_mut() else {
             return;
         };
-        let skipped = due.map_or(0, |d| p.header.tick.saturating_sub(d) / period);
+        let tick = p.header.tick;
+        let skipped = due.map_or(0, |d| tick.saturating_sub(d) / period);
+        s.last_tick = Some(tick);
+        s.output();
         if skipped > 0 {
             s.missing += skipped;
+            let first = due.unwrap_or(tick);
             s.miss(
+                (first, tick.saturating_sub(1).max(first)),
                 skipped,
+                (skipped + 1) * period,
                 log,
-                json!({"cause": "missing", "tick": p.header.tick, "plans": skipped}),
+                json!({"cause": "missing", "tick": tick, "plans": skipped}),
             );
         }
         if late {
             s.late += 1;
             let budget = s.budget_ns as f64 / 1e3;
-            s.miss(1, log, json!({"cause": "late", "tick": p.header.tick, "latency_us": latency as f64 / 1e3, "budget_us": budget}));
+            let fields = json!({"cause": "late", "tick": tick, "latency_us": latency as f64 / 1e3, "budget_us": budget});
+            s.miss((tick, tick), 1, latency / tick_ns, log, fields);
         } else if skipped == 0 {
-            s.on_time(log);
+            s.on_time(tick, log);
         }
     }
 
@@ -223,6 +363,7 @@ impl Deadlines {
         let upstream = Self::latency_ns(i.estimate_stamp_ns, i.sensor_stamp_ns);
         let estimator_late = self.over(&self.estimator, upstream);
         let late = !estimator_late && self.over(&self.vmc, total);
+        let tick_ns = self.tick_ns;
         let gap_ticks: Vec<u64> = match self.vmc.as_ref().and_then(|s| s.last_tick) {
             Some(l) if tick > l + 1 => (l + 1..tick)
                 .filter(|k| self.recent_estimates.contains(k))
@@ -233,21 +374,20 @@ impl Deadlines {
             return;
         };
         s.last_tick = Some(tick);
+        s.output();
         let gap = gap_ticks.len() as u64;
-        if gap > 0 {
+        if let (Some(first), Some(last)) = (gap_ticks.first(), gap_ticks.last()) {
             s.missing += gap;
-            s.miss(
-                gap,
-                log,
-                json!({"cause": "missing", "tick": tick, "ticks": gap}),
-            );
+            let fields = json!({"cause": "missing", "tick": tick, "ticks": gap});
+            s.miss((*first, *last), gap, gap + 1, log, fields);
         }
         if late {
             s.late += 1;
             let budget = s.budget_ns as f64 / 1e3;
-            s.miss(1, log, json!({"cause": "late", "tick": tick, "latency_us": total as f64 / 1e3, "budget_us": budget}));
+            let fields = json!({"cause": "late", "tick": tick, "latency_us": total as f64 / 1e3, "budget_us": budget});
+            s.miss((tick, tick), 1, total / tick_ns, log, fields);
         } else if gap == 0 && !estimator_late {
-            s.on_time(log);
+            s.on_time(tick, log);
         }
     }
 

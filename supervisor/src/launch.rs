@@ -69,8 +69,9 @@ pub struct ProcessSpec {
     /// deadlines, the sim waits).
     #[serde(default)]
     pub deadline: Option<Deadline>,
-    /// What to do when the process dies; default: restart on failure, except the sim (whose
-    /// world cannot be restarted: its death ends the run).
+    /// What to do when the process dies; default: restart after any exit the supervisor did
+    /// not ask for (`Always`), except the sim (whose world cannot be restarted: its death ends
+    /// the run).
     #[serde(default)]
     pub restart: Option<Restart>,
 }
@@ -109,9 +110,10 @@ pub enum MissPolicy {
 #[derive(Clone, Copy, Debug, Deserialize, PartialEq, Eq)]
 pub enum RestartWhen {
     Never,
-    /// After a signal or a non-zero exit code.
+    /// After a signal or a non-zero exit code (a process that exits 0 on an outside SIGTERM
+    /// stays down).
     OnFailure,
-    /// After any exit before the run ends.
+    /// After any exit the supervisor did not ask for.
     Always,
 }
 
@@ -153,7 +155,7 @@ impl Restart {
             when: if process == "sim" {
                 RestartWhen::Never
             } else {
-                RestartWhen::OnFailure
+                RestartWhen::Always
             },
             max_restarts: default_max_restarts(),
             window_s: default_restart_window(),
@@ -192,13 +194,55 @@ pub enum Fault {
     Delay { delay_ms: f64, ticks: u64 },
     /// The outputs of `ticks` ticks not published.
     Drop { ticks: u64 },
-    /// The outputs of `ticks` ticks published with a NaN.
-    Corrupt { ticks: u64 },
+    /// The outputs of `ticks` ticks published corrupted (NaN, inf, or out of range).
+    Corrupt {
+        ticks: u64,
+        #[serde(default)]
+        value: Corruption,
+    },
     /// The process killed with SIGKILL (`sigterm: true`: SIGTERM).
     Kill {
         #[serde(default)]
         sigterm: bool,
     },
+    /// The process stopped (SIGSTOP) for `duration_ms`, then continued (SIGCONT).
+    Stall { duration_ms: f64 },
+    /// A rogue publisher on the process's output service: `samples` copies of its last output,
+    /// shifted, from a producer that is not the process. Consumers must refuse them.
+    Rogue { samples: u32 },
+}
+
+impl Fault {
+    pub fn name(&self) -> &'static str {
+        match self {
+            Fault::Delay { .. } => "delay",
+            Fault::Drop { .. } => "drop",
+            Fault::Corrupt { .. } => "corrupt",
+            Fault::Kill { sigterm: false } => "kill",
+            Fault::Kill { sigterm: true } => "terminate",
+            Fault::Stall { .. } => "stall",
+            Fault::Rogue { .. } => "rogue",
+        }
+    }
+}
+
+/// What a corrupted output carries.
+#[derive(Clone, Copy, Debug, Default, Deserialize, PartialEq, Eq)]
+pub enum Corruption {
+    #[default]
+    Nan,
+    Inf,
+    OutOfRange,
+}
+
+impl From<Corruption> for shm_types::Corruption {
+    fn from(c: Corruption) -> Self {
+        match c {
+            Corruption::Nan => shm_types::Corruption::Nan,
+            Corruption::Inf => shm_types::Corruption::Inf,
+            Corruption::OutOfRange => shm_types::Corruption::OutOfRange,
+        }
+    }
 }
 
 fn default_ready_timeout() -> f64 {
@@ -345,13 +389,24 @@ impl Validate for LaunchFile {
                 ));
             }
             config_io::check::non_negative(&format!("faults[{i}].at_s"), f.at_s)?;
-            if let Fault::Delay { delay_ms, .. } = f.fault {
-                config_io::check::positive(&format!("faults[{i}].fault.delay_ms"), delay_ms)?;
+            match f.fault {
+                Fault::Delay { delay_ms, .. } => {
+                    config_io::check::positive(&format!("faults[{i}].fault.delay_ms"), delay_ms)?
+                }
+                Fault::Stall { duration_ms } => config_io::check::positive(
+                    &format!("faults[{i}].fault.duration_ms"),
+                    duration_ms,
+                )?,
+                _ => {}
             }
-            if f.process == "sim" && !matches!(f.fault, Fault::Kill { .. }) {
+            let on_outputs = matches!(
+                f.fault,
+                Fault::Delay { .. } | Fault::Drop { .. } | Fault::Corrupt { .. }
+            );
+            if f.process == "sim" && on_outputs {
                 return Err(Invalid::new(
                     format!("faults[{i}].fault"),
-                    "the sim takes only Kill faults",
+                    "the sim takes Kill, Stall and Rogue faults only",
                 ));
             }
         }

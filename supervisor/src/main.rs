@@ -9,6 +9,7 @@ mod children;
 mod ctl;
 mod deadlines;
 mod events;
+mod faults;
 mod figures;
 mod latency;
 mod launch;

@@ -24,6 +24,7 @@ use crate::children::{AfterExit, Children, Life, SpawnContext};
 use crate::ctl::{self, CtlServer, Pending, Request};
 use crate::deadlines::{Deadlines, MissCounts};
 use crate::events::EventLog;
+use crate::faults::{FaultBook, FaultRecord};
 use crate::figures::{
     CourseMeter, EstimatorFigures, EstimatorMeter, Locomotion, LocomotionMeter, PathTracking,
     PlannerFigures, Segment,
@@ -38,6 +39,10 @@ const POLL: Duration = Duration::from_millis(5);
 const CONTROL_REPEAT: Duration = Duration::from_millis(500);
 /// How often the live status line is redrawn.
 const STATUS_LINE_PERIOD: Duration = Duration::from_millis(500);
+/// A running process whose heartbeat (every 100 ms) has not come for this long is unresponsive.
+const HEARTBEAT_TIMEOUT: Duration = Duration::from_millis(500);
+/// How long a rogue publisher stays (its samples go with its port).
+const ROGUE_KEEP: Duration = Duration::from_secs(1);
 
 /// Exit codes: 0 the run completed, 1 it failed while running, 2 bad input (nothing started).
 pub fn main(args: RunArgs) -> ExitCode {
@@ -92,7 +97,7 @@ fn kind_of(name: &str) -> ProducerKind {
     }
 }
 
-/// Counters last reported by a process.
+/// Counters reported by a process, summed over its restarts.
 #[derive(Clone, Debug, Default, Serialize)]
 struct ProcessFigures {
     cycles: u64,
@@ -102,6 +107,69 @@ struct ProcessFigures {
     overruns: u64,
     mean_compute_us: f64,
     max_compute_us: f64,
+    /// The counters of earlier lives (a restarted process counts from zero again).
+    #[serde(skip)]
+    carried: Counters,
+    #[serde(skip)]
+    current: Counters,
+    #[serde(skip)]
+    pid: u64,
+}
+
+#[derive(Clone, Copy, Debug, Default)]
+struct Counters {
+    cycles: u64,
+    rejected: u64,
+    late: u64,
+    faults: u64,
+    overruns: u64,
+    compute_ns: u64,
+}
+
+impl Counters {
+    fn of(s: &ProcessStatus) -> Self {
+        Self {
+            cycles: s.cycles,
+            rejected: s.rejected_samples,
+            late: s.late_samples,
+            faults: s.faults_applied,
+            overruns: s.overruns,
+            compute_ns: s.total_compute_ns,
+        }
+    }
+
+    fn plus(self, o: Self) -> Self {
+        Self {
+            cycles: self.cycles + o.cycles,
+            rejected: self.rejected + o.rejected,
+            late: self.late + o.late,
+            faults: self.faults + o.faults,
+            overruns: self.overruns + o.overruns,
+            compute_ns: self.compute_ns + o.compute_ns,
+        }
+    }
+}
+
+impl ProcessFigures {
+    fn update(&mut self, s: &ProcessStatus) {
+        if self.pid != 0 && self.pid != s.pid {
+            self.carried = self.carried.plus(self.current);
+        }
+        self.pid = s.pid;
+        self.current = Counters::of(s);
+        let t = self.carried.plus(self.current);
+        self.cycles = t.cycles;
+        self.rejected_samples = t.rejected;
+        self.late_samples = t.late;
+        self.faults_applied = t.faults;
+        self.overruns = t.overruns;
+        self.max_compute_us = self.max_compute_us.max(s.max_compute_ns as f64 / 1e3);
+        self.mean_compute_us = if t.cycles > 0 {
+            t.compute_ns as f64 / t.cycles as f64 / 1e3
+        } else {
+            0.0
+        };
+    }
 }
 
 /// A process that died, and how the run got over it.
@@ -196,6 +264,8 @@ struct Summary {
     restarts: BTreeMap<String, u32>,
     incidents: Vec<Incident>,
     swaps: Vec<SwapRecord>,
+    /// Every injected fault: injected, detected, recovered.
+    faults: Vec<FaultRecord>,
     /// Commands whose plan was missing or older than its validity, after the first plan.
     ticks_without_valid_plan: u64,
     /// Commands seen by the supervisor (every one, unless its buffer overflowed).
@@ -288,10 +358,14 @@ fn execute(args: &RunArgs, launch: &Launch) -> Result<SummaryOut> {
         let me = ProducerId::new(ProducerKind::Supervisor, 0);
         let ports = Ports {
             status: Inbox::new(&node, &names.status(), Qos::RECORDED)?,
-            truth: Inbox::new(&node, &names.ground_truth(), Qos::RECORDED)?,
-            estimate: Inbox::new(&node, &names.estimate(), Qos::CONTROL.watched())?,
-            plan: Inbox::new(&node, &names.plan(), Qos::CONTROL.watched())?,
-            command: Inbox::new(&node, &names.command(), Qos::CONTROL.watched())?,
+            truth: Inbox::new(&node, &names.ground_truth(), Qos::RECORDED)?
+                .only_from(ProducerKind::Sim),
+            estimate: Inbox::new(&node, &names.estimate(), Qos::CONTROL.watched())?
+                .only_from(ProducerKind::Estimator),
+            plan: Inbox::new(&node, &names.plan(), Qos::CONTROL.watched())?
+                .only_from(ProducerKind::Planner),
+            command: Inbox::new(&node, &names.command(), Qos::CONTROL.watched())?
+                .only_from(ProducerKind::Vmc),
             control: Outbox::new(&node, &names.control(), Qos::CONTROL, me)?,
             fault: Outbox::new(&node, &names.fault(), Qos::CONTROL, me)?,
         };
@@ -311,6 +385,7 @@ fn execute(args: &RunArgs, launch: &Launch) -> Result<SummaryOut> {
         };
         let mut sup = Supervisor::new(
             launch,
+            &node,
             mode,
             &ctx,
             &ports,
@@ -320,6 +395,7 @@ fn execute(args: &RunArgs, launch: &Launch) -> Result<SummaryOut> {
             &mut log,
         );
         let outcome = sup.run();
+        sup.stopping = true;
         sup.children.stop_all();
         // Final counters arrive with each process's Stopping status.
         let _ = sup.drain();
@@ -398,6 +474,7 @@ fn execute(args: &RunArgs, launch: &Launch) -> Result<SummaryOut> {
         restarts: sup_figures.restarts,
         incidents: sup_figures.incidents,
         swaps: sup_figures.swaps,
+        faults: sup_figures.faults,
         ticks_without_valid_plan: sup_figures.ticks_without_valid_plan,
         commands_seen: sup_figures.commands_seen,
         process_figures: meters.figures,
@@ -426,6 +503,7 @@ struct SupervisorFigures {
     restarts: BTreeMap<String, u32>,
     incidents: Vec<Incident>,
     swaps: Vec<SwapRecord>,
+    faults: Vec<FaultRecord>,
     ticks_without_valid_plan: u64,
     commands_seen: u64,
 }
@@ -449,6 +527,22 @@ struct Swap {
 /// The watching part of a run.
 struct Supervisor<'a> {
     launch: &'a Launch,
+    node: &'a Node<ipc::Service>,
+    faults: FaultBook,
+    /// Stalled children: (index, when to continue, fault record).
+    stalled: Vec<(usize, Instant, usize)>,
+    last_estimate: Option<StateEstimate>,
+    last_plan: Option<PlanSample>,
+    /// Rejections of the supervisor's own inboxes already attributed (estimate, plan, command).
+    rejected_seen: [u64; 3],
+    /// The estimator's rejected count at its last status.
+    estimator_rejected: u64,
+    /// Rogue publishers, kept a while so their samples are read before the port goes.
+    rogues: Vec<(Instant, Box<dyn std::any::Any>)>,
+    /// Commands beyond the drives' torque limit (the sim refuses them too).
+    commands_over_limit: u64,
+    /// Set while the children are being stopped: outputs missing then are no misses.
+    stopping: bool,
     ctx: &'a SpawnContext<'a>,
     ports: &'a Ports,
     waitset: &'a WaitSet<ipc::Service>,
@@ -489,6 +583,7 @@ impl<'a> Supervisor<'a> {
     #[allow(clippy::too_many_arguments)]
     fn new(
         launch: &'a Launch,
+        node: &'a Node<ipc::Service>,
         mode: ClockMode,
         ctx: &'a SpawnContext<'a>,
         ports: &'a Ports,
@@ -508,6 +603,16 @@ impl<'a> Supervisor<'a> {
         swaps.sort_by(|a, b| a.at_s.total_cmp(&b.at_s));
         Self {
             launch,
+            node,
+            faults: FaultBook::default(),
+            stalled: Vec::new(),
+            last_estimate: None,
+            last_plan: None,
+            rejected_seen: [0; 3],
+            estimator_rejected: 0,
+            rogues: Vec::new(),
+            commands_over_limit: 0,
+            stopping: false,
             ctx,
             ports,
             waitset,
@@ -517,6 +622,7 @@ impl<'a> Supervisor<'a> {
             children: Children::default(),
             deadlines: Deadlines::new(
                 mode == ClockMode::Realtime,
+                launch.scenario.sim.dt_s,
                 launch.planner_period_ticks,
                 &specs,
             ),
@@ -563,6 +669,7 @@ impl<'a> Supervisor<'a> {
             restarts,
             incidents: std::mem::take(&mut self.incidents),
             swaps: std::mem::take(&mut self.swaps_done),
+            faults: std::mem::take(&mut self.faults.records),
             ticks_without_valid_plan: self.ticks_without_valid_plan,
             commands_seen: self.commands_seen,
         }
@@ -583,7 +690,7 @@ impl<'a> Supervisor<'a> {
         drop(guards);
         Ok(!matches!(
             r,
-            WaitSetRunResult::TerminationRequest | WaitSetRunResult::Interrupt
+            WaitSetRunResult::TerminationRequest
         ))
     }
 
@@ -643,6 +750,7 @@ impl<'a> Supervisor<'a> {
             if let Some(reason) = self.fatal.take() {
                 bail!(reason);
             }
+            self.watch_faults();
             self.restart_due()?;
             self.update_mode()?;
             self.scheduled()?;
@@ -693,9 +801,12 @@ impl<'a> Supervisor<'a> {
         }
         while let Some(r) = self.ports.estimate.receive()? {
             if let runtime::Received::Valid(e) = r {
+                self.last_estimate = Some(e);
                 self.meters.estimator.add_estimate(&e);
                 self.meters.latency.add_estimate(&e);
-                self.deadlines.on_estimate(&e, self.log);
+                if !self.stopping {
+                    self.deadlines.on_estimate(&e, self.log);
+                }
             }
         }
         while let Some(r) = self.ports.plan.receive()? {
@@ -703,8 +814,13 @@ impl<'a> Supervisor<'a> {
                 self.on_plan(&p);
             }
         }
+        let limit = self.launch.robot.joints.torque_limit_nm;
         while let Some(r) = self.ports.command.receive()? {
             if let runtime::Received::Valid(c) = r {
+                if c.torque_nm.iter().any(|t| t.abs() > limit) {
+                    self.commands_over_limit += 1;
+                    continue;
+                }
                 self.on_command(&c);
             }
         }
@@ -726,20 +842,25 @@ impl<'a> Supervisor<'a> {
             format!("{}{instance}", kind.process_name())
         };
         let f = self.meters.figures.entry(key).or_default();
-        f.cycles = s.cycles;
-        f.rejected_samples = s.rejected_samples;
-        f.late_samples = s.late_samples;
-        f.faults_applied = s.faults_applied;
-        f.overruns = s.overruns;
-        f.max_compute_us = s.max_compute_ns as f64 / 1e3;
-        f.mean_compute_us = if s.cycles > 0 {
-            s.total_compute_ns as f64 / s.cycles as f64 / 1e3
-        } else {
-            0.0
-        };
+        f.update(s);
+        let (rejected, applied) = (f.rejected_samples, f.faults_applied);
+        self.faults.on_applied(kind.process_name(), applied);
+        if kind == ProducerKind::Estimator {
+            // Samples of the sim's streams the estimator refused: a rogue on the sensors.
+            let delta = rejected.saturating_sub(self.estimator_rejected);
+            self.estimator_rejected = rejected;
+            self.faults.on_rejected("sim", delta, self.sim_time_s);
+        }
         let Some(index) = self.children.by_pid(s.pid) else {
             return;
         };
+        let c = &mut self.children.list[index];
+        c.last_heard = Instant::now();
+        if c.unresponsive {
+            c.unresponsive = false;
+            let name = c.name.clone();
+            self.log.log("responsive", &name, json!({"pid": s.pid}));
+        }
         let c = &mut self.children.list[index];
         if matches!(c.life, Life::Starting { .. })
             && matches!(state, Some(ProcessState::Ready | ProcessState::Running))
@@ -762,10 +883,15 @@ impl<'a> Supervisor<'a> {
                 inc.recovered_at_s = Some(self.sim_time_s);
                 self.log.log("recovered", &name, json!({"recovery_ms": ms}));
             }
+            if restarted {
+                self.faults
+                    .on_back(&name, &["kill", "terminate"], None, self.sim_time_s);
+            }
         }
     }
 
     fn on_plan(&mut self, p: &PlanSample) {
+        self.last_plan = Some(*p);
         let instance = p.header.producer.instance;
         if let Some(sw) = self.swap.as_mut()
             && instance == sw.to_instance
@@ -775,14 +901,18 @@ impl<'a> Supervisor<'a> {
         if instance == self.control.planner_for(p.header.tick) {
             self.plan_valid_for_s = p.valid_for_s;
             self.meters.course.add_plan(p);
-            self.deadlines.on_plan(p, self.log);
+            if !self.stopping {
+                self.deadlines.on_plan(p, self.log);
+            }
         }
     }
 
     fn on_command(&mut self, c: &JointCommand) {
         self.commands_seen += 1;
         self.meters.latency.add_command(c);
-        self.deadlines.on_command(c, self.log);
+        if !self.stopping {
+            self.deadlines.on_command(c, self.log);
+        }
         let i = &c.header.inputs;
         if i.plan_stamp_ns != 0 {
             self.had_plan = true;
@@ -830,6 +960,7 @@ impl<'a> Supervisor<'a> {
                 let sent = self.kills.remove(k).1;
                 e.seen.saturating_duration_since(sent).as_secs_f64() * 1e3
             });
+            self.faults.on_exit(&name, e.seen, self.sim_time_s);
             self.log.log(
                 "process_exited",
                 &name,
@@ -920,11 +1051,73 @@ impl<'a> Supervisor<'a> {
         Ok(())
     }
 
-    /// Whether the current process called `name` is up (not dead, not restarting).
+    /// Whether the current process called `name` is up (not dead, not restarting, not
+    /// unresponsive).
     fn is_running(&self, name: &str) -> bool {
-        self.children
-            .current(name)
-            .is_some_and(|i| self.children.list[i].life == Life::Up)
+        self.children.current(name).is_some_and(|i| {
+            let c = &self.children.list[i];
+            c.life == Life::Up && !c.unresponsive
+        })
+    }
+
+    /// Detection and recovery of the injected faults; heartbeats; stalls to end.
+    fn watch_faults(&mut self) {
+        let t = self.sim_time_s;
+        for process in self.deadlines.on_clock(self.sim_tick, self.log) {
+            self.faults.on_silent(process, t);
+        }
+        let notes = self.deadlines.take_notes();
+        self.faults.on_misses(&notes, t);
+        let rejected = [
+            self.ports.estimate.rejected(),
+            self.ports.plan.rejected(),
+            self.ports.command.rejected() + self.commands_over_limit,
+        ];
+        for (i, process) in ["estimator", "planner", "vmc"].into_iter().enumerate() {
+            let delta = rejected[i].saturating_sub(self.rejected_seen[i]);
+            self.faults.on_rejected(process, delta, t);
+            let on_time = self.deadlines.stage(process).and_then(|s| s.last_on_time);
+            self.faults
+                .on_back(process, &["delay", "drop", "stall"], on_time, t);
+        }
+        self.rejected_seen = rejected;
+        for process in ["estimator", "planner", "vmc", "sim"] {
+            self.faults
+                .on_back(process, &["corrupt", "rogue"], Some(self.sim_tick), t);
+        }
+        let now = Instant::now();
+        self.rogues.retain(|(until, _)| now < *until);
+        let mut i = 0;
+        while i < self.stalled.len() {
+            let (index, until, record) = self.stalled[i];
+            if now < until {
+                i += 1;
+                continue;
+            }
+            self.stalled.remove(i);
+            self.children.signal(index, libc::SIGCONT);
+            if let Some(r) = self.faults.records.get_mut(record) {
+                r.to_tick = self.sim_tick;
+            }
+            let name = self.children.list[index].name.clone();
+            self.log.log("fault_ended", &name, json!({"fault": "stall"}));
+        }
+        for c in &mut self.children.list {
+            if c.life == Life::Up
+                && c.running
+                && !c.unresponsive
+                && c.last_heard.elapsed() > HEARTBEAT_TIMEOUT
+            {
+                c.unresponsive = true;
+                let name = c.name.clone();
+                self.log.log(
+                    "unresponsive",
+                    &name,
+                    json!({"silent_ms": c.last_heard.elapsed().as_secs_f64() * 1e3}),
+                );
+                self.faults.on_silent(&name, t);
+            }
+        }
     }
 
     /// The system mode from the deadlines' policies and the processes that are down.
@@ -1015,6 +1208,7 @@ impl<'a> Supervisor<'a> {
             .current(process)
             .with_context(|| format!("no running process `{process}`"))?;
         let instance = self.children.list[index].instance;
+        let pid = self.children.list[index].pid;
         // Faults on outputs start a few ticks ahead, so the order is there before its tick.
         let from_tick = self.sim_tick + 2 * self.launch.planner_period_ticks.max(5);
         let order = |kind: FaultKind, ticks: u64, delay_us: u64| FaultOrder {
@@ -1025,7 +1219,8 @@ impl<'a> Supervisor<'a> {
             delay_us,
             ..Default::default()
         };
-        let o = match fault {
+        let now_tick = self.sim_tick;
+        let (o, window) = match fault {
             Fault::Kill { sigterm } => {
                 let sig = if sigterm {
                     libc::SIGTERM
@@ -1036,30 +1231,113 @@ impl<'a> Supervisor<'a> {
                     bail!("`{process}` is not running");
                 }
                 self.kills.push((index, Instant::now()));
-                self.log.log(
-                    "fault_injected",
-                    process,
-                    json!({"fault": format!("{fault:?}"), "pid": self.children.list[index].pid}),
-                );
-                return Ok(());
+                (None, (now_tick, now_tick))
             }
-            Fault::Delay { delay_ms, ticks } => {
-                order(FaultKind::Delay, ticks, (delay_ms * 1e3) as u64)
+            Fault::Stall { duration_ms } => {
+                if !self.children.signal(index, libc::SIGSTOP) {
+                    bail!("`{process}` is not running");
+                }
+                let until = Instant::now() + Duration::from_secs_f64(duration_ms / 1000.0);
+                self.stalled.push((index, until, self.faults.records.len()));
+                (None, (now_tick, u64::MAX))
             }
-            Fault::Drop { ticks } => order(FaultKind::Drop, ticks, 0),
-            Fault::Corrupt { ticks } => order(FaultKind::Corrupt, ticks, 0),
+            Fault::Rogue { samples } => {
+                self.rogue(process, samples)?;
+                (None, (now_tick, now_tick))
+            }
+            Fault::Delay { delay_ms, ticks } => (
+                Some(order(FaultKind::Delay, ticks, (delay_ms * 1e3) as u64)),
+                (from_tick, from_tick + ticks),
+            ),
+            Fault::Drop { ticks } => (
+                Some(order(FaultKind::Drop, ticks, 0)),
+                (from_tick, from_tick + ticks),
+            ),
+            Fault::Corrupt { ticks, value } => {
+                let mut o = order(FaultKind::Corrupt, ticks, 0);
+                o.corruption = shm_types::Corruption::from(value).to_wire();
+                (Some(o), (from_tick, from_tick + ticks))
+            }
         };
-        let mut o = o;
-        o.header = self
-            .ports
-            .fault
-            .header(self.sim_tick, self.sim_time_s, Provenance::default());
-        self.ports.fault.publish(o)?;
+        if let Some(mut o) = o {
+            o.header = self
+                .ports
+                .fault
+                .header(self.sim_tick, self.sim_time_s, Provenance::default());
+            self.ports.fault.publish(o)?;
+        }
+        let applied = self
+            .meters
+            .figures
+            .get(process)
+            .map_or(0, |f| f.faults_applied);
+        let mut record = FaultRecord::new(fault.name(), process, self.sim_time_s, window, applied);
+        if window.1 > window.0 && window.1 != u64::MAX {
+            record.start_s = window.0 as f64 * self.launch.scenario.sim.dt_s;
+        }
+        self.faults.add(record);
         self.log.log(
             "fault_injected",
             process,
-            json!({"fault": format!("{fault:?}"), "from_tick": from_tick}),
+            json!({"fault": format!("{fault:?}"), "pid": pid, "from_tick": window.0}),
         );
+        Ok(())
+    }
+
+    fn keep_rogue<T: 'static>(&mut self, port: T) {
+        self.rogues.push((Instant::now() + ROGUE_KEEP, Box::new(port)));
+    }
+
+    /// A rogue publisher on `process`'s output service: plausible samples from a producer that
+    /// is not `process`, which every consumer must refuse.
+    fn rogue(&mut self, process: &str, samples: u32) -> Result<()> {
+        let names = Domain::new(self.ctx.domain)?.names().clone();
+        let me = ProducerId::new(ProducerKind::Unknown, 666);
+        let node = self.node;
+        match process {
+            "estimator" => {
+                let out = Outbox::<StateEstimate>::new(node, &names.estimate(), Qos::CONTROL, me)?;
+                let mut e = self.last_estimate.unwrap_or_default();
+                e.orientation_wxyz = [1.0, 0.0, 0.0, 0.0];
+                e.position_m[0] += 1.0;
+                for _ in 0..samples {
+                    out.publish(e)?;
+                }
+                self.keep_rogue(out);
+            }
+            "planner" => {
+                let out = Outbox::<PlanSample>::new(node, &names.plan(), Qos::CONTROL, me)?;
+                let mut p = self.last_plan.unwrap_or_default();
+                p.forward_mps = 1.0;
+                for _ in 0..samples {
+                    out.publish(p)?;
+                }
+                self.keep_rogue(out);
+            }
+            "vmc" => {
+                let out = Outbox::<JointCommand>::new(node, &names.command(), Qos::CONTROL, me)?;
+                let mut c = JointCommand::default();
+                c.header.tick = self.sim_tick + 1;
+                for _ in 0..samples {
+                    out.publish(c)?;
+                }
+                self.keep_rogue(out);
+            }
+            _ => {
+                let out = Outbox::<shm_types::SensorSample>::new(
+                    node,
+                    &names.sensors(),
+                    Qos::CONTROL,
+                    me,
+                )?;
+                let mut s = shm_types::SensorSample::default();
+                s.imu.orientation_wxyz = [1.0, 0.0, 0.0, 0.0];
+                for _ in 0..samples {
+                    out.publish(s)?;
+                }
+                self.keep_rogue(out);
+            }
+        }
         Ok(())
     }
 

@@ -57,22 +57,38 @@ fn a_minute_of_realtime_trot_keeps_its_deadlines() {
     assert_clean(&run);
 }
 
+fn faults(s: &Value) -> &Vec<Value> {
+    s["faults"].as_array().expect("faults")
+}
+
+fn count(f: &Value, what: &str) -> u64 {
+    f[what].as_u64().unwrap_or_else(|| panic!("{what} in {f}"))
+}
+
 #[test]
-fn late_planner_and_estimator_engage_their_policies() {
+fn late_samples_are_all_detected_and_engage_their_policies() {
     let _alone = ALONE.lock().unwrap_or_else(|e| e.into_inner());
     let run = run_launch("configs/launch/deadline_faults.ron", "rtlate", &[]);
     assert!(run.output.status.success(), "{}", run.stderr());
     let s = run.summary();
     assert_eq!(s["fell"], false, "fell at {}", s["fell_at_s"]);
-    let applied = |p: &str| s["process_figures"][p]["faults_applied"].as_u64().unwrap();
-    // Every output the switch delayed was seen late (the machine adds a few of its own).
-    let (planner_delayed, estimator_delayed) = (applied("planner"), applied("estimator"));
-    assert!(planner_delayed >= 20, "{planner_delayed}");
-    assert!(estimator_delayed >= 5, "{estimator_delayed}");
-    assert!(misses(&s, "planner", "late") >= planner_delayed);
-    assert!(misses(&s, "estimator", "late") >= estimator_delayed);
+    let f = faults(&s);
+    let delays: Vec<(&str, f64)> = f
+        .iter()
+        .map(|r| (r["process"].as_str().unwrap(), r["at_s"].as_f64().unwrap()))
+        .collect();
+    assert_eq!(delays.len(), 6, "{f:?}");
+    // Every output the switch delayed (2, 5, 20 ms) was detected late: injected = detected.
+    // A machine that is itself late now and then may add one.
+    for r in f {
+        assert_eq!(r["kind"], "delay");
+        let (late, injected) = (count(r, "late"), count(r, "injected"));
+        assert!(injected >= 1, "{r}");
+        assert!(late >= injected && late <= injected + 1, "{r}");
+        assert!(r["recovered_at_s"].as_f64().is_some(), "{r}");
+    }
     // The policies: the VMC held the plan while the planner was late, stood safely while the
-    // estimate was late, and the stack came back to nominal.
+    // estimate was late beyond 20 ticks, and the stack came back to nominal each time.
     let changes = s["mode_changes"].as_array().unwrap();
     let entered = |mode: &str, from: f64, to: f64| {
         changes.iter().any(|c| {
@@ -80,9 +96,11 @@ fn late_planner_and_estimator_engage_their_policies() {
             c["to"] == mode && t >= from && t <= to
         })
     };
-    assert!(entered("hold_plan", 6.0, 6.7), "{changes:?}");
-    assert!(entered("safe_stand", 12.0, 12.2), "{changes:?}");
-    assert!(entered("nominal", 12.05, 19.0), "{changes:?}");
+    for at in [4.0, 6.0, 8.0] {
+        assert!(entered("hold_plan", at, at + 0.5), "{at}: {changes:?}");
+    }
+    assert!(entered("safe_stand", 15.0, 15.2), "{changes:?}");
+    assert!(entered("nominal", 15.05, 20.0), "{changes:?}");
     let ev = events(&run);
     for (process, kind) in [
         ("planner", "policy_engaged"),
@@ -96,7 +114,49 @@ fn late_planner_and_estimator_engage_their_policies() {
         );
     }
     // The trot went on.
-    let v = mean_forward_mps(&run, 15.0, 20.0);
+    let v = mean_forward_mps(&run, 16.0, 20.0);
     assert!((v - 0.3).abs() < 0.05, "{v} m/s");
+    assert_clean(&run);
+}
+
+#[test]
+fn one_fault_of_each_kind_is_detected_and_the_robot_trots_on() {
+    let _alone = ALONE.lock().unwrap_or_else(|e| e.into_inner());
+    let run = run_launch("configs/launch/faults.ron", "rtfaults", &[]);
+    assert!(run.output.status.success(), "{}", run.stderr());
+    let s = run.summary();
+    assert_eq!(s["fell"], false, "fell at {}", s["fell_at_s"]);
+    let f = faults(&s);
+    assert_eq!(f.len(), 15, "{f:?}");
+    for r in f {
+        let kind = r["kind"].as_str().unwrap();
+        assert!(r["detected_at_s"].as_f64().is_some(), "undetected: {r}");
+        assert!(r["recovered_at_s"].as_f64().is_some(), "unrecovered: {r}");
+        match kind {
+            // Injected = detected.
+            "drop" => assert_eq!(count(r, "missing"), count(r, "injected"), "{r}"),
+            "corrupt" => {
+                assert!(count(r, "injected") >= 1, "{r}");
+                assert_eq!(count(r, "rejected"), count(r, "injected"), "{r}");
+            }
+            "delay" => assert!(count(r, "late") >= count(r, "injected"), "{r}"),
+            "rogue" => assert_eq!(count(r, "rejected"), 5, "{r}"),
+            "kill" | "terminate" => assert_eq!(r["detected_by"], "exit", "{r}"),
+            "stall" => assert!(count(r, "detected") >= 1, "{r}"),
+            other => panic!("unexpected fault kind {other}"),
+        }
+    }
+    assert_eq!(s["restarts"]["planner"], 2);
+    assert_eq!(s["restarts"]["vmc"], 1);
+    assert_eq!(s["restarts"]["estimator"], 1);
+    // Corrupted commands never became torques: the sim refused each one.
+    let vmc_corrupt: u64 = f
+        .iter()
+        .filter(|r| r["kind"] == "corrupt" && r["process"] == "vmc")
+        .map(|r| count(r, "injected"))
+        .sum();
+    assert!(s["process_figures"]["sim"]["rejected_samples"].as_u64().unwrap() >= vmc_corrupt);
+    let v = mean_forward_mps(&run, 44.5, 48.0);
+    assert!((v - 0.3).abs() < 0.08, "{v} m/s after the last restart");
     assert_clean(&run);
 }

@@ -16,7 +16,7 @@ use runtime::ports::Qos;
 use runtime::{Action, ClockMode, Faults, Inbox, Outbox, Process, ProcessArgs, Received};
 use scenario::Scenario;
 use shm_types::{
-    GroundTruth, ProcessState, ProducerKind, Provenance, SensorSample, StateEstimate,
+    Corruption, GroundTruth, ProcessState, ProducerKind, Provenance, SensorSample, StateEstimate,
     estimate_flags,
 };
 
@@ -49,8 +49,10 @@ fn run(cli: Cli) -> Result<()> {
         domain,
     } = Process::start(&args, "estimator", ProducerKind::Estimator)?;
     let names = domain.names();
-    let sensors = Inbox::<SensorSample>::new(&node, &names.sensors(), Qos::CONTROL)?;
-    let truth = Inbox::<GroundTruth>::new(&node, &names.ground_truth(), Qos::CONTROL)?;
+    let sensors = Inbox::<SensorSample>::new(&node, &names.sensors(), Qos::CONTROL)?
+        .only_from(ProducerKind::Sim);
+    let truth = Inbox::<GroundTruth>::new(&node, &names.ground_truth(), Qos::CONTROL)?
+        .only_from(ProducerKind::Sim);
     let estimate = Outbox::<StateEstimate>::new(&node, &names.estimate(), Qos::CONTROL, me)?;
     let mut faults = Faults::new(&node, names, me)?;
     let waitset = runtime::waitset()?;
@@ -85,7 +87,7 @@ fn run(cli: Cli) -> Result<()> {
         .map_err(|e| anyhow::anyhow!("{e:?}"))?;
         if matches!(
             result,
-            WaitSetRunResult::TerminationRequest | WaitSetRunResult::Interrupt
+            WaitSetRunResult::TerminationRequest
         ) {
             return Ok(());
         }
@@ -162,8 +164,12 @@ fn run(cli: Cli) -> Result<()> {
         let compute_ns = started.elapsed().as_nanos() as u64;
         match faults.apply(e.header.tick)? {
             Action::Drop => {}
-            Action::Corrupt => {
-                e.position_m[2] = f64::NAN;
+            Action::Corrupt(c) => {
+                match c {
+                    Corruption::Nan => e.position_m[2] = f64::NAN,
+                    Corruption::Inf => e.linear_velocity_mps[0] = f64::INFINITY,
+                    Corruption::OutOfRange => e.orientation_wxyz = [2.0, 0.0, 0.0, 0.0],
+                }
                 estimate.publish(e)?;
             }
             Action::Publish => {

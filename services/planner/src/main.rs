@@ -11,7 +11,7 @@ use runtime::iceoryx2::waitset::WaitSetRunResult;
 use runtime::ports::Qos;
 use runtime::{Action, Faults, Inbox, Outbox, Process, ProcessArgs};
 use scenario::Scenario;
-use shm_types::{PlanSample, ProcessState, ProducerKind, Provenance, StateEstimate, TerrainPatch};
+use shm_types::{Corruption, PlanSample, ProcessState, ProducerKind, Provenance, StateEstimate, TerrainPatch};
 
 #[derive(Parser, Debug)]
 #[command(about = "The upper controller: plans velocity, height and gait timing for the VMC.")]
@@ -42,8 +42,10 @@ fn run(cli: Cli) -> Result<()> {
         ProducerKind::Planner,
     )?;
     let names = domain.names();
-    let estimates = Inbox::<StateEstimate>::new(&node, &names.estimate(), Qos::CONTROL)?;
-    let patches = Inbox::<TerrainPatch>::new(&node, &names.terrain_patch(), Qos::CONTROL)?;
+    let estimates = Inbox::<StateEstimate>::new(&node, &names.estimate(), Qos::CONTROL)?
+        .only_from(ProducerKind::Estimator);
+    let patches = Inbox::<TerrainPatch>::new(&node, &names.terrain_patch(), Qos::CONTROL)?
+        .only_from(ProducerKind::Sim);
     let plans = Outbox::<PlanSample>::new(&node, &names.plan(), Qos::CONTROL, me)?;
     let mut faults = Faults::new(&node, names, me)?;
     let waitset = runtime::waitset()?;
@@ -61,7 +63,9 @@ fn run(cli: Cli) -> Result<()> {
             )
             .map_err(|e| anyhow::anyhow!("{e:?}"))?
         {
-            WaitSetRunResult::TerminationRequest | WaitSetRunResult::Interrupt => return Ok(()),
+            // Interrupt: another signal (e.g. SIGCONT after a stall); termination is a
+            // TerminationRequest.
+            WaitSetRunResult::TerminationRequest => return Ok(()),
             _ => {}
         }
         estimates.clear_events();
@@ -96,8 +100,12 @@ fn run(cli: Cli) -> Result<()> {
         let compute_ns = started.elapsed().as_nanos() as u64;
         match faults.apply(tick)? {
             Action::Drop => {}
-            Action::Corrupt => {
-                plan.forward_mps = f64::NAN;
+            Action::Corrupt(c) => {
+                match c {
+                    Corruption::Nan => plan.forward_mps = f64::NAN,
+                    Corruption::Inf => plan.yaw_rate_rad_s = f64::INFINITY,
+                    Corruption::OutOfRange => plan.height_m = -1.0,
+                }
                 plans.publish(plan)?;
             }
             Action::Publish => {

@@ -6,7 +6,7 @@ use std::time::Duration;
 
 use anyhow::Result;
 use iceoryx2::prelude::*;
-use shm_types::{FaultKind, FaultOrder, ProducerId, ServiceNames, WireEnum};
+use shm_types::{Corruption, FaultKind, FaultOrder, ProducerId, ServiceNames, WireEnum};
 
 use crate::ports::{Inbox, Qos};
 
@@ -18,7 +18,7 @@ const MAX_ORDERS: usize = 16;
 pub enum Action {
     Publish,
     Drop,
-    Corrupt,
+    Corrupt(Corruption),
 }
 
 /// The fault orders addressed to one process.
@@ -32,7 +32,8 @@ pub struct Faults {
 impl Faults {
     pub fn new(node: &Node<ipc::Service>, names: &ServiceNames, me: ProducerId) -> Result<Self> {
         Ok(Self {
-            inbox: Inbox::new(node, &names.fault(), Qos::CONTROL)?,
+            inbox: Inbox::new(node, &names.fault(), Qos::CONTROL)?
+                .only_from(shm_types::ProducerKind::Supervisor),
             me,
             orders: Vec::new(),
             applied: 0,
@@ -57,7 +58,10 @@ impl Faults {
             match FaultKind::from_wire(o.kind) {
                 Some(FaultKind::Delay) => std::thread::sleep(Duration::from_micros(o.delay_us)),
                 Some(FaultKind::Drop) => action = Action::Drop,
-                Some(FaultKind::Corrupt) if action == Action::Publish => action = Action::Corrupt,
+                Some(FaultKind::Corrupt) if action == Action::Publish => {
+                    action =
+                        Action::Corrupt(Corruption::from_wire(o.corruption).unwrap_or_default());
+                }
                 _ => {}
             }
         }

@@ -7,7 +7,7 @@ use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
-use shm_types::{Header, ProducerId, Sample, monotonic_ns};
+use shm_types::{Header, ProducerId, ProducerKind, Sample, WireEnum, monotonic_ns};
 
 /// Quality of service of one sample service. One function decides it for every opener, so all
 /// processes agree on the service's settings.
@@ -156,7 +156,8 @@ impl<T: Sample> Outbox<T> {
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum Received<T> {
     Valid(T),
-    /// Wrong contract version or a non-finite value: counted, never used.
+    /// Wrong contract version, a non-finite or inconsistent value, or an unexpected producer:
+    /// counted, never used.
     Rejected,
 }
 
@@ -165,6 +166,8 @@ pub struct Inbox<T: Sample> {
     subscriber: Subscriber<ipc::Service, T, ()>,
     listener: Listener<ipc::Service>,
     rejected: std::cell::Cell<u64>,
+    /// Samples from any other kind of producer are rejected (a rogue publisher on the service).
+    expected: Option<ProducerKind>,
 }
 
 impl<T: Sample> Inbox<T> {
@@ -184,7 +187,14 @@ impl<T: Sample> Inbox<T> {
             subscriber,
             listener,
             rejected: std::cell::Cell::new(0),
+            expected: None,
         })
+    }
+
+    /// Accepts samples from producers of `kind` only; others are rejected and counted.
+    pub fn only_from(mut self, kind: ProducerKind) -> Self {
+        self.expected = Some(kind);
+        self
     }
 
     /// The listener to attach to a WaitSet.
@@ -207,7 +217,14 @@ impl<T: Sample> Inbox<T> {
             return Ok(None);
         };
         let value = *sample.payload();
-        if value.header().is_compatible() && value.is_finite() {
+        let from_expected = self
+            .expected
+            .is_none_or(|k| value.header().producer.kind == k.to_wire());
+        if value.header().is_compatible()
+            && from_expected
+            && value.is_finite()
+            && value.is_consistent()
+        {
             Ok(Some(Received::Valid(value)))
         } else {
             self.rejected.set(self.rejected.get() + 1);

@@ -13,7 +13,7 @@ use runtime::ports::Qos;
 use runtime::{Action, ClockMode, Faults, Inbox, Outbox, Process, ProcessArgs, Received};
 use scenario::Scenario;
 use shm_types::{
-    Control, JointCommand, PlanSample, ProcessState, ProducerKind, Provenance, StateEstimate,
+    Control, Corruption, JointCommand, PlanSample, ProcessState, ProducerKind, Provenance, StateEstimate,
     SystemMode, WireEnum,
 };
 use vmc::{Controller, PlanLatch, PlanUse, VmcConfig};
@@ -49,7 +49,9 @@ fn wait(waitset: &WaitSet<ipc::Service>, timeout: Duration) -> Result<Wake> {
         .wait_and_process_once_with_timeout(on_event, timeout)
         .map_err(|e| anyhow::anyhow!("{e:?}"))?;
     Ok(match result {
-        WaitSetRunResult::TerminationRequest | WaitSetRunResult::Interrupt => Wake::Terminate,
+        // Interrupt: another signal (e.g. SIGCONT after a stall); a termination is reported as
+        // TerminationRequest.
+        WaitSetRunResult::TerminationRequest => Wake::Terminate,
         _ if fired => Wake::Events,
         _ => Wake::Timeout,
     })
@@ -67,9 +69,12 @@ fn run(cli: Cli) -> Result<()> {
         domain,
     } = Process::start(&args, "vmc", ProducerKind::Vmc)?;
     let names = domain.names();
-    let estimates = Inbox::<StateEstimate>::new(&node, &names.estimate(), Qos::CONTROL)?;
-    let plans = Inbox::<PlanSample>::new(&node, &names.plan(), Qos::CONTROL)?;
-    let controls = Inbox::<Control>::new(&node, &names.control(), Qos::CONTROL)?;
+    let estimates = Inbox::<StateEstimate>::new(&node, &names.estimate(), Qos::CONTROL)?
+        .only_from(ProducerKind::Estimator);
+    let plans = Inbox::<PlanSample>::new(&node, &names.plan(), Qos::CONTROL)?
+        .only_from(ProducerKind::Planner);
+    let controls = Inbox::<Control>::new(&node, &names.control(), Qos::CONTROL)?
+        .only_from(ProducerKind::Supervisor);
     let commands = Outbox::<JointCommand>::new(&node, &names.command(), Qos::CONTROL, me)?;
     let mut faults = Faults::new(&node, names, me)?;
     let waitset = runtime::waitset()?;
@@ -163,8 +168,13 @@ fn run(cli: Cli) -> Result<()> {
         let compute_ns = started.elapsed().as_nanos() as u64;
         match faults.apply(tick)? {
             Action::Drop => {}
-            Action::Corrupt => {
-                command.torque_nm[0] = f64::NAN;
+            Action::Corrupt(c) => {
+                match c {
+                    Corruption::Nan => command.torque_nm[0] = f64::NAN,
+                    Corruption::Inf => command.torque_nm[1] = f64::INFINITY,
+                    // Far beyond any joint's limit: the sim refuses it rather than saturate it.
+                    Corruption::OutOfRange => command.torque_nm[2] = 1.0e6,
+                }
                 commands.publish(command)?;
             }
             Action::Publish => {
