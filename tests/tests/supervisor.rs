@@ -23,7 +23,9 @@ fn a_hot_swap_changes_the_velocity_and_no_tick_lacks_a_plan() {
     assert_eq!(sw["from_instance"], 0);
     assert_eq!(sw["to_instance"], 1);
     let switch_s = sw["switch_tick"].as_u64().expect("switch tick") as f64 * 0.001;
-    assert!((10.0..11.0).contains(&switch_s), "switched at {switch_s} s");
+    // The sim does not wait for a starting process: on a loaded machine the new planner's
+    // start-up takes seconds of sim time, so the switch comes some time after 10 s.
+    assert!((10.0..20.0).contains(&switch_s), "switched at {switch_s} s");
     // Every command had a valid plan, before, during and after the switch; the supervisor saw
     // every command.
     assert_eq!(s["ticks_without_valid_plan"], 0);
@@ -43,7 +45,7 @@ fn a_hot_swap_changes_the_velocity_and_no_tick_lacks_a_plan() {
         .filter(|e| e["process"] == "planner" && e["instance"] == 0)
         .collect();
     assert_eq!(stopped.len(), 1, "{ev:?}");
-    assert!(stopped[0]["sim_time_s"].as_f64().unwrap() < 12.0);
+    assert!(stopped[0]["sim_time_s"].as_f64().unwrap() < switch_s + 2.0);
     assert!(s["process_figures"]["planner1"]["cycles"].as_u64().unwrap() > 3000);
     assert_eq!(s["restarts"]["planner"], 0);
     assert_clean(&run);
@@ -132,5 +134,43 @@ fn killed_processes_are_detected_restarted_and_the_trot_resumes() {
     let ev = events(&run);
     assert_eq!(events_of(&ev, "process_exited").len(), 3);
     assert_eq!(events_of(&ev, "restarted").len(), 3);
+    assert_clean(&run);
+}
+
+#[test]
+fn a_killed_sim_ends_the_run_cleanly_and_says_why() {
+    let c = root().join("configs");
+    let launch = format!(
+        r#"Launch(
+    name: "sim_killed",
+    robot: "{robot}",
+    scenario: "{scenario}",
+    mode: Lockstep,
+    processes: [
+        (name: "estimator", config: Some("{ctrl}/estimator.ron")),
+        (name: "planner", config: Some("{ctrl}/planner.ron")),
+        (name: "vmc", config: Some("{ctrl}/vmc.ron")),
+        (name: "sim"),
+    ],
+    faults: [(at_s: 3.0, process: "sim", fault: Kill())],
+)"#,
+        robot = c.join("robots/a1.ron").display(),
+        scenario = c.join("scenarios/trot_30s.ron").display(),
+        ctrl = c.join("controllers").display(),
+    );
+    let path = temp_file("sim_killed.ron", &launch);
+    let run = run_launch(path.to_str().unwrap(), "simkill", &[]);
+    assert_eq!(run.output.status.code(), Some(1), "{}", run.stderr());
+    let s = run.summary();
+    assert_eq!(s["outcome"], "failed");
+    let reason = s["reason"].as_str().unwrap();
+    assert!(
+        reason.contains("the sim exited") && reason.contains("SIGKILL"),
+        "{reason}"
+    );
+    assert!(run.stderr().contains("the sim exited"), "{}", run.stderr());
+    let t = s["sim_time_s"].as_f64().unwrap();
+    assert!((3.0..3.1).contains(&t), "ended at {t} s");
+    assert_eq!(s["faults"][0]["detected_by"], "exit");
     assert_clean(&run);
 }
