@@ -117,13 +117,11 @@ fn run(cli: Cli) -> Result<()> {
         }
 
         let fresh = match args.mode {
-            ClockMode::Lockstep => {
-                match command_lockstep(&waitset, &mut gate, k, lockstep_wait)? {
-                    Wait::Terminate => return Ok(()),
-                    Wait::Command(t) => Some(t),
-                    Wait::Missing => None,
-                }
-            }
+            ClockMode::Lockstep => match command_lockstep(&waitset, &mut gate, k, lockstep_wait)? {
+                Wait::Terminate => return Ok(()),
+                Wait::Command(t) => Some(t),
+                Wait::Missing => None,
+            },
             ClockMode::Realtime => {
                 sleep_until_ns(due_ns);
                 due_ns += period_ns;
@@ -163,9 +161,7 @@ fn run(cli: Cli) -> Result<()> {
         let step_started = Instant::now();
         sim.step(input, held);
         let step_ns = step_started.elapsed().as_nanos() as u64;
-        ports
-            .status
-            .set_input_counters(gate.rejected(), late);
+        ports.status.set_input_counters(gate.rejected(), late);
         ports.status.set_overruns(slips);
         ports.status.cycle(k, t, compute_ns + step_ns)?;
     }
@@ -230,15 +226,13 @@ fn command_lockstep(
         if left.is_zero() {
             return Ok(Wait::Missing);
         }
-        match waitset
+        let woke = waitset
             .wait_and_process_once_with_timeout(|_| CallbackProgression::Continue, left)
             .map_err(|e| anyhow::anyhow!("{e:?}"))
-            .context("waiting for the joint command")?
-        {
-            WaitSetRunResult::TerminationRequest => {
-                return Ok(Wait::Terminate);
-            }
-            _ => {}
+            .context("waiting for the joint command")?;
+        // Interrupt (another signal, e.g. SIGCONT after a stall) is not a reason to stop.
+        if woke == WaitSetRunResult::TerminationRequest {
+            return Ok(Wait::Terminate);
         }
     }
 }

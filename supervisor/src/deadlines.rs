@@ -148,7 +148,11 @@ impl Stage {
                 .saturating_add(((tick - last) / self.period) as u32);
             self.stale = tick - last;
             self.consecutive_ok = 0;
-            log.log("stage_silent", self.process, json!({"last_tick": last, "tick": tick}));
+            log.log(
+                "stage_silent",
+                self.process,
+                json!({"last_tick": last, "tick": tick}),
+            );
             self.engage_if_due(log);
             return true;
         }

@@ -135,7 +135,11 @@ impl FaultBook {
             }) {
                 let overlap = n.last_tick.min(r.to_tick.saturating_sub(1)) + 1
                     - n.first_tick.max(r.from_tick);
-                let count = if n.count == 1 { 1 } else { overlap.min(n.count) };
+                let count = if n.count == 1 {
+                    1
+                } else {
+                    overlap.min(n.count)
+                };
                 if n.late {
                     r.late += count;
                 } else {
@@ -192,7 +196,11 @@ impl FaultBook {
         }
     }
 
-    fn open<'a>(&'a mut self, process: &'a str, kinds: &'a [&str]) -> impl Iterator<Item = &'a mut FaultRecord> {
+    fn open<'a>(
+        &'a mut self,
+        process: &'a str,
+        kinds: &'a [&str],
+    ) -> impl Iterator<Item = &'a mut FaultRecord> {
         self.records
             .iter_mut()
             .filter(move |r| r.process == process && !r.over && kinds.contains(&r.kind))

@@ -5,6 +5,7 @@
 //! supervisor run configs/launch/demo.ron [--out DIR] [--mode lockstep|realtime]
 //! ```
 
+mod campaign;
 mod children;
 mod ctl;
 mod deadlines;
@@ -34,6 +35,27 @@ enum Command {
     Run(RunArgs),
     /// Talks to a running supervisor: status, hot swap, fault injection, stop.
     Ctl(CtlArgs),
+    /// A fault campaign: N random faults over M minutes of trot from a seed; prints detections
+    /// (p50, p99, max), recoveries, falls and leaks. Not part of the test suite.
+    Campaign(CampaignArgs),
+}
+
+#[derive(clap::Args, Debug)]
+pub struct CampaignArgs {
+    #[arg(long, default_value_t = 100)]
+    pub faults: usize,
+    #[arg(long, default_value_t = 10.0)]
+    pub minutes: f64,
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Clock mode (default: the base launch file's, realtime).
+    #[arg(long, value_enum)]
+    pub mode: Option<runtime::ClockMode>,
+    /// Output folder (default: runs/campaign-<seed>-<faults>).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    #[arg(long)]
+    pub bin_dir: Option<PathBuf>,
 }
 
 #[derive(clap::Args, Debug)]
@@ -92,6 +114,7 @@ fn main() -> ExitCode {
     match cli.command {
         Command::Run(args) => run::main(args),
         Command::Ctl(args) => ctl_main(args),
+        Command::Campaign(args) => campaign::main(args),
     }
 }
 

@@ -357,7 +357,7 @@ fn execute(args: &RunArgs, launch: &Launch) -> Result<SummaryOut> {
         let names = domain.names();
         let me = ProducerId::new(ProducerKind::Supervisor, 0);
         let ports = Ports {
-            status: Inbox::new(&node, &names.status(), Qos::RECORDED)?,
+            status: Inbox::new(&node, &names.status(), Qos::STATUS)?,
             truth: Inbox::new(&node, &names.ground_truth(), Qos::RECORDED)?
                 .only_from(ProducerKind::Sim),
             estimate: Inbox::new(&node, &names.estimate(), Qos::CONTROL.watched())?
@@ -688,10 +688,7 @@ impl<'a> Supervisor<'a> {
             .wait_and_process_once(|_| CallbackProgression::Continue)
             .map_err(|e| anyhow!("{e:?}"))?;
         drop(guards);
-        Ok(!matches!(
-            r,
-            WaitSetRunResult::TerminationRequest
-        ))
+        Ok(!matches!(r, WaitSetRunResult::TerminationRequest))
     }
 
     fn run(&mut self) -> Result<Ended> {
@@ -1100,7 +1097,8 @@ impl<'a> Supervisor<'a> {
                 r.to_tick = self.sim_tick;
             }
             let name = self.children.list[index].name.clone();
-            self.log.log("fault_ended", &name, json!({"fault": "stall"}));
+            self.log
+                .log("fault_ended", &name, json!({"fault": "stall"}));
         }
         for c in &mut self.children.list {
             if c.life == Life::Up
@@ -1260,10 +1258,10 @@ impl<'a> Supervisor<'a> {
             }
         };
         if let Some(mut o) = o {
-            o.header = self
-                .ports
-                .fault
-                .header(self.sim_tick, self.sim_time_s, Provenance::default());
+            o.header =
+                self.ports
+                    .fault
+                    .header(self.sim_tick, self.sim_time_s, Provenance::default());
             self.ports.fault.publish(o)?;
         }
         let applied = self
@@ -1285,7 +1283,8 @@ impl<'a> Supervisor<'a> {
     }
 
     fn keep_rogue<T: 'static>(&mut self, port: T) {
-        self.rogues.push((Instant::now() + ROGUE_KEEP, Box::new(port)));
+        self.rogues
+            .push((Instant::now() + ROGUE_KEEP, Box::new(port)));
     }
 
     /// A rogue publisher on `process`'s output service: plausible samples from a producer that

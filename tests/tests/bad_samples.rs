@@ -43,7 +43,7 @@ fn non_finite_samples_are_rejected_counted_and_never_become_torques() {
         let domain = Domain::new(&domain_name).unwrap();
         let names = domain.names();
         let node = domain.node("rogue").unwrap();
-        let status = Inbox::<ProcessStatus>::new(&node, &names.status(), Qos::RECORDED).unwrap();
+        let status = Inbox::<ProcessStatus>::new(&node, &names.status(), Qos::STATUS).unwrap();
         let waitset = runtime::waitset().unwrap();
         let _guard = runtime::attach(&waitset, &status).unwrap();
         let deadline = Instant::now() + Duration::from_secs(60);

@@ -155,7 +155,12 @@ fn one_fault_of_each_kind_is_detected_and_the_robot_trots_on() {
         .filter(|r| r["kind"] == "corrupt" && r["process"] == "vmc")
         .map(|r| count(r, "injected"))
         .sum();
-    assert!(s["process_figures"]["sim"]["rejected_samples"].as_u64().unwrap() >= vmc_corrupt);
+    assert!(
+        s["process_figures"]["sim"]["rejected_samples"]
+            .as_u64()
+            .unwrap()
+            >= vmc_corrupt
+    );
     let v = mean_forward_mps(&run, 44.5, 48.0);
     assert!((v - 0.3).abs() < 0.08, "{v} m/s after the last restart");
     assert_clean(&run);

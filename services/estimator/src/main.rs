@@ -51,8 +51,21 @@ fn run(cli: Cli) -> Result<()> {
     let names = domain.names();
     let sensors = Inbox::<SensorSample>::new(&node, &names.sensors(), Qos::CONTROL)?
         .only_from(ProducerKind::Sim);
-    let truth = Inbox::<GroundTruth>::new(&node, &names.ground_truth(), Qos::CONTROL)?
-        .only_from(ProducerKind::Sim);
+    // The truth mode only: the ground truth is the supervisor's service, and a subscriber maps
+    // its publisher's large segment (memory a real-time process locks and must unmap on exit).
+    let truth = if cfg.mode == EstimatorMode::Truth {
+        Some(
+            Inbox::<GroundTruth>::new(
+                &node,
+                &names.ground_truth(),
+                Qos::RECORDED.with_buffer(Qos::CONTROL.buffer),
+            )?
+            .only_from(ProducerKind::Sim),
+        )
+    } else {
+        None
+    };
+    let truth_rejected = |t: &Option<Inbox<GroundTruth>>| t.as_ref().map_or(0, |t| t.rejected());
     let estimate = Outbox::<StateEstimate>::new(&node, &names.estimate(), Qos::CONTROL, me)?;
     let mut faults = Faults::new(&node, names, me)?;
     let waitset = runtime::waitset()?;
@@ -85,14 +98,13 @@ fn run(cli: Cli) -> Result<()> {
             )
         }
         .map_err(|e| anyhow::anyhow!("{e:?}"))?;
-        if matches!(
-            result,
-            WaitSetRunResult::TerminationRequest
-        ) {
+        if matches!(result, WaitSetRunResult::TerminationRequest) {
             return Ok(());
         }
         sensors.clear_events();
-        truth.clear_events();
+        if let Some(t) = &truth {
+            t.clear_events();
+        }
         let started = Instant::now();
         let mut newest = None;
         while let Some(r) = sensors.receive()? {
@@ -104,7 +116,7 @@ fn run(cli: Cli) -> Result<()> {
                 }
             }
         }
-        if let Some(t) = truth.latest()? {
+        if let Some(t) = truth.as_ref().map(|t| t.latest()).transpose()?.flatten() {
             if recent_truth.len() == TRUTH_WINDOW {
                 recent_truth.pop_front();
             }
@@ -144,7 +156,7 @@ fn run(cli: Cli) -> Result<()> {
                 // Nothing valid arrived: in realtime after the timeout, bridge the gap.
                 let (Some(tick), true) = (last_tick, args.mode == ClockMode::Realtime) else {
                     status.set_input_counters(
-                        sensors.rejected() + truth.rejected() + out_of_range,
+                        sensors.rejected() + truth_rejected(&truth) + out_of_range,
                         predicted,
                     );
                     continue;
@@ -178,7 +190,7 @@ fn run(cli: Cli) -> Result<()> {
         }
         status.set_faults_applied(faults.applied());
         status.set_input_counters(
-            sensors.rejected() + truth.rejected() + out_of_range,
+            sensors.rejected() + truth_rejected(&truth) + out_of_range,
             predicted,
         );
         status.cycle(e.header.tick, e.header.sim_time_s, compute_ns)?;

@@ -11,7 +11,9 @@ use runtime::iceoryx2::waitset::WaitSetRunResult;
 use runtime::ports::Qos;
 use runtime::{Action, Faults, Inbox, Outbox, Process, ProcessArgs};
 use scenario::Scenario;
-use shm_types::{Corruption, PlanSample, ProcessState, ProducerKind, Provenance, StateEstimate, TerrainPatch};
+use shm_types::{
+    Corruption, PlanSample, ProcessState, ProducerKind, Provenance, StateEstimate, TerrainPatch,
+};
 
 #[derive(Parser, Debug)]
 #[command(about = "The upper controller: plans velocity, height and gait timing for the VMC.")]
@@ -56,17 +58,15 @@ fn run(cli: Cli) -> Result<()> {
     let mut planner = Planner::new(cfg, &scenario);
     let mut next_tick = 0;
     loop {
-        match waitset
+        let woke = waitset
             .wait_and_process_once_with_timeout(
                 |_| CallbackProgression::Continue,
                 runtime::WAIT_SLICE,
             )
-            .map_err(|e| anyhow::anyhow!("{e:?}"))?
-        {
-            // Interrupt: another signal (e.g. SIGCONT after a stall); termination is a
-            // TerminationRequest.
-            WaitSetRunResult::TerminationRequest => return Ok(()),
-            _ => {}
+            .map_err(|e| anyhow::anyhow!("{e:?}"))?;
+        // Interrupt (another signal, e.g. SIGCONT after a stall) is not a reason to stop.
+        if woke == WaitSetRunResult::TerminationRequest {
+            return Ok(());
         }
         estimates.clear_events();
         patches.clear_events();

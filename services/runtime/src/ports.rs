@@ -34,6 +34,11 @@ impl Qos {
         }
     }
 
+    /// The same service, read with a buffer of `buffer` samples (at most `max_buffer`).
+    pub const fn with_buffer(self, buffer: usize) -> Qos {
+        Qos { buffer, ..self }
+    }
+
     /// Control-loop samples: a small buffer; readers want the newest.
     pub const CONTROL: Qos = Qos {
         buffer: 16,
@@ -42,14 +47,23 @@ impl Qos {
         max_publishers: 4,
         max_subscribers: 8,
     };
-    /// Samples that are recorded whole (ground truth, status): a large buffer, drained in
-    /// batches by the supervisor.
+    /// Samples that are recorded whole (the ground truth): a large buffer, drained in batches
+    /// by the supervisor. Few subscribers: every one costs the publisher 8192 samples of shared
+    /// memory, which a process must also unmap when it dies.
     pub const RECORDED: Qos = Qos {
         buffer: 8192,
         max_buffer: 8192,
         history: 16,
         max_publishers: 16,
-        max_subscribers: 8,
+        max_subscribers: 4,
+    };
+    /// The status heartbeats: a few a second per process, drained every few ms.
+    pub const STATUS: Qos = Qos {
+        buffer: 256,
+        max_buffer: 256,
+        history: 16,
+        max_publishers: 16,
+        max_subscribers: 4,
     };
 }
 

@@ -24,7 +24,7 @@ impl StatusReporter {
         names: &shm_types::ServiceNames,
         producer: ProducerId,
     ) -> Result<Self> {
-        let outbox = Outbox::new(node, &names.status(), Qos::RECORDED, producer)?;
+        let outbox = Outbox::new(node, &names.status(), Qos::STATUS, producer)?;
         let status = ProcessStatus {
             header: outbox.header(0, 0.0, Provenance::default()),
             pid: u64::from(std::process::id()),

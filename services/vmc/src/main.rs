@@ -13,8 +13,8 @@ use runtime::ports::Qos;
 use runtime::{Action, ClockMode, Faults, Inbox, Outbox, Process, ProcessArgs, Received};
 use scenario::Scenario;
 use shm_types::{
-    Control, Corruption, JointCommand, PlanSample, ProcessState, ProducerKind, Provenance, StateEstimate,
-    SystemMode, WireEnum,
+    Control, Corruption, JointCommand, PlanSample, ProcessState, ProducerKind, Provenance,
+    StateEstimate, SystemMode, WireEnum,
 };
 use vmc::{Controller, PlanLatch, PlanUse, VmcConfig};
 
