@@ -24,18 +24,22 @@ const TAIL_S: f64 = 4.0;
 fn random_fault(rng: &mut ChaCha8Rng) -> (&'static str, String) {
     let controllers = ["estimator", "planner", "vmc"];
     let who = controllers[rng.random_range(0..3)];
+    // Windows in outputs: the planner publishes one plan per 5 ticks.
+    let per_output: u64 = if who == "planner" { 5 } else { 1 };
     match rng.random_range(0..7) {
         0 => {
             let ms = [2.0, 5.0, 20.0][rng.random_range(0..3)];
-            (who, format!("Delay(delay_ms: {ms:.1}, ticks: 10)"))
+            let n = 10 * per_output;
+            (who, format!("Delay(delay_ms: {ms:.1}, ticks: {n})"))
         }
-        1 => (who, format!("Drop(ticks: {})", rng.random_range(1..6))),
+        1 => {
+            let n = rng.random_range(1..6) * per_output;
+            (who, format!("Drop(ticks: {n})"))
+        }
         2 => {
             let v = ["Nan", "Inf", "OutOfRange"][rng.random_range(0..3)];
-            (
-                who,
-                format!("Corrupt(ticks: {}, value: {v})", rng.random_range(1..6)),
-            )
+            let n = rng.random_range(1..6) * per_output;
+            (who, format!("Corrupt(ticks: {n}, value: {v})"))
         }
         3 => {
             // Short enough for the robot to ride through on held commands.

@@ -272,6 +272,15 @@ impl Children {
             .rposition(|c| c.name == name && !matches!(c.life, Life::Gone | Life::Stopping { .. }))
     }
 
+    /// The live (or restarting) child called `name` with instance `instance`.
+    pub fn instance(&self, name: &str, instance: u32) -> Option<usize> {
+        self.list.iter().rposition(|c| {
+            c.name == name
+                && c.instance == instance
+                && !matches!(c.life, Life::Gone | Life::Stopping { .. })
+        })
+    }
+
     /// The child whose process has `pid`.
     pub fn by_pid(&self, pid: u64) -> Option<usize> {
         self.list

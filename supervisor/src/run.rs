@@ -1051,10 +1051,20 @@ impl<'a> Supervisor<'a> {
     /// Whether the current process called `name` is up (not dead, not restarting, not
     /// unresponsive).
     fn is_running(&self, name: &str) -> bool {
-        self.children.current(name).is_some_and(|i| {
+        self.in_use(name).is_some_and(|i| {
             let c = &self.children.list[i];
             c.life == Life::Up && !c.unresponsive
         })
+    }
+
+    /// The child the run uses for `name`: for the planner the active instance (not a swap's
+    /// candidate).
+    fn in_use(&self, name: &str) -> Option<usize> {
+        if name == "planner" {
+            self.children.instance(name, self.control.active_planner)
+        } else {
+            self.children.current(name)
+        }
     }
 
     /// Detection and recovery of the injected faults; heartbeats; stalls to end.
@@ -1202,8 +1212,7 @@ impl<'a> Supervisor<'a> {
     /// Injects `fault` into the current process `process`.
     fn inject(&mut self, process: &str, fault: Fault) -> Result<()> {
         let index = self
-            .children
-            .current(process)
+            .in_use(process)
             .with_context(|| format!("no running process `{process}`"))?;
         let instance = self.children.list[index].instance;
         let pid = self.children.list[index].pid;
@@ -1438,7 +1447,7 @@ impl<'a> Supervisor<'a> {
                 "refused: a swap is already in progress".into(),
             ));
         }
-        let Some(old) = self.children.current(process) else {
+        let Some(old) = self.in_use(process) else {
             return Err(refuse(answer, format!("refused: no running `{process}`")));
         };
         let base: &ResolvedProcess = &self.children.list[old].spec;

@@ -46,14 +46,20 @@ fn a_hot_swap_changes_the_velocity_and_no_tick_lacks_a_plan() {
         .collect();
     assert_eq!(stopped.len(), 1, "{ev:?}");
     assert!(stopped[0]["sim_time_s"].as_f64().unwrap() < switch_s + 2.0);
-    assert!(s["process_figures"]["planner1"]["cycles"].as_u64().unwrap() > 3000);
+    // The new planner planned at 200 Hz from its start to the end of the run.
+    let expected = (30.0 - switch_s) * 200.0;
+    let cycles = s["process_figures"]["planner1"]["cycles"].as_u64().unwrap() as f64;
+    assert!(
+        cycles > 0.9 * expected,
+        "{cycles} plans, {expected} expected"
+    );
     assert_eq!(s["restarts"]["planner"], 0);
     assert_clean(&run);
 }
 
 #[test]
 fn a_swap_to_a_planner_that_never_becomes_ready_is_rolled_back() {
-    let mut bg = Background::start("configs/launch/trot_30s.ron", "rollback");
+    let mut bg = Background::start("configs/launch/trot_ctl.ron", "rollback");
     bg.wait_for_sim_time(4.0);
     let (ok, text) = bg.ctl(&[
         "swap",
@@ -81,6 +87,10 @@ fn a_swap_to_a_planner_that_never_becomes_ready_is_rolled_back() {
     assert_eq!(planners[0]["instance"], 0);
     assert_eq!(status["active_planner"], 0);
     let t_stop = bg.wait_for_sim_time(14.0)["sim_time_s"].as_f64().unwrap();
+    assert!(
+        t_stop < 55.0,
+        "the run nearly ended before the stop: {t_stop} s"
+    );
     let (ok, text) = bg.ctl(&["stop"]);
     assert!(ok, "{text}");
     let run = bg.finish();
@@ -97,8 +107,8 @@ fn a_swap_to_a_planner_that_never_becomes_ready_is_rolled_back() {
         "{sw}"
     );
     assert_eq!(s["ticks_without_valid_plan"], 0);
-    // The trot went on at its speed through the attempt.
-    let v = mean_forward_mps(&run, 5.0, t_stop);
+    // The trot went on at its speed through the attempt (the scenario turns from 20 s on).
+    let v = mean_forward_mps(&run, 5.0, t_stop.min(20.0));
     assert!((v - 0.3).abs() < 0.03, "{v} m/s");
     assert_clean(&run);
 }
