@@ -146,7 +146,8 @@ pub struct Header {
     pub stamp_ns: u64,
     pub producer: ProducerId,
     pub contract_version: u32,
-    pub _pad: u32,
+    /// The producer's compute time for this sample, ns (saturating; 0 when not measured).
+    pub compute_ns: u32,
     pub inputs: Provenance,
 }
 
@@ -159,9 +160,14 @@ impl Header {
             stamp_ns: 0,
             producer,
             contract_version: CONTRACT_VERSION,
-            _pad: 0,
+            compute_ns: 0,
             inputs,
         }
+    }
+
+    /// Sets the compute time (saturating at u32::MAX ns).
+    pub fn set_compute_ns(&mut self, ns: u64) {
+        self.compute_ns = u32::try_from(ns).unwrap_or(u32::MAX);
     }
 
     /// Whether the producer speaks this contract version.
@@ -291,6 +297,10 @@ pub struct GroundTruth {
     pub late_commands: u64,
     /// Ticks so far spent under the hardware watchdog.
     pub watchdog_ticks: u64,
+    /// The publish stamp of the command applied in the step that ended at this tick (0: none,
+    /// or a held one), and CLOCK_MONOTONIC when that step began, ns: the command → applied hop.
+    pub applied_command_stamp_ns: u64,
+    pub applied_at_ns: u64,
 }
 
 impl Sample for GroundTruth {

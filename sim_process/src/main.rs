@@ -91,6 +91,10 @@ fn run(cli: Cli) -> Result<()> {
     let mut last_torques: Option<Torques> = None;
     let mut ticks_without_command: u64 = 0;
     let mut late: u64 = 0;
+    // The command applied in the last step (its stamp, the step's start) and that cycle's
+    // compute time, for the next ground truth.
+    let mut applied: (u64, u64) = (0, 0);
+    let mut last_cycle_ns: u64 = 0;
 
     loop {
         let k = sim.tick();
@@ -98,6 +102,8 @@ fn run(cli: Cli) -> Result<()> {
         let started = Instant::now();
         let mut truth = sim.ground_truth();
         truth.header = ports.truth.header(k, t, Provenance::default());
+        truth.header.set_compute_ns(last_cycle_ns);
+        (truth.applied_command_stamp_ns, truth.applied_at_ns) = applied;
         ports.truth.publish(truth)?;
         if k.is_multiple_of(patch_period) {
             let mut patch = sim.terrain_patch();
@@ -119,7 +125,7 @@ fn run(cli: Cli) -> Result<()> {
         let fresh = match args.mode {
             ClockMode::Lockstep => match command_lockstep(&waitset, &mut gate, k, lockstep_wait)? {
                 Wait::Terminate => return Ok(()),
-                Wait::Command(t) => Some(t),
+                Wait::Command(c) => Some(c),
                 Wait::Missing => None,
             },
             ClockMode::Realtime => {
@@ -140,8 +146,10 @@ fn run(cli: Cli) -> Result<()> {
                 gate.for_tick(k)?
             }
         };
+        let step_at = shm_types::monotonic_ns();
+        applied = (fresh.map_or(0, |(_, stamp)| stamp), step_at);
         let (input, held) = match fresh {
-            Some(torques) => {
+            Some((torques, _)) => {
                 ticks_without_command = 0;
                 last_torques = Some(torques);
                 (StepInput::Torques(torques), false)
@@ -163,7 +171,8 @@ fn run(cli: Cli) -> Result<()> {
         let step_ns = step_started.elapsed().as_nanos() as u64;
         ports.status.set_input_counters(gate.rejected(), late);
         ports.status.set_overruns(slips);
-        ports.status.cycle(k, t, compute_ns + step_ns)?;
+        last_cycle_ns = compute_ns + step_ns;
+        ports.status.cycle(k, t, last_cycle_ns)?;
     }
 }
 
@@ -171,7 +180,8 @@ type Torques = [f64; shm_types::NUM_JOINTS];
 
 /// How the lockstep wait for a command ended.
 enum Wait {
-    Command(Torques),
+    /// The torques and the command's publish stamp.
+    Command((Torques, u64)),
     /// Not there within the wait: the previous command is held.
     Missing,
     Terminate,
@@ -191,7 +201,7 @@ impl CommandGate<'_> {
     }
 
     /// The torques of the valid command for tick `k` among those pending, if it is there.
-    fn for_tick(&mut self, k: u64) -> Result<Option<Torques>> {
+    fn for_tick(&mut self, k: u64) -> Result<Option<(Torques, u64)>> {
         self.inbox.clear_events();
         let mut found = None;
         while let Some(received) = self.inbox.receive()? {
@@ -203,7 +213,7 @@ impl CommandGate<'_> {
                 continue;
             }
             if c.header.tick == k && ControlMode::from_wire(c.mode).is_some() {
-                found = Some(c.torque_nm);
+                found = Some((c.torque_nm, c.header.stamp_ns));
             }
         }
         Ok(found)

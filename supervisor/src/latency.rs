@@ -1,7 +1,8 @@
 //! Per-hop latency from the samples' provenance stamps (CLOCK_MONOTONIC at each publish), in
-//! HDR histograms: sensor → estimate, estimate → command, sensor → command (end to end), and the
-//! age of the plan a command used. The supervisor samples the streams (small buffers drained
-//! every poll), so the figures are over a subset of ticks.
+//! HDR histograms: sensor → estimate, estimate → command, sensor → command (end to end), the age
+//! of the plan a command used, and command → applied (the sim's step start); and each
+//! process's compute time per output (`Header::compute_ns`). The supervisor reads the streams
+//! whole, so every tick counts.
 
 use std::collections::BTreeMap;
 
@@ -13,6 +14,7 @@ use shm_types::{JointCommand, StateEstimate};
 #[derive(Clone, Debug, Serialize, PartialEq)]
 pub struct Percentiles {
     pub count: u64,
+    pub mean: f64,
     pub p50: f64,
     pub p90: f64,
     pub p99: f64,
@@ -23,6 +25,7 @@ pub struct Percentiles {
 /// The hops' histograms (ns).
 pub struct LatencyMeter {
     hops: BTreeMap<&'static str, Histogram<u64>>,
+    compute: BTreeMap<&'static str, Histogram<u64>>,
 }
 
 /// Largest latency recorded, ns (10 s: anything above is clamped).
@@ -36,12 +39,41 @@ impl LatencyMeter {
             "estimate_to_command",
             "sensor_to_command",
             "plan_age_at_command",
+            "command_to_applied",
         ] {
             if let Ok(h) = Histogram::new_with_bounds(1, MAX_NS, 3) {
                 hops.insert(hop, h);
             }
         }
-        Self { hops }
+        let mut compute = BTreeMap::new();
+        for p in ["sim", "estimator", "planner", "vmc"] {
+            if let Ok(h) = Histogram::new_with_bounds(1, MAX_NS, 3) {
+                compute.insert(p, h);
+            }
+        }
+        Self { hops, compute }
+    }
+
+    fn record_compute(&mut self, process: &'static str, ns: u32) {
+        if ns == 0 {
+            return;
+        }
+        if let Some(h) = self.compute.get_mut(process) {
+            h.saturating_record(u64::from(ns).clamp(1, MAX_NS));
+        }
+    }
+
+    pub fn add_truth(&mut self, t: &shm_types::GroundTruth) {
+        self.record(
+            "command_to_applied",
+            t.applied_at_ns,
+            t.applied_command_stamp_ns,
+        );
+        self.record_compute("sim", t.header.compute_ns);
+    }
+
+    pub fn add_plan(&mut self, p: &shm_types::PlanSample) {
+        self.record_compute("planner", p.header.compute_ns);
     }
 
     fn record(&mut self, hop: &'static str, later_ns: u64, earlier_ns: u64) {
@@ -54,6 +86,7 @@ impl LatencyMeter {
     }
 
     pub fn add_estimate(&mut self, e: &StateEstimate) {
+        self.record_compute("estimator", e.header.compute_ns);
         self.record(
             "sensor_to_estimate",
             e.header.stamp_ns,
@@ -66,11 +99,21 @@ impl LatencyMeter {
         self.record("estimate_to_command", t, i.estimate_stamp_ns);
         self.record("sensor_to_command", t, i.sensor_stamp_ns);
         self.record("plan_age_at_command", t, i.plan_stamp_ns);
+        self.record_compute("vmc", c.header.compute_ns);
     }
 
     /// `latency_us` of summary.json.
     pub fn finish(&self) -> BTreeMap<String, Percentiles> {
-        self.hops
+        Self::table(&self.hops)
+    }
+
+    /// `compute_us` of summary.json.
+    pub fn compute(&self) -> BTreeMap<String, Percentiles> {
+        Self::table(&self.compute)
+    }
+
+    fn table(hists: &BTreeMap<&'static str, Histogram<u64>>) -> BTreeMap<String, Percentiles> {
+        hists
             .iter()
             .filter(|(_, h)| !h.is_empty())
             .map(|(name, h)| {
@@ -79,6 +122,7 @@ impl LatencyMeter {
                     (*name).to_owned(),
                     Percentiles {
                         count: h.len(),
+                        mean: h.mean() / 1e3,
                         p50: us(h.value_at_quantile(0.5)),
                         p90: us(h.value_at_quantile(0.9)),
                         p99: us(h.value_at_quantile(0.99)),

@@ -14,6 +14,7 @@ mod faults;
 mod figures;
 mod latency;
 mod launch;
+mod pipeline;
 mod record;
 mod run;
 
@@ -38,6 +39,32 @@ enum Command {
     /// A fault campaign: N random faults over M minutes of trot from a seed; prints detections
     /// (p50, p99, max), recoveries, falls and leaks. Not part of the test suite.
     Campaign(CampaignArgs),
+    /// The pipeline benchmark: the raw iceoryx2 hop, the stack's hops, and the same pipeline
+    /// in one process over crossbeam, with ratios. Not part of the test suite.
+    BenchPipeline(BenchArgs),
+    /// The echo end of the benchmark's raw hop (started by bench-pipeline).
+    #[command(hide = true)]
+    BenchEcho(EchoArgs),
+}
+
+#[derive(clap::Args, Debug)]
+pub struct BenchArgs {
+    /// The stack's run (realtime).
+    #[arg(long, default_value = "configs/launch/pipeline_bench.ron")]
+    pub launch: PathBuf,
+    /// Pings of the raw hop and ticks of the in-process pipeline.
+    #[arg(long, default_value_t = 10_000)]
+    pub samples: usize,
+    #[arg(long, default_value_t = 1000.0)]
+    pub rate_hz: f64,
+}
+
+#[derive(clap::Args, Debug)]
+pub struct EchoArgs {
+    #[arg(long)]
+    pub domain: String,
+    #[arg(long)]
+    pub count: usize,
 }
 
 #[derive(clap::Args, Debug)]
@@ -115,6 +142,8 @@ fn main() -> ExitCode {
         Command::Run(args) => run::main(args),
         Command::Ctl(args) => ctl_main(args),
         Command::Campaign(args) => campaign::main(args),
+        Command::BenchPipeline(args) => pipeline::main(args),
+        Command::BenchEcho(args) => pipeline::echo(args),
     }
 }
 

@@ -256,6 +256,8 @@ struct Summary {
     planner: Option<PlannerFigures>,
     /// Per-hop latency from the samples' stamps, µs.
     latency_us: BTreeMap<String, Percentiles>,
+    /// Compute time per output of each process, µs.
+    compute_us: BTreeMap<String, Percentiles>,
     /// Deadline misses per process with a deadline (late + missing outputs).
     deadline_misses: BTreeMap<String, u64>,
     /// The same, in detail.
@@ -464,6 +466,7 @@ fn execute(args: &RunArgs, launch: &Launch) -> Result<SummaryOut> {
         path_tracking: meters.course.path_tracking(),
         planner: meters.course.planner(),
         latency_us: meters.latency.finish(),
+        compute_us: meters.latency.compute(),
         deadline_misses: sup_figures
             .deadlines
             .iter()
@@ -787,6 +790,7 @@ impl<'a> Supervisor<'a> {
         while let Some(r) = self.ports.truth.receive()? {
             if let runtime::Received::Valid(t) = r {
                 self.meters.recorder.add(&t)?;
+                self.meters.latency.add_truth(&t);
                 self.meters.estimator.add_truth(&t);
                 self.meters.course.add(&t);
                 self.sim_time_s = t.header.sim_time_s;
@@ -889,6 +893,7 @@ impl<'a> Supervisor<'a> {
 
     fn on_plan(&mut self, p: &PlanSample) {
         self.last_plan = Some(*p);
+        self.meters.latency.add_plan(p);
         let instance = p.header.producer.instance;
         if let Some(sw) = self.swap.as_mut()
             && instance == sw.to_instance

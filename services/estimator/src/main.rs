@@ -84,6 +84,8 @@ fn run(cli: Cli) -> Result<()> {
     let max_predictions = estimator.config().max_consecutive_predictions;
     let mut consecutive: u64 = 0;
     let mut last_tick: Option<u64> = None;
+    let mut last_inputs = Provenance::default();
+    let mut last_valid_at = Instant::now();
     loop {
         let bridging = consecutive < max_predictions;
         let result = if args.mode == ClockMode::Realtime && last_tick.is_some() && bridging {
@@ -149,12 +151,17 @@ fn run(cli: Cli) -> Result<()> {
                     },
                 );
                 last_tick = Some(tick);
+                last_inputs = e.header.inputs;
+                last_valid_at = Instant::now();
                 consecutive = 0;
                 e
             }
             None => {
-                // Nothing valid arrived: in realtime after the timeout, bridge the gap.
-                let (Some(tick), true) = (last_tick, args.mode == ClockMode::Realtime) else {
+                // Nothing valid arrived: in realtime, once the timeout has passed since the last
+                // valid sample, bridge the gap (a wake-up by rejected samples alone is no gap).
+                let gap = last_valid_at.elapsed() >= missing_after;
+                let (Some(tick), true, true) = (last_tick, args.mode == ClockMode::Realtime, gap)
+                else {
                     status.set_input_counters(
                         sensors.rejected() + truth_rejected(&truth) + out_of_range,
                         predicted,
@@ -167,13 +174,16 @@ fn run(cli: Cli) -> Result<()> {
                 predicted += 1;
                 consecutive += 1;
                 let t = e.header.sim_time_s;
-                e.header = estimate.header(tick + 1, t, e.header.inputs);
+                // A prediction is computed from the last sensor sample: its provenance is that
+                // sample's, so downstream latencies stay honest.
+                e.header = estimate.header(tick + 1, t, last_inputs);
                 e.flags |= estimate_flags::PREDICTED;
                 last_tick = Some(tick + 1);
                 e
             }
         };
         let compute_ns = started.elapsed().as_nanos() as u64;
+        e.header.set_compute_ns(compute_ns);
         match faults.apply(e.header.tick)? {
             Action::Drop => {}
             Action::Corrupt(c) => {

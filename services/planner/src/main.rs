@@ -98,6 +98,7 @@ fn run(cli: Cli) -> Result<()> {
             },
         );
         let compute_ns = started.elapsed().as_nanos() as u64;
+        plan.header.set_compute_ns(compute_ns);
         match faults.apply(tick)? {
             Action::Drop => {}
             Action::Corrupt(c) => {

@@ -166,6 +166,7 @@ fn run(cli: Cli) -> Result<()> {
             torque_nm,
         };
         let compute_ns = started.elapsed().as_nanos() as u64;
+        command.header.set_compute_ns(compute_ns);
         match faults.apply(tick)? {
             Action::Drop => {}
             Action::Corrupt(c) => {
