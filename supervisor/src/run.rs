@@ -258,20 +258,9 @@ struct Summary {
     latency_us: BTreeMap<String, Percentiles>,
     /// Compute time per output of each process, µs.
     compute_us: BTreeMap<String, Percentiles>,
-    /// Deadline misses per process with a deadline (late + missing outputs).
-    deadline_misses: BTreeMap<String, u64>,
-    /// The same, in detail.
-    deadlines: BTreeMap<String, MissCounts>,
-    mode_changes: Vec<ModeChange>,
-    restarts: BTreeMap<String, u32>,
-    incidents: Vec<Incident>,
-    swaps: Vec<SwapRecord>,
-    /// Every injected fault: injected, detected, recovered.
-    faults: Vec<FaultRecord>,
-    /// Commands whose plan was missing or older than its validity, after the first plan.
-    ticks_without_valid_plan: u64,
-    /// Commands seen by the supervisor (every one, unless its buffer overflowed).
-    commands_seen: u64,
+    /// Deadlines, modes, restarts, swaps and faults.
+    #[serde(flatten)]
+    supervisor: SupervisorFigures,
     process_figures: BTreeMap<String, ProcessFigures>,
     leftover_files: Vec<String>,
 }
@@ -467,19 +456,7 @@ fn execute(args: &RunArgs, launch: &Launch) -> Result<SummaryOut> {
         planner: meters.course.planner(),
         latency_us: meters.latency.finish(),
         compute_us: meters.latency.compute(),
-        deadline_misses: sup_figures
-            .deadlines
-            .iter()
-            .map(|(k, v)| (k.clone(), v.total))
-            .collect(),
-        deadlines: sup_figures.deadlines,
-        mode_changes: sup_figures.mode_changes,
-        restarts: sup_figures.restarts,
-        incidents: sup_figures.incidents,
-        swaps: sup_figures.swaps,
-        faults: sup_figures.faults,
-        ticks_without_valid_plan: sup_figures.ticks_without_valid_plan,
-        commands_seen: sup_figures.commands_seen,
+        supervisor: sup_figures,
         process_figures: meters.figures,
         leftover_files: leftover,
     };
@@ -500,14 +477,21 @@ struct SummaryOut {
 }
 
 /// What the supervisor itself measured, for the summary.
+#[derive(Debug, Serialize)]
 struct SupervisorFigures {
+    /// Deadline misses per process with a deadline (late + missing outputs).
+    deadline_misses: BTreeMap<String, u64>,
+    /// The same, in detail.
     deadlines: BTreeMap<String, MissCounts>,
     mode_changes: Vec<ModeChange>,
     restarts: BTreeMap<String, u32>,
     incidents: Vec<Incident>,
     swaps: Vec<SwapRecord>,
+    /// Every injected fault: injected, detected, recovered.
     faults: Vec<FaultRecord>,
+    /// Commands whose plan was missing or older than its validity, after the first plan.
     ticks_without_valid_plan: u64,
+    /// Commands seen by the supervisor (every one, unless its buffer overflowed).
     commands_seen: u64,
 }
 
@@ -666,8 +650,13 @@ impl<'a> Supervisor<'a> {
         for c in &self.children.list {
             *restarts.entry(c.name.clone()).or_insert(0) += c.restarts;
         }
+        let deadlines = self.deadlines.summary();
         SupervisorFigures {
-            deadlines: self.deadlines.summary(),
+            deadline_misses: deadlines
+                .iter()
+                .map(|(k, v)| (k.clone(), v.total))
+                .collect(),
+            deadlines,
             mode_changes: std::mem::take(&mut self.mode_changes),
             restarts,
             incidents: std::mem::take(&mut self.incidents),

@@ -33,7 +33,10 @@ fn every_hop_is_measured_and_the_end_to_end_equals_its_hops() {
     // means add up (HDR histograms keep 3 significant digits).
     let sum = hop("sensor_to_estimate", "mean") + hop("estimate_to_command", "mean");
     let e2e = hop("sensor_to_command", "mean");
-    assert!((e2e - sum).abs() <= 0.01 * e2e + 1.0, "e2e {e2e} µs, hops {sum} µs");
+    assert!(
+        (e2e - sum).abs() <= 0.01 * e2e + 1.0,
+        "e2e {e2e} µs, hops {sum} µs"
+    );
     for p in ["sim", "estimator", "planner", "vmc"] {
         let c = &s["compute_us"][p];
         assert!(c["count"].as_u64().unwrap() > 0, "compute_us.{p}: {c}");

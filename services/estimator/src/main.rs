@@ -13,7 +13,7 @@ use robot_model::RobotDescription;
 use runtime::iceoryx2::prelude::*;
 use runtime::iceoryx2::waitset::WaitSetRunResult;
 use runtime::ports::Qos;
-use runtime::{Action, ClockMode, Faults, Inbox, Outbox, Process, ProcessArgs, Received};
+use runtime::{ClockMode, Faults, Inbox, Outbox, Process, ProcessArgs, Received};
 use scenario::Scenario;
 use shm_types::{
     Corruption, GroundTruth, ProcessState, ProducerKind, Provenance, SensorSample, StateEstimate,
@@ -184,20 +184,11 @@ fn run(cli: Cli) -> Result<()> {
         };
         let compute_ns = started.elapsed().as_nanos() as u64;
         e.header.set_compute_ns(compute_ns);
-        match faults.apply(e.header.tick)? {
-            Action::Drop => {}
-            Action::Corrupt(c) => {
-                match c {
-                    Corruption::Nan => e.position_m[2] = f64::NAN,
-                    Corruption::Inf => e.linear_velocity_mps[0] = f64::INFINITY,
-                    Corruption::OutOfRange => e.orientation_wxyz = [2.0, 0.0, 0.0, 0.0],
-                }
-                estimate.publish(e)?;
-            }
-            Action::Publish => {
-                estimate.publish(e)?;
-            }
-        }
+        faults.publish(e.header.tick, &estimate, e, |e, how| match how {
+            Corruption::Nan => e.position_m[2] = f64::NAN,
+            Corruption::Inf => e.linear_velocity_mps[0] = f64::INFINITY,
+            Corruption::OutOfRange => e.orientation_wxyz = [2.0, 0.0, 0.0, 0.0],
+        })?;
         status.set_faults_applied(faults.applied());
         status.set_input_counters(
             sensors.rejected() + truth_rejected(&truth) + out_of_range,

@@ -9,7 +9,7 @@ use planner::{Planner, PlannerConfig};
 use runtime::iceoryx2::prelude::*;
 use runtime::iceoryx2::waitset::WaitSetRunResult;
 use runtime::ports::Qos;
-use runtime::{Action, Faults, Inbox, Outbox, Process, ProcessArgs};
+use runtime::{Faults, Inbox, Outbox, Process, ProcessArgs};
 use scenario::Scenario;
 use shm_types::{
     Corruption, PlanSample, ProcessState, ProducerKind, Provenance, StateEstimate, TerrainPatch,
@@ -99,20 +99,11 @@ fn run(cli: Cli) -> Result<()> {
         );
         let compute_ns = started.elapsed().as_nanos() as u64;
         plan.header.set_compute_ns(compute_ns);
-        match faults.apply(tick)? {
-            Action::Drop => {}
-            Action::Corrupt(c) => {
-                match c {
-                    Corruption::Nan => plan.forward_mps = f64::NAN,
-                    Corruption::Inf => plan.yaw_rate_rad_s = f64::INFINITY,
-                    Corruption::OutOfRange => plan.height_m = -1.0,
-                }
-                plans.publish(plan)?;
-            }
-            Action::Publish => {
-                plans.publish(plan)?;
-            }
-        }
+        faults.publish(tick, &plans, plan, |p, how| match how {
+            Corruption::Nan => p.forward_mps = f64::NAN,
+            Corruption::Inf => p.yaw_rate_rad_s = f64::INFINITY,
+            Corruption::OutOfRange => p.height_m = -1.0,
+        })?;
         status.set_faults_applied(faults.applied());
         status.set_input_counters(estimates.rejected() + patches.rejected(), 0);
         status.cycle(tick, t, compute_ns)?;

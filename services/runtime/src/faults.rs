@@ -68,6 +68,24 @@ impl Faults {
         Ok(action)
     }
 
+    /// Publishes the output of `tick` through the orders covering it: late, not at all, or
+    /// corrupted by `corrupt` (how a NaN, an inf or an out-of-range value gets into this type).
+    pub fn publish<T: shm_types::Sample>(
+        &mut self,
+        tick: u64,
+        outbox: &crate::Outbox<T>,
+        mut sample: T,
+        corrupt: impl FnOnce(&mut T, Corruption),
+    ) -> Result<()> {
+        match self.apply(tick)? {
+            Action::Drop => return Ok(()),
+            Action::Corrupt(c) => corrupt(&mut sample, c),
+            Action::Publish => {}
+        }
+        outbox.publish(sample)?;
+        Ok(())
+    }
+
     /// Outputs a fault was applied to so far.
     pub fn applied(&self) -> u64 {
         self.applied

@@ -10,7 +10,7 @@ use robot_model::RobotDescription;
 use runtime::iceoryx2::prelude::*;
 use runtime::iceoryx2::waitset::WaitSetRunResult;
 use runtime::ports::Qos;
-use runtime::{Action, ClockMode, Faults, Inbox, Outbox, Process, ProcessArgs, Received};
+use runtime::{ClockMode, Faults, Inbox, Outbox, Process, ProcessArgs, Received};
 use scenario::Scenario;
 use shm_types::{
     Control, Corruption, JointCommand, PlanSample, ProcessState, ProducerKind, Provenance,
@@ -167,21 +167,12 @@ fn run(cli: Cli) -> Result<()> {
         };
         let compute_ns = started.elapsed().as_nanos() as u64;
         command.header.set_compute_ns(compute_ns);
-        match faults.apply(tick)? {
-            Action::Drop => {}
-            Action::Corrupt(c) => {
-                match c {
-                    Corruption::Nan => command.torque_nm[0] = f64::NAN,
-                    Corruption::Inf => command.torque_nm[1] = f64::INFINITY,
-                    // Far beyond any joint's limit: the sim refuses it rather than saturate it.
-                    Corruption::OutOfRange => command.torque_nm[2] = 1.0e6,
-                }
-                commands.publish(command)?;
-            }
-            Action::Publish => {
-                commands.publish(command)?;
-            }
-        }
+        faults.publish(tick, &commands, command, |c, how| match how {
+            Corruption::Nan => c.torque_nm[0] = f64::NAN,
+            Corruption::Inf => c.torque_nm[1] = f64::INFINITY,
+            // Far beyond any joint's limit: the sim refuses it rather than saturate it.
+            Corruption::OutOfRange => c.torque_nm[2] = 1.0e6,
+        })?;
         status.set_input_counters(
             estimates.rejected() + plans.rejected() + controls.rejected(),
             late_plans + stale_plans,

@@ -70,22 +70,27 @@ pub fn unique(label: &str) -> String {
     )
 }
 
-/// Runs `supervisor run <launch>` (relative to the workspace root) to its end.
-pub fn run_launch(launch: &str, label: &str, extra: &[&str]) -> Run {
+/// `supervisor run <launch> --out <out> --domain <domain>` from the workspace root, for a
+/// fresh domain and output folder named after `label`.
+fn run_command(launch: &str, label: &str) -> (Command, String, PathBuf) {
     let domain = unique(label);
     let out = std::env::temp_dir().join(format!("qv-test-{domain}"));
     let _ = std::fs::remove_dir_all(&out);
-    let output = Command::new(supervisor())
-        .current_dir(root())
+    let mut cmd = Command::new(supervisor());
+    cmd.current_dir(root())
         .arg("run")
         .arg(launch)
         .arg("--out")
         .arg(&out)
         .arg("--domain")
-        .arg(&domain)
-        .args(extra)
-        .output()
-        .expect("supervisor runs");
+        .arg(&domain);
+    (cmd, domain, out)
+}
+
+/// Runs `supervisor run <launch>` (relative to the workspace root) to its end.
+pub fn run_launch(launch: &str, label: &str, extra: &[&str]) -> Run {
+    let (mut cmd, domain, out) = run_command(launch, label);
+    let output = cmd.args(extra).output().expect("supervisor runs");
     Run {
         domain,
         out,
@@ -162,20 +167,11 @@ pub struct Background {
 
 impl Background {
     pub fn start(launch: &str, label: &str) -> Self {
-        let domain = unique(label);
-        let out = std::env::temp_dir().join(format!("qv-test-{domain}"));
-        let _ = std::fs::remove_dir_all(&out);
+        let (mut cmd, domain, out) = run_command(launch, label);
         std::fs::create_dir_all(&out).expect("output folder");
         // Files, not pipes: a pipe nobody reads would block the supervisor once full.
         let file = |n: &str| std::fs::File::create(out.join(n)).expect("log file");
-        let child = Command::new(supervisor())
-            .current_dir(root())
-            .arg("run")
-            .arg(launch)
-            .arg("--out")
-            .arg(&out)
-            .arg("--domain")
-            .arg(&domain)
+        let child = cmd
             .stdout(file("supervisor.stdout"))
             .stderr(file("supervisor.stderr"))
             .spawn()
