@@ -96,8 +96,18 @@ fn late_samples_are_all_detected_and_engage_their_policies() {
             c["to"] == mode && t >= from && t <= to
         })
     };
+    // In hold_plan within half a second of each late window's start (a natural miss just
+    // before may have put it there already).
+    let mode_at = |t: f64| {
+        changes
+            .iter()
+            .rev()
+            .find(|c| c["at_s"].as_f64().unwrap() <= t)
+            .map_or("nominal", |c| c["to"].as_str().unwrap())
+    };
     for at in [4.0, 6.0, 8.0] {
-        assert!(entered("hold_plan", at, at + 0.5), "{at}: {changes:?}");
+        let held = mode_at(at) == "hold_plan" || entered("hold_plan", at, at + 0.5);
+        assert!(held, "{at}: {changes:?}");
     }
     assert!(entered("safe_stand", 15.0, 15.2), "{changes:?}");
     assert!(entered("nominal", 15.05, 20.0), "{changes:?}");
