@@ -65,6 +65,7 @@ fn run(cli: Cli) -> Result<()> {
         inbox: &ports.commands,
         limit_nm: robot.joints.torque_limit_nm,
         over_limit: 0,
+        late: None,
     };
     let mut sim = Simulation::new(&robot, &scenario);
     ports.status.set_state(ProcessState::Ready)?;
@@ -155,9 +156,16 @@ fn run(cli: Cli) -> Result<()> {
                 (StepInput::Torques(torques), false)
             }
             None => {
-                ticks_without_command += 1;
                 late += 1;
                 sim.count_late_command();
+                // A command that came after its tick still shows a live controller: it is
+                // applied (held, counted late) and keeps the watchdog off.
+                if let Some(torques) = gate.take_late(k, watchdog_ticks) {
+                    ticks_without_command = 0;
+                    last_torques = Some(torques);
+                } else {
+                    ticks_without_command += 1;
+                }
                 match last_torques {
                     Some(t) if ticks_without_command < watchdog_ticks => {
                         (StepInput::Torques(t), true)
@@ -193,11 +201,22 @@ struct CommandGate<'a> {
     inbox: &'a Inbox<JointCommand>,
     limit_nm: f64,
     over_limit: u64,
+    /// The newest command that came after its own tick had passed: what a drive would apply
+    /// next (the controller is alive, just late).
+    late: Option<(u64, Torques)>,
 }
 
 impl CommandGate<'_> {
     fn rejected(&self) -> u64 {
         self.inbox.rejected() + self.over_limit
+    }
+
+    /// The newest late command, if it is at most `max_age` ticks older than `k`.
+    fn take_late(&mut self, k: u64, max_age: u64) -> Option<Torques> {
+        self.late
+            .take()
+            .filter(|(t, _)| k.saturating_sub(*t) <= max_age)
+            .map(|(_, torques)| torques)
     }
 
     /// The torques of the valid command for tick `k` among those pending, if it is there.
@@ -212,9 +231,19 @@ impl CommandGate<'_> {
                 self.over_limit += 1;
                 continue;
             }
-            if c.header.tick == k && ControlMode::from_wire(c.mode).is_some() {
+            if ControlMode::from_wire(c.mode).is_none() {
+                continue;
+            }
+            if c.header.tick < k && self.late.is_none_or(|(t, _)| c.header.tick > t) {
+                self.late = Some((c.header.tick, c.torque_nm));
+            }
+            if c.header.tick == k {
                 found = Some((c.torque_nm, c.header.stamp_ns));
             }
+        }
+        if found.is_some() {
+            // Older late commands are superseded by the one for this tick.
+            self.late = None;
         }
         Ok(found)
     }
