@@ -158,9 +158,14 @@ fn run(cli: Cli) -> Result<()> {
             None => {
                 late += 1;
                 sim.count_late_command();
-                // A command that came after its tick still shows a live controller: it is
-                // applied (held, counted late) and keeps the watchdog off.
-                if let Some(torques) = gate.take_late(k, watchdog_ticks) {
+                // Realtime: a command that came after its tick still shows a live controller:
+                // it is applied (held, counted late) and keeps the watchdog off. Lockstep has
+                // no lag (the sim waits), so an older command there is only stale.
+                let late_command = match args.mode {
+                    ClockMode::Realtime => gate.take_late(k, watchdog_ticks),
+                    ClockMode::Lockstep => None,
+                };
+                if let Some(torques) = late_command {
                     ticks_without_command = 0;
                     last_torques = Some(torques);
                 } else {
