@@ -240,9 +240,7 @@ impl Controller {
 
         if !self.started {
             self.started = true;
-            let foot_x = legs.map(|l| l.foot.x);
-            let mid_run = t > self.cfg.stand_ramp_s;
-            match joined_trot(want_trot, &contact, &foot_x, mid_run) {
+            match joined_trot(want_trot, &contact) {
                 // Started (or restarted) under a robot that is trotting: join its gait with the
                 // diagonal that is in the air as the swing pair, rather than stand on two legs.
                 Some(state) => {
@@ -596,17 +594,10 @@ fn wrap(a: f64) -> f64 {
 }
 
 /// The trot state to join when the controller starts under a trotting robot: the plan asks for a
-/// trot and one diagonal is off the ground. None: start from the four-leg stand.
-///
-/// In double support (four feet down) mid-run (`mid_run`: later than a normal start-up's stand),
-/// the pair whose feet are further behind their hips (`foot_x_m`, heading frame) lifts next, as
-/// it would in the gait.
-pub fn joined_trot(
-    want_trot: bool,
-    contact: &[bool; NUM_LEGS],
-    foot_x_m: &[f64; NUM_LEGS],
-    mid_run: bool,
-) -> Option<MainState> {
+/// trot and one diagonal is off the ground. None: start from the four-leg stand (also in double
+/// support: joining there with the pair further behind as the swing pair was tried, and a
+/// restarted VMC's robot then fell in the realtime fault run).
+pub fn joined_trot(want_trot: bool, contact: &[bool; NUM_LEGS]) -> Option<MainState> {
     if !want_trot {
         return None;
     }
@@ -616,19 +607,9 @@ pub fn joined_trot(
         let stance = state.other().swing_legs();
         swing.iter().any(|l| !contact[l.index()]) && stance.iter().all(|l| contact[l.index()])
     };
-    let airborne = [MainState::S2, MainState::S2Prime]
+    [MainState::S2, MainState::S2Prime]
         .into_iter()
-        .find(|s| fits(*s));
-    if airborne.is_some() || !mid_run || !contact.iter().all(|c| *c) {
-        return airborne;
-    }
-    let behind =
-        |state: MainState| -> f64 { state.swing_legs().iter().map(|l| foot_x_m[l.index()]).sum() };
-    Some(if behind(MainState::S2) <= behind(MainState::S2Prime) {
-        MainState::S2
-    } else {
-        MainState::S2Prime
-    })
+        .find(|s| fits(*s))
 }
 
 #[cfg(test)]
@@ -638,26 +619,16 @@ mod join_tests {
     #[test]
     fn a_restarted_controller_joins_the_diagonal_in_the_air() {
         // LF and RH in the air: S2 (LF, RH swing).
-        let x = [0.0; 4];
         assert_eq!(
-            joined_trot(true, &[true, false, false, true], &x, true),
+            joined_trot(true, &[true, false, false, true]),
             Some(MainState::S2)
         );
         assert_eq!(
-            joined_trot(true, &[false, true, true, true], &x, true),
+            joined_trot(true, &[false, true, true, true]),
             Some(MainState::S2Prime)
         );
-        // Four feet down mid-run: the pair further behind lifts (LF, RH here: S2).
-        let behind = [0.05, -0.05, -0.05, 0.05];
-        assert_eq!(
-            joined_trot(true, &[true; 4], &behind, true),
-            Some(MainState::S2)
-        );
-        // At start-up, or with a stand planned: the four-leg stand.
-        assert_eq!(joined_trot(true, &[true; 4], &behind, false), None);
-        assert_eq!(
-            joined_trot(false, &[true, false, false, true], &x, true),
-            None
-        );
+        // Four feet down, or a stand planned: the four-leg stand.
+        assert_eq!(joined_trot(true, &[true; 4]), None);
+        assert_eq!(joined_trot(false, &[true, false, false, true]), None);
     }
 }
