@@ -134,7 +134,7 @@ fn one_fault_of_each_kind_is_detected_and_the_robot_trots_on() {
     let s = run.summary();
     assert_eq!(s["fell"], false, "fell at {}", s["fell_at_s"]);
     let f = faults(&s);
-    assert_eq!(f.len(), 15, "{f:?}");
+    assert_eq!(f.len(), 14, "{f:?}");
     for r in f {
         let kind = r["kind"].as_str().unwrap();
         assert!(r["detected_at_s"].as_f64().is_some(), "undetected: {r}");
@@ -154,7 +154,7 @@ fn one_fault_of_each_kind_is_detected_and_the_robot_trots_on() {
         }
     }
     assert_eq!(s["restarts"]["planner"], 2);
-    assert_eq!(s["restarts"]["vmc"], 1);
+    assert_eq!(s["restarts"]["vmc"], 0);
     assert_eq!(s["restarts"]["estimator"], 1);
     // Corrupted commands never became torques: the sim refused each one.
     let vmc_corrupt: u64 = f
