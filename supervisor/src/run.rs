@@ -376,6 +376,7 @@ fn execute(args: &RunArgs, launch: &Launch) -> Result<SummaryOut> {
         };
         let mut sup = Supervisor::new(
             launch,
+            &domain,
             &node,
             mode,
             &ctx,
@@ -514,6 +515,7 @@ struct Swap {
 /// The watching part of a run.
 struct Supervisor<'a> {
     launch: &'a Launch,
+    domain: &'a Domain,
     node: &'a Node<ipc::Service>,
     faults: FaultBook,
     /// Stalled children: (index, when to continue, fault record).
@@ -570,6 +572,7 @@ impl<'a> Supervisor<'a> {
     #[allow(clippy::too_many_arguments)]
     fn new(
         launch: &'a Launch,
+        domain: &'a Domain,
         node: &'a Node<ipc::Service>,
         mode: ClockMode,
         ctx: &'a SpawnContext<'a>,
@@ -590,6 +593,7 @@ impl<'a> Supervisor<'a> {
         swaps.sort_by(|a, b| a.at_s.total_cmp(&b.at_s));
         Self {
             launch,
+            domain,
             node,
             faults: FaultBook::default(),
             stalled: Vec::new(),
@@ -1013,7 +1017,7 @@ impl<'a> Supervisor<'a> {
     }
 
     fn ctx_domain_cleanup(&self) -> usize {
-        Domain::new(self.ctx.domain).map_or(0, |d| d.remove_dead_nodes())
+        self.domain.remove_dead_nodes()
     }
 
     fn restart_due(&mut self) -> Result<()> {
@@ -1293,7 +1297,7 @@ impl<'a> Supervisor<'a> {
     /// A rogue publisher on `process`'s output service: plausible samples from a producer that
     /// is not `process`, which every consumer must refuse.
     fn rogue(&mut self, process: &str, samples: u32) -> Result<()> {
-        let names = Domain::new(self.ctx.domain)?.names().clone();
+        let names = self.domain.names();
         let me = ProducerId::new(ProducerKind::Unknown, 666);
         let node = self.node;
         match process {
