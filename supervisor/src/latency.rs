@@ -5,7 +5,11 @@
 //! whole, so every tick counts.
 
 use std::collections::BTreeMap;
+use std::fs::File;
+use std::io::{BufWriter, Write};
+use std::path::Path;
 
+use anyhow::{Context, Result};
 use hdrhistogram::Histogram;
 use serde::Serialize;
 use shm_types::{JointCommand, StateEstimate};
@@ -22,11 +26,18 @@ pub struct Percentiles {
     pub max: f64,
 }
 
-/// The hops' histograms (ns).
+/// The hops' histograms (ns), and each process's compute time over the run.
 pub struct LatencyMeter {
     hops: BTreeMap<&'static str, Histogram<u64>>,
     compute: BTreeMap<&'static str, Histogram<u64>>,
+    /// (sim time s, compute µs) per output, for `supervisor profile`'s plot over the run.
+    compute_series: BTreeMap<&'static str, Vec<(f64, f32)>>,
 }
+
+/// The histograms' buckets, for `supervisor profile` (`kind,series,value_ns,count`).
+pub const HISTOGRAM_FILE: &str = "latency_hist.csv";
+/// Compute time per output over the run (`process,sim_time_s,compute_us`).
+pub const COMPUTE_FILE: &str = "compute.csv";
 
 /// Largest latency recorded, ns (10 s: anything above is clamped).
 const MAX_NS: u64 = 10_000_000_000;
@@ -41,25 +52,34 @@ impl LatencyMeter {
             "plan_age_at_command",
             "command_to_applied",
         ] {
-            if let Ok(h) = Histogram::new_with_bounds(1, MAX_NS, 3) {
+            if let Some(h) = histogram() {
                 hops.insert(hop, h);
             }
         }
         let mut compute = BTreeMap::new();
         for p in ["sim", "estimator", "planner", "vmc"] {
-            if let Ok(h) = Histogram::new_with_bounds(1, MAX_NS, 3) {
+            if let Some(h) = histogram() {
                 compute.insert(p, h);
             }
         }
-        Self { hops, compute }
+        Self {
+            hops,
+            compute,
+            compute_series: BTreeMap::new(),
+        }
     }
 
-    fn record_compute(&mut self, process: &'static str, ns: u32) {
+    fn record_compute(&mut self, process: &'static str, header: &shm_types::Header) {
+        let ns = header.compute_ns;
         if ns == 0 {
             return;
         }
         if let Some(h) = self.compute.get_mut(process) {
             h.saturating_record(u64::from(ns).clamp(1, MAX_NS));
+            self.compute_series
+                .entry(process)
+                .or_default()
+                .push((header.sim_time_s, ns as f32 / 1e3));
         }
     }
 
@@ -69,11 +89,11 @@ impl LatencyMeter {
             t.applied_at_ns,
             t.applied_command_stamp_ns,
         );
-        self.record_compute("sim", t.header.compute_ns);
+        self.record_compute("sim", &t.header);
     }
 
     pub fn add_plan(&mut self, p: &shm_types::PlanSample) {
-        self.record_compute("planner", p.header.compute_ns);
+        self.record_compute("planner", &p.header);
     }
 
     fn record(&mut self, hop: &'static str, later_ns: u64, earlier_ns: u64) {
@@ -86,7 +106,7 @@ impl LatencyMeter {
     }
 
     pub fn add_estimate(&mut self, e: &StateEstimate) {
-        self.record_compute("estimator", e.header.compute_ns);
+        self.record_compute("estimator", &e.header);
         self.record(
             "sensor_to_estimate",
             e.header.stamp_ns,
@@ -99,7 +119,7 @@ impl LatencyMeter {
         self.record("estimate_to_command", t, i.estimate_stamp_ns);
         self.record("sensor_to_command", t, i.sensor_stamp_ns);
         self.record("plan_age_at_command", t, i.plan_stamp_ns);
-        self.record_compute("vmc", c.header.compute_ns);
+        self.record_compute("vmc", &c.header);
     }
 
     /// `latency_us` of summary.json.
@@ -112,25 +132,64 @@ impl LatencyMeter {
         Self::table(&self.compute)
     }
 
+    /// Writes the histograms' buckets and the compute series into `dir` (see
+    /// [`HISTOGRAM_FILE`], [`COMPUTE_FILE`]).
+    pub fn write(&self, dir: &Path) -> Result<()> {
+        let path = dir.join(HISTOGRAM_FILE);
+        let mut out = BufWriter::new(
+            File::create(&path).with_context(|| format!("creating {}", path.display()))?,
+        );
+        writeln!(out, "kind,series,value_ns,count")?;
+        for (kind, hists) in [("hop", &self.hops), ("compute", &self.compute)] {
+            for (name, h) in hists {
+                for v in h.iter_recorded() {
+                    let value_ns = h.highest_equivalent(v.value_iterated_to());
+                    writeln!(out, "{kind},{name},{value_ns},{}", v.count_at_value())?;
+                }
+            }
+        }
+        out.flush()
+            .with_context(|| format!("writing {}", path.display()))?;
+        let path = dir.join(COMPUTE_FILE);
+        let mut out = BufWriter::new(
+            File::create(&path).with_context(|| format!("creating {}", path.display()))?,
+        );
+        writeln!(out, "process,sim_time_s,compute_us")?;
+        for (name, series) in &self.compute_series {
+            for (t, us) in series {
+                writeln!(out, "{name},{t:.4},{us:.3}")?;
+            }
+        }
+        out.flush()
+            .with_context(|| format!("writing {}", path.display()))
+    }
+
     fn table(hists: &BTreeMap<&'static str, Histogram<u64>>) -> BTreeMap<String, Percentiles> {
         hists
             .iter()
             .filter(|(_, h)| !h.is_empty())
-            .map(|(name, h)| {
-                let us = |v: u64| v as f64 / 1e3;
-                (
-                    (*name).to_owned(),
-                    Percentiles {
-                        count: h.len(),
-                        mean: h.mean() / 1e3,
-                        p50: us(h.value_at_quantile(0.5)),
-                        p90: us(h.value_at_quantile(0.9)),
-                        p99: us(h.value_at_quantile(0.99)),
-                        p999: us(h.value_at_quantile(0.999)),
-                        max: us(h.max()),
-                    },
-                )
-            })
+            .map(|(name, h)| ((*name).to_owned(), Percentiles::of(h)))
             .collect()
+    }
+}
+
+/// An empty histogram of the meter's range and precision (ns).
+pub fn histogram() -> Option<Histogram<u64>> {
+    Histogram::new_with_bounds(1, MAX_NS, 3).ok()
+}
+
+impl Percentiles {
+    /// The figures of a histogram of nanoseconds, in µs.
+    pub fn of(h: &Histogram<u64>) -> Self {
+        let us = |v: u64| v as f64 / 1e3;
+        Percentiles {
+            count: h.len(),
+            mean: h.mean() / 1e3,
+            p50: us(h.value_at_quantile(0.5)),
+            p90: us(h.value_at_quantile(0.9)),
+            p99: us(h.value_at_quantile(0.99)),
+            p999: us(h.value_at_quantile(0.999)),
+            max: us(h.max()),
+        }
     }
 }

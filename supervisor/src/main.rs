@@ -15,6 +15,8 @@ mod figures;
 mod latency;
 mod launch;
 mod pipeline;
+mod plot;
+mod profile;
 mod record;
 mod run;
 
@@ -42,6 +44,13 @@ enum Command {
     /// The pipeline benchmark: the raw iceoryx2 hop, the stack's hops, and the same pipeline
     /// in one process over crossbeam, with ratios. Not part of the test suite.
     BenchPipeline(BenchArgs),
+    /// A run's latency and compute profile: prints the table, writes DIR/profile.md,
+    /// DIR/profile_latency.png (every hop's distribution) and DIR/profile_compute.png (compute
+    /// time over the run, deadline budgets drawn in).
+    Profile {
+        /// The run's output folder.
+        dir: PathBuf,
+    },
     /// The echo end of the benchmark's raw hop (started by bench-pipeline).
     #[command(hide = true)]
     BenchEcho(EchoArgs),
@@ -144,6 +153,13 @@ fn main() -> ExitCode {
         Command::Campaign(args) => campaign::main(args),
         Command::BenchPipeline(args) => pipeline::main(args),
         Command::BenchEcho(args) => pipeline::echo(args),
+        Command::Profile { dir } => match profile::main(&dir) {
+            Ok(()) => ExitCode::SUCCESS,
+            Err(e) => {
+                eprintln!("supervisor profile: {e:#}");
+                ExitCode::from(2)
+            }
+        },
     }
 }
 

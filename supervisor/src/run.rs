@@ -461,6 +461,7 @@ fn execute(args: &RunArgs, launch: &Launch) -> Result<SummaryOut> {
         process_figures: meters.figures,
         leftover_files: leftover,
     };
+    meters.latency.write(&out_dir)?;
     let path = out_dir.join("summary.json");
     std::fs::write(&path, serde_json::to_string_pretty(&summary)? + "\n")
         .with_context(|| format!("writing {}", path.display()))?;

@@ -45,4 +45,61 @@ fn every_hop_is_measured_and_the_end_to_end_equals_its_hops() {
     // The sim's step dominates the cycle.
     assert!(s["compute_us"]["sim"]["p50"].as_f64() > s["compute_us"]["vmc"]["p50"].as_f64());
     assert_clean(&run);
+    profile_matches_the_summary(&run, &s);
+}
+
+/// `supervisor profile DIR` on the run: its table is the summary's figures, and it draws its
+/// two plots.
+fn profile_matches_the_summary(run: &Run, s: &serde_json::Value) {
+    let out = std::process::Command::new(supervisor())
+        .arg("profile")
+        .arg(&run.out)
+        .output()
+        .expect("starting supervisor profile");
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{stdout}{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let mut rows = 0;
+    for line in stdout.lines().filter(|l| l.starts_with("| ")) {
+        let cells: Vec<&str> = line.trim_matches('|').split('|').map(str::trim).collect();
+        let name = cells[0];
+        let figures = if s["latency_us"][name].is_object() {
+            &s["latency_us"][name]
+        } else if s["compute_us"][name].is_object() {
+            &s["compute_us"][name]
+        } else {
+            continue; // a header row
+        };
+        rows += 1;
+        assert_eq!(cells[1], figures["count"].to_string(), "{name} count");
+        for (i, what) in ["mean", "p50", "p90", "p99", "p999", "max"]
+            .iter()
+            .enumerate()
+        {
+            let table: f64 = cells[2 + i].parse().expect("a number in the table");
+            let summary = figures[what].as_f64().expect("a figure in the summary");
+            // The table rounds to 0.1 µs; the mean is rebuilt from bucket values.
+            let tolerance = if *what == "mean" {
+                0.01 * summary + 0.1
+            } else {
+                0.051
+            };
+            assert!(
+                (table - summary).abs() <= tolerance,
+                "{name} {what}: table {table}, summary {summary}"
+            );
+        }
+    }
+    assert_eq!(rows, 5 + 4, "five hops and four processes:\n{stdout}");
+    for png in ["profile_latency.png", "profile_compute.png"] {
+        let bytes = std::fs::read(run.out.join(png)).expect(png);
+        assert!(
+            bytes.starts_with(b"\x89PNG") && bytes.len() > 10_000,
+            "{png}: {} bytes",
+            bytes.len()
+        );
+    }
 }

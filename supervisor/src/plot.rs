@@ -1,0 +1,175 @@
+//! PNG line charts for `supervisor profile` (and the report): panels stacked vertically, each
+//! with its series and a legend. Text is drawn with a TTF font of the system (plotters'
+//! `ab_glyph`, no C libraries): `$SUPERVISOR_FONT`, else DejaVu Sans or Liberation Sans.
+
+use std::path::{Path, PathBuf};
+use std::sync::OnceLock;
+
+use anyhow::{Context, Result, anyhow, bail};
+use plotters::prelude::*;
+
+/// Where the plots' font is looked for, in order (after `$SUPERVISOR_FONT`).
+const FONT_PATHS: [&str; 4] = [
+    "/usr/share/fonts/truetype/dejavu/DejaVuSans.ttf",
+    "/usr/share/fonts/TTF/DejaVuSans.ttf",
+    "/usr/share/fonts/dejavu/DejaVuSans.ttf",
+    "/usr/share/fonts/truetype/liberation/LiberationSans-Regular.ttf",
+];
+const FONT: &str = "sans-serif";
+const PANEL_HEIGHT_PX: u32 = 300;
+const WIDTH_PX: u32 = 1100;
+
+/// The series' colours, in order.
+const PALETTE: [RGBColor; 6] = [
+    RGBColor(31, 119, 180),
+    RGBColor(255, 127, 14),
+    RGBColor(44, 160, 44),
+    RGBColor(148, 103, 189),
+    RGBColor(140, 86, 75),
+    RGBColor(23, 190, 207),
+];
+/// Limits (budgets, periods) are drawn in red.
+const LIMIT: RGBColor = RGBColor(214, 39, 40);
+
+/// One line of a panel.
+pub struct Series {
+    pub label: String,
+    pub points: Vec<(f64, f64)>,
+    /// A limit (budget) rather than data: drawn in red.
+    pub limit: bool,
+}
+
+/// How an axis is drawn: the values given are log10 of the quantity when `log10`.
+#[derive(Clone, Copy, Default)]
+pub struct Axis<'a> {
+    pub label: &'a str,
+    pub log10: bool,
+}
+
+pub struct Panel<'a> {
+    pub title: String,
+    pub x: Axis<'a>,
+    pub y: Axis<'a>,
+    pub series: Vec<Series>,
+}
+
+fn font() -> Result<()> {
+    static FONT_LOADED: OnceLock<std::result::Result<(), String>> = OnceLock::new();
+    FONT_LOADED
+        .get_or_init(|| {
+            let candidates: Vec<PathBuf> = std::env::var_os("SUPERVISOR_FONT")
+                .map(PathBuf::from)
+                .into_iter()
+                .chain(FONT_PATHS.iter().map(PathBuf::from))
+                .collect();
+            let Some(path) = candidates.iter().find(|p| p.is_file()) else {
+                return Err(format!(
+                    "no TTF font for the plots' text (looked for {}); install fonts-dejavu-core \
+                     or set SUPERVISOR_FONT to a .ttf file",
+                    FONT_PATHS.join(", ")
+                ));
+            };
+            let bytes = std::fs::read(path).map_err(|e| format!("{}: {e}", path.display()))?;
+            plotters::style::register_font(
+                FONT,
+                FontStyle::Normal,
+                Box::leak(bytes.into_boxed_slice()),
+            )
+            .map_err(|_| format!("{}: not a font plotters can read", path.display()))
+        })
+        .clone()
+        .map_err(|e| anyhow!(e))
+}
+
+fn bounds(points: impl Iterator<Item = f64>) -> Option<(f64, f64)> {
+    let (lo, hi) = points
+        .filter(|v| v.is_finite())
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), v| {
+            (lo.min(v), hi.max(v))
+        });
+    if lo > hi {
+        return None;
+    }
+    let pad = if hi > lo { 0.04 * (hi - lo) } else { 0.5 };
+    Some((lo - pad, hi + pad))
+}
+
+fn tick_label(v: f64, log10: bool) -> String {
+    if log10 {
+        let v = 10f64.powf(v);
+        return if v >= 10.0 {
+            format!("{v:.0}")
+        } else if v >= 0.1 {
+            format!("{v:.1}")
+        } else {
+            format!("{v:.0e}")
+        };
+    }
+    if v != 0.0 && (v.abs() >= 1e5 || v.abs() < 1e-2) {
+        format!("{v:.0e}")
+    } else if v.abs() >= 100.0 || v.fract().abs() < 1e-9 {
+        format!("{v:.0}")
+    } else {
+        format!("{v:.2}")
+    }
+}
+
+/// Draws `panels` one above the other into `path` (PNG).
+pub fn panels_png(path: &Path, panels: &[Panel]) -> Result<()> {
+    font()?;
+    if panels.is_empty() {
+        bail!("{}: nothing to plot", path.display());
+    }
+    let draw = || -> std::result::Result<(), Box<dyn std::error::Error>> {
+        let height = PANEL_HEIGHT_PX * panels.len() as u32;
+        let root = BitMapBackend::new(path, (WIDTH_PX, height)).into_drawing_area();
+        root.fill(&WHITE)?;
+        for (area, panel) in root.split_evenly((panels.len(), 1)).iter().zip(panels) {
+            let all = || panel.series.iter().flat_map(|s| s.points.iter());
+            let (Some(xr), Some(yr)) = (bounds(all().map(|p| p.0)), bounds(all().map(|p| p.1)))
+            else {
+                continue;
+            };
+            let mut chart = ChartBuilder::on(area)
+                .caption(&panel.title, (FONT, 18))
+                .margin(8)
+                .x_label_area_size(36)
+                .y_label_area_size(64)
+                .build_cartesian_2d(xr.0..xr.1, yr.0..yr.1)?;
+            let (xl, yl) = (panel.x.log10, panel.y.log10);
+            chart
+                .configure_mesh()
+                .x_desc(panel.x.label)
+                .y_desc(panel.y.label)
+                .x_label_formatter(&|v| tick_label(*v, xl))
+                .y_label_formatter(&|v| tick_label(*v, yl))
+                .label_style((FONT, 13))
+                .draw()?;
+            let mut colours = PALETTE.iter().cycle();
+            for s in &panel.series {
+                let colour = if s.limit {
+                    LIMIT
+                } else {
+                    colours.next().copied().unwrap_or(BLACK)
+                };
+                let style = colour.stroke_width(if s.limit { 2 } else { 1 });
+                chart
+                    .draw_series(LineSeries::new(s.points.iter().copied(), style))?
+                    .label(s.label.as_str())
+                    .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], style));
+            }
+            chart
+                .configure_series_labels()
+                .position(SeriesLabelPosition::UpperRight)
+                .background_style(WHITE.mix(0.85))
+                .border_style(BLACK)
+                .label_font((FONT, 13))
+                .draw()?;
+        }
+        root.present()?;
+        Ok(())
+    };
+    draw()
+        .map_err(|e| anyhow!("{e}"))
+        .with_context(|| format!("drawing {}", path.display()))
+}
