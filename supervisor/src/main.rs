@@ -17,6 +17,7 @@ mod launch;
 mod pipeline;
 mod plot;
 mod profile;
+mod rate_sweep;
 mod record;
 mod run;
 
@@ -51,6 +52,9 @@ enum Command {
         /// The run's output folder.
         dir: PathBuf,
     },
+    /// The highest sustainable control rate: the realtime trot at each rate (period, budgets and
+    /// solver iterations scaled), misses and latency per rate. Not part of the test suite.
+    RateSweep(RateSweepArgs),
     /// The echo end of the benchmark's raw hop (started by bench-pipeline).
     #[command(hide = true)]
     BenchEcho(EchoArgs),
@@ -66,6 +70,21 @@ pub struct BenchArgs {
     pub samples: usize,
     #[arg(long, default_value_t = 1000.0)]
     pub rate_hz: f64,
+}
+
+#[derive(clap::Args, Debug)]
+pub struct RateSweepArgs {
+    /// Control rates, Hz.
+    #[arg(long, value_delimiter = ',', default_value = "1000,2000,4000")]
+    pub rates_hz: Vec<f64>,
+    /// Trot time per rate, s.
+    #[arg(long, default_value_t = 60.0)]
+    pub seconds: f64,
+    /// Output folder (default: runs/rate-sweep).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    #[arg(long)]
+    pub bin_dir: Option<PathBuf>,
 }
 
 #[derive(clap::Args, Debug)]
@@ -153,6 +172,7 @@ fn main() -> ExitCode {
         Command::Campaign(args) => campaign::main(args),
         Command::BenchPipeline(args) => pipeline::main(args),
         Command::BenchEcho(args) => pipeline::echo(args),
+        Command::RateSweep(args) => rate_sweep::main(args),
         Command::Profile { dir } => match profile::main(&dir) {
             Ok(()) => ExitCode::SUCCESS,
             Err(e) => {
