@@ -18,7 +18,7 @@
 use iceoryx2::prelude::ZeroCopySend;
 
 /// Version of this contract; bumped on any change of layout or meaning.
-pub const CONTRACT_VERSION: u32 = 2;
+pub const CONTRACT_VERSION: u32 = 3;
 /// Legs of the robot.
 pub const NUM_LEGS: usize = 4;
 /// Actuated joints in one leg: hip roll, hip pitch, knee.
@@ -27,6 +27,8 @@ pub const JOINTS_PER_LEG: usize = 3;
 pub const NUM_JOINTS: usize = NUM_LEGS * JOINTS_PER_LEG;
 /// Cells per side of the square terrain height patch.
 pub const PATCH_CELLS: usize = 16;
+/// Gravity of the world, along −z of the world frame, m/s².
+pub const GRAVITY_MPS2: f64 = 9.81;
 
 /// The paper's leg order (right front, left front, right hind, left hind).
 #[repr(usize)]
@@ -600,6 +602,10 @@ pub struct ProcessStatus {
     /// Periods overrun (the realtime sim: a step that ended after the next step was due slips
     /// the clock by the overrun).
     pub overruns: u64,
+    /// Sum and worst of the compute time of up to two stages of a cycle that a process times
+    /// apart (the leg test: its VMC law and its inverse-dynamics law), ns; 0 when unused.
+    pub stage_total_compute_ns: [u64; 2],
+    pub stage_max_compute_ns: [u64; 2],
 }
 
 impl Sample for ProcessStatus {

@@ -40,17 +40,24 @@ fn mass_props(l: &LinkInertia, leg: Leg) -> MassProperties {
     )
 }
 
-/// Inserts the robot into `world` with its trunk at `trunk_pose` and joint angles `q`.
+/// Inserts the robot into `world` with its trunk at `trunk_pose` and joint angles `q`; a
+/// `held` trunk is fixed there (the multibody's root does not move).
 pub fn build(
     world: &mut PhysicsWorld,
     robot: &RobotDescription,
     trunk_pose: Pose,
     q: &[f64; NUM_JOINTS],
+    held: bool,
 ) -> RobotBodies {
     let robot_groups = InteractionGroups::new(ROBOT_GROUP, GROUND_GROUP, InteractionTestMode::And);
     let t = &robot.trunk;
-    let trunk = world.insert_body(
+    let trunk_body = if held {
+        RigidBodyBuilder::fixed()
+    } else {
         RigidBodyBuilder::dynamic()
+    };
+    let trunk = world.insert_body(
+        trunk_body
             .pose(trunk_pose)
             .additional_mass_properties(MassProperties::new(
                 v(t.com_m),

@@ -11,7 +11,7 @@ use shm_types::{
 use crate::noise::Noise;
 use crate::robot::{self, GROUND_GROUP, RobotBodies};
 
-const GRAVITY_MPS2: f64 = 9.81;
+use shm_types::GRAVITY_MPS2;
 /// Half-extent of the flat ground slab, m.
 const GROUND_HALF_M: f32 = 100.0;
 
@@ -99,7 +99,7 @@ impl Simulation {
             Vector::new(x as f32, y as f32, z as f32),
             Rotation::from_rotation_z(scenario.initial.yaw_rad as f32),
         );
-        let bodies = robot::build(&mut world, robot, pose, q);
+        let bodies = robot::build(&mut world, robot, pose, q, scenario.initial.trunk_held);
 
         let noise = Noise::new(scenario.seed);
         let gyro_bias = scenario.sensors.gyro_bias_rad_s;

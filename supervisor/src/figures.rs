@@ -5,7 +5,7 @@ use scenario::Scenario;
 use serde::Serialize;
 use shm_types::{GroundTruth, roll_pitch_yaw};
 
-const GRAVITY_MPS2: f64 = 9.81;
+use shm_types::GRAVITY_MPS2;
 /// Below this walked distance the cost of transport is not defined, m.
 const MIN_DISTANCE_M: f64 = 0.01;
 

@@ -448,6 +448,8 @@ pub struct Launch {
     pub planner_period_ticks: u64,
     /// Scheduled swaps with their resolved paths (configs checked like the launch file's).
     pub swaps: Vec<ResolvedSwap>,
+    /// The leg test's config when the VMC runs it (`--leg-test`).
+    pub leg_test: Option<vmc::leg_test::LegTestConfig>,
 }
 
 /// A swap with its config and program resolved.
@@ -469,7 +471,7 @@ pub fn resolve_swap(
     if process != "planner" {
         bail!("only the planner can be hot-swapped (asked: `{process}`)");
     }
-    check_process_config(process, Some(config))?;
+    check_process_config(process, Some(config), &[])?;
     let program = command.map(|c| find_program(c, base)).transpose()?;
     Ok((config.to_owned(), program))
 }
@@ -488,9 +490,10 @@ impl Launch {
         let mut gait_cycle_s = DEFAULT_GAIT_CYCLE_S;
         let mut planner_period_ticks = 1;
         let mut estimator_mode = String::new();
+        let mut leg_test = None;
         for spec in &file.processes {
             let config = spec.config.as_ref().map(|c| base.join(c));
-            match check_process_config(&spec.name, config.as_deref())
+            match check_process_config(&spec.name, config.as_deref(), &spec.args)
                 .with_context(|| format!("{}: process `{}`", path.display(), spec.name))?
             {
                 ProcessFacts::Planner {
@@ -501,6 +504,16 @@ impl Launch {
                     planner_period_ticks = ((period_s / scenario.sim.dt_s).round() as u64).max(1);
                 }
                 ProcessFacts::EstimatorMode(mode) => estimator_mode = mode,
+                ProcessFacts::LegTest(cfg) => {
+                    if !scenario.initial.trunk_held {
+                        bail!(
+                            "{}: process `vmc` runs the leg test, but the scenario does not hold \
+                             the trunk (`initial: (trunk_held: true)`)",
+                            path.display()
+                        );
+                    }
+                    leg_test = Some(*cfg);
+                }
                 ProcessFacts::None => {}
             }
             let program = match &spec.command {
@@ -558,6 +571,7 @@ impl Launch {
             processes,
             gait_cycle_s,
             estimator_mode,
+            leg_test,
         })
     }
 }
@@ -574,11 +588,17 @@ enum ProcessFacts {
         period_s: f64,
     },
     EstimatorMode(String),
+    /// The VMC runs the leg test (`--leg-test`) with this config.
+    LegTest(Box<vmc::leg_test::LegTestConfig>),
 }
 
 /// Parses a process's config with that process's own type, so a bad file is refused before
 /// anything starts.
-fn check_process_config(name: &str, config: Option<&Path>) -> Result<ProcessFacts> {
+fn check_process_config(
+    name: &str,
+    config: Option<&Path>,
+    args: &[String],
+) -> Result<ProcessFacts> {
     let needs = matches!(name, "estimator" | "planner" | "vmc");
     match (config, needs) {
         (None, true) => bail!("needs a `config` file"),
@@ -594,6 +614,9 @@ fn check_process_config(name: &str, config: Option<&Path>) -> Result<ProcessFact
                     gait_cycle_s: p.stance_s + p.swing_s,
                     period_s: 1.0 / p.rate_hz,
                 }
+            }
+            _ if args.iter().any(|a| a == "--leg-test") => {
+                ProcessFacts::LegTest(Box::new(vmc::leg_test::LegTestConfig::load(c)?))
             }
             _ => vmc::VmcConfig::load(c).map(|_| ProcessFacts::None)?,
         }),

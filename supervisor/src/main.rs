@@ -14,6 +14,7 @@ mod faults;
 mod figures;
 mod latency;
 mod launch;
+mod leg_test;
 mod pipeline;
 mod plot;
 mod profile;

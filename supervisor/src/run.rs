@@ -31,6 +31,7 @@ use crate::figures::{
 };
 use crate::latency::{LatencyMeter, Percentiles};
 use crate::launch::{Fault, Launch, ResolvedProcess, ResolvedSwap};
+use crate::leg_test::{LegTestFigures, LegTestMeter};
 use crate::record::Recorder;
 
 /// Longest wait of the supervisor's loop; a child's exit or a sample wakes it sooner.
@@ -254,6 +255,9 @@ struct Summary {
     path_tracking: Option<PathTracking>,
     /// What the planner planned (S_TCI, planned speed).
     planner: Option<PlannerFigures>,
+    /// The VMC-against-inverse-dynamics leg test (paper §VII-D).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    leg_test: Option<LegTestFigures>,
     /// Per-hop latency from the samples' stamps, µs.
     latency_us: BTreeMap<String, Percentiles>,
     /// Compute time per output of each process, µs.
@@ -290,6 +294,8 @@ struct Meters {
     course: CourseMeter,
     latency: LatencyMeter,
     figures: BTreeMap<String, ProcessFigures>,
+    /// The VMC-against-ID leg test, when the VMC runs it.
+    leg_test: Option<LegTestMeter>,
 }
 
 fn execute(args: &RunArgs, launch: &Launch) -> Result<SummaryOut> {
@@ -334,6 +340,10 @@ fn execute(args: &RunArgs, launch: &Launch) -> Result<SummaryOut> {
         estimator: EstimatorMeter::new(&launch.estimator_mode, &launch.scenario),
         course: CourseMeter::new(&launch.scenario),
         latency: LatencyMeter::new(),
+        leg_test: launch
+            .leg_test
+            .as_ref()
+            .map(|cfg| LegTestMeter::new(cfg, &launch.robot)),
         figures: BTreeMap::new(),
     };
     let mut log = EventLog::create(&out_dir, started)?;
@@ -455,6 +465,7 @@ fn execute(args: &RunArgs, launch: &Launch) -> Result<SummaryOut> {
         lateral_deviation_m: meters.course.lateral_deviation_m(),
         path_tracking: meters.course.path_tracking(),
         planner: meters.course.planner(),
+        leg_test: meters.leg_test.as_ref().map(LegTestMeter::finish),
         latency_us: meters.latency.finish(),
         compute_us: meters.latency.compute(),
         supervisor: sup_figures,
@@ -785,6 +796,9 @@ impl<'a> Supervisor<'a> {
             if let runtime::Received::Valid(t) = r {
                 self.meters.recorder.add(&t)?;
                 self.meters.latency.add_truth(&t);
+                if let Some(m) = self.meters.leg_test.as_mut() {
+                    m.add_truth(&t);
+                }
                 self.meters.estimator.add_truth(&t);
                 self.meters.course.add(&t);
                 self.sim_time_s = t.header.sim_time_s;
@@ -838,6 +852,11 @@ impl<'a> Supervisor<'a> {
         };
         let f = self.meters.figures.entry(key).or_default();
         f.update(s);
+        if kind == ProducerKind::Vmc
+            && let Some(m) = self.meters.leg_test.as_mut()
+        {
+            m.add_status(s);
+        }
         let (rejected, applied) = (f.rejected_samples, f.faults_applied);
         self.faults.on_applied(kind.process_name(), applied);
         if kind == ProducerKind::Estimator {

@@ -273,3 +273,19 @@ fn ctl_without_a_run_says_so() {
     assert!(err.contains("no run is going on"), "{err}");
     assert!(leftover_files("qv-no-such-run").is_empty());
 }
+
+#[test]
+fn a_leg_test_without_a_held_trunk_is_refused() {
+    let from = "(name: \"vmc\", config: Some(\"CTRL/vmc.ron\"))";
+    let to = "(name: \"vmc\", config: Some(\"CTRL/leg_vmc_vs_id.ron\"), args: [\"--leg-test\"])";
+    assert!(GOOD.contains(from));
+    // stand.ron stands on the ground: the leg test needs the trunk on a test stand.
+    let (code, err) = refuse(&launch_with(&GOOD.replacen(from, to, 1)));
+    assert_eq!(code, 2, "{err}");
+    assert!(err.contains("trunk_held"), "{err}");
+    // And the VMC's own config is not a leg test's.
+    let to = "(name: \"vmc\", config: Some(\"CTRL/vmc.ron\"), args: [\"--leg-test\"])";
+    let (code, err) = refuse(&launch_with(&GOOD.replacen(from, to, 1)));
+    assert_eq!(code, 2, "{err}");
+    assert!(err.contains("vmc.ron") && err.contains("LegTest"), "{err}");
+}

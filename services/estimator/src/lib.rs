@@ -19,7 +19,7 @@ use shm_types::{GroundTruth, Leg, NUM_LEGS, SensorSample, StateEstimate, estimat
 
 pub use kalman::{Kalman, KalmanNoise, LegMeasurement};
 
-const GRAVITY_MPS2: f64 = 9.81;
+use shm_types::GRAVITY_MPS2;
 
 /// Where the estimate comes from.
 #[derive(Clone, Copy, Debug, Deserialize, PartialEq, Eq)]

@@ -60,6 +60,19 @@ impl StatusReporter {
         Ok(())
     }
 
+    /// Records the compute time of stage `stage` (0 or 1) of this cycle; see
+    /// [`ProcessStatus::stage_total_compute_ns`].
+    pub fn stage(&mut self, stage: usize, compute_ns: u64) {
+        let s = &mut self.status;
+        if let (Some(total), Some(max)) = (
+            s.stage_total_compute_ns.get_mut(stage),
+            s.stage_max_compute_ns.get_mut(stage),
+        ) {
+            *total += compute_ns;
+            *max = (*max).max(compute_ns);
+        }
+    }
+
     /// Sets the rejected and late input counters.
     pub fn set_input_counters(&mut self, rejected: u64, late: u64) {
         self.status.rejected_samples = rejected;

@@ -162,6 +162,9 @@ pub struct Initial {
     /// Joint angles of every leg at start (hip roll, hip pitch, knee); the robot's home posture
     /// when absent.
     pub q_rad: Option<[f64; 3]>,
+    /// The trunk is held fixed where it starts (a test stand: the paper's one-leg comparison,
+    /// §VII-D); the legs move freely.
+    pub trunk_held: bool,
 }
 
 impl Default for Initial {
@@ -171,6 +174,7 @@ impl Default for Initial {
             yaw_rad: 0.0,
             clearance_m: 0.01,
             q_rad: None,
+            trunk_held: false,
         }
     }
 }

@@ -16,7 +16,7 @@ use crate::config::{Gravity, VmcConfig};
 use crate::gait::{MainState, StateMachine};
 use crate::trajectory::{cycloid, raibert};
 
-const GRAVITY_MPS2: f64 = 9.81;
+use shm_types::GRAVITY_MPS2;
 /// Longest step of the controller's clock (a gap in estimates is not integrated as one step), s.
 const MAX_DT_S: f64 = 0.01;
 

@@ -16,6 +16,7 @@
 pub mod config;
 pub mod controller;
 pub mod gait;
+pub mod leg_test;
 pub mod plans;
 pub mod trajectory;
 

@@ -1,0 +1,488 @@
+//! The paper's comparison of VMC with inverse dynamics (§VII-D): one leg tracks the cycloid gait
+//! of eq. (23) (step length S, step height H, swing T_sw, stance T_sp) with the trunk held fixed;
+//! one leg under the swing VMC of eq. (8)–(9), another under a computed-torque (inverse
+//! dynamics) law, side by side in one run. The other legs hold their home posture.
+//!
+//! With the trunk fixed the "stance" half of the cycle is the foot's way back along the ground
+//! line; it follows the same cycloid time law as the swing (at rest at both ends) without lift.
+
+use std::path::{Path, PathBuf};
+
+use config_io::{ConfigError, Invalid, Validate, check};
+use nalgebra::{Matrix3, Rotation3, Unit, Vector3};
+use robot_model::{LegKinematics, RobotDescription};
+use serde::Deserialize;
+use shm_types::{JOINTS_PER_LEG, Leg};
+
+use crate::VmcConfig;
+
+/// Inverse-dynamics tracking gains: the joint error obeys ë + 2ζω ė + ω² e = 0.
+#[derive(Clone, Debug, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct IdGains {
+    pub omega_rad_s: f64,
+    pub zeta: f64,
+}
+
+/// Joint PD that holds the legs not under test at home.
+#[derive(Clone, Debug, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct HoldGains {
+    pub kp_nm_rad: f64,
+    pub kd_nms_rad: f64,
+}
+
+/// `configs/controllers/leg_vmc_vs_id.ron`.
+#[derive(Clone, Debug, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields, rename = "LegTest")]
+pub struct LegTestFile {
+    /// The VMC settings whose swing gains (eq. 8–9) the VMC leg uses; relative to this file.
+    pub vmc_config: PathBuf,
+    /// Step length S, m (forward).
+    pub step_length_m: f64,
+    /// Step height H, m.
+    pub step_height_m: f64,
+    /// T_sw, s.
+    pub swing_s: f64,
+    /// T_sp, s.
+    pub stance_s: f64,
+    /// The gait starts at this sim time (before it the feet hold their home position), s.
+    pub start_s: f64,
+    /// Legs by their paper names ("RF", "LF", "RH", "LH").
+    pub vmc_leg: String,
+    pub id_leg: String,
+    pub id: IdGains,
+    pub hold: HoldGains,
+}
+
+fn leg_named(name: &str) -> Option<Leg> {
+    Leg::ALL.into_iter().find(|l| l.name() == name)
+}
+
+impl Validate for LegTestFile {
+    fn validate(&self) -> Result<(), Invalid> {
+        check::positive("step_length_m", self.step_length_m)?;
+        check::positive("step_height_m", self.step_height_m)?;
+        check::positive("swing_s", self.swing_s)?;
+        check::positive("stance_s", self.stance_s)?;
+        check::non_negative("start_s", self.start_s)?;
+        check::positive("id.omega_rad_s", self.id.omega_rad_s)?;
+        check::positive("id.zeta", self.id.zeta)?;
+        check::non_negative("hold.kp_nm_rad", self.hold.kp_nm_rad)?;
+        check::non_negative("hold.kd_nms_rad", self.hold.kd_nms_rad)?;
+        for (field, name) in [("vmc_leg", &self.vmc_leg), ("id_leg", &self.id_leg)] {
+            if leg_named(name).is_none() {
+                return Err(Invalid::new(
+                    field,
+                    format!("`{name}` is not a leg (RF, LF, RH, LH)"),
+                ));
+            }
+        }
+        if self.vmc_leg == self.id_leg {
+            return Err(Invalid::new("id_leg", "must differ from vmc_leg"));
+        }
+        Ok(())
+    }
+}
+
+/// The leg test's settings, with the VMC's.
+#[derive(Clone, Debug)]
+pub struct LegTestConfig {
+    pub file: LegTestFile,
+    pub vmc: VmcConfig,
+    pub vmc_leg: Leg,
+    pub id_leg: Leg,
+}
+
+impl LegTestConfig {
+    pub fn load(path: &Path) -> Result<Self, ConfigError> {
+        let file: LegTestFile = config_io::load(path)?;
+        let vmc_path = path
+            .parent()
+            .unwrap_or(Path::new("."))
+            .join(&file.vmc_config);
+        let vmc = VmcConfig::load(&vmc_path)?;
+        // Validated above: both name legs.
+        let (Some(vmc_leg), Some(id_leg)) = (leg_named(&file.vmc_leg), leg_named(&file.id_leg))
+        else {
+            unreachable!("validated leg names")
+        };
+        Ok(Self {
+            file,
+            vmc,
+            vmc_leg,
+            id_leg,
+        })
+    }
+}
+
+/// Where a foot should be, relative to its hip roll joint, trunk frame.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct FootTarget {
+    pub position: Vector3<f64>,
+    pub velocity: Vector3<f64>,
+    pub acceleration: Vector3<f64>,
+}
+
+/// The cycloid time law of eq. (23) over `duration_s`: (s, ṡ, s̈) at `t_s`, s from 0 to 1.
+fn cycloid_law(t_s: f64, duration_s: f64) -> (f64, f64, f64, f64) {
+    use std::f64::consts::TAU;
+    let phi = TAU * (t_s / duration_s).clamp(0.0, 1.0);
+    let (sin, cos) = phi.sin_cos();
+    let s = (phi - sin) / TAU;
+    let ds = (1.0 - cos) / duration_s;
+    let dds = TAU * sin / (duration_s * duration_s);
+    (s, ds, dds, phi)
+}
+
+/// The gait of the test: from `home` (the foot's home position from the hip), a swing of S
+/// forward with lift H over T_sw, then back to `home` over T_sp, repeated from `start_s`.
+pub fn gait_target(cfg: &LegTestFile, home: Vector3<f64>, t_s: f64) -> FootTarget {
+    let rest = FootTarget {
+        position: home,
+        velocity: Vector3::zeros(),
+        acceleration: Vector3::zeros(),
+    };
+    if t_s < cfg.start_s {
+        return rest;
+    }
+    let cycle_s = cfg.swing_s + cfg.stance_s;
+    let tau = (t_s - cfg.start_s) % cycle_s;
+    let (sl, h) = (cfg.step_length_m, cfg.step_height_m);
+    if tau < cfg.swing_s {
+        let (s, ds, dds, phi) = cycloid_law(tau, cfg.swing_s);
+        let w = std::f64::consts::TAU / cfg.swing_s;
+        FootTarget {
+            position: home + Vector3::new(sl * s, 0.0, h * (1.0 - phi.cos()) / 2.0),
+            velocity: Vector3::new(sl * ds, 0.0, h * w * phi.sin() / 2.0),
+            acceleration: Vector3::new(sl * dds, 0.0, h * w * w * phi.cos() / 2.0),
+        }
+    } else {
+        let (s, ds, dds, _) = cycloid_law(tau - cfg.swing_s, cfg.stance_s);
+        FootTarget {
+            position: home + Vector3::new(sl * (1.0 - s), 0.0, 0.0),
+            velocity: Vector3::new(-sl * ds, 0.0, 0.0),
+            acceleration: Vector3::new(-sl * dds, 0.0, 0.0),
+        }
+    }
+}
+
+/// Swing-phase VMC of one leg, eq. (8)–(9), with the trunk fixed and upright:
+/// F = K (p_d − p) + D (ṗ_d − ṗ) + the leg's weight feed-forward, τ = Jᵀ F.
+pub fn vmc_torques(
+    vmc: &VmcConfig,
+    kin: &LegKinematics,
+    target: &FootTarget,
+    q: &[f64; JOINTS_PER_LEG],
+    qd: &[f64; JOINTS_PER_LEG],
+) -> [f64; JOINTS_PER_LEG] {
+    let j = kin.jacobian(q);
+    let p = kin.foot_from_hip(q);
+    let v = j * Vector3::from(*qd);
+    let (k, d) = (&vmc.swing.k_n_m, &vmc.swing.d_ns_m);
+    let e = target.position - p;
+    let ed = target.velocity - v;
+    let f = Vector3::new(
+        k[0] * e.x + d[0] * ed.x,
+        k[1] * e.y + d[1] * ed.y,
+        k[2] * e.z + d[2] * ed.z + vmc.swing.weight_ff_n,
+    );
+    (j.transpose() * f).into()
+}
+
+/// One link of a leg for the dynamics: the joint's anchor in the parent's frame and its axis,
+/// and the child's mass properties in its own frame (the joint frame).
+#[derive(Clone, Debug, PartialEq)]
+struct Link {
+    anchor_m: Vector3<f64>,
+    axis: Unit<Vector3<f64>>,
+    mass_kg: f64,
+    com_m: Vector3<f64>,
+    inertia_kgm2: Matrix3<f64>,
+}
+
+/// Rigid-body dynamics of one leg on a fixed trunk (recursive Newton–Euler).
+#[derive(Clone, Debug, PartialEq)]
+pub struct LegDynamics {
+    links: [Link; JOINTS_PER_LEG],
+}
+
+impl LegDynamics {
+    /// The leg as the simulator builds it (the same anchors, axes and mass properties).
+    pub fn new(robot: &RobotDescription, leg: Leg) -> Self {
+        let g = &robot.legs;
+        let anchors = [
+            Vector3::from(robot.hip_position_m(leg)),
+            Vector3::new(0.0, g.thigh_offset_m * leg.side_sign(), 0.0),
+            Vector3::new(0.0, 0.0, -g.thigh_length_m),
+        ];
+        let axes = [Vector3::x_axis(), Vector3::y_axis(), Vector3::y_axis()];
+        let inertias = [&robot.hip, &robot.thigh, &robot.calf];
+        let links = std::array::from_fn(|j| Link {
+            anchor_m: anchors[j],
+            axis: axes[j],
+            mass_kg: inertias[j].mass_kg,
+            com_m: Vector3::from(RobotDescription::mirrored_com_m(inertias[j], leg)),
+            inertia_kgm2: Matrix3::from_diagonal(&Vector3::from(inertias[j].inertia_diag_kgm2)),
+        });
+        Self { links }
+    }
+
+    /// Joint torques for accelerations `qdd` at (q, q̇) under `gravity_mps2` (trunk frame):
+    /// τ = M(q) q̈ + C(q, q̇) q̇ + g(q).
+    pub fn inverse_dynamics(
+        &self,
+        q: &[f64; JOINTS_PER_LEG],
+        qd: &[f64; JOINTS_PER_LEG],
+        qdd: &[f64; JOINTS_PER_LEG],
+        gravity_mps2: Vector3<f64>,
+    ) -> [f64; JOINTS_PER_LEG] {
+        struct Frame {
+            rot: Matrix3<f64>,
+            origin: Vector3<f64>,
+            axis: Vector3<f64>,
+            w: Vector3<f64>,
+            wd: Vector3<f64>,
+            a: Vector3<f64>,
+        }
+        let (mut rot, mut origin) = (Matrix3::identity(), Vector3::zeros());
+        let (mut w, mut wd) = (Vector3::zeros(), Vector3::zeros());
+        // Gravity as an upward acceleration of the fixed base.
+        let mut a = -gravity_mps2;
+        let frames: [Frame; JOINTS_PER_LEG] = std::array::from_fn(|i| {
+            let l = &self.links[i];
+            let o = origin + rot * l.anchor_m;
+            let r = o - origin;
+            a += wd.cross(&r) + w.cross(&w.cross(&r));
+            let axis = rot * l.axis.into_inner();
+            rot *= Rotation3::from_axis_angle(&l.axis, q[i]).matrix();
+            wd += axis * qdd[i] + w.cross(&(axis * qd[i]));
+            w += axis * qd[i];
+            origin = o;
+            Frame {
+                rot,
+                origin: o,
+                axis,
+                w,
+                wd,
+                a,
+            }
+        });
+        let mut tau = [0.0; JOINTS_PER_LEG];
+        let (mut f_next, mut n_next, mut origin_next) =
+            (Vector3::zeros(), Vector3::zeros(), Vector3::zeros());
+        for i in (0..JOINTS_PER_LEG).rev() {
+            let (l, fr) = (&self.links[i], &frames[i]);
+            let c = fr.rot * l.com_m;
+            let a_com = fr.a + fr.wd.cross(&c) + fr.w.cross(&fr.w.cross(&c));
+            let force = a_com * l.mass_kg;
+            let inertia = fr.rot * l.inertia_kgm2 * fr.rot.transpose();
+            let moment = inertia * fr.wd + fr.w.cross(&(inertia * fr.w));
+            let lever = if i + 1 < JOINTS_PER_LEG {
+                origin_next - fr.origin
+            } else {
+                Vector3::zeros()
+            };
+            // Moment about this joint's origin of everything it carries.
+            let n = moment + c.cross(&force) + n_next + lever.cross(&f_next);
+            f_next += force;
+            n_next = n;
+            origin_next = fr.origin;
+            tau[i] = fr.axis.dot(&n);
+        }
+        tau
+    }
+}
+
+/// Computed-torque (inverse dynamics) tracking of the foot target: the joint trajectory from
+/// the inverse kinematics (q_d, q̇_d = J⁻¹ ṗ_d, q̈_d = J⁻¹ (p̈_d − J̇ q̇_d)), then
+/// τ = M(q) (q̈_d + 2ζω ė + ω² e) + C q̇ + g. `None` when the target has no joint solution.
+pub fn id_torques(
+    gains: &IdGains,
+    kin: &LegKinematics,
+    dynamics: &LegDynamics,
+    target: &FootTarget,
+    q: &[f64; JOINTS_PER_LEG],
+    qd: &[f64; JOINTS_PER_LEG],
+    gravity_mps2: Vector3<f64>,
+) -> Option<[f64; JOINTS_PER_LEG]> {
+    let (q_d, qd_d, qdd_d) = joint_target(kin, target)?;
+    let (w, z) = (gains.omega_rad_s, gains.zeta);
+    let qdd_ref: [f64; JOINTS_PER_LEG] = std::array::from_fn(|i| {
+        qdd_d[i] + 2.0 * z * w * (qd_d[i] - qd[i]) + w * w * (q_d[i] - q[i])
+    });
+    Some(dynamics.inverse_dynamics(q, qd, &qdd_ref, gravity_mps2))
+}
+
+type JointVector = [f64; JOINTS_PER_LEG];
+
+/// The joint trajectory of a foot target: (q_d, q̇_d, q̈_d).
+pub fn joint_target(
+    kin: &LegKinematics,
+    target: &FootTarget,
+) -> Option<(JointVector, JointVector, JointVector)> {
+    let q_d = kin.inverse(&(kin.hip_m + target.position)).ok()?;
+    let j = kin.jacobian(&q_d);
+    let j_inv = j.try_inverse()?;
+    let qd_d = j_inv * target.velocity;
+    // J̇ q̇ by a directional difference of the Jacobian along q̇_d.
+    let h = 1e-6;
+    let q_ahead: JointVector = std::array::from_fn(|i| q_d[i] + h * qd_d[i]);
+    let jdot_qd = (kin.jacobian(&q_ahead) - j) / h * qd_d;
+    let qdd_d = j_inv * (target.acceleration - jdot_qd);
+    Some((q_d, qd_d.into(), qdd_d.into()))
+}
+
+/// Joint PD towards `q_ref`.
+pub fn hold_torques(
+    gains: &HoldGains,
+    q_ref: &[f64; JOINTS_PER_LEG],
+    q: &[f64; JOINTS_PER_LEG],
+    qd: &[f64; JOINTS_PER_LEG],
+) -> [f64; JOINTS_PER_LEG] {
+    std::array::from_fn(|i| gains.kp_nm_rad * (q_ref[i] - q[i]) - gains.kd_nms_rad * qd[i])
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const G: Vector3<f64> = Vector3::new(0.0, 0.0, -shm_types::GRAVITY_MPS2);
+
+    fn robot() -> RobotDescription {
+        let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../../configs/robots/a1.ron");
+        RobotDescription::load(Path::new(path)).unwrap()
+    }
+
+    fn config() -> LegTestConfig {
+        let path = concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/../../configs/controllers/leg_vmc_vs_id.ron"
+        );
+        LegTestConfig::load(Path::new(path)).unwrap()
+    }
+
+    /// Potential energy of the leg's links at q under gravity (trunk frame origin at 0).
+    fn potential(dynamics: &LegDynamics, q: &JointVector) -> f64 {
+        let (mut rot, mut origin) = (Matrix3::identity(), Vector3::zeros());
+        let mut v = 0.0;
+        for (i, l) in dynamics.links.iter().enumerate() {
+            origin += rot * l.anchor_m;
+            rot *= Rotation3::from_axis_angle(&l.axis, q[i]).matrix();
+            v -= l.mass_kg * G.dot(&(origin + rot * l.com_m));
+        }
+        v
+    }
+
+    #[test]
+    fn static_torques_are_the_gradient_of_the_potential_energy() {
+        let robot = robot();
+        for leg in Leg::ALL {
+            let d = LegDynamics::new(&robot, leg);
+            let q = [0.2, 0.7, -1.6];
+            let tau = d.inverse_dynamics(&q, &[0.0; 3], &[0.0; 3], G);
+            for i in 0..3 {
+                let (mut lo, mut hi) = (q, q);
+                lo[i] -= 1e-6;
+                hi[i] += 1e-6;
+                let grad = (potential(&d, &hi) - potential(&d, &lo)) / 2e-6;
+                assert!(
+                    (tau[i] - grad).abs() < 1e-6,
+                    "{leg:?} joint {i}: {tau:?} vs {grad}"
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn the_mass_matrix_is_symmetric_and_positive_definite() {
+        let d = LegDynamics::new(&robot(), Leg::LF);
+        let q = [0.1, 0.9, -1.8];
+        let zero = Vector3::zeros();
+        let m = Matrix3::from_fn(|r, c| {
+            let mut e = [0.0; 3];
+            e[c] = 1.0;
+            d.inverse_dynamics(&q, &[0.0; 3], &e, zero)[r]
+        });
+        assert!((m - m.transpose()).abs().max() < 1e-12, "{m}");
+        assert!(m.cholesky().is_some(), "{m}");
+    }
+
+    #[test]
+    fn power_balance_holds_along_a_motion() {
+        // d/dt (kinetic energy) = q̇ · (τ − g) for τ from inverse dynamics, no gravity.
+        let d = LegDynamics::new(&robot(), Leg::RH);
+        let zero = Vector3::zeros();
+        let kinetic = |q: &JointVector, qd: &JointVector| {
+            let m = Matrix3::from_fn(|r, c| {
+                let mut e = [0.0; 3];
+                e[c] = 1.0;
+                d.inverse_dynamics(q, &[0.0; 3], &e, zero)[r]
+            });
+            let v = Vector3::from(*qd);
+            0.5 * v.dot(&(m * v))
+        };
+        let (q, qd, qdd) = ([0.1, 0.8, -1.7], [1.0, -2.0, 3.0], [0.5, 4.0, -6.0]);
+        let tau = d.inverse_dynamics(&q, &qd, &qdd, zero);
+        let h = 1e-6;
+        let step = |s: f64| {
+            let q1: JointVector = std::array::from_fn(|i| q[i] + s * qd[i] + 0.5 * s * s * qdd[i]);
+            let qd1: JointVector = std::array::from_fn(|i| qd[i] + s * qdd[i]);
+            kinetic(&q1, &qd1)
+        };
+        let de = (step(h) - step(-h)) / (2.0 * h);
+        let power: f64 = (0..3).map(|i| tau[i] * qd[i]).sum();
+        assert!((de - power).abs() < 1e-5, "dE/dt {de}, power {power}");
+    }
+
+    #[test]
+    fn the_gait_is_continuous_and_its_derivatives_match() {
+        let cfg = config();
+        let home = Vector3::new(0.0, 0.08, -0.25);
+        let f = &cfg.file;
+        let end = f.start_s + 2.0 * (f.swing_s + f.stance_s);
+        let mut t = f.start_s - 0.1;
+        while t < end {
+            let (a, b) = (
+                gait_target(f, home, t - 1e-6),
+                gait_target(f, home, t + 1e-6),
+            );
+            let mid = gait_target(f, home, t);
+            assert!((b.position - a.position).norm() < 1e-5, "jump at {t}");
+            let v = (b.position - a.position) / 2e-6;
+            assert!((v - mid.velocity).norm() < 1e-4, "velocity at {t}");
+            let acc = (b.velocity - a.velocity) / 2e-6;
+            // The lift's acceleration jumps at lift-off and touchdown.
+            if (acc - mid.acceleration).norm() > 1e-2 {
+                let phase = (t - f.start_s) % (f.swing_s + f.stance_s);
+                assert!(
+                    phase.min(f.swing_s - phase).abs() < 1e-3 || phase < 1e-3,
+                    "at {t}"
+                );
+            }
+            t += 0.0137;
+        }
+        let top = gait_target(f, home, f.start_s + f.swing_s / 2.0);
+        assert!((top.position.z - (home.z + f.step_height_m)).abs() < 1e-12);
+        assert!((top.position.x - (home.x + f.step_length_m / 2.0)).abs() < 1e-12);
+    }
+
+    #[test]
+    fn the_joint_target_is_consistent_with_the_kinematics() {
+        let cfg = config();
+        let kin = LegKinematics::new(&robot(), Leg::RF);
+        let home = kin.foot_from_hip(&robot().home.q_rad);
+        let t = cfg.file.start_s + 0.3;
+        let target = gait_target(&cfg.file, home, t);
+        let (q, qd, qdd) = joint_target(&kin, &target).unwrap();
+        assert!((kin.foot_from_hip(&q) - target.position).norm() < 1e-9);
+        assert!((kin.jacobian(&q) * Vector3::from(qd) - target.velocity).norm() < 1e-9);
+        // p̈ = J q̈ + J̇ q̇, checked along the trajectory.
+        let h = 1e-5;
+        let ahead = joint_target(&kin, &gait_target(&cfg.file, home, t + h)).unwrap();
+        let behind = joint_target(&kin, &gait_target(&cfg.file, home, t - h)).unwrap();
+        for (i, a) in qdd.iter().enumerate() {
+            assert!(((ahead.1[i] - behind.1[i]) / (2.0 * h) - a).abs() < 1e-3);
+        }
+    }
+}

@@ -1,0 +1,178 @@
+//! summary.json `leg_test`: the paper's comparison of VMC with inverse dynamics (§VII-D,
+//! Fig. 19) from the ground truth — for the VMC leg and the ID leg, the foot position and joint
+//! angle tracking errors against the gait of `vmc::leg_test`, and each law's compute time per
+//! cycle as the VMC process timed it (`ProcessStatus::stage_*_compute_ns`).
+
+use robot_model::{Kinematics, RobotDescription};
+use serde::Serialize;
+use shm_types::{GroundTruth, JOINTS_PER_LEG, Leg, ProcessStatus, joint_index};
+use vmc::leg_test::{LegTestConfig, gait_target, joint_target};
+
+#[derive(Clone, Copy, Debug, Default)]
+struct Tracking {
+    samples: u64,
+    foot_sq_m2: f64,
+    foot_max_m: f64,
+    joint_sq_rad2: [f64; JOINTS_PER_LEG],
+    joint_max_rad: [f64; JOINTS_PER_LEG],
+}
+
+/// One leg's figures.
+#[derive(Clone, Debug, Serialize, PartialEq)]
+pub struct LegFigures {
+    pub leg: &'static str,
+    /// Foot position error (3-D distance to the target), RMS and largest, m.
+    pub foot_rmse_m: f64,
+    pub foot_max_error_m: f64,
+    /// Joint angle error against the target's inverse kinematics per joint (hip roll, hip
+    /// pitch, knee), RMS and largest, rad.
+    pub joint_rmse_rad: [f64; JOINTS_PER_LEG],
+    pub joint_max_error_rad: [f64; JOINTS_PER_LEG],
+    /// The law's compute time per control cycle, mean and worst, µs.
+    pub mean_compute_us: f64,
+    pub max_compute_us: f64,
+}
+
+/// `leg_test` of summary.json.
+#[derive(Clone, Debug, Serialize, PartialEq)]
+pub struct LegTestFigures {
+    /// Gait (S, H, T_sw, T_sp) in m, m, s, s.
+    pub step_length_m: f64,
+    pub step_height_m: f64,
+    pub swing_s: f64,
+    pub stance_s: f64,
+    /// Measured from the gait's start to the end of the run, s.
+    pub window_s: [f64; 2],
+    pub vmc: LegFigures,
+    pub id: LegFigures,
+    /// ID's mean compute time over VMC's (paper: 0.75 ms / 0.51 ms = 1.47).
+    pub compute_ratio_id_to_vmc: f64,
+}
+
+pub struct LegTestMeter {
+    cfg: LegTestConfig,
+    kin: Kinematics,
+    home_q: [f64; JOINTS_PER_LEG],
+    tracking: [Tracking; 2],
+    window_s: [f64; 2],
+    /// Per law (VMC, ID): total and worst compute, ns, and the cycles they cover.
+    stage_total_ns: [u64; 2],
+    stage_max_ns: [u64; 2],
+    cycles: u64,
+}
+
+impl LegTestMeter {
+    pub fn new(cfg: &LegTestConfig, robot: &RobotDescription) -> Self {
+        Self {
+            cfg: cfg.clone(),
+            kin: Kinematics::new(robot),
+            home_q: robot.home.q_rad,
+            tracking: [Tracking::default(); 2],
+            window_s: [f64::NAN; 2],
+            stage_total_ns: [0; 2],
+            stage_max_ns: [0; 2],
+            cycles: 0,
+        }
+    }
+
+    pub fn add_truth(&mut self, t: &GroundTruth) {
+        let time = t.header.sim_time_s;
+        if time < self.cfg.file.start_s {
+            return;
+        }
+        if self.window_s[0].is_nan() {
+            self.window_s[0] = time;
+        }
+        self.window_s[1] = time;
+        for (i, leg) in [self.cfg.vmc_leg, self.cfg.id_leg].into_iter().enumerate() {
+            let kin = self.kin.leg(leg);
+            let q: [f64; JOINTS_PER_LEG] =
+                std::array::from_fn(|j| t.joints.position_rad[joint_index(leg, j)]);
+            let target = gait_target(&self.cfg.file, kin.foot_from_hip(&self.home_q), time);
+            let Some((q_d, _, _)) = joint_target(kin, &target) else {
+                continue;
+            };
+            let tr = &mut self.tracking[i];
+            let foot_error = (target.position - kin.foot_from_hip(&q)).norm();
+            tr.samples += 1;
+            tr.foot_sq_m2 += foot_error * foot_error;
+            tr.foot_max_m = tr.foot_max_m.max(foot_error);
+            for j in 0..JOINTS_PER_LEG {
+                let e = (q_d[j] - q[j]).abs();
+                tr.joint_sq_rad2[j] += e * e;
+                tr.joint_max_rad[j] = tr.joint_max_rad[j].max(e);
+            }
+        }
+    }
+
+    /// The VMC process's status: its per-law compute counters.
+    pub fn add_status(&mut self, s: &ProcessStatus) {
+        self.stage_total_ns = s.stage_total_compute_ns;
+        self.stage_max_ns = s.stage_max_compute_ns;
+        self.cycles = s.cycles;
+    }
+
+    fn leg(&self, i: usize, leg: Leg) -> LegFigures {
+        let tr = &self.tracking[i];
+        let n = tr.samples.max(1) as f64;
+        LegFigures {
+            leg: leg.name(),
+            foot_rmse_m: (tr.foot_sq_m2 / n).sqrt(),
+            foot_max_error_m: tr.foot_max_m,
+            joint_rmse_rad: tr.joint_sq_rad2.map(|s| (s / n).sqrt()),
+            joint_max_error_rad: tr.joint_max_rad,
+            mean_compute_us: self.stage_total_ns[i] as f64 / self.cycles.max(1) as f64 / 1e3,
+            max_compute_us: self.stage_max_ns[i] as f64 / 1e3,
+        }
+    }
+
+    pub fn finish(&self) -> LegTestFigures {
+        let f = &self.cfg.file;
+        let vmc = self.leg(0, self.cfg.vmc_leg);
+        let id = self.leg(1, self.cfg.id_leg);
+        LegTestFigures {
+            step_length_m: f.step_length_m,
+            step_height_m: f.step_height_m,
+            swing_s: f.swing_s,
+            stance_s: f.stance_s,
+            window_s: self.window_s,
+            compute_ratio_id_to_vmc: id.mean_compute_us / vmc.mean_compute_us,
+            vmc,
+            id,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::path::Path;
+
+    #[test]
+    fn a_leg_exactly_on_its_target_has_no_error() {
+        let root = concat!(env!("CARGO_MANIFEST_DIR"), "/../configs");
+        let robot = RobotDescription::load(&Path::new(root).join("robots/a1.ron")).unwrap();
+        let cfg =
+            LegTestConfig::load(&Path::new(root).join("controllers/leg_vmc_vs_id.ron")).unwrap();
+        let mut meter = LegTestMeter::new(&cfg, &robot);
+        let kin = Kinematics::new(&robot);
+        let mut truth = GroundTruth::default();
+        for k in 0..200 {
+            let t = cfg.file.start_s + 0.01 * k as f64;
+            truth.header.sim_time_s = t;
+            for leg in [cfg.vmc_leg, cfg.id_leg] {
+                let l = kin.leg(leg);
+                let target = gait_target(&cfg.file, l.foot_from_hip(&robot.home.q_rad), t);
+                let (q, _, _) = joint_target(l, &target).unwrap();
+                for (j, qj) in q.iter().enumerate() {
+                    truth.joints.position_rad[joint_index(leg, j)] = *qj;
+                }
+            }
+            meter.add_truth(&truth);
+        }
+        let f = meter.finish();
+        assert!(f.vmc.foot_rmse_m < 1e-9 && f.id.foot_rmse_m < 1e-9, "{f:?}");
+        assert!(f.vmc.joint_rmse_rad.iter().all(|e| *e < 1e-9), "{f:?}");
+        assert_eq!((f.vmc.leg, f.id.leg), ("LF", "RF"));
+    }
+}
