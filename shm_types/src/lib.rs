@@ -112,6 +112,7 @@ impl ProducerKind {
 /// have different instances).
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, ZeroCopySend)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize))]
 pub struct ProducerId {
     /// A [`ProducerKind`] as `u32`.
     pub kind: u32,
@@ -123,6 +124,7 @@ pub struct ProducerId {
 /// sensor → command is measurable at the command.
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, ZeroCopySend)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize))]
 pub struct Provenance {
     pub sensor_tick: u64,
     /// CLOCK_MONOTONIC at the sensor sample's publish, ns.
@@ -139,6 +141,7 @@ pub struct Provenance {
 /// The header every sample starts with.
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, PartialEq, ZeroCopySend)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize))]
 pub struct Header {
     /// Simulation tick this sample belongs to (the control tick for commands).
     pub tick: u64,
@@ -209,6 +212,7 @@ fn all_finite3<const N: usize>(values: &[[f64; 3]; N]) -> bool {
 /// Joint state as measured by the encoders, in contract joint order.
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, PartialEq, ZeroCopySend)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize))]
 pub struct JointState {
     pub position_rad: [f64; NUM_JOINTS],
     pub velocity_rad_s: [f64; NUM_JOINTS],
@@ -219,6 +223,7 @@ pub struct JointState {
 /// The trunk IMU.
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, PartialEq, ZeroCopySend)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize))]
 pub struct Imu {
     /// Trunk orientation, body → world, `[w, x, y, z]`.
     pub orientation_wxyz: [f64; 4],
@@ -231,6 +236,7 @@ pub struct Imu {
 /// What the robot's hardware measures every tick. Service [`ServiceNames::sensors`].
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, PartialEq, ZeroCopySend)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize))]
 #[type_name("qv::SensorSample")]
 pub struct SensorSample {
     pub header: Header,
@@ -274,6 +280,7 @@ pub mod truth_flags {
 /// evaluation and the estimator's pass-through mode, never for control by default.
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, PartialEq, ZeroCopySend)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize))]
 #[type_name("qv::GroundTruth")]
 pub struct GroundTruth {
     pub header: Header,
@@ -337,6 +344,7 @@ pub mod estimate_flags {
 /// The estimated trunk state. Service [`ServiceNames::estimate`].
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, PartialEq, ZeroCopySend)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize))]
 #[type_name("qv::StateEstimate")]
 pub struct StateEstimate {
     pub header: Header,
@@ -400,6 +408,7 @@ pub enum Gait {
 /// The upper controller's plan, latched by the VMC. Service [`ServiceNames::plan`].
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, PartialEq, ZeroCopySend)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize))]
 #[type_name("qv::PlanSample")]
 pub struct PlanSample {
     pub header: Header,
@@ -496,6 +505,7 @@ pub enum ControlMode {
 /// Joint torques for one tick. Service [`ServiceNames::command`].
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, PartialEq, ZeroCopySend)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize))]
 #[type_name("qv::JointCommand")]
 pub struct JointCommand {
     pub header: Header,
@@ -525,6 +535,7 @@ impl Sample for JointCommand {
 /// terrain complexity index. Service [`ServiceNames::terrain_patch`].
 #[repr(C)]
 #[derive(Clone, Copy, Debug, PartialEq, ZeroCopySend)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize))]
 #[type_name("qv::TerrainPatch")]
 pub struct TerrainPatch {
     pub header: Header,
@@ -534,7 +545,14 @@ pub struct TerrainPatch {
     pub cell_m: f64,
     /// Heights, row-major, row = y index, column = x index; cell (i, j) is at
     /// `center + ((j − N/2 + 0.5) cell, (i − N/2 + 0.5) cell)`.
+    #[cfg_attr(feature = "serde", serde(serialize_with = "as_sequence"))]
     pub height_m: [f64; PATCH_CELLS * PATCH_CELLS],
+}
+
+/// Serde writes arrays up to 32 long; longer ones as a sequence.
+#[cfg(feature = "serde")]
+fn as_sequence<S: serde::Serializer>(v: &[f64], s: S) -> Result<S::Ok, S::Error> {
+    s.collect_seq(v)
 }
 
 impl Default for TerrainPatch {
@@ -579,6 +597,7 @@ pub enum ProcessState {
 /// running, and at shutdown. Service [`ServiceNames::status`] (one service, many publishers).
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, PartialEq, ZeroCopySend)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize))]
 #[type_name("qv::ProcessStatus")]
 pub struct ProcessStatus {
     pub header: Header,
@@ -651,6 +670,7 @@ impl SystemMode {
 /// [`ServiceNames::control`].
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, PartialEq, ZeroCopySend)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize))]
 #[type_name("qv::Control")]
 pub struct Control {
     pub header: Header,
@@ -719,6 +739,7 @@ pub enum Corruption {
 /// `from_tick + ticks` (exclusive). Service [`ServiceNames::fault`].
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, PartialEq, ZeroCopySend)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize))]
 #[type_name("qv::FaultOrder")]
 pub struct FaultOrder {
     pub header: Header,

@@ -81,6 +81,52 @@ pub struct LocomotionMeter {
     cycle_start: f64,
     stability: Vec<f64>,
     end_t: f64,
+    /// The run over time for `supervisor report`, one row per [`SERIES_PERIOD_S`].
+    series: Vec<SeriesRow>,
+}
+
+/// Sim time between two rows of `series.csv`, s.
+pub const SERIES_PERIOD_S: f64 = 0.01;
+
+/// One row of `series.csv`: the trunk over time (the paper's Fig. 13, 16, 18).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct SeriesRow {
+    pub t_s: f64,
+    pub position_m: [f64; 3],
+    /// Heading-frame forward and lateral velocity, m/s, and the commanded forward velocity.
+    pub forward_mps: f64,
+    pub lateral_mps: f64,
+    pub command_forward_mps: f64,
+    /// Roll, pitch, yaw (unwrapped), rad.
+    pub attitude_rad: [f64; 3],
+    /// Mechanical work since the window opened, J (eq. 37's numerator).
+    pub work_j: f64,
+    /// Eq. (38) of the last completed gait cycle (NaN before the first).
+    pub stability: f64,
+}
+
+impl SeriesRow {
+    pub const CSV_HEADER: &str = "sim_time_s,x_m,y_m,z_m,forward_mps,lateral_mps,command_forward_mps,roll_rad,pitch_rad,yaw_rad,work_j,stability";
+
+    pub fn csv(&self) -> String {
+        let p = self.position_m;
+        let a = self.attitude_rad;
+        format!(
+            "{:.3},{:.5},{:.5},{:.5},{:.5},{:.5},{:.4},{:.5},{:.5},{:.5},{:.4},{:.4}",
+            self.t_s,
+            p[0],
+            p[1],
+            p[2],
+            self.forward_mps,
+            self.lateral_mps,
+            self.command_forward_mps,
+            a[0],
+            a[1],
+            a[2],
+            self.work_j,
+            self.stability
+        )
+    }
 }
 
 impl LocomotionMeter {
@@ -111,6 +157,7 @@ impl LocomotionMeter {
             cycle_start: 0.0,
             stability: Vec::new(),
             end_t: 0.0,
+            series: Vec::new(),
         }
     }
 
@@ -191,6 +238,27 @@ impl LocomotionMeter {
             self.cycle_start = t;
         }
         self.end_t = t;
+        let due = self
+            .series
+            .last()
+            .is_none_or(|r| t - r.t_s >= SERIES_PERIOD_S - 0.5 * dt);
+        if due {
+            self.series.push(SeriesRow {
+                t_s: t,
+                position_m: s.trunk_position_m,
+                forward_mps: forward,
+                lateral_mps: lateral,
+                command_forward_mps: cf,
+                attitude_rad: [roll, pitch, yaw],
+                work_j: self.work,
+                stability: self.stability.last().copied().unwrap_or(f64::NAN),
+            });
+        }
+    }
+
+    /// The run over time (`series.csv`).
+    pub fn series(&self) -> &[SeriesRow] {
+        &self.series
     }
 
     pub fn finish(&self) -> Option<Locomotion> {

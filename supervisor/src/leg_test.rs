@@ -59,7 +59,13 @@ pub struct LegTestMeter {
     stage_total_ns: [u64; 2],
     stage_max_ns: [u64; 2],
     cycles: u64,
+    /// Every [`crate::figures::SERIES_PERIOD_S`]: time, then per law the foot target and foot
+    /// (x, z from the hip, m) and the joint target and joints (rad) — Fig. 19.
+    series: Vec<[f64; 1 + 2 * 10]>,
 }
+
+/// The leg test over time (`leg_series.csv`).
+pub const SERIES_FILE: &str = "leg_series.csv";
 
 impl LegTestMeter {
     pub fn new(cfg: &LegTestConfig, robot: &RobotDescription) -> Self {
@@ -72,6 +78,7 @@ impl LegTestMeter {
             stage_total_ns: [0; 2],
             stage_max_ns: [0; 2],
             cycles: 0,
+            series: Vec::new(),
         }
     }
 
@@ -84,6 +91,12 @@ impl LegTestMeter {
             self.window_s[0] = time;
         }
         self.window_s[1] = time;
+        let due = self
+            .series
+            .last()
+            .is_none_or(|r| time - r[0] >= crate::figures::SERIES_PERIOD_S - 1e-9);
+        let mut row = [f64::NAN; 21];
+        row[0] = time;
         for (i, leg) in [self.cfg.vmc_leg, self.cfg.id_leg].into_iter().enumerate() {
             let kin = self.kin.leg(leg);
             let q: [f64; JOINTS_PER_LEG] =
@@ -93,7 +106,12 @@ impl LegTestMeter {
                 continue;
             };
             let tr = &mut self.tracking[i];
-            let foot_error = (target.position - kin.foot_from_hip(&q)).norm();
+            let foot = kin.foot_from_hip(&q);
+            let foot_error = (target.position - foot).norm();
+            let cols = &mut row[1 + 10 * i..11 + 10 * i];
+            cols[..4].copy_from_slice(&[target.position.x, target.position.z, foot.x, foot.z]);
+            cols[4..7].copy_from_slice(&q_d);
+            cols[7..].copy_from_slice(&q);
             tr.samples += 1;
             tr.foot_sq_m2 += foot_error * foot_error;
             tr.foot_max_m = tr.foot_max_m.max(foot_error);
@@ -103,6 +121,43 @@ impl LegTestMeter {
                 tr.joint_max_rad[j] = tr.joint_max_rad[j].max(e);
             }
         }
+        if due {
+            self.series.push(row);
+        }
+    }
+
+    /// Writes `leg_series.csv` into `dir`.
+    pub fn write_series(&self, dir: &std::path::Path) -> anyhow::Result<()> {
+        use anyhow::Context;
+        use std::io::Write;
+        let path = dir.join(SERIES_FILE);
+        let mut out = std::io::BufWriter::new(
+            std::fs::File::create(&path).with_context(|| format!("creating {}", path.display()))?,
+        );
+        let mut header = vec!["sim_time_s".to_owned()];
+        for law in ["vmc", "id"] {
+            for c in [
+                "target_x_m",
+                "target_z_m",
+                "foot_x_m",
+                "foot_z_m",
+                "target_q0_rad",
+                "target_q1_rad",
+                "target_q2_rad",
+                "q0_rad",
+                "q1_rad",
+                "q2_rad",
+            ] {
+                header.push(format!("{law}_{c}"));
+            }
+        }
+        writeln!(out, "{}", header.join(","))?;
+        for row in &self.series {
+            let cells: Vec<String> = row.iter().map(|v| format!("{v:.6}")).collect();
+            writeln!(out, "{}", cells.join(","))?;
+        }
+        out.flush()
+            .with_context(|| format!("writing {}", path.display()))
     }
 
     /// The VMC process's status: its per-law compute counters.

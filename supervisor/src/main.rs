@@ -15,11 +15,14 @@ mod figures;
 mod latency;
 mod launch;
 mod leg_test;
+mod mcap_log;
 mod pipeline;
 mod plot;
 mod profile;
 mod rate_sweep;
 mod record;
+mod replay;
+mod report;
 mod run;
 
 use std::path::PathBuf;
@@ -52,6 +55,16 @@ enum Command {
     Profile {
         /// The run's output folder.
         dir: PathBuf,
+    },
+    /// The paper's table and figures for runs: DIR/report.md, report.json and PNGs (motion
+    /// over time per run, the slope with and without k_F, VMC against ID).
+    Report {
+        /// Run folders (of `supervisor run`).
+        #[arg(required = true)]
+        dirs: Vec<PathBuf>,
+        /// Output folder.
+        #[arg(long, default_value = "runs/report")]
+        out: PathBuf,
     },
     /// The highest sustainable control rate: the realtime trot at each rate (period, budgets and
     /// solver iterations scaled), misses and latency per rate. Not part of the test suite.
@@ -174,6 +187,13 @@ fn main() -> ExitCode {
         Command::BenchPipeline(args) => pipeline::main(args),
         Command::BenchEcho(args) => pipeline::echo(args),
         Command::RateSweep(args) => rate_sweep::main(args),
+        Command::Report { dirs, out } => match report::main(&dirs, &out) {
+            Ok(()) => ExitCode::SUCCESS,
+            Err(e) => {
+                eprintln!("supervisor report: {e:#}");
+                ExitCode::from(2)
+            }
+        },
         Command::Profile { dir } => match profile::main(&dir) {
             Ok(()) => ExitCode::SUCCESS,
             Err(e) => {

@@ -9,7 +9,10 @@ use anyhow::{Context, Result};
 use serde::Serialize;
 use shm_types::{GroundTruth, NUM_JOINTS, roll_pitch_yaw};
 
-use crate::figures::{Locomotion, LocomotionMeter};
+use crate::figures::{Locomotion, LocomotionMeter, SeriesRow};
+
+/// The trunk over time, for `supervisor report`.
+pub const SERIES_FILE: &str = "series.csv";
 
 /// Beyond this |roll| or |pitch| the robot has fallen, rad.
 const FALL_TILT_RAD: f64 = 0.8;
@@ -64,6 +67,7 @@ pub struct Recorder {
     last_tick: Option<u64>,
     last: Option<GroundTruth>,
     locomotion: LocomotionMeter,
+    dir: std::path::PathBuf,
 }
 
 impl Recorder {
@@ -104,6 +108,7 @@ impl Recorder {
             last_tick: None,
             last: None,
             locomotion,
+            dir: dir.to_owned(),
         })
     }
 
@@ -160,9 +165,21 @@ impl Recorder {
         self.last.as_ref()
     }
 
-    /// Flushes the trace and returns the figures.
+    /// Flushes the trace, writes `series.csv` (the trunk over time, every
+    /// [`crate::figures::SERIES_PERIOD_S`]) and returns the figures.
     pub fn finish(mut self) -> Result<RecordFigures> {
         self.csv.flush()?;
+        let path = self.dir.join(SERIES_FILE);
+        let mut series = BufWriter::new(
+            File::create(&path).with_context(|| format!("creating {}", path.display()))?,
+        );
+        writeln!(series, "{}", SeriesRow::CSV_HEADER)?;
+        for row in self.locomotion.series() {
+            writeln!(series, "{}", row.csv())?;
+        }
+        series
+            .flush()
+            .with_context(|| format!("writing {}", path.display()))?;
         Ok(RecordFigures {
             fell: self.fell,
             fell_at_s: self.fell_at_s,

@@ -32,7 +32,9 @@ use crate::figures::{
 use crate::latency::{LatencyMeter, Percentiles};
 use crate::launch::{Fault, Launch, ResolvedProcess, ResolvedSwap};
 use crate::leg_test::{LegTestFigures, LegTestMeter};
+use crate::mcap_log::{self, McapLog, topic};
 use crate::record::Recorder;
+use crate::replay::{self, ReplayRecorder};
 
 /// Longest wait of the supervisor's loop; a child's exit or a sample wakes it sooner.
 const POLL: Duration = Duration::from_millis(5);
@@ -255,6 +257,10 @@ struct Summary {
     path_tracking: Option<PathTracking>,
     /// What the planner planned (S_TCI, planned speed).
     planner: Option<PlannerFigures>,
+    /// The run's log of every sample.
+    mcap: McapFigures,
+    /// The run's 3-D replay page.
+    replay: ReplayFigures,
     /// The VMC-against-inverse-dynamics leg test (paper §VII-D).
     #[serde(skip_serializing_if = "Option::is_none")]
     leg_test: Option<LegTestFigures>,
@@ -273,6 +279,9 @@ struct Summary {
 /// whole (the largest subscriber buffer the services allow, drained every poll).
 struct Ports {
     status: Inbox<ProcessStatus>,
+    /// Read for the log only.
+    sensors: Inbox<shm_types::SensorSample>,
+    terrain_patch: Inbox<shm_types::TerrainPatch>,
     truth: Inbox<GroundTruth>,
     estimate: Inbox<StateEstimate>,
     plan: Inbox<PlanSample>,
@@ -296,6 +305,10 @@ struct Meters {
     figures: BTreeMap<String, ProcessFigures>,
     /// The VMC-against-ID leg test, when the VMC runs it.
     leg_test: Option<LegTestMeter>,
+    /// Every sample of the run (`run.mcap`).
+    mcap: McapLog,
+    /// The 3-D replay (`replay.html`).
+    replay: ReplayRecorder,
 }
 
 fn execute(args: &RunArgs, launch: &Launch) -> Result<SummaryOut> {
@@ -340,6 +353,8 @@ fn execute(args: &RunArgs, launch: &Launch) -> Result<SummaryOut> {
         estimator: EstimatorMeter::new(&launch.estimator_mode, &launch.scenario),
         course: CourseMeter::new(&launch.scenario),
         latency: LatencyMeter::new(),
+        mcap: McapLog::create(&out_dir)?,
+        replay: ReplayRecorder::new(&launch.file.name, &launch.robot, &launch.scenario),
         leg_test: launch
             .leg_test
             .as_ref()
@@ -359,6 +374,10 @@ fn execute(args: &RunArgs, launch: &Launch) -> Result<SummaryOut> {
         let me = ProducerId::new(ProducerKind::Supervisor, 0);
         let ports = Ports {
             status: Inbox::new(&node, &names.status(), Qos::STATUS)?,
+            sensors: Inbox::new(&node, &names.sensors(), Qos::CONTROL.watched())?
+                .only_from(ProducerKind::Sim),
+            terrain_patch: Inbox::new(&node, &names.terrain_patch(), Qos::CONTROL.watched())?
+                .only_from(ProducerKind::Sim),
             truth: Inbox::new(&node, &names.ground_truth(), Qos::RECORDED)?
                 .only_from(ProducerKind::Sim),
             estimate: Inbox::new(&node, &names.estimate(), Qos::CONTROL.watched())?
@@ -428,6 +447,8 @@ fn execute(args: &RunArgs, launch: &Launch) -> Result<SummaryOut> {
     );
     log.flush();
     let rec = meters.recorder.finish()?;
+    let mcap_messages = meters.mcap.finish()?;
+    let replay_frames = meters.replay.write(&out_dir)?;
     let estimator_rejected = meters
         .figures
         .get("estimator")
@@ -470,9 +491,20 @@ fn execute(args: &RunArgs, launch: &Launch) -> Result<SummaryOut> {
         compute_us: meters.latency.compute(),
         supervisor: sup_figures,
         process_figures: meters.figures,
+        mcap: McapFigures {
+            file: mcap_log::FILE,
+            messages: mcap_messages,
+        },
+        replay: ReplayFigures {
+            file: replay::FILE,
+            frames: replay_frames,
+        },
         leftover_files: leftover,
     };
     meters.latency.write(&out_dir)?;
+    if let Some(m) = &meters.leg_test {
+        m.write_series(&out_dir)?;
+    }
     let path = out_dir.join("summary.json");
     std::fs::write(&path, serde_json::to_string_pretty(&summary)? + "\n")
         .with_context(|| format!("writing {}", path.display()))?;
@@ -481,6 +513,22 @@ fn execute(args: &RunArgs, launch: &Launch) -> Result<SummaryOut> {
         outcome: summary.outcome,
         reason: summary.reason,
     })
+}
+
+/// `mcap` of summary.json.
+#[derive(Debug, Serialize)]
+struct McapFigures {
+    /// In the run's folder.
+    file: &'static str,
+    /// Messages per topic.
+    messages: BTreeMap<&'static str, u64>,
+}
+
+/// `replay` of summary.json.
+#[derive(Debug, Serialize)]
+struct ReplayFigures {
+    file: &'static str,
+    frames: usize,
 }
 
 struct SummaryOut {
@@ -789,16 +837,39 @@ impl<'a> Supervisor<'a> {
         self.ports.status.clear_events();
         while let Some(r) = self.ports.status.receive()? {
             if let runtime::Received::Valid(s) = r {
+                self.meters
+                    .mcap
+                    .log(topic::STATUS, "ProcessStatus", &s.header, &s)?;
                 self.on_status(&s);
+            }
+        }
+        self.ports.sensors.clear_events();
+        while let Some(r) = self.ports.sensors.receive()? {
+            if let runtime::Received::Valid(s) = r {
+                self.meters
+                    .mcap
+                    .log(topic::SENSORS, "SensorSample", &s.header, &s)?;
+            }
+        }
+        self.ports.terrain_patch.clear_events();
+        while let Some(r) = self.ports.terrain_patch.receive()? {
+            if let runtime::Received::Valid(p) = r {
+                self.meters
+                    .mcap
+                    .log(topic::TERRAIN_PATCH, "TerrainPatch", &p.header, &p)?;
             }
         }
         while let Some(r) = self.ports.truth.receive()? {
             if let runtime::Received::Valid(t) = r {
+                self.meters
+                    .mcap
+                    .log(topic::TRUTH, "GroundTruth", &t.header, &t)?;
                 self.meters.recorder.add(&t)?;
                 self.meters.latency.add_truth(&t);
                 if let Some(m) = self.meters.leg_test.as_mut() {
                     m.add_truth(&t);
                 }
+                self.meters.replay.add(&t);
                 self.meters.estimator.add_truth(&t);
                 self.meters.course.add(&t);
                 self.sim_time_s = t.header.sim_time_s;
@@ -810,6 +881,9 @@ impl<'a> Supervisor<'a> {
         }
         while let Some(r) = self.ports.estimate.receive()? {
             if let runtime::Received::Valid(e) = r {
+                self.meters
+                    .mcap
+                    .log(topic::ESTIMATE, "StateEstimate", &e.header, &e)?;
                 self.last_estimate = Some(e);
                 self.meters.estimator.add_estimate(&e);
                 self.meters.latency.add_estimate(&e);
@@ -820,12 +894,18 @@ impl<'a> Supervisor<'a> {
         }
         while let Some(r) = self.ports.plan.receive()? {
             if let runtime::Received::Valid(p) = r {
+                self.meters
+                    .mcap
+                    .log(topic::PLAN, "PlanSample", &p.header, &p)?;
                 self.on_plan(&p);
             }
         }
         let limit = self.launch.robot.joints.torque_limit_nm;
         while let Some(r) = self.ports.command.receive()? {
             if let runtime::Received::Valid(c) = r {
+                self.meters
+                    .mcap
+                    .log(topic::COMMAND, "JointCommand", &c.header, &c)?;
                 if c.torque_nm.iter().any(|t| t.abs() > limit) {
                     self.commands_over_limit += 1;
                     continue;
@@ -1191,6 +1271,10 @@ impl<'a> Supervisor<'a> {
             .control
             .header(self.sim_tick, self.sim_time_s, Provenance::default());
         self.ports.control.publish(c)?;
+        c.header.stamp_ns = shm_types::monotonic_ns();
+        self.meters
+            .mcap
+            .log(topic::CONTROL, "Control", &c.header, &c)?;
         Ok(())
     }
 
@@ -1290,6 +1374,10 @@ impl<'a> Supervisor<'a> {
                     .fault
                     .header(self.sim_tick, self.sim_time_s, Provenance::default());
             self.ports.fault.publish(o)?;
+            o.header.stamp_ns = shm_types::monotonic_ns();
+            self.meters
+                .mcap
+                .log(topic::FAULT, "FaultOrder", &o.header, &o)?;
         }
         let applied = self
             .meters

@@ -3,6 +3,8 @@
 
 mod common;
 
+use std::sync::OnceLock;
+
 use common::*;
 use serde_json::Value;
 
@@ -14,15 +16,113 @@ fn f(v: &Value, path: &[&str]) -> f64 {
     x.as_f64().unwrap_or_else(|| panic!("{path:?} in {v}"))
 }
 
-fn run(launch: &str, label: &str) -> (Run, Value) {
-    let run = run_launch(launch, label, &[]);
+/// The paper's three simulations (and the slope without k_F), run once for all the tests of
+/// this file, side by side.
+const PAPER_RUNS: [(&str, &str); 4] = [
+    ("configs/launch/slope.ron", "slope"),
+    ("configs/launch/slope_no_kf.ron", "slopenokf"),
+    ("configs/launch/hits.ron", "hits"),
+    ("configs/launch/sine.ron", "sine"),
+];
+
+fn paper_runs() -> &'static [(&'static str, Run)] {
+    static RUNS: OnceLock<Vec<(&'static str, Run)>> = OnceLock::new();
+    RUNS.get_or_init(|| {
+        let started: Vec<_> = PAPER_RUNS
+            .iter()
+            .map(|&(launch, label)| {
+                (
+                    launch,
+                    std::thread::spawn(move || run_launch(launch, label, &[])),
+                )
+            })
+            .collect();
+        started
+            .into_iter()
+            .map(|(launch, h)| (launch, h.join().expect("the run's thread")))
+            .collect()
+    })
+}
+
+fn run(launch: &str, label: &str) -> (&'static Run, Value) {
+    let run = match paper_runs().iter().find(|(l, _)| *l == launch) {
+        Some((_, run)) => run,
+        None => Box::leak(Box::new(run_launch(launch, label, &[]))),
+    };
     assert!(run.output.status.success(), "{launch}: {}", run.stderr());
     let s = run.summary();
     assert_eq!(s["outcome"], "completed");
     assert_eq!(s["fell"], false, "{launch} fell at {}", s["fell_at_s"]);
     assert_eq!(s["estimator"]["mode"], "kalman");
-    assert_clean(&run);
+    assert_clean(run);
     (run, s)
+}
+
+#[test]
+fn the_report_holds_the_paper_table_and_figures() {
+    let leg = run_launch("configs/launch/leg_vmc_vs_id.ron", "reportleg", &[]);
+    assert!(leg.output.status.success(), "{}", leg.stderr());
+    let mut dirs: Vec<&std::path::Path> =
+        paper_runs().iter().map(|(_, r)| r.out.as_path()).collect();
+    dirs.push(&leg.out);
+    let out = std::env::temp_dir().join(format!("qv-test-{}", unique("report")));
+    let o = std::process::Command::new(supervisor())
+        .arg("report")
+        .args(&dirs)
+        .arg("--out")
+        .arg(&out)
+        .output()
+        .expect("supervisor report");
+    let stdout = String::from_utf8_lossy(&o.stdout);
+    assert!(
+        o.status.success(),
+        "{stdout}{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    let report: Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("report.json")).unwrap()).unwrap();
+    let rows = report["rows"].as_array().expect("rows");
+    assert_eq!(rows.len(), 5);
+    // The table's numbers are the runs' summaries'.
+    for (row, dir) in rows.iter().zip(&dirs) {
+        let s: Value =
+            serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).unwrap())
+                .unwrap();
+        assert_eq!(row["cot"], s["cot"], "{}", row["run"]);
+        assert_eq!(row["walking_speed_mps"], s["velocity"]["mean_forward_mps"]);
+        assert_eq!(row["dynamic_stability"], s["dynamic_stability"]);
+        assert_eq!(row["lateral_deviation_m"], s["lateral_deviation_m"]);
+        assert_eq!(row["roll_rad"], s["attitude_rad"]["roll"]);
+        assert_eq!(row["fell"], s["fell"]);
+        assert_eq!(
+            row["path_lateral_steady_m"],
+            s["path_tracking"]["lateral_steady_m"]
+        );
+    }
+    let md = std::fs::read_to_string(out.join("report.md")).unwrap();
+    for run in ["slope", "slope_no_kf", "hits", "sine", "leg_vmc_vs_id"] {
+        assert!(md.contains(&format!("| {run} |")), "{run} in\n{md}");
+    }
+    assert_eq!(
+        rows[4]["leg_foot_rmse_m"][0],
+        leg.summary()["leg_test"]["vmc"]["foot_rmse_m"]
+    );
+    for png in [
+        "slope_motion.png",
+        "slope_no_kf_motion.png",
+        "hits_motion.png",
+        "sine_motion.png",
+        "slope_with_and_without_kf.png",
+        "leg_vmc_vs_id_tracking.png",
+    ] {
+        let bytes = std::fs::read(out.join(png)).unwrap_or_else(|e| panic!("{png}: {e}"));
+        assert!(
+            bytes.starts_with(b"\x89PNG") && bytes.len() > 20_000,
+            "{png}"
+        );
+    }
+    assert_clean(&leg);
+    let _ = std::fs::remove_dir_all(&out);
 }
 
 #[test]
@@ -87,12 +187,12 @@ fn hits_are_shrugged_off() {
     let (run, s) = run("configs/launch/hits.ron", "hits");
     // Steady trot again within 2 s of each hit: roll back within 1.5× the undisturbed trot's,
     // sideways speed within 2×.
-    let (roll_before, vy_before) = settled(&run, 6.0, 13.0);
+    let (roll_before, vy_before) = settled(run, 6.0, 13.0);
     let hits: [f64; 3] = [13.2, 16.4, 19.0];
     for (k, hit) in hits.iter().enumerate() {
         // From 2 s after this hit until the next one (at most 1 s).
         let until = hits.get(k + 1).copied().unwrap_or(hit + 3.0).min(hit + 3.0);
-        let (roll, vy) = settled(&run, hit + 2.0, until);
+        let (roll, vy) = settled(run, hit + 2.0, until);
         let roll_limit = 1.5 * roll_before.max(0.1);
         // The robot also walks back to its line after a hit (the stance position springs): the
         // sideways speed of that return is allowed on top of the undisturbed sway.

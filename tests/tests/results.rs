@@ -1,0 +1,161 @@
+//! What a run leaves for people to look at: the MCAP log of every sample (read back with the
+//! `mcap` crate) and the 3-D replay page (rendered in headless Chromium).
+
+mod common;
+
+use std::collections::BTreeMap;
+use std::process::Command;
+
+use common::*;
+use serde_json::Value;
+
+#[test]
+fn the_mcap_log_holds_every_service_with_its_messages() {
+    let run = run_launch("configs/launch/stand.ron", "mcap", &[]);
+    assert!(run.output.status.success(), "{}", run.stderr());
+    let s = run.summary();
+    let bytes = std::fs::read(run.out.join("run.mcap")).expect("run.mcap");
+    let mut counts: BTreeMap<String, u64> = BTreeMap::new();
+    let mut last_log_time: BTreeMap<String, u64> = BTreeMap::new();
+    for message in mcap::MessageStream::new(&bytes).expect("an MCAP file") {
+        let m = message.expect("a readable message");
+        let topic = m.channel.topic.clone();
+        assert_eq!(m.channel.message_encoding, "json", "{topic}");
+        let schema = m.channel.schema.as_ref().expect("a schema");
+        assert_eq!(schema.encoding, "jsonschema", "{topic}");
+        let v: Value = serde_json::from_slice(&m.data).expect("a JSON message");
+        assert!(v["header"]["sim_time_s"].is_number(), "{topic}: {v}");
+        // Log time is the sample's sim time, in order within a topic.
+        // (serde_json's float parsing is not always the last bit exact: 1 ns of slack.)
+        let sim_ns = (v["header"]["sim_time_s"].as_f64().unwrap() * 1e9).round() as u64;
+        assert!(
+            m.log_time.abs_diff(sim_ns) <= 1,
+            "{topic}: {} vs {sim_ns}",
+            m.log_time
+        );
+        if topic != "/status" {
+            let last = last_log_time.entry(topic.clone()).or_insert(0);
+            assert!(m.log_time >= *last, "{topic}: log time goes back");
+            *last = m.log_time;
+        }
+        *counts.entry(topic).or_default() += 1;
+    }
+    // Every service of the stack, with as many messages as the summary says.
+    let expected: BTreeMap<String, u64> = s["mcap"]["messages"]
+        .as_object()
+        .expect("mcap.messages")
+        .iter()
+        .map(|(k, v)| (k.clone(), v.as_u64().unwrap()))
+        .collect();
+    assert_eq!(counts, expected);
+    let ticks = s["ticks"].as_u64().unwrap();
+    for (topic, at_least) in [
+        ("/sim/ground_truth", ticks + 1),
+        ("/sim/sensors", ticks),
+        ("/estimator/estimate", ticks),
+        ("/vmc/command", ticks),
+        ("/planner/plan", ticks / 5),
+        ("/sim/terrain_patch", ticks / 100),
+        ("/status", 4),
+        ("/supervisor/control", 1),
+    ] {
+        let n = counts.get(topic).copied().unwrap_or(0);
+        assert!(
+            n >= at_least,
+            "{topic}: {n} messages, expected at least {at_least}"
+        );
+    }
+    assert_eq!(counts["/vmc/command"], s["commands_seen"].as_u64().unwrap());
+    assert_clean(&run);
+}
+
+/// Debian's Chromium (`.ci/run` installs it).
+fn chromium() -> std::path::PathBuf {
+    let path = std::path::PathBuf::from("/usr/bin/chromium");
+    assert!(
+        path.is_file(),
+        "the replay test needs Chromium at {} (`.ci/run` installs Debian's chromium)",
+        path.display()
+    );
+    path
+}
+
+fn headless(profile: &std::path::Path) -> Command {
+    let mut c = Command::new(chromium());
+    c.args([
+        "--headless",
+        "--no-sandbox",
+        "--disable-gpu",
+        "--disable-quic",
+        "--no-first-run",
+        "--disable-background-networking",
+        "--disable-component-update",
+        "--disable-sync",
+        "--hide-scrollbars",
+        "--window-size=900,600",
+    ])
+    .arg(format!("--user-data-dir={}", profile.display()));
+    c
+}
+
+#[test]
+fn the_replay_page_draws_the_robot_in_headless_chromium() {
+    let run = run_launch("configs/launch/trot_in_place.ron", "replay", &[]);
+    assert!(run.output.status.success(), "{}", run.stderr());
+    let s = run.summary();
+    let frames = s["replay"]["frames"].as_u64().expect("replay.frames");
+    // 50 frames per second of the measured window.
+    assert!(frames >= 50 * 15, "{frames} frames");
+    let page = run.out.join("replay.html");
+    let url = format!("file://{}?t=10", page.display());
+    let profile = std::env::temp_dir().join(format!("qv-test-{}", unique("chromium")));
+    // The page's script ran and found every frame.
+    let dom = headless(&profile)
+        .arg("--dump-dom")
+        .arg(&url)
+        .output()
+        .expect("chromium runs");
+    let dom = String::from_utf8_lossy(&dom.stdout);
+    assert!(
+        dom.contains("data-ready=\"1\""),
+        "page not ready:\n{dom:.2000}"
+    );
+    assert!(
+        dom.contains(&format!("data-frames=\"{frames}\"")),
+        "frames in the page:\n{dom:.2000}"
+    );
+    assert!(
+        dom.contains("t = 10.00 s"),
+        "opened at t = 10 s:\n{dom:.2000}"
+    );
+    // And drew the robot: the legs' colours and the trunk's edges are on the screenshot.
+    let shot = profile.join("replay.png");
+    let o = headless(&profile)
+        .arg(format!("--screenshot={}", shot.display()))
+        .arg(&url)
+        .output()
+        .expect("chromium runs");
+    assert!(shot.is_file(), "{}", String::from_utf8_lossy(&o.stderr));
+    let decoder = png::Decoder::new(std::io::BufReader::new(std::fs::File::open(&shot).unwrap()));
+    let mut reader = decoder.read_info().expect("a PNG");
+    let mut buf = vec![0; reader.output_buffer_size()];
+    let info = reader.next_frame(&mut buf).expect("a frame");
+    let channels = info.color_type.samples();
+    let count = |rgb: [u8; 3]| {
+        buf[..info.buffer_size()]
+            .chunks(channels)
+            .filter(|p| (0..3).all(|i| p[i].abs_diff(rgb[i]) <= 12))
+            .count()
+    };
+    let (rf_red, lf_blue, trunk) = (
+        count([0xd6, 0x27, 0x28]),
+        count([0x1f, 0x77, 0xb4]),
+        count([0x33, 0x33, 0x33]),
+    );
+    assert!(
+        rf_red > 50 && lf_blue > 50 && trunk > 100,
+        "leg and trunk pixels: RF {rf_red}, LF {lf_blue}, trunk {trunk}"
+    );
+    let _ = std::fs::remove_dir_all(&profile);
+    assert_clean(&run);
+}
