@@ -105,12 +105,17 @@ fn tick_label(v: f64, log10: bool) -> String {
             format!("{v:.0e}")
         };
     }
-    if v != 0.0 && (v.abs() >= 1e5 || v.abs() < 1e-2) {
+    let a = v.abs();
+    if a < 1e-9 {
+        "0".to_owned()
+    } else if a >= 1e5 {
         format!("{v:.0e}")
-    } else if v.abs() >= 100.0 || v.fract().abs() < 1e-9 {
+    } else if a >= 100.0 || v.fract().abs() < 1e-9 {
         format!("{v:.0}")
-    } else {
+    } else if a >= 1.0 {
         format!("{v:.2}")
+    } else {
+        format!("{v:.3}")
     }
 }
 

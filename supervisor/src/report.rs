@@ -37,6 +37,11 @@ pub struct Row {
     pub lateral_deviation_m: Option<f64>,
     pub path_lateral_steady_m: Option<f64>,
     pub path_forward_steady_m: Option<f64>,
+    /// Following a path: the attitude errors against the path's heading (the paper's Fig. 18),
+    /// roll, pitch, yaw [min, max] rad; the table shows these instead of the attitude ranges.
+    pub path_attitude_error_rad: Option<[[f64; 2]; 3]>,
+    /// On a course of segments (the slope): mean forward velocity per segment, m/s.
+    pub segments_mps: Vec<(String, f64)>,
     /// The leg test: foot RMSE and compute per cycle of VMC and ID.
     pub leg_foot_rmse_m: Option<[f64; 2]>,
     pub leg_compute_us: Option<[f64; 2]>,
@@ -90,6 +95,27 @@ impl Row {
             lateral_deviation_m: f(&s["lateral_deviation_m"]),
             path_lateral_steady_m: f(&s["path_tracking"]["lateral_steady_m"]),
             path_forward_steady_m: f(&s["path_tracking"]["forward_steady_m"]),
+            path_attitude_error_rad: (|| {
+                let p = &s["path_tracking"];
+                Some([
+                    pair(&p["roll_error_rad"])?,
+                    pair(&p["pitch_error_rad"])?,
+                    pair(&p["yaw_error_rad"])?,
+                ])
+            })(),
+            segments_mps: s["segments"]
+                .as_array()
+                .map(|a| {
+                    a.iter()
+                        .filter_map(|g| {
+                            Some((
+                                g["name"].as_str()?.to_owned(),
+                                g["mean_forward_mps"].as_f64()?,
+                            ))
+                        })
+                        .collect()
+                })
+                .unwrap_or_default(),
             leg_foot_rmse_m: both("foot_rmse_m"),
             leg_compute_us: both("mean_compute_us"),
         }
@@ -107,8 +133,8 @@ fn range(v: Option<[f64; 2]>) -> String {
 /// The Markdown table.
 pub fn markdown(rows: &[Row]) -> String {
     let mut out = String::from(
-        "| run | fell | command m/s | speed m/s | CoT | stability | roll rad | pitch rad | yaw rad | velocity RMSE m/s | lateral deviation m | path lateral / forward m | leg foot RMSE VMC / ID m | leg compute VMC / ID µs | paper |\n\
-         | --- | --- | ---: | ---: | ---: | ---: | --- | --- | --- | ---: | ---: | --- | --- | --- | --- |\n",
+        "| run | fell | command m/s | speed m/s | CoT | stability | roll rad | pitch rad | yaw rad | velocity RMSE m/s | lateral deviation m | path lateral / forward m | speed per segment m/s | leg foot RMSE VMC / ID m | leg compute VMC / ID µs | paper |\n\
+         | --- | --- | ---: | ---: | ---: | ---: | --- | --- | --- | ---: | ---: | --- | --- | --- | --- | --- |\n",
     );
     for r in rows {
         let path = match (r.path_lateral_steady_m, r.path_forward_steady_m) {
@@ -118,21 +144,36 @@ pub fn markdown(rows: &[Row]) -> String {
         let legs = |v: Option<[f64; 2]>, d: usize| {
             v.map_or("–".to_owned(), |[a, b]| format!("{a:.d$} / {b:.d$}"))
         };
+        // Following a path, the attitude errors against its heading (marked "err").
+        let attitude = |k: usize, whole: Option<[f64; 2]>| match r.path_attitude_error_rad {
+            Some(e) => format!("err {}", range(Some(e[k]))),
+            None => range(whole),
+        };
+        let segments = if r.segments_mps.is_empty() {
+            "–".to_owned()
+        } else {
+            r.segments_mps
+                .iter()
+                .map(|(n, v)| format!("{n} {v:.3}"))
+                .collect::<Vec<_>>()
+                .join(", ")
+        };
         let _ = writeln!(
             out,
-            "| {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} |",
+            "| {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} |",
             r.run,
             if r.fell { "yes" } else { "no" },
             cell(r.command_mps, 3),
             cell(r.walking_speed_mps, 3),
             cell(r.cot, 3),
             cell(r.dynamic_stability, 2),
-            range(r.roll_rad),
-            range(r.pitch_rad),
-            range(r.yaw_rad),
+            attitude(0, r.roll_rad),
+            attitude(1, r.pitch_rad),
+            attitude(2, r.yaw_rad),
             cell(r.velocity_rmse_mps, 3),
             cell(r.lateral_deviation_m, 3),
             path,
+            segments,
             legs(r.leg_foot_rmse_m, 5),
             legs(r.leg_compute_us, 2),
             paper(&r.scenario, &r.run),
