@@ -682,7 +682,9 @@ pub struct Control {
     pub active_from_tick: u64,
     /// The planner instance used before `active_from_tick`.
     pub previous_planner: u32,
-    pub _pad: u32,
+    /// The VMC instance whose commands drive the robot; a hot standby computes every tick
+    /// but publishes only when it is named here.
+    pub active_vmc: u32,
 }
 
 impl Control {

@@ -54,7 +54,7 @@ fn run(cli: Cli) -> Result<()> {
     let mut ports = Ports {
         truth: Outbox::new(&node, &names.ground_truth(), Qos::RECORDED, me)?,
         patch: Outbox::new(&node, &names.terrain_patch(), Qos::CONTROL, me)?,
-        sensors: Outbox::new(&node, &names.sensors(), Qos::CONTROL, me)?,
+        sensors: Outbox::new(&node, &names.sensors(), Qos::SENSORS, me)?,
         commands: Inbox::new(&node, &names.command(), Qos::CONTROL)?.only_from(ProducerKind::Vmc),
         status,
     };

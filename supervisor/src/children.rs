@@ -69,6 +69,8 @@ pub struct Child {
     pub last_heard: Instant,
     /// No status for longer than the heartbeat timeout (stalled).
     pub unresponsive: bool,
+    /// Started as a hot standby (`--standby`): silent until named the active one.
+    pub standby: bool,
     recent_restarts: VecDeque<Instant>,
     proc: Option<std::process::Child>,
     pidfd: Option<PidFd>,
@@ -136,6 +138,7 @@ impl Children {
         ctx: &SpawnContext,
         spec: &ResolvedProcess,
         instance: u32,
+        standby: bool,
     ) -> Result<usize> {
         let restart = spec
             .spec
@@ -153,6 +156,7 @@ impl Children {
             restarts: 0,
             last_heard: Instant::now(),
             unresponsive: false,
+            standby,
             recent_restarts: VecDeque::new(),
             proc: None,
             pidfd: None,
@@ -162,9 +166,11 @@ impl Children {
         Ok(self.list.len() - 1)
     }
 
-    /// Starts a child that died again (its restart count goes up).
-    pub fn respawn(&mut self, index: usize, ctx: &SpawnContext) -> Result<()> {
+    /// Starts a child that died again (its restart count goes up); `standby`: as a hot
+    /// standby.
+    pub fn respawn(&mut self, index: usize, ctx: &SpawnContext, standby: bool) -> Result<()> {
         let c = &mut self.list[index];
+        c.standby = standby;
         c.restarts += 1;
         c.recent_restarts.push_back(Instant::now());
         start(c, ctx)
@@ -342,6 +348,9 @@ fn start(c: &mut Child, ctx: &SpawnContext) -> Result<()> {
         .arg(ctx.mode.as_str());
     if c.instance != 0 {
         cmd.arg("--instance").arg(c.instance.to_string());
+    }
+    if c.standby {
+        cmd.arg("--standby");
     }
     if let Some(cfg) = &p.config {
         cmd.arg("--config").arg(cfg);

@@ -74,6 +74,11 @@ pub struct ProcessSpec {
     /// the run).
     #[serde(default)]
     pub restart: Option<Restart>,
+    /// The VMC only: a second instance runs beside it as a hot standby (it computes every tick
+    /// on the same estimates and plans, and publishes only when the supervisor makes it the
+    /// active one — at once when the active VMC dies).
+    #[serde(default)]
+    pub standby: bool,
 }
 
 /// A stage's budget per tick: its output must be published within `budget_us` of the sensor
@@ -290,6 +295,12 @@ impl Validate for LaunchFile {
                 return Err(Invalid::new(
                     format!("processes[{i}].name"),
                     format!("unknown process `{}` (known: {})", p.name, known.join(", ")),
+                ));
+            }
+            if p.standby && p.name != "vmc" {
+                return Err(Invalid::new(
+                    format!("processes[{i}].standby"),
+                    format!("only the vmc has a hot standby (asked for `{}`)", p.name),
                 ));
             }
             if seen.insert(p.name.as_str(), i).is_some() {

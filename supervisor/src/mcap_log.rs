@@ -11,9 +11,11 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result};
 use mcap::records::MessageHeader;
-use serde::Serialize;
 use serde_json::{Value, json};
-use shm_types::Header;
+use shm_types::{
+    Control, FaultOrder, GroundTruth, Header, JointCommand, PlanSample, ProcessStatus,
+    SensorSample, StateEstimate, TerrainPatch,
+};
 
 pub const FILE: &str = "run.mcap";
 
@@ -35,57 +37,76 @@ struct Channel {
     sequence: u32,
 }
 
-pub struct McapLog {
+/// A sample for the log, by its service. Samples go by value (no allocation per sample; the
+/// channel's slots are the size of the largest, a terrain patch of ~2 KB).
+#[allow(clippy::large_enum_variant)]
+pub enum Logged {
+    Sensors(SensorSample),
+    Truth(GroundTruth),
+    TerrainPatch(TerrainPatch),
+    Estimate(StateEstimate),
+    Plan(PlanSample),
+    Command(JointCommand),
+    Status(ProcessStatus),
+    Control(Control),
+    Fault(FaultOrder),
+}
+
+impl Logged {
+    fn topic(&self) -> &'static str {
+        match self {
+            Logged::Sensors(_) => topic::SENSORS,
+            Logged::Truth(_) => topic::TRUTH,
+            Logged::TerrainPatch(_) => topic::TERRAIN_PATCH,
+            Logged::Estimate(_) => topic::ESTIMATE,
+            Logged::Plan(_) => topic::PLAN,
+            Logged::Command(_) => topic::COMMAND,
+            Logged::Status(_) => topic::STATUS,
+            Logged::Control(_) => topic::CONTROL,
+            Logged::Fault(_) => topic::FAULT,
+        }
+    }
+
+    /// The schema's name and the header and JSON of the sample.
+    fn encode(&self) -> serde_json::Result<(&'static str, Header, Value)> {
+        use serde_json::to_value as v;
+        Ok(match self {
+            Logged::Sensors(x) => ("SensorSample", x.header, v(x)?),
+            Logged::Truth(x) => ("GroundTruth", x.header, v(x)?),
+            Logged::TerrainPatch(x) => ("TerrainPatch", x.header, v(x)?),
+            Logged::Estimate(x) => ("StateEstimate", x.header, v(x)?),
+            Logged::Plan(x) => ("PlanSample", x.header, v(x)?),
+            Logged::Command(x) => ("JointCommand", x.header, v(x)?),
+            Logged::Status(x) => ("ProcessStatus", x.header, v(x)?),
+            Logged::Control(x) => ("Control", x.header, v(x)?),
+            Logged::Fault(x) => ("FaultOrder", x.header, v(x)?),
+        })
+    }
+
+    /// The tick of a stream that has a sample every tick.
+    fn per_tick(&self) -> Option<u64> {
+        match self {
+            Logged::Sensors(x) => Some(x.header.tick),
+            Logged::Truth(x) => Some(x.header.tick),
+            _ => None,
+        }
+    }
+}
+
+/// The writer's side, on a thread of its own: encoding and compressing every sample of the
+/// run costs more than the supervisor's loop may spend (it must see a dead child within a
+/// few ms).
+struct Writer {
     path: PathBuf,
     writer: mcap::Writer<BufWriter<File>>,
     channels: BTreeMap<&'static str, Channel>,
     counts: BTreeMap<&'static str, u64>,
 }
 
-/// A JSON Schema for values shaped like `v` (fixed-size samples: every value has one shape).
-fn schema_of(v: &Value) -> Value {
-    match v {
-        Value::Object(m) => json!({
-            "type": "object",
-            "properties": m.iter().map(|(k, v)| (k.clone(), schema_of(v))).collect::<serde_json::Map<_, _>>(),
-        }),
-        Value::Array(a) => json!({
-            "type": "array",
-            "items": a.first().map_or(json!({}), schema_of),
-        }),
-        Value::Number(_) => json!({"type": "number"}),
-        Value::Bool(_) => json!({"type": "boolean"}),
-        Value::String(_) => json!({"type": "string"}),
-        Value::Null => json!({}),
-    }
-}
-
-impl McapLog {
-    pub fn create(dir: &Path) -> Result<Self> {
-        let path = dir.join(FILE);
-        let file = File::create(&path).with_context(|| format!("creating {}", path.display()))?;
-        let writer = mcap::WriteOptions::new()
-            .compression(Some(mcap::Compression::Zstd))
-            .profile("")
-            .create(BufWriter::new(file))
-            .with_context(|| format!("starting {}", path.display()))?;
-        Ok(Self {
-            path,
-            writer,
-            channels: BTreeMap::new(),
-            counts: BTreeMap::new(),
-        })
-    }
-
-    /// Logs one sample of `topic`; `schema` names its type.
-    pub fn log<T: Serialize>(
-        &mut self,
-        topic: &'static str,
-        schema: &str,
-        header: &Header,
-        sample: &T,
-    ) -> Result<()> {
-        let value = serde_json::to_value(sample)?;
+impl Writer {
+    fn write(&mut self, sample: &Logged) -> Result<()> {
+        let topic = sample.topic();
+        let (schema, header, value) = sample.encode()?;
         let channel = match self.channels.get_mut(topic) {
             Some(c) => c,
             None => {
@@ -120,13 +141,101 @@ impl McapLog {
         *self.counts.entry(topic).or_default() += 1;
         Ok(())
     }
+}
 
-    /// Ends the file (summary, indexes); returns the messages per topic.
-    pub fn finish(mut self) -> Result<BTreeMap<&'static str, u64>> {
-        self.writer
-            .finish()
-            .with_context(|| format!("finishing {}", self.path.display()))?;
-        Ok(self.counts)
+type Counts = BTreeMap<&'static str, u64>;
+
+/// A JSON Schema for values shaped like `v` (fixed-size samples: every value has one shape).
+fn schema_of(v: &Value) -> Value {
+    match v {
+        Value::Object(m) => json!({
+            "type": "object",
+            "properties": m.iter().map(|(k, v)| (k.clone(), schema_of(v))).collect::<serde_json::Map<_, _>>(),
+        }),
+        Value::Array(a) => json!({
+            "type": "array",
+            "items": a.first().map_or(json!({}), schema_of),
+        }),
+        Value::Number(_) => json!({"type": "number"}),
+        Value::Bool(_) => json!({"type": "boolean"}),
+        Value::String(_) => json!({"type": "string"}),
+        Value::Null => json!({}),
+    }
+}
+
+/// The run's log: samples go to the writer's thread.
+pub struct McapLog {
+    tx: Option<crossbeam::channel::Sender<Logged>>,
+    thread: Option<std::thread::JoinHandle<Result<Counts>>>,
+    /// Per-tick streams: the last tick logged, and the ticks missing.
+    last_tick: BTreeMap<&'static str, u64>,
+    lost: Counts,
+}
+
+impl McapLog {
+    pub fn create(dir: &Path) -> Result<Self> {
+        let path = dir.join(FILE);
+        let file = File::create(&path).with_context(|| format!("creating {}", path.display()))?;
+        let writer = mcap::WriteOptions::new()
+            .compression(Some(mcap::Compression::Zstd))
+            .profile("")
+            .create(BufWriter::new(file))
+            .with_context(|| format!("starting {}", path.display()))?;
+        let mut w = Writer {
+            path,
+            writer,
+            channels: BTreeMap::new(),
+            counts: BTreeMap::new(),
+        };
+        let (tx, rx) = crossbeam::channel::unbounded::<Logged>();
+        let thread =
+            std::thread::Builder::new()
+                .name("mcap".into())
+                .spawn(move || -> Result<Counts> {
+                    for sample in rx {
+                        w.write(&sample)?;
+                    }
+                    w.writer
+                        .finish()
+                        .with_context(|| format!("finishing {}", w.path.display()))?;
+                    Ok(w.counts)
+                })?;
+        Ok(Self {
+            tx: Some(tx),
+            thread: Some(thread),
+            last_tick: BTreeMap::new(),
+            lost: BTreeMap::new(),
+        })
+    }
+
+    /// Logs one sample (counting the ticks a per-tick stream skipped).
+    pub fn log(&mut self, sample: Logged) -> Result<()> {
+        let topic = sample.topic();
+        if let Some(tick) = sample.per_tick() {
+            let lost = self.lost.entry(topic).or_default();
+            if let Some(last) = self.last_tick.insert(topic, tick) {
+                *lost += tick.saturating_sub(last + 1);
+            }
+        }
+        if let Some(tx) = &self.tx
+            && tx.send(sample).is_err()
+        {
+            // The writer stopped on an error: `finish` reports it.
+            self.tx = None;
+        }
+        Ok(())
+    }
+
+    /// Ends the file (summary, indexes); returns the messages per topic, and the ticks
+    /// missing from the per-tick streams.
+    pub fn finish(mut self) -> Result<(Counts, Counts)> {
+        drop(self.tx.take());
+        let counts = match self.thread.take().map(|t| t.join()) {
+            Some(Ok(r)) => r?,
+            Some(Err(_)) => anyhow::bail!("the MCAP writer's thread panicked"),
+            None => BTreeMap::new(),
+        };
+        Ok((counts, std::mem::take(&mut self.lost)))
     }
 }
 

@@ -32,7 +32,7 @@ use crate::figures::{
 use crate::latency::{LatencyMeter, Percentiles};
 use crate::launch::{Fault, Launch, ResolvedProcess, ResolvedSwap};
 use crate::leg_test::{LegTestFigures, LegTestMeter};
-use crate::mcap_log::{self, McapLog, topic};
+use crate::mcap_log::{self, Logged, McapLog};
 use crate::record::Recorder;
 use crate::replay::{self, ReplayRecorder};
 
@@ -185,11 +185,14 @@ struct Incident {
     detected_at_s: f64,
     /// From the injected kill (when the supervisor sent it) to the detection, ms.
     detection_ms: Option<f64>,
-    /// From the detection to the restarted process's first output, ms.
+    /// From the detection to the restarted process's first output (or to the hot standby
+    /// taking over), ms.
     recovery_ms: Option<f64>,
-    /// Sim time of that first output, s.
+    /// Sim time of that first output (or takeover), s.
     recovered_at_s: Option<f64>,
     restarted: bool,
+    /// The VMC's hot standby took over (the robot was driven on at once).
+    standby_took_over: bool,
     #[serde(skip)]
     detected: Option<Instant>,
 }
@@ -374,7 +377,7 @@ fn execute(args: &RunArgs, launch: &Launch) -> Result<SummaryOut> {
         let me = ProducerId::new(ProducerKind::Supervisor, 0);
         let ports = Ports {
             status: Inbox::new(&node, &names.status(), Qos::STATUS)?,
-            sensors: Inbox::new(&node, &names.sensors(), Qos::CONTROL.watched())?
+            sensors: Inbox::new(&node, &names.sensors(), Qos::SENSORS.watched())?
                 .only_from(ProducerKind::Sim),
             terrain_patch: Inbox::new(&node, &names.terrain_patch(), Qos::CONTROL.watched())?
                 .only_from(ProducerKind::Sim),
@@ -447,7 +450,7 @@ fn execute(args: &RunArgs, launch: &Launch) -> Result<SummaryOut> {
     );
     log.flush();
     let rec = meters.recorder.finish()?;
-    let mcap_messages = meters.mcap.finish()?;
+    let (mcap_messages, mcap_lost) = meters.mcap.finish()?;
     let replay_frames = meters.replay.write(&out_dir)?;
     let estimator_rejected = meters
         .figures
@@ -494,6 +497,7 @@ fn execute(args: &RunArgs, launch: &Launch) -> Result<SummaryOut> {
         mcap: McapFigures {
             file: mcap_log::FILE,
             messages: mcap_messages,
+            lost: mcap_lost,
         },
         replay: ReplayFigures {
             file: replay::FILE,
@@ -522,6 +526,9 @@ struct McapFigures {
     file: &'static str,
     /// Messages per topic.
     messages: BTreeMap<&'static str, u64>,
+    /// Of the streams with a sample every tick (sensors, ground truth): ticks missing from the
+    /// log (the supervisor fell behind its subscriber buffer).
+    lost: BTreeMap<&'static str, u64>,
 }
 
 /// `replay` of summary.json.
@@ -546,6 +553,8 @@ struct SupervisorFigures {
     deadlines: BTreeMap<String, MissCounts>,
     mode_changes: Vec<ModeChange>,
     restarts: BTreeMap<String, u32>,
+    /// Times the VMC's hot standby took over from a dead VMC.
+    standby_takeovers: u64,
     incidents: Vec<Incident>,
     swaps: Vec<SwapRecord>,
     /// Every injected fault: injected, detected, recovered.
@@ -611,6 +620,9 @@ struct Supervisor<'a> {
     scheduled_swaps: Vec<ResolvedSwap>,
     /// Kills the supervisor sent: (child index, when), for the detection time.
     kills: Vec<(usize, Instant)>,
+    /// Hot-standby takeovers so far; the sim time of the last, for the incident it ends.
+    takeovers: u64,
+    recovered_by_standby: Option<(f64, Instant)>,
     sim_finished: bool,
     stop_requested: bool,
     /// Sim time of the newest truth, s, and its tick.
@@ -687,6 +699,8 @@ impl<'a> Supervisor<'a> {
             scheduled_faults: faults,
             scheduled_swaps: swaps,
             kills: Vec::new(),
+            takeovers: 0,
+            recovered_by_standby: None,
             sim_finished: false,
             stop_requested: false,
             sim_time_s: 0.0,
@@ -723,6 +737,7 @@ impl<'a> Supervisor<'a> {
             deadlines,
             mode_changes: std::mem::take(&mut self.mode_changes),
             restarts,
+            standby_takeovers: self.takeovers,
             incidents: std::mem::take(&mut self.incidents),
             swaps: std::mem::take(&mut self.swaps_done),
             faults: std::mem::take(&mut self.faults.records),
@@ -750,8 +765,13 @@ impl<'a> Supervisor<'a> {
     fn run(&mut self) -> Result<Ended> {
         self.publish_control()?;
         let ready_timeout = Duration::from_secs_f64(self.launch.file.ready_timeout_s);
-        for p in &self.launch.processes {
-            let index = self.children.spawn(self.ctx, p, 0)?;
+        let instances = self
+            .launch
+            .processes
+            .iter()
+            .flat_map(|p| (0..=u32::from(p.spec.standby)).map(move |i| (p, i)));
+        for (p, instance) in instances {
+            let index = self.children.spawn(self.ctx, p, instance, instance > 0)?;
             let deadline = Instant::now() + ready_timeout;
             while self.children.list[index].life != Life::Up {
                 if !self.wait()? {
@@ -783,7 +803,7 @@ impl<'a> Supervisor<'a> {
             self.log.log(
                 "ready",
                 &p.spec.name,
-                json!({"pid": self.children.list[index].pid}),
+                json!({"pid": self.children.list[index].pid, "instance": instance}),
             );
         }
         let wall_limit = Duration::from_secs_f64(
@@ -837,33 +857,25 @@ impl<'a> Supervisor<'a> {
         self.ports.status.clear_events();
         while let Some(r) = self.ports.status.receive()? {
             if let runtime::Received::Valid(s) = r {
-                self.meters
-                    .mcap
-                    .log(topic::STATUS, "ProcessStatus", &s.header, &s)?;
+                self.meters.mcap.log(Logged::Status(s))?;
                 self.on_status(&s);
             }
         }
         self.ports.sensors.clear_events();
         while let Some(r) = self.ports.sensors.receive()? {
             if let runtime::Received::Valid(s) = r {
-                self.meters
-                    .mcap
-                    .log(topic::SENSORS, "SensorSample", &s.header, &s)?;
+                self.meters.mcap.log(Logged::Sensors(s))?;
             }
         }
         self.ports.terrain_patch.clear_events();
         while let Some(r) = self.ports.terrain_patch.receive()? {
             if let runtime::Received::Valid(p) = r {
-                self.meters
-                    .mcap
-                    .log(topic::TERRAIN_PATCH, "TerrainPatch", &p.header, &p)?;
+                self.meters.mcap.log(Logged::TerrainPatch(p))?;
             }
         }
         while let Some(r) = self.ports.truth.receive()? {
             if let runtime::Received::Valid(t) = r {
-                self.meters
-                    .mcap
-                    .log(topic::TRUTH, "GroundTruth", &t.header, &t)?;
+                self.meters.mcap.log(Logged::Truth(t))?;
                 self.meters.recorder.add(&t)?;
                 self.meters.latency.add_truth(&t);
                 if let Some(m) = self.meters.leg_test.as_mut() {
@@ -881,9 +893,7 @@ impl<'a> Supervisor<'a> {
         }
         while let Some(r) = self.ports.estimate.receive()? {
             if let runtime::Received::Valid(e) = r {
-                self.meters
-                    .mcap
-                    .log(topic::ESTIMATE, "StateEstimate", &e.header, &e)?;
+                self.meters.mcap.log(Logged::Estimate(e))?;
                 self.last_estimate = Some(e);
                 self.meters.estimator.add_estimate(&e);
                 self.meters.latency.add_estimate(&e);
@@ -894,18 +904,14 @@ impl<'a> Supervisor<'a> {
         }
         while let Some(r) = self.ports.plan.receive()? {
             if let runtime::Received::Valid(p) = r {
-                self.meters
-                    .mcap
-                    .log(topic::PLAN, "PlanSample", &p.header, &p)?;
+                self.meters.mcap.log(Logged::Plan(p))?;
                 self.on_plan(&p);
             }
         }
         let limit = self.launch.robot.joints.torque_limit_nm;
         while let Some(r) = self.ports.command.receive()? {
             if let runtime::Received::Valid(c) = r {
-                self.meters
-                    .mcap
-                    .log(topic::COMMAND, "JointCommand", &c.header, &c)?;
+                self.meters.mcap.log(Logged::Command(c))?;
                 if c.torque_nm.iter().any(|t| t.abs() > limit) {
                     self.commands_over_limit += 1;
                     continue;
@@ -938,7 +944,15 @@ impl<'a> Supervisor<'a> {
             m.add_status(s);
         }
         let (rejected, applied) = (f.rejected_samples, f.faults_applied);
-        self.faults.on_applied(kind.process_name(), applied);
+        let active = match kind {
+            ProducerKind::Planner => self.control.active_planner,
+            ProducerKind::Vmc => self.control.active_vmc,
+            _ => 0,
+        };
+        // A standby's (or a swap candidate's) counters are not the active process's.
+        if instance == active {
+            self.faults.on_applied(kind.process_name(), applied);
+        }
         if kind == ProducerKind::Estimator {
             // Samples of the sim's streams the estimator refused: a rogue on the sensors.
             let delta = rejected.saturating_sub(self.estimator_rejected);
@@ -1038,6 +1052,16 @@ impl<'a> Supervisor<'a> {
         if exits.is_empty() {
             return Ok(());
         }
+        // The robot first: a dead active VMC's standby takes over before anything else.
+        for e in &exits {
+            let c = &self.children.list[e.index];
+            if !e.requested && c.name == "vmc" && c.instance == self.control.active_vmc {
+                let (dead, sent) = (c.instance, self.kills.iter().find(|(i, _)| *i == e.index));
+                let detection_ms =
+                    sent.map(|(_, t)| e.seen.saturating_duration_since(*t).as_secs_f64() * 1e3);
+                self.take_over_from_the_dead_vmc(dead, detection_ms)?;
+            }
+        }
         let removed = self.ctx_domain_cleanup();
         for e in exits {
             let name = self.children.list[e.index].name.clone();
@@ -1056,6 +1080,9 @@ impl<'a> Supervisor<'a> {
                 e.seen.saturating_duration_since(sent).as_secs_f64() * 1e3
             });
             self.faults.on_exit(&name, e.seen, self.sim_time_s);
+            if let Some((t, _)) = self.recovered_by_standby.filter(|_| name == "vmc") {
+                self.faults.on_back("vmc", &["kill", "terminate"], None, t);
+            }
             self.log.log(
                 "process_exited",
                 &name,
@@ -1083,14 +1110,17 @@ impl<'a> Supervisor<'a> {
             }
             let decision = self.children.after_exit(e.index, e.status);
             let restarted = matches!(decision, AfterExit::Restart(_));
+            let by_standby = self.recovered_by_standby.take();
             self.incidents.push(Incident {
                 process: name.clone(),
                 cause: cause.clone(),
                 detected_at_s: self.sim_time_s,
                 detection_ms,
-                recovery_ms: None,
-                recovered_at_s: None,
+                recovery_ms: by_standby
+                    .map(|(_, at)| at.saturating_duration_since(e.seen).as_secs_f64() * 1e3),
+                recovered_at_s: by_standby.map(|(t, _)| t),
                 restarted,
+                standby_took_over: by_standby.is_some(),
                 detected: Some(e.seen),
             });
             match decision {
@@ -1116,6 +1146,30 @@ impl<'a> Supervisor<'a> {
         Ok(())
     }
 
+    /// The active VMC died: its hot standby, if it is up, drives the robot from now on (the
+    /// `Control` naming it goes out at once); the dead one restarts as the new standby.
+    fn take_over_from_the_dead_vmc(&mut self, dead: u32, detection_ms: Option<f64>) -> Result<()> {
+        let standby = self.children.list.iter().find(|c| {
+            c.name == "vmc" && c.instance != dead && c.life == Life::Up && !c.unresponsive
+        });
+        let Some(instance) = standby.map(|c| c.instance) else {
+            return Ok(());
+        };
+        self.control.active_vmc = instance;
+        self.publish_control()?;
+        self.takeovers += 1;
+        let t = self.sim_time_s;
+        self.log.log(
+            "standby_took_over",
+            "vmc",
+            json!({"from_instance": dead, "to_instance": instance, "detection_ms": detection_ms}),
+        );
+        // The robot is driven again: the incident and the fault (recorded next) are recovered
+        // at once.
+        self.recovered_by_standby = Some((t, Instant::now()));
+        Ok(())
+    }
+
     fn ctx_domain_cleanup(&self) -> usize {
         self.domain.remove_dead_nodes()
     }
@@ -1129,8 +1183,12 @@ impl<'a> Supervisor<'a> {
                 continue;
             }
             let name = self.children.list[index].name.clone();
-            self.children.respawn(index, self.ctx)?;
-            if let Some(stage) = self.deadlines.stage_mut(&name) {
+            let instance = self.children.list[index].instance;
+            // A VMC restarted while its standby drives the robot is the new standby: the
+            // stage's tracking goes on with the active one.
+            let standby = name == "vmc" && instance != self.control.active_vmc;
+            self.children.respawn(index, self.ctx, standby)?;
+            if !standby && let Some(stage) = self.deadlines.stage_mut(&name) {
                 stage.restart();
             }
             if name == "planner" {
@@ -1158,10 +1216,10 @@ impl<'a> Supervisor<'a> {
     /// The child the run uses for `name`: for the planner the active instance (not a swap's
     /// candidate).
     fn in_use(&self, name: &str) -> Option<usize> {
-        if name == "planner" {
-            self.children.instance(name, self.control.active_planner)
-        } else {
-            self.children.current(name)
+        match name {
+            "planner" => self.children.instance(name, self.control.active_planner),
+            "vmc" => self.children.instance(name, self.control.active_vmc),
+            _ => self.children.current(name),
         }
     }
 
@@ -1272,9 +1330,7 @@ impl<'a> Supervisor<'a> {
             .header(self.sim_tick, self.sim_time_s, Provenance::default());
         self.ports.control.publish(c)?;
         c.header.stamp_ns = shm_types::monotonic_ns();
-        self.meters
-            .mcap
-            .log(topic::CONTROL, "Control", &c.header, &c)?;
+        self.meters.mcap.log(Logged::Control(c))?;
         Ok(())
     }
 
@@ -1375,9 +1431,7 @@ impl<'a> Supervisor<'a> {
                     .header(self.sim_tick, self.sim_time_s, Provenance::default());
             self.ports.fault.publish(o)?;
             o.header.stamp_ns = shm_types::monotonic_ns();
-            self.meters
-                .mcap
-                .log(topic::FAULT, "FaultOrder", &o.header, &o)?;
+            self.meters.mcap.log(Logged::Fault(o))?;
         }
         let applied = self
             .meters
@@ -1441,7 +1495,7 @@ impl<'a> Supervisor<'a> {
                 let out = Outbox::<shm_types::SensorSample>::new(
                     node,
                     &names.sensors(),
-                    Qos::CONTROL,
+                    Qos::SENSORS,
                     me,
                 )?;
                 let mut s = shm_types::SensorSample::default();
@@ -1565,7 +1619,7 @@ impl<'a> Supervisor<'a> {
         let from_instance = self.children.list[old].instance;
         let to_instance = self.next_instance;
         self.next_instance += 1;
-        let candidate = match self.children.spawn(self.ctx, &spec, to_instance) {
+        let candidate = match self.children.spawn(self.ctx, &spec, to_instance, false) {
             Ok(i) => i,
             Err(e) => return Err(refuse(answer, format!("failed: {e:#}"))),
         };

@@ -60,7 +60,7 @@ fn non_finite_samples_are_rejected_counted_and_never_become_torques() {
         let estimates =
             Outbox::<StateEstimate>::new(&node, &names.estimate(), Qos::CONTROL, me).unwrap();
         let sensors =
-            Outbox::<SensorSample>::new(&node, &names.sensors(), Qos::CONTROL, me).unwrap();
+            Outbox::<SensorSample>::new(&node, &names.sensors(), Qos::SENSORS, me).unwrap();
         let plans = Outbox::<PlanSample>::new(&node, &names.plan(), Qos::CONTROL, me).unwrap();
         for k in 0..ESTIMATES {
             let mut e = StateEstimate::default();

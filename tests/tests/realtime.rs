@@ -139,7 +139,7 @@ fn one_fault_of_each_kind_is_detected_and_the_robot_trots_on() {
     let s = run.summary();
     assert_eq!(s["fell"], false, "fell at {}", s["fell_at_s"]);
     let f = faults(&s);
-    assert_eq!(f.len(), 14, "{f:?}");
+    assert_eq!(f.len(), 15, "{f:?}");
     for r in f {
         let kind = r["kind"].as_str().unwrap();
         assert!(r["detected_at_s"].as_f64().is_some(), "undetected: {r}");
@@ -159,8 +159,23 @@ fn one_fault_of_each_kind_is_detected_and_the_robot_trots_on() {
         }
     }
     assert_eq!(s["restarts"]["planner"], 2);
-    assert_eq!(s["restarts"]["vmc"], 0);
     assert_eq!(s["restarts"]["estimator"], 1);
+    // The killed VMC: its hot standby took over at once, the dead one came back as standby.
+    assert_eq!(s["restarts"]["vmc"], 1);
+    assert_eq!(s["standby_takeovers"], 1, "{}", s["incidents"]);
+    let vmc_kill = s["incidents"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|i| i["process"] == "vmc")
+        .expect("the VMC's incident");
+    assert_eq!(vmc_kill["standby_took_over"], true, "{vmc_kill}");
+    assert!(
+        vmc_kill["detection_ms"].as_f64().unwrap() < 20.0,
+        "{vmc_kill}"
+    );
+    let v = mean_forward_mps(&run, 39.0, 42.5);
+    assert!((v - 0.3).abs() < 0.08, "{v} m/s after the VMC's kill");
     // Corrupted commands never became torques: the sim refused each one.
     let vmc_corrupt: u64 = f
         .iter()

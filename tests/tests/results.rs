@@ -66,6 +66,9 @@ fn the_mcap_log_holds_every_service_with_its_messages() {
         );
     }
     assert_eq!(counts["/vmc/command"], s["commands_seen"].as_u64().unwrap());
+    // Nothing fell out of the supervisor's buffers: every tick's sensors and truth are there.
+    assert_eq!(s["mcap"]["lost"]["/sim/sensors"], 0, "{}", s["mcap"]);
+    assert_eq!(s["mcap"]["lost"]["/sim/ground_truth"], 0, "{}", s["mcap"]);
     assert_clean(&run);
 }
 

@@ -49,7 +49,7 @@ fn run(cli: Cli) -> Result<()> {
         domain,
     } = Process::start(&args, "estimator", ProducerKind::Estimator)?;
     let names = domain.names();
-    let sensors = Inbox::<SensorSample>::new(&node, &names.sensors(), Qos::CONTROL)?
+    let sensors = Inbox::<SensorSample>::new(&node, &names.sensors(), Qos::SENSORS)?
         .only_from(ProducerKind::Sim);
     // The truth mode only: the ground truth is the supervisor's service, and a subscriber maps
     // its publisher's large segment (memory a real-time process locks and must unmap on exit).

@@ -57,6 +57,15 @@ impl Qos {
         max_publishers: 16,
         max_subscribers: 4,
     };
+    /// The sensor samples: read like control samples (a small buffer), and recorded whole by
+    /// the supervisor's log with a buffer of 8192 (~8 s of ticks, as the ground truth).
+    pub const SENSORS: Qos = Qos {
+        buffer: 16,
+        max_buffer: 8192,
+        history: 1,
+        max_publishers: 4,
+        max_subscribers: 4,
+    };
     /// The status heartbeats: a few a second per process, drained every few ms.
     pub const STATUS: Qos = Qos {
         buffer: 256,

@@ -30,6 +30,10 @@ struct Cli {
     /// The VMC-against-inverse-dynamics leg test (the scenario holds the trunk fixed).
     #[arg(long)]
     leg_test: bool,
+    /// Start as a hot standby: compute every tick, publish only once a `Control` names this
+    /// instance the active VMC.
+    #[arg(long)]
+    standby: bool,
 }
 
 fn main() -> ExitCode {
@@ -70,6 +74,7 @@ fn wait(waitset: &WaitSet<ipc::Service>, timeout: Duration) -> Result<Wake> {
 
 fn run(cli: Cli) -> Result<()> {
     let cfg = VmcConfig::load(&cli.config)?;
+    let standby = cli.standby;
     let args = cli.common;
     let robot = RobotDescription::load(&args.robot)?;
     let scenario = Scenario::load(&args.scenario)?;
@@ -99,6 +104,7 @@ fn run(cli: Cli) -> Result<()> {
     let mut latch = PlanLatch::default();
     // Until the supervisor says otherwise: planner instance 0, nominal.
     let mut control = Control::default();
+    let mut heard_control = false;
     let mut stale_plans: u64 = 0;
     let mut late_plans = 0;
     let take_plans = |latch: &mut PlanLatch| -> Result<()> {
@@ -118,6 +124,7 @@ fn run(cli: Cli) -> Result<()> {
         take_plans(&mut latch)?;
         if let Some(c) = controls.latest()? {
             control = c;
+            heard_control = true;
         }
         let Some(estimate) = estimates.latest()? else {
             continue;
@@ -178,12 +185,21 @@ fn run(cli: Cli) -> Result<()> {
         };
         let compute_ns = started.elapsed().as_nanos() as u64;
         command.header.set_compute_ns(compute_ns);
-        faults.publish(tick, &commands, command, |c, how| match how {
-            Corruption::Nan => c.torque_nm[0] = f64::NAN,
-            Corruption::Inf => c.torque_nm[1] = f64::INFINITY,
-            // Far beyond any joint's limit: the sim refuses it rather than saturate it.
-            Corruption::OutOfRange => c.torque_nm[2] = 1.0e6,
-        })?;
+        // A hot standby keeps its controller in step with the robot and stays silent until
+        // the supervisor makes it the active VMC.
+        let active = if heard_control {
+            control.active_vmc == args.instance
+        } else {
+            !standby
+        };
+        if active {
+            faults.publish(tick, &commands, command, |c, how| match how {
+                Corruption::Nan => c.torque_nm[0] = f64::NAN,
+                Corruption::Inf => c.torque_nm[1] = f64::INFINITY,
+                // Far beyond any joint's limit: the sim refuses it rather than saturate it.
+                Corruption::OutOfRange => c.torque_nm[2] = 1.0e6,
+            })?;
+        }
         status.set_input_counters(
             estimates.rejected() + plans.rejected() + controls.rejected(),
             late_plans + stale_plans,

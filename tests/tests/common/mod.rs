@@ -141,6 +141,15 @@ pub fn processes_of(domain: &str) -> Vec<String> {
 }
 
 /// Asserts the run left no process and no iceoryx2 file behind.
+/// A run's output folder goes with it, unless the test failed (then it is kept to look at).
+impl Drop for Run {
+    fn drop(&mut self) {
+        if !std::thread::panicking() {
+            let _ = std::fs::remove_dir_all(&self.out);
+        }
+    }
+}
+
 pub fn assert_clean(run: &Run) {
     let files = leftover_files(&run.domain);
     assert!(files.is_empty(), "iceoryx2 files left behind: {files:?}");
