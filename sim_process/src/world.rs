@@ -48,8 +48,18 @@ fn to64(a: Vector) -> [f64; 3] {
     [a.x as f64, a.y as f64, a.z as f64]
 }
 
+/// A rotation as a unit quaternion `[w, x, y, z]`. Normalized here: the multibody root's
+/// quaternion is integrated in f32 and its norm drifts (|q|² − 1 reached 1e-3 after ~230 s of
+/// trot), and a consumer rightly refuses a non-unit orientation — the estimator then had no
+/// input and the robot fell.
 fn quat_wxyz(q: &Rotation) -> [f64; 4] {
-    [q.w as f64, q.x as f64, q.y as f64, q.z as f64]
+    let q = [q.w as f64, q.x as f64, q.y as f64, q.z as f64];
+    let n = q.iter().map(|v| v * v).sum::<f64>().sqrt();
+    if n > 0.0 {
+        q.map(|v| v / n)
+    } else {
+        [1.0, 0.0, 0.0, 0.0]
+    }
 }
 
 impl Simulation {
@@ -445,5 +455,20 @@ fn build_ground(world: &mut PhysicsWorld, terrain: &TerrainMap, scenario: &Scena
                 }
             }
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_drifted_rotation_is_reported_as_a_unit_quaternion() {
+        // |q|² = 1.0012: the drift the integrated trunk rotation showed after ~230 s.
+        let s = 1.0006f32;
+        let q = Rotation::from_xyzw(0.1 * s, -0.05 * s, 0.2 * s, (1.0f32 - 0.0525).sqrt() * s);
+        let w = quat_wxyz(&q);
+        assert!(shm_types::is_unit_quaternion(&w));
+        assert!((w.iter().map(|v| v * v).sum::<f64>() - 1.0).abs() < 1e-12);
     }
 }
