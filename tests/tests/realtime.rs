@@ -19,11 +19,12 @@ fn misses(s: &Value, process: &str, what: &str) -> u64 {
 }
 
 /// Not in CI: on this kind of machine (a VM whose timer wake-ups are late by milliseconds a few
-/// dozen times a minute) the robot fell in 3 of 7 runs (at 32.4, 60.6 and 61.4 s; the same
-/// scenario in lockstep does not fall). Run it alone with
+/// dozen times a minute) the robot fell in 3 of 7 runs of 2026-12-14 (at 32.4, 60.6 and 61.4 s;
+/// the same scenario in lockstep does not fall), in none of 6 runs of 2026-12-15; one failure
+/// in four would make CI a coin toss. Run it alone with
 /// `cargo test --release -p system_tests --test realtime -- --ignored`.
 #[test]
-#[ignore = "realtime 60 s trot falls in 3 of 7 runs on this VM; run with --ignored"]
+#[ignore = "realtime 60 s trot: fell in 3 of 13 runs on this VM; run alone with --ignored"]
 fn a_minute_of_realtime_trot_keeps_its_deadlines() {
     let _alone = ALONE.lock().unwrap_or_else(|e| e.into_inner());
     let run = run_launch("configs/launch/realtime_trot.ron", "rt60", &[]);
