@@ -365,6 +365,10 @@ impl Estimator {
             contact: contact.map(u8::from),
             ..Default::default()
         };
+        // The sample's tick and time: a prediction goes on from them (with the default header
+        // a prediction said sim time 0.001 s, and the VMC's gait clock jumped back by minutes).
+        e.header.tick = sensor.header.tick;
+        e.header.sim_time_s = t;
         for (i, leg) in legs.iter().enumerate() {
             e.foot_position_body_m[i] = leg.body.into();
             e.foot_position_world_m[i] = (position + leg.relative).into();
@@ -380,6 +384,7 @@ impl Estimator {
         for i in 0..3 {
             e.position_m[i] += e.linear_velocity_mps[i] * dt_s;
         }
+        e.header.tick += 1;
         e.header.sim_time_s += dt_s;
         e.flags |= estimate_flags::PREDICTED;
         self.last = Some(e);
@@ -464,6 +469,29 @@ mod tests {
         assert!(d.update(&cfg(), &[10.0, 10.0, 0.0, 0.0], 0.001)[0]);
         assert!((d.since_touchdown_s()[0] - 0.001).abs() < 1e-12);
         assert!(!d.update(&cfg(), &[4.0, 10.0, 0.0, 0.0], 0.001)[0]);
+    }
+
+    #[test]
+    fn a_prediction_goes_on_from_the_last_sample_s_time() {
+        let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../../configs/robots/a1.ron");
+        let robot = RobotDescription::load(Path::new(path)).unwrap();
+        let mut est = Estimator::new(cfg(), &robot, [0.0, 0.0]);
+        let mut s = SensorSample::default();
+        s.imu.orientation_wxyz = [1.0, 0.0, 0.0, 0.0];
+        s.joints.position_rad = std::array::from_fn(|k| robot.home.q_rad[k % 3]);
+        s.foot_force_n = [30.0; 4];
+        s.header.tick = 5000;
+        s.header.sim_time_s = 5.0;
+        let e = est.update(&s);
+        assert_eq!((e.header.tick, e.header.sim_time_s), (5000, 5.0));
+        let p = est.predict(0.001).unwrap();
+        assert_eq!(p.header.tick, 5001);
+        assert!(
+            (p.header.sim_time_s - 5.001).abs() < 1e-12,
+            "{}",
+            p.header.sim_time_s
+        );
+        assert_ne!(p.flags & estimate_flags::PREDICTED, 0);
     }
 
     #[test]
