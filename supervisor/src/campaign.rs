@@ -3,7 +3,6 @@
 //! its figures go in the fault-injection issue's closing note.
 
 use std::path::{Path, PathBuf};
-use std::process::ExitCode;
 
 use anyhow::{Context, Result};
 use rand::{RngExt, SeedableRng};
@@ -59,6 +58,28 @@ fn random_fault(rng: &mut ChaCha8Rng) -> (&'static str, String) {
     }
 }
 
+/// The text of `realtime_trot.ron` (its processes, deadlines and CPUs) as a launch file named
+/// `name` for `scenario_file` (beside it), its robot and controllers named by absolute paths so
+/// it can live in a run's folder. Also the rate sweep's base.
+pub fn realtime_trot_as(root: &Path, name: &str, scenario_file: &str) -> Result<String> {
+    let base = std::fs::read_to_string(root.join(BASE_LAUNCH))
+        .with_context(|| format!("reading {BASE_LAUNCH}"))?;
+    let configs = root.join("configs").canonicalize()?;
+    let launch = base
+        .replace("name: \"realtime_trot\"", &format!("name: \"{name}\""))
+        .replace("../scenarios/trot_60s.ron", scenario_file)
+        .replace("../robots/", &format!("{}/robots/", configs.display()))
+        .replace(
+            "../controllers/",
+            &format!("{}/controllers/", configs.display()),
+        );
+    anyhow::ensure!(
+        launch.contains(scenario_file) && launch.contains(&format!("name: \"{name}\"")),
+        "{BASE_LAUNCH} changed its layout"
+    );
+    Ok(launch)
+}
+
 /// Writes the campaign's scenario and launch file into `dir`; returns the launch file.
 fn write_run(args: &CampaignArgs, root: &Path, dir: &Path) -> Result<PathBuf> {
     let span_s = args.minutes * 60.0;
@@ -78,16 +99,7 @@ fn write_run(args: &CampaignArgs, root: &Path, dir: &Path) -> Result<PathBuf> {
         let at = FIRST_FAULT_S + spacing * (i as f64 + rng.random_range(0.0..0.5));
         faults += &format!("        (at_s: {at:.3}, process: \"{process}\", fault: {fault}),\n");
     }
-    let base = std::fs::read_to_string(root.join(BASE_LAUNCH))?;
-    let configs = root.join("configs").canonicalize()?;
-    let launch = base
-        .replace("name: \"realtime_trot\"", "name: \"campaign\"")
-        .replace("../scenarios/trot_60s.ron", "campaign_scenario.ron")
-        .replace("../robots/", &format!("{}/robots/", configs.display()))
-        .replace(
-            "../controllers/",
-            &format!("{}/controllers/", configs.display()),
-        );
+    let launch = realtime_trot_as(root, "campaign", "campaign_scenario.ron")?;
     let launch = match launch.rfind(')') {
         Some(end) => format!(
             "{}    faults: [\n{faults}    ],\n)\n",
@@ -108,17 +120,7 @@ fn percentile(sorted: &[f64], q: f64) -> f64 {
     sorted[i]
 }
 
-pub fn main(args: CampaignArgs) -> ExitCode {
-    match run(&args) {
-        Ok(()) => ExitCode::SUCCESS,
-        Err(e) => {
-            eprintln!("supervisor campaign: {e:#}");
-            ExitCode::from(1)
-        }
-    }
-}
-
-fn run(args: &CampaignArgs) -> Result<()> {
+pub fn run(args: &CampaignArgs) -> Result<()> {
     anyhow::ensure!(
         args.faults > 0 && args.minutes > 0.0,
         "need faults > 0 and minutes > 0"

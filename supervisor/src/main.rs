@@ -183,24 +183,26 @@ fn main() -> ExitCode {
     match cli.command {
         Command::Run(args) => run::main(args),
         Command::Ctl(args) => ctl_main(args),
-        Command::Campaign(args) => campaign::main(args),
-        Command::BenchPipeline(args) => pipeline::main(args),
-        Command::BenchEcho(args) => pipeline::echo(args),
-        Command::RateSweep(args) => rate_sweep::main(args),
-        Command::Report { dirs, out } => match report::main(&dirs, &out) {
-            Ok(()) => ExitCode::SUCCESS,
-            Err(e) => {
-                eprintln!("supervisor report: {e:#}");
-                ExitCode::from(2)
-            }
-        },
-        Command::Profile { dir } => match profile::main(&dir) {
-            Ok(()) => ExitCode::SUCCESS,
-            Err(e) => {
-                eprintln!("supervisor profile: {e:#}");
-                ExitCode::from(2)
-            }
-        },
+        Command::Campaign(args) => exit_code("supervisor campaign", campaign::run(&args), 1),
+        Command::BenchPipeline(args) => exit_code("bench-pipeline", pipeline::run(&args), 1),
+        Command::BenchEcho(args) => exit_code("bench-echo", pipeline::run_echo(&args), 2),
+        Command::RateSweep(args) => exit_code("supervisor rate-sweep", rate_sweep::run(&args), 1),
+        Command::Report { dirs, out } => {
+            exit_code("supervisor report", report::main(&dirs, &out), 2)
+        }
+        Command::Profile { dir } => exit_code("supervisor profile", profile::main(&dir), 2),
+    }
+}
+
+/// A subcommand's result as the exit code: success, or its error printed after `command`
+/// and `failure`.
+fn exit_code(command: &str, result: anyhow::Result<()>, failure: u8) -> ExitCode {
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("{command}: {e:#}");
+            ExitCode::from(failure)
+        }
     }
 }
 

@@ -9,7 +9,7 @@
 //! Printed as a table with ratios; not a test (wall-clock figures of a noisy machine).
 
 use std::path::PathBuf;
-use std::process::{Command, ExitCode};
+use std::process::Command;
 use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result, anyhow};
@@ -49,17 +49,7 @@ fn realtime(cpu: usize) {
 }
 
 /// The echo end of the raw hop: every ping is published back as a pong at once.
-pub fn echo(args: EchoArgs) -> ExitCode {
-    match run_echo(&args) {
-        Ok(()) => ExitCode::SUCCESS,
-        Err(e) => {
-            eprintln!("bench-echo: {e:#}");
-            ExitCode::from(2)
-        }
-    }
-}
-
-fn run_echo(args: &EchoArgs) -> Result<()> {
+pub fn run_echo(args: &EchoArgs) -> Result<()> {
     realtime(1);
     let domain = Domain::new(&args.domain)?;
     let node = domain.node("echo")?;
@@ -232,17 +222,8 @@ fn in_process(args: &BenchArgs, launch: &crate::launch::Launch) -> Result<[Histo
     Ok(hops)
 }
 
-pub fn main(args: BenchArgs) -> ExitCode {
-    match run(&args) {
-        Ok(()) => ExitCode::SUCCESS,
-        Err(e) => {
-            eprintln!("bench-pipeline: {e:#}");
-            ExitCode::from(1)
-        }
-    }
-}
-
-fn run(args: &BenchArgs) -> Result<()> {
+/// `supervisor bench-pipeline`.
+pub fn run(args: &BenchArgs) -> Result<()> {
     let bin_dir = std::env::current_exe()?
         .parent()
         .map(PathBuf::from)

@@ -7,14 +7,12 @@
 //! (wall-clock figures of a noisy machine).
 
 use std::path::{Path, PathBuf};
-use std::process::ExitCode;
 
 use anyhow::{Context, Result, bail, ensure};
 use serde_json::Value;
 
 use crate::{RateSweepArgs, RunArgs};
 
-const BASE_LAUNCH: &str = "configs/launch/realtime_trot.ron";
 const BASE_SCENARIO: &str = "configs/scenarios/trot_60s.ron";
 /// The base files' control rate, Hz, and solver iterations.
 const BASE_RATE_HZ: f64 = 1000.0;
@@ -71,15 +69,7 @@ fn write_run(root: &Path, dir: &Path, rate_hz: f64, seconds: f64) -> Result<Path
     let scenario_file = format!("{name}_scenario.ron");
     std::fs::write(dir.join(&scenario_file), scenario)?;
 
-    let configs = root.join("configs").canonicalize()?;
-    let launch = std::fs::read_to_string(root.join(BASE_LAUNCH))?
-        .replace("name: \"realtime_trot\"", &format!("name: \"{name}\""))
-        .replace("../scenarios/trot_60s.ron", &scenario_file)
-        .replace("../robots/", &format!("{}/robots/", configs.display()))
-        .replace(
-            "../controllers/",
-            &format!("{}/controllers/", configs.display()),
-        );
+    let launch = crate::campaign::realtime_trot_as(root, &name, &scenario_file)?;
     // Budgets after the sensor stamp are fractions of the period; the planner's is its own
     // rate's (unchanged). The estimator's staleness threshold stays the same in seconds.
     let launch = scale_numbers(&launch, "budget_us: ", 1.0 / factor, |l| {
@@ -91,17 +81,7 @@ fn write_run(root: &Path, dir: &Path, rate_hz: f64, seconds: f64) -> Result<Path
     Ok(path)
 }
 
-pub fn main(args: RateSweepArgs) -> ExitCode {
-    match run(&args) {
-        Ok(()) => ExitCode::SUCCESS,
-        Err(e) => {
-            eprintln!("supervisor rate-sweep: {e:#}");
-            ExitCode::from(1)
-        }
-    }
-}
-
-fn run(args: &RateSweepArgs) -> Result<()> {
+pub fn run(args: &RateSweepArgs) -> Result<()> {
     if args
         .rates_hz
         .iter()
