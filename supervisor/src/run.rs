@@ -620,9 +620,8 @@ struct Supervisor<'a> {
     scheduled_swaps: Vec<ResolvedSwap>,
     /// Kills the supervisor sent: (child index, when), for the detection time.
     kills: Vec<(usize, Instant)>,
-    /// Hot-standby takeovers so far; the sim time of the last, for the incident it ends.
+    /// Hot-standby takeovers so far.
     takeovers: u64,
-    recovered_by_standby: Option<(f64, Instant)>,
     sim_finished: bool,
     stop_requested: bool,
     /// Sim time of the newest truth, s, and its tick.
@@ -700,7 +699,6 @@ impl<'a> Supervisor<'a> {
             scheduled_swaps: swaps,
             kills: Vec::new(),
             takeovers: 0,
-            recovered_by_standby: None,
             sim_finished: false,
             stop_requested: false,
             sim_time_s: 0.0,
@@ -1052,18 +1050,27 @@ impl<'a> Supervisor<'a> {
         if exits.is_empty() {
             return Ok(());
         }
-        // The robot first: a dead active VMC's standby takes over before anything else.
+        // Per exit: the detection time (from the kill the supervisor sent, if it sent one) and,
+        // the robot first, a dead active VMC's standby taking over before anything else.
+        let mut detections = Vec::with_capacity(exits.len());
+        let mut takeovers = Vec::with_capacity(exits.len());
         for e in &exits {
+            let detection_ms = self.kills.iter().position(|(i, _)| *i == e.index).map(|k| {
+                let sent = self.kills.remove(k).1;
+                e.seen.saturating_duration_since(sent).as_secs_f64() * 1e3
+            });
             let c = &self.children.list[e.index];
-            if !e.requested && c.name == "vmc" && c.instance == self.control.active_vmc {
-                let (dead, sent) = (c.instance, self.kills.iter().find(|(i, _)| *i == e.index));
-                let detection_ms =
-                    sent.map(|(_, t)| e.seen.saturating_duration_since(*t).as_secs_f64() * 1e3);
-                self.take_over_from_the_dead_vmc(dead, detection_ms)?;
-            }
+            let takeover =
+                if !e.requested && c.name == "vmc" && c.instance == self.control.active_vmc {
+                    self.take_over_from_the_dead_vmc(c.instance, detection_ms)?
+                } else {
+                    None
+                };
+            detections.push(detection_ms);
+            takeovers.push(takeover);
         }
         let removed = self.ctx_domain_cleanup();
-        for e in exits {
+        for ((e, detection_ms), takeover) in exits.into_iter().zip(detections).zip(takeovers) {
             let name = self.children.list[e.index].name.clone();
             let instance = self.children.list[e.index].instance;
             let cause = describe(e.status);
@@ -1075,13 +1082,10 @@ impl<'a> Supervisor<'a> {
                 );
                 continue;
             }
-            let detection_ms = self.kills.iter().position(|(i, _)| *i == e.index).map(|k| {
-                let sent = self.kills.remove(k).1;
-                e.seen.saturating_duration_since(sent).as_secs_f64() * 1e3
-            });
             self.faults.on_exit(&name, e.seen, self.sim_time_s);
-            if let Some((t, _)) = self.recovered_by_standby.filter(|_| name == "vmc") {
-                self.faults.on_back("vmc", &["kill", "terminate"], None, t);
+            // Driven on by the standby: the fault is recovered at the takeover.
+            if let Some((t, _)) = takeover {
+                self.faults.on_back(&name, &["kill", "terminate"], None, t);
             }
             self.log.log(
                 "process_exited",
@@ -1110,7 +1114,7 @@ impl<'a> Supervisor<'a> {
             }
             let decision = self.children.after_exit(e.index, e.status);
             let restarted = matches!(decision, AfterExit::Restart(_));
-            let by_standby = self.recovered_by_standby.take();
+            let by_standby = takeover;
             self.incidents.push(Incident {
                 process: name.clone(),
                 cause: cause.clone(),
@@ -1148,12 +1152,17 @@ impl<'a> Supervisor<'a> {
 
     /// The active VMC died: its hot standby, if it is up, drives the robot from now on (the
     /// `Control` naming it goes out at once); the dead one restarts as the new standby.
-    fn take_over_from_the_dead_vmc(&mut self, dead: u32, detection_ms: Option<f64>) -> Result<()> {
+    /// Returns when the robot was driven again (sim time, instant), if a standby took over.
+    fn take_over_from_the_dead_vmc(
+        &mut self,
+        dead: u32,
+        detection_ms: Option<f64>,
+    ) -> Result<Option<(f64, Instant)>> {
         let standby = self.children.list.iter().find(|c| {
             c.name == "vmc" && c.instance != dead && c.life == Life::Up && !c.unresponsive
         });
         let Some(instance) = standby.map(|c| c.instance) else {
-            return Ok(());
+            return Ok(None);
         };
         self.control.active_vmc = instance;
         self.publish_control()?;
@@ -1164,10 +1173,7 @@ impl<'a> Supervisor<'a> {
             "vmc",
             json!({"from_instance": dead, "to_instance": instance, "detection_ms": detection_ms}),
         );
-        // The robot is driven again: the incident and the fault (recorded next) are recovered
-        // at once.
-        self.recovered_by_standby = Some((t, Instant::now()));
-        Ok(())
+        Ok(Some((t, Instant::now())))
     }
 
     fn ctx_domain_cleanup(&self) -> usize {
