@@ -623,6 +623,10 @@ struct Supervisor<'a> {
     /// Hot-standby takeovers so far.
     takeovers: u64,
     sim_finished: bool,
+    /// When the sim said it finished, and the tick of the newest command seen: the run ends
+    /// once the last tick's command is in too (or a lockstep wait after the sim finished).
+    finished_at: Option<Instant>,
+    last_command_tick: Option<u64>,
     stop_requested: bool,
     /// Sim time of the newest truth, s, and its tick.
     sim_time_s: f64,
@@ -700,6 +704,8 @@ impl<'a> Supervisor<'a> {
             kills: Vec::new(),
             takeovers: 0,
             sim_finished: false,
+            finished_at: None,
+            last_command_tick: None,
             stop_requested: false,
             sim_time_s: 0.0,
             sim_tick: 0,
@@ -832,7 +838,16 @@ impl<'a> Supervisor<'a> {
             if self.stop_requested {
                 return Ok(Ended::Stopped);
             }
+            // The sim finishes right after publishing the last tick's sensors: the command the
+            // controllers compute from them is still on its way.
+            let command_wait =
+                Duration::from_secs_f64(self.launch.scenario.sim.lockstep_wait_ms / 1e3);
+            let last_command_in = self.last_command_tick.is_some_and(|k| k >= last_tick)
+                || self
+                    .finished_at
+                    .is_some_and(|at| at.elapsed() >= command_wait);
             let done = self.sim_finished
+                && last_command_in
                 && self
                     .meters
                     .recorder
@@ -927,6 +942,7 @@ impl<'a> Supervisor<'a> {
         let state = ProcessState::from_wire(s.state);
         if kind == ProducerKind::Sim && state == Some(ProcessState::Finished) {
             self.sim_finished = true;
+            self.finished_at.get_or_insert_with(Instant::now);
         }
         let instance = s.header.producer.instance;
         let key = if instance == 0 {
@@ -1016,6 +1032,7 @@ impl<'a> Supervisor<'a> {
 
     fn on_command(&mut self, c: &JointCommand) {
         self.commands_seen += 1;
+        self.last_command_tick = self.last_command_tick.max(Some(c.header.tick));
         self.meters.latency.add_command(c);
         if !self.stopping {
             self.deadlines.on_command(c, self.log);
