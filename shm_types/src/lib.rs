@@ -18,7 +18,7 @@
 use iceoryx2::prelude::ZeroCopySend;
 
 /// Version of this contract; bumped on any change of layout or meaning.
-pub const CONTRACT_VERSION: u32 = 3;
+pub const CONTRACT_VERSION: u32 = 4;
 /// Legs of the robot.
 pub const NUM_LEGS: usize = 4;
 /// Actuated joints in one leg: hip roll, hip pitch, knee.
@@ -685,6 +685,10 @@ pub struct Control {
     /// The VMC instance whose commands drive the robot; a hot standby computes every tick
     /// but publishes only when it is named here.
     pub active_vmc: u32,
+    /// The estimator instance whose estimates the planner and the VMC use; a hot standby
+    /// estimates from every sensor sample but publishes only when it is named here.
+    pub active_estimator: u32,
+    pub _pad: u32,
 }
 
 impl Control {

@@ -166,6 +166,17 @@ impl Children {
         Ok(self.list.len() - 1)
     }
 
+    /// A hot standby becomes the active instance: it runs at its process's priority from now
+    /// on. An error is the priority change refused (the standby drives on at its own).
+    pub fn promote(&mut self, index: usize) -> std::io::Result<()> {
+        let c = &mut self.list[index];
+        c.standby = false;
+        match c.spec.spec.rt.priority {
+            Some(priority) if c.proc.is_some() => set_fifo_priority(c.pid, priority),
+            _ => Ok(()),
+        }
+    }
+
     /// Starts a child that died again (its restart count goes up); `standby`: as a hot
     /// standby.
     pub fn respawn(&mut self, index: usize, ctx: &SpawnContext, standby: bool) -> Result<()> {
@@ -324,6 +335,23 @@ impl Children {
     }
 }
 
+/// A hot standby runs this many SCHED_FIFO levels below its process's priority: on a shared CPU
+/// the active instance goes first, the standby computes in what is left.
+const STANDBY_PRIORITY_BELOW: u8 = 1;
+
+/// Sets the SCHED_FIFO priority of `pid`'s main thread (the control loop's).
+fn set_fifo_priority(pid: u32, priority: u8) -> std::io::Result<()> {
+    let param = libc::sched_param {
+        sched_priority: libc::c_int::from(priority),
+    };
+    // SAFETY: sched_setscheduler(2) on our own child's pid with a valid sched_param.
+    if unsafe { libc::sched_setscheduler(pid as libc::pid_t, libc::SCHED_FIFO, &param) } == 0 {
+        Ok(())
+    } else {
+        Err(std::io::Error::last_os_error())
+    }
+}
+
 fn signal(pid: u32, sig: libc::c_int) -> bool {
     // SAFETY: plain kill(2) on our own child's pid (not yet reaped, so not reused).
     unsafe { libc::kill(pid as libc::pid_t, sig) == 0 }
@@ -356,6 +384,11 @@ fn start(c: &mut Child, ctx: &SpawnContext) -> Result<()> {
         cmd.arg("--config").arg(cfg);
     }
     if let Some(prio) = p.spec.rt.priority {
+        let prio = if c.standby {
+            prio.saturating_sub(STANDBY_PRIORITY_BELOW).max(1)
+        } else {
+            prio
+        };
         cmd.arg("--rt-priority").arg(prio.to_string());
     }
     if let Some(cpu) = p.spec.rt.cpu {

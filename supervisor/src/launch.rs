@@ -74,12 +74,15 @@ pub struct ProcessSpec {
     /// the run).
     #[serde(default)]
     pub restart: Option<Restart>,
-    /// The VMC only: a second instance runs beside it as a hot standby (it computes every tick
-    /// on the same estimates and plans, and publishes only when the supervisor makes it the
-    /// active one — at once when the active VMC dies).
+    /// The VMC and the estimator only: a second instance runs beside it as a hot standby (it
+    /// computes every tick on the same inputs, and publishes only when the supervisor makes it
+    /// the active one — at once when the active one dies).
     #[serde(default)]
     pub standby: bool,
 }
+
+/// The processes that can run a hot standby beside them (`standby: true`).
+pub const HOT_STANDBY: [&str; 2] = ["estimator", "vmc"];
 
 /// A stage's budget per tick: its output must be published within `budget_us` of the sensor
 /// sample it was computed from.
@@ -297,10 +300,14 @@ impl Validate for LaunchFile {
                     format!("unknown process `{}` (known: {})", p.name, known.join(", ")),
                 ));
             }
-            if p.standby && p.name != "vmc" {
+            if p.standby && !HOT_STANDBY.contains(&p.name.as_str()) {
                 return Err(Invalid::new(
                     format!("processes[{i}].standby"),
-                    format!("only the vmc has a hot standby (asked for `{}`)", p.name),
+                    format!(
+                        "only the {} have a hot standby (asked for `{}`)",
+                        HOT_STANDBY.join(" and the "),
+                        p.name
+                    ),
                 ));
             }
             if seen.insert(p.name.as_str(), i).is_some() {

@@ -30,7 +30,7 @@ use crate::figures::{
     PlannerFigures, Segment,
 };
 use crate::latency::{LatencyMeter, Percentiles};
-use crate::launch::{Fault, Launch, ResolvedProcess, ResolvedSwap};
+use crate::launch::{Fault, HOT_STANDBY, Launch, ResolvedProcess, ResolvedSwap};
 use crate::leg_test::{LegTestFigures, LegTestMeter};
 use crate::mcap_log::{self, Logged, McapLog};
 use crate::record::Recorder;
@@ -191,7 +191,7 @@ struct Incident {
     /// Sim time of that first output (or takeover), s.
     recovered_at_s: Option<f64>,
     restarted: bool,
-    /// The VMC's hot standby took over (the robot was driven on at once).
+    /// The hot standby took over (the robot was driven on at once).
     standby_took_over: bool,
     #[serde(skip)]
     detected: Option<Instant>,
@@ -553,7 +553,7 @@ struct SupervisorFigures {
     deadlines: BTreeMap<String, MissCounts>,
     mode_changes: Vec<ModeChange>,
     restarts: BTreeMap<String, u32>,
-    /// Times the VMC's hot standby took over from a dead VMC.
+    /// Times a hot standby (VMC or estimator) took over from the dead active instance.
     standby_takeovers: u64,
     incidents: Vec<Incident>,
     swaps: Vec<SwapRecord>,
@@ -593,8 +593,8 @@ struct Supervisor<'a> {
     last_plan: Option<PlanSample>,
     /// Rejections of the supervisor's own inboxes already attributed (estimate, plan, command).
     rejected_seen: [u64; 3],
-    /// The estimator's rejected count at its last status.
-    estimator_rejected: u64,
+    /// Each estimator instance's rejected count at its last status.
+    estimator_rejected: BTreeMap<u32, u64>,
     /// Rogue publishers, kept a while so their samples are read before the port goes.
     rogues: Vec<(Instant, Box<dyn std::any::Any>)>,
     /// Commands beyond the drives' torque limit (the sim refuses them too).
@@ -675,7 +675,7 @@ impl<'a> Supervisor<'a> {
             last_estimate: None,
             last_plan: None,
             rejected_seen: [0; 3],
-            estimator_rejected: 0,
+            estimator_rejected: BTreeMap::new(),
             rogues: Vec::new(),
             commands_over_limit: 0,
             stopping: false,
@@ -958,20 +958,20 @@ impl<'a> Supervisor<'a> {
             m.add_status(s);
         }
         let (rejected, applied) = (f.rejected_samples, f.faults_applied);
-        let active = match kind {
-            ProducerKind::Planner => self.control.active_planner,
-            ProducerKind::Vmc => self.control.active_vmc,
-            _ => 0,
-        };
         // A standby's (or a swap candidate's) counters are not the active process's.
-        if instance == active {
+        let active = instance == self.active_instance(kind.process_name());
+        if active {
             self.faults.on_applied(kind.process_name(), applied);
         }
         if kind == ProducerKind::Estimator {
-            // Samples of the sim's streams the estimator refused: a rogue on the sensors.
-            let delta = rejected.saturating_sub(self.estimator_rejected);
-            self.estimator_rejected = rejected;
-            self.faults.on_rejected("sim", delta, self.sim_time_s);
+            // Samples of the sim's streams the active estimator refused: a rogue on the
+            // sensors (a standby refuses the same ones).
+            let seen = self.estimator_rejected.entry(instance).or_default();
+            let delta = rejected.saturating_sub(*seen);
+            *seen = rejected;
+            if active {
+                self.faults.on_rejected("sim", delta, self.sim_time_s);
+            }
         }
         let Some(index) = self.children.by_pid(s.pid) else {
             return;
@@ -1077,12 +1077,12 @@ impl<'a> Supervisor<'a> {
                 e.seen.saturating_duration_since(sent).as_secs_f64() * 1e3
             });
             let c = &self.children.list[e.index];
-            let takeover =
-                if !e.requested && c.name == "vmc" && c.instance == self.control.active_vmc {
-                    self.take_over_from_the_dead_vmc(c.instance, detection_ms)?
-                } else {
-                    None
-                };
+            let (name, instance) = (c.name.clone(), c.instance);
+            let takeover = if !e.requested && instance == self.active_instance(&name) {
+                self.take_over_from_the_dead(&name, instance, detection_ms)?
+            } else {
+                None
+            };
             detections.push(detection_ms);
             takeovers.push(takeover);
         }
@@ -1167,30 +1167,55 @@ impl<'a> Supervisor<'a> {
         Ok(())
     }
 
-    /// The active VMC died: its hot standby, if it is up, drives the robot from now on (the
-    /// `Control` naming it goes out at once); the dead one restarts as the new standby.
-    /// Returns when the robot was driven again (sim time, instant), if a standby took over.
-    fn take_over_from_the_dead_vmc(
+    /// The active VMC or estimator died: its hot standby, if it is up, is the active one from
+    /// now on (the `Control` naming it goes out at once); the dead one restarts as the new
+    /// standby. Returns when the robot was driven again (sim time, instant), if a standby took
+    /// over.
+    fn take_over_from_the_dead(
         &mut self,
+        name: &str,
         dead: u32,
         detection_ms: Option<f64>,
     ) -> Result<Option<(f64, Instant)>> {
-        let standby = self.children.list.iter().find(|c| {
-            c.name == "vmc" && c.instance != dead && c.life == Life::Up && !c.unresponsive
+        let standby = self.children.list.iter().position(|c| {
+            c.name == name && c.instance != dead && c.life == Life::Up && !c.unresponsive
         });
-        let Some(instance) = standby.map(|c| c.instance) else {
+        let Some(index) = standby else {
             return Ok(None);
         };
-        self.control.active_vmc = instance;
+        let instance = self.children.list[index].instance;
+        match name {
+            "vmc" => self.control.active_vmc = instance,
+            "estimator" => self.control.active_estimator = instance,
+            _ => return Ok(None),
+        }
         self.publish_control()?;
+        if let Err(e) = self.children.promote(index) {
+            self.log.log(
+                "warning",
+                name,
+                json!({"message": format!("the new active instance keeps its standby priority: {e}")}),
+            );
+        }
         self.takeovers += 1;
         let t = self.sim_time_s;
         self.log.log(
             "standby_took_over",
-            "vmc",
+            name,
             json!({"from_instance": dead, "to_instance": instance, "detection_ms": detection_ms}),
         );
         Ok(Some((t, Instant::now())))
+    }
+
+    /// The instance of `name` whose outputs the stack uses (a standby's or a swap candidate's
+    /// are not).
+    fn active_instance(&self, name: &str) -> u32 {
+        match name {
+            "planner" => self.control.active_planner,
+            "vmc" => self.control.active_vmc,
+            "estimator" => self.control.active_estimator,
+            _ => 0,
+        }
     }
 
     fn ctx_domain_cleanup(&self) -> usize {
@@ -1207,9 +1232,10 @@ impl<'a> Supervisor<'a> {
             }
             let name = self.children.list[index].name.clone();
             let instance = self.children.list[index].instance;
-            // A VMC restarted while its standby drives the robot is the new standby: the
-            // stage's tracking goes on with the active one.
-            let standby = name == "vmc" && instance != self.control.active_vmc;
+            // A VMC or estimator restarted while its standby is the active one is the new
+            // standby: the stage's tracking goes on with the active one.
+            let standby =
+                HOT_STANDBY.contains(&name.as_str()) && instance != self.active_instance(&name);
             self.children.respawn(index, self.ctx, standby)?;
             if !standby && let Some(stage) = self.deadlines.stage_mut(&name) {
                 stage.restart();
@@ -1240,8 +1266,9 @@ impl<'a> Supervisor<'a> {
     /// candidate).
     fn in_use(&self, name: &str) -> Option<usize> {
         match name {
-            "planner" => self.children.instance(name, self.control.active_planner),
-            "vmc" => self.children.instance(name, self.control.active_vmc),
+            "planner" | "vmc" | "estimator" => {
+                self.children.instance(name, self.active_instance(name))
+            }
             _ => self.children.current(name),
         }
     }

@@ -160,23 +160,31 @@ fn one_fault_of_each_kind_is_detected_and_the_robot_trots_on() {
         }
     }
     assert_eq!(s["restarts"]["planner"], 2);
+    // The killed VMC and estimator: each one's hot standby took over at once, the dead one
+    // came back as the standby.
     assert_eq!(s["restarts"]["estimator"], 1);
-    // The killed VMC: its hot standby took over at once, the dead one came back as standby.
     assert_eq!(s["restarts"]["vmc"], 1);
-    assert_eq!(s["standby_takeovers"], 1, "{}", s["incidents"]);
-    let vmc_kill = s["incidents"]
+    assert_eq!(s["standby_takeovers"], 2, "{}", s["incidents"]);
+    for process in ["vmc", "estimator"] {
+        let kill = s["incidents"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .find(|i| i["process"] == process)
+            .unwrap_or_else(|| panic!("the {process}'s incident"));
+        assert_eq!(kill["standby_took_over"], true, "{kill}");
+        assert!(kill["detection_ms"].as_f64().unwrap() < 20.0, "{kill}");
+    }
+    let v = mean_forward_mps(&run, 39.0, 42.5);
+    assert!((v - 0.3).abs() < 0.08, "{v} m/s after the VMC's kill");
+    // The estimator's standby drove on: no safe stand for its death at 43 s.
+    let safe_stands: Vec<_> = s["mode_changes"]
         .as_array()
         .unwrap()
         .iter()
-        .find(|i| i["process"] == "vmc")
-        .expect("the VMC's incident");
-    assert_eq!(vmc_kill["standby_took_over"], true, "{vmc_kill}");
-    assert!(
-        vmc_kill["detection_ms"].as_f64().unwrap() < 20.0,
-        "{vmc_kill}"
-    );
-    let v = mean_forward_mps(&run, 39.0, 42.5);
-    assert!((v - 0.3).abs() < 0.08, "{v} m/s after the VMC's kill");
+        .filter(|m| m["to"] == "safe_stand" && m["at_s"].as_f64().unwrap() >= 42.9)
+        .collect();
+    assert!(safe_stands.is_empty(), "{safe_stands:?}");
     // Corrupted commands never became torques: the sim refused each one.
     let vmc_corrupt: u64 = f
         .iter()

@@ -75,6 +75,12 @@ impl Kalman {
         Self { x, p, noise }
     }
 
+    /// The same filter with the trunk moving at `velocity` (a hand-over from a running one).
+    pub fn moving_at(mut self, velocity: Vector3<f64>) -> Self {
+        self.x.fixed_rows_mut::<3>(3).copy_from(&velocity);
+        self
+    }
+
     pub fn position(&self) -> Vector3<f64> {
         self.x.fixed_rows::<3>(0).into()
     }

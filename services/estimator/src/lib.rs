@@ -70,6 +70,9 @@ pub struct EstimatorConfig {
     pub missing_after_periods: f64,
     /// At most this many predictions in a row; then the estimator waits (the sensors are gone).
     pub max_consecutive_predictions: u64,
+    /// A hot standby whose sensor samples stopped for this many periods (it was stalled or
+    /// starved) goes on from the active estimator's estimate, not from its own stale state.
+    pub standby_resync_after_periods: f64,
 }
 
 impl EstimatorConfig {
@@ -118,7 +121,11 @@ impl Validate for EstimatorConfig {
         ] {
             check::positive(f, v)?;
         }
-        check::positive("missing_after_periods", self.missing_after_periods)
+        check::positive("missing_after_periods", self.missing_after_periods)?;
+        check::positive(
+            "standby_resync_after_periods",
+            self.standby_resync_after_periods,
+        )
     }
 }
 
@@ -247,6 +254,8 @@ pub struct Estimator {
     anchors: [Option<Vector3<f64>>; NUM_LEGS],
     last: Option<StateEstimate>,
     last_t: Option<f64>,
+    /// Another instance's estimate to go on from at the next sample (a hand-over).
+    handover: Option<StateEstimate>,
 }
 
 impl Estimator {
@@ -265,7 +274,16 @@ impl Estimator {
             anchors: [None; NUM_LEGS],
             last: None,
             last_t: None,
+            handover: None,
         }
+    }
+
+    /// Goes on from another estimator's estimate `peer` at the next sample: the trunk where
+    /// `peer` puts it (moved on at its velocity to the sample's time), the feet where the legs
+    /// then say. A hot standby or a restarted estimator takes over the running instance's
+    /// position this way instead of the scenario's start point, which the robot has left.
+    pub fn hand_over(&mut self, peer: &StateEstimate) {
+        self.handover = Some(*peer);
     }
 
     pub fn config(&self) -> &EstimatorConfig {
@@ -319,13 +337,17 @@ impl Estimator {
     /// caller's, with [`from_truth`], and is filtered like `Kalman` here).
     pub fn update(&mut self, sensor: &SensorSample) -> StateEstimate {
         let t = sensor.header.sim_time_s;
-        let dt = self.last_t.map_or(0.0, |l| (t - l).max(0.0));
+        let handover = self.handover.take();
+        let dt = match (handover, self.last_t) {
+            (None, Some(l)) => (t - l).max(0.0),
+            _ => 0.0,
+        };
         self.last_t = Some(t);
         let contact = self.contacts(sensor, dt);
         let rot = quaternion(&sensor.imu.orientation_wxyz);
         let legs = self.leg_kinematics(sensor, &rot);
-        if self.kalman.is_none() && self.last.is_none() {
-            self.initialize(&legs);
+        if handover.is_some() || (self.kalman.is_none() && self.last.is_none()) {
+            self.initialize(&legs, handover.as_ref(), t);
         }
         let since = self.contacts.since_touchdown_s();
         let (position, velocity) = match self.cfg.mode {
@@ -391,18 +413,31 @@ impl Estimator {
         Some(e)
     }
 
-    fn initialize(&mut self, legs: &[LegKin; NUM_LEGS]) {
-        // The feet stand on the ground (z = 0 at the start point): the trunk is as high above
-        // them as the legs say.
-        let mean_z = legs.iter().map(|l| l.relative.z).sum::<f64>() / NUM_LEGS as f64;
-        let p = Vector3::new(
-            self.start_xy[0],
-            self.start_xy[1],
-            self.foot_radius_m - mean_z,
-        );
+    /// The state at the first sample (or a hand-over's) at sim time `t_s`.
+    fn initialize(&mut self, legs: &[LegKin; NUM_LEGS], peer: Option<&StateEstimate>, t_s: f64) {
+        let (p, v) = match peer {
+            Some(e) => {
+                let v = Vector3::from(e.linear_velocity_mps);
+                let ahead_s = (t_s - e.header.sim_time_s).max(0.0);
+                (Vector3::from(e.position_m) + v * ahead_s, v)
+            }
+            // The feet stand on the ground (z = 0 at the start point): the trunk is as high
+            // above them as the legs say.
+            None => {
+                let mean_z = legs.iter().map(|l| l.relative.z).sum::<f64>() / NUM_LEGS as f64;
+                let p = Vector3::new(
+                    self.start_xy[0],
+                    self.start_xy[1],
+                    self.foot_radius_m - mean_z,
+                );
+                (p, Vector3::zeros())
+            }
+        };
         self.position = p;
+        self.velocity = v;
+        self.anchors = [None; NUM_LEGS];
         let feet = std::array::from_fn(|i| p + legs[i].relative);
-        self.kalman = Some(Kalman::new(self.cfg.kalman.clone(), p, feet));
+        self.kalman = Some(Kalman::new(self.cfg.kalman.clone(), p, feet).moving_at(v));
     }
 
     /// The paper's back-calculation: the trunk is where the anchored stance feet say, moving as
@@ -492,6 +527,39 @@ mod tests {
             p.header.sim_time_s
         );
         assert_ne!(p.flags & estimate_flags::PREDICTED, 0);
+    }
+
+    #[test]
+    fn a_hand_over_goes_on_from_the_peer_s_position_not_the_start_point() {
+        let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../../configs/robots/a1.ron");
+        let robot = RobotDescription::load(Path::new(path)).unwrap();
+        let mut s = SensorSample::default();
+        s.imu.orientation_wxyz = [1.0, 0.0, 0.0, 0.0];
+        s.joints.position_rad = std::array::from_fn(|k| robot.home.q_rad[k % 3]);
+        s.foot_force_n = [30.0; 4];
+        s.header.sim_time_s = 10.002;
+        let mut peer = StateEstimate::default();
+        peer.header.sim_time_s = 10.0;
+        peer.position_m = [1.5, -0.2, 0.31];
+        peer.linear_velocity_mps = [0.3, 0.0, 0.0];
+        let mut est = Estimator::new(cfg(), &robot, [0.0, 0.0]);
+        est.update(&s);
+        est.hand_over(&peer);
+        s.header.sim_time_s = 10.002;
+        let e = est.update(&s);
+        // Moved on 2 ms at 0.3 m/s; the legs' measurement may pull the velocity a little.
+        assert!(
+            (e.position_m[0] - 1.5006).abs() < 1e-4,
+            "{:?}",
+            e.position_m
+        );
+        assert!((e.position_m[1] + 0.2).abs() < 1e-6, "{:?}", e.position_m);
+        assert!((e.position_m[2] - 0.31).abs() < 1e-3, "{:?}", e.position_m);
+        assert!(
+            e.linear_velocity_mps[0] > 0.1,
+            "{:?}",
+            e.linear_velocity_mps
+        );
     }
 
     #[test]

@@ -1,6 +1,8 @@
 //! `estimator`: turns each sensor sample into a state estimate for the planner and the VMC. A
 //! sample out of range is rejected and counted (the state is kept); in realtime mode a missing
-//! sample is bridged by a prediction flagged as such.
+//! sample is bridged by a prediction flagged as such. With `--standby` it is a hot standby:
+//! it estimates from every sample (having taken over the running instance's state) and
+//! publishes only once the supervisor's `Control` names it the active estimator.
 
 use std::collections::VecDeque;
 use std::process::ExitCode;
@@ -16,8 +18,8 @@ use runtime::ports::Qos;
 use runtime::{ClockMode, Faults, Inbox, Outbox, Process, ProcessArgs, Received};
 use scenario::Scenario;
 use shm_types::{
-    Corruption, GroundTruth, ProcessState, ProducerKind, Provenance, SensorSample, StateEstimate,
-    estimate_flags,
+    Control, Corruption, GroundTruth, ProcessState, ProducerKind, Provenance, SensorSample,
+    StateEstimate, estimate_flags,
 };
 
 /// Ground-truth samples kept to match a sensor sample's tick (truth mode).
@@ -31,6 +33,10 @@ struct Cli {
     /// Estimator settings (RON).
     #[arg(long)]
     config: std::path::PathBuf,
+    /// Start as a hot standby: estimate from every sample, publish only once a `Control`
+    /// names this instance the active estimator.
+    #[arg(long)]
+    standby: bool,
 }
 
 fn main() -> ExitCode {
@@ -39,6 +45,7 @@ fn main() -> ExitCode {
 
 fn run(cli: Cli) -> Result<()> {
     let cfg = EstimatorConfig::load(&cli.config)?;
+    let standby = cli.standby;
     let args = cli.common;
     let robot = RobotDescription::load(&args.robot)?;
     let scenario = Scenario::load(&args.scenario)?;
@@ -67,6 +74,11 @@ fn run(cli: Cli) -> Result<()> {
     };
     let truth_rejected = |t: &Option<Inbox<GroundTruth>>| t.as_ref().map_or(0, |t| t.rejected());
     let estimate = Outbox::<StateEstimate>::new(&node, &names.estimate(), Qos::CONTROL, me)?;
+    let controls = Inbox::<Control>::new(&node, &names.control(), Qos::CONTROL)?
+        .only_from(ProducerKind::Supervisor);
+    // The running instance's estimates, to take its state over (not attached to the WaitSet).
+    let peers = Inbox::<StateEstimate>::new(&node, &names.estimate(), Qos::CONTROL)?
+        .only_from(ProducerKind::Estimator);
     let mut faults = Faults::new(&node, names, me)?;
     let waitset = runtime::waitset()?;
     let _guard = runtime::attach(&waitset, &sensors)?;
@@ -86,6 +98,10 @@ fn run(cli: Cli) -> Result<()> {
     let mut last_tick: Option<u64> = None;
     let mut last_inputs = Provenance::default();
     let mut last_valid_at = Instant::now();
+    let resync_after_s = estimator.config().standby_resync_after_periods * dt;
+    let mut last_sample_s: Option<f64> = None;
+    let mut control: Option<Control> = None;
+    let mut peer: Option<StateEstimate> = None;
     loop {
         let bridging = consecutive < max_predictions;
         let result = if args.mode == ClockMode::Realtime && last_tick.is_some() && bridging {
@@ -108,6 +124,14 @@ fn run(cli: Cli) -> Result<()> {
             t.clear_events();
         }
         let started = Instant::now();
+        if let Some(c) = controls.latest()? {
+            control = Some(c);
+        }
+        // Until the supervisor has spoken: the primary publishes, a standby does not.
+        let active = control.map_or(!standby, |c| c.active_estimator == args.instance);
+        if !active && let Some(p) = newest_peer(&peers, args.instance)? {
+            peer = Some(p);
+        }
         let mut newest = None;
         while let Some(r) = sensors.receive()? {
             if let Received::Valid(s) = r {
@@ -127,6 +151,15 @@ fn run(cli: Cli) -> Result<()> {
         let mut e = match newest {
             Some(sensor) => {
                 let tick = sensor.header.tick;
+                // A standby goes on from the active instance's state at its first sample and
+                // after a gap in its own (a stall): its own would be the scenario's start point,
+                // or stale.
+                let t = sensor.header.sim_time_s;
+                let gap = last_sample_s.is_none_or(|l| t - l > resync_after_s);
+                if let (Some(p), true) = (peer, gap) {
+                    estimator.hand_over(&p);
+                }
+                last_sample_s = Some(t);
                 let mut e = if mode == EstimatorMode::Truth {
                     let contact = estimator.contacts(&sensor, dt);
                     let matched = recent_truth.iter().rev().find(|t| t.header.tick == tick);
@@ -184,11 +217,13 @@ fn run(cli: Cli) -> Result<()> {
         };
         let compute_ns = started.elapsed().as_nanos() as u64;
         e.header.set_compute_ns(compute_ns);
-        faults.publish(e.header.tick, &estimate, e, |e, how| match how {
-            Corruption::Nan => e.position_m[2] = f64::NAN,
-            Corruption::Inf => e.linear_velocity_mps[0] = f64::INFINITY,
-            Corruption::OutOfRange => e.orientation_wxyz = [2.0, 0.0, 0.0, 0.0],
-        })?;
+        if active {
+            faults.publish(e.header.tick, &estimate, e, |e, how| match how {
+                Corruption::Nan => e.position_m[2] = f64::NAN,
+                Corruption::Inf => e.linear_velocity_mps[0] = f64::INFINITY,
+                Corruption::OutOfRange => e.orientation_wxyz = [2.0, 0.0, 0.0, 0.0],
+            })?;
+        }
         status.set_faults_applied(faults.applied());
         status.set_input_counters(
             sensors.rejected() + truth_rejected(&truth) + out_of_range,
@@ -196,4 +231,17 @@ fn run(cli: Cli) -> Result<()> {
         );
         status.cycle(e.header.tick, e.header.sim_time_s, compute_ns)?;
     }
+}
+
+/// The newest valid estimate of another estimator instance (the active one), if any.
+fn newest_peer(peers: &Inbox<StateEstimate>, me: u32) -> Result<Option<StateEstimate>> {
+    let mut newest = None;
+    while let Some(r) = peers.receive()? {
+        if let Received::Valid(e) = r
+            && e.header.producer.instance != me
+        {
+            newest = Some(e);
+        }
+    }
+    Ok(newest)
 }

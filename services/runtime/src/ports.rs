@@ -45,7 +45,9 @@ impl Qos {
         max_buffer: 256,
         history: 1,
         max_publishers: 4,
-        max_subscribers: 8,
+        // The estimates' readers: the VMC and its standby, the planner and a swap's candidate,
+        // the supervisor, and both estimators (a standby takes the active one's state over).
+        max_subscribers: 12,
     };
     /// Samples that are recorded whole (the ground truth): a large buffer, drained in batches
     /// by the supervisor. Few subscribers: every one costs the publisher 8192 samples of shared
