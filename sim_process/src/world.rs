@@ -12,8 +12,6 @@ use crate::noise::Noise;
 use crate::robot::{self, GROUND_GROUP, RobotBodies};
 
 use shm_types::GRAVITY_MPS2;
-/// Half-extent of the flat ground slab, m.
-const GROUND_HALF_M: f32 = 100.0;
 
 /// What drives one step.
 #[derive(Clone, Copy, Debug)]
@@ -403,6 +401,15 @@ impl Simulation {
     }
 }
 
+/// The flat ground at height `z_m`: a half-space, without an edge to walk off (a 200 m slab
+/// ended a 10-minute fault campaign's trot at x = 99.8 m).
+fn ground_plane(z_m: f32, friction: f32, groups: InteractionGroups) -> ColliderBuilder {
+    ColliderBuilder::halfspace(rapier3d::na::Unit::new_unchecked(Vector::Z))
+        .translation(Vector::new(0.0, 0.0, z_m))
+        .friction(friction)
+        .collision_groups(groups)
+}
+
 fn build_ground(world: &mut PhysicsWorld, terrain: &TerrainMap, scenario: &Scenario) {
     let groups = InteractionGroups::new(GROUND_GROUP, Group::ALL, InteractionTestMode::And);
     let friction = scenario.ground_friction as f32;
@@ -419,22 +426,10 @@ fn build_ground(world: &mut PhysicsWorld, terrain: &TerrainMap, scenario: &Scena
                 .collision_groups(groups);
             world.insert_collider(collider, None);
             // Flat ground beyond the mesh.
-            world.insert_collider(
-                ColliderBuilder::cuboid(GROUND_HALF_M, GROUND_HALF_M, 0.5)
-                    .translation(Vector::new(0.0, 0.0, -0.5 - 0.001))
-                    .friction(friction)
-                    .collision_groups(groups),
-                None,
-            );
+            world.insert_collider(ground_plane(-0.001, friction, groups), None);
         }
         None => {
-            world.insert_collider(
-                ColliderBuilder::cuboid(GROUND_HALF_M, GROUND_HALF_M, 0.5)
-                    .translation(Vector::new(0.0, 0.0, -0.5))
-                    .friction(friction)
-                    .collision_groups(groups),
-                None,
-            );
+            world.insert_collider(ground_plane(0.0, friction, groups), None);
             if let scenario::Terrain::Steps { boxes } = &scenario.terrain {
                 for b in boxes {
                     world.insert_collider(

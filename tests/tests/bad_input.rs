@@ -215,7 +215,7 @@ fn deadline_restart_swap_and_fault_settings_that_cannot_apply_are_refused() {
     let est = "(name: \"estimator\", config: Some(\"CTRL/estimator.ron\"))";
     let sim = "(name: \"sim\")";
     let end = "    ],\n)";
-    let cases: [(&str, &str, &str); 6] = [
+    let cases: [(&str, &str, &str); 7] = [
         (
             est,
             "(name: \"estimator\", config: Some(\"CTRL/estimator.ron\"), deadline: Some((budget_us: 200, on_miss: HoldPlan)))",
@@ -230,6 +230,11 @@ fn deadline_restart_swap_and_fault_settings_that_cannot_apply_are_refused() {
             sim,
             "(name: \"sim\", restart: Some((when: Always)))",
             "processes[3].restart.when",
+        ),
+        (
+            sim,
+            "(name: \"sim\", standby: true)",
+            "processes[3].standby",
         ),
         (
             end,
