@@ -453,6 +453,10 @@ pub struct PathTracking {
     pub forward_steady_m: f64,
     /// Largest distance to the desired point while following, m.
     pub max_m: f64,
+    /// The same errors of the *estimated* position (what the planner steers), once steady, m:
+    /// the tracking itself, without the estimator's drift.
+    pub lateral_steady_estimate_m: f64,
+    pub forward_steady_estimate_m: f64,
     /// Attitude errors once steady (roll, pitch against 0; yaw against the path heading).
     pub roll_error_rad: [f64; 2],
     pub pitch_error_rad: [f64; 2],
@@ -473,6 +477,13 @@ pub struct PlannerFigures {
 /// facing +x, the path at up to 38°: the heading is caught up first), s.
 const PATH_STEADY_AFTER_S: f64 = 10.0;
 
+/// The errors (along the path, across it) of the point `p` from the desired point `d`, m.
+fn path_errors(d: &scenario::PathPoint, p: [f64; 2]) -> (f64, f64) {
+    let (sh, ch) = d.heading_rad.sin_cos();
+    let (ex, ey) = (p[0] - d.position_m[0], p[1] - d.position_m[1]);
+    (ch * ex + sh * ey, -sh * ex + ch * ey)
+}
+
 /// Course figures: segments of a sloped course, lateral deviation, path tracking, plans.
 pub struct CourseMeter {
     from_s: f64,
@@ -481,6 +492,7 @@ pub struct CourseMeter {
     lateral_deviation: f64,
     path: Option<scenario::Path>,
     steady: (f64, f64, u64),
+    steady_estimate: (f64, f64, u64),
     track_max: f64,
     att: [[f64; 2]; 3],
     plans: (u64, f64, f64, f64, f64),
@@ -514,6 +526,7 @@ impl CourseMeter {
             lateral_deviation: 0.0,
             path: scenario.path.as_ref().map(scenario::Path::new),
             steady: (0.0, 0.0, 0),
+            steady_estimate: (0.0, 0.0, 0),
             track_max: 0.0,
             att: [[f64::INFINITY, f64::NEG_INFINITY]; 3],
             plans: (0, 0.0, 0.0, 0.0, f64::INFINITY),
@@ -541,10 +554,7 @@ impl CourseMeter {
             && t >= path.spec().start_s
         {
             let d = path.desired_at(t);
-            let (sh, ch) = d.heading_rad.sin_cos();
-            let (ex, ey) = (x - d.position_m[0], y - d.position_m[1]);
-            let along = ch * ex + sh * ey;
-            let across = -sh * ex + ch * ey;
+            let (along, across) = path_errors(&d, [x, y]);
             self.track_max = self.track_max.max(along.hypot(across));
             if t >= path.spec().start_s + PATH_STEADY_AFTER_S {
                 self.steady.0 += across.abs();
@@ -558,6 +568,22 @@ impl CourseMeter {
                 widen(&mut self.att[2], yaw_err);
             }
         }
+    }
+
+    /// An estimate: the path errors of the estimated position.
+    pub fn add_estimate(&mut self, e: &shm_types::StateEstimate) {
+        let t = e.header.sim_time_s;
+        let Some(path) = &self.path else {
+            return;
+        };
+        if t < self.from_s || t < path.spec().start_s + PATH_STEADY_AFTER_S {
+            return;
+        }
+        let d = path.desired_at(t);
+        let (along, across) = path_errors(&d, [e.position_m[0], e.position_m[1]]);
+        self.steady_estimate.0 += across.abs();
+        self.steady_estimate.1 += along.abs();
+        self.steady_estimate.2 += 1;
     }
 
     pub fn add_plan(&mut self, p: &shm_types::PlanSample) {
@@ -593,10 +619,13 @@ impl CourseMeter {
     pub fn path_tracking(&self) -> Option<PathTracking> {
         self.path.as_ref()?;
         let n = self.steady.2.max(1) as f64;
+        let ne = self.steady_estimate.2.max(1) as f64;
         Some(PathTracking {
             lateral_steady_m: self.steady.0 / n,
             forward_steady_m: self.steady.1 / n,
             max_m: self.track_max,
+            lateral_steady_estimate_m: self.steady_estimate.0 / ne,
+            forward_steady_estimate_m: self.steady_estimate.1 / ne,
             roll_error_rad: self.att[0],
             pitch_error_rad: self.att[1],
             yaw_error_rad: self.att[2],

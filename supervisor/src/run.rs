@@ -909,6 +909,7 @@ impl<'a> Supervisor<'a> {
                 self.meters.mcap.log(Logged::Estimate(e))?;
                 self.last_estimate = Some(e);
                 self.meters.estimator.add_estimate(&e);
+                self.meters.course.add_estimate(&e);
                 self.meters.latency.add_estimate(&e);
                 if !self.stopping {
                     self.deadlines.on_estimate(&e, self.log);

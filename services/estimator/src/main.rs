@@ -76,9 +76,9 @@ fn run(cli: Cli) -> Result<()> {
     let estimate = Outbox::<StateEstimate>::new(&node, &names.estimate(), Qos::CONTROL, me)?;
     let controls = Inbox::<Control>::new(&node, &names.control(), Qos::CONTROL)?
         .only_from(ProducerKind::Supervisor);
-    // The running instance's estimates, to take its state over (not attached to the WaitSet).
-    let peers = Inbox::<StateEstimate>::new(&node, &names.estimate(), Qos::CONTROL)?
-        .only_from(ProducerKind::Estimator);
+    // A standby's view of the running instance's estimates, to take its state over (not
+    // attached to the WaitSet; an active instance has none, so it maps no more than before).
+    let mut peers: Option<Inbox<StateEstimate>> = None;
     let mut faults = Faults::new(&node, names, me)?;
     let waitset = runtime::waitset()?;
     let _guard = runtime::attach(&waitset, &sensors)?;
@@ -129,8 +129,16 @@ fn run(cli: Cli) -> Result<()> {
         }
         // Until the supervisor has spoken: the primary publishes, a standby does not.
         let active = control.map_or(!standby, |c| c.active_estimator == args.instance);
-        if !active && let Some(p) = newest_peer(&peers, args.instance)? {
-            peer = Some(p);
+        if !active {
+            let inbox = match peers.take() {
+                Some(inbox) => inbox,
+                None => Inbox::new(&node, &names.estimate(), Qos::CONTROL)?
+                    .only_from(ProducerKind::Estimator),
+            };
+            if let Some(p) = newest_peer(&inbox, args.instance)? {
+                peer = Some(p);
+            }
+            peers = Some(inbox);
         }
         let mut newest = None;
         while let Some(r) = sensors.receive()? {
@@ -230,6 +238,10 @@ fn run(cli: Cli) -> Result<()> {
             predicted,
         );
         status.cycle(e.header.tick, e.header.sim_time_s, compute_ns)?;
+        if active {
+            // After the output: unmapping the peers' memory is no part of a cycle's latency.
+            peers = None;
+        }
     }
 }
 

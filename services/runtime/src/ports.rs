@@ -46,8 +46,9 @@ impl Qos {
         history: 1,
         max_publishers: 4,
         // The estimates' readers: the VMC and its standby, the planner and a swap's candidate,
-        // the supervisor, and both estimators (a standby takes the active one's state over).
-        max_subscribers: 12,
+        // the supervisor, and a standby estimator (it takes the active one's state over). Every
+        // reader costs each publisher max_buffer samples of shared memory.
+        max_subscribers: 8,
     };
     /// Samples that are recorded whole (the ground truth): a large buffer, drained in batches
     /// by the supervisor. Few subscribers: every one costs the publisher 8192 samples of shared
