@@ -179,7 +179,7 @@ fn in_process(args: &BenchArgs, launch: &crate::launch::Launch) -> Result<[Histo
     let controller = std::thread::spawn(move || {
         realtime(1);
         let mut c = vmc::Controller::new(vmc_cfg, &vmc_robot);
-        let planner = planner::Planner::new(plan_cfg, &vmc_scenario);
+        let mut planner = planner::Planner::new(plan_cfg, &vmc_scenario);
         let mut plan = None;
         for (e, sensor_ns, est_ns) in vmc_in {
             if plan.is_none() || e.header.tick.is_multiple_of(5) {

@@ -119,6 +119,7 @@ fn run(cli: Cli) -> Result<()> {
         if matches!(result, WaitSetRunResult::TerminationRequest) {
             return Ok(());
         }
+        status.idle()?;
         sensors.clear_events();
         if let Some(t) = &truth {
             t.clear_events();

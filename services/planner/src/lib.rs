@@ -39,6 +39,11 @@ pub struct Tracking {
     pub k_position_per_s: f64,
     /// Largest corrective velocity, m/s.
     pub max_correction_mps: f64,
+    /// Gain on the integral of the position error (ours, beyond eq. (33)): it removes the lag
+    /// the proportional return leaves while the robot's speed falls short of the command, 1/s².
+    pub k_integral_per_s2: f64,
+    /// Largest corrective velocity of the integral term (anti-windup), m/s.
+    pub max_integral_mps: f64,
 }
 
 /// `configs/controllers/planner.ron`.
@@ -105,7 +110,12 @@ impl Validate for PlannerConfig {
         check::non_negative(
             "tracking.max_correction_mps",
             self.tracking.max_correction_mps,
-        )
+        )?;
+        check::non_negative(
+            "tracking.k_integral_per_s2",
+            self.tracking.k_integral_per_s2,
+        )?;
+        check::non_negative("tracking.max_integral_mps", self.tracking.max_integral_mps)
     }
 }
 
@@ -164,7 +174,14 @@ pub struct Planner {
     cfg: PlannerConfig,
     path: Option<Path>,
     s_tci_m: f64,
+    /// ∫ (desired − position) dt while following the path (world x, y), m·s.
+    error_integral_m_s: [f64; 2],
+    /// Sim time of the last path-following plan, s.
+    last_follow_s: Option<f64>,
 }
+
+/// Longest step of the error integral: a gap in the plans (a restart) does not wind it up, s.
+const MAX_INTEGRAL_STEP_S: f64 = 0.05;
 
 impl Planner {
     pub fn new(cfg: PlannerConfig, scenario: &Scenario) -> Self {
@@ -172,6 +189,8 @@ impl Planner {
             path: scenario.path.as_ref().map(Path::new),
             cfg,
             s_tci_m: 0.0,
+            error_integral_m_s: [0.0; 2],
+            last_follow_s: None,
         }
     }
 
@@ -200,7 +219,7 @@ impl Planner {
     }
 
     /// The plan at sim time `t_s` for the state `estimate` (header left for the caller).
-    pub fn plan(&self, scenario: &Scenario, estimate: &StateEstimate, t_s: f64) -> PlanSample {
+    pub fn plan(&mut self, scenario: &Scenario, estimate: &StateEstimate, t_s: f64) -> PlanSample {
         let cfg = &self.cfg;
         let [roll, pitch, yaw] = roll_pitch_yaw(&estimate.orientation_wxyz);
         let mut plan = PlanSample {
@@ -221,9 +240,9 @@ impl Planner {
             // Eq. (28): Δx = z_d tan β, Δy = −z_d tan α.
             plan.foothold_offset_m = [cfg.height_m * pitch.tan(), -cfg.height_m * roll.tan()];
         }
-        let following = self.path.as_ref().filter(|p| t_s >= p.spec().start_s);
+        let following = self.path.clone().filter(|p| t_s >= p.spec().start_s);
         match following {
-            Some(path) => self.follow(path, estimate, yaw, t_s, &mut plan),
+            Some(path) => self.follow(&path, estimate, yaw, t_s, &mut plan),
             None => {
                 let cmd = scenario.command_at(t_s);
                 let trot = cmd.map(|c| c.gait) == Some(GaitCommand::Trot);
@@ -241,9 +260,9 @@ impl Planner {
         plan
     }
 
-    /// Trajectory tracking, eq. (31)–(35).
+    /// Trajectory tracking, eq. (31)–(35), with an integral of the position error (ours).
     fn follow(
-        &self,
+        &mut self,
         path: &Path,
         estimate: &StateEstimate,
         yaw: f64,
@@ -275,11 +294,26 @@ impl Planner {
         let v_ff = if at_end { 0.0 } else { along.min(v_tp) };
         // Back to the desired point: the angle φ of eq. (33) as a corrective velocity.
         let e = [d.position_m[0] - p[0], d.position_m[1] - p[1]];
-        let k = cfg.tracking.k_position_per_s;
-        let mut corr = [k * e[0], k * e[1]];
+        let tr = &cfg.tracking;
+        let dt = self
+            .last_follow_s
+            .map_or(0.0, |l| (t_s - l).clamp(0.0, MAX_INTEGRAL_STEP_S));
+        self.last_follow_s = Some(t_s);
+        let i = &mut self.error_integral_m_s;
+        *i = [i[0] + e[0] * dt, i[1] + e[1] * dt];
+        let mut from_integral = [tr.k_integral_per_s2 * i[0], tr.k_integral_per_s2 * i[1]];
+        let n = from_integral[0].hypot(from_integral[1]);
+        if n > tr.max_integral_mps {
+            // Anti-windup: the integral stops where its term reaches its limit.
+            let s = tr.max_integral_mps / n;
+            from_integral = [from_integral[0] * s, from_integral[1] * s];
+            *i = [i[0] * s, i[1] * s];
+        }
+        let k = tr.k_position_per_s;
+        let mut corr = [k * e[0] + from_integral[0], k * e[1] + from_integral[1]];
         let norm = corr[0].hypot(corr[1]);
-        if norm > cfg.tracking.max_correction_mps {
-            let s = cfg.tracking.max_correction_mps / norm;
+        if norm > tr.max_correction_mps {
+            let s = tr.max_correction_mps / norm;
             corr = [corr[0] * s, corr[1] * s];
         }
         let v_world = [v_ff * ch + corr[0], v_ff * sh + corr[1]];
@@ -367,10 +401,35 @@ mod tests {
     }
 
     #[test]
+    fn a_lag_behind_the_path_is_integrated_away_within_the_limit() {
+        let text = "Scenario(name: \"t\", duration_s: 100.0, seed: 1, sim: (dt_s: 0.001, substeps: 4), terrain: Flat, path: Some((start_s: 0.0, speed_mps: 0.1, curve: Line(from_m: (0.0, 0.0), to_m: (100.0, 0.0)))))";
+        let s: Scenario = config_io::parse(FilePath::new("t.ron"), text).unwrap();
+        let mut planner = Planner::new(cfg(), &s);
+        let tr = cfg().tracking;
+        // The robot stays 2 cm behind the desired point: the proportional term alone would
+        // hold that lag; the integral adds to it, up to its limit.
+        let mut forward = Vec::new();
+        for k in 0..=4000 {
+            let t = k as f64 * 0.005;
+            let e = StateEstimate {
+                position_m: [0.1 * t - 0.02, 0.0, 0.27],
+                orientation_wxyz: [1.0, 0.0, 0.0, 0.0],
+                ..Default::default()
+            };
+            forward.push(planner.plan(&s, &e, t).forward_mps);
+        }
+        let p_only = 0.1 + tr.k_position_per_s * 0.02;
+        assert!((forward[0] - p_only).abs() < 1e-9, "{}", forward[0]);
+        assert!(forward[200] > forward[100] && forward[100] > p_only);
+        let capped = p_only + tr.max_integral_mps;
+        assert!((forward[4000] - capped).abs() < 1e-9, "{}", forward[4000]);
+    }
+
+    #[test]
     fn step_length_shrinks_on_a_slope() {
         let text = "Scenario(name: \"t\", duration_s: 1.0, seed: 1, sim: (dt_s: 0.001, substeps: 4), terrain: Flat)";
         let s: Scenario = config_io::parse(FilePath::new("t.ron"), text).unwrap();
-        let planner = Planner::new(cfg(), &s);
+        let mut planner = Planner::new(cfg(), &s);
         let (sn, cs) = (-0.1f64).sin_cos();
         let e = StateEstimate {
             orientation_wxyz: [cs, 0.0, sn, 0.0],

@@ -70,14 +70,18 @@ fn run(cli: Cli) -> Result<()> {
         }
         estimates.clear_events();
         patches.clear_events();
+        status.idle()?;
         if let Some(p) = patches.latest()? {
             planner.set_terrain(&p);
         }
         let Some(estimate) = estimates.latest()? else {
+            plans.update_connections()?;
             continue;
         };
         let tick = estimate.header.tick;
         if tick < next_tick {
+            // Between plans: a restarted VMC gets the current plan now, not at the next one.
+            plans.update_connections()?;
             continue;
         }
         let started = Instant::now();

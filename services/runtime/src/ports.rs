@@ -150,6 +150,16 @@ impl<T: Sample> Outbox<T> {
         self.producer
     }
 
+    /// Connects readers that arrived since the last publish and hands them the service's
+    /// history (iceoryx2 does this on a publish; a process that publishes rarely, like the
+    /// planner, calls it in between so a restarted reader does not wait for the next sample).
+    pub fn update_connections(&self) -> Result<()> {
+        use iceoryx2::port::update_connections::UpdateConnections;
+        self.publisher
+            .update_connections()
+            .map_err(|e| anyhow!("update connections: {e:?}"))
+    }
+
     /// A header for a sample of this outbox.
     pub fn header(&self, tick: u64, sim_time_s: f64, inputs: shm_types::Provenance) -> Header {
         Header::new(tick, sim_time_s, self.producer, inputs)

@@ -60,6 +60,18 @@ impl StatusReporter {
         Ok(())
     }
 
+    /// Reports, when due, a process that is alive but has nothing to compute (in lockstep the
+    /// sim waits for a restarting process, and everyone else waits with it): a heartbeat only
+    /// from cycles would call it unresponsive.
+    pub fn idle(&mut self) -> Result<()> {
+        if self.status.state == ProcessState::Running.to_wire()
+            && self.last_report.elapsed() >= REPORT_PERIOD
+        {
+            self.publish()?;
+        }
+        Ok(())
+    }
+
     /// Records the compute time of stage `stage` (0 or 1) of this cycle; see
     /// [`ProcessStatus::stage_total_compute_ns`].
     pub fn stage(&mut self, stage: usize, compute_ns: u64) {

@@ -240,7 +240,8 @@ impl Controller {
 
         if !self.started {
             self.started = true;
-            match joined_trot(want_trot, &contact) {
+            let foot_x_m = legs.map(|l| l.foot.x);
+            match joined_trot(want_trot, &contact, &foot_x_m) {
                 // Started (or restarted) under a robot that is trotting: join its gait with the
                 // diagonal that is in the air as the swing pair, rather than stand on two legs.
                 Some(state) => {
@@ -593,11 +594,18 @@ fn wrap(a: f64) -> f64 {
     (a + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU) - std::f64::consts::PI
 }
 
-/// The trot state to join when the controller starts under a trotting robot: the plan asks for a
-/// trot and one diagonal is off the ground. None: start from the four-leg stand (also in double
-/// support: joining there with the pair further behind as the swing pair was tried, and a
-/// restarted VMC's robot then fell in the realtime fault run).
-pub fn joined_trot(want_trot: bool, contact: &[bool; NUM_LEGS]) -> Option<MainState> {
+/// The trot state to join when the controller starts under a trotting robot (the plan asks for
+/// a trot): the diagonal in the air is the swing pair; in double support, the diagonal whose feet
+/// are further behind their hips (`foot_x_m`, heading frame) — the pair the trot lifts next. None:
+/// start from the four-leg stand (a stand planned, or fewer feet down than a diagonal). Standing
+/// up in double support instead made a lockstep kill-and-restart run fall in 2 of 9 runs (a
+/// four-leg stand entered at 0.3 m/s rolls the robot over); the realtime fault run that once fell
+/// after joining in double support had the estimator's prediction bug (ARCHITECTURE.md).
+pub fn joined_trot(
+    want_trot: bool,
+    contact: &[bool; NUM_LEGS],
+    foot_x_m: &[f64; NUM_LEGS],
+) -> Option<MainState> {
     if !want_trot {
         return None;
     }
@@ -607,9 +615,22 @@ pub fn joined_trot(want_trot: bool, contact: &[bool; NUM_LEGS]) -> Option<MainSt
         let stance = state.other().swing_legs();
         swing.iter().any(|l| !contact[l.index()]) && stance.iter().all(|l| contact[l.index()])
     };
-    [MainState::S2, MainState::S2Prime]
+    let states = [MainState::S2, MainState::S2Prime];
+    if let Some(s) = states.into_iter().find(|s| fits(*s)) {
+        return Some(s);
+    }
+    if !contact.iter().all(|c| *c) {
+        return None;
+    }
+    let behind = |s: MainState| {
+        s.swing_legs()
+            .iter()
+            .map(|l| foot_x_m[l.index()])
+            .sum::<f64>()
+    };
+    states
         .into_iter()
-        .find(|s| fits(*s))
+        .min_by(|a, b| behind(*a).total_cmp(&behind(*b)))
 }
 
 #[cfg(test)]
@@ -619,16 +640,20 @@ mod join_tests {
     #[test]
     fn a_restarted_controller_joins_the_diagonal_in_the_air() {
         // LF and RH in the air: S2 (LF, RH swing).
+        let x = [0.0; 4];
         assert_eq!(
-            joined_trot(true, &[true, false, false, true]),
+            joined_trot(true, &[true, false, false, true], &x),
             Some(MainState::S2)
         );
         assert_eq!(
-            joined_trot(true, &[false, true, true, true]),
+            joined_trot(true, &[false, true, true, true], &x),
             Some(MainState::S2Prime)
         );
-        // Four feet down, or a stand planned: the four-leg stand.
-        assert_eq!(joined_trot(true, &[true; 4]), None);
-        assert_eq!(joined_trot(false, &[true, false, false, true]), None);
+        // Four feet down: the pair further behind (RF, LH here) lifts next.
+        let x = [-0.05, 0.04, 0.05, -0.04];
+        assert_eq!(joined_trot(true, &[true; 4], &x), Some(MainState::S2Prime));
+        // A stand planned, or fewer feet down than a diagonal: the four-leg stand.
+        assert_eq!(joined_trot(false, &[true, false, false, true], &x), None);
+        assert_eq!(joined_trot(true, &[true, false, false, false], &x), None);
     }
 }

@@ -120,6 +120,7 @@ fn run(cli: Cli) -> Result<()> {
         if let Wake::Terminate = wait(&waitset, runtime::WAIT_SLICE)? {
             return Ok(());
         }
+        status.idle()?;
         estimates.clear_events();
         take_plans(&mut latch)?;
         if let Some(c) = controls.latest()? {
