@@ -70,6 +70,10 @@ pub struct EstimatorConfig {
     pub missing_after_periods: f64,
     /// At most this many predictions in a row; then the estimator waits (the sensors are gone).
     pub max_consecutive_predictions: u64,
+    /// How much closer to the ground a loaded foot's centre is than its radius (a rubber foot's
+    /// compression; the simulator's contact penetration), m: a stance foot rolls on the radius
+    /// less this. Calibrated on a straight trot against the ground truth.
+    pub foot_compression_m: f64,
     /// A hot standby whose sensor samples stopped for this many periods (it was stalled or
     /// starved) goes on from the active estimator's estimate, not from its own stale state.
     pub standby_resync_after_periods: f64,
@@ -122,6 +126,7 @@ impl Validate for EstimatorConfig {
             check::positive(f, v)?;
         }
         check::positive("missing_after_periods", self.missing_after_periods)?;
+        check::non_negative("foot_compression_m", self.foot_compression_m)?;
         check::positive(
             "standby_resync_after_periods",
             self.standby_resync_after_periods,
@@ -244,7 +249,8 @@ struct LegKin {
 pub struct Estimator {
     cfg: EstimatorConfig,
     kin: Kinematics,
-    foot_radius_m: f64,
+    /// The loaded foot's rolling radius (its radius less its compression), m.
+    rolling_radius_m: f64,
     start_xy: [f64; 2],
     contacts: ContactDetector,
     kalman: Option<Kalman>,
@@ -262,10 +268,11 @@ impl Estimator {
     /// An estimator for `robot` that starts at world (x, y) = `start_xy` (where the robot was
     /// put down; the trunk height comes from the legs).
     pub fn new(cfg: EstimatorConfig, robot: &RobotDescription, start_xy: [f64; 2]) -> Self {
+        let rolling_radius_m = (robot.legs.foot_radius_m - cfg.foot_compression_m).max(0.0);
         Self {
             cfg,
             kin: Kinematics::new(robot),
-            foot_radius_m: robot.legs.foot_radius_m,
+            rolling_radius_m,
             start_xy,
             contacts: ContactDetector::default(),
             kalman: None,
@@ -323,7 +330,7 @@ impl Estimator {
             let (s1, c1) = q[0].sin_cos();
             let calf_omega =
                 omega + Vector3::x() * qd.x + Vector3::new(0.0, c1, s1) * (qd.y + qd.z);
-            let rolling = (rot * calf_omega).cross(&Vector3::new(0.0, 0.0, self.foot_radius_m));
+            let rolling = (rot * calf_omega).cross(&Vector3::new(0.0, 0.0, self.rolling_radius_m));
             LegKin {
                 body,
                 relative: rot * body,
@@ -428,7 +435,7 @@ impl Estimator {
                 let p = Vector3::new(
                     self.start_xy[0],
                     self.start_xy[1],
-                    self.foot_radius_m - mean_z,
+                    self.rolling_radius_m - mean_z,
                 );
                 (p, Vector3::zeros())
             }

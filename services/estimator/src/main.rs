@@ -48,6 +48,15 @@ fn run(cli: Cli) -> Result<()> {
     let standby = cli.standby;
     let args = cli.common;
     let robot = RobotDescription::load(&args.robot)?;
+    if cfg.foot_compression_m >= robot.legs.foot_radius_m {
+        anyhow::bail!(
+            "{}: foot_compression_m: {} m is not less than the foot radius of {} ({} m)",
+            cli.config.display(),
+            cfg.foot_compression_m,
+            args.robot.display(),
+            robot.legs.foot_radius_m
+        );
+    }
     let scenario = Scenario::load(&args.scenario)?;
     let Process {
         mut status,
