@@ -111,6 +111,9 @@ fn run(cli: Cli) -> Result<()> {
     let mut last_sample_s: Option<f64> = None;
     let mut control: Option<Control> = None;
     let mut peer: Option<StateEstimate> = None;
+    // A restarted standby sees the active's estimates only from its next publish on, often
+    // after its own first sensor sample: it hands over at the first peer estimate it has.
+    let mut handed_over = false;
     loop {
         let bridging = consecutive < max_predictions;
         let result = if args.mode == ClockMode::Realtime && last_tick.is_some() && bridging {
@@ -169,13 +172,14 @@ fn run(cli: Cli) -> Result<()> {
         let mut e = match newest {
             Some(sensor) => {
                 let tick = sensor.header.tick;
-                // A standby goes on from the active instance's state at its first sample and
-                // after a gap in its own (a stall): its own would be the scenario's start point,
-                // or stale.
+                // A standby goes on from the active instance's state once it has one and after
+                // a gap in its own (a stall): its own would be the scenario's start point, or
+                // stale.
                 let t = sensor.header.sim_time_s;
                 let gap = last_sample_s.is_none_or(|l| t - l > resync_after_s);
-                if let (Some(p), true) = (peer, gap) {
+                if let (Some(p), true) = (peer, gap || !handed_over) {
                     estimator.hand_over(&p);
+                    handed_over = true;
                 }
                 last_sample_s = Some(t);
                 let mut e = if mode == EstimatorMode::Truth {
