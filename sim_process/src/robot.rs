@@ -25,6 +25,9 @@ pub struct RobotBodies {
     pub feet: [ColliderHandle; NUM_LEGS],
     /// Foot centre in its calf's frame.
     pub foot_offset: Vector,
+    /// The trunk's centre of mass in the trunk frame, m: the trunk's rigid body has its frame
+    /// there (see [`build`]), the trunk frame's origin is `-trunk_com` in it.
+    pub trunk_com: Vector,
     pub multibody: MultibodyJointHandle,
 }
 
@@ -56,11 +59,19 @@ pub fn build(
     } else {
         RigidBodyBuilder::dynamic()
     };
+    // The trunk's body frame sits at its centre of mass. With the two apart, rapier (0.36)
+    // gives the multibody's root the velocity of its frame origin as `linvel`, and every turn
+    // of the trunk slid the stance feet by (R − I)·com, which no estimator can see (measured:
+    // a 22 s trot turning at 0.5 rad/s, the estimate off by 25 mm; 0.8 mm with the frame here).
+    let com = v(t.com_m);
     let trunk = world.insert_body(
         trunk_body
-            .pose(trunk_pose)
+            .pose(Pose::from_parts(
+                trunk_pose.translation + trunk_pose.rotation * com,
+                trunk_pose.rotation,
+            ))
             .additional_mass_properties(MassProperties::new(
-                v(t.com_m),
+                Vector::ZERO,
                 t.mass_kg as f32,
                 v(t.inertia_diag_kgm2),
             ))
@@ -72,6 +83,7 @@ pub fn build(
             t.half_extents_m[1] as f32,
             t.half_extents_m[2] as f32,
         )
+        .translation(-com)
         .density(0.0)
         .collision_groups(robot_groups),
         Some(trunk),
@@ -87,7 +99,7 @@ pub fn build(
     for leg in Leg::ALL {
         // Joint anchors in the parent's frame, and axes.
         let anchors = [
-            v(robot.hip_position_m(leg)),
+            v(robot.hip_position_m(leg)) - com,
             Vector::new(0.0, (g.thigh_offset_m * leg.side_sign()) as f32, 0.0),
             Vector::new(0.0, 0.0, -(g.thigh_length_m as f32)),
         ];
@@ -166,6 +178,7 @@ pub fn build(
         joint_link,
         feet: feet.try_into().expect("four feet"),
         foot_offset,
+        trunk_com: com,
         multibody,
     }
 }

@@ -198,12 +198,15 @@ impl Simulation {
         let t = self.time_s();
         for push in &self.scenario.disturbances {
             if t >= push.at_s && t < push.at_s + push.duration_s {
+                let com = self.bodies.trunk_com;
                 let trunk = &mut self.world.bodies[self.bodies.trunk];
-                let point = trunk.position().transform_point(Vector::new(
-                    push.point_m[0] as f32,
-                    push.point_m[1] as f32,
-                    push.point_m[2] as f32,
-                ));
+                let point = trunk.position().transform_point(
+                    Vector::new(
+                        push.point_m[0] as f32,
+                        push.point_m[1] as f32,
+                        push.point_m[2] as f32,
+                    ) - com,
+                );
                 let force = Vector::new(
                     push.force_n[0] as f32,
                     push.force_n[1] as f32,
@@ -239,10 +242,16 @@ impl Simulation {
         (q, qd)
     }
 
-    /// Velocity of the trunk's reference point (body origin) in the world, m/s.
+    /// Velocity of the trunk's reference point (the trunk frame's origin) in the world, m/s.
     fn trunk_velocity(&self) -> [f64; 3] {
         let trunk = &self.world.bodies[self.bodies.trunk];
-        to64(trunk.velocity_at_point(trunk.translation()))
+        to64(trunk.velocity_at_point(self.trunk_origin()))
+    }
+
+    /// The trunk frame's origin in the world (its rigid body's frame is at its centre of mass).
+    fn trunk_origin(&self) -> Vector {
+        let trunk = &self.world.bodies[self.bodies.trunk];
+        trunk.translation() - trunk.rotation() * self.bodies.trunk_com
     }
 
     /// Contact force on each foot in the world frame, N.
@@ -275,7 +284,7 @@ impl Simulation {
     pub fn ground_truth(&self) -> GroundTruth {
         let trunk = &self.world.bodies[self.bodies.trunk];
         let (q, qd) = self.joint_state();
-        let p = to64(trunk.translation());
+        let p = to64(self.trunk_origin());
         GroundTruth {
             trunk_position_m: p,
             trunk_orientation_wxyz: quat_wxyz(trunk.rotation()),
@@ -344,7 +353,7 @@ impl Simulation {
 
     /// The terrain height patch centred under the trunk (header left for the caller).
     pub fn terrain_patch(&self) -> TerrainPatch {
-        let p = to64(self.world.bodies[self.bodies.trunk].translation());
+        let p = to64(self.trunk_origin());
         let cell = self.scenario.sim.patch_cell_m;
         let mut patch = TerrainPatch {
             center_m: [p[0], p[1]],
@@ -397,7 +406,7 @@ impl Simulation {
     /// Trunk pose: position (m) and orientation `[w, x, y, z]`.
     pub fn trunk_pose(&self) -> ([f64; 3], [f64; 4]) {
         let trunk = &self.world.bodies[self.bodies.trunk];
-        (to64(trunk.translation()), quat_wxyz(trunk.rotation()))
+        (to64(self.trunk_origin()), quat_wxyz(trunk.rotation()))
     }
 }
 

@@ -207,3 +207,43 @@ fn a_lateral_push_moves_the_trunk_sideways() {
     let moved = lateral_after(&pushed) - lateral_after(&format!("{base})"));
     assert!(moved > 0.005, "the push moved the trunk {moved} m");
 }
+
+#[test]
+fn the_trunk_velocity_is_the_rate_of_its_position() {
+    // A spinning trunk, free in the air: its reported velocity is its reported position's rate
+    // (the IMU's acceleration is this velocity's), not a point off by ω × com.
+    let r = robot();
+    let spin = "Scenario(name: \"spin\", duration_s: 1.0, seed: 5, sim: (dt_s: 0.001, substeps: 4), terrain: Flat, \
+                disturbances: [(at_s: 0.0, duration_s: 0.05, force_n: (0.0, 60.0, 0.0), point_m: (0.2, 0.0, 0.0))])";
+    let home: [f64; NUM_JOINTS] = std::array::from_fn(|k| r.home.q_rad[k % 3]);
+    let mut sim = Simulation::with_joint_angles(&r, &config_io_parse(spin), &home);
+    sim.set_gravity_mps2([0.0; 3]);
+    sim.lift_trunk(0.5);
+    let mut trace = Vec::new();
+    for _ in 0..200 {
+        let s = sim.ground_truth().joints;
+        let tau = std::array::from_fn(|j| {
+            180.0 * (home[j] - s.position_rad[j]) - 3.0 * s.velocity_rad_s[j]
+        });
+        sim.step(StepInput::Torques(tau), false);
+        trace.push(sim.ground_truth());
+    }
+    let dt = 0.001;
+    let yaw_rate = trace[100].trunk_angular_velocity_rad_s[2];
+    let com_offset_mps = yaw_rate.abs() * r.trunk.com_m[0].hypot(r.trunk.com_m[1]);
+    assert!(
+        com_offset_mps > 0.01,
+        "the push spun the trunk: {yaw_rate} rad/s"
+    );
+    for k in 60..199 {
+        for c in 0..3 {
+            let rate =
+                (trace[k + 1].trunk_position_m[c] - trace[k - 1].trunk_position_m[c]) / (2.0 * dt);
+            let v = trace[k].trunk_linear_velocity_mps[c];
+            assert!(
+                (rate - v).abs() < 0.1 * com_offset_mps,
+                "tick {k} axis {c}: velocity {v} m/s, position rate {rate} m/s (ω × com {com_offset_mps} m/s)"
+            );
+        }
+    }
+}

@@ -93,6 +93,10 @@ fn turn_at_0_5_rad_s() {
     let w = num(&s, &["velocity", "mean_yaw_rate_rad_s"]);
     assert!((w - 0.5).abs() <= 0.05, "mean yaw rate {w} rad/s");
     attitude_within(&s, 0.1);
+    // Turning does not slide the stance feet: the estimate stays on the trunk (25 mm off after
+    // these 22 s when the sim's trunk frame was off its centre of mass; 1.2 mm since).
+    let drift = num(&s, &["estimator", "position_drift_m"]);
+    assert!(drift < 0.005, "estimator drift {drift} m over the turn");
 }
 
 #[test]
