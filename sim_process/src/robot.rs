@@ -62,7 +62,7 @@ pub fn build(
     // The trunk's body frame sits at its centre of mass. With the two apart, rapier (0.36)
     // gives the multibody's root the velocity of its frame origin as `linvel`, and every turn
     // of the trunk slid the stance feet by (R − I)·com, which no estimator can see (measured:
-    // a 22 s trot turning at 0.5 rad/s, the estimate off by 25 mm; 0.8 mm with the frame here).
+    // a 22 s trot turning at 0.5 rad/s, the estimate off by 25 mm; 1.2 mm with the frame here).
     let com = v(t.com_m);
     let trunk = world.insert_body(
         trunk_body
