@@ -262,6 +262,8 @@ pub struct Estimator {
     last_t: Option<f64>,
     /// Another instance's estimate to go on from at the next sample (a hand-over).
     handover: Option<StateEstimate>,
+    /// A foot has touched the ground since the start: the trunk's height is the legs' above it.
+    grounded: bool,
 }
 
 impl Estimator {
@@ -282,6 +284,7 @@ impl Estimator {
             last: None,
             last_t: None,
             handover: None,
+            grounded: false,
         }
     }
 
@@ -355,6 +358,13 @@ impl Estimator {
         let legs = self.leg_kinematics(sensor, &rot);
         if handover.is_some() || (self.kalman.is_none() && self.last.is_none()) {
             self.initialize(&legs, handover.as_ref(), t);
+            self.grounded = handover.is_some();
+        }
+        if !self.grounded && contact.iter().any(|c| *c) {
+            // Put down from a height (a scenario's clearance), the robot fell onto its feet:
+            // the trunk is as high above the first feet on the ground as their legs say.
+            self.touch_down(&legs, &contact);
+            self.grounded = true;
         }
         let since = self.contacts.since_touchdown_s();
         let (position, velocity) = match self.cfg.mode {
@@ -428,18 +438,41 @@ impl Estimator {
                 let ahead_s = (t_s - e.header.sim_time_s).max(0.0);
                 (Vector3::from(e.position_m) + v * ahead_s, v)
             }
-            // The feet stand on the ground (z = 0 at the start point): the trunk is as high
-            // above them as the legs say.
+            // The feet stand on the ground (z = 0 at the start point) or will, at the first
+            // touchdown ([`Self::touch_down`]).
             None => {
-                let mean_z = legs.iter().map(|l| l.relative.z).sum::<f64>() / NUM_LEGS as f64;
-                let p = Vector3::new(
-                    self.start_xy[0],
-                    self.start_xy[1],
-                    self.rolling_radius_m - mean_z,
-                );
+                let xy = self.start_xy;
+                let p = Vector3::new(xy[0], xy[1], self.height_above(legs, &[true; NUM_LEGS]));
                 (p, Vector3::zeros())
             }
         };
+        self.start_at(legs, p, v);
+    }
+
+    /// The first touchdown: the trunk's height from the feet on the ground (`contact`), the
+    /// horizontal position and the velocity as estimated so far (the fall's).
+    fn touch_down(&mut self, legs: &[LegKin; NUM_LEGS], contact: &[bool; NUM_LEGS]) {
+        let (p, v) = match (&self.kalman, self.cfg.mode) {
+            (Some(kf), EstimatorMode::Kalman | EstimatorMode::Truth) => {
+                (kf.position(), kf.velocity())
+            }
+            _ => (self.position, self.velocity),
+        };
+        let z = self.height_above(legs, contact);
+        self.start_at(legs, Vector3::new(p.x, p.y, z), v);
+    }
+
+    /// The trunk's height above z = 0 when the feet `on_ground` stand there, m.
+    fn height_above(&self, legs: &[LegKin; NUM_LEGS], on_ground: &[bool; NUM_LEGS]) -> f64 {
+        let z: Vec<f64> = (0..NUM_LEGS)
+            .filter(|i| on_ground[*i])
+            .map(|i| legs[i].relative.z)
+            .collect();
+        self.rolling_radius_m - z.iter().sum::<f64>() / z.len().max(1) as f64
+    }
+
+    /// Trunk at `p` moving at `v`, the feet where the legs put them from there.
+    fn start_at(&mut self, legs: &[LegKin; NUM_LEGS], p: Vector3<f64>, v: Vector3<f64>) {
         self.position = p;
         self.velocity = v;
         self.anchors = [None; NUM_LEGS];
@@ -534,6 +567,35 @@ mod tests {
             p.header.sim_time_s
         );
         assert_ne!(p.flags & estimate_flags::PREDICTED, 0);
+    }
+
+    #[test]
+    fn a_robot_put_down_from_a_height_is_as_high_as_its_legs_at_touchdown() {
+        let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../../configs/robots/a1.ron");
+        let robot = RobotDescription::load(Path::new(path)).unwrap();
+        let mut est = Estimator::new(cfg(), &robot, [0.0, 0.0]);
+        let mut s = SensorSample::default();
+        s.imu.orientation_wxyz = [1.0, 0.0, 0.0, 0.0];
+        s.joints.position_rad = std::array::from_fn(|k| robot.home.q_rad[k % 3]);
+        let standing = est.update(&s).position_m[2];
+        // 50 ms of free fall (no specific force, no foot force): the filter follows it down.
+        for k in 1..=50 {
+            s.header.sim_time_s = k as f64 * 0.001;
+            est.update(&s);
+        }
+        let fallen = est.last.unwrap().position_m[2];
+        assert!(standing - fallen > 0.005, "{standing} → {fallen}");
+        // Touchdown: the trunk is the legs' height above the ground again, still falling.
+        s.imu.linear_acceleration_mps2 = [0.0, 0.0, GRAVITY_MPS2];
+        s.foot_force_n = [30.0; 4];
+        s.header.sim_time_s = 0.051;
+        let e = est.update(&s);
+        assert!((e.position_m[2] - standing).abs() < 1e-3, "{e:?}");
+        assert!(
+            e.linear_velocity_mps[2] < -0.2,
+            "{:?}",
+            e.linear_velocity_mps
+        );
     }
 
     #[test]
