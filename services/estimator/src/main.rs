@@ -111,8 +111,8 @@ fn run(cli: Cli) -> Result<()> {
     let mut last_sample_s: Option<f64> = None;
     let mut control: Option<Control> = None;
     let mut peer: Option<StateEstimate> = None;
-    // A restarted standby sees the active's estimates only from its next publish on, often
-    // after its own first sensor sample: it hands over at the first peer estimate it has.
+    // A restarted standby sees the active's estimates only from its next publish on, which may
+    // come after its own first sensor sample: it hands over at the first peer estimate it has.
     let mut handed_over = false;
     loop {
         let bridging = consecutive < max_predictions;
