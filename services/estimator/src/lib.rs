@@ -533,6 +533,19 @@ mod tests {
         EstimatorConfig::load(Path::new(path)).unwrap()
     }
 
+    fn robot() -> RobotDescription {
+        let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../../configs/robots/a1.ron");
+        RobotDescription::load(Path::new(path)).unwrap()
+    }
+
+    /// A sample of the level robot in its home posture, no foot force.
+    fn at_home(robot: &RobotDescription) -> SensorSample {
+        let mut s = SensorSample::default();
+        s.imu.orientation_wxyz = [1.0, 0.0, 0.0, 0.0];
+        s.joints.position_rad = std::array::from_fn(|k| robot.home.q_rad[k % 3]);
+        s
+    }
+
     #[test]
     fn contact_has_hysteresis_and_counts_time_since_touchdown() {
         let mut d = ContactDetector::default();
@@ -548,12 +561,9 @@ mod tests {
 
     #[test]
     fn a_prediction_goes_on_from_the_last_sample_s_time() {
-        let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../../configs/robots/a1.ron");
-        let robot = RobotDescription::load(Path::new(path)).unwrap();
+        let robot = robot();
         let mut est = Estimator::new(cfg(), &robot, [0.0, 0.0]);
-        let mut s = SensorSample::default();
-        s.imu.orientation_wxyz = [1.0, 0.0, 0.0, 0.0];
-        s.joints.position_rad = std::array::from_fn(|k| robot.home.q_rad[k % 3]);
+        let mut s = at_home(&robot);
         s.foot_force_n = [30.0; 4];
         s.header.tick = 5000;
         s.header.sim_time_s = 5.0;
@@ -571,12 +581,9 @@ mod tests {
 
     #[test]
     fn a_robot_put_down_from_a_height_is_as_high_as_its_legs_at_touchdown() {
-        let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../../configs/robots/a1.ron");
-        let robot = RobotDescription::load(Path::new(path)).unwrap();
+        let robot = robot();
         let mut est = Estimator::new(cfg(), &robot, [0.0, 0.0]);
-        let mut s = SensorSample::default();
-        s.imu.orientation_wxyz = [1.0, 0.0, 0.0, 0.0];
-        s.joints.position_rad = std::array::from_fn(|k| robot.home.q_rad[k % 3]);
+        let mut s = at_home(&robot);
         let standing = est.update(&s).position_m[2];
         // 50 ms of free fall (no specific force, no foot force): the filter follows it down.
         for k in 1..=50 {
@@ -600,11 +607,8 @@ mod tests {
 
     #[test]
     fn a_hand_over_goes_on_from_the_peer_s_position_not_the_start_point() {
-        let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../../configs/robots/a1.ron");
-        let robot = RobotDescription::load(Path::new(path)).unwrap();
-        let mut s = SensorSample::default();
-        s.imu.orientation_wxyz = [1.0, 0.0, 0.0, 0.0];
-        s.joints.position_rad = std::array::from_fn(|k| robot.home.q_rad[k % 3]);
+        let robot = robot();
+        let mut s = at_home(&robot);
         s.foot_force_n = [30.0; 4];
         s.header.sim_time_s = 10.002;
         let mut peer = StateEstimate::default();
