@@ -240,9 +240,11 @@ impl Planner {
             // Eq. (28): Δx = z_d tan β, Δy = −z_d tan α.
             plan.foothold_offset_m = [cfg.height_m * pitch.tan(), -cfg.height_m * roll.tan()];
         }
-        let following = self.path.clone().filter(|p| t_s >= p.spec().start_s);
-        match following {
-            Some(path) => self.follow(&path, estimate, yaw, t_s, &mut plan),
+        // Out of `self` while `follow` updates the error integral (no copy of the path's points
+        // per plan); put back below.
+        let path = self.path.take();
+        match path.as_ref().filter(|p| t_s >= p.spec().start_s) {
+            Some(path) => self.follow(path, estimate, yaw, t_s, &mut plan),
             None => {
                 let cmd = scenario.command_at(t_s);
                 let trot = cmd.map(|c| c.gait) == Some(GaitCommand::Trot);
@@ -257,6 +259,7 @@ impl Planner {
                 plan.planned_speed_mps = speed * scale;
             }
         }
+        self.path = path;
         plan
     }
 
