@@ -58,6 +58,8 @@ pub struct Path {
     points: Vec<[f64; 2]>,
     /// Arc length at each point, m.
     s: Vec<f64>,
+    /// The largest x of the points up to each one (non-decreasing, for the `AlongX` law), m.
+    x_reach_m: Vec<f64>,
     spec: PathSpec,
 }
 
@@ -138,9 +140,17 @@ impl Path {
             let (a, b) = (points[k - 1], points[k]);
             s[k] = s[k - 1] + ((b[0] - a[0]).powi(2) + (b[1] - a[1]).powi(2)).sqrt();
         }
+        let x_reach_m = points
+            .iter()
+            .scan(f64::NEG_INFINITY, |r, p| {
+                *r = r.max(p[0]);
+                Some(*r)
+            })
+            .collect();
         Self {
             points,
             s,
+            x_reach_m,
             spec: spec.clone(),
         }
     }
@@ -157,29 +167,44 @@ impl Path {
         self.points.last().copied().unwrap_or([0.0; 2])
     }
 
-    fn index_at(&self, arc_m: f64) -> usize {
-        match self.s.binary_search_by(|v| v.total_cmp(&arc_m)) {
-            Ok(i) => i,
-            Err(i) => i.min(self.points.len().saturating_sub(1)),
-        }
+    /// The segment `(a, a + 1)` that holds arc length `arc_m` (within the path).
+    fn segment_at(&self, arc_m: f64) -> usize {
+        let n = self.points.len();
+        self.s
+            .partition_point(|&v| v <= arc_m)
+            .saturating_sub(1)
+            .min(n.saturating_sub(2))
     }
 
-    /// The point at arc length `arc_m` (clamped to the path).
+    /// The point at arc length `arc_m` (clamped to the path), interpolated between the samples:
+    /// a desired point that stepped from sample to sample would add a saw-tooth of up to one
+    /// sample spacing to every tracking error.
     pub fn at(&self, arc_m: f64) -> PathPoint {
         let n = self.points.len();
-        let i = self.index_at(arc_m.clamp(0.0, self.length_m()));
-        let (a, b) = if i + 1 < n {
-            (i, i + 1)
+        if n < 2 {
+            return PathPoint {
+                position_m: self.points.first().copied().unwrap_or([0.0; 2]),
+                heading_rad: 0.0,
+                curvature_per_m: 0.0,
+                arc_length_m: 0.0,
+            };
+        }
+        let arc = arc_m.clamp(0.0, self.length_m());
+        let a = self.segment_at(arc);
+        let b = a + 1;
+        let ds = self.s[b] - self.s[a];
+        let f = if ds > 0.0 {
+            (arc - self.s[a]) / ds
         } else {
-            (i.saturating_sub(1), i)
+            0.0
         };
+        let (pa, pb) = (self.points[a], self.points[b]);
         let heading = |a: usize, b: usize| {
             (self.points[b][1] - self.points[a][1]).atan2(self.points[b][0] - self.points[a][0])
         };
-        let h = heading(a, b);
         // Curvature from the heading change over ±10 cm.
         let span = (0.1 / STEP_M) as usize;
-        let (ia, ib) = (i.saturating_sub(span), (i + span).min(n - 1));
+        let (ia, ib) = (a.saturating_sub(span), (b + span).min(n - 1));
         let curvature = if ib > ia + 1 {
             let h0 = heading(ia, ia + 1);
             let h1 = heading(ib - 1, ib);
@@ -192,10 +217,10 @@ impl Path {
             0.0
         };
         PathPoint {
-            position_m: self.points[i],
-            heading_rad: h,
+            position_m: [pa[0] + f * (pb[0] - pa[0]), pa[1] + f * (pb[1] - pa[1])],
+            heading_rad: heading(a, b),
             curvature_per_m: curvature,
-            arc_length_m: self.s[i],
+            arc_length_m: arc,
         }
     }
 
@@ -206,12 +231,19 @@ impl Path {
             TimeLaw::AlongPath => self.at(self.spec.speed_mps * dt),
             TimeLaw::AlongX => {
                 let x = self.points.first().map_or(0.0, |p| p[0]) + self.spec.speed_mps * dt;
-                let i = self
-                    .points
-                    .iter()
-                    .position(|p| p[0] >= x)
-                    .unwrap_or(self.points.len() - 1);
-                self.at(self.s[i])
+                // The first sample at or beyond x, then x interpolated within its segment.
+                let k = self.x_reach_m.partition_point(|&r| r < x);
+                if k == 0 || k >= self.points.len() {
+                    return self.at(if k == 0 { 0.0 } else { self.length_m() });
+                }
+                let (pa, pb) = (self.points[k - 1], self.points[k]);
+                let dx = pb[0] - pa[0];
+                let f = if dx > 0.0 {
+                    ((x - pa[0]) / dx).clamp(0.0, 1.0)
+                } else {
+                    1.0
+                };
+                self.at(self.s[k - 1] + f * (self.s[k] - self.s[k - 1]))
             }
         }
     }
@@ -281,5 +313,53 @@ mod tests {
         let p = Path::new(&spec);
         assert!((p.length_m() - std::f64::consts::FRAC_PI_2).abs() < 1e-3);
         assert!((p.at(0.5).curvature_per_m - 1.0).abs() < 0.02);
+    }
+
+    #[test]
+    fn the_desired_point_moves_smoothly_between_the_samples() {
+        let spec = PathSpec {
+            start_s: 6.0,
+            speed_mps: 0.1,
+            time_law: TimeLaw::AlongX,
+            curve: Curve::Sine {
+                origin_m: [0.0, 0.0],
+                amplitude_m: 0.5,
+                wavelength_m: 4.0,
+                x_end_m: 4.0,
+            },
+        };
+        let p = Path::new(&spec);
+        // Every millisecond of the paper's law x = 0.1 (t − 6): x exact, y on the sine to
+        // within the chord of one sample.
+        for k in 0..40_000 {
+            let t = 6.0 + k as f64 * 0.001;
+            let d = p.desired_at(t);
+            let x = 0.1 * (t - 6.0);
+            let y = 0.5 * (std::f64::consts::PI * x / 2.0).sin();
+            assert!(
+                (d.position_m[0] - x).abs() < 1e-9,
+                "t {t}: x {}",
+                d.position_m[0]
+            );
+            assert!(
+                (d.position_m[1] - y).abs() < 1e-5,
+                "t {t}: y {}",
+                d.position_m[1]
+            );
+        }
+        let line = Path::new(&PathSpec {
+            start_s: 0.0,
+            speed_mps: 0.1,
+            time_law: TimeLaw::AlongPath,
+            curve: Curve::Line {
+                from_m: [0.0, 0.0],
+                to_m: [1.0, 0.0],
+            },
+        });
+        let d = line.desired_at(0.037);
+        assert!(
+            (d.position_m[0] - 0.0037).abs() < 1e-12 && (d.arc_length_m - 0.0037).abs() < 1e-12
+        );
+        assert_eq!(line.desired_at(20.0).position_m, [1.0, 0.0]);
     }
 }
