@@ -303,7 +303,12 @@ impl Planner {
             .map_or(0.0, |l| (t_s - l).clamp(0.0, MAX_INTEGRAL_STEP_S));
         self.last_follow_s = Some(t_s);
         let i = &mut self.error_integral_m_s;
-        *i = [i[0] + e[0] * dt, i[1] + e[1] * dt];
+        // Conditional integration: while eq. (31) holds the robot below the desired point's
+        // speed (or the desired point has stopped at the end), the lag is planned, not a
+        // disturbance; integrating it would overshoot once the limit lifts.
+        if !at_end && v_ff >= along {
+            *i = [i[0] + e[0] * dt, i[1] + e[1] * dt];
+        }
         let mut from_integral = [tr.k_integral_per_s2 * i[0], tr.k_integral_per_s2 * i[1]];
         let n = from_integral[0].hypot(from_integral[1]);
         if n > tr.max_integral_mps {
@@ -426,6 +431,35 @@ mod tests {
         assert!(forward[200] > forward[100] && forward[100] > p_only);
         let capped = p_only + tr.max_integral_mps;
         assert!((forward[4000] - capped).abs() < 1e-9, "{}", forward[4000]);
+    }
+
+    #[test]
+    fn a_lag_the_velocity_plan_asks_for_is_not_integrated() {
+        let text = "Scenario(name: \"t\", duration_s: 100.0, seed: 1, sim: (dt_s: 0.001, substeps: 4), terrain: Flat, path: Some((start_s: 0.0, speed_mps: 0.1, curve: Line(from_m: (0.0, 0.0), to_m: (100.0, 0.0)))))";
+        let s: Scenario = config_io::parse(FilePath::new("t.ron"), text).unwrap();
+        let mut planner = Planner::new(cfg(), &s);
+        // Rough ground: eq. (31) caps the speed below the desired point's 0.1 m/s.
+        planner.set_terrain(&patch(|x, y| {
+            if ((x / 0.05).round() + (y / 0.05).round()) as i64 % 2 == 0 {
+                0.02
+            } else {
+                -0.02
+            }
+        }));
+        let cap = cfg().velocity.k_tci / planner.terrain_complexity_m();
+        assert!(cap < 0.1, "{cap}");
+        let tr = cfg().tracking;
+        for k in 0..=4000 {
+            let t = k as f64 * 0.005;
+            let e = StateEstimate {
+                position_m: [0.1 * t - 0.02, 0.0, 0.27],
+                orientation_wxyz: [1.0, 0.0, 0.0, 0.0],
+                ..Default::default()
+            };
+            let forward = planner.plan(&s, &e, t).forward_mps;
+            let p_only = cap + tr.k_position_per_s * 0.02;
+            assert!((forward - p_only).abs() < 1e-9, "t {t}: {forward}");
+        }
     }
 
     #[test]
