@@ -212,24 +212,29 @@ fn hits_are_shrugged_off() {
 
 #[test]
 fn sine_path_is_tracked() {
+    // The paper's figures (Fig. 18, Table 3) are the limits: this run must be at least as good.
     let (_, s) = run("configs/launch/sine.ron", "sine");
     let t = &s["path_tracking"];
     let lateral = f(t, &["lateral_steady_m"]);
     let forward = f(t, &["forward_steady_m"]);
     assert!(
-        lateral <= 0.03,
+        lateral <= 0.02,
         "steady lateral error {lateral} m (paper 0.02)"
     );
     assert!(
-        forward <= 0.05,
+        forward <= 0.003,
         "steady forward error {forward} m (paper 0.003)"
     );
     assert!(f(t, &["max_m"]) <= 0.2);
-    for (k, limit) in [("roll_error_rad", 0.15), ("pitch_error_rad", 0.05)] {
+    for (k, limit) in [
+        ("roll_error_rad", 0.1),
+        ("pitch_error_rad", 0.05),
+        ("yaw_error_rad", 0.04),
+    ] {
         let r = &t[k];
         assert!(
             r[0].as_f64().unwrap() >= -limit && r[1].as_f64().unwrap() <= limit,
-            "{k} {r}"
+            "{k} {r} (paper ±{limit})"
         );
     }
 }

@@ -101,6 +101,21 @@ impl RobotDescription {
         self.trunk.mass_kg + 4.0 * (self.hip.mass_kg + self.thigh.mass_kg + self.calf.mass_kg)
     }
 
+    /// The whole robot's centre of mass in the trunk frame, m, with each leg's mass at its hip:
+    /// the legs' own offsets mirror from side to side and fore to aft, so in a symmetric
+    /// posture they cancel, and what is left is the trunk's own offset.
+    pub fn centre_of_mass_m(&self) -> [f64; 3] {
+        let leg_kg = self.hip.mass_kg + self.thigh.mass_kg + self.calf.mass_kg;
+        let mut c = self.trunk.com_m.map(|v| v * self.trunk.mass_kg);
+        for leg in Leg::ALL {
+            let h = self.hip_position_m(leg);
+            for k in 0..3 {
+                c[k] += leg_kg * h[k];
+            }
+        }
+        c.map(|v| v / self.total_mass_kg())
+    }
+
     /// Hip roll joint of `leg` in the trunk frame, m.
     pub fn hip_position_m(&self, leg: Leg) -> [f64; 3] {
         let [x, y, z] = self.legs.hip_offset_m;
@@ -176,6 +191,21 @@ mod tests {
     fn a1_text() -> String {
         let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../../configs/robots/a1.ron");
         std::fs::read_to_string(path).expect("the repository's A1 file")
+    }
+
+    #[test]
+    fn the_legs_centre_of_mass_cancels_and_the_trunks_offset_is_left() {
+        let r: RobotDescription = config_io::parse(Path::new("a1.ron"), &a1_text()).unwrap();
+        let c = r.centre_of_mass_m();
+        for k in 0..3 {
+            let trunk_only = r.trunk.com_m[k] * r.trunk.mass_kg / r.total_mass_kg();
+            assert!((c[k] - trunk_only).abs() < 1e-12, "axis {k}: {c:?}");
+        }
+        // The A1's: 4.8 mm ahead of the trunk origin and 0.8 mm to the left.
+        assert!(
+            (c[0] - 0.0048).abs() < 1e-4 && (c[1] - 0.00083).abs() < 1e-5,
+            "{c:?}"
+        );
     }
 
     #[test]

@@ -71,6 +71,8 @@ pub struct Controller {
     cfg: VmcConfig,
     kin: Kinematics,
     mass_kg: f64,
+    /// The robot's centre of mass in the trunk frame, horizontal (x, y), m.
+    com_xy_m: [f64; 2],
     foot_radius_m: f64,
     torque_limit_nm: f64,
     home: [f64; NUM_JOINTS],
@@ -118,6 +120,10 @@ impl Controller {
         Self {
             kin: Kinematics::new(robot),
             mass_kg: robot.total_mass_kg(),
+            com_xy_m: {
+                let [x, y, _] = robot.centre_of_mass_m();
+                [x, y]
+            },
             foot_radius_m: robot.legs.foot_radius_m,
             torque_limit_nm: robot.joints.torque_limit_nm,
             home: std::array::from_fn(|k| robot.home.q_rad[k % 3]),
@@ -501,13 +507,19 @@ impl Controller {
         let c = &self.cfg;
         let (hip_v, hip_v_d) = self.hip_velocities(l, trunk);
         let offset = self.kin.leg(leg).offset_m;
-        // Raibert foothold, eq. (22), with the attitude adjustment of eq. (29).
+        // Raibert foothold, eq. (22), with the attitude adjustment of eq. (29), shifted by the
+        // robot's centre of mass (ours): the support lines of a trot are the diagonals, and a
+        // centre of mass beside them tips the trunk about them, which the stance legs cannot
+        // resist (measured: the A1's 0.8 mm lateral offset leaned it by −0.012 rad in a trot in
+        // place, and drifted it 11 mm sideways in 18 s).
         let end = [
             raibert(hip_v.x, hip_v_d.x, plan.stance_s, c.foothold.k_vx_s)
-                + plan.foothold_offset_m[0],
+                + plan.foothold_offset_m[0]
+                + self.com_xy_m[0],
             offset
                 + raibert(hip_v.y, hip_v_d.y, plan.stance_s, c.foothold.k_vy_s)
-                + plan.foothold_offset_m[1],
+                + plan.foothold_offset_m[1]
+                + self.com_xy_m[1],
             -(plan.height_m - self.foot_radius_m),
         ];
         let start = self.liftoff[leg.index()];
