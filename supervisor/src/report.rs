@@ -50,7 +50,9 @@ pub struct Row {
 /// What the paper reports for a scenario (§VII, its text; TABLE 3 was lost in conversion).
 fn paper(scenario: &str, run: &str) -> &'static str {
     match (scenario, run) {
-        ("slope", "slope_no_kf") => "slows uphill, speeds up downhill without k_F",
+        ("slope", "slope_no_kf" | "slope_no_kf_velocity_only") => {
+            "slows uphill, speeds up downhill without k_F"
+        }
         ("slope", _) => "CoT ≈ 0.79, no fall at 0.1 m/s",
         ("hits", _) => "lateral deviation ≈ 0.45 m, CoT ≈ 1.44",
         ("sine", _) => "lateral 0.02 m, forward 0.003 m; roll ±0.1, pitch ±0.05, yaw ±0.04 rad",
@@ -401,10 +403,19 @@ pub fn report(dirs: &[PathBuf], out: &Path) -> Result<Vec<PathBuf>> {
         }
         rows.push(row);
     }
-    if let (Some(with), Some(without)) = (tables.get("slope"), tables.get("slope_no_kf")) {
-        let png = out.join("slope_with_and_without_kf.png");
-        slope_figure(with, without, &png)?;
-        written.push(png);
+    for (with, without, name) in [
+        ("slope", "slope_no_kf", "slope_with_and_without_kf.png"),
+        (
+            "slope_velocity_only",
+            "slope_no_kf_velocity_only",
+            "slope_velocity_only_with_and_without_kf.png",
+        ),
+    ] {
+        if let (Some(with), Some(without)) = (tables.get(with), tables.get(without)) {
+            let png = out.join(name);
+            slope_figure(with, without, &png)?;
+            written.push(png);
+        }
     }
     let md = out.join("report.md");
     std::fs::write(&md, markdown(&rows)).with_context(|| format!("writing {}", md.display()))?;

@@ -154,6 +154,48 @@ fn slope_without_the_virtual_force_adjustment_is_reported() {
     );
 }
 
+#[test]
+fn with_the_papers_velocity_only_stance_k_f_holds_the_uphill_speed() {
+    // Eq. (20) as the paper has it (no stance position springs): without k_F the robot slows
+    // uphill (paper Fig. 14); k_F lifts the uphill speed (measured: beyond the flat speed, as
+    // k_F = 1 over-compensates without the springs).
+    let runs = [
+        ("configs/launch/slope_velocity_only.ron", "slopevo"),
+        (
+            "configs/launch/slope_no_kf_velocity_only.ron",
+            "slopenokfvo",
+        ),
+    ]
+    .map(|(launch, label)| std::thread::spawn(move || (launch, run_launch(launch, label, &[]))));
+    let speeds = runs.map(|h| {
+        let (launch, run) = h.join().expect("the run's thread");
+        let run = Box::leak(Box::new(run));
+        assert!(run.output.status.success(), "{launch}: {}", run.stderr());
+        let s = run.summary();
+        assert_eq!(s["fell"], false, "{launch} fell at {}", s["fell_at_s"]);
+        assert_clean(run);
+        let segment = |name: &str| {
+            let g = s["segments"]
+                .as_array()
+                .expect("segments")
+                .iter()
+                .find(|g| g["name"] == name)
+                .unwrap_or_else(|| panic!("{name} in {s}"));
+            g["mean_forward_mps"].as_f64().unwrap()
+        };
+        (segment("flat_before"), segment("up"))
+    });
+    let [(_, up_kf), (flat_no_kf, up_no_kf)] = speeds;
+    assert!(
+        up_no_kf < 0.95 * flat_no_kf,
+        "without k_F: uphill {up_no_kf} m/s, flat {flat_no_kf} m/s"
+    );
+    assert!(
+        up_kf > 1.1 * up_no_kf,
+        "uphill {up_kf} m/s with k_F, {up_no_kf} m/s without"
+    );
+}
+
 /// Roll and lateral velocity from truth.csv between `from` and `to` s.
 fn settled(run: &Run, from: f64, to: f64) -> (f64, f64) {
     let text = String::from_utf8(run.truth()).unwrap();
