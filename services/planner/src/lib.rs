@@ -366,20 +366,32 @@ mod tests {
         p
     }
 
-    #[test]
-    fn complexity_is_roughness_not_slope() {
-        let area = [0.8, 0.8];
-        assert!(terrain_complexity(&patch(|_, _| 0.3), area) < 1e-12);
-        assert!(terrain_complexity(&patch(|x, y| 0.2 * x - 0.1 * y), area) < 1e-9);
-        // A checkerboard of ±2 cm: σ = 2 cm.
-        let rough = patch(|x, y| {
+    /// A checkerboard of ±2 cm: σ = 2 cm.
+    fn checkerboard() -> TerrainPatch {
+        patch(|x, y| {
             if ((x / 0.05).round() + (y / 0.05).round()) as i64 % 2 == 0 {
                 0.02
             } else {
                 -0.02
             }
-        });
-        assert!((terrain_complexity(&rough, area) - 0.02).abs() < 1e-3);
+        })
+    }
+
+    /// A robot 2 cm behind a desired point moving along x at 0.1 m/s from t = 0.
+    fn two_cm_behind(t_s: f64) -> StateEstimate {
+        StateEstimate {
+            position_m: [0.1 * t_s - 0.02, 0.0, 0.27],
+            orientation_wxyz: [1.0, 0.0, 0.0, 0.0],
+            ..Default::default()
+        }
+    }
+
+    #[test]
+    fn complexity_is_roughness_not_slope() {
+        let area = [0.8, 0.8];
+        assert!(terrain_complexity(&patch(|_, _| 0.3), area) < 1e-12);
+        assert!(terrain_complexity(&patch(|x, y| 0.2 * x - 0.1 * y), area) < 1e-9);
+        assert!((terrain_complexity(&checkerboard(), area) - 0.02).abs() < 1e-3);
     }
 
     #[test]
@@ -392,13 +404,7 @@ mod tests {
             ..Default::default()
         };
         assert_eq!(planner.plan(&s, &e, 0.5).forward_mps, 0.3);
-        planner.set_terrain(&patch(|x, y| {
-            if ((x / 0.05).round() + (y / 0.05).round()) as i64 % 2 == 0 {
-                0.02
-            } else {
-                -0.02
-            }
-        }));
+        planner.set_terrain(&checkerboard());
         let p = planner.plan(&s, &e, 0.5);
         let cap = cfg().velocity.k_tci / planner.terrain_complexity_m();
         assert!(
@@ -419,11 +425,7 @@ mod tests {
         let mut forward = Vec::new();
         for k in 0..=4000 {
             let t = k as f64 * 0.005;
-            let e = StateEstimate {
-                position_m: [0.1 * t - 0.02, 0.0, 0.27],
-                orientation_wxyz: [1.0, 0.0, 0.0, 0.0],
-                ..Default::default()
-            };
+            let e = two_cm_behind(t);
             forward.push(planner.plan(&s, &e, t).forward_mps);
         }
         let p_only = 0.1 + tr.k_position_per_s * 0.02;
@@ -439,23 +441,13 @@ mod tests {
         let s: Scenario = config_io::parse(FilePath::new("t.ron"), text).unwrap();
         let mut planner = Planner::new(cfg(), &s);
         // Rough ground: eq. (31) caps the speed below the desired point's 0.1 m/s.
-        planner.set_terrain(&patch(|x, y| {
-            if ((x / 0.05).round() + (y / 0.05).round()) as i64 % 2 == 0 {
-                0.02
-            } else {
-                -0.02
-            }
-        }));
+        planner.set_terrain(&checkerboard());
         let cap = cfg().velocity.k_tci / planner.terrain_complexity_m();
         assert!(cap < 0.1, "{cap}");
         let tr = cfg().tracking;
         for k in 0..=4000 {
             let t = k as f64 * 0.005;
-            let e = StateEstimate {
-                position_m: [0.1 * t - 0.02, 0.0, 0.27],
-                orientation_wxyz: [1.0, 0.0, 0.0, 0.0],
-                ..Default::default()
-            };
+            let e = two_cm_behind(t);
             let forward = planner.plan(&s, &e, t).forward_mps;
             let p_only = cap + tr.k_position_per_s * 0.02;
             assert!((forward - p_only).abs() < 1e-9, "t {t}: {forward}");

@@ -269,9 +269,9 @@ impl Path {
 mod tests {
     use super::*;
 
-    #[test]
-    fn sine_path_has_the_papers_shape() {
-        let spec = PathSpec {
+    /// The paper's y = 0.5 sin(πx/2), x = 0.1 (t − 6), to x = 4 m.
+    fn paper_sine() -> PathSpec {
+        PathSpec {
             start_s: 6.0,
             speed_mps: 0.1,
             time_law: TimeLaw::AlongX,
@@ -281,7 +281,12 @@ mod tests {
                 wavelength_m: 4.0,
                 x_end_m: 4.0,
             },
-        };
+        }
+    }
+
+    #[test]
+    fn sine_path_has_the_papers_shape() {
+        let spec = paper_sine();
         let p = Path::new(&spec);
         let d = p.desired_at(16.0);
         // x = 0.1 (16 − 6) = 1: y = 0.5 sin(π/2) = 0.5, heading 0, curving right.
@@ -317,17 +322,7 @@ mod tests {
 
     #[test]
     fn the_desired_point_moves_smoothly_between_the_samples() {
-        let spec = PathSpec {
-            start_s: 6.0,
-            speed_mps: 0.1,
-            time_law: TimeLaw::AlongX,
-            curve: Curve::Sine {
-                origin_m: [0.0, 0.0],
-                amplitude_m: 0.5,
-                wavelength_m: 4.0,
-                x_end_m: 4.0,
-            },
-        };
+        let spec = paper_sine();
         let p = Path::new(&spec);
         // Every millisecond of the paper's law x = 0.1 (t − 6): x exact, y on the sine to
         // within the chord of one sample.
