@@ -49,13 +49,19 @@ fn run(launch: &str, label: &str) -> (&'static Run, Value) {
         Some((_, run)) => run,
         None => Box::leak(Box::new(run_launch(launch, label, &[]))),
     };
+    (run, checked(launch, run))
+}
+
+/// The summary of a paper run that completed without a fall, on the Kalman estimator, and left
+/// nothing behind.
+fn checked(launch: &str, run: &Run) -> Value {
     assert!(run.output.status.success(), "{launch}: {}", run.stderr());
     let s = run.summary();
     assert_eq!(s["outcome"], "completed");
     assert_eq!(s["fell"], false, "{launch} fell at {}", s["fell_at_s"]);
     assert_eq!(s["estimator"]["mode"], "kalman");
     assert_clean(run);
-    (run, s)
+    s
 }
 
 #[test]
@@ -169,11 +175,7 @@ fn with_the_papers_velocity_only_stance_k_f_holds_the_uphill_speed() {
     .map(|(launch, label)| std::thread::spawn(move || (launch, run_launch(launch, label, &[]))));
     let speeds = runs.map(|h| {
         let (launch, run) = h.join().expect("the run's thread");
-        let run = Box::leak(Box::new(run));
-        assert!(run.output.status.success(), "{launch}: {}", run.stderr());
-        let s = run.summary();
-        assert_eq!(s["fell"], false, "{launch} fell at {}", s["fell_at_s"]);
-        assert_clean(run);
+        let s = checked(launch, &run);
         let segment = |name: &str| {
             let g = s["segments"]
                 .as_array()
