@@ -18,7 +18,7 @@
 use iceoryx2::prelude::ZeroCopySend;
 
 /// Version of this contract; bumped on any change of layout or meaning.
-pub const CONTRACT_VERSION: u32 = 4;
+pub const CONTRACT_VERSION: u32 = 5;
 /// Legs of the robot.
 pub const NUM_LEGS: usize = 4;
 /// Actuated joints in one leg: hip roll, hip pitch, knee.
@@ -154,6 +154,18 @@ pub struct Header {
     /// The producer's compute time for this sample, ns (saturating; 0 when not measured).
     pub compute_ns: u32,
     pub inputs: Provenance,
+    /// [`header_flags`]: what kind of sample this is.
+    pub flags: u32,
+    pub _pad: u32,
+}
+
+/// Bits of [`Header::flags`].
+pub mod header_flags {
+    /// Lockstep only: the producer has done this tick and publishes nothing for it (its output
+    /// was dropped by an injected fault, or its input of this tick was unusable). The payload
+    /// is zeroed and must never be used; it tells the consumers waiting for this tick that
+    /// nothing will come, as a deadline passing does in real time.
+    pub const WITHHELD: u32 = 1;
 }
 
 impl Header {
@@ -167,7 +179,14 @@ impl Header {
             contract_version: CONTRACT_VERSION,
             compute_ns: 0,
             inputs,
+            flags: 0,
+            _pad: 0,
         }
+    }
+
+    /// Whether this is a lockstep "nothing for this tick" marker ([`header_flags::WITHHELD`]).
+    pub fn is_withheld(&self) -> bool {
+        self.flags & header_flags::WITHHELD != 0
     }
 
     /// Sets the compute time (saturating at u32::MAX ns).
@@ -183,7 +202,7 @@ impl Header {
 
 /// Implemented by every sample type: access to its header and a finiteness check of its
 /// floating-point payload (a sample with a NaN or inf is rejected, never acted on).
-pub trait Sample: Copy + core::fmt::Debug + ZeroCopySend + 'static {
+pub trait Sample: Copy + Default + core::fmt::Debug + ZeroCopySend + 'static {
     fn header(&self) -> &Header;
     fn header_mut(&mut self) -> &mut Header;
     /// True when every floating-point value of the payload is finite.
@@ -688,10 +707,32 @@ pub struct Control {
     /// The estimator instance whose estimates the planner and the VMC use; a hot standby
     /// estimates from every sensor sample but publishes only when it is named here.
     pub active_estimator: u32,
-    pub _pad: u32,
+    /// The stages that are down (dead, restarting): bit `1 << k` for [`ProducerKind`] `k`
+    /// ([`Control::is_down`]). In lockstep nobody waits for the output of a stage that is down.
+    pub down: u32,
+    /// This control applies to ticks from `from_tick` on; a consumer keeps the one before for
+    /// older ticks ([`ControlLatch`]). 0: at once. In lockstep the supervisor changes the control
+    /// only while the stack is held between two ticks, naming the first tick after the hold, so
+    /// every consumer (a lagging standby too) applies it at the same tick.
+    pub from_tick: u64,
 }
 
 impl Control {
+    /// Whether the stage of `kind` is down.
+    pub fn is_down(&self, kind: ProducerKind) -> bool {
+        self.down & (1 << kind as u32) != 0
+    }
+
+    /// Marks the stage of `kind` down or up.
+    pub fn set_down(&mut self, kind: ProducerKind, down: bool) {
+        let bit = 1 << kind as u32;
+        if down {
+            self.down |= bit;
+        } else {
+            self.down &= !bit;
+        }
+    }
+
     /// The planner instance whose plan serves `tick`.
     pub fn planner_for(&self, tick: u64) -> u32 {
         if tick >= self.active_from_tick {
@@ -714,6 +755,71 @@ impl Sample for Control {
     }
     fn is_consistent(&self) -> bool {
         SystemMode::from_wire(self.mode).is_some()
+    }
+}
+
+/// The [`Control`] in force at each tick: the newest one received whose `from_tick` has come;
+/// a newer one supersedes every older one, in force or pending.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct ControlLatch {
+    in_force: Control,
+    pending: Option<Control>,
+    /// Whether any control has been received.
+    heard: bool,
+}
+
+impl ControlLatch {
+    /// Takes in a received control.
+    pub fn offer(&mut self, c: Control) {
+        self.heard = true;
+        self.pending = Some(c);
+    }
+
+    /// The control in force at `tick` (ticks are asked in order).
+    pub fn for_tick(&mut self, tick: u64) -> Control {
+        if let Some(p) = self.pending
+            && p.from_tick <= tick
+        {
+            self.in_force = p;
+            self.pending = None;
+        }
+        self.in_force
+    }
+
+    /// The newest control received, in force or not.
+    pub fn newest(&self) -> Control {
+        self.pending.unwrap_or(self.in_force)
+    }
+
+    /// Whether a control has been received at all.
+    pub fn heard(&self) -> bool {
+        self.heard
+    }
+}
+
+/// Lockstep's clock gate: the sim publishes tick `k` only once `through_tick ≥ k`. The
+/// supervisor keeps it a bounded window ahead of the samples it has taken in (so a stalled
+/// supervisor loses none) and holds it where it must act between two ticks (a scheduled
+/// fault, a restart, a swap). Service [`ServiceNames::lockstep`].
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, ZeroCopySend)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize))]
+#[type_name("qv::LockstepRelease")]
+pub struct LockstepRelease {
+    pub header: Header,
+    /// The last tick the sim may publish.
+    pub through_tick: u64,
+}
+
+impl Sample for LockstepRelease {
+    fn header(&self) -> &Header {
+        &self.header
+    }
+    fn header_mut(&mut self) -> &mut Header {
+        &mut self.header
+    }
+    fn is_finite(&self) -> bool {
+        self.header.sim_time_s.is_finite()
     }
 }
 
@@ -904,13 +1010,13 @@ impl ServiceNames {
     pub fn fault(&self) -> String {
         self.name("supervisor/fault")
     }
+    /// [`LockstepRelease`], supervisor → sim (lockstep runs only).
+    pub fn lockstep(&self) -> String {
+        self.name("supervisor/lockstep")
+    }
     /// Request-response [`CtlRequest`] → [`CtlResponse`]: `supervisor ctl` → the supervisor.
     pub fn ctl(&self) -> String {
         self.name("supervisor/ctl")
-    }
-    /// Event service that wakes the supervisor when one of its children exits.
-    pub fn child_exit(&self) -> String {
-        self.name("supervisor/child_exit")
     }
 
     /// Prefix of every iceoryx2 file of this domain, in /dev/shm and iceoryx2's root folder.

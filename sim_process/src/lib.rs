@@ -12,9 +12,12 @@
 //! - a joint torque on a multibody is exact as an equal and opposite `add_torque` pair on the two
 //!   links it joins.
 
+pub mod drives;
+pub mod mjcf;
 mod noise;
 mod robot;
 mod world;
 
+pub use drives::{Drives, Torques};
 pub use robot::RobotBodies;
 pub use world::{Simulation, StepInput};

@@ -16,10 +16,10 @@ use runtime::ports::Qos;
 use runtime::{ClockMode, Inbox, Outbox, Process, ProcessArgs, Received, StatusReporter};
 use scenario::Scenario;
 use shm_types::{
-    ControlMode, GroundTruth, JointCommand, ProcessState, ProducerKind, Provenance, SensorSample,
-    TerrainPatch, WireEnum,
+    Control, ControlLatch, ControlMode, GroundTruth, JointCommand, LockstepRelease, ProcessState,
+    ProducerKind, Provenance, SensorSample, TerrainPatch, WireEnum,
 };
-use sim::{Simulation, StepInput};
+use sim::Simulation;
 
 #[derive(Parser, Debug)]
 #[command(about = "The simulated quadruped (rapier3d), torque-driven, with sensors.")]
@@ -40,6 +40,42 @@ struct Ports {
     status: StatusReporter,
 }
 
+/// Lockstep's inputs from the supervisor: the clock gate and the control (which stages are
+/// down).
+struct LockstepPorts {
+    release: Inbox<LockstepRelease>,
+    controls: Inbox<Control>,
+}
+
+struct Lockstep<'a> {
+    ports: &'a LockstepPorts,
+    through_tick: Option<u64>,
+    control: ControlLatch,
+}
+
+impl Lockstep<'_> {
+    fn take_in(&mut self) -> Result<()> {
+        let p = self.ports;
+        p.release.clear_events();
+        p.controls.clear_events();
+        if let Some(r) = p.release.latest()? {
+            self.through_tick = Some(r.through_tick);
+        }
+        while let Some(c) = p.controls.receive()? {
+            if let Received::Valid(c) = c {
+                self.control.offer(c);
+            }
+        }
+        Ok(())
+    }
+
+    /// Whether a command is coming for `tick`: the VMC and the estimate it needs are up.
+    fn expects_command(&mut self, tick: u64) -> bool {
+        let c = self.control.for_tick(tick);
+        !c.is_down(ProducerKind::Vmc) && !c.is_down(ProducerKind::Estimator)
+    }
+}
+
 fn run(cli: Cli) -> Result<()> {
     let args = cli.common;
     let robot = RobotDescription::load(&args.robot)?;
@@ -58,8 +94,29 @@ fn run(cli: Cli) -> Result<()> {
         commands: Inbox::new(&node, &names.command(), Qos::CONTROL)?.only_from(ProducerKind::Vmc),
         status,
     };
+    let lockstep_ports = match args.mode {
+        ClockMode::Lockstep => Some(LockstepPorts {
+            release: Inbox::new(&node, &names.lockstep(), Qos::CONTROL)?
+                .only_from(ProducerKind::Supervisor),
+            controls: Inbox::new(&node, &names.control(), Qos::CONTROL)?
+                .only_from(ProducerKind::Supervisor),
+        }),
+        ClockMode::Realtime => None,
+    };
     let waitset = runtime::waitset()?;
     let _guard = runtime::attach(&waitset, &ports.commands)?;
+    let _lockstep_guards = match &lockstep_ports {
+        Some(l) => Some((
+            runtime::attach(&waitset, &l.release)?,
+            runtime::attach(&waitset, &l.controls)?,
+        )),
+        None => None,
+    };
+    let mut lockstep = lockstep_ports.as_ref().map(|ports| Lockstep {
+        ports,
+        through_tick: None,
+        control: ControlLatch::default(),
+    });
 
     let mut gate = CommandGate {
         inbox: &ports.commands,
@@ -81,7 +138,6 @@ fn run(cli: Cli) -> Result<()> {
 
     let dt = scenario.sim.dt_s;
     let watchdog_ticks = (scenario.sim.watchdog_s / dt).ceil() as u64;
-    let lockstep_wait = Duration::from_secs_f64(scenario.sim.lockstep_wait_ms / 1000.0);
     let patch_period = scenario.sim.patch_period_ticks();
     let period_ns = (dt * 1e9) as u64;
     // Realtime: the wall-clock instant the next step is due. A step that overran a whole period
@@ -89,8 +145,7 @@ fn run(cli: Cli) -> Result<()> {
     // sim's priority, would starve the stack of the CPU while the robot runs blind).
     let mut due_ns = shm_types::monotonic_ns() + period_ns;
     let mut slips: u64 = 0;
-    let mut last_torques: Option<Torques> = None;
-    let mut ticks_without_command: u64 = 0;
+    let mut drives = sim::Drives::new(watchdog_ticks);
     let mut late: u64 = 0;
     // The command applied in the last step (its stamp, the step's start) and that cycle's
     // compute time, for the next ground truth.
@@ -100,6 +155,11 @@ fn run(cli: Cli) -> Result<()> {
     loop {
         let k = sim.tick();
         let t = sim.time_s();
+        if let Some(l) = lockstep.as_mut()
+            && let Wait::Terminate = released(&waitset, l, k, &mut ports.status)?
+        {
+            return Ok(());
+        }
         let started = Instant::now();
         let mut truth = sim.ground_truth();
         truth.header = ports.truth.header(k, t, Provenance::default());
@@ -123,13 +183,12 @@ fn run(cli: Cli) -> Result<()> {
             return Ok(());
         }
 
-        let fresh = match args.mode {
-            ClockMode::Lockstep => match command_lockstep(&waitset, &mut gate, k, lockstep_wait)? {
+        let fresh = match lockstep.as_mut() {
+            Some(l) => match command_lockstep(&waitset, &mut gate, l, k, &mut ports.status)? {
                 Wait::Terminate => return Ok(()),
-                Wait::Command(c) => Some(c),
-                Wait::Missing => None,
+                Wait::Done(c) => c,
             },
-            ClockMode::Realtime => {
+            None => {
                 sleep_until_ns(due_ns);
                 due_ns += period_ns;
                 let now = shm_types::monotonic_ns();
@@ -144,41 +203,23 @@ fn run(cli: Cli) -> Result<()> {
                 if terminating(&node) {
                     return Ok(());
                 }
-                gate.for_tick(k)?
+                gate.for_tick(k)?.command
             }
         };
         let step_at = shm_types::monotonic_ns();
         applied = (fresh.map_or(0, |(_, stamp)| stamp), step_at);
-        let (input, held) = match fresh {
-            Some((torques, _)) => {
-                ticks_without_command = 0;
-                last_torques = Some(torques);
-                (StepInput::Torques(torques), false)
-            }
-            None => {
-                late += 1;
-                sim.count_late_command();
-                // Realtime: a command that came after its tick still shows a live controller:
-                // it is applied (held, counted late) and keeps the watchdog off. Lockstep has
-                // no lag (the sim waits), so an older command there is only stale.
-                let late_command = match args.mode {
-                    ClockMode::Realtime => gate.take_late(k, watchdog_ticks),
-                    ClockMode::Lockstep => None,
-                };
-                if let Some(torques) = late_command {
-                    ticks_without_command = 0;
-                    last_torques = Some(torques);
-                } else {
-                    ticks_without_command += 1;
-                }
-                match last_torques {
-                    Some(t) if ticks_without_command < watchdog_ticks => {
-                        (StepInput::Torques(t), true)
-                    }
-                    _ => (StepInput::Watchdog, true),
-                }
-            }
+        if fresh.is_none() {
+            late += 1;
+            sim.count_late_command();
+        }
+        // Realtime: a command that came after its tick still shows a live controller: it is
+        // applied (held, counted late) and keeps the watchdog off. Lockstep has no lag (the sim
+        // waits), so an older command there is only stale.
+        let late_command = match (fresh, &lockstep) {
+            (None, None) => gate.take_late(k, watchdog_ticks),
+            _ => None,
         };
+        let (input, held) = drives.input(fresh.map(|(t, _)| t), late_command);
         let step_started = Instant::now();
         sim.step(input, held);
         let step_ns = step_started.elapsed().as_nanos() as u64;
@@ -189,15 +230,20 @@ fn run(cli: Cli) -> Result<()> {
     }
 }
 
-type Torques = [f64; shm_types::NUM_JOINTS];
+type Torques = sim::Torques;
 
-/// How the lockstep wait for a command ended.
-enum Wait {
-    /// The torques and the command's publish stamp.
-    Command((Torques, u64)),
-    /// Not there within the wait: the previous command is held.
-    Missing,
+/// How a lockstep wait ended.
+enum Wait<T> {
+    Done(T),
     Terminate,
+}
+
+/// What the commands pending said about one tick.
+struct TickCommand {
+    /// The torques and the command's publish stamp.
+    command: Option<(Torques, u64)>,
+    /// The VMC has done the tick: a command, a withheld marker, or a refused command.
+    done: bool,
 }
 
 /// Takes in commands: a command beyond the drives' torque limit is refused (counted), not
@@ -224,11 +270,18 @@ impl CommandGate<'_> {
             .map(|(_, torques)| torques)
     }
 
-    /// The torques of the valid command for tick `k` among those pending, if it is there.
-    fn for_tick(&mut self, k: u64) -> Result<Option<(Torques, u64)>> {
+    /// The valid command for tick `k` among those pending, if it is there, and whether the
+    /// VMC has done tick `k`.
+    fn for_tick(&mut self, k: u64) -> Result<TickCommand> {
         self.inbox.clear_events();
-        let mut found = None;
+        let mut found = TickCommand {
+            command: None,
+            done: false,
+        };
         while let Some(received) = self.inbox.receive()? {
+            if received.done_tick() == Some(k) {
+                found.done = true;
+            }
             let Received::Valid(c) = received else {
                 continue;
             };
@@ -243,10 +296,10 @@ impl CommandGate<'_> {
                 self.late = Some((c.header.tick, c.torque_nm));
             }
             if c.header.tick == k {
-                found = Some((c.torque_nm, c.header.stamp_ns));
+                found.command = Some((c.torque_nm, c.header.stamp_ns));
             }
         }
-        if found.is_some() {
+        if found.command.is_some() {
             // Older late commands are superseded by the one for this tick.
             self.late = None;
         }
@@ -254,28 +307,59 @@ impl CommandGate<'_> {
     }
 }
 
-/// Lockstep: waits until the command of tick `k` arrives, at most `wait`.
+/// One bounded wait of the WaitSet; `Terminate` on SIGTERM/SIGINT (another signal, e.g. SIGCONT
+/// after a stall, is not a reason to stop). A process waiting here is alive: it reports so.
+fn wait_once(waitset: &WaitSet<ipc::Service>, status: &mut StatusReporter) -> Result<Wait<()>> {
+    let woke = waitset
+        .wait_and_process_once_with_timeout(|_| CallbackProgression::Continue, runtime::WAIT_SLICE)
+        .map_err(|e| anyhow::anyhow!("{e:?}"))
+        .context("waiting in lockstep")?;
+    status.idle()?;
+    Ok(match woke {
+        WaitSetRunResult::TerminationRequest => Wait::Terminate,
+        _ => Wait::Done(()),
+    })
+}
+
+/// Lockstep: waits until the supervisor releases tick `k` (it holds the clock to take every
+/// sample in, or to act between two ticks). No timeout: a stalled supervisor stalls the run.
+fn released(
+    waitset: &WaitSet<ipc::Service>,
+    l: &mut Lockstep,
+    k: u64,
+    status: &mut StatusReporter,
+) -> Result<Wait<()>> {
+    loop {
+        l.take_in()?;
+        if l.through_tick.is_some_and(|t| t >= k) {
+            return Ok(Wait::Done(()));
+        }
+        if let Wait::Terminate = wait_once(waitset, status)? {
+            return Ok(Wait::Terminate);
+        }
+    }
+}
+
+/// Lockstep: waits until the VMC has done tick `k`, for as long as it and the estimator are up
+/// (the supervisor says when one is down: its pidfd, not a clock). No timeout: a stall of any
+/// process stalls the run and changes nothing in it.
 fn command_lockstep(
     waitset: &WaitSet<ipc::Service>,
     commands: &mut CommandGate,
+    l: &mut Lockstep,
     k: u64,
-    wait: Duration,
-) -> Result<Wait> {
-    let deadline = Instant::now() + wait;
+    status: &mut StatusReporter,
+) -> Result<Wait<Option<(Torques, u64)>>> {
     loop {
-        if let Some(t) = commands.for_tick(k)? {
-            return Ok(Wait::Command(t));
+        let tick = commands.for_tick(k)?;
+        if tick.command.is_some() || tick.done {
+            return Ok(Wait::Done(tick.command));
         }
-        let left = deadline.saturating_duration_since(Instant::now());
-        if left.is_zero() {
-            return Ok(Wait::Missing);
+        l.take_in()?;
+        if !l.expects_command(k) {
+            return Ok(Wait::Done(None));
         }
-        let woke = waitset
-            .wait_and_process_once_with_timeout(|_| CallbackProgression::Continue, left)
-            .map_err(|e| anyhow::anyhow!("{e:?}"))
-            .context("waiting for the joint command")?;
-        // Interrupt (another signal, e.g. SIGCONT after a stall) is not a reason to stop.
-        if woke == WaitSetRunResult::TerminationRequest {
+        if let Wait::Terminate = wait_once(waitset, status)? {
             return Ok(Wait::Terminate);
         }
     }

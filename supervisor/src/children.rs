@@ -71,7 +71,9 @@ pub struct Child {
     pub unresponsive: bool,
     /// Started as a hot standby (`--standby`): silent until named the active one.
     pub standby: bool,
-    recent_restarts: VecDeque<Instant>,
+    /// Sim times of the restarts within the policy's window (sim time, so that a lockstep
+    /// run's restarts do not depend on the machine's speed).
+    recent_restarts: VecDeque<f64>,
     proc: Option<std::process::Child>,
     pidfd: Option<PidFd>,
 }
@@ -179,11 +181,18 @@ impl Children {
 
     /// Starts a child that died again (its restart count goes up); `standby`: as a hot
     /// standby.
-    pub fn respawn(&mut self, index: usize, ctx: &SpawnContext, standby: bool) -> Result<()> {
+    /// `now_s` is the sim time.
+    pub fn respawn(
+        &mut self,
+        index: usize,
+        ctx: &SpawnContext,
+        standby: bool,
+        now_s: f64,
+    ) -> Result<()> {
         let c = &mut self.list[index];
         c.standby = standby;
         c.restarts += 1;
-        c.recent_restarts.push_back(Instant::now());
+        c.recent_restarts.push_back(now_s);
         start(c, ctx)
     }
 
@@ -215,7 +224,8 @@ impl Children {
     }
 
     /// The restart decision for a child that died with `status`.
-    pub fn after_exit(&mut self, index: usize, status: ExitStatus) -> AfterExit {
+    /// `now_s` is the sim time.
+    pub fn after_exit(&mut self, index: usize, status: ExitStatus, now_s: f64) -> AfterExit {
         let c = &mut self.list[index];
         let failed = !status.success();
         let restart = match c.restart.when {
@@ -226,11 +236,11 @@ impl Children {
         if !restart {
             return AfterExit::Stay;
         }
-        let window = Duration::from_secs_f64(c.restart.window_s);
+        let window_s = c.restart.window_s;
         while c
             .recent_restarts
             .front()
-            .is_some_and(|t| t.elapsed() > window)
+            .is_some_and(|t| now_s - t > window_s)
         {
             c.recent_restarts.pop_front();
         }

@@ -54,6 +54,11 @@ pub struct Stage {
     silent: bool,
     /// Misses since the supervisor last took them.
     pub notes: Vec<MissNote>,
+    /// The tick of the sample being judged (or the tick a silence began at).
+    judged_tick: u64,
+    /// Every engagement (true) and release (false) of the policy, with the tick it was judged
+    /// at: lockstep acts on them a fixed number of ticks later.
+    flips: Vec<(u64, bool)>,
 }
 
 impl Stage {
@@ -63,6 +68,8 @@ impl Stage {
             period,
             silent: false,
             notes: Vec::new(),
+            judged_tick: 0,
+            flips: Vec::new(),
             process,
             budget_ns: (d.budget_us * 1e3) as u64,
             policy: d.on_miss,
@@ -124,6 +131,7 @@ impl Stage {
         };
         if engage && !self.engaged {
             self.engaged = true;
+            self.flips.push((self.judged_tick, true));
             log.log(
                 "policy_engaged",
                 self.process,
@@ -143,6 +151,8 @@ impl Stage {
         };
         if !self.silent && tick > last + after {
             self.silent = true;
+            // The silence began at a tick of its own, however late the supervisor saw it.
+            self.judged_tick = last + after + 1;
             self.consecutive_misses = self
                 .consecutive_misses
                 .saturating_add(((tick - last) / self.period) as u32);
@@ -175,12 +185,27 @@ impl Stage {
         self.consecutive_ok = self.consecutive_ok.saturating_add(1);
         if self.engaged && self.consecutive_ok >= self.recover_after {
             self.engaged = false;
+            self.flips.push((self.judged_tick, false));
             log.log(
                 "policy_released",
                 self.process,
                 json!({"on_time_in_a_row": self.consecutive_ok}),
             );
         }
+    }
+
+    /// Whether the policy was engaged by the judgement of the samples up to `tick`.
+    pub fn engaged_as_of(&self, tick: u64) -> bool {
+        self.flips
+            .iter()
+            .rev()
+            .find(|(t, _)| *t <= tick)
+            .is_some_and(|(_, on)| *on)
+    }
+
+    /// The ticks of the engagements and releases so far.
+    pub fn flip_ticks(&self) -> impl Iterator<Item = u64> + '_ {
+        self.flips.iter().map(|(t, _)| *t)
     }
 
     /// Forgets the last tick (after a restart, the gap is the crash's, already an incident).
@@ -300,6 +325,7 @@ impl Deadlines {
             return;
         };
         let gap = s.last_tick.map_or(0, |l| tick.saturating_sub(l + 1));
+        s.judged_tick = tick;
         s.last_tick = Some(tick);
         s.output();
         if gap > 0 {
@@ -329,6 +355,7 @@ impl Deadlines {
         };
         let tick = p.header.tick;
         let skipped = due.map_or(0, |d| tick.saturating_sub(d) / period);
+        s.judged_tick = tick;
         s.last_tick = Some(tick);
         s.output();
         if skipped > 0 {
@@ -377,6 +404,7 @@ impl Deadlines {
         let Some(s) = self.vmc.as_mut() else {
             return;
         };
+        s.judged_tick = tick;
         s.last_tick = Some(tick);
         s.output();
         let gap = gap_ticks.len() as u64;

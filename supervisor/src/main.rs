@@ -15,6 +15,7 @@ mod figures;
 mod latency;
 mod launch;
 mod leg_test;
+mod lockstep;
 mod mcap_log;
 mod pipeline;
 mod plot;

@@ -15,8 +15,9 @@ use runtime::{ClockMode, Domain, Inbox, Outbox};
 use serde::Serialize;
 use serde_json::json;
 use shm_types::{
-    Control, FaultKind, FaultOrder, GroundTruth, JointCommand, PlanSample, ProcessState,
-    ProcessStatus, ProducerId, ProducerKind, Provenance, StateEstimate, SystemMode, WireEnum,
+    Control, FaultKind, FaultOrder, GroundTruth, JointCommand, LockstepRelease, PlanSample,
+    ProcessState, ProcessStatus, ProducerId, ProducerKind, Provenance, StateEstimate, SystemMode,
+    WireEnum,
 };
 
 use crate::RunArgs;
@@ -32,12 +33,26 @@ use crate::figures::{
 use crate::latency::{LatencyMeter, Percentiles};
 use crate::launch::{Fault, HOT_STANDBY, Launch, ResolvedProcess, ResolvedSwap};
 use crate::leg_test::{LegTestFigures, LegTestMeter};
+use crate::lockstep::{Gate, Marks};
 use crate::mcap_log::{self, Logged, McapLog};
 use crate::record::Recorder;
 use crate::replay::{self, ReplayRecorder};
 
+mod holds;
+
+use holds::{Action, Busy, PolicyView};
+
 /// Longest wait of the supervisor's loop; a child's exit or a sample wakes it sooner.
 const POLL: Duration = Duration::from_millis(5);
+/// The same in lockstep, where the sim waits for the supervisor to take its samples in: at
+/// 1 ms a window of `LOCKSTEP_WINDOW` ticks keeps the sim going up to 128 × real time.
+const POLL_LOCKSTEP: Duration = Duration::from_millis(1);
+/// Lockstep: how many ticks the sim may run beyond the samples the supervisor has taken in
+/// (within every watched service's subscriber buffer of 256), and how many ticks after the
+/// samples that call for it a deadline policy engages.
+const LOCKSTEP_WINDOW: u64 = 128;
+/// Realtime: after the sim's last tick, how long the last command may take to come in.
+const LAST_COMMAND_WAIT: Duration = Duration::from_millis(200);
 /// How often the control sample is repeated (a restarted process reads the last one).
 const CONTROL_REPEAT: Duration = Duration::from_millis(500);
 /// How often the live status line is redrawn.
@@ -291,6 +306,8 @@ struct Ports {
     command: Inbox<JointCommand>,
     control: Outbox<Control>,
     fault: Outbox<FaultOrder>,
+    /// Lockstep runs only.
+    lockstep: Option<Outbox<LockstepRelease>>,
 }
 
 enum Ended {
@@ -391,13 +408,23 @@ fn execute(args: &RunArgs, launch: &Launch) -> Result<SummaryOut> {
                 .only_from(ProducerKind::Vmc),
             control: Outbox::new(&node, &names.control(), Qos::CONTROL, me)?,
             fault: Outbox::new(&node, &names.fault(), Qos::CONTROL, me)?,
+            lockstep: match mode {
+                ClockMode::Lockstep => {
+                    Some(Outbox::new(&node, &names.lockstep(), Qos::CONTROL, me)?)
+                }
+                ClockMode::Realtime => None,
+            },
         };
         let ctl = CtlServer::new(&node, &domain)?;
         let waitset = WaitSetBuilder::new()
             .create::<ipc::Service>()
             .map_err(|e| anyhow!("{e:?}"))?;
+        let poll = match mode {
+            ClockMode::Lockstep => POLL_LOCKSTEP,
+            ClockMode::Realtime => POLL,
+        };
         let _tick = waitset
-            .attach_interval(POLL)
+            .attach_interval(poll)
             .map_err(|e| anyhow!("{e:?}"))?;
         let _status = runtime::attach(&waitset, &ports.status)?;
         let ctx = SpawnContext {
@@ -579,6 +606,9 @@ struct Swap {
     /// Set once the control sample announced the switch.
     switch_tick: Option<u64>,
     answer: Option<Pending>,
+    /// The newest tick the candidate planned (lockstep waits for it to catch up before the
+    /// switch).
+    last_plan_tick: Option<u64>,
 }
 
 /// The watching part of a run.
@@ -641,6 +671,22 @@ struct Supervisor<'a> {
     status_line: bool,
     /// A reason to end the run as failed.
     fatal: Option<String>,
+    mode: ClockMode,
+    /// Lockstep: the clock gate, and what the last drain had seen.
+    gate: Option<Gate>,
+    marks: Marks,
+    /// Lockstep: what the supervisor does at each hold, by the tick it lands at.
+    actions: BTreeMap<u64, Vec<Action>>,
+    /// Lockstep: the hold being acted at, and what must finish before it is lifted.
+    acted_at: Option<u64>,
+    busy: Vec<Busy>,
+    /// The deadline policies and the sim's watchdog as the mode sees them (lockstep: as of a
+    /// window before the last hold).
+    policy: PolicyView,
+    /// Every change of the sim's watchdog (tick, on), for lockstep's view of it.
+    watchdog_flips: Vec<(u64, bool)>,
+    /// Policy changes already given a hold (per source: estimator, planner, VMC, watchdog).
+    flips_seen: [usize; 4],
 }
 
 impl<'a> Supervisor<'a> {
@@ -718,6 +764,15 @@ impl<'a> Supervisor<'a> {
             last_status_line: Instant::now(),
             status_line: std::io::stderr().is_terminal(),
             fatal: None,
+            mode,
+            gate: (mode == ClockMode::Lockstep).then(|| Gate::new(LOCKSTEP_WINDOW)),
+            marks: Marks::default(),
+            actions: BTreeMap::new(),
+            acted_at: None,
+            busy: Vec::new(),
+            policy: PolicyView::default(),
+            watchdog_flips: Vec::new(),
+            flips_seen: [0; 4],
         }
     }
 
@@ -767,7 +822,11 @@ impl<'a> Supervisor<'a> {
     }
 
     fn run(&mut self) -> Result<Ended> {
+        // A launch without a planner: nobody waits for plans.
+        self.control
+            .set_down(ProducerKind::Planner, !self.has_planner());
         self.publish_control()?;
+        self.schedule_lockstep();
         let ready_timeout = Duration::from_secs_f64(self.launch.file.ready_timeout_s);
         let instances = self
             .launch
@@ -833,19 +892,22 @@ impl<'a> Supervisor<'a> {
             self.scheduled()?;
             self.serve_ctl()?;
             self.step_swap()?;
+            self.step_lockstep()?;
             self.children.enforce_grace();
             self.draw_status_line();
             if self.stop_requested {
                 return Ok(Ended::Stopped);
             }
             // The sim finishes right after publishing the last tick's sensors: the command the
-            // controllers compute from them is still on its way.
-            let command_wait =
-                Duration::from_secs_f64(self.launch.scenario.sim.lockstep_wait_ms / 1e3);
+            // controllers compute from them is still on its way. In lockstep it comes for as
+            // long as the VMC is up; in real time it may be late.
             let last_command_in = self.last_command_tick.is_some_and(|k| k >= last_tick)
-                || self
-                    .finished_at
-                    .is_some_and(|at| at.elapsed() >= command_wait);
+                || match self.mode {
+                    ClockMode::Lockstep => !self.commands_expected(),
+                    ClockMode::Realtime => self
+                        .finished_at
+                        .is_some_and(|at| at.elapsed() >= LAST_COMMAND_WAIT),
+                };
             let done = self.sim_finished
                 && last_command_in
                 && self
@@ -899,12 +961,20 @@ impl<'a> Supervisor<'a> {
                 self.meters.course.add(&t);
                 self.sim_time_s = t.header.sim_time_s;
                 self.sim_tick = t.header.tick;
+                self.marks.truth = Some(t.header.tick);
                 self.log.sim_time_s = self.sim_time_s;
-                self.watchdog_active = t.watchdog_ticks > self.watchdog_ticks;
+                let watchdog = t.watchdog_ticks > self.watchdog_ticks;
+                if watchdog != self.watchdog_active {
+                    self.watchdog_flips.push((t.header.tick, watchdog));
+                }
+                self.watchdog_active = watchdog;
                 self.watchdog_ticks = t.watchdog_ticks;
             }
         }
         while let Some(r) = self.ports.estimate.receive()? {
+            if r.producer().map(|p| p.instance) == Some(self.control.active_estimator) {
+                self.marks.estimate = self.marks.estimate.max(r.done_tick());
+            }
             if let runtime::Received::Valid(e) = r {
                 self.meters.mcap.log(Logged::Estimate(e))?;
                 self.last_estimate = Some(e);
@@ -924,6 +994,7 @@ impl<'a> Supervisor<'a> {
         }
         let limit = self.launch.robot.joints.torque_limit_nm;
         while let Some(r) = self.ports.command.receive()? {
+            self.marks.command = self.marks.command.max(r.done_tick());
             if let runtime::Received::Valid(c) = r {
                 self.meters.mcap.log(Logged::Command(c))?;
                 if c.torque_nm.iter().any(|t| t.abs() > limit) {
@@ -1021,6 +1092,7 @@ impl<'a> Supervisor<'a> {
             && instance == sw.to_instance
         {
             sw.valid_plans += 1;
+            sw.last_plan_tick = sw.last_plan_tick.max(Some(p.header.tick));
         }
         if instance == self.control.planner_for(p.header.tick) {
             self.plan_valid_for_s = p.valid_for_s;
@@ -1130,7 +1202,7 @@ impl<'a> Supervisor<'a> {
                 ));
                 return Ok(());
             }
-            let decision = self.children.after_exit(e.index, e.status);
+            let decision = self.children.after_exit(e.index, e.status, self.sim_time_s);
             let restarted = matches!(decision, AfterExit::Restart(_));
             let by_standby = takeover;
             self.incidents.push(Incident {
@@ -1147,6 +1219,13 @@ impl<'a> Supervisor<'a> {
             });
             match decision {
                 AfterExit::Restart(wait) => {
+                    // Lockstep: the backoff is sim time, the restart a hold.
+                    if let Some(g) = &self.gate {
+                        let dt = self.launch.scenario.sim.dt_s;
+                        let died = g.reached().unwrap_or_else(|| g.first_unreleased());
+                        let at = died + ((wait.as_secs_f64() / dt).ceil() as u64).max(1);
+                        self.at_hold(at, Action::Restart(e.index));
+                    }
                     self.log.log(
                         "restart_scheduled",
                         &name,
@@ -1178,9 +1257,11 @@ impl<'a> Supervisor<'a> {
         dead: u32,
         detection_ms: Option<f64>,
     ) -> Result<Option<(f64, Instant)>> {
-        let standby = self.children.list.iter().position(|c| {
-            c.name == name && c.instance != dead && c.life == Life::Up && !c.unresponsive
-        });
+        let standby = self
+            .children
+            .list
+            .iter()
+            .position(|c| c.name == name && c.instance != dead && self.is_up(c));
         let Some(index) = standby else {
             return Ok(None);
         };
@@ -1223,7 +1304,12 @@ impl<'a> Supervisor<'a> {
         self.domain.remove_dead_nodes()
     }
 
+    /// Realtime: restarts whose backoff is over (lockstep restarts at a hold,
+    /// [`Action::Restart`]).
     fn restart_due(&mut self) -> Result<()> {
+        if self.mode == ClockMode::Lockstep {
+            return Ok(());
+        }
         for index in 0..self.children.list.len() {
             let Life::Backoff { at } = self.children.list[index].life else {
                 continue;
@@ -1231,36 +1317,59 @@ impl<'a> Supervisor<'a> {
             if Instant::now() < at {
                 continue;
             }
-            let name = self.children.list[index].name.clone();
-            let instance = self.children.list[index].instance;
-            // A VMC or estimator restarted while its standby is the active one is the new
-            // standby: the stage's tracking goes on with the active one.
-            let standby =
-                HOT_STANDBY.contains(&name.as_str()) && instance != self.active_instance(&name);
-            self.children.respawn(index, self.ctx, standby)?;
-            if !standby && let Some(stage) = self.deadlines.stage_mut(&name) {
-                stage.restart();
-            }
-            if name == "planner" {
-                self.deadlines.planner_changed();
-            }
-            let c = &self.children.list[index];
-            self.log.log(
-                "restarted",
-                &name,
-                json!({"pid": c.pid, "restarts": c.restarts}),
-            );
+            self.restart(index)?;
         }
         Ok(())
     }
 
-    /// Whether the current process called `name` is up (not dead, not restarting, not
-    /// unresponsive).
+    /// Starts child `index` again.
+    fn restart(&mut self, index: usize) -> Result<()> {
+        let name = self.children.list[index].name.clone();
+        let instance = self.children.list[index].instance;
+        // A VMC or estimator restarted while its standby is the active one is the new standby:
+        // the stage's tracking goes on with the active one.
+        let standby =
+            HOT_STANDBY.contains(&name.as_str()) && instance != self.active_instance(&name);
+        self.children
+            .respawn(index, self.ctx, standby, self.sim_time_s)?;
+        if !standby && let Some(stage) = self.deadlines.stage_mut(&name) {
+            stage.restart();
+        }
+        if name == "planner" {
+            self.deadlines.planner_changed();
+        }
+        let c = &self.children.list[index];
+        self.log.log(
+            "restarted",
+            &name,
+            json!({"pid": c.pid, "restarts": c.restarts}),
+        );
+        Ok(())
+    }
+
+    /// Whether the current process called `name` is up (not dead, not restarting, and in real
+    /// time not unresponsive: in lockstep a live process that is slow or stalled is waited
+    /// for, and only its death counts).
     fn is_running(&self, name: &str) -> bool {
-        self.in_use(name).is_some_and(|i| {
-            let c = &self.children.list[i];
-            c.life == Life::Up && !c.unresponsive
-        })
+        self.in_use(name)
+            .is_some_and(|i| self.is_up(&self.children.list[i]))
+    }
+
+    fn is_up(&self, c: &crate::children::Child) -> bool {
+        c.life == Life::Up && (self.mode == ClockMode::Lockstep || !c.unresponsive)
+    }
+
+    fn has_planner(&self) -> bool {
+        self.launch
+            .processes
+            .iter()
+            .any(|p| p.spec.name == "planner")
+    }
+
+    /// Lockstep: whether the sim waits for a command every tick (the VMC and the estimate it
+    /// needs are up).
+    fn commands_expected(&self) -> bool {
+        !self.control.is_down(ProducerKind::Vmc) && !self.control.is_down(ProducerKind::Estimator)
     }
 
     /// The child the run uses for `name`: for the planner the active instance (not a swap's
@@ -1335,26 +1444,42 @@ impl<'a> Supervisor<'a> {
         }
     }
 
-    /// The system mode from the deadlines' policies and the processes that are down.
+    /// The system mode from the deadlines' policies and the processes that are down, and which
+    /// stages are down; published on a change (in lockstep a policy changes the mode only at a
+    /// hold, [`PolicyView`]).
     fn update_mode(&mut self) -> Result<()> {
-        let engaged = |s: &Option<crate::deadlines::Stage>| s.as_ref().is_some_and(|s| s.engaged);
-        let has_planner = self
-            .launch
-            .processes
-            .iter()
-            .any(|p| p.spec.name == "planner");
-        let mode = if engaged(&self.deadlines.estimator) || !self.is_running("estimator") {
+        if self.mode == ClockMode::Realtime {
+            let engaged =
+                |s: &Option<crate::deadlines::Stage>| s.as_ref().is_some_and(|s| s.engaged);
+            self.policy = PolicyView {
+                estimator: engaged(&self.deadlines.estimator),
+                planner: engaged(&self.deadlines.planner),
+                vmc: engaged(&self.deadlines.vmc),
+                watchdog: self.watchdog_active,
+            };
+        }
+        let p = self.policy;
+        let (estimator, vmc, planner) = (
+            self.is_running("estimator"),
+            self.is_running("vmc"),
+            !self.has_planner() || self.is_running("planner"),
+        );
+        let mode = if p.estimator || !estimator {
             SystemMode::SafeStand
-        } else if engaged(&self.deadlines.vmc) || !self.is_running("vmc") || self.watchdog_active {
+        } else if p.vmc || !vmc || p.watchdog {
             SystemMode::Watchdog
-        } else if engaged(&self.deadlines.planner) || (has_planner && !self.is_running("planner")) {
+        } else if p.planner || !planner {
             SystemMode::HoldPlan
         } else {
             SystemMode::Nominal
         };
+        let mut next = self.control;
+        next.mode = mode.to_wire();
+        next.set_down(ProducerKind::Estimator, !estimator);
+        next.set_down(ProducerKind::Vmc, !vmc);
+        next.set_down(ProducerKind::Planner, !planner);
         let old = SystemMode::from_wire(self.control.mode).unwrap_or_default();
         if mode != old {
-            self.control.mode = mode.to_wire();
             self.mode_changes.push(ModeChange {
                 at_s: self.sim_time_s,
                 from: old.name(),
@@ -1365,14 +1490,25 @@ impl<'a> Supervisor<'a> {
                 "supervisor",
                 json!({"from": old.name(), "to": mode.name()}),
             );
+        }
+        if next != self.control {
+            self.control = next;
             self.publish_control()?;
         } else if self.last_control.elapsed() >= CONTROL_REPEAT {
-            self.publish_control()?;
+            self.repeat_control()?;
         }
         Ok(())
     }
 
+    /// Publishes a changed control: it applies from the hold the stack is at (lockstep), at
+    /// once otherwise.
     fn publish_control(&mut self) -> Result<()> {
+        self.control.from_tick = self.gate.as_ref().and_then(Gate::reached).unwrap_or(0);
+        self.repeat_control()
+    }
+
+    /// Publishes the control as it is (a restarted process reads the last one).
+    fn repeat_control(&mut self) -> Result<()> {
         self.last_control = Instant::now();
         let mut c = self.control;
         c.header = self
@@ -1385,8 +1521,12 @@ impl<'a> Supervisor<'a> {
         Ok(())
     }
 
-    /// Scheduled faults and swaps whose sim time has come.
+    /// Realtime: scheduled faults and swaps whose sim time has come (lockstep gives them holds,
+    /// [`Supervisor::schedule_lockstep`]).
     fn scheduled(&mut self) -> Result<()> {
+        if self.mode == ClockMode::Lockstep {
+            return Ok(());
+        }
         while self
             .scheduled_faults
             .first()
@@ -1425,8 +1565,10 @@ impl<'a> Supervisor<'a> {
             .with_context(|| format!("no running process `{process}`"))?;
         let instance = self.children.list[index].instance;
         let pid = self.children.list[index].pid;
-        // Faults on outputs start a few ticks ahead, so the order is there before its tick.
-        let from_tick = self.sim_tick + 2 * self.launch.planner_period_ticks.max(5);
+        // Faults on outputs start a few ticks ahead, so the order is there before its tick; in
+        // lockstep at the hold's tick (the stack waits between two ticks).
+        let hold = self.gate.as_ref().and_then(Gate::reached);
+        let from_tick = hold.unwrap_or(self.sim_tick + 2 * self.launch.planner_period_ticks.max(5));
         let order = |kind: FaultKind, ticks: u64, delay_us: u64| FaultOrder {
             target: ProducerId::new(kind_of(process), instance),
             kind: kind.to_wire(),
@@ -1435,7 +1577,7 @@ impl<'a> Supervisor<'a> {
             delay_us,
             ..Default::default()
         };
-        let now_tick = self.sim_tick;
+        let now_tick = hold.unwrap_or(self.sim_tick);
         let (o, window) = match fault {
             Fault::Kill { sigterm } => {
                 let sig = if sigterm {
@@ -1447,6 +1589,9 @@ impl<'a> Supervisor<'a> {
                     bail!("`{process}` is not running");
                 }
                 self.kills.push((index, Instant::now()));
+                if hold.is_some() {
+                    self.busy.push(Busy::Exit(index));
+                }
                 (None, (now_tick, now_tick))
             }
             Fault::Stall { duration_ms } => {
@@ -1585,6 +1730,18 @@ impl<'a> Supervisor<'a> {
                         base,
                     );
                     match checked {
+                        Ok((config, program)) if self.gate.is_some() => {
+                            let at = self.next_free_hold();
+                            self.at_hold(
+                                at,
+                                Action::Swap {
+                                    process,
+                                    config,
+                                    program,
+                                    answer: Some(pending),
+                                },
+                            );
+                        }
                         Ok((config, program)) => {
                             if let Err(e) =
                                 self.begin_swap(&process, config, program, Some(pending))
@@ -1598,6 +1755,17 @@ impl<'a> Supervisor<'a> {
                 Request::Inject { process, fault_ron } => {
                     let parsed: Result<Fault, _> = ron::from_str(&fault_ron);
                     match parsed {
+                        Ok(fault) if self.gate.is_some() => {
+                            let at = self.next_free_hold();
+                            self.at_hold(
+                                at,
+                                Action::Fault {
+                                    process,
+                                    fault,
+                                    answer: Some(pending),
+                                },
+                            );
+                        }
                         Ok(f) => match self.inject(&process, f) {
                             Ok(()) => ctl::answer(pending, true, "injected"),
                             Err(e) => ctl::answer(pending, false, &format!("{e:#}")),
@@ -1633,6 +1801,7 @@ impl<'a> Supervisor<'a> {
             "mode": SystemMode::from_wire(self.control.mode).unwrap_or_default().name(),
             "active_planner": self.control.active_planner,
             "swap_in_progress": self.swap.is_some(),
+            "lockstep_complete_through": self.gate.as_ref().and_then(Gate::complete_through),
             "deadline_misses": self.deadlines.summary().iter().map(|(k, v)| (k.clone(), v.total)).collect::<BTreeMap<_, _>>(),
             "processes": processes,
         })
@@ -1690,25 +1859,33 @@ impl<'a> Supervisor<'a> {
             valid_plans: 0,
             switch_tick: None,
             answer,
+            last_plan_tick: None,
         });
+        if let Some(hold) = self.gate.as_ref().and_then(Gate::reached) {
+            // Lockstep: the stack waits for the candidate to be ready, and switches at the first
+            // plan boundary after its warm-up (every valid plan counted by then).
+            self.busy.push(Busy::Up(candidate));
+            let period = self.launch.planner_period_ticks.max(1);
+            let at = (hold + self.warmup_plans() * period).div_ceil(period) * period;
+            self.at_hold(at, Action::SwapCheckpoint);
+        }
         Ok(())
     }
 
     /// Advances the swap in progress: warm-up, the switch at a tick boundary, rollback on
     /// timeout.
     fn step_swap(&mut self) -> Result<()> {
+        let warmup_plans = self.warmup_plans();
         let Some(sw) = self.swap.as_mut() else {
             return Ok(());
         };
         let timeout = Duration::from_secs_f64(self.launch.file.ready_timeout_s);
         let period = self.launch.planner_period_ticks;
-        let warmup_plans = ((self.launch.file.swap_warmup_s
-            / (period as f64 * self.launch.scenario.sim.dt_s))
-            .ceil() as u64)
-            .max(1);
         let candidate_up = self.children.list[sw.candidate].life == Life::Up;
+        let realtime = self.mode == ClockMode::Realtime;
         if sw.switch_tick.is_none() {
-            if candidate_up && sw.valid_plans >= warmup_plans {
+            // Lockstep switches at a hold ([`Action::SwapCheckpoint`]).
+            if realtime && candidate_up && sw.valid_plans >= warmup_plans {
                 // The switch falls on a plan boundary a period ahead of the newest tick seen.
                 let at = (self.sim_tick / period + 2) * period;
                 sw.switch_tick = Some(at);
@@ -1722,7 +1899,7 @@ impl<'a> Supervisor<'a> {
                 );
                 self.deadlines.planner_changed();
                 self.publish_control()?;
-            } else if sw.requested.elapsed() > timeout {
+            } else if sw.requested.elapsed() > timeout && (realtime || !candidate_up) {
                 let why = if candidate_up {
                     format!(
                         "the new planner published {} valid plans of the {warmup_plans} of its warm-up within {} s",
@@ -1742,6 +1919,14 @@ impl<'a> Supervisor<'a> {
             }
         }
         Ok(())
+    }
+
+    /// Valid plans a swap's candidate must publish before the switch.
+    fn warmup_plans(&self) -> u64 {
+        let period = self.launch.planner_period_ticks;
+        ((self.launch.file.swap_warmup_s / (period as f64 * self.launch.scenario.sim.dt_s)).ceil()
+            as u64)
+            .max(1)
     }
 
     /// The VMC used the new planner's plan: stop the old one.

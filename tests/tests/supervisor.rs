@@ -12,8 +12,15 @@ fn events_of<'a>(events: &'a [Value], kind: &str) -> Vec<&'a Value> {
 
 #[test]
 fn a_hot_swap_changes_the_velocity_and_no_tick_lacks_a_plan() {
-    let run = run_launch("configs/launch/hot_swap.ron", "swap", &[]);
+    let (run, again) = run_twice("configs/launch/hot_swap.ron", "swap");
     assert!(run.output.status.success(), "{}", run.stderr());
+    assert!(again.output.status.success(), "{}", again.stderr());
+    // In lockstep the swap lands at the same tick in every run, however the two share the
+    // machine: the candidate starts while the stack is held, the switch is a hold too.
+    assert!(
+        run.truth() == again.truth(),
+        "two runs of hot_swap.ron differ"
+    );
     let s = run.summary();
     assert_eq!(s["fell"], false, "fell at {}", s["fell_at_s"]);
     let swaps = s["swaps"].as_array().expect("swaps");
@@ -23,9 +30,11 @@ fn a_hot_swap_changes_the_velocity_and_no_tick_lacks_a_plan() {
     assert_eq!(sw["from_instance"], 0);
     assert_eq!(sw["to_instance"], 1);
     let switch_s = sw["switch_tick"].as_u64().expect("switch tick") as f64 * 0.001;
-    // The sim does not wait for a starting process: on a loaded machine the new planner's
-    // start-up takes seconds of sim time, so the switch comes some time after 10 s.
-    assert!((10.0..20.0).contains(&switch_s), "switched at {switch_s} s");
+    // At the first plan boundary after the warm-up (0.2 s) from the swap at 10 s.
+    assert!(
+        (10.2..10.25).contains(&switch_s),
+        "switched at {switch_s} s"
+    );
     // Every command had a valid plan, before, during and after the switch; the supervisor saw
     // every command.
     assert_eq!(s["ticks_without_valid_plan"], 0);
@@ -55,6 +64,7 @@ fn a_hot_swap_changes_the_velocity_and_no_tick_lacks_a_plan() {
     );
     assert_eq!(s["restarts"]["planner"], 0);
     assert_clean(&run);
+    assert_clean(&again);
 }
 
 #[test]
@@ -115,8 +125,15 @@ fn a_swap_to_a_planner_that_never_becomes_ready_is_rolled_back() {
 
 #[test]
 fn killed_processes_are_detected_restarted_and_the_trot_resumes() {
-    let run = run_launch("configs/launch/kill_and_restart.ron", "kill", &[]);
+    let (run, again) = run_twice("configs/launch/kill_and_restart.ron", "kill");
     assert!(run.output.status.success(), "{}", run.stderr());
+    assert!(again.output.status.success(), "{}", again.stderr());
+    // In lockstep a kill lands between two ticks and the restart a backoff (sim time) later:
+    // every run is the same.
+    assert!(
+        run.truth() == again.truth(),
+        "two runs of kill_and_restart.ron differ"
+    );
     let s = run.summary();
     assert_eq!(s["fell"], false, "fell at {}", s["fell_at_s"]);
     let incidents = s["incidents"].as_array().expect("incidents");
@@ -145,6 +162,7 @@ fn killed_processes_are_detected_restarted_and_the_trot_resumes() {
     assert_eq!(events_of(&ev, "process_exited").len(), 3);
     assert_eq!(events_of(&ev, "restarted").len(), 3);
     assert_clean(&run);
+    assert_clean(&again);
 }
 
 #[test]
@@ -179,8 +197,8 @@ fn a_killed_sim_ends_the_run_cleanly_and_says_why() {
         "{reason}"
     );
     assert!(run.stderr().contains("the sim exited"), "{}", run.stderr());
-    let t = s["sim_time_s"].as_f64().unwrap();
-    assert!((3.0..3.1).contains(&t), "ended at {t} s");
+    // Killed at the hold between ticks 2999 and 3000: its last ground truth is tick 2999.
+    assert_eq!(s["ticks"], 2999, "ended at {} s", s["sim_time_s"]);
     assert_eq!(s["faults"][0]["detected_by"], "exit");
     assert_clean(&run);
 }

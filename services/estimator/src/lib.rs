@@ -8,6 +8,7 @@
 //! every mode but `Truth`; contacts from the foot force sensors with hysteresis.
 
 pub mod kalman;
+pub mod node;
 
 use std::path::Path;
 
@@ -18,6 +19,7 @@ use serde::Deserialize;
 use shm_types::{GroundTruth, Leg, NUM_LEGS, SensorSample, StateEstimate, estimate_flags};
 
 pub use kalman::{Kalman, KalmanNoise, LegMeasurement};
+pub use node::EstimatorNode;
 
 use shm_types::GRAVITY_MPS2;
 

@@ -5,6 +5,10 @@
 //! (28)–(29), virtual force adjustment, eq. (30). Two modes: the scenario's command timeline
 //! (velocities and yaw rate), or following the scenario's path.
 
+pub mod node;
+
+pub use node::PlannerNode;
+
 use std::path::Path as FilePath;
 
 use config_io::{ConfigError, Invalid, Validate, check};

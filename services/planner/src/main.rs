@@ -1,19 +1,19 @@
-//! `planner`: publishes the plan the VMC latches, at its own rate, on the estimator's ticks.
+//! `planner`: publishes the plan the VMC latches, at its own rate, on the estimator's ticks
+//! ([`planner::PlannerNode`]). In lockstep every plan tick gets an output: a plan, or a withheld
+//! marker when the estimate of that tick was unusable.
 
 use std::process::ExitCode;
 use std::time::Instant;
 
 use anyhow::Result;
 use clap::Parser;
-use planner::{Planner, PlannerConfig};
+use planner::{PlannerConfig, PlannerNode};
 use runtime::iceoryx2::prelude::*;
 use runtime::iceoryx2::waitset::WaitSetRunResult;
 use runtime::ports::Qos;
-use runtime::{Faults, Inbox, Outbox, Process, ProcessArgs};
+use runtime::{ClockMode, Faults, Inbox, Outbox, Process, ProcessArgs, Received};
 use scenario::Scenario;
-use shm_types::{
-    Corruption, PlanSample, ProcessState, ProducerKind, Provenance, StateEstimate, TerrainPatch,
-};
+use shm_types::{Corruption, PlanSample, ProcessState, ProducerKind, StateEstimate, TerrainPatch};
 
 #[derive(Parser, Debug)]
 #[command(about = "The upper controller: plans velocity, height and gait timing for the VMC.")]
@@ -33,6 +33,7 @@ fn run(cli: Cli) -> Result<()> {
     let cfg = PlannerConfig::load(&cli.config)?;
     let args = cli.common;
     let scenario = Scenario::load(&args.scenario)?;
+    let lockstep = args.mode == ClockMode::Lockstep;
     let Process {
         mut status,
         me,
@@ -49,14 +50,12 @@ fn run(cli: Cli) -> Result<()> {
     let patches = Inbox::<TerrainPatch>::new(&node, &names.terrain_patch(), Qos::CONTROL)?
         .only_from(ProducerKind::Sim);
     let plans = Outbox::<PlanSample>::new(&node, &names.plan(), Qos::CONTROL, me)?;
-    let mut faults = Faults::new(&node, names, me)?;
+    let mut faults = Faults::new(&node, names, me, args.mode)?;
     let waitset = runtime::waitset()?;
     let _guard = runtime::attach(&waitset, &estimates)?;
     status.set_state(ProcessState::Ready)?;
 
-    let period = cfg.period_ticks(scenario.sim.dt_s);
-    let mut planner = Planner::new(cfg, &scenario);
-    let mut next_tick = 0;
+    let mut planner = PlannerNode::new(cfg, &scenario);
     loop {
         let woke = waitset
             .wait_and_process_once_with_timeout(
@@ -74,42 +73,54 @@ fn run(cli: Cli) -> Result<()> {
         if let Some(p) = patches.latest()? {
             planner.set_terrain(&p);
         }
-        let Some(estimate) = estimates.latest()? else {
-            plans.update_connections()?;
-            continue;
-        };
-        let tick = estimate.header.tick;
-        if tick < next_tick {
+        // Lockstep: every estimate in order (a due tick gets a plan or a withheld marker);
+        // realtime: the newest valid one.
+        let mut inputs = Vec::new();
+        while let Some(r) = estimates.receive()? {
+            match r {
+                Received::Valid(_) if !lockstep => inputs = vec![r],
+                Received::Withheld(_) | Received::Rejected(Some(_)) | Received::Valid(_)
+                    if lockstep =>
+                {
+                    inputs.push(r)
+                }
+                _ => {}
+            }
+        }
+        let mut planned = false;
+        for r in inputs {
+            match r {
+                Received::Valid(e) => {
+                    let started = Instant::now();
+                    let Some(mut plan) = planner.on_estimate(&e) else {
+                        continue;
+                    };
+                    let (tick, t) = (plan.header.tick, plan.header.sim_time_s);
+                    plan.header = plans.header(tick, t, plan.header.inputs);
+                    let compute_ns = started.elapsed().as_nanos() as u64;
+                    plan.header.set_compute_ns(compute_ns);
+                    faults.publish(tick, &plans, plan, |p, how| match how {
+                        Corruption::Nan => p.forward_mps = f64::NAN,
+                        Corruption::Inf => p.yaw_rate_rad_s = f64::INFINITY,
+                        Corruption::OutOfRange => p.height_m = -1.0,
+                    })?;
+                    planned = true;
+                    status.set_faults_applied(faults.applied());
+                    status.cycle(tick, t, compute_ns)?;
+                }
+                // Lockstep, a due tick without a usable estimate: the VMC waiting for this
+                // plan learns that none comes and holds the last one.
+                Received::Withheld(h) | Received::Rejected(Some(h)) if planner.due(h.tick) => {
+                    plans.publish_withheld(plans.header(h.tick, h.sim_time_s, h.inputs))?;
+                    planned = true;
+                }
+                _ => {}
+            }
+        }
+        if !planned {
             // Between plans: a restarted VMC gets the current plan now, not at the next one.
             plans.update_connections()?;
-            continue;
         }
-        let started = Instant::now();
-        // Plans fall on multiples of the period, whatever tick this planner started at.
-        next_tick = (tick / period + 1) * period;
-        let t = estimate.header.sim_time_s;
-        let mut plan = planner.plan(&scenario, &estimate, t);
-        plan.next_tick = next_tick;
-        plan.header = plans.header(
-            tick,
-            t,
-            Provenance {
-                sensor_tick: estimate.header.inputs.sensor_tick,
-                sensor_stamp_ns: estimate.header.inputs.sensor_stamp_ns,
-                estimate_tick: tick,
-                estimate_stamp_ns: estimate.header.stamp_ns,
-                ..Default::default()
-            },
-        );
-        let compute_ns = started.elapsed().as_nanos() as u64;
-        plan.header.set_compute_ns(compute_ns);
-        faults.publish(tick, &plans, plan, |p, how| match how {
-            Corruption::Nan => p.forward_mps = f64::NAN,
-            Corruption::Inf => p.yaw_rate_rad_s = f64::INFINITY,
-            Corruption::OutOfRange => p.height_m = -1.0,
-        })?;
-        status.set_faults_applied(faults.applied());
         status.set_input_counters(estimates.rejected() + patches.rejected(), 0);
-        status.cycle(tick, t, compute_ns)?;
     }
 }

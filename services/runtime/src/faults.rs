@@ -25,16 +25,25 @@ pub enum Action {
 pub struct Faults {
     inbox: Inbox<FaultOrder>,
     me: ProducerId,
+    /// In lockstep a dropped output is a withheld marker: its consumers, which wait for every
+    /// tick, learn that nothing comes (in real time their deadline tells them).
+    lockstep: bool,
     orders: Vec<FaultOrder>,
     applied: u64,
 }
 
 impl Faults {
-    pub fn new(node: &Node<ipc::Service>, names: &ServiceNames, me: ProducerId) -> Result<Self> {
+    pub fn new(
+        node: &Node<ipc::Service>,
+        names: &ServiceNames,
+        me: ProducerId,
+        mode: crate::ClockMode,
+    ) -> Result<Self> {
         Ok(Self {
             inbox: Inbox::new(node, &names.fault(), Qos::CONTROL)?
                 .only_from(shm_types::ProducerKind::Supervisor),
             me,
+            lockstep: mode == crate::ClockMode::Lockstep,
             orders: Vec::new(),
             applied: 0,
         })
@@ -68,8 +77,9 @@ impl Faults {
         Ok(action)
     }
 
-    /// Publishes the output of `tick` through the orders covering it: late, not at all, or
-    /// corrupted by `corrupt` (how a NaN, an inf or an out-of-range value gets into this type).
+    /// Publishes the output of `tick` through the orders covering it: late, not at all (in
+    /// lockstep: withheld), or corrupted by `corrupt` (how a NaN, an inf or an out-of-range
+    /// value gets into this type).
     pub fn publish<T: shm_types::Sample>(
         &mut self,
         tick: u64,
@@ -78,6 +88,10 @@ impl Faults {
         corrupt: impl FnOnce(&mut T, Corruption),
     ) -> Result<()> {
         match self.apply(tick)? {
+            Action::Drop if self.lockstep => {
+                outbox.publish_withheld(*sample.header())?;
+                return Ok(());
+            }
             Action::Drop => return Ok(()),
             Action::Corrupt(c) => corrupt(&mut sample, c),
             Action::Publish => {}

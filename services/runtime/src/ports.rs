@@ -165,6 +165,16 @@ impl<T: Sample> Outbox<T> {
         Header::new(tick, sim_time_s, self.producer, inputs)
     }
 
+    /// Lockstep: tells the readers of this service that nothing comes for `header`'s tick (a
+    /// zeroed payload flagged [`shm_types::header_flags::WITHHELD`]; an [`Inbox`] hands it on
+    /// as [`Received::Withheld`], never as a sample).
+    pub fn publish_withheld(&self, mut header: Header) -> Result<u64> {
+        header.flags |= shm_types::header_flags::WITHHELD;
+        let mut sample = T::default();
+        *sample.header_mut() = header;
+        self.publish(sample)
+    }
+
     /// Stamps `sample` (CLOCK_MONOTONIC, producer) and publishes it; returns its stamp.
     pub fn publish(&self, mut sample: T) -> Result<u64> {
         let stamp = monotonic_ns();
@@ -192,9 +202,40 @@ impl<T: Sample> Outbox<T> {
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum Received<T> {
     Valid(T),
+    /// Lockstep: the producer publishes nothing for this tick ([`Outbox::publish_withheld`]).
+    Withheld(Header),
     /// Wrong contract version, a non-finite or inconsistent value, or an unexpected producer:
-    /// counted, never used.
-    Rejected,
+    /// counted, never used. The header is given when it can be trusted (this contract version,
+    /// the expected kind of producer): in lockstep the producer has done that tick.
+    Rejected(Option<Header>),
+}
+
+impl<T: Sample> Received<T> {
+    /// The tick the producer has done with this sample, if that can be trusted: a valid sample,
+    /// a withheld marker, or a sample refused for its payload only.
+    pub fn done_tick(&self) -> Option<u64> {
+        match self {
+            Received::Valid(v) => Some(v.header().tick),
+            Received::Withheld(h) | Received::Rejected(Some(h)) => Some(h.tick),
+            Received::Rejected(None) => None,
+        }
+    }
+
+    /// The producer of the sample, if it can be trusted.
+    pub fn producer(&self) -> Option<shm_types::ProducerId> {
+        match self {
+            Received::Valid(v) => Some(v.header().producer),
+            Received::Withheld(h) | Received::Rejected(Some(h)) => Some(h.producer),
+            Received::Rejected(None) => None,
+        }
+    }
+
+    pub fn valid(self) -> Option<T> {
+        match self {
+            Received::Valid(v) => Some(v),
+            _ => None,
+        }
+    }
 }
 
 /// Receives samples of one type; its listener wakes a WaitSet when they arrive.
@@ -253,18 +294,18 @@ impl<T: Sample> Inbox<T> {
             return Ok(None);
         };
         let value = *sample.payload();
+        let header = *value.header();
         let from_expected = self
             .expected
-            .is_none_or(|k| value.header().producer.kind == k.to_wire());
-        if value.header().is_compatible()
-            && from_expected
-            && value.is_finite()
-            && value.is_consistent()
-        {
+            .is_none_or(|k| header.producer.kind == k.to_wire());
+        let trusted = header.is_compatible() && from_expected && header.sim_time_s.is_finite();
+        if trusted && header.is_withheld() {
+            Ok(Some(Received::Withheld(header)))
+        } else if trusted && value.is_finite() && value.is_consistent() {
             Ok(Some(Received::Valid(value)))
         } else {
             self.rejected.set(self.rejected.get() + 1);
-            Ok(Some(Received::Rejected))
+            Ok(Some(Received::Rejected(trusted.then_some(header))))
         }
     }
 

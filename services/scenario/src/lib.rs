@@ -66,9 +66,6 @@ pub struct SimSettings {
     pub dt_s: f64,
     /// Solver substeps per step (rapier's `num_solver_iterations`).
     pub substeps: usize,
-    /// Lockstep: how long the sim waits for the command of a tick before holding the last one, ms.
-    #[serde(default = "default_lockstep_wait")]
-    pub lockstep_wait_ms: f64,
     /// Hardware watchdog: after this long without a fresh command the drives apply damping, s.
     #[serde(default = "default_watchdog")]
     pub watchdog_s: f64,
@@ -83,9 +80,6 @@ pub struct SimSettings {
     pub patch_cell_m: f64,
 }
 
-fn default_lockstep_wait() -> f64 {
-    200.0
-}
 fn default_watchdog() -> f64 {
     0.05
 }
@@ -267,7 +261,6 @@ impl Validate for Scenario {
         if s.substeps == 0 {
             return Err(Invalid::new("sim.substeps", "must be ≥ 1"));
         }
-        check::positive("sim.lockstep_wait_ms", s.lockstep_wait_ms)?;
         check::positive("sim.watchdog_s", s.watchdog_s)?;
         check::non_negative("sim.watchdog_damping_nms_rad", s.watchdog_damping_nms_rad)?;
         check::positive("sim.patch_rate_hz", s.patch_rate_hz)?;

@@ -17,11 +17,13 @@ pub mod config;
 pub mod controller;
 pub mod gait;
 pub mod leg_test;
+pub mod node;
 pub mod plans;
 pub mod trajectory;
 
 pub use config::VmcConfig;
 pub use controller::{Controller, Phase};
+pub use node::VmcNode;
 pub use plans::{PlanLatch, PlanUse};
 
 #[cfg(test)]

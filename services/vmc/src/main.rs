@@ -14,10 +14,10 @@ use runtime::ports::Qos;
 use runtime::{ClockMode, Faults, Inbox, Outbox, Process, ProcessArgs, Received};
 use scenario::Scenario;
 use shm_types::{
-    Control, Corruption, JointCommand, PlanSample, ProcessState, ProducerKind, Provenance,
-    StateEstimate, SystemMode, WireEnum,
+    Control, ControlLatch, Corruption, Header, JointCommand, PlanSample, ProcessState,
+    ProducerKind, Provenance, StateEstimate, WireEnum,
 };
-use vmc::{Controller, PlanLatch, PlanUse, VmcConfig};
+use vmc::{VmcConfig, VmcNode};
 
 #[derive(Parser, Debug)]
 #[command(about = "The bottom controller: joint torques from the state estimate and the plan.")]
@@ -72,12 +72,28 @@ fn wait(waitset: &WaitSet<ipc::Service>, timeout: Duration) -> Result<Wake> {
     })
 }
 
+/// What one tick produced.
+enum Output {
+    Command(JointCommand),
+    /// Lockstep: nothing for this tick (its estimate was unusable).
+    Withheld(Header),
+}
+
+impl Output {
+    fn tick(&self) -> u64 {
+        match self {
+            Output::Command(c) => c.header.tick,
+            Output::Withheld(h) => h.tick,
+        }
+    }
+}
+
 fn run(cli: Cli) -> Result<()> {
     let cfg = VmcConfig::load(&cli.config)?;
     let standby = cli.standby;
     let args = cli.common;
     let robot = RobotDescription::load(&args.robot)?;
-    let scenario = Scenario::load(&args.scenario)?;
+    let lockstep = args.mode == ClockMode::Lockstep;
     let Process {
         mut status,
         me,
@@ -92,121 +108,125 @@ fn run(cli: Cli) -> Result<()> {
     let controls = Inbox::<Control>::new(&node, &names.control(), Qos::CONTROL)?
         .only_from(ProducerKind::Supervisor);
     let commands = Outbox::<JointCommand>::new(&node, &names.command(), Qos::CONTROL, me)?;
-    let mut faults = Faults::new(&node, names, me)?;
+    let mut faults = Faults::new(&node, names, me, args.mode)?;
     let waitset = runtime::waitset()?;
     let _g1 = runtime::attach(&waitset, &estimates)?;
     let _g2 = runtime::attach(&waitset, &plans)?;
+    let _g3 = runtime::attach(&waitset, &controls)?;
     status.set_state(ProcessState::Ready)?;
 
-    let lockstep_wait = Duration::from_secs_f64(scenario.sim.lockstep_wait_ms / 1000.0);
-    let stale_hold_s = cfg.stale_plan_hold_s;
-    let mut controller = Controller::new(cfg, &robot);
-    let mut latch = PlanLatch::default();
+    let mut vmc = VmcNode::new(cfg, &robot);
     // Until the supervisor says otherwise: planner instance 0, nominal.
-    let mut control = Control::default();
-    let mut heard_control = false;
-    let mut stale_plans: u64 = 0;
-    let mut late_plans = 0;
-    let take_plans = |latch: &mut PlanLatch| -> Result<()> {
+    let mut control = ControlLatch::default();
+    let take_in = |vmc: &mut VmcNode, control: &mut ControlLatch| -> Result<()> {
         plans.clear_events();
+        controls.clear_events();
+        while let Some(c) = controls.receive()? {
+            if let Received::Valid(c) = c {
+                control.offer(c);
+            }
+        }
         while let Some(r) = plans.receive()? {
-            if let Received::Valid(p) = r {
-                latch.offer(p);
+            match r {
+                Received::Valid(p) => vmc.offer_plan(p),
+                Received::Withheld(h) | Received::Rejected(Some(h)) if lockstep => {
+                    vmc.offer_plan_done(h.producer.instance, h.tick);
+                }
+                _ => {}
             }
         }
         Ok(())
     };
+    // A hot standby keeps its controller in step with the robot and stays silent until the
+    // supervisor makes it the active VMC.
+    let active_at = |control: &mut ControlLatch, tick: u64| {
+        if control.heard() {
+            control.for_tick(tick).active_vmc == args.instance
+        } else {
+            !standby
+        }
+    };
+    let publish = |out: Output, faults: &mut Faults| -> Result<()> {
+        match out {
+            Output::Command(c) => faults.publish(c.header.tick, &commands, c, |c, how| match how {
+                Corruption::Nan => c.torque_nm[0] = f64::NAN,
+                Corruption::Inf => c.torque_nm[1] = f64::INFINITY,
+                // Far beyond any joint's limit: the sim refuses it rather than saturate it.
+                Corruption::OutOfRange => c.torque_nm[2] = 1.0e6,
+            }),
+            Output::Withheld(h) => commands.publish_withheld(h).map(|_| ()),
+        }
+    };
+    // Lockstep: the output of a tick this standby computed but did not publish; it goes out if
+    // the supervisor names this instance active for that tick after all (its peer died while
+    // the sim waited for that tick's command).
+    let mut retained: Option<Output> = None;
     loop {
         if let Wake::Terminate = wait(&waitset, runtime::WAIT_SLICE)? {
             return Ok(());
         }
         status.idle()?;
         estimates.clear_events();
-        take_plans(&mut latch)?;
-        if let Some(c) = controls.latest()? {
-            control = c;
-            heard_control = true;
+        take_in(&mut vmc, &mut control)?;
+        if let Some(out) = retained.take_if(|o| active_at(&mut control, o.tick())) {
+            publish(out, &mut faults)?;
         }
-        let Some(estimate) = estimates.latest()? else {
-            continue;
-        };
-        let tick = estimate.header.tick;
-        // Lockstep: the plan due at this tick must be the one used, for determinism.
-        if args.mode == ClockMode::Lockstep {
-            let deadline = Instant::now() + lockstep_wait;
-            while latch
-                .for_tick(&control, tick)
-                .is_none_or(|p| p.next_tick <= tick)
-            {
-                let left = deadline.saturating_duration_since(Instant::now());
-                if left.is_zero() {
-                    late_plans += 1;
-                    break;
+        // Lockstep: every estimate in order, every tick an output; realtime: the newest.
+        let mut inputs = Vec::new();
+        while let Some(r) = estimates.receive()? {
+            match r {
+                Received::Valid(_) if !lockstep => inputs = vec![r],
+                Received::Withheld(_) | Received::Rejected(Some(_)) | Received::Valid(_)
+                    if lockstep =>
+                {
+                    inputs.push(r)
                 }
-                match wait(&waitset, left.min(runtime::WAIT_SLICE))? {
-                    Wake::Terminate => return Ok(()),
-                    Wake::Timeout | Wake::Events => {}
-                }
-                take_plans(&mut latch)?;
-                if let Some(c) = controls.latest()? {
-                    control = c;
-                }
+                _ => {}
             }
         }
-        let started = Instant::now();
-        // The supervisor's safe stand (the estimate has been late) overrides the plan.
-        match SystemMode::from_wire(control.mode) {
-            Some(SystemMode::SafeStand) => controller.enter_safe_stand(),
-            _ => controller.leave_safe_stand(),
-        }
-        let plan = latch.for_tick(&control, tick);
-        let used = plan.map(|p| {
-            let (used, how) = vmc::plans::usable(&p, estimate.header.sim_time_s, stale_hold_s);
-            if how != PlanUse::Fresh {
-                stale_plans += 1;
+        for r in inputs {
+            let out = match r {
+                Received::Valid(estimate) => {
+                    let tick = estimate.header.tick;
+                    // Lockstep: the plan due at this tick must be the one used, for
+                    // determinism; it comes for as long as its planner is up.
+                    while lockstep && vmc.awaits_plan(&control.for_tick(tick), tick) {
+                        if let Wake::Terminate = wait(&waitset, runtime::WAIT_SLICE)? {
+                            return Ok(());
+                        }
+                        status.idle()?;
+                        take_in(&mut vmc, &mut control)?;
+                    }
+                    let started = Instant::now();
+                    let mut command = vmc.step(&estimate, &control.for_tick(tick));
+                    command.header =
+                        commands.header(tick, command.header.sim_time_s, command.header.inputs);
+                    command
+                        .header
+                        .set_compute_ns(started.elapsed().as_nanos() as u64);
+                    Output::Command(command)
+                }
+                Received::Withheld(h) | Received::Rejected(Some(h)) => {
+                    Output::Withheld(commands.header(h.tick, h.sim_time_s, h.inputs))
+                }
+                Received::Rejected(None) => continue,
+            };
+            let (tick, t, compute_ns) = match &out {
+                Output::Command(c) => (c.header.tick, c.header.sim_time_s, c.header.compute_ns),
+                Output::Withheld(h) => (h.tick, h.sim_time_s, 0),
+            };
+            if active_at(&mut control, tick) {
+                publish(out, &mut faults)?;
+            } else if lockstep {
+                retained = Some(out);
             }
-            used
-        });
-        let (mode, torque_nm) = controller.update(&estimate, used.as_ref());
-        let inputs = Provenance {
-            sensor_tick: estimate.header.inputs.sensor_tick,
-            sensor_stamp_ns: estimate.header.inputs.sensor_stamp_ns,
-            estimate_tick: tick,
-            estimate_stamp_ns: estimate.header.stamp_ns,
-            plan_tick: plan.map_or(0, |p| p.header.tick),
-            plan_stamp_ns: plan.map_or(0, |p| p.header.stamp_ns),
-            plan_instance: plan.map_or(0, |p| p.header.producer.instance),
-            _pad: 0,
-        };
-        let mut command = JointCommand {
-            header: commands.header(tick, estimate.header.sim_time_s, inputs),
-            mode: mode.to_wire(),
-            _pad: 0,
-            torque_nm,
-        };
-        let compute_ns = started.elapsed().as_nanos() as u64;
-        command.header.set_compute_ns(compute_ns);
-        // A hot standby keeps its controller in step with the robot and stays silent until
-        // the supervisor makes it the active VMC.
-        let active = if heard_control {
-            control.active_vmc == args.instance
-        } else {
-            !standby
-        };
-        if active {
-            faults.publish(tick, &commands, command, |c, how| match how {
-                Corruption::Nan => c.torque_nm[0] = f64::NAN,
-                Corruption::Inf => c.torque_nm[1] = f64::INFINITY,
-                // Far beyond any joint's limit: the sim refuses it rather than saturate it.
-                Corruption::OutOfRange => c.torque_nm[2] = 1.0e6,
-            })?;
+            status.set_input_counters(
+                estimates.rejected() + plans.rejected() + controls.rejected(),
+                vmc.stale_plans(),
+            );
+            status.set_faults_applied(faults.applied());
+            status.cycle(tick, t, u64::from(compute_ns))?;
         }
-        status.set_input_counters(
-            estimates.rejected() + plans.rejected() + controls.rejected(),
-            late_plans + stale_plans,
-        );
-        status.set_faults_applied(faults.applied());
-        status.cycle(tick, estimate.header.sim_time_s, compute_ns)?;
     }
 }
 

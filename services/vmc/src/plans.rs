@@ -7,16 +7,48 @@ use shm_types::{Control, Gait, PlanSample, WireEnum};
 /// Planner instances remembered at once (the active one, a swap candidate, and one spare).
 const MAX_INSTANCES: usize = 3;
 
-/// The newest plan of each planner instance seen.
+/// The newest plan of each planner instance seen, and (lockstep) the newest tick each instance
+/// has done, with a plan or a withheld marker.
 #[derive(Clone, Debug, Default)]
 pub struct PlanLatch {
     latest: Vec<PlanSample>,
+    done: Vec<(u32, u64)>,
 }
 
 impl PlanLatch {
+    /// Lockstep: planner `instance` has done `tick` (a plan, a withheld marker, or a plan the
+    /// VMC refused).
+    pub fn offer_done(&mut self, instance: u32, tick: u64) {
+        match self.done.iter_mut().find(|(i, _)| *i == instance) {
+            Some((_, t)) => *t = (*t).max(tick),
+            None => {
+                if self.done.len() == MAX_INSTANCES {
+                    self.done.remove(0);
+                }
+                self.done.push((instance, tick));
+            }
+        }
+    }
+
+    /// Lockstep: whether the plan that serves `tick` is still to come from the instance
+    /// `control` names: the newest plan of that instance is due for renewal by `tick`, and the
+    /// instance has not yet done `tick`. No wait for a planner that is down.
+    pub fn awaits_plan(&self, control: &Control, tick: u64) -> bool {
+        if control.is_down(shm_types::ProducerKind::Planner) {
+            return false;
+        }
+        let instance = control.planner_for(tick);
+        let renewed = self
+            .for_tick(control, tick)
+            .is_some_and(|p| p.next_tick > tick);
+        let done = self.done.iter().any(|&(i, t)| i == instance && t >= tick);
+        !renewed && !done
+    }
+
     /// Takes in a received plan (a newer one of the same instance replaces it).
     pub fn offer(&mut self, plan: PlanSample) {
         let instance = plan.header.producer.instance;
+        self.offer_done(instance, plan.header.tick);
         if let Some(p) = self
             .latest
             .iter_mut()
@@ -107,6 +139,25 @@ mod tests {
         // An older sample of the same instance never replaces a newer one.
         latch.offer(plan(1, 90, 9.0));
         assert_eq!(latch.for_tick(&control, 105).unwrap().forward_mps, 0.3);
+    }
+
+    #[test]
+    fn lockstep_waits_for_the_due_plan_until_the_planner_has_done_the_tick() {
+        let mut latch = PlanLatch::default();
+        let mut control = Control::default();
+        assert!(latch.awaits_plan(&control, 0), "no plan yet");
+        let mut p = plan(0, 0, 0.1);
+        p.next_tick = 5;
+        latch.offer(p);
+        assert!(!latch.awaits_plan(&control, 4));
+        assert!(latch.awaits_plan(&control, 5), "due for renewal at 5");
+        // The planner withheld its plan of tick 5: the old one is held.
+        latch.offer_done(0, 5);
+        assert!(!latch.awaits_plan(&control, 5));
+        assert!(latch.awaits_plan(&control, 6));
+        // A planner that is down is not waited for.
+        control.set_down(shm_types::ProducerKind::Planner, true);
+        assert!(!latch.awaits_plan(&control, 6));
     }
 
     #[test]

@@ -98,6 +98,16 @@ pub fn run_launch(launch: &str, label: &str, extra: &[&str]) -> Run {
     }
 }
 
+/// Two runs of the same launch file at once (a lockstep run's trace depends on its inputs
+/// alone, so the two must be the same, however they share the machine).
+pub fn run_twice(launch: &str, label: &str) -> (Run, Run) {
+    std::thread::scope(|s| {
+        let a = s.spawn(|| run_launch(launch, label, &[]));
+        let b = run_launch(launch, label, &[]);
+        (a.join().expect("the first run"), b)
+    })
+}
+
 /// Files of `domain` left in /dev/shm or iceoryx2's folder.
 pub fn leftover_files(domain: &str) -> Vec<PathBuf> {
     let prefix = format!("iox2_qv_{domain}_");
@@ -186,6 +196,11 @@ impl Background {
             .spawn()
             .expect("supervisor starts");
         Self { domain, out, child }
+    }
+
+    /// The supervisor's process id.
+    pub fn pid(&self) -> u32 {
+        self.child.id()
     }
 
     /// `supervisor ctl --domain D <args>`: exit success and its stdout or stderr.

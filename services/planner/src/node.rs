@@ -1,0 +1,102 @@
+//! The planner as a node of the stack: plans fall on multiples of its period, whatever tick the
+//! planner started at, each computed from the estimate of its tick. No IPC: the planner process
+//! and the in-process runner both drive it.
+
+use scenario::Scenario;
+use shm_types::{Header, PlanSample, ProducerId, Provenance, StateEstimate, TerrainPatch};
+
+use crate::{Planner, PlannerConfig};
+
+/// One planner instance between its plans.
+pub struct PlannerNode {
+    planner: Planner,
+    scenario: Scenario,
+    period_ticks: u64,
+    next_tick: u64,
+}
+
+impl PlannerNode {
+    pub fn new(cfg: PlannerConfig, scenario: &Scenario) -> Self {
+        Self {
+            period_ticks: cfg.period_ticks(scenario.sim.dt_s),
+            planner: Planner::new(cfg, scenario),
+            scenario: scenario.clone(),
+            next_tick: 0,
+        }
+    }
+
+    /// Ticks between two plans.
+    pub fn period_ticks(&self) -> u64 {
+        self.period_ticks
+    }
+
+    /// Whether a plan is due at `tick`.
+    pub fn due(&self, tick: u64) -> bool {
+        tick >= self.next_tick
+    }
+
+    /// Takes in the newest terrain patch.
+    pub fn set_terrain(&mut self, patch: &TerrainPatch) {
+        self.planner.set_terrain(patch);
+    }
+
+    /// The plan of `estimate`'s tick, if one is due then.
+    pub fn on_estimate(&mut self, estimate: &StateEstimate) -> Option<PlanSample> {
+        let tick = estimate.header.tick;
+        if !self.due(tick) {
+            return None;
+        }
+        self.next_tick = (tick / self.period_ticks + 1) * self.period_ticks;
+        let t = estimate.header.sim_time_s;
+        let mut plan = self.planner.plan(&self.scenario, estimate, t);
+        plan.next_tick = self.next_tick;
+        plan.header = Header::new(
+            tick,
+            t,
+            ProducerId::default(),
+            Provenance {
+                sensor_tick: estimate.header.inputs.sensor_tick,
+                sensor_stamp_ns: estimate.header.inputs.sensor_stamp_ns,
+                estimate_tick: tick,
+                estimate_stamp_ns: estimate.header.stamp_ns,
+                ..Default::default()
+            },
+        );
+        Some(plan)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn node() -> PlannerNode {
+        let root = std::path::Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/../.."));
+        let scenario =
+            Scenario::load(&root.join("configs/scenarios/trot_forward_0_1.ron")).unwrap();
+        let cfg = PlannerConfig::load(&root.join("configs/controllers/planner.ron")).unwrap();
+        PlannerNode::new(cfg, &scenario)
+    }
+
+    fn estimate(tick: u64) -> StateEstimate {
+        let mut e = StateEstimate {
+            orientation_wxyz: [1.0, 0.0, 0.0, 0.0],
+            ..Default::default()
+        };
+        e.header.tick = tick;
+        e.header.sim_time_s = tick as f64 * 0.001;
+        e
+    }
+
+    #[test]
+    fn plans_fall_on_multiples_of_the_period_whatever_the_first_tick() {
+        let mut n = node();
+        let p = n.period_ticks();
+        assert!(p > 1);
+        // Started mid-period (a restart): plans at once, then on the period's multiples.
+        let first = n.on_estimate(&estimate(p + 2)).unwrap();
+        assert_eq!(first.next_tick, 2 * p);
+        assert!(n.on_estimate(&estimate(p + 3)).is_none());
+        assert!(n.on_estimate(&estimate(2 * p)).is_some());
+    }
+}

@@ -1,0 +1,80 @@
+//! What the drives apply at each tick: the tick's command when it came, else the last one held
+//! until the hardware watchdog's time is up, then joint damping. The same rules for the sim
+//! process and the in-process runner, so their runs are the same.
+
+use shm_types::NUM_JOINTS;
+
+use crate::StepInput;
+
+/// Joint torques of one command, N·m, contract order.
+pub type Torques = [f64; NUM_JOINTS];
+
+/// The drives' memory of the commands.
+#[derive(Clone, Debug)]
+pub struct Drives {
+    last: Option<Torques>,
+    ticks_without_command: u64,
+    watchdog_ticks: u64,
+}
+
+impl Drives {
+    /// Drives whose watchdog damps the joints after `watchdog_ticks` ticks without a command.
+    pub fn new(watchdog_ticks: u64) -> Self {
+        Self {
+            last: None,
+            ticks_without_command: 0,
+            watchdog_ticks,
+        }
+    }
+
+    /// The input of this tick's step, and whether it is held from an earlier tick. `fresh` is
+    /// this tick's command; without it, `late` is a command that came after its own tick (a
+    /// live controller, realtime only), applied and held.
+    pub fn input(&mut self, fresh: Option<Torques>, late: Option<Torques>) -> (StepInput, bool) {
+        if let Some(t) = fresh {
+            self.ticks_without_command = 0;
+            self.last = Some(t);
+            return (StepInput::Torques(t), false);
+        }
+        if let Some(t) = late {
+            self.ticks_without_command = 0;
+            self.last = Some(t);
+        } else {
+            self.ticks_without_command += 1;
+        }
+        match self.last {
+            Some(t) if self.ticks_without_command < self.watchdog_ticks => {
+                (StepInput::Torques(t), true)
+            }
+            _ => (StepInput::Watchdog, true),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_missing_command_is_held_until_the_watchdog_damps() {
+        let mut d = Drives::new(3);
+        let t = [1.0; NUM_JOINTS];
+        assert!(matches!(
+            d.input(Some(t), None),
+            (StepInput::Torques(_), false)
+        ));
+        for _ in 0..2 {
+            assert!(matches!(d.input(None, None), (StepInput::Torques(x), true) if x == t));
+        }
+        assert!(matches!(d.input(None, None), (StepInput::Watchdog, true)));
+        // A late command is a live controller: held again from it.
+        let late = [2.0; NUM_JOINTS];
+        assert!(matches!(d.input(None, Some(late)), (StepInput::Torques(x), true) if x == late));
+    }
+
+    #[test]
+    fn without_any_command_the_watchdog_damps_at_once() {
+        let mut d = Drives::new(50);
+        assert!(matches!(d.input(None, None), (StepInput::Watchdog, true)));
+    }
+}

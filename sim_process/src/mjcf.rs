@@ -1,0 +1,112 @@
+//! The robot as MuJoCo's MJCF, built from the same [`RobotDescription`] as the rapier world: the
+//! reference the simulator's speed is measured against (`cargo bench -p sim_process --bench
+//! sim_vs_mujoco`). The same bodies, inertias, joints, limits and colliders (the trunk box and the
+//! foot spheres touch the ground; the legs' capsules are drawn only, as the rapier legs have no
+//! colliders), on a plane, at the scenario's time step, torque-driven.
+
+use std::fmt::Write;
+
+use robot_model::RobotDescription;
+use shm_types::Leg;
+
+/// MJCF text of `robot` on flat ground, stepping at `dt_s`.
+pub fn robot_on_flat_ground(robot: &RobotDescription, dt_s: f64, friction: f64) -> String {
+    let v = |a: [f64; 3]| format!("{} {} {}", a[0], a[1], a[2]);
+    let t = &robot.trunk;
+    let g = &robot.legs;
+    let j = &robot.joints;
+    let mut body = String::new();
+    let _ = writeln!(
+        body,
+        r#"    <body name="trunk" pos="0 0 {z}">
+      <freejoint/>
+      <inertial pos="{com}" mass="{m}" diaginertia="{i}"/>
+      <geom type="box" size="{half}" contype="1" conaffinity="1"/>"#,
+        z = robot.home.trunk_height_m,
+        com = v(t.com_m),
+        m = t.mass_kg,
+        i = v(t.inertia_diag_kgm2),
+        half = v(t.half_extents_m),
+    );
+    let names = ["hip", "thigh", "calf"];
+    let links = [&robot.hip, &robot.thigh, &robot.calf];
+    for leg in Leg::ALL {
+        let anchors = [
+            robot.hip_position_m(leg),
+            [0.0, g.thigh_offset_m * leg.side_sign(), 0.0],
+            [0.0, 0.0, -g.thigh_length_m],
+        ];
+        let axes = ["1 0 0", "0 1 0", "0 1 0"];
+        for k in 0..3 {
+            let (lo, hi) = j.range(k);
+            let l = links[k];
+            let _ = writeln!(
+                body,
+                r#"{pad}<body name="{leg}_{name}" pos="{pos}">
+{pad}  <joint name="{leg}_{name}_joint" type="hinge" axis="{axis}" range="{lo} {hi}" limited="true"/>
+{pad}  <inertial pos="{com}" mass="{m}" diaginertia="{i}"/>"#,
+                pad = "  ".repeat(3 + k),
+                leg = leg.name(),
+                name = names[k],
+                pos = v(anchors[k]),
+                axis = axes[k],
+                com = v(RobotDescription::mirrored_com_m(l, leg)),
+                m = l.mass_kg,
+                i = v(l.inertia_diag_kgm2),
+            );
+        }
+        let pad = "  ".repeat(6);
+        let _ = writeln!(
+            body,
+            r#"{pad}<geom type="capsule" fromto="0 0 0 0 0 {calf}" size="0.01" contype="0" conaffinity="0" mass="0"/>
+{pad}<geom type="sphere" pos="0 0 {calf}" size="{r}" contype="1" conaffinity="1" friction="{friction}" mass="0"/>"#,
+            calf = -g.calf_length_m,
+            r = g.foot_radius_m,
+        );
+        for k in (0..3).rev() {
+            let _ = writeln!(body, "{}</body>", "  ".repeat(3 + k));
+        }
+    }
+    let _ = writeln!(body, "    </body>");
+    let mut motors = String::new();
+    for leg in Leg::ALL {
+        for name in names {
+            let _ = writeln!(
+                motors,
+                r#"    <motor joint="{}_{name}_joint" ctrllimited="true" ctrlrange="{lim1} {lim}"/>"#,
+                leg.name(),
+                lim1 = -j.torque_limit_nm,
+                lim = j.torque_limit_nm,
+            );
+        }
+    }
+    format!(
+        r#"<mujoco model="{name}">
+  <option timestep="{dt_s}" gravity="0 0 -{gravity}"/>
+  <worldbody>
+    <geom type="plane" size="0 0 1" contype="1" conaffinity="1" friction="{friction}"/>
+{body}  </worldbody>
+  <actuator>
+{motors}  </actuator>
+</mujoco>
+"#,
+        name = robot.name,
+        gravity = shm_types::GRAVITY_MPS2,
+    )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn every_joint_has_a_motor_and_every_body_closes() {
+        let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../configs/robots/a1.ron");
+        let robot = RobotDescription::load(std::path::Path::new(path)).unwrap();
+        let x = robot_on_flat_ground(&robot, 0.001, 0.8);
+        assert_eq!(x.matches("<motor ").count(), shm_types::NUM_JOINTS);
+        assert_eq!(x.matches("<body ").count(), 1 + shm_types::NUM_JOINTS);
+        assert_eq!(x.matches("</body>").count(), 1 + shm_types::NUM_JOINTS);
+        assert!(x.contains(r#"name="RH_calf_joint""#));
+    }
+}

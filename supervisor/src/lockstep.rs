@@ -1,0 +1,240 @@
+//! Lockstep's clock gate: how far the supervisor lets the sim run ahead of it, and where it
+//! holds the stack between two ticks to act (a scheduled fault, a restart, a swap, a change of
+//! mode). A state machine without IPC: the marks of what each drain of the supervisor's inboxes
+//! had seen go in, the tick the sim may publish up to comes out.
+//!
+//! Two rules make a lockstep run a function of its inputs alone:
+//! - **The record is complete.** The sim may run at most `window` ticks beyond the newest tick
+//!   whose samples the supervisor has all taken in, so no subscriber buffer of the supervisor
+//!   overflows however long the supervisor is stalled (the sim waits for it, as for any stage).
+//! - **The supervisor acts between two ticks.** To act before tick `h` it holds the sim at
+//!   `h - 1` until every stage has done that tick, acts, then releases it: what it did lands at
+//!   `h` for every process, whatever the machine's speed. Its decisions from the samples of
+//!   tick `j` (a deadline policy) land at `j + window`, a hold the sim cannot have passed when
+//!   the sample is read.
+
+use std::collections::BTreeSet;
+
+/// The newest ticks one drain had seen.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct Marks {
+    /// The newest ground truth.
+    pub truth: Option<u64>,
+    /// The newest tick the active estimator has done (an estimate or a withheld marker).
+    pub estimate: Option<u64>,
+    /// The newest tick the active VMC has done (a command or a withheld marker).
+    pub command: Option<u64>,
+}
+
+/// Which stages the sim waits for (those that are up).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Expected {
+    /// The sim waits for a command every tick (the VMC and the estimator are up).
+    pub commands: bool,
+    /// The estimator is up (it has an output for every tick).
+    pub estimates: bool,
+}
+
+/// The gate of one lockstep run.
+#[derive(Debug)]
+pub struct Gate {
+    window: u64,
+    /// Every per-tick sample of the ticks up to this one has been taken in.
+    complete_through: Option<u64>,
+    /// The marks at the end of the previous drain: everything published before them has been
+    /// taken in by the end of the next one.
+    previous: Option<(Marks, Expected)>,
+    /// Ticks before which the sim is held.
+    holds: BTreeSet<u64>,
+    /// The last `through_tick` published.
+    released: Option<u64>,
+}
+
+impl Gate {
+    pub fn new(window: u64) -> Self {
+        Self {
+            window: window.max(1),
+            complete_through: None,
+            previous: None,
+            holds: BTreeSet::new(),
+            released: None,
+        }
+    }
+
+    pub fn window(&self) -> u64 {
+        self.window
+    }
+
+    /// One drain has ended with `marks`, while the sim waited for `expected`.
+    pub fn on_drain(&mut self, marks: Marks, expected: Expected) {
+        if let Some((m, e)) = self.previous.replace((marks, expected)) {
+            let through = if e.commands {
+                // A command comes after every sample of its tick (the sim's, the estimate, the
+                // plan it waited for).
+                m.command
+            } else {
+                // Without commands the sim waits for nothing but the gate: once it has
+                // published a tick's ground truth it has done the tick (its step reads
+                // nothing more). The estimator goes at its own pace.
+                match (m.truth, e.estimates) {
+                    (Some(s), true) => m.estimate.map(|e| e.min(s)),
+                    (s, _) => s,
+                }
+            };
+            if let Some(t) = through {
+                self.complete_through = Some(self.complete_through.map_or(t, |c| c.max(t)));
+            }
+        }
+    }
+
+    /// Every per-tick sample up to this tick has been taken in.
+    pub fn complete_through(&self) -> Option<u64> {
+        self.complete_through
+    }
+
+    /// Holds the sim before `tick` (it may publish up to `tick - 1`) until [`Gate::lift`].
+    pub fn hold_before(&mut self, tick: u64) {
+        self.holds.insert(tick);
+    }
+
+    pub fn lift(&mut self, tick: u64) {
+        self.holds.remove(&tick);
+    }
+
+    /// The earliest hold.
+    pub fn next_hold(&self) -> Option<u64> {
+        self.holds.first().copied()
+    }
+
+    /// The hold the stack has reached, if any: the sim is held before it and every stage has
+    /// done the tick before it (a hold before tick 0 is reached at once).
+    pub fn reached(&self) -> Option<u64> {
+        let h = self.next_hold()?;
+        let done = match h.checked_sub(1) {
+            None => true,
+            Some(last) => self.complete_through.is_some_and(|c| c >= last),
+        };
+        done.then_some(h)
+    }
+
+    /// The first tick not yet released: the earliest the supervisor can still act at.
+    pub fn first_unreleased(&self) -> u64 {
+        self.released.map_or(0, |r| r + 1)
+    }
+
+    /// The last tick the sim may publish now; `Some` when it differs from the last one given.
+    pub fn release(&mut self) -> Option<u64> {
+        let ahead = self
+            .complete_through
+            .map_or(self.window - 1, |c| c + self.window);
+        let through = match self.next_hold() {
+            Some(h) => ahead.min(h.saturating_sub(1)),
+            None => ahead,
+        };
+        // Never taken back: what was released may already be published. A hold before tick 0
+        // keeps the clock shut.
+        if self.next_hold() == Some(0) && self.released.is_none() {
+            return None;
+        }
+        let through = self.released.map_or(through, |r| r.max(through));
+        (self.released != Some(through)).then(|| {
+            self.released = Some(through);
+            through
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const ALL: Expected = Expected {
+        commands: true,
+        estimates: true,
+    };
+
+    fn marks(truth: u64, estimate: u64, command: u64) -> Marks {
+        Marks {
+            truth: Some(truth),
+            estimate: Some(estimate),
+            command: Some(command),
+        }
+    }
+
+    #[test]
+    fn the_sim_runs_at_most_a_window_ahead_of_what_was_taken_in() {
+        let mut g = Gate::new(100);
+        assert_eq!(g.release(), Some(99));
+        // A drain saw commands up to 40: not yet complete (its samples may still be pending).
+        g.on_drain(marks(41, 40, 40), ALL);
+        assert_eq!(g.release(), None);
+        // The next drain has taken in everything published before command 40.
+        g.on_drain(marks(80, 80, 79), ALL);
+        assert_eq!(g.complete_through(), Some(40));
+        assert_eq!(g.release(), Some(140));
+        // A stalled supervisor (no drains) releases nothing more: the sim waits.
+        assert_eq!(g.release(), None);
+    }
+
+    #[test]
+    fn a_hold_stops_the_sim_before_its_tick_until_every_stage_has_done_the_tick_before() {
+        let mut g = Gate::new(100);
+        g.hold_before(50);
+        assert_eq!(g.release(), Some(49));
+        assert_eq!(g.reached(), None);
+        g.on_drain(marks(49, 49, 48), ALL);
+        g.on_drain(marks(49, 49, 49), ALL);
+        assert_eq!(
+            g.reached(),
+            None,
+            "tick 49's command seen, not yet everything before it"
+        );
+        g.on_drain(marks(49, 49, 49), ALL);
+        assert_eq!(g.reached(), Some(50));
+        g.lift(50);
+        assert_eq!(g.release(), Some(149));
+    }
+
+    #[test]
+    fn what_was_released_is_never_taken_back() {
+        let mut g = Gate::new(100);
+        assert_eq!(g.release(), Some(99));
+        // A hold asked for inside the released window (a ctl request) lands after it.
+        g.hold_before(g.first_unreleased());
+        assert_eq!(g.next_hold(), Some(100));
+        assert_eq!(g.release(), None);
+    }
+
+    #[test]
+    fn without_commands_the_truth_and_the_estimates_mark_what_is_complete() {
+        let mut g = Gate::new(10);
+        let no_vmc = Expected {
+            commands: false,
+            estimates: true,
+        };
+        g.on_drain(marks(30, 25, 12), no_vmc);
+        g.on_drain(marks(30, 30, 12), no_vmc);
+        assert_eq!(
+            g.complete_through(),
+            Some(25),
+            "the estimator is behind the sim"
+        );
+        let nothing = Expected {
+            commands: false,
+            estimates: false,
+        };
+        g.on_drain(marks(60, 30, 12), nothing);
+        g.on_drain(marks(60, 30, 12), nothing);
+        assert_eq!(g.complete_through(), Some(60));
+    }
+
+    #[test]
+    fn a_hold_before_the_first_tick_keeps_the_clock_shut() {
+        let mut g = Gate::new(10);
+        g.hold_before(0);
+        assert_eq!(g.reached(), Some(0));
+        assert_eq!(g.release(), None);
+        g.lift(0);
+        assert_eq!(g.release(), Some(9));
+    }
+}

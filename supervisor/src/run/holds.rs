@@ -1,0 +1,304 @@
+//! Lockstep: what the supervisor does between two ticks. Every act that changes what the robot
+//! does (a scheduled fault, a restart, a swap's switch, a change of the system mode) lands at a
+//! hold ([`crate::lockstep::Gate`]), so it lands at the same tick whatever the machine's speed.
+
+use std::path::PathBuf;
+
+use anyhow::Result;
+use serde_json::json;
+use shm_types::ProducerKind;
+
+use super::Supervisor;
+use crate::children::Life;
+use crate::ctl::{self, Pending};
+use crate::launch::Fault;
+use crate::lockstep::Expected;
+
+/// What the deadline policies and the sim's watchdog say, as the system mode sees them. In
+/// real time: as they are; in lockstep: as they were a window before the last hold (every
+/// sample up to then has been judged, whatever the machine's speed).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct PolicyView {
+    pub estimator: bool,
+    pub planner: bool,
+    pub vmc: bool,
+    pub watchdog: bool,
+}
+
+/// Something to do at a hold.
+pub enum Action {
+    Fault {
+        process: String,
+        fault: Fault,
+        answer: Option<Pending>,
+    },
+    Swap {
+        process: String,
+        config: PathBuf,
+        program: Option<PathBuf>,
+        answer: Option<Pending>,
+    },
+    /// A dead child's restart, its backoff over.
+    Restart(usize),
+    /// The swap in progress has warmed up: switch, or roll back.
+    SwapCheckpoint,
+    /// A deadline policy or the watchdog changed a window ago.
+    PolicyView,
+}
+
+/// What must finish before a hold is lifted.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Busy {
+    /// A signalled child is to exit (its death is then handled at this tick).
+    Exit(usize),
+    /// A started child is to become ready.
+    Up(usize),
+    /// The swap's candidate is to plan up to the hold, then the switch is decided.
+    SwapDecision { hold: u64 },
+}
+
+impl Supervisor<'_> {
+    /// Lockstep: holds for the launch file's faults and swaps at their ticks.
+    pub(super) fn schedule_lockstep(&mut self) {
+        if self.gate.is_none() {
+            return;
+        }
+        let dt = self.launch.scenario.sim.dt_s;
+        let tick_of = |at_s: f64| (at_s / dt - 1e-9).ceil().max(0.0) as u64;
+        for f in std::mem::take(&mut self.scheduled_faults) {
+            self.at_hold(
+                tick_of(f.at_s),
+                Action::Fault {
+                    process: f.process,
+                    fault: f.fault,
+                    answer: None,
+                },
+            );
+        }
+        for s in std::mem::take(&mut self.scheduled_swaps) {
+            self.at_hold(
+                tick_of(s.at_s),
+                Action::Swap {
+                    process: s.process,
+                    config: s.config,
+                    program: s.program,
+                    answer: None,
+                },
+            );
+        }
+    }
+
+    /// Lockstep: does `action` at a hold before `tick`.
+    pub(super) fn at_hold(&mut self, tick: u64, action: Action) {
+        if let Some(g) = self.gate.as_mut() {
+            g.hold_before(tick);
+            self.actions.entry(tick).or_default().push(action);
+        }
+    }
+
+    /// Lockstep: the earliest tick a hold can still be had at (a ctl request's).
+    pub(super) fn next_free_hold(&self) -> u64 {
+        self.gate.as_ref().map_or(0, |g| g.first_unreleased())
+    }
+
+    /// Lockstep, once per loop: takes in what the drain saw, acts at a hold the stack has
+    /// reached and lifts it once everything it started is done, and releases the clock.
+    pub(super) fn step_lockstep(&mut self) -> Result<()> {
+        let expected = Expected {
+            commands: self.commands_expected(),
+            estimates: !self.control.is_down(ProducerKind::Estimator),
+        };
+        let Some(gate) = self.gate.as_mut() else {
+            return Ok(());
+        };
+        gate.on_drain(self.marks, expected);
+        self.schedule_policy_views();
+        let reached = self.gate.as_ref().and_then(|g| g.reached());
+        if let Some(hold) = reached {
+            // What lands at the hold lands at its tick: that is the run's time now.
+            let t = hold as f64 * self.launch.scenario.sim.dt_s;
+            self.sim_time_s = self.sim_time_s.max(t);
+            self.log.sim_time_s = self.sim_time_s;
+            if self.acted_at != Some(hold) {
+                self.acted_at = Some(hold);
+                self.act_at(hold)?;
+                // What the acts changed (a process down, the mode) goes out with this hold.
+                self.update_mode()?;
+            }
+            self.resolve_busy(hold)?;
+            if self.busy.is_empty() {
+                self.update_mode()?;
+                if let Some(g) = self.gate.as_mut() {
+                    g.lift(hold);
+                }
+                self.acted_at = None;
+                // Another hold at the same tick is acted at in the next loop.
+            }
+        }
+        let release = self.gate.as_mut().and_then(|g| g.release());
+        if let (Some(through), Some(out)) = (release, self.ports.lockstep.as_ref()) {
+            let mut r = shm_types::LockstepRelease {
+                through_tick: through,
+                ..Default::default()
+            };
+            r.header = out.header(self.sim_tick, self.sim_time_s, Default::default());
+            out.publish(r)?;
+        }
+        Ok(())
+    }
+
+    /// A hold for every change of a deadline policy or of the watchdog, a window after the
+    /// tick it was judged at.
+    fn schedule_policy_views(&mut self) {
+        let Some(window) = self.gate.as_ref().map(|g| g.window()) else {
+            return;
+        };
+        let mut ticks = Vec::new();
+        let stages = [
+            &self.deadlines.estimator,
+            &self.deadlines.planner,
+            &self.deadlines.vmc,
+        ];
+        for (k, stage) in stages.into_iter().enumerate() {
+            if let Some(s) = stage {
+                ticks.extend(s.flip_ticks().skip(self.flips_seen[k]));
+                self.flips_seen[k] = s.flip_ticks().count();
+            }
+        }
+        ticks.extend(
+            self.watchdog_flips[self.flips_seen[3]..]
+                .iter()
+                .map(|(t, _)| *t),
+        );
+        self.flips_seen[3] = self.watchdog_flips.len();
+        for t in ticks {
+            let at = (t + window).max(self.next_free_hold());
+            self.at_hold(at, Action::PolicyView);
+        }
+    }
+
+    /// Everything due at `hold`.
+    fn act_at(&mut self, hold: u64) -> Result<()> {
+        let window = self.gate.as_ref().map_or(0, |g| g.window());
+        for action in self.actions.remove(&hold).unwrap_or_default() {
+            match action {
+                Action::Fault {
+                    process,
+                    fault,
+                    answer,
+                } => {
+                    let result = self.inject(&process, fault);
+                    if let Err(e) = &result {
+                        self.log.log(
+                            "fault_refused",
+                            &process,
+                            json!({"reason": format!("{e:#}")}),
+                        );
+                    }
+                    if let Some(a) = answer {
+                        match result {
+                            Ok(()) => ctl::answer(a, true, "injected"),
+                            Err(e) => ctl::answer(a, false, &format!("{e:#}")),
+                        }
+                    }
+                }
+                Action::Swap {
+                    process,
+                    config,
+                    program,
+                    answer,
+                } => {
+                    if let Err(e) = self.begin_swap(&process, config, program, answer) {
+                        self.log.log(
+                            "swap_refused",
+                            &process,
+                            json!({"reason": format!("{e:#}")}),
+                        );
+                    }
+                }
+                Action::Restart(index) => {
+                    if matches!(self.children.list[index].life, Life::Backoff { .. }) {
+                        self.restart(index)?;
+                        self.busy.push(Busy::Up(index));
+                    }
+                }
+                Action::SwapCheckpoint => {
+                    if self.swap.is_some() {
+                        self.busy.push(Busy::SwapDecision { hold });
+                    }
+                }
+                Action::PolicyView => {
+                    let as_of = hold.saturating_sub(window);
+                    let engaged = |s: &Option<crate::deadlines::Stage>| {
+                        s.as_ref().is_some_and(|s| s.engaged_as_of(as_of))
+                    };
+                    self.policy = PolicyView {
+                        estimator: engaged(&self.deadlines.estimator),
+                        planner: engaged(&self.deadlines.planner),
+                        vmc: engaged(&self.deadlines.vmc),
+                        watchdog: self
+                            .watchdog_flips
+                            .iter()
+                            .rev()
+                            .find(|(t, _)| *t <= as_of)
+                            .is_some_and(|(_, on)| *on),
+                    };
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// Drops what has finished from the hold's work.
+    fn resolve_busy(&mut self, hold: u64) -> Result<()> {
+        let busy = std::mem::take(&mut self.busy);
+        for b in busy {
+            let done = match b {
+                Busy::Exit(i) => !self.children.list[i].is_alive(),
+                Busy::Up(i) => !matches!(self.children.list[i].life, Life::Starting { .. }),
+                Busy::SwapDecision { hold: at } => self.swap_decision(at.min(hold))?,
+            };
+            if !done {
+                self.busy.push(b);
+            }
+        }
+        Ok(())
+    }
+
+    /// The switch of the swap in progress at the hold `at`, once its candidate has planned up
+    /// to it: to the candidate if it warmed up, else back to the old planner. True once decided.
+    fn swap_decision(&mut self, at: u64) -> Result<bool> {
+        let period = self.launch.planner_period_ticks.max(1);
+        let warmup = self.warmup_plans();
+        let timeout = std::time::Duration::from_secs_f64(self.launch.file.ready_timeout_s);
+        let Some(sw) = self.swap.as_mut() else {
+            return Ok(true);
+        };
+        let caught_up = sw.last_plan_tick.is_some_and(|t| t + period >= at);
+        if !caught_up && sw.requested.elapsed() <= timeout {
+            return Ok(false);
+        }
+        if caught_up && sw.valid_plans >= warmup {
+            sw.switch_tick = Some(at);
+            self.control.previous_planner = sw.from_instance;
+            self.control.active_planner = sw.to_instance;
+            self.control.active_from_tick = at;
+            let plans = sw.valid_plans;
+            self.log.log(
+                "swap_switching",
+                "planner",
+                json!({"at_tick": at, "warmup_plans": plans}),
+            );
+            self.deadlines.planner_changed();
+            self.publish_control()?;
+        } else if let Some(sw) = self.swap.take() {
+            let why = format!(
+                "the new planner published {} valid plans of the {warmup} of its warm-up by tick {at}",
+                sw.valid_plans
+            );
+            self.children.request_stop(sw.candidate);
+            self.end_swap(sw, "rolled_back", why);
+        }
+        Ok(true)
+    }
+}

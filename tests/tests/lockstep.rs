@@ -1,0 +1,68 @@
+//! Lockstep is a function of its inputs: no stall of any process — the supervisor's too —
+//! changes a lockstep run's trace, and none of the run's record is lost.
+
+mod common;
+
+use common::*;
+
+fn signal(pid: u32, sig: libc::c_int) {
+    // SAFETY: kill(2) on a process id of this test's own child.
+    assert_eq!(
+        unsafe { libc::kill(pid as libc::pid_t, sig) },
+        0,
+        "kill {pid} {sig}"
+    );
+}
+
+#[test]
+fn stalls_of_every_process_and_the_supervisor_leave_the_trace_byte_identical() {
+    let (reference, stalled) = std::thread::scope(|s| {
+        let reference = s.spawn(|| run_launch("configs/launch/trot_forward_0_1.ron", "ref", &[]));
+        // lockstep_stalls.ron stalls the vmc (0.5 s at 3 s), the estimator (0.8 s at 6 s), the
+        // planner (0.3 s at 9 s) and the sim (1 s at 12 s); the test stalls the supervisor
+        // (1 s at 15 s of sim time).
+        let mut run = Background::start("configs/launch/lockstep_stalls.ron", "stalls");
+        run.wait_for_sim_time(15.0);
+        signal(run.pid(), libc::SIGSTOP);
+        // The stall's length, not a wait for anything.
+        std::thread::sleep(std::time::Duration::from_secs(1));
+        signal(run.pid(), libc::SIGCONT);
+        (reference.join().expect("the reference run"), run.finish())
+    });
+    for run in [&reference, &stalled] {
+        assert!(run.output.status.success(), "{}", run.stderr());
+    }
+    let s = stalled.summary();
+    let faults = s["faults"].as_array().expect("faults");
+    let stalls: Vec<&str> = faults
+        .iter()
+        .filter(|f| f["kind"] == "stall")
+        .map(|f| f["process"].as_str().unwrap())
+        .collect();
+    assert_eq!(stalls, ["vmc", "estimator", "planner", "sim"], "{faults:?}");
+    assert_eq!(s["late_commands"], 0);
+    assert_eq!(
+        s["mode_changes"].as_array().map(Vec::len),
+        Some(0),
+        "{}",
+        s["mode_changes"]
+    );
+    let ticks = s["ticks"].as_u64().expect("ticks");
+    assert_eq!(ticks, 22_000);
+    assert_eq!(s["commands_seen"].as_u64(), Some(ticks + 1));
+    for (topic, lost) in s["mcap"]["lost"].as_object().expect("mcap.lost") {
+        assert_eq!(lost, 0, "{topic}");
+    }
+    // The stalls were seen (the heartbeat fell silent) and changed nothing.
+    let silent = events(&stalled)
+        .iter()
+        .filter(|e| e["kind"] == "unresponsive")
+        .count();
+    assert!(silent >= 1, "no stall was seen");
+    assert!(
+        reference.truth() == stalled.truth(),
+        "truth.csv differs from trot_forward_0_1's"
+    );
+    assert_clean(&reference);
+    assert_clean(&stalled);
+}
