@@ -1,6 +1,7 @@
 //! The simulator's step beside MuJoCo's on the same robot and ground, in one run: the A1 of
-//! `configs/robots/a1.ron` settled into its stand under a joint PD on flat ground, then stepped
-//! with those torques held (1 kHz). MuJoCo runs from its Python package on an MJCF built from the
+//! `configs/robots/a1.ron` standing on flat ground under a joint PD (kp 180 N·m/rad, kd 3
+//! N·m·s/rad, within the torque limit), 1 kHz. MuJoCo computes the PD inside its step
+//! (position actuators), rapier's caller before each step (a few ns). MuJoCo runs from its Python package on an MJCF built from the
 //! same file (`sim::mjcf`); set `MUJOCO_PYTHON` to a Python that has it (`python3 -m venv v &&
 //! v/bin/pip install mujoco`), else the MuJoCo row is skipped with a message.
 //!
@@ -15,21 +16,23 @@ use scenario::Scenario;
 use shm_types::NUM_JOINTS;
 use sim::{Simulation, StepInput};
 
-const STEPS: usize = 20_000;
+/// Steps timed in one batch, and batches (after a second of settling).
+const STEPS: usize = 2_000;
+const BATCHES: usize = 10;
 const KP: f64 = 180.0;
 const KD: f64 = 3.0;
 
-fn scenario(substeps: usize) -> Scenario {
+fn scenario(substeps: usize, joints: &str) -> Scenario {
     let text = format!(
-        "Scenario(name: \"bench\", duration_s: 100.0, seed: 3, sim: (dt_s: 0.001, substeps: {substeps}), terrain: Flat)"
+        "Scenario(name: \"bench\", duration_s: 100.0, seed: 3, sim: (dt_s: 0.001, substeps: {substeps}, joints: {joints}), terrain: Flat)"
     );
     config_io::parse(Path::new("bench.ron"), &text).expect("bench scenario")
 }
 
-/// Median µs per rapier step over five runs of `STEPS`, and the trunk height after them.
-fn rapier(robot: &RobotDescription, substeps: usize) -> (f64, f64) {
+/// Median µs per rapier step over the batches, and the lowest trunk height at a batch's end.
+fn rapier(robot: &RobotDescription, substeps: usize, joints: &str) -> (f64, f64) {
     let home: [f64; NUM_JOINTS] = std::array::from_fn(|k| robot.home.q_rad[k % 3]);
-    let mut sim = Simulation::new(robot, &scenario(substeps));
+    let mut sim = Simulation::new(robot, &scenario(substeps, joints));
     let pd = |sim: &Simulation| {
         let s = sim.ground_truth().joints;
         std::array::from_fn(|k| KP * (home[k] - s.position_rad[k]) - KD * s.velocity_rad_s[k])
@@ -38,18 +41,21 @@ fn rapier(robot: &RobotDescription, substeps: usize) -> (f64, f64) {
         let tau = pd(&sim);
         sim.step(StepInput::Torques(tau), false);
     }
-    let tau = pd(&sim);
-    let mut times: Vec<f64> = (0..5)
+    let mut lowest = f64::INFINITY;
+    let mut times: Vec<f64> = (0..BATCHES)
         .map(|_| {
             let t0 = Instant::now();
             for _ in 0..STEPS {
+                let tau = pd(&sim);
                 sim.step(StepInput::Torques(tau), false);
             }
-            t0.elapsed().as_secs_f64() / STEPS as f64 * 1e6
+            let us = t0.elapsed().as_secs_f64() / STEPS as f64 * 1e6;
+            lowest = lowest.min(sim.trunk_pose().0[2]);
+            us
         })
         .collect();
     times.sort_by(f64::total_cmp);
-    (times[2], sim.trunk_pose().0[2])
+    (times[BATCHES / 2], lowest)
 }
 
 /// MuJoCo's µs per step and trunk height, or why it was not measured.
@@ -61,7 +67,12 @@ fn mujoco(robot: &RobotDescription) -> Result<(String, f64, f64), String> {
     let friction = robot.foot_friction;
     std::fs::write(
         &xml,
-        sim::mjcf::robot_on_flat_ground(robot, 0.001, friction),
+        sim::mjcf::robot_on_flat_ground(
+            robot,
+            0.001,
+            friction,
+            sim::mjcf::Drive::Pd { kp: KP, kd: KD },
+        ),
     )
     .map_err(|e| e.to_string())?;
     let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("benches/mujoco_step.py");
@@ -72,7 +83,7 @@ fn mujoco(robot: &RobotDescription) -> Result<(String, f64, f64), String> {
         .arg(&script)
         .arg(&xml)
         .arg(home.join(","))
-        .args([KP.to_string(), KD.to_string(), STEPS.to_string()])
+        .args([STEPS, BATCHES].map(|n| n.to_string()))
         .output()
         .map_err(|e| format!("cannot run `{python}`: {e}"))?;
     let _ = std::fs::remove_dir_all(&dir);
@@ -104,7 +115,9 @@ fn main() {
     )
     .expect("a1.ron");
     let reference = mujoco(&robot);
-    println!("| simulator | µs per step | trunk height after the stand, m | × MuJoCo |");
+    println!(
+        "| simulator | µs per step (median of {BATCHES} × {STEPS}) | lowest trunk height, m | × MuJoCo |"
+    );
     println!("| --- | --- | --- | --- |");
     let mj_us = match &reference {
         Ok((version, us, z)) => {
@@ -116,9 +129,13 @@ fn main() {
             None
         }
     };
-    for substeps in [1, 2, 4] {
-        let (us, z) = rapier(&robot, substeps);
-        let ratio = mj_us.map_or("—".into(), |m| format!("{:.2}", us / m));
-        println!("| rapier3d 0.36, {substeps} substep(s) | {us:.2} | {z:.4} | {ratio} |");
+    for joints in ["Impulse", "Multibody"] {
+        for substeps in [1, 2, 4] {
+            let (us, z) = rapier(&robot, substeps, joints);
+            let ratio = mj_us.map_or("—".into(), |m| format!("{:.2}", us / m));
+            println!(
+                "| rapier3d 0.36, {joints} joints, {substeps} substep(s) | {us:.2} | {z:.4} | {ratio} |"
+            );
+        }
     }
 }

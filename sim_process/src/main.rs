@@ -171,7 +171,7 @@ fn run(cli: Cli) -> Result<()> {
             patch.header = ports.patch.header(k, t, Provenance::default());
             ports.patch.publish(patch)?;
         }
-        let mut sensors = sim.sensors();
+        let mut sensors = sim.sensors(&truth);
         sensors.header = ports.sensors.header(k, t, Provenance::default());
         ports.sensors.publish(sensors)?;
         let compute_ns = started.elapsed().as_nanos() as u64;

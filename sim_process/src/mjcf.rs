@@ -9,8 +9,23 @@ use std::fmt::Write;
 use robot_model::RobotDescription;
 use shm_types::Leg;
 
+/// How the joints are driven.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Drive {
+    /// Torque motors (`ctrl` is the torque, N·m, within the limit).
+    Torque,
+    /// A joint PD inside the step, τ = kp (q* − q) − kd q̇ within the torque limit (`ctrl` is
+    /// q*): what the speed benchmark runs, so the robot stands without a Python loop.
+    Pd { kp: f64, kd: f64 },
+}
+
 /// MJCF text of `robot` on flat ground, stepping at `dt_s`.
-pub fn robot_on_flat_ground(robot: &RobotDescription, dt_s: f64, friction: f64) -> String {
+pub fn robot_on_flat_ground(
+    robot: &RobotDescription,
+    dt_s: f64,
+    friction: f64,
+    drive: Drive,
+) -> String {
     let v = |a: [f64; 3]| format!("{} {} {}", a[0], a[1], a[2]);
     let t = &robot.trunk;
     let g = &robot.legs;
@@ -71,17 +86,25 @@ pub fn robot_on_flat_ground(robot: &RobotDescription, dt_s: f64, friction: f64) 
     let mut motors = String::new();
     for leg in Leg::ALL {
         for name in names {
-            let _ = writeln!(
-                motors,
-                r#"    <motor joint="{}_{name}_joint" ctrllimited="true" ctrlrange="{lim1} {lim}"/>"#,
-                leg.name(),
-                lim1 = -j.torque_limit_nm,
-                lim = j.torque_limit_nm,
-            );
+            let joint = format!("{}_{name}_joint", leg.name());
+            let lim = j.torque_limit_nm;
+            let _ = match drive {
+                Drive::Torque => writeln!(
+                    motors,
+                    r#"    <motor joint="{joint}" ctrllimited="true" ctrlrange="{} {lim}"/>"#,
+                    -lim
+                ),
+                Drive::Pd { kp, kd } => writeln!(
+                    motors,
+                    r#"    <position joint="{joint}" kp="{kp}" kv="{kd}" forcelimited="true" forcerange="{} {lim}"/>"#,
+                    -lim
+                ),
+            };
         }
     }
     format!(
         r#"<mujoco model="{name}">
+  <compiler angle="radian"/>
   <option timestep="{dt_s}" gravity="0 0 -{gravity}"/>
   <worldbody>
     <geom type="plane" size="0 0 1" contype="1" conaffinity="1" friction="{friction}"/>
@@ -103,7 +126,7 @@ mod tests {
     fn every_joint_has_a_motor_and_every_body_closes() {
         let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../configs/robots/a1.ron");
         let robot = RobotDescription::load(std::path::Path::new(path)).unwrap();
-        let x = robot_on_flat_ground(&robot, 0.001, 0.8);
+        let x = robot_on_flat_ground(&robot, 0.001, 0.8, Drive::Torque);
         assert_eq!(x.matches("<motor ").count(), shm_types::NUM_JOINTS);
         assert_eq!(x.matches("<body ").count(), 1 + shm_types::NUM_JOINTS);
         assert_eq!(x.matches("</body>").count(), 1 + shm_types::NUM_JOINTS);

@@ -1,8 +1,10 @@
-//! Building the quadruped as one rapier multibody: trunk (free root), and per leg hip (roll about
-//! x), thigh (pitch about y), calf (knee about y) with a foot sphere at the calf's end.
+//! Building the quadruped in rapier: trunk, and per leg hip (roll about x), thigh (pitch about
+//! y), calf (knee about y) with a foot sphere at the calf's end, joined by impulse joints or as
+//! one multibody (trunk as its free root), [`JointModel`].
 
 use rapier3d::prelude::*;
 use robot_model::{LinkInertia, RobotDescription};
+use scenario::JointModel;
 use shm_types::{JOINTS_PER_LEG, Leg, NUM_JOINTS, NUM_LEGS};
 
 /// Collision group of the robot's colliders; they collide with the ground only.
@@ -20,15 +22,26 @@ pub struct RobotBodies {
     pub joint_parent: [RigidBodyHandle; NUM_JOINTS],
     /// Joint axis in the parent body's frame.
     pub joint_axis: [Vector; NUM_JOINTS],
-    /// Multibody link id of each joint's child body.
-    pub joint_link: [usize; NUM_JOINTS],
+    /// How the joints are simulated.
+    pub joints: Joints,
     pub feet: [ColliderHandle; NUM_LEGS],
     /// Foot centre in its calf's frame.
     pub foot_offset: Vector,
     /// The trunk's centre of mass in the trunk frame, m: the trunk's rigid body has its frame
     /// there (see [`build`]), the trunk frame's origin is `-trunk_com` in it.
     pub trunk_com: Vector,
-    pub multibody: MultibodyJointHandle,
+}
+
+/// The joints in the physics world.
+#[derive(Clone, Debug)]
+pub enum Joints {
+    /// Impulse joints: a joint's angle is its two bodies' relative rotation about its axis.
+    Impulse,
+    /// One multibody, and the link id of each joint's child body.
+    Multibody {
+        handle: MultibodyJointHandle,
+        links: [usize; NUM_JOINTS],
+    },
 }
 
 fn v(a: [f64; 3]) -> Vector {
@@ -43,14 +56,15 @@ fn mass_props(l: &LinkInertia, leg: Leg) -> MassProperties {
     )
 }
 
-/// Inserts the robot into `world` with its trunk at `trunk_pose` and joint angles `q`; a
-/// `held` trunk is fixed there (the multibody's root does not move).
+/// Inserts the robot into `world` with its trunk at `trunk_pose` and joint angles `q`, its
+/// joints as `model`; a `held` trunk is fixed there.
 pub fn build(
     world: &mut PhysicsWorld,
     robot: &RobotDescription,
     trunk_pose: Pose,
     q: &[f64; NUM_JOINTS],
     held: bool,
+    model: JointModel,
 ) -> RobotBodies {
     let robot_groups = InteractionGroups::new(ROBOT_GROUP, GROUND_GROUP, InteractionTestMode::And);
     let t = &robot.trunk;
@@ -106,10 +120,24 @@ pub fn build(
         let axes = [Vector::X, Vector::Y, Vector::Y];
         let links = [&robot.hip, &robot.thigh, &robot.calf];
         let mut parent = trunk;
+        let mut parent_pose = *world.bodies[trunk].position();
         for j in 0..JOINTS_PER_LEG {
+            let k = shm_types::joint_index(leg, j);
+            // Impulse joints start where the joint angles put the links; the multibody places
+            // them itself from its joint coordinates.
+            let pose = match model {
+                JointModel::Impulse => {
+                    parent_pose
+                        * Pose::from_parts(
+                            anchors[j],
+                            Rotation::from_axis_angle(axes[j], q[k] as f32),
+                        )
+                }
+                JointModel::Multibody => trunk_pose,
+            };
             let body = world.insert_body(
                 RigidBodyBuilder::dynamic()
-                    .pose(trunk_pose)
+                    .pose(pose)
                     .additional_mass_properties(mass_props(links[j], leg))
                     .can_sleep(false),
             );
@@ -117,12 +145,20 @@ pub fn build(
             let joint = RevoluteJointBuilder::new(axes[j])
                 .local_anchor1(anchors[j])
                 .local_anchor2(Vector::ZERO)
-                .limits([lo as f32, hi as f32]);
-            let handle = world
-                .insert_multibody_joint(parent, body, joint)
-                .expect("a tree of new bodies is a valid multibody");
-            multibody.get_or_insert(handle);
-            let k = shm_types::joint_index(leg, j);
+                .limits([lo as f32, hi as f32])
+                .contacts_enabled(false);
+            match model {
+                JointModel::Impulse => {
+                    world.insert_impulse_joint(parent, body, joint);
+                }
+                JointModel::Multibody => {
+                    let handle = world
+                        .insert_multibody_joint(parent, body, joint)
+                        .expect("a tree of new bodies is a valid multibody");
+                    multibody.get_or_insert(handle);
+                }
+            }
+            parent_pose = pose;
             joint_child[k] = body;
             joint_parent[k] = parent;
             joint_axis[k] = axes[j];
@@ -139,8 +175,29 @@ pub fn build(
             ),
         );
     }
-    let multibody = multibody.expect("the robot has joints");
+    let joints = match multibody {
+        Some(handle) => finish_multibody(world, handle, &joint_child, q),
+        None => Joints::Impulse,
+    };
+    RobotBodies {
+        trunk,
+        joint_child,
+        joint_parent,
+        joint_axis,
+        joints,
+        feet: feet.try_into().expect("four feet"),
+        foot_offset,
+        trunk_com: com,
+    }
+}
 
+/// The multibody's settings, and its joints at the angles `q`.
+fn finish_multibody(
+    world: &mut PhysicsWorld,
+    multibody: MultibodyJointHandle,
+    joint_child: &[RigidBodyHandle; NUM_JOINTS],
+    q: &[f64; NUM_JOINTS],
+) -> Joints {
     let (mb, _) = world
         .multibody_joints
         .get_mut(multibody)
@@ -170,15 +227,8 @@ pub fn build(
     mb.forward_kinematics(&world.bodies, true);
     mb.update_rigid_bodies(&mut world.bodies, true);
 
-    RobotBodies {
-        trunk,
-        joint_child,
-        joint_parent,
-        joint_axis,
-        joint_link,
-        feet: feet.try_into().expect("four feet"),
-        foot_offset,
-        trunk_com: com,
-        multibody,
+    Joints::Multibody {
+        handle: multibody,
+        links: joint_link,
     }
 }

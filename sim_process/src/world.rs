@@ -9,7 +9,7 @@ use shm_types::{
 };
 
 use crate::noise::Noise;
-use crate::robot::{self, GROUND_GROUP, RobotBodies};
+use crate::robot::{self, GROUND_GROUP, Joints, RobotBodies};
 
 use shm_types::GRAVITY_MPS2;
 
@@ -36,6 +36,8 @@ pub struct Simulation {
     applied_torque: [f64; NUM_JOINTS],
     /// Trunk reference-point velocity at the previous tick (for the accelerometer).
     prev_velocity: [f64; 3],
+    /// The trunk's rotation rate over the last step, world frame, rad/s (what the gyro reads).
+    trunk_rate: Vector,
     acceleration: [f64; 3],
     last_flags: u32,
     late_commands: u64,
@@ -78,6 +80,17 @@ impl Simulation {
         world.gravity = Vector::new(0.0, 0.0, -GRAVITY_MPS2 as f32);
         world.integration_parameters.dt = scenario.sim.dt_s as f32;
         world.integration_parameters.num_solver_iterations = scenario.sim.substeps;
+        // The ground is a fixed body: its contacts take the static softness. Contacts between
+        // moving bodies (none: the robot's colliders touch only the ground) keep rapier's ratio.
+        let hz = scenario.sim.contact_frequency_hz as f32;
+        world
+            .integration_parameters
+            .static_contact_softness
+            .natural_frequency = hz;
+        world
+            .integration_parameters
+            .contact_softness
+            .natural_frequency = hz / 2.0;
 
         let terrain = TerrainMap::new(&scenario.terrain, scenario.seed);
         build_ground(&mut world, &terrain, scenario);
@@ -107,7 +120,14 @@ impl Simulation {
             Vector::new(x as f32, y as f32, z as f32),
             Rotation::from_rotation_z(scenario.initial.yaw_rad as f32),
         );
-        let bodies = robot::build(&mut world, robot, pose, q, scenario.initial.trunk_held);
+        let bodies = robot::build(
+            &mut world,
+            robot,
+            pose,
+            q,
+            scenario.initial.trunk_held,
+            scenario.sim.joints,
+        );
 
         let noise = Noise::new(scenario.seed);
         let gyro_bias = scenario.sensors.gyro_bias_rad_s;
@@ -124,6 +144,7 @@ impl Simulation {
             tick: 0,
             applied_torque: [0.0; NUM_JOINTS],
             prev_velocity: [0.0; 3],
+            trunk_rate: Vector::ZERO,
             acceleration: [0.0; 3],
             last_flags: 0,
             late_commands: 0,
@@ -216,8 +237,22 @@ impl Simulation {
             }
         }
 
+        let before = *self.world.bodies[self.bodies.trunk].rotation();
         self.world.step();
         self.tick += 1;
+        let trunk = &self.world.bodies[self.bodies.trunk];
+        // The multibody's root velocity is the rate of its pose. An impulse-joint trunk's is the
+        // solver's, which its joints' position correction then turns against under large joint
+        // torques (measured: 1.8 rad/s of roll rate against 0.9 of actual rotation, a stance hip
+        // at its torque limit); the rotation it went through is what a gyro measures (180 N
+        // hit: roll −0.24 → −0.14 rad).
+        self.trunk_rate = match self.bodies.joints {
+            Joints::Impulse => {
+                (*trunk.rotation() * before.inverse()).to_scaled_axis()
+                    / self.scenario.sim.dt_s as f32
+            }
+            Joints::Multibody { .. } => trunk.angvel(),
+        };
 
         let v = self.trunk_velocity();
         let dt = self.scenario.sim.dt_s;
@@ -227,17 +262,39 @@ impl Simulation {
 
     /// Joint angles and rates, contract order.
     pub fn joint_state(&self) -> ([f64; NUM_JOINTS], [f64; NUM_JOINTS]) {
-        let (mb, _) = self
-            .world
-            .multibody_joints
-            .get(self.bodies.multibody)
-            .expect("the robot's multibody");
         let mut q = [0.0; NUM_JOINTS];
         let mut qd = [0.0; NUM_JOINTS];
-        for k in 0..NUM_JOINTS {
-            let link = mb.link(self.bodies.joint_link[k]).expect("joint link");
-            q[k] = link.joint().coords()[3] as f64;
-            qd[k] = mb.joint_velocity(link)[0] as f64;
+        match &self.bodies.joints {
+            Joints::Multibody { handle, links } => {
+                let (mb, _) = self
+                    .world
+                    .multibody_joints
+                    .get(*handle)
+                    .expect("the robot's multibody");
+                for k in 0..NUM_JOINTS {
+                    let link = mb.link(links[k]).expect("joint link");
+                    q[k] = link.joint().coords()[3] as f64;
+                    qd[k] = mb.joint_velocity(link)[0] as f64;
+                }
+            }
+            Joints::Impulse => {
+                for k in 0..NUM_JOINTS {
+                    let parent = &self.world.bodies[self.bodies.joint_parent[k]];
+                    let child = &self.world.bodies[self.bodies.joint_child[k]];
+                    let axis = self.bodies.joint_axis[k];
+                    let inv = parent.rotation().inverse();
+                    let rel = inv * *child.rotation();
+                    // rel = (cos q/2, sin q/2 · axis): q in (−2π, 2π], taken within π of the
+                    // middle of the joint's range (the hip pitch's spans more than π).
+                    let half_sin = (rel.x * axis.x + rel.y * axis.y + rel.z * axis.z) as f64;
+                    let angle = 2.0 * half_sin.atan2(rel.w as f64);
+                    let (lo, hi) = self.robot.joints.range(k % shm_types::JOINTS_PER_LEG);
+                    let mid = 0.5 * (lo + hi);
+                    let tau = std::f64::consts::TAU;
+                    q[k] = angle - tau * ((angle - mid) / tau).round();
+                    qd[k] = (inv * (child.angvel() - parent.angvel())).dot(axis) as f64;
+                }
+            }
         }
         (q, qd)
     }
@@ -289,7 +346,7 @@ impl Simulation {
             trunk_position_m: p,
             trunk_orientation_wxyz: quat_wxyz(trunk.rotation()),
             trunk_linear_velocity_mps: self.trunk_velocity(),
-            trunk_angular_velocity_rad_s: to64(trunk.angvel()),
+            trunk_angular_velocity_rad_s: to64(self.trunk_rate),
             foot_position_m: self.foot_positions(),
             foot_contact_force_n: self.foot_forces(),
             joints: JointState {
@@ -305,14 +362,14 @@ impl Simulation {
         }
     }
 
-    /// What the sensors read at the current tick, with the scenario's noise and biases.
-    pub fn sensors(&mut self) -> SensorSample {
-        let truth = self.ground_truth();
+    /// What the sensors read at the current tick, with the scenario's noise and biases, from
+    /// its ground truth (`truth`: [`Simulation::ground_truth`] of this tick).
+    pub fn sensors(&mut self, truth: &GroundTruth) -> SensorSample {
         let n: SensorNoise = self.scenario.sensors.clone();
         let trunk = &self.world.bodies[self.bodies.trunk];
         let rot = *trunk.rotation();
         let inv = rot.inverse();
-        let w_body = to64(inv * trunk.angvel());
+        let w_body = to64(inv * self.trunk_rate);
         let a = self.acceleration;
         let specific = Vector::new(a[0] as f32, a[1] as f32, (a[2] + GRAVITY_MPS2) as f32);
         let a_body = to64(inv * specific);
@@ -397,9 +454,20 @@ impl Simulation {
         let trunk = &mut self.world.bodies[self.bodies.trunk];
         let t = trunk.translation() + Vector::new(0.0, 0.0, dz_m as f32);
         trunk.set_translation(t, true);
-        if let Some((mb, _)) = self.world.multibody_joints.get_mut(self.bodies.multibody) {
-            mb.forward_kinematics(&self.world.bodies, true);
-            mb.update_rigid_bodies(&mut self.world.bodies, true);
+        match &self.bodies.joints {
+            Joints::Multibody { handle, .. } => {
+                if let Some((mb, _)) = self.world.multibody_joints.get_mut(*handle) {
+                    mb.forward_kinematics(&self.world.bodies, true);
+                    mb.update_rigid_bodies(&mut self.world.bodies, true);
+                }
+            }
+            Joints::Impulse => {
+                for b in self.bodies.joint_child {
+                    let body = &mut self.world.bodies[b];
+                    let t = body.translation() + Vector::new(0.0, 0.0, dz_m as f32);
+                    body.set_translation(t, true);
+                }
+            }
         }
     }
 

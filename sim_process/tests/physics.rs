@@ -247,3 +247,52 @@ fn the_trunk_velocity_is_the_rate_of_its_position() {
         }
     }
 }
+
+/// Largest distance between where the leg kinematics put a foot (from the joint angles the
+/// sim reports) and where the foot is, over `ticks` of a PD stand that shifts its weight.
+fn kinematic_gap_m(sim: &mut Simulation, r: &RobotDescription, ticks: usize) -> f64 {
+    let kin = Kinematics::new(r);
+    let home: [f64; NUM_JOINTS] = std::array::from_fn(|k| r.home.q_rad[k % 3]);
+    let mut worst: f64 = 0.0;
+    for n in 0..ticks {
+        let s = sim.ground_truth();
+        // The hips sway the trunk from side to side (a load moving over the feet).
+        let sway = 0.15 * (n as f64 * 0.006).sin();
+        let tau = std::array::from_fn(|k| {
+            let target = home[k] + if k % 3 == 0 { sway } else { 0.0 };
+            180.0 * (target - s.joints.position_rad[k]) - 3.0 * s.joints.velocity_rad_s[k]
+        });
+        sim.step(StepInput::Torques(tau), false);
+        let truth = sim.ground_truth();
+        let (p, rot) = sim.trunk_pose();
+        for leg in Leg::ALL {
+            let i = leg.index();
+            let q = &truth.joints.position_rad;
+            let body = kin.leg(leg).foot(&[q[3 * i], q[3 * i + 1], q[3 * i + 2]]);
+            let world = quat_rotate(rot, [body.x, body.y, body.z]);
+            let gap = (0..3)
+                .map(|c| (p[c] + world[c] - truth.foot_position_m[i][c]).powi(2))
+                .sum::<f64>()
+                .sqrt();
+            worst = worst.max(gap);
+        }
+    }
+    worst
+}
+
+#[test]
+fn the_joints_do_not_open_under_the_robots_weight() {
+    let r = robot();
+    // Measured: 5 µm for the multibody, 53 µm for impulse joints.
+    for joints in ["Multibody", "Impulse"] {
+        let sc = config_io_parse(&format!(
+            "Scenario(name: \"t\", duration_s: 1.0, seed: 5, sim: (dt_s: 0.001, substeps: 4, joints: {joints}), terrain: Flat)"
+        ));
+        let mut sim = Simulation::new(&r, &sc);
+        let gap = kinematic_gap_m(&mut sim, &r, 3000);
+        assert!(
+            gap < 0.2e-3,
+            "{joints}: a foot is {gap} m from where its joint angles put it"
+        );
+    }
+}

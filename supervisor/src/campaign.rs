@@ -138,6 +138,7 @@ pub fn run(args: &CampaignArgs) -> Result<()> {
         mode: args.mode,
         domain: Some(domain.clone()),
         bin_dir: args.bin_dir.clone(),
+        in_process: false,
     };
     let code = crate::run::main(run_args);
     let text = std::fs::read_to_string(dir.join("run/summary.json"))

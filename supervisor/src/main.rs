@@ -12,6 +12,7 @@ mod deadlines;
 mod events;
 mod faults;
 mod figures;
+mod inprocess;
 mod latency;
 mod launch;
 mod leg_test;
@@ -175,6 +176,11 @@ pub struct RunArgs {
     /// Folder of the process binaries (default: the supervisor's own).
     #[arg(long)]
     pub bin_dir: Option<PathBuf>,
+    /// Runs the stack's libraries in this one process, in lockstep (the same run folder, the
+    /// same truth.csv as the processes', 10 × faster): for sweeps and long studies. Faults,
+    /// swaps and standbys need the processes.
+    #[arg(long)]
+    pub in_process: bool,
 }
 
 fn main() -> ExitCode {

@@ -37,13 +37,14 @@ struct Channel {
     sequence: u32,
 }
 
-/// A sample for the log, by its service. Samples go by value (no allocation per sample; the
-/// channel's slots are the size of the largest, a terrain patch of ~2 KB).
+/// A sample for the log, by its service. Samples go by value, but for the terrain patch (2 KB,
+/// ten times a second): every message is copied into a batch, and a patch-sized enum made
+/// those copies a tenth of the in-process runner's time.
 #[allow(clippy::large_enum_variant)]
 pub enum Logged {
     Sensors(SensorSample),
     Truth(GroundTruth),
-    TerrainPatch(TerrainPatch),
+    TerrainPatch(Box<TerrainPatch>),
     Estimate(StateEstimate),
     Plan(PlanSample),
     Command(JointCommand),
@@ -67,20 +68,35 @@ impl Logged {
         }
     }
 
-    /// The schema's name and the header and JSON of the sample.
-    fn encode(&self) -> serde_json::Result<(&'static str, Header, Value)> {
-        use serde_json::to_value as v;
-        Ok(match self {
-            Logged::Sensors(x) => ("SensorSample", x.header, v(x)?),
-            Logged::Truth(x) => ("GroundTruth", x.header, v(x)?),
-            Logged::TerrainPatch(x) => ("TerrainPatch", x.header, v(x)?),
-            Logged::Estimate(x) => ("StateEstimate", x.header, v(x)?),
-            Logged::Plan(x) => ("PlanSample", x.header, v(x)?),
-            Logged::Command(x) => ("JointCommand", x.header, v(x)?),
-            Logged::Status(x) => ("ProcessStatus", x.header, v(x)?),
-            Logged::Control(x) => ("Control", x.header, v(x)?),
-            Logged::Fault(x) => ("FaultOrder", x.header, v(x)?),
-        })
+    /// The schema's name and the header of the sample.
+    fn describe(&self) -> (&'static str, Header) {
+        match self {
+            Logged::Sensors(x) => ("SensorSample", x.header),
+            Logged::Truth(x) => ("GroundTruth", x.header),
+            Logged::TerrainPatch(x) => ("TerrainPatch", x.header),
+            Logged::Estimate(x) => ("StateEstimate", x.header),
+            Logged::Plan(x) => ("PlanSample", x.header),
+            Logged::Command(x) => ("JointCommand", x.header),
+            Logged::Status(x) => ("ProcessStatus", x.header),
+            Logged::Control(x) => ("Control", x.header),
+            Logged::Fault(x) => ("FaultOrder", x.header),
+        }
+    }
+
+    /// The sample as JSON text (straight from the type: no tree of values per message).
+    fn json(&self, out: &mut Vec<u8>) -> serde_json::Result<()> {
+        use serde_json::to_writer as w;
+        match self {
+            Logged::Sensors(x) => w(out, x),
+            Logged::Truth(x) => w(out, x),
+            Logged::TerrainPatch(x) => w(out, x),
+            Logged::Estimate(x) => w(out, x),
+            Logged::Plan(x) => w(out, x),
+            Logged::Command(x) => w(out, x),
+            Logged::Status(x) => w(out, x),
+            Logged::Control(x) => w(out, x),
+            Logged::Fault(x) => w(out, x),
+        }
     }
 
     /// The tick of a stream that has a sample every tick.
@@ -101,15 +117,20 @@ struct Writer {
     writer: mcap::Writer<BufWriter<File>>,
     channels: BTreeMap<&'static str, Channel>,
     counts: BTreeMap<&'static str, u64>,
+    /// One message's JSON (reused).
+    buffer: Vec<u8>,
 }
 
 impl Writer {
     fn write(&mut self, sample: &Logged) -> Result<()> {
         let topic = sample.topic();
-        let (schema, header, value) = sample.encode()?;
+        let (schema, header) = sample.describe();
+        self.buffer.clear();
+        sample.json(&mut self.buffer)?;
         let channel = match self.channels.get_mut(topic) {
             Some(c) => c,
             None => {
+                let value: Value = serde_json::from_slice(&self.buffer)?;
                 let schema_text = serde_json::to_vec(&schema_of(&value))?;
                 let schema_id = self
                     .writer
@@ -126,7 +147,6 @@ impl Writer {
         };
         channel.sequence = channel.sequence.wrapping_add(1);
         let log_time = (header.sim_time_s.max(0.0) * 1e9).round() as u64;
-        let data = serde_json::to_vec(&value)?;
         self.writer
             .write_to_known_channel(
                 &MessageHeader {
@@ -135,11 +155,19 @@ impl Writer {
                     log_time,
                     publish_time: header.stamp_ns,
                 },
-                &data,
+                &self.buffer,
             )
             .with_context(|| format!("writing {}", self.path.display()))?;
         *self.counts.entry(topic).or_default() += 1;
         Ok(())
+    }
+
+    /// Finishes the file; the messages written per topic.
+    fn end(mut self: Box<Self>) -> Result<Counts> {
+        self.writer
+            .finish()
+            .with_context(|| format!("finishing {}", self.path.display()))?;
+        Ok(std::mem::take(&mut self.counts))
     }
 }
 
@@ -163,46 +191,74 @@ fn schema_of(v: &Value) -> Value {
     }
 }
 
-/// The run's log: samples go to the writer's thread.
+/// Samples handed to the writer's thread at once: one wake-up of it per batch, not per sample
+/// (a wake-up per sample cost the in-process runner a sixth of its time).
+const BATCH: usize = 256;
+
+/// Where the log's samples go.
+enum Sink {
+    /// To the writer's thread, in batches (the supervisor: its loop must see a dead child
+    /// within a few ms, whatever encoding and compressing cost).
+    Thread {
+        tx: Option<crossbeam::channel::Sender<Vec<Logged>>>,
+        batch: Vec<Logged>,
+        thread: Option<std::thread::JoinHandle<Result<Counts>>>,
+    },
+    /// Written at once (a caller that is a recording thread itself: the in-process runner).
+    Inline(Box<Writer>),
+}
+
+/// The run's log.
 pub struct McapLog {
-    tx: Option<crossbeam::channel::Sender<Logged>>,
-    thread: Option<std::thread::JoinHandle<Result<Counts>>>,
+    sink: Sink,
     /// Per-tick streams: the last tick logged, and the ticks missing.
     last_tick: BTreeMap<&'static str, u64>,
     lost: Counts,
 }
 
 impl McapLog {
-    pub fn create(dir: &Path) -> Result<Self> {
+    /// `threaded`: on a writer thread of its own; else in the caller's.
+    pub fn create(dir: &Path, threaded: bool) -> Result<Self> {
         let path = dir.join(FILE);
         let file = File::create(&path).with_context(|| format!("creating {}", path.display()))?;
         let writer = mcap::WriteOptions::new()
             .compression(Some(mcap::Compression::Zstd))
+            // zstd's fastest level on this thread only: the default level with a worker per
+            // CPU took the CPU the stack's processes run on.
+            .compression_level(1)
+            .compression_threads(0)
             .profile("")
             .create(BufWriter::new(file))
             .with_context(|| format!("starting {}", path.display()))?;
-        let mut w = Writer {
+        let mut w = Box::new(Writer {
             path,
             writer,
             channels: BTreeMap::new(),
             counts: BTreeMap::new(),
-        };
-        let (tx, rx) = crossbeam::channel::unbounded::<Logged>();
-        let thread =
-            std::thread::Builder::new()
-                .name("mcap".into())
-                .spawn(move || -> Result<Counts> {
-                    for sample in rx {
-                        w.write(&sample)?;
+            buffer: Vec::with_capacity(8192),
+        });
+        let sink = if threaded {
+            let (tx, rx) = crossbeam::channel::unbounded::<Vec<Logged>>();
+            let thread = std::thread::Builder::new().name("mcap".into()).spawn(
+                move || -> Result<Counts> {
+                    for batch in rx {
+                        for sample in &batch {
+                            w.write(sample)?;
+                        }
                     }
-                    w.writer
-                        .finish()
-                        .with_context(|| format!("finishing {}", w.path.display()))?;
-                    Ok(w.counts)
-                })?;
+                    w.end()
+                },
+            )?;
+            Sink::Thread {
+                tx: Some(tx),
+                batch: Vec::with_capacity(BATCH),
+                thread: Some(thread),
+            }
+        } else {
+            Sink::Inline(w)
+        };
         Ok(Self {
-            tx: Some(tx),
-            thread: Some(thread),
+            sink,
             last_tick: BTreeMap::new(),
             lost: BTreeMap::new(),
         })
@@ -217,23 +273,47 @@ impl McapLog {
                 *lost += tick.saturating_sub(last + 1);
             }
         }
-        if let Some(tx) = &self.tx
-            && tx.send(sample).is_err()
-        {
-            // The writer stopped on an error: `finish` reports it.
-            self.tx = None;
+        match &mut self.sink {
+            Sink::Inline(w) => w.write(&sample)?,
+            Sink::Thread { batch, .. } => {
+                batch.push(sample);
+                if batch.len() >= BATCH {
+                    self.flush();
+                }
+            }
         }
         Ok(())
+    }
+
+    /// Hands the samples gathered so far to the writer's thread.
+    fn flush(&mut self) {
+        if let Sink::Thread { tx, batch, .. } = &mut self.sink {
+            let full = std::mem::replace(batch, Vec::with_capacity(BATCH));
+            if let Some(t) = tx
+                && t.send(full).is_err()
+            {
+                // The writer stopped on an error: `finish` reports it.
+                *tx = None;
+            }
+        }
     }
 
     /// Ends the file (summary, indexes); returns the messages per topic, and the ticks
     /// missing from the per-tick streams.
     pub fn finish(mut self) -> Result<(Counts, Counts)> {
-        drop(self.tx.take());
-        let counts = match self.thread.take().map(|t| t.join()) {
-            Some(Ok(r)) => r?,
-            Some(Err(_)) => anyhow::bail!("the MCAP writer's thread panicked"),
-            None => BTreeMap::new(),
+        self.flush();
+        let counts = match self.sink {
+            Sink::Inline(w) => w.end()?,
+            Sink::Thread {
+                mut tx, mut thread, ..
+            } => {
+                drop(tx.take());
+                match thread.take().map(|t| t.join()) {
+                    Some(Ok(r)) => r?,
+                    Some(Err(_)) => anyhow::bail!("the MCAP writer's thread panicked"),
+                    None => BTreeMap::new(),
+                }
+            }
         };
         Ok((counts, std::mem::take(&mut self.lost)))
     }

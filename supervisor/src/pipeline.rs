@@ -201,7 +201,8 @@ fn in_process(args: &BenchArgs, launch: &crate::launch::Launch) -> Result<[Histo
     let mut next = Instant::now();
     let mut torques = None;
     for k in 0..ticks {
-        let mut s = sim.sensors();
+        let truth = sim.ground_truth();
+        let mut s = sim.sensors(&truth);
         s.header.tick = k;
         s.header.sim_time_s = sim.time_s();
         to_est.send((s, monotonic_ns()))?;
@@ -247,6 +248,7 @@ pub fn run(args: &BenchArgs) -> Result<()> {
         mode: Some(runtime::ClockMode::Realtime),
         domain: None,
         bin_dir: None,
+        in_process: false,
     });
     let text = std::fs::read_to_string(out.join("summary.json"))
         .with_context(|| format!("the stack's run wrote no summary ({code:?})"))?;

@@ -107,6 +107,7 @@ pub fn run(args: &RateSweepArgs) -> Result<()> {
             mode: Some(runtime::ClockMode::Realtime),
             domain: None,
             bin_dir: args.bin_dir.clone(),
+            in_process: false,
         });
         let path = out.join("summary.json");
         let text = std::fs::read_to_string(&path)

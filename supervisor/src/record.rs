@@ -141,19 +141,22 @@ impl Recorder {
         let q = s.trunk_orientation_wxyz;
         let v = s.trunk_linear_velocity_mps;
         let w = s.trunk_angular_velocity_rad_s;
-        write!(
-            self.csv,
-            "{tick},{t},{},{},{},{},{},{},{},{},{},{},{},{},{}",
-            p[0], p[1], p[2], q[0], q[1], q[2], q[3], v[0], v[1], v[2], w[0], w[1], w[2]
-        )?;
-        for x in s
-            .joints
-            .position_rad
+        // Every value in its shortest round-trip form (zmij: std's formatting of ~50 floats a
+        // tick was a tenth of the in-process runner's time).
+        write!(self.csv, "{tick}")?;
+        let mut buf = zmij::Buffer::new();
+        for x in [t]
             .iter()
+            .chain(&p)
+            .chain(&q)
+            .chain(&v)
+            .chain(&w)
+            .chain(&s.joints.position_rad)
             .chain(&s.joints.velocity_rad_s)
             .chain(&s.joints.torque_nm)
         {
-            write!(self.csv, ",{x}")?;
+            self.csv.write_all(b",")?;
+            self.csv.write_all(buf.format(*x).as_bytes())?;
         }
         writeln!(self.csv, ",{}", s.flags)?;
         self.last = Some(*s);

@@ -78,7 +78,19 @@ pub fn main(args: RunArgs) -> ExitCode {
             return ExitCode::from(2);
         }
     };
-    match execute(&args, &launch) {
+    if args.in_process
+        && let Some(why) =
+            crate::inprocess::refusal(&launch, args.mode.unwrap_or(launch.file.mode.into()))
+    {
+        eprintln!("supervisor: refused: {}: {why}", launch.path.display());
+        return ExitCode::from(2);
+    }
+    let result = if args.in_process {
+        crate::inprocess::execute(&args, &launch)
+    } else {
+        execute(&args, &launch)
+    };
+    match result {
         Ok(summary) => {
             println!("{}", summary.out_dir.join("summary.json").display());
             if summary.outcome == "completed" {
@@ -117,7 +129,7 @@ fn kind_of(name: &str) -> ProducerKind {
 
 /// Counters reported by a process, summed over its restarts.
 #[derive(Clone, Debug, Default, Serialize)]
-struct ProcessFigures {
+pub(crate) struct ProcessFigures {
     cycles: u64,
     rejected_samples: u64,
     late_samples: u64,
@@ -316,8 +328,24 @@ enum Ended {
     Stopped,
 }
 
-/// The measurements of a run.
-struct Meters {
+/// The run's folder: `--out`, or `runs/<launch name>-<unix time>`; created with its `logs/`.
+pub(crate) fn output_folder(args: &RunArgs, launch: &Launch) -> Result<PathBuf> {
+    let out_dir = match &args.out {
+        Some(d) => d.clone(),
+        None => {
+            let secs = std::time::SystemTime::now()
+                .duration_since(std::time::UNIX_EPOCH)
+                .map_or(0, |d| d.as_secs());
+            PathBuf::from("runs").join(format!("{}-{secs}", launch.file.name))
+        }
+    };
+    std::fs::create_dir_all(out_dir.join("logs"))
+        .with_context(|| format!("creating {}", out_dir.display()))?;
+    Ok(out_dir)
+}
+
+/// The measurements of a run: every sample of the stack goes through them.
+pub(crate) struct Meters {
     recorder: Recorder,
     estimator: EstimatorMeter,
     course: CourseMeter,
@@ -331,19 +359,104 @@ struct Meters {
     replay: ReplayRecorder,
 }
 
+impl Meters {
+    /// `threaded_log`: the MCAP log on a writer thread of its own (see [`McapLog::create`]).
+    pub(crate) fn new(out_dir: &Path, launch: &Launch, threaded_log: bool) -> Result<Self> {
+        Ok(Self {
+            recorder: Recorder::new(
+                out_dir,
+                launch.robot.home.trunk_height_m,
+                launch.scenario.settle_s,
+                LocomotionMeter::new(
+                    &launch.scenario,
+                    launch.robot.total_mass_kg(),
+                    launch.gait_cycle_s,
+                ),
+            )?,
+            estimator: EstimatorMeter::new(&launch.estimator_mode, &launch.scenario),
+            course: CourseMeter::new(&launch.scenario),
+            latency: LatencyMeter::new(),
+            mcap: McapLog::create(out_dir, threaded_log)?,
+            replay: ReplayRecorder::new(&launch.file.name, &launch.robot, &launch.scenario),
+            leg_test: launch
+                .leg_test
+                .as_ref()
+                .map(|cfg| LegTestMeter::new(cfg, &launch.robot)),
+            figures: BTreeMap::new(),
+        })
+    }
+
+    pub(crate) fn sensors(&mut self, s: shm_types::SensorSample) -> Result<()> {
+        self.mcap.log(Logged::Sensors(s))
+    }
+
+    pub(crate) fn terrain_patch(&mut self, p: shm_types::TerrainPatch) -> Result<()> {
+        self.mcap.log(Logged::TerrainPatch(Box::new(p)))
+    }
+
+    pub(crate) fn truth(&mut self, t: &GroundTruth) -> Result<()> {
+        self.mcap.log(Logged::Truth(*t))?;
+        self.recorder.add(t)?;
+        self.latency.add_truth(t);
+        if let Some(m) = self.leg_test.as_mut() {
+            m.add_truth(t);
+        }
+        self.replay.add(t);
+        self.estimator.add_truth(t);
+        self.course.add(t);
+        Ok(())
+    }
+
+    pub(crate) fn estimate(&mut self, e: &StateEstimate) -> Result<()> {
+        self.mcap.log(Logged::Estimate(*e))?;
+        self.estimator.add_estimate(e);
+        self.course.add_estimate(e);
+        self.latency.add_estimate(e);
+        Ok(())
+    }
+
+    /// A plan; `active`: of the planner instance the VMC uses for it.
+    pub(crate) fn plan(&mut self, p: &PlanSample, active: bool) -> Result<()> {
+        self.mcap.log(Logged::Plan(*p))?;
+        self.latency.add_plan(p);
+        if active {
+            self.course.add_plan(p);
+        }
+        Ok(())
+    }
+
+    pub(crate) fn command(&mut self, c: &JointCommand) -> Result<()> {
+        self.mcap.log(Logged::Command(*c))?;
+        self.latency.add_command(c);
+        Ok(())
+    }
+
+    /// A process's status; returns its figures (summed over its restarts).
+    pub(crate) fn status(&mut self, s: &ProcessStatus) -> Result<Option<&ProcessFigures>> {
+        self.mcap.log(Logged::Status(*s))?;
+        let Some(kind) = ProducerKind::from_wire(s.header.producer.kind) else {
+            return Ok(None);
+        };
+        let instance = s.header.producer.instance;
+        let key = if instance == 0 {
+            kind.process_name().to_owned()
+        } else {
+            format!("{}{instance}", kind.process_name())
+        };
+        if kind == ProducerKind::Vmc
+            && let Some(m) = self.leg_test.as_mut()
+        {
+            m.add_status(s);
+        }
+        let f = self.figures.entry(key).or_default();
+        f.update(s);
+        Ok(Some(f))
+    }
+}
+
 fn execute(args: &RunArgs, launch: &Launch) -> Result<SummaryOut> {
     let mode: ClockMode = args.mode.unwrap_or(launch.file.mode.into());
-    let out_dir = match &args.out {
-        Some(d) => d.clone(),
-        None => {
-            let secs = std::time::SystemTime::now()
-                .duration_since(std::time::UNIX_EPOCH)
-                .map_or(0, |d| d.as_secs());
-            PathBuf::from("runs").join(format!("{}-{secs}", launch.file.name))
-        }
-    };
-    std::fs::create_dir_all(out_dir.join("logs"))
-        .with_context(|| format!("creating {}", out_dir.display()))?;
+    let out_dir = output_folder(args, launch)?;
     let domain_name = args.domain.clone().unwrap_or_else(unique_domain);
     // Resources of earlier runs that died (a killed supervisor, a crashed test): remove before
     // starting, this domain's and every abandoned one's.
@@ -359,28 +472,7 @@ fn execute(args: &RunArgs, launch: &Launch) -> Result<SummaryOut> {
     domain.remove_dead_nodes();
 
     let started = Instant::now();
-    let mut meters = Meters {
-        recorder: Recorder::new(
-            &out_dir,
-            launch.robot.home.trunk_height_m,
-            launch.scenario.settle_s,
-            LocomotionMeter::new(
-                &launch.scenario,
-                launch.robot.total_mass_kg(),
-                launch.gait_cycle_s,
-            ),
-        )?,
-        estimator: EstimatorMeter::new(&launch.estimator_mode, &launch.scenario),
-        course: CourseMeter::new(&launch.scenario),
-        latency: LatencyMeter::new(),
-        mcap: McapLog::create(&out_dir)?,
-        replay: ReplayRecorder::new(&launch.file.name, &launch.robot, &launch.scenario),
-        leg_test: launch
-            .leg_test
-            .as_ref()
-            .map(|cfg| LegTestMeter::new(cfg, &launch.robot)),
-        figures: BTreeMap::new(),
-    };
+    let mut meters = Meters::new(&out_dir, launch, true)?;
     let mut log = EventLog::create(&out_dir, started)?;
     tracing::info!(
         "supervisor: run `{}` in domain {domain_name}, {}; output in {}",
@@ -476,6 +568,50 @@ fn execute(args: &RunArgs, launch: &Launch) -> Result<SummaryOut> {
         json!({"outcome": outcome, "reason": reason}),
     );
     log.flush();
+    write_summary(
+        meters,
+        RunFacts {
+            launch,
+            mode,
+            domain: domain_name,
+            out_dir,
+            outcome,
+            reason,
+            wall_time_s: wall,
+            leftover_files: leftover,
+        },
+        sup_figures,
+    )
+}
+
+/// What a run's summary says about the run itself.
+pub(crate) struct RunFacts<'a> {
+    pub launch: &'a Launch,
+    pub mode: ClockMode,
+    pub domain: String,
+    pub out_dir: PathBuf,
+    pub outcome: &'static str,
+    pub reason: String,
+    pub wall_time_s: f64,
+    pub leftover_files: Vec<String>,
+}
+
+/// Finishes the meters and writes `summary.json` and the files beside it.
+pub(crate) fn write_summary(
+    meters: Meters,
+    run: RunFacts,
+    sup_figures: SupervisorFigures,
+) -> Result<SummaryOut> {
+    let RunFacts {
+        launch,
+        mode,
+        domain: domain_name,
+        out_dir,
+        outcome,
+        reason,
+        wall_time_s: wall,
+        leftover_files: leftover,
+    } = run;
     let rec = meters.recorder.finish()?;
     let (mcap_messages, mcap_lost) = meters.mcap.finish()?;
     let replay_frames = meters.replay.write(&out_dir)?;
@@ -565,15 +701,15 @@ struct ReplayFigures {
     frames: usize,
 }
 
-struct SummaryOut {
-    out_dir: PathBuf,
-    outcome: &'static str,
-    reason: String,
+pub(crate) struct SummaryOut {
+    pub out_dir: PathBuf,
+    pub outcome: &'static str,
+    pub reason: String,
 }
 
 /// What the supervisor itself measured, for the summary.
-#[derive(Debug, Serialize)]
-struct SupervisorFigures {
+#[derive(Debug, Default, Serialize)]
+pub(crate) struct SupervisorFigures {
     /// Deadline misses per process with a deadline (late + missing outputs).
     deadline_misses: BTreeMap<String, u64>,
     /// The same, in detail.
@@ -590,6 +726,16 @@ struct SupervisorFigures {
     ticks_without_valid_plan: u64,
     /// Commands seen by the supervisor (every one, unless its buffer overflowed).
     commands_seen: u64,
+}
+
+impl SupervisorFigures {
+    /// A run without a supervisor's events (the in-process runner) that saw `commands`.
+    pub(crate) fn uneventful(commands: u64) -> Self {
+        Self {
+            commands_seen: commands,
+            ..Default::default()
+        }
+    }
 }
 
 /// A hot swap in progress.
@@ -932,33 +1078,24 @@ impl<'a> Supervisor<'a> {
         self.ports.status.clear_events();
         while let Some(r) = self.ports.status.receive()? {
             if let runtime::Received::Valid(s) = r {
-                self.meters.mcap.log(Logged::Status(s))?;
-                self.on_status(&s);
+                self.on_status(&s)?;
             }
         }
         self.ports.sensors.clear_events();
         while let Some(r) = self.ports.sensors.receive()? {
             if let runtime::Received::Valid(s) = r {
-                self.meters.mcap.log(Logged::Sensors(s))?;
+                self.meters.sensors(s)?;
             }
         }
         self.ports.terrain_patch.clear_events();
         while let Some(r) = self.ports.terrain_patch.receive()? {
             if let runtime::Received::Valid(p) = r {
-                self.meters.mcap.log(Logged::TerrainPatch(p))?;
+                self.meters.terrain_patch(p)?;
             }
         }
         while let Some(r) = self.ports.truth.receive()? {
             if let runtime::Received::Valid(t) = r {
-                self.meters.mcap.log(Logged::Truth(t))?;
-                self.meters.recorder.add(&t)?;
-                self.meters.latency.add_truth(&t);
-                if let Some(m) = self.meters.leg_test.as_mut() {
-                    m.add_truth(&t);
-                }
-                self.meters.replay.add(&t);
-                self.meters.estimator.add_truth(&t);
-                self.meters.course.add(&t);
+                self.meters.truth(&t)?;
                 self.sim_time_s = t.header.sim_time_s;
                 self.sim_tick = t.header.tick;
                 self.marks.truth = Some(t.header.tick);
@@ -976,11 +1113,8 @@ impl<'a> Supervisor<'a> {
                 self.marks.estimate = self.marks.estimate.max(r.done_tick());
             }
             if let runtime::Received::Valid(e) = r {
-                self.meters.mcap.log(Logged::Estimate(e))?;
+                self.meters.estimate(&e)?;
                 self.last_estimate = Some(e);
-                self.meters.estimator.add_estimate(&e);
-                self.meters.course.add_estimate(&e);
-                self.meters.latency.add_estimate(&e);
                 if !self.stopping {
                     self.deadlines.on_estimate(&e, self.log);
                 }
@@ -988,15 +1122,14 @@ impl<'a> Supervisor<'a> {
         }
         while let Some(r) = self.ports.plan.receive()? {
             if let runtime::Received::Valid(p) = r {
-                self.meters.mcap.log(Logged::Plan(p))?;
-                self.on_plan(&p);
+                self.on_plan(&p)?;
             }
         }
         let limit = self.launch.robot.joints.torque_limit_nm;
         while let Some(r) = self.ports.command.receive()? {
             self.marks.command = self.marks.command.max(r.done_tick());
             if let runtime::Received::Valid(c) = r {
-                self.meters.mcap.log(Logged::Command(c))?;
+                self.meters.command(&c)?;
                 if c.torque_nm.iter().any(|t| t.abs() > limit) {
                     self.commands_over_limit += 1;
                     continue;
@@ -1007,9 +1140,13 @@ impl<'a> Supervisor<'a> {
         Ok(())
     }
 
-    fn on_status(&mut self, s: &ProcessStatus) {
+    fn on_status(&mut self, s: &ProcessStatus) -> Result<()> {
+        let Some(f) = self.meters.status(s)? else {
+            return Ok(());
+        };
+        let (rejected, applied) = (f.rejected_samples, f.faults_applied);
         let Some(kind) = ProducerKind::from_wire(s.header.producer.kind) else {
-            return;
+            return Ok(());
         };
         let state = ProcessState::from_wire(s.state);
         if kind == ProducerKind::Sim && state == Some(ProcessState::Finished) {
@@ -1017,19 +1154,6 @@ impl<'a> Supervisor<'a> {
             self.finished_at.get_or_insert_with(Instant::now);
         }
         let instance = s.header.producer.instance;
-        let key = if instance == 0 {
-            kind.process_name().to_owned()
-        } else {
-            format!("{}{instance}", kind.process_name())
-        };
-        let f = self.meters.figures.entry(key).or_default();
-        f.update(s);
-        if kind == ProducerKind::Vmc
-            && let Some(m) = self.meters.leg_test.as_mut()
-        {
-            m.add_status(s);
-        }
-        let (rejected, applied) = (f.rejected_samples, f.faults_applied);
         // A standby's (or a swap candidate's) counters are not the active process's.
         let active = instance == self.active_instance(kind.process_name());
         if active {
@@ -1046,7 +1170,7 @@ impl<'a> Supervisor<'a> {
             }
         }
         let Some(index) = self.children.by_pid(s.pid) else {
-            return;
+            return Ok(());
         };
         let c = &mut self.children.list[index];
         c.last_heard = Instant::now();
@@ -1082,31 +1206,32 @@ impl<'a> Supervisor<'a> {
                     .on_back(&name, &["kill", "terminate"], None, self.sim_time_s);
             }
         }
+        Ok(())
     }
 
-    fn on_plan(&mut self, p: &PlanSample) {
+    fn on_plan(&mut self, p: &PlanSample) -> Result<()> {
         self.last_plan = Some(*p);
-        self.meters.latency.add_plan(p);
         let instance = p.header.producer.instance;
+        let active = instance == self.control.planner_for(p.header.tick);
+        self.meters.plan(p, active)?;
         if let Some(sw) = self.swap.as_mut()
             && instance == sw.to_instance
         {
             sw.valid_plans += 1;
             sw.last_plan_tick = sw.last_plan_tick.max(Some(p.header.tick));
         }
-        if instance == self.control.planner_for(p.header.tick) {
+        if active {
             self.plan_valid_for_s = p.valid_for_s;
-            self.meters.course.add_plan(p);
             if !self.stopping {
                 self.deadlines.on_plan(p, self.log);
             }
         }
+        Ok(())
     }
 
     fn on_command(&mut self, c: &JointCommand) {
         self.commands_seen += 1;
         self.last_command_tick = self.last_command_tick.max(Some(c.header.tick));
-        self.meters.latency.add_command(c);
         if !self.stopping {
             self.deadlines.on_command(c, self.log);
         }

@@ -66,3 +66,54 @@ fn stalls_of_every_process_and_the_supervisor_leave_the_trace_byte_identical() {
     assert_clean(&reference);
     assert_clean(&stalled);
 }
+
+#[test]
+fn the_in_process_runner_gives_the_processes_truth_byte_for_byte() {
+    for launch in [
+        "configs/launch/trot_forward_0_1.ron",
+        "configs/launch/sine.ron",
+    ] {
+        let (processes, in_process) = std::thread::scope(|s| {
+            let p = s.spawn(|| run_launch(launch, "mp", &[]));
+            let i = run_launch(launch, "ip", &["--in-process"]);
+            (p.join().expect("the multi-process run"), i)
+        });
+        for run in [&processes, &in_process] {
+            assert!(run.output.status.success(), "{launch}: {}", run.stderr());
+        }
+        let (a, b) = (processes.summary(), in_process.summary());
+        assert_eq!(b["outcome"], "completed");
+        assert_eq!(a["ticks"], b["ticks"], "{launch}");
+        assert_eq!(a["commands_seen"], b["commands_seen"], "{launch}");
+        assert!(
+            processes.truth() == in_process.truth(),
+            "{launch}: the in-process truth.csv differs from the processes'"
+        );
+        // The same run folder.
+        for file in [
+            "summary.json",
+            "events.jsonl",
+            "run.mcap",
+            "replay.html",
+            "series.csv",
+        ] {
+            assert!(in_process.out.join(file).is_file(), "{launch}: no {file}");
+        }
+        assert_clean(&processes);
+    }
+}
+
+#[test]
+fn what_needs_processes_is_refused_in_process_naming_the_field() {
+    let run = run_launch(
+        "configs/launch/lockstep_stalls.ron",
+        "ipf",
+        &["--in-process"],
+    );
+    assert_eq!(run.output.status.code(), Some(2), "{}", run.stderr());
+    let err = run.stderr();
+    assert!(
+        err.contains("lockstep_stalls.ron") && err.contains("faults:"),
+        "{err}"
+    );
+}

@@ -30,8 +30,6 @@ pub struct KalmanNoise {
     pub kinematics_std_m: f64,
     /// Stance foot velocity from the leg kinematics, m/s.
     pub foot_velocity_std_mps: f64,
-    /// Measurement noise of a leg not in stance (it is effectively ignored), m or m/s.
-    pub swing_measurement_std: f64,
     /// After a touchdown the leg's measurement noise starts this many times higher and falls
     /// back linearly over `touchdown_blend_s`.
     pub touchdown_inflation: f64,
@@ -156,6 +154,11 @@ impl Kalman {
     /// update of P (28 µs → ~2 µs in criterion).
     pub fn update(&mut self, legs: &[LegMeasurement; NUM_LEGS]) {
         for (i, l) in legs.iter().enumerate() {
+            // A leg in the air says nothing of the trunk (its foot goes anywhere): no
+            // measurement, where a 100 m noise gave the same estimate at twice the cost.
+            if l.trust <= 0.0 {
+                continue;
+            }
             let (position_var, velocity_var) = measurement_variances(&self.noise, l.trust);
             for k in 0..3 {
                 // Foot minus trunk.
@@ -177,41 +180,39 @@ impl Kalman {
     /// One scalar measurement y = h·x + noise of variance `r`, with h given by its (at most two)
     /// entries.
     fn scalar_update(&mut self, h: [(usize, f64); 2], y: f64, r: f64) {
-        let p = &mut self.p;
+        let [(a, ha), (b, hb)] = h;
+        let p = self.p.as_mut_slice();
+        // P is symmetric: P h is a sum of two of its columns (column-major, contiguous).
         let mut ph = [0.0; N];
         for (j, v) in ph.iter_mut().enumerate() {
-            *v = h[0].1 * p[(j, h[0].0)] + h[1].1 * p[(j, h[1].0)];
+            *v = ha * p[a * N + j] + hb * p[b * N + j];
         }
-        let s = h[0].1 * ph[h[0].0] + h[1].1 * ph[h[1].0] + r;
+        let s = ha * ph[a] + hb * ph[b] + r;
         // R is positive, so is S; a NaN would only spread.
         if s.is_nan() || s <= 0.0 {
             return;
         }
-        let innovation = y - (h[0].1 * self.x[h[0].0] + h[1].1 * self.x[h[1].0]);
-        let gain = innovation / s;
+        let inv_s = 1.0 / s;
+        let innovation = y - (ha * self.x[a] + hb * self.x[b]);
+        let gain = innovation * inv_s;
         for (x, ph) in self.x.iter_mut().zip(&ph) {
             *x += ph * gain;
         }
-        // P ← P − (P h)(P h)ᵀ / s, kept symmetric.
-        for c in 0..N {
-            let f = ph[c] / s;
-            for row in 0..=c {
-                let v = p[(row, c)] - ph[row] * f;
-                p[(row, c)] = v;
-                p[(c, row)] = v;
+        // P ← P − (P h)(P h)ᵀ / S, column by column; (P h)ᵢ(P h)ⱼ is the same product both
+        // ways round, so P stays exactly symmetric.
+        for (c, column) in p.chunks_exact_mut(N).enumerate() {
+            let phc = ph[c];
+            for (v, phr) in column.iter_mut().zip(&ph) {
+                *v -= (phr * phc) * inv_s;
             }
         }
     }
 }
 
-/// The variances of a leg's foot-position and foot-velocity measurements at `trust` (1 in
-/// firm stance, 0 in swing: the noise grows towards the swing value after a touchdown).
+/// The variances of a stance leg's foot-position and foot-velocity measurements at `trust`
+/// (1 in firm stance, less just after a touchdown: the noise is inflated then).
 fn measurement_variances(n: &KalmanNoise, trust: f64) -> (f64, f64) {
     let trust = trust.clamp(0.0, 1.0);
-    if trust <= 0.0 {
-        let v = n.swing_measurement_std.powi(2);
-        return (v, v);
-    }
     let scale = 1.0 + (n.touchdown_inflation - 1.0) * (1.0 - trust);
     (
         (n.kinematics_std_m * scale).powi(2),
@@ -231,7 +232,6 @@ mod tests {
             foot_swing_std_m: 2.0,
             kinematics_std_m: 0.005,
             foot_velocity_std_mps: 0.05,
-            swing_measurement_std: 100.0,
             touchdown_inflation: 10.0,
             touchdown_blend_s: 0.03,
         }
@@ -330,7 +330,12 @@ mod tests {
         let mut y = SVector::<f64, M>::zeros();
         let mut r = SMatrix::<f64, M, M>::zeros();
         for (i, l) in legs.iter().enumerate() {
-            let (pv, vv) = measurement_variances(&n, l.trust);
+            let (pv, vv) = if l.trust <= 0.0 {
+                // Swing: a measurement with an infinite noise (no information).
+                (1e30, 1e30)
+            } else {
+                measurement_variances(&n, l.trust)
+            };
             for k in 0..3 {
                 let row = 6 * i + k;
                 h[(row, 6 + 3 * i + k)] = 1.0;

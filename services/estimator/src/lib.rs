@@ -105,7 +105,6 @@ impl Validate for EstimatorConfig {
             ("kalman.foot_swing_std_m", k.foot_swing_std_m),
             ("kalman.kinematics_std_m", k.kinematics_std_m),
             ("kalman.foot_velocity_std_mps", k.foot_velocity_std_mps),
-            ("kalman.swing_measurement_std", k.swing_measurement_std),
         ] {
             check::positive(f, v)?;
         }

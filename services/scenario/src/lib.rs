@@ -66,6 +66,16 @@ pub struct SimSettings {
     pub dt_s: f64,
     /// Solver substeps per step (rapier's `num_solver_iterations`).
     pub substeps: usize,
+    /// How the legs' joints are simulated.
+    #[serde(default)]
+    pub joints: JointModel,
+    /// Stiffness of the feet's contact with the ground: the natural frequency of rapier's contact
+    /// constraint against a fixed body, Hz (rapier's default: 60). At 2000 a loaded foot sits
+    /// 0.01 mm deep and settles within a tick of its touchdown; at 60 it sank 1–2 mm over the
+    /// first 150 ms of every stance, which the leg kinematics cannot see (sine path with impulse
+    /// joints: the estimate drifted 70 mm, against 1.1 mm at 2000).
+    #[serde(default = "default_contact_frequency")]
+    pub contact_frequency_hz: f64,
     /// Hardware watchdog: after this long without a fresh command the drives apply damping, s.
     #[serde(default = "default_watchdog")]
     pub watchdog_s: f64,
@@ -80,6 +90,9 @@ pub struct SimSettings {
     pub patch_cell_m: f64,
 }
 
+fn default_contact_frequency() -> f64 {
+    2000.0
+}
 fn default_watchdog() -> f64 {
     0.05
 }
@@ -91,6 +104,20 @@ fn default_patch_rate() -> f64 {
 }
 fn default_patch_cell() -> f64 {
     0.05
+}
+
+/// How the simulator joins the robot's links.
+#[derive(Clone, Copy, Debug, Default, Deserialize, PartialEq, Eq)]
+pub enum JointModel {
+    /// Rigid bodies held together by the solver's joint constraints (rapier's impulse joints):
+    /// 32 µs a step at 4 substeps, 3.4 × MuJoCo's (`sim_vs_mujoco` bench), the same stand as
+    /// the multibody to 0.4 mm, the feet within 0.1 mm of where the joint angles put them.
+    #[default]
+    Impulse,
+    /// One reduced-coordinate multibody (rapier's multibody joints), the trunk its free root:
+    /// exact articulated dynamics, at the cost of a dense 18 × 18 mass matrix every substep
+    /// (157 µs a step at 4 substeps, 17 × MuJoCo's).
+    Multibody,
 }
 
 impl SimSettings {
@@ -261,6 +288,7 @@ impl Validate for Scenario {
         if s.substeps == 0 {
             return Err(Invalid::new("sim.substeps", "must be ≥ 1"));
         }
+        check::positive("sim.contact_frequency_hz", s.contact_frequency_hz)?;
         check::positive("sim.watchdog_s", s.watchdog_s)?;
         check::non_negative("sim.watchdog_damping_nms_rad", s.watchdog_damping_nms_rad)?;
         check::positive("sim.patch_rate_hz", s.patch_rate_hz)?;
