@@ -279,6 +279,15 @@ pub struct LaunchFile {
     pub swaps: Vec<ScheduledSwap>,
     #[serde(default)]
     pub faults: Vec<ScheduledFault>,
+    /// The CPU wake-up latency the run asks the kernel for while it goes on, µs
+    /// (`/dev/cpu_dma_latency`; idle CPUs poll instead of halting, so every hop of the stack
+    /// wakes its reader sooner); `None`: the machine's own. Refused (no privilege): a warning.
+    #[serde(default = "default_cpu_latency")]
+    pub cpu_latency_us: Option<u32>,
+}
+
+fn default_cpu_latency() -> Option<u32> {
+    Some(0)
 }
 
 fn default_swap_warmup() -> f64 {

@@ -471,6 +471,11 @@ fn execute(args: &RunArgs, launch: &Launch) -> Result<SummaryOut> {
     domain.claim()?;
     domain.remove_dead_nodes();
 
+    let _latency = launch.file.cpu_latency_us.and_then(|us| {
+        runtime::realtime::CpuLatency::request(us)
+            .map_err(|e| tracing::warn!("supervisor: CPU latency of {us} µs not held: {e}"))
+            .ok()
+    });
     let started = Instant::now();
     let mut meters = Meters::new(&out_dir, launch, true)?;
     let mut log = EventLog::create(&out_dir, started)?;

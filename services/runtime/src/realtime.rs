@@ -52,3 +52,27 @@ pub fn apply(args: &ProcessArgs) -> Vec<String> {
     }
     warnings
 }
+
+/// A request to the kernel's PM QoS for a bounded CPU wake-up latency, held while it lives
+/// (`/dev/cpu_dma_latency`, as cyclictest and real-time robot stacks do). With 0 an idle CPU
+/// polls instead of halting: on this project's 2-CPU VM a process woke 45 µs after its sample
+/// was published, 8 µs with it, and a lockstep trot ran at 8 × real time instead of 4.
+pub struct CpuLatency {
+    _file: std::fs::File,
+}
+
+impl CpuLatency {
+    /// Asks for `us` µs of CPU wake-up latency at most; why not, if refused.
+    pub fn request(us: u32) -> Result<Self, String> {
+        use std::io::Write;
+        let path = "/dev/cpu_dma_latency";
+        let mut file = std::fs::OpenOptions::new()
+            .write(true)
+            .open(path)
+            .map_err(|e| format!("cannot open {path}: {e}"))?;
+        // The kernel takes the value as a binary 32-bit integer, kept while the file is open.
+        file.write_all(&(us as i32).to_ne_bytes())
+            .map_err(|e| format!("cannot write {path}: {e}"))?;
+        Ok(Self { _file: file })
+    }
+}
