@@ -5,6 +5,7 @@
 //! supervisor run configs/launch/demo.ron [--out DIR] [--mode lockstep|realtime]
 //! ```
 
+mod bench_lockstep;
 mod campaign;
 mod children;
 mod ctl;
@@ -71,6 +72,9 @@ enum Command {
     /// The highest sustainable control rate: the realtime trot at each rate (period, budgets and
     /// solver iterations scaled), misses and latency per rate. Not part of the test suite.
     RateSweep(RateSweepArgs),
+    /// Lockstep × real time of a launch file, as processes and in one process, several runs
+    /// each (their traces compared). Not part of the test suite.
+    BenchLockstep(BenchLockstepArgs),
     /// The echo end of the benchmark's raw hop (started by bench-pipeline).
     #[command(hide = true)]
     BenchEcho(EchoArgs),
@@ -86,6 +90,17 @@ pub struct BenchArgs {
     pub samples: usize,
     #[arg(long, default_value_t = 1000.0)]
     pub rate_hz: f64,
+}
+
+#[derive(clap::Args, Debug)]
+pub struct BenchLockstepArgs {
+    #[arg(long, default_value = "configs/launch/trot_forward_0_3.ron")]
+    pub launch: PathBuf,
+    /// Runs of each.
+    #[arg(long, default_value_t = 5)]
+    pub runs: usize,
+    #[arg(long)]
+    pub bin_dir: Option<PathBuf>,
 }
 
 #[derive(clap::Args, Debug)]
@@ -194,6 +209,7 @@ fn main() -> ExitCode {
         Command::BenchPipeline(args) => exit_code("bench-pipeline", pipeline::run(&args), 1),
         Command::BenchEcho(args) => exit_code("bench-echo", pipeline::run_echo(&args), 2),
         Command::RateSweep(args) => exit_code("supervisor rate-sweep", rate_sweep::run(&args), 1),
+        Command::BenchLockstep(args) => exit_code("bench-lockstep", bench_lockstep::run(&args), 1),
         Command::Report { dirs, out } => {
             exit_code("supervisor report", report::main(&dirs, &out), 2)
         }

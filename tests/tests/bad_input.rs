@@ -1,10 +1,8 @@
 //! Bad input is refused before anything starts, naming the file, the place and the field.
 
-mod common;
-
 use std::process::Command;
 
-use common::*;
+use crate::common::*;
 
 /// Runs the supervisor on `launch`; returns its exit code and stderr.
 fn refuse(launch: &std::path::Path) -> (i32, String) {

@@ -2,12 +2,10 @@
 //! non-finite samples into a running stack over real shared memory; every one is rejected and
 //! counted by each process that receives it, and the robot stands on.
 
-mod common;
-
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
-use common::*;
+use crate::common::*;
 use runtime::iceoryx2::prelude::*;
 use runtime::ports::Qos;
 use runtime::{Domain, Inbox, Outbox, Received};

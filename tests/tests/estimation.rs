@@ -2,9 +2,7 @@
 //! back-calculation against the simulator's ground truth, forward trot at 0.3 m/s for 20 s with
 //! the default sensor noise.
 
-mod common;
-
-use common::*;
+use crate::common::*;
 use serde_json::Value;
 
 fn f(v: &Value, path: &[&str]) -> f64 {

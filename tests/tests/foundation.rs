@@ -1,8 +1,6 @@
 //! The foundation standing: the whole stack of real processes over real shared memory.
 
-mod common;
-
-use common::*;
+use crate::common::*;
 
 fn f(v: &serde_json::Value, key: &str) -> f64 {
     v[key]

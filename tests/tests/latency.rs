@@ -1,9 +1,7 @@
 //! The latency figures of a run: every hop's histogram filled from every tick, the end-to-end
 //! figure equal to the hops it spans, compute time per output for each process.
 
-mod common;
-
-use common::*;
+use crate::common::*;
 
 #[test]
 fn every_hop_is_measured_and_the_end_to_end_equals_its_hops() {

@@ -2,9 +2,7 @@
 //! tracks the cycloid gait under VMC and one under computed torque, in one run of the real
 //! processes.
 
-mod common;
-
-use common::*;
+use crate::common::*;
 
 #[test]
 fn vmc_and_inverse_dynamics_both_track_the_gait_and_id_tracks_closer() {

@@ -1,9 +1,7 @@
 //! Lockstep is a function of its inputs: no stall of any process — the supervisor's too —
 //! changes a lockstep run's trace, and none of the run's record is lost.
 
-mod common;
-
-use common::*;
+use crate::common::*;
 
 fn signal(pid: u32, sig: libc::c_int) {
     // SAFETY: kill(2) on a process id of this test's own child.

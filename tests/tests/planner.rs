@@ -1,11 +1,9 @@
 //! The upper planner and anti-disturbance control: the paper's three simulations and rough
 //! ground, full stack, lockstep, Kalman estimator.
 
-mod common;
-
 use std::sync::OnceLock;
 
-use common::*;
+use crate::common::*;
 use serde_json::Value;
 
 fn f(v: &Value, path: &[&str]) -> f64 {

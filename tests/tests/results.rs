@@ -1,12 +1,10 @@
 //! What a run leaves for people to look at: the MCAP log of every sample (read back with the
 //! `mcap` crate) and the 3-D replay page (rendered in headless Chromium).
 
-mod common;
-
 use std::collections::BTreeMap;
 use std::process::Command;
 
-use common::*;
+use crate::common::*;
 use serde_json::Value;
 
 #[test]

@@ -1,9 +1,7 @@
 //! The supervisor under change and failure, full stack, lockstep: hot swaps of the planner
 //! (completed and rolled back), killed processes restarted, `supervisor ctl`.
 
-mod common;
-
-use common::*;
+use crate::common::*;
 use serde_json::Value;
 
 fn events_of<'a>(events: &'a [Value], kind: &str) -> Vec<&'a Value> {

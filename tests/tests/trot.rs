@@ -1,8 +1,6 @@
 //! The VMC trot of the paper's §III, full stack, lockstep: figures from summary.json.
 
-mod common;
-
-use common::*;
+use crate::common::*;
 use serde_json::Value;
 
 fn num(v: &Value, path: &[&str]) -> f64 {
