@@ -1,14 +1,17 @@
 //! The simulator's step beside MuJoCo's on the same robot and ground, in one run: the A1 of
 //! `configs/robots/a1.ron` standing on flat ground under a joint PD (kp 180 N·m/rad, kd 3
-//! N·m·s/rad, within the torque limit), 1 kHz. MuJoCo computes the PD inside its step
-//! (position actuators), rapier's caller before each step (a few ns). MuJoCo runs from its Python package on an MJCF built from the
-//! same file (`sim::mjcf`); set `MUJOCO_PYTHON` to a Python that has it (`python3 -m venv v &&
-//! v/bin/pip install mujoco`), else the MuJoCo row is skipped with a message.
+//! N·m·s/rad, within the torque limit), 1 kHz. MuJoCo runs from its Python package on an MJCF
+//! built from the same file (`sim::mjcf`; it computes the PD inside its step, position
+//! actuators), rapier's caller before each step (a few ns). Batches of the two alternate, so
+//! that both see the same machine; each is reported by its fastest batch (the least disturbed)
+//! and its median. Set `MUJOCO_PYTHON` to a Python that has MuJoCo (`python3 -m venv v &&
+//! v/bin/pip install mujoco`), else the MuJoCo column is skipped with a message.
 //!
 //! `cargo bench -p sim_process --bench sim_vs_mujoco`
 
+use std::io::{BufRead, BufReader, Write};
 use std::path::Path;
-use std::process::Command;
+use std::process::{Child, ChildStdin, ChildStdout, Command, Stdio};
 use std::time::Instant;
 
 use robot_model::RobotDescription;
@@ -16,126 +19,183 @@ use scenario::Scenario;
 use shm_types::NUM_JOINTS;
 use sim::{Simulation, StepInput};
 
-/// Steps timed in one batch, and batches (after a second of settling).
+/// Steps in one batch, and batches of each simulator.
 const STEPS: usize = 2_000;
-const BATCHES: usize = 10;
+const BATCHES: usize = 15;
 const KP: f64 = 180.0;
 const KD: f64 = 3.0;
 
 fn scenario(substeps: usize, joints: &str) -> Scenario {
     let text = format!(
-        "Scenario(name: \"bench\", duration_s: 100.0, seed: 3, sim: (dt_s: 0.001, substeps: {substeps}, joints: {joints}), terrain: Flat)"
+        "Scenario(name: \"bench\", duration_s: 1000.0, seed: 3, sim: (dt_s: 0.001, substeps: {substeps}, joints: {joints}), terrain: Flat)"
     );
     config_io::parse(Path::new("bench.ron"), &text).expect("bench scenario")
 }
 
-/// Median µs per rapier step over the batches, and the lowest trunk height at a batch's end.
-fn rapier(robot: &RobotDescription, substeps: usize, joints: &str) -> (f64, f64) {
-    let home: [f64; NUM_JOINTS] = std::array::from_fn(|k| robot.home.q_rad[k % 3]);
-    let mut sim = Simulation::new(robot, &scenario(substeps, joints));
-    let pd = |sim: &Simulation| {
-        let s = sim.ground_truth().joints;
-        std::array::from_fn(|k| KP * (home[k] - s.position_rad[k]) - KD * s.velocity_rad_s[k])
-    };
-    for _ in 0..1000 {
-        let tau = pd(&sim);
-        sim.step(StepInput::Torques(tau), false);
-    }
-    let mut lowest = f64::INFINITY;
-    let mut times: Vec<f64> = (0..BATCHES)
-        .map(|_| {
-            let t0 = Instant::now();
-            for _ in 0..STEPS {
-                let tau = pd(&sim);
-                sim.step(StepInput::Torques(tau), false);
-            }
-            let us = t0.elapsed().as_secs_f64() / STEPS as f64 * 1e6;
-            lowest = lowest.min(sim.trunk_pose().0[2]);
-            us
-        })
-        .collect();
-    times.sort_by(f64::total_cmp);
-    (times[BATCHES / 2], lowest)
+/// The rapier robot standing under the PD.
+struct Rapier {
+    sim: Simulation,
+    home: [f64; NUM_JOINTS],
 }
 
-/// MuJoCo's µs per step and trunk height, or why it was not measured.
-fn mujoco(robot: &RobotDescription) -> Result<(String, f64, f64), String> {
-    let python = std::env::var("MUJOCO_PYTHON").unwrap_or_else(|_| "python3".into());
-    let dir = std::env::temp_dir().join(format!("qv-mujoco-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).map_err(|e| e.to_string())?;
-    let xml = dir.join("a1.xml");
-    let friction = robot.foot_friction;
-    std::fs::write(
-        &xml,
-        sim::mjcf::robot_on_flat_ground(
-            robot,
-            0.001,
-            friction,
-            sim::mjcf::Drive::Pd { kp: KP, kd: KD },
-        ),
-    )
-    .map_err(|e| e.to_string())?;
-    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("benches/mujoco_step.py");
-    let home: Vec<String> = (0..NUM_JOINTS)
-        .map(|k| robot.home.q_rad[k % 3].to_string())
-        .collect();
-    let out = Command::new(&python)
-        .arg(&script)
-        .arg(&xml)
-        .arg(home.join(","))
-        .args([STEPS, BATCHES].map(|n| n.to_string()))
-        .output()
-        .map_err(|e| format!("cannot run `{python}`: {e}"))?;
-    let _ = std::fs::remove_dir_all(&dir);
-    if !out.status.success() {
-        return Err(format!(
-            "`{python}` could not run MuJoCo ({}); set MUJOCO_PYTHON to a Python with `pip install mujoco`",
-            String::from_utf8_lossy(&out.stderr)
-                .lines()
-                .last()
-                .unwrap_or("")
-        ));
+impl Rapier {
+    fn new(robot: &RobotDescription, substeps: usize, joints: &str) -> Self {
+        let home = std::array::from_fn(|k| robot.home.q_rad[k % 3]);
+        let mut r = Self {
+            sim: Simulation::new(robot, &scenario(substeps, joints)),
+            home,
+        };
+        r.batch(1000);
+        r
     }
-    let text = String::from_utf8_lossy(&out.stdout);
-    let f: Vec<&str> = text.split_whitespace().collect();
-    match f.as_slice() {
-        ["mujoco", version, us, z] => Ok((
-            version.to_string(),
-            us.parse().map_err(|_| text.to_string())?,
-            z.parse().map_err(|_| text.to_string())?,
-        )),
-        _ => Err(format!("unexpected output: {text}")),
+
+    /// µs per step over `n` steps.
+    fn batch(&mut self, n: usize) -> f64 {
+        let t0 = Instant::now();
+        for _ in 0..n {
+            let s = self.sim.ground_truth().joints;
+            let tau = std::array::from_fn(|k| {
+                KP * (self.home[k] - s.position_rad[k]) - KD * s.velocity_rad_s[k]
+            });
+            self.sim.step(StepInput::Torques(tau), false);
+        }
+        t0.elapsed().as_secs_f64() / n as f64 * 1e6
     }
+
+    fn height(&self) -> f64 {
+        self.sim.trunk_pose().0[2]
+    }
+}
+
+/// MuJoCo in its Python process, answering batch by batch.
+struct MuJoCo {
+    child: Child,
+    stdin: ChildStdin,
+    stdout: BufReader<ChildStdout>,
+    version: String,
+}
+
+impl MuJoCo {
+    fn start(robot: &RobotDescription) -> Result<Self, String> {
+        let python = std::env::var("MUJOCO_PYTHON").unwrap_or_else(|_| "python3".into());
+        let dir = std::env::temp_dir().join(format!("qv-mujoco-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).map_err(|e| e.to_string())?;
+        let xml = dir.join("a1.xml");
+        let drive = sim::mjcf::Drive::Pd { kp: KP, kd: KD };
+        let text = sim::mjcf::robot_on_flat_ground(robot, 0.001, robot.foot_friction, drive);
+        std::fs::write(&xml, text).map_err(|e| e.to_string())?;
+        let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("benches/mujoco_step.py");
+        let home: Vec<String> = (0..NUM_JOINTS)
+            .map(|k| robot.home.q_rad[k % 3].to_string())
+            .collect();
+        let mut child = Command::new(&python)
+            .arg(&script)
+            .arg(&xml)
+            .arg(home.join(","))
+            .stdin(Stdio::piped())
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+            .map_err(|e| format!("cannot run `{python}`: {e}"))?;
+        let (Some(stdin), Some(stdout)) = (child.stdin.take(), child.stdout.take()) else {
+            return Err("no pipes to the MuJoCo process".into());
+        };
+        let mut stdout = BufReader::new(stdout);
+        let mut first = String::new();
+        let _ = stdout.read_line(&mut first);
+        let _ = std::fs::remove_dir_all(&dir);
+        let version = match first.split_whitespace().collect::<Vec<_>>().as_slice() {
+            ["mujoco", v] => v.to_string(),
+            _ => {
+                let mut err = String::new();
+                if let Some(mut e) = child.stderr.take() {
+                    let _ = std::io::Read::read_to_string(&mut e, &mut err);
+                }
+                let _ = child.wait();
+                return Err(format!(
+                    "`{python}` could not run MuJoCo ({}); set MUJOCO_PYTHON to a Python with `pip install mujoco`",
+                    err.lines().last().unwrap_or("")
+                ));
+            }
+        };
+        Ok(Self {
+            child,
+            stdin,
+            stdout,
+            version,
+        })
+    }
+
+    fn ask(&mut self, line: &str) -> f64 {
+        let mut answer = String::new();
+        let ok =
+            writeln!(self.stdin, "{line}").is_ok() && self.stdout.read_line(&mut answer).is_ok();
+        if ok {
+            answer.trim().parse().unwrap_or(f64::NAN)
+        } else {
+            f64::NAN
+        }
+    }
+}
+
+impl Drop for MuJoCo {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+/// Fastest and median of `times`.
+fn summary(mut times: Vec<f64>) -> (f64, f64) {
+    times.sort_by(f64::total_cmp);
+    (times[0], times[times.len() / 2])
 }
 
 fn main() {
     // `cargo bench` passes `--bench`; nothing else is taken.
-    let robot = RobotDescription::load(
-        &Path::new(env!("CARGO_MANIFEST_DIR")).join("../configs/robots/a1.ron"),
-    )
-    .expect("a1.ron");
-    let reference = mujoco(&robot);
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../configs/robots/a1.ron");
+    let robot = RobotDescription::load(&path).expect("a1.ron");
+    let mut mujoco = MuJoCo::start(&robot);
     println!(
-        "| simulator | µs per step (median of {BATCHES} × {STEPS}) | lowest trunk height, m | × MuJoCo |"
+        "| simulator | µs per step, fastest of {BATCHES} × {STEPS} | median | trunk height, m | × MuJoCo (fastest, median) |"
     );
-    println!("| --- | --- | --- | --- |");
-    let mj_us = match &reference {
-        Ok((version, us, z)) => {
-            println!("| MuJoCo {version} (Python, mj_step with nstep) | {us:.2} | {z:.4} | 1 |");
-            Some(*us)
+    println!("| --- | --- | --- | --- | --- |");
+    let mut rows = Vec::new();
+    let mut mj_times = Vec::new();
+    for joints in ["Impulse", "Multibody"] {
+        for substeps in [1, 2, 4] {
+            let mut r = Rapier::new(&robot, substeps, joints);
+            let mut times = Vec::new();
+            for _ in 0..BATCHES {
+                if let Ok(m) = mujoco.as_mut() {
+                    mj_times.push(m.ask(&format!("step {STEPS}")));
+                }
+                times.push(r.batch(STEPS));
+            }
+            rows.push((joints, substeps, summary(times), r.height()));
+        }
+    }
+    let mj = match mujoco.as_mut() {
+        Ok(m) => {
+            let (fast, median) = summary(mj_times);
+            let z = m.ask("height");
+            println!(
+                "| MuJoCo {} (Python, mj_step with nstep) | {fast:.2} | {median:.2} | {z:.4} | 1 |",
+                m.version
+            );
+            Some((fast, median))
         }
         Err(why) => {
-            println!("| MuJoCo | skipped: {why} | | |");
+            println!("| MuJoCo | skipped: {why} | | | |");
             None
         }
     };
-    for joints in ["Impulse", "Multibody"] {
-        for substeps in [1, 2, 4] {
-            let (us, z) = rapier(&robot, substeps, joints);
-            let ratio = mj_us.map_or("—".into(), |m| format!("{:.2}", us / m));
-            println!(
-                "| rapier3d 0.36, {joints} joints, {substeps} substep(s) | {us:.2} | {z:.4} | {ratio} |"
-            );
-        }
+    for (joints, substeps, (fast, median), z) in rows {
+        let ratio = mj.map_or("—".into(), |(f, m)| {
+            format!("{:.2}, {:.2}", fast / f, median / m)
+        });
+        println!(
+            "| rapier3d 0.36, {joints} joints, {substeps} substep(s) | {fast:.2} | {median:.2} | {z:.4} | {ratio} |"
+        );
     }
 }
