@@ -81,7 +81,7 @@ impl Simulation {
         world.integration_parameters.dt = scenario.sim.dt_s as f32;
         world.integration_parameters.num_solver_iterations = scenario.sim.substeps;
         // No continuous collision detection: a foot moves at most a few mm a step against its
-        // 20 mm radius, nothing can tunnel (4 % of the step).
+        // 20 mm radius, nothing can tunnel (the step: 4 % less).
         world.integration_parameters.max_ccd_substeps = 0;
         // The ground is a fixed body: its contacts take the static softness. Contacts between
         // moving bodies (none: the robot's colliders touch only the ground) keep rapier's ratio.

@@ -7,6 +7,11 @@
 //! - **The record is complete.** The sim may run at most `window` ticks beyond the newest tick
 //!   whose samples the supervisor has all taken in, so no subscriber buffer of the supervisor
 //!   overflows however long the supervisor is stalled (the sim waits for it, as for any stage).
+//!   While the sim waits for no command (the VMC or the estimator is down), nothing else paces
+//!   it: then it may run only `unpaced_window` ticks beyond the slowest stage that is up, within
+//!   the stages' own subscriber buffers (16), so that none of them misses a sample (seen: an
+//!   estimator 128 ticks behind lost samples during a VMC's restart, and two runs of
+//!   kill_and_restart.ron differed).
 //! - **The supervisor acts between two ticks.** To act before tick `h` it holds the sim at
 //!   `h - 1` until every stage has done that tick, acts, then releases it: what it did lands at
 //!   `h` for every process, whatever the machine's speed. Its decisions from the samples of
@@ -24,6 +29,8 @@ pub struct Marks {
     pub estimate: Option<u64>,
     /// The newest tick the active VMC has done (a command or a withheld marker).
     pub command: Option<u64>,
+    /// The newest tick the active planner has planned (a plan or a withheld marker).
+    pub plan: Option<u64>,
 }
 
 /// Which stages the sim waits for (those that are up).
@@ -33,12 +40,17 @@ pub struct Expected {
     pub commands: bool,
     /// The estimator is up (it has an output for every tick).
     pub estimates: bool,
+    /// The planner is up and has estimates: its plans fall every this many ticks.
+    pub plan_period: Option<u64>,
 }
 
 /// The gate of one lockstep run.
 #[derive(Debug)]
 pub struct Gate {
     window: u64,
+    unpaced_window: u64,
+    /// Whether the sim waited for commands at the last drain.
+    paced: bool,
     /// Every per-tick sample of the ticks up to this one has been taken in.
     complete_through: Option<u64>,
     /// The marks at the end of the previous drain: everything published before them has been
@@ -51,9 +63,13 @@ pub struct Gate {
 }
 
 impl Gate {
-    pub fn new(window: u64) -> Self {
+    /// `window`: ticks ahead of what the supervisor has taken in; `unpaced_window`: ahead of
+    /// the slowest stage while the sim waits for no command.
+    pub fn new(window: u64, unpaced_window: u64) -> Self {
         Self {
             window: window.max(1),
+            unpaced_window: unpaced_window.clamp(1, window.max(1)),
+            paced: true,
             complete_through: None,
             previous: None,
             holds: BTreeSet::new(),
@@ -67,6 +83,7 @@ impl Gate {
 
     /// One drain has ended with `marks`, while the sim waited for `expected`.
     pub fn on_drain(&mut self, marks: Marks, expected: Expected) {
+        self.paced = expected.commands;
         if let Some((m, e)) = self.previous.replace((marks, expected)) {
             let through = if e.commands {
                 // A command comes after every sample of its tick (the sim's, the estimate, the
@@ -75,11 +92,16 @@ impl Gate {
             } else {
                 // Without commands the sim waits for nothing but the gate: once it has
                 // published a tick's ground truth it has done the tick (its step reads
-                // nothing more). The estimator goes at its own pace.
-                match (m.truth, e.estimates) {
-                    (Some(s), true) => m.estimate.map(|e| e.min(s)),
-                    (s, _) => s,
-                }
+                // nothing more). The estimator and the planner go at their own pace; a planner
+                // has done the ticks up to its next plan.
+                let estimator = e.estimates.then_some(m.estimate);
+                let planner = e
+                    .plan_period
+                    .map(|p| m.plan.map(|t| t + p.saturating_sub(1)));
+                [Some(m.truth), estimator, planner]
+                    .into_iter()
+                    .flatten()
+                    .try_fold(u64::MAX, |acc, t| t.map(|t| acc.min(t)))
             };
             if let Some(t) = through {
                 self.complete_through = Some(self.complete_through.map_or(t, |c| c.max(t)));
@@ -124,9 +146,12 @@ impl Gate {
 
     /// The last tick the sim may publish now; `Some` when it differs from the last one given.
     pub fn release(&mut self) -> Option<u64> {
-        let ahead = self
-            .complete_through
-            .map_or(self.window - 1, |c| c + self.window);
+        let window = if self.paced {
+            self.window
+        } else {
+            self.unpaced_window
+        };
+        let ahead = self.complete_through.map_or(window - 1, |c| c + window);
         let through = match self.next_hold() {
             Some(h) => ahead.min(h.saturating_sub(1)),
             None => ahead,
@@ -151,6 +176,7 @@ mod tests {
     const ALL: Expected = Expected {
         commands: true,
         estimates: true,
+        plan_period: Some(5),
     };
 
     fn marks(truth: u64, estimate: u64, command: u64) -> Marks {
@@ -158,12 +184,13 @@ mod tests {
             truth: Some(truth),
             estimate: Some(estimate),
             command: Some(command),
+            plan: Some(estimate / 5 * 5),
         }
     }
 
     #[test]
     fn the_sim_runs_at_most_a_window_ahead_of_what_was_taken_in() {
-        let mut g = Gate::new(100);
+        let mut g = Gate::new(100, 8);
         assert_eq!(g.release(), Some(99));
         // A drain saw commands up to 40: not yet complete (its samples may still be pending).
         g.on_drain(marks(41, 40, 40), ALL);
@@ -178,7 +205,7 @@ mod tests {
 
     #[test]
     fn a_hold_stops_the_sim_before_its_tick_until_every_stage_has_done_the_tick_before() {
-        let mut g = Gate::new(100);
+        let mut g = Gate::new(100, 8);
         g.hold_before(50);
         assert_eq!(g.release(), Some(49));
         assert_eq!(g.reached(), None);
@@ -197,7 +224,7 @@ mod tests {
 
     #[test]
     fn what_was_released_is_never_taken_back() {
-        let mut g = Gate::new(100);
+        let mut g = Gate::new(100, 8);
         assert_eq!(g.release(), Some(99));
         // A hold asked for inside the released window (a ctl request) lands after it.
         g.hold_before(g.first_unreleased());
@@ -206,11 +233,22 @@ mod tests {
     }
 
     #[test]
-    fn without_commands_the_truth_and_the_estimates_mark_what_is_complete() {
-        let mut g = Gate::new(10);
+    fn a_hold_before_the_first_tick_keeps_the_clock_shut() {
+        let mut g = Gate::new(10, 8);
+        g.hold_before(0);
+        assert_eq!(g.reached(), Some(0));
+        assert_eq!(g.release(), None);
+        g.lift(0);
+        assert_eq!(g.release(), Some(9));
+    }
+
+    #[test]
+    fn without_commands_the_slowest_stage_up_marks_what_is_complete() {
+        let mut g = Gate::new(100, 8);
         let no_vmc = Expected {
             commands: false,
             estimates: true,
+            plan_period: Some(5),
         };
         g.on_drain(marks(30, 25, 12), no_vmc);
         g.on_drain(marks(30, 30, 12), no_vmc);
@@ -219,22 +257,24 @@ mod tests {
             Some(25),
             "the estimator is behind the sim"
         );
+        // Unpaced, the sim runs only a few ticks beyond it (its buffer holds 16).
+        assert_eq!(g.release(), Some(33));
+        let mut m = marks(40, 40, 12);
+        m.plan = Some(30);
+        g.on_drain(m, no_vmc);
+        g.on_drain(m, no_vmc);
+        assert_eq!(
+            g.complete_through(),
+            Some(34),
+            "the planner has done up to its next plan"
+        );
         let nothing = Expected {
             commands: false,
             estimates: false,
+            plan_period: None,
         };
         g.on_drain(marks(60, 30, 12), nothing);
         g.on_drain(marks(60, 30, 12), nothing);
         assert_eq!(g.complete_through(), Some(60));
-    }
-
-    #[test]
-    fn a_hold_before_the_first_tick_keeps_the_clock_shut() {
-        let mut g = Gate::new(10);
-        g.hold_before(0);
-        assert_eq!(g.reached(), Some(0));
-        assert_eq!(g.release(), None);
-        g.lift(0);
-        assert_eq!(g.release(), Some(9));
     }
 }

@@ -51,6 +51,9 @@ const POLL_LOCKSTEP: Duration = Duration::from_millis(1);
 /// (within every watched service's subscriber buffer of 256), and how many ticks after the
 /// samples that call for it a deadline policy engages.
 const LOCKSTEP_WINDOW: u64 = 128;
+/// Lockstep, while the sim waits for no command: how far it may run beyond the slowest stage
+/// that is up, within the stages' own subscriber buffers (`Qos::CONTROL.buffer`, 16).
+const LOCKSTEP_UNPACED_WINDOW: u64 = 8;
 /// Realtime: after the sim's last tick, how long the last command may take to come in.
 const LAST_COMMAND_WAIT: Duration = Duration::from_millis(200);
 /// How often the control sample is repeated (a restarted process reads the last one).
@@ -916,7 +919,8 @@ impl<'a> Supervisor<'a> {
             status_line: std::io::stderr().is_terminal(),
             fatal: None,
             mode,
-            gate: (mode == ClockMode::Lockstep).then(|| Gate::new(LOCKSTEP_WINDOW)),
+            gate: (mode == ClockMode::Lockstep)
+                .then(|| Gate::new(LOCKSTEP_WINDOW, LOCKSTEP_UNPACED_WINDOW)),
             marks: Marks::default(),
             actions: BTreeMap::new(),
             acted_at: None,
@@ -1126,6 +1130,11 @@ impl<'a> Supervisor<'a> {
             }
         }
         while let Some(r) = self.ports.plan.receive()? {
+            if let Some(p) = r.producer()
+                && p.instance == self.control.active_planner
+            {
+                self.marks.plan = self.marks.plan.max(r.done_tick());
+            }
             if let runtime::Received::Valid(p) = r {
                 self.on_plan(&p)?;
             }

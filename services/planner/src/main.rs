@@ -75,18 +75,7 @@ fn run(cli: Cli) -> Result<()> {
         }
         // Lockstep: every estimate in order (a due tick gets a plan or a withheld marker);
         // realtime: the newest valid one.
-        let mut inputs = Vec::new();
-        while let Some(r) = estimates.receive()? {
-            match r {
-                Received::Valid(_) if !lockstep => inputs = vec![r],
-                Received::Withheld(_) | Received::Rejected(Some(_)) | Received::Valid(_)
-                    if lockstep =>
-                {
-                    inputs.push(r)
-                }
-                _ => {}
-            }
-        }
+        let inputs = estimates.pending(lockstep)?;
         let mut planned = false;
         for r in inputs {
             match r {

@@ -309,6 +309,22 @@ impl<T: Sample> Inbox<T> {
         }
     }
 
+    /// The samples pending that a stage acts on: in lockstep (`every_tick`) every one whose
+    /// producer can be trusted, in order (a tick's sample, withheld marker or refused sample:
+    /// every tick gets an output); in real time only the newest valid one.
+    pub fn pending(&self, every_tick: bool) -> Result<Vec<Received<T>>> {
+        let mut inputs = Vec::new();
+        while let Some(r) = self.receive()? {
+            match r {
+                Received::Valid(_) if !every_tick => inputs = vec![r],
+                Received::Rejected(None) => {}
+                _ if every_tick => inputs.push(r),
+                _ => {}
+            }
+        }
+        Ok(inputs)
+    }
+
     /// The newest valid sample among those pending, if any (older ones are dropped, invalid ones
     /// counted).
     pub fn latest(&self) -> Result<Option<T>> {

@@ -110,13 +110,14 @@ fn default_patch_cell() -> f64 {
 #[derive(Clone, Copy, Debug, Default, Deserialize, PartialEq, Eq)]
 pub enum JointModel {
     /// Rigid bodies held together by the solver's joint constraints (rapier's impulse joints):
-    /// 32 µs a step at 4 substeps, 3.4 × MuJoCo's (`sim_vs_mujoco` bench), the same stand as
-    /// the multibody to 0.4 mm, the feet within 0.1 mm of where the joint angles put them.
+    /// 18 µs a step at 2 substeps, 2.9 × MuJoCo's on the same robot (`sim_vs_mujoco` bench,
+    /// fastest batches), the same stand as the multibody to 0.1 mm, the feet within 0.1 mm of
+    /// where the joint angles put them.
     #[default]
     Impulse,
     /// One reduced-coordinate multibody (rapier's multibody joints), the trunk its free root:
     /// exact articulated dynamics, at the cost of a dense 18 × 18 mass matrix every substep
-    /// (157 µs a step at 4 substeps, 17 × MuJoCo's).
+    /// (82 µs a step at 2 substeps, 150 at 4: 13 and 24 × MuJoCo's).
     Multibody,
 }
 

@@ -172,18 +172,7 @@ fn run(cli: Cli) -> Result<()> {
             publish(out, &mut faults)?;
         }
         // Lockstep: every estimate in order, every tick an output; realtime: the newest.
-        let mut inputs = Vec::new();
-        while let Some(r) = estimates.receive()? {
-            match r {
-                Received::Valid(_) if !lockstep => inputs = vec![r],
-                Received::Withheld(_) | Received::Rejected(Some(_)) | Received::Valid(_)
-                    if lockstep =>
-                {
-                    inputs.push(r)
-                }
-                _ => {}
-            }
-        }
+        let inputs = estimates.pending(lockstep)?;
         for r in inputs {
             let out = match r {
                 Received::Valid(estimate) => {

@@ -104,9 +104,13 @@ impl Supervisor<'_> {
     /// Lockstep, once per loop: takes in what the drain saw, acts at a hold the stack has
     /// reached and lifts it once everything it started is done, and releases the clock.
     pub(super) fn step_lockstep(&mut self) -> Result<()> {
+        let estimates = !self.control.is_down(ProducerKind::Estimator);
         let expected = Expected {
             commands: self.commands_expected(),
-            estimates: !self.control.is_down(ProducerKind::Estimator),
+            estimates,
+            // A planner without estimates has nothing to do.
+            plan_period: (estimates && !self.control.is_down(ProducerKind::Planner))
+                .then_some(self.launch.planner_period_ticks.max(1)),
         };
         let Some(gate) = self.gate.as_mut() else {
             return Ok(());
