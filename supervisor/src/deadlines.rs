@@ -4,19 +4,44 @@
 //! over its budget (a VMC behind a late estimate is not at fault). In lockstep the sim waits for
 //! the stack, so only missing outputs count; wall-clock lateness is a realtime matter.
 
+pub use results::MissCounts;
 use std::collections::{BTreeMap, VecDeque};
 
-use serde_json::json;
 use shm_types::{JointCommand, PlanSample, StateEstimate, estimate_flags};
 
-use crate::events::EventLog;
+use crate::events::{Event, Sink};
 use crate::launch::{Deadline, MissPolicy};
+use results::MissCause;
 
 /// Estimate ticks remembered to tell a VMC's missing command from a missing estimate.
 const RECENT_TICKS: usize = 512;
 /// A stage whose outputs are this many of its periods behind the sim is silent (stalled, dead):
 /// its policy engages before its next output would show the gap.
 const SILENT_AFTER_PERIODS: u64 = 20;
+
+/// A miss event for outputs missing at `tick`.
+fn missing(tick: u64, ticks: Option<u64>, plans: Option<u64>) -> Event {
+    Event::DeadlineMiss {
+        cause: MissCause::Missing,
+        tick,
+        ticks,
+        plans,
+        latency_us: None,
+        budget_us: None,
+    }
+}
+
+/// A miss event for an output `latency_ns` after its sensor sample, over `budget_us`.
+fn late_by(tick: u64, latency_ns: u64, budget_us: f64) -> Event {
+    Event::DeadlineMiss {
+        cause: MissCause::Late,
+        tick,
+        ticks: None,
+        plans: None,
+        latency_us: Some(latency_ns as f64 / 1e3),
+        budget_us: Some(budget_us),
+    }
+}
 
 /// Misses of one stage over a span of ticks, for the fault records.
 #[derive(Clone, Copy, Debug)]
@@ -90,27 +115,26 @@ impl Stage {
 
     /// A miss of `n` outputs over `ticks`, after which the consumers had been `stale` ticks
     /// without a fresh output.
-    fn miss(
-        &mut self,
-        ticks: (u64, u64),
-        n: u64,
-        stale: u64,
-        log: &mut EventLog,
-        fields: serde_json::Value,
-    ) {
+    fn miss(&mut self, ticks: (u64, u64), n: u64, stale: u64, log: &mut dyn Sink, event: Event) {
         if n == 0 {
             return;
         }
         self.stale = stale;
         self.notes.push(MissNote {
             process: self.process,
-            late: fields["cause"] == "late",
+            late: matches!(
+                event,
+                Event::DeadlineMiss {
+                    cause: MissCause::Late,
+                    ..
+                }
+            ),
             first_tick: ticks.0,
             last_tick: ticks.1,
             count: n,
         });
         self.consecutive_misses = self.consecutive_misses.saturating_add(n as u32);
-        log.log("deadline_miss", self.process, fields);
+        log.log(self.process, event);
         match self.policy {
             // A late estimate that is still fresh (stale by fewer ticks than the limit) keeps
             // the safe stand away, and counts towards leaving it.
@@ -122,7 +146,7 @@ impl Stage {
         }
     }
 
-    fn engage_if_due(&mut self, log: &mut EventLog) {
+    fn engage_if_due(&mut self, log: &mut dyn Sink) {
         let engage = match self.policy {
             MissPolicy::Count => false,
             MissPolicy::HoldPlan | MissPolicy::Watchdog => true,
@@ -133,15 +157,18 @@ impl Stage {
             self.engaged = true;
             self.flips.push((self.judged_tick, true));
             log.log(
-                "policy_engaged",
                 self.process,
-                json!({"policy": format!("{:?}", self.policy), "misses_in_a_row": self.consecutive_misses, "stale_ticks": self.stale}),
+                Event::PolicyEngaged {
+                    policy: format!("{:?}", self.policy),
+                    misses_in_a_row: self.consecutive_misses,
+                    stale_ticks: self.stale,
+                },
             );
         }
     }
 
     /// Called with the sim's newest tick: a stage far behind it is silent.
-    fn on_clock(&mut self, tick: u64, log: &mut EventLog) -> bool {
+    fn on_clock(&mut self, tick: u64, log: &mut dyn Sink) -> bool {
         let after = match self.policy {
             MissPolicy::SafeStand { after } => u64::from(after),
             _ => SILENT_AFTER_PERIODS,
@@ -159,9 +186,11 @@ impl Stage {
             self.stale = tick - last;
             self.consecutive_ok = 0;
             log.log(
-                "stage_silent",
                 self.process,
-                json!({"last_tick": last, "tick": tick}),
+                Event::StageSilent {
+                    last_tick: last,
+                    tick,
+                },
             );
             self.engage_if_due(log);
             return true;
@@ -173,7 +202,7 @@ impl Stage {
         self.silent = false;
     }
 
-    fn on_time(&mut self, tick: u64, log: &mut EventLog) {
+    fn on_time(&mut self, tick: u64, log: &mut dyn Sink) {
         self.last_on_time = Some(tick);
         self.consecutive_misses = 0;
         self.stale = 0;
@@ -181,15 +210,16 @@ impl Stage {
     }
 
     /// An output the consumers can use: towards releasing the policy.
-    fn fresh(&mut self, log: &mut EventLog) {
+    fn fresh(&mut self, log: &mut dyn Sink) {
         self.consecutive_ok = self.consecutive_ok.saturating_add(1);
         if self.engaged && self.consecutive_ok >= self.recover_after {
             self.engaged = false;
             self.flips.push((self.judged_tick, false));
             log.log(
-                "policy_released",
                 self.process,
-                json!({"on_time_in_a_row": self.consecutive_ok}),
+                Event::PolicyReleased {
+                    on_time_in_a_row: self.consecutive_ok,
+                },
             );
         }
     }
@@ -259,7 +289,7 @@ impl Deadlines {
 
     /// The sim's newest tick: stages far behind it are silent. Returns those that just fell
     /// silent.
-    pub fn on_clock(&mut self, tick: u64, log: &mut EventLog) -> Vec<&'static str> {
+    pub fn on_clock(&mut self, tick: u64, log: &mut dyn Sink) -> Vec<&'static str> {
         let mut silent = Vec::new();
         for s in [&mut self.estimator, &mut self.planner, &mut self.vmc]
             .into_iter()
@@ -310,7 +340,7 @@ impl Deadlines {
         self.wall_clock && stage.as_ref().is_some_and(|s| latency_ns > s.budget_ns)
     }
 
-    pub fn on_estimate(&mut self, e: &StateEstimate, log: &mut EventLog) {
+    pub fn on_estimate(&mut self, e: &StateEstimate, log: &mut dyn Sink) {
         let tick = e.header.tick;
         if self.recent_estimates.len() == RECENT_TICKS {
             self.recent_estimates.pop_front();
@@ -330,13 +360,13 @@ impl Deadlines {
         s.output();
         if gap > 0 {
             s.missing += gap;
-            let fields = json!({"cause": "missing", "tick": tick, "ticks": gap});
+            let fields = missing(tick, Some(gap), None);
             s.miss((tick - gap, tick - 1), gap, gap + 1, log, fields);
         }
         if late {
             s.late += 1;
             let budget = s.budget_ns as f64 / 1e3;
-            let fields = json!({"cause": "late", "tick": tick, "latency_us": latency as f64 / 1e3, "budget_us": budget});
+            let fields = late_by(tick, latency, budget);
             s.miss((tick, tick), 1, latency / tick_ns, log, fields);
         } else if !predicted && gap == 0 {
             s.on_time(tick, log);
@@ -344,7 +374,7 @@ impl Deadlines {
     }
 
     /// A plan of the active planner.
-    pub fn on_plan(&mut self, p: &PlanSample, log: &mut EventLog) {
+    pub fn on_plan(&mut self, p: &PlanSample, log: &mut dyn Sink) {
         let latency = Self::latency_ns(p.header.stamp_ns, p.header.inputs.sensor_stamp_ns);
         let late = self.over(&self.planner, latency);
         let tick_ns = self.tick_ns;
@@ -366,13 +396,13 @@ impl Deadlines {
                 skipped,
                 (skipped + 1) * period,
                 log,
-                json!({"cause": "missing", "tick": tick, "plans": skipped}),
+                missing(tick, None, Some(skipped)),
             );
         }
         if late {
             s.late += 1;
             let budget = s.budget_ns as f64 / 1e3;
-            let fields = json!({"cause": "late", "tick": tick, "latency_us": latency as f64 / 1e3, "budget_us": budget});
+            let fields = late_by(tick, latency, budget);
             s.miss((tick, tick), 1, latency / tick_ns, log, fields);
         } else if skipped == 0 {
             s.on_time(tick, log);
@@ -387,7 +417,7 @@ impl Deadlines {
         }
     }
 
-    pub fn on_command(&mut self, c: &JointCommand, log: &mut EventLog) {
+    pub fn on_command(&mut self, c: &JointCommand, log: &mut dyn Sink) {
         let tick = c.header.tick;
         let i = &c.header.inputs;
         let total = Self::latency_ns(c.header.stamp_ns, i.sensor_stamp_ns);
@@ -410,13 +440,13 @@ impl Deadlines {
         let gap = gap_ticks.len() as u64;
         if let (Some(first), Some(last)) = (gap_ticks.first(), gap_ticks.last()) {
             s.missing += gap;
-            let fields = json!({"cause": "missing", "tick": tick, "ticks": gap});
+            let fields = missing(tick, Some(gap), None);
             s.miss((*first, *last), gap, gap + 1, log, fields);
         }
         if late {
             s.late += 1;
             let budget = s.budget_ns as f64 / 1e3;
-            let fields = json!({"cause": "late", "tick": tick, "latency_us": total as f64 / 1e3, "budget_us": budget});
+            let fields = late_by(tick, total, budget);
             s.miss((tick, tick), 1, total / tick_ns, log, fields);
         } else if gap == 0 && !estimator_late {
             s.on_time(tick, log);
@@ -442,13 +472,4 @@ impl Deadlines {
             })
             .collect()
     }
-}
-
-#[derive(Debug, Clone, serde::Serialize)]
-pub struct MissCounts {
-    pub total: u64,
-    pub late: u64,
-    pub missing: u64,
-    pub budget_us: f64,
-    pub policy: String,
 }

@@ -1,4 +1,4 @@
-//! `DIR/events.jsonl`: one JSON object per line for every deadline miss, mode change, process
+//! `DIR/events.jsonl`: one [`EventLine`] per line for every deadline miss, mode change, process
 //! exit, restart, swap step and injected fault, stamped with wall-clock and sim time.
 
 use std::io::Write;
@@ -6,29 +6,50 @@ use std::path::Path;
 use std::time::Instant;
 
 use anyhow::{Context, Result};
-use serde_json::{Value, json};
+pub use results::Event;
+use results::EventLine;
 
 /// Deadline-miss lines written at most (a run that misses every tick would otherwise write one
 /// line per tick); the counts in summary.json stay complete.
 const MAX_MISS_LINES: u64 = 10_000;
 
+/// Where the parts' events go: the run's [`EventLog`], or a `Vec` in a unit test.
+pub trait Sink {
+    fn log(&mut self, process: &str, event: Event);
+}
+
+impl Sink for Vec<(String, Event)> {
+    fn log(&mut self, process: &str, event: Event) {
+        self.push((process.to_owned(), event));
+    }
+}
+
+impl Sink for EventLog {
+    fn log(&mut self, process: &str, event: Event) {
+        EventLog::log(self, process, event);
+    }
+}
+
 pub struct EventLog {
     out: std::io::BufWriter<std::fs::File>,
     started: Instant,
     miss_lines: u64,
+    /// Writes that failed (a full disk): the run goes on, stderr says it once.
+    pub write_errors: u64,
     /// Sim time of the newest ground truth, s.
     pub sim_time_s: f64,
 }
 
 impl EventLog {
     pub fn create(dir: &Path, started: Instant) -> Result<Self> {
-        let path = dir.join("events.jsonl");
+        let path = dir.join(results::files::EVENTS);
         let f =
             std::fs::File::create(&path).with_context(|| format!("creating {}", path.display()))?;
         Ok(Self {
             out: std::io::BufWriter::new(f),
             started,
             miss_lines: 0,
+            write_errors: 0,
             sim_time_s: 0.0,
         })
     }
@@ -38,31 +59,47 @@ impl EventLog {
         self.started.elapsed().as_secs_f64()
     }
 
-    /// Writes `{wall_s, sim_time_s, kind, process, ...fields}`.
-    pub fn log(&mut self, kind: &str, process: &str, fields: Value) {
-        if kind == "deadline_miss" {
+    /// Writes `{wall_s, sim_time_s, process, kind, ...fields}`.
+    pub fn log(&mut self, process: &str, event: Event) {
+        let miss = matches!(event, Event::DeadlineMiss { .. });
+        if miss {
             self.miss_lines += 1;
             if self.miss_lines > MAX_MISS_LINES {
                 return;
             }
         }
-        let mut line = json!({
-            "wall_s": self.wall_s(),
-            "sim_time_s": self.sim_time_s,
-            "kind": kind,
-            "process": process,
-        });
-        if let (Some(obj), Value::Object(extra)) = (line.as_object_mut(), fields) {
-            obj.extend(extra);
-        }
-        if kind != "deadline_miss" {
-            tracing::info!("supervisor: {kind} {process} {}", line);
+        let line = EventLine {
+            wall_s: self.wall_s(),
+            sim_time_s: self.sim_time_s,
+            process: process.to_owned(),
+            event,
+        };
+        let text = match serde_json::to_string(&line) {
+            Ok(t) => t,
+            Err(e) => {
+                tracing::warn!("supervisor: an event could not be written as JSON: {e}");
+                return;
+            }
+        };
+        if !miss {
+            tracing::info!("supervisor: {} {process} {text}", line.event.kind());
         }
         // A full disk must not stop the robot's supervisor; the summary still has the counts.
-        let _ = writeln!(self.out, "{line}");
+        if let Err(e) = writeln!(self.out, "{text}") {
+            self.failed(&e);
+        }
     }
 
     pub fn flush(&mut self) {
-        let _ = self.out.flush();
+        if let Err(e) = self.out.flush() {
+            self.failed(&e);
+        }
+    }
+
+    fn failed(&mut self, e: &std::io::Error) {
+        if self.write_errors == 0 {
+            eprintln!("supervisor: writing events.jsonl failed (the run goes on): {e}");
+        }
+        self.write_errors += 1;
     }
 }

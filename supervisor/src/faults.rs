@@ -3,53 +3,40 @@
 
 use std::time::Instant;
 
-use serde::Serialize;
+pub use results::{Detection, FaultRecord};
 
 use crate::deadlines::MissNote;
 
-/// One injected fault.
-#[derive(Clone, Debug, Serialize)]
-pub struct FaultRecord {
-    pub kind: &'static str,
-    pub process: String,
-    /// Sim time of the injection, s.
-    pub at_s: f64,
-    /// Ticks whose outputs it covers (outputs faults), `[from, to)`.
-    pub from_tick: u64,
-    pub to_tick: u64,
-    /// How it was seen: "deadline_miss", "exit", "rejected", "silent".
-    pub detected_by: Option<&'static str>,
-    pub detected_at_s: Option<f64>,
-    /// Wall-clock time from the injection to the first detection, ms (an outputs fault starts
-    /// a few ticks after its injection; see `detection_sim_ms`).
-    pub detection_ms: Option<f64>,
-    /// Sim time from the first tick the fault affects to its detection, ms.
-    pub detection_sim_ms: Option<f64>,
-    #[serde(skip)]
+/// One injected fault: its record in summary.json, and the book-keeping behind it.
+#[derive(Clone, Debug)]
+pub struct Entry {
+    pub record: FaultRecord,
+    /// Sim time from which the fault affects outputs, s (the injection's, or its window's
+    /// first tick).
     pub start_s: f64,
-    /// Outputs (or samples) found faulty: late or missing outputs in its window, rejected
-    /// samples, 1 for an exit.
-    pub detected: u64,
-    /// Of those: late outputs, missing outputs, rejected samples.
-    pub late: u64,
-    pub missing: u64,
-    pub rejected: u64,
-    /// Outputs the process itself applied the fault to (its `faults_applied`, from the
-    /// injection to the next fault on it or the end).
-    pub injected: u64,
-    #[serde(skip)]
+    /// The process's `faults_applied` at the injection.
     applied_base: u64,
-    #[serde(skip)]
+    /// Whether the process's applications still count towards this fault.
     counting: bool,
-    pub recovered_at_s: Option<f64>,
-    #[serde(skip)]
     pub injected_at: Instant,
     /// Set when the fault has ended (window over, process continued or restarted).
-    #[serde(skip)]
     pub over: bool,
 }
 
-impl FaultRecord {
+impl std::ops::Deref for Entry {
+    type Target = FaultRecord;
+    fn deref(&self) -> &FaultRecord {
+        &self.record
+    }
+}
+
+impl std::ops::DerefMut for Entry {
+    fn deref_mut(&mut self) -> &mut FaultRecord {
+        &mut self.record
+    }
+}
+
+impl Entry {
     pub fn new(
         kind: &'static str,
         process: &str,
@@ -58,34 +45,36 @@ impl FaultRecord {
         applied_base: u64,
     ) -> Self {
         Self {
-            late: 0,
-            missing: 0,
-            rejected: 0,
-            injected: 0,
+            record: FaultRecord {
+                late: 0,
+                missing: 0,
+                rejected: 0,
+                injected: 0,
+                kind: kind.to_owned(),
+                process: process.to_owned(),
+                at_s,
+                from_tick: window.0,
+                to_tick: window.1,
+                detected_by: None,
+                detected_at_s: None,
+                detection_ms: None,
+                detection_sim_ms: None,
+                detected: 0,
+                recovered_at_s: None,
+            },
             applied_base,
             counting: matches!(kind, "delay" | "drop" | "corrupt"),
-            kind,
-            process: process.to_owned(),
-            at_s,
-            from_tick: window.0,
-            to_tick: window.1,
-            detected_by: None,
-            detected_at_s: None,
-            detection_ms: None,
-            detection_sim_ms: None,
             start_s: at_s,
-            detected: 0,
-            recovered_at_s: None,
             injected_at: Instant::now(),
             over: false,
         }
     }
 
-    fn detect(&mut self, by: &'static str, n: u64, sim_time_s: f64) {
+    fn detect(&mut self, by: Detection, n: u64, sim_time_s: f64) {
         self.detect_at(by, n, sim_time_s, Instant::now());
     }
 
-    fn detect_at(&mut self, by: &'static str, n: u64, sim_time_s: f64, at: Instant) {
+    fn detect_at(&mut self, by: Detection, n: u64, sim_time_s: f64, at: Instant) {
         self.detected += n;
         if self.detected_at_s.is_none() {
             self.detected_by = Some(by);
@@ -100,11 +89,11 @@ impl FaultRecord {
 /// Every fault of the run.
 #[derive(Default)]
 pub struct FaultBook {
-    pub records: Vec<FaultRecord>,
+    pub records: Vec<Entry>,
 }
 
 impl FaultBook {
-    pub fn add(&mut self, r: FaultRecord) {
+    pub fn add(&mut self, r: Entry) {
         // The process's later applications belong to the new fault.
         for o in self.records.iter_mut().filter(|o| o.process == r.process) {
             o.counting = false;
@@ -129,7 +118,7 @@ impl FaultBook {
         for n in notes {
             for r in self.records.iter_mut().filter(|r| {
                 r.process == n.process
-                    && matches!(r.kind, "delay" | "drop" | "stall")
+                    && matches!(r.kind.as_str(), "delay" | "drop" | "stall")
                     && n.last_tick >= r.from_tick
                     && n.first_tick < r.to_tick.max(r.from_tick + 1)
             }) {
@@ -145,7 +134,7 @@ impl FaultBook {
                 } else {
                     r.missing += count;
                 }
-                r.detect("deadline_miss", count, sim_time_s);
+                r.detect(Detection::DeadlineMiss, count, sim_time_s);
             }
         }
     }
@@ -153,7 +142,7 @@ impl FaultBook {
     /// A stage found silent (stalled or dead).
     pub fn on_silent(&mut self, process: &str, sim_time_s: f64) {
         for r in self.open(process, &["stall"]) {
-            r.detect("silent", 0, sim_time_s);
+            r.detect(Detection::Silent, 0, sim_time_s);
         }
     }
 
@@ -166,17 +155,17 @@ impl FaultBook {
             .records
             .iter_mut()
             .rev()
-            .find(|r| r.process == process && matches!(r.kind, "corrupt" | "rogue"))
+            .find(|r| r.process == process && matches!(r.kind.as_str(), "corrupt" | "rogue"))
         {
             r.rejected += n;
-            r.detect("rejected", n, sim_time_s);
+            r.detect(Detection::Rejected, n, sim_time_s);
         }
     }
 
     /// `process` exited; the supervisor saw it at `seen`.
     pub fn on_exit(&mut self, process: &str, seen: Instant, sim_time_s: f64) {
         for r in self.open(process, &["kill", "terminate"]) {
-            r.detect_at("exit", 1, sim_time_s, seen);
+            r.detect_at(Detection::Exit, 1, sim_time_s, seen);
         }
     }
 
@@ -186,7 +175,7 @@ impl FaultBook {
         for r in self
             .records
             .iter_mut()
-            .filter(|r| r.process == process && !r.over && kinds.contains(&r.kind))
+            .filter(|r| r.process == process && !r.over && kinds.contains(&r.kind.as_str()))
         {
             let past = on_time_tick.is_none_or(|k| k >= r.to_tick);
             if past && r.detected_at_s.is_some() {
@@ -196,13 +185,21 @@ impl FaultBook {
         }
     }
 
+    /// The records of summary.json.
+    pub fn finish(&mut self) -> Vec<FaultRecord> {
+        std::mem::take(&mut self.records)
+            .into_iter()
+            .map(|e| e.record)
+            .collect()
+    }
+
     fn open<'a>(
         &'a mut self,
         process: &'a str,
         kinds: &'a [&str],
-    ) -> impl Iterator<Item = &'a mut FaultRecord> {
+    ) -> impl Iterator<Item = &'a mut Entry> {
         self.records
             .iter_mut()
-            .filter(move |r| r.process == process && !r.over && kinds.contains(&r.kind))
+            .filter(move |r| r.process == process && !r.over && kinds.contains(&r.kind.as_str()))
     }
 }

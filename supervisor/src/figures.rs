@@ -1,58 +1,15 @@
 //! Locomotion figures of a run from its ground truth, over the measurement window: velocity
 //! tracking, attitude ranges, distance, cost of transport (eq. 37) and dynamic stability (eq. 38).
 
+pub use results::{
+    Attitude, EstimatorFigures, Locomotion, PathTracking, PlannerFigures, Segment, Velocity,
+};
 use scenario::Scenario;
-use serde::Serialize;
 use shm_types::{GroundTruth, roll_pitch_yaw};
 
 use shm_types::GRAVITY_MPS2;
 /// Below this walked distance the cost of transport is not defined, m.
 const MIN_DISTANCE_M: f64 = 0.01;
-
-#[derive(Clone, Debug, Serialize, PartialEq)]
-pub struct Velocity {
-    /// Mean commanded forward velocity over the window, m/s.
-    pub command_mps: f64,
-    pub command_lateral_mps: f64,
-    /// Mean forward / lateral velocity in the heading frame, m/s.
-    pub mean_forward_mps: f64,
-    pub mean_lateral_mps: f64,
-    /// RMS of the heading-frame velocity error (forward and lateral together), m/s.
-    pub rmse_mps: f64,
-    /// Mean commanded and achieved yaw rate, rad/s.
-    pub command_yaw_rate_rad_s: f64,
-    pub mean_yaw_rate_rad_s: f64,
-}
-
-#[derive(Clone, Debug, Serialize, PartialEq)]
-pub struct Attitude {
-    pub roll: [f64; 2],
-    pub pitch: [f64; 2],
-    /// Yaw range (unwrapped), rad.
-    pub yaw: [f64; 2],
-}
-
-/// What summary.json reports of the locomotion.
-#[derive(Clone, Debug, Serialize, PartialEq)]
-pub struct Locomotion {
-    pub window_s: [f64; 2],
-    pub velocity: Velocity,
-    pub attitude_rad: Attitude,
-    /// Horizontal path length of the trunk over the window, m.
-    pub distance_m: f64,
-    /// Straight-line horizontal displacement over the window, m.
-    pub displacement_m: f64,
-    /// Largest horizontal distance from the window's start point, m (drift when marking time).
-    pub max_excursion_m: f64,
-    /// Largest |yaw − commanded yaw| (the command integrated from the window's start), rad.
-    pub yaw_drift_rad: f64,
-    /// Mechanical work ∫ Σ |τ θ̇| dt over the window, J.
-    pub work_j: f64,
-    /// Cost of transport, eq. (37): work / (m g s); null when the robot did not travel.
-    pub cot: Option<f64>,
-    /// Dynamic stability, eq. (38), per gait cycle, averaged.
-    pub dynamic_stability: Option<f64>,
-}
 
 /// Accumulates the figures sample by sample.
 pub struct LocomotionMeter {
@@ -317,39 +274,6 @@ fn stability(samples: &[[f64; 3]]) -> Option<f64> {
     (total > 0.0).then(|| 1.0 / total.sqrt())
 }
 
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn stability_is_the_reciprocal_of_the_attitude_spread() {
-        // Roll alternating ±0.01: σ = 0.01 → S_d = 100.
-        let samples: Vec<[f64; 3]> = (0..100)
-            .map(|i| [if i % 2 == 0 { 0.01 } else { -0.01 }, 0.0, 0.0])
-            .collect();
-        assert!((stability(&samples).unwrap() - 100.0).abs() < 1e-9);
-        assert_eq!(stability(&[[0.0; 3]; 10]), None);
-    }
-}
-
-/// How the state estimate compared with the ground truth (`estimator` in summary.json).
-#[derive(Clone, Debug, Serialize, PartialEq)]
-pub struct EstimatorFigures {
-    pub mode: String,
-    /// Estimates compared (the supervisor samples the estimate stream; every tick of the truth).
-    pub compared: u64,
-    /// RMS of the horizontal velocity error over the measurement window, m/s.
-    pub velocity_rmse_mps: f64,
-    /// Horizontal position error at the end of the run, m.
-    pub position_drift_m: f64,
-    /// Largest horizontal position error, m.
-    pub max_position_error_m: f64,
-    /// Largest |yaw error|, rad.
-    pub yaw_drift_rad: f64,
-    /// Input samples the estimator rejected.
-    pub rejected_samples: u64,
-}
-
 /// Matches estimates with the ground truth of the same tick.
 pub struct EstimatorMeter {
     mode: String,
@@ -432,45 +356,6 @@ impl EstimatorMeter {
             rejected_samples,
         })
     }
-}
-
-/// Mean forward velocity on one stretch of the course.
-#[derive(Clone, Debug, Serialize, PartialEq)]
-pub struct Segment {
-    pub name: String,
-    /// World x range of the stretch, m.
-    pub x_m: [f64; 2],
-    pub mean_forward_mps: f64,
-    pub samples: u64,
-}
-
-/// Path tracking against the desired point of the scenario's path.
-#[derive(Clone, Debug, Serialize, PartialEq)]
-pub struct PathTracking {
-    /// Mean |lateral error| (perpendicular to the path at the desired point) once steady, m.
-    pub lateral_steady_m: f64,
-    /// Mean |forward error| (along the path) once steady, m.
-    pub forward_steady_m: f64,
-    /// Largest distance to the desired point while following, m.
-    pub max_m: f64,
-    /// The same errors of the *estimated* position (what the planner steers), once steady, m:
-    /// the tracking itself, without the estimator's drift.
-    pub lateral_steady_estimate_m: f64,
-    pub forward_steady_estimate_m: f64,
-    /// Attitude errors once steady (roll, pitch against 0; yaw against the path heading).
-    pub roll_error_rad: [f64; 2],
-    pub pitch_error_rad: [f64; 2],
-    pub yaw_error_rad: [f64; 2],
-}
-
-/// What the planner planned (sampled from its plans).
-#[derive(Clone, Debug, Serialize, PartialEq)]
-pub struct PlannerFigures {
-    pub plans_seen: u64,
-    pub s_tci_mean_m: f64,
-    pub s_tci_max_m: f64,
-    pub planned_speed_mean_mps: f64,
-    pub planned_speed_min_mps: f64,
 }
 
 /// Time after the path's start from which its tracking counts as steady (the robot starts
@@ -604,7 +489,7 @@ impl CourseMeter {
                 .iter()
                 .map(|(name, x, sum, n)| Segment {
                     name: name.clone(),
-                    x_m: *x,
+                    x_m: x.map(|b| b.is_finite().then_some(b)),
                     mean_forward_mps: if *n > 0 { sum / *n as f64 } else { 0.0 },
                     samples: *n,
                 })
@@ -641,5 +526,20 @@ impl CourseMeter {
             planned_speed_mean_mps: p.3 / p.0 as f64,
             planned_speed_min_mps: p.4,
         })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn stability_is_the_reciprocal_of_the_attitude_spread() {
+        // Roll alternating ±0.01: σ = 0.01 → S_d = 100.
+        let samples: Vec<[f64; 3]> = (0..100)
+            .map(|i| [if i % 2 == 0 { 0.01 } else { -0.01 }, 0.0, 0.0])
+            .collect();
+        assert!((stability(&samples).unwrap() - 100.0).abs() < 1e-9);
+        assert_eq!(stability(&[[0.0; 3]; 10]), None);
     }
 }

@@ -4,6 +4,7 @@
 //! process's compute time per output (`Header::compute_ns`). The supervisor reads the streams
 //! whole, so every tick counts.
 
+pub use results::Percentiles;
 use std::collections::BTreeMap;
 use std::fs::File;
 use std::io::{BufWriter, Write};
@@ -11,20 +12,7 @@ use std::path::Path;
 
 use anyhow::{Context, Result};
 use hdrhistogram::Histogram;
-use serde::Serialize;
 use shm_types::{JointCommand, StateEstimate};
-
-/// Percentiles of one hop, µs.
-#[derive(Clone, Debug, Serialize, PartialEq)]
-pub struct Percentiles {
-    pub count: u64,
-    pub mean: f64,
-    pub p50: f64,
-    pub p90: f64,
-    pub p99: f64,
-    pub p999: f64,
-    pub max: f64,
-}
 
 /// The hops' histograms (ns), and each process's compute time over the run.
 pub struct LatencyMeter {
@@ -41,6 +29,12 @@ pub const COMPUTE_FILE: &str = "compute.csv";
 
 /// Largest latency recorded, ns (10 s: anything above is clamped).
 const MAX_NS: u64 = 10_000_000_000;
+
+impl Default for LatencyMeter {
+    fn default() -> Self {
+        Self::new()
+    }
+}
 
 impl LatencyMeter {
     pub fn new() -> Self {
@@ -168,7 +162,7 @@ impl LatencyMeter {
         hists
             .iter()
             .filter(|(_, h)| !h.is_empty())
-            .map(|(name, h)| ((*name).to_owned(), Percentiles::of(h)))
+            .map(|(name, h)| ((*name).to_owned(), percentiles(h)))
             .collect()
     }
 }
@@ -178,18 +172,16 @@ pub fn histogram() -> Option<Histogram<u64>> {
     Histogram::new_with_bounds(1, MAX_NS, 3).ok()
 }
 
-impl Percentiles {
-    /// The figures of a histogram of nanoseconds, in µs.
-    pub fn of(h: &Histogram<u64>) -> Self {
-        let us = |v: u64| v as f64 / 1e3;
-        Percentiles {
-            count: h.len(),
-            mean: h.mean() / 1e3,
-            p50: us(h.value_at_quantile(0.5)),
-            p90: us(h.value_at_quantile(0.9)),
-            p99: us(h.value_at_quantile(0.99)),
-            p999: us(h.value_at_quantile(0.999)),
-            max: us(h.max()),
-        }
+/// The figures of a histogram of nanoseconds, in µs.
+pub fn percentiles(h: &Histogram<u64>) -> Percentiles {
+    let us = |v: u64| v as f64 / 1e3;
+    Percentiles {
+        count: h.len(),
+        mean: h.mean() / 1e3,
+        p50: us(h.value_at_quantile(0.5)),
+        p90: us(h.value_at_quantile(0.9)),
+        p99: us(h.value_at_quantile(0.99)),
+        p999: us(h.value_at_quantile(0.999)),
+        max: us(h.max()),
     }
 }

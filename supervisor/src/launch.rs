@@ -9,16 +9,11 @@ use anyhow::{Context, Result, bail};
 use config_io::{Invalid, Validate};
 use robot_model::RobotDescription;
 use runtime::ClockMode;
+use runtime::check::{ConfigFacts, LegTestFacts};
 use scenario::Scenario;
 use serde::Deserialize;
 
-/// The processes the stack knows, and the binary each one runs by default.
-pub const KNOWN_PROCESSES: [(&str, &str); 4] = [
-    ("sim", "sim_process"),
-    ("estimator", "estimator"),
-    ("planner", "planner"),
-    ("vmc", "vmc"),
-];
+use crate::role::Role;
 
 #[derive(Clone, Copy, Debug, Deserialize, PartialEq, Eq)]
 pub enum Mode {
@@ -49,7 +44,7 @@ pub struct RtSettings {
 #[derive(Clone, Debug, Deserialize, PartialEq)]
 #[serde(deny_unknown_fields)]
 pub struct ProcessSpec {
-    /// One of [`KNOWN_PROCESSES`].
+    /// A role: one of [`Role::names`].
     pub name: String,
     /// Program to run; default: the project's own binary for this process, beside the supervisor.
     #[serde(default)]
@@ -302,11 +297,10 @@ impl Validate for LaunchFile {
         }
         let mut seen = HashMap::new();
         for (i, p) in self.processes.iter().enumerate() {
-            if !KNOWN_PROCESSES.iter().any(|(n, _)| *n == p.name) {
-                let known: Vec<_> = KNOWN_PROCESSES.iter().map(|(n, _)| *n).collect();
+            if Role::from_name(&p.name).is_none() {
                 return Err(Invalid::new(
                     format!("processes[{i}].name"),
-                    format!("unknown process `{}` (known: {})", p.name, known.join(", ")),
+                    format!("unknown process `{}` (known: {})", p.name, Role::names()),
                 ));
             }
             if p.standby && !HOT_STANDBY.contains(&p.name.as_str()) {
@@ -453,6 +447,7 @@ impl Validate for LaunchFile {
 #[derive(Clone, Debug)]
 pub struct ResolvedProcess {
     pub spec: ProcessSpec,
+    pub role: Role,
     pub program: PathBuf,
     pub config: Option<PathBuf>,
 }
@@ -462,6 +457,8 @@ pub struct ResolvedProcess {
 pub struct Launch {
     pub file: LaunchFile,
     pub path: PathBuf,
+    /// Folder of the project's process binaries.
+    pub bin_dir: PathBuf,
     pub robot_path: PathBuf,
     pub scenario_path: PathBuf,
     pub robot: RobotDescription,
@@ -475,8 +472,8 @@ pub struct Launch {
     pub planner_period_ticks: u64,
     /// Scheduled swaps with their resolved paths (configs checked like the launch file's).
     pub swaps: Vec<ResolvedSwap>,
-    /// The leg test's config when the VMC runs it (`--leg-test`).
-    pub leg_test: Option<vmc::leg_test::LegTestConfig>,
+    /// The leg test's gait and legs when the VMC runs it (`--leg-test`).
+    pub leg_test: Option<LegTestFacts>,
 }
 
 /// A swap with its config and program resolved.
@@ -494,11 +491,12 @@ pub fn resolve_swap(
     config: &Path,
     command: Option<&str>,
     base: &Path,
+    bin_dir: &Path,
 ) -> Result<(PathBuf, Option<PathBuf>)> {
-    if process != "planner" {
+    if process != Role::Planner.name() {
         bail!("only the planner can be hot-swapped (asked: `{process}`)");
     }
-    check_process_config(process, Some(config), &[])?;
+    check_process_config(Role::Planner, Some(config), &[], bin_dir)?;
     let program = command.map(|c| find_program(c, base)).transpose()?;
     Ok((config.to_owned(), program))
 }
@@ -519,40 +517,34 @@ impl Launch {
         let mut estimator_mode = String::new();
         let mut leg_test = None;
         for spec in &file.processes {
+            // Validated: every name is a role's.
+            let role = Role::from_name(&spec.name)
+                .with_context(|| format!("{}: process `{}`", path.display(), spec.name))?;
             let config = spec.config.as_ref().map(|c| base.join(c));
-            match check_process_config(&spec.name, config.as_deref(), &spec.args)
-                .with_context(|| format!("{}: process `{}`", path.display(), spec.name))?
-            {
-                ProcessFacts::Planner {
-                    gait_cycle_s: c,
-                    period_s,
-                } => {
-                    gait_cycle_s = c;
-                    planner_period_ticks = ((period_s / scenario.sim.dt_s).round() as u64).max(1);
+            let facts = check_process_config(role, config.as_deref(), &spec.args, bin_dir)
+                .with_context(|| format!("{}: process `{}`", path.display(), spec.name))?;
+            if let Some(p) = facts.planner {
+                gait_cycle_s = p.gait_cycle_s;
+                planner_period_ticks = ((p.period_s / scenario.sim.dt_s).round() as u64).max(1);
+            }
+            if let Some(mode) = facts.estimator_mode {
+                estimator_mode = mode;
+            }
+            if let Some(leg) = facts.leg_test {
+                if !scenario.initial.trunk_held {
+                    bail!(
+                        "{}: process `vmc` runs the leg test, but the scenario does not hold \
+                         the trunk (`initial: (trunk_held: true)`)",
+                        path.display()
+                    );
                 }
-                ProcessFacts::EstimatorMode(mode) => estimator_mode = mode,
-                ProcessFacts::LegTest(cfg) => {
-                    if !scenario.initial.trunk_held {
-                        bail!(
-                            "{}: process `vmc` runs the leg test, but the scenario does not hold \
-                             the trunk (`initial: (trunk_held: true)`)",
-                            path.display()
-                        );
-                    }
-                    leg_test = Some(*cfg);
-                }
-                ProcessFacts::None => {}
+                leg_test = Some(leg);
             }
             let program = match &spec.command {
                 Some(c) => find_program(c, base)
                     .with_context(|| format!("{}: process `{}`", path.display(), spec.name))?,
                 None => {
-                    let bin = KNOWN_PROCESSES
-                        .iter()
-                        .find(|(n, _)| *n == spec.name)
-                        .map(|(_, b)| *b)
-                        .unwrap_or_default();
-                    let p = bin_dir.join(bin);
+                    let p = bin_dir.join(role.binary());
                     if !p.is_file() {
                         bail!(
                             "{}: process `{}`: its program {} does not exist (build the workspace: cargo build --release --workspace)",
@@ -566,6 +558,7 @@ impl Launch {
             };
             processes.push(ResolvedProcess {
                 spec: spec.clone(),
+                role,
                 program,
                 config,
             });
@@ -577,6 +570,7 @@ impl Launch {
                 &base.join(&sw.config),
                 sw.command.as_deref(),
                 base,
+                bin_dir,
             )
             .with_context(|| format!("{}: swaps[{i}]", path.display()))?;
             swaps.push(ResolvedSwap {
@@ -591,6 +585,7 @@ impl Launch {
             swaps,
             file,
             path: path.to_owned(),
+            bin_dir: bin_dir.to_owned(),
             robot_path,
             scenario_path,
             robot,
@@ -606,48 +601,40 @@ impl Launch {
 /// Gait cycle used for eq. (38) when no planner config gives one, s.
 const DEFAULT_GAIT_CYCLE_S: f64 = 0.5;
 
-/// What the supervisor learns from a process's config.
-enum ProcessFacts {
-    None,
-    /// The planner's gait cycle (stance + swing) and planning period, s.
-    Planner {
-        gait_cycle_s: f64,
-        period_s: f64,
-    },
-    EstimatorMode(String),
-    /// The VMC runs the leg test (`--leg-test`) with this config.
-    LegTest(Box<vmc::leg_test::LegTestConfig>),
-}
-
-/// Parses a process's config with that process's own type, so a bad file is refused before
-/// anything starts.
+/// Checks a process's config with that process's own program (`--check-config`, the
+/// project's binary for the role), so a bad file is refused before anything starts, and returns
+/// what the config tells the supervisor.
 fn check_process_config(
-    name: &str,
+    role: Role,
     config: Option<&Path>,
     args: &[String],
-) -> Result<ProcessFacts> {
-    let needs = matches!(name, "estimator" | "planner" | "vmc");
-    match (config, needs) {
+    bin_dir: &Path,
+) -> Result<ConfigFacts> {
+    let config = match (config, role.takes_config()) {
         (None, true) => bail!("needs a `config` file"),
         (Some(_), false) => bail!("takes no `config` file"),
-        (None, false) => Ok(ProcessFacts::None),
-        (Some(c), true) => Ok(match name {
-            "estimator" => ProcessFacts::EstimatorMode(
-                estimator::EstimatorConfig::load(c)?.mode.name().to_owned(),
-            ),
-            "planner" => {
-                let p = planner::PlannerConfig::load(c)?;
-                ProcessFacts::Planner {
-                    gait_cycle_s: p.stance_s + p.swing_s,
-                    period_s: 1.0 / p.rate_hz,
-                }
-            }
-            _ if args.iter().any(|a| a == "--leg-test") => {
-                ProcessFacts::LegTest(Box::new(vmc::leg_test::LegTestConfig::load(c)?))
-            }
-            _ => vmc::VmcConfig::load(c).map(|_| ProcessFacts::None)?,
-        }),
+        (None, false) => return Ok(ConfigFacts::default()),
+        (Some(c), true) => c,
+    };
+    let program = bin_dir.join(role.binary());
+    let out = std::process::Command::new(&program)
+        .arg(runtime::check::FLAG)
+        .arg(config)
+        .args(args)
+        .stdin(std::process::Stdio::null())
+        .output()
+        .with_context(|| format!("running {} {}", program.display(), runtime::check::FLAG))?;
+    if !out.status.success() {
+        bail!("{}", String::from_utf8_lossy(&out.stderr).trim_end());
     }
+    serde_json::from_slice(&out.stdout).with_context(|| {
+        format!(
+            "{} {} printed no facts: {}",
+            program.display(),
+            runtime::check::FLAG,
+            String::from_utf8_lossy(&out.stdout)
+        )
+    })
 }
 
 /// A command given as a path (relative to the launch file) or a name on PATH.

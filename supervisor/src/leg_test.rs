@@ -3,10 +3,11 @@
 //! angle tracking errors against the gait of `vmc::leg_test`, and each law's compute time per
 //! cycle as the VMC process timed it (`ProcessStatus::stage_*_compute_ns`).
 
+pub use results::{LegFigures, LegTestFigures};
+use robot_model::leg_gait::{LegGait, gait_target, joint_target};
 use robot_model::{Kinematics, RobotDescription};
-use serde::Serialize;
+use runtime::check::LegTestFacts;
 use shm_types::{GroundTruth, JOINTS_PER_LEG, Leg, ProcessStatus, joint_index};
-use vmc::leg_test::{LegTestConfig, gait_target, joint_target};
 
 #[derive(Clone, Copy, Debug, Default)]
 struct Tracking {
@@ -17,40 +18,10 @@ struct Tracking {
     joint_max_rad: [f64; JOINTS_PER_LEG],
 }
 
-/// One leg's figures.
-#[derive(Clone, Debug, Serialize, PartialEq)]
-pub struct LegFigures {
-    pub leg: &'static str,
-    /// Foot position error (3-D distance to the target), RMS and largest, m.
-    pub foot_rmse_m: f64,
-    pub foot_max_error_m: f64,
-    /// Joint angle error against the target's inverse kinematics per joint (hip roll, hip
-    /// pitch, knee), RMS and largest, rad.
-    pub joint_rmse_rad: [f64; JOINTS_PER_LEG],
-    pub joint_max_error_rad: [f64; JOINTS_PER_LEG],
-    /// The law's compute time per control cycle, mean and worst, µs.
-    pub mean_compute_us: f64,
-    pub max_compute_us: f64,
-}
-
-/// `leg_test` of summary.json.
-#[derive(Clone, Debug, Serialize, PartialEq)]
-pub struct LegTestFigures {
-    /// Gait (S, H, T_sw, T_sp) in m, m, s, s.
-    pub step_length_m: f64,
-    pub step_height_m: f64,
-    pub swing_s: f64,
-    pub stance_s: f64,
-    /// Measured from the gait's start to the end of the run, s.
-    pub window_s: [f64; 2],
-    pub vmc: LegFigures,
-    pub id: LegFigures,
-    /// ID's mean compute time over VMC's (paper: 0.75 ms / 0.51 ms = 1.47).
-    pub compute_ratio_id_to_vmc: f64,
-}
-
 pub struct LegTestMeter {
-    cfg: LegTestConfig,
+    gait: LegGait,
+    /// The legs under VMC and under ID.
+    legs: [Leg; 2],
     kin: Kinematics,
     home_q: [f64; JOINTS_PER_LEG],
     tracking: [Tracking; 2],
@@ -68,9 +39,12 @@ pub struct LegTestMeter {
 pub const SERIES_FILE: &str = "leg_series.csv";
 
 impl LegTestMeter {
-    pub fn new(cfg: &LegTestConfig, robot: &RobotDescription) -> Self {
-        Self {
-            cfg: cfg.clone(),
+    /// `None` when a leg's name is not a leg's (the VMC's own check refuses that first).
+    pub fn new(facts: &LegTestFacts, robot: &RobotDescription) -> Option<Self> {
+        let leg = |name: &str| Leg::ALL.into_iter().find(|l| l.name() == name);
+        Some(Self {
+            gait: facts.gait,
+            legs: [leg(&facts.vmc_leg)?, leg(&facts.id_leg)?],
             kin: Kinematics::new(robot),
             home_q: robot.home.q_rad,
             tracking: [Tracking::default(); 2],
@@ -79,12 +53,12 @@ impl LegTestMeter {
             stage_max_ns: [0; 2],
             cycles: 0,
             series: Vec::new(),
-        }
+        })
     }
 
     pub fn add_truth(&mut self, t: &GroundTruth) {
         let time = t.header.sim_time_s;
-        if time < self.cfg.file.start_s {
+        if time < self.gait.start_s {
             return;
         }
         if self.window_s[0].is_nan() {
@@ -97,11 +71,11 @@ impl LegTestMeter {
             .is_none_or(|r| time - r[0] >= crate::figures::SERIES_PERIOD_S - 1e-9);
         let mut row = [f64::NAN; 21];
         row[0] = time;
-        for (i, leg) in [self.cfg.vmc_leg, self.cfg.id_leg].into_iter().enumerate() {
+        for (i, leg) in self.legs.into_iter().enumerate() {
             let kin = self.kin.leg(leg);
             let q: [f64; JOINTS_PER_LEG] =
                 std::array::from_fn(|j| t.joints.position_rad[joint_index(leg, j)]);
-            let target = gait_target(&self.cfg.file, kin.foot_from_hip(&self.home_q), time);
+            let target = gait_target(&self.gait, kin.foot_from_hip(&self.home_q), time);
             let Some((q_d, _, _)) = joint_target(kin, &target) else {
                 continue;
             };
@@ -171,7 +145,7 @@ impl LegTestMeter {
         let tr = &self.tracking[i];
         let n = tr.samples.max(1) as f64;
         LegFigures {
-            leg: leg.name(),
+            leg: leg.name().to_owned(),
             foot_rmse_m: (tr.foot_sq_m2 / n).sqrt(),
             foot_max_error_m: tr.foot_max_m,
             joint_rmse_rad: tr.joint_sq_rad2.map(|s| (s / n).sqrt()),
@@ -182,9 +156,9 @@ impl LegTestMeter {
     }
 
     pub fn finish(&self) -> LegTestFigures {
-        let f = &self.cfg.file;
-        let vmc = self.leg(0, self.cfg.vmc_leg);
-        let id = self.leg(1, self.cfg.id_leg);
+        let f = &self.gait;
+        let vmc = self.leg(0, self.legs[0]);
+        let id = self.leg(1, self.legs[1]);
         LegTestFigures {
             step_length_m: f.step_length_m,
             step_height_m: f.step_height_m,
@@ -207,17 +181,26 @@ mod tests {
     fn a_leg_exactly_on_its_target_has_no_error() {
         let root = concat!(env!("CARGO_MANIFEST_DIR"), "/../configs");
         let robot = RobotDescription::load(&Path::new(root).join("robots/a1.ron")).unwrap();
-        let cfg =
-            LegTestConfig::load(&Path::new(root).join("controllers/leg_vmc_vs_id.ron")).unwrap();
-        let mut meter = LegTestMeter::new(&cfg, &robot);
+        let facts = LegTestFacts {
+            gait: LegGait {
+                step_length_m: 0.1,
+                step_height_m: 0.1,
+                swing_s: 1.0,
+                stance_s: 1.0,
+                start_s: 1.0,
+            },
+            vmc_leg: "LF".into(),
+            id_leg: "RF".into(),
+        };
+        let mut meter = LegTestMeter::new(&facts, &robot).unwrap();
         let kin = Kinematics::new(&robot);
         let mut truth = GroundTruth::default();
         for k in 0..200 {
-            let t = cfg.file.start_s + 0.01 * k as f64;
+            let t = facts.gait.start_s + 0.01 * k as f64;
             truth.header.sim_time_s = t;
-            for leg in [cfg.vmc_leg, cfg.id_leg] {
+            for leg in [Leg::LF, Leg::RF] {
                 let l = kin.leg(leg);
-                let target = gait_target(&cfg.file, l.foot_from_hip(&robot.home.q_rad), t);
+                let target = gait_target(&facts.gait, l.foot_from_hip(&robot.home.q_rad), t);
                 let (q, _, _) = joint_target(l, &target).unwrap();
                 for (j, qj) in q.iter().enumerate() {
                     truth.joints.position_rad[joint_index(leg, j)] = *qj;
@@ -228,6 +211,6 @@ mod tests {
         let f = meter.finish();
         assert!(f.vmc.foot_rmse_m < 1e-9 && f.id.foot_rmse_m < 1e-9, "{f:?}");
         assert!(f.vmc.joint_rmse_rad.iter().all(|e| *e < 1e-9), "{f:?}");
-        assert_eq!((f.vmc.leg, f.id.leg), ("LF", "RF"));
+        assert_eq!((f.vmc.leg.as_str(), f.id.leg.as_str()), ("LF", "RF"));
     }
 }

@@ -3,35 +3,29 @@
 //!
 //! ```text
 //! supervisor run configs/launch/demo.ron [--out DIR] [--mode lockstep|realtime]
+//! supervisor ctl status | stop | swap planner --config FILE | inject PROCESS FAULT
 //! ```
-
-mod bench_lockstep;
-mod campaign;
-mod children;
-mod ctl;
-mod deadlines;
-mod events;
-mod faults;
-mod figures;
-mod inprocess;
-mod latency;
-mod launch;
-mod leg_test;
-mod lockstep;
-mod mcap_log;
-mod pipeline;
-mod plot;
-mod profile;
-mod rate_sweep;
-mod record;
-mod replay;
-mod report;
-mod run;
+//!
+//! The offline tools (report, profile, campaign, rate-sweep, bench-pipeline, bench-lockstep) and
+//! the in-process runner are the `tools` binary's: `supervisor report …` and `supervisor run
+//! --in-process …` hand over to it, so the real-time supervisor links none of them.
 
 use std::path::PathBuf;
 use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
+use supervisor::{RunArgs, ctl, run};
+
+/// The subcommands that are the `tools` binary's, handed over to it.
+const TOOL_COMMANDS: [&str; 7] = [
+    "report",
+    "profile",
+    "campaign",
+    "rate-sweep",
+    "bench-pipeline",
+    "bench-lockstep",
+    "bench-echo",
+];
 
 #[derive(Parser, Debug)]
 #[command(about = "Launches, watches and stops the quadruped stack.")]
@@ -46,102 +40,6 @@ enum Command {
     Run(RunArgs),
     /// Talks to a running supervisor: status, hot swap, fault injection, stop.
     Ctl(CtlArgs),
-    /// A fault campaign: N random faults over M minutes of trot from a seed; prints detections
-    /// (p50, p99, max), recoveries, falls and leaks. Not part of the test suite.
-    Campaign(CampaignArgs),
-    /// The pipeline benchmark: the raw iceoryx2 hop, the stack's hops, and the same pipeline
-    /// in one process over crossbeam, with ratios. Not part of the test suite.
-    BenchPipeline(BenchArgs),
-    /// A run's latency and compute profile: prints the table, writes DIR/profile.md,
-    /// DIR/profile_latency.png (every hop's distribution) and DIR/profile_compute.png (compute
-    /// time over the run, deadline budgets drawn in).
-    Profile {
-        /// The run's output folder.
-        dir: PathBuf,
-    },
-    /// The paper's table and figures for runs: DIR/report.md, report.json and PNGs (motion
-    /// over time per run, the slope with and without k_F, VMC against ID).
-    Report {
-        /// Run folders (of `supervisor run`).
-        #[arg(required = true)]
-        dirs: Vec<PathBuf>,
-        /// Output folder.
-        #[arg(long, default_value = "runs/report")]
-        out: PathBuf,
-    },
-    /// The highest sustainable control rate: the realtime trot at each rate (period, budgets and
-    /// solver iterations scaled), misses and latency per rate. Not part of the test suite.
-    RateSweep(RateSweepArgs),
-    /// Lockstep × real time of a launch file, as processes and in one process, several runs
-    /// each (their traces compared). Not part of the test suite.
-    BenchLockstep(BenchLockstepArgs),
-    /// The echo end of the benchmark's raw hop (started by bench-pipeline).
-    #[command(hide = true)]
-    BenchEcho(EchoArgs),
-}
-
-#[derive(clap::Args, Debug)]
-pub struct BenchArgs {
-    /// The stack's run (realtime).
-    #[arg(long, default_value = "configs/launch/pipeline_bench.ron")]
-    pub launch: PathBuf,
-    /// Pings of the raw hop and ticks of the in-process pipeline.
-    #[arg(long, default_value_t = 10_000)]
-    pub samples: usize,
-    #[arg(long, default_value_t = 1000.0)]
-    pub rate_hz: f64,
-}
-
-#[derive(clap::Args, Debug)]
-pub struct BenchLockstepArgs {
-    #[arg(long, default_value = "configs/launch/trot_forward_0_3.ron")]
-    pub launch: PathBuf,
-    /// Runs of each.
-    #[arg(long, default_value_t = 5)]
-    pub runs: usize,
-    #[arg(long)]
-    pub bin_dir: Option<PathBuf>,
-}
-
-#[derive(clap::Args, Debug)]
-pub struct RateSweepArgs {
-    /// Control rates, Hz.
-    #[arg(long, value_delimiter = ',', default_value = "1000,2000,4000")]
-    pub rates_hz: Vec<f64>,
-    /// Trot time per rate, s.
-    #[arg(long, default_value_t = 60.0)]
-    pub seconds: f64,
-    /// Output folder (default: runs/rate-sweep).
-    #[arg(long)]
-    pub out: Option<PathBuf>,
-    #[arg(long)]
-    pub bin_dir: Option<PathBuf>,
-}
-
-#[derive(clap::Args, Debug)]
-pub struct EchoArgs {
-    #[arg(long)]
-    pub domain: String,
-    #[arg(long)]
-    pub count: usize,
-}
-
-#[derive(clap::Args, Debug)]
-pub struct CampaignArgs {
-    #[arg(long, default_value_t = 100)]
-    pub faults: usize,
-    #[arg(long, default_value_t = 10.0)]
-    pub minutes: f64,
-    #[arg(long, default_value_t = 1)]
-    pub seed: u64,
-    /// Clock mode (default: the base launch file's, realtime).
-    #[arg(long, value_enum)]
-    pub mode: Option<runtime::ClockMode>,
-    /// Output folder (default: runs/campaign-<seed>-<faults>).
-    #[arg(long)]
-    pub out: Option<PathBuf>,
-    #[arg(long)]
-    pub bin_dir: Option<PathBuf>,
 }
 
 #[derive(clap::Args, Debug)]
@@ -175,58 +73,47 @@ pub enum CtlCommand {
     Inject { process: String, fault: String },
 }
 
-#[derive(clap::Args, Debug)]
-pub struct RunArgs {
-    /// The launch file (RON).
-    pub launch: PathBuf,
-    /// Output folder (default: runs/<launch name>-<time>).
-    #[arg(long)]
-    pub out: Option<PathBuf>,
-    /// Overrides the launch file's clock mode.
-    #[arg(long, value_enum)]
-    pub mode: Option<runtime::ClockMode>,
-    /// iceoryx2 domain of the run (default: unique per run).
-    #[arg(long)]
-    pub domain: Option<String>,
-    /// Folder of the process binaries (default: the supervisor's own).
-    #[arg(long)]
-    pub bin_dir: Option<PathBuf>,
-    /// Runs the stack's libraries in this one process, in lockstep (the same run folder, the
-    /// same truth.csv as the processes', 10 × faster): for sweeps and long studies. Faults,
-    /// swaps and standbys need the processes.
-    #[arg(long)]
-    pub in_process: bool,
-}
-
 fn main() -> ExitCode {
+    let argv: Vec<std::ffi::OsString> = std::env::args_os().collect();
+    let first = argv.get(1).and_then(|a| a.to_str());
+    if first.is_some_and(|c| TOOL_COMMANDS.contains(&c)) {
+        return hand_over(&argv[1..]);
+    }
     runtime::init_logging("supervisor");
     runtime::quiet_iceoryx2();
+    // A file-size limit must not kill the robot's supervisor: with SIGXFSZ ignored a write
+    // beyond it fails (EFBIG) and is reported as a recording error, as a full disk's is.
+    // SAFETY: setting a signal's disposition to ignore, before any thread is started.
+    unsafe { libc::signal(libc::SIGXFSZ, libc::SIG_IGN) };
     let cli = Cli::parse();
     match cli.command {
+        Command::Run(args) if args.in_process => {
+            let mut rest = vec!["in-process".into()];
+            rest.extend(argv[2..].iter().filter(|a| *a != "--in-process").cloned());
+            hand_over(&rest)
+        }
         Command::Run(args) => run::main(args),
         Command::Ctl(args) => ctl_main(args),
-        Command::Campaign(args) => exit_code("supervisor campaign", campaign::run(&args), 1),
-        Command::BenchPipeline(args) => exit_code("bench-pipeline", pipeline::run(&args), 1),
-        Command::BenchEcho(args) => exit_code("bench-echo", pipeline::run_echo(&args), 2),
-        Command::RateSweep(args) => exit_code("supervisor rate-sweep", rate_sweep::run(&args), 1),
-        Command::BenchLockstep(args) => exit_code("bench-lockstep", bench_lockstep::run(&args), 1),
-        Command::Report { dirs, out } => {
-            exit_code("supervisor report", report::main(&dirs, &out), 2)
-        }
-        Command::Profile { dir } => exit_code("supervisor profile", profile::main(&dir), 2),
     }
 }
 
-/// A subcommand's result as the exit code: success, or its error printed after `command`
-/// and `failure`.
-fn exit_code(command: &str, result: anyhow::Result<()>, failure: u8) -> ExitCode {
-    match result {
-        Ok(()) => ExitCode::SUCCESS,
-        Err(e) => {
-            eprintln!("{command}: {e:#}");
-            ExitCode::from(failure)
-        }
-    }
+/// Runs `tools ARGS` (beside this binary) in this process's place.
+fn hand_over(args: &[std::ffi::OsString]) -> ExitCode {
+    use std::os::unix::process::CommandExt;
+    let tools = std::env::current_exe()
+        .ok()
+        .and_then(|e| e.parent().map(|d| d.join("tools")));
+    let Some(tools) = tools.filter(|t| t.is_file()) else {
+        eprintln!(
+            "supervisor: `{}` is the tools binary's, and it is not beside the supervisor (cargo build --release --workspace)",
+            args.first()
+                .map_or(String::new(), |a| a.to_string_lossy().into_owned())
+        );
+        return ExitCode::from(2);
+    };
+    let e = std::process::Command::new(&tools).args(args).exec();
+    eprintln!("supervisor: running {}: {e}", tools.display());
+    ExitCode::from(2)
 }
 
 /// `supervisor ctl`: exit code 0 when the supervisor did it, 1 when it refused or failed, 2 when

@@ -264,7 +264,8 @@ impl McapLog {
         })
     }
 
-    /// Logs one sample (counting the ticks a per-tick stream skipped).
+    /// Logs one sample (counting the ticks a per-tick stream skipped). An error: the file is
+    /// broken (on the writer's thread: it has stopped), later samples are not to be logged.
     pub fn log(&mut self, sample: Logged) -> Result<()> {
         let topic = sample.topic();
         if let Some(tick) = sample.per_tick() {
@@ -278,44 +279,53 @@ impl McapLog {
             Sink::Thread { batch, .. } => {
                 batch.push(sample);
                 if batch.len() >= BATCH {
-                    self.flush();
+                    self.flush()?;
                 }
             }
         }
         Ok(())
     }
 
-    /// Hands the samples gathered so far to the writer's thread.
-    fn flush(&mut self) {
-        if let Sink::Thread { tx, batch, .. } = &mut self.sink {
+    /// Hands the samples gathered so far to the writer's thread; its error once it stopped on
+    /// one.
+    fn flush(&mut self) -> Result<()> {
+        if let Sink::Thread { tx, batch, thread } = &mut self.sink {
             let full = std::mem::replace(batch, Vec::with_capacity(BATCH));
             if let Some(t) = tx
                 && t.send(full).is_err()
             {
-                // The writer stopped on an error: `finish` reports it.
                 *tx = None;
+                return match thread.take().map(std::thread::JoinHandle::join) {
+                    Some(Ok(Err(e))) => Err(e),
+                    _ => Err(anyhow::anyhow!("the MCAP writer's thread stopped")),
+                };
             }
         }
+        Ok(())
     }
 
-    /// Ends the file (summary, indexes); returns the messages per topic, and the ticks
-    /// missing from the per-tick streams.
-    pub fn finish(mut self) -> Result<(Counts, Counts)> {
-        self.flush();
-        let counts = match self.sink {
-            Sink::Inline(w) => w.end()?,
+    /// Ends the file (summary, indexes); returns the messages per topic, the ticks missing
+    /// from the per-tick streams, and the error that ended the file early, if one did.
+    pub fn finish(mut self) -> (Counts, Counts, Option<anyhow::Error>) {
+        let flushed = self.flush();
+        let lost = std::mem::take(&mut self.lost);
+        let ended = match self.sink {
+            Sink::Inline(w) => w.end(),
             Sink::Thread {
                 mut tx, mut thread, ..
             } => {
                 drop(tx.take());
                 match thread.take().map(|t| t.join()) {
-                    Some(Ok(r)) => r?,
-                    Some(Err(_)) => anyhow::bail!("the MCAP writer's thread panicked"),
-                    None => BTreeMap::new(),
+                    Some(Ok(r)) => r,
+                    Some(Err(_)) => Err(anyhow::anyhow!("the MCAP writer's thread panicked")),
+                    None => Ok(BTreeMap::new()),
                 }
             }
         };
-        Ok((counts, std::mem::take(&mut self.lost)))
+        match (flushed, ended) {
+            (Ok(()), Ok(counts)) => (counts, lost, None),
+            (Err(e), _) | (_, Err(e)) => (BTreeMap::new(), lost, Some(e)),
+        }
     }
 }
 

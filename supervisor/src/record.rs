@@ -1,6 +1,7 @@
-//! The run's record: every ground-truth sample into `truth.csv`, and the figures of
-//! `summary.json` computed from them.
+//! The run's record of the ground truth: every sample into `truth.csv` ([`TruthCsv`]), and
+//! the figures of `summary.json` computed from them ([`TruthMeter`]), apart.
 
+pub use results::Stats;
 use std::fs::File;
 use std::io::{BufWriter, Write};
 use std::path::Path;
@@ -16,14 +17,6 @@ pub const SERIES_FILE: &str = "series.csv";
 
 /// Beyond this |roll| or |pitch| the robot has fallen, rad.
 const FALL_TILT_RAD: f64 = 0.8;
-
-/// Minimum, mean and maximum of a series.
-#[derive(Clone, Copy, Debug, Default, Serialize, PartialEq)]
-pub struct Stats {
-    pub min: f64,
-    pub mean: f64,
-    pub max: f64,
-}
 
 #[derive(Clone, Copy, Debug, Default)]
 struct Accumulator {
@@ -54,32 +47,18 @@ impl Accumulator {
     }
 }
 
-/// Consumes the ground truth of a run.
-pub struct Recorder {
+/// `truth.csv`: every ground-truth sample, one line each. Only writes: what the run measured
+/// comes from [`TruthMeter`], so a failed write changes no figure and no verdict.
+pub struct TruthCsv {
     csv: BufWriter<File>,
-    nominal_height_m: f64,
-    settle_s: f64,
-    height: Accumulator,
-    fell: bool,
-    fell_at_s: Option<f64>,
-    samples: u64,
-    lost: u64,
-    last_tick: Option<u64>,
-    last: Option<GroundTruth>,
-    locomotion: LocomotionMeter,
-    dir: std::path::PathBuf,
 }
 
-impl Recorder {
-    /// Records into `dir/truth.csv`; heights are judged against `nominal_height_m`, figures are
-    /// taken after `settle_s`.
-    pub fn new(
-        dir: &Path,
-        nominal_height_m: f64,
-        settle_s: f64,
-        locomotion: LocomotionMeter,
-    ) -> Result<Self> {
-        let path = dir.join("truth.csv");
+/// The file's name in the run folder.
+pub const TRUTH_FILE: &str = "truth.csv";
+
+impl TruthCsv {
+    pub fn create(dir: &Path) -> Result<Self> {
+        let path = dir.join(TRUTH_FILE);
         let file = File::create(&path).with_context(|| format!("creating {}", path.display()))?;
         let mut csv = BufWriter::new(file);
         write!(
@@ -96,8 +75,58 @@ impl Recorder {
             write!(csv, ",tau{k}_nm")?;
         }
         writeln!(csv, ",flags")?;
-        Ok(Self {
-            csv,
+        Ok(Self { csv })
+    }
+
+    /// Writes one sample.
+    pub fn add(&mut self, s: &GroundTruth) -> std::io::Result<()> {
+        let p = s.trunk_position_m;
+        let q = s.trunk_orientation_wxyz;
+        let v = s.trunk_linear_velocity_mps;
+        let w = s.trunk_angular_velocity_rad_s;
+        // Every value in its shortest round-trip form (zmij: std's formatting of ~50 floats a
+        // tick was a tenth of the in-process runner's time).
+        write!(self.csv, "{}", s.header.tick)?;
+        let mut buf = zmij::Buffer::new();
+        for x in [s.header.sim_time_s]
+            .iter()
+            .chain(&p)
+            .chain(&q)
+            .chain(&v)
+            .chain(&w)
+            .chain(&s.joints.position_rad)
+            .chain(&s.joints.velocity_rad_s)
+            .chain(&s.joints.torque_nm)
+        {
+            self.csv.write_all(b",")?;
+            self.csv.write_all(buf.format(*x).as_bytes())?;
+        }
+        writeln!(self.csv, ",{}", s.flags)
+    }
+
+    pub fn finish(mut self) -> std::io::Result<()> {
+        self.csv.flush()
+    }
+}
+
+/// What the ground truth says about a run: the fall verdict, the trunk's height, samples lost,
+/// the locomotion figures.
+pub struct TruthMeter {
+    nominal_height_m: f64,
+    settle_s: f64,
+    height: Accumulator,
+    fell: bool,
+    fell_at_s: Option<f64>,
+    samples: u64,
+    lost: u64,
+    last: Option<GroundTruth>,
+    locomotion: LocomotionMeter,
+}
+
+impl TruthMeter {
+    /// Heights are judged against `nominal_height_m`, figures are taken after `settle_s`.
+    pub fn new(nominal_height_m: f64, settle_s: f64, locomotion: LocomotionMeter) -> Self {
+        Self {
             nominal_height_m,
             settle_s,
             height: Accumulator::default(),
@@ -105,23 +134,21 @@ impl Recorder {
             fell_at_s: None,
             samples: 0,
             lost: 0,
-            last_tick: None,
             last: None,
             locomotion,
-            dir: dir.to_owned(),
-        })
+        }
     }
 
-    /// Adds one sample (in tick order); a gap in ticks is counted as lost samples.
-    pub fn add(&mut self, s: &GroundTruth) -> Result<()> {
+    /// Adds one sample (in tick order); a gap in ticks is counted as lost samples. `false`
+    /// for a sample of a tick already seen (not to be recorded again).
+    pub fn add(&mut self, s: &GroundTruth) -> bool {
         let tick = s.header.tick;
-        if let Some(last) = self.last_tick {
+        if let Some(last) = self.last.map(|l| l.header.tick) {
             if tick <= last {
-                return Ok(());
+                return false;
             }
             self.lost += tick - last - 1;
         }
-        self.last_tick = Some(tick);
         self.samples += 1;
         let t = s.header.sim_time_s;
         let height = s.trunk_position_m[2] - s.terrain_height_m;
@@ -137,42 +164,14 @@ impl Recorder {
         if t >= self.settle_s {
             self.height.add(height);
         }
-        let p = s.trunk_position_m;
-        let q = s.trunk_orientation_wxyz;
-        let v = s.trunk_linear_velocity_mps;
-        let w = s.trunk_angular_velocity_rad_s;
-        // Every value in its shortest round-trip form (zmij: std's formatting of ~50 floats a
-        // tick was a tenth of the in-process runner's time).
-        write!(self.csv, "{tick}")?;
-        let mut buf = zmij::Buffer::new();
-        for x in [t]
-            .iter()
-            .chain(&p)
-            .chain(&q)
-            .chain(&v)
-            .chain(&w)
-            .chain(&s.joints.position_rad)
-            .chain(&s.joints.velocity_rad_s)
-            .chain(&s.joints.torque_nm)
-        {
-            self.csv.write_all(b",")?;
-            self.csv.write_all(buf.format(*x).as_bytes())?;
-        }
-        writeln!(self.csv, ",{}", s.flags)?;
         self.last = Some(*s);
         self.locomotion.add(s);
-        Ok(())
+        true
     }
 
-    pub fn last(&self) -> Option<&GroundTruth> {
-        self.last.as_ref()
-    }
-
-    /// Flushes the trace, writes `series.csv` (the trunk over time, every
-    /// [`crate::figures::SERIES_PERIOD_S`]) and returns the figures.
-    pub fn finish(mut self) -> Result<RecordFigures> {
-        self.csv.flush()?;
-        let path = self.dir.join(SERIES_FILE);
+    /// The trunk over time (every [`crate::figures::SERIES_PERIOD_S`]) as `series.csv`.
+    pub fn write_series(&self, dir: &Path) -> Result<()> {
+        let path = dir.join(SERIES_FILE);
         let mut series = BufWriter::new(
             File::create(&path).with_context(|| format!("creating {}", path.display()))?,
         );
@@ -182,8 +181,11 @@ impl Recorder {
         }
         series
             .flush()
-            .with_context(|| format!("writing {}", path.display()))?;
-        Ok(RecordFigures {
+            .with_context(|| format!("writing {}", path.display()))
+    }
+
+    pub fn finish(self) -> RecordFigures {
+        RecordFigures {
             fell: self.fell,
             fell_at_s: self.fell_at_s,
             trunk_height_m: self.height.stats(),
@@ -192,7 +194,7 @@ impl Recorder {
             late_commands: self.last.map_or(0, |l| l.late_commands),
             watchdog_ticks: self.last.map_or(0, |l| l.watchdog_ticks),
             locomotion: self.locomotion.finish(),
-        })
+        }
     }
 }
 

@@ -1,6 +1,10 @@
 //! `supervisor run`: the life of one run — start the stack in order, watch it (deadlines,
 //! crashes, restarts, swaps, ctl requests, scheduled faults), stop it, write the summary.
 
+use results::{
+    Incident, McapFigures, ModeChange, Outcome, ProcessCounters, ReplayFigures, Summary,
+    SupervisorFigures, SwapOutcome, SwapRecord,
+};
 use std::collections::BTreeMap;
 use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
@@ -12,7 +16,6 @@ use runtime::iceoryx2::prelude::*;
 use runtime::iceoryx2::waitset::WaitSetRunResult;
 use runtime::ports::Qos;
 use runtime::{ClockMode, Domain, Inbox, Outbox};
-use serde::Serialize;
 use serde_json::json;
 use shm_types::{
     Control, FaultKind, FaultOrder, GroundTruth, JointCommand, LockstepRelease, PlanSample,
@@ -23,20 +26,19 @@ use shm_types::{
 use crate::RunArgs;
 use crate::children::{AfterExit, Children, Life, SpawnContext};
 use crate::ctl::{self, CtlServer, Pending, Request};
-use crate::deadlines::{Deadlines, MissCounts};
-use crate::events::EventLog;
-use crate::faults::{FaultBook, FaultRecord};
-use crate::figures::{
-    CourseMeter, EstimatorFigures, EstimatorMeter, Locomotion, LocomotionMeter, PathTracking,
-    PlannerFigures, Segment,
-};
-use crate::latency::{LatencyMeter, Percentiles};
+use crate::deadlines::Deadlines;
+use crate::events::{Event, EventLog};
+use crate::faults::{self, FaultBook};
+use crate::figures::{CourseMeter, EstimatorMeter, LocomotionMeter};
+use crate::latency::LatencyMeter;
 use crate::launch::{Fault, HOT_STANDBY, Launch, ResolvedProcess, ResolvedSwap};
-use crate::leg_test::{LegTestFigures, LegTestMeter};
+use crate::leg_test::LegTestMeter;
 use crate::lockstep::{Gate, Marks};
 use crate::mcap_log::{self, Logged, McapLog};
-use crate::record::Recorder;
+use crate::record::{self, TRUTH_FILE, TruthCsv, TruthMeter};
+use crate::recording::RecordingErrors;
 use crate::replay::{self, ReplayRecorder};
+use crate::{latency, leg_test};
 
 mod holds;
 
@@ -81,25 +83,22 @@ pub fn main(args: RunArgs) -> ExitCode {
             return ExitCode::from(2);
         }
     };
-    if args.in_process
-        && let Some(why) =
-            crate::inprocess::refusal(&launch, args.mode.unwrap_or(launch.file.mode.into()))
-    {
-        eprintln!("supervisor: refused: {}: {why}", launch.path.display());
-        return ExitCode::from(2);
-    }
-    let result = if args.in_process {
-        crate::inprocess::execute(&args, &launch)
-    } else {
-        execute(&args, &launch)
-    };
+    exit_with(execute(&args, &launch))
+}
+
+/// A run's result as `supervisor run`'s exit code, with the summary's path on stdout.
+pub fn exit_with(result: Result<SummaryOut>) -> ExitCode {
     match result {
         Ok(summary) => {
             println!("{}", summary.out_dir.join("summary.json").display());
-            if summary.outcome == "completed" {
+            if summary.outcome == Outcome::Completed {
                 ExitCode::SUCCESS
             } else {
-                eprintln!("supervisor: run {}: {}", summary.outcome, summary.reason);
+                eprintln!(
+                    "supervisor: run {}: {}",
+                    summary.outcome.as_str(),
+                    summary.reason
+                );
                 ExitCode::from(1)
             }
         }
@@ -110,7 +109,8 @@ pub fn main(args: RunArgs) -> ExitCode {
     }
 }
 
-fn own_dir() -> Option<PathBuf> {
+/// The folder of the running binary (the project's binaries are built side by side).
+pub fn own_dir() -> Option<PathBuf> {
     std::env::current_exe().ok()?.parent().map(Path::to_owned)
 }
 
@@ -121,31 +121,13 @@ fn unique_domain() -> String {
     format!("r{}x{:08x}", std::process::id(), nanos)
 }
 
-fn kind_of(name: &str) -> ProducerKind {
-    match name {
-        "sim" => ProducerKind::Sim,
-        "estimator" => ProducerKind::Estimator,
-        "planner" => ProducerKind::Planner,
-        _ => ProducerKind::Vmc,
-    }
-}
-
-/// Counters reported by a process, summed over its restarts.
-#[derive(Clone, Debug, Default, Serialize)]
-pub(crate) struct ProcessFigures {
-    cycles: u64,
-    rejected_samples: u64,
-    late_samples: u64,
-    faults_applied: u64,
-    overruns: u64,
-    mean_compute_us: f64,
-    max_compute_us: f64,
+/// A process's counters, summed over its restarts.
+#[derive(Clone, Debug, Default)]
+pub struct ProcessTally {
+    pub counters: ProcessCounters,
     /// The counters of earlier lives (a restarted process counts from zero again).
-    #[serde(skip)]
     carried: Counters,
-    #[serde(skip)]
     current: Counters,
-    #[serde(skip)]
     pid: u64,
 }
 
@@ -183,7 +165,7 @@ impl Counters {
     }
 }
 
-impl ProcessFigures {
+impl ProcessTally {
     fn update(&mut self, s: &ProcessStatus) {
         if self.pid != 0 && self.pid != s.pid {
             self.carried = self.carried.plus(self.current);
@@ -191,121 +173,19 @@ impl ProcessFigures {
         self.pid = s.pid;
         self.current = Counters::of(s);
         let t = self.carried.plus(self.current);
-        self.cycles = t.cycles;
-        self.rejected_samples = t.rejected;
-        self.late_samples = t.late;
-        self.faults_applied = t.faults;
-        self.overruns = t.overruns;
-        self.max_compute_us = self.max_compute_us.max(s.max_compute_ns as f64 / 1e3);
-        self.mean_compute_us = if t.cycles > 0 {
+        let c = &mut self.counters;
+        c.cycles = t.cycles;
+        c.rejected_samples = t.rejected;
+        c.late_samples = t.late;
+        c.faults_applied = t.faults;
+        c.overruns = t.overruns;
+        c.max_compute_us = c.max_compute_us.max(s.max_compute_ns as f64 / 1e3);
+        c.mean_compute_us = if t.cycles > 0 {
             t.compute_ns as f64 / t.cycles as f64 / 1e3
         } else {
             0.0
         };
     }
-}
-
-/// A process that died, and how the run got over it.
-#[derive(Clone, Debug, Serialize)]
-struct Incident {
-    process: String,
-    /// How it ended: "signal 9", "exit code 2", …
-    cause: String,
-    /// Sim time when it was detected, s.
-    detected_at_s: f64,
-    /// From the injected kill (when the supervisor sent it) to the detection, ms.
-    detection_ms: Option<f64>,
-    /// From the detection to the restarted process's first output (or to the hot standby
-    /// taking over), ms.
-    recovery_ms: Option<f64>,
-    /// Sim time of that first output (or takeover), s.
-    recovered_at_s: Option<f64>,
-    restarted: bool,
-    /// The hot standby took over (the robot was driven on at once).
-    standby_took_over: bool,
-    #[serde(skip)]
-    detected: Option<Instant>,
-}
-
-/// A change of the system mode.
-#[derive(Clone, Debug, Serialize)]
-struct ModeChange {
-    at_s: f64,
-    from: &'static str,
-    to: &'static str,
-}
-
-/// One hot swap.
-#[derive(Clone, Debug, Serialize)]
-struct SwapRecord {
-    process: String,
-    config: String,
-    requested_at_s: f64,
-    from_instance: u32,
-    to_instance: u32,
-    /// "completed" or "rolled_back".
-    outcome: &'static str,
-    reason: String,
-    /// The first tick served by the new process.
-    switch_tick: Option<u64>,
-    /// From the request to the switch, ms.
-    switch_ms: Option<f64>,
-}
-
-/// `summary.json`.
-#[derive(Debug, Serialize)]
-struct Summary {
-    scenario: String,
-    launch: String,
-    mode: &'static str,
-    domain: String,
-    outcome: &'static str,
-    reason: String,
-    sim_time_s: f64,
-    wall_time_s: f64,
-    ticks: u64,
-    real_time_factor: f64,
-    fell: bool,
-    fell_at_s: Option<f64>,
-    trunk_height_m: Option<crate::record::Stats>,
-    stand_height_m: f64,
-    processes: Vec<String>,
-    rejected_samples: u64,
-    late_commands: u64,
-    watchdog_ticks: u64,
-    truth_samples_lost: u64,
-    /// Velocity, attitude, distance, CoT (eq. 37), dynamic stability (eq. 38) over the
-    /// scenario's measurement window; flattened into the summary.
-    #[serde(flatten)]
-    locomotion: Option<Locomotion>,
-    /// The state estimate against the ground truth.
-    estimator: Option<EstimatorFigures>,
-    /// Mean forward velocity per stretch of a sloped course.
-    #[serde(skip_serializing_if = "Option::is_none")]
-    segments: Option<Vec<Segment>>,
-    /// Largest lateral distance from where the measurement window began, m.
-    lateral_deviation_m: f64,
-    /// Tracking of the scenario's path.
-    #[serde(skip_serializing_if = "Option::is_none")]
-    path_tracking: Option<PathTracking>,
-    /// What the planner planned (S_TCI, planned speed).
-    planner: Option<PlannerFigures>,
-    /// The run's log of every sample.
-    mcap: McapFigures,
-    /// The run's 3-D replay page.
-    replay: ReplayFigures,
-    /// The VMC-against-inverse-dynamics leg test (paper §VII-D).
-    #[serde(skip_serializing_if = "Option::is_none")]
-    leg_test: Option<LegTestFigures>,
-    /// Per-hop latency from the samples' stamps, µs.
-    latency_us: BTreeMap<String, Percentiles>,
-    /// Compute time per output of each process, µs.
-    compute_us: BTreeMap<String, Percentiles>,
-    /// Deadlines, modes, restarts, swaps and faults.
-    #[serde(flatten)]
-    supervisor: SupervisorFigures,
-    process_figures: BTreeMap<String, ProcessFigures>,
-    leftover_files: Vec<String>,
 }
 
 /// The stack's iceoryx2 ports, dropped before the domain is cleaned. The streams are watched
@@ -332,7 +212,7 @@ enum Ended {
 }
 
 /// The run's folder: `--out`, or `runs/<launch name>-<unix time>`; created with its `logs/`.
-pub(crate) fn output_folder(args: &RunArgs, launch: &Launch) -> Result<PathBuf> {
+pub fn output_folder(args: &RunArgs, launch: &Launch) -> Result<PathBuf> {
     let out_dir = match &args.out {
         Some(d) => d.clone(),
         None => {
@@ -347,27 +227,33 @@ pub(crate) fn output_folder(args: &RunArgs, launch: &Launch) -> Result<PathBuf> 
     Ok(out_dir)
 }
 
-/// The measurements of a run: every sample of the stack goes through them.
-pub(crate) struct Meters {
-    recorder: Recorder,
+/// The measurements and the recording of a run: every sample of the stack goes through them.
+/// None of them can fail the run: a file whose write fails is abandoned and reported
+/// ([`RecordingErrors`]); the figures and the fall verdict come from the samples, not from a
+/// writer.
+pub struct Meters {
+    /// The fall verdict, heights, locomotion: from the ground truth.
+    truth: TruthMeter,
+    truth_csv: TruthCsv,
     estimator: EstimatorMeter,
     course: CourseMeter,
     latency: LatencyMeter,
-    figures: BTreeMap<String, ProcessFigures>,
+    tallies: BTreeMap<String, ProcessTally>,
     /// The VMC-against-ID leg test, when the VMC runs it.
     leg_test: Option<LegTestMeter>,
     /// Every sample of the run (`run.mcap`).
     mcap: McapLog,
     /// The 3-D replay (`replay.html`).
     replay: ReplayRecorder,
+    pub errors: RecordingErrors,
 }
 
 impl Meters {
     /// `threaded_log`: the MCAP log on a writer thread of its own (see [`McapLog::create`]).
-    pub(crate) fn new(out_dir: &Path, launch: &Launch, threaded_log: bool) -> Result<Self> {
+    /// Fails only when the run folder's files cannot be created (nothing has started).
+    pub fn new(out_dir: &Path, launch: &Launch, threaded_log: bool) -> Result<Self> {
         Ok(Self {
-            recorder: Recorder::new(
-                out_dir,
+            truth: TruthMeter::new(
                 launch.robot.home.trunk_height_m,
                 launch.scenario.settle_s,
                 LocomotionMeter::new(
@@ -375,7 +261,8 @@ impl Meters {
                     launch.robot.total_mass_kg(),
                     launch.gait_cycle_s,
                 ),
-            )?,
+            ),
+            truth_csv: TruthCsv::create(out_dir)?,
             estimator: EstimatorMeter::new(&launch.estimator_mode, &launch.scenario),
             course: CourseMeter::new(&launch.scenario),
             latency: LatencyMeter::new(),
@@ -384,22 +271,32 @@ impl Meters {
             leg_test: launch
                 .leg_test
                 .as_ref()
-                .map(|cfg| LegTestMeter::new(cfg, &launch.robot)),
-            figures: BTreeMap::new(),
+                .and_then(|facts| LegTestMeter::new(facts, &launch.robot)),
+            tallies: BTreeMap::new(),
+            errors: RecordingErrors::default(),
         })
     }
 
-    pub(crate) fn sensors(&mut self, s: shm_types::SensorSample) -> Result<()> {
-        self.mcap.log(Logged::Sensors(s))
+    /// Logs `sample` in run.mcap.
+    pub fn log(&mut self, sample: Logged) {
+        let mcap = &mut self.mcap;
+        self.errors.write(mcap_log::FILE, || mcap.log(sample));
     }
 
-    pub(crate) fn terrain_patch(&mut self, p: shm_types::TerrainPatch) -> Result<()> {
-        self.mcap.log(Logged::TerrainPatch(Box::new(p)))
+    pub fn sensors(&mut self, s: shm_types::SensorSample) {
+        self.log(Logged::Sensors(s));
     }
 
-    pub(crate) fn truth(&mut self, t: &GroundTruth) -> Result<()> {
-        self.mcap.log(Logged::Truth(*t))?;
-        self.recorder.add(t)?;
+    pub fn terrain_patch(&mut self, p: shm_types::TerrainPatch) {
+        self.log(Logged::TerrainPatch(Box::new(p)));
+    }
+
+    pub fn truth(&mut self, t: &GroundTruth) {
+        self.log(Logged::Truth(*t));
+        if self.truth.add(t) {
+            let csv = &mut self.truth_csv;
+            self.errors.write(TRUTH_FILE, || csv.add(t));
+        }
         self.latency.add_truth(t);
         if let Some(m) = self.leg_test.as_mut() {
             m.add_truth(t);
@@ -407,39 +304,33 @@ impl Meters {
         self.replay.add(t);
         self.estimator.add_truth(t);
         self.course.add(t);
-        Ok(())
     }
 
-    pub(crate) fn estimate(&mut self, e: &StateEstimate) -> Result<()> {
-        self.mcap.log(Logged::Estimate(*e))?;
+    pub fn estimate(&mut self, e: &StateEstimate) {
+        self.log(Logged::Estimate(*e));
         self.estimator.add_estimate(e);
         self.course.add_estimate(e);
         self.latency.add_estimate(e);
-        Ok(())
     }
 
     /// A plan; `active`: of the planner instance the VMC uses for it.
-    pub(crate) fn plan(&mut self, p: &PlanSample, active: bool) -> Result<()> {
-        self.mcap.log(Logged::Plan(*p))?;
+    pub fn plan(&mut self, p: &PlanSample, active: bool) {
+        self.log(Logged::Plan(*p));
         self.latency.add_plan(p);
         if active {
             self.course.add_plan(p);
         }
-        Ok(())
     }
 
-    pub(crate) fn command(&mut self, c: &JointCommand) -> Result<()> {
-        self.mcap.log(Logged::Command(*c))?;
+    pub fn command(&mut self, c: &JointCommand) {
+        self.log(Logged::Command(*c));
         self.latency.add_command(c);
-        Ok(())
     }
 
-    /// A process's status; returns its figures (summed over its restarts).
-    pub(crate) fn status(&mut self, s: &ProcessStatus) -> Result<Option<&ProcessFigures>> {
-        self.mcap.log(Logged::Status(*s))?;
-        let Some(kind) = ProducerKind::from_wire(s.header.producer.kind) else {
-            return Ok(None);
-        };
+    /// A process's status; returns its counters (summed over its restarts).
+    pub fn status(&mut self, s: &ProcessStatus) -> Option<&ProcessTally> {
+        self.log(Logged::Status(*s));
+        let kind = ProducerKind::from_wire(s.header.producer.kind)?;
         let instance = s.header.producer.instance;
         let key = if instance == 0 {
             kind.process_name().to_owned()
@@ -451,9 +342,9 @@ impl Meters {
         {
             m.add_status(s);
         }
-        let f = self.figures.entry(key).or_default();
+        let f = self.tallies.entry(key).or_default();
         f.update(s);
-        Ok(Some(f))
+        Some(f)
     }
 }
 
@@ -565,15 +456,20 @@ fn execute(args: &RunArgs, launch: &Launch) -> Result<SummaryOut> {
         .map(|p| p.display().to_string())
         .collect();
     let (outcome, reason) = match &result {
-        Ok(Ended::Completed) => ("completed", String::new()),
-        Ok(Ended::Interrupted) => ("interrupted", "stopped by a signal".to_owned()),
-        Ok(Ended::Stopped) => ("stopped", "stopped by `supervisor ctl stop`".to_owned()),
-        Err(e) => ("failed", format!("{e:#}")),
+        Ok(Ended::Completed) => (Outcome::Completed, String::new()),
+        Ok(Ended::Interrupted) => (Outcome::Interrupted, "stopped by a signal".to_owned()),
+        Ok(Ended::Stopped) => (
+            Outcome::Stopped,
+            "stopped by `supervisor ctl stop`".to_owned(),
+        ),
+        Err(e) => (Outcome::Failed, format!("{e:#}")),
     };
     log.log(
-        "run_ended",
         "supervisor",
-        json!({"outcome": outcome, "reason": reason}),
+        Event::RunEnded {
+            outcome,
+            reason: reason.clone(),
+        },
     );
     log.flush();
     write_summary(
@@ -587,25 +483,28 @@ fn execute(args: &RunArgs, launch: &Launch) -> Result<SummaryOut> {
             reason,
             wall_time_s: wall,
             leftover_files: leftover,
+            events_write_errors: log.write_errors,
         },
         sup_figures,
     )
 }
 
 /// What a run's summary says about the run itself.
-pub(crate) struct RunFacts<'a> {
+pub struct RunFacts<'a> {
     pub launch: &'a Launch,
     pub mode: ClockMode,
     pub domain: String,
     pub out_dir: PathBuf,
-    pub outcome: &'static str,
+    pub outcome: Outcome,
     pub reason: String,
     pub wall_time_s: f64,
     pub leftover_files: Vec<String>,
+    /// Writes of events.jsonl that failed.
+    pub events_write_errors: u64,
 }
 
 /// Finishes the meters and writes `summary.json` and the files beside it.
-pub(crate) fn write_summary(
+pub fn write_summary(
     meters: Meters,
     run: RunFacts,
     sup_figures: SupervisorFigures,
@@ -619,21 +518,51 @@ pub(crate) fn write_summary(
         reason,
         wall_time_s: wall,
         leftover_files: leftover,
+        events_write_errors,
     } = run;
-    let rec = meters.recorder.finish()?;
-    let (mcap_messages, mcap_lost) = meters.mcap.finish()?;
-    let replay_frames = meters.replay.write(&out_dir)?;
-    let estimator_rejected = meters
-        .figures
+    let Meters {
+        truth,
+        truth_csv,
+        estimator,
+        course,
+        latency,
+        tallies,
+        leg_test,
+        mcap,
+        replay,
+        mut errors,
+    } = meters;
+    errors.write(TRUTH_FILE, || truth_csv.finish());
+    errors.write(record::SERIES_FILE, || truth.write_series(&out_dir));
+    let rec = truth.finish();
+    let (mcap_messages, mcap_lost, mcap_error) = mcap.finish();
+    if let Some(e) = mcap_error {
+        errors.failed(mcap_log::FILE, format!("{e:#}"));
+    }
+    let mut replay_frames = 0;
+    errors.write(replay::FILE, || {
+        replay.write(&out_dir).map(|n| replay_frames = n)
+    });
+    errors.write(latency::HISTOGRAM_FILE, || latency.write(&out_dir));
+    if let Some(m) = &leg_test {
+        errors.write(leg_test::SERIES_FILE, || m.write_series(&out_dir));
+    }
+    if events_write_errors > 0 {
+        errors.failed(
+            results::files::EVENTS,
+            format!("{events_write_errors} writes failed"),
+        );
+    }
+    let estimator_rejected = tallies
         .get("estimator")
-        .map_or(0, |f| f.rejected_samples);
-    let estimator = meters.estimator.finish(estimator_rejected);
+        .map_or(0, |f| f.counters.rejected_samples);
+    let estimator = estimator.finish(estimator_rejected);
     let ticks = rec.truth_samples.saturating_sub(1);
     let sim_time_s = ticks as f64 * launch.scenario.sim.dt_s;
     let summary = Summary {
         scenario: launch.scenario.name.clone(),
         launch: launch.path.display().to_string(),
-        mode: mode.as_str(),
+        mode: mode.as_str().to_owned(),
         domain: domain_name.clone(),
         outcome,
         reason,
@@ -650,39 +579,52 @@ pub(crate) fn write_summary(
             .iter()
             .map(|p| p.spec.name.clone())
             .collect(),
-        rejected_samples: meters.figures.values().map(|f| f.rejected_samples).sum(),
+        rejected_samples: tallies.values().map(|f| f.counters.rejected_samples).sum(),
         late_commands: rec.late_commands,
         watchdog_ticks: rec.watchdog_ticks,
         truth_samples_lost: rec.truth_samples_lost,
         locomotion: rec.locomotion,
         estimator,
-        segments: meters.course.segments(),
-        lateral_deviation_m: meters.course.lateral_deviation_m(),
-        path_tracking: meters.course.path_tracking(),
-        planner: meters.course.planner(),
-        leg_test: meters.leg_test.as_ref().map(LegTestMeter::finish),
-        latency_us: meters.latency.finish(),
-        compute_us: meters.latency.compute(),
+        segments: course.segments(),
+        lateral_deviation_m: course.lateral_deviation_m(),
+        path_tracking: course.path_tracking(),
+        planner: course.planner(),
+        leg_test: leg_test.as_ref().map(LegTestMeter::finish),
+        latency_us: latency.finish(),
+        compute_us: latency.compute(),
         supervisor: sup_figures,
-        process_figures: meters.figures,
+        process_counters: tallies
+            .iter()
+            .map(|(k, v)| (k.clone(), v.counters.clone()))
+            .collect(),
         mcap: McapFigures {
-            file: mcap_log::FILE,
-            messages: mcap_messages,
-            lost: mcap_lost,
+            file: mcap_log::FILE.to_owned(),
+            messages: mcap_messages
+                .into_iter()
+                .map(|(k, v)| (k.to_owned(), v))
+                .collect(),
+            lost: mcap_lost
+                .into_iter()
+                .map(|(k, v)| (k.to_owned(), v))
+                .collect(),
         },
         replay: ReplayFigures {
-            file: replay::FILE,
+            file: replay::FILE.to_owned(),
             frames: replay_frames,
         },
+        recording: errors.figures(),
         leftover_files: leftover,
     };
-    meters.latency.write(&out_dir)?;
-    if let Some(m) = &meters.leg_test {
-        m.write_series(&out_dir)?;
+    // Where the summary itself cannot be written, stderr has had every error.
+    let path = out_dir.join(results::files::SUMMARY);
+    if let Err(e) = std::fs::write(&path, serde_json::to_string_pretty(&summary)? + "\n") {
+        eprintln!(
+            "supervisor: writing {} failed: {e}; the run {}, fell: {}",
+            path.display(),
+            summary.outcome.as_str(),
+            summary.fell
+        );
     }
-    let path = out_dir.join("summary.json");
-    std::fs::write(&path, serde_json::to_string_pretty(&summary)? + "\n")
-        .with_context(|| format!("writing {}", path.display()))?;
     Ok(SummaryOut {
         out_dir,
         outcome: summary.outcome,
@@ -690,60 +632,10 @@ pub(crate) fn write_summary(
     })
 }
 
-/// `mcap` of summary.json.
-#[derive(Debug, Serialize)]
-struct McapFigures {
-    /// In the run's folder.
-    file: &'static str,
-    /// Messages per topic.
-    messages: BTreeMap<&'static str, u64>,
-    /// Of the streams with a sample every tick (sensors, ground truth): ticks missing from the
-    /// log (the supervisor fell behind its subscriber buffer).
-    lost: BTreeMap<&'static str, u64>,
-}
-
-/// `replay` of summary.json.
-#[derive(Debug, Serialize)]
-struct ReplayFigures {
-    file: &'static str,
-    frames: usize,
-}
-
-pub(crate) struct SummaryOut {
+pub struct SummaryOut {
     pub out_dir: PathBuf,
-    pub outcome: &'static str,
+    pub outcome: Outcome,
     pub reason: String,
-}
-
-/// What the supervisor itself measured, for the summary.
-#[derive(Debug, Default, Serialize)]
-pub(crate) struct SupervisorFigures {
-    /// Deadline misses per process with a deadline (late + missing outputs).
-    deadline_misses: BTreeMap<String, u64>,
-    /// The same, in detail.
-    deadlines: BTreeMap<String, MissCounts>,
-    mode_changes: Vec<ModeChange>,
-    restarts: BTreeMap<String, u32>,
-    /// Times a hot standby (VMC or estimator) took over from the dead active instance.
-    standby_takeovers: u64,
-    incidents: Vec<Incident>,
-    swaps: Vec<SwapRecord>,
-    /// Every injected fault: injected, detected, recovered.
-    faults: Vec<FaultRecord>,
-    /// Commands whose plan was missing or older than its validity, after the first plan.
-    ticks_without_valid_plan: u64,
-    /// Commands seen by the supervisor (every one, unless its buffer overflowed).
-    commands_seen: u64,
-}
-
-impl SupervisorFigures {
-    /// A run without a supervisor's events (the in-process runner) that saw `commands`.
-    pub(crate) fn uneventful(commands: u64) -> Self {
-        Self {
-            commands_seen: commands,
-            ..Default::default()
-        }
-    }
 }
 
 /// A hot swap in progress.
@@ -798,7 +690,8 @@ struct Supervisor<'a> {
     swap: Option<Swap>,
     next_instance: u32,
     swaps_done: Vec<SwapRecord>,
-    incidents: Vec<Incident>,
+    /// With the instant each was detected.
+    incidents: Vec<(Incident, Instant)>,
     mode_changes: Vec<ModeChange>,
     scheduled_faults: Vec<crate::launch::ScheduledFault>,
     scheduled_swaps: Vec<ResolvedSwap>,
@@ -936,7 +829,11 @@ impl<'a> Supervisor<'a> {
             eprintln!();
         }
         if let Some(sw) = self.swap.take() {
-            self.end_swap(sw, "rolled_back", "the run ended during the swap".into());
+            self.end_swap(
+                sw,
+                SwapOutcome::RolledBack,
+                "the run ended during the swap".into(),
+            );
         }
         let mut restarts = BTreeMap::new();
         for c in &self.children.list {
@@ -952,9 +849,12 @@ impl<'a> Supervisor<'a> {
             mode_changes: std::mem::take(&mut self.mode_changes),
             restarts,
             standby_takeovers: self.takeovers,
-            incidents: std::mem::take(&mut self.incidents),
+            incidents: std::mem::take(&mut self.incidents)
+                .into_iter()
+                .map(|(i, _)| i)
+                .collect(),
             swaps: std::mem::take(&mut self.swaps_done),
-            faults: std::mem::take(&mut self.faults.records),
+            faults: self.faults.finish(),
             ticks_without_valid_plan: self.ticks_without_valid_plan,
             commands_seen: self.commands_seen,
         }
@@ -1019,9 +919,11 @@ impl<'a> Supervisor<'a> {
             }
             tracing::info!("supervisor: {} ready", p.spec.name);
             self.log.log(
-                "ready",
                 &p.spec.name,
-                json!({"pid": self.children.list[index].pid, "instance": instance}),
+                Event::Ready {
+                    pid: self.children.list[index].pid,
+                    instance,
+                },
             );
         }
         let wall_limit = Duration::from_secs_f64(
@@ -1063,13 +965,10 @@ impl<'a> Supervisor<'a> {
                         .finished_at
                         .is_some_and(|at| at.elapsed() >= LAST_COMMAND_WAIT),
                 };
+            // The end is the sim's clock's: its last tick's ground truth is in.
             let done = self.sim_finished
                 && last_command_in
-                && self
-                    .meters
-                    .recorder
-                    .last()
-                    .is_some_and(|t| t.header.tick >= last_tick);
+                && self.marks.truth.is_some_and(|k| k >= last_tick);
             if done {
                 return Ok(Ended::Completed);
             }
@@ -1093,18 +992,18 @@ impl<'a> Supervisor<'a> {
         self.ports.sensors.clear_events();
         while let Some(r) = self.ports.sensors.receive()? {
             if let runtime::Received::Valid(s) = r {
-                self.meters.sensors(s)?;
+                self.meters.sensors(s);
             }
         }
         self.ports.terrain_patch.clear_events();
         while let Some(r) = self.ports.terrain_patch.receive()? {
             if let runtime::Received::Valid(p) = r {
-                self.meters.terrain_patch(p)?;
+                self.meters.terrain_patch(p);
             }
         }
         while let Some(r) = self.ports.truth.receive()? {
             if let runtime::Received::Valid(t) = r {
-                self.meters.truth(&t)?;
+                self.meters.truth(&t);
                 self.sim_time_s = t.header.sim_time_s;
                 self.sim_tick = t.header.tick;
                 self.marks.truth = Some(t.header.tick);
@@ -1122,7 +1021,7 @@ impl<'a> Supervisor<'a> {
                 self.marks.estimate = self.marks.estimate.max(r.done_tick());
             }
             if let runtime::Received::Valid(e) = r {
-                self.meters.estimate(&e)?;
+                self.meters.estimate(&e);
                 self.last_estimate = Some(e);
                 if !self.stopping {
                     self.deadlines.on_estimate(&e, self.log);
@@ -1143,7 +1042,7 @@ impl<'a> Supervisor<'a> {
         while let Some(r) = self.ports.command.receive()? {
             self.marks.command = self.marks.command.max(r.done_tick());
             if let runtime::Received::Valid(c) = r {
-                self.meters.command(&c)?;
+                self.meters.command(&c);
                 if c.torque_nm.iter().any(|t| t.abs() > limit) {
                     self.commands_over_limit += 1;
                     continue;
@@ -1151,14 +1050,18 @@ impl<'a> Supervisor<'a> {
                 self.on_command(&c);
             }
         }
+        for (file, message) in self.meters.errors.take_unreported() {
+            self.log
+                .log("supervisor", Event::RecordingError { file, message });
+        }
         Ok(())
     }
 
     fn on_status(&mut self, s: &ProcessStatus) -> Result<()> {
-        let Some(f) = self.meters.status(s)? else {
+        let Some(f) = self.meters.status(s) else {
             return Ok(());
         };
-        let (rejected, applied) = (f.rejected_samples, f.faults_applied);
+        let (rejected, applied) = (f.counters.rejected_samples, f.counters.faults_applied);
         let Some(kind) = ProducerKind::from_wire(s.header.producer.kind) else {
             return Ok(());
         };
@@ -1191,7 +1094,7 @@ impl<'a> Supervisor<'a> {
         if c.unresponsive {
             c.unresponsive = false;
             let name = c.name.clone();
-            self.log.log("responsive", &name, json!({"pid": s.pid}));
+            self.log.log(&name, Event::Responsive { pid: s.pid as u32 });
         }
         let c = &mut self.children.list[index];
         if matches!(c.life, Life::Starting { .. })
@@ -1208,12 +1111,13 @@ impl<'a> Supervisor<'a> {
                     .incidents
                     .iter_mut()
                     .rev()
-                    .find(|i| i.process == name && i.recovery_ms.is_none() && i.restarted)
+                    .find(|(i, _)| i.process == name && i.recovery_ms.is_none() && i.restarted)
             {
-                let ms = inc.detected.map(|d| d.elapsed().as_secs_f64() * 1e3);
+                let ms = Some(inc.1.elapsed().as_secs_f64() * 1e3);
+                let inc = &mut inc.0;
                 inc.recovery_ms = ms;
                 inc.recovered_at_s = Some(self.sim_time_s);
-                self.log.log("recovered", &name, json!({"recovery_ms": ms}));
+                self.log.log(&name, Event::Recovered { recovery_ms: ms });
             }
             if restarted {
                 self.faults
@@ -1227,7 +1131,7 @@ impl<'a> Supervisor<'a> {
         self.last_plan = Some(*p);
         let instance = p.header.producer.instance;
         let active = instance == self.control.planner_for(p.header.tick);
-        self.meters.plan(p, active)?;
+        self.meters.plan(p, active);
         if let Some(sw) = self.swap.as_mut()
             && instance == sw.to_instance
         {
@@ -1305,9 +1209,11 @@ impl<'a> Supervisor<'a> {
             let cause = describe(e.status);
             if e.requested {
                 self.log.log(
-                    "stopped",
                     &name,
-                    json!({"instance": instance, "status": cause}),
+                    Event::Stopped {
+                        instance,
+                        status: cause,
+                    },
                 );
                 continue;
             }
@@ -1317,16 +1223,20 @@ impl<'a> Supervisor<'a> {
                 self.faults.on_back(&name, &["kill", "terminate"], None, t);
             }
             self.log.log(
-                "process_exited",
                 &name,
-                json!({"instance": instance, "status": cause, "detection_ms": detection_ms, "dead_nodes_removed": removed}),
+                Event::ProcessExited {
+                    instance,
+                    status: cause.clone(),
+                    detection_ms,
+                    dead_nodes_removed: removed,
+                },
             );
             // A swap candidate that dies is rolled back, not restarted.
             if self.swap.as_ref().is_some_and(|s| s.candidate == e.index) {
                 if let Some(sw) = self.swap.take() {
                     self.end_swap(
                         sw,
-                        "rolled_back",
+                        SwapOutcome::RolledBack,
                         format!("the new {name} exited ({cause})"),
                     );
                 }
@@ -1344,18 +1254,20 @@ impl<'a> Supervisor<'a> {
             let decision = self.children.after_exit(e.index, e.status, self.sim_time_s);
             let restarted = matches!(decision, AfterExit::Restart(_));
             let by_standby = takeover;
-            self.incidents.push(Incident {
-                process: name.clone(),
-                cause: cause.clone(),
-                detected_at_s: self.sim_time_s,
-                detection_ms,
-                recovery_ms: by_standby
-                    .map(|(_, at)| at.saturating_duration_since(e.seen).as_secs_f64() * 1e3),
-                recovered_at_s: by_standby.map(|(t, _)| t),
-                restarted,
-                standby_took_over: by_standby.is_some(),
-                detected: Some(e.seen),
-            });
+            self.incidents.push((
+                Incident {
+                    process: name.clone(),
+                    cause: cause.clone(),
+                    detected_at_s: self.sim_time_s,
+                    detection_ms,
+                    recovery_ms: by_standby
+                        .map(|(_, at)| at.saturating_duration_since(e.seen).as_secs_f64() * 1e3),
+                    recovered_at_s: by_standby.map(|(t, _)| t),
+                    restarted,
+                    standby_took_over: by_standby.is_some(),
+                },
+                e.seen,
+            ));
             match decision {
                 AfterExit::Restart(wait) => {
                     // Lockstep: the backoff is sim time, the restart a hold.
@@ -1366,9 +1278,10 @@ impl<'a> Supervisor<'a> {
                         self.at_hold(at, Action::Restart(e.index));
                     }
                     self.log.log(
-                        "restart_scheduled",
                         &name,
-                        json!({"backoff_ms": wait.as_secs_f64() * 1e3}),
+                        Event::RestartScheduled {
+                            backoff_ms: wait.as_secs_f64() * 1e3,
+                        },
                     );
                 }
                 AfterExit::Stay => {
@@ -1413,17 +1326,21 @@ impl<'a> Supervisor<'a> {
         self.publish_control()?;
         if let Err(e) = self.children.promote(index) {
             self.log.log(
-                "warning",
                 name,
-                json!({"message": format!("the new active instance keeps its standby priority: {e}")}),
+                Event::Warning {
+                    message: format!("the new active instance keeps its standby priority: {e}"),
+                },
             );
         }
         self.takeovers += 1;
         let t = self.sim_time_s;
         self.log.log(
-            "standby_took_over",
             name,
-            json!({"from_instance": dead, "to_instance": instance, "detection_ms": detection_ms}),
+            Event::StandbyTookOver {
+                from_instance: dead,
+                to_instance: instance,
+                detection_ms,
+            },
         );
         Ok(Some((t, Instant::now())))
     }
@@ -1479,9 +1396,11 @@ impl<'a> Supervisor<'a> {
         }
         let c = &self.children.list[index];
         self.log.log(
-            "restarted",
             &name,
-            json!({"pid": c.pid, "restarts": c.restarts}),
+            Event::Restarted {
+                pid: c.pid,
+                restarts: c.restarts,
+            },
         );
         Ok(())
     }
@@ -1562,8 +1481,12 @@ impl<'a> Supervisor<'a> {
                 r.to_tick = self.sim_tick;
             }
             let name = self.children.list[index].name.clone();
-            self.log
-                .log("fault_ended", &name, json!({"fault": "stall"}));
+            self.log.log(
+                &name,
+                Event::FaultEnded {
+                    fault: "stall".into(),
+                },
+            );
         }
         for c in &mut self.children.list {
             if c.life == Life::Up
@@ -1574,9 +1497,10 @@ impl<'a> Supervisor<'a> {
                 c.unresponsive = true;
                 let name = c.name.clone();
                 self.log.log(
-                    "unresponsive",
                     &name,
-                    json!({"silent_ms": c.last_heard.elapsed().as_secs_f64() * 1e3}),
+                    Event::Unresponsive {
+                        silent_ms: c.last_heard.elapsed().as_secs_f64() * 1e3,
+                    },
                 );
                 self.faults.on_silent(&name, t);
             }
@@ -1621,13 +1545,15 @@ impl<'a> Supervisor<'a> {
         if mode != old {
             self.mode_changes.push(ModeChange {
                 at_s: self.sim_time_s,
-                from: old.name(),
-                to: mode.name(),
+                from: old.name().to_owned(),
+                to: mode.name().to_owned(),
             });
             self.log.log(
-                "mode_change",
                 "supervisor",
-                json!({"from": old.name(), "to": mode.name()}),
+                Event::ModeChange {
+                    from: old.name().into(),
+                    to: mode.name().into(),
+                },
             );
         }
         if next != self.control {
@@ -1656,7 +1582,7 @@ impl<'a> Supervisor<'a> {
             .header(self.sim_tick, self.sim_time_s, Provenance::default());
         self.ports.control.publish(c)?;
         c.header.stamp_ns = shm_types::monotonic_ns();
-        self.meters.mcap.log(Logged::Control(c))?;
+        self.meters.log(Logged::Control(c));
         Ok(())
     }
 
@@ -1674,9 +1600,10 @@ impl<'a> Supervisor<'a> {
             let f = self.scheduled_faults.remove(0);
             if let Err(e) = self.inject(&f.process, f.fault) {
                 self.log.log(
-                    "fault_refused",
                     &f.process,
-                    json!({"reason": format!("{e:#}")}),
+                    Event::FaultRefused {
+                        reason: format!("{e:#}"),
+                    },
                 );
             }
         }
@@ -1688,9 +1615,10 @@ impl<'a> Supervisor<'a> {
             let s = self.scheduled_swaps.remove(0);
             if let Err(e) = self.begin_swap(&s.process, s.config.clone(), s.program.clone(), None) {
                 self.log.log(
-                    "swap_refused",
                     &s.process,
-                    json!({"reason": format!("{e:#}")}),
+                    Event::SwapRefused {
+                        reason: format!("{e:#}"),
+                    },
                 );
             }
         }
@@ -1708,8 +1636,9 @@ impl<'a> Supervisor<'a> {
         // lockstep at the hold's tick (the stack waits between two ticks).
         let hold = self.gate.as_ref().and_then(Gate::reached);
         let from_tick = hold.unwrap_or(self.sim_tick + 2 * self.launch.planner_period_ticks.max(5));
+        let role = self.children.list[index].spec.role;
         let order = |kind: FaultKind, ticks: u64, delay_us: u64| FaultOrder {
-            target: ProducerId::new(kind_of(process), instance),
+            target: ProducerId::new(role.kind(), instance),
             kind: kind.to_wire(),
             from_tick,
             ticks,
@@ -1766,22 +1695,26 @@ impl<'a> Supervisor<'a> {
                     .header(self.sim_tick, self.sim_time_s, Provenance::default());
             self.ports.fault.publish(o)?;
             o.header.stamp_ns = shm_types::monotonic_ns();
-            self.meters.mcap.log(Logged::Fault(o))?;
+            self.meters.log(Logged::Fault(o));
         }
         let applied = self
             .meters
-            .figures
+            .tallies
             .get(process)
-            .map_or(0, |f| f.faults_applied);
-        let mut record = FaultRecord::new(fault.name(), process, self.sim_time_s, window, applied);
+            .map_or(0, |f| f.counters.faults_applied);
+        let mut record =
+            faults::Entry::new(fault.name(), process, self.sim_time_s, window, applied);
         if window.1 > window.0 && window.1 != u64::MAX {
             record.start_s = window.0 as f64 * self.launch.scenario.sim.dt_s;
         }
         self.faults.add(record);
         self.log.log(
-            "fault_injected",
             process,
-            json!({"fault": format!("{fault:?}"), "pid": pid, "from_tick": window.0}),
+            Event::FaultInjected {
+                fault: format!("{fault:?}"),
+                pid,
+                from_tick: window.0,
+            },
         );
         Ok(())
     }
@@ -1852,7 +1785,7 @@ impl<'a> Supervisor<'a> {
                     ctl::answer(pending, true, &text);
                 }
                 Request::Stop => {
-                    self.log.log("stop_requested", "supervisor", json!({}));
+                    self.log.log("supervisor", Event::StopRequested);
                     self.stop_requested = true;
                     ctl::answer(pending, true, "stopping");
                 }
@@ -1867,6 +1800,7 @@ impl<'a> Supervisor<'a> {
                         Path::new(&config),
                         program.as_deref(),
                         base,
+                        &self.launch.bin_dir,
                     );
                     match checked {
                         Ok((config, program)) if self.gate.is_some() => {
@@ -1974,6 +1908,7 @@ impl<'a> Supervisor<'a> {
             program: program.unwrap_or_else(|| base.program.clone()),
             config: Some(config.clone()),
             spec: base.spec.clone(),
+            role: base.role,
         };
         let from_instance = self.children.list[old].instance;
         let to_instance = self.next_instance;
@@ -1983,9 +1918,14 @@ impl<'a> Supervisor<'a> {
             Err(e) => return Err(refuse(answer, format!("failed: {e:#}"))),
         };
         self.log.log(
-            "swap_started",
             process,
-            json!({"config": config.display().to_string(), "program": spec.program.display().to_string(), "from_instance": from_instance, "to_instance": to_instance, "pid": self.children.list[candidate].pid}),
+            Event::SwapStarted {
+                config: config.display().to_string(),
+                program: spec.program.display().to_string(),
+                from_instance,
+                to_instance,
+                pid: self.children.list[candidate].pid,
+            },
         );
         self.swap = Some(Swap {
             candidate,
@@ -2032,9 +1972,11 @@ impl<'a> Supervisor<'a> {
                 self.control.active_planner = sw.to_instance;
                 self.control.active_from_tick = at;
                 self.log.log(
-                    "swap_switching",
                     "planner",
-                    json!({"at_tick": at, "warmup_plans": sw.valid_plans}),
+                    Event::SwapSwitching {
+                        at_tick: at,
+                        warmup_plans: sw.valid_plans,
+                    },
                 );
                 self.deadlines.planner_changed();
                 self.publish_control()?;
@@ -2053,7 +1995,7 @@ impl<'a> Supervisor<'a> {
                 };
                 if let Some(sw) = self.swap.take() {
                     self.children.request_stop(sw.candidate);
-                    self.end_swap(sw, "rolled_back", why);
+                    self.end_swap(sw, SwapOutcome::RolledBack, why);
                 }
             }
         }
@@ -2075,16 +2017,21 @@ impl<'a> Supervisor<'a> {
         }
         let mut sw = sw;
         sw.switch_tick = Some(first_tick);
-        self.end_swap(sw, "completed", String::new());
+        self.end_swap(sw, SwapOutcome::Completed, String::new());
     }
 
-    fn end_swap(&mut self, sw: Swap, outcome: &'static str, reason: String) {
+    fn end_swap(&mut self, sw: Swap, outcome: SwapOutcome, reason: String) {
         let ms = sw.requested.elapsed().as_secs_f64() * 1e3;
-        let completed = outcome == "completed";
+        let completed = outcome == SwapOutcome::Completed;
         self.log.log(
-            if completed { "swap_completed" } else { "swap_rolled_back" },
             "planner",
-            json!({"to_instance": sw.to_instance, "first_tick": sw.switch_tick, "ms": ms, "reason": reason}),
+            Event::SwapEnded {
+                outcome,
+                to_instance: sw.to_instance,
+                first_tick: sw.switch_tick,
+                ms,
+                reason: reason.clone(),
+            },
         );
         if !completed && self.control.active_planner == sw.to_instance {
             self.control.active_planner = sw.from_instance;

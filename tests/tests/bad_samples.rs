@@ -111,12 +111,8 @@ fn non_finite_samples_are_rejected_counted_and_never_become_torques() {
         output: result,
     };
     let s = run.summary();
-    assert_eq!(s["fell"], false);
-    let rejected = |p: &str| {
-        s["process_figures"][p]["rejected_samples"]
-            .as_u64()
-            .unwrap()
-    };
+    assert!(!s.fell);
+    let rejected = |p: &str| s.process_counters[p].rejected_samples;
     assert_eq!(
         rejected("estimator"),
         SENSORS,
@@ -128,10 +124,7 @@ fn non_finite_samples_are_rejected_counted_and_never_become_torques() {
         ESTIMATES + PLANS,
         "vmc: the NaN estimates and plan"
     );
-    assert_eq!(
-        s["rejected_samples"].as_u64().unwrap(),
-        SENSORS + 2 * ESTIMATES + PLANS
-    );
+    assert_eq!(s.rejected_samples, SENSORS + 2 * ESTIMATES + PLANS);
     // Every applied torque of the run is finite.
     let trace = String::from_utf8(run.truth()).unwrap();
     let header: Vec<&str> = trace.lines().next().unwrap().split(',').collect();

@@ -3,24 +3,15 @@
 //! the default sensor noise.
 
 use crate::common::*;
-use serde_json::Value;
 
-fn f(v: &Value, path: &[&str]) -> f64 {
-    let mut x = v;
-    for p in path {
-        x = &x[*p];
-    }
-    x.as_f64().unwrap_or_else(|| panic!("{path:?} in {v}"))
-}
-
-fn run(launch: &str, label: &str, mode: &str) -> Value {
+fn run(launch: &str, label: &str, mode: &str) -> Summary {
     let run = run_launch(launch, label, &[]);
     assert!(run.output.status.success(), "{}", run.stderr());
     let s = run.summary();
-    assert_eq!(s["outcome"], "completed");
-    assert_eq!(s["fell"], false);
-    assert_eq!(s["estimator"]["mode"], mode);
-    assert!(f(&s, &["estimator", "compared"]) > 1000.0);
+    assert_eq!(s.outcome, Outcome::Completed);
+    assert!(!s.fell);
+    assert_eq!(estimator(&s).mode, mode);
+    assert!(estimator(&s).compared > 1000);
     assert_clean(&run);
     s
 }
@@ -28,22 +19,22 @@ fn run(launch: &str, label: &str, mode: &str) -> Value {
 #[test]
 fn kalman_estimate_tracks_the_truth_while_trotting() {
     let s = run("configs/launch/trot_forward_0_3.ron", "kal", "kalman");
-    let rmse = f(&s, &["estimator", "velocity_rmse_mps"]);
+    let (e, l) = (estimator(&s), locomotion(&s));
+    let rmse = e.velocity_rmse_mps;
     assert!(rmse <= 0.05, "velocity RMSE {rmse} m/s");
-    let drift = f(&s, &["estimator", "position_drift_m"]);
-    let walked = f(&s, &["distance_m"]);
+    let drift = e.position_drift_m;
+    let walked = l.distance_m;
     assert!(drift <= 0.02 * walked, "drift {drift} m over {walked} m");
     // The VMC's trot checks on this estimate.
-    let v = f(&s, &["velocity", "mean_forward_mps"]);
+    let v = l.velocity.mean_forward_mps;
     assert!((v - 0.3).abs() <= 0.03, "mean forward {v}");
-    for k in ["roll", "pitch"] {
-        let r = &s["attitude_rad"][k];
-        assert!(
-            r[0].as_f64().unwrap() >= -0.1 && r[1].as_f64().unwrap() <= 0.1,
-            "{k} {r}"
-        );
+    for (k, r) in [
+        ("roll", l.attitude_rad.roll),
+        ("pitch", l.attitude_rad.pitch),
+    ] {
+        assert!(r[0] >= -0.1 && r[1] <= 0.1, "{k} {r:?}");
     }
-    assert!(f(&s, &["yaw_drift_rad"]) <= 0.05);
+    assert!(l.yaw_drift_rad <= 0.05);
 }
 
 #[test]
@@ -54,7 +45,7 @@ fn kinematic_back_calculation_is_reported_beside_it() {
         "kinematic",
     );
     // Reported, and sane: it carries the trot.
-    let rmse = f(&s, &["estimator", "velocity_rmse_mps"]);
+    let rmse = estimator(&s).velocity_rmse_mps;
     assert!(rmse.is_finite() && rmse < 0.1, "velocity RMSE {rmse} m/s");
-    assert!(f(&s, &["distance_m"]) > 4.0);
+    assert!(locomotion(&s).distance_m > 4.0);
 }

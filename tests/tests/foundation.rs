@@ -2,12 +2,6 @@
 
 use crate::common::*;
 
-fn f(v: &serde_json::Value, key: &str) -> f64 {
-    v[key]
-        .as_f64()
-        .unwrap_or_else(|| panic!("summary field {key} in {v}"))
-}
-
 #[test]
 fn stand_holds_the_stand_height_and_leaves_nothing_behind() {
     let run = run_launch("configs/launch/stand.ron", "stand", &[]);
@@ -17,29 +11,25 @@ fn stand_holds_the_stand_height_and_leaves_nothing_behind() {
         run.stderr()
     );
     let s = run.summary();
-    assert_eq!(s["outcome"], "completed");
-    assert_eq!(s["fell"], false);
-    assert!(f(&s, "sim_time_s") >= 5.0, "{s}");
-    assert_eq!(s["truth_samples_lost"], 0);
-    assert_eq!(s["late_commands"], 0, "lockstep never holds a command");
-    let stand = f(&s, "stand_height_m");
-    let h = &s["trunk_height_m"];
-    for k in ["min", "mean", "max"] {
-        let v = f(h, k);
+    assert_eq!(s.outcome, Outcome::Completed);
+    assert!(!s.fell);
+    assert!(s.sim_time_s >= 5.0, "{s:?}");
+    assert_eq!(s.truth_samples_lost, 0);
+    assert_eq!(s.late_commands, 0, "lockstep never holds a command");
+    let stand = s.stand_height_m;
+    let h = s.trunk_height_m.expect("trunk height");
+    for (k, v) in [("min", h.min), ("mean", h.mean), ("max", h.max)] {
         assert!(
             (v - stand).abs() <= 0.01,
             "trunk height {k} {v} m, stand {stand} m"
         );
     }
     for p in ["sim", "estimator", "planner", "vmc"] {
-        assert!(s["processes"].as_array().unwrap().iter().any(|x| x == p));
-        assert!(
-            s["process_figures"][p]["cycles"].as_u64().unwrap() > 0,
-            "{p} ran"
-        );
+        assert!(s.processes.iter().any(|x| x == p));
+        assert!(s.process_counters[p].cycles > 0, "{p} ran");
     }
-    assert!(f(&s, "real_time_factor") > 0.0);
-    assert!(s["leftover_files"].as_array().unwrap().is_empty());
+    assert!(s.real_time_factor > 0.0);
+    assert!(s.leftover_files.is_empty());
     assert_clean(&run);
 }
 
@@ -68,16 +58,10 @@ fn two_runs_in_parallel_do_not_interfere() {
     for r in &runs {
         assert!(r.output.status.success(), "{}", r.stderr());
         let s = r.summary();
-        assert_eq!(s["outcome"], "completed");
-        assert_eq!(s["truth_samples_lost"], 0);
+        assert_eq!(s.outcome, Outcome::Completed);
+        assert_eq!(s.truth_samples_lost, 0);
         // Each stack saw exactly its own samples: one cycle of the estimator per sim tick.
-        let ticks = s["ticks"].as_u64().unwrap();
-        assert_eq!(
-            s["process_figures"]["estimator"]["cycles"]
-                .as_u64()
-                .unwrap(),
-            ticks + 1
-        );
+        assert_eq!(s.process_counters["estimator"].cycles, s.ticks + 1);
         assert_clean(r);
     }
     assert!(

@@ -31,30 +31,28 @@ fn stalls_of_every_process_and_the_supervisor_leave_the_trace_byte_identical() {
         assert!(run.output.status.success(), "{}", run.stderr());
     }
     let s = stalled.summary();
-    let faults = s["faults"].as_array().expect("faults");
+    let faults = &s.supervisor.faults;
     let stalls: Vec<&str> = faults
         .iter()
-        .filter(|f| f["kind"] == "stall")
-        .map(|f| f["process"].as_str().unwrap())
+        .filter(|f| f.kind == "stall")
+        .map(|f| f.process.as_str())
         .collect();
     assert_eq!(stalls, ["vmc", "estimator", "planner", "sim"], "{faults:?}");
-    assert_eq!(s["late_commands"], 0);
-    assert_eq!(
-        s["mode_changes"].as_array().map(Vec::len),
-        Some(0),
-        "{}",
-        s["mode_changes"]
+    assert_eq!(s.late_commands, 0);
+    assert!(
+        s.supervisor.mode_changes.is_empty(),
+        "{:?}",
+        s.supervisor.mode_changes
     );
-    let ticks = s["ticks"].as_u64().expect("ticks");
-    assert_eq!(ticks, 22_000);
-    assert_eq!(s["commands_seen"].as_u64(), Some(ticks + 1));
-    for (topic, lost) in s["mcap"]["lost"].as_object().expect("mcap.lost") {
-        assert_eq!(lost, 0, "{topic}");
+    assert_eq!(s.ticks, 22_000);
+    assert_eq!(s.supervisor.commands_seen, s.ticks + 1);
+    for (topic, lost) in &s.mcap.lost {
+        assert_eq!(*lost, 0, "{topic}");
     }
     // The stalls were seen (the heartbeat fell silent) and changed nothing.
     let silent = events(&stalled)
         .iter()
-        .filter(|e| e["kind"] == "unresponsive")
+        .filter(|e| matches!(e.event, Event::Unresponsive { .. }))
         .count();
     assert!(silent >= 1, "no stall was seen");
     assert!(
@@ -80,9 +78,12 @@ fn the_in_process_runner_gives_the_processes_truth_byte_for_byte() {
             assert!(run.output.status.success(), "{launch}: {}", run.stderr());
         }
         let (a, b) = (processes.summary(), in_process.summary());
-        assert_eq!(b["outcome"], "completed");
-        assert_eq!(a["ticks"], b["ticks"], "{launch}");
-        assert_eq!(a["commands_seen"], b["commands_seen"], "{launch}");
+        assert_eq!(b.outcome, Outcome::Completed);
+        assert_eq!(a.ticks, b.ticks, "{launch}");
+        assert_eq!(
+            a.supervisor.commands_seen, b.supervisor.commands_seen,
+            "{launch}"
+        );
         assert!(
             processes.truth() == in_process.truth(),
             "{launch}: the in-process truth.csv differs from the processes'"

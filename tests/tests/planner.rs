@@ -2,17 +2,10 @@
 //! ground, full stack, lockstep, Kalman estimator.
 
 use std::sync::OnceLock;
+use std::sync::atomic::{AtomicBool, Ordering};
 
 use crate::common::*;
-use serde_json::Value;
-
-fn f(v: &Value, path: &[&str]) -> f64 {
-    let mut x = v;
-    for p in path {
-        x = &x[*p];
-    }
-    x.as_f64().unwrap_or_else(|| panic!("{path:?} in {v}"))
-}
+use serde_json::{Value, json};
 
 /// The paper's three simulations (and the slope without k_F), run once for all the tests of
 /// this file, side by side.
@@ -23,9 +16,36 @@ const PAPER_RUNS: [(&str, &str); 4] = [
     ("configs/launch/sine.ron", "sine"),
 ];
 
+/// Set when a test that used a shared run failed: its folder is then kept to look at.
+static KEEP_SHARED: AtomicBool = AtomicBool::new(false);
+static RUNS: OnceLock<Vec<(&'static str, Run)>> = OnceLock::new();
+
+/// At the test binary's exit (a static is never dropped): the shared runs' folders go, unless
+/// a test that used them failed.
+extern "C" fn remove_shared_runs() {
+    if KEEP_SHARED.load(Ordering::Relaxed) {
+        return;
+    }
+    for (_, run) in RUNS.get().into_iter().flatten() {
+        let _ = std::fs::remove_dir_all(&run.out);
+    }
+}
+
+/// Marks the shared runs to be kept when the test holding it panics.
+struct KeepOnFailure;
+
+impl Drop for KeepOnFailure {
+    fn drop(&mut self) {
+        if std::thread::panicking() {
+            KEEP_SHARED.store(true, Ordering::Relaxed);
+        }
+    }
+}
+
 fn paper_runs() -> &'static [(&'static str, Run)] {
-    static RUNS: OnceLock<Vec<(&'static str, Run)>> = OnceLock::new();
     RUNS.get_or_init(|| {
+        // SAFETY: registers a plain function without arguments to run at exit.
+        unsafe { libc::atexit(remove_shared_runs) };
         let started: Vec<_> = PAPER_RUNS
             .iter()
             .map(|&(launch, label)| {
@@ -42,28 +62,46 @@ fn paper_runs() -> &'static [(&'static str, Run)] {
     })
 }
 
-fn run(launch: &str, label: &str) -> (&'static Run, Value) {
+/// A paper run (shared by this file's tests) or a run of the test's own.
+enum Held {
+    Shared(&'static Run, KeepOnFailure),
+    Own(Run),
+}
+
+impl std::ops::Deref for Held {
+    type Target = Run;
+    fn deref(&self) -> &Run {
+        match self {
+            Held::Shared(run, _) => run,
+            Held::Own(run) => run,
+        }
+    }
+}
+
+fn run(launch: &str, label: &str) -> (Held, Summary) {
     let run = match paper_runs().iter().find(|(l, _)| *l == launch) {
-        Some((_, run)) => run,
-        None => Box::leak(Box::new(run_launch(launch, label, &[]))),
+        Some((_, run)) => Held::Shared(run, KeepOnFailure),
+        None => Held::Own(run_launch(launch, label, &[])),
     };
-    (run, checked(launch, run))
+    let s = checked(launch, &run);
+    (run, s)
 }
 
 /// The summary of a paper run that completed without a fall, on the Kalman estimator, and left
 /// nothing behind.
-fn checked(launch: &str, run: &Run) -> Value {
+fn checked(launch: &str, run: &Run) -> Summary {
     assert!(run.output.status.success(), "{launch}: {}", run.stderr());
     let s = run.summary();
-    assert_eq!(s["outcome"], "completed");
-    assert_eq!(s["fell"], false, "{launch} fell at {}", s["fell_at_s"]);
-    assert_eq!(s["estimator"]["mode"], "kalman");
+    assert_eq!(s.outcome, Outcome::Completed);
+    assert!(!s.fell, "{launch} fell at {:?} s", s.fell_at_s);
+    assert_eq!(estimator(&s).mode, "kalman");
     assert_clean(run);
     s
 }
 
 #[test]
 fn the_report_holds_the_paper_table_and_figures() {
+    let _keep = KeepOnFailure;
     let leg = run_launch("configs/launch/leg_vmc_vs_id.ron", "reportleg", &[]);
     assert!(leg.output.status.success(), "{}", leg.stderr());
     let mut dirs: Vec<&std::path::Path> =
@@ -89,18 +127,23 @@ fn the_report_holds_the_paper_table_and_figures() {
     assert_eq!(rows.len(), 5);
     // The table's numbers are the runs' summaries'.
     for (row, dir) in rows.iter().zip(&dirs) {
-        let s: Value =
-            serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).unwrap())
-                .unwrap();
-        assert_eq!(row["cot"], s["cot"], "{}", row["run"]);
-        assert_eq!(row["walking_speed_mps"], s["velocity"]["mean_forward_mps"]);
-        assert_eq!(row["dynamic_stability"], s["dynamic_stability"]);
-        assert_eq!(row["lateral_deviation_m"], s["lateral_deviation_m"]);
-        assert_eq!(row["roll_rad"], s["attitude_rad"]["roll"]);
-        assert_eq!(row["fell"], s["fell"]);
+        let s = Summary::read(dir).expect("the run's summary");
+        let l = s.locomotion.as_ref();
+        assert_eq!(row["cot"], json!(l.and_then(|l| l.cot)), "{}", row["run"]);
+        assert_eq!(
+            row["walking_speed_mps"],
+            json!(l.map(|l| l.velocity.mean_forward_mps))
+        );
+        assert_eq!(
+            row["dynamic_stability"],
+            json!(l.and_then(|l| l.dynamic_stability))
+        );
+        assert_eq!(row["lateral_deviation_m"], json!(s.lateral_deviation_m));
+        assert_eq!(row["roll_rad"], json!(l.map(|l| l.attitude_rad.roll)));
+        assert_eq!(row["fell"], json!(s.fell));
         assert_eq!(
             row["path_lateral_steady_m"],
-            s["path_tracking"]["lateral_steady_m"]
+            json!(s.path_tracking.as_ref().map(|p| p.lateral_steady_m))
         );
     }
     let md = std::fs::read_to_string(out.join("report.md")).unwrap();
@@ -109,7 +152,7 @@ fn the_report_holds_the_paper_table_and_figures() {
     }
     assert_eq!(
         rows[4]["leg_foot_rmse_m"][0],
-        leg.summary()["leg_test"]["vmc"]["foot_rmse_m"]
+        json!(leg.summary().leg_test.expect("leg_test").vmc.foot_rmse_m)
     );
     for png in [
         "slope_motion.png",
@@ -132,30 +175,23 @@ fn the_report_holds_the_paper_table_and_figures() {
 #[test]
 fn slope_up_and_down_at_a_tenth_of_a_metre_per_second() {
     let (_, s) = run("configs/launch/slope.ron", "slope");
-    let segments = s["segments"].as_array().expect("segments");
-    let names: Vec<&str> = segments
-        .iter()
-        .map(|g| g["name"].as_str().unwrap())
-        .collect();
+    let segments = s.segments.as_ref().expect("segments");
+    let names: Vec<&str> = segments.iter().map(|g| g.name.as_str()).collect();
     assert_eq!(names, ["flat_before", "up", "top", "down", "flat_after"]);
     for g in segments {
-        let v = g["mean_forward_mps"].as_f64().unwrap();
-        assert!(g["samples"].as_u64().unwrap() > 1000, "{g}");
-        assert!((v - 0.1).abs() <= 0.02, "segment {}: {v} m/s", g["name"]);
+        let v = g.mean_forward_mps;
+        assert!(g.samples > 1000, "{g:?}");
+        assert!((v - 0.1).abs() <= 0.02, "segment {}: {v} m/s", g.name);
     }
-    assert!(f(&s, &["cot"]) > 0.0);
+    assert!(locomotion(&s).cot.is_some_and(|c| c > 0.0));
 }
 
 #[test]
 fn slope_without_the_virtual_force_adjustment_is_reported() {
     let (_, s) = run("configs/launch/slope_no_kf.ron", "slopenokf");
-    let segments = s["segments"].as_array().expect("segments");
+    let segments = s.segments.as_ref().expect("segments");
     assert_eq!(segments.len(), 5);
-    assert!(
-        segments
-            .iter()
-            .all(|g| g["mean_forward_mps"].as_f64().unwrap() > 0.0)
-    );
+    assert!(segments.iter().all(|g| g.mean_forward_mps > 0.0));
 }
 
 #[test]
@@ -175,13 +211,13 @@ fn with_the_papers_velocity_only_stance_k_f_holds_the_uphill_speed() {
         let (launch, run) = h.join().expect("the run's thread");
         let s = checked(launch, &run);
         let segment = |name: &str| {
-            let g = s["segments"]
-                .as_array()
-                .expect("segments")
+            let g = s
+                .segments
                 .iter()
-                .find(|g| g["name"] == name)
-                .unwrap_or_else(|| panic!("{name} in {s}"));
-            g["mean_forward_mps"].as_f64().unwrap()
+                .flatten()
+                .find(|g| g.name == name)
+                .unwrap_or_else(|| panic!("{name} in {:?}", s.segments));
+            g.mean_forward_mps
         };
         (segment("flat_before"), segment("up"))
     });
@@ -227,6 +263,7 @@ fn settled(run: &Run, from: f64, to: f64) -> (f64, f64) {
 #[test]
 fn hits_are_shrugged_off() {
     let (run, s) = run("configs/launch/hits.ron", "hits");
+    let run: &Run = &run;
     // Steady trot again within 2 s of each hit: roll back within 1.5× the undisturbed trot's,
     // sideways speed within 2×.
     let (roll_before, vy_before) = settled(run, 6.0, 13.0);
@@ -248,17 +285,17 @@ fn hits_are_shrugged_off() {
             "lateral speed {vy} m/s 2 s after the hit at {hit} s (before {vy_before})"
         );
     }
-    assert!(f(&s, &["lateral_deviation_m"]) > 0.0);
-    assert!(f(&s, &["cot"]) > 0.0);
+    assert!(s.lateral_deviation_m > 0.0);
+    assert!(locomotion(&s).cot.is_some_and(|c| c > 0.0));
 }
 
 #[test]
 fn sine_path_is_tracked() {
     // The paper's figures (Fig. 18, Table 3) are the limits: this run must be at least as good.
     let (_, s) = run("configs/launch/sine.ron", "sine");
-    let t = &s["path_tracking"];
-    let lateral = f(t, &["lateral_steady_m"]);
-    let forward = f(t, &["forward_steady_m"]);
+    let t = s.path_tracking.as_ref().expect("path_tracking");
+    let lateral = t.lateral_steady_m;
+    let forward = t.forward_steady_m;
     assert!(
         lateral <= 0.02,
         "steady lateral error {lateral} m (paper 0.02)"
@@ -267,16 +304,15 @@ fn sine_path_is_tracked() {
         forward <= 0.003,
         "steady forward error {forward} m (paper 0.003)"
     );
-    assert!(f(t, &["max_m"]) <= 0.2);
-    for (k, limit) in [
-        ("roll_error_rad", 0.1),
-        ("pitch_error_rad", 0.05),
-        ("yaw_error_rad", 0.04),
+    assert!(t.max_m <= 0.2);
+    for (k, r, limit) in [
+        ("roll_error_rad", t.roll_error_rad, 0.1),
+        ("pitch_error_rad", t.pitch_error_rad, 0.05),
+        ("yaw_error_rad", t.yaw_error_rad, 0.04),
     ] {
-        let r = &t[k];
         assert!(
-            r[0].as_f64().unwrap() >= -limit && r[1].as_f64().unwrap() <= limit,
-            "{k} {r} (paper ±{limit})"
+            r[0] >= -limit && r[1] <= limit,
+            "{k} {r:?} (paper ±{limit})"
         );
     }
 }
@@ -284,15 +320,12 @@ fn sine_path_is_tracked() {
 #[test]
 fn rough_ground_slows_the_plan_and_is_crossed() {
     let (_, s) = run("configs/launch/rough.ron", "rough");
+    let crossed = locomotion(&s).displacement_m;
+    assert!(crossed >= 5.0, "crossed {crossed} m");
+    let p = s.planner.as_ref().expect("planner figures");
+    assert!(p.s_tci_mean_m > 0.0);
     assert!(
-        f(&s, &["displacement_m"]) >= 5.0,
-        "crossed {} m",
-        s["displacement_m"]
-    );
-    let p = &s["planner"];
-    assert!(f(p, &["s_tci_mean_m"]) > 0.0);
-    assert!(
-        f(p, &["planned_speed_mean_mps"]) < 0.3,
-        "the requested 0.3 m/s is lowered: {p}"
+        p.planned_speed_mean_mps < 0.3,
+        "the requested 0.3 m/s is lowered: {p:?}"
     );
 }

@@ -8,14 +8,15 @@ mod common;
 use std::sync::Mutex;
 
 use common::*;
-use serde_json::Value;
+use results::{Detection, FaultRecord, MissCounts};
 
 static ALONE: Mutex<()> = Mutex::new(());
 
-fn misses(s: &Value, process: &str, what: &str) -> u64 {
-    s["deadlines"][process][what]
-        .as_u64()
-        .unwrap_or_else(|| panic!("deadlines.{process}.{what} in {}", s["deadlines"]))
+fn misses<'a>(s: &'a Summary, process: &str) -> &'a MissCounts {
+    s.supervisor
+        .deadlines
+        .get(process)
+        .unwrap_or_else(|| panic!("deadlines.{process} in {:?}", s.supervisor.deadlines))
 }
 
 /// A minute of realtime trot with the hot standbys of `realtime_trot.ron`. Until 2026-12-15 it
@@ -28,22 +29,24 @@ fn a_minute_of_realtime_trot_keeps_its_deadlines() {
     let run = run_launch("configs/launch/realtime_trot.ron", "rt60", &[]);
     assert!(run.output.status.success(), "{}", run.stderr());
     let s = run.summary();
-    assert_eq!(s["mode"], "realtime");
-    assert_eq!(s["fell"], false, "fell at {}", s["fell_at_s"]);
-    let ticks = s["ticks"].as_u64().unwrap();
-    assert_eq!(ticks, 62_000);
+    assert_eq!(s.mode, "realtime");
+    assert!(!s.fell, "fell at {:?} s", s.fell_at_s);
+    assert_eq!(s.ticks, 62_000);
     // Zero misses is not reachable on a machine whose own timer wake-ups are late by
     // milliseconds a few dozen times a minute (cyclictest figures in the closing note of the
     // supervisor issue), and the counts are a noisy machine's timing figures: reported, not
     // asserted. What is checked: the robot keeps trotting and every miss is accounted for.
     let mut total = 0;
     for p in ["estimator", "planner", "vmc"] {
-        let m = misses(&s, p, "total");
-        assert_eq!(m, misses(&s, p, "late") + misses(&s, p, "missing"));
-        total += m;
+        let m = misses(&s, p);
+        assert_eq!(m.total, m.late + m.missing);
+        total += m.total;
     }
     let ev = events(&run);
-    let miss_events = ev.iter().filter(|e| e["kind"] == "deadline_miss").count() as u64;
+    let miss_events = ev
+        .iter()
+        .filter(|e| matches!(e.event, Event::DeadlineMiss { .. }))
+        .count() as u64;
     assert!(miss_events > 0 || total == 0);
     assert!(
         miss_events <= total,
@@ -54,24 +57,14 @@ fn a_minute_of_realtime_trot_keeps_its_deadlines() {
     assert!((v - 0.3).abs() < 0.06, "{v} m/s in 5–19.5 s");
     // A VM stall of a few ms can let the sim's watchdog damp a tick or two: reported, and
     // bounded far below what a silent controller would give (every tick after watchdog_s).
-    assert!(
-        s["watchdog_ticks"].as_u64().unwrap() < 100,
-        "{}",
-        s["watchdog_ticks"]
-    );
-    let p99 = s["latency_us"]["sensor_to_command"]["p99"]
-        .as_f64()
-        .unwrap();
+    assert!(s.watchdog_ticks < 100, "{}", s.watchdog_ticks);
+    let p99 = s.latency_us["sensor_to_command"].p99;
     assert!(p99 > 0.0);
     assert_clean(&run);
 }
 
-fn faults(s: &Value) -> &Vec<Value> {
-    s["faults"].as_array().expect("faults")
-}
-
-fn count(f: &Value, what: &str) -> u64 {
-    f[what].as_u64().unwrap_or_else(|| panic!("{what} in {f}"))
+fn faults(s: &Summary) -> &Vec<FaultRecord> {
+    &s.supervisor.faults
 }
 
 #[test]
@@ -80,30 +73,26 @@ fn late_samples_are_all_detected_and_engage_their_policies() {
     let run = run_launch("configs/launch/deadline_faults.ron", "rtlate", &[]);
     assert!(run.output.status.success(), "{}", run.stderr());
     let s = run.summary();
-    assert_eq!(s["fell"], false, "fell at {}", s["fell_at_s"]);
+    assert!(!s.fell, "fell at {:?} s", s.fell_at_s);
     let f = faults(&s);
-    let delays: Vec<(&str, f64)> = f
-        .iter()
-        .map(|r| (r["process"].as_str().unwrap(), r["at_s"].as_f64().unwrap()))
-        .collect();
+    let delays: Vec<(&str, f64)> = f.iter().map(|r| (r.process.as_str(), r.at_s)).collect();
     assert_eq!(delays.len(), 6, "{f:?}");
     // Every output the switch delayed (2, 5, 20 ms) was detected late: injected = detected.
     // A machine that is itself late now and then may add one.
     for r in f {
-        assert_eq!(r["kind"], "delay");
-        let (late, injected) = (count(r, "late"), count(r, "injected"));
-        assert!(injected >= 1, "{r}");
-        assert!(late >= injected && late <= injected + 1, "{r}");
-        assert!(r["recovered_at_s"].as_f64().is_some(), "{r}");
+        assert_eq!(r.kind, "delay");
+        let (late, injected) = (r.late, r.injected);
+        assert!(injected >= 1, "{r:?}");
+        assert!(late >= injected && late <= injected + 1, "{r:?}");
+        assert!(r.recovered_at_s.is_some(), "{r:?}");
     }
     // The policies: the VMC held the plan while the planner was late, stood safely while the
     // estimate was late beyond 20 ticks, and the stack came back to nominal each time.
-    let changes = s["mode_changes"].as_array().unwrap();
+    let changes = &s.supervisor.mode_changes;
     let entered = |mode: &str, from: f64, to: f64| {
-        changes.iter().any(|c| {
-            let t = c["at_s"].as_f64().unwrap();
-            c["to"] == mode && t >= from && t <= to
-        })
+        changes
+            .iter()
+            .any(|c| c.to == mode && c.at_s >= from && c.at_s <= to)
     };
     // In hold_plan within half a second of each late window's start (a natural miss just
     // before may have put it there already).
@@ -111,8 +100,8 @@ fn late_samples_are_all_detected_and_engage_their_policies() {
         changes
             .iter()
             .rev()
-            .find(|c| c["at_s"].as_f64().unwrap() <= t)
-            .map_or("nominal", |c| c["to"].as_str().unwrap())
+            .find(|c| c.at_s <= t)
+            .map_or("nominal", |c| c.to.as_str())
     };
     for at in [4.0, 6.0, 8.0] {
         let held = mode_at(at) == "hold_plan" || entered("hold_plan", at, at + 0.5);
@@ -128,7 +117,7 @@ fn late_samples_are_all_detected_and_engage_their_policies() {
     ] {
         assert!(
             ev.iter()
-                .any(|e| e["kind"] == kind && e["process"] == process),
+                .any(|e| e.event.kind() == kind && e.process == process),
             "no {kind} for {process}"
         );
     }
@@ -144,65 +133,59 @@ fn one_fault_of_each_kind_is_detected_and_the_robot_trots_on() {
     let run = run_launch("configs/launch/faults.ron", "rtfaults", &[]);
     assert!(run.output.status.success(), "{}", run.stderr());
     let s = run.summary();
-    assert_eq!(s["fell"], false, "fell at {}", s["fell_at_s"]);
+    assert!(!s.fell, "fell at {:?} s", s.fell_at_s);
     let f = faults(&s);
     assert_eq!(f.len(), 15, "{f:?}");
     for r in f {
-        let kind = r["kind"].as_str().unwrap();
-        assert!(r["detected_at_s"].as_f64().is_some(), "undetected: {r}");
-        assert!(r["recovered_at_s"].as_f64().is_some(), "unrecovered: {r}");
-        match kind {
+        assert!(r.detected_at_s.is_some(), "undetected: {r:?}");
+        assert!(r.recovered_at_s.is_some(), "unrecovered: {r:?}");
+        match r.kind.as_str() {
             // Injected = detected.
-            "drop" => assert_eq!(count(r, "missing"), count(r, "injected"), "{r}"),
+            "drop" => assert_eq!(r.missing, r.injected, "{r:?}"),
             "corrupt" => {
-                assert!(count(r, "injected") >= 1, "{r}");
-                assert_eq!(count(r, "rejected"), count(r, "injected"), "{r}");
+                assert!(r.injected >= 1, "{r:?}");
+                assert_eq!(r.rejected, r.injected, "{r:?}");
             }
-            "delay" => assert!(count(r, "late") >= count(r, "injected"), "{r}"),
-            "rogue" => assert_eq!(count(r, "rejected"), 5, "{r}"),
-            "kill" | "terminate" => assert_eq!(r["detected_by"], "exit", "{r}"),
-            "stall" => assert!(count(r, "detected") >= 1, "{r}"),
+            "delay" => assert!(r.late >= r.injected, "{r:?}"),
+            "rogue" => assert_eq!(r.rejected, 5, "{r:?}"),
+            "kill" | "terminate" => assert_eq!(r.detected_by, Some(Detection::Exit), "{r:?}"),
+            "stall" => assert!(r.detected >= 1, "{r:?}"),
             other => panic!("unexpected fault kind {other}"),
         }
     }
-    assert_eq!(s["restarts"]["planner"], 2);
+    let restarts = &s.supervisor.restarts;
+    assert_eq!(restarts["planner"], 2);
     // The killed VMC and estimator: each one's hot standby took over at once, the dead one
     // came back as the standby.
-    assert_eq!(s["restarts"]["estimator"], 1);
-    assert_eq!(s["restarts"]["vmc"], 1);
-    assert_eq!(s["standby_takeovers"], 2, "{}", s["incidents"]);
+    assert_eq!(restarts["estimator"], 1);
+    assert_eq!(restarts["vmc"], 1);
+    let incidents = &s.supervisor.incidents;
+    assert_eq!(s.supervisor.standby_takeovers, 2, "{incidents:?}");
     for process in ["vmc", "estimator"] {
-        let kill = s["incidents"]
-            .as_array()
-            .unwrap()
+        let kill = incidents
             .iter()
-            .find(|i| i["process"] == process)
+            .find(|i| i.process == process)
             .unwrap_or_else(|| panic!("the {process}'s incident"));
-        assert_eq!(kill["standby_took_over"], true, "{kill}");
-        assert!(kill["detection_ms"].as_f64().unwrap() < 20.0, "{kill}");
+        assert!(kill.standby_took_over, "{kill:?}");
+        assert!(kill.detection_ms.expect("detection_ms") < 20.0, "{kill:?}");
     }
     let v = mean_forward_mps(&run, 39.0, 42.5);
     assert!((v - 0.3).abs() < 0.08, "{v} m/s after the VMC's kill");
     // The estimator's standby drove on: no safe stand for its death at 43 s.
-    let safe_stands: Vec<_> = s["mode_changes"]
-        .as_array()
-        .unwrap()
+    let safe_stands: Vec<_> = s
+        .supervisor
+        .mode_changes
         .iter()
-        .filter(|m| m["to"] == "safe_stand" && m["at_s"].as_f64().unwrap() >= 42.9)
+        .filter(|m| m.to == "safe_stand" && m.at_s >= 42.9)
         .collect();
     assert!(safe_stands.is_empty(), "{safe_stands:?}");
     // Corrupted commands never became torques: the sim refused each one.
     let vmc_corrupt: u64 = f
         .iter()
-        .filter(|r| r["kind"] == "corrupt" && r["process"] == "vmc")
-        .map(|r| count(r, "injected"))
+        .filter(|r| r.kind == "corrupt" && r.process == "vmc")
+        .map(|r| r.injected)
         .sum();
-    assert!(
-        s["process_figures"]["sim"]["rejected_samples"]
-            .as_u64()
-            .unwrap()
-            >= vmc_corrupt
-    );
+    assert!(s.process_counters["sim"].rejected_samples >= vmc_corrupt);
     let v = mean_forward_mps(&run, 44.5, 48.0);
     assert!((v - 0.3).abs() < 0.08, "{v} m/s after the last restart");
     assert_clean(&run);

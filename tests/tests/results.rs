@@ -39,14 +39,8 @@ fn the_mcap_log_holds_every_service_with_its_messages() {
         *counts.entry(topic).or_default() += 1;
     }
     // Every service of the stack, with as many messages as the summary says.
-    let expected: BTreeMap<String, u64> = s["mcap"]["messages"]
-        .as_object()
-        .expect("mcap.messages")
-        .iter()
-        .map(|(k, v)| (k.clone(), v.as_u64().unwrap()))
-        .collect();
-    assert_eq!(counts, expected);
-    let ticks = s["ticks"].as_u64().unwrap();
+    assert_eq!(counts, s.mcap.messages);
+    let ticks = s.ticks;
     for (topic, at_least) in [
         ("/sim/ground_truth", ticks + 1),
         ("/sim/sensors", ticks),
@@ -63,10 +57,10 @@ fn the_mcap_log_holds_every_service_with_its_messages() {
             "{topic}: {n} messages, expected at least {at_least}"
         );
     }
-    assert_eq!(counts["/vmc/command"], s["commands_seen"].as_u64().unwrap());
+    assert_eq!(counts["/vmc/command"], s.supervisor.commands_seen);
     // Nothing fell out of the supervisor's buffers: every tick's sensors and truth are there.
-    assert_eq!(s["mcap"]["lost"]["/sim/sensors"], 0, "{}", s["mcap"]);
-    assert_eq!(s["mcap"]["lost"]["/sim/ground_truth"], 0, "{}", s["mcap"]);
+    assert_eq!(s.mcap.lost["/sim/sensors"], 0, "{:?}", s.mcap);
+    assert_eq!(s.mcap.lost["/sim/ground_truth"], 0, "{:?}", s.mcap);
     assert_clean(&run);
 }
 
@@ -104,7 +98,7 @@ fn the_replay_page_draws_the_robot_in_headless_chromium() {
     let run = run_launch("configs/launch/trot_in_place.ron", "replay", &[]);
     assert!(run.output.status.success(), "{}", run.stderr());
     let s = run.summary();
-    let frames = s["replay"]["frames"].as_u64().expect("replay.frames");
+    let frames = s.replay.frames;
     // 50 frames per second of the measured window.
     assert!(frames >= 50 * 15, "{frames} frames");
     let page = run.out.join("replay.html");

@@ -4,8 +4,8 @@
 use crate::common::*;
 use serde_json::Value;
 
-fn events_of<'a>(events: &'a [Value], kind: &str) -> Vec<&'a Value> {
-    events.iter().filter(|e| e["kind"] == kind).collect()
+fn events_of<'a>(events: &'a [EventLine], kind: &str) -> Vec<&'a EventLine> {
+    events.iter().filter(|e| e.event.kind() == kind).collect()
 }
 
 #[test]
@@ -20,14 +20,14 @@ fn a_hot_swap_changes_the_velocity_and_no_tick_lacks_a_plan() {
         "two runs of hot_swap.ron differ"
     );
     let s = run.summary();
-    assert_eq!(s["fell"], false, "fell at {}", s["fell_at_s"]);
-    let swaps = s["swaps"].as_array().expect("swaps");
+    assert!(!s.fell, "fell at {:?} s", s.fell_at_s);
+    let swaps = &s.supervisor.swaps;
     assert_eq!(swaps.len(), 1, "{swaps:?}");
     let sw = &swaps[0];
-    assert_eq!(sw["outcome"], "completed", "{sw}");
-    assert_eq!(sw["from_instance"], 0);
-    assert_eq!(sw["to_instance"], 1);
-    let switch_s = sw["switch_tick"].as_u64().expect("switch tick") as f64 * 0.001;
+    assert_eq!(sw.outcome, SwapOutcome::Completed, "{sw:?}");
+    assert_eq!(sw.from_instance, 0);
+    assert_eq!(sw.to_instance, 1);
+    let switch_s = sw.switch_tick.expect("switch tick") as f64 * 0.001;
     // At the first plan boundary after the warm-up (0.2 s) from the swap at 10 s.
     assert!(
         (10.2..10.25).contains(&switch_s),
@@ -35,11 +35,8 @@ fn a_hot_swap_changes_the_velocity_and_no_tick_lacks_a_plan() {
     );
     // Every command had a valid plan, before, during and after the switch; the supervisor saw
     // every command.
-    assert_eq!(s["ticks_without_valid_plan"], 0);
-    assert_eq!(
-        s["commands_seen"].as_u64(),
-        s["ticks"].as_u64().map(|t| t + 1)
-    );
+    assert_eq!(s.supervisor.ticks_without_valid_plan, 0);
+    assert_eq!(s.supervisor.commands_seen, s.ticks + 1);
     // The velocity follows the new planner's cap.
     let before = mean_forward_mps(&run, 5.0, 10.0);
     let after = mean_forward_mps(&run, switch_s + 4.0, 30.0);
@@ -49,18 +46,18 @@ fn a_hot_swap_changes_the_velocity_and_no_tick_lacks_a_plan() {
     let ev = events(&run);
     let stopped: Vec<_> = events_of(&ev, "stopped")
         .into_iter()
-        .filter(|e| e["process"] == "planner" && e["instance"] == 0)
+        .filter(|e| e.process == "planner" && matches!(e.event, Event::Stopped { instance: 0, .. }))
         .collect();
     assert_eq!(stopped.len(), 1, "{ev:?}");
-    assert!(stopped[0]["sim_time_s"].as_f64().unwrap() < switch_s + 2.0);
+    assert!(stopped[0].sim_time_s < switch_s + 2.0);
     // The new planner planned at 200 Hz from its start to the end of the run.
     let expected = (30.0 - switch_s) * 200.0;
-    let cycles = s["process_figures"]["planner1"]["cycles"].as_u64().unwrap() as f64;
+    let cycles = s.process_counters["planner1"].cycles as f64;
     assert!(
         cycles > 0.9 * expected,
         "{cycles} plans, {expected} expected"
     );
-    assert_eq!(s["restarts"]["planner"], 0);
+    assert_eq!(s.supervisor.restarts["planner"], 0);
     assert_clean(&run);
     assert_clean(&again);
 }
@@ -103,18 +100,12 @@ fn a_swap_to_a_planner_that_never_becomes_ready_is_rolled_back() {
     assert!(ok, "{text}");
     let run = bg.finish();
     let s = run.summary();
-    assert_eq!(s["outcome"], "stopped", "{}", run.stderr());
-    assert_eq!(s["fell"], false, "fell at {}", s["fell_at_s"]);
-    let sw = &s["swaps"][0];
-    assert_eq!(sw["outcome"], "rolled_back", "{sw}");
-    assert!(
-        sw["reason"]
-            .as_str()
-            .unwrap()
-            .contains("did not become ready"),
-        "{sw}"
-    );
-    assert_eq!(s["ticks_without_valid_plan"], 0);
+    assert_eq!(s.outcome, Outcome::Stopped, "{}", run.stderr());
+    assert!(!s.fell, "fell at {:?} s", s.fell_at_s);
+    let sw = &s.supervisor.swaps[0];
+    assert_eq!(sw.outcome, SwapOutcome::RolledBack, "{sw:?}");
+    assert!(sw.reason.contains("did not become ready"), "{sw:?}");
+    assert_eq!(s.supervisor.ticks_without_valid_plan, 0);
     // The trot went on at its speed through the attempt (the scenario turns from 20 s on).
     let v = mean_forward_mps(&run, 5.0, t_stop.min(20.0));
     assert!((v - 0.3).abs() < 0.03, "{v} m/s");
@@ -133,25 +124,22 @@ fn killed_processes_are_detected_restarted_and_the_trot_resumes() {
         "two runs of kill_and_restart.ron differ"
     );
     let s = run.summary();
-    assert_eq!(s["fell"], false, "fell at {}", s["fell_at_s"]);
-    let incidents = s["incidents"].as_array().expect("incidents");
-    let names: Vec<&str> = incidents
-        .iter()
-        .map(|i| i["process"].as_str().unwrap())
-        .collect();
+    assert!(!s.fell, "fell at {:?} s", s.fell_at_s);
+    let incidents = &s.supervisor.incidents;
+    let names: Vec<&str> = incidents.iter().map(|i| i.process.as_str()).collect();
     assert_eq!(names, ["vmc", "estimator", "planner"]);
     for (i, at) in incidents.iter().zip([6.0, 12.0, 18.0]) {
-        assert!(i["cause"].as_str().unwrap().contains("SIGKILL"), "{i}");
-        assert_eq!(i["restarted"], true, "{i}");
-        let detected = i["detected_at_s"].as_f64().unwrap();
-        assert!((at..at + 0.05).contains(&detected), "{i}");
+        assert!(i.cause.contains("SIGKILL"), "{i:?}");
+        assert!(i.restarted, "{i:?}");
+        let detected = i.detected_at_s;
+        assert!((at..at + 0.05).contains(&detected), "{i:?}");
         // Timed from the kill the supervisor sent; its figures go in the closing note.
-        assert!(i["detection_ms"].as_f64().unwrap() >= 0.0, "{i}");
-        let recovered = i["recovered_at_s"].as_f64().expect("recovered");
-        assert!(recovered >= detected && recovered < detected + 0.5, "{i}");
+        assert!(i.detection_ms.expect("detection_ms") >= 0.0, "{i:?}");
+        let recovered = i.recovered_at_s.expect("recovered");
+        assert!(recovered >= detected && recovered < detected + 0.5, "{i:?}");
     }
     for p in ["vmc", "estimator", "planner"] {
-        assert_eq!(s["restarts"][p], 1, "{p}");
+        assert_eq!(s.supervisor.restarts[p], 1, "{p}");
     }
     // The trot resumed after the last restart.
     let v = mean_forward_mps(&run, 22.0, 30.0);
@@ -188,15 +176,70 @@ fn a_killed_sim_ends_the_run_cleanly_and_says_why() {
     let run = run_launch(path.to_str().unwrap(), "simkill", &[]);
     assert_eq!(run.output.status.code(), Some(1), "{}", run.stderr());
     let s = run.summary();
-    assert_eq!(s["outcome"], "failed");
-    let reason = s["reason"].as_str().unwrap();
+    assert_eq!(s.outcome, Outcome::Failed);
+    let reason = &s.reason;
     assert!(
         reason.contains("the sim exited") && reason.contains("SIGKILL"),
         "{reason}"
     );
     assert!(run.stderr().contains("the sim exited"), "{}", run.stderr());
     // Killed at the hold between ticks 2999 and 3000: its last ground truth is tick 2999.
-    assert_eq!(s["ticks"], 2999, "ended at {} s", s["sim_time_s"]);
-    assert_eq!(s["faults"][0]["detected_by"], "exit");
+    assert_eq!(s.ticks, 2999, "ended at {} s", s.sim_time_s);
+    assert_eq!(
+        s.supervisor.faults[0].detected_by,
+        Some(results::Detection::Exit)
+    );
+    assert_clean(&run);
+}
+
+#[test]
+fn a_recording_whose_writes_fail_mid_run_is_reported_and_the_run_goes_on() {
+    // From 3 s of sim time on, the supervisor's files may not grow beyond 1 MiB (RLIMIT_FSIZE,
+    // set from outside as a full disk would come): truth.csv is past it by then, run.mcap gets
+    // there later, and their writes fail (EFBIG).
+    let mut bg = Background::start("configs/launch/trot_forward_0_1.ron", "fsize");
+    bg.wait_for_sim_time(3.0);
+    let limit = libc::rlimit {
+        rlim_cur: 1 << 20,
+        rlim_max: 1 << 20,
+    };
+    // SAFETY: prlimit(2) on this test's own child, with a valid rlimit and no old-limit output.
+    let set = unsafe {
+        libc::prlimit(
+            bg.pid() as libc::pid_t,
+            libc::RLIMIT_FSIZE,
+            &limit,
+            std::ptr::null_mut(),
+        )
+    };
+    assert_eq!(set, 0, "prlimit: {}", std::io::Error::last_os_error());
+    let run = bg.finish();
+    assert!(run.output.status.success(), "{}", run.stderr());
+    // The run went to its end on the sim's clock, and its figures come from the samples.
+    let s = run.summary();
+    assert_eq!(s.outcome, Outcome::Completed);
+    assert!(!s.fell, "fell at {:?} s", s.fell_at_s);
+    assert_eq!(s.ticks, 22_000);
+    assert_eq!(s.supervisor.commands_seen, s.ticks + 1);
+    let v = locomotion(&s).velocity.mean_forward_mps;
+    assert!((v - 0.1).abs() <= 0.01, "{v} m/s");
+    // The error is in the summary, in events.jsonl and on stderr.
+    let failed = &s.recording.first_errors;
+    assert!(failed.contains_key("truth.csv"), "{:?}", s.recording);
+    assert!(s.recording.errors >= 1);
+    let reported = run.events().into_iter().any(|e| {
+        matches!(&e.event, Event::RecordingError { file, .. } if file == "truth.csv")
+            && e.sim_time_s >= 3.0
+    });
+    assert!(reported, "no recording_error event for truth.csv");
+    assert!(
+        run.stderr().contains("writing truth.csv failed"),
+        "{}",
+        run.stderr()
+    );
+    // truth.csv was abandoned at its first failed write: it ends early (a hole at its end),
+    // while the summary's figures cover every tick.
+    let lines = String::from_utf8_lossy(&run.truth()).lines().count() as u64;
+    assert!(lines < s.ticks / 2, "{lines} lines of truth.csv for {} ticks", s.ticks);
     assert_clean(&run);
 }

@@ -37,7 +37,16 @@ struct Cli {
 }
 
 fn main() -> ExitCode {
-    runtime::process_main("estimator", || run(Cli::parse()))
+    runtime::check::main_with_check("estimator", check, || run(Cli::parse()))
+}
+
+/// `estimator --check-config FILE`: the mode goes in the run's summary.
+fn check(config: &std::path::Path, _: &[String]) -> Result<runtime::ConfigFacts> {
+    let cfg = EstimatorConfig::load(config)?;
+    Ok(runtime::ConfigFacts {
+        estimator_mode: Some(cfg.mode.name().to_owned()),
+        ..Default::default()
+    })
 }
 
 /// What one tick produced.

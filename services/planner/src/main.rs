@@ -26,7 +26,20 @@ struct Cli {
 }
 
 fn main() -> ExitCode {
-    runtime::process_main("planner", || run(Cli::parse()))
+    runtime::check::main_with_check("planner", check, || run(Cli::parse()))
+}
+
+/// `planner --check-config FILE`: the plan period the deadlines judge, and the gait cycle of
+/// eq. (38)'s stability figure.
+fn check(config: &std::path::Path, _: &[String]) -> Result<runtime::ConfigFacts> {
+    let p = PlannerConfig::load(config)?;
+    Ok(runtime::ConfigFacts {
+        planner: Some(runtime::check::PlannerFacts {
+            period_s: 1.0 / p.rate_hz,
+            gait_cycle_s: p.stance_s + p.swing_s,
+        }),
+        ..Default::default()
+    })
 }
 
 fn run(cli: Cli) -> Result<()> {

@@ -5,6 +5,7 @@
 
 mod description;
 mod kinematics;
+pub mod leg_gait;
 
 pub use description::{
     Home, JointLimits, LegGeometry, LinkInertia, RobotDescription, TrunkDescription,

@@ -7,6 +7,7 @@
 //! on which a process leaves its loop and drops its ports, so nothing is left behind.
 
 pub mod args;
+pub mod check;
 pub mod domain;
 pub mod faults;
 pub mod ports;
@@ -15,6 +16,7 @@ pub mod realtime;
 pub mod status;
 
 pub use args::{ClockMode, ProcessArgs};
+pub use check::ConfigFacts;
 pub use domain::Domain;
 pub use faults::{Action, Faults};
 pub use iceoryx2;

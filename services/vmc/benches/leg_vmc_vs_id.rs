@@ -23,13 +23,13 @@ fn bench(c: &mut Criterion) {
     let gravity = Vector3::new(0.0, 0.0, -GRAVITY_MPS2);
     c.bench_function("leg law: VMC (target + Jᵀ F)", |b| {
         b.iter(|| {
-            let target = leg_test::gait_target(&cfg.file, home, black_box(t));
+            let target = leg_test::gait_target(&cfg.gait, home, black_box(t));
             leg_test::vmc_torques(&cfg.vmc, &kin, &target, black_box(&q), black_box(&qd))
         })
     });
     c.bench_function("leg law: inverse dynamics (target + IK + RNEA)", |b| {
         b.iter(|| {
-            let target = leg_test::gait_target(&cfg.file, home, black_box(t));
+            let target = leg_test::gait_target(&cfg.gait, home, black_box(t));
             leg_test::id_torques(
                 &cfg.file.id,
                 &kin,

@@ -15,6 +15,7 @@ use serde::Deserialize;
 use shm_types::{JOINTS_PER_LEG, Leg};
 
 use crate::VmcConfig;
+pub use robot_model::leg_gait::{FootTarget, LegGait, gait_target, joint_target};
 
 /// Inverse-dynamics tracking gains: the joint error obeys ë + 2ζω ė + ω² e = 0.
 #[derive(Clone, Debug, Deserialize, PartialEq)]
@@ -85,10 +86,24 @@ impl Validate for LegTestFile {
     }
 }
 
+impl LegTestFile {
+    pub fn gait(&self) -> LegGait {
+        LegGait {
+            step_length_m: self.step_length_m,
+            step_height_m: self.step_height_m,
+            swing_s: self.swing_s,
+            stance_s: self.stance_s,
+            start_s: self.start_s,
+        }
+    }
+}
+
 /// The leg test's settings, with the VMC's.
 #[derive(Clone, Debug)]
 pub struct LegTestConfig {
     pub file: LegTestFile,
+    /// The file's gait.
+    pub gait: LegGait,
     pub vmc: VmcConfig,
     pub vmc_leg: Leg,
     pub id_leg: Leg,
@@ -108,62 +123,12 @@ impl LegTestConfig {
             unreachable!("validated leg names")
         };
         Ok(Self {
+            gait: file.gait(),
             file,
             vmc,
             vmc_leg,
             id_leg,
         })
-    }
-}
-
-/// Where a foot should be, relative to its hip roll joint, trunk frame.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct FootTarget {
-    pub position: Vector3<f64>,
-    pub velocity: Vector3<f64>,
-    pub acceleration: Vector3<f64>,
-}
-
-/// The cycloid time law of eq. (23) over `duration_s`: (s, ṡ, s̈) at `t_s`, s from 0 to 1.
-fn cycloid_law(t_s: f64, duration_s: f64) -> (f64, f64, f64, f64) {
-    use std::f64::consts::TAU;
-    let phi = TAU * (t_s / duration_s).clamp(0.0, 1.0);
-    let (sin, cos) = phi.sin_cos();
-    let s = (phi - sin) / TAU;
-    let ds = (1.0 - cos) / duration_s;
-    let dds = TAU * sin / (duration_s * duration_s);
-    (s, ds, dds, phi)
-}
-
-/// The gait of the test: from `home` (the foot's home position from the hip), a swing of S
-/// forward with lift H over T_sw, then back to `home` over T_sp, repeated from `start_s`.
-pub fn gait_target(cfg: &LegTestFile, home: Vector3<f64>, t_s: f64) -> FootTarget {
-    let rest = FootTarget {
-        position: home,
-        velocity: Vector3::zeros(),
-        acceleration: Vector3::zeros(),
-    };
-    if t_s < cfg.start_s {
-        return rest;
-    }
-    let cycle_s = cfg.swing_s + cfg.stance_s;
-    let tau = (t_s - cfg.start_s) % cycle_s;
-    let (sl, h) = (cfg.step_length_m, cfg.step_height_m);
-    if tau < cfg.swing_s {
-        let (s, ds, dds, phi) = cycloid_law(tau, cfg.swing_s);
-        let w = std::f64::consts::TAU / cfg.swing_s;
-        FootTarget {
-            position: home + Vector3::new(sl * s, 0.0, h * (1.0 - phi.cos()) / 2.0),
-            velocity: Vector3::new(sl * ds, 0.0, h * w * phi.sin() / 2.0),
-            acceleration: Vector3::new(sl * dds, 0.0, h * w * w * phi.cos() / 2.0),
-        }
-    } else {
-        let (s, ds, dds, _) = cycloid_law(tau - cfg.swing_s, cfg.stance_s);
-        FootTarget {
-            position: home + Vector3::new(sl * (1.0 - s), 0.0, 0.0),
-            velocity: Vector3::new(-sl * ds, 0.0, 0.0),
-            acceleration: Vector3::new(-sl * dds, 0.0, 0.0),
-        }
     }
 }
 
@@ -314,25 +279,6 @@ pub fn id_torques(
     Some(dynamics.inverse_dynamics(q, qd, &qdd_ref, gravity_mps2))
 }
 
-type JointVector = [f64; JOINTS_PER_LEG];
-
-/// The joint trajectory of a foot target: (q_d, q̇_d, q̈_d).
-pub fn joint_target(
-    kin: &LegKinematics,
-    target: &FootTarget,
-) -> Option<(JointVector, JointVector, JointVector)> {
-    let q_d = kin.inverse(&(kin.hip_m + target.position)).ok()?;
-    let j = kin.jacobian(&q_d);
-    let j_inv = j.try_inverse()?;
-    let qd_d = j_inv * target.velocity;
-    // J̇ q̇ by a directional difference of the Jacobian along q̇_d.
-    let h = 1e-6;
-    let q_ahead: JointVector = std::array::from_fn(|i| q_d[i] + h * qd_d[i]);
-    let jdot_qd = (kin.jacobian(&q_ahead) - j) / h * qd_d;
-    let qdd_d = j_inv * (target.acceleration - jdot_qd);
-    Some((q_d, qd_d.into(), qdd_d.into()))
-}
-
 /// Joint PD towards `q_ref`.
 pub fn hold_torques(
     gains: &HoldGains,
@@ -346,6 +292,8 @@ pub fn hold_torques(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    type JointVector = [f64; JOINTS_PER_LEG];
 
     const G: Vector3<f64> = Vector3::new(0.0, 0.0, -shm_types::GRAVITY_MPS2);
 
@@ -439,15 +387,15 @@ mod tests {
     fn the_gait_is_continuous_and_its_derivatives_match() {
         let cfg = config();
         let home = Vector3::new(0.0, 0.08, -0.25);
-        let f = &cfg.file;
+        let (f, g) = (&cfg.file, &cfg.gait);
         let end = f.start_s + 2.0 * (f.swing_s + f.stance_s);
         let mut t = f.start_s - 0.1;
         while t < end {
             let (a, b) = (
-                gait_target(f, home, t - 1e-6),
-                gait_target(f, home, t + 1e-6),
+                gait_target(g, home, t - 1e-6),
+                gait_target(g, home, t + 1e-6),
             );
-            let mid = gait_target(f, home, t);
+            let mid = gait_target(g, home, t);
             assert!((b.position - a.position).norm() < 1e-5, "jump at {t}");
             let v = (b.position - a.position) / 2e-6;
             assert!((v - mid.velocity).norm() < 1e-4, "velocity at {t}");
@@ -462,7 +410,7 @@ mod tests {
             }
             t += 0.0137;
         }
-        let top = gait_target(f, home, f.start_s + f.swing_s / 2.0);
+        let top = gait_target(g, home, f.start_s + f.swing_s / 2.0);
         assert!((top.position.z - (home.z + f.step_height_m)).abs() < 1e-12);
         assert!((top.position.x - (home.x + f.step_length_m / 2.0)).abs() < 1e-12);
     }
@@ -473,14 +421,14 @@ mod tests {
         let kin = LegKinematics::new(&robot(), Leg::RF);
         let home = kin.foot_from_hip(&robot().home.q_rad);
         let t = cfg.file.start_s + 0.3;
-        let target = gait_target(&cfg.file, home, t);
+        let target = gait_target(&cfg.gait, home, t);
         let (q, qd, qdd) = joint_target(&kin, &target).unwrap();
         assert!((kin.foot_from_hip(&q) - target.position).norm() < 1e-9);
         assert!((kin.jacobian(&q) * Vector3::from(qd) - target.velocity).norm() < 1e-9);
         // p̈ = J q̈ + J̇ q̇, checked along the trajectory.
         let h = 1e-5;
-        let ahead = joint_target(&kin, &gait_target(&cfg.file, home, t + h)).unwrap();
-        let behind = joint_target(&kin, &gait_target(&cfg.file, home, t - h)).unwrap();
+        let ahead = joint_target(&kin, &gait_target(&cfg.gait, home, t + h)).unwrap();
+        let behind = joint_target(&kin, &gait_target(&cfg.gait, home, t - h)).unwrap();
         for (i, a) in qdd.iter().enumerate() {
             assert!(((ahead.1[i] - behind.1[i]) / (2.0 * h) - a).abs() < 1e-3);
         }

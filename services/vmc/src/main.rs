@@ -37,13 +37,31 @@ struct Cli {
 }
 
 fn main() -> ExitCode {
-    runtime::process_main("vmc", || {
+    runtime::check::main_with_check("vmc", check, || {
         let cli = Cli::parse();
         if cli.leg_test {
             run_leg_test(cli)
         } else {
             run(cli)
         }
+    })
+}
+
+/// `vmc --check-config FILE [--leg-test]`: a VMC config, or the leg test's (whose gait and
+/// legs the supervisor measures the tracking against).
+fn check(config: &std::path::Path, args: &[String]) -> Result<runtime::ConfigFacts> {
+    if !args.iter().any(|a| a == "--leg-test") {
+        VmcConfig::load(config)?;
+        return Ok(runtime::ConfigFacts::default());
+    }
+    let cfg = vmc::leg_test::LegTestConfig::load(config)?;
+    Ok(runtime::ConfigFacts {
+        leg_test: Some(runtime::check::LegTestFacts {
+            gait: cfg.gait,
+            vmc_leg: cfg.vmc_leg.name().to_owned(),
+            id_leg: cfg.id_leg.name().to_owned(),
+        }),
+        ..Default::default()
     })
 }
 
@@ -286,7 +304,7 @@ fn run_leg_test(cli: Cli) -> Result<()> {
             }
         }
         let vmc_started = Instant::now();
-        let target = leg_test::gait_target(&cfg.file, home_foot(vmc_leg), t);
+        let target = leg_test::gait_target(&cfg.gait, home_foot(vmc_leg), t);
         let tau_vmc = leg_test::vmc_torques(
             &cfg.vmc,
             kin.leg(vmc_leg),
@@ -296,7 +314,7 @@ fn run_leg_test(cli: Cli) -> Result<()> {
         );
         let vmc_ns = vmc_started.elapsed().as_nanos() as u64;
         let id_started = Instant::now();
-        let target = leg_test::gait_target(&cfg.file, home_foot(id_leg), t);
+        let target = leg_test::gait_target(&cfg.gait, home_foot(id_leg), t);
         // A target without a joint solution: the leg holds home (counted as a late input).
         let tau_id = leg_test::id_torques(
             &cfg.file.id,

@@ -5,14 +5,15 @@
 use std::path::PathBuf;
 
 use anyhow::Result;
-use serde_json::json;
 use shm_types::ProducerKind;
 
 use super::Supervisor;
 use crate::children::Life;
 use crate::ctl::{self, Pending};
+use crate::events::Event;
 use crate::launch::Fault;
 use crate::lockstep::Expected;
+use results::SwapOutcome;
 
 /// What the deadline policies and the sim's watchdog say, as the system mode sees them. In
 /// real time: as they are; in lockstep: as they were a window before the last hold (every
@@ -194,9 +195,10 @@ impl Supervisor<'_> {
                     let result = self.inject(&process, fault);
                     if let Err(e) = &result {
                         self.log.log(
-                            "fault_refused",
                             &process,
-                            json!({"reason": format!("{e:#}")}),
+                            Event::FaultRefused {
+                                reason: format!("{e:#}"),
+                            },
                         );
                     }
                     if let Some(a) = answer {
@@ -214,9 +216,10 @@ impl Supervisor<'_> {
                 } => {
                     if let Err(e) = self.begin_swap(&process, config, program, answer) {
                         self.log.log(
-                            "swap_refused",
                             &process,
-                            json!({"reason": format!("{e:#}")}),
+                            Event::SwapRefused {
+                                reason: format!("{e:#}"),
+                            },
                         );
                     }
                 }
@@ -289,9 +292,11 @@ impl Supervisor<'_> {
             self.control.active_from_tick = at;
             let plans = sw.valid_plans;
             self.log.log(
-                "swap_switching",
                 "planner",
-                json!({"at_tick": at, "warmup_plans": plans}),
+                Event::SwapSwitching {
+                    at_tick: at,
+                    warmup_plans: plans,
+                },
             );
             self.deadlines.planner_changed();
             self.publish_control()?;
@@ -301,7 +306,7 @@ impl Supervisor<'_> {
                 sw.valid_plans
             );
             self.children.request_stop(sw.candidate);
-            self.end_swap(sw, "rolled_back", why);
+            self.end_swap(sw, SwapOutcome::RolledBack, why);
         }
         Ok(true)
     }

@@ -6,6 +6,9 @@
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
+#[allow(unused_imports)]
+pub use results::{Event, EventLine, Outcome, Summary, SwapOutcome};
+
 /// The workspace root.
 pub fn root() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
@@ -38,15 +41,19 @@ pub struct Run {
 }
 
 impl Run {
-    pub fn summary(&self) -> serde_json::Value {
-        let text = std::fs::read_to_string(self.out.join("summary.json")).unwrap_or_else(|e| {
+    /// The run's summary.json, typed: a field the supervisor no longer writes fails here.
+    pub fn summary(&self) -> Summary {
+        Summary::read(&self.out).unwrap_or_else(|e| {
             panic!(
-                "no summary.json in {} ({e}); stderr:\n{}",
-                self.out.display(),
+                "{e:#}; stderr:\n{}",
                 String::from_utf8_lossy(&self.output.stderr)
             )
-        });
-        serde_json::from_str(&text).expect("summary.json is JSON")
+        })
+    }
+
+    /// The run's events.jsonl, typed.
+    pub fn events(&self) -> Vec<EventLine> {
+        results::read_events(&self.out).unwrap_or_else(|e| panic!("{e:#}"))
     }
 
     pub fn stderr(&self) -> String {
@@ -290,10 +297,20 @@ pub fn mean_forward_mps(run: &Run, from: f64, to: f64) -> f64 {
 }
 
 /// The run's events.jsonl.
-pub fn events(run: &Run) -> Vec<serde_json::Value> {
-    std::fs::read_to_string(run.out.join("events.jsonl"))
-        .expect("events.jsonl")
-        .lines()
-        .map(|l| serde_json::from_str(l).expect("an event is JSON"))
-        .collect()
+pub fn events(run: &Run) -> Vec<EventLine> {
+    run.events()
+}
+
+/// The summary's locomotion figures (present once the measurement window began).
+pub fn locomotion(s: &Summary) -> &results::Locomotion {
+    s.locomotion
+        .as_ref()
+        .unwrap_or_else(|| panic!("no locomotion figures in {s:?}"))
+}
+
+/// The summary's estimator figures.
+pub fn estimator(s: &Summary) -> &results::EstimatorFigures {
+    s.estimator
+        .as_ref()
+        .unwrap_or_else(|| panic!("no estimator figures in {s:?}"))
 }

@@ -12,8 +12,8 @@ use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result, bail};
+use results::Summary;
 use serde::Serialize;
-use serde_json::Value;
 
 use crate::plot::{self, Axis, Panel, Series};
 
@@ -61,65 +61,44 @@ fn paper(scenario: &str, run: &str) -> &'static str {
     }
 }
 
-fn f(v: &Value) -> Option<f64> {
-    v.as_f64()
-}
-
-fn pair(v: &Value) -> Option<[f64; 2]> {
-    Some([v.get(0)?.as_f64()?, v.get(1)?.as_f64()?])
-}
-
-fn run_name(s: &Value, dir: &Path) -> String {
-    s["launch"]
-        .as_str()
-        .and_then(|l| Path::new(l).file_stem())
+fn run_name(s: &Summary, dir: &Path) -> String {
+    Path::new(&s.launch)
+        .file_stem()
         .map(|n| n.to_string_lossy().into_owned())
         .unwrap_or_else(|| dir.display().to_string())
 }
 
 impl Row {
-    fn of(dir: &Path, s: &Value) -> Self {
-        let leg = &s["leg_test"];
-        let both = |key: &str| Some([f(&leg["vmc"][key])?, f(&leg["id"][key])?]);
+    fn of(dir: &Path, s: &Summary) -> Self {
+        let loco = s.locomotion.as_ref();
+        let path = s.path_tracking.as_ref();
+        let leg = s.leg_test.as_ref();
         Row {
             run: run_name(s, dir),
-            scenario: s["scenario"].as_str().unwrap_or("?").to_owned(),
+            scenario: s.scenario.clone(),
             dir: dir.display().to_string(),
-            fell: s["fell"].as_bool().unwrap_or(true),
-            command_mps: f(&s["velocity"]["command_mps"]),
-            walking_speed_mps: f(&s["velocity"]["mean_forward_mps"]),
-            cot: f(&s["cot"]),
-            dynamic_stability: f(&s["dynamic_stability"]),
-            roll_rad: pair(&s["attitude_rad"]["roll"]),
-            pitch_rad: pair(&s["attitude_rad"]["pitch"]),
-            yaw_rad: pair(&s["attitude_rad"]["yaw"]),
-            velocity_rmse_mps: f(&s["velocity"]["rmse_mps"]),
-            lateral_deviation_m: f(&s["lateral_deviation_m"]),
-            path_lateral_steady_m: f(&s["path_tracking"]["lateral_steady_m"]),
-            path_forward_steady_m: f(&s["path_tracking"]["forward_steady_m"]),
-            path_attitude_error_rad: (|| {
-                let p = &s["path_tracking"];
-                Some([
-                    pair(&p["roll_error_rad"])?,
-                    pair(&p["pitch_error_rad"])?,
-                    pair(&p["yaw_error_rad"])?,
-                ])
-            })(),
-            segments_mps: s["segments"]
-                .as_array()
-                .map(|a| {
-                    a.iter()
-                        .filter_map(|g| {
-                            Some((
-                                g["name"].as_str()?.to_owned(),
-                                g["mean_forward_mps"].as_f64()?,
-                            ))
-                        })
-                        .collect()
-                })
-                .unwrap_or_default(),
-            leg_foot_rmse_m: both("foot_rmse_m"),
-            leg_compute_us: both("mean_compute_us"),
+            fell: s.fell,
+            command_mps: loco.map(|l| l.velocity.command_mps),
+            walking_speed_mps: loco.map(|l| l.velocity.mean_forward_mps),
+            cot: loco.and_then(|l| l.cot),
+            dynamic_stability: loco.and_then(|l| l.dynamic_stability),
+            roll_rad: loco.map(|l| l.attitude_rad.roll),
+            pitch_rad: loco.map(|l| l.attitude_rad.pitch),
+            yaw_rad: loco.map(|l| l.attitude_rad.yaw),
+            velocity_rmse_mps: loco.map(|l| l.velocity.rmse_mps),
+            lateral_deviation_m: Some(s.lateral_deviation_m),
+            path_lateral_steady_m: path.map(|p| p.lateral_steady_m),
+            path_forward_steady_m: path.map(|p| p.forward_steady_m),
+            path_attitude_error_rad: path
+                .map(|p| [p.roll_error_rad, p.pitch_error_rad, p.yaw_error_rad]),
+            segments_mps: s
+                .segments
+                .iter()
+                .flatten()
+                .map(|g| (g.name.clone(), g.mean_forward_mps))
+                .collect(),
+            leg_foot_rmse_m: leg.map(|l| [l.vmc.foot_rmse_m, l.id.foot_rmse_m]),
+            leg_compute_us: leg.map(|l| [l.vmc.mean_compute_us, l.id.mean_compute_us]),
         }
     }
 }
@@ -382,20 +361,20 @@ pub fn report(dirs: &[PathBuf], out: &Path) -> Result<Vec<PathBuf>> {
                 dir.display()
             )
         })?;
-        let s: Value =
-            serde_json::from_str(&text).with_context(|| format!("{}: not JSON", path.display()))?;
+        let s: Summary = serde_json::from_str(&text)
+            .with_context(|| format!("{}: not a summary", path.display()))?;
         let row = Row::of(dir, &s);
-        let series_path = dir.join(crate::record::SERIES_FILE);
+        let series_path = dir.join(supervisor::record::SERIES_FILE);
         if series_path.is_file() {
             let t = Table::read(&series_path)?;
-            if !t.col("sim_time_s").is_empty() && s["leg_test"].is_null() {
+            if !t.col("sim_time_s").is_empty() && s.leg_test.is_none() {
                 let png = out.join(format!("{}_motion.png", row.run));
                 motion_figure(&row.run, &t, &png)?;
                 written.push(png);
             }
             tables.insert(row.run.clone(), t);
         }
-        let leg_path = dir.join(crate::leg_test::SERIES_FILE);
+        let leg_path = dir.join(supervisor::leg_test::SERIES_FILE);
         if leg_path.is_file() {
             let png = out.join(format!("{}_tracking.png", row.run));
             leg_figure(&Table::read(&leg_path)?, &png)?;

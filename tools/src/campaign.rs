@@ -7,10 +7,10 @@ use std::path::{Path, PathBuf};
 use anyhow::{Context, Result};
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use serde_json::Value;
+use results::FaultRecord;
 
 use crate::CampaignArgs;
-use crate::RunArgs;
+use supervisor::RunArgs;
 
 /// The launch file a campaign's run is built from (its processes, deadlines and CPUs).
 const BASE_LAUNCH: &str = "configs/launch/realtime_trot.ron";
@@ -140,50 +140,39 @@ pub fn run(args: &CampaignArgs) -> Result<()> {
         bin_dir: args.bin_dir.clone(),
         in_process: false,
     };
-    let code = crate::run::main(run_args);
-    let text = std::fs::read_to_string(dir.join("run/summary.json"))
+    let code = crate::run(run_args);
+    let s = results::Summary::read(&dir.join("run"))
         .with_context(|| format!("the run wrote no summary (exit {code:?})"))?;
-    let s: Value = serde_json::from_str(&text)?;
-    let faults = s["faults"].as_array().cloned().unwrap_or_default();
-    let detected: Vec<&Value> = faults
+    let faults = &s.supervisor.faults;
+    let detected: Vec<&FaultRecord> = faults
         .iter()
-        .filter(|f| f["detected_at_s"].is_number())
+        .filter(|f| f.detected_at_s.is_some())
         .collect();
-    let recovered = faults
-        .iter()
-        .filter(|f| f["recovered_at_s"].is_number())
-        .count();
+    let recovered = faults.iter().filter(|f| f.recovered_at_s.is_some()).count();
+    let is_kill = |f: &FaultRecord| matches!(f.kind.as_str(), "kill" | "terminate");
     let mut times: Vec<f64> = detected
         .iter()
         .filter_map(|f| {
             // Kills and stalls from the signal; outputs faults from their first affected tick.
-            f["detection_sim_ms"]
-                .as_f64()
-                .filter(|_| !matches!(f["kind"].as_str(), Some("kill" | "terminate")))
-                .or(f["detection_ms"].as_f64())
+            f.detection_sim_ms
+                .filter(|_| !is_kill(f))
+                .or(f.detection_ms)
         })
         .collect();
     times.sort_by(f64::total_cmp);
     let mut kills: Vec<f64> = detected
         .iter()
-        .filter(|f| matches!(f["kind"].as_str(), Some("kill" | "terminate")))
-        .filter_map(|f| f["detection_ms"].as_f64())
+        .filter(|f| is_kill(f))
+        .filter_map(|f| f.detection_ms)
         .collect();
     kills.sort_by(f64::total_cmp);
     let leftover_files = runtime::Domain::new(&domain)?.leftover_files();
     let leftover_procs = processes_of(&domain);
     println!(
         "campaign: seed {}, {} faults over {} min, {} mode",
-        args.seed,
-        args.faults,
-        args.minutes,
-        s["mode"].as_str().unwrap_or("?")
+        args.seed, args.faults, args.minutes, s.mode
     );
-    println!(
-        "  run: {} ({})",
-        s["outcome"].as_str().unwrap_or("?"),
-        s["reason"].as_str().unwrap_or("")
-    );
+    println!("  run: {} ({})", s.outcome.as_str(), s.reason);
     println!(
         "  injected {}, detected {}, recovered {}",
         faults.len(),
@@ -203,16 +192,16 @@ pub fn run(args: &CampaignArgs) -> Result<()> {
         percentile(&kills, 0.99),
         kills.last().copied().unwrap_or(f64::NAN),
         kills.len(),
-        s["restarts"]
+        s.supervisor.restarts.values().sum::<u32>()
     );
-    println!("  fell: {} (at {})", s["fell"], s["fell_at_s"]);
+    println!("  fell: {} (at {:?} s)", s.fell, s.fell_at_s);
     println!(
         "  leaks: {} files, {} processes",
         leftover_files.len(),
         leftover_procs.len()
     );
-    for f in faults.iter().filter(|f| !f["detected_at_s"].is_number()) {
-        println!("  undetected: {f}");
+    for f in faults.iter().filter(|f| f.detected_at_s.is_none()) {
+        println!("  undetected: {f:?}");
     }
     println!("  details: {}", dir.join("run/summary.json").display());
     Ok(())

@@ -9,9 +9,9 @@
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result, bail, ensure};
-use serde_json::Value;
 
-use crate::{RateSweepArgs, RunArgs};
+use crate::RateSweepArgs;
+use supervisor::RunArgs;
 
 const BASE_SCENARIO: &str = "configs/scenarios/trot_60s.ron";
 /// The base files' control rate, Hz, and solver iterations.
@@ -101,7 +101,7 @@ pub fn run(args: &RateSweepArgs) -> Result<()> {
         let launch = write_run(&root, &dir, rate, args.seconds)?;
         let out = dir.join(format!("{rate:.0}hz"));
         eprintln!("rate-sweep: {rate:.0} Hz for {} s …", args.seconds);
-        crate::run::main(RunArgs {
+        crate::run(RunArgs {
             launch,
             out: Some(out.clone()),
             mode: Some(runtime::ClockMode::Realtime),
@@ -109,10 +109,8 @@ pub fn run(args: &RateSweepArgs) -> Result<()> {
             bin_dir: args.bin_dir.clone(),
             in_process: false,
         });
-        let path = out.join("summary.json");
-        let text = std::fs::read_to_string(&path)
-            .with_context(|| format!("the {rate:.0} Hz run wrote no {}", path.display()))?;
-        let s: Value = serde_json::from_str(&text)?;
+        let s = results::Summary::read(&out)
+            .with_context(|| format!("the {rate:.0} Hz run wrote no summary"))?;
         rows.push((rate, s));
     }
     println!(
@@ -121,25 +119,26 @@ pub fn run(args: &RateSweepArgs) -> Result<()> {
     println!("| ---: | --- | ---: | --- | ---: | ---: | --- |");
     let mut best = None;
     for (rate, s) in &rows {
-        let m = &s["deadline_misses"];
-        let miss = |p: &str| m[p].as_u64().unwrap_or(0);
+        let miss = |p: &str| s.supervisor.deadline_misses.get(p).copied().unwrap_or(0);
         let total = miss("estimator") + miss("planner") + miss("vmc");
-        let e2e = &s["latency_us"]["sensor_to_command"];
-        let f = |v: &Value| v.as_f64().unwrap_or(f64::NAN);
+        let e2e = s.latency_us.get("sensor_to_command");
+        let pick = |p: Option<&results::Percentiles>, f: fn(&results::Percentiles) -> f64| {
+            p.map_or(f64::NAN, f)
+        };
         println!(
             "| {rate:.0} | {total} ({} / {} / {}) | {} | {:.0} / {:.0} / {:.0} | {:.0} | {:.3} | {} |",
             miss("estimator"),
             miss("planner"),
             miss("vmc"),
-            s["late_commands"],
-            f(&e2e["p50"]),
-            f(&e2e["p99"]),
-            f(&e2e["max"]),
-            f(&s["compute_us"]["sim"]["p50"]),
-            f(&s["real_time_factor"]),
-            s["fell"],
+            s.late_commands,
+            pick(e2e, |p| p.p50),
+            pick(e2e, |p| p.p99),
+            pick(e2e, |p| p.max),
+            pick(s.compute_us.get("sim"), |p| p.p50),
+            s.real_time_factor,
+            s.fell,
         );
-        if total == 0 && s["late_commands"].as_u64() == Some(0) && s["fell"] == false {
+        if total == 0 && s.late_commands == 0 && !s.fell {
             best = Some(best.map_or(*rate, |b: f64| b.max(*rate)));
         }
     }

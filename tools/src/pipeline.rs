@@ -19,7 +19,8 @@ use runtime::ports::Qos;
 use runtime::{Domain, Inbox, Outbox, Received};
 use shm_types::{ProducerId, ProducerKind, Provenance, SensorSample, monotonic_ns};
 
-use crate::{BenchArgs, EchoArgs, RunArgs};
+use crate::{BenchArgs, EchoArgs};
+use supervisor::RunArgs;
 
 /// Priority and CPUs of the raw hop's two processes (as the stack's control chain).
 const RT_PRIORITY: u8 = 80;
@@ -143,7 +144,10 @@ fn raw_hop(args: &BenchArgs) -> Result<Histogram<u64>> {
 
 /// (3): the sim, estimator and VMC libraries on three threads over crossbeam channels, the sim
 /// paced at the scenario's rate: sensor → estimate → command hops.
-fn in_process(args: &BenchArgs, launch: &crate::launch::Launch) -> Result<[Histogram<u64>; 3]> {
+fn in_process(
+    args: &BenchArgs,
+    launch: &supervisor::launch::Launch,
+) -> Result<[Histogram<u64>; 3]> {
     use crossbeam::channel::bounded;
     let scenario = launch.scenario.clone();
     let robot = launch.robot.clone();
@@ -229,7 +233,7 @@ pub fn run(args: &BenchArgs) -> Result<()> {
         .parent()
         .map(PathBuf::from)
         .context("the supervisor's folder")?;
-    let launch = crate::launch::Launch::load(&args.launch, &bin_dir)?;
+    let launch = supervisor::launch::Launch::load(&args.launch, &bin_dir)?;
     eprintln!(
         "bench-pipeline: (1) raw iceoryx2 hop, {} pings at {} Hz",
         args.samples, args.rate_hz
@@ -242,7 +246,7 @@ pub fn run(args: &BenchArgs) -> Result<()> {
     let inproc = in_process(args, &launch)?;
     eprintln!("bench-pipeline: (2) the stack, {}", args.launch.display());
     let out = std::env::temp_dir().join(format!("qv-bench-pipeline-{}", std::process::id()));
-    let code = crate::run::main(RunArgs {
+    let code = crate::run(RunArgs {
         launch: args.launch.clone(),
         out: Some(out.clone()),
         mode: Some(runtime::ClockMode::Realtime),

@@ -14,8 +14,8 @@ use std::path::{Path, PathBuf};
 use anyhow::{Context, Result, bail};
 use hdrhistogram::Histogram;
 
-use crate::latency::{self, COMPUTE_FILE, HISTOGRAM_FILE, Percentiles};
 use crate::plot::{self, Axis, Panel, Series};
+use supervisor::latency::{self, COMPUTE_FILE, HISTOGRAM_FILE};
 
 /// The compute plot shows the largest value of each bin of this much sim time, s.
 const COMPUTE_BIN_S: f64 = 0.01;
@@ -102,27 +102,21 @@ impl Profile {
                 .or_default()
                 .push((t, us));
         }
-        let path = dir.join("summary.json");
-        let summary: serde_json::Value = serde_json::from_str(&read(&path)?)
-            .with_context(|| format!("{}: not JSON", path.display()))?;
-        let budgets_us = summary["deadlines"]
-            .as_object()
-            .map(|d| {
-                d.iter()
-                    .filter_map(|(p, v)| Some((p.clone(), v["budget_us"].as_f64()?)))
-                    .collect()
-            })
-            .unwrap_or_default();
-        let period_us = match (summary["sim_time_s"].as_f64(), summary["ticks"].as_f64()) {
-            (Some(t), Some(n)) if n > 0.0 => Some(t / n * 1e6),
-            _ => None,
-        };
+        let summary = results::Summary::read(dir)?;
+        let budgets_us = summary
+            .supervisor
+            .deadlines
+            .iter()
+            .map(|(p, m)| (p.clone(), m.budget_us))
+            .collect();
+        let period_us =
+            (summary.ticks > 0).then(|| summary.sim_time_s / summary.ticks as f64 * 1e6);
         Ok(Self {
             hops,
             compute,
             compute_series,
             budgets_us,
-            realtime: summary["mode"].as_str() == Some("realtime"),
+            realtime: summary.mode == "realtime",
             period_us,
         })
     }
@@ -143,7 +137,7 @@ impl Profile {
                 "| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: |"
             );
             for (name, h) in hists {
-                let p = Percentiles::of(h);
+                let p = supervisor::latency::percentiles(h);
                 let _ = writeln!(
                     out,
                     "| {name} | {} | {:.1} | {:.1} | {:.1} | {:.1} | {:.1} | {:.1} |",

@@ -6,11 +6,12 @@ use std::path::PathBuf;
 
 use anyhow::{Context, Result, ensure};
 
-use crate::{BenchLockstepArgs, RunArgs};
+use crate::BenchLockstepArgs;
+use supervisor::RunArgs;
 
 /// One run's real-time factor and trace.
 fn run_once(args: &BenchLockstepArgs, in_process: bool, out: PathBuf) -> Result<(f64, Vec<u8>)> {
-    let code = crate::run::main(RunArgs {
+    let code = crate::run(RunArgs {
         launch: args.launch.clone(),
         out: Some(out.clone()),
         mode: Some(runtime::ClockMode::Lockstep),
@@ -18,17 +19,14 @@ fn run_once(args: &BenchLockstepArgs, in_process: bool, out: PathBuf) -> Result<
         bin_dir: args.bin_dir.clone(),
         in_process,
     });
-    let text = std::fs::read_to_string(out.join("summary.json"))
+    let summary = results::Summary::read(&out)
         .with_context(|| format!("the run wrote no summary ({code:?})"))?;
-    let summary: serde_json::Value = serde_json::from_str(&text)?;
     ensure!(
-        summary["outcome"] == "completed",
+        summary.outcome == results::Outcome::Completed,
         "the run did not complete: {}",
-        summary["reason"]
+        summary.reason
     );
-    let rtf = summary["real_time_factor"]
-        .as_f64()
-        .context("summary.json has no real_time_factor")?;
+    let rtf = summary.real_time_factor;
     let truth = std::fs::read(out.join("truth.csv"))?;
     let _ = std::fs::remove_dir_all(&out);
     Ok((rtf, truth))

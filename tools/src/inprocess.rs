@@ -14,7 +14,6 @@ use std::time::Instant;
 use anyhow::{Context, Result, bail};
 use estimator::{EstimatorConfig, EstimatorNode};
 use planner::{PlannerConfig, PlannerNode};
-use serde_json::json;
 use shm_types::{
     Control, ControlMode, GroundTruth, Header, JointCommand, PlanSample, ProcessState,
     ProcessStatus, ProducerId, ProducerKind, Provenance, SensorSample, StateEstimate, TerrainPatch,
@@ -23,10 +22,33 @@ use shm_types::{
 use sim::{Drives, Simulation};
 use vmc::{VmcConfig, VmcNode};
 
-use crate::RunArgs;
-use crate::events::EventLog;
-use crate::launch::Launch;
-use crate::run::{Meters, RunFacts, SummaryOut, SupervisorFigures, output_folder, write_summary};
+use results::{Outcome, SupervisorFigures};
+use supervisor::RunArgs;
+use supervisor::events::{Event, EventLog};
+use supervisor::launch::Launch;
+use supervisor::run::{Meters, RunFacts, SummaryOut, output_folder, write_summary};
+
+/// `tools in-process LAUNCH` (`supervisor run --in-process LAUNCH`). Exit codes as
+/// `supervisor run`'s: 0 the run completed, 1 it failed, 2 bad input (nothing started).
+pub fn main(args: RunArgs) -> std::process::ExitCode {
+    use std::process::ExitCode;
+    let Some(bin_dir) = args.bin_dir.clone().or_else(supervisor::run::own_dir) else {
+        eprintln!("supervisor: cannot find the folder of the process binaries; pass --bin-dir");
+        return ExitCode::from(2);
+    };
+    let launch = match Launch::load(&args.launch, &bin_dir) {
+        Ok(l) => l,
+        Err(e) => {
+            eprintln!("supervisor: refused: {e:#}");
+            return ExitCode::from(2);
+        }
+    };
+    if let Some(why) = refusal(&launch, args.mode.unwrap_or(launch.file.mode.into())) {
+        eprintln!("supervisor: refused: {}: {why}", launch.path.display());
+        return ExitCode::from(2);
+    }
+    supervisor::run::exit_with(execute(&args, &launch))
+}
 
 /// Why `launch` cannot run in one process, naming the launch file's field.
 pub fn refusal(launch: &Launch, mode: runtime::ClockMode) -> Option<String> {
@@ -111,14 +133,14 @@ impl Recording {
                 for batch in rx {
                     for s in batch {
                         match s {
-                            Sample::Truth(t) => meters.truth(&t)?,
-                            Sample::Patch(p) => meters.terrain_patch(*p)?,
-                            Sample::Sensors(x) => meters.sensors(x)?,
-                            Sample::Estimate(e) => meters.estimate(&e)?,
-                            Sample::Plan(p) => meters.plan(&p, true)?,
-                            Sample::Command(c) => meters.command(&c)?,
+                            Sample::Truth(t) => meters.truth(&t),
+                            Sample::Patch(p) => meters.terrain_patch(*p),
+                            Sample::Sensors(x) => meters.sensors(x),
+                            Sample::Estimate(e) => meters.estimate(&e),
+                            Sample::Plan(p) => meters.plan(&p, true),
+                            Sample::Command(c) => meters.command(&c),
                             Sample::Status(x) => {
-                                meters.status(&x)?;
+                                meters.status(&x);
                             }
                         }
                     }
@@ -232,7 +254,13 @@ pub fn execute(args: &RunArgs, launch: &Launch) -> Result<SummaryOut> {
     );
     let (mut applied, mut last_cycle_ns) = ((0u64, 0u64), 0u64);
     let (mut late, mut refused, mut commands) = (0u64, 0u64, 0u64);
-    log.log("ready", "in-process", json!({"pid": std::process::id()}));
+    log.log(
+        "in-process",
+        Event::Ready {
+            pid: std::process::id(),
+            instance: 0,
+        },
+    );
     loop {
         let k = sim.tick();
         let t = sim.time_s();
@@ -326,13 +354,18 @@ pub fn execute(args: &RunArgs, launch: &Launch) -> Result<SummaryOut> {
             0,
         )));
     }
-    let meters = meters.finish()?;
+    let mut meters = meters.finish()?;
     // Until everything is recorded: the run is over when its record is.
     let wall = started.elapsed().as_secs_f64();
+    for (file, message) in meters.errors.take_unreported() {
+        log.log("in-process", Event::RecordingError { file, message });
+    }
     log.log(
-        "run_ended",
         "in-process",
-        json!({"outcome": "completed", "reason": ""}),
+        Event::RunEnded {
+            outcome: Outcome::Completed,
+            reason: String::new(),
+        },
     );
     log.flush();
     write_summary(
@@ -342,10 +375,11 @@ pub fn execute(args: &RunArgs, launch: &Launch) -> Result<SummaryOut> {
             mode,
             domain: "in-process".into(),
             out_dir,
-            outcome: "completed",
+            outcome: Outcome::Completed,
             reason: String::new(),
             wall_time_s: wall,
             leftover_files: Vec::new(),
+            events_write_errors: log.write_errors,
         },
         SupervisorFigures::uneventful(commands),
     )

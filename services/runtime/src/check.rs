@@ -1,0 +1,74 @@
+//! `PROGRAM --check-config FILE`: a process checks its own config and tells the supervisor what
+//! the supervisor needs to know of it, as one JSON [`ConfigFacts`] line on stdout (exit 0), or
+//! prints the error (file:line:column and the field) on stderr (exit 2). The supervisor runs it
+//! before anything starts, so it never parses a process's private config itself.
+
+use std::path::Path;
+
+use serde::{Deserialize, Serialize};
+
+/// The flag.
+pub const FLAG: &str = "--check-config";
+
+/// What a process's config tells the supervisor.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct ConfigFacts {
+    /// The estimator's mode (`kalman`, `kinematic`), for the summary.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub estimator_mode: Option<String>,
+    /// The planner's timing.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub planner: Option<PlannerFacts>,
+    /// The VMC's leg test (`--leg-test`): the gait its legs track.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub leg_test: Option<LegTestFacts>,
+}
+
+/// The planner's timing: its plan period and its gait cycle (stance + swing), s.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct PlannerFacts {
+    pub period_s: f64,
+    pub gait_cycle_s: f64,
+}
+
+/// The leg test's gait and the legs under each law (paper names: RF, LF, RH, LH).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct LegTestFacts {
+    pub gait: robot_model::leg_gait::LegGait,
+    pub vmc_leg: String,
+    pub id_leg: String,
+}
+
+/// A process's `main` with its config check: `PROGRAM --check-config FILE [ARGS]` calls
+/// `check(FILE, ARGS)` and prints its facts; any other command line goes to `run`, as
+/// [`crate::process_main`].
+pub fn main_with_check(
+    process: &str,
+    check: impl FnOnce(&Path, &[String]) -> anyhow::Result<ConfigFacts>,
+    run: impl FnOnce() -> anyhow::Result<()>,
+) -> std::process::ExitCode {
+    let args: Vec<String> = std::env::args().skip(1).collect();
+    let Some(at) = args.iter().position(|a| a == FLAG) else {
+        return crate::process_main(process, run);
+    };
+    let Some(file) = args.get(at + 1) else {
+        eprintln!("{process}: {FLAG} needs a file");
+        return std::process::ExitCode::from(2);
+    };
+    let rest: Vec<String> = args
+        .iter()
+        .enumerate()
+        .filter(|&(i, _)| i != at && i != at + 1)
+        .map(|(_, a)| a.clone())
+        .collect();
+    match check(Path::new(file), &rest).and_then(|f| Ok(serde_json::to_string(&f)?)) {
+        Ok(json) => {
+            println!("{json}");
+            std::process::ExitCode::SUCCESS
+        }
+        Err(e) => {
+            eprintln!("{e:#}");
+            std::process::ExitCode::from(2)
+        }
+    }
+}

@@ -1,0 +1,47 @@
+//! The real-time supervisor: launches the stack from a RON launch file, watches it (deadlines,
+//! heartbeats, deaths), restarts and hot-swaps, injects faults, serves `supervisor ctl`, and
+//! records the run. The `supervisor` binary is its command line; the offline tools (`tools`)
+//! reuse its launch loading and recording.
+
+pub mod children;
+pub mod ctl;
+pub mod deadlines;
+pub mod events;
+pub mod faults;
+pub mod figures;
+pub mod latency;
+pub mod launch;
+pub mod leg_test;
+pub mod lockstep;
+pub mod mcap_log;
+pub mod record;
+pub mod recording;
+pub mod replay;
+pub mod role;
+pub mod run;
+
+use std::path::PathBuf;
+
+/// `supervisor run`'s arguments.
+#[derive(clap::Args, Debug)]
+pub struct RunArgs {
+    /// The launch file (RON).
+    pub launch: PathBuf,
+    /// Output folder (default: runs/<launch name>-<time>).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Overrides the launch file's clock mode.
+    #[arg(long, value_enum)]
+    pub mode: Option<runtime::ClockMode>,
+    /// iceoryx2 domain of the run (default: unique per run).
+    #[arg(long)]
+    pub domain: Option<String>,
+    /// Folder of the process binaries (default: the supervisor's own).
+    #[arg(long)]
+    pub bin_dir: Option<PathBuf>,
+    /// Runs the stack's libraries in one process, in lockstep (the same run folder, the same
+    /// truth.csv as the processes', several times faster): for sweeps and long studies. Faults,
+    /// swaps and standbys need the processes. Carried out by `tools in-process`.
+    #[arg(long)]
+    pub in_process: bool,
+}

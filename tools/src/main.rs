@@ -1,0 +1,173 @@
+//! `tools`: the offline side of the project, apart from the real-time supervisor: the paper's
+//! report, a run's latency profile, fault campaigns, the rate sweep, the benches, and the
+//! in-process runner. The only crate that links plotters and the controller and simulator
+//! libraries.
+//!
+//! ```text
+//! tools report RUN_DIR... [--out DIR]     tools profile RUN_DIR
+//! tools in-process LAUNCH [--out DIR]     tools campaign | rate-sweep | bench-pipeline | bench-lockstep
+//! ```
+//! `supervisor report …` (and the other commands) and `supervisor run --in-process …` hand over
+//! to this binary.
+
+mod bench_lockstep;
+mod campaign;
+mod inprocess;
+mod pipeline;
+mod plot;
+mod profile;
+mod rate_sweep;
+mod report;
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use clap::{Parser, Subcommand};
+use supervisor::RunArgs;
+
+#[derive(Parser, Debug)]
+#[command(about = "The quadruped stack's offline tools: reports, profiles, campaigns, benches.")]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand, Debug)]
+enum Command {
+    /// Runs a launch file's libraries in this one process, in lockstep: the same run folder and
+    /// the same truth.csv as `supervisor run` with processes (`supervisor run --in-process`).
+    InProcess(RunArgs),
+    /// A fault campaign: N random faults over M minutes of trot from a seed; prints detections
+    /// (p50, p99, max), recoveries, falls and leaks. Not part of the test suite.
+    Campaign(CampaignArgs),
+    /// The pipeline benchmark: the raw iceoryx2 hop, the stack's hops, and the same pipeline
+    /// in one process over crossbeam, with ratios. Not part of the test suite.
+    BenchPipeline(BenchArgs),
+    /// A run's latency and compute profile: prints the table, writes DIR/profile.md,
+    /// DIR/profile_latency.png (every hop's distribution) and DIR/profile_compute.png (compute
+    /// time over the run, deadline budgets drawn in).
+    Profile {
+        /// The run's output folder.
+        dir: PathBuf,
+    },
+    /// The paper's table and figures for runs: DIR/report.md, report.json and PNGs (motion
+    /// over time per run, the slope with and without k_F, VMC against ID).
+    Report {
+        /// Run folders (of `supervisor run`).
+        #[arg(required = true)]
+        dirs: Vec<PathBuf>,
+        /// Output folder.
+        #[arg(long, default_value = "runs/report")]
+        out: PathBuf,
+    },
+    /// The highest sustainable control rate: the realtime trot at each rate (period, budgets and
+    /// solver iterations scaled), misses and latency per rate. Not part of the test suite.
+    RateSweep(RateSweepArgs),
+    /// Lockstep × real time of a launch file, as processes and in one process, several runs
+    /// each (their traces compared). Not part of the test suite.
+    BenchLockstep(BenchLockstepArgs),
+    /// The echo end of the benchmark's raw hop (started by bench-pipeline).
+    #[command(hide = true)]
+    BenchEcho(EchoArgs),
+}
+
+#[derive(clap::Args, Debug)]
+pub struct BenchArgs {
+    /// The stack's run (realtime).
+    #[arg(long, default_value = "configs/launch/pipeline_bench.ron")]
+    pub launch: PathBuf,
+    /// Pings of the raw hop and ticks of the in-process pipeline.
+    #[arg(long, default_value_t = 10_000)]
+    pub samples: usize,
+    #[arg(long, default_value_t = 1000.0)]
+    pub rate_hz: f64,
+}
+
+#[derive(clap::Args, Debug)]
+pub struct BenchLockstepArgs {
+    #[arg(long, default_value = "configs/launch/trot_forward_0_3.ron")]
+    pub launch: PathBuf,
+    /// Runs of each.
+    #[arg(long, default_value_t = 5)]
+    pub runs: usize,
+    #[arg(long)]
+    pub bin_dir: Option<PathBuf>,
+}
+
+#[derive(clap::Args, Debug)]
+pub struct RateSweepArgs {
+    /// Control rates, Hz.
+    #[arg(long, value_delimiter = ',', default_value = "1000,2000,4000")]
+    pub rates_hz: Vec<f64>,
+    /// Trot time per rate, s.
+    #[arg(long, default_value_t = 60.0)]
+    pub seconds: f64,
+    /// Output folder (default: runs/rate-sweep).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    #[arg(long)]
+    pub bin_dir: Option<PathBuf>,
+}
+
+#[derive(clap::Args, Debug)]
+pub struct EchoArgs {
+    #[arg(long)]
+    pub domain: String,
+    #[arg(long)]
+    pub count: usize,
+}
+
+#[derive(clap::Args, Debug)]
+pub struct CampaignArgs {
+    #[arg(long, default_value_t = 100)]
+    pub faults: usize,
+    #[arg(long, default_value_t = 10.0)]
+    pub minutes: f64,
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Clock mode (default: the base launch file's, realtime).
+    #[arg(long, value_enum)]
+    pub mode: Option<runtime::ClockMode>,
+    /// Output folder (default: runs/campaign-<seed>-<faults>).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    #[arg(long)]
+    pub bin_dir: Option<PathBuf>,
+}
+
+fn main() -> ExitCode {
+    runtime::init_logging("tools");
+    runtime::quiet_iceoryx2();
+    let cli = Cli::parse();
+    match cli.command {
+        Command::InProcess(args) => inprocess::main(args),
+        Command::Campaign(args) => exit_code("tools campaign", campaign::run(&args), 1),
+        Command::BenchPipeline(args) => exit_code("bench-pipeline", pipeline::run(&args), 1),
+        Command::BenchEcho(args) => exit_code("bench-echo", pipeline::run_echo(&args), 2),
+        Command::RateSweep(args) => exit_code("tools rate-sweep", rate_sweep::run(&args), 1),
+        Command::BenchLockstep(args) => exit_code("bench-lockstep", bench_lockstep::run(&args), 1),
+        Command::Report { dirs, out } => exit_code("tools report", report::main(&dirs, &out), 2),
+        Command::Profile { dir } => exit_code("tools profile", profile::main(&dir), 2),
+    }
+}
+
+/// A run, as processes (`supervisor run`) or in this process.
+fn run(args: RunArgs) -> ExitCode {
+    if args.in_process {
+        inprocess::main(args)
+    } else {
+        supervisor::run::main(args)
+    }
+}
+
+/// A subcommand's result as the exit code: success, or its error printed after `command`
+/// and `failure`.
+fn exit_code(command: &str, result: anyhow::Result<()>, failure: u8) -> ExitCode {
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("{command}: {e:#}");
+            ExitCode::from(failure)
+        }
+    }
+}
