@@ -13,6 +13,7 @@ use iceoryx2_bb_posix::file_descriptor::{FileDescriptor, FileDescriptorBased};
 use iceoryx2_bb_posix::file_descriptor_set::SynchronousMultiplexing;
 use runtime::ClockMode;
 
+use crate::health::Heartbeat;
 use crate::launch::{Launch, ResolvedProcess, Restart, RestartWhen};
 
 /// How long a process gets to exit after SIGTERM before SIGKILL.
@@ -65,15 +66,12 @@ pub struct Child {
     pub running: bool,
     /// Restarts so far.
     pub restarts: u32,
-    /// When its last status arrived.
-    pub last_heard: Instant,
-    /// No status for longer than the heartbeat timeout (stalled).
-    pub unresponsive: bool,
+    /// Its statuses (a stalled process falls silent).
+    pub heartbeat: Heartbeat,
     /// Started as a hot standby (`--standby`): silent until named the active one.
     pub standby: bool,
-    /// Sim times of the restarts within the policy's window (sim time, so that a lockstep
-    /// run's restarts do not depend on the machine's speed).
-    recent_restarts: VecDeque<f64>,
+    /// Its restart policy's book: the restarts within the window.
+    budget: RestartBudget,
     proc: Option<std::process::Child>,
     pidfd: Option<PidFd>,
 }
@@ -120,6 +118,102 @@ pub enum AfterExit {
     Exhausted,
 }
 
+/// What the fleet knows of one exit.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ExitFacts {
+    /// The supervisor had asked it to stop.
+    pub requested: bool,
+    /// It was the instance whose outputs the stack uses.
+    pub active: bool,
+    /// It was a hot swap's candidate.
+    pub swap_candidate: bool,
+    /// It was the sim: the robot's world.
+    pub sim: bool,
+}
+
+/// What the fleet does with an exit.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum ExitAction {
+    /// Asked for: logged, nothing else.
+    Stopped,
+    /// A swap candidate: the swap is rolled back, the process not restarted.
+    RollBackSwap,
+    /// The sim: the run ends.
+    EndRun,
+    /// A death: an incident, and its restart policy decides ([`RestartBudget`]).
+    Incident,
+}
+
+impl ExitFacts {
+    pub fn action(&self) -> ExitAction {
+        if self.requested {
+            ExitAction::Stopped
+        } else if self.swap_candidate {
+            ExitAction::RollBackSwap
+        } else if self.sim {
+            ExitAction::EndRun
+        } else {
+            ExitAction::Incident
+        }
+    }
+
+    /// A dead active instance whose hot standby (if it has one) takes over.
+    pub fn takes_over(&self) -> bool {
+        !self.requested && self.active
+    }
+}
+
+/// The exits of one wake-up in the order they are handled: the takeovers first, all of them,
+/// so that the robot is driven again before any cleanup or restart; then every exit in turn.
+pub fn exit_order(exits: &[ExitFacts]) -> (Vec<usize>, Vec<(usize, ExitAction)>) {
+    let takeovers = (0..exits.len())
+        .filter(|&i| exits[i].takes_over())
+        .collect();
+    let actions = exits.iter().map(ExitFacts::action).enumerate().collect();
+    (takeovers, actions)
+}
+
+/// A restart policy's book of one process: the sim times of its restarts within the policy's
+/// window (sim time, so that a lockstep run's restarts do not depend on the machine's speed).
+#[derive(Clone, Debug, Default)]
+pub struct RestartBudget {
+    recent: VecDeque<f64>,
+}
+
+impl RestartBudget {
+    /// The decision for a process that exited (`success`: with code 0) at sim time `now_s`:
+    /// restart after a backoff that doubles with each restart in the window (up to the
+    /// policy's longest), stay down, or give up once the window's budget is spent.
+    pub fn after_exit(&mut self, policy: &Restart, success: bool, now_s: f64) -> AfterExit {
+        let restart = match policy.when {
+            RestartWhen::Never => false,
+            RestartWhen::OnFailure => !success,
+            RestartWhen::Always => true,
+        };
+        if !restart {
+            return AfterExit::Stay;
+        }
+        while self
+            .recent
+            .front()
+            .is_some_and(|t| now_s - t > policy.window_s)
+        {
+            self.recent.pop_front();
+        }
+        let n = self.recent.len() as u32;
+        if n >= policy.max_restarts {
+            return AfterExit::Exhausted;
+        }
+        let ms = (policy.backoff_ms * 2f64.powi(n as i32)).min(policy.max_backoff_ms);
+        AfterExit::Restart(Duration::from_secs_f64(ms / 1000.0))
+    }
+
+    /// The process was started again at sim time `now_s`.
+    pub fn restarted(&mut self, now_s: f64) {
+        self.recent.push_back(now_s);
+    }
+}
+
 /// What every child's command line shares.
 pub struct SpawnContext<'a> {
     pub launch: &'a Launch,
@@ -156,10 +250,9 @@ impl Children {
             pid: 0,
             running: false,
             restarts: 0,
-            last_heard: Instant::now(),
-            unresponsive: false,
+            heartbeat: Heartbeat::new(Instant::now()),
             standby,
-            recent_restarts: VecDeque::new(),
+            budget: RestartBudget::default(),
             proc: None,
             pidfd: None,
         };
@@ -192,7 +285,7 @@ impl Children {
         let c = &mut self.list[index];
         c.standby = standby;
         c.restarts += 1;
-        c.recent_restarts.push_back(now_s);
+        c.budget.restarted(now_s);
         start(c, ctx)
     }
 
@@ -227,33 +320,13 @@ impl Children {
     /// `now_s` is the sim time.
     pub fn after_exit(&mut self, index: usize, status: ExitStatus, now_s: f64) -> AfterExit {
         let c = &mut self.list[index];
-        let failed = !status.success();
-        let restart = match c.restart.when {
-            RestartWhen::Never => false,
-            RestartWhen::OnFailure => failed,
-            RestartWhen::Always => true,
-        };
-        if !restart {
-            return AfterExit::Stay;
+        let decision = c.budget.after_exit(&c.restart, status.success(), now_s);
+        if let AfterExit::Restart(wait) = decision {
+            c.life = Life::Backoff {
+                at: Instant::now() + wait,
+            };
         }
-        let window_s = c.restart.window_s;
-        while c
-            .recent_restarts
-            .front()
-            .is_some_and(|t| now_s - t > window_s)
-        {
-            c.recent_restarts.pop_front();
-        }
-        let n = c.recent_restarts.len() as u32;
-        if n >= c.restart.max_restarts {
-            return AfterExit::Exhausted;
-        }
-        let ms = (c.restart.backoff_ms * 2f64.powi(n as i32)).min(c.restart.max_backoff_ms);
-        let wait = Duration::from_secs_f64(ms / 1000.0);
-        c.life = Life::Backoff {
-            at: Instant::now() + wait,
-        };
-        AfterExit::Restart(wait)
+        decision
     }
 
     /// Asks child `index` to stop (SIGTERM now, SIGKILL after the grace); its exit is reaped
@@ -434,10 +507,143 @@ fn start(c: &mut Child, ctx: &SpawnContext) -> Result<()> {
     }
     c.proc = Some(proc);
     c.running = false;
-    c.unresponsive = false;
-    c.last_heard = Instant::now();
+    c.heartbeat = Heartbeat::new(Instant::now());
     c.life = Life::Starting {
         since: Instant::now(),
     };
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn policy(when: RestartWhen) -> Restart {
+        Restart {
+            when,
+            max_restarts: 3,
+            window_s: 10.0,
+            backoff_ms: 100.0,
+            max_backoff_ms: 300.0,
+        }
+    }
+
+    fn ms(d: AfterExit) -> f64 {
+        match d {
+            AfterExit::Restart(w) => w.as_secs_f64() * 1e3,
+            other => panic!("{other:?}"),
+        }
+    }
+
+    #[test]
+    fn the_backoff_doubles_within_the_window_up_to_its_longest() {
+        let p = policy(RestartWhen::Always);
+        let mut b = RestartBudget::default();
+        let mut waits = Vec::new();
+        for t in [1.0, 2.0, 3.0] {
+            waits.push(ms(b.after_exit(&p, false, t)));
+            b.restarted(t);
+        }
+        assert_eq!(waits, [100.0, 200.0, 300.0], "capped at max_backoff_ms");
+        // The fourth death within 10 s of sim time spends the budget.
+        assert_eq!(b.after_exit(&p, false, 4.0), AfterExit::Exhausted);
+    }
+
+    #[test]
+    fn restarts_older_than_the_window_are_forgotten() {
+        let p = policy(RestartWhen::Always);
+        let mut b = RestartBudget::default();
+        for t in [1.0, 2.0, 3.0] {
+            b.after_exit(&p, false, t);
+            b.restarted(t);
+        }
+        // At 12.5 s the restarts at 1 and 2 s are out of the window: one left, so the backoff
+        // is the second step's.
+        assert_eq!(ms(b.after_exit(&p, false, 12.5)), 200.0);
+    }
+
+    #[test]
+    fn two_deaths_in_one_wake_up_each_get_their_own_decision_after_the_takeovers() {
+        let death = ExitFacts {
+            requested: false,
+            active: true,
+            swap_candidate: false,
+            sim: false,
+        };
+        // The active VMC and the planner die together; the old planner of a finished swap was
+        // being stopped at the same time.
+        let exits = [
+            ExitFacts {
+                requested: true,
+                active: false,
+                ..death
+            },
+            death,
+            death,
+        ];
+        let (takeovers, actions) = exit_order(&exits);
+        assert_eq!(
+            takeovers,
+            [1, 2],
+            "both dead active instances are replaced first"
+        );
+        assert_eq!(
+            actions,
+            [
+                (0, ExitAction::Stopped),
+                (1, ExitAction::Incident),
+                (2, ExitAction::Incident)
+            ]
+        );
+        // Each one's restart budget is its own: the VMC's third restart does not spend the
+        // planner's.
+        let p = policy(RestartWhen::Always);
+        let (mut vmc, mut planner) = (RestartBudget::default(), RestartBudget::default());
+        for t in [1.0, 2.0] {
+            vmc.after_exit(&p, false, t);
+            vmc.restarted(t);
+        }
+        assert_eq!(ms(vmc.after_exit(&p, false, 3.0)), 300.0);
+        assert_eq!(ms(planner.after_exit(&p, false, 3.0)), 100.0);
+    }
+
+    #[test]
+    fn a_dead_candidate_is_rolled_back_and_a_dead_sim_ends_the_run() {
+        let base = ExitFacts {
+            requested: false,
+            active: false,
+            swap_candidate: false,
+            sim: false,
+        };
+        let candidate = ExitFacts {
+            swap_candidate: true,
+            ..base
+        };
+        assert_eq!(candidate.action(), ExitAction::RollBackSwap);
+        assert!(!candidate.takes_over());
+        let sim = ExitFacts {
+            sim: true,
+            active: true,
+            ..base
+        };
+        assert_eq!(sim.action(), ExitAction::EndRun);
+    }
+
+    #[test]
+    fn the_policy_says_which_exits_restart() {
+        let mut b = RestartBudget::default();
+        assert_eq!(
+            b.after_exit(&policy(RestartWhen::Never), false, 1.0),
+            AfterExit::Stay
+        );
+        assert_eq!(
+            b.after_exit(&policy(RestartWhen::OnFailure), true, 1.0),
+            AfterExit::Stay,
+            "a clean exit under OnFailure stays down"
+        );
+        assert_eq!(
+            ms(b.after_exit(&policy(RestartWhen::OnFailure), false, 1.0)),
+            100.0
+        );
+    }
 }

@@ -130,14 +130,8 @@ pub fn answer(request: Pending, ok: bool, text: &str) {
     }
 }
 
-/// `supervisor ctl`'s end: sends one request and waits for the answer.
-pub fn call(domain: &Domain, request: &Request, timeout: Duration) -> Result<(bool, String)> {
-    let node = domain.node(&format!("ctl{}", std::process::id()))?;
-    let svc = service(&node, domain)?;
-    let client: Client<ipc::Service, CtlRequest, (), CtlResponse, ()> = svc
-        .client_builder()
-        .create()
-        .map_err(|e| anyhow!("creating the ctl client: {e:?}"))?;
+/// The wire form of a request; a field too long for it is an error.
+fn encode(request: &Request) -> Result<CtlRequest> {
     let field = |s: &str, what: &str| {
         put_text::<CTL_ARG_BYTES>(s)
             .with_context(|| format!("{what} is longer than {CTL_ARG_BYTES} bytes"))
@@ -159,13 +153,24 @@ pub fn call(domain: &Domain, request: &Request, timeout: Duration) -> Result<(bo
             (CtlCommand::Inject, process.as_str(), fault_ron.as_str(), "")
         }
     };
-    let req = CtlRequest {
+    Ok(CtlRequest {
         contract_version: CONTRACT_VERSION,
         command: command.to_wire(),
         process: field(process, "the process name")?,
         path: field(path, "the path")?,
         program: field(program, "the program")?,
-    };
+    })
+}
+
+/// `supervisor ctl`'s end: sends one request and waits for the answer.
+pub fn call(domain: &Domain, request: &Request, timeout: Duration) -> Result<(bool, String)> {
+    let node = domain.node(&format!("ctl{}", std::process::id()))?;
+    let svc = service(&node, domain)?;
+    let client: Client<ipc::Service, CtlRequest, (), CtlResponse, ()> = svc
+        .client_builder()
+        .create()
+        .map_err(|e| anyhow!("creating the ctl client: {e:?}"))?;
+    let req = encode(request)?;
     let pending = client
         .send_copy(req)
         .map_err(|e| anyhow!("sending the request: {e:?}"))?;
@@ -186,5 +191,57 @@ pub fn call(domain: &Domain, request: &Request, timeout: Duration) -> Result<(bo
         }
         // A CLI waiting for a person's command: polling is fine here.
         std::thread::sleep(Duration::from_millis(5));
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn every_request_reads_back_as_sent() {
+        for r in [
+            Request::Status,
+            Request::Stop,
+            Request::Swap {
+                process: "planner".into(),
+                config: "/c/planner_slow.ron".into(),
+                program: None,
+            },
+            Request::Swap {
+                process: "planner".into(),
+                config: "/c/p.ron".into(),
+                program: Some("/bin/my_planner".into()),
+            },
+            Request::Inject {
+                process: "vmc".into(),
+                fault_ron: "Delay(delay_ms: 5.0, ticks: 10)".into(),
+            },
+        ] {
+            assert_eq!(decode(&encode(&r).unwrap()).unwrap(), r);
+        }
+    }
+
+    #[test]
+    fn another_contract_version_and_a_field_too_long_are_refused() {
+        let mut wire = encode(&Request::Stop).unwrap();
+        wire.contract_version += 1;
+        assert!(
+            decode(&wire)
+                .unwrap_err()
+                .to_string()
+                .contains("contract version")
+        );
+        let long = Request::Swap {
+            process: "planner".into(),
+            config: "x".repeat(CTL_ARG_BYTES + 1),
+            program: None,
+        };
+        assert!(
+            encode(&long)
+                .unwrap_err()
+                .to_string()
+                .contains("longer than")
+        );
     }
 }

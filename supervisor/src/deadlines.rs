@@ -473,3 +473,133 @@ impl Deadlines {
             .collect()
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use results::Event;
+
+    const TICK_NS: u64 = 1_000_000;
+
+    fn deadline(budget_us: f64, on_miss: MissPolicy) -> Option<Deadline> {
+        Some(Deadline {
+            budget_us,
+            on_miss,
+            recover_after: 3,
+        })
+    }
+
+    /// Realtime deadlines of 400 µs (estimator), 1000 µs (planner), 600 µs (VMC, end to end).
+    fn deadlines() -> Deadlines {
+        let specs = [
+            (
+                "estimator".to_owned(),
+                deadline(400.0, MissPolicy::SafeStand { after: 20 }),
+            ),
+            ("planner".to_owned(), deadline(1000.0, MissPolicy::HoldPlan)),
+            ("vmc".to_owned(), deadline(600.0, MissPolicy::Watchdog)),
+        ];
+        Deadlines::new(true, 0.001, 5, &specs)
+    }
+
+    /// The estimate of `tick`, published `latency_us` after its sensor sample.
+    fn estimate(tick: u64, latency_us: u64) -> StateEstimate {
+        let mut e = StateEstimate::default();
+        e.header.tick = tick;
+        e.header.inputs.sensor_stamp_ns = tick * TICK_NS;
+        e.header.stamp_ns = tick * TICK_NS + latency_us * 1000;
+        e
+    }
+
+    /// The command of `tick`: its estimate `estimate_us`, itself `total_us` after the sensors.
+    fn command(tick: u64, estimate_us: u64, total_us: u64) -> JointCommand {
+        let mut c = JointCommand::default();
+        c.header.tick = tick;
+        c.header.inputs.sensor_stamp_ns = tick * TICK_NS;
+        c.header.inputs.estimate_stamp_ns = tick * TICK_NS + estimate_us * 1000;
+        c.header.stamp_ns = tick * TICK_NS + total_us * 1000;
+        c
+    }
+
+    fn misses(d: &Deadlines) -> (u64, u64) {
+        let s = d.summary();
+        (s["estimator"].total, s["vmc"].total)
+    }
+
+    #[test]
+    fn a_late_command_behind_a_late_estimate_is_charged_to_the_estimator() {
+        let mut d = deadlines();
+        let mut log: Vec<(String, Event)> = Vec::new();
+        for k in 0..10 {
+            d.on_estimate(&estimate(k, 100), &mut log);
+            d.on_command(&command(k, 100, 300), &mut log);
+        }
+        assert_eq!(misses(&d), (0, 0), "on time");
+        // The estimate of tick 10 is 500 µs late; the command behind it 700 µs: over the
+        // VMC's budget too, but the VMC is not at fault.
+        d.on_estimate(&estimate(10, 500), &mut log);
+        d.on_command(&command(10, 500, 700), &mut log);
+        assert_eq!(misses(&d), (1, 0));
+        // A VMC slow on its own (estimate on time) is the VMC's.
+        d.on_estimate(&estimate(11, 100), &mut log);
+        d.on_command(&command(11, 100, 700), &mut log);
+        assert_eq!(misses(&d), (1, 1));
+        let charged: Vec<&str> = log
+            .iter()
+            .filter(|(_, e)| matches!(e, Event::DeadlineMiss { .. }))
+            .map(|(p, _)| p.as_str())
+            .collect();
+        assert_eq!(charged, ["estimator", "vmc"]);
+    }
+
+    #[test]
+    fn ticks_without_an_output_are_missing_and_engage_the_policy() {
+        let mut d = deadlines();
+        let mut log: Vec<(String, Event)> = Vec::new();
+        d.on_estimate(&estimate(0, 100), &mut log);
+        d.on_command(&command(0, 100, 200), &mut log);
+        // The VMC skips ticks 1–3 (the estimates came): three missing, the watchdog engages.
+        for k in 1..=4 {
+            d.on_estimate(&estimate(k, 100), &mut log);
+        }
+        d.on_command(&command(4, 100, 200), &mut log);
+        let vmc = &d.summary()["vmc"];
+        assert_eq!((vmc.missing, vmc.late), (3, 0));
+        assert!(d.vmc.as_ref().unwrap().engaged);
+        // Three on time in a row (recover_after) release it.
+        for k in 5..=7 {
+            d.on_estimate(&estimate(k, 100), &mut log);
+            d.on_command(&command(k, 100, 200), &mut log);
+        }
+        assert!(!d.vmc.as_ref().unwrap().engaged);
+        let kinds: Vec<&str> = log.iter().map(|(_, e)| e.kind()).collect();
+        assert_eq!(
+            kinds,
+            ["deadline_miss", "policy_engaged", "policy_released"]
+        );
+    }
+
+    #[test]
+    fn a_stage_far_behind_the_clock_is_silent_before_its_next_output() {
+        let mut d = deadlines();
+        let mut log: Vec<(String, Event)> = Vec::new();
+        d.on_estimate(&estimate(0, 100), &mut log);
+        // The estimator's limit is its SafeStand's 20 ticks.
+        assert!(d.on_clock(20, &mut log).is_empty());
+        assert_eq!(d.on_clock(21, &mut log), ["estimator"]);
+        assert!(d.on_clock(30, &mut log).is_empty(), "said once");
+        assert!(d.estimator.as_ref().unwrap().engaged, "the safe stand");
+    }
+
+    #[test]
+    fn lockstep_counts_no_wall_clock_lateness() {
+        let specs = [("vmc".to_owned(), deadline(600.0, MissPolicy::Watchdog))];
+        let mut d = Deadlines::new(false, 0.001, 5, &specs);
+        let mut log: Vec<(String, Event)> = Vec::new();
+        for k in 0..5 {
+            d.on_estimate(&estimate(k, 100), &mut log);
+            d.on_command(&command(k, 100, 5_000), &mut log);
+        }
+        assert_eq!(d.summary()["vmc"].total, 0);
+    }
+}

@@ -103,3 +103,59 @@ impl EventLog {
         self.write_errors += 1;
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use results::MissCause;
+
+    #[test]
+    fn every_event_reads_back_typed_and_misses_are_capped() {
+        let dir = std::env::temp_dir().join(format!("qv-unit-events-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let mut log = EventLog::create(&dir, Instant::now()).unwrap();
+        log.sim_time_s = 1.5;
+        log.log(
+            "vmc",
+            Event::Restarted {
+                pid: 7,
+                restarts: 1,
+            },
+        );
+        for tick in 0..MAX_MISS_LINES + 5 {
+            log.log(
+                "vmc",
+                Event::DeadlineMiss {
+                    cause: MissCause::Missing,
+                    tick,
+                    ticks: Some(1),
+                    plans: None,
+                    latency_us: None,
+                    budget_us: None,
+                },
+            );
+        }
+        log.log("supervisor", Event::StopRequested);
+        log.flush();
+        let lines = results::read_events(&dir).unwrap();
+        let _ = std::fs::remove_dir_all(&dir);
+        assert_eq!(lines.len() as u64, 1 + MAX_MISS_LINES + 1);
+        assert_eq!(
+            lines[0].event,
+            Event::Restarted {
+                pid: 7,
+                restarts: 1
+            }
+        );
+        assert_eq!(
+            (lines[0].process.as_str(), lines[0].sim_time_s),
+            ("vmc", 1.5)
+        );
+        assert_eq!(
+            lines.last().unwrap().event,
+            Event::StopRequested,
+            "logged after the cap"
+        );
+        assert_eq!(log.write_errors, 0);
+    }
+}

@@ -203,3 +203,78 @@ impl FaultBook {
             .filter(move |r| r.process == process && !r.over && kinds.contains(&r.kind.as_str()))
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn note(process: &'static str, late: bool, ticks: (u64, u64), count: u64) -> MissNote {
+        MissNote {
+            process,
+            late,
+            first_tick: ticks.0,
+            last_tick: ticks.1,
+            count,
+        }
+    }
+
+    #[test]
+    fn misses_inside_a_faults_window_are_its_own() {
+        let mut book = FaultBook::default();
+        // A drop of the VMC's outputs over ticks [100, 110).
+        book.add(Entry::new("drop", "vmc", 0.1, (100, 110), 0));
+        book.on_misses(
+            &[
+                note("vmc", false, (95, 99), 5),    // before it: a natural miss
+                note("vmc", false, (105, 114), 10), // half in it
+                note("estimator", true, (104, 104), 1),
+            ],
+            0.12,
+        );
+        let r = &book.records[0];
+        assert_eq!((r.missing, r.late), (5, 0), "the 5 ticks of 105–109");
+        assert_eq!(r.detected_by, Some(Detection::DeadlineMiss));
+        assert_eq!(r.detected_at_s, Some(0.12));
+    }
+
+    #[test]
+    fn an_exit_detects_a_kill_and_the_restart_recovers_it() {
+        let mut book = FaultBook::default();
+        book.add(Entry::new("kill", "planner", 3.0, (0, 0), 0));
+        book.on_back("planner", &["kill"], None, 3.1);
+        assert_eq!(
+            book.records[0].recovered_at_s, None,
+            "not before its detection"
+        );
+        book.on_exit("planner", Instant::now(), 3.0);
+        // Its restart died too before it was back: the same fault, detected at the first.
+        book.on_exit("planner", Instant::now(), 3.05);
+        book.on_back("planner", &["kill"], None, 3.2);
+        book.on_exit("planner", Instant::now(), 4.0);
+        let r = book.finish().remove(0);
+        assert_eq!(r.detected_by, Some(Detection::Exit));
+        assert_eq!(
+            (r.detected, r.detected_at_s),
+            (2, Some(3.0)),
+            "a later death is not its"
+        );
+        assert_eq!(r.recovered_at_s, Some(3.2));
+    }
+
+    #[test]
+    fn a_later_fault_on_the_same_process_takes_over_its_counts() {
+        let mut book = FaultBook::default();
+        book.add(Entry::new("corrupt", "vmc", 1.0, (1000, 1010), 0));
+        book.on_applied("vmc", 10);
+        book.add(Entry::new("corrupt", "vmc", 2.0, (2000, 2010), 10));
+        book.on_applied("vmc", 17);
+        book.on_rejected("vmc", 7, 2.01);
+        let rs = book.finish();
+        assert_eq!((rs[0].injected, rs[1].injected), (10, 7));
+        assert_eq!(
+            (rs[0].rejected, rs[1].rejected),
+            (0, 7),
+            "the newest fault's"
+        );
+    }
+}

@@ -55,9 +55,10 @@ pub struct ProcessSpec {
     /// The process's config file (relative to the launch file).
     #[serde(default)]
     pub config: Option<String>,
-    /// Processes that must be ready before this one starts.
-    #[serde(default)]
-    pub after: Vec<String>,
+    /// Processes that must be ready before this one starts (`after: ["estimator"]`); default:
+    /// every process listed before it. Processes whose dependencies are ready start together.
+    #[serde(default, deserialize_with = "present")]
+    pub after: Option<Vec<String>>,
     #[serde(default)]
     pub rt: RtSettings,
     /// Per-tick budget and what a miss does (realtime runs; lockstep has no wall-clock
@@ -367,30 +368,11 @@ impl Validate for LaunchFile {
                 ));
             }
         }
-        for (i, p) in self.processes.iter().enumerate() {
-            for dep in &p.after {
-                match seen.get(dep.as_str()) {
-                    None => {
-                        return Err(Invalid::new(
-                            format!("processes[{i}].after"),
-                            format!(
-                                "`{}` waits for `{dep}`, which is not in the launch file",
-                                p.name
-                            ),
-                        ));
-                    }
-                    Some(j) if *j >= i => {
-                        return Err(Invalid::new(
-                            format!("processes[{i}].after"),
-                            format!(
-                                "`{}` waits for `{dep}`, which starts later: reorder the processes (or the dependencies are circular)",
-                                p.name
-                            ),
-                        ));
-                    }
-                    Some(_) => {}
-                }
-            }
+        if let Err(e) = self.start_order() {
+            return Err(Invalid::new(
+                format!("processes[{}].after", e.process),
+                e.reason,
+            ));
         }
         config_io::check::positive("swap_warmup_s", self.swap_warmup_s)?;
         for (i, sw) in self.swaps.iter().enumerate() {
@@ -441,6 +423,30 @@ impl Validate for LaunchFile {
         }
         Ok(())
     }
+}
+
+impl LaunchFile {
+    /// The processes' start order from their `after:` lists.
+    pub fn start_order(&self) -> Result<crate::start::StartOrder, crate::start::OrderError> {
+        let names: Vec<String> = self.processes.iter().map(|p| p.name.clone()).collect();
+        let deps: Vec<Vec<String>> = self
+            .processes
+            .iter()
+            .enumerate()
+            .map(|(i, p)| p.after.clone().unwrap_or_else(|| names[..i].to_vec()))
+            .collect();
+        let order: Vec<(&str, &[String])> = names
+            .iter()
+            .zip(&deps)
+            .map(|(n, d)| (n.as_str(), &d[..]))
+            .collect();
+        crate::start::StartOrder::new(&order)
+    }
+}
+
+/// A field that is there (`after: [...]`) as `Some`; absent, its default `None`.
+fn present<'de, D: serde::Deserializer<'de>>(d: D) -> Result<Option<Vec<String>>, D::Error> {
+    Vec::deserialize(d).map(Some)
 }
 
 /// A process ready to be started: resolved paths and its full command line.
@@ -651,4 +657,43 @@ fn find_program(command: &str, base: &Path) -> Result<PathBuf> {
         .map(|d| d.join(command))
         .find(|p| p.is_file())
         .with_context(|| format!("command `{command}` is not on PATH"))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn launch(processes: &str) -> LaunchFile {
+        let text = format!(
+            r#"Launch(name: "t", robot: "r.ron", scenario: "s.ron", mode: Lockstep, processes: [{processes}])"#
+        );
+        ron::from_str(&text).unwrap()
+    }
+
+    #[test]
+    fn without_after_a_process_waits_for_every_process_before_it() {
+        let f = launch(r#"(name: "estimator"), (name: "planner"), (name: "vmc"), (name: "sim")"#);
+        let mut order = f.start_order().unwrap();
+        let mut ready = [false; 4];
+        for next in 0..4 {
+            assert_eq!(
+                order.startable(&ready),
+                [next],
+                "one at a time, in the list's order"
+            );
+            ready[next] = true;
+        }
+    }
+
+    #[test]
+    fn after_lets_independent_processes_start_together() {
+        let f = launch(
+            r#"(name: "estimator"), (name: "planner", after: ["estimator"]),
+               (name: "vmc", after: ["estimator"]), (name: "sim", after: ["planner", "vmc"])"#,
+        );
+        let mut order = f.start_order().unwrap();
+        assert_eq!(order.startable(&[false; 4]), [0]);
+        assert_eq!(order.startable(&[true, false, false, false]), [1, 2]);
+        assert!(f.validate().is_ok());
+    }
 }

@@ -30,7 +30,7 @@ pub struct LegTestMeter {
     stage_total_ns: [u64; 2],
     stage_max_ns: [u64; 2],
     cycles: u64,
-    /// Every [`crate::figures::SERIES_PERIOD_S`]: time, then per law the foot target and foot
+    /// Every [`crate::meters::SERIES_PERIOD_S`]: time, then per law the foot target and foot
     /// (x, z from the hip, m) and the joint target and joints (rad) — Fig. 19.
     series: Vec<[f64; 1 + 2 * 10]>,
 }
@@ -68,7 +68,7 @@ impl LegTestMeter {
         let due = self
             .series
             .last()
-            .is_none_or(|r| time - r[0] >= crate::figures::SERIES_PERIOD_S - 1e-9);
+            .is_none_or(|r| time - r[0] >= crate::meters::SERIES_PERIOD_S - 1e-9);
         let mut row = [f64::NAN; 21];
         row[0] = time;
         for (i, leg) in self.legs.into_iter().enumerate() {

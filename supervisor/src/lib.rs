@@ -8,17 +8,21 @@ pub mod ctl;
 pub mod deadlines;
 pub mod events;
 pub mod faults;
-pub mod figures;
+pub mod health;
 pub mod latency;
 pub mod launch;
 pub mod leg_test;
 pub mod lockstep;
 pub mod mcap_log;
+pub mod meters;
 pub mod record;
 pub mod recording;
 pub mod replay;
 pub mod role;
 pub mod run;
+pub mod start;
+pub mod summary;
+pub mod swap;
 
 use std::path::PathBuf;
 

@@ -10,7 +10,7 @@ use anyhow::{Context, Result};
 use serde::Serialize;
 use shm_types::{GroundTruth, NUM_JOINTS, roll_pitch_yaw};
 
-use crate::figures::{Locomotion, LocomotionMeter, SeriesRow};
+use crate::meters::{Locomotion, LocomotionMeter, SeriesRow};
 
 /// The trunk over time, for `supervisor report`.
 pub const SERIES_FILE: &str = "series.csv";
@@ -169,7 +169,7 @@ impl TruthMeter {
         true
     }
 
-    /// The trunk over time (every [`crate::figures::SERIES_PERIOD_S`]) as `series.csv`.
+    /// The trunk over time (every [`crate::meters::SERIES_PERIOD_S`]) as `series.csv`.
     pub fn write_series(&self, dir: &Path) -> Result<()> {
         let path = dir.join(SERIES_FILE);
         let mut series = BufWriter::new(

@@ -1,23 +1,11 @@
 //! Bad input is refused before anything starts, naming the file, the place and the field.
 
-use std::process::Command;
-
 use crate::common::*;
 
 /// Runs the supervisor on `launch`; returns its exit code and stderr.
 fn refuse(launch: &std::path::Path) -> (i32, String) {
-    let domain = unique("bad");
-    let out = std::env::temp_dir().join(format!("qv-test-{domain}"));
-    let o = Command::new(supervisor())
-        .current_dir(root())
-        .args(["run"])
-        .arg(launch)
-        .arg("--out")
-        .arg(&out)
-        .arg("--domain")
-        .arg(&domain)
-        .output()
-        .unwrap();
+    let (mut cmd, domain, out) = run_command(launch.to_str().expect("a UTF-8 path"), "bad");
+    let o = cmd.output().unwrap();
     assert!(!out.join("summary.json").exists(), "nothing ran");
     assert!(processes_of(&domain).is_empty());
     assert!(leftover_files(&domain).is_empty());
@@ -32,7 +20,7 @@ fn configs() -> std::path::PathBuf {
 }
 
 /// A launch file in a temp folder whose paths point into the repository's configs.
-fn launch_with(body: &str) -> std::path::PathBuf {
+fn launch_with(body: &str) -> TempFile {
     let c = configs();
     let text = body
         .replace("ROBOT", &c.join("robots/a1.ron").display().to_string())
@@ -89,14 +77,18 @@ fn unknown_process_is_refused() {
 }
 
 #[test]
-fn dependency_on_a_later_process_is_refused() {
+fn dependencies_in_a_circle_are_refused() {
     let text = GOOD.replace(
         "(name: \"estimator\", config: Some(\"CTRL/estimator.ron\"))",
         "(name: \"estimator\", config: Some(\"CTRL/estimator.ron\"), after: [\"vmc\"])",
     );
     let (code, err) = refuse(&launch_with(&text));
     assert_eq!(code, 2);
-    assert!(err.contains("processes[0].after"), "{err}");
+    // The VMC waits for the estimator, which would wait for the VMC.
+    assert!(
+        err.contains("processes[0].after") && err.contains("circle"),
+        "{err}"
+    );
 }
 
 #[test]
@@ -111,11 +103,7 @@ fn missing_command_is_refused() {
 }
 
 /// A copy of a repository config with one replacement, and a launch file that uses it.
-fn launch_with_changed(
-    file: &str,
-    from: &str,
-    to: &str,
-) -> (std::path::PathBuf, std::path::PathBuf) {
+fn launch_with_changed(file: &str, from: &str, to: &str) -> (TempFile, TempFile) {
     let original = std::fs::read_to_string(configs().join(file)).unwrap();
     assert!(original.contains(from), "{file} contains {from}");
     let changed = temp_file("changed.ron", &original.replacen(from, to, 1));
@@ -124,7 +112,7 @@ fn launch_with_changed(
         .replace(
             "ROBOT",
             &if file.starts_with("robots") {
-                changed.clone()
+                changed.to_path_buf()
             } else {
                 c.join("robots/a1.ron")
             }
@@ -134,7 +122,7 @@ fn launch_with_changed(
         .replace(
             "SCENARIO",
             &if file.starts_with("scenarios") {
-                changed.clone()
+                changed.to_path_buf()
             } else {
                 c.join("scenarios/stand.ron")
             }

@@ -2,7 +2,7 @@
 //! non-finite samples into a running stack over real shared memory; every one is rejected and
 //! counted by each process that receives it, and the robot stands on.
 
-use std::process::{Command, Stdio};
+use std::process::Stdio;
 use std::time::{Duration, Instant};
 
 use crate::common::*;
@@ -20,18 +20,8 @@ const PLANS: u64 = 1;
 
 #[test]
 fn non_finite_samples_are_rejected_counted_and_never_become_torques() {
-    let domain_name = unique("nan");
-    let out = std::env::temp_dir().join(format!("qv-test-{domain_name}"));
-    let supervisor = Command::new(supervisor())
-        .current_dir(root())
-        .args([
-            "run",
-            "configs/launch/stand.ron",
-            "--domain",
-            &domain_name,
-            "--out",
-        ])
-        .arg(&out)
+    let (mut cmd, domain_name, out) = run_command("configs/launch/stand.ron", "nan");
+    let supervisor = cmd
         .stdout(Stdio::null())
         .stderr(Stdio::piped())
         .spawn()

@@ -72,21 +72,11 @@ fn two_runs_in_parallel_do_not_interfere() {
 
 #[test]
 fn a_killed_supervisors_children_exit_and_the_next_run_starts_clean() {
-    use std::process::{Command, Stdio};
+    use std::process::Stdio;
     use std::time::{Duration, Instant};
 
-    let domain = unique("kill");
-    let out = std::env::temp_dir().join(format!("qv-test-{domain}"));
-    let mut supervisor = Command::new(supervisor())
-        .current_dir(root())
-        .args([
-            "run",
-            "configs/launch/trot_in_place.ron",
-            "--domain",
-            &domain,
-            "--out",
-        ])
-        .arg(&out)
+    let (mut cmd, domain, out) = run_command("configs/launch/trot_in_place.ron", "kill");
+    let mut supervisor = cmd
         .stdout(Stdio::null())
         .stderr(Stdio::null())
         .spawn()
@@ -127,4 +117,5 @@ fn a_killed_supervisors_children_exit_and_the_next_run_starts_clean() {
         leftover_files(&domain)
     );
     assert_clean(&next);
+    let _ = std::fs::remove_dir_all(&out);
 }

@@ -240,6 +240,10 @@ fn a_recording_whose_writes_fail_mid_run_is_reported_and_the_run_goes_on() {
     // truth.csv was abandoned at its first failed write: it ends early (a hole at its end),
     // while the summary's figures cover every tick.
     let lines = String::from_utf8_lossy(&run.truth()).lines().count() as u64;
-    assert!(lines < s.ticks / 2, "{lines} lines of truth.csv for {} ticks", s.ticks);
+    assert!(
+        lines < s.ticks / 2,
+        "{lines} lines of truth.csv for {} ticks",
+        s.ticks
+    );
     assert_clean(&run);
 }

@@ -229,7 +229,7 @@ fn axis(label: &'static str) -> Axis<'static> {
 }
 
 /// Fig. 13 / 16 / 18 for one run: displacement, velocity, attitude, energy, stability.
-fn motion_figure(name: &str, t: &Table, path: &Path) -> Result<()> {
+fn motion_plot(name: &str, t: &Table, path: &Path) -> Result<()> {
     let time = "sim_time_s";
     let panels = vec![
         Panel {
@@ -285,7 +285,7 @@ fn motion_figure(name: &str, t: &Table, path: &Path) -> Result<()> {
 }
 
 /// Fig. 14: the slope course with and without the slope feed-forward k_F, against position.
-fn slope_figure(with: &Table, without: &Table, path: &Path) -> Result<()> {
+fn slope_plot(with: &Table, without: &Table, path: &Path) -> Result<()> {
     let panels = vec![
         Panel {
             title: "slope: forward velocity along the course, with and without k_F (eq. 30)".into(),
@@ -310,7 +310,7 @@ fn slope_figure(with: &Table, without: &Table, path: &Path) -> Result<()> {
 }
 
 /// Fig. 19: the foot path and the joint angles of the VMC leg and the ID leg against target.
-fn leg_figure(t: &Table, path: &Path) -> Result<()> {
+fn leg_plot(t: &Table, path: &Path) -> Result<()> {
     let time = "sim_time_s";
     let mut panels = vec![Panel {
         title: "leg test: foot path from the hip (x–z), target, VMC, ID".into(),
@@ -341,7 +341,7 @@ fn leg_figure(t: &Table, path: &Path) -> Result<()> {
 #[derive(Serialize)]
 struct Report<'a> {
     rows: &'a [Row],
-    figures: Vec<String>,
+    plots: Vec<String>,
 }
 
 pub fn report(dirs: &[PathBuf], out: &Path) -> Result<Vec<PathBuf>> {
@@ -369,7 +369,7 @@ pub fn report(dirs: &[PathBuf], out: &Path) -> Result<Vec<PathBuf>> {
             let t = Table::read(&series_path)?;
             if !t.col("sim_time_s").is_empty() && s.leg_test.is_none() {
                 let png = out.join(format!("{}_motion.png", row.run));
-                motion_figure(&row.run, &t, &png)?;
+                motion_plot(&row.run, &t, &png)?;
                 written.push(png);
             }
             tables.insert(row.run.clone(), t);
@@ -377,7 +377,7 @@ pub fn report(dirs: &[PathBuf], out: &Path) -> Result<Vec<PathBuf>> {
         let leg_path = dir.join(supervisor::leg_test::SERIES_FILE);
         if leg_path.is_file() {
             let png = out.join(format!("{}_tracking.png", row.run));
-            leg_figure(&Table::read(&leg_path)?, &png)?;
+            leg_plot(&Table::read(&leg_path)?, &png)?;
             written.push(png);
         }
         rows.push(row);
@@ -392,20 +392,17 @@ pub fn report(dirs: &[PathBuf], out: &Path) -> Result<Vec<PathBuf>> {
     ] {
         if let (Some(with), Some(without)) = (tables.get(with), tables.get(without)) {
             let png = out.join(name);
-            slope_figure(with, without, &png)?;
+            slope_plot(with, without, &png)?;
             written.push(png);
         }
     }
     let md = out.join("report.md");
     std::fs::write(&md, markdown(&rows)).with_context(|| format!("writing {}", md.display()))?;
     let json = out.join("report.json");
-    let figures = written.iter().map(|p| p.display().to_string()).collect();
+    let plots = written.iter().map(|p| p.display().to_string()).collect();
     std::fs::write(
         &json,
-        serde_json::to_string_pretty(&Report {
-            rows: &rows,
-            figures,
-        })? + "\n",
+        serde_json::to_string_pretty(&Report { rows: &rows, plots })? + "\n",
     )
     .with_context(|| format!("writing {}", json.display()))?;
     written.insert(0, json);

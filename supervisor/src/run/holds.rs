@@ -15,16 +15,7 @@ use crate::launch::Fault;
 use crate::lockstep::Expected;
 use results::SwapOutcome;
 
-/// What the deadline policies and the sim's watchdog say, as the system mode sees them. In
-/// real time: as they are; in lockstep: as they were a window before the last hold (every
-/// sample up to then has been judged, whatever the machine's speed).
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
-pub struct PolicyView {
-    pub estimator: bool,
-    pub planner: bool,
-    pub vmc: bool,
-    pub watchdog: bool,
-}
+pub use crate::health::PolicyView;
 
 /// Something to do at a hold.
 pub enum Action {
@@ -61,12 +52,12 @@ pub enum Busy {
 impl Supervisor<'_> {
     /// Lockstep: holds for the launch file's faults and swaps at their ticks.
     pub(super) fn schedule_lockstep(&mut self) {
-        if self.gate.is_none() {
+        if self.lockstep.gate.is_none() {
             return;
         }
         let dt = self.launch.scenario.sim.dt_s;
         let tick_of = |at_s: f64| (at_s / dt - 1e-9).ceil().max(0.0) as u64;
-        for f in std::mem::take(&mut self.scheduled_faults) {
+        for f in std::mem::take(&mut self.inject.scheduled) {
             self.at_hold(
                 tick_of(f.at_s),
                 Action::Fault {
@@ -76,7 +67,7 @@ impl Supervisor<'_> {
                 },
             );
         }
-        for s in std::mem::take(&mut self.scheduled_swaps) {
+        for s in std::mem::take(&mut self.swaps.scheduled) {
             self.at_hold(
                 tick_of(s.at_s),
                 Action::Swap {
@@ -91,15 +82,18 @@ impl Supervisor<'_> {
 
     /// Lockstep: does `action` at a hold before `tick`.
     pub(super) fn at_hold(&mut self, tick: u64, action: Action) {
-        if let Some(g) = self.gate.as_mut() {
+        if let Some(g) = self.lockstep.gate.as_mut() {
             g.hold_before(tick);
-            self.actions.entry(tick).or_default().push(action);
+            self.lockstep.actions.entry(tick).or_default().push(action);
         }
     }
 
     /// Lockstep: the earliest tick a hold can still be had at (a ctl request's).
     pub(super) fn next_free_hold(&self) -> u64 {
-        self.gate.as_ref().map_or(0, |g| g.first_unreleased())
+        self.lockstep
+            .gate
+            .as_ref()
+            .map_or(0, |g| g.first_unreleased())
     }
 
     /// Lockstep, once per loop: takes in what the drain saw, acts at a hold the stack has
@@ -113,34 +107,34 @@ impl Supervisor<'_> {
             plan_period: (estimates && !self.control.is_down(ProducerKind::Planner))
                 .then_some(self.launch.planner_period_ticks.max(1)),
         };
-        let Some(gate) = self.gate.as_mut() else {
+        let Some(gate) = self.lockstep.gate.as_mut() else {
             return Ok(());
         };
-        gate.on_drain(self.marks, expected);
+        gate.on_drain(self.lockstep.marks, expected);
         self.schedule_policy_views();
-        let reached = self.gate.as_ref().and_then(|g| g.reached());
+        let reached = self.lockstep.gate.as_ref().and_then(|g| g.reached());
         if let Some(hold) = reached {
             // What lands at the hold lands at its tick: that is the run's time now.
             let t = hold as f64 * self.launch.scenario.sim.dt_s;
             self.sim_time_s = self.sim_time_s.max(t);
             self.log.sim_time_s = self.sim_time_s;
-            if self.acted_at != Some(hold) {
-                self.acted_at = Some(hold);
+            if self.lockstep.acted_at != Some(hold) {
+                self.lockstep.acted_at = Some(hold);
                 self.act_at(hold)?;
                 // What the acts changed (a process down, the mode) goes out with this hold.
                 self.update_mode()?;
             }
             self.resolve_busy(hold)?;
-            if self.busy.is_empty() {
+            if self.lockstep.busy.is_empty() {
                 self.update_mode()?;
-                if let Some(g) = self.gate.as_mut() {
+                if let Some(g) = self.lockstep.gate.as_mut() {
                     g.lift(hold);
                 }
-                self.acted_at = None;
+                self.lockstep.acted_at = None;
                 // Another hold at the same tick is acted at in the next loop.
             }
         }
-        let release = self.gate.as_mut().and_then(|g| g.release());
+        let release = self.lockstep.gate.as_mut().and_then(|g| g.release());
         if let (Some(through), Some(out)) = (release, self.ports.lockstep.as_ref()) {
             let mut r = shm_types::LockstepRelease {
                 through_tick: through,
@@ -155,7 +149,7 @@ impl Supervisor<'_> {
     /// A hold for every change of a deadline policy or of the watchdog, a window after the
     /// tick it was judged at.
     fn schedule_policy_views(&mut self) {
-        let Some(window) = self.gate.as_ref().map(|g| g.window()) else {
+        let Some(window) = self.lockstep.gate.as_ref().map(|g| g.window()) else {
             return;
         };
         let mut ticks = Vec::new();
@@ -166,16 +160,16 @@ impl Supervisor<'_> {
         ];
         for (k, stage) in stages.into_iter().enumerate() {
             if let Some(s) = stage {
-                ticks.extend(s.flip_ticks().skip(self.flips_seen[k]));
-                self.flips_seen[k] = s.flip_ticks().count();
+                ticks.extend(s.flip_ticks().skip(self.lockstep.flips_seen[k]));
+                self.lockstep.flips_seen[k] = s.flip_ticks().count();
             }
         }
         ticks.extend(
-            self.watchdog_flips[self.flips_seen[3]..]
+            self.lockstep.watchdog_flips[self.lockstep.flips_seen[3]..]
                 .iter()
                 .map(|(t, _)| *t),
         );
-        self.flips_seen[3] = self.watchdog_flips.len();
+        self.lockstep.flips_seen[3] = self.lockstep.watchdog_flips.len();
         for t in ticks {
             let at = (t + window).max(self.next_free_hold());
             self.at_hold(at, Action::PolicyView);
@@ -184,8 +178,8 @@ impl Supervisor<'_> {
 
     /// Everything due at `hold`.
     fn act_at(&mut self, hold: u64) -> Result<()> {
-        let window = self.gate.as_ref().map_or(0, |g| g.window());
-        for action in self.actions.remove(&hold).unwrap_or_default() {
+        let window = self.lockstep.gate.as_ref().map_or(0, |g| g.window());
+        for action in self.lockstep.actions.remove(&hold).unwrap_or_default() {
             match action {
                 Action::Fault {
                     process,
@@ -226,12 +220,12 @@ impl Supervisor<'_> {
                 Action::Restart(index) => {
                     if matches!(self.children.list[index].life, Life::Backoff { .. }) {
                         self.restart(index)?;
-                        self.busy.push(Busy::Up(index));
+                        self.lockstep.busy.push(Busy::Up(index));
                     }
                 }
                 Action::SwapCheckpoint => {
-                    if self.swap.is_some() {
-                        self.busy.push(Busy::SwapDecision { hold });
+                    if self.swaps.current.is_some() {
+                        self.lockstep.busy.push(Busy::SwapDecision { hold });
                     }
                 }
                 Action::PolicyView => {
@@ -244,6 +238,7 @@ impl Supervisor<'_> {
                         planner: engaged(&self.deadlines.planner),
                         vmc: engaged(&self.deadlines.vmc),
                         watchdog: self
+                            .lockstep
                             .watchdog_flips
                             .iter()
                             .rev()
@@ -258,7 +253,7 @@ impl Supervisor<'_> {
 
     /// Drops what has finished from the hold's work.
     fn resolve_busy(&mut self, hold: u64) -> Result<()> {
-        let busy = std::mem::take(&mut self.busy);
+        let busy = std::mem::take(&mut self.lockstep.busy);
         for b in busy {
             let done = match b {
                 Busy::Exit(i) => !self.children.list[i].is_alive(),
@@ -266,7 +261,7 @@ impl Supervisor<'_> {
                 Busy::SwapDecision { hold: at } => self.swap_decision(at.min(hold))?,
             };
             if !done {
-                self.busy.push(b);
+                self.lockstep.busy.push(b);
             }
         }
         Ok(())
@@ -276,9 +271,9 @@ impl Supervisor<'_> {
     /// to it: to the candidate if it warmed up, else back to the old planner. True once decided.
     fn swap_decision(&mut self, at: u64) -> Result<bool> {
         let period = self.launch.planner_period_ticks.max(1);
-        let warmup = self.warmup_plans();
+        let warmup = self.swap_rules().warmup_plans;
         let timeout = std::time::Duration::from_secs_f64(self.launch.file.ready_timeout_s);
-        let Some(sw) = self.swap.as_mut() else {
+        let Some(sw) = self.swaps.current.as_mut() else {
             return Ok(true);
         };
         let caught_up = sw.last_plan_tick.is_some_and(|t| t + period >= at);
@@ -300,7 +295,7 @@ impl Supervisor<'_> {
             );
             self.deadlines.planner_changed();
             self.publish_control()?;
-        } else if let Some(sw) = self.swap.take() {
+        } else if let Some(sw) = self.swaps.current.take() {
             let why = format!(
                 "the new planner published {} valid plans of the {warmup} of its warm-up by tick {at}",
                 sw.valid_plans

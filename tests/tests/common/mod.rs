@@ -78,8 +78,9 @@ pub fn unique(label: &str) -> String {
 }
 
 /// `supervisor run <launch> --out <out> --domain <domain>` from the workspace root, for a
-/// fresh domain and output folder named after `label`.
-fn run_command(launch: &str, label: &str) -> (Command, String, PathBuf) {
+/// fresh domain and output folder named after `label`: the command, the domain, the folder.
+/// Every test's run goes through it.
+pub fn run_command(launch: &str, label: &str) -> (Command, String, PathBuf) {
     let domain = unique(label);
     let out = std::env::temp_dir().join(format!("qv-test-{domain}"));
     let _ = std::fs::remove_dir_all(&out);
@@ -174,14 +175,42 @@ pub fn assert_clean(run: &Run) {
     assert!(procs.is_empty(), "processes left behind: {procs:?}");
 }
 
-/// Writes `text` to a fresh file named `name` in a folder of the test's own (copying the
-/// configs it refers to relative to the repository's `configs/launch`).
-pub fn temp_file(name: &str, text: &str) -> PathBuf {
+/// A file in a folder of the test's own; the folder goes when it is dropped (unless the test
+/// failed: then it is kept to look at).
+pub struct TempFile {
+    path: PathBuf,
+}
+
+impl std::ops::Deref for TempFile {
+    type Target = Path;
+    fn deref(&self) -> &Path {
+        &self.path
+    }
+}
+
+impl AsRef<std::ffi::OsStr> for TempFile {
+    fn as_ref(&self) -> &std::ffi::OsStr {
+        self.path.as_os_str()
+    }
+}
+
+impl Drop for TempFile {
+    fn drop(&mut self) {
+        if !std::thread::panicking()
+            && let Some(dir) = self.path.parent()
+        {
+            let _ = std::fs::remove_dir_all(dir);
+        }
+    }
+}
+
+/// Writes `text` to a fresh file named `name` in a folder of the test's own.
+pub fn temp_file(name: &str, text: &str) -> TempFile {
     let dir = std::env::temp_dir().join(format!("qv-test-files-{}", unique("f")));
     std::fs::create_dir_all(&dir).unwrap();
-    let p = dir.join(name);
-    std::fs::write(&p, text).unwrap();
-    p
+    let path = dir.join(name);
+    std::fs::write(&path, text).unwrap();
+    TempFile { path }
 }
 
 /// A run started in the background, to be driven with `supervisor ctl` while it goes on.

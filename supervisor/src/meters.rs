@@ -1,5 +1,7 @@
-//! Locomotion figures of a run from its ground truth, over the measurement window: velocity
-//! tracking, attitude ranges, distance, cost of transport (eq. 37) and dynamic stability (eq. 38).
+//! The meters of a run's motion, each a section of summary.json: the locomotion from the ground
+//! truth over the measurement window (velocity tracking, attitude ranges, distance, cost of
+//! transport (eq. 37), dynamic stability (eq. 38)), the estimate against the truth, and the
+//! course (segments, path tracking, plans).
 
 pub use results::{
     Attitude, EstimatorFigures, Locomotion, PathTracking, PlannerFigures, Segment, Velocity,

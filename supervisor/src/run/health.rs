@@ -1,0 +1,149 @@
+//! Health: heartbeats (a live process that falls silent), the system mode from the deadline
+//! policies and what is down, and the `Control` sample that tells the stack.
+
+use super::*;
+use crate::health::{Up, system_mode};
+
+impl Supervisor<'_> {
+    /// Detection and recovery of the injected faults; heartbeats; stalls to end.
+    pub(super) fn watch_faults(&mut self) {
+        let t = self.sim_time_s;
+        for process in self.deadlines.on_clock(self.sim_tick, self.log) {
+            self.inject.book.on_silent(process, t);
+        }
+        let notes = self.deadlines.take_notes();
+        self.inject.book.on_misses(&notes, t);
+        let rejected = [
+            self.ports.estimate.rejected(),
+            self.ports.plan.rejected(),
+            self.ports.command.rejected() + self.seen.commands_over_limit,
+        ];
+        for (i, process) in ["estimator", "planner", "vmc"].into_iter().enumerate() {
+            let delta = rejected[i].saturating_sub(self.seen.rejected[i]);
+            self.inject.book.on_rejected(process, delta, t);
+            let on_time = self.deadlines.stage(process).and_then(|s| s.last_on_time);
+            self.inject
+                .book
+                .on_back(process, &["delay", "drop", "stall"], on_time, t);
+        }
+        self.seen.rejected = rejected;
+        for process in ["estimator", "planner", "vmc", "sim"] {
+            self.inject
+                .book
+                .on_back(process, &["corrupt", "rogue"], Some(self.sim_tick), t);
+        }
+        let now = Instant::now();
+        self.inject.rogues.retain(|(until, _)| now < *until);
+        let mut i = 0;
+        while i < self.inject.stalled.len() {
+            let (index, until, record) = self.inject.stalled[i];
+            if now < until {
+                i += 1;
+                continue;
+            }
+            self.inject.stalled.remove(i);
+            self.children.signal(index, libc::SIGCONT);
+            if let Some(r) = self.inject.book.records.get_mut(record) {
+                r.to_tick = self.sim_tick;
+            }
+            let name = self.children.list[index].name.clone();
+            self.log.log(
+                &name,
+                Event::FaultEnded {
+                    fault: "stall".into(),
+                },
+            );
+        }
+        for c in &mut self.children.list {
+            if c.life == Life::Up
+                && c.running
+                && let Some(silence) = c.heartbeat.check(now)
+            {
+                let name = c.name.clone();
+                self.log.log(
+                    &name,
+                    Event::Unresponsive {
+                        silent_ms: silence.as_secs_f64() * 1e3,
+                    },
+                );
+                self.inject.book.on_silent(&name, t);
+            }
+        }
+    }
+
+    /// The system mode from the deadlines' policies and the processes that are down, and which
+    /// stages are down; published on a change (in lockstep a policy changes the mode only at a
+    /// hold, [`PolicyView`]).
+    pub(super) fn update_mode(&mut self) -> Result<()> {
+        if self.mode == ClockMode::Realtime {
+            let engaged =
+                |s: &Option<crate::deadlines::Stage>| s.as_ref().is_some_and(|s| s.engaged);
+            self.policy = PolicyView {
+                estimator: engaged(&self.deadlines.estimator),
+                planner: engaged(&self.deadlines.planner),
+                vmc: engaged(&self.deadlines.vmc),
+                watchdog: self.watchdog_active,
+            };
+        }
+        let up = Up {
+            estimator: self.is_running("estimator"),
+            vmc: self.is_running("vmc"),
+            planner: !self.has_planner() || self.is_running("planner"),
+        };
+        let (estimator, vmc, planner) = (up.estimator, up.vmc, up.planner);
+        let mode = system_mode(self.policy, up);
+        let mut next = self.control;
+        next.mode = mode.to_wire();
+        next.set_down(ProducerKind::Estimator, !estimator);
+        next.set_down(ProducerKind::Vmc, !vmc);
+        next.set_down(ProducerKind::Planner, !planner);
+        let old = SystemMode::from_wire(self.control.mode).unwrap_or_default();
+        if mode != old {
+            self.mode_changes.push(ModeChange {
+                at_s: self.sim_time_s,
+                from: old.name().to_owned(),
+                to: mode.name().to_owned(),
+            });
+            self.log.log(
+                "supervisor",
+                Event::ModeChange {
+                    from: old.name().into(),
+                    to: mode.name().into(),
+                },
+            );
+        }
+        if next != self.control {
+            self.control = next;
+            self.publish_control()?;
+        } else if self.last_control.elapsed() >= CONTROL_REPEAT {
+            self.repeat_control()?;
+        }
+        Ok(())
+    }
+
+    /// Publishes a changed control: it applies from the hold the stack is at (lockstep), at
+    /// once otherwise.
+    pub(super) fn publish_control(&mut self) -> Result<()> {
+        self.control.from_tick = self
+            .lockstep
+            .gate
+            .as_ref()
+            .and_then(Gate::reached)
+            .unwrap_or(0);
+        self.repeat_control()
+    }
+
+    /// Publishes the control as it is (a restarted process reads the last one).
+    pub(super) fn repeat_control(&mut self) -> Result<()> {
+        self.last_control = Instant::now();
+        let mut c = self.control;
+        c.header = self
+            .ports
+            .control
+            .header(self.sim_tick, self.sim_time_s, Provenance::default());
+        self.ports.control.publish(c)?;
+        c.header.stamp_ns = shm_types::monotonic_ns();
+        self.meters.log(Logged::Control(c));
+        Ok(())
+    }
+}

@@ -1,0 +1,217 @@
+//! The fault injector: scheduled and ctl faults, as orders to a process or as signals, each
+//! entered in the fault book.
+
+use super::*;
+
+/// The fault injector's state.
+#[derive(Default)]
+pub(super) struct Injector {
+    /// Every injected fault: its record and its book-keeping.
+    pub(super) book: FaultBook,
+    /// The launch file's faults still to come, by time.
+    pub(super) scheduled: Vec<crate::launch::ScheduledFault>,
+    /// Stalled children: (index, when to continue, fault record).
+    pub(super) stalled: Vec<(usize, Instant, usize)>,
+    /// Rogue publishers, kept a while so their samples are read before the port goes.
+    pub(super) rogues: Vec<(Instant, Box<dyn std::any::Any>)>,
+    /// Kills the supervisor sent: (child index, when), for the detection time.
+    pub(super) kills: Vec<(usize, Instant)>,
+}
+
+impl Supervisor<'_> {
+    /// Realtime: scheduled faults and swaps whose sim time has come (lockstep gives them holds,
+    /// [`Supervisor::schedule_lockstep`]).
+    pub(super) fn scheduled(&mut self) -> Result<()> {
+        if self.mode == ClockMode::Lockstep {
+            return Ok(());
+        }
+        while self
+            .inject
+            .scheduled
+            .first()
+            .is_some_and(|f| f.at_s <= self.sim_time_s)
+        {
+            let f = self.inject.scheduled.remove(0);
+            if let Err(e) = self.inject(&f.process, f.fault) {
+                self.log.log(
+                    &f.process,
+                    Event::FaultRefused {
+                        reason: format!("{e:#}"),
+                    },
+                );
+            }
+        }
+        while self
+            .swaps
+            .scheduled
+            .first()
+            .is_some_and(|s| s.at_s <= self.sim_time_s)
+        {
+            let s = self.swaps.scheduled.remove(0);
+            if let Err(e) = self.begin_swap(&s.process, s.config.clone(), s.program.clone(), None) {
+                self.log.log(
+                    &s.process,
+                    Event::SwapRefused {
+                        reason: format!("{e:#}"),
+                    },
+                );
+            }
+        }
+        Ok(())
+    }
+
+    /// Injects `fault` into the current process `process`.
+    pub(super) fn inject(&mut self, process: &str, fault: Fault) -> Result<()> {
+        let index = self
+            .in_use(process)
+            .with_context(|| format!("no running process `{process}`"))?;
+        let instance = self.children.list[index].instance;
+        let pid = self.children.list[index].pid;
+        // Faults on outputs start a few ticks ahead, so the order is there before its tick; in
+        // lockstep at the hold's tick (the stack waits between two ticks).
+        let hold = self.lockstep.gate.as_ref().and_then(Gate::reached);
+        let from_tick = hold.unwrap_or(self.sim_tick + 2 * self.launch.planner_period_ticks.max(5));
+        let role = self.children.list[index].spec.role;
+        let order = |kind: FaultKind, ticks: u64, delay_us: u64| FaultOrder {
+            target: ProducerId::new(role.kind(), instance),
+            kind: kind.to_wire(),
+            from_tick,
+            ticks,
+            delay_us,
+            ..Default::default()
+        };
+        let now_tick = hold.unwrap_or(self.sim_tick);
+        let (o, window) = match fault {
+            Fault::Kill { sigterm } => {
+                let sig = if sigterm {
+                    libc::SIGTERM
+                } else {
+                    libc::SIGKILL
+                };
+                if !self.children.signal(index, sig) {
+                    bail!("`{process}` is not running");
+                }
+                self.inject.kills.push((index, Instant::now()));
+                if hold.is_some() {
+                    self.lockstep.busy.push(Busy::Exit(index));
+                }
+                (None, (now_tick, now_tick))
+            }
+            Fault::Stall { duration_ms } => {
+                if !self.children.signal(index, libc::SIGSTOP) {
+                    bail!("`{process}` is not running");
+                }
+                let until = Instant::now() + Duration::from_secs_f64(duration_ms / 1000.0);
+                self.inject
+                    .stalled
+                    .push((index, until, self.inject.book.records.len()));
+                (None, (now_tick, u64::MAX))
+            }
+            Fault::Rogue { samples } => {
+                self.rogue(process, samples)?;
+                (None, (now_tick, now_tick))
+            }
+            Fault::Delay { delay_ms, ticks } => (
+                Some(order(FaultKind::Delay, ticks, (delay_ms * 1e3) as u64)),
+                (from_tick, from_tick + ticks),
+            ),
+            Fault::Drop { ticks } => (
+                Some(order(FaultKind::Drop, ticks, 0)),
+                (from_tick, from_tick + ticks),
+            ),
+            Fault::Corrupt { ticks, value } => {
+                let mut o = order(FaultKind::Corrupt, ticks, 0);
+                o.corruption = shm_types::Corruption::from(value).to_wire();
+                (Some(o), (from_tick, from_tick + ticks))
+            }
+        };
+        if let Some(mut o) = o {
+            o.header =
+                self.ports
+                    .fault
+                    .header(self.sim_tick, self.sim_time_s, Provenance::default());
+            self.ports.fault.publish(o)?;
+            o.header.stamp_ns = shm_types::monotonic_ns();
+            self.meters.log(Logged::Fault(o));
+        }
+        let applied = self
+            .meters
+            .tallies
+            .get(process)
+            .map_or(0, |f| f.counters.faults_applied);
+        let mut record =
+            faults::Entry::new(fault.name(), process, self.sim_time_s, window, applied);
+        if window.1 > window.0 && window.1 != u64::MAX {
+            record.start_s = window.0 as f64 * self.launch.scenario.sim.dt_s;
+        }
+        self.inject.book.add(record);
+        self.log.log(
+            process,
+            Event::FaultInjected {
+                fault: format!("{fault:?}"),
+                pid,
+                from_tick: window.0,
+            },
+        );
+        Ok(())
+    }
+
+    pub(super) fn keep_rogue<T: 'static>(&mut self, port: T) {
+        self.inject
+            .rogues
+            .push((Instant::now() + ROGUE_KEEP, Box::new(port)));
+    }
+
+    /// A rogue publisher on `process`'s output service: plausible samples from a producer that
+    /// is not `process`, which every consumer must refuse.
+    pub(super) fn rogue(&mut self, process: &str, samples: u32) -> Result<()> {
+        let names = self.domain.names();
+        let me = ProducerId::new(ProducerKind::Unknown, 666);
+        let node = self.node;
+        match process {
+            "estimator" => {
+                let out = Outbox::<StateEstimate>::new(node, &names.estimate(), Qos::CONTROL, me)?;
+                let mut e = self.seen.last_estimate.unwrap_or_default();
+                e.orientation_wxyz = [1.0, 0.0, 0.0, 0.0];
+                e.position_m[0] += 1.0;
+                for _ in 0..samples {
+                    out.publish(e)?;
+                }
+                self.keep_rogue(out);
+            }
+            "planner" => {
+                let out = Outbox::<PlanSample>::new(node, &names.plan(), Qos::CONTROL, me)?;
+                let mut p = self.seen.last_plan.unwrap_or_default();
+                p.forward_mps = 1.0;
+                for _ in 0..samples {
+                    out.publish(p)?;
+                }
+                self.keep_rogue(out);
+            }
+            "vmc" => {
+                let out = Outbox::<JointCommand>::new(node, &names.command(), Qos::CONTROL, me)?;
+                let mut c = JointCommand::default();
+                c.header.tick = self.sim_tick + 1;
+                for _ in 0..samples {
+                    out.publish(c)?;
+                }
+                self.keep_rogue(out);
+            }
+            _ => {
+                let out = Outbox::<shm_types::SensorSample>::new(
+                    node,
+                    &names.sensors(),
+                    Qos::SENSORS,
+                    me,
+                )?;
+                let mut s = shm_types::SensorSample::default();
+                s.imu.orientation_wxyz = [1.0, 0.0, 0.0, 0.0];
+                for _ in 0..samples {
+                    out.publish(s)?;
+                }
+                self.keep_rogue(out);
+            }
+        }
+        Ok(())
+    }
+}

@@ -1,0 +1,200 @@
+//! Taking the streams in: every sample the stack publishes goes to the meters, the deadlines
+//! and the lockstep marks; statuses to the fleet's view of each process.
+
+use super::*;
+
+impl Supervisor<'_> {
+    /// Takes in everything pending.
+    pub(super) fn drain(&mut self) -> Result<()> {
+        self.ports.status.clear_events();
+        while let Some(r) = self.ports.status.receive()? {
+            if let runtime::Received::Valid(s) = r {
+                self.on_status(&s)?;
+            }
+        }
+        self.ports.sensors.clear_events();
+        while let Some(r) = self.ports.sensors.receive()? {
+            if let runtime::Received::Valid(s) = r {
+                self.meters.sensors(s);
+            }
+        }
+        self.ports.terrain_patch.clear_events();
+        while let Some(r) = self.ports.terrain_patch.receive()? {
+            if let runtime::Received::Valid(p) = r {
+                self.meters.terrain_patch(p);
+            }
+        }
+        while let Some(r) = self.ports.truth.receive()? {
+            if let runtime::Received::Valid(t) = r {
+                self.meters.truth(&t);
+                self.sim_time_s = t.header.sim_time_s;
+                self.sim_tick = t.header.tick;
+                self.lockstep.marks.truth = Some(t.header.tick);
+                self.log.sim_time_s = self.sim_time_s;
+                let watchdog = t.watchdog_ticks > self.watchdog_ticks;
+                if watchdog != self.watchdog_active {
+                    self.lockstep.watchdog_flips.push((t.header.tick, watchdog));
+                }
+                self.watchdog_active = watchdog;
+                self.watchdog_ticks = t.watchdog_ticks;
+            }
+        }
+        while let Some(r) = self.ports.estimate.receive()? {
+            if r.producer().map(|p| p.instance) == Some(self.control.active_estimator) {
+                self.lockstep.marks.estimate = self.lockstep.marks.estimate.max(r.done_tick());
+            }
+            if let runtime::Received::Valid(e) = r {
+                self.meters.estimate(&e);
+                self.seen.last_estimate = Some(e);
+                if !self.stopping {
+                    self.deadlines.on_estimate(&e, self.log);
+                }
+            }
+        }
+        while let Some(r) = self.ports.plan.receive()? {
+            if let Some(p) = r.producer()
+                && p.instance == self.control.active_planner
+            {
+                self.lockstep.marks.plan = self.lockstep.marks.plan.max(r.done_tick());
+            }
+            if let runtime::Received::Valid(p) = r {
+                self.on_plan(&p)?;
+            }
+        }
+        let limit = self.launch.robot.joints.torque_limit_nm;
+        while let Some(r) = self.ports.command.receive()? {
+            self.lockstep.marks.command = self.lockstep.marks.command.max(r.done_tick());
+            if let runtime::Received::Valid(c) = r {
+                self.meters.command(&c);
+                if c.torque_nm.iter().any(|t| t.abs() > limit) {
+                    self.seen.commands_over_limit += 1;
+                    continue;
+                }
+                self.on_command(&c);
+            }
+        }
+        for (file, message) in self.meters.errors.take_unreported() {
+            self.log
+                .log("supervisor", Event::RecordingError { file, message });
+        }
+        Ok(())
+    }
+
+    pub(super) fn on_status(&mut self, s: &ProcessStatus) -> Result<()> {
+        let Some(f) = self.meters.status(s) else {
+            return Ok(());
+        };
+        let (rejected, applied) = (f.counters.rejected_samples, f.counters.faults_applied);
+        let Some(kind) = ProducerKind::from_wire(s.header.producer.kind) else {
+            return Ok(());
+        };
+        let state = ProcessState::from_wire(s.state);
+        if kind == ProducerKind::Sim && state == Some(ProcessState::Finished) {
+            self.sim_finished = true;
+            self.finished_at.get_or_insert_with(Instant::now);
+        }
+        let instance = s.header.producer.instance;
+        // A standby's (or a swap candidate's) counters are not the active process's.
+        let active = instance == self.active_instance(kind.process_name());
+        if active {
+            self.inject.book.on_applied(kind.process_name(), applied);
+        }
+        if kind == ProducerKind::Estimator {
+            // Samples of the sim's streams the active estimator refused: a rogue on the
+            // sensors (a standby refuses the same ones).
+            let seen = self.seen.estimator_rejected.entry(instance).or_default();
+            let delta = rejected.saturating_sub(*seen);
+            *seen = rejected;
+            if active {
+                self.inject.book.on_rejected("sim", delta, self.sim_time_s);
+            }
+        }
+        let Some(index) = self.children.by_pid(s.pid) else {
+            return Ok(());
+        };
+        let c = &mut self.children.list[index];
+        if c.heartbeat.heard(Instant::now()) {
+            let name = c.name.clone();
+            self.log.log(&name, Event::Responsive { pid: s.pid as u32 });
+        }
+        let c = &mut self.children.list[index];
+        if matches!(c.life, Life::Starting { .. })
+            && matches!(state, Some(ProcessState::Ready | ProcessState::Running))
+        {
+            c.life = Life::Up;
+        }
+        if state == Some(ProcessState::Running) && !c.running {
+            c.running = true;
+            let name = c.name.clone();
+            let restarted = c.restarts > 0;
+            if restarted
+                && let Some(inc) = self
+                    .incidents
+                    .iter_mut()
+                    .rev()
+                    .find(|(i, _)| i.process == name && i.recovery_ms.is_none() && i.restarted)
+            {
+                let ms = Some(inc.1.elapsed().as_secs_f64() * 1e3);
+                let inc = &mut inc.0;
+                inc.recovery_ms = ms;
+                inc.recovered_at_s = Some(self.sim_time_s);
+                self.log.log(&name, Event::Recovered { recovery_ms: ms });
+            }
+            if restarted {
+                self.inject
+                    .book
+                    .on_back(&name, &["kill", "terminate"], None, self.sim_time_s);
+            }
+        }
+        Ok(())
+    }
+
+    pub(super) fn on_plan(&mut self, p: &PlanSample) -> Result<()> {
+        self.seen.last_plan = Some(*p);
+        let instance = p.header.producer.instance;
+        let active = instance == self.control.planner_for(p.header.tick);
+        self.meters.plan(p, active);
+        if let Some(sw) = self.swaps.current.as_mut()
+            && instance == sw.to_instance
+        {
+            sw.valid_plans += 1;
+            sw.last_plan_tick = sw.last_plan_tick.max(Some(p.header.tick));
+        }
+        if active {
+            self.seen.plan_valid_for_s = p.valid_for_s;
+            if !self.stopping {
+                self.deadlines.on_plan(p, self.log);
+            }
+        }
+        Ok(())
+    }
+
+    pub(super) fn on_command(&mut self, c: &JointCommand) {
+        self.seen.commands += 1;
+        self.seen.last_command_tick = self.seen.last_command_tick.max(Some(c.header.tick));
+        if !self.stopping {
+            self.deadlines.on_command(c, self.log);
+        }
+        let i = &c.header.inputs;
+        if i.plan_stamp_ns != 0 {
+            self.seen.had_plan = true;
+        }
+        let dt = self.launch.scenario.sim.dt_s;
+        let age_s = c.header.tick.saturating_sub(i.plan_tick) as f64 * dt;
+        if self.seen.had_plan && (i.plan_stamp_ns == 0 || age_s > self.seen.plan_valid_for_s + 1e-9)
+        {
+            self.seen.ticks_without_valid_plan += 1;
+        }
+        if let Some(first) = self.swaps.current.as_ref().and_then(|sw| {
+            crate::swap::commits(
+                &sw.progress(),
+                c.header.tick,
+                i.plan_instance,
+                i.plan_stamp_ns != 0,
+            )
+        }) && let Some(sw) = self.swaps.current.take()
+        {
+            self.retire_old(sw, first);
+        }
+    }
+}

@@ -1,0 +1,137 @@
+//! The ctl server's requests (status, stop, swap, inject), and the live status line.
+
+use super::*;
+
+/// The live status line on a terminal.
+pub(super) struct StatusLine {
+    pub(super) on: bool,
+    pub(super) last: Instant,
+}
+
+impl Supervisor<'_> {
+    pub(super) fn serve_ctl(&mut self) -> Result<()> {
+        while let Some((request, pending)) = self.ctl.next()? {
+            match request {
+                Request::Status => {
+                    let text = self.status_json().to_string();
+                    ctl::answer(pending, true, &text);
+                }
+                Request::Stop => {
+                    self.log.log("supervisor", Event::StopRequested);
+                    self.stop_requested = true;
+                    ctl::answer(pending, true, "stopping");
+                }
+                Request::Swap {
+                    process,
+                    config,
+                    program,
+                } => {
+                    let base = self.launch.path.parent().unwrap_or(Path::new("."));
+                    let checked = crate::launch::resolve_swap(
+                        &process,
+                        Path::new(&config),
+                        program.as_deref(),
+                        base,
+                        &self.launch.bin_dir,
+                    );
+                    match checked {
+                        Ok((config, program)) if self.lockstep.gate.is_some() => {
+                            let at = self.next_free_hold();
+                            self.at_hold(
+                                at,
+                                Action::Swap {
+                                    process,
+                                    config,
+                                    program,
+                                    answer: Some(pending),
+                                },
+                            );
+                        }
+                        Ok((config, program)) => {
+                            if let Err(e) =
+                                self.begin_swap(&process, config, program, Some(pending))
+                            {
+                                tracing::warn!("supervisor: swap refused: {e:#}");
+                            }
+                        }
+                        Err(e) => ctl::answer(pending, false, &format!("refused: {e:#}")),
+                    }
+                }
+                Request::Inject { process, fault_ron } => {
+                    let parsed: Result<Fault, _> = ron::from_str(&fault_ron);
+                    match parsed {
+                        Ok(fault) if self.lockstep.gate.is_some() => {
+                            let at = self.next_free_hold();
+                            self.at_hold(
+                                at,
+                                Action::Fault {
+                                    process,
+                                    fault,
+                                    answer: Some(pending),
+                                },
+                            );
+                        }
+                        Ok(f) => match self.inject(&process, f) {
+                            Ok(()) => ctl::answer(pending, true, "injected"),
+                            Err(e) => ctl::answer(pending, false, &format!("{e:#}")),
+                        },
+                        Err(e) => {
+                            ctl::answer(pending, false, &format!("bad fault `{fault_ron}`: {e}"))
+                        }
+                    }
+                }
+            }
+        }
+        Ok(())
+    }
+
+    pub(super) fn status_json(&self) -> serde_json::Value {
+        let processes: Vec<_> = self
+            .children
+            .list
+            .iter()
+            .filter(|c| c.is_alive() || matches!(c.life, Life::Backoff { .. }))
+            .map(|c| {
+                json!({
+                    "name": c.name, "instance": c.instance, "pid": c.pid,
+                    "life": format!("{:?}", c.life).split([' ', '{']).next().unwrap_or("").to_owned(),
+                    "running": c.running, "restarts": c.restarts,
+                })
+            })
+            .collect();
+        json!({
+            "sim_time_s": self.sim_time_s,
+            "tick": self.sim_tick,
+            "wall_s": self.log.wall_s(),
+            "mode": SystemMode::from_wire(self.control.mode).unwrap_or_default().name(),
+            "active_planner": self.control.active_planner,
+            "swap_in_progress": self.swaps.current.is_some(),
+            "lockstep_complete_through": self.lockstep.gate.as_ref().and_then(Gate::complete_through),
+            "deadline_misses": self.deadlines.summary().iter().map(|(k, v)| (k.clone(), v.total)).collect::<BTreeMap<_, _>>(),
+            "processes": processes,
+        })
+    }
+
+    /// `sim 12.3 s | RTF 2.1 | 1000 Hz | misses 0 | mode nominal | restarts 0` on a terminal.
+    pub(super) fn draw_status_line(&mut self) {
+        if !self.status_line.on || self.status_line.last.elapsed() < STATUS_LINE_PERIOD {
+            return;
+        }
+        let wall = self.log.wall_s();
+        let misses: u64 = self.deadlines.summary().values().map(|m| m.total).sum();
+        let restarts: u32 = self.children.list.iter().map(|c| c.restarts).sum();
+        let rate = self.sim_tick as f64 / wall.max(1e-9);
+        eprint!(
+            "\r\x1b[2Ksim {:7.2} s | RTF {:5.2} | {:6.0} Hz | misses {} | mode {} | restarts {}",
+            self.sim_time_s,
+            self.sim_time_s / wall.max(1e-9),
+            rate,
+            misses,
+            SystemMode::from_wire(self.control.mode)
+                .unwrap_or_default()
+                .name(),
+            restarts
+        );
+        self.status_line.last = Instant::now();
+    }
+}

@@ -1,0 +1,288 @@
+//! Setting a run up: its domain, the ports the supervisor watches, the supervisor's state; and
+//! taking its figures in at the end.
+
+use super::*;
+
+fn unique_domain() -> String {
+    let nanos = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.subsec_nanos());
+    format!("r{}x{:08x}", std::process::id(), nanos)
+}
+
+/// The stack's iceoryx2 ports, dropped before the domain is cleaned. The streams are watched
+/// whole (the largest subscriber buffer the services allow, drained every poll).
+pub(super) struct Ports {
+    pub(super) status: Inbox<ProcessStatus>,
+    /// Read for the log only.
+    pub(super) sensors: Inbox<shm_types::SensorSample>,
+    pub(super) terrain_patch: Inbox<shm_types::TerrainPatch>,
+    pub(super) truth: Inbox<GroundTruth>,
+    pub(super) estimate: Inbox<StateEstimate>,
+    pub(super) plan: Inbox<PlanSample>,
+    pub(super) command: Inbox<JointCommand>,
+    pub(super) control: Outbox<Control>,
+    pub(super) fault: Outbox<FaultOrder>,
+    /// Lockstep runs only.
+    pub(super) lockstep: Option<Outbox<LockstepRelease>>,
+}
+
+pub(super) fn execute(args: &RunArgs, launch: &Launch) -> Result<SummaryOut> {
+    let mode: ClockMode = args.mode.unwrap_or(launch.file.mode.into());
+    let out_dir = output_folder(args, launch)?;
+    let domain_name = args.domain.clone().unwrap_or_else(unique_domain);
+    // Resources of earlier runs that died (a killed supervisor, a crashed test): remove before
+    // starting, this domain's and every abandoned one's.
+    for stale in runtime::domain::abandoned_domains() {
+        let files = stale.remove_abandoned();
+        tracing::info!(
+            "supervisor: removed the abandoned domain {} ({files} files)",
+            stale.names().domain()
+        );
+    }
+    let domain = Domain::new(&domain_name)?;
+    domain.claim()?;
+    domain.remove_dead_nodes();
+
+    let _latency = launch.file.cpu_latency_us.and_then(|us| {
+        runtime::realtime::CpuLatency::request(us)
+            .map_err(|e| tracing::warn!("supervisor: CPU latency of {us} µs not held: {e}"))
+            .ok()
+    });
+    let started = Instant::now();
+    let mut meters = Meters::new(&out_dir, launch, true)?;
+    let mut log = EventLog::create(&out_dir, started)?;
+    tracing::info!(
+        "supervisor: run `{}` in domain {domain_name}, {}; output in {}",
+        launch.file.name,
+        mode.as_str(),
+        out_dir.display()
+    );
+    let (result, sup_figures) = {
+        let node = domain.node("supervisor")?;
+        let names = domain.names();
+        let me = ProducerId::new(ProducerKind::Supervisor, 0);
+        let ports = Ports {
+            status: Inbox::new(&node, &names.status(), Qos::STATUS)?,
+            sensors: Inbox::new(&node, &names.sensors(), Qos::SENSORS.watched())?
+                .only_from(ProducerKind::Sim),
+            terrain_patch: Inbox::new(&node, &names.terrain_patch(), Qos::CONTROL.watched())?
+                .only_from(ProducerKind::Sim),
+            truth: Inbox::new(&node, &names.ground_truth(), Qos::RECORDED)?
+                .only_from(ProducerKind::Sim),
+            estimate: Inbox::new(&node, &names.estimate(), Qos::CONTROL.watched())?
+                .only_from(ProducerKind::Estimator),
+            plan: Inbox::new(&node, &names.plan(), Qos::CONTROL.watched())?
+                .only_from(ProducerKind::Planner),
+            command: Inbox::new(&node, &names.command(), Qos::CONTROL.watched())?
+                .only_from(ProducerKind::Vmc),
+            control: Outbox::new(&node, &names.control(), Qos::CONTROL, me)?,
+            fault: Outbox::new(&node, &names.fault(), Qos::CONTROL, me)?,
+            lockstep: match mode {
+                ClockMode::Lockstep => {
+                    Some(Outbox::new(&node, &names.lockstep(), Qos::CONTROL, me)?)
+                }
+                ClockMode::Realtime => None,
+            },
+        };
+        let ctl = CtlServer::new(&node, &domain)?;
+        let waitset = WaitSetBuilder::new()
+            .create::<ipc::Service>()
+            .map_err(|e| anyhow!("{e:?}"))?;
+        let poll = match mode {
+            ClockMode::Lockstep => POLL_LOCKSTEP,
+            ClockMode::Realtime => POLL,
+        };
+        let _tick = waitset
+            .attach_interval(poll)
+            .map_err(|e| anyhow!("{e:?}"))?;
+        let _status = runtime::attach(&waitset, &ports.status)?;
+        let ctx = SpawnContext {
+            launch,
+            domain: &domain_name,
+            mode,
+            out_dir: &out_dir,
+        };
+        let mut sup = Supervisor::new(
+            launch,
+            &domain,
+            &node,
+            mode,
+            &ctx,
+            &ports,
+            &waitset,
+            ctl,
+            &mut meters,
+            &mut log,
+        );
+        let outcome = sup.run();
+        sup.stopping = true;
+        sup.children.stop_all();
+        // Final counters arrive with each process's Stopping status.
+        let _ = sup.drain();
+        let figures = sup.finish();
+        (outcome, figures)
+    };
+    let wall = started.elapsed().as_secs_f64();
+    domain.remove_dead_nodes();
+    if let Err(e) = domain.remove_global_segment() {
+        tracing::debug!("supervisor: global segment: {e:#}");
+    }
+    domain.release();
+    let leftover: Vec<String> = domain
+        .leftover_files()
+        .iter()
+        .map(|p| p.display().to_string())
+        .collect();
+    let (outcome, reason) = match &result {
+        Ok(Ended::Completed) => (Outcome::Completed, String::new()),
+        Ok(Ended::Interrupted) => (Outcome::Interrupted, "stopped by a signal".to_owned()),
+        Ok(Ended::Stopped) => (
+            Outcome::Stopped,
+            "stopped by `supervisor ctl stop`".to_owned(),
+        ),
+        Err(e) => (Outcome::Failed, format!("{e:#}")),
+    };
+    log.log(
+        "supervisor",
+        Event::RunEnded {
+            outcome,
+            reason: reason.clone(),
+        },
+    );
+    log.flush();
+    write_summary(
+        meters,
+        RunFacts {
+            launch,
+            mode,
+            domain: domain_name,
+            out_dir,
+            outcome,
+            reason,
+            wall_time_s: wall,
+            leftover_files: leftover,
+            events_write_errors: log.write_errors,
+        },
+        sup_figures,
+    )
+}
+
+impl<'a> Supervisor<'a> {
+    #[allow(clippy::too_many_arguments)]
+    pub(super) fn new(
+        launch: &'a Launch,
+        domain: &'a Domain,
+        node: &'a Node<ipc::Service>,
+        mode: ClockMode,
+        ctx: &'a SpawnContext<'a>,
+        ports: &'a Ports,
+        waitset: &'a WaitSet<ipc::Service>,
+        ctl: CtlServer,
+        meters: &'a mut Meters,
+        log: &'a mut EventLog,
+    ) -> Self {
+        let specs: Vec<_> = launch
+            .processes
+            .iter()
+            .map(|p| (p.spec.name.clone(), p.spec.deadline.clone()))
+            .collect();
+        let mut faults = launch.file.faults.clone();
+        faults.sort_by(|a, b| a.at_s.total_cmp(&b.at_s));
+        let mut swaps = launch.swaps.clone();
+        swaps.sort_by(|a, b| a.at_s.total_cmp(&b.at_s));
+        Self {
+            launch,
+            domain,
+            node,
+            ctx,
+            ports,
+            waitset,
+            meters,
+            log,
+            mode,
+            children: Children::default(),
+            incidents: Vec::new(),
+            takeovers: 0,
+            deadlines: Deadlines::new(
+                mode == ClockMode::Realtime,
+                launch.scenario.sim.dt_s,
+                launch.planner_period_ticks,
+                &specs,
+            ),
+            policy: PolicyView::default(),
+            control: Control::default(),
+            last_control: Instant::now(),
+            mode_changes: Vec::new(),
+            watchdog_ticks: 0,
+            watchdog_active: false,
+            swaps: Swaps {
+                current: None,
+                next_instance: 1,
+                done: Vec::new(),
+                scheduled: swaps,
+            },
+            inject: Injector {
+                scheduled: faults,
+                ..Default::default()
+            },
+            ctl,
+            status_line: StatusLine {
+                on: std::io::stderr().is_terminal(),
+                last: Instant::now(),
+            },
+            seen: Seen {
+                plan_valid_for_s: f64::INFINITY,
+                ..Default::default()
+            },
+            lockstep: LockstepState {
+                gate: (mode == ClockMode::Lockstep)
+                    .then(|| Gate::new(LOCKSTEP_WINDOW, LOCKSTEP_UNPACED_WINDOW)),
+                ..Default::default()
+            },
+            sim_time_s: 0.0,
+            sim_tick: 0,
+            sim_finished: false,
+            finished_at: None,
+            stop_requested: false,
+            stopping: false,
+            fatal: None,
+        }
+    }
+
+    pub(super) fn finish(&mut self) -> SupervisorFigures {
+        if self.status_line.on {
+            eprintln!();
+        }
+        if let Some(sw) = self.swaps.current.take() {
+            self.end_swap(
+                sw,
+                SwapOutcome::RolledBack,
+                "the run ended during the swap".into(),
+            );
+        }
+        let mut restarts = BTreeMap::new();
+        for c in &self.children.list {
+            *restarts.entry(c.name.clone()).or_insert(0) += c.restarts;
+        }
+        let deadlines = self.deadlines.summary();
+        SupervisorFigures {
+            deadline_misses: deadlines
+                .iter()
+                .map(|(k, v)| (k.clone(), v.total))
+                .collect(),
+            deadlines,
+            mode_changes: std::mem::take(&mut self.mode_changes),
+            restarts,
+            standby_takeovers: self.takeovers,
+            incidents: std::mem::take(&mut self.incidents)
+                .into_iter()
+                .map(|(i, _)| i)
+                .collect(),
+            swaps: std::mem::take(&mut self.swaps.done),
+            faults: self.inject.book.finish(),
+            ticks_without_valid_plan: self.seen.ticks_without_valid_plan,
+            commands_seen: self.seen.commands,
+        }
+    }
+}

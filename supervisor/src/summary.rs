@@ -1,0 +1,378 @@
+//! The run's record and its summary: every sample of the stack goes through [`Meters`] (the
+//! observers: the meters of summary.json and the files of the run folder), and
+//! [`write_summary`] finishes them into `summary.json`. Nothing here can fail a run that has
+//! started: a recording error is counted and reported ([`RecordingErrors`]).
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, Result};
+use results::{McapFigures, Outcome, ProcessCounters, ReplayFigures, Summary, SupervisorFigures};
+use runtime::ClockMode;
+use shm_types::{
+    GroundTruth, JointCommand, PlanSample, ProcessStatus, ProducerKind, StateEstimate, WireEnum,
+};
+
+use crate::RunArgs;
+use crate::latency::LatencyMeter;
+use crate::launch::Launch;
+use crate::leg_test::LegTestMeter;
+use crate::mcap_log::{self, Logged, McapLog};
+use crate::meters::{CourseMeter, EstimatorMeter, LocomotionMeter};
+use crate::record::{self, TRUTH_FILE, TruthCsv, TruthMeter};
+use crate::recording::RecordingErrors;
+use crate::replay::{self, ReplayRecorder};
+use crate::{latency, leg_test};
+
+/// A process's counters, summed over its restarts.
+#[derive(Clone, Debug, Default)]
+pub struct ProcessTally {
+    pub counters: ProcessCounters,
+    /// The counters of earlier lives (a restarted process counts from zero again).
+    carried: Counters,
+    current: Counters,
+    pid: u64,
+}
+
+#[derive(Clone, Copy, Debug, Default)]
+struct Counters {
+    cycles: u64,
+    rejected: u64,
+    late: u64,
+    faults: u64,
+    overruns: u64,
+    compute_ns: u64,
+}
+
+/// The run's folder: `--out`, or `runs/<launch name>-<unix time>`; created with its `logs/`.
+pub fn output_folder(args: &RunArgs, launch: &Launch) -> Result<PathBuf> {
+    let out_dir = match &args.out {
+        Some(d) => d.clone(),
+        None => {
+            let secs = std::time::SystemTime::now()
+                .duration_since(std::time::UNIX_EPOCH)
+                .map_or(0, |d| d.as_secs());
+            PathBuf::from("runs").join(format!("{}-{secs}", launch.file.name))
+        }
+    };
+    std::fs::create_dir_all(out_dir.join("logs"))
+        .with_context(|| format!("creating {}", out_dir.display()))?;
+    Ok(out_dir)
+}
+
+/// The measurements and the recording of a run: every sample of the stack goes through them.
+/// None of them can fail the run: a file whose write fails is abandoned and reported
+/// ([`RecordingErrors`]); the figures and the fall verdict come from the samples, not from a
+/// writer.
+pub struct Meters {
+    /// The fall verdict, heights, locomotion: from the ground truth.
+    truth: TruthMeter,
+    truth_csv: TruthCsv,
+    estimator: EstimatorMeter,
+    course: CourseMeter,
+    latency: LatencyMeter,
+    pub(crate) tallies: BTreeMap<String, ProcessTally>,
+    /// The VMC-against-ID leg test, when the VMC runs it.
+    leg_test: Option<LegTestMeter>,
+    /// Every sample of the run (`run.mcap`).
+    mcap: McapLog,
+    /// The 3-D replay (`replay.html`).
+    replay: ReplayRecorder,
+    pub errors: RecordingErrors,
+}
+
+/// What a run's summary says about the run itself.
+pub struct RunFacts<'a> {
+    pub launch: &'a Launch,
+    pub mode: ClockMode,
+    pub domain: String,
+    pub out_dir: PathBuf,
+    pub outcome: Outcome,
+    pub reason: String,
+    pub wall_time_s: f64,
+    pub leftover_files: Vec<String>,
+    /// Writes of events.jsonl that failed.
+    pub events_write_errors: u64,
+}
+
+/// Finishes the meters and writes `summary.json` and the files beside it.
+pub fn write_summary(
+    meters: Meters,
+    run: RunFacts,
+    sup_figures: SupervisorFigures,
+) -> Result<SummaryOut> {
+    let RunFacts {
+        launch,
+        mode,
+        domain: domain_name,
+        out_dir,
+        outcome,
+        reason,
+        wall_time_s: wall,
+        leftover_files: leftover,
+        events_write_errors,
+    } = run;
+    let Meters {
+        truth,
+        truth_csv,
+        estimator,
+        course,
+        latency,
+        tallies,
+        leg_test,
+        mcap,
+        replay,
+        mut errors,
+    } = meters;
+    errors.write(TRUTH_FILE, || truth_csv.finish());
+    errors.write(record::SERIES_FILE, || truth.write_series(&out_dir));
+    let rec = truth.finish();
+    let (mcap_messages, mcap_lost, mcap_error) = mcap.finish();
+    if let Some(e) = mcap_error {
+        errors.failed(mcap_log::FILE, format!("{e:#}"));
+    }
+    let mut replay_frames = 0;
+    errors.write(replay::FILE, || {
+        replay.write(&out_dir).map(|n| replay_frames = n)
+    });
+    errors.write(latency::HISTOGRAM_FILE, || latency.write(&out_dir));
+    if let Some(m) = &leg_test {
+        errors.write(leg_test::SERIES_FILE, || m.write_series(&out_dir));
+    }
+    if events_write_errors > 0 {
+        errors.failed(
+            results::files::EVENTS,
+            format!("{events_write_errors} writes failed"),
+        );
+    }
+    let estimator_rejected = tallies
+        .get("estimator")
+        .map_or(0, |f| f.counters.rejected_samples);
+    let estimator = estimator.finish(estimator_rejected);
+    let ticks = rec.truth_samples.saturating_sub(1);
+    let sim_time_s = ticks as f64 * launch.scenario.sim.dt_s;
+    let summary = Summary {
+        scenario: launch.scenario.name.clone(),
+        launch: launch.path.display().to_string(),
+        mode: mode.as_str().to_owned(),
+        domain: domain_name.clone(),
+        outcome,
+        reason,
+        sim_time_s,
+        wall_time_s: wall,
+        ticks,
+        real_time_factor: if wall > 0.0 { sim_time_s / wall } else { 0.0 },
+        fell: rec.fell,
+        fell_at_s: rec.fell_at_s,
+        trunk_height_m: rec.trunk_height_m,
+        stand_height_m: launch.robot.home.trunk_height_m,
+        processes: launch
+            .processes
+            .iter()
+            .map(|p| p.spec.name.clone())
+            .collect(),
+        rejected_samples: tallies.values().map(|f| f.counters.rejected_samples).sum(),
+        late_commands: rec.late_commands,
+        watchdog_ticks: rec.watchdog_ticks,
+        truth_samples_lost: rec.truth_samples_lost,
+        locomotion: rec.locomotion,
+        estimator,
+        segments: course.segments(),
+        lateral_deviation_m: course.lateral_deviation_m(),
+        path_tracking: course.path_tracking(),
+        planner: course.planner(),
+        leg_test: leg_test.as_ref().map(LegTestMeter::finish),
+        latency_us: latency.finish(),
+        compute_us: latency.compute(),
+        supervisor: sup_figures,
+        process_counters: tallies
+            .iter()
+            .map(|(k, v)| (k.clone(), v.counters.clone()))
+            .collect(),
+        mcap: McapFigures {
+            file: mcap_log::FILE.to_owned(),
+            messages: mcap_messages
+                .into_iter()
+                .map(|(k, v)| (k.to_owned(), v))
+                .collect(),
+            lost: mcap_lost
+                .into_iter()
+                .map(|(k, v)| (k.to_owned(), v))
+                .collect(),
+        },
+        replay: ReplayFigures {
+            file: replay::FILE.to_owned(),
+            frames: replay_frames,
+        },
+        recording: errors.figures(),
+        leftover_files: leftover,
+    };
+    // Where the summary itself cannot be written, stderr has had every error.
+    let path = out_dir.join(results::files::SUMMARY);
+    if let Err(e) = std::fs::write(&path, serde_json::to_string_pretty(&summary)? + "\n") {
+        eprintln!(
+            "supervisor: writing {} failed: {e}; the run {}, fell: {}",
+            path.display(),
+            summary.outcome.as_str(),
+            summary.fell
+        );
+    }
+    Ok(SummaryOut {
+        out_dir,
+        outcome: summary.outcome,
+        reason: summary.reason,
+    })
+}
+
+pub struct SummaryOut {
+    pub out_dir: PathBuf,
+    pub outcome: Outcome,
+    pub reason: String,
+}
+
+impl Counters {
+    fn of(s: &ProcessStatus) -> Self {
+        Self {
+            cycles: s.cycles,
+            rejected: s.rejected_samples,
+            late: s.late_samples,
+            faults: s.faults_applied,
+            overruns: s.overruns,
+            compute_ns: s.total_compute_ns,
+        }
+    }
+
+    fn plus(self, o: Self) -> Self {
+        Self {
+            cycles: self.cycles + o.cycles,
+            rejected: self.rejected + o.rejected,
+            late: self.late + o.late,
+            faults: self.faults + o.faults,
+            overruns: self.overruns + o.overruns,
+            compute_ns: self.compute_ns + o.compute_ns,
+        }
+    }
+}
+
+impl ProcessTally {
+    fn update(&mut self, s: &ProcessStatus) {
+        if self.pid != 0 && self.pid != s.pid {
+            self.carried = self.carried.plus(self.current);
+        }
+        self.pid = s.pid;
+        self.current = Counters::of(s);
+        let t = self.carried.plus(self.current);
+        let c = &mut self.counters;
+        c.cycles = t.cycles;
+        c.rejected_samples = t.rejected;
+        c.late_samples = t.late;
+        c.faults_applied = t.faults;
+        c.overruns = t.overruns;
+        c.max_compute_us = c.max_compute_us.max(s.max_compute_ns as f64 / 1e3);
+        c.mean_compute_us = if t.cycles > 0 {
+            t.compute_ns as f64 / t.cycles as f64 / 1e3
+        } else {
+            0.0
+        };
+    }
+}
+
+impl Meters {
+    /// `threaded_log`: the MCAP log on a writer thread of its own (see [`McapLog::create`]).
+    /// Fails only when the run folder's files cannot be created (nothing has started).
+    pub fn new(out_dir: &Path, launch: &Launch, threaded_log: bool) -> Result<Self> {
+        Ok(Self {
+            truth: TruthMeter::new(
+                launch.robot.home.trunk_height_m,
+                launch.scenario.settle_s,
+                LocomotionMeter::new(
+                    &launch.scenario,
+                    launch.robot.total_mass_kg(),
+                    launch.gait_cycle_s,
+                ),
+            ),
+            truth_csv: TruthCsv::create(out_dir)?,
+            estimator: EstimatorMeter::new(&launch.estimator_mode, &launch.scenario),
+            course: CourseMeter::new(&launch.scenario),
+            latency: LatencyMeter::new(),
+            mcap: McapLog::create(out_dir, threaded_log)?,
+            replay: ReplayRecorder::new(&launch.file.name, &launch.robot, &launch.scenario),
+            leg_test: launch
+                .leg_test
+                .as_ref()
+                .and_then(|facts| LegTestMeter::new(facts, &launch.robot)),
+            tallies: BTreeMap::new(),
+            errors: RecordingErrors::default(),
+        })
+    }
+
+    /// Logs `sample` in run.mcap.
+    pub fn log(&mut self, sample: Logged) {
+        let mcap = &mut self.mcap;
+        self.errors.write(mcap_log::FILE, || mcap.log(sample));
+    }
+
+    pub fn sensors(&mut self, s: shm_types::SensorSample) {
+        self.log(Logged::Sensors(s));
+    }
+
+    pub fn terrain_patch(&mut self, p: shm_types::TerrainPatch) {
+        self.log(Logged::TerrainPatch(Box::new(p)));
+    }
+
+    pub fn truth(&mut self, t: &GroundTruth) {
+        self.log(Logged::Truth(*t));
+        if self.truth.add(t) {
+            let csv = &mut self.truth_csv;
+            self.errors.write(TRUTH_FILE, || csv.add(t));
+        }
+        self.latency.add_truth(t);
+        if let Some(m) = self.leg_test.as_mut() {
+            m.add_truth(t);
+        }
+        self.replay.add(t);
+        self.estimator.add_truth(t);
+        self.course.add(t);
+    }
+
+    pub fn estimate(&mut self, e: &StateEstimate) {
+        self.log(Logged::Estimate(*e));
+        self.estimator.add_estimate(e);
+        self.course.add_estimate(e);
+        self.latency.add_estimate(e);
+    }
+
+    /// A plan; `active`: of the planner instance the VMC uses for it.
+    pub fn plan(&mut self, p: &PlanSample, active: bool) {
+        self.log(Logged::Plan(*p));
+        self.latency.add_plan(p);
+        if active {
+            self.course.add_plan(p);
+        }
+    }
+
+    pub fn command(&mut self, c: &JointCommand) {
+        self.log(Logged::Command(*c));
+        self.latency.add_command(c);
+    }
+
+    /// A process's status; returns its counters (summed over its restarts).
+    pub fn status(&mut self, s: &ProcessStatus) -> Option<&ProcessTally> {
+        self.log(Logged::Status(*s));
+        let kind = ProducerKind::from_wire(s.header.producer.kind)?;
+        let instance = s.header.producer.instance;
+        let key = if instance == 0 {
+            kind.process_name().to_owned()
+        } else {
+            format!("{}{instance}", kind.process_name())
+        };
+        if kind == ProducerKind::Vmc
+            && let Some(m) = self.leg_test.as_mut()
+        {
+            m.add_status(s);
+        }
+        let f = self.tallies.entry(key).or_default();
+        f.update(s);
+        Some(f)
+    }
+}
