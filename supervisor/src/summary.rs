@@ -60,6 +60,72 @@ pub fn output_folder(args: &RunArgs, launch: &Launch) -> Result<PathBuf> {
     Ok(out_dir)
 }
 
+/// A meter of the run: it sees every sample it cares for, in the order the supervisor takes
+/// them in, and cannot fail (its figures are finished into summary.json at the end).
+pub trait Observer {
+    fn add_truth(&mut self, _t: &GroundTruth) {}
+    fn add_estimate(&mut self, _e: &StateEstimate) {}
+    /// `active`: of the planner instance the VMC uses for it.
+    fn add_plan(&mut self, _p: &PlanSample, _active: bool) {}
+    fn add_command(&mut self, _c: &JointCommand) {}
+    fn add_status(&mut self, _s: &ProcessStatus) {}
+}
+
+impl Observer for EstimatorMeter {
+    fn add_truth(&mut self, t: &GroundTruth) {
+        EstimatorMeter::add_truth(self, t);
+    }
+    fn add_estimate(&mut self, e: &StateEstimate) {
+        EstimatorMeter::add_estimate(self, e);
+    }
+}
+
+impl Observer for CourseMeter {
+    fn add_truth(&mut self, t: &GroundTruth) {
+        self.add(t);
+    }
+    fn add_estimate(&mut self, e: &StateEstimate) {
+        CourseMeter::add_estimate(self, e);
+    }
+    fn add_plan(&mut self, p: &PlanSample, active: bool) {
+        if active {
+            CourseMeter::add_plan(self, p);
+        }
+    }
+}
+
+impl Observer for LatencyMeter {
+    fn add_truth(&mut self, t: &GroundTruth) {
+        LatencyMeter::add_truth(self, t);
+    }
+    fn add_estimate(&mut self, e: &StateEstimate) {
+        LatencyMeter::add_estimate(self, e);
+    }
+    fn add_plan(&mut self, p: &PlanSample, _active: bool) {
+        LatencyMeter::add_plan(self, p);
+    }
+    fn add_command(&mut self, c: &JointCommand) {
+        LatencyMeter::add_command(self, c);
+    }
+}
+
+impl Observer for LegTestMeter {
+    fn add_truth(&mut self, t: &GroundTruth) {
+        LegTestMeter::add_truth(self, t);
+    }
+    fn add_status(&mut self, s: &ProcessStatus) {
+        if ProducerKind::from_wire(s.header.producer.kind) == Some(ProducerKind::Vmc) {
+            LegTestMeter::add_status(self, s);
+        }
+    }
+}
+
+impl Observer for ReplayRecorder {
+    fn add_truth(&mut self, t: &GroundTruth) {
+        self.add(t);
+    }
+}
+
 /// The measurements and the recording of a run: every sample of the stack goes through them.
 /// None of them can fail the run: a file whose write fails is abandoned and reported
 /// ([`RecordingErrors`]); the figures and the fall verdict come from the samples, not from a
@@ -320,40 +386,42 @@ impl Meters {
         self.log(Logged::TerrainPatch(Box::new(p)));
     }
 
+    /// The meters behind the [`Observer`] interface.
+    fn observers(&mut self) -> impl Iterator<Item = &mut dyn Observer> {
+        let always: [&mut dyn Observer; 4] = [
+            &mut self.estimator,
+            &mut self.course,
+            &mut self.latency,
+            &mut self.replay,
+        ];
+        always
+            .into_iter()
+            .chain(self.leg_test.as_mut().map(|m| m as &mut dyn Observer))
+    }
+
     pub fn truth(&mut self, t: &GroundTruth) {
         self.log(Logged::Truth(*t));
         if self.truth.add(t) {
             let csv = &mut self.truth_csv;
             self.errors.write(TRUTH_FILE, || csv.add(t));
         }
-        self.latency.add_truth(t);
-        if let Some(m) = self.leg_test.as_mut() {
-            m.add_truth(t);
-        }
-        self.replay.add(t);
-        self.estimator.add_truth(t);
-        self.course.add(t);
+        self.observers().for_each(|o| o.add_truth(t));
     }
 
     pub fn estimate(&mut self, e: &StateEstimate) {
         self.log(Logged::Estimate(*e));
-        self.estimator.add_estimate(e);
-        self.course.add_estimate(e);
-        self.latency.add_estimate(e);
+        self.observers().for_each(|o| o.add_estimate(e));
     }
 
     /// A plan; `active`: of the planner instance the VMC uses for it.
     pub fn plan(&mut self, p: &PlanSample, active: bool) {
         self.log(Logged::Plan(*p));
-        self.latency.add_plan(p);
-        if active {
-            self.course.add_plan(p);
-        }
+        self.observers().for_each(|o| o.add_plan(p, active));
     }
 
     pub fn command(&mut self, c: &JointCommand) {
         self.log(Logged::Command(*c));
-        self.latency.add_command(c);
+        self.observers().for_each(|o| o.add_command(c));
     }
 
     /// A process's status; returns its counters (summed over its restarts).
@@ -366,11 +434,7 @@ impl Meters {
         } else {
             format!("{}{instance}", kind.process_name())
         };
-        if kind == ProducerKind::Vmc
-            && let Some(m) = self.leg_test.as_mut()
-        {
-            m.add_status(s);
-        }
+        self.observers().for_each(|o| o.add_status(s));
         let f = self.tallies.entry(key).or_default();
         f.update(s);
         Some(f)
