@@ -248,7 +248,10 @@ pub struct Imu {
     pub orientation_wxyz: [f64; 4],
     /// Angular velocity in the body frame, rad/s (gyro).
     pub angular_velocity_rad_s: [f64; 3],
-    /// Specific force (acceleration minus gravity) in the body frame, m/s² (accelerometer).
+    /// Specific force (acceleration minus gravity) in the body frame, m/s² (accelerometer). The
+    /// simulator measures it at the trunk's reference point (its origin, not its centre of mass):
+    /// the backward difference of that point's world velocity over the step, gravity taken off,
+    /// rotated into the body frame, plus the scenario's bias and noise.
     pub linear_acceleration_mps2: [f64; 3],
 }
 
@@ -313,8 +316,10 @@ pub struct GroundTruth {
     pub trunk_angular_velocity_rad_s: [f64; 3],
     /// Foot sphere centres in the world, m.
     pub foot_position_m: [[f64; 3]; NUM_LEGS],
-    /// Contact force on each foot in the world frame, N.
-    pub foot_contact_force_n: [[f64; 3]; NUM_LEGS],
+    /// The ground's normal force on each foot, world frame, N: along the contact normal, from
+    /// the simulator's normal impulses over the step divided by the step. It has no friction
+    /// (tangential) part.
+    pub foot_normal_force_n: [[f64; 3]; NUM_LEGS],
     pub joints: JointState,
     /// Height of the terrain under the trunk reference point, m.
     pub terrain_height_m: f64,
@@ -344,7 +349,7 @@ impl Sample for GroundTruth {
             && all_finite(&self.trunk_linear_velocity_mps)
             && all_finite(&self.trunk_angular_velocity_rad_s)
             && all_finite3(&self.foot_position_m)
-            && all_finite3(&self.foot_contact_force_n)
+            && all_finite3(&self.foot_normal_force_n)
             && all_finite(&self.joints.position_rad)
             && all_finite(&self.joints.velocity_rad_s)
             && all_finite(&self.joints.torque_nm)

@@ -351,7 +351,7 @@ impl Simulation {
             trunk_linear_velocity_mps: self.trunk_velocity(),
             trunk_angular_velocity_rad_s: to64(self.trunk_rate),
             foot_position_m: self.foot_positions(),
-            foot_contact_force_n: self.foot_forces(),
+            foot_normal_force_n: self.foot_forces(),
             joints: JointState {
                 position_rad: q,
                 velocity_rad_s: qd,
@@ -398,7 +398,7 @@ impl Simulation {
                 }),
             },
             foot_force_n: std::array::from_fn(|i| {
-                let f = truth.foot_contact_force_n[i];
+                let f = truth.foot_normal_force_n[i];
                 let normal = (f[0] * f[0] + f[1] * f[1] + f[2] * f[2]).sqrt();
                 (normal + self.noise.gauss(n.foot_force_std_n)).max(0.0)
             }),

@@ -131,7 +131,7 @@ fn standing_feet_carry_the_robots_weight() {
         sim.step(StepInput::Torques(tau), false);
     }
     let truth = sim.ground_truth();
-    let total: f64 = truth.foot_contact_force_n.iter().map(|f| f[2]).sum();
+    let total: f64 = truth.foot_normal_force_n.iter().map(|f| f[2]).sum();
     let weight = r.total_mass_kg() * 9.81;
     assert!(
         (total - weight).abs() < 0.05 * weight,

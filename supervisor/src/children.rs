@@ -12,6 +12,7 @@ use anyhow::{Context, Result};
 use iceoryx2_bb_posix::file_descriptor::{FileDescriptor, FileDescriptorBased};
 use iceoryx2_bb_posix::file_descriptor_set::SynchronousMultiplexing;
 use runtime::ClockMode;
+use shm_types::ProducerKind;
 
 use crate::health::Heartbeat;
 use crate::launch::{Launch, ResolvedProcess, Restart, RestartWhen};
@@ -70,6 +71,8 @@ pub struct Child {
     pub heartbeat: Heartbeat,
     /// Started as a hot standby (`--standby`): silent until named the active one.
     pub standby: bool,
+    /// CLOCK_MONOTONIC at its (re)start, ns: a status stamped before it is an earlier life's.
+    pub started_ns: u64,
     /// Its restart policy's book: the restarts within the window.
     budget: RestartBudget,
     proc: Option<std::process::Child>,
@@ -252,6 +255,7 @@ impl Children {
             restarts: 0,
             heartbeat: Heartbeat::new(Instant::now()),
             standby,
+            started_ns: 0,
             budget: RestartBudget::default(),
             proc: None,
             pidfd: None,
@@ -382,10 +386,16 @@ impl Children {
     }
 
     /// The child whose process has `pid`.
-    pub fn by_pid(&self, pid: u64) -> Option<usize> {
-        self.list
-            .iter()
-            .position(|c| c.proc.is_some() && u64::from(c.pid) == pid)
+    /// The live child a status comes from, by its identity on the bus (its role's producer
+    /// kind and its instance), not its pid: a wrapper that forks the real process is the same
+    /// child. A status stamped before the child's (re)start is an earlier life's.
+    pub fn by_producer(&self, kind: ProducerKind, instance: u32, stamp_ns: u64) -> Option<usize> {
+        self.list.iter().position(|c| {
+            c.proc.is_some()
+                && c.spec.role.kind() == kind
+                && c.instance == instance
+                && stamp_ns >= c.started_ns
+        })
     }
 
     /// Stops every child in reverse start order: SIGTERM, SIGKILL after the grace.
@@ -494,10 +504,12 @@ fn start(c: &mut Child, ctx: &SpawnContext) -> Result<()> {
             Ok(())
         });
     }
+    let started_ns = shm_types::monotonic_ns();
     let proc = cmd
         .spawn()
         .with_context(|| format!("starting `{}` ({})", c.name, p.program.display()))?;
     c.pid = proc.id();
+    c.started_ns = started_ns;
     c.pidfd = PidFd::open(c.pid);
     if c.pidfd.is_none() {
         tracing::warn!(

@@ -502,8 +502,11 @@ pub fn resolve_swap(
     if process != Role::Planner.name() {
         bail!("only the planner can be hot-swapped (asked: `{process}`)");
     }
-    check_process_config(Role::Planner, Some(config), &[], bin_dir)?;
     let program = command.map(|c| find_program(c, base)).transpose()?;
+    let checker = program
+        .clone()
+        .unwrap_or_else(|| bin_dir.join(Role::Planner.binary()));
+    check_process_config(Role::Planner, Some(config), &[], &checker)?;
     Ok((config.to_owned(), program))
 }
 
@@ -526,8 +529,24 @@ impl Launch {
             // Validated: every name is a role's.
             let role = Role::from_name(&spec.name)
                 .with_context(|| format!("{}: process `{}`", path.display(), spec.name))?;
+            let program = match &spec.command {
+                Some(c) => find_program(c, base)
+                    .with_context(|| format!("{}: process `{}`", path.display(), spec.name))?,
+                None => {
+                    let p = bin_dir.join(role.binary());
+                    if !p.is_file() {
+                        bail!(
+                            "{}: process `{}`: its program {} does not exist (build the workspace: cargo build --release --workspace)",
+                            path.display(),
+                            spec.name,
+                            p.display()
+                        );
+                    }
+                    p
+                }
+            };
             let config = spec.config.as_ref().map(|c| base.join(c));
-            let facts = check_process_config(role, config.as_deref(), &spec.args, bin_dir)
+            let facts = check_process_config(role, config.as_deref(), &spec.args, &program)
                 .with_context(|| format!("{}: process `{}`", path.display(), spec.name))?;
             if let Some(p) = facts.planner {
                 gait_cycle_s = p.gait_cycle_s;
@@ -546,22 +565,6 @@ impl Launch {
                 }
                 leg_test = Some(leg);
             }
-            let program = match &spec.command {
-                Some(c) => find_program(c, base)
-                    .with_context(|| format!("{}: process `{}`", path.display(), spec.name))?,
-                None => {
-                    let p = bin_dir.join(role.binary());
-                    if !p.is_file() {
-                        bail!(
-                            "{}: process `{}`: its program {} does not exist (build the workspace: cargo build --release --workspace)",
-                            path.display(),
-                            spec.name,
-                            p.display()
-                        );
-                    }
-                    p
-                }
-            };
             processes.push(ResolvedProcess {
                 spec: spec.clone(),
                 role,
@@ -607,14 +610,17 @@ impl Launch {
 /// Gait cycle used for eq. (38) when no planner config gives one, s.
 const DEFAULT_GAIT_CYCLE_S: f64 = 0.5;
 
-/// Checks a process's config with that process's own program (`--check-config`, the
-/// project's binary for the role), so a bad file is refused before anything starts, and returns
-/// what the config tells the supervisor.
+/// How long a program has to answer `--check-config`.
+const CHECK_TIMEOUT: std::time::Duration = std::time::Duration::from_secs(10);
+
+/// Checks a process's config with that process's own `program` (`--check-config`: a third-party
+/// process brings its own config schema), so a bad file is refused before anything starts, and
+/// returns what the config tells the supervisor.
 fn check_process_config(
     role: Role,
     config: Option<&Path>,
     args: &[String],
-    bin_dir: &Path,
+    program: &Path,
 ) -> Result<ConfigFacts> {
     let config = match (config, role.takes_config()) {
         (None, true) => bail!("needs a `config` file"),
@@ -622,14 +628,7 @@ fn check_process_config(
         (None, false) => return Ok(ConfigFacts::default()),
         (Some(c), true) => c,
     };
-    let program = bin_dir.join(role.binary());
-    let out = std::process::Command::new(&program)
-        .arg(runtime::check::FLAG)
-        .arg(config)
-        .args(args)
-        .stdin(std::process::Stdio::null())
-        .output()
-        .with_context(|| format!("running {} {}", program.display(), runtime::check::FLAG))?;
+    let out = run_check(program, config, args)?;
     if !out.status.success() {
         bail!("{}", String::from_utf8_lossy(&out.stderr).trim_end());
     }
@@ -641,6 +640,39 @@ fn check_process_config(
             String::from_utf8_lossy(&out.stdout)
         )
     })
+}
+
+/// `program --check-config config args…`, answered within [`CHECK_TIMEOUT`].
+fn run_check(program: &Path, config: &Path, args: &[String]) -> Result<std::process::Output> {
+    use std::process::Stdio;
+    let what = || format!("{} {}", program.display(), runtime::check::FLAG);
+    let mut child = std::process::Command::new(program)
+        .arg(runtime::check::FLAG)
+        .arg(config)
+        .args(args)
+        .stdin(Stdio::null())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .with_context(|| format!("running {}", what()))?;
+    let deadline = std::time::Instant::now() + CHECK_TIMEOUT;
+    // Its answer is a line or an error message: far below a pipe's buffer, so waiting for the
+    // exit before reading cannot block it.
+    while child.try_wait()?.is_none() {
+        if std::time::Instant::now() > deadline {
+            let _ = child.kill();
+            let _ = child.wait();
+            bail!(
+                "{} did not answer within {} s (a process must check its config and exit)",
+                what(),
+                CHECK_TIMEOUT.as_secs()
+            );
+        }
+        std::thread::sleep(std::time::Duration::from_millis(2));
+    }
+    child
+        .wait_with_output()
+        .with_context(|| format!("running {}", what()))
 }
 
 /// A command given as a path (relative to the launch file) or a name on PATH.

@@ -83,7 +83,7 @@ impl ReplayRecorder {
         let t = s.header.sim_time_s;
         for leg in Leg::ALL {
             let i = leg.index();
-            let down = s.foot_contact_force_n[i][2] > CONTACT_N;
+            let down = s.foot_normal_force_n[i][2] > CONTACT_N;
             if down && !self.contact[i] {
                 let p = s.foot_position_m[i];
                 self.footholds

@@ -72,21 +72,24 @@ const ROGUE_KEEP: Duration = Duration::from_secs(1);
 
 /// Exit codes: 0 the run completed, 1 it failed while running, 2 bad input (nothing started).
 pub fn main(args: RunArgs) -> ExitCode {
-    let bin_dir = match args.bin_dir.clone().or_else(own_dir) {
-        Some(d) => d,
-        None => {
-            eprintln!("supervisor: cannot find the folder of the process binaries; pass --bin-dir");
-            return ExitCode::from(2);
-        }
-    };
-    let launch = match Launch::load(&args.launch, &bin_dir) {
+    let launch = match load_launch(&args) {
         Ok(l) => l,
-        Err(e) => {
-            eprintln!("supervisor: refused: {e:#}");
-            return ExitCode::from(2);
-        }
+        Err(code) => return code,
     };
     exit_with(execute(&args, &launch))
+}
+
+/// The run's launch file, loaded and checked with the process binaries of `--bin-dir` (default:
+/// the running binary's folder); a refusal is printed and is exit code 2.
+pub fn load_launch(args: &RunArgs) -> std::result::Result<Launch, ExitCode> {
+    let Some(bin_dir) = args.bin_dir.clone().or_else(own_dir) else {
+        eprintln!("supervisor: cannot find the folder of the process binaries; pass --bin-dir");
+        return Err(ExitCode::from(2));
+    };
+    Launch::load(&args.launch, &bin_dir).map_err(|e| {
+        eprintln!("supervisor: refused: {e:#}");
+        ExitCode::from(2)
+    })
 }
 
 /// A run's result as `supervisor run`'s exit code, with the summary's path on stdout.

@@ -167,17 +167,7 @@ pub fn write_summary(
     run: RunFacts,
     sup_figures: SupervisorFigures,
 ) -> Result<SummaryOut> {
-    let RunFacts {
-        launch,
-        mode,
-        domain: domain_name,
-        out_dir,
-        outcome,
-        reason,
-        wall_time_s: wall,
-        leftover_files: leftover,
-        events_write_errors,
-    } = run;
+    let (launch, out_dir, wall) = (run.launch, run.out_dir, run.wall_time_s);
     let Meters {
         truth,
         truth_csv,
@@ -205,11 +195,9 @@ pub fn write_summary(
     if let Some(m) = &leg_test {
         errors.write(leg_test::SERIES_FILE, || m.write_series(&out_dir));
     }
-    if events_write_errors > 0 {
-        errors.failed(
-            results::files::EVENTS,
-            format!("{events_write_errors} writes failed"),
-        );
+    if run.events_write_errors > 0 {
+        let n = run.events_write_errors;
+        errors.failed(results::files::EVENTS, format!("{n} writes failed"));
     }
     let estimator_rejected = tallies
         .get("estimator")
@@ -220,10 +208,10 @@ pub fn write_summary(
     let summary = Summary {
         scenario: launch.scenario.name.clone(),
         launch: launch.path.display().to_string(),
-        mode: mode.as_str().to_owned(),
-        domain: domain_name.clone(),
-        outcome,
-        reason,
+        mode: run.mode.as_str().to_owned(),
+        domain: run.domain,
+        outcome: run.outcome,
+        reason: run.reason,
         sim_time_s,
         wall_time_s: wall,
         ticks,
@@ -271,7 +259,7 @@ pub fn write_summary(
             frames: replay_frames,
         },
         recording: errors.figures(),
-        leftover_files: leftover,
+        leftover_files: run.leftover_files,
     };
     // Where the summary itself cannot be written, stderr has had every error.
     let path = out_dir.join(results::files::SUMMARY);

@@ -80,6 +80,26 @@ fn a_swap_to_a_planner_that_never_becomes_ready_is_rolled_back() {
     let bad = temp_file("planner_bad.ron", "PlannerConfig(rate_hz: -1.0)");
     let (ok, text) = bg.ctl(&["swap", "planner", "--config", bad.to_str().unwrap()]);
     assert!(!ok && text.contains("refused"), "{text}");
+    // A third-party candidate checks its own config (`--check-config`): it refuses this one,
+    // and the swap is refused before anything starts, with the checker's message.
+    let picky = temp_file(
+        "picky_planner.sh",
+        "#!/bin/sh\nif [ \"$1\" = --check-config ]; then\n  echo \"$2:1:1: cruise_mps: must be at most 1.5\" >&2\n  exit 2\nfi\nexec sleep 600\n",
+    );
+    use std::os::unix::fs::PermissionsExt;
+    std::fs::set_permissions(&*picky, std::fs::Permissions::from_mode(0o755)).unwrap();
+    let (ok, text) = bg.ctl(&[
+        "swap",
+        "planner",
+        "--config",
+        "configs/controllers/planner_slow.ron",
+        "--command",
+        picky.to_str().unwrap(),
+    ]);
+    assert!(
+        !ok && text.contains("cruise_mps: must be at most 1.5"),
+        "{text}"
+    );
     // The old planner goes on: the status lists it, and only it.
     let status = bg.status().expect("status");
     let planners: Vec<&Value> = status["processes"]
@@ -106,6 +126,13 @@ fn a_swap_to_a_planner_that_never_becomes_ready_is_rolled_back() {
     assert_eq!(sw.outcome, SwapOutcome::RolledBack, "{sw:?}");
     assert!(sw.reason.contains("did not become ready"), "{sw:?}");
     assert_eq!(s.supervisor.ticks_without_valid_plan, 0);
+    let checker_said = run.events().into_iter().any(|e| {
+        matches!(&e.event, Event::SwapRefused { reason } if reason.contains("cruise_mps: must be at most 1.5"))
+    });
+    assert!(
+        checker_said,
+        "no swap_refused event with the checker's message"
+    );
     // The trot went on at its speed through the attempt (the scenario turns from 20 s on).
     let v = mean_forward_mps(&run, 5.0, t_stop.min(20.0));
     assert!((v - 0.3).abs() < 0.03, "{v} m/s");
@@ -245,5 +272,59 @@ fn a_recording_whose_writes_fail_mid_run_is_reported_and_the_run_goes_on() {
         "{lines} lines of truth.csv for {} ticks",
         s.ticks
     );
+    assert_clean(&run);
+}
+
+#[test]
+fn a_wrapper_script_that_forks_its_process_is_seen_ready() {
+    // The planner's `command:` is a shell script that starts the planner as its child (a fork,
+    // not an exec) and passes a SIGTERM on: the status comes from the child's pid, not the
+    // script's. Readiness goes by the identity on the bus (planner, instance 0).
+    let planner = bin_dir().join("planner");
+    let script = temp_file(
+        "forking_planner.sh",
+        &format!(
+            "#!/bin/sh\n\"{}\" \"$@\" &\nchild=$!\ntrap 'kill -TERM $child' TERM INT\nwait $child\nwait $child\n",
+            planner.display()
+        ),
+    );
+    use std::os::unix::fs::PermissionsExt;
+    std::fs::set_permissions(&*script, std::fs::Permissions::from_mode(0o755)).unwrap();
+    let c = root().join("configs");
+    let launch = format!(
+        r#"Launch(
+    name: "forking_planner",
+    robot: "{robot}",
+    scenario: "{scenario}",
+    mode: Lockstep,
+    ready_timeout_s: 10.0,
+    processes: [
+        (name: "estimator", config: Some("{ctrl}/estimator.ron")),
+        (name: "planner", command: Some("{script}"), config: Some("{ctrl}/planner.ron")),
+        (name: "vmc", config: Some("{ctrl}/vmc.ron")),
+        (name: "sim"),
+    ],
+)"#,
+        robot = c.join("robots/a1.ron").display(),
+        scenario = c.join("scenarios/stand.ron").display(),
+        ctrl = c.join("controllers").display(),
+        script = script.display(),
+    );
+    let path = temp_file("forking_planner.ron", &launch);
+    let run = run_launch(path.to_str().unwrap(), "fork", &[]);
+    assert!(run.output.status.success(), "{}", run.stderr());
+    let s = run.summary();
+    assert_eq!(s.outcome, Outcome::Completed);
+    assert!(!s.fell);
+    assert!(
+        s.process_counters["planner"].cycles > 0,
+        "the planner planned"
+    );
+    // Ready, under the script's pid (the supervisor's child).
+    let ready = run.events().into_iter().find_map(|e| match e.event {
+        Event::Ready { pid, .. } if e.process == "planner" => Some(pid),
+        _ => None,
+    });
+    assert!(ready.is_some(), "no ready event for the planner");
     assert_clean(&run);
 }

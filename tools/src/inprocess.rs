@@ -32,16 +32,9 @@ use supervisor::run::{Meters, RunFacts, SummaryOut, output_folder, write_summary
 /// `supervisor run`'s: 0 the run completed, 1 it failed, 2 bad input (nothing started).
 pub fn main(args: RunArgs) -> std::process::ExitCode {
     use std::process::ExitCode;
-    let Some(bin_dir) = args.bin_dir.clone().or_else(supervisor::run::own_dir) else {
-        eprintln!("supervisor: cannot find the folder of the process binaries; pass --bin-dir");
-        return ExitCode::from(2);
-    };
-    let launch = match Launch::load(&args.launch, &bin_dir) {
+    let launch = match supervisor::run::load_launch(&args) {
         Ok(l) => l,
-        Err(e) => {
-            eprintln!("supervisor: refused: {e:#}");
-            return ExitCode::from(2);
-        }
+        Err(code) => return code,
     };
     if let Some(why) = refusal(&launch, args.mode.unwrap_or(launch.file.mode.into())) {
         eprintln!("supervisor: refused: {}: {why}", launch.path.display());

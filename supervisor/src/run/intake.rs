@@ -109,7 +109,7 @@ impl Supervisor<'_> {
                 self.inject.book.on_rejected("sim", delta, self.sim_time_s);
             }
         }
-        let Some(index) = self.children.by_pid(s.pid) else {
+        let Some(index) = self.children.by_producer(kind, instance, s.header.stamp_ns) else {
             return Ok(());
         };
         let c = &mut self.children.list[index];

@@ -54,7 +54,17 @@ impl Supervisor<'_> {
                                 tracing::warn!("supervisor: swap refused: {e:#}");
                             }
                         }
-                        Err(e) => ctl::answer(pending, false, &format!("refused: {e:#}")),
+                        Err(e) => {
+                            // The candidate's own check (or the launch's rules) refused it.
+                            let reason = format!("{e:#}");
+                            self.log.log(
+                                &process,
+                                Event::SwapRefused {
+                                    reason: reason.clone(),
+                                },
+                            );
+                            ctl::answer(pending, false, &format!("refused: {reason}"));
+                        }
                     }
                 }
                 Request::Inject { process, fault_ron } => {
