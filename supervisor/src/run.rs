@@ -143,7 +143,24 @@ struct Supervisor<'a> {
     incidents: Vec<(Incident, Instant)>,
     /// Hot-standby takeovers so far.
     takeovers: u64,
-    /// Health: the deadlines, what the policies say, and the system mode sent to the stack.
+    health: Health,
+    swaps: Swaps,
+    inject: Injector,
+    ctl: CtlServer,
+    status_line: StatusLine,
+    /// What the streams have shown.
+    seen: Seen,
+    lockstep: LockstepState,
+    clock: SimClock,
+    stop_requested: bool,
+    /// Set while the children are being stopped: outputs missing then are no misses.
+    stopping: bool,
+    /// A reason to end the run as failed.
+    fatal: Option<String>,
+}
+
+/// Health: the deadlines, what the policies say, and the system mode sent to the stack.
+struct Health {
     deadlines: Deadlines,
     /// The deadline policies and the sim's watchdog as the mode sees them (lockstep: as of a
     /// window before the last hold).
@@ -153,24 +170,17 @@ struct Supervisor<'a> {
     mode_changes: Vec<ModeChange>,
     watchdog_ticks: u64,
     watchdog_active: bool,
-    swaps: Swaps,
-    inject: Injector,
-    ctl: CtlServer,
-    status_line: StatusLine,
-    /// What the streams have shown.
-    seen: Seen,
-    lockstep: LockstepState,
-    /// The sim's clock: the newest truth's time, s, and tick; whether it has finished, and when
-    /// it said so (the run ends once the last tick's command is in too).
-    sim_time_s: f64,
-    sim_tick: u64,
-    sim_finished: bool,
+}
+
+/// The sim's clock as the supervisor has seen it: the newest truth's time, s, and tick; whether
+/// the sim has finished, and when it said so (the run ends once the last tick's command is in
+/// too).
+#[derive(Default)]
+struct SimClock {
+    time_s: f64,
+    tick: u64,
+    finished: bool,
     finished_at: Option<Instant>,
-    stop_requested: bool,
-    /// Set while the children are being stopped: outputs missing then are no misses.
-    stopping: bool,
-    /// A reason to end the run as failed.
-    fatal: Option<String>,
 }
 
 /// What the streams have shown the supervisor.
@@ -227,7 +237,8 @@ impl<'a> Supervisor<'a> {
 
     fn run(&mut self) -> Result<Ended> {
         // A launch without a planner: nobody waits for plans.
-        self.control
+        self.health
+            .control
             .set_down(ProducerKind::Planner, !self.has_planner());
         self.publish_control()?;
         self.schedule_lockstep();
@@ -270,11 +281,12 @@ impl<'a> Supervisor<'a> {
                 || match self.mode {
                     ClockMode::Lockstep => !self.commands_expected(),
                     ClockMode::Realtime => self
+                        .clock
                         .finished_at
                         .is_some_and(|at| at.elapsed() >= LAST_COMMAND_WAIT),
                 };
             // The end is the sim's clock's: its last tick's ground truth is in.
-            let done = self.sim_finished
+            let done = self.clock.finished
                 && last_command_in
                 && self.lockstep.marks.truth.is_some_and(|k| k >= last_tick);
             if done {
@@ -311,7 +323,8 @@ impl<'a> Supervisor<'a> {
     /// Lockstep: whether the sim waits for a command every tick (the VMC and the estimate it
     /// needs are up).
     fn commands_expected(&self) -> bool {
-        !self.control.is_down(ProducerKind::Vmc) && !self.control.is_down(ProducerKind::Estimator)
+        !self.health.control.is_down(ProducerKind::Vmc)
+            && !self.health.control.is_down(ProducerKind::Estimator)
     }
 
     /// The child the run uses for `name`: for the planner the active instance (not a swap's

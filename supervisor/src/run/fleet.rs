@@ -155,7 +155,7 @@ impl Supervisor<'_> {
                 );
                 continue;
             }
-            self.inject.book.on_exit(&name, e.seen, self.sim_time_s);
+            self.inject.book.on_exit(&name, e.seen, self.clock.time_s);
             // Driven on by the standby: the fault is recovered at the takeover.
             if let Some((t, _)) = takeover {
                 self.inject
@@ -191,14 +191,16 @@ impl Supervisor<'_> {
                 ));
                 return Ok(());
             }
-            let decision = self.children.after_exit(e.index, e.status, self.sim_time_s);
+            let decision = self
+                .children
+                .after_exit(e.index, e.status, self.clock.time_s);
             let restarted = matches!(decision, AfterExit::Restart(_));
             let by_standby = takeover;
             self.incidents.push((
                 Incident {
                     process: name.clone(),
                     cause: cause.clone(),
-                    detected_at_s: self.sim_time_s,
+                    detected_at_s: self.clock.time_s,
                     detection_ms,
                     recovery_ms: by_standby
                         .map(|(_, at)| at.saturating_duration_since(e.seen).as_secs_f64() * 1e3),
@@ -259,8 +261,8 @@ impl Supervisor<'_> {
         };
         let instance = self.children.list[index].instance;
         match name {
-            "vmc" => self.control.active_vmc = instance,
-            "estimator" => self.control.active_estimator = instance,
+            "vmc" => self.health.control.active_vmc = instance,
+            "estimator" => self.health.control.active_estimator = instance,
             _ => return Ok(None),
         }
         self.publish_control()?;
@@ -273,7 +275,7 @@ impl Supervisor<'_> {
             );
         }
         self.takeovers += 1;
-        let t = self.sim_time_s;
+        let t = self.clock.time_s;
         self.log.log(
             name,
             Event::StandbyTookOver {
@@ -289,9 +291,9 @@ impl Supervisor<'_> {
     /// are not).
     pub(super) fn active_instance(&self, name: &str) -> u32 {
         match name {
-            "planner" => self.control.active_planner,
-            "vmc" => self.control.active_vmc,
-            "estimator" => self.control.active_estimator,
+            "planner" => self.health.control.active_planner,
+            "vmc" => self.health.control.active_vmc,
+            "estimator" => self.health.control.active_estimator,
             _ => 0,
         }
     }
@@ -327,12 +329,12 @@ impl Supervisor<'_> {
         let standby =
             HOT_STANDBY.contains(&name.as_str()) && instance != self.active_instance(&name);
         self.children
-            .respawn(index, self.ctx, standby, self.sim_time_s)?;
-        if !standby && let Some(stage) = self.deadlines.stage_mut(&name) {
+            .respawn(index, self.ctx, standby, self.clock.time_s)?;
+        if !standby && let Some(stage) = self.health.deadlines.stage_mut(&name) {
             stage.restart();
         }
         if name == "planner" {
-            self.deadlines.planner_changed();
+            self.health.deadlines.planner_changed();
         }
         let c = &self.children.list[index];
         self.log.log(

@@ -7,11 +7,11 @@ use crate::health::{Up, system_mode};
 impl Supervisor<'_> {
     /// Detection and recovery of the injected faults; heartbeats; stalls to end.
     pub(super) fn watch_faults(&mut self) {
-        let t = self.sim_time_s;
-        for process in self.deadlines.on_clock(self.sim_tick, self.log) {
+        let t = self.clock.time_s;
+        for process in self.health.deadlines.on_clock(self.clock.tick, self.log) {
             self.inject.book.on_silent(process, t);
         }
-        let notes = self.deadlines.take_notes();
+        let notes = self.health.deadlines.take_notes();
         self.inject.book.on_misses(&notes, t);
         let rejected = [
             self.ports.estimate.rejected(),
@@ -21,7 +21,11 @@ impl Supervisor<'_> {
         for (i, process) in ["estimator", "planner", "vmc"].into_iter().enumerate() {
             let delta = rejected[i].saturating_sub(self.seen.rejected[i]);
             self.inject.book.on_rejected(process, delta, t);
-            let on_time = self.deadlines.stage(process).and_then(|s| s.last_on_time);
+            let on_time = self
+                .health
+                .deadlines
+                .stage(process)
+                .and_then(|s| s.last_on_time);
             self.inject
                 .book
                 .on_back(process, &["delay", "drop", "stall"], on_time, t);
@@ -30,7 +34,7 @@ impl Supervisor<'_> {
         for process in ["estimator", "planner", "vmc", "sim"] {
             self.inject
                 .book
-                .on_back(process, &["corrupt", "rogue"], Some(self.sim_tick), t);
+                .on_back(process, &["corrupt", "rogue"], Some(self.clock.tick), t);
         }
         let now = Instant::now();
         self.inject.rogues.retain(|(until, _)| now < *until);
@@ -44,7 +48,7 @@ impl Supervisor<'_> {
             self.inject.stalled.remove(i);
             self.children.signal(index, libc::SIGCONT);
             if let Some(r) = self.inject.book.records.get_mut(record) {
-                r.to_tick = self.sim_tick;
+                r.to_tick = self.clock.tick;
             }
             let name = self.children.list[index].name.clone();
             self.log.log(
@@ -78,11 +82,11 @@ impl Supervisor<'_> {
         if self.mode == ClockMode::Realtime {
             let engaged =
                 |s: &Option<crate::deadlines::Stage>| s.as_ref().is_some_and(|s| s.engaged);
-            self.policy = PolicyView {
-                estimator: engaged(&self.deadlines.estimator),
-                planner: engaged(&self.deadlines.planner),
-                vmc: engaged(&self.deadlines.vmc),
-                watchdog: self.watchdog_active,
+            self.health.policy = PolicyView {
+                estimator: engaged(&self.health.deadlines.estimator),
+                planner: engaged(&self.health.deadlines.planner),
+                vmc: engaged(&self.health.deadlines.vmc),
+                watchdog: self.health.watchdog_active,
             };
         }
         let up = Up {
@@ -91,16 +95,16 @@ impl Supervisor<'_> {
             planner: !self.has_planner() || self.is_running("planner"),
         };
         let (estimator, vmc, planner) = (up.estimator, up.vmc, up.planner);
-        let mode = system_mode(self.policy, up);
-        let mut next = self.control;
+        let mode = system_mode(self.health.policy, up);
+        let mut next = self.health.control;
         next.mode = mode.to_wire();
         next.set_down(ProducerKind::Estimator, !estimator);
         next.set_down(ProducerKind::Vmc, !vmc);
         next.set_down(ProducerKind::Planner, !planner);
-        let old = SystemMode::from_wire(self.control.mode).unwrap_or_default();
+        let old = SystemMode::from_wire(self.health.control.mode).unwrap_or_default();
         if mode != old {
-            self.mode_changes.push(ModeChange {
-                at_s: self.sim_time_s,
+            self.health.mode_changes.push(ModeChange {
+                at_s: self.clock.time_s,
                 from: old.name().to_owned(),
                 to: mode.name().to_owned(),
             });
@@ -112,10 +116,10 @@ impl Supervisor<'_> {
                 },
             );
         }
-        if next != self.control {
-            self.control = next;
+        if next != self.health.control {
+            self.health.control = next;
             self.publish_control()?;
-        } else if self.last_control.elapsed() >= CONTROL_REPEAT {
+        } else if self.health.last_control.elapsed() >= CONTROL_REPEAT {
             self.repeat_control()?;
         }
         Ok(())
@@ -124,7 +128,7 @@ impl Supervisor<'_> {
     /// Publishes a changed control: it applies from the hold the stack is at (lockstep), at
     /// once otherwise.
     pub(super) fn publish_control(&mut self) -> Result<()> {
-        self.control.from_tick = self
+        self.health.control.from_tick = self
             .lockstep
             .gate
             .as_ref()
@@ -135,12 +139,12 @@ impl Supervisor<'_> {
 
     /// Publishes the control as it is (a restarted process reads the last one).
     pub(super) fn repeat_control(&mut self) -> Result<()> {
-        self.last_control = Instant::now();
-        let mut c = self.control;
-        c.header = self
-            .ports
-            .control
-            .header(self.sim_tick, self.sim_time_s, Provenance::default());
+        self.health.last_control = Instant::now();
+        let mut c = self.health.control;
+        c.header =
+            self.ports
+                .control
+                .header(self.clock.tick, self.clock.time_s, Provenance::default());
         self.ports.control.publish(c)?;
         c.header.stamp_ns = shm_types::monotonic_ns();
         self.meters.log(Logged::Control(c));

@@ -99,12 +99,12 @@ impl Supervisor<'_> {
     /// Lockstep, once per loop: takes in what the drain saw, acts at a hold the stack has
     /// reached and lifts it once everything it started is done, and releases the clock.
     pub(super) fn step_lockstep(&mut self) -> Result<()> {
-        let estimates = !self.control.is_down(ProducerKind::Estimator);
+        let estimates = !self.health.control.is_down(ProducerKind::Estimator);
         let expected = Expected {
             commands: self.commands_expected(),
             estimates,
             // A planner without estimates has nothing to do.
-            plan_period: (estimates && !self.control.is_down(ProducerKind::Planner))
+            plan_period: (estimates && !self.health.control.is_down(ProducerKind::Planner))
                 .then_some(self.launch.planner_period_ticks.max(1)),
         };
         let Some(gate) = self.lockstep.gate.as_mut() else {
@@ -116,8 +116,8 @@ impl Supervisor<'_> {
         if let Some(hold) = reached {
             // What lands at the hold lands at its tick: that is the run's time now.
             let t = hold as f64 * self.launch.scenario.sim.dt_s;
-            self.sim_time_s = self.sim_time_s.max(t);
-            self.log.sim_time_s = self.sim_time_s;
+            self.clock.time_s = self.clock.time_s.max(t);
+            self.log.sim_time_s = self.clock.time_s;
             if self.lockstep.acted_at != Some(hold) {
                 self.lockstep.acted_at = Some(hold);
                 self.act_at(hold)?;
@@ -140,7 +140,7 @@ impl Supervisor<'_> {
                 through_tick: through,
                 ..Default::default()
             };
-            r.header = out.header(self.sim_tick, self.sim_time_s, Default::default());
+            r.header = out.header(self.clock.tick, self.clock.time_s, Default::default());
             out.publish(r)?;
         }
         Ok(())
@@ -154,9 +154,9 @@ impl Supervisor<'_> {
         };
         let mut ticks = Vec::new();
         let stages = [
-            &self.deadlines.estimator,
-            &self.deadlines.planner,
-            &self.deadlines.vmc,
+            &self.health.deadlines.estimator,
+            &self.health.deadlines.planner,
+            &self.health.deadlines.vmc,
         ];
         for (k, stage) in stages.into_iter().enumerate() {
             if let Some(s) = stage {
@@ -233,10 +233,10 @@ impl Supervisor<'_> {
                     let engaged = |s: &Option<crate::deadlines::Stage>| {
                         s.as_ref().is_some_and(|s| s.engaged_as_of(as_of))
                     };
-                    self.policy = PolicyView {
-                        estimator: engaged(&self.deadlines.estimator),
-                        planner: engaged(&self.deadlines.planner),
-                        vmc: engaged(&self.deadlines.vmc),
+                    self.health.policy = PolicyView {
+                        estimator: engaged(&self.health.deadlines.estimator),
+                        planner: engaged(&self.health.deadlines.planner),
+                        vmc: engaged(&self.health.deadlines.vmc),
                         watchdog: self
                             .lockstep
                             .watchdog_flips
@@ -282,9 +282,9 @@ impl Supervisor<'_> {
         }
         if caught_up && sw.valid_plans >= warmup {
             sw.switch_tick = Some(at);
-            self.control.previous_planner = sw.from_instance;
-            self.control.active_planner = sw.to_instance;
-            self.control.active_from_tick = at;
+            self.health.control.previous_planner = sw.from_instance;
+            self.health.control.active_planner = sw.to_instance;
+            self.health.control.active_from_tick = at;
             let plans = sw.valid_plans;
             self.log.log(
                 "planner",
@@ -293,7 +293,7 @@ impl Supervisor<'_> {
                     warmup_plans: plans,
                 },
             );
-            self.deadlines.planner_changed();
+            self.health.deadlines.planner_changed();
             self.publish_control()?;
         } else if let Some(sw) = self.swaps.current.take() {
             let why = format!(

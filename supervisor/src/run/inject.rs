@@ -29,7 +29,7 @@ impl Supervisor<'_> {
             .inject
             .scheduled
             .first()
-            .is_some_and(|f| f.at_s <= self.sim_time_s)
+            .is_some_and(|f| f.at_s <= self.clock.time_s)
         {
             let f = self.inject.scheduled.remove(0);
             if let Err(e) = self.inject(&f.process, f.fault) {
@@ -45,7 +45,7 @@ impl Supervisor<'_> {
             .swaps
             .scheduled
             .first()
-            .is_some_and(|s| s.at_s <= self.sim_time_s)
+            .is_some_and(|s| s.at_s <= self.clock.time_s)
         {
             let s = self.swaps.scheduled.remove(0);
             if let Err(e) = self.begin_swap(&s.process, s.config.clone(), s.program.clone(), None) {
@@ -70,7 +70,8 @@ impl Supervisor<'_> {
         // Faults on outputs start a few ticks ahead, so the order is there before its tick; in
         // lockstep at the hold's tick (the stack waits between two ticks).
         let hold = self.lockstep.gate.as_ref().and_then(Gate::reached);
-        let from_tick = hold.unwrap_or(self.sim_tick + 2 * self.launch.planner_period_ticks.max(5));
+        let from_tick =
+            hold.unwrap_or(self.clock.tick + 2 * self.launch.planner_period_ticks.max(5));
         let role = self.children.list[index].spec.role;
         let order = |kind: FaultKind, ticks: u64, delay_us: u64| FaultOrder {
             target: ProducerId::new(role.kind(), instance),
@@ -80,7 +81,7 @@ impl Supervisor<'_> {
             delay_us,
             ..Default::default()
         };
-        let now_tick = hold.unwrap_or(self.sim_tick);
+        let now_tick = hold.unwrap_or(self.clock.tick);
         let (o, window) = match fault {
             Fault::Kill { sigterm } => {
                 let sig = if sigterm {
@@ -129,7 +130,7 @@ impl Supervisor<'_> {
             o.header =
                 self.ports
                     .fault
-                    .header(self.sim_tick, self.sim_time_s, Provenance::default());
+                    .header(self.clock.tick, self.clock.time_s, Provenance::default());
             self.ports.fault.publish(o)?;
             o.header.stamp_ns = shm_types::monotonic_ns();
             self.meters.log(Logged::Fault(o));
@@ -140,7 +141,7 @@ impl Supervisor<'_> {
             .get(process)
             .map_or(0, |f| f.counters.faults_applied);
         let mut record =
-            faults::Entry::new(fault.name(), process, self.sim_time_s, window, applied);
+            faults::Entry::new(fault.name(), process, self.clock.time_s, window, applied);
         if window.1 > window.0 && window.1 != u64::MAX {
             record.start_s = window.0 as f64 * self.launch.scenario.sim.dt_s;
         }
@@ -191,7 +192,7 @@ impl Supervisor<'_> {
             "vmc" => {
                 let out = Outbox::<JointCommand>::new(node, &names.command(), Qos::CONTROL, me)?;
                 let mut c = JointCommand::default();
-                c.header.tick = self.sim_tick + 1;
+                c.header.tick = self.clock.tick + 1;
                 for _ in 0..samples {
                     out.publish(c)?;
                 }

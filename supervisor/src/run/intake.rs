@@ -27,33 +27,33 @@ impl Supervisor<'_> {
         while let Some(r) = self.ports.truth.receive()? {
             if let runtime::Received::Valid(t) = r {
                 self.meters.truth(&t);
-                self.sim_time_s = t.header.sim_time_s;
-                self.sim_tick = t.header.tick;
+                self.clock.time_s = t.header.sim_time_s;
+                self.clock.tick = t.header.tick;
                 self.lockstep.marks.truth = Some(t.header.tick);
-                self.log.sim_time_s = self.sim_time_s;
-                let watchdog = t.watchdog_ticks > self.watchdog_ticks;
-                if watchdog != self.watchdog_active {
+                self.log.sim_time_s = self.clock.time_s;
+                let watchdog = t.watchdog_ticks > self.health.watchdog_ticks;
+                if watchdog != self.health.watchdog_active {
                     self.lockstep.watchdog_flips.push((t.header.tick, watchdog));
                 }
-                self.watchdog_active = watchdog;
-                self.watchdog_ticks = t.watchdog_ticks;
+                self.health.watchdog_active = watchdog;
+                self.health.watchdog_ticks = t.watchdog_ticks;
             }
         }
         while let Some(r) = self.ports.estimate.receive()? {
-            if r.producer().map(|p| p.instance) == Some(self.control.active_estimator) {
+            if r.producer().map(|p| p.instance) == Some(self.health.control.active_estimator) {
                 self.lockstep.marks.estimate = self.lockstep.marks.estimate.max(r.done_tick());
             }
             if let runtime::Received::Valid(e) = r {
                 self.meters.estimate(&e);
                 self.seen.last_estimate = Some(e);
                 if !self.stopping {
-                    self.deadlines.on_estimate(&e, self.log);
+                    self.health.deadlines.on_estimate(&e, self.log);
                 }
             }
         }
         while let Some(r) = self.ports.plan.receive()? {
             if let Some(p) = r.producer()
-                && p.instance == self.control.active_planner
+                && p.instance == self.health.control.active_planner
             {
                 self.lockstep.marks.plan = self.lockstep.marks.plan.max(r.done_tick());
             }
@@ -90,8 +90,8 @@ impl Supervisor<'_> {
         };
         let state = ProcessState::from_wire(s.state);
         if kind == ProducerKind::Sim && state == Some(ProcessState::Finished) {
-            self.sim_finished = true;
-            self.finished_at.get_or_insert_with(Instant::now);
+            self.clock.finished = true;
+            self.clock.finished_at.get_or_insert_with(Instant::now);
         }
         let instance = s.header.producer.instance;
         // A standby's (or a swap candidate's) counters are not the active process's.
@@ -106,7 +106,9 @@ impl Supervisor<'_> {
             let delta = rejected.saturating_sub(*seen);
             *seen = rejected;
             if active {
-                self.inject.book.on_rejected("sim", delta, self.sim_time_s);
+                self.inject
+                    .book
+                    .on_rejected("sim", delta, self.clock.time_s);
             }
         }
         let Some(index) = self.children.by_producer(kind, instance, s.header.stamp_ns) else {
@@ -137,13 +139,13 @@ impl Supervisor<'_> {
                 let ms = Some(inc.1.elapsed().as_secs_f64() * 1e3);
                 let inc = &mut inc.0;
                 inc.recovery_ms = ms;
-                inc.recovered_at_s = Some(self.sim_time_s);
+                inc.recovered_at_s = Some(self.clock.time_s);
                 self.log.log(&name, Event::Recovered { recovery_ms: ms });
             }
             if restarted {
                 self.inject
                     .book
-                    .on_back(&name, &["kill", "terminate"], None, self.sim_time_s);
+                    .on_back(&name, &["kill", "terminate"], None, self.clock.time_s);
             }
         }
         Ok(())
@@ -152,7 +154,7 @@ impl Supervisor<'_> {
     pub(super) fn on_plan(&mut self, p: &PlanSample) -> Result<()> {
         self.seen.last_plan = Some(*p);
         let instance = p.header.producer.instance;
-        let active = instance == self.control.planner_for(p.header.tick);
+        let active = instance == self.health.control.planner_for(p.header.tick);
         self.meters.plan(p, active);
         if let Some(sw) = self.swaps.current.as_mut()
             && instance == sw.to_instance
@@ -163,7 +165,7 @@ impl Supervisor<'_> {
         if active {
             self.seen.plan_valid_for_s = p.valid_for_s;
             if !self.stopping {
-                self.deadlines.on_plan(p, self.log);
+                self.health.deadlines.on_plan(p, self.log);
             }
         }
         Ok(())
@@ -173,7 +175,7 @@ impl Supervisor<'_> {
         self.seen.commands += 1;
         self.seen.last_command_tick = self.seen.last_command_tick.max(Some(c.header.tick));
         if !self.stopping {
-            self.deadlines.on_command(c, self.log);
+            self.health.deadlines.on_command(c, self.log);
         }
         let i = &c.header.inputs;
         if i.plan_stamp_ns != 0 {

@@ -110,14 +110,14 @@ impl Supervisor<'_> {
             })
             .collect();
         json!({
-            "sim_time_s": self.sim_time_s,
-            "tick": self.sim_tick,
+            "sim_time_s": self.clock.time_s,
+            "tick": self.clock.tick,
             "wall_s": self.log.wall_s(),
-            "mode": SystemMode::from_wire(self.control.mode).unwrap_or_default().name(),
-            "active_planner": self.control.active_planner,
+            "mode": SystemMode::from_wire(self.health.control.mode).unwrap_or_default().name(),
+            "active_planner": self.health.control.active_planner,
             "swap_in_progress": self.swaps.current.is_some(),
             "lockstep_complete_through": self.lockstep.gate.as_ref().and_then(Gate::complete_through),
-            "deadline_misses": self.deadlines.summary().iter().map(|(k, v)| (k.clone(), v.total)).collect::<BTreeMap<_, _>>(),
+            "deadline_misses": self.health.deadlines.summary().iter().map(|(k, v)| (k.clone(), v.total)).collect::<BTreeMap<_, _>>(),
             "processes": processes,
         })
     }
@@ -128,16 +128,22 @@ impl Supervisor<'_> {
             return;
         }
         let wall = self.log.wall_s();
-        let misses: u64 = self.deadlines.summary().values().map(|m| m.total).sum();
+        let misses: u64 = self
+            .health
+            .deadlines
+            .summary()
+            .values()
+            .map(|m| m.total)
+            .sum();
         let restarts: u32 = self.children.list.iter().map(|c| c.restarts).sum();
-        let rate = self.sim_tick as f64 / wall.max(1e-9);
+        let rate = self.clock.tick as f64 / wall.max(1e-9);
         eprint!(
             "\r\x1b[2Ksim {:7.2} s | RTF {:5.2} | {:6.0} Hz | misses {} | mode {} | restarts {}",
-            self.sim_time_s,
-            self.sim_time_s / wall.max(1e-9),
+            self.clock.time_s,
+            self.clock.time_s / wall.max(1e-9),
             rate,
             misses,
-            SystemMode::from_wire(self.control.mode)
+            SystemMode::from_wire(self.health.control.mode)
                 .unwrap_or_default()
                 .name(),
             restarts

@@ -204,18 +204,20 @@ impl<'a> Supervisor<'a> {
             children: Children::default(),
             incidents: Vec::new(),
             takeovers: 0,
-            deadlines: Deadlines::new(
-                mode == ClockMode::Realtime,
-                launch.scenario.sim.dt_s,
-                launch.planner_period_ticks,
-                &specs,
-            ),
-            policy: PolicyView::default(),
-            control: Control::default(),
-            last_control: Instant::now(),
-            mode_changes: Vec::new(),
-            watchdog_ticks: 0,
-            watchdog_active: false,
+            health: Health {
+                deadlines: Deadlines::new(
+                    mode == ClockMode::Realtime,
+                    launch.scenario.sim.dt_s,
+                    launch.planner_period_ticks,
+                    &specs,
+                ),
+                policy: PolicyView::default(),
+                control: Control::default(),
+                last_control: Instant::now(),
+                mode_changes: Vec::new(),
+                watchdog_ticks: 0,
+                watchdog_active: false,
+            },
             swaps: Swaps {
                 current: None,
                 next_instance: 1,
@@ -240,10 +242,7 @@ impl<'a> Supervisor<'a> {
                     .then(|| Gate::new(LOCKSTEP_WINDOW, LOCKSTEP_UNPACED_WINDOW)),
                 ..Default::default()
             },
-            sim_time_s: 0.0,
-            sim_tick: 0,
-            sim_finished: false,
-            finished_at: None,
+            clock: SimClock::default(),
             stop_requested: false,
             stopping: false,
             fatal: None,
@@ -265,14 +264,14 @@ impl<'a> Supervisor<'a> {
         for c in &self.children.list {
             *restarts.entry(c.name.clone()).or_insert(0) += c.restarts;
         }
-        let deadlines = self.deadlines.summary();
+        let deadlines = self.health.deadlines.summary();
         SupervisorFigures {
             deadline_misses: deadlines
                 .iter()
                 .map(|(k, v)| (k.clone(), v.total))
                 .collect(),
             deadlines,
-            mode_changes: std::mem::take(&mut self.mode_changes),
+            mode_changes: std::mem::take(&mut self.health.mode_changes),
             restarts,
             standby_takeovers: self.takeovers,
             incidents: std::mem::take(&mut self.incidents)

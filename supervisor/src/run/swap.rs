@@ -99,7 +99,7 @@ impl Supervisor<'_> {
             to_instance,
             config,
             requested: Instant::now(),
-            requested_at_s: self.sim_time_s,
+            requested_at_s: self.clock.time_s,
             valid_plans: 0,
             switch_tick: None,
             answer,
@@ -130,14 +130,14 @@ impl Supervisor<'_> {
             realtime,
             candidate_up,
             sw.requested.elapsed(),
-            self.sim_tick,
+            self.clock.tick,
         ) {
             swap::Next::Wait => {}
             swap::Next::Switch { at_tick } => {
                 sw.switch_tick = Some(at_tick);
-                self.control.previous_planner = sw.from_instance;
-                self.control.active_planner = sw.to_instance;
-                self.control.active_from_tick = at_tick;
+                self.health.control.previous_planner = sw.from_instance;
+                self.health.control.active_planner = sw.to_instance;
+                self.health.control.active_from_tick = at_tick;
                 self.log.log(
                     "planner",
                     Event::SwapSwitching {
@@ -145,7 +145,7 @@ impl Supervisor<'_> {
                         warmup_plans: sw.valid_plans,
                     },
                 );
-                self.deadlines.planner_changed();
+                self.health.deadlines.planner_changed();
                 self.publish_control()?;
             }
             swap::Next::RollBack { reason } => {
@@ -191,9 +191,9 @@ impl Supervisor<'_> {
                 reason: reason.clone(),
             },
         );
-        if !completed && self.control.active_planner == sw.to_instance {
-            self.control.active_planner = sw.from_instance;
-            self.control.active_from_tick = 0;
+        if !completed && self.health.control.active_planner == sw.to_instance {
+            self.health.control.active_planner = sw.from_instance;
+            self.health.control.active_from_tick = 0;
             let _ = self.publish_control();
         }
         let text = if completed {
