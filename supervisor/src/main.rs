@@ -28,7 +28,10 @@ const TOOL_COMMANDS: [&str; 7] = [
 ];
 
 #[derive(Parser, Debug)]
-#[command(about = "Launches, watches and stops the quadruped stack.")]
+#[command(
+    about = "Launches, watches and stops the quadruped stack.",
+    after_help = "The offline tools (report, profile, campaign, rate-sweep, bench-pipeline, bench-lockstep) are the `tools` binary's: `supervisor report …` and the others hand over to it, as `supervisor run --in-process …` does to `tools in-process …`."
+)]
 struct Cli {
     #[command(subcommand)]
     command: Command,
