@@ -1,4 +1,4 @@
-//! `supervisor campaign`: N random faults over M minutes of trot, from a seed, and what became of
+//! `tools campaign`: N random faults over M minutes of trot, from a seed, and what became of
 //! them — detections and their times, recoveries, falls, leaks. Not a test (it takes minutes);
 //! its figures go in the fault-injection issue's closing note.
 
@@ -216,6 +216,6 @@ fn processes_of(domain: &str) -> Vec<String> {
         .flatten()
         .filter_map(|e| std::fs::read(e.path().join("cmdline")).ok())
         .map(|b| String::from_utf8_lossy(&b).replace('\0', " "))
-        .filter(|c| c.contains(domain) && !c.contains("supervisor campaign"))
+        .filter(|c| c.contains(domain) && !c.contains(" campaign"))
         .collect()
 }
