@@ -239,7 +239,7 @@ pub struct ReplayFigures {
 /// written).
 #[derive(Clone, Debug, Default, Serialize, Deserialize, PartialEq)]
 pub struct RecordingFigures {
-    /// Failed writes over every file.
+    /// Failed writes over every file, and the samples not written to a file after its failure.
     pub errors: u64,
     /// The first error of each file that had one: file name → message.
     pub first_errors: BTreeMap<String, String>,

@@ -94,13 +94,12 @@ impl Supervisor<'_> {
             vmc: self.is_running("vmc"),
             planner: !self.has_planner() || self.is_running("planner"),
         };
-        let (estimator, vmc, planner) = (up.estimator, up.vmc, up.planner);
         let mode = system_mode(self.health.policy, up);
         let mut next = self.health.control;
         next.mode = mode.to_wire();
-        next.set_down(ProducerKind::Estimator, !estimator);
-        next.set_down(ProducerKind::Vmc, !vmc);
-        next.set_down(ProducerKind::Planner, !planner);
+        next.set_down(ProducerKind::Estimator, !up.estimator);
+        next.set_down(ProducerKind::Vmc, !up.vmc);
+        next.set_down(ProducerKind::Planner, !up.planner);
         let old = SystemMode::from_wire(self.health.control.mode).unwrap_or_default();
         if mode != old {
             self.health.mode_changes.push(ModeChange {
@@ -145,8 +144,8 @@ impl Supervisor<'_> {
             self.ports
                 .control
                 .header(self.clock.tick, self.clock.time_s, Provenance::default());
-        self.ports.control.publish(c)?;
-        c.header.stamp_ns = shm_types::monotonic_ns();
+        // The log gets the stamp the sample went out with.
+        c.header.stamp_ns = self.ports.control.publish(c)?;
         self.meters.log(Logged::Control(c));
         Ok(())
     }

@@ -131,8 +131,7 @@ impl Supervisor<'_> {
                 self.ports
                     .fault
                     .header(self.clock.tick, self.clock.time_s, Provenance::default());
-            self.ports.fault.publish(o)?;
-            o.header.stamp_ns = shm_types::monotonic_ns();
+            o.header.stamp_ns = self.ports.fault.publish(o)?;
             self.meters.log(Logged::Fault(o));
         }
         let applied = self
