@@ -17,6 +17,8 @@
 
 use iceoryx2::prelude::ZeroCopySend;
 
+pub mod spec;
+
 /// Version of this contract; bumped on any change of layout or meaning.
 pub const CONTRACT_VERSION: u32 = 5;
 /// Legs of the robot.
@@ -214,6 +216,13 @@ pub trait Sample: Copy + Default + core::fmt::Debug + ZeroCopySend + 'static {
     }
 }
 
+/// How a fault-injected output of this type goes bad ([`FaultKind::Corrupt`]): the corruption
+/// is defined beside the type, so every producer of it corrupts it the same way and every
+/// consumer's check ([`Sample::is_finite`], [`Sample::is_consistent`]) is exercised.
+pub trait Corrupt {
+    fn corrupt(&mut self, how: Corruption);
+}
+
 /// Whether `q` is a unit quaternion (to the tolerance a producer's rounding needs).
 pub fn is_unit_quaternion(q: &[f64; 4]) -> bool {
     let n2: f64 = q.iter().map(|v| v * v).sum();
@@ -233,7 +242,9 @@ fn all_finite3<const N: usize>(values: &[[f64; 3]; N]) -> bool {
 #[derive(Clone, Copy, Debug, Default, PartialEq, ZeroCopySend)]
 #[cfg_attr(feature = "serde", derive(serde::Serialize))]
 pub struct JointState {
+    /// Joint angles, rad (zero: the robot description's zero pose).
     pub position_rad: [f64; NUM_JOINTS],
+    /// Joint velocities, rad/s.
     pub velocity_rad_s: [f64; NUM_JOINTS],
     /// Torque applied during the step that ended at this tick, N·m.
     pub torque_nm: [f64; NUM_JOINTS],
@@ -555,6 +566,37 @@ impl Sample for JointCommand {
     }
 }
 
+impl Corrupt for StateEstimate {
+    fn corrupt(&mut self, how: Corruption) {
+        match how {
+            Corruption::Nan => self.position_m[2] = f64::NAN,
+            Corruption::Inf => self.linear_velocity_mps[0] = f64::INFINITY,
+            Corruption::OutOfRange => self.orientation_wxyz = [2.0, 0.0, 0.0, 0.0],
+        }
+    }
+}
+
+impl Corrupt for PlanSample {
+    fn corrupt(&mut self, how: Corruption) {
+        match how {
+            Corruption::Nan => self.forward_mps = f64::NAN,
+            Corruption::Inf => self.yaw_rate_rad_s = f64::INFINITY,
+            Corruption::OutOfRange => self.height_m = -1.0,
+        }
+    }
+}
+
+impl Corrupt for JointCommand {
+    fn corrupt(&mut self, how: Corruption) {
+        match how {
+            Corruption::Nan => self.torque_nm[0] = f64::NAN,
+            Corruption::Inf => self.torque_nm[1] = f64::INFINITY,
+            // Far beyond any joint's limit: the sim refuses it rather than saturate it.
+            Corruption::OutOfRange => self.torque_nm[2] = 1.0e6,
+        }
+    }
+}
+
 /// A square patch of terrain heights around the trunk: the planner's "perception" for the
 /// terrain complexity index. Service [`ServiceNames::terrain_patch`].
 #[repr(C)]
@@ -648,6 +690,7 @@ pub struct ProcessStatus {
     /// Sum and worst of the compute time of up to two stages of a cycle that a process times
     /// apart (the leg test: its VMC law and its inverse-dynamics law), ns; 0 when unused.
     pub stage_total_compute_ns: [u64; 2],
+    /// The worst compute time of each of those stages, ns.
     pub stage_max_compute_ns: [u64; 2],
 }
 
@@ -1024,6 +1067,30 @@ impl ServiceNames {
         self.name("supervisor/ctl")
     }
 
+    /// The service whose samples wake a process of `kind`, and the kind that publishes them: the
+    /// contract's graph (sim → estimator → planner, vmc → sim).
+    pub fn input_of(&self, kind: ProducerKind) -> (String, ProducerKind) {
+        match kind {
+            ProducerKind::Estimator => (self.sensors(), ProducerKind::Sim),
+            ProducerKind::Planner | ProducerKind::Vmc => (self.estimate(), ProducerKind::Estimator),
+            ProducerKind::Sim => (self.command(), ProducerKind::Vmc),
+            ProducerKind::Supervisor | ProducerKind::Unknown => {
+                (self.status(), ProducerKind::Unknown)
+            }
+        }
+    }
+
+    /// The service a process of `kind` publishes its output on.
+    pub fn output_of(&self, kind: ProducerKind) -> String {
+        match kind {
+            ProducerKind::Sim => self.sensors(),
+            ProducerKind::Estimator => self.estimate(),
+            ProducerKind::Planner => self.plan(),
+            ProducerKind::Vmc => self.command(),
+            ProducerKind::Supervisor | ProducerKind::Unknown => self.control(),
+        }
+    }
+
     /// Prefix of every iceoryx2 file of this domain, in /dev/shm and iceoryx2's root folder.
     /// It contains `iox2` so that leak checks that look for iceoryx2 files see ours too.
     pub fn file_prefix(&self) -> String {
@@ -1094,6 +1161,34 @@ mod tests {
         let mut s = SensorSample::default();
         s.imu.angular_velocity_rad_s[1] = f64::INFINITY;
         assert!(!s.is_finite());
+    }
+
+    #[test]
+    fn every_corruption_of_every_output_fails_its_own_check() {
+        fn refused<T: Sample + Corrupt>(valid: T) {
+            assert!(valid.is_finite() && valid.is_consistent(), "{valid:?}");
+            for how in Corruption::ALL {
+                let mut bad = valid;
+                bad.corrupt(*how);
+                let caught = !bad.is_finite() || !bad.is_consistent();
+                // Out of range for a command is the sim's torque limit, not the type's.
+                let judged_by_consumer = *how == Corruption::OutOfRange
+                    && core::any::type_name::<T>().ends_with("JointCommand");
+                assert!(caught || judged_by_consumer, "{how:?} of {bad:?}");
+            }
+        }
+        refused(StateEstimate {
+            orientation_wxyz: [1.0, 0.0, 0.0, 0.0],
+            ..Default::default()
+        });
+        refused(PlanSample {
+            height_m: 0.3,
+            stance_s: 0.2,
+            swing_s: 0.2,
+            valid_for_s: 0.1,
+            ..Default::default()
+        });
+        refused(JointCommand::default());
     }
 
     #[test]

@@ -409,10 +409,13 @@ impl Deadlines {
         }
     }
 
-    /// Forgets where the active planner was (a swap or a restart changes the producer).
-    pub fn planner_changed(&mut self) {
+    /// Forgets where the active planner was (a swap or a restart changes the producer); the
+    /// active one plans every `period_ticks` (a swap's candidate may plan at its own rate).
+    pub fn planner_changed(&mut self, period_ticks: u64) {
         self.last_plan_next_tick = None;
+        self.planner_period = period_ticks.max(1);
         if let Some(s) = self.planner.as_mut() {
+            s.period = period_ticks.max(1);
             s.restart();
         }
     }

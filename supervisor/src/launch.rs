@@ -487,8 +487,18 @@ pub struct Launch {
 pub struct ResolvedSwap {
     pub at_s: f64,
     pub process: String,
+    pub target: SwapTarget,
+}
+
+/// What a swap starts: a config its program has checked, and the plan period it reported.
+#[derive(Clone, Debug)]
+pub struct SwapTarget {
     pub config: PathBuf,
+    /// The program instead of the project's own binary.
     pub program: Option<PathBuf>,
+    /// The candidate's plan period in ticks, from its `--check-config` facts (none reported:
+    /// the planner's it replaces).
+    pub period_ticks: Option<u64>,
 }
 
 /// Checks the config a swap names (the same check as at launch) and resolves its program.
@@ -498,16 +508,25 @@ pub fn resolve_swap(
     command: Option<&str>,
     base: &Path,
     bin_dir: &Path,
-) -> Result<(PathBuf, Option<PathBuf>)> {
+    tick_s: f64,
+) -> Result<SwapTarget> {
     if process != Role::Planner.name() {
         bail!("only the planner can be hot-swapped (asked: `{process}`)");
     }
-    let program = command.map(|c| find_program(c, base)).transpose()?;
+    let program = command
+        .map(|c| find_program(c, base, bin_dir))
+        .transpose()?;
     let checker = program
         .clone()
         .unwrap_or_else(|| bin_dir.join(Role::Planner.binary()));
-    check_process_config(Role::Planner, Some(config), &[], &checker)?;
-    Ok((config.to_owned(), program))
+    let facts = check_process_config(Role::Planner, Some(config), &[], &checker)?;
+    Ok(SwapTarget {
+        config: config.to_owned(),
+        program,
+        period_ticks: facts
+            .planner
+            .map(|p| ((p.period_s / tick_s).round() as u64).max(1)),
+    })
 }
 
 impl Launch {
@@ -530,7 +549,7 @@ impl Launch {
             let role = Role::from_name(&spec.name)
                 .with_context(|| format!("{}: process `{}`", path.display(), spec.name))?;
             let program = match &spec.command {
-                Some(c) => find_program(c, base)
+                Some(c) => find_program(c, base, bin_dir)
                     .with_context(|| format!("{}: process `{}`", path.display(), spec.name))?,
                 None => {
                     let p = bin_dir.join(role.binary());
@@ -574,19 +593,19 @@ impl Launch {
         }
         let mut swaps = Vec::new();
         for (i, sw) in file.swaps.iter().enumerate() {
-            let (config, program) = resolve_swap(
+            let target = resolve_swap(
                 &sw.process,
                 &base.join(&sw.config),
                 sw.command.as_deref(),
                 base,
                 bin_dir,
+                scenario.sim.dt_s,
             )
             .with_context(|| format!("{}: swaps[{i}]", path.display()))?;
             swaps.push(ResolvedSwap {
                 at_s: sw.at_s,
                 process: sw.process.clone(),
-                config,
-                program,
+                target,
             });
         }
         Ok(Self {
@@ -675,8 +694,9 @@ fn run_check(program: &Path, config: &Path, args: &[String]) -> Result<std::proc
         .with_context(|| format!("running {}", what()))
 }
 
-/// A command given as a path (relative to the launch file) or a name on PATH.
-fn find_program(command: &str, base: &Path) -> Result<PathBuf> {
+/// A command given as a path (relative to the launch file), or a name: one of the workspace's
+/// binaries (beside the supervisor, e.g. `cruise_planner`), else a program on PATH.
+fn find_program(command: &str, base: &Path, bin_dir: &Path) -> Result<PathBuf> {
     if command.contains('/') {
         let p = base.join(command);
         if p.is_file() {
@@ -685,10 +705,16 @@ fn find_program(command: &str, base: &Path) -> Result<PathBuf> {
         bail!("command `{command}` does not exist ({})", p.display());
     }
     let path = std::env::var_os("PATH").unwrap_or_default();
-    std::env::split_paths(&path)
+    std::iter::once(bin_dir.to_owned())
+        .chain(std::env::split_paths(&path))
         .map(|d| d.join(command))
         .find(|p| p.is_file())
-        .with_context(|| format!("command `{command}` is not on PATH"))
+        .with_context(|| {
+            format!(
+                "command `{command}` is neither in {} nor on PATH",
+                bin_dir.display()
+            )
+        })
 }
 
 #[cfg(test)]

@@ -26,7 +26,7 @@ use crate::ctl::{self, CtlServer, Pending, Request};
 use crate::deadlines::Deadlines;
 use crate::events::{Event, EventLog};
 use crate::faults::{self, FaultBook};
-use crate::launch::{Fault, HOT_STANDBY, Launch, ResolvedProcess, ResolvedSwap};
+use crate::launch::{Fault, HOT_STANDBY, Launch, ResolvedProcess, ResolvedSwap, SwapTarget};
 use crate::lockstep::{Gate, Marks};
 use crate::mcap_log::Logged;
 pub use crate::summary::{
@@ -170,6 +170,9 @@ struct Health {
     mode_changes: Vec<ModeChange>,
     watchdog_ticks: u64,
     watchdog_active: bool,
+    /// The active planner's plan period, ticks: the launch's planner's, then a swap's
+    /// candidate's from the switch on.
+    planner_period_ticks: u64,
 }
 
 /// The sim's clock as the supervisor has seen it: the newest truth's time, s, and tick; whether

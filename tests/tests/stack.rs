@@ -15,4 +15,5 @@ mod lockstep;
 mod planner;
 mod results;
 mod supervisor;
+mod third_party;
 mod trot;

@@ -18,8 +18,8 @@ use runtime::ports::Qos;
 use runtime::{ClockMode, Faults, Inbox, Outbox, Process, ProcessArgs, Received};
 use scenario::Scenario;
 use shm_types::{
-    Control, ControlLatch, Corruption, GroundTruth, Header, ProcessState, ProducerKind,
-    SensorSample, StateEstimate,
+    Control, ControlLatch, GroundTruth, Header, ProcessState, ProducerKind, SensorSample,
+    StateEstimate,
 };
 
 #[derive(Parser, Debug)]
@@ -139,13 +139,7 @@ fn run(cli: Cli) -> Result<()> {
     let mut retained: Option<Output> = None;
     let publish = |out: Output, faults: &mut Faults| -> Result<()> {
         match out {
-            Output::Estimate(e) => {
-                faults.publish(e.header.tick, &estimate, e, |e, how| match how {
-                    Corruption::Nan => e.position_m[2] = f64::NAN,
-                    Corruption::Inf => e.linear_velocity_mps[0] = f64::INFINITY,
-                    Corruption::OutOfRange => e.orientation_wxyz = [2.0, 0.0, 0.0, 0.0],
-                })
-            }
+            Output::Estimate(e) => faults.publish(e.header.tick, &estimate, e),
             Output::Withheld(h) => estimate.publish_withheld(h).map(|_| ()),
         }
     };

@@ -24,6 +24,19 @@ pub struct ConfigFacts {
     pub leg_test: Option<LegTestFacts>,
 }
 
+impl ConfigFacts {
+    /// A planner's facts: its plan period and its gait cycle (stance + swing), s.
+    pub fn planner(period_s: f64, gait_cycle_s: f64) -> Self {
+        Self {
+            planner: Some(PlannerFacts {
+                period_s,
+                gait_cycle_s,
+            }),
+            ..Default::default()
+        }
+    }
+}
+
 /// The planner's timing: its plan period and its gait cycle (stance + swing), s.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct PlannerFacts {

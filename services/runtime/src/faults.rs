@@ -78,14 +78,12 @@ impl Faults {
     }
 
     /// Publishes the output of `tick` through the orders covering it: late, not at all (in
-    /// lockstep: withheld), or corrupted by `corrupt` (how a NaN, an inf or an out-of-range
-    /// value gets into this type).
-    pub fn publish<T: shm_types::Sample>(
+    /// lockstep: withheld), or corrupted as its type defines ([`shm_types::Corrupt`]).
+    pub fn publish<T: shm_types::Sample + shm_types::Corrupt>(
         &mut self,
         tick: u64,
         outbox: &crate::Outbox<T>,
         mut sample: T,
-        corrupt: impl FnOnce(&mut T, Corruption),
     ) -> Result<()> {
         match self.apply(tick)? {
             Action::Drop if self.lockstep => {
@@ -93,7 +91,7 @@ impl Faults {
                 return Ok(());
             }
             Action::Drop => return Ok(()),
-            Action::Corrupt(c) => corrupt(&mut sample, c),
+            Action::Corrupt(c) => sample.corrupt(c),
             Action::Publish => {}
         }
         outbox.publish(sample)?;

@@ -14,6 +14,7 @@ pub mod ports;
 pub mod process;
 pub mod realtime;
 pub mod status;
+pub mod task;
 
 pub use args::{ClockMode, ProcessArgs};
 pub use check::ConfigFacts;
@@ -23,6 +24,7 @@ pub use iceoryx2;
 pub use ports::{Inbox, Outbox, Received};
 pub use process::{Process, attach};
 pub use status::StatusReporter;
+pub use task::{Due, Latest, Schedule, Setup, Task};
 
 /// The `main` of every process of the stack: logging set up, iceoryx2 quieted, `run` called;
 /// an error is logged with the process's name and exits with code 2.

@@ -14,8 +14,8 @@ use runtime::ports::Qos;
 use runtime::{ClockMode, Faults, Inbox, Outbox, Process, ProcessArgs, Received};
 use scenario::Scenario;
 use shm_types::{
-    Control, ControlLatch, Corruption, Header, JointCommand, PlanSample, ProcessState,
-    ProducerKind, Provenance, StateEstimate, WireEnum,
+    Control, ControlLatch, Header, JointCommand, PlanSample, ProcessState, ProducerKind,
+    Provenance, StateEstimate, WireEnum,
 };
 use vmc::{VmcConfig, VmcNode};
 
@@ -166,12 +166,7 @@ fn run(cli: Cli) -> Result<()> {
     };
     let publish = |out: Output, faults: &mut Faults| -> Result<()> {
         match out {
-            Output::Command(c) => faults.publish(c.header.tick, &commands, c, |c, how| match how {
-                Corruption::Nan => c.torque_nm[0] = f64::NAN,
-                Corruption::Inf => c.torque_nm[1] = f64::INFINITY,
-                // Far beyond any joint's limit: the sim refuses it rather than saturate it.
-                Corruption::OutOfRange => c.torque_nm[2] = 1.0e6,
-            }),
+            Output::Command(c) => faults.publish(c.header.tick, &commands, c),
             Output::Withheld(h) => commands.publish_withheld(h).map(|_| ()),
         }
     };

@@ -334,7 +334,9 @@ impl Supervisor<'_> {
             stage.restart();
         }
         if name == "planner" {
-            self.health.deadlines.planner_changed();
+            self.health
+                .deadlines
+                .planner_changed(self.health.planner_period_ticks);
         }
         let c = &self.children.list[index];
         self.log.log(

@@ -2,8 +2,6 @@
 //! does (a scheduled fault, a restart, a swap's switch, a change of the system mode) lands at a
 //! hold ([`crate::lockstep::Gate`]), so it lands at the same tick whatever the machine's speed.
 
-use std::path::PathBuf;
-
 use anyhow::Result;
 use shm_types::ProducerKind;
 
@@ -12,6 +10,7 @@ use crate::children::Life;
 use crate::ctl::{self, Pending};
 use crate::events::Event;
 use crate::launch::Fault;
+use crate::launch::SwapTarget;
 use crate::lockstep::Expected;
 use results::SwapOutcome;
 
@@ -26,8 +25,7 @@ pub enum Action {
     },
     Swap {
         process: String,
-        config: PathBuf,
-        program: Option<PathBuf>,
+        target: SwapTarget,
         answer: Option<Pending>,
     },
     /// A dead child's restart, its backoff over.
@@ -72,8 +70,7 @@ impl Supervisor<'_> {
                 tick_of(s.at_s),
                 Action::Swap {
                     process: s.process,
-                    config: s.config,
-                    program: s.program,
+                    target: s.target,
                     answer: None,
                 },
             );
@@ -105,7 +102,7 @@ impl Supervisor<'_> {
             estimates,
             // A planner without estimates has nothing to do.
             plan_period: (estimates && !self.health.control.is_down(ProducerKind::Planner))
-                .then_some(self.launch.planner_period_ticks.max(1)),
+                .then_some(self.health.planner_period_ticks.max(1)),
         };
         let Some(gate) = self.lockstep.gate.as_mut() else {
             return Ok(());
@@ -204,11 +201,10 @@ impl Supervisor<'_> {
                 }
                 Action::Swap {
                     process,
-                    config,
-                    program,
+                    target,
                     answer,
                 } => {
-                    if let Err(e) = self.begin_swap(&process, config, program, answer) {
+                    if let Err(e) = self.begin_swap(&process, target, answer) {
                         self.log.log(
                             &process,
                             Event::SwapRefused {
@@ -270,12 +266,12 @@ impl Supervisor<'_> {
     /// The switch of the swap in progress at the hold `at`, once its candidate has planned up
     /// to it: to the candidate if it warmed up, else back to the old planner. True once decided.
     fn swap_decision(&mut self, at: u64) -> Result<bool> {
-        let period = self.launch.planner_period_ticks.max(1);
         let warmup = self.swap_rules().warmup_plans;
         let timeout = std::time::Duration::from_secs_f64(self.launch.file.ready_timeout_s);
         let Some(sw) = self.swaps.current.as_mut() else {
             return Ok(true);
         };
+        let period = sw.period_ticks;
         let caught_up = sw.last_plan_tick.is_some_and(|t| t + period >= at);
         if !caught_up && sw.requested.elapsed() <= timeout {
             return Ok(false);
@@ -293,7 +289,8 @@ impl Supervisor<'_> {
                     warmup_plans: plans,
                 },
             );
-            self.health.deadlines.planner_changed();
+            self.health.planner_period_ticks = period;
+            self.health.deadlines.planner_changed(period);
             self.publish_control()?;
         } else if let Some(sw) = self.swaps.current.take() {
             let why = format!(

@@ -48,7 +48,7 @@ impl Supervisor<'_> {
             .is_some_and(|s| s.at_s <= self.clock.time_s)
         {
             let s = self.swaps.scheduled.remove(0);
-            if let Err(e) = self.begin_swap(&s.process, s.config.clone(), s.program.clone(), None) {
+            if let Err(e) = self.begin_swap(&s.process, s.target.clone(), None) {
                 self.log.log(
                     &s.process,
                     Event::SwapRefused {
@@ -71,7 +71,7 @@ impl Supervisor<'_> {
         // lockstep at the hold's tick (the stack waits between two ticks).
         let hold = self.lockstep.gate.as_ref().and_then(Gate::reached);
         let from_tick =
-            hold.unwrap_or(self.clock.tick + 2 * self.launch.planner_period_ticks.max(5));
+            hold.unwrap_or(self.clock.tick + 2 * self.health.planner_period_ticks.max(5));
         let role = self.children.list[index].spec.role;
         let order = |kind: FaultKind, ticks: u64, delay_us: u64| FaultOrder {
             target: ProducerId::new(role.kind(), instance),

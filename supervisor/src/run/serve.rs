@@ -33,24 +33,22 @@ impl Supervisor<'_> {
                         program.as_deref(),
                         base,
                         &self.launch.bin_dir,
+                        self.launch.scenario.sim.dt_s,
                     );
                     match checked {
-                        Ok((config, program)) if self.lockstep.gate.is_some() => {
+                        Ok(target) if self.lockstep.gate.is_some() => {
                             let at = self.next_free_hold();
                             self.at_hold(
                                 at,
                                 Action::Swap {
                                     process,
-                                    config,
-                                    program,
+                                    target,
                                     answer: Some(pending),
                                 },
                             );
                         }
-                        Ok((config, program)) => {
-                            if let Err(e) =
-                                self.begin_swap(&process, config, program, Some(pending))
-                            {
+                        Ok(target) => {
+                            if let Err(e) = self.begin_swap(&process, target, Some(pending)) {
                                 tracing::warn!("supervisor: swap refused: {e:#}");
                             }
                         }

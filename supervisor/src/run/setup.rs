@@ -217,6 +217,7 @@ impl<'a> Supervisor<'a> {
                 mode_changes: Vec::new(),
                 watchdog_ticks: 0,
                 watchdog_active: false,
+                planner_period_ticks: launch.planner_period_ticks,
             },
             swaps: Swaps {
                 current: None,

@@ -32,6 +32,10 @@ pub(super) struct Swap {
     /// The newest tick the candidate planned (lockstep waits for it to catch up before the
     /// switch).
     pub(super) last_plan_tick: Option<u64>,
+    /// The candidate's plan period, and the old planner's (a rollback after the switch goes
+    /// back to it), ticks.
+    pub(super) period_ticks: u64,
+    pub(super) from_period_ticks: u64,
 }
 
 impl Swap {
@@ -49,10 +53,14 @@ impl Supervisor<'_> {
     pub(super) fn begin_swap(
         &mut self,
         process: &str,
-        config: PathBuf,
-        program: Option<PathBuf>,
+        target: SwapTarget,
         answer: Option<Pending>,
     ) -> Result<()> {
+        let SwapTarget {
+            config,
+            program,
+            period_ticks,
+        } = target;
         let refuse = |answer: Option<Pending>, why: String| {
             if let Some(a) = answer {
                 ctl::answer(a, false, &why);
@@ -104,6 +112,8 @@ impl Supervisor<'_> {
             switch_tick: None,
             answer,
             last_plan_tick: None,
+            period_ticks: period_ticks.unwrap_or(self.health.planner_period_ticks),
+            from_period_ticks: self.health.planner_period_ticks,
         });
         if let Some(hold) = self.lockstep.gate.as_ref().and_then(Gate::reached) {
             // Lockstep: the stack waits for the candidate to be ready, and switches at the first
@@ -138,6 +148,7 @@ impl Supervisor<'_> {
                 self.health.control.previous_planner = sw.from_instance;
                 self.health.control.active_planner = sw.to_instance;
                 self.health.control.active_from_tick = at_tick;
+                self.health.planner_period_ticks = sw.period_ticks;
                 self.log.log(
                     "planner",
                     Event::SwapSwitching {
@@ -145,7 +156,9 @@ impl Supervisor<'_> {
                         warmup_plans: sw.valid_plans,
                     },
                 );
-                self.health.deadlines.planner_changed();
+                self.health
+                    .deadlines
+                    .planner_changed(self.health.planner_period_ticks);
                 self.publish_control()?;
             }
             swap::Next::RollBack { reason } => {
@@ -158,12 +171,17 @@ impl Supervisor<'_> {
         Ok(())
     }
 
-    /// The launch's swap rules.
+    /// The launch's swap rules, at the candidate's plan period.
     pub(super) fn swap_rules(&self) -> swap::Rules {
+        let period_ticks = self
+            .swaps
+            .current
+            .as_ref()
+            .map_or(self.health.planner_period_ticks, |s| s.period_ticks);
         swap::Rules::new(
             self.launch.file.swap_warmup_s,
             Duration::from_secs_f64(self.launch.file.ready_timeout_s),
-            self.launch.planner_period_ticks,
+            period_ticks,
             self.launch.scenario.sim.dt_s,
         )
     }
@@ -194,6 +212,8 @@ impl Supervisor<'_> {
         if !completed && self.health.control.active_planner == sw.to_instance {
             self.health.control.active_planner = sw.from_instance;
             self.health.control.active_from_tick = 0;
+            self.health.planner_period_ticks = sw.from_period_ticks;
+            self.health.deadlines.planner_changed(sw.from_period_ticks);
             let _ = self.publish_control();
         }
         let text = if completed {

@@ -1,0 +1,309 @@
+//! The loop of a processing node, written once: a [`Task`] says what wakes it, how often it is
+//! due, and what it makes of one input; [`main`] does the rest (the command line and
+//! `--check-config`, the node and its ports, the WaitSet, readiness and heartbeats, lockstep's
+//! withheld markers, timing, provenance stamps, fault orders and counters).
+//!
+//! A planner written outside the project is a `Task` and a one-line `main`
+//! (`examples/cruise_planner/`).
+
+use std::cell::Cell;
+use std::path::{Path, PathBuf};
+use std::rc::Rc;
+use std::time::Instant;
+
+use anyhow::Result;
+use clap::Parser;
+use iceoryx2::prelude::*;
+use iceoryx2::waitset::WaitSetRunResult;
+use shm_types::{Corrupt, Header, ProcessState, ProducerKind, Sample, ServiceNames};
+
+use crate::ports::Qos;
+use crate::{ClockMode, ConfigFacts, Faults, Inbox, Outbox, Process, ProcessArgs, Received};
+
+/// A processing node of the stack: woken by each sample of its input, it answers the due ones
+/// with one output each.
+pub trait Task: Sized {
+    /// Its config file's contents, loaded and checked.
+    type Config;
+    /// The sample that wakes it.
+    type Input: Sample;
+    /// What it publishes; a fault order corrupts it as its type defines.
+    type Output: Sample + Corrupt;
+    /// What it is on the bus (its role).
+    const KIND: ProducerKind;
+
+    /// Loads and checks `path` (errors name the file, line, column and field).
+    fn load(path: &Path) -> Result<Self::Config>;
+    /// What the supervisor learns of the config (`--check-config`).
+    fn facts(config: &Self::Config) -> ConfigFacts;
+    /// The task, its side inputs opened through `setup`.
+    fn open(config: Self::Config, setup: &Setup) -> Result<Self>;
+
+    /// Its input's service and the kind of producer it takes it from: by default its role's in
+    /// the contract's graph ([`ServiceNames::input_of`]).
+    fn input(names: &ServiceNames) -> (String, ProducerKind) {
+        names.input_of(Self::KIND)
+    }
+    /// Its output's service; by default its role's ([`ServiceNames::output_of`]).
+    fn output(names: &ServiceNames) -> String {
+        names.output_of(Self::KIND)
+    }
+    /// Ticks between two outputs: an input is due an output at a multiple of it (or at once
+    /// after a start mid-period).
+    fn period_ticks(&self) -> u64 {
+        1
+    }
+    /// Reads the side inputs before a wake-up's inputs (latest values, [`Latest`]).
+    fn poll(&mut self) -> Result<()> {
+        Ok(())
+    }
+    /// The output for `input`, due at `due.tick`; its header's tick, time and inputs are the
+    /// task's, the rest is stamped at publish. `None`: nothing to publish this time.
+    fn step(&mut self, input: &Self::Input, due: Due) -> Option<Self::Output>;
+}
+
+/// When an output is due and when the next one will be.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Due {
+    pub tick: u64,
+    /// The tick of the next output (lockstep consumers wait for it there).
+    pub next_tick: u64,
+}
+
+/// The due ticks of a task of a period of `period_ticks`: multiples of it, whatever tick the
+/// task started at.
+#[derive(Clone, Copy, Debug)]
+pub struct Schedule {
+    period_ticks: u64,
+    next_tick: u64,
+}
+
+impl Schedule {
+    pub fn new(period_ticks: u64) -> Self {
+        Self {
+            period_ticks: period_ticks.max(1),
+            next_tick: 0,
+        }
+    }
+
+    /// Whether an output is due at `tick`.
+    pub fn due(&self, tick: u64) -> bool {
+        tick >= self.next_tick
+    }
+
+    /// Takes the output of `tick`: the next is due at the next multiple of the period.
+    pub fn take(&mut self, tick: u64) -> Due {
+        self.next_tick = (tick / self.period_ticks + 1) * self.period_ticks;
+        Due {
+            tick,
+            next_tick: self.next_tick,
+        }
+    }
+}
+
+/// What a task is opened with: the run's arguments and scenario, its node, and its side inputs.
+pub struct Setup<'a> {
+    pub args: &'a ProcessArgs,
+    pub scenario: &'a scenario::Scenario,
+    node: &'a Node<ipc::Service>,
+    names: &'a ServiceNames,
+    rejected: Rc<Cell<u64>>,
+}
+
+impl Setup<'_> {
+    pub fn names(&self) -> &ServiceNames {
+        self.names
+    }
+
+    /// Ticks in `period_s` of this run's simulation (at least one).
+    pub fn ticks(&self, period_s: f64) -> u64 {
+        ((period_s / self.scenario.sim.dt_s).round() as u64).max(1)
+    }
+
+    /// A latest-value side input: the newest valid sample of `service` from `from`.
+    pub fn latest<T: Sample>(&self, service: &str, from: ProducerKind) -> Result<Latest<T>> {
+        Ok(Latest {
+            inbox: Inbox::new(self.node, service, Qos::CONTROL)?.only_from(from),
+            rejected: Rc::clone(&self.rejected),
+            counted: 0,
+        })
+    }
+}
+
+/// A side input read for its newest value; its rejected samples count in the heartbeat.
+pub struct Latest<T: Sample> {
+    inbox: Inbox<T>,
+    rejected: Rc<Cell<u64>>,
+    counted: u64,
+}
+
+impl<T: Sample> Latest<T> {
+    /// The newest valid sample since the last call, if any.
+    pub fn take(&mut self) -> Result<Option<T>> {
+        self.inbox.clear_events();
+        let newest = self.inbox.latest()?;
+        let now = self.inbox.rejected();
+        self.rejected.set(self.rejected.get() + now - self.counted);
+        self.counted = now;
+        Ok(newest)
+    }
+}
+
+/// The command line of a task's process.
+#[derive(Parser, Debug)]
+struct Cli {
+    #[command(flatten)]
+    common: ProcessArgs,
+    /// The task's config (RON, or whatever its `load` reads).
+    #[arg(long)]
+    config: PathBuf,
+}
+
+/// The `main` of a task's process: `PROGRAM --check-config FILE` prints its facts, any other
+/// command line runs it (see [`crate::process_main`]).
+pub fn main<T: Task>() -> std::process::ExitCode {
+    let process = T::KIND.process_name();
+    crate::check::main_with_check(
+        process,
+        |path, _| Ok(T::facts(&T::load(path)?)),
+        || {
+            let cli = Cli::parse();
+            run::<T>(&cli.common, T::load(&cli.config)?)
+        },
+    )
+}
+
+/// Runs a task until a termination signal.
+pub fn run<T: Task>(args: &ProcessArgs, config: T::Config) -> Result<()> {
+    let lockstep = args.mode == ClockMode::Lockstep;
+    let scenario = scenario::Scenario::load(&args.scenario)?;
+    let node_name = format!("{}{}", T::KIND.process_name(), args.instance);
+    let Process {
+        mut status,
+        me,
+        node,
+        domain,
+    } = Process::start(args, &node_name, T::KIND)?;
+    let names = domain.names();
+    let (input_service, from) = T::input(names);
+    let inputs = Inbox::<T::Input>::new(&node, &input_service, Qos::CONTROL)?.only_from(from);
+    let outputs = Outbox::<T::Output>::new(&node, &T::output(names), Qos::CONTROL, me)?;
+    let mut faults = Faults::new(&node, names, me, args.mode)?;
+    let side_rejected = Rc::new(Cell::new(0));
+    let mut task = T::open(
+        config,
+        &Setup {
+            args,
+            scenario: &scenario,
+            node: &node,
+            names,
+            rejected: Rc::clone(&side_rejected),
+        },
+    )?;
+    let mut schedule = Schedule::new(task.period_ticks());
+    let waitset = crate::waitset()?;
+    let _guard = crate::attach(&waitset, &inputs)?;
+    status.set_state(ProcessState::Ready)?;
+
+    loop {
+        let woke = waitset
+            .wait_and_process_once_with_timeout(
+                |_| CallbackProgression::Continue,
+                crate::WAIT_SLICE,
+            )
+            .map_err(|e| anyhow::anyhow!("{e:?}"))?;
+        // Interrupt (another signal, e.g. SIGCONT after a stall) is not a reason to stop.
+        if woke == WaitSetRunResult::TerminationRequest {
+            return Ok(());
+        }
+        inputs.clear_events();
+        status.idle()?;
+        task.poll()?;
+        // Lockstep: every input in order (a due tick gets an output or a withheld marker);
+        // realtime: the newest valid one.
+        let mut published = false;
+        for r in inputs.pending(lockstep)? {
+            match r {
+                Received::Valid(input) if schedule.due(input.header().tick) => {
+                    let started = Instant::now();
+                    let due = schedule.take(input.header().tick);
+                    let Some(mut out) = task.step(&input, due) else {
+                        continue;
+                    };
+                    let h = *out.header();
+                    *out.header_mut() = outputs.header(h.tick, h.sim_time_s, h.inputs);
+                    let compute_ns = started.elapsed().as_nanos() as u64;
+                    out.header_mut().set_compute_ns(compute_ns);
+                    faults.publish(h.tick, &outputs, out)?;
+                    published = true;
+                    status.set_faults_applied(faults.applied());
+                    status.cycle(h.tick, h.sim_time_s, compute_ns)?;
+                }
+                // Lockstep, a due tick without a usable input: the consumers waiting for this
+                // tick learn that nothing comes.
+                Received::Withheld(h) | Received::Rejected(Some(h)) if schedule.due(h.tick) => {
+                    outputs.publish_withheld(withheld_header(&outputs, &h))?;
+                    published = true;
+                }
+                _ => {}
+            }
+        }
+        if !published {
+            // Between outputs: a restarted reader gets the newest one now, not at the next one.
+            outputs.update_connections()?;
+        }
+        status.set_input_counters(inputs.rejected() + side_rejected.get(), 0);
+    }
+}
+
+fn withheld_header<T: Sample>(outputs: &Outbox<T>, input: &Header) -> Header {
+    outputs.header(input.tick, input.sim_time_s, input.inputs)
+}
+
+/// The header of an output computed from `estimate`: its tick and time, and the provenance
+/// that carries the sensor sample's stamp on and adds the estimate's.
+pub fn from_estimate(estimate: &shm_types::StateEstimate) -> Header {
+    let h = &estimate.header;
+    let inputs = shm_types::Provenance {
+        sensor_tick: h.inputs.sensor_tick,
+        sensor_stamp_ns: h.inputs.sensor_stamp_ns,
+        estimate_tick: h.tick,
+        estimate_stamp_ns: h.stamp_ns,
+        ..Default::default()
+    };
+    Header::new(
+        h.tick,
+        h.sim_time_s,
+        shm_types::ProducerId::default(),
+        inputs,
+    )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn outputs_fall_on_multiples_of_the_period_whatever_the_first_tick() {
+        let mut s = Schedule::new(5);
+        // Started mid-period (a restart, a swap's candidate): due at once, then on multiples.
+        assert!(s.due(7));
+        assert_eq!(
+            s.take(7),
+            Due {
+                tick: 7,
+                next_tick: 10
+            }
+        );
+        assert!(!s.due(8) && !s.due(9));
+        assert!(s.due(10));
+        assert_eq!(s.take(10).next_tick, 15);
+    }
+
+    #[test]
+    fn a_period_of_zero_ticks_is_every_tick() {
+        let mut s = Schedule::new(0);
+        assert_eq!(s.take(3).next_tick, 4);
+        assert!(s.due(4));
+    }
+}

@@ -1,0 +1,112 @@
+//! Bring your own process: planners written outside the project (in Rust on the runtime's
+//! `Task`, in Python on the `quadvmc` package), with configs of their own, hot-swapped into a
+//! running trot. Lockstep, real processes.
+
+use crate::common::*;
+
+/// A third-party planner the tests swap in.
+struct Candidate {
+    /// Launch file that swaps it in at 10 s.
+    launch: &'static str,
+    /// Its program, for `ctl swap --command` (from the workspace root).
+    command: String,
+    config: &'static str,
+    /// The speed its config commands, m/s.
+    cruise_mps: f64,
+    /// A config its own check refuses, and the message it must give.
+    bad_config: &'static str,
+    refusal: &'static str,
+}
+
+fn rust_planner() -> Candidate {
+    Candidate {
+        launch: "configs/launch/swap_rust_planner.ron",
+        command: bin_dir().join("cruise_planner").display().to_string(),
+        config: "examples/cruise_planner/cruise.ron",
+        cruise_mps: 0.2,
+        bad_config: "CruiseConfig(forward_mps: 2.0, yaw_rate_rad_s: 0.0, rate_hz: 100.0, \
+                     height_m: 0.27, step_height_m: 0.06, stance_s: 0.25, swing_s: 0.25)",
+        refusal: "field `forward_mps`: must be in [0, 1] m/s",
+    }
+}
+
+/// The launch file's swap completes at a plan boundary, no command lacks a valid plan, and the
+/// trot follows the new planner's command within 10 %.
+fn swapped_in_by_its_launch_file(c: &Candidate, label: &str) {
+    let run = run_launch(c.launch, label, &[]);
+    assert!(run.output.status.success(), "{}", run.stderr());
+    let s = run.summary();
+    assert!(!s.fell, "fell at {:?} s", s.fell_at_s);
+    let sw = &s.supervisor.swaps;
+    assert_eq!(sw.len(), 1, "{sw:?}");
+    assert_eq!(sw[0].outcome, SwapOutcome::Completed, "{sw:?}");
+    assert_eq!(s.supervisor.ticks_without_valid_plan, 0);
+    assert_eq!(s.supervisor.commands_seen, s.ticks + 1);
+    let switch_s = sw[0].switch_tick.expect("switch tick") as f64 * 0.001;
+    let before = mean_forward_mps(&run, 5.0, 10.0);
+    let after = mean_forward_mps(&run, switch_s + 4.0, 30.0);
+    assert!((before - 0.3).abs() < 0.03, "before the swap: {before} m/s");
+    assert!(
+        (after - c.cruise_mps).abs() < 0.1 * c.cruise_mps,
+        "after the swap: {after} m/s, commanded {} m/s",
+        c.cruise_mps
+    );
+    assert_clean(&run);
+}
+
+/// Swapped by `ctl swap --command --config`: a config its own `--check-config` refuses is
+/// refused before anything starts, with the checker's message in events.jsonl; its good
+/// config then swaps in and the trot follows it.
+fn refused_by_its_own_check_then_swapped_by_ctl(c: &Candidate, label: &str) {
+    let bad = temp_file(&format!("{label}_bad.ron"), c.bad_config);
+    let mut bg = Background::start("configs/launch/trot_ctl.ron", label);
+    bg.wait_for_sim_time(3.0);
+    let swap = |config: &str| {
+        bg.ctl(&[
+            "swap",
+            "planner",
+            "--command",
+            &c.command,
+            "--config",
+            config,
+        ])
+    };
+    let (ok, text) = swap(bad.to_str().expect("utf-8 path"));
+    assert!(!ok && text.contains(c.refusal), "{text}");
+    let (ok, text) = swap(c.config);
+    assert!(ok, "{text}");
+    bg.wait_for_sim_time(12.0);
+    let (ok, text) = bg.ctl(&["stop"]);
+    assert!(ok, "{text}");
+    let run = bg.finish();
+    let s = run.summary();
+    assert_eq!(s.outcome, Outcome::Stopped, "{}", run.stderr());
+    assert!(!s.fell, "fell at {:?} s", s.fell_at_s);
+    let sw = &s.supervisor.swaps;
+    assert_eq!(sw.len(), 1, "only the good config started: {sw:?}");
+    assert_eq!(sw[0].outcome, SwapOutcome::Completed, "{sw:?}");
+    assert_eq!(s.supervisor.ticks_without_valid_plan, 0);
+    let refused = run
+        .events()
+        .into_iter()
+        .any(|e| matches!(&e.event, Event::SwapRefused { reason } if reason.contains(c.refusal)));
+    assert!(refused, "no swap_refused event with the checker's message");
+    let switch_s = sw[0].switch_tick.expect("switch tick") as f64 * 0.001;
+    let after = mean_forward_mps(&run, switch_s + 4.0, s.sim_time_s.min(20.0));
+    assert!(
+        (after - c.cruise_mps).abs() < 0.1 * c.cruise_mps,
+        "after the swap: {after} m/s, commanded {} m/s",
+        c.cruise_mps
+    );
+    assert_clean(&run);
+}
+
+#[test]
+fn a_rust_planner_of_its_own_is_swapped_in_and_the_trot_follows_it() {
+    swapped_in_by_its_launch_file(&rust_planner(), "rustswap");
+}
+
+#[test]
+fn a_rust_planner_refusing_its_config_is_not_started_and_its_good_config_swaps_in() {
+    refused_by_its_own_check_then_swapped_by_ctl(&rust_planner(), "rustctl");
+}
