@@ -243,15 +243,7 @@ pub fn layouts() -> Vec<TypeLayout> {
         layout!(
             FaultOrder,
             Some("qv::FaultOrder"),
-            [
-                header,
-                target,
-                kind,
-                corruption,
-                from_tick,
-                ticks,
-                delay_us
-            ]
+            [header, target, kind, corruption, from_tick, ticks, delay_us]
         ),
         layout!(
             CtlRequest,
@@ -374,7 +366,12 @@ mod tests {
                 assert!(gap < 8, "{}.{}: {gap} bytes unaccounted", t.name, f.name);
                 end = f.offset + f.size;
             }
-            assert!(t.size - end < t.align, "{}: tail of {}", t.name, t.size - end);
+            assert!(
+                t.size - end < t.align,
+                "{}: tail of {}",
+                t.name,
+                t.size - end
+            );
         }
     }
 

@@ -101,6 +101,21 @@ fn refused_by_its_own_check_then_swapped_by_ctl(c: &Candidate, label: &str) {
     assert_clean(&run);
 }
 
+fn python_planner() -> Candidate {
+    Candidate {
+        launch: "configs/launch/swap_python_planner.ron",
+        command: root()
+            .join("examples/python_planner/python_planner")
+            .display()
+            .to_string(),
+        config: "examples/python_planner/cruise.toml",
+        cruise_mps: 0.15,
+        bad_config: "forward_mps = 0.15\nyaw_rate_rad_s = 0.0\nrate_hz = 100.0\nheight_m = 0.27\n\
+                     step_height_m = 0.06\nstance_s = 0.25\nswing_s = 0.25\ncruise = true\n",
+        refusal: "field `cruise`: unknown",
+    }
+}
+
 #[test]
 fn a_rust_planner_of_its_own_is_swapped_in_and_the_trot_follows_it() {
     swapped_in_by_its_launch_file(&rust_planner(), "rustswap");
@@ -109,4 +124,65 @@ fn a_rust_planner_of_its_own_is_swapped_in_and_the_trot_follows_it() {
 #[test]
 fn a_rust_planner_refusing_its_config_is_not_started_and_its_good_config_swaps_in() {
     refused_by_its_own_check_then_swapped_by_ctl(&rust_planner(), "rustctl");
+}
+
+#[test]
+fn a_python_planner_of_its_own_is_swapped_in_and_the_trot_follows_it() {
+    python(); // a clear message when the venv is missing
+    swapped_in_by_its_launch_file(&python_planner(), "pyswap");
+}
+
+#[test]
+fn a_python_planner_refusing_its_config_is_not_started_and_its_good_config_swaps_in() {
+    python();
+    refused_by_its_own_check_then_swapped_by_ctl(&python_planner(), "pyctl");
+}
+
+/// The compiler's layout of every wire type now, as JSON in field order.
+fn rust_layout_json() -> String {
+    let types: Vec<String> = shm_types::spec::layouts()
+        .iter()
+        .map(|t| {
+            let fields: Vec<String> = t
+                .fields
+                .iter()
+                .map(|f| format!("\"{}\": [{}, {}]", f.name, f.offset, f.size))
+                .collect();
+            format!(
+                "\"{}\": [{}, {}, {{{}}}]",
+                t.name,
+                t.size,
+                t.align,
+                fields.join(", ")
+            )
+        })
+        .collect();
+    format!("{{{}}}", types.join(", "))
+}
+
+#[test]
+fn every_python_struct_has_the_layout_rust_compiles() {
+    use std::io::Write;
+    // The package's source in this tree, not the copy pip installed.
+    let mut child = std::process::Command::new(python())
+        .env("PYTHONPATH", root().join("python"))
+        .arg(root().join("python/tests/test_layout.py"))
+        .arg("--rust-layout-on-stdin")
+        .stdin(std::process::Stdio::piped())
+        .stdout(std::process::Stdio::piped())
+        .spawn()
+        .expect("python runs");
+    child
+        .stdin
+        .take()
+        .expect("stdin")
+        .write_all(rust_layout_json().as_bytes())
+        .expect("layout written");
+    let out = child.wait_with_output().expect("python ends");
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(out.status.success(), "{text}");
+    assert!(
+        text.contains("every size, alignment and offset is Rust's"),
+        "{text}"
+    );
 }

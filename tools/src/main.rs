@@ -12,6 +12,7 @@
 
 mod bench_lockstep;
 mod campaign;
+mod contract;
 mod inprocess;
 mod pipeline;
 mod plot;
@@ -66,6 +67,16 @@ enum Command {
     /// Lockstep × real time of a launch file, as processes and in one process, several runs
     /// each (their traces compared). Not part of the test suite.
     BenchLockstep(BenchLockstepArgs),
+    /// The contract's tables in docs/contract.md and the Python package's ctypes structs,
+    /// generated from the Rust types.
+    Contract {
+        /// Fail if a committed file differs, instead of writing it.
+        #[arg(long)]
+        check: bool,
+        /// The workspace root.
+        #[arg(long, default_value = ".")]
+        root: PathBuf,
+    },
     /// The echo end of the benchmark's raw hop (started by bench-pipeline).
     #[command(hide = true)]
     BenchEcho(EchoArgs),
@@ -144,6 +155,9 @@ fn main() -> ExitCode {
         Command::Campaign(args) => exit_code("tools campaign", campaign::run(&args), 1),
         Command::BenchPipeline(args) => exit_code("bench-pipeline", pipeline::run(&args), 1),
         Command::BenchEcho(args) => exit_code("bench-echo", pipeline::run_echo(&args), 2),
+        Command::Contract { check, root } => {
+            exit_code("tools contract", contract::run(&root, check), 2)
+        }
         Command::RateSweep(args) => exit_code("tools rate-sweep", rate_sweep::run(&args), 1),
         Command::BenchLockstep(args) => exit_code("bench-lockstep", bench_lockstep::run(&args), 1),
         Command::Report { dirs, out } => exit_code("tools report", report::main(&dirs, &out), 2),

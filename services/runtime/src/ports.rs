@@ -79,6 +79,100 @@ impl Qos {
     };
 }
 
+/// Nodes a service may have at once (every process, a swap's candidate, standbys, the
+/// supervisor and its `ctl` clients).
+pub const MAX_NODES: usize = 32;
+/// Samples a subscriber may hold borrowed at once (every reader here copies a sample out).
+pub const MAX_BORROWED_SAMPLES: usize = 2;
+
+/// One sample service of the contract: its name under the domain, what it carries, its QoS,
+/// who publishes and who reads it. The single table the processes' ports follow, and the one
+/// `docs/contract.md` prints.
+#[derive(Clone, Copy, Debug)]
+pub struct ServiceSpec {
+    /// The name after `qv/<domain>/`.
+    pub leaf: &'static str,
+    /// Its sample type (`shm_types`).
+    pub sample: &'static str,
+    pub qos: Qos,
+    pub publishers: &'static str,
+    pub subscribers: &'static str,
+}
+
+/// Every sample service of a stack.
+pub const SERVICES: &[ServiceSpec] = &[
+    ServiceSpec {
+        leaf: "sim/sensors",
+        sample: "SensorSample",
+        qos: Qos::SENSORS,
+        publishers: "sim",
+        subscribers: "estimator (buffer 16), supervisor (8192, recorded)",
+    },
+    ServiceSpec {
+        leaf: "sim/ground_truth",
+        sample: "GroundTruth",
+        qos: Qos::RECORDED,
+        publishers: "sim",
+        subscribers: "supervisor (recorded), estimator in truth mode (buffer 16)",
+    },
+    ServiceSpec {
+        leaf: "sim/terrain_patch",
+        sample: "TerrainPatch",
+        qos: Qos::CONTROL,
+        publishers: "sim",
+        subscribers: "planner (latest value), supervisor (256)",
+    },
+    ServiceSpec {
+        leaf: "estimator/estimate",
+        sample: "StateEstimate",
+        qos: Qos::CONTROL,
+        publishers: "estimator (and its hot standby)",
+        subscribers: "planner, vmc, a standby estimator, supervisor (256)",
+    },
+    ServiceSpec {
+        leaf: "planner/plan",
+        sample: "PlanSample",
+        qos: Qos::CONTROL,
+        publishers: "planner (two during a hot swap)",
+        subscribers: "vmc, supervisor (256)",
+    },
+    ServiceSpec {
+        leaf: "vmc/command",
+        sample: "JointCommand",
+        qos: Qos::CONTROL,
+        publishers: "vmc (and its hot standby)",
+        subscribers: "sim, supervisor (256)",
+    },
+    ServiceSpec {
+        leaf: "status",
+        sample: "ProcessStatus",
+        qos: Qos::STATUS,
+        publishers: "every process",
+        subscribers: "supervisor",
+    },
+    ServiceSpec {
+        leaf: "supervisor/control",
+        sample: "Control",
+        qos: Qos::CONTROL,
+        publishers: "supervisor",
+        subscribers: "sim, estimator, vmc",
+    },
+    ServiceSpec {
+        leaf: "supervisor/fault",
+        sample: "FaultOrder",
+        qos: Qos::CONTROL,
+        publishers: "supervisor",
+        subscribers: "estimator, planner, vmc (each applies the orders addressed to it)",
+    },
+    ServiceSpec {
+        leaf: "supervisor/lockstep",
+        sample: "LockstepRelease",
+        qos: Qos::CONTROL,
+        publishers: "supervisor (lockstep runs)",
+        subscribers: "sim",
+    },
+];
+
 fn service<T: Sample>(
     node: &Node<ipc::Service>,
     name: &str,
@@ -92,8 +186,8 @@ fn service<T: Sample>(
         .history_size(qos.history)
         .max_publishers(qos.max_publishers)
         .max_subscribers(qos.max_subscribers)
-        .subscriber_max_borrowed_samples(2)
-        .max_nodes(32)
+        .subscriber_max_borrowed_samples(MAX_BORROWED_SAMPLES)
+        .max_nodes(MAX_NODES)
         .open_or_create()
         .map_err(|e| anyhow!("{e:?}"))
         .with_context(|| format!("opening sample service {name}"))
@@ -109,7 +203,7 @@ fn event(
         .event()
         .max_notifiers(qos.max_publishers)
         .max_listeners(qos.max_subscribers)
-        .max_nodes(32)
+        .max_nodes(MAX_NODES)
         .open_or_create()
         .map_err(|e| anyhow!("{e:?}"))
         .with_context(|| format!("opening event service {name}"))

@@ -9,7 +9,7 @@ use shm_types::{ProcessState, ProcessStatus, ProducerId, Provenance, WireEnum};
 use crate::ports::{Outbox, Qos};
 
 /// How often a running process reports.
-const REPORT_PERIOD: Duration = Duration::from_millis(100);
+pub const REPORT_PERIOD: Duration = Duration::from_millis(100);
 
 /// Counts a process's cycles and publishes its [`ProcessStatus`].
 pub struct StatusReporter {

@@ -343,3 +343,17 @@ pub fn estimator(s: &Summary) -> &results::EstimatorFigures {
         .as_ref()
         .unwrap_or_else(|| panic!("no estimator figures in {s:?}"))
 }
+
+/// The Python that has the `quadvmc` package and iceoryx2: `$QV_PYTHON`, else the workspace's
+/// `.venv` (`.ci/run` sets it up).
+pub fn python() -> PathBuf {
+    let p = std::env::var_os("QV_PYTHON")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| root().join(".venv/bin/python"));
+    assert!(
+        p.is_file(),
+        "{} is missing: python3 -m venv .venv && .venv/bin/pip install ./python (or run .ci/run)",
+        p.display()
+    );
+    p
+}

@@ -1,0 +1,100 @@
+"""The loop of a processing node, as `runtime::Task` in Rust: woken by each sample of its input,
+it answers the due ones (multiples of its period) with one output each; in lockstep every due
+tick gets an output or a withheld marker (docs/contract.md, sections 5 and 6)."""
+
+import time
+
+import iceoryx2 as iox2
+
+from . import contract as c
+from .bus import REJECTED, VALID, WITHHELD, Domain, Inbox, Outbox, is_valid_payload, producer_id
+from .status import StatusReporter
+
+# Longest single wait, s: a termination signal between two waits is seen within it.
+WAIT_SLICE_S = 0.05
+
+
+class Task:
+    """Override `step`; set the class attributes."""
+
+    #: Its role: a `contract.ProducerKind` value and the name of its nodes.
+    KIND = c.ProducerKind.PLANNER
+    ROLE = "planner"
+    #: Input service, its sample type and producer kind; output service and type.
+    INPUT = ("estimator/estimate", c.StateEstimate, c.ProducerKind.ESTIMATOR)
+    OUTPUT = ("planner/plan", c.PlanSample)
+
+    def period_ticks(self):
+        return 1
+
+    def step(self, sample, tick, next_tick):
+        """The output for `sample`, due at `tick`; the next is due at `next_tick`. None: nothing."""
+        raise NotImplementedError
+
+
+def run(task, args):
+    """Runs `task` until SIGTERM/SIGINT."""
+    lockstep = args.mode == "lockstep"
+    domain = Domain(args.domain)
+    node = domain.node(task.ROLE, args.instance)
+    me = producer_id(task.KIND, args.instance)
+    status = StatusReporter(node, domain, me)
+    leaf, in_type, in_from = task.INPUT
+    inputs = Inbox(node, domain, leaf, in_type, in_from)
+    out_leaf, out_type = task.OUTPUT
+    outputs = Outbox(node, domain, out_leaf, out_type, me)
+    period = max(1, task.period_ticks())
+    next_tick = 0
+    waitset = (
+        iox2.WaitSetBuilder.new()
+        .signal_handling_mode(iox2.SignalHandlingMode.HandleTerminationRequests)
+        .create(iox2.ServiceType.Ipc)
+    )
+    guard = waitset.attach_notification(inputs.listener)
+    status.set_state(c.ProcessState.READY)
+    try:
+        while True:
+            _, result = waitset.wait_and_process_with_timeout(
+                iox2.Duration.from_secs_f64(WAIT_SLICE_S)
+            )
+            if result == iox2.WaitSetRunResult.TerminationRequest:
+                return
+            inputs.clear_events()
+            status.idle()
+            pending = []
+            while (r := inputs.receive(check_payload=False)) is not None:
+                if r[2] is None:
+                    continue  # untrusted: counted, no tick to answer
+                if lockstep:
+                    pending.append(r)
+                elif r[0] == VALID:
+                    pending = [r]
+            published = False
+            for kind, sample, h in pending:
+                if h.tick < next_tick:
+                    continue
+                if kind == VALID and not is_valid_payload(sample):
+                    inputs.rejected += 1
+                    kind = REJECTED
+                if kind == VALID:
+                    started = time.perf_counter_ns()
+                    next_tick = (h.tick // period + 1) * period
+                    out = task.step(sample, h.tick, next_tick)
+                    if out is None:
+                        continue
+                    compute_ns = time.perf_counter_ns() - started
+                    out.header.compute_ns = min(compute_ns, 2**32 - 1)
+                    outputs.publish(out)
+                    status.cycle(out.header.tick, out.header.sim_time_s, compute_ns)
+                    published = True
+                elif lockstep and kind in (WITHHELD, REJECTED):
+                    # Nothing comes for this tick: its consumers go on without it.
+                    hdr = c.Header(tick=h.tick, sim_time_s=h.sim_time_s, inputs=h.inputs)
+                    outputs.publish_withheld(hdr)
+                    published = True
+            if not published:
+                outputs.update_connections()
+            status.set_input_counters(inputs.rejected, 0)
+    finally:
+        del guard
+        status.stopping()
