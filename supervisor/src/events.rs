@@ -38,6 +38,8 @@ pub struct EventLog {
     pub write_errors: u64,
     /// Sim time of the newest ground truth, s.
     pub sim_time_s: f64,
+    /// The launch file's names of the processes (a line names a process as the file does).
+    pub names: crate::launch::ProcessNames,
 }
 
 impl EventLog {
@@ -51,6 +53,7 @@ impl EventLog {
             miss_lines: 0,
             write_errors: 0,
             sim_time_s: 0.0,
+            names: Default::default(),
         })
     }
 
@@ -71,7 +74,7 @@ impl EventLog {
         let line = EventLine {
             wall_s: self.wall_s(),
             sim_time_s: self.sim_time_s,
-            process: process.to_owned(),
+            process: self.names.display(process).to_owned(),
             event,
         };
         let text = match serde_json::to_string(&line) {

@@ -2,7 +2,7 @@
 //! with which configs; the robot, the scenario and the clock mode. Everything it names is loaded
 //! and checked before any process starts.
 
-use std::collections::HashMap;
+use std::collections::{BTreeMap, HashMap};
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result, bail};
@@ -44,8 +44,12 @@ pub struct RtSettings {
 #[derive(Clone, Debug, Deserialize, PartialEq)]
 #[serde(deny_unknown_fields)]
 pub struct ProcessSpec {
-    /// A role: one of [`Role::names`].
+    /// Its name in events, the summary and `ctl` (letters, digits, `_`, `-`); without a
+    /// `role:` it must be a role's name.
     pub name: String,
+    /// What it is to the stack (`role: Planner`); default: the role its name names.
+    #[serde(default, deserialize_with = "present_role")]
+    pub role: Option<Role>,
     /// Program to run; default: the project's own binary for this process, beside the supervisor.
     #[serde(default)]
     pub command: Option<String>,
@@ -297,14 +301,50 @@ impl Validate for LaunchFile {
             config_io::check::positive("wall_timeout_s", t)?;
         }
         let mut seen = HashMap::new();
+        let mut roles = BTreeMap::new();
         for (i, p) in self.processes.iter().enumerate() {
-            if Role::from_name(&p.name).is_none() {
+            if p.name.is_empty()
+                || !p
+                    .name
+                    .chars()
+                    .all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '-')
+            {
                 return Err(Invalid::new(
                     format!("processes[{i}].name"),
-                    format!("unknown process `{}` (known: {})", p.name, Role::names()),
+                    format!("`{}`: use letters, digits, `_` or `-`", p.name),
                 ));
             }
-            if p.standby && !HOT_STANDBY.contains(&p.name.as_str()) {
+            let Some(role) = p.role() else {
+                return Err(Invalid::new(
+                    format!("processes[{i}].role"),
+                    format!(
+                        "`{}` is no role's name: give it a `role:` (one of {})",
+                        p.name,
+                        Role::names()
+                    ),
+                ));
+            };
+            if let Some(other) = Role::from_name(&p.name)
+                && other != role
+            {
+                return Err(Invalid::new(
+                    format!("processes[{i}].name"),
+                    format!(
+                        "`{}` names another role than its `role:` ({role:?})",
+                        p.name
+                    ),
+                ));
+            }
+            if let Some(first) = roles.insert(role, i) {
+                return Err(Invalid::new(
+                    format!("processes[{i}].role"),
+                    format!(
+                        "a second {} (processes[{first}] is one; a standby is `standby: true`)",
+                        role.name()
+                    ),
+                ));
+            }
+            if p.standby && !HOT_STANDBY.contains(&role.name()) {
                 return Err(Invalid::new(
                     format!("processes[{i}].standby"),
                     format!(
@@ -327,9 +367,9 @@ impl Validate for LaunchFile {
                 )?;
                 let fits = match d.on_miss {
                     MissPolicy::Count => true,
-                    MissPolicy::HoldPlan => p.name == "planner",
-                    MissPolicy::SafeStand { .. } => p.name == "estimator",
-                    MissPolicy::Watchdog => p.name == "vmc",
+                    MissPolicy::HoldPlan => role == Role::Planner,
+                    MissPolicy::SafeStand { .. } => role == Role::Estimator,
+                    MissPolicy::Watchdog => role == Role::Vmc,
                 };
                 if !fits {
                     return Err(Invalid::new(
@@ -340,7 +380,7 @@ impl Validate for LaunchFile {
                         ),
                     ));
                 }
-                if p.name == "sim" {
+                if role == Role::Sim {
                     return Err(Invalid::new(
                         format!("processes[{i}].deadline"),
                         "the sim is the clock: it has no deadline",
@@ -352,7 +392,7 @@ impl Validate for LaunchFile {
                 config_io::check::positive(&f("window_s"), r.window_s)?;
                 config_io::check::positive(&f("backoff_ms"), r.backoff_ms)?;
                 config_io::check::positive(&f("max_backoff_ms"), r.max_backoff_ms)?;
-                if p.name == "sim" && r.when != RestartWhen::Never {
+                if role == Role::Sim && r.when != RestartWhen::Never {
                     return Err(Invalid::new(
                         f("when"),
                         "the sim cannot be restarted (its world would start over): use Never",
@@ -375,8 +415,14 @@ impl Validate for LaunchFile {
             ));
         }
         config_io::check::positive("swap_warmup_s", self.swap_warmup_s)?;
+        let role_of = |name: &str| {
+            self.processes
+                .iter()
+                .find(|p| p.name == name)
+                .and_then(ProcessSpec::role)
+        };
         for (i, sw) in self.swaps.iter().enumerate() {
-            if sw.process != "planner" {
+            if role_of(&sw.process) != Some(Role::Planner) {
                 return Err(Invalid::new(
                     format!("swaps[{i}].process"),
                     "only the planner can be hot-swapped",
@@ -406,18 +452,18 @@ impl Validate for LaunchFile {
                 f.fault,
                 Fault::Delay { .. } | Fault::Drop { .. } | Fault::Corrupt { .. }
             );
-            if f.process == "sim" && on_outputs {
+            if role_of(&f.process) == Some(Role::Sim) && on_outputs {
                 return Err(Invalid::new(
                     format!("faults[{i}].fault"),
                     "the sim takes Kill, Stall and Rogue faults only",
                 ));
             }
         }
-        for required in ["sim", "estimator", "vmc"] {
-            if !seen.contains_key(required) {
+        for required in [Role::Sim, Role::Estimator, Role::Vmc] {
+            if !roles.contains_key(&required) {
                 return Err(Invalid::new(
                     "processes",
-                    format!("the stack needs a `{required}` process"),
+                    format!("the stack needs a `{}` process", required.name()),
                 ));
             }
         }
@@ -449,6 +495,74 @@ fn present<'de, D: serde::Deserializer<'de>>(d: D) -> Result<Option<Vec<String>>
     Vec::deserialize(d).map(Some)
 }
 
+fn present_role<'de, D: serde::Deserializer<'de>>(d: D) -> Result<Option<Role>, D::Error> {
+    Role::deserialize(d).map(Some)
+}
+
+impl ProcessSpec {
+    /// Its role: the one given, or the one its name names.
+    pub fn role(&self) -> Option<Role> {
+        self.role.or_else(|| Role::from_name(&self.name))
+    }
+}
+
+/// The launch file's names of the processes: inside the supervisor a process is known by its
+/// role's name (one process per role); events, the summary and `ctl` speak the launch file's.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct ProcessNames {
+    /// Role name → the launch entry's name, for the entries named otherwise.
+    renamed: BTreeMap<String, String>,
+}
+
+impl ProcessNames {
+    /// The launch file's name of the process known as `key`.
+    pub fn display<'a>(&'a self, key: &'a str) -> &'a str {
+        self.renamed.get(key).map_or(key, String::as_str)
+    }
+
+    /// The key of the process the launch file (or a `ctl` user) calls `name`; a role's name
+    /// is understood too.
+    pub fn key<'a>(&'a self, name: &'a str) -> &'a str {
+        self.renamed
+            .iter()
+            .find(|(_, n)| n.as_str() == name)
+            .map_or(name, |(k, _)| k.as_str())
+    }
+}
+
+impl LaunchFile {
+    /// The file with every process named by its role (its `after:`, faults and swaps too), and
+    /// the names the file gave them. Call on a validated file.
+    pub fn by_role(&self) -> (LaunchFile, ProcessNames) {
+        let mut names = ProcessNames::default();
+        for p in &self.processes {
+            if let Some(r) = p.role()
+                && r.name() != p.name
+            {
+                names.renamed.insert(r.name().to_owned(), p.name.clone());
+            }
+        }
+        let key = |n: &str| names.key(n).to_owned();
+        let mut file = self.clone();
+        for p in &mut file.processes {
+            p.name = key(&p.name);
+            p.role = None;
+            if let Some(after) = &mut p.after {
+                for a in after.iter_mut() {
+                    *a = key(a);
+                }
+            }
+        }
+        for f in &mut file.faults {
+            f.process = key(&f.process);
+        }
+        for s in &mut file.swaps {
+            s.process = key(&s.process);
+        }
+        (file, names)
+    }
+}
+
 /// A process ready to be started: resolved paths and its full command line.
 #[derive(Clone, Debug)]
 pub struct ResolvedProcess {
@@ -461,7 +575,10 @@ pub struct ResolvedProcess {
 /// A launch file with everything it names loaded and checked.
 #[derive(Clone, Debug)]
 pub struct Launch {
+    /// The launch file, every process named by its role ([`LaunchFile::by_role`]).
     pub file: LaunchFile,
+    /// The names the launch file gave the processes.
+    pub names: ProcessNames,
     pub path: PathBuf,
     /// Folder of the project's process binaries.
     pub bin_dir: PathBuf,
@@ -533,7 +650,8 @@ impl Launch {
     /// Loads the launch file at `path` and everything it names; binaries are looked up in
     /// `bin_dir` unless a process names its own command.
     pub fn load(path: &Path, bin_dir: &Path) -> Result<Self> {
-        let file: LaunchFile = config_io::load(path)?;
+        let given: LaunchFile = config_io::load(path)?;
+        let (file, names) = given.by_role();
         let base = path.parent().unwrap_or(Path::new("."));
         let robot_path = base.join(&file.robot);
         let scenario_path = base.join(&file.scenario);
@@ -546,18 +664,28 @@ impl Launch {
         let mut leg_test = None;
         for spec in &file.processes {
             // Validated: every name is a role's.
-            let role = Role::from_name(&spec.name)
-                .with_context(|| format!("{}: process `{}`", path.display(), spec.name))?;
+            let role = Role::from_name(&spec.name).with_context(|| {
+                format!(
+                    "{}: process `{}`",
+                    path.display(),
+                    names.display(&spec.name)
+                )
+            })?;
             let program = match &spec.command {
-                Some(c) => find_program(c, base, bin_dir)
-                    .with_context(|| format!("{}: process `{}`", path.display(), spec.name))?,
+                Some(c) => find_program(c, base, bin_dir).with_context(|| {
+                    format!(
+                        "{}: process `{}`",
+                        path.display(),
+                        names.display(&spec.name)
+                    )
+                })?,
                 None => {
                     let p = bin_dir.join(role.binary());
                     if !p.is_file() {
                         bail!(
                             "{}: process `{}`: its program {} does not exist (build the workspace: cargo build --release --workspace)",
                             path.display(),
-                            spec.name,
+                            names.display(&spec.name),
                             p.display()
                         );
                     }
@@ -566,7 +694,13 @@ impl Launch {
             };
             let config = spec.config.as_ref().map(|c| base.join(c));
             let facts = check_process_config(role, config.as_deref(), &spec.args, &program)
-                .with_context(|| format!("{}: process `{}`", path.display(), spec.name))?;
+                .with_context(|| {
+                    format!(
+                        "{}: process `{}`",
+                        path.display(),
+                        names.display(&spec.name)
+                    )
+                })?;
             if let Some(p) = facts.planner {
                 gait_cycle_s = p.gait_cycle_s;
                 planner_period_ticks = ((p.period_s / scenario.sim.dt_s).round() as u64).max(1);
@@ -612,6 +746,7 @@ impl Launch {
             planner_period_ticks,
             swaps,
             file,
+            names,
             path: path.to_owned(),
             bin_dir: bin_dir.to_owned(),
             robot_path,
@@ -726,6 +861,41 @@ mod tests {
             r#"Launch(name: "t", robot: "r.ron", scenario: "s.ron", mode: Lockstep, processes: [{processes}])"#
         );
         ron::from_str(&text).unwrap()
+    }
+
+    #[test]
+    fn an_entry_of_any_name_is_known_by_its_role_inside_and_by_its_name_outside() {
+        let f = launch(
+            r#"(name: "estimator"), (name: "paper_planner", role: Planner),
+               (name: "vmc", after: ["paper_planner"]), (name: "sim")"#,
+        );
+        f.validate().unwrap();
+        let (by_role, names) = f.by_role();
+        assert_eq!(by_role.processes[1].name, "planner");
+        assert_eq!(by_role.processes[2].after, Some(vec!["planner".to_owned()]));
+        assert_eq!(names.display("planner"), "paper_planner");
+        assert_eq!(names.display("vmc"), "vmc");
+        assert_eq!(names.key("paper_planner"), "planner");
+        assert_eq!(names.key("planner"), "planner");
+    }
+
+    #[test]
+    fn an_entry_without_a_role_must_be_named_after_one_and_a_role_is_played_once() {
+        let f =
+            launch(r#"(name: "estimator"), (name: "my_planner"), (name: "vmc"), (name: "sim")"#);
+        let e = f.validate().unwrap_err();
+        assert_eq!(e.field, "processes[1].role", "{e:?}");
+        let f = launch(
+            r#"(name: "estimator"), (name: "a", role: Planner), (name: "b", role: Planner),
+               (name: "vmc"), (name: "sim")"#,
+        );
+        let e = f.validate().unwrap_err();
+        assert!(
+            e.field == "processes[2].role" && e.reason.contains("second planner"),
+            "{e:?}"
+        );
+        let f = launch(r#"(name: "estimator"), (name: "vmc", role: Planner), (name: "sim")"#);
+        assert_eq!(f.validate().unwrap_err().field, "processes[1].name");
     }
 
     #[test]

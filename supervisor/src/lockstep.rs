@@ -31,6 +31,9 @@ pub struct Marks {
     pub command: Option<u64>,
     /// The newest tick the active planner has planned (a plan or a withheld marker).
     pub plan: Option<u64>,
+    /// The newest tick a swap's candidate has planned (none yet: the drain's last complete
+    /// tick stays where it was).
+    pub candidate_plan: Option<u64>,
 }
 
 /// Which stages the sim waits for (those that are up).
@@ -42,6 +45,11 @@ pub struct Expected {
     pub estimates: bool,
     /// The planner is up and has estimates: its plans fall every this many ticks.
     pub plan_period: Option<u64>,
+    /// A swap's candidate is up and warming up, planning every this many ticks. Nobody waits
+    /// for its plans, so the gate does: the sim runs at most the unpaced window beyond it, and
+    /// the candidate, however slow, misses none of the estimates it is due to plan on (its
+    /// buffer holds 16).
+    pub candidate_period: Option<u64>,
 }
 
 /// The gate of one lockstep run.
@@ -83,7 +91,7 @@ impl Gate {
 
     /// One drain has ended with `marks`, while the sim waited for `expected`.
     pub fn on_drain(&mut self, marks: Marks, expected: Expected) {
-        self.paced = expected.commands;
+        self.paced = expected.commands && expected.candidate_period.is_none();
         if let Some((m, e)) = self.previous.replace((marks, expected)) {
             let through = if e.commands {
                 // A command comes after every sample of its tick (the sim's, the estimate, the
@@ -102,6 +110,14 @@ impl Gate {
                     .into_iter()
                     .flatten()
                     .try_fold(u64::MAX, |acc, t| t.map(|t| acc.min(t)))
+            };
+            let through = match e.candidate_period {
+                None => through,
+                Some(p) => m
+                    .candidate_plan
+                    .map(|c| c + p.saturating_sub(1))
+                    .zip(through)
+                    .map(|(c, t)| c.min(t)),
             };
             if let Some(t) = through {
                 self.complete_through = Some(self.complete_through.map_or(t, |c| c.max(t)));
@@ -177,6 +193,7 @@ mod tests {
         commands: true,
         estimates: true,
         plan_period: Some(5),
+        candidate_period: None,
     };
 
     fn marks(truth: u64, estimate: u64, command: u64) -> Marks {
@@ -185,7 +202,35 @@ mod tests {
             estimate: Some(estimate),
             command: Some(command),
             plan: Some(estimate / 5 * 5),
+            candidate_plan: None,
         }
+    }
+
+    #[test]
+    fn a_swap_candidate_that_lags_holds_the_sim_within_its_buffer() {
+        let mut g = Gate::new(128, 8);
+        g.on_drain(marks(50, 50, 50), ALL);
+        g.on_drain(marks(60, 60, 60), ALL);
+        assert_eq!(g.complete_through(), Some(50));
+        let warming = Expected {
+            candidate_period: Some(10),
+            ..ALL
+        };
+        // Its first plan not yet seen: nothing more is complete, the sim may go the unpaced
+        // window beyond what is (enough for the candidate's first input).
+        g.on_drain(marks(70, 70, 70), warming);
+        g.on_drain(marks(75, 75, 75), warming);
+        assert_eq!(g.complete_through(), Some(60));
+        assert_eq!(g.release(), Some(68));
+        // It planned at 60: it has done the ticks up to 69, however far the others are.
+        let planned = Marks {
+            candidate_plan: Some(60),
+            ..marks(78, 78, 78)
+        };
+        g.on_drain(planned, warming);
+        g.on_drain(marks(78, 78, 78), warming);
+        assert_eq!(g.complete_through(), Some(69));
+        assert_eq!(g.release(), Some(77));
     }
 
     #[test]
@@ -249,6 +294,7 @@ mod tests {
             commands: false,
             estimates: true,
             plan_period: Some(5),
+            candidate_period: None,
         };
         g.on_drain(marks(30, 25, 12), no_vmc);
         g.on_drain(marks(30, 30, 12), no_vmc);
@@ -272,6 +318,7 @@ mod tests {
             commands: false,
             estimates: false,
             plan_period: None,
+            candidate_period: None,
         };
         g.on_drain(marks(60, 30, 12), nothing);
         g.on_drain(marks(60, 30, 12), nothing);

@@ -3,8 +3,8 @@
 
 use shm_types::ProducerKind;
 
-/// What a process is to the stack.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord)]
+/// What a process is to the stack (a launch entry's `role:`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord, serde::Deserialize)]
 pub enum Role {
     /// The robot's hardware: owns the clock, publishes sensors and ground truth.
     Sim,

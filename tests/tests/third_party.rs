@@ -6,8 +6,9 @@ use crate::common::*;
 
 /// A third-party planner the tests swap in.
 struct Candidate {
-    /// Launch file that swaps it in at 10 s.
+    /// Launch file that swaps it in at 10 s, and its name there for the planner.
     launch: &'static str,
+    entry: &'static str,
     /// Its program, for `ctl swap --command` (from the workspace root).
     command: String,
     config: &'static str,
@@ -21,6 +22,7 @@ struct Candidate {
 fn rust_planner() -> Candidate {
     Candidate {
         launch: "configs/launch/swap_rust_planner.ron",
+        entry: "planner",
         command: bin_dir().join("cruise_planner").display().to_string(),
         config: "examples/cruise_planner/cruise.ron",
         cruise_mps: 0.2,
@@ -31,10 +33,17 @@ fn rust_planner() -> Candidate {
 }
 
 /// The launch file's swap completes at a plan boundary, no command lacks a valid plan, and the
-/// trot follows the new planner's command within 10 %.
+/// trot follows the new planner's command within 10 %. Two runs at once are the same: however
+/// slow the candidate, the sim waits for it while it warms up.
 fn swapped_in_by_its_launch_file(c: &Candidate, label: &str) {
-    let run = run_launch(c.launch, label, &[]);
+    let (run, again) = run_twice(c.launch, label);
     assert!(run.output.status.success(), "{}", run.stderr());
+    assert!(again.output.status.success(), "{}", again.stderr());
+    assert!(
+        run.truth() == again.truth(),
+        "two runs of {} differ",
+        c.launch
+    );
     let s = run.summary();
     assert!(!s.fell, "fell at {:?} s", s.fell_at_s);
     let sw = &s.supervisor.swaps;
@@ -42,6 +51,15 @@ fn swapped_in_by_its_launch_file(c: &Candidate, label: &str) {
     assert_eq!(sw[0].outcome, SwapOutcome::Completed, "{sw:?}");
     assert_eq!(s.supervisor.ticks_without_valid_plan, 0);
     assert_eq!(s.supervisor.commands_seen, s.ticks + 1);
+    // The summary and the events name the planner as the launch file does.
+    assert_eq!(sw[0].process, c.entry);
+    assert_eq!(s.supervisor.restarts[c.entry], 0);
+    let named = run
+        .events()
+        .into_iter()
+        .any(|e| e.process == c.entry && matches!(e.event, Event::SwapStarted { .. }));
+    assert!(named, "no swap_started event of `{}`", c.entry);
+    assert_clean(&again);
     let switch_s = sw[0].switch_tick.expect("switch tick") as f64 * 0.001;
     let before = mean_forward_mps(&run, 5.0, 10.0);
     let after = mean_forward_mps(&run, switch_s + 4.0, 30.0);
@@ -104,6 +122,7 @@ fn refused_by_its_own_check_then_swapped_by_ctl(c: &Candidate, label: &str) {
 fn python_planner() -> Candidate {
     Candidate {
         launch: "configs/launch/swap_python_planner.ron",
+        entry: "upper",
         command: root()
             .join("examples/python_planner/python_planner")
             .display()

@@ -103,6 +103,12 @@ impl Supervisor<'_> {
             // A planner without estimates has nothing to do.
             plan_period: (estimates && !self.health.control.is_down(ProducerKind::Planner))
                 .then_some(self.health.planner_period_ticks.max(1)),
+            candidate_period: self
+                .swaps
+                .current
+                .as_ref()
+                .filter(|sw| self.children.list[sw.candidate].life == Life::Up)
+                .map(|sw| sw.period_ticks),
         };
         let Some(gate) = self.lockstep.gate.as_mut() else {
             return Ok(());

@@ -57,6 +57,16 @@ impl Supervisor<'_> {
             {
                 self.lockstep.marks.plan = self.lockstep.marks.plan.max(r.done_tick());
             }
+            if let Some(p) = r.producer()
+                && self
+                    .swaps
+                    .current
+                    .as_ref()
+                    .is_some_and(|sw| sw.to_instance == p.instance)
+            {
+                let m = &mut self.lockstep.marks.candidate_plan;
+                *m = (*m).max(r.done_tick());
+            }
             if let runtime::Received::Valid(p) = r {
                 self.on_plan(&p)?;
             }

@@ -26,6 +26,8 @@ impl Supervisor<'_> {
                     config,
                     program,
                 } => {
+                    // The launch file's name, or the role's.
+                    let process = self.launch.names.key(&process).to_owned();
                     let base = self.launch.path.parent().unwrap_or(Path::new("."));
                     let checked = crate::launch::resolve_swap(
                         &process,
@@ -66,6 +68,7 @@ impl Supervisor<'_> {
                     }
                 }
                 Request::Inject { process, fault_ron } => {
+                    let process = self.launch.names.key(&process).to_owned();
                     let parsed: Result<Fault, _> = ron::from_str(&fault_ron);
                     match parsed {
                         Ok(fault) if self.lockstep.gate.is_some() => {
@@ -101,7 +104,8 @@ impl Supervisor<'_> {
             .filter(|c| c.is_alive() || matches!(c.life, Life::Backoff { .. }))
             .map(|c| {
                 json!({
-                    "name": c.name, "instance": c.instance, "pid": c.pid,
+                    "name": self.launch.names.display(&c.name), "role": c.name,
+                    "instance": c.instance, "pid": c.pid,
                     "life": format!("{:?}", c.life).split([' ', '{']).next().unwrap_or("").to_owned(),
                     "running": c.running, "restarts": c.restarts,
                 })

@@ -52,6 +52,7 @@ pub(super) fn execute(args: &RunArgs, launch: &Launch) -> Result<SummaryOut> {
     let started = Instant::now();
     let mut meters = Meters::new(&out_dir, launch, true)?;
     let mut log = EventLog::create(&out_dir, started)?;
+    log.names = launch.names.clone();
     tracing::info!(
         "supervisor: run `{}` in domain {domain_name}, {}; output in {}",
         launch.file.name,
@@ -261,11 +262,35 @@ impl<'a> Supervisor<'a> {
                 "the run ended during the swap".into(),
             );
         }
+        // The summary names the processes as the launch file does.
+        let names = &self.launch.names;
+        let name = |key: &str| names.display(key).to_owned();
         let mut restarts = BTreeMap::new();
         for c in &self.children.list {
-            *restarts.entry(c.name.clone()).or_insert(0) += c.restarts;
+            *restarts.entry(name(&c.name)).or_insert(0) += c.restarts;
         }
-        let deadlines = self.health.deadlines.summary();
+        let deadlines: BTreeMap<_, _> = self
+            .health
+            .deadlines
+            .summary()
+            .into_iter()
+            .map(|(k, v)| (name(&k), v))
+            .collect();
+        let mut incidents: Vec<Incident> = std::mem::take(&mut self.incidents)
+            .into_iter()
+            .map(|(i, _)| i)
+            .collect();
+        for i in &mut incidents {
+            i.process = name(&i.process);
+        }
+        let mut swaps = std::mem::take(&mut self.swaps.done);
+        for s in &mut swaps {
+            s.process = name(&s.process);
+        }
+        let mut faults = self.inject.book.finish();
+        for f in &mut faults {
+            f.process = name(&f.process);
+        }
         SupervisorFigures {
             deadline_misses: deadlines
                 .iter()
@@ -275,12 +300,9 @@ impl<'a> Supervisor<'a> {
             mode_changes: std::mem::take(&mut self.health.mode_changes),
             restarts,
             standby_takeovers: self.takeovers,
-            incidents: std::mem::take(&mut self.incidents)
-                .into_iter()
-                .map(|(i, _)| i)
-                .collect(),
-            swaps: std::mem::take(&mut self.swaps.done),
-            faults: self.inject.book.finish(),
+            incidents,
+            swaps,
+            faults,
             ticks_without_valid_plan: self.seen.ticks_without_valid_plan,
             commands_seen: self.seen.commands,
         }

@@ -100,6 +100,7 @@ impl Supervisor<'_> {
                 pid: self.children.list[candidate].pid,
             },
         );
+        self.lockstep.marks.candidate_plan = None;
         self.swaps.current = Some(Swap {
             candidate,
             old: Some(old),
