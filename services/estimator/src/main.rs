@@ -15,12 +15,9 @@ use robot_model::RobotDescription;
 use runtime::iceoryx2::prelude::*;
 use runtime::iceoryx2::waitset::WaitSetRunResult;
 use runtime::ports::Qos;
-use runtime::{ClockMode, Faults, Inbox, Outbox, Process, ProcessArgs, Received};
+use runtime::{ClockMode, Faults, Inbox, Outbox, Output, Process, ProcessArgs, Received, Standby};
 use scenario::Scenario;
-use shm_types::{
-    Control, ControlLatch, GroundTruth, Header, ProcessState, ProducerKind, SensorSample,
-    StateEstimate,
-};
+use shm_types::{Control, GroundTruth, ProcessState, ProducerKind, SensorSample, StateEstimate};
 
 #[derive(Parser, Debug)]
 #[command(about = "Trunk state estimation from the robot's sensors.")]
@@ -47,23 +44,6 @@ fn check(config: &std::path::Path, _: &[String]) -> Result<runtime::ConfigFacts>
         estimator_mode: Some(cfg.mode.name().to_owned()),
         ..Default::default()
     })
-}
-
-/// What one tick produced.
-#[allow(clippy::large_enum_variant)] // one per tick, on the stack; boxing would allocate
-enum Output {
-    Estimate(StateEstimate),
-    /// Lockstep: nothing usable for this tick (its sample was refused).
-    Withheld(Header),
-}
-
-impl Output {
-    fn tick(&self) -> u64 {
-        match self {
-            Output::Estimate(e) => e.header.tick,
-            Output::Withheld(h) => h.tick,
-        }
-    }
 }
 
 fn run(cli: Cli) -> Result<()> {
@@ -116,33 +96,8 @@ fn run(cli: Cli) -> Result<()> {
     let _guard = runtime::attach(&waitset, &sensors)?;
     status.set_state(ProcessState::Ready)?;
 
-    let mut control = ControlLatch::default();
-    let active_at = |control: &mut ControlLatch, tick: u64| {
-        // Until the supervisor has spoken: the primary publishes, a standby does not.
-        if control.heard() {
-            control.for_tick(tick).active_estimator == args.instance
-        } else {
-            !standby
-        }
-    };
-    // Whether this instance is (or is about to be) the active one, for its view of the peers.
-    let named = |control: &ControlLatch| {
-        if control.heard() {
-            control.newest().active_estimator == args.instance
-        } else {
-            !standby
-        }
-    };
+    let mut control = Standby::new(args.instance, standby, lockstep, |c| c.active_estimator);
     let mut last_valid_at = Instant::now();
-    // Lockstep: the output of a tick this standby computed but did not publish; it goes out if
-    // the supervisor names this instance active for that tick after all (its peer died).
-    let mut retained: Option<Output> = None;
-    let publish = |out: Output, faults: &mut Faults| -> Result<()> {
-        match out {
-            Output::Estimate(e) => faults.publish(e.header.tick, &estimate, e),
-            Output::Withheld(h) => estimate.publish_withheld(h).map(|_| ()),
-        }
-    };
     loop {
         let timeout = if !lockstep && node.can_bridge() {
             missing_after
@@ -161,10 +116,11 @@ fn run(cli: Cli) -> Result<()> {
         while let Some(c) = controls.latest()? {
             control.offer(c);
         }
-        if let Some(out) = retained.take_if(|o| active_at(&mut control, o.tick())) {
-            publish(out, &mut faults)?;
+        if let Some(out) = control.take_retained() {
+            faults.publish_output(&estimate, out)?;
         }
-        if !named(&control) {
+        // A standby takes the running instance's state over from its estimates.
+        if !control.named() {
             let inbox = match peers.take() {
                 Some(inbox) => inbox,
                 None => Inbox::new(&ipc_node, &names.estimate(), Qos::CONTROL)?
@@ -194,7 +150,7 @@ fn run(cli: Cli) -> Result<()> {
         while let Some(r) = sensors.receive()? {
             match (r, lockstep) {
                 (Received::Valid(s), true) => outputs.push(match node.on_sensor(&s) {
-                    Some(e) => Output::Estimate(e),
+                    Some(e) => Output::Sample(e),
                     None => Output::Withheld(s.header),
                 }),
                 (Received::Valid(s), false) if node.accepts(&s) => newest = Some(s),
@@ -207,14 +163,14 @@ fn run(cli: Cli) -> Result<()> {
         if let Some(s) = newest
             && let Some(e) = node.on_sensor(&s)
         {
-            outputs.push(Output::Estimate(e));
+            outputs.push(Output::Sample(e));
             last_valid_at = Instant::now();
         }
         if !lockstep && outputs.is_empty() && last_valid_at.elapsed() >= missing_after {
             // Nothing valid arrived for a while: bridge the gap (a wake-up by rejected samples
             // alone is no gap).
             if let Some(e) = node.predict() {
-                outputs.push(Output::Estimate(e));
+                outputs.push(Output::Sample(e));
             }
         }
         let counters = |status: &mut runtime::StatusReporter, node: &EstimatorNode| {
@@ -226,28 +182,23 @@ fn run(cli: Cli) -> Result<()> {
         counters(&mut status, &node);
         for out in outputs {
             let compute_ns = started.elapsed().as_nanos() as u64;
-            let (tick, t) = match &out {
-                Output::Estimate(e) => (e.header.tick, e.header.sim_time_s),
-                Output::Withheld(h) => (h.tick, h.sim_time_s),
-            };
+            let (tick, t) = (out.tick(), out.header().sim_time_s);
             let out = match out {
-                Output::Estimate(mut e) => {
+                Output::Sample(mut e) => {
                     let inputs = e.header.inputs;
                     e.header = estimate.header(tick, t, inputs);
                     e.header.set_compute_ns(compute_ns);
-                    Output::Estimate(e)
+                    Output::Sample(e)
                 }
                 Output::Withheld(h) => Output::Withheld(estimate.header(tick, t, h.inputs)),
             };
-            if active_at(&mut control, tick) {
-                publish(out, &mut faults)?;
-            } else if lockstep {
-                retained = Some(out);
+            if let Some(out) = control.route(out) {
+                faults.publish_output(&estimate, out)?;
             }
             status.set_faults_applied(faults.applied());
             status.cycle(tick, t, compute_ns)?;
         }
-        if peers.is_some() && named(&control) {
+        if peers.is_some() && control.named() {
             // After the output: unmapping the peers' memory is no part of a cycle's latency.
             peers = None;
         }

@@ -98,6 +98,19 @@ impl Faults {
         Ok(())
     }
 
+    /// Publishes one tick's output: a sample through the orders ([`Faults::publish`]), or a
+    /// withheld marker.
+    pub fn publish_output<T: shm_types::Sample + shm_types::Corrupt>(
+        &mut self,
+        outbox: &crate::Outbox<T>,
+        out: crate::Output<T>,
+    ) -> Result<()> {
+        match out {
+            crate::Output::Sample(s) => self.publish(s.header().tick, outbox, s),
+            crate::Output::Withheld(h) => outbox.publish_withheld(h).map(|_| ()),
+        }
+    }
+
     /// Outputs a fault was applied to so far.
     pub fn applied(&self) -> u64 {
         self.applied

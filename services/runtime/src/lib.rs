@@ -13,6 +13,7 @@ pub mod faults;
 pub mod ports;
 pub mod process;
 pub mod realtime;
+pub mod standby;
 pub mod status;
 pub mod task;
 
@@ -23,6 +24,7 @@ pub use faults::{Action, Faults};
 pub use iceoryx2;
 pub use ports::{Inbox, Outbox, Received};
 pub use process::{Process, attach};
+pub use standby::{Output, Standby};
 pub use status::StatusReporter;
 pub use task::{Due, Latest, Schedule, Setup, Task};
 

@@ -11,11 +11,11 @@ use robot_model::RobotDescription;
 use runtime::iceoryx2::prelude::*;
 use runtime::iceoryx2::waitset::WaitSetRunResult;
 use runtime::ports::Qos;
-use runtime::{ClockMode, Faults, Inbox, Outbox, Process, ProcessArgs, Received};
+use runtime::{ClockMode, Faults, Inbox, Outbox, Output, Process, ProcessArgs, Received, Standby};
 use scenario::Scenario;
 use shm_types::{
-    Control, ControlLatch, Header, JointCommand, PlanSample, ProcessState, ProducerKind,
-    Provenance, StateEstimate, WireEnum,
+    Control, JointCommand, PlanSample, ProcessState, ProducerKind, Provenance, StateEstimate,
+    WireEnum,
 };
 use vmc::{VmcConfig, VmcNode};
 
@@ -90,22 +90,6 @@ fn wait(waitset: &WaitSet<ipc::Service>, timeout: Duration) -> Result<Wake> {
     })
 }
 
-/// What one tick produced.
-enum Output {
-    Command(JointCommand),
-    /// Lockstep: nothing for this tick (its estimate was unusable).
-    Withheld(Header),
-}
-
-impl Output {
-    fn tick(&self) -> u64 {
-        match self {
-            Output::Command(c) => c.header.tick,
-            Output::Withheld(h) => h.tick,
-        }
-    }
-}
-
 fn run(cli: Cli) -> Result<()> {
     let cfg = VmcConfig::load(&cli.config)?;
     let standby = cli.standby;
@@ -134,9 +118,11 @@ fn run(cli: Cli) -> Result<()> {
     status.set_state(ProcessState::Ready)?;
 
     let mut vmc = VmcNode::new(cfg, &robot);
-    // Until the supervisor says otherwise: planner instance 0, nominal.
-    let mut control = ControlLatch::default();
-    let take_in = |vmc: &mut VmcNode, control: &mut ControlLatch| -> Result<()> {
+    // A hot standby keeps its controller in step with the robot and stays silent until the
+    // supervisor makes it the active VMC. Until the supervisor says otherwise: planner
+    // instance 0, nominal.
+    let mut control = Standby::new(args.instance, standby, lockstep, |c| c.active_vmc);
+    let take_in = |vmc: &mut VmcNode, control: &mut Standby<JointCommand>| -> Result<()> {
         plans.clear_events();
         controls.clear_events();
         while let Some(c) = controls.receive()? {
@@ -155,25 +141,6 @@ fn run(cli: Cli) -> Result<()> {
         }
         Ok(())
     };
-    // A hot standby keeps its controller in step with the robot and stays silent until the
-    // supervisor makes it the active VMC.
-    let active_at = |control: &mut ControlLatch, tick: u64| {
-        if control.heard() {
-            control.for_tick(tick).active_vmc == args.instance
-        } else {
-            !standby
-        }
-    };
-    let publish = |out: Output, faults: &mut Faults| -> Result<()> {
-        match out {
-            Output::Command(c) => faults.publish(c.header.tick, &commands, c),
-            Output::Withheld(h) => commands.publish_withheld(h).map(|_| ()),
-        }
-    };
-    // Lockstep: the output of a tick this standby computed but did not publish; it goes out if
-    // the supervisor names this instance active for that tick after all (its peer died while
-    // the sim waited for that tick's command).
-    let mut retained: Option<Output> = None;
     loop {
         if let Wake::Terminate = wait(&waitset, runtime::WAIT_SLICE)? {
             return Ok(());
@@ -181,8 +148,8 @@ fn run(cli: Cli) -> Result<()> {
         status.idle()?;
         estimates.clear_events();
         take_in(&mut vmc, &mut control)?;
-        if let Some(out) = retained.take_if(|o| active_at(&mut control, o.tick())) {
-            publish(out, &mut faults)?;
+        if let Some(out) = control.take_retained() {
+            faults.publish_output(&commands, out)?;
         }
         // Lockstep: every estimate in order, every tick an output; realtime: the newest.
         let inputs = estimates.pending(lockstep)?;
@@ -192,7 +159,7 @@ fn run(cli: Cli) -> Result<()> {
                     let tick = estimate.header.tick;
                     // Lockstep: the plan due at this tick must be the one used, for
                     // determinism; it comes for as long as its planner is up.
-                    while lockstep && vmc.awaits_plan(&control.for_tick(tick), tick) {
+                    while lockstep && vmc.awaits_plan(&control.control_at(tick), tick) {
                         if let Wake::Terminate = wait(&waitset, runtime::WAIT_SLICE)? {
                             return Ok(());
                         }
@@ -200,28 +167,29 @@ fn run(cli: Cli) -> Result<()> {
                         take_in(&mut vmc, &mut control)?;
                     }
                     let started = Instant::now();
-                    let mut command = vmc.step(&estimate, &control.for_tick(tick));
+                    let mut command = vmc.step(&estimate, &control.control_at(tick));
                     command.header =
                         commands.header(tick, command.header.sim_time_s, command.header.inputs);
                     command
                         .header
                         .set_compute_ns(started.elapsed().as_nanos() as u64);
-                    Output::Command(command)
+                    Output::Sample(command)
                 }
                 Received::Withheld(h) | Received::Rejected(Some(h)) => {
                     Output::Withheld(commands.header(h.tick, h.sim_time_s, h.inputs))
                 }
                 Received::Rejected(None) => continue,
             };
-            let (tick, t, compute_ns) = match &out {
-                Output::Command(c) => (c.header.tick, c.header.sim_time_s, c.header.compute_ns),
-                Output::Withheld(h) => (h.tick, h.sim_time_s, 0),
+            let h = *out.header();
+            let compute_ns = if matches!(out, Output::Sample(_)) {
+                h.compute_ns
+            } else {
+                0
             };
-            if active_at(&mut control, tick) {
-                publish(out, &mut faults)?;
-            } else if lockstep {
-                retained = Some(out);
+            if let Some(out) = control.route(out) {
+                faults.publish_output(&commands, out)?;
             }
+            let (tick, t) = (h.tick, h.sim_time_s);
             status.set_input_counters(
                 estimates.rejected() + plans.rejected() + controls.rejected(),
                 vmc.stale_plans(),
