@@ -205,3 +205,60 @@ fn every_python_struct_has_the_layout_rust_compiles() {
         "{text}"
     );
 }
+
+/// The spec is enough: `tests/fixtures/doc_planner.py` imports nothing of the project (no
+/// quadvmc, no Rust); it builds its wire types, services and QoS from docs/contract.md's tables
+/// at start-up and follows its prose. Swapped into the trot, it drives it.
+#[test]
+fn a_planner_written_from_the_contract_doc_alone_is_swapped_in_and_drives_the_trot() {
+    let wrapper = temp_file(
+        "doc_planner.sh",
+        &format!(
+            "#!/bin/sh\nexec \"{}\" \"{}\" \"$@\"\n",
+            python().display(),
+            root().join("tests/fixtures/doc_planner.py").display()
+        ),
+    );
+    use std::os::unix::fs::PermissionsExt;
+    std::fs::set_permissions(&*wrapper, std::fs::Permissions::from_mode(0o755)).unwrap();
+    let config = temp_file(
+        "doc_planner.json",
+        r#"{"forward_mps": 0.25, "rate_hz": 50}"#,
+    );
+    let c = root().join("configs");
+    let launch = temp_file(
+        "doc_planner.ron",
+        &format!(
+            r#"Launch(
+    name: "doc_planner",
+    robot: "{robot}",
+    scenario: "{scenario}",
+    mode: Lockstep,
+    processes: [
+        (name: "estimator", config: Some("{ctrl}/estimator.ron")),
+        (name: "planner", config: Some("{ctrl}/planner.ron")),
+        (name: "vmc", config: Some("{ctrl}/vmc.ron")),
+        (name: "sim"),
+    ],
+    swaps: [(at_s: 10.0, process: "planner", command: Some("{wrapper}"), config: "{config}")],
+)"#,
+            robot = c.join("robots/a1.ron").display(),
+            scenario = c.join("scenarios/trot_30s.ron").display(),
+            ctrl = c.join("controllers").display(),
+            wrapper = wrapper.display(),
+            config = config.display(),
+        ),
+    );
+    let run = run_launch(launch.to_str().expect("utf-8 path"), "docplanner", &[]);
+    assert!(run.output.status.success(), "{}", run.stderr());
+    let s = run.summary();
+    assert!(!s.fell, "fell at {:?} s", s.fell_at_s);
+    let sw = &s.supervisor.swaps;
+    assert_eq!(sw.len(), 1, "{sw:?}");
+    assert_eq!(sw[0].outcome, SwapOutcome::Completed, "{sw:?}");
+    assert_eq!(s.supervisor.ticks_without_valid_plan, 0);
+    let switch_s = sw[0].switch_tick.expect("switch tick") as f64 * 0.001;
+    let after = mean_forward_mps(&run, switch_s + 4.0, 30.0);
+    assert!((after - 0.25).abs() < 0.025, "after the swap: {after} m/s");
+    assert_clean(&run);
+}
