@@ -65,13 +65,13 @@ fn incomplete_launch_file_names_the_missing_field() {
 }
 
 #[test]
-fn unknown_process_is_refused() {
+fn a_process_named_after_no_role_and_given_none_is_refused() {
     let (code, err) = refuse(&launch_with(
         &GOOD.replace("(name: \"sim\")", "(name: \"simulator\")"),
     ));
     assert_eq!(code, 2);
     assert!(
-        err.contains("processes[3].name") && err.contains("simulator"),
+        err.contains("processes[3].role") && err.contains("simulator"),
         "{err}"
     );
 }

@@ -26,7 +26,7 @@ pub use ports::{Inbox, Outbox, Received};
 pub use process::{Process, attach};
 pub use standby::{Output, Standby};
 pub use status::StatusReporter;
-pub use task::{Due, Latest, Schedule, Setup, Task};
+pub use task::{Due, Latest, Schedule, Setup, Side, Task};
 
 /// The `main` of every process of the stack: logging set up, iceoryx2 quieted, `run` called;
 /// an error is logged with the process's name and exits with code 2.

@@ -6,19 +6,22 @@
 //! A planner written outside the project is a `Task` and a one-line `main`
 //! (`examples/cruise_planner/`).
 
-use std::cell::Cell;
+use std::cell::{Cell, RefCell};
 use std::path::{Path, PathBuf};
 use std::rc::Rc;
 use std::time::Instant;
 
 use anyhow::Result;
 use clap::Parser;
+use iceoryx2::port::listener::Listener;
 use iceoryx2::prelude::*;
 use iceoryx2::waitset::WaitSetRunResult;
-use shm_types::{Corrupt, Header, ProcessState, ProducerKind, Sample, ServiceNames};
+use shm_types::{Control, Corrupt, Header, ProcessState, ProducerKind, Sample, ServiceNames};
 
 use crate::ports::Qos;
-use crate::{ClockMode, ConfigFacts, Faults, Inbox, Outbox, Process, ProcessArgs, Received};
+use crate::{
+    ClockMode, ConfigFacts, Faults, Inbox, Outbox, Output, Process, ProcessArgs, Received, Standby,
+};
 
 /// A processing node of the stack: woken by each sample of its input, it answers the due ones
 /// with one output each.
@@ -31,6 +34,11 @@ pub trait Task: Sized {
     type Output: Sample + Corrupt;
     /// What it is on the bus (its role).
     const KIND: ProducerKind;
+    /// A stage that can run a hot standby: the instance a `Control` names active for it. The
+    /// runtime then reads the supervisor's controls, hands the one in force to `ready` and
+    /// `step`, and publishes only the ticks this instance is active for (`--standby`,
+    /// [`Standby`]).
+    const ACTIVE_OF: Option<fn(&Control) -> u32> = None;
 
     /// Loads and checks `path` (errors name the file, line, column and field).
     fn load(path: &Path) -> Result<Self::Config>;
@@ -53,21 +61,32 @@ pub trait Task: Sized {
     fn period_ticks(&self) -> u64 {
         1
     }
-    /// Reads the side inputs before a wake-up's inputs (latest values, [`Latest`]).
+    /// Reads the side inputs before a wake-up's inputs ([`Latest`], [`Side`]).
     fn poll(&mut self) -> Result<()> {
         Ok(())
+    }
+    /// Lockstep: whether what the output of `tick` needs besides its input is in (the VMC:
+    /// the plan due at that tick). The runtime waits, reading the side inputs, until it is.
+    fn ready(&mut self, _tick: u64, _control: &Control) -> bool {
+        true
     }
     /// The output for `input`, due at `due.tick`; its header's tick, time and inputs are the
     /// task's, the rest is stamped at publish. `None`: nothing to publish this time.
     fn step(&mut self, input: &Self::Input, due: Due) -> Option<Self::Output>;
+    /// Inputs it found too old to use so far (the heartbeat's `late_samples`).
+    fn late(&self) -> u64 {
+        0
+    }
 }
 
-/// When an output is due and when the next one will be.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+/// When an output is due and when the next one will be, and the supervisor's control in force.
+#[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Due {
     pub tick: u64,
     /// The tick of the next output (lockstep consumers wait for it there).
     pub next_tick: u64,
+    /// The control in force at `tick` (a task with [`Task::ACTIVE_OF`]; else the default).
+    pub control: Control,
 }
 
 /// The due ticks of a task of a period of `period_ticks`: multiples of it, whatever tick the
@@ -97,6 +116,7 @@ impl Schedule {
         Due {
             tick,
             next_tick: self.next_tick,
+            control: Control::default(),
         }
     }
 }
@@ -108,6 +128,35 @@ pub struct Setup<'a> {
     node: &'a Node<ipc::Service>,
     names: &'a ServiceNames,
     rejected: Rc<Cell<u64>>,
+    /// The side inputs that wake the loop.
+    woken_by: RefCell<Vec<Rc<dyn Attach>>>,
+}
+
+/// An inbox whose listener the runtime attaches to its WaitSet.
+trait Attach {
+    fn listener(&self) -> &Listener<ipc::Service>;
+    fn rejected(&self) -> u64;
+}
+
+impl<T: Sample> Attach for Inbox<T> {
+    fn listener(&self) -> &Listener<ipc::Service> {
+        Inbox::listener(self)
+    }
+    fn rejected(&self) -> u64 {
+        Inbox::rejected(self)
+    }
+}
+
+/// A side input whose every sample wakes the loop and is handed over in order (the VMC's
+/// plans: it waits for the one due).
+pub struct Side<T: Sample>(Rc<Inbox<T>>);
+
+impl<T: Sample> Side<T> {
+    /// The next sample pending, checked.
+    pub fn receive(&self) -> Result<Option<Received<T>>> {
+        self.0.clear_events();
+        self.0.receive()
+    }
 }
 
 impl Setup<'_> {
@@ -118,6 +167,13 @@ impl Setup<'_> {
     /// Ticks in `period_s` of this run's simulation (at least one).
     pub fn ticks(&self, period_s: f64) -> u64 {
         ((period_s / self.scenario.sim.dt_s).round() as u64).max(1)
+    }
+
+    /// A side input that wakes the loop: every sample of `service` from `from`, in order.
+    pub fn side<T: Sample>(&self, service: &str, from: ProducerKind) -> Result<Side<T>> {
+        let inbox = Rc::new(Inbox::new(self.node, service, Qos::CONTROL)?.only_from(from));
+        self.woken_by.borrow_mut().push(inbox.clone());
+        Ok(Side(inbox))
     }
 
     /// A latest-value side input: the newest valid sample of `service` from `from`.
@@ -157,6 +213,10 @@ struct Cli {
     /// The task's config (RON, or whatever its `load` reads).
     #[arg(long)]
     config: PathBuf,
+    /// Start as a hot standby (a task with a standby): compute every tick, publish only once a
+    /// `Control` names this instance active.
+    #[arg(long)]
+    standby: bool,
 }
 
 /// The `main` of a task's process: `PROGRAM --check-config FILE` prints its facts, any other
@@ -168,13 +228,13 @@ pub fn main<T: Task>() -> std::process::ExitCode {
         |path, _| Ok(T::facts(&T::load(path)?)),
         || {
             let cli = Cli::parse();
-            run::<T>(&cli.common, T::load(&cli.config)?)
+            run::<T>(&cli.common, T::load(&cli.config)?, cli.standby)
         },
     )
 }
 
-/// Runs a task until a termination signal.
-pub fn run<T: Task>(args: &ProcessArgs, config: T::Config) -> Result<()> {
+/// Runs a task until a termination signal (`standby`: as a hot standby).
+pub fn run<T: Task>(args: &ProcessArgs, config: T::Config, standby: bool) -> Result<()> {
     let lockstep = args.mode == ClockMode::Lockstep;
     let scenario = scenario::Scenario::load(&args.scenario)?;
     let node_name = format!("{}{}", T::KIND.process_name(), args.instance);
@@ -189,71 +249,133 @@ pub fn run<T: Task>(args: &ProcessArgs, config: T::Config) -> Result<()> {
     let inputs = Inbox::<T::Input>::new(&node, &input_service, Qos::CONTROL)?.only_from(from);
     let outputs = Outbox::<T::Output>::new(&node, &T::output(names), Qos::CONTROL, me)?;
     let mut faults = Faults::new(&node, names, me, args.mode)?;
+    let controls = match T::ACTIVE_OF {
+        Some(_) => Some(
+            Inbox::<Control>::new(&node, &names.control(), Qos::CONTROL)?
+                .only_from(ProducerKind::Supervisor),
+        ),
+        None => None,
+    };
+    // Without a standby the task is its stage's one instance, active for every tick.
+    let mut gate = match T::ACTIVE_OF {
+        Some(active_of) => Standby::new(args.instance, standby, lockstep, active_of),
+        None => Standby::new(0, false, lockstep, |_| 0),
+    };
     let side_rejected = Rc::new(Cell::new(0));
-    let mut task = T::open(
-        config,
-        &Setup {
-            args,
-            scenario: &scenario,
-            node: &node,
-            names,
-            rejected: Rc::clone(&side_rejected),
-        },
-    )?;
+    let setup = Setup {
+        args,
+        scenario: &scenario,
+        node: &node,
+        names,
+        rejected: Rc::clone(&side_rejected),
+        woken_by: RefCell::new(Vec::new()),
+    };
+    let mut task = T::open(config, &setup)?;
+    let sides = setup.woken_by.take();
     let mut schedule = Schedule::new(task.period_ticks());
     let waitset = crate::waitset()?;
-    let _guard = crate::attach(&waitset, &inputs)?;
+    let mut guards = vec![crate::attach(&waitset, &inputs)?];
+    for s in &sides {
+        guards.push(attach_listener(&waitset, s.listener())?);
+    }
+    if let Some(c) = &controls {
+        guards.push(crate::attach(&waitset, c)?);
+    }
     status.set_state(ProcessState::Ready)?;
-
-    loop {
+    // False on a termination request; an interrupt (another signal, e.g. SIGCONT after a
+    // stall) is no reason to stop.
+    let wait = |status: &mut crate::StatusReporter| -> Result<bool> {
         let woke = waitset
             .wait_and_process_once_with_timeout(
                 |_| CallbackProgression::Continue,
                 crate::WAIT_SLICE,
             )
             .map_err(|e| anyhow::anyhow!("{e:?}"))?;
-        // Interrupt (another signal, e.g. SIGCONT after a stall) is not a reason to stop.
-        if woke == WaitSetRunResult::TerminationRequest {
+        status.idle()?;
+        Ok(woke != WaitSetRunResult::TerminationRequest)
+    };
+    let take_in = |task: &mut T, gate: &mut Standby<T::Output>| -> Result<()> {
+        if let Some(c) = &controls {
+            c.clear_events();
+            while let Some(r) = c.receive()? {
+                if let Received::Valid(c) = r {
+                    gate.offer(c);
+                }
+            }
+        }
+        task.poll()
+    };
+
+    loop {
+        if !wait(&mut status)? {
             return Ok(());
         }
         inputs.clear_events();
-        status.idle()?;
-        task.poll()?;
+        take_in(&mut task, &mut gate)?;
+        if let Some(out) = gate.take_retained() {
+            faults.publish_output(&outputs, out)?;
+        }
         // Lockstep: every input in order (a due tick gets an output or a withheld marker);
         // realtime: the newest valid one.
         let mut published = false;
         for r in inputs.pending(lockstep)? {
-            match r {
+            let out = match r {
                 Received::Valid(input) if schedule.due(input.header().tick) => {
+                    let tick = input.header().tick;
+                    while lockstep && !task.ready(tick, &gate.control_at(tick)) {
+                        if !wait(&mut status)? {
+                            return Ok(());
+                        }
+                        take_in(&mut task, &mut gate)?;
+                    }
                     let started = Instant::now();
-                    let due = schedule.take(input.header().tick);
+                    let due = Due {
+                        control: gate.control_at(tick),
+                        ..schedule.take(tick)
+                    };
                     let Some(mut out) = task.step(&input, due) else {
                         continue;
                     };
                     let h = *out.header();
                     *out.header_mut() = outputs.header(h.tick, h.sim_time_s, h.inputs);
-                    let compute_ns = started.elapsed().as_nanos() as u64;
-                    out.header_mut().set_compute_ns(compute_ns);
-                    faults.publish(h.tick, &outputs, out)?;
-                    published = true;
-                    status.set_faults_applied(faults.applied());
-                    status.cycle(h.tick, h.sim_time_s, compute_ns)?;
+                    out.header_mut()
+                        .set_compute_ns(started.elapsed().as_nanos() as u64);
+                    Output::Sample(out)
                 }
                 // Lockstep, a due tick without a usable input: the consumers waiting for this
                 // tick learn that nothing comes.
                 Received::Withheld(h) | Received::Rejected(Some(h)) if schedule.due(h.tick) => {
-                    outputs.publish_withheld(withheld_header(&outputs, &h))?;
-                    published = true;
+                    Output::Withheld(withheld_header(&outputs, &h))
                 }
-                _ => {}
+                _ => continue,
+            };
+            let h = *out.header();
+            if let Some(out) = gate.route(out) {
+                faults.publish_output(&outputs, out)?;
+                published = true;
             }
+            status.set_faults_applied(faults.applied());
+            status.cycle(h.tick, h.sim_time_s, u64::from(h.compute_ns))?;
         }
         if !published {
             // Between outputs: a restarted reader gets the newest one now, not at the next one.
             outputs.update_connections()?;
         }
-        status.set_input_counters(inputs.rejected() + side_rejected.get(), 0);
+        let rejected = inputs.rejected()
+            + side_rejected.get()
+            + sides.iter().map(|s| s.rejected()).sum::<u64>()
+            + controls.as_ref().map_or(0, |c| c.rejected());
+        status.set_input_counters(rejected, task.late());
     }
+}
+
+fn attach_listener<'w, 'a>(
+    waitset: &'w WaitSet<ipc::Service>,
+    listener: &'a Listener<ipc::Service>,
+) -> Result<iceoryx2::waitset::WaitSetGuard<'w, 'a, ipc::Service>> {
+    waitset
+        .attach_notification(listener)
+        .map_err(|e| anyhow::anyhow!("attaching a listener to the WaitSet: {e:?}"))
 }
 
 fn withheld_header<T: Sample>(outputs: &Outbox<T>, input: &Header) -> Header {
@@ -288,13 +410,8 @@ mod tests {
         let mut s = Schedule::new(5);
         // Started mid-period (a restart, a swap's candidate): due at once, then on multiples.
         assert!(s.due(7));
-        assert_eq!(
-            s.take(7),
-            Due {
-                tick: 7,
-                next_tick: 10
-            }
-        );
+        let due = s.take(7);
+        assert_eq!((due.tick, due.next_tick), (7, 10));
         assert!(!s.due(8) && !s.due(9));
         assert!(s.due(10));
         assert_eq!(s.take(10).next_tick, 15);

@@ -11,7 +11,8 @@ use robot_model::RobotDescription;
 use runtime::iceoryx2::prelude::*;
 use runtime::iceoryx2::waitset::WaitSetRunResult;
 use runtime::ports::Qos;
-use runtime::{ClockMode, Faults, Inbox, Outbox, Output, Process, ProcessArgs, Received, Standby};
+use runtime::task::Side;
+use runtime::{ClockMode, Due, Inbox, Outbox, Process, ProcessArgs, Received, Setup, Task};
 use scenario::Scenario;
 use shm_types::{
     Control, JointCommand, PlanSample, ProcessState, ProducerKind, Provenance, StateEstimate,
@@ -42,7 +43,7 @@ fn main() -> ExitCode {
         if cli.leg_test {
             run_leg_test(cli)
         } else {
-            run(cli)
+            runtime::task::run::<Vmc>(&cli.common, Vmc::load(&cli.config)?, cli.standby)
         }
     })
 }
@@ -65,7 +66,61 @@ fn check(config: &std::path::Path, args: &[String]) -> Result<runtime::ConfigFac
     })
 }
 
-/// Result of waiting for the WaitSet.
+/// The bottom controller as the runtime's task: on every estimate, the command of the plan the
+/// supervisor's control names for that tick; in lockstep, once the plan due at it is in.
+struct Vmc {
+    node: VmcNode,
+    plans: Side<PlanSample>,
+    lockstep: bool,
+}
+
+impl Task for Vmc {
+    type Config = VmcConfig;
+    type Input = StateEstimate;
+    type Output = JointCommand;
+    const KIND: ProducerKind = ProducerKind::Vmc;
+    const ACTIVE_OF: Option<fn(&Control) -> u32> = Some(|c| c.active_vmc);
+
+    fn load(path: &std::path::Path) -> Result<VmcConfig> {
+        Ok(VmcConfig::load(path)?)
+    }
+    fn facts(_: &VmcConfig) -> runtime::ConfigFacts {
+        runtime::ConfigFacts::default()
+    }
+    fn open(cfg: VmcConfig, setup: &Setup) -> Result<Self> {
+        let robot = RobotDescription::load(&setup.args.robot)?;
+        Ok(Self {
+            node: VmcNode::new(cfg, &robot),
+            plans: setup.side(&setup.names().plan(), ProducerKind::Planner)?,
+            lockstep: setup.args.mode == ClockMode::Lockstep,
+        })
+    }
+    fn poll(&mut self) -> Result<()> {
+        while let Some(r) = self.plans.receive()? {
+            match r {
+                Received::Valid(p) => self.node.offer_plan(p),
+                Received::Withheld(h) | Received::Rejected(Some(h)) if self.lockstep => {
+                    self.node.offer_plan_done(h.producer.instance, h.tick);
+                }
+                _ => {}
+            }
+        }
+        Ok(())
+    }
+    /// Lockstep: the plan due at this tick must be the one used, for determinism; it comes for
+    /// as long as its planner is up.
+    fn ready(&mut self, tick: u64, control: &Control) -> bool {
+        !self.node.awaits_plan(control, tick)
+    }
+    fn step(&mut self, estimate: &StateEstimate, due: Due) -> Option<JointCommand> {
+        Some(self.node.step(estimate, &due.control))
+    }
+    fn late(&self) -> u64 {
+        self.node.stale_plans()
+    }
+}
+
+/// Result of waiting for the WaitSet (the leg test's loop).
 enum Wake {
     Events,
     Timeout,
@@ -88,116 +143,6 @@ fn wait(waitset: &WaitSet<ipc::Service>, timeout: Duration) -> Result<Wake> {
         _ if fired => Wake::Events,
         _ => Wake::Timeout,
     })
-}
-
-fn run(cli: Cli) -> Result<()> {
-    let cfg = VmcConfig::load(&cli.config)?;
-    let standby = cli.standby;
-    let args = cli.common;
-    let robot = RobotDescription::load(&args.robot)?;
-    let lockstep = args.mode == ClockMode::Lockstep;
-    let Process {
-        mut status,
-        me,
-        node,
-        domain,
-    } = Process::start(&args, "vmc", ProducerKind::Vmc)?;
-    let names = domain.names();
-    let estimates = Inbox::<StateEstimate>::new(&node, &names.estimate(), Qos::CONTROL)?
-        .only_from(ProducerKind::Estimator);
-    let plans = Inbox::<PlanSample>::new(&node, &names.plan(), Qos::CONTROL)?
-        .only_from(ProducerKind::Planner);
-    let controls = Inbox::<Control>::new(&node, &names.control(), Qos::CONTROL)?
-        .only_from(ProducerKind::Supervisor);
-    let commands = Outbox::<JointCommand>::new(&node, &names.command(), Qos::CONTROL, me)?;
-    let mut faults = Faults::new(&node, names, me, args.mode)?;
-    let waitset = runtime::waitset()?;
-    let _g1 = runtime::attach(&waitset, &estimates)?;
-    let _g2 = runtime::attach(&waitset, &plans)?;
-    let _g3 = runtime::attach(&waitset, &controls)?;
-    status.set_state(ProcessState::Ready)?;
-
-    let mut vmc = VmcNode::new(cfg, &robot);
-    // A hot standby keeps its controller in step with the robot and stays silent until the
-    // supervisor makes it the active VMC. Until the supervisor says otherwise: planner
-    // instance 0, nominal.
-    let mut control = Standby::new(args.instance, standby, lockstep, |c| c.active_vmc);
-    let take_in = |vmc: &mut VmcNode, control: &mut Standby<JointCommand>| -> Result<()> {
-        plans.clear_events();
-        controls.clear_events();
-        while let Some(c) = controls.receive()? {
-            if let Received::Valid(c) = c {
-                control.offer(c);
-            }
-        }
-        while let Some(r) = plans.receive()? {
-            match r {
-                Received::Valid(p) => vmc.offer_plan(p),
-                Received::Withheld(h) | Received::Rejected(Some(h)) if lockstep => {
-                    vmc.offer_plan_done(h.producer.instance, h.tick);
-                }
-                _ => {}
-            }
-        }
-        Ok(())
-    };
-    loop {
-        if let Wake::Terminate = wait(&waitset, runtime::WAIT_SLICE)? {
-            return Ok(());
-        }
-        status.idle()?;
-        estimates.clear_events();
-        take_in(&mut vmc, &mut control)?;
-        if let Some(out) = control.take_retained() {
-            faults.publish_output(&commands, out)?;
-        }
-        // Lockstep: every estimate in order, every tick an output; realtime: the newest.
-        let inputs = estimates.pending(lockstep)?;
-        for r in inputs {
-            let out = match r {
-                Received::Valid(estimate) => {
-                    let tick = estimate.header.tick;
-                    // Lockstep: the plan due at this tick must be the one used, for
-                    // determinism; it comes for as long as its planner is up.
-                    while lockstep && vmc.awaits_plan(&control.control_at(tick), tick) {
-                        if let Wake::Terminate = wait(&waitset, runtime::WAIT_SLICE)? {
-                            return Ok(());
-                        }
-                        status.idle()?;
-                        take_in(&mut vmc, &mut control)?;
-                    }
-                    let started = Instant::now();
-                    let mut command = vmc.step(&estimate, &control.control_at(tick));
-                    command.header =
-                        commands.header(tick, command.header.sim_time_s, command.header.inputs);
-                    command
-                        .header
-                        .set_compute_ns(started.elapsed().as_nanos() as u64);
-                    Output::Sample(command)
-                }
-                Received::Withheld(h) | Received::Rejected(Some(h)) => {
-                    Output::Withheld(commands.header(h.tick, h.sim_time_s, h.inputs))
-                }
-                Received::Rejected(None) => continue,
-            };
-            let h = *out.header();
-            let compute_ns = if matches!(out, Output::Sample(_)) {
-                h.compute_ns
-            } else {
-                0
-            };
-            if let Some(out) = control.route(out) {
-                faults.publish_output(&commands, out)?;
-            }
-            let (tick, t) = (h.tick, h.sim_time_s);
-            status.set_input_counters(
-                estimates.rejected() + plans.rejected() + controls.rejected(),
-                vmc.stale_plans(),
-            );
-            status.set_faults_applied(faults.applied());
-            status.cycle(tick, t, u64::from(compute_ns))?;
-        }
-    }
 }
 
 /// The leg test's loop: on every estimate, the VMC leg's and the ID leg's torques (each law
