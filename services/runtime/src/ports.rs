@@ -173,6 +173,17 @@ pub const SERVICES: &[ServiceSpec] = &[
     },
 ];
 
+impl Qos {
+    /// The QoS of the service named `service` in the [`SERVICES`] table (the control QoS for a
+    /// service it does not list).
+    pub fn of(names: &shm_types::ServiceNames, service: &str) -> Qos {
+        SERVICES
+            .iter()
+            .find(|s| names.node_name(s.leaf) == service)
+            .map_or(Qos::CONTROL, |s| s.qos)
+    }
+}
+
 fn service<T: Sample>(
     node: &Node<ipc::Service>,
     name: &str,

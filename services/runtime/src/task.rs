@@ -65,13 +65,36 @@ pub trait Task: Sized {
     fn poll(&mut self) -> Result<()> {
         Ok(())
     }
+    /// A task with a standby, every wake-up: `named` says whether the newest control names this
+    /// instance active (a standby estimator reads the active one's estimates until it is).
+    fn standby(&mut self, _setup: &Setup, _named: bool) -> Result<()> {
+        Ok(())
+    }
+    /// Realtime: whether to take this valid input at all (the newest one taken is stepped).
+    fn accepts(&mut self, _input: &Self::Input) -> bool {
+        true
+    }
+    /// Realtime: after this long without a valid input, [`Task::on_silence`] is asked.
+    fn silence(&self) -> Option<std::time::Duration> {
+        None
+    }
+    /// Realtime: an output that bridges a silence of the input (the estimator predicts).
+    fn on_silence(&mut self) -> Option<Self::Output> {
+        None
+    }
+    /// Inputs it refused itself so far, beside those the ports refused (the heartbeat's
+    /// `rejected_samples`).
+    fn rejected(&self) -> u64 {
+        0
+    }
     /// Lockstep: whether what the output of `tick` needs besides its input is in (the VMC:
     /// the plan due at that tick). The runtime waits, reading the side inputs, until it is.
     fn ready(&mut self, _tick: u64, _control: &Control) -> bool {
         true
     }
     /// The output for `input`, due at `due.tick`; its header's tick, time and inputs are the
-    /// task's, the rest is stamped at publish. `None`: nothing to publish this time.
+    /// task's, the rest is stamped at publish. `None`: nothing usable for this tick (lockstep:
+    /// a withheld marker goes out).
     fn step(&mut self, input: &Self::Input, due: Due) -> Option<Self::Output>;
     /// Inputs it found too old to use so far (the heartbeat's `late_samples`).
     fn late(&self) -> u64 {
@@ -171,15 +194,22 @@ impl Setup<'_> {
 
     /// A side input that wakes the loop: every sample of `service` from `from`, in order.
     pub fn side<T: Sample>(&self, service: &str, from: ProducerKind) -> Result<Side<T>> {
-        let inbox = Rc::new(Inbox::new(self.node, service, Qos::CONTROL)?.only_from(from));
+        let qos = Qos::of(self.names, service).with_buffer(Qos::CONTROL.buffer);
+        let inbox = Rc::new(Inbox::new(self.node, service, qos)?.only_from(from));
         self.woken_by.borrow_mut().push(inbox.clone());
         Ok(Side(inbox))
+    }
+
+    /// An inbox the task reads when it likes, not attached to the loop (a standby's view of
+    /// its peers, opened only while it is one).
+    pub fn inbox<T: Sample>(&self, service: &str, from: ProducerKind) -> Result<Inbox<T>> {
+        Ok(Inbox::new(self.node, service, Qos::of(self.names, service))?.only_from(from))
     }
 
     /// A latest-value side input: the newest valid sample of `service` from `from`.
     pub fn latest<T: Sample>(&self, service: &str, from: ProducerKind) -> Result<Latest<T>> {
         Ok(Latest {
-            inbox: Inbox::new(self.node, service, Qos::CONTROL)?.only_from(from),
+            inbox: Inbox::new(self.node, service, Qos::of(self.names, service))?.only_from(from),
             rejected: Rc::clone(&self.rejected),
             counted: 0,
         })
@@ -246,7 +276,8 @@ pub fn run<T: Task>(args: &ProcessArgs, config: T::Config, standby: bool) -> Res
     } = Process::start(args, &node_name, T::KIND)?;
     let names = domain.names();
     let (input_service, from) = T::input(names);
-    let inputs = Inbox::<T::Input>::new(&node, &input_service, Qos::CONTROL)?.only_from(from);
+    let input_qos = Qos::of(names, &input_service).with_buffer(Qos::CONTROL.buffer);
+    let inputs = Inbox::<T::Input>::new(&node, &input_service, input_qos)?.only_from(from);
     let outputs = Outbox::<T::Output>::new(&node, &T::output(names), Qos::CONTROL, me)?;
     let mut faults = Faults::new(&node, names, me, args.mode)?;
     let controls = match T::ACTIVE_OF {
@@ -284,12 +315,9 @@ pub fn run<T: Task>(args: &ProcessArgs, config: T::Config, standby: bool) -> Res
     status.set_state(ProcessState::Ready)?;
     // False on a termination request; an interrupt (another signal, e.g. SIGCONT after a
     // stall) is no reason to stop.
-    let wait = |status: &mut crate::StatusReporter| -> Result<bool> {
+    let wait = |status: &mut crate::StatusReporter, timeout| -> Result<bool> {
         let woke = waitset
-            .wait_and_process_once_with_timeout(
-                |_| CallbackProgression::Continue,
-                crate::WAIT_SLICE,
-            )
+            .wait_and_process_once_with_timeout(|_| CallbackProgression::Continue, timeout)
             .map_err(|e| anyhow::anyhow!("{e:?}"))?;
         status.idle()?;
         Ok(woke != WaitSetRunResult::TerminationRequest)
@@ -302,12 +330,18 @@ pub fn run<T: Task>(args: &ProcessArgs, config: T::Config, standby: bool) -> Res
                     gate.offer(c);
                 }
             }
+            task.standby(&setup, gate.named())?;
         }
         task.poll()
     };
+    let mut last_valid_at = Instant::now();
 
     loop {
-        if !wait(&mut status)? {
+        let timeout = match task.silence() {
+            Some(after) if !lockstep => after,
+            _ => crate::WAIT_SLICE,
+        };
+        if !wait(&mut status, timeout)? {
             return Ok(());
         }
         inputs.clear_events();
@@ -318,12 +352,35 @@ pub fn run<T: Task>(args: &ProcessArgs, config: T::Config, standby: bool) -> Res
         // Lockstep: every input in order (a due tick gets an output or a withheld marker);
         // realtime: the newest valid one.
         let mut published = false;
-        for r in inputs.pending(lockstep)? {
+        let mut pending = Vec::new();
+        let mut outs = Vec::new();
+        while let Some(r) = inputs.receive()? {
+            match r {
+                Received::Rejected(None) => {}
+                _ if lockstep => pending.push(r),
+                Received::Valid(i) if task.accepts(&i) => pending = vec![r],
+                _ => {}
+            }
+        }
+        let mut silent = None;
+        if pending.is_empty() && !lockstep {
+            // Nothing valid for a while: bridge the gap (a wake-up by refused inputs alone is
+            // no gap).
+            if task
+                .silence()
+                .is_some_and(|after| last_valid_at.elapsed() >= after)
+            {
+                silent = task.on_silence();
+            }
+        } else if !lockstep {
+            last_valid_at = Instant::now();
+        }
+        for r in pending {
             let out = match r {
                 Received::Valid(input) if schedule.due(input.header().tick) => {
                     let tick = input.header().tick;
                     while lockstep && !task.ready(tick, &gate.control_at(tick)) {
-                        if !wait(&mut status)? {
+                        if !wait(&mut status, crate::WAIT_SLICE)? {
                             return Ok(());
                         }
                         take_in(&mut task, &mut gate)?;
@@ -333,14 +390,19 @@ pub fn run<T: Task>(args: &ProcessArgs, config: T::Config, standby: bool) -> Res
                         control: gate.control_at(tick),
                         ..schedule.take(tick)
                     };
-                    let Some(mut out) = task.step(&input, due) else {
-                        continue;
-                    };
-                    let h = *out.header();
-                    *out.header_mut() = outputs.header(h.tick, h.sim_time_s, h.inputs);
-                    out.header_mut()
-                        .set_compute_ns(started.elapsed().as_nanos() as u64);
-                    Output::Sample(out)
+                    match task.step(&input, due) {
+                        Some(mut out) => {
+                            let h = *out.header();
+                            *out.header_mut() = outputs.header(h.tick, h.sim_time_s, h.inputs);
+                            out.header_mut()
+                                .set_compute_ns(started.elapsed().as_nanos() as u64);
+                            Output::Sample(out)
+                        }
+                        None if lockstep => {
+                            Output::Withheld(withheld_header(&outputs, input.header()))
+                        }
+                        None => continue,
+                    }
                 }
                 // Lockstep, a due tick without a usable input: the consumers waiting for this
                 // tick learn that nothing comes.
@@ -349,6 +411,14 @@ pub fn run<T: Task>(args: &ProcessArgs, config: T::Config, standby: bool) -> Res
                 }
                 _ => continue,
             };
+            outs.push(out);
+        }
+        if let Some(mut out) = silent {
+            let h = *out.header();
+            *out.header_mut() = outputs.header(h.tick, h.sim_time_s, h.inputs);
+            outs.push(Output::Sample(out));
+        }
+        for out in outs {
             let h = *out.header();
             if let Some(out) = gate.route(out) {
                 faults.publish_output(&outputs, out)?;
@@ -364,7 +434,8 @@ pub fn run<T: Task>(args: &ProcessArgs, config: T::Config, standby: bool) -> Res
         let rejected = inputs.rejected()
             + side_rejected.get()
             + sides.iter().map(|s| s.rejected()).sum::<u64>()
-            + controls.as_ref().map_or(0, |c| c.rejected());
+            + controls.as_ref().map_or(0, |c| c.rejected())
+            + task.rejected();
         status.set_input_counters(rejected, task.late());
     }
 }
