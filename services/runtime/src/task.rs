@@ -96,6 +96,11 @@ pub trait Task: Sized {
     /// task's, the rest is stamped at publish. `None`: nothing usable for this tick (lockstep:
     /// a withheld marker goes out).
     fn step(&mut self, input: &Self::Input, due: Due) -> Option<Self::Output>;
+    /// The compute time of up to two stages of the last step timed apart (the leg test's two
+    /// laws), ns: the heartbeat's `stage_*_compute_ns`.
+    fn stage_ns(&self) -> Option<[u64; 2]> {
+        None
+    }
     /// Inputs it found too old to use so far (the heartbeat's `late_samples`).
     fn late(&self) -> u64 {
         0
@@ -390,7 +395,12 @@ pub fn run<T: Task>(args: &ProcessArgs, config: T::Config, standby: bool) -> Res
                         control: gate.control_at(tick),
                         ..schedule.take(tick)
                     };
-                    match task.step(&input, due) {
+                    let stepped = task.step(&input, due);
+                    if let Some(ns) = task.stage_ns() {
+                        status.stage(0, ns[0]);
+                        status.stage(1, ns[1]);
+                    }
+                    match stepped {
                         Some(mut out) => {
                             let h = *out.header();
                             *out.header_mut() = outputs.header(h.tick, h.sim_time_s, h.inputs);

@@ -289,6 +289,97 @@ pub fn hold_torques(
     std::array::from_fn(|i| gains.kp_nm_rad * (q_ref[i] - q[i]) - gains.kd_nms_rad * qd[i])
 }
 
+/// The leg test's controller, one estimate at a time: the VMC leg's and the ID leg's torques,
+/// each law timed as its own stage, the other legs held at home. No IPC.
+pub struct LegTestNode {
+    cfg: LegTestConfig,
+    kin: robot_model::Kinematics,
+    id_dynamics: LegDynamics,
+    /// Every leg's home joint angles, rad.
+    home_q: [f64; JOINTS_PER_LEG],
+    torque_limit_nm: f64,
+    /// The compute time of the two laws of the last step, ns.
+    stage_ns: [u64; 2],
+}
+
+fn leg_slice(x: &[f64; shm_types::NUM_JOINTS], leg: Leg) -> [f64; JOINTS_PER_LEG] {
+    std::array::from_fn(|j| x[shm_types::joint_index(leg, j)])
+}
+
+impl LegTestNode {
+    pub fn new(cfg: LegTestConfig, robot: &RobotDescription) -> Self {
+        Self {
+            kin: robot_model::Kinematics::new(robot),
+            id_dynamics: LegDynamics::new(robot, cfg.id_leg),
+            home_q: robot.home.q_rad,
+            torque_limit_nm: robot.joints.torque_limit_nm,
+            cfg,
+            stage_ns: [0; 2],
+        }
+    }
+
+    /// The torques for the joint state `q`, `qd` at sim time `t_s`, contract joint order.
+    pub fn torques(
+        &mut self,
+        q: &[f64; shm_types::NUM_JOINTS],
+        qd: &[f64; shm_types::NUM_JOINTS],
+        t_s: f64,
+    ) -> [f64; shm_types::NUM_JOINTS] {
+        let cfg = &self.cfg;
+        let gravity = Vector3::new(0.0, 0.0, -shm_types::GRAVITY_MPS2);
+        let mut torque_nm = [0.0; shm_types::NUM_JOINTS];
+        for leg in Leg::ALL {
+            let tau = hold_torques(
+                &cfg.file.hold,
+                &self.home_q,
+                &leg_slice(q, leg),
+                &leg_slice(qd, leg),
+            );
+            for j in 0..JOINTS_PER_LEG {
+                torque_nm[shm_types::joint_index(leg, j)] = tau[j];
+            }
+        }
+        let home_foot = |leg: Leg| self.kin.leg(leg).foot_from_hip(&self.home_q);
+        let (vmc_leg, id_leg) = (cfg.vmc_leg, cfg.id_leg);
+        let started = std::time::Instant::now();
+        let target = gait_target(&cfg.gait, home_foot(vmc_leg), t_s);
+        let tau_vmc = vmc_torques(
+            &cfg.vmc,
+            self.kin.leg(vmc_leg),
+            &target,
+            &leg_slice(q, vmc_leg),
+            &leg_slice(qd, vmc_leg),
+        );
+        let vmc_ns = started.elapsed().as_nanos() as u64;
+        let started = std::time::Instant::now();
+        let target = gait_target(&cfg.gait, home_foot(id_leg), t_s);
+        // A target without a joint solution: the leg holds home.
+        let tau_id = id_torques(
+            &cfg.file.id,
+            self.kin.leg(id_leg),
+            &self.id_dynamics,
+            &target,
+            &leg_slice(q, id_leg),
+            &leg_slice(qd, id_leg),
+            gravity,
+        );
+        self.stage_ns = [vmc_ns, started.elapsed().as_nanos() as u64];
+        let limit = self.torque_limit_nm;
+        for j in 0..JOINTS_PER_LEG {
+            torque_nm[shm_types::joint_index(vmc_leg, j)] = tau_vmc[j].clamp(-limit, limit);
+            if let Some(tau) = tau_id {
+                torque_nm[shm_types::joint_index(id_leg, j)] = tau[j].clamp(-limit, limit);
+            }
+        }
+        torque_nm
+    }
+
+    /// The compute time of the VMC law and of the ID law in the last step, ns.
+    pub fn stage_ns(&self) -> [u64; 2] {
+        self.stage_ns
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -432,5 +523,27 @@ mod tests {
         for (i, a) in qdd.iter().enumerate() {
             assert!(((ahead.1[i] - behind.1[i]) / (2.0 * h) - a).abs() < 1e-3);
         }
+    }
+
+    #[test]
+    fn the_legs_not_under_test_hold_home_and_every_torque_is_within_the_limit() {
+        let root = Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/../.."));
+        let cfg = LegTestConfig::load(&root.join("configs/controllers/leg_vmc_vs_id.ron")).unwrap();
+        let robot = robot();
+        let (vmc_leg, id_leg) = (cfg.vmc_leg, cfg.id_leg);
+        let mut node = LegTestNode::new(cfg, &robot);
+        let q = std::array::from_fn(|i| robot.home.q_rad[i % JOINTS_PER_LEG]);
+        let tau = node.torques(&q, &[0.0; shm_types::NUM_JOINTS], 0.3);
+        for leg in Leg::ALL
+            .into_iter()
+            .filter(|l| *l != vmc_leg && *l != id_leg)
+        {
+            for j in 0..JOINTS_PER_LEG {
+                assert_eq!(tau[shm_types::joint_index(leg, j)], 0.0, "{leg:?} at home");
+            }
+        }
+        let limit = robot.joints.torque_limit_nm;
+        assert!(tau.iter().all(|t| t.abs() <= limit), "{tau:?}");
+        assert!(tau.iter().any(|t| *t != 0.0), "the legs under test act");
     }
 }
