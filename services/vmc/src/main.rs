@@ -122,7 +122,7 @@ impl Task for LegTest {
     fn facts(cfg: &Self::Config) -> runtime::ConfigFacts {
         runtime::ConfigFacts {
             leg_test: Some(runtime::check::LegTestFacts {
-                gait: cfg.gait.clone(),
+                gait: cfg.gait,
                 vmc_leg: cfg.vmc_leg.name().to_owned(),
                 id_leg: cfg.id_leg.name().to_owned(),
             }),
