@@ -82,12 +82,10 @@ fn a_swap_to_a_planner_that_never_becomes_ready_is_rolled_back() {
     assert!(!ok && text.contains("refused"), "{text}");
     // A third-party candidate checks its own config (`--check-config`): it refuses this one,
     // and the swap is refused before anything starts, with the checker's message.
-    let picky = temp_file(
+    let picky = executable_file(
         "picky_planner.sh",
         "#!/bin/sh\nif [ \"$1\" = --check-config ]; then\n  echo \"$2:1:1: cruise_mps: must be at most 1.5\" >&2\n  exit 2\nfi\nexec sleep 600\n",
     );
-    use std::os::unix::fs::PermissionsExt;
-    std::fs::set_permissions(&*picky, std::fs::Permissions::from_mode(0o755)).unwrap();
     let (ok, text) = bg.ctl(&[
         "swap",
         "planner",
@@ -281,36 +279,20 @@ fn a_wrapper_script_that_forks_its_process_is_seen_ready() {
     // not an exec) and passes a SIGTERM on: the status comes from the child's pid, not the
     // script's. Readiness goes by the identity on the bus (planner, instance 0).
     let planner = bin_dir().join("planner");
-    let script = temp_file(
+    let script = executable_file(
         "forking_planner.sh",
         &format!(
             "#!/bin/sh\n\"{}\" \"$@\" &\nchild=$!\ntrap 'kill -TERM $child' TERM INT\nwait $child\nwait $child\n",
             planner.display()
         ),
     );
-    use std::os::unix::fs::PermissionsExt;
-    std::fs::set_permissions(&*script, std::fs::Permissions::from_mode(0o755)).unwrap();
-    let c = root().join("configs");
-    let launch = format!(
-        r#"Launch(
-    name: "forking_planner",
-    robot: "{robot}",
-    scenario: "{scenario}",
-    mode: Lockstep,
-    ready_timeout_s: 10.0,
-    processes: [
-        (name: "estimator", config: Some("{ctrl}/estimator.ron")),
-        (name: "planner", command: Some("{script}"), config: Some("{ctrl}/planner.ron")),
-        (name: "vmc", config: Some("{ctrl}/vmc.ron")),
-        (name: "sim"),
-    ],
-)"#,
-        robot = c.join("robots/a1.ron").display(),
-        scenario = c.join("scenarios/stand.ron").display(),
-        ctrl = c.join("controllers").display(),
-        script = script.display(),
+    let command = format!("command: Some(\"{}\")", script.display());
+    let path = stack_launch(
+        "forking_planner",
+        "stand.ron",
+        &command,
+        "ready_timeout_s: 10.0,",
     );
-    let path = temp_file("forking_planner.ron", &launch);
     let run = run_launch(path.to_str().unwrap(), "fork", &[]);
     assert!(run.output.status.success(), "{}", run.stderr());
     let s = run.summary();

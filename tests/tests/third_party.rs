@@ -211,7 +211,7 @@ fn every_python_struct_has_the_layout_rust_compiles() {
 /// at start-up and follows its prose. Swapped into the trot, it drives it.
 #[test]
 fn a_planner_written_from_the_contract_doc_alone_is_swapped_in_and_drives_the_trot() {
-    let wrapper = temp_file(
+    let wrapper = executable_file(
         "doc_planner.sh",
         &format!(
             "#!/bin/sh\nexec \"{}\" \"{}\" \"$@\"\n",
@@ -219,36 +219,16 @@ fn a_planner_written_from_the_contract_doc_alone_is_swapped_in_and_drives_the_tr
             root().join("tests/fixtures/doc_planner.py").display()
         ),
     );
-    use std::os::unix::fs::PermissionsExt;
-    std::fs::set_permissions(&*wrapper, std::fs::Permissions::from_mode(0o755)).unwrap();
     let config = temp_file(
         "doc_planner.json",
         r#"{"forward_mps": 0.25, "rate_hz": 50}"#,
     );
-    let c = root().join("configs");
-    let launch = temp_file(
-        "doc_planner.ron",
-        &format!(
-            r#"Launch(
-    name: "doc_planner",
-    robot: "{robot}",
-    scenario: "{scenario}",
-    mode: Lockstep,
-    processes: [
-        (name: "estimator", config: Some("{ctrl}/estimator.ron")),
-        (name: "planner", config: Some("{ctrl}/planner.ron")),
-        (name: "vmc", config: Some("{ctrl}/vmc.ron")),
-        (name: "sim"),
-    ],
-    swaps: [(at_s: 10.0, process: "planner", command: Some("{wrapper}"), config: "{config}")],
-)"#,
-            robot = c.join("robots/a1.ron").display(),
-            scenario = c.join("scenarios/trot_30s.ron").display(),
-            ctrl = c.join("controllers").display(),
-            wrapper = wrapper.display(),
-            config = config.display(),
-        ),
+    let swaps = format!(
+        r#"swaps: [(at_s: 10.0, process: "planner", command: Some("{}"), config: "{}")],"#,
+        wrapper.display(),
+        config.display()
     );
+    let launch = stack_launch("doc_planner", "trot_30s.ron", "", &swaps);
     let run = run_launch(launch.to_str().expect("utf-8 path"), "docplanner", &[]);
     assert!(run.output.status.success(), "{}", run.stderr());
     let s = run.summary();

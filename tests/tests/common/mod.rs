@@ -357,3 +357,38 @@ pub fn python() -> PathBuf {
     );
     p
 }
+
+/// An executable script of the test's own (removed with its folder).
+pub fn executable_file(name: &str, text: &str) -> TempFile {
+    use std::os::unix::fs::PermissionsExt;
+    let f = temp_file(name, text);
+    std::fs::set_permissions(&*f, std::fs::Permissions::from_mode(0o755)).expect("chmod");
+    f
+}
+
+/// A lockstep launch file of the project's stack on `scenario` (under configs/scenarios/),
+/// every path absolute: `planner` is the planner entry's fields after its name and config
+/// (e.g. `command: Some("…")`), `extra` more of the launch file's fields (`swaps: […],`).
+pub fn stack_launch(name: &str, scenario: &str, planner: &str, extra: &str) -> TempFile {
+    let c = root().join("configs");
+    let ctrl = c.join("controllers");
+    let text = format!(
+        r#"Launch(
+    name: "{name}",
+    robot: "{robot}",
+    scenario: "{scenario}",
+    mode: Lockstep,
+    {extra}
+    processes: [
+        (name: "estimator", config: Some("{ctrl}/estimator.ron")),
+        (name: "planner", config: Some("{ctrl}/planner.ron"), {planner}),
+        (name: "vmc", config: Some("{ctrl}/vmc.ron")),
+        (name: "sim"),
+    ],
+)"#,
+        robot = c.join("robots/a1.ron").display(),
+        scenario = c.join("scenarios").join(scenario).display(),
+        ctrl = ctrl.display(),
+    );
+    temp_file(&format!("{name}.ron"), &text)
+}
