@@ -16,10 +16,11 @@ use runtime::ports::Qos;
 use runtime::{ClockMode, Inbox, Outbox, Process, ProcessArgs, Received, StatusReporter};
 use scenario::Scenario;
 use shm_types::{
-    Control, ControlLatch, ControlMode, GroundTruth, JointCommand, LockstepRelease, ProcessState,
-    ProducerKind, Provenance, SensorSample, TerrainPatch, WireEnum,
+    Control, ControlLatch, GroundTruth, JointCommand, LockstepRelease, ProcessState, ProducerKind,
+    Provenance, SensorSample, TerrainPatch,
 };
 use sim::Simulation;
+use sim::commands::{CommandPicker, TickCommand};
 
 #[derive(Parser, Debug)]
 #[command(about = "The simulated quadruped (rapier3d), torque-driven, with sensors.")]
@@ -120,9 +121,7 @@ fn run(cli: Cli) -> Result<()> {
 
     let mut gate = CommandGate {
         inbox: &ports.commands,
-        limit_nm: robot.joints.torque_limit_nm,
-        over_limit: 0,
-        late: None,
+        picker: CommandPicker::new(robot.joints.torque_limit_nm),
     };
     let mut sim = Simulation::new(&robot, &scenario);
     ports.status.set_state(ProcessState::Ready)?;
@@ -238,72 +237,29 @@ enum Wait<T> {
     Terminate,
 }
 
-/// What the commands pending said about one tick.
-struct TickCommand {
-    /// The torques and the command's publish stamp.
-    command: Option<(Torques, u64)>,
-    /// The VMC has done the tick: a command, a withheld marker, or a refused command.
-    done: bool,
-}
-
-/// Takes in commands: a command beyond the drives' torque limit is refused (counted), not
-/// saturated — a controller saturates its own output, so such a command is a faulty sample.
+/// The commands' inbox and the choice of each tick's command ([`sim::commands`]).
 struct CommandGate<'a> {
     inbox: &'a Inbox<JointCommand>,
-    limit_nm: f64,
-    over_limit: u64,
-    /// The newest command that came after its own tick had passed: what a drive would apply
-    /// next (the controller is alive, just late).
-    late: Option<(u64, Torques)>,
+    picker: CommandPicker,
 }
 
 impl CommandGate<'_> {
     fn rejected(&self) -> u64 {
-        self.inbox.rejected() + self.over_limit
+        self.inbox.rejected() + self.picker.over_limit()
     }
 
-    /// The newest late command, if it is at most `max_age` ticks older than `k`.
     fn take_late(&mut self, k: u64, max_age: u64) -> Option<Torques> {
-        self.late
-            .take()
-            .filter(|(t, _)| k.saturating_sub(*t) <= max_age)
-            .map(|(_, torques)| torques)
+        self.picker.take_late(k, max_age)
     }
 
-    /// The valid command for tick `k` among those pending, if it is there, and whether the
-    /// VMC has done tick `k`.
+    /// The valid command for tick `k` among those pending, and whether the VMC has done it.
     fn for_tick(&mut self, k: u64) -> Result<TickCommand> {
         self.inbox.clear_events();
-        let mut found = TickCommand {
-            command: None,
-            done: false,
-        };
-        while let Some(received) = self.inbox.receive()? {
-            if received.done_tick() == Some(k) {
-                found.done = true;
-            }
-            let Received::Valid(c) = received else {
-                continue;
-            };
-            if c.torque_nm.iter().any(|t| t.abs() > self.limit_nm) {
-                self.over_limit += 1;
-                continue;
-            }
-            if ControlMode::from_wire(c.mode).is_none() {
-                continue;
-            }
-            if c.header.tick < k && self.late.is_none_or(|(t, _)| c.header.tick > t) {
-                self.late = Some((c.header.tick, c.torque_nm));
-            }
-            if c.header.tick == k {
-                found.command = Some((c.torque_nm, c.header.stamp_ns));
-            }
+        let mut received = Vec::new();
+        while let Some(r) = self.inbox.receive()? {
+            received.push(r);
         }
-        if found.command.is_some() {
-            // Older late commands are superseded by the one for this tick.
-            self.late = None;
-        }
-        Ok(found)
+        Ok(self.picker.for_tick(k, received))
     }
 }
 
