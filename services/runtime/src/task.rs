@@ -283,7 +283,9 @@ pub fn run<T: Task>(args: &ProcessArgs, config: T::Config, standby: bool) -> Res
     let (input_service, from) = T::input(names);
     let input_qos = Qos::of(names, &input_service).with_buffer(Qos::CONTROL.buffer);
     let inputs = Inbox::<T::Input>::new(&node, &input_service, input_qos)?.only_from(from);
-    let outputs = Outbox::<T::Output>::new(&node, &T::output(names), Qos::CONTROL, me)?;
+    let output_service = T::output(names);
+    let outputs =
+        Outbox::<T::Output>::new(&node, &output_service, Qos::of(names, &output_service), me)?;
     let mut faults = Faults::new(&node, names, me, args.mode)?;
     let controls = match T::ACTIVE_OF {
         Some(_) => Some(
