@@ -12,7 +12,6 @@
 //! - a joint torque on a multibody is exact as an equal and opposite `add_torque` pair on the two
 //!   links it joins.
 
-pub mod commands;
 pub mod drives;
 pub mod mjcf;
 mod noise;

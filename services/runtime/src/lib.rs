@@ -8,11 +8,13 @@
 
 pub mod args;
 pub mod check;
+pub mod commands;
 pub mod domain;
 pub mod faults;
 pub mod ports;
 pub mod process;
 pub mod realtime;
+pub mod source;
 pub mod standby;
 pub mod status;
 pub mod task;

@@ -1,12 +1,14 @@
-//! Which command the drives apply at a tick, from the commands received: a command beyond the
-//! drives' torque limit is refused (counted), not saturated — a controller saturates its own
-//! output, so such a command is a faulty sample. No IPC: received samples in, the tick's
-//! command out.
+//! Which command a source's drives apply at a tick, from the commands received: a command
+//! beyond the drives' torque limit is refused (counted), not saturated — a controller saturates
+//! its own output, so such a command is a faulty sample. No IPC: received samples in, the
+//! tick's command out.
 
-use runtime::Received;
-use shm_types::{ControlMode, JointCommand, WireEnum};
+use shm_types::{ControlMode, JointCommand, NUM_JOINTS, WireEnum};
 
-use crate::Torques;
+use crate::Received;
+
+/// Joint torques, N·m, contract joint order.
+pub type Torques = [f64; NUM_JOINTS];
 
 /// What the commands received said about one tick.
 #[derive(Clone, Copy, Debug, PartialEq)]

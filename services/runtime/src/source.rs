@@ -1,0 +1,342 @@
+//! The loop of the process that owns the clock (the sim, or a robot's hardware driver), written
+//! once: a [`Source`] publishes the samples of its tick and steps with the tick's command;
+//! [`main`] does the rest — in lockstep it waits for the supervisor's clock gate and for the
+//! tick's command (for as long as the VMC and the estimator are up), in real time it keeps an
+//! absolute wall-clock schedule (an overrun slips it) and applies the newest command.
+
+use std::time::Duration;
+
+use anyhow::{Context, Result};
+use clap::Parser;
+use iceoryx2::node::NodeWaitFailure;
+use iceoryx2::prelude::*;
+use iceoryx2::waitset::WaitSetRunResult;
+use shm_types::{
+    Control, ControlLatch, JointCommand, LockstepRelease, ProcessState, ProducerKind, ServiceNames,
+};
+
+use crate::commands::{CommandPicker, TickCommand, Torques};
+use crate::ports::Qos;
+use crate::{ClockMode, Inbox, Process, ProcessArgs, Received, StatusReporter};
+
+/// What a source is opened with.
+pub struct SourceSetup<'a> {
+    pub args: &'a ProcessArgs,
+    pub scenario: &'a scenario::Scenario,
+    pub node: &'a Node<ipc::Service>,
+    pub names: &'a ServiceNames,
+    pub me: shm_types::ProducerId,
+}
+
+/// The tick's command as the source applies it.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Command {
+    /// The command of this tick and its publish stamp; none: it did not come (in time).
+    pub fresh: Option<(Torques, u64)>,
+    /// Real time only: the newest command that came after its own tick (a live but late
+    /// controller), at most `hold_ticks` old.
+    pub late: Option<Torques>,
+    /// CLOCK_MONOTONIC when the step began, ns.
+    pub step_at_ns: u64,
+}
+
+/// The process that owns the clock.
+pub trait Source: Sized {
+    fn open(setup: &SourceSetup) -> Result<Self>;
+    /// The tick about to be published, and its sim time, s.
+    fn tick(&self) -> u64;
+    fn time_s(&self) -> f64;
+    /// The run's last tick: once it is published the source has finished.
+    fn last_tick(&self) -> u64;
+    /// The drives' torque limit, N·m: a command beyond it is refused.
+    fn torque_limit_nm(&self) -> f64;
+    /// How old a late command may be to be applied, ticks (the watchdog's window).
+    fn hold_ticks(&self) -> u64;
+    /// Publishes the samples of the current tick.
+    fn publish(&mut self) -> Result<()>;
+    /// Steps with the tick's command; the compute time of the cycle, ns.
+    fn step(&mut self, command: Command) -> u64;
+}
+
+/// The command line of a source.
+#[derive(Parser, Debug)]
+struct Cli {
+    #[command(flatten)]
+    common: ProcessArgs,
+}
+
+/// The `main` of a source's process (see [`crate::process_main`]).
+pub fn main<S: Source>() -> std::process::ExitCode {
+    crate::process_main(ProducerKind::Sim.process_name(), || {
+        run::<S>(&Cli::parse().common)
+    })
+}
+
+/// Lockstep's inputs from the supervisor: the clock gate and the control (which stages are
+/// down).
+struct LockstepPorts {
+    release: Inbox<LockstepRelease>,
+    controls: Inbox<Control>,
+}
+
+struct Lockstep<'a> {
+    ports: &'a LockstepPorts,
+    through_tick: Option<u64>,
+    control: ControlLatch,
+}
+
+impl Lockstep<'_> {
+    fn take_in(&mut self) -> Result<()> {
+        let p = self.ports;
+        p.release.clear_events();
+        p.controls.clear_events();
+        if let Some(r) = p.release.latest()? {
+            self.through_tick = Some(r.through_tick);
+        }
+        while let Some(c) = p.controls.receive()? {
+            if let Received::Valid(c) = c {
+                self.control.offer(c);
+            }
+        }
+        Ok(())
+    }
+
+    /// Whether a command is coming for `tick`: the VMC and the estimate it needs are up.
+    fn expects_command(&mut self, tick: u64) -> bool {
+        let c = self.control.for_tick(tick);
+        !c.is_down(ProducerKind::Vmc) && !c.is_down(ProducerKind::Estimator)
+    }
+}
+
+/// The commands' inbox and the choice of each tick's command.
+struct CommandGate<'a> {
+    inbox: &'a Inbox<JointCommand>,
+    picker: CommandPicker,
+}
+
+impl CommandGate<'_> {
+    fn rejected(&self) -> u64 {
+        self.inbox.rejected() + self.picker.over_limit()
+    }
+
+    fn for_tick(&mut self, k: u64) -> Result<TickCommand> {
+        self.inbox.clear_events();
+        let mut received = Vec::new();
+        while let Some(r) = self.inbox.receive()? {
+            received.push(r);
+        }
+        Ok(self.picker.for_tick(k, received))
+    }
+}
+
+/// Runs a source until a termination signal.
+pub fn run<S: Source>(args: &ProcessArgs) -> Result<()> {
+    let scenario = scenario::Scenario::load(&args.scenario)?;
+    let Process {
+        mut status,
+        me,
+        node,
+        domain,
+    } = Process::start(args, ProducerKind::Sim.process_name(), ProducerKind::Sim)?;
+    let names = domain.names();
+    let mut source = S::open(&SourceSetup {
+        args,
+        scenario: &scenario,
+        node: &node,
+        names,
+        me,
+    })?;
+    let commands = Inbox::new(&node, &names.command(), Qos::of(names, &names.command()))?
+        .only_from(ProducerKind::Vmc);
+    let mut gate = CommandGate {
+        inbox: &commands,
+        picker: CommandPicker::new(source.torque_limit_nm()),
+    };
+    let lockstep_ports = match args.mode {
+        ClockMode::Lockstep => Some(LockstepPorts {
+            release: Inbox::new(&node, &names.lockstep(), Qos::CONTROL)?
+                .only_from(ProducerKind::Supervisor),
+            controls: Inbox::new(&node, &names.control(), Qos::CONTROL)?
+                .only_from(ProducerKind::Supervisor),
+        }),
+        ClockMode::Realtime => None,
+    };
+    let waitset = crate::waitset()?;
+    let _guard = crate::attach(&waitset, &commands)?;
+    let _lockstep_guards = match &lockstep_ports {
+        Some(l) => Some((
+            crate::attach(&waitset, &l.release)?,
+            crate::attach(&waitset, &l.controls)?,
+        )),
+        None => None,
+    };
+    let mut lockstep = lockstep_ports.as_ref().map(|ports| Lockstep {
+        ports,
+        through_tick: None,
+        control: ControlLatch::default(),
+    });
+    status.set_state(ProcessState::Ready)?;
+
+    let period_ns = (scenario.sim.dt_s * 1e9) as u64;
+    // Realtime: the wall-clock instant the next step is due. A step that overran a whole period
+    // slips the clock instead of catching up in a burst of back-to-back steps (which, at the
+    // sim's priority, would starve the stack of the CPU while the robot runs blind).
+    let mut due_ns = shm_types::monotonic_ns() + period_ns;
+    let mut slips: u64 = 0;
+    let mut late: u64 = 0;
+    loop {
+        let k = source.tick();
+        let t = source.time_s();
+        if let Some(l) = lockstep.as_mut()
+            && let Wait::Terminate = released(&waitset, l, k, &mut status)?
+        {
+            return Ok(());
+        }
+        source.publish()?;
+        if k >= source.last_tick() {
+            status.set_state(ProcessState::Finished)?;
+            tracing::info!("sim: scenario done at tick {k}; waiting to be stopped");
+            wait_for_termination(&node);
+            return Ok(());
+        }
+        let fresh = match lockstep.as_mut() {
+            Some(l) => match command_lockstep(&waitset, &mut gate, l, k, &mut status)? {
+                Wait::Terminate => return Ok(()),
+                Wait::Done(c) => c,
+            },
+            None => {
+                sleep_until_ns(due_ns);
+                due_ns += period_ns;
+                let now = shm_types::monotonic_ns();
+                if now > due_ns {
+                    slips += 1;
+                    tracing::debug!(
+                        "sim: tick {k} overran by {} µs; clock slipped",
+                        (now - due_ns) / 1000
+                    );
+                    due_ns = now + period_ns;
+                }
+                if terminating(&node) {
+                    return Ok(());
+                }
+                gate.for_tick(k)?.command
+            }
+        };
+        if fresh.is_none() {
+            late += 1;
+        }
+        // Realtime: a command that came after its tick still shows a live controller: it is
+        // applied (held, counted late) and keeps the watchdog off. Lockstep has no lag (the sim
+        // waits), so an older command there is only stale.
+        let late_command = match (fresh, &lockstep) {
+            (None, None) => gate.picker.take_late(k, source.hold_ticks()),
+            _ => None,
+        };
+        let cycle_ns = source.step(Command {
+            fresh,
+            late: late_command,
+            step_at_ns: shm_types::monotonic_ns(),
+        });
+        status.set_input_counters(gate.rejected(), late);
+        status.set_overruns(slips);
+        status.cycle(k, t, cycle_ns)?;
+    }
+}
+
+/// How a lockstep wait ended.
+enum Wait<T> {
+    Done(T),
+    Terminate,
+}
+
+/// One bounded wait of the WaitSet; `Terminate` on SIGTERM/SIGINT (another signal, e.g. SIGCONT
+/// after a stall, is not a reason to stop). A process waiting here is alive: it reports so.
+fn wait_once(waitset: &WaitSet<ipc::Service>, status: &mut StatusReporter) -> Result<Wait<()>> {
+    let woke = waitset
+        .wait_and_process_once_with_timeout(|_| CallbackProgression::Continue, crate::WAIT_SLICE)
+        .map_err(|e| anyhow::anyhow!("{e:?}"))
+        .context("waiting in lockstep")?;
+    status.idle()?;
+    Ok(match woke {
+        WaitSetRunResult::TerminationRequest => Wait::Terminate,
+        _ => Wait::Done(()),
+    })
+}
+
+/// Lockstep: waits until the supervisor releases tick `k` (it holds the clock to take every
+/// sample in, or to act between two ticks). No timeout: a stalled supervisor stalls the run.
+fn released(
+    waitset: &WaitSet<ipc::Service>,
+    l: &mut Lockstep,
+    k: u64,
+    status: &mut StatusReporter,
+) -> Result<Wait<()>> {
+    loop {
+        l.take_in()?;
+        if l.through_tick.is_some_and(|t| t >= k) {
+            return Ok(Wait::Done(()));
+        }
+        if let Wait::Terminate = wait_once(waitset, status)? {
+            return Ok(Wait::Terminate);
+        }
+    }
+}
+
+/// Lockstep: waits until the VMC has done tick `k`, for as long as it and the estimator are up
+/// (the supervisor says when one is down: its pidfd, not a clock). No timeout: a stall of any
+/// process stalls the run and changes nothing in it.
+fn command_lockstep(
+    waitset: &WaitSet<ipc::Service>,
+    commands: &mut CommandGate,
+    l: &mut Lockstep,
+    k: u64,
+    status: &mut StatusReporter,
+) -> Result<Wait<Option<(Torques, u64)>>> {
+    loop {
+        let tick = commands.for_tick(k)?;
+        if tick.command.is_some() || tick.done {
+            return Ok(Wait::Done(tick.command));
+        }
+        l.take_in()?;
+        if !l.expects_command(k) {
+            return Ok(Wait::Done(None));
+        }
+        if let Wait::Terminate = wait_once(waitset, status)? {
+            return Ok(Wait::Terminate);
+        }
+    }
+}
+
+/// Sleeps until CLOCK_MONOTONIC reaches `deadline_ns` (absolute, so periods do not drift).
+fn sleep_until_ns(deadline_ns: u64) {
+    let ts = libc::timespec {
+        tv_sec: (deadline_ns / 1_000_000_000) as libc::time_t,
+        tv_nsec: (deadline_ns % 1_000_000_000) as libc::c_long,
+    };
+    // SAFETY: valid timespec pointer; a null remainder is allowed with TIMER_ABSTIME.
+    unsafe {
+        libc::clock_nanosleep(
+            libc::CLOCK_MONOTONIC,
+            libc::TIMER_ABSTIME,
+            &ts,
+            std::ptr::null_mut(),
+        );
+    }
+}
+
+/// Holds the finished scenario until SIGTERM/SIGINT.
+fn wait_for_termination(node: &Node<ipc::Service>) {
+    while !matches!(
+        node.wait(Duration::from_millis(50)),
+        Err(NodeWaitFailure::TerminationRequest)
+    ) {}
+}
+
+/// Whether SIGTERM/SIGINT asked the process to end (another signal, e.g. SIGCONT after a
+/// stall, is not a reason to stop).
+fn terminating(node: &Node<ipc::Service>) -> bool {
+    matches!(
+        node.wait(Duration::ZERO),
+        Err(NodeWaitFailure::TerminationRequest)
+    )
+}
