@@ -32,6 +32,17 @@ fn rust_planner() -> Candidate {
     }
 }
 
+/// The run's one swap completed without a fall and without a tick lacking a valid plan; its
+/// switch time, s.
+fn one_completed_swap(s: &Summary) -> f64 {
+    assert!(!s.fell, "fell at {:?} s", s.fell_at_s);
+    let sw = &s.supervisor.swaps;
+    assert_eq!(sw.len(), 1, "one swap started: {sw:?}");
+    assert_eq!(sw[0].outcome, SwapOutcome::Completed, "{sw:?}");
+    assert_eq!(s.supervisor.ticks_without_valid_plan, 0);
+    sw[0].switch_tick.expect("switch tick") as f64 * 0.001
+}
+
 /// The launch file's swap completes at a plan boundary, no command lacks a valid plan, and the
 /// trot follows the new planner's command within 10 %. Two runs at once are the same: however
 /// slow the candidate, the sim waits for it while it warms up.
@@ -45,14 +56,10 @@ fn swapped_in_by_its_launch_file(c: &Candidate, label: &str) {
         c.launch
     );
     let s = run.summary();
-    assert!(!s.fell, "fell at {:?} s", s.fell_at_s);
-    let sw = &s.supervisor.swaps;
-    assert_eq!(sw.len(), 1, "{sw:?}");
-    assert_eq!(sw[0].outcome, SwapOutcome::Completed, "{sw:?}");
-    assert_eq!(s.supervisor.ticks_without_valid_plan, 0);
+    let switch_s = one_completed_swap(&s);
     assert_eq!(s.supervisor.commands_seen, s.ticks + 1);
     // The summary and the events name the planner as the launch file does.
-    assert_eq!(sw[0].process, c.entry);
+    assert_eq!(s.supervisor.swaps[0].process, c.entry);
     assert_eq!(s.supervisor.restarts[c.entry], 0);
     let named = run
         .events()
@@ -60,7 +67,6 @@ fn swapped_in_by_its_launch_file(c: &Candidate, label: &str) {
         .any(|e| e.process == c.entry && matches!(e.event, Event::SwapStarted { .. }));
     assert!(named, "no swap_started event of `{}`", c.entry);
     assert_clean(&again);
-    let switch_s = sw[0].switch_tick.expect("switch tick") as f64 * 0.001;
     let before = mean_forward_mps(&run, 5.0, 10.0);
     let after = mean_forward_mps(&run, switch_s + 4.0, 30.0);
     assert!((before - 0.3).abs() < 0.03, "before the swap: {before} m/s");
@@ -99,17 +105,13 @@ fn refused_by_its_own_check_then_swapped_by_ctl(c: &Candidate, label: &str) {
     let run = bg.finish();
     let s = run.summary();
     assert_eq!(s.outcome, Outcome::Stopped, "{}", run.stderr());
-    assert!(!s.fell, "fell at {:?} s", s.fell_at_s);
-    let sw = &s.supervisor.swaps;
-    assert_eq!(sw.len(), 1, "only the good config started: {sw:?}");
-    assert_eq!(sw[0].outcome, SwapOutcome::Completed, "{sw:?}");
-    assert_eq!(s.supervisor.ticks_without_valid_plan, 0);
+    // Only the good config started.
+    let switch_s = one_completed_swap(&s);
     let refused = run
         .events()
         .into_iter()
         .any(|e| matches!(&e.event, Event::SwapRefused { reason } if reason.contains(c.refusal)));
     assert!(refused, "no swap_refused event with the checker's message");
-    let switch_s = sw[0].switch_tick.expect("switch tick") as f64 * 0.001;
     let after = mean_forward_mps(&run, switch_s + 4.0, s.sim_time_s.min(20.0));
     assert!(
         (after - c.cruise_mps).abs() < 0.1 * c.cruise_mps,
@@ -231,13 +233,7 @@ fn a_planner_written_from_the_contract_doc_alone_is_swapped_in_and_drives_the_tr
     let launch = stack_launch("doc_planner", "trot_30s.ron", "", &swaps);
     let run = run_launch(launch.to_str().expect("utf-8 path"), "docplanner", &[]);
     assert!(run.output.status.success(), "{}", run.stderr());
-    let s = run.summary();
-    assert!(!s.fell, "fell at {:?} s", s.fell_at_s);
-    let sw = &s.supervisor.swaps;
-    assert_eq!(sw.len(), 1, "{sw:?}");
-    assert_eq!(sw[0].outcome, SwapOutcome::Completed, "{sw:?}");
-    assert_eq!(s.supervisor.ticks_without_valid_plan, 0);
-    let switch_s = sw[0].switch_tick.expect("switch tick") as f64 * 0.001;
+    let switch_s = one_completed_swap(&run.summary());
     let after = mean_forward_mps(&run, switch_s + 4.0, 30.0);
     assert!((after - 0.25).abs() < 0.025, "after the swap: {after} m/s");
     assert_clean(&run);
