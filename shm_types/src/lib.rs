@@ -140,6 +140,21 @@ pub struct Provenance {
     pub _pad: u32,
 }
 
+impl Provenance {
+    /// The provenance of an output computed from `estimate`: the sensor sample's tick and
+    /// stamp carried on, the estimate's added.
+    pub fn from_estimate(estimate: &StateEstimate) -> Self {
+        let h = &estimate.header;
+        Self {
+            sensor_tick: h.inputs.sensor_tick,
+            sensor_stamp_ns: h.inputs.sensor_stamp_ns,
+            estimate_tick: h.tick,
+            estimate_stamp_ns: h.stamp_ns,
+            ..Default::default()
+        }
+    }
+}
+
 /// The header every sample starts with.
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, PartialEq, ZeroCopySend)]
@@ -184,6 +199,18 @@ impl Header {
             flags: 0,
             _pad: 0,
         }
+    }
+
+    /// The header of an output computed from `estimate`: its tick and time, and
+    /// [`Provenance::from_estimate`]; the producer and stamp are set at publish.
+    pub fn from_estimate(estimate: &StateEstimate) -> Self {
+        let h = &estimate.header;
+        Self::new(
+            h.tick,
+            h.sim_time_s,
+            ProducerId::default(),
+            Provenance::from_estimate(estimate),
+        )
     }
 
     /// Whether this is a lockstep "nothing for this tick" marker ([`header_flags::WITHHELD`]).
@@ -1018,53 +1045,54 @@ impl ServiceNames {
         &self.domain
     }
 
-    fn name(&self, leaf: &str) -> String {
+    /// The service `leaf` of this domain (`qv/<domain>/<leaf>`).
+    pub fn service(&self, leaf: &str) -> String {
         format!("qv/{}/{}", self.domain, leaf)
     }
 
     /// [`SensorSample`], sim → estimator.
     pub fn sensors(&self) -> String {
-        self.name("sim/sensors")
+        self.service("sim/sensors")
     }
     /// [`GroundTruth`], sim → evaluation (supervisor) and the estimator's truth mode.
     pub fn ground_truth(&self) -> String {
-        self.name("sim/ground_truth")
+        self.service("sim/ground_truth")
     }
     /// [`TerrainPatch`], sim → planner.
     pub fn terrain_patch(&self) -> String {
-        self.name("sim/terrain_patch")
+        self.service("sim/terrain_patch")
     }
     /// [`StateEstimate`], estimator → planner, vmc.
     pub fn estimate(&self) -> String {
-        self.name("estimator/estimate")
+        self.service("estimator/estimate")
     }
     /// [`PlanSample`], planner → vmc.
     pub fn plan(&self) -> String {
-        self.name("planner/plan")
+        self.service("planner/plan")
     }
     /// [`JointCommand`], vmc → sim.
     pub fn command(&self) -> String {
-        self.name("vmc/command")
+        self.service("vmc/command")
     }
     /// [`ProcessStatus`], every process → supervisor.
     pub fn status(&self) -> String {
-        self.name("status")
+        self.service("status")
     }
     /// [`Control`], supervisor → every process: the system mode and the active planner.
     pub fn control(&self) -> String {
-        self.name("supervisor/control")
+        self.service("supervisor/control")
     }
     /// [`FaultOrder`], supervisor → the process it targets.
     pub fn fault(&self) -> String {
-        self.name("supervisor/fault")
+        self.service("supervisor/fault")
     }
     /// [`LockstepRelease`], supervisor → sim (lockstep runs only).
     pub fn lockstep(&self) -> String {
-        self.name("supervisor/lockstep")
+        self.service("supervisor/lockstep")
     }
     /// Request-response [`CtlRequest`] → [`CtlResponse`]: `supervisor ctl` → the supervisor.
     pub fn ctl(&self) -> String {
-        self.name("supervisor/ctl")
+        self.service("supervisor/ctl")
     }
 
     /// The service whose samples wake a process of `kind`, and the kind that publishes them: the
@@ -1099,7 +1127,8 @@ impl ServiceNames {
 
     /// Node name of a process of this domain.
     pub fn node_name(&self, process: &str) -> String {
-        format!("qv/{}/{}", self.domain, process)
+        // Nodes are named like services, so a process and its ports read alike in iceoryx2's tools.
+        self.service(process)
     }
 }
 

@@ -186,7 +186,7 @@ fn python() -> String {
         s,
         "# Names under a run's domain (str.format with domain=...).\nFILE_PREFIX = \"{}\"\nSERVICE = \"{}\"\nNODE = \"{}\"\n",
         names.file_prefix(),
-        names.node_name("{leaf}"),
+        names.service("{leaf}"),
         names.node_name("{role}{instance}"),
     );
     let _ = writeln!(

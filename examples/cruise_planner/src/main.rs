@@ -3,7 +3,7 @@
 
 use config_io::{Invalid, Validate, check};
 use runtime::{ConfigFacts, Due, Setup, Task};
-use shm_types::{Gait, PlanSample, ProducerKind, StateEstimate, WireEnum};
+use shm_types::{Gait, Header, PlanSample, ProducerKind, StateEstimate, WireEnum};
 
 #[derive(serde::Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -54,7 +54,7 @@ impl Task for Cruise {
     fn step(&mut self, e: &StateEstimate, due: Due) -> Option<PlanSample> {
         let c = &self.0;
         Some(PlanSample {
-            header: runtime::task::from_estimate(e),
+            header: Header::from_estimate(e),
             gait: Gait::Trot.to_wire(),
             forward_mps: c.forward_mps,
             yaw_rate_rad_s: c.yaw_rate_rad_s,

@@ -2,8 +2,9 @@
 //! planner started at, each computed from the estimate of its tick. No IPC: the planner process
 //! and the in-process runner both drive it.
 
+use runtime::Schedule;
 use scenario::Scenario;
-use shm_types::{Header, PlanSample, ProducerId, Provenance, StateEstimate, TerrainPatch};
+use shm_types::{Header, PlanSample, StateEstimate, TerrainPatch};
 
 use crate::{Planner, PlannerConfig};
 
@@ -12,16 +13,17 @@ pub struct PlannerNode {
     planner: Planner,
     scenario: Scenario,
     period_ticks: u64,
-    next_tick: u64,
+    schedule: Schedule,
 }
 
 impl PlannerNode {
     pub fn new(cfg: PlannerConfig, scenario: &Scenario) -> Self {
+        let period_ticks = cfg.period_ticks(scenario.sim.dt_s);
         Self {
-            period_ticks: cfg.period_ticks(scenario.sim.dt_s),
+            period_ticks,
+            schedule: Schedule::new(period_ticks),
             planner: Planner::new(cfg, scenario),
             scenario: scenario.clone(),
-            next_tick: 0,
         }
     }
 
@@ -32,7 +34,7 @@ impl PlannerNode {
 
     /// Whether a plan is due at `tick`.
     pub fn due(&self, tick: u64) -> bool {
-        tick >= self.next_tick
+        self.schedule.due(tick)
     }
 
     /// Takes in the newest terrain patch.
@@ -46,22 +48,12 @@ impl PlannerNode {
         if !self.due(tick) {
             return None;
         }
-        self.next_tick = (tick / self.period_ticks + 1) * self.period_ticks;
-        let t = estimate.header.sim_time_s;
-        let mut plan = self.planner.plan(&self.scenario, estimate, t);
-        plan.next_tick = self.next_tick;
-        plan.header = Header::new(
-            tick,
-            t,
-            ProducerId::default(),
-            Provenance {
-                sensor_tick: estimate.header.inputs.sensor_tick,
-                sensor_stamp_ns: estimate.header.inputs.sensor_stamp_ns,
-                estimate_tick: tick,
-                estimate_stamp_ns: estimate.header.stamp_ns,
-                ..Default::default()
-            },
-        );
+        let due = self.schedule.take(tick);
+        let mut plan = self
+            .planner
+            .plan(&self.scenario, estimate, estimate.header.sim_time_s);
+        plan.next_tick = due.next_tick;
+        plan.header = Header::from_estimate(estimate);
         Some(plan)
     }
 }

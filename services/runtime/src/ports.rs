@@ -179,7 +179,7 @@ impl Qos {
     pub fn of(names: &shm_types::ServiceNames, service: &str) -> Qos {
         SERVICES
             .iter()
-            .find(|s| names.node_name(s.leaf) == service)
+            .find(|s| names.service(s.leaf) == service)
             .map_or(Qos::CONTROL, |s| s.qos)
     }
 }
@@ -445,5 +445,36 @@ impl<T: Sample> Inbox<T> {
     /// Samples rejected so far.
     pub fn rejected(&self) -> u64 {
         self.rejected.get()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn every_sample_service_of_the_contract_is_in_the_table_once() {
+        let n = shm_types::ServiceNames::new("d");
+        let services = [
+            n.sensors(),
+            n.ground_truth(),
+            n.terrain_patch(),
+            n.estimate(),
+            n.plan(),
+            n.command(),
+            n.status(),
+            n.control(),
+            n.fault(),
+            n.lockstep(),
+        ];
+        for s in &services {
+            let listed = SERVICES.iter().filter(|e| n.service(e.leaf) == *s).count();
+            assert_eq!(listed, 1, "{s}");
+        }
+        assert_eq!(SERVICES.len(), services.len());
+        assert_eq!(
+            Qos::of(&n, &n.sensors()).max_buffer,
+            Qos::SENSORS.max_buffer
+        );
     }
 }

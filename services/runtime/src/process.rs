@@ -42,7 +42,15 @@ pub fn attach<'w, 'a, T: Sample>(
     waitset: &'w WaitSet<ipc::Service>,
     inbox: &'a Inbox<T>,
 ) -> Result<WaitSetGuard<'w, 'a, ipc::Service>> {
+    attach_listener(waitset, inbox.listener())
+}
+
+/// Attaches `listener` to `waitset`.
+pub(crate) fn attach_listener<'w, 'a>(
+    waitset: &'w WaitSet<ipc::Service>,
+    listener: &'a iceoryx2::port::listener::Listener<ipc::Service>,
+) -> Result<WaitSetGuard<'w, 'a, ipc::Service>> {
     waitset
-        .attach_notification(inbox.listener())
+        .attach_notification(listener)
         .map_err(|e| anyhow!("attaching a listener to the WaitSet: {e:?}"))
 }

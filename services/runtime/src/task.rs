@@ -314,7 +314,7 @@ pub fn run<T: Task>(args: &ProcessArgs, config: T::Config, standby: bool) -> Res
     let waitset = crate::waitset()?;
     let mut guards = vec![crate::attach(&waitset, &inputs)?];
     for s in &sides {
-        guards.push(attach_listener(&waitset, s.listener())?);
+        guards.push(crate::process::attach_listener(&waitset, s.listener())?);
     }
     if let Some(c) = &controls {
         guards.push(crate::attach(&waitset, c)?);
@@ -452,36 +452,8 @@ pub fn run<T: Task>(args: &ProcessArgs, config: T::Config, standby: bool) -> Res
     }
 }
 
-fn attach_listener<'w, 'a>(
-    waitset: &'w WaitSet<ipc::Service>,
-    listener: &'a Listener<ipc::Service>,
-) -> Result<iceoryx2::waitset::WaitSetGuard<'w, 'a, ipc::Service>> {
-    waitset
-        .attach_notification(listener)
-        .map_err(|e| anyhow::anyhow!("attaching a listener to the WaitSet: {e:?}"))
-}
-
 fn withheld_header<T: Sample>(outputs: &Outbox<T>, input: &Header) -> Header {
     outputs.header(input.tick, input.sim_time_s, input.inputs)
-}
-
-/// The header of an output computed from `estimate`: its tick and time, and the provenance
-/// that carries the sensor sample's stamp on and adds the estimate's.
-pub fn from_estimate(estimate: &shm_types::StateEstimate) -> Header {
-    let h = &estimate.header;
-    let inputs = shm_types::Provenance {
-        sensor_tick: h.inputs.sensor_tick,
-        sensor_stamp_ns: h.inputs.sensor_stamp_ns,
-        estimate_tick: h.tick,
-        estimate_stamp_ns: h.stamp_ns,
-        ..Default::default()
-    };
-    Header::new(
-        h.tick,
-        h.sim_time_s,
-        shm_types::ProducerId::default(),
-        inputs,
-    )
 }
 
 #[cfg(test)]

@@ -146,7 +146,7 @@ impl Task for LegTest {
             e.header.sim_time_s,
         );
         Some(JointCommand {
-            header: runtime::task::from_estimate(e),
+            header: shm_types::Header::from_estimate(e),
             mode: ControlMode::Vmc.to_wire(),
             _pad: 0,
             torque_nm,

@@ -62,14 +62,10 @@ impl VmcNode {
         });
         let (mode, torque_nm) = self.controller.update(estimate, used.as_ref());
         let inputs = Provenance {
-            sensor_tick: estimate.header.inputs.sensor_tick,
-            sensor_stamp_ns: estimate.header.inputs.sensor_stamp_ns,
-            estimate_tick: tick,
-            estimate_stamp_ns: estimate.header.stamp_ns,
             plan_tick: plan.map_or(0, |p| p.header.tick),
             plan_stamp_ns: plan.map_or(0, |p| p.header.stamp_ns),
             plan_instance: plan.map_or(0, |p| p.header.producer.instance),
-            _pad: 0,
+            ..Provenance::from_estimate(estimate)
         };
         JointCommand {
             header: Header::new(
