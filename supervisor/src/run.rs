@@ -29,9 +29,7 @@ use crate::faults::{self, FaultBook};
 use crate::launch::{Fault, HOT_STANDBY, Launch, ResolvedProcess, ResolvedSwap, SwapTarget};
 use crate::lockstep::{Gate, Marks};
 use crate::mcap_log::Logged;
-pub use crate::summary::{
-    Meters, ProcessTally, RunFacts, SummaryOut, output_folder, write_summary,
-};
+pub use crate::summary::{Meters, ProcessTally, RunFacts, SummaryOut, end_run, output_folder};
 
 mod fleet;
 mod health;

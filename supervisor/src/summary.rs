@@ -1,6 +1,6 @@
 //! The run's record and its summary: every sample of the stack goes through [`Meters`] (the
 //! observers: the meters of summary.json and the files of the run folder), and
-//! [`write_summary`] finishes them into `summary.json`. Nothing here can fail a run that has
+//! [`end_run`] finishes them into `summary.json`. Nothing here can fail a run that has
 //! started: a recording error is counted and reported ([`RecordingErrors`]).
 
 use std::collections::BTreeMap;
@@ -157,15 +157,35 @@ pub struct RunFacts<'a> {
     pub reason: String,
     pub wall_time_s: f64,
     pub leftover_files: Vec<String>,
-    /// Writes of events.jsonl that failed.
-    pub events_write_errors: u64,
 }
 
-/// Finishes the meters and writes `summary.json` and the files beside it.
-pub fn write_summary(
+/// Ends the run's record: the `run_ended` event of `by` (the run's outcome and reason), the
+/// event log flushed, then [`write_summary`] with the log's write errors counted.
+pub fn end_run(
+    log: &mut crate::events::EventLog,
+    by: &str,
     meters: Meters,
     run: RunFacts,
     sup_figures: SupervisorFigures,
+) -> Result<SummaryOut> {
+    log.log(
+        by,
+        crate::events::Event::RunEnded {
+            outcome: run.outcome,
+            reason: run.reason.clone(),
+        },
+    );
+    log.flush();
+    write_summary(meters, run, sup_figures, log.write_errors)
+}
+
+/// Finishes the meters and writes `summary.json` and the files beside it; `events_write_errors`
+/// counts the writes of events.jsonl that failed.
+fn write_summary(
+    meters: Meters,
+    run: RunFacts,
+    sup_figures: SupervisorFigures,
+    events_write_errors: u64,
 ) -> Result<SummaryOut> {
     let (launch, out_dir, wall) = (run.launch, run.out_dir, run.wall_time_s);
     let Meters {
@@ -195,8 +215,8 @@ pub fn write_summary(
     if let Some(m) = &leg_test {
         errors.write(leg_test::SERIES_FILE, || m.write_series(&out_dir));
     }
-    if run.events_write_errors > 0 {
-        let n = run.events_write_errors;
+    if events_write_errors > 0 {
+        let n = events_write_errors;
         errors.failed(results::files::EVENTS, format!("{n} writes failed"));
     }
     let estimator_rejected = tallies

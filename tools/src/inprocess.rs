@@ -26,7 +26,7 @@ use results::{Outcome, SupervisorFigures};
 use supervisor::RunArgs;
 use supervisor::events::{Event, EventLog};
 use supervisor::launch::Launch;
-use supervisor::run::{Meters, RunFacts, SummaryOut, output_folder, write_summary};
+use supervisor::run::{Meters, RunFacts, SummaryOut, end_run, output_folder};
 
 /// `tools in-process LAUNCH` (`supervisor run --in-process LAUNCH`). Exit codes as
 /// `supervisor run`'s: 0 the run completed, 1 it failed, 2 bad input (nothing started).
@@ -353,15 +353,9 @@ pub fn execute(args: &RunArgs, launch: &Launch) -> Result<SummaryOut> {
     for (file, message) in meters.errors.take_unreported() {
         log.log("in-process", Event::RecordingError { file, message });
     }
-    log.log(
+    end_run(
+        &mut log,
         "in-process",
-        Event::RunEnded {
-            outcome: Outcome::Completed,
-            reason: String::new(),
-        },
-    );
-    log.flush();
-    write_summary(
         meters,
         RunFacts {
             launch,
@@ -372,7 +366,6 @@ pub fn execute(args: &RunArgs, launch: &Launch) -> Result<SummaryOut> {
             reason: String::new(),
             wall_time_s: wall,
             leftover_files: Vec::new(),
-            events_write_errors: log.write_errors,
         },
         SupervisorFigures::uneventful(commands),
     )

@@ -144,15 +144,9 @@ pub(super) fn execute(args: &RunArgs, launch: &Launch) -> Result<SummaryOut> {
         ),
         Err(e) => (Outcome::Failed, format!("{e:#}")),
     };
-    log.log(
+    end_run(
+        &mut log,
         "supervisor",
-        Event::RunEnded {
-            outcome,
-            reason: reason.clone(),
-        },
-    );
-    log.flush();
-    write_summary(
         meters,
         RunFacts {
             launch,
@@ -163,7 +157,6 @@ pub(super) fn execute(args: &RunArgs, launch: &Launch) -> Result<SummaryOut> {
             reason,
             wall_time_s: wall,
             leftover_files: leftover,
-            events_write_errors: log.write_errors,
         },
         sup_figures,
     )
