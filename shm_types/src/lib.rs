@@ -709,7 +709,8 @@ pub struct ProcessStatus {
     pub max_compute_ns: u64,
     /// Sum of compute times, ns (mean = sum / cycles).
     pub total_compute_ns: u64,
-    /// Outputs an injected fault ([`FaultOrder`]) was applied to.
+    /// Outputs an injected fault ([`FaultOrder`]) was applied to; for a drop also the ticks of
+    /// its window a realtime process skipped for a newer input (they carry nothing either).
     pub faults_applied: u64,
     /// Periods overrun (the realtime sim: a step that ended after the next step was due slips
     /// the clock by the overrun).

@@ -52,15 +52,7 @@ impl Faults {
     /// Applies the orders covering the output of `tick`: sleeps out a delay, and says whether to
     /// publish, drop or corrupt it.
     pub fn apply(&mut self, tick: u64) -> Result<Action> {
-        while let Some(crate::Received::Valid(o)) = self.inbox.receive()? {
-            if o.target == self.me && FaultKind::from_wire(o.kind).is_some() {
-                if self.orders.len() == MAX_ORDERS {
-                    self.orders.remove(0);
-                }
-                self.orders.push(o);
-            }
-        }
-        self.orders.retain(|o| o.from_tick + o.ticks > tick);
+        self.take_orders(tick)?;
         let mut action = Action::Publish;
         for o in self.orders.iter().filter(|o| o.covers(tick)) {
             self.applied += 1;
@@ -75,6 +67,35 @@ impl Faults {
             }
         }
         Ok(action)
+    }
+
+    /// Realtime: the input of `tick` was superseded by a newer one before it was stepped, so
+    /// `tick` gets no output. A drop covering it is carried out all the same and counts as
+    /// applied: the supervisor finds that tick missing inside the drop's window either way,
+    /// and a drop's `injected` is the ticks of its window the stream carries nothing for.
+    pub fn skipped(&mut self, tick: u64) -> Result<()> {
+        self.take_orders(tick)?;
+        let drops = self
+            .orders
+            .iter()
+            .filter(|o| o.covers(tick) && FaultKind::from_wire(o.kind) == Some(FaultKind::Drop))
+            .count();
+        self.applied += drops as u64;
+        Ok(())
+    }
+
+    /// Takes the new orders addressed to this process; forgets those over before `tick`.
+    fn take_orders(&mut self, tick: u64) -> Result<()> {
+        while let Some(crate::Received::Valid(o)) = self.inbox.receive()? {
+            if o.target == self.me && FaultKind::from_wire(o.kind).is_some() {
+                if self.orders.len() == MAX_ORDERS {
+                    self.orders.remove(0);
+                }
+                self.orders.push(o);
+            }
+        }
+        self.orders.retain(|o| o.from_tick + o.ticks > tick);
+        Ok(())
     }
 
     /// Publishes the output of `tick` through the orders covering it: late, not at all (in

@@ -138,6 +138,11 @@ impl Schedule {
         tick >= self.next_tick
     }
 
+    /// Whether ticks `a` and `b` share one period (so one output serves both).
+    pub fn same_period(&self, a: u64, b: u64) -> bool {
+        a / self.period_ticks == b / self.period_ticks
+    }
+
     /// Takes the output of `tick`: the next is due at the next multiple of the period.
     pub fn take(&mut self, tick: u64) -> Due {
         self.next_tick = (tick / self.period_ticks + 1) * self.period_ticks;
@@ -365,7 +370,18 @@ pub fn run<T: Task>(args: &ProcessArgs, config: T::Config, standby: bool) -> Res
             match r {
                 Received::Rejected(None) => {}
                 _ if lockstep => pending.push(r),
-                Received::Valid(i) if task.accepts(&i) => pending = vec![r],
+                Received::Valid(i) if task.accepts(&i) => {
+                    // A newer input supersedes the one not yet stepped: its tick gets no
+                    // output if it was due in an earlier period than the newer one's.
+                    if let Some(Received::Valid(older)) = pending.first() {
+                        let skipped = older.header().tick;
+                        if schedule.due(skipped) && !schedule.same_period(skipped, i.header().tick)
+                        {
+                            faults.skipped(skipped)?;
+                        }
+                    }
+                    pending = vec![r];
+                }
                 _ => {}
             }
         }
@@ -470,6 +486,14 @@ mod tests {
         assert!(!s.due(8) && !s.due(9));
         assert!(s.due(10));
         assert_eq!(s.take(10).next_tick, 15);
+    }
+
+    #[test]
+    fn a_skipped_tick_in_the_period_of_a_newer_one_loses_no_output() {
+        let s = Schedule::new(10);
+        assert!(s.same_period(21, 29));
+        assert!(!s.same_period(29, 30));
+        assert!(!Schedule::new(1).same_period(4, 5));
     }
 
     #[test]
