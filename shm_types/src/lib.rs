@@ -243,6 +243,34 @@ pub trait Sample: Copy + Default + core::fmt::Debug + ZeroCopySend + 'static {
     }
 }
 
+/// A wire type's bytes as they lie in shared memory: every byte is a named field (no padding
+/// the compiler added, `spec` tests it), so they are the sample's CDR message body too
+/// (`spec::cdr_is_c_layout`, `spec::ros2msg`). Implemented by the contract's sample types only.
+pub trait WireBytes: Sample {
+    fn wire_bytes(&self) -> &[u8] {
+        // SAFETY: `Self` is one of the `#[repr(C)]` wire types below, `Copy`, with no
+        // uninitialised padding (spec test `no_wire_type_has_a_padding_byte_the_contract_does_not_name`);
+        // the slice lives as long as the borrow of `self`.
+        unsafe {
+            core::slice::from_raw_parts(
+                (self as *const Self).cast::<u8>(),
+                core::mem::size_of::<Self>(),
+            )
+        }
+    }
+}
+
+impl WireBytes for SensorSample {}
+impl WireBytes for GroundTruth {}
+impl WireBytes for StateEstimate {}
+impl WireBytes for PlanSample {}
+impl WireBytes for JointCommand {}
+impl WireBytes for TerrainPatch {}
+impl WireBytes for ProcessStatus {}
+impl WireBytes for Control {}
+impl WireBytes for FaultOrder {}
+impl WireBytes for LockstepRelease {}
+
 /// How a fault-injected output of this type goes bad ([`FaultKind::Corrupt`]): the corruption
 /// is defined beside the type, so every producer of it corrupts it the same way and every
 /// consumer's check ([`Sample::is_finite`], [`Sample::is_consistent`]) is exercised.

@@ -302,6 +302,142 @@ pub fn flags() -> Vec<FlagBits> {
     ]
 }
 
+/// The ROS 2 package the wire types are named in (`qv/msg/SensorSample`).
+pub const ROS2_PACKAGE: &str = "qv";
+
+/// A field's type, parsed from its contract spelling (`f64`, `[[f64; 3]; 4]`, `Header`).
+#[derive(Clone, Debug, PartialEq, Eq)]
+enum FieldType {
+    Scalar { ros2: &'static str, size: usize },
+    Struct(String),
+    Array(Box<FieldType>, usize),
+}
+
+impl FieldType {
+    fn parse(rust: &str) -> Self {
+        let rust = rust.trim();
+        if let Some(inner) = rust.strip_prefix('[').and_then(|r| r.strip_suffix(']')) {
+            let (elem, n) = inner.rsplit_once(';').unwrap_or((inner, "1"));
+            return Self::Array(Box::new(Self::parse(elem)), n.trim().parse().unwrap_or(0));
+        }
+        let scalar = |ros2, size| Self::Scalar { ros2, size };
+        match rust {
+            "f64" => scalar("float64", 8),
+            "u64" => scalar("uint64", 8),
+            "u32" => scalar("uint32", 4),
+            "u8" => scalar("uint8", 1),
+            other => Self::Struct(other.to_owned()),
+        }
+    }
+
+    /// The element type and the element count, arrays of arrays flattened (ROS 2 messages
+    /// have one-dimensional arrays only; rows stay in order).
+    fn flat(&self) -> (&FieldType, usize) {
+        match self {
+            Self::Array(e, n) => {
+                let (inner, m) = e.flat();
+                (inner, n * m)
+            }
+            t => (t, 1),
+        }
+    }
+}
+
+/// A ROS 2 field name for a contract field (`_pad` → `pad`: ROS 2 names start with a letter).
+fn ros2_field(name: &str) -> &str {
+    name.trim_start_matches('_')
+}
+
+fn layout_of<'a>(all: &'a [TypeLayout], name: &str) -> Option<&'a TypeLayout> {
+    all.iter().find(|t| t.name == name)
+}
+
+/// The ROS 2 message definition (`ros2msg`) of the wire type `name`, the schema under which a
+/// sample's own bytes are its CDR encoding (see [`cdr_is_c_layout`]): its fields, then every
+/// nested type after a separator line, as Foxglove and the ROS 2 tools read it.
+pub fn ros2msg(name: &str) -> Option<String> {
+    let all = layouts();
+    let mut text = String::new();
+    let mut nested: Vec<String> = Vec::new();
+    definition(&all, layout_of(&all, name)?, &mut text, &mut nested);
+    let mut i = 0;
+    while i < nested.len() {
+        let t = layout_of(&all, &nested[i])?;
+        text.push_str(&"=".repeat(80));
+        text.push_str(&format!("\nMSG: {ROS2_PACKAGE}/{}\n", t.name));
+        definition(&all, t, &mut text, &mut nested);
+        i += 1;
+    }
+    Some(text)
+}
+
+fn definition(all: &[TypeLayout], t: &TypeLayout, text: &mut String, nested: &mut Vec<String>) {
+    for f in &t.fields {
+        let ty = FieldType::parse(&f.rust_type);
+        let (elem, n) = ty.flat();
+        let base = match elem {
+            FieldType::Scalar { ros2, .. } => (*ros2).to_owned(),
+            FieldType::Struct(s) => {
+                if layout_of(all, s).is_some() && !nested.contains(s) {
+                    nested.push(s.clone());
+                }
+                format!("{ROS2_PACKAGE}/{s}")
+            }
+            FieldType::Array(..) => unreachable!("flattened"),
+        };
+        let array = if matches!(ty, FieldType::Array(..)) {
+            format!("[{n}]")
+        } else {
+            String::new()
+        };
+        if !f.doc.is_empty() {
+            text.push_str(&format!("# {}\n", f.doc));
+        }
+        text.push_str(&format!("{base}{array} {}\n", ros2_field(f.name)));
+    }
+}
+
+/// Every scalar of a value of type `t`, as (offset, size), in field order: from the compiler's
+/// layout (`c`) or from CDR's rule (each scalar aligned to its size from the start of the data).
+fn scalars(all: &[TypeLayout], t: &TypeLayout, base: usize, out: &mut Vec<(usize, usize)>) {
+    for f in &t.fields {
+        let ty = FieldType::parse(&f.rust_type);
+        let (elem, n) = ty.flat();
+        let elem_size = f.size / n.max(1);
+        for i in 0..n {
+            let at = base + f.offset + i * elem_size;
+            match elem {
+                FieldType::Scalar { size, .. } => out.push((at, *size)),
+                FieldType::Struct(s) => {
+                    if let Some(inner) = layout_of(all, s) {
+                        scalars(all, inner, at, out);
+                    }
+                }
+                FieldType::Array(..) => {}
+            }
+        }
+    }
+}
+
+/// Whether the CDR encoding (little-endian, plain CDR) of the wire type `name` is its
+/// `#[repr(C)]` layout byte for byte, so that a sample's bytes after the 4-byte encapsulation
+/// header are its CDR message: every scalar sits where CDR's alignment puts it.
+pub fn cdr_is_c_layout(name: &str) -> bool {
+    let all = layouts();
+    let Some(t) = layout_of(&all, name) else {
+        return false;
+    };
+    let mut c = Vec::new();
+    scalars(&all, t, 0, &mut c);
+    let mut at = 0usize;
+    c.iter().all(|&(offset, size)| {
+        at = at.div_ceil(size) * size;
+        let same = at == offset;
+        at += size;
+        same
+    })
+}
+
 /// This crate's source: the doc comments of the types and fields.
 const SOURCE: &str = include_str!("lib.rs");
 
@@ -373,6 +509,40 @@ mod tests {
                 t.size - end
             );
         }
+    }
+
+    #[test]
+    fn no_wire_type_has_a_padding_byte_the_contract_does_not_name() {
+        for t in layouts() {
+            let named: usize = t.fields.iter().map(|f| f.size).sum();
+            assert_eq!(named, t.size, "{}: implicit padding", t.name);
+        }
+    }
+
+    #[test]
+    fn every_sample_is_its_own_cdr_message() {
+        for t in layouts() {
+            assert!(
+                cdr_is_c_layout(t.name),
+                "{}: CDR puts a field elsewhere",
+                t.name
+            );
+        }
+    }
+
+    #[test]
+    fn a_ros2_definition_lists_every_field_and_its_nested_types_once() {
+        let text = ros2msg("StateEstimate").expect("a wire type");
+        assert!(text.starts_with("qv/Header header\n"), "{text}");
+        assert!(
+            text.contains("\nfloat64[12] foot_position_body_m\n"),
+            "{text}"
+        );
+        assert!(text.contains("\nuint8[4] contact\n"), "{text}");
+        assert_eq!(text.matches("MSG: qv/Header\n").count(), 1);
+        assert_eq!(text.matches("MSG: qv/Provenance\n").count(), 1);
+        assert!(text.contains("\nuint32 pad\n"), "{text}");
+        assert_eq!(ros2msg("NoSuchType"), None);
     }
 
     #[test]

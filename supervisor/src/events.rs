@@ -40,6 +40,8 @@ pub struct EventLog {
     pub sim_time_s: f64,
     /// The launch file's names of the processes (a line names a process as the file does).
     pub names: crate::launch::ProcessNames,
+    /// The record's `/events` channel, once the record is open.
+    pub tap: Option<crate::mcap_log::EventTap>,
 }
 
 impl EventLog {
@@ -54,6 +56,7 @@ impl EventLog {
             write_errors: 0,
             sim_time_s: 0.0,
             names: Default::default(),
+            tap: None,
         })
     }
 
@@ -86,6 +89,9 @@ impl EventLog {
         };
         if !miss {
             tracing::info!("supervisor: {} {process} {text}", line.event.kind());
+        }
+        if let Some(tap) = &self.tap {
+            tap.log(&line, &text);
         }
         // A full disk must not stop the robot's supervisor; the summary still has the counts.
         if let Err(e) = writeln!(self.out, "{text}") {

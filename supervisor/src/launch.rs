@@ -284,6 +284,9 @@ pub struct LaunchFile {
     /// wakes its reader sooner); `None`: the machine's own. Refused (no privilege): a warning.
     #[serde(default = "default_cpu_latency")]
     pub cpu_latency_us: Option<u32>,
+    /// How the run is drawn on the well-known Foxglove channels (record and live view).
+    #[serde(default)]
+    pub visualization: crate::viz::VizSettings,
 }
 
 fn default_cpu_latency() -> Option<u32> {
@@ -300,6 +303,7 @@ impl Validate for LaunchFile {
         if let Some(t) = self.wall_timeout_s {
             config_io::check::positive("wall_timeout_s", t)?;
         }
+        self.visualization.check()?;
         let mut seen = HashMap::new();
         let mut roles = BTreeMap::new();
         for (i, p) in self.processes.iter().enumerate() {

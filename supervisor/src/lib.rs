@@ -23,6 +23,7 @@ pub mod run;
 pub mod start;
 pub mod summary;
 pub mod swap;
+pub mod viz;
 
 use std::path::PathBuf;
 
@@ -48,4 +49,13 @@ pub struct RunArgs {
     /// swaps and standbys need the processes. Carried out by `tools in-process`.
     #[arg(long)]
     pub in_process: bool,
+    /// Serves the run live over the Foxglove WebSocket protocol (Foxglove: Open connection →
+    /// Foxglove WebSocket → ws://ADDR): the record's channels, the robot's frames and its scene.
+    /// ADDR defaults to 127.0.0.1:8765; 0.0.0.0:8765 serves other machines too.
+    #[arg(long, value_name = "ADDR", num_args = 0..=1, default_missing_value = "127.0.0.1:8765")]
+    pub foxglove: Option<std::net::SocketAddr>,
+    /// With `--foxglove`: starts the stack only once a live client has subscribed to the
+    /// robot's frames (`/tf`), so the viewer sees the run from its first tick.
+    #[arg(long, requires = "foxglove")]
+    pub foxglove_wait: bool,
 }

@@ -4,6 +4,7 @@
 //! ```text
 //! supervisor run configs/launch/demo.ron [--out DIR] [--mode lockstep|realtime]
 //! supervisor ctl status | stop | swap planner --config FILE | inject PROCESS FAULT
+//! supervisor urdf configs/robots/a1.ron [--out a1.urdf]
 //! ```
 //!
 //! The offline tools (report, profile, campaign, rate-sweep, bench-pipeline, bench-lockstep) and
@@ -43,6 +44,14 @@ enum Command {
     Run(RunArgs),
     /// Talks to a running supervisor: status, hot swap, fault injection, stop.
     Ctl(CtlArgs),
+    /// Writes a robot description as URDF (links named as the run's frame transforms).
+    Urdf {
+        /// The robot description (RON), e.g. configs/robots/a1.ron.
+        robot: PathBuf,
+        /// Output file (default: standard output).
+        #[arg(long)]
+        out: Option<PathBuf>,
+    },
 }
 
 #[derive(clap::Args, Debug)]
@@ -97,6 +106,37 @@ fn main() -> ExitCode {
         }
         Command::Run(args) => run::main(args),
         Command::Ctl(args) => ctl_main(args),
+        Command::Urdf { robot, out } => urdf_main(&robot, out.as_deref()),
+    }
+}
+
+/// `supervisor urdf`: exit code 0 when written, 1 when the description or the output failed.
+fn urdf_main(robot: &std::path::Path, out: Option<&std::path::Path>) -> ExitCode {
+    let description = match robot_model::RobotDescription::load(robot) {
+        Ok(d) => d,
+        Err(e) => {
+            eprintln!("supervisor urdf: {e}");
+            return ExitCode::from(1);
+        }
+    };
+    let text = robot_model::urdf::urdf(&description);
+    let written = match out {
+        Some(path) => {
+            std::fs::write(path, text).map_err(|e| format!("writing {}: {e}", path.display()))
+        }
+        None => {
+            use std::io::Write;
+            std::io::stdout()
+                .write_all(text.as_bytes())
+                .map_err(|e| format!("writing standard output: {e}"))
+        }
+    };
+    match written {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("supervisor urdf: {e}");
+            ExitCode::from(1)
+        }
     }
 }
 

@@ -1,25 +1,44 @@
-//! `DIR/run.mcap`: every sample of the run, for Foxglove, the ROS 2 tools or the `mcap` crate.
-//! One channel per service (topics as in ARCHITECTURE.md, without the domain), messages as JSON
-//! with a JSON Schema derived from the sample type, zstd-compressed chunks. A message's log time
-//! is its sample's sim time (so the timeline is the robot's, the same in lockstep and real
-//! time); its publish time is the sample's CLOCK_MONOTONIC stamp.
+//! `DIR/run.mcap` and the live view: every sample of the run, for Foxglove, the ROS 2 tools or
+//! any MCAP reader, and the same channels served live over the Foxglove WebSocket protocol
+//! (`supervisor run --foxglove`). Both are sinks of one Foxglove SDK context, so they carry the
+//! same channels with the same schemas:
+//!
+//! - one channel per contract service (topics as in ARCHITECTURE.md, without the domain), each
+//!   sample its own CDR message (the sample's bytes after the 4-byte encapsulation header,
+//!   `shm_types::WireBytes`) under its `ros2msg` schema from `shm_types::spec::ros2msg`;
+//! - the well-known Foxglove channels drawn from them ([`crate::viz`]): `/tf`
+//!   and `/tf_estimate` (`foxglove.FrameTransforms`), `/viz/scene` and `/viz/terrain` (`foxglove.SceneUpdate`),
+//!   and `/events` (`foxglove.Log`, one per line of events.jsonl).
+//!
+//! zstd-compressed chunks. A message's log time is its sample's sim time (the timeline is the
+//! robot's, the same in lockstep and real time); the sample's CLOCK_MONOTONIC stamp is in its
+//! header.
 
 use std::collections::BTreeMap;
 use std::fs::File;
 use std::io::BufWriter;
+use std::net::SocketAddr;
 use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicU64, Ordering};
 
-use anyhow::{Context, Result};
-use mcap::records::MessageHeader;
-use serde_json::{Value, json};
+use anyhow::{Context as _, Result};
+use foxglove::messages::{FrameTransforms, Log, SceneUpdate};
+use foxglove::{
+    Channel, Context, McapCompression, McapWriteOptions, McapWriterHandle, PartialMetadata,
+    RawChannel, Schema, WebSocketServer, WebSocketServerHandle,
+};
+use robot_model::RobotDescription;
 use shm_types::{
     Control, FaultOrder, GroundTruth, Header, JointCommand, PlanSample, ProcessStatus,
-    SensorSample, StateEstimate, TerrainPatch,
+    SensorSample, StateEstimate, TerrainPatch, WireBytes,
 };
+
+use crate::viz::{Drawn, Viz, VizSettings};
 
 pub const FILE: &str = "run.mcap";
 
-/// Topics of the log, one per service.
+/// Topics of the log, one per service, then the well-known channels.
 pub mod topic {
     pub const SENSORS: &str = "/sim/sensors";
     pub const TRUTH: &str = "/sim/ground_truth";
@@ -30,12 +49,33 @@ pub mod topic {
     pub const STATUS: &str = "/status";
     pub const CONTROL: &str = "/supervisor/control";
     pub const FAULT: &str = "/supervisor/fault";
+    /// `foxglove.FrameTransforms`: the ground truth's frame tree.
+    pub const TF: &str = "/tf";
+    /// `foxglove.FrameTransforms`: the estimate's trunk frame (`trunk_estimate`).
+    pub const TF_ESTIMATE: &str = "/tf_estimate";
+    /// `foxglove.SceneUpdate`: the robot, foot forces, footholds, the commanded path.
+    pub const SCENE: &str = "/viz/scene";
+    /// `foxglove.SceneUpdate`: the terrain under the robot.
+    pub const TERRAIN: &str = "/viz/terrain";
+    /// `foxglove.Log`: the run's events.
+    pub const EVENTS: &str = "/events";
+
+    /// The contract's channels: (topic, wire type).
+    pub const CONTRACT: [(&str, &str); 9] = [
+        (SENSORS, "SensorSample"),
+        (TRUTH, "GroundTruth"),
+        (TERRAIN_PATCH, "TerrainPatch"),
+        (ESTIMATE, "StateEstimate"),
+        (PLAN, "PlanSample"),
+        (COMMAND, "JointCommand"),
+        (STATUS, "ProcessStatus"),
+        (CONTROL, "Control"),
+        (FAULT, "FaultOrder"),
+    ];
 }
 
-struct Channel {
-    id: u16,
-    sequence: u32,
-}
+/// CDR's encapsulation header: plain CDR, little-endian.
+const CDR_LE: [u8; 4] = [0x00, 0x01, 0x00, 0x00];
 
 /// A sample for the log, by its service. Samples go by value, but for the terrain patch (2 KB,
 /// ten times a second): every message is copied into a batch, and a patch-sized enum made
@@ -68,34 +108,21 @@ impl Logged {
         }
     }
 
-    /// The schema's name and the header of the sample.
-    fn describe(&self) -> (&'static str, Header) {
-        match self {
-            Logged::Sensors(x) => ("SensorSample", x.header),
-            Logged::Truth(x) => ("GroundTruth", x.header),
-            Logged::TerrainPatch(x) => ("TerrainPatch", x.header),
-            Logged::Estimate(x) => ("StateEstimate", x.header),
-            Logged::Plan(x) => ("PlanSample", x.header),
-            Logged::Command(x) => ("JointCommand", x.header),
-            Logged::Status(x) => ("ProcessStatus", x.header),
-            Logged::Control(x) => ("Control", x.header),
-            Logged::Fault(x) => ("FaultOrder", x.header),
+    /// The sample's header and its bytes on the wire.
+    fn wire(&self) -> (&Header, &[u8]) {
+        fn w<T: WireBytes>(x: &T) -> (&Header, &[u8]) {
+            (x.header(), x.wire_bytes())
         }
-    }
-
-    /// The sample as JSON text (straight from the type: no tree of values per message).
-    fn json(&self, out: &mut Vec<u8>) -> serde_json::Result<()> {
-        use serde_json::to_writer as w;
         match self {
-            Logged::Sensors(x) => w(out, x),
-            Logged::Truth(x) => w(out, x),
-            Logged::TerrainPatch(x) => w(out, x),
-            Logged::Estimate(x) => w(out, x),
-            Logged::Plan(x) => w(out, x),
-            Logged::Command(x) => w(out, x),
-            Logged::Status(x) => w(out, x),
-            Logged::Control(x) => w(out, x),
-            Logged::Fault(x) => w(out, x),
+            Logged::Sensors(x) => w(x),
+            Logged::Truth(x) => w(x),
+            Logged::TerrainPatch(x) => w(x.as_ref()),
+            Logged::Estimate(x) => w(x),
+            Logged::Plan(x) => w(x),
+            Logged::Command(x) => w(x),
+            Logged::Status(x) => w(x),
+            Logged::Control(x) => w(x),
+            Logged::Fault(x) => w(x),
         }
     }
 
@@ -109,85 +136,245 @@ impl Logged {
     }
 }
 
-/// The writer's side, on a thread of its own: encoding and compressing every sample of the
-/// run costs more than the supervisor's loop may spend (it must see a dead child within a
-/// few ms).
-struct Writer {
-    path: PathBuf,
-    writer: mcap::Writer<BufWriter<File>>,
-    channels: BTreeMap<&'static str, Channel>,
-    counts: BTreeMap<&'static str, u64>,
-    /// One message's JSON (reused).
-    buffer: Vec<u8>,
-}
-
-impl Writer {
-    fn write(&mut self, sample: &Logged) -> Result<()> {
-        let topic = sample.topic();
-        let (schema, header) = sample.describe();
-        self.buffer.clear();
-        sample.json(&mut self.buffer)?;
-        let channel = match self.channels.get_mut(topic) {
-            Some(c) => c,
-            None => {
-                let value: Value = serde_json::from_slice(&self.buffer)?;
-                let schema_text = serde_json::to_vec(&schema_of(&value))?;
-                let schema_id = self
-                    .writer
-                    .add_schema(schema, "jsonschema", &schema_text)
-                    .with_context(|| format!("{}: schema {schema}", self.path.display()))?;
-                let id = self
-                    .writer
-                    .add_channel(schema_id, topic, "json", &BTreeMap::new())
-                    .with_context(|| format!("{}: channel {topic}", self.path.display()))?;
-                self.channels
-                    .entry(topic)
-                    .or_insert(Channel { id, sequence: 0 })
-            }
-        };
-        channel.sequence = channel.sequence.wrapping_add(1);
-        let log_time = (header.sim_time_s.max(0.0) * 1e9).round() as u64;
-        self.writer
-            .write_to_known_channel(
-                &MessageHeader {
-                    channel_id: channel.id,
-                    sequence: channel.sequence,
-                    log_time,
-                    publish_time: header.stamp_ns,
-                },
-                &self.buffer,
-            )
-            .with_context(|| format!("writing {}", self.path.display()))?;
-        *self.counts.entry(topic).or_default() += 1;
-        Ok(())
-    }
-
-    /// Finishes the file; the messages written per topic.
-    fn end(mut self: Box<Self>) -> Result<Counts> {
-        self.writer
-            .finish()
-            .with_context(|| format!("finishing {}", self.path.display()))?;
-        Ok(std::mem::take(&mut self.counts))
+fn at(sim_time_s: f64) -> PartialMetadata {
+    PartialMetadata {
+        log_time: Some((sim_time_s.max(0.0) * 1e9).round() as u64),
     }
 }
 
 type Counts = BTreeMap<&'static str, u64>;
 
-/// A JSON Schema for values shaped like `v` (fixed-size samples: every value has one shape).
-fn schema_of(v: &Value) -> Value {
-    match v {
-        Value::Object(m) => json!({
-            "type": "object",
-            "properties": m.iter().map(|(k, v)| (k.clone(), schema_of(v))).collect::<serde_json::Map<_, _>>(),
-        }),
-        Value::Array(a) => json!({
-            "type": "array",
-            "items": a.first().map_or(json!({}), schema_of),
-        }),
-        Value::Number(_) => json!({"type": "number"}),
-        Value::Bool(_) => json!({"type": "boolean"}),
-        Value::String(_) => json!({"type": "string"}),
-        Value::Null => json!({}),
+/// The run's channels on one Foxglove context, and what draws the well-known ones.
+struct Channels {
+    contract: BTreeMap<&'static str, Arc<RawChannel>>,
+    tf: Channel<FrameTransforms>,
+    tf_estimate: Channel<FrameTransforms>,
+    scene: Channel<SceneUpdate>,
+    terrain: Channel<SceneUpdate>,
+    viz: Viz,
+    counts: Counts,
+    /// One message's bytes (reused).
+    buffer: Vec<u8>,
+    /// The live server, to be told the sim time (it serves with the Time capability).
+    live: Option<Arc<WebSocketServerHandle>>,
+}
+
+impl Channels {
+    fn new(
+        ctx: &Arc<Context>,
+        robot: &RobotDescription,
+        viz: VizSettings,
+        live: Option<Arc<WebSocketServerHandle>>,
+    ) -> Result<Self> {
+        let mut contract = BTreeMap::new();
+        for (topic, ty) in topic::CONTRACT {
+            let text = shm_types::spec::ros2msg(ty)
+                .with_context(|| format!("no ros2msg schema for {ty}"))?;
+            let schema = Schema::new(
+                format!("{}/msg/{ty}", shm_types::spec::ROS2_PACKAGE),
+                "ros2msg",
+                text.into_bytes(),
+            );
+            let channel = ctx
+                .channel_builder(topic)
+                .message_encoding("cdr")
+                .schema(schema)
+                .build_raw()
+                .with_context(|| format!("channel {topic}"))?;
+            contract.insert(topic, channel);
+        }
+        Ok(Self {
+            contract,
+            tf: ctx.channel_builder(topic::TF).build(),
+            tf_estimate: ctx.channel_builder(topic::TF_ESTIMATE).build(),
+            scene: ctx.channel_builder(topic::SCENE).build(),
+            terrain: ctx.channel_builder(topic::TERRAIN).build(),
+            viz: Viz::new(viz, robot),
+            counts: BTreeMap::new(),
+            buffer: Vec::with_capacity(4096),
+            live,
+        })
+    }
+
+    fn write(&mut self, sample: &Logged) {
+        let topic = sample.topic();
+        let (header, bytes) = sample.wire();
+        self.buffer.clear();
+        self.buffer.extend_from_slice(&CDR_LE);
+        self.buffer.extend_from_slice(bytes);
+        let meta = at(header.sim_time_s);
+        if let Some(c) = self.contract.get(topic) {
+            c.log_with_meta(&self.buffer, meta);
+            *self.counts.entry(topic).or_default() += 1;
+        }
+        let drawn = match sample {
+            Logged::Truth(t) => {
+                if let Some(live) = &self.live {
+                    live.broadcast_time(meta.log_time.unwrap_or_default());
+                }
+                self.viz.truth(t)
+            }
+            Logged::Estimate(e) => self.viz.estimate(e),
+            Logged::TerrainPatch(p) => self.viz.terrain(p),
+            Logged::Plan(p) => {
+                self.viz.plan(p);
+                Drawn::default()
+            }
+            _ => Drawn::default(),
+        };
+        if let Some(m) = drawn.transforms {
+            self.tf.log_with_meta(&m, meta);
+            *self.counts.entry(topic::TF).or_default() += 1;
+        }
+        if let Some(m) = drawn.estimate {
+            self.tf_estimate.log_with_meta(&m, meta);
+            *self.counts.entry(topic::TF_ESTIMATE).or_default() += 1;
+        }
+        if let Some(m) = drawn.scene {
+            self.scene.log_with_meta(&m, meta);
+            *self.counts.entry(topic::SCENE).or_default() += 1;
+        }
+        if let Some(m) = drawn.terrain {
+            self.terrain.log_with_meta(&m, meta);
+            *self.counts.entry(topic::TERRAIN).or_default() += 1;
+        }
+    }
+}
+
+/// The run's events as `foxglove.Log` messages on `/events` (logged from the supervisor's
+/// thread: they are few, and the sinks take them at once).
+#[derive(Clone)]
+pub struct EventTap {
+    channel: Arc<Channel<Log>>,
+    written: Arc<AtomicU64>,
+}
+
+impl EventTap {
+    /// One line of events.jsonl: its sim time, process, kind and JSON text.
+    pub fn log(&self, line: &results::EventLine, text: &str) {
+        use foxglove::messages::log::Level;
+        let level = match &line.event {
+            results::Event::DeadlineMiss { .. }
+            | results::Event::StageSilent { .. }
+            | results::Event::Unresponsive { .. }
+            | results::Event::FaultInjected { .. }
+            | results::Event::SwapRefused { .. }
+            | results::Event::FaultRefused { .. }
+            | results::Event::Warning { .. }
+            | results::Event::PolicyEngaged { .. } => Level::Warning,
+            results::Event::ProcessExited { .. } | results::Event::RecordingError { .. } => {
+                Level::Error
+            }
+            _ => Level::Info,
+        };
+        let message = Log {
+            timestamp: Some(
+                foxglove::messages::Timestamp::saturating_from_epoch_secs_f64(
+                    line.sim_time_s.max(0.0),
+                ),
+            ),
+            level: level as i32,
+            message: text.to_owned(),
+            name: line.process.clone(),
+            file: line.event.kind().to_owned(),
+            line: 0,
+        };
+        self.channel.log_with_meta(&message, at(line.sim_time_s));
+        self.written.fetch_add(1, Ordering::Relaxed);
+    }
+}
+
+/// The writer's side: the context with its MCAP sink (and the live server's), on a thread of
+/// its own in the supervisor (encoding and compressing every sample of the run costs more than
+/// the supervisor's loop may spend: it must see a dead child within a few ms).
+struct Writer {
+    path: PathBuf,
+    channels: Channels,
+    mcap: McapWriterHandle<BufWriter<File>>,
+    events: EventTap,
+    /// Kept for the run's length: the context's channels live as long as it does.
+    _ctx: Arc<Context>,
+}
+
+impl Writer {
+    fn write(&mut self, sample: &Logged) -> Result<()> {
+        self.channels.write(sample);
+        Ok(())
+    }
+
+    /// Finishes the file; the messages written per topic.
+    fn end(self: Box<Self>) -> Result<Counts> {
+        let Writer {
+            path,
+            channels,
+            mcap,
+            events,
+            _ctx,
+        } = *self;
+        let mut counts = channels.counts;
+        let events_written = events.written.load(Ordering::Relaxed);
+        if events_written > 0 {
+            counts.insert(topic::EVENTS, events_written);
+        }
+        mcap.close()
+            .with_context(|| format!("finishing {}", path.display()))?;
+        Ok(counts)
+    }
+}
+
+/// How the run is recorded and served.
+pub struct RecordOptions<'a> {
+    pub robot: &'a RobotDescription,
+    pub viz: VizSettings,
+    /// Serve the live view here (`--foxglove`).
+    pub live: Option<SocketAddr>,
+}
+
+/// The live server, stopped when the run's record ends.
+pub struct Live {
+    handle: Arc<WebSocketServerHandle>,
+    pub addr: SocketAddr,
+    /// The topics clients subscribe to, as they do.
+    subscribed: crossbeam::channel::Receiver<String>,
+}
+
+/// Tells the run which topics live clients subscribe to (the server's callbacks must not
+/// block: a send on an unbounded channel does not).
+struct Subscriptions(crossbeam::channel::Sender<String>);
+
+impl foxglove::websocket::ServerListener for Subscriptions {
+    fn on_subscribe(
+        &self,
+        _client: foxglove::websocket::Client,
+        channel: foxglove::websocket::ChannelView,
+    ) {
+        let _ = self.0.send(channel.topic().to_owned());
+    }
+}
+
+impl Live {
+    fn start(ctx: &Arc<Context>, addr: SocketAddr) -> Result<Self> {
+        let (tx, subscribed) = crossbeam::channel::unbounded();
+        let handle = WebSocketServer::new()
+            .name("quadvmc supervisor")
+            .bind(addr.ip().to_string(), addr.port())
+            .capabilities([foxglove::websocket::Capability::Time])
+            .listener(Arc::new(Subscriptions(tx)))
+            .context(ctx)
+            .start_blocking()
+            .with_context(|| format!("serving the live view on {addr}"))?;
+        let addr = SocketAddr::new(addr.ip(), handle.port());
+        Ok(Self {
+            handle: Arc::new(handle),
+            addr,
+            subscribed,
+        })
+    }
+
+    fn stop(self) {
+        if let Ok(h) = Arc::try_unwrap(self.handle) {
+            h.stop().wait_blocking();
+        }
     }
 }
 
@@ -214,28 +401,47 @@ pub struct McapLog {
     /// Per-tick streams: the last tick logged, and the ticks missing.
     last_tick: BTreeMap<&'static str, u64>,
     lost: Counts,
+    events: EventTap,
+    live: Option<Live>,
 }
 
 impl McapLog {
-    /// `threaded`: on a writer thread of its own; else in the caller's.
-    pub fn create(dir: &Path, threaded: bool) -> Result<Self> {
+    /// `threaded`: on a writer thread of its own; else in the caller's. Fails when the file
+    /// cannot be created or the live view's address cannot be served (nothing has started).
+    pub fn create(dir: &Path, threaded: bool, options: RecordOptions) -> Result<Self> {
         let path = dir.join(FILE);
         let file = File::create(&path).with_context(|| format!("creating {}", path.display()))?;
-        let writer = mcap::WriteOptions::new()
-            .compression(Some(mcap::Compression::Zstd))
-            // zstd's fastest level on this thread only: the default level with a worker per
-            // CPU took the CPU the stack's processes run on.
-            .compression_level(1)
-            .compression_threads(0)
-            .profile("")
+        let ctx = Context::new();
+        let mcap = ctx
+            .mcap_writer_with_options(
+                McapWriteOptions::new()
+                    .compression(Some(McapCompression::Zstd))
+                    // zstd on this thread only: a worker per CPU took the CPU the stack's
+                    // processes run on. Level 3 (zstd's default) made the file 8 % smaller
+                    // than level 1 at the same writer-thread load on the demo.
+                    .compression_level(1)
+                    .compression_threads(0)
+                    .profile(""),
+            )
             .create(BufWriter::new(file))
             .with_context(|| format!("starting {}", path.display()))?;
+        let live = options.live.map(|a| Live::start(&ctx, a)).transpose()?;
+        let events = EventTap {
+            channel: Arc::new(ctx.channel_builder(topic::EVENTS).build()),
+            written: Arc::new(AtomicU64::new(0)),
+        };
+        let channels = Channels::new(
+            &ctx,
+            options.robot,
+            options.viz,
+            live.as_ref().map(|l| l.handle.clone()),
+        )?;
         let mut w = Box::new(Writer {
             path,
-            writer,
-            channels: BTreeMap::new(),
-            counts: BTreeMap::new(),
-            buffer: Vec::with_capacity(8192),
+            channels,
+            mcap,
+            events: events.clone(),
+            _ctx: ctx,
         });
         let sink = if threaded {
             let (tx, rx) = crossbeam::channel::unbounded::<Vec<Logged>>();
@@ -261,7 +467,31 @@ impl McapLog {
             sink,
             last_tick: BTreeMap::new(),
             lost: BTreeMap::new(),
+            events,
+            live,
         })
+    }
+
+    /// Where the run's events go as `foxglove.Log` messages.
+    pub fn event_tap(&self) -> EventTap {
+        self.events.clone()
+    }
+
+    /// The live view's address, when it is served.
+    pub fn live_addr(&self) -> Option<SocketAddr> {
+        self.live.as_ref().map(|l| l.addr)
+    }
+
+    /// Blocks until a live client subscribes to `topic` (`--foxglove-wait`: a viewer sees the
+    /// run from its first tick). Returns at once without a live view.
+    pub fn wait_for_subscriber(&self, topic: &str) {
+        if let Some(live) = &self.live {
+            while let Ok(t) = live.subscribed.recv() {
+                if t == topic {
+                    return;
+                }
+            }
+        }
     }
 
     /// Logs one sample (counting the ticks a per-tick stream skipped). An error: the file is
@@ -308,6 +538,7 @@ impl McapLog {
     /// from the per-tick streams, and the error that ended the file early, if one did.
     pub fn finish(mut self) -> (Counts, Counts, Option<anyhow::Error>) {
         let flushed = self.flush();
+        let live = self.live.take();
         let lost = std::mem::take(&mut self.lost);
         let ended = match self.sink {
             Sink::Inline(w) => w.end(),
@@ -322,21 +553,13 @@ impl McapLog {
                 }
             }
         };
+        // The writer's channels are gone: the server's last handle stops it.
+        if let Some(live) = live {
+            live.stop();
+        }
         match (flushed, ended) {
             (Ok(()), Ok(counts)) => (counts, lost, None),
             (Err(e), _) | (_, Err(e)) => (BTreeMap::new(), lost, Some(e)),
         }
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn the_schema_follows_the_shape() {
-        let s = schema_of(&json!({"a": [1.0, 2.0], "b": {"c": true}}));
-        assert_eq!(s["properties"]["a"]["items"]["type"], "number");
-        assert_eq!(s["properties"]["b"]["properties"]["c"]["type"], "boolean");
     }
 }

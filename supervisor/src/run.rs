@@ -94,7 +94,8 @@ pub fn load_launch(args: &RunArgs) -> std::result::Result<Launch, ExitCode> {
 pub fn exit_with(result: Result<SummaryOut>) -> ExitCode {
     match result {
         Ok(summary) => {
-            println!("{}", summary.out_dir.join("summary.json").display());
+            // The run in a few lines, its summary.json's path last (scripts take the last line).
+            print!("{}", summary.text);
             if summary.outcome == Outcome::Completed {
                 ExitCode::SUCCESS
             } else {

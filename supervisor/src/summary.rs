@@ -291,10 +291,12 @@ fn write_summary(
             summary.fell
         );
     }
+    let text = human(&summary, &out_dir);
     Ok(SummaryOut {
         out_dir,
         outcome: summary.outcome,
         reason: summary.reason,
+        text,
     })
 }
 
@@ -302,6 +304,75 @@ pub struct SummaryOut {
     pub out_dir: PathBuf,
     pub outcome: Outcome,
     pub reason: String,
+    /// The run in a few lines for the terminal ([`human`]).
+    pub text: String,
+}
+
+/// The end of a run for a person at the terminal: outcome, fall, distance and speed against
+/// the command, deadline misses, restarts, and where to look next.
+pub fn human(s: &Summary, out_dir: &Path) -> String {
+    use std::fmt::Write;
+    let mut t = String::new();
+    let _ = write!(
+        t,
+        "{}: {} after {:.1} s of sim time ({:.1} s wall, {:.1}× real time)",
+        s.scenario,
+        s.outcome.as_str(),
+        s.sim_time_s,
+        s.wall_time_s,
+        s.real_time_factor
+    );
+    if !s.reason.is_empty() {
+        let _ = write!(t, ": {}", s.reason);
+    }
+    t.push('\n');
+    match s.fell_at_s {
+        Some(at) if s.fell => {
+            let _ = writeln!(t, "  FELL at {at:.2} s");
+        }
+        _ => t.push_str("  stayed up\n"),
+    }
+    if let Some(l) = &s.locomotion {
+        let v = &l.velocity;
+        let _ = writeln!(
+            t,
+            "  walked {:.2} m in {:.1}–{:.1} s: {:.3} m/s forward (command {:.3}), {:.3} m/s lateral (command {:.3}), {:.3} rad/s yaw (command {:.3})",
+            l.distance_m,
+            l.window_s[0],
+            l.window_s[1],
+            v.mean_forward_mps,
+            v.command_mps,
+            v.mean_lateral_mps,
+            v.command_lateral_mps,
+            v.mean_yaw_rate_rad_s,
+            v.command_yaw_rate_rad_s
+        );
+    }
+    let sup = &s.supervisor;
+    let misses: u64 = sup.deadline_misses.values().sum();
+    let restarts: u32 = sup.restarts.values().sum();
+    let _ = writeln!(
+        t,
+        "  deadline misses {misses}{}, restarts {restarts}, rejected samples {}",
+        if misses > 0 {
+            format!(
+                " ({})",
+                sup.deadline_misses
+                    .iter()
+                    .filter(|(_, n)| **n > 0)
+                    .map(|(p, n)| format!("{p} {n}"))
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            )
+        } else {
+            String::new()
+        },
+        s.rejected_samples
+    );
+    for file in [replay::FILE, mcap_log::FILE, results::files::SUMMARY] {
+        let _ = writeln!(t, "  {}", out_dir.join(file).display());
+    }
+    t
 }
 
 impl Counters {
@@ -354,7 +425,13 @@ impl ProcessTally {
 impl Meters {
     /// `threaded_log`: the MCAP log on a writer thread of its own (see [`McapLog::create`]).
     /// Fails only when the run folder's files cannot be created (nothing has started).
-    pub fn new(out_dir: &Path, launch: &Launch, threaded_log: bool) -> Result<Self> {
+    /// `live`: serve the live view there too (`--foxglove`).
+    pub fn new(
+        out_dir: &Path,
+        launch: &Launch,
+        threaded_log: bool,
+        live: Option<std::net::SocketAddr>,
+    ) -> Result<Self> {
         Ok(Self {
             truth: TruthMeter::new(
                 launch.robot.home.trunk_height_m,
@@ -369,7 +446,15 @@ impl Meters {
             estimator: EstimatorMeter::new(&launch.estimator_mode, &launch.scenario),
             course: CourseMeter::new(&launch.scenario),
             latency: LatencyMeter::new(),
-            mcap: McapLog::create(out_dir, threaded_log)?,
+            mcap: McapLog::create(
+                out_dir,
+                threaded_log,
+                mcap_log::RecordOptions {
+                    robot: &launch.robot,
+                    viz: launch.file.visualization.clone(),
+                    live,
+                },
+            )?,
             replay: ReplayRecorder::new(&launch.file.name, &launch.robot, &launch.scenario),
             leg_test: launch
                 .leg_test
@@ -378,6 +463,22 @@ impl Meters {
             tallies: BTreeMap::new(),
             errors: RecordingErrors::default(),
         })
+    }
+
+    /// Where the run's events go on the record's `/events` channel.
+    pub fn event_tap(&self) -> mcap_log::EventTap {
+        self.mcap.event_tap()
+    }
+
+    /// The live view's address, when it is served.
+    pub fn live_addr(&self) -> Option<std::net::SocketAddr> {
+        self.mcap.live_addr()
+    }
+
+    /// Blocks until a live client subscribes to the robot's frames (see
+    /// [`McapLog::wait_for_subscriber`]).
+    pub fn wait_for_viewer(&self) {
+        self.mcap.wait_for_subscriber(mcap_log::topic::TF);
     }
 
     /// Logs `sample` in run.mcap.

@@ -5,7 +5,15 @@ use std::collections::BTreeMap;
 use std::process::Command;
 
 use crate::common::*;
-use serde_json::Value;
+
+/// The well-known Foxglove channels of a record, with their schemas.
+const WELL_KNOWN: [(&str, &str); 5] = [
+    ("/tf", "foxglove.FrameTransforms"),
+    ("/tf_estimate", "foxglove.FrameTransforms"),
+    ("/viz/scene", "foxglove.SceneUpdate"),
+    ("/viz/terrain", "foxglove.SceneUpdate"),
+    ("/events", "foxglove.Log"),
+];
 
 #[test]
 fn the_mcap_log_holds_every_service_with_its_messages() {
@@ -18,25 +26,40 @@ fn the_mcap_log_holds_every_service_with_its_messages() {
     for message in mcap::MessageStream::new(&bytes).expect("an MCAP file") {
         let m = message.expect("a readable message");
         let topic = m.channel.topic.clone();
-        assert_eq!(m.channel.message_encoding, "json", "{topic}");
         let schema = m.channel.schema.as_ref().expect("a schema");
-        assert_eq!(schema.encoding, "jsonschema", "{topic}");
-        let v: Value = serde_json::from_slice(&m.data).expect("a JSON message");
-        assert!(v["header"]["sim_time_s"].is_number(), "{topic}: {v}");
-        // Log time is the sample's sim time, in order within a topic.
-        // (serde_json's float parsing is not always the last bit exact: 1 ns of slack.)
-        let sim_ns = (v["header"]["sim_time_s"].as_f64().unwrap() * 1e9).round() as u64;
+        *counts.entry(topic.clone()).or_default() += 1;
+        if WELL_KNOWN.contains(&(topic.as_str(), schema.name.as_str())) {
+            assert_eq!(m.channel.message_encoding, "protobuf", "{topic}");
+            assert_eq!(schema.encoding, "protobuf", "{topic}");
+            continue;
+        }
+        // A contract sample: its own bytes as a CDR message, under its ros2msg schema.
+        assert_eq!(m.channel.message_encoding, "cdr", "{topic}");
+        assert_eq!(schema.encoding, "ros2msg", "{topic}");
         assert!(
-            m.log_time.abs_diff(sim_ns) <= 1,
-            "{topic}: {} vs {sim_ns}",
-            m.log_time
+            schema.name.starts_with("qv/msg/"),
+            "{topic}: {}",
+            schema.name
         );
+        assert_eq!(
+            m.data[..4],
+            [0, 1, 0, 0],
+            "{topic}: little-endian plain CDR"
+        );
+        let word =
+            |at: usize| u64::from_le_bytes(m.data[4 + at..12 + at].try_into().expect("8 bytes"));
+        // Header: tick (u64), then sim_time_s (f64).
+        let sim_ns = (f64::from_bits(word(8)) * 1e9).round() as u64;
+        // Log time is the sample's sim time, in order within a topic.
+        assert_eq!(m.log_time, sim_ns, "{topic}: tick {}", word(0));
         if topic != "/status" {
             let last = last_log_time.entry(topic.clone()).or_insert(0);
             assert!(m.log_time >= *last, "{topic}: log time goes back");
             *last = m.log_time;
         }
-        *counts.entry(topic).or_default() += 1;
+    }
+    for (topic, _) in WELL_KNOWN {
+        assert!(counts.contains_key(topic), "no {topic}");
     }
     // Every service of the stack, with as many messages as the summary says.
     assert_eq!(counts, s.mcap.messages);

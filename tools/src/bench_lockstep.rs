@@ -18,6 +18,8 @@ fn run_once(args: &BenchLockstepArgs, in_process: bool, out: PathBuf) -> Result<
         domain: None,
         bin_dir: args.bin_dir.clone(),
         in_process,
+        foxglove: None,
+        foxglove_wait: false,
     });
     let summary = results::Summary::read(&out)
         .with_context(|| format!("the run wrote no summary ({code:?})"))?;

@@ -139,6 +139,8 @@ pub fn run(args: &CampaignArgs) -> Result<()> {
         domain: Some(domain.clone()),
         bin_dir: args.bin_dir.clone(),
         in_process: false,
+        foxglove: None,
+        foxglove_wait: false,
     };
     let code = crate::run(run_args);
     let s = results::Summary::read(&dir.join("run"))

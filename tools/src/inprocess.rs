@@ -207,8 +207,11 @@ pub fn execute(args: &RunArgs, launch: &Launch) -> Result<SummaryOut> {
     let started = Instant::now();
     // The recording thread writes the MCAP log itself: with a writer thread beside it, the
     // run had three busy threads on a machine of two CPUs.
-    let mut meters = Recording::start(Meters::new(&out_dir, launch, false)?)?;
+    let fresh = Meters::new(&out_dir, launch, false, args.foxglove)?;
+    let tap = fresh.event_tap();
+    let mut meters = Recording::start(fresh)?;
     let mut log = EventLog::create(&out_dir, started)?;
+    log.tap = Some(tap);
     let (robot, scenario) = (&launch.robot, &launch.scenario);
     let load_err = |what: &str| format!("{}: the {what}'s config", launch.path.display());
     let est_path = config_of(launch, "estimator")

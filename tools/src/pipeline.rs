@@ -253,6 +253,8 @@ pub fn run(args: &BenchArgs) -> Result<()> {
         domain: None,
         bin_dir: None,
         in_process: false,
+        foxglove: None,
+        foxglove_wait: false,
     });
     let text = std::fs::read_to_string(out.join("summary.json"))
         .with_context(|| format!("the stack's run wrote no summary ({code:?})"))?;

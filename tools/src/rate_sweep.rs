@@ -108,6 +108,8 @@ pub fn run(args: &RateSweepArgs) -> Result<()> {
             domain: None,
             bin_dir: args.bin_dir.clone(),
             in_process: false,
+            foxglove: None,
+            foxglove_wait: false,
         });
         let s = results::Summary::read(&out)
             .with_context(|| format!("the {rate:.0} Hz run wrote no summary"))?;

@@ -26,6 +26,18 @@ pub struct TrunkDescription {
     pub com_m: [f64; 3],
     /// Collision box half-extents, m.
     pub half_extents_m: [f64; 3],
+    /// The trunk's outer size as drawn (length, width, height), m; the collision box's when
+    /// absent. The A1's shell is wider than the box the sim collides.
+    #[serde(default)]
+    pub visual_size_m: Option<[f64; 3]>,
+}
+
+impl TrunkDescription {
+    /// The trunk's size as drawn, m.
+    pub fn visual_size_m(&self) -> [f64; 3] {
+        self.visual_size_m
+            .unwrap_or(self.half_extents_m.map(|h| 2.0 * h))
+    }
 }
 
 /// Leg geometry, shared by all four legs (mirrored).
@@ -148,6 +160,9 @@ impl Validate for RobotDescription {
                 com_m: t.com_m,
             },
         )?;
+        for (i, v) in t.visual_size_m.iter().flatten().enumerate() {
+            check::positive(&format!("trunk.visual_size_m[{i}]"), *v)?;
+        }
         for (i, v) in t.half_extents_m.iter().enumerate() {
             check::positive(&format!("trunk.half_extents_m[{i}]"), *v)?;
         }

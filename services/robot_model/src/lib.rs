@@ -6,6 +6,7 @@
 mod description;
 mod kinematics;
 pub mod leg_gait;
+pub mod urdf;
 
 pub use description::{
     Home, JointLimits, LegGeometry, LinkInertia, RobotDescription, TrunkDescription,

@@ -50,9 +50,17 @@ pub(super) fn execute(args: &RunArgs, launch: &Launch) -> Result<SummaryOut> {
             .ok()
     });
     let started = Instant::now();
-    let mut meters = Meters::new(&out_dir, launch, true)?;
+    let mut meters = Meters::new(&out_dir, launch, true, args.foxglove)?;
     let mut log = EventLog::create(&out_dir, started)?;
     log.names = launch.names.clone();
+    log.tap = Some(meters.event_tap());
+    if let Some(addr) = meters.live_addr() {
+        tracing::info!("supervisor: live view on ws://{addr} (Foxglove: Open connection)");
+        if args.foxglove_wait {
+            tracing::info!("supervisor: waiting for a live client to subscribe to /tf");
+            meters.wait_for_viewer();
+        }
+    }
     tracing::info!(
         "supervisor: run `{}` in domain {domain_name}, {}; output in {}",
         launch.file.name,

@@ -1,0 +1,237 @@
+//! Watching a run in the tools people use: a live Foxglove WebSocket client during a run, and
+//! the record read back by an independent MCAP reader. Both clients are Python programs
+//! written from the protocols' specs (`tests/fixtures/foxglove_client.py`, `read_mcap.py`) on
+//! the `websockets`, `mcap`, `mcap-ros2-support` and `protobuf` packages (`.ci/run` installs
+//! them), not on this project's code but for the contract's ctypes structs.
+
+use std::io::{BufRead, BufReader};
+use std::process::{Command, Stdio};
+
+use crate::common::*;
+use serde_json::Value;
+
+/// The contract's channels of a record: (topic, schema).
+const CONTRACT: [(&str, &str); 9] = [
+    ("/sim/sensors", "qv/msg/SensorSample"),
+    ("/sim/ground_truth", "qv/msg/GroundTruth"),
+    ("/sim/terrain_patch", "qv/msg/TerrainPatch"),
+    ("/estimator/estimate", "qv/msg/StateEstimate"),
+    ("/planner/plan", "qv/msg/PlanSample"),
+    ("/vmc/command", "qv/msg/JointCommand"),
+    ("/status", "qv/msg/ProcessStatus"),
+    ("/supervisor/control", "qv/msg/Control"),
+    ("/events", "foxglove.Log"),
+];
+
+fn fixture(name: &str) -> String {
+    root()
+        .join("tests/fixtures")
+        .join(name)
+        .display()
+        .to_string()
+}
+
+fn python_json(args: &[&str]) -> Value {
+    let out = Command::new(python())
+        .args(args)
+        .env("PYTHONPATH", root().join("python"))
+        .output()
+        .expect("python runs");
+    assert!(
+        out.status.success(),
+        "{args:?}:\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    serde_json::from_slice(&out.stdout).expect("a JSON report")
+}
+
+/// The link frames of the robot's tree, as the URDF names them.
+fn link_frames() -> Vec<String> {
+    let mut frames = vec!["trunk".to_owned()];
+    for leg in ["RF", "LF", "RH", "LH"] {
+        for link in ["hip", "thigh", "calf", "foot"] {
+            frames.push(format!("{leg}_{link}"));
+        }
+    }
+    frames.sort();
+    frames
+}
+
+#[test]
+fn a_recorded_run_reads_back_in_an_independent_mcap_reader_sample_for_sample() {
+    let run = run_launch("configs/launch/trot_forward_0_3.ron", "mcapread", &[]);
+    assert!(run.output.status.success(), "{}", run.stderr());
+    let s = run.summary();
+    // The run ends by saying how it went and where to look.
+    let said = String::from_utf8_lossy(&run.output.stdout);
+    for words in [
+        "completed",
+        "stayed up",
+        "walked",
+        "command 0.300",
+        "deadline misses 0",
+    ] {
+        assert!(said.contains(words), "`{words}` not in:\n{said}");
+    }
+    for file in ["replay.html", "run.mcap", "summary.json"] {
+        assert!(
+            said.contains(&run.out.join(file).display().to_string()),
+            "{said}"
+        );
+    }
+    let report = python_json(&[
+        &fixture("read_mcap.py"),
+        &run.out.join("run.mcap").display().to_string(),
+    ]);
+    let channels = &report["channels"];
+    for (topic, schema) in CONTRACT {
+        let c = &channels[topic];
+        assert_eq!(c["schema_name"], schema, "{topic}: {c}");
+        let (schema_encoding, encoding) = if schema.starts_with("qv/") {
+            ("ros2msg", "cdr")
+        } else {
+            ("protobuf", "protobuf")
+        };
+        assert_eq!(c["schema_encoding"], schema_encoding, "{topic}");
+        assert_eq!(c["message_encoding"], encoding, "{topic}");
+        assert_eq!(c["count"], s.mcap.messages[topic], "{topic}");
+    }
+    for (topic, schema) in [
+        ("/tf", "foxglove.FrameTransforms"),
+        ("/viz/scene", "foxglove.SceneUpdate"),
+        ("/viz/terrain", "foxglove.SceneUpdate"),
+    ] {
+        assert_eq!(channels[topic]["schema_name"], schema, "{topic}");
+        assert_eq!(channels[topic]["message_encoding"], "protobuf", "{topic}");
+    }
+    // Every tick's ground truth, the last one decoded by mcap_ros2 from the ros2msg schema,
+    // bit for bit the last row of truth.csv.
+    assert_eq!(channels["/sim/ground_truth"]["count"], s.ticks + 1);
+    let last = &report["last"]["/sim/ground_truth"];
+    assert_eq!(last["tick"], s.ticks);
+    let truth = String::from_utf8(run.truth()).expect("UTF-8");
+    let row: Vec<&str> = truth.lines().last().expect("a row").split(',').collect();
+    let position: Vec<f64> = row[2..5]
+        .iter()
+        .map(|v| v.parse().expect("a number"))
+        .collect();
+    let decoded: Vec<f64> = last["position_m"]
+        .as_array()
+        .expect("a position")
+        .iter()
+        .map(|v| v.as_f64().expect("a number"))
+        .collect();
+    assert_eq!(decoded, position);
+    // The frame tree names every link, and the robot walked in it.
+    let tf = &report["last"]["/tf"];
+    let mut frames: Vec<String> = tf["frames"]
+        .as_array()
+        .expect("frames")
+        .iter()
+        .map(|f| f.as_str().expect("a name").to_owned())
+        .collect();
+    frames.sort();
+    assert_eq!(frames, link_frames());
+    let x = tf["trunk_m"][0].as_f64().expect("x");
+    assert!(
+        (x - position[0]).abs() < 0.05,
+        "trunk frame at {x}, truth {}",
+        position[0]
+    );
+    let scene = report["last"]["/viz/scene"]["entities"].to_string();
+    for id in [
+        "trunk",
+        "LF_thigh",
+        "foot_forces",
+        "footholds",
+        "commanded_path",
+    ] {
+        assert!(scene.contains(id), "{id} not in the scene: {scene}");
+    }
+    // The run's last event, as a foxglove.Log.
+    let event = &report["last"]["/events"];
+    assert!(
+        event["message"]
+            .as_str()
+            .is_some_and(|m| m.contains("run_ended")),
+        "{event}"
+    );
+    assert_clean(&run);
+}
+
+#[test]
+fn a_live_foxglove_client_sees_the_estimate_the_frames_and_the_scene_as_the_robot_walks() {
+    let (mut cmd, domain, out) = run_command("configs/launch/trot_forward_0_3.ron", "live");
+    // Port 0: the kernel picks a free one (tests run in parallel); the supervisor says which.
+    let mut supervisor = cmd
+        .args(["--foxglove", "127.0.0.1:0", "--foxglove-wait"])
+        .env("RUST_LOG", "info")
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("supervisor starts");
+    let stderr = supervisor.stderr.take().expect("stderr");
+    let mut lines = BufReader::new(stderr).lines();
+    let url = lines
+        .by_ref()
+        .map_while(Result::ok)
+        .find_map(|l| {
+            l.split_once("live view on ")
+                .and_then(|(_, rest)| rest.split_whitespace().next().map(str::to_owned))
+        })
+        .expect("the supervisor names the live view's address");
+    // The rest of stderr is drained so the supervisor never blocks on a full pipe.
+    let drain = std::thread::spawn(move || lines.map_while(Result::ok).collect::<Vec<_>>());
+    // 90 frames at 30 Hz: 3 s of the run, the trot under way.
+    let want = 90;
+    let report = python_json(&[
+        &fixture("foxglove_client.py"),
+        &url,
+        &want.to_string(),
+        "/estimator/estimate",
+        "/viz/scene",
+        "/tf",
+    ]);
+    let status = supervisor.wait().expect("the supervisor ends");
+    let log = drain.join().expect("stderr").join("\n");
+    assert!(status.success(), "{log}");
+    for (topic, schema) in [
+        ("/estimator/estimate", "qv/msg/StateEstimate"),
+        ("/viz/scene", "foxglove.SceneUpdate"),
+        ("/tf", "foxglove.FrameTransforms"),
+    ] {
+        let r = &report[topic];
+        assert_eq!(r["schema_name"], schema, "{topic}: {r}");
+        assert!(r["count"].as_u64() >= Some(want), "{topic}: {r}");
+        // Received in the order of the run's time.
+        assert!(
+            r["last"]["log_time_ns"].as_u64() > r["first"]["log_time_ns"].as_u64(),
+            "{topic}: {r}"
+        );
+    }
+    let estimate = &report["/estimator/estimate"];
+    assert!(estimate["last"]["tick"].as_u64() > estimate["first"]["tick"].as_u64());
+    // The trunk frame moved forward: the robot trots in what the client saw.
+    let tf = &report["/tf"];
+    let x = |m: &Value| m["trunk_m"][0].as_f64().expect("the trunk frame's x");
+    let (first, last) = (x(&tf["first"]), x(&tf["last"]));
+    assert!(last > first + 0.01, "trunk frame from {first} to {last} m");
+    let advertised = report["_advertised"].to_string();
+    for (topic, _) in CONTRACT {
+        assert!(
+            advertised.contains(topic),
+            "{topic} not advertised: {advertised}"
+        );
+    }
+    let run = Run {
+        domain,
+        out,
+        output: std::process::Output {
+            status,
+            stdout: Vec::new(),
+            stderr: log.into_bytes(),
+        },
+    };
+    assert!(!run.summary().fell);
+    assert_clean(&run);
+}
