@@ -284,13 +284,66 @@ impl EventTap {
     }
 }
 
+/// The file under the MCAP sink: the first failed write (a full disk, a file-size limit) is
+/// kept for the run's record, and every later one is dropped, so the file ends there (a hole,
+/// not garbage) and the SDK, which only logs a sink's errors, does not log one per message.
+struct FailOnce {
+    file: File,
+    failed: Arc<std::sync::Mutex<Option<String>>>,
+}
+
+impl FailOnce {
+    fn check<T: Default>(&mut self, r: std::io::Result<T>) -> std::io::Result<T> {
+        r.or_else(|e| {
+            if let Ok(mut f) = self.failed.lock() {
+                f.get_or_insert_with(|| e.to_string());
+            }
+            Ok(T::default())
+        })
+    }
+
+    fn broken(&self) -> bool {
+        self.failed.lock().map_or(true, |f| f.is_some())
+    }
+}
+
+impl std::io::Write for FailOnce {
+    fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
+        if self.broken() {
+            return Ok(buf.len());
+        }
+        let r = self.file.write_all(buf).map(|()| buf.len());
+        self.check(r).map(|_| buf.len())
+    }
+
+    fn flush(&mut self) -> std::io::Result<()> {
+        if self.broken() {
+            return Ok(());
+        }
+        let r = self.file.flush();
+        self.check(r)
+    }
+}
+
+impl std::io::Seek for FailOnce {
+    fn seek(&mut self, to: std::io::SeekFrom) -> std::io::Result<u64> {
+        if self.broken() {
+            return Ok(0);
+        }
+        let r = self.file.seek(to);
+        self.check(r)
+    }
+}
+
 /// The writer's side: the context with its MCAP sink (and the live server's), on a thread of
 /// its own in the supervisor (encoding and compressing every sample of the run costs more than
 /// the supervisor's loop may spend: it must see a dead child within a few ms).
 struct Writer {
     path: PathBuf,
     channels: Channels,
-    mcap: McapWriterHandle<BufWriter<File>>,
+    mcap: McapWriterHandle<BufWriter<FailOnce>>,
+    /// The file's first failed write.
+    failed: Arc<std::sync::Mutex<Option<String>>>,
     events: EventTap,
     /// Kept for the run's length: the context's channels live as long as it does.
     _ctx: Arc<Context>,
@@ -299,16 +352,26 @@ struct Writer {
 impl Writer {
     fn write(&mut self, sample: &Logged) -> Result<()> {
         self.channels.write(sample);
-        Ok(())
+        self.broken()
+    }
+
+    /// The file's first failed write, as the error that ends it.
+    fn broken(&self) -> Result<()> {
+        match self.failed.lock().ok().and_then(|f| f.clone()) {
+            Some(e) => Err(anyhow::anyhow!("writing {}: {e}", self.path.display())),
+            None => Ok(()),
+        }
     }
 
     /// Finishes the file; the messages written per topic.
     fn end(self: Box<Self>) -> Result<Counts> {
+        self.broken()?;
         let Writer {
             path,
             channels,
             mcap,
             events,
+            failed: _,
             _ctx,
         } = *self;
         let mut counts = channels.counts;
@@ -316,9 +379,20 @@ impl Writer {
         if events_written > 0 {
             counts.insert(topic::EVENTS, events_written);
         }
-        mcap.close()
+        let file = mcap
+            .close()
             .with_context(|| format!("finishing {}", path.display()))?;
-        Ok(counts)
+        match file.into_inner().map(|f| f.failed) {
+            Ok(failed) => match failed.lock().ok().and_then(|f| f.clone()) {
+                Some(e) => Err(anyhow::anyhow!("finishing {}: {e}", path.display())),
+                None => Ok(counts),
+            },
+            Err(e) => Err(anyhow::anyhow!(
+                "finishing {}: {}",
+                path.display(),
+                e.error()
+            )),
+        }
     }
 }
 
@@ -410,7 +484,11 @@ impl McapLog {
     /// cannot be created or the live view's address cannot be served (nothing has started).
     pub fn create(dir: &Path, threaded: bool, options: RecordOptions) -> Result<Self> {
         let path = dir.join(FILE);
-        let file = File::create(&path).with_context(|| format!("creating {}", path.display()))?;
+        let failed = Arc::new(std::sync::Mutex::new(None));
+        let file = FailOnce {
+            file: File::create(&path).with_context(|| format!("creating {}", path.display()))?,
+            failed: failed.clone(),
+        };
         let ctx = Context::new();
         let mcap = ctx
             .mcap_writer_with_options(
@@ -440,6 +518,7 @@ impl McapLog {
             path,
             channels,
             mcap,
+            failed,
             events: events.clone(),
             _ctx: ctx,
         });

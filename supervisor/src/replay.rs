@@ -1,19 +1,22 @@
-//! `DIR/replay.html`: a self-contained page that replays the run in 3-D — the trunk and legs
-//! from the ground truth, the terrain, the footholds and the commanded path — with play/pause
-//! and a time slider. The page (`replay.html` beside this file) draws on a 2-D canvas with its
-//! own projection, so it needs no library and no network; the run's data is inlined as JSON.
+//! `DIR/replay.html`: a self-contained page that replays the run in 3-D — the robot posed from
+//! the ground truth's trunk pose and joint angles (a tree of joints as in the URDF), its foot
+//! forces, the terrain, the footholds and the commanded path — with shading and shadows, a
+//! camera that follows the trunk, play/pause and a time slider. The page (`replay.html` beside
+//! this file) draws with three.js, inlined at build time (`supervisor/assets/three`), so it
+//! needs no network; the run's data is inlined as JSON.
 
 use std::path::Path;
 
 use anyhow::{Context, Result};
-use nalgebra::{Rotation3, UnitQuaternion, Vector3};
-use robot_model::{Kinematics, RobotDescription};
+use robot_model::RobotDescription;
 use scenario::{Scenario, TerrainMap};
 use serde::Serialize;
-use shm_types::{GroundTruth, JOINTS_PER_LEG, Leg, NUM_LEGS, joint_index};
+use shm_types::{GroundTruth, Leg, NUM_JOINTS, NUM_LEGS};
 
 pub const FILE: &str = "replay.html";
 const TEMPLATE: &str = include_str!("replay.html");
+/// three.js r149 (MIT), the page's 3-D library.
+const THREE_JS: &str = include_str!("../assets/three/three.min.js");
 /// Sim time between two frames, s (50 frames per second of sim time).
 const FRAME_PERIOD_S: f64 = 0.02;
 /// A foot is on the ground above this normal force, N.
@@ -27,16 +30,51 @@ const TERRAIN_MARGIN_M: f64 = 0.8;
 struct Data {
     name: String,
     frame_period_s: f64,
-    /// Per frame: t, trunk x y z, quaternion w x y z, then per leg hip, knee, foot (world).
+    /// Per frame: t, trunk x y z, quaternion w x y z, the 12 joint angles (leg by leg: hip
+    /// roll, hip pitch, knee), then each foot's contact force x y z (world, N).
     frames: Vec<Vec<f32>>,
-    /// Trunk half extents, m.
-    trunk_half_m: [f64; 3],
+    robot: Robot,
+    /// Foot-force arrow length per newton, m/N (the launch file's `visualization`).
+    force_m_per_n: f64,
     /// Where feet touched down: x, y, z, t.
     footholds: Vec<[f32; 4]>,
     /// The commanded path (x, y), when the scenario has one.
     path: Vec<[f32; 2]>,
     /// Terrain heights on a grid: origin, cell size, counts, heights row by row.
     terrain: Terrain,
+}
+
+/// The robot's geometry as the page builds it: the joint tree of `robot_model::urdf`.
+#[derive(Serialize)]
+struct Robot {
+    /// Trunk size as drawn (length, width, height), m.
+    trunk_size_m: [f64; 3],
+    /// Hip roll joints in the trunk frame, per leg (RF, LF, RH, LH), m.
+    hip_m: [[f64; 3]; NUM_LEGS],
+    /// Signed lateral offset hip roll → hip pitch, per leg, m.
+    offset_m: [f64; NUM_LEGS],
+    thigh_m: f64,
+    calf_m: f64,
+    foot_radius_m: f64,
+    /// The hip roll motors, fixed to the trunk at each hip joint, m.
+    motor_radius_m: f64,
+    motor_length_m: f64,
+}
+
+impl Robot {
+    fn of(r: &RobotDescription) -> Self {
+        let visual = r.visual();
+        Self {
+            trunk_size_m: visual.trunk_size_m,
+            hip_m: Leg::ALL.map(|leg| r.hip_position_m(leg)),
+            offset_m: Leg::ALL.map(|leg| r.legs.thigh_offset_m * leg.side_sign()),
+            thigh_m: r.legs.thigh_length_m,
+            calf_m: r.legs.calf_length_m,
+            foot_radius_m: r.legs.foot_radius_m,
+            motor_radius_m: visual.hip_motor_radius_m,
+            motor_length_m: visual.hip_motor_length_m,
+        }
+    }
 }
 
 #[derive(Serialize)]
@@ -51,8 +89,8 @@ struct Terrain {
 
 pub struct ReplayRecorder {
     name: String,
-    kin: Kinematics,
     robot: RobotDescription,
+    force_m_per_n: f64,
     scenario: Scenario,
     frames: Vec<Vec<f32>>,
     footholds: Vec<[f32; 4]>,
@@ -61,11 +99,17 @@ pub struct ReplayRecorder {
 }
 
 impl ReplayRecorder {
-    pub fn new(name: &str, robot: &RobotDescription, scenario: &Scenario) -> Self {
+    /// `force_m_per_n`: foot-force arrows' length per newton.
+    pub fn new(
+        name: &str,
+        robot: &RobotDescription,
+        scenario: &Scenario,
+        force_m_per_n: f64,
+    ) -> Self {
         Self {
             name: name.to_owned(),
-            kin: Kinematics::new(robot),
             robot: robot.clone(),
+            force_m_per_n,
             scenario: scenario.clone(),
             frames: Vec::new(),
             footholds: Vec::new(),
@@ -98,34 +142,19 @@ impl ReplayRecorder {
         if !due {
             return;
         }
-        let p = Vector3::from(s.trunk_position_m);
-        let [w, x, y, z] = s.trunk_orientation_wxyz;
-        let rot = UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(w, x, y, z));
+        let p = s.trunk_position_m;
         self.bounds = [
-            self.bounds[0].min(p.x),
-            self.bounds[1].min(p.y),
-            self.bounds[2].max(p.x),
-            self.bounds[3].max(p.y),
+            self.bounds[0].min(p[0]),
+            self.bounds[1].min(p[1]),
+            self.bounds[2].max(p[0]),
+            self.bounds[3].max(p[1]),
         ];
-        let mut frame: Vec<f32> = vec![t as f32];
-        frame.extend(p.iter().map(|v| *v as f32));
-        frame.extend([w, x, y, z].map(|v| v as f32));
-        let g = &self.robot.legs;
-        for leg in Leg::ALL {
-            let k = self.kin.leg(leg);
-            let q: [f64; JOINTS_PER_LEG] =
-                std::array::from_fn(|j| s.joints.position_rad[joint_index(leg, j)]);
-            let roll = Rotation3::from_axis_angle(&Vector3::x_axis(), q[0]);
-            let pitch_joint = k.hip_m + roll * Vector3::new(0.0, k.offset_m, 0.0);
-            let knee = pitch_joint
-                + roll
-                    * Rotation3::from_axis_angle(&Vector3::y_axis(), q[1])
-                    * Vector3::new(0.0, 0.0, -g.thigh_length_m);
-            for point in [k.hip_m, knee, k.foot(&q)] {
-                let world = p + rot * point;
-                frame.extend(world.iter().map(|v| *v as f32));
-            }
-        }
+        let mut frame: Vec<f32> = Vec::with_capacity(8 + NUM_JOINTS + 3 * NUM_LEGS);
+        frame.push(t as f32);
+        frame.extend(p.map(|v| v as f32));
+        frame.extend(s.trunk_orientation_wxyz.map(|v| v as f32));
+        frame.extend(s.joints.position_rad.map(|v| v as f32));
+        frame.extend(s.foot_normal_force_n.iter().flatten().map(|v| *v as f32));
         self.frames.push(frame);
     }
 
@@ -179,14 +208,17 @@ impl ReplayRecorder {
             name: self.name.clone(),
             frame_period_s: FRAME_PERIOD_S,
             frames: self.frames.clone(),
-            trunk_half_m: self.robot.trunk.half_extents_m,
+            robot: Robot::of(&self.robot),
+            force_m_per_n: self.force_m_per_n,
             footholds: self.footholds.clone(),
             path,
             terrain: self.terrain(),
         };
         // `</` cannot end the script element early: JSON has no other way to hold it.
         let json = serde_json::to_string(&data)?.replace("</", "<\\/");
-        let html = TEMPLATE.replace("/*REPLAY_DATA*/null", &json);
+        let html = TEMPLATE
+            .replace("/*THREE_JS*/", THREE_JS)
+            .replace("/*REPLAY_DATA*/null", &json);
         let out = dir.join(FILE);
         std::fs::write(&out, html).with_context(|| format!("writing {}", out.display()))?;
         Ok(self.frames.len())

@@ -455,7 +455,12 @@ impl Meters {
                     live,
                 },
             )?,
-            replay: ReplayRecorder::new(&launch.file.name, &launch.robot, &launch.scenario),
+            replay: ReplayRecorder::new(
+                &launch.file.name,
+                &launch.robot,
+                &launch.scenario,
+                launch.file.visualization.force_m_per_n,
+            ),
             leg_test: launch
                 .leg_test
                 .as_ref()

@@ -161,8 +161,9 @@ fn transform(
 pub struct Viz {
     settings: VizSettings,
     kin: Kinematics,
-    /// Trunk box size (the robot's visual size), m.
-    trunk_size_m: [f64; 3],
+    /// How the robot is drawn (trunk shell, hip motors).
+    visual: robot_model::Visual,
+    hips_m: [[f64; 3]; 4],
     foot_radius_m: f64,
     next_draw_s: f64,
     next_estimate_s: f64,
@@ -188,7 +189,8 @@ impl Viz {
         Self {
             settings,
             kin: Kinematics::new(robot),
-            trunk_size_m: robot.trunk.visual_size_m(),
+            visual: robot.visual(),
+            hips_m: Leg::ALL.map(|leg| robot.hip_position_m(leg)),
             foot_radius_m: robot.legs.foot_radius_m,
             next_draw_s: 0.0,
             next_estimate_s: 0.0,
@@ -332,7 +334,13 @@ impl Viz {
         let now = t.header.sim_time_s;
         let link = color(0.85, 0.45, 0.1, 1.0);
         let mut entities = Vec::new();
-        let [lx, ly, lz] = self.trunk_size_m;
+        let [lx, ly, lz] = self.visual.trunk_size_m;
+        let shell = color(0.2, 0.22, 0.25, 1.0);
+        let along_x = UnitQuaternion::from_axis_angle(&V3::y_axis(), std::f64::consts::FRAC_PI_2);
+        let (mr, ml) = (
+            self.visual.hip_motor_radius_m,
+            self.visual.hip_motor_length_m,
+        );
         entities.push(SceneEntity {
             timestamp: stamp(now),
             frame_id: frame::TRUNK.to_owned(),
@@ -341,8 +349,20 @@ impl Viz {
             cubes: vec![CubePrimitive {
                 pose: pose(V3::zeros(), UnitQuaternion::identity()),
                 size: vector(&V3::new(lx, ly, lz)),
-                color: color(0.2, 0.22, 0.25, 1.0),
+                color: shell,
             }],
+            // The hip roll motors, fixed to the trunk around each hip roll axis.
+            cylinders: self
+                .hips_m
+                .iter()
+                .map(|h| CylinderPrimitive {
+                    pose: pose(V3::from(*h), along_x),
+                    size: vector(&V3::new(2.0 * mr, 2.0 * mr, ml)),
+                    bottom_scale: 1.0,
+                    top_scale: 1.0,
+                    color: shell,
+                })
+                .collect(),
             ..Default::default()
         });
         let r = self.foot_radius_m;

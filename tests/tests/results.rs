@@ -103,7 +103,9 @@ fn headless(profile: &std::path::Path) -> Command {
     c.args([
         "--headless",
         "--no-sandbox",
-        "--disable-gpu",
+        // WebGL on the CPU (SwiftShader): the machine has no GPU.
+        "--use-angle=swiftshader",
+        "--enable-unsafe-swiftshader",
         "--disable-quic",
         "--no-first-run",
         "--disable-background-networking",
@@ -125,9 +127,10 @@ fn the_replay_page_draws_the_robot_in_headless_chromium() {
     // 50 frames per second of the measured window.
     assert!(frames >= 50 * 15, "{frames} frames");
     let page = run.out.join("replay.html");
-    let url = format!("file://{}?t=10", page.display());
+    let url = format!("file://{}?t=10&check", page.display());
     let profile = std::env::temp_dir().join(format!("qv-test-{}", unique("chromium")));
-    // The page's script ran and found every frame.
+    // The page's script ran, found every frame, and rendered the trunk alone to check where
+    // each hip joint's projected point falls: on the trunk's silhouette.
     let dom = headless(&profile)
         .arg("--dump-dom")
         .arg(&url)
@@ -146,11 +149,18 @@ fn the_replay_page_draws_the_robot_in_headless_chromium() {
         dom.contains("t = 10.00 s"),
         "opened at t = 10 s:\n{dom:.2000}"
     );
-    // And drew the robot: the legs' colours and the trunk's edges are on the screenshot.
+    let hips = dom
+        .split("data-hips=\"")
+        .nth(1)
+        .and_then(|r| r.split('"').next())
+        .unwrap_or_else(|| panic!("no hip check in the page:\n{dom:.2000}"));
+    let on_trunk = hips.split(';').filter(|h| h.starts_with("trunk@")).count();
+    assert_eq!(on_trunk, 4, "hips against the trunk's silhouette: {hips}");
+    // And the picture: shaded trunk, orange links and the terrain are on the screenshot.
     let shot = profile.join("replay.png");
     let o = headless(&profile)
         .arg(format!("--screenshot={}", shot.display()))
-        .arg(&url)
+        .arg(format!("file://{}?t=10", page.display()))
         .output()
         .expect("chromium runs");
     assert!(shot.is_file(), "{}", String::from_utf8_lossy(&o.stderr));
@@ -159,20 +169,19 @@ fn the_replay_page_draws_the_robot_in_headless_chromium() {
     let mut buf = vec![0; reader.output_buffer_size()];
     let info = reader.next_frame(&mut buf).expect("a frame");
     let channels = info.color_type.samples();
-    let count = |rgb: [u8; 3]| {
+    let count = |class: fn(i32, i32, i32) -> bool| {
         buf[..info.buffer_size()]
             .chunks(channels)
-            .filter(|p| (0..3).all(|i| p[i].abs_diff(rgb[i]) <= 12))
+            .filter(|p| class(i32::from(p[0]), i32::from(p[1]), i32::from(p[2])))
             .count()
     };
-    let (rf_red, lf_blue, trunk) = (
-        count([0xd6, 0x27, 0x28]),
-        count([0x1f, 0x77, 0xb4]),
-        count([0x33, 0x33, 0x33]),
-    );
+    // Shading varies a material's colour: classify by hue and brightness.
+    let trunk = count(|r, g, b| r < 90 && g < 100 && b < 110 && b >= r);
+    let links = count(|r, g, b| r > 140 && (60..190).contains(&g) && b < 100 && r - g > 40);
+    let terrain = count(|r, g, b| g > r && g > b + 10 && g > 90);
     assert!(
-        rf_red > 50 && lf_blue > 50 && trunk > 100,
-        "leg and trunk pixels: RF {rf_red}, LF {lf_blue}, trunk {trunk}"
+        trunk > 400 && links > 200 && terrain > 10_000,
+        "trunk {trunk}, link {links}, terrain {terrain} pixels"
     );
     let _ = std::fs::remove_dir_all(&profile);
     assert_clean(&run);

@@ -251,6 +251,10 @@ fn a_recording_whose_writes_fail_mid_run_is_reported_and_the_run_goes_on() {
     // The error is in the summary, in events.jsonl and on stderr.
     let failed = &s.recording.first_errors;
     assert!(failed.contains_key("truth.csv"), "{:?}", s.recording);
+    assert!(failed.contains_key("run.mcap"), "{:?}", s.recording);
+    // Said once, not once per message (the SDK logs a sink's every failed message).
+    let said = run.stderr().matches("error logging message").count();
+    assert!(said <= 1, "{said} lines of the MCAP sink's errors");
     assert!(s.recording.errors >= 1);
     let reported = run.events().into_iter().any(|e| {
         matches!(&e.event, Event::RecordingError { file, .. } if file == "truth.csv")

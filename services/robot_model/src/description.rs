@@ -26,18 +26,19 @@ pub struct TrunkDescription {
     pub com_m: [f64; 3],
     /// Collision box half-extents, m.
     pub half_extents_m: [f64; 3],
-    /// The trunk's outer size as drawn (length, width, height), m; the collision box's when
-    /// absent. The A1's shell is wider than the box the sim collides.
-    #[serde(default)]
-    pub visual_size_m: Option<[f64; 3]>,
 }
 
-impl TrunkDescription {
-    /// The trunk's size as drawn, m.
-    pub fn visual_size_m(&self) -> [f64; 3] {
-        self.visual_size_m
-            .unwrap_or(self.half_extents_m.map(|h| 2.0 * h))
-    }
+/// How the robot is drawn (the replay, the Foxglove scene, the URDF's visuals); the physics
+/// never reads it.
+#[derive(Clone, Debug, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct Visual {
+    /// The trunk's shell (length, width, height), m: the A1's is wider than the box the sim
+    /// collides.
+    pub trunk_size_m: [f64; 3],
+    /// The hip roll motors, fixed to the trunk around each hip roll axis: radius and length, m.
+    pub hip_motor_radius_m: f64,
+    pub hip_motor_length_m: f64,
 }
 
 /// Leg geometry, shared by all four legs (mirrored).
@@ -100,6 +101,9 @@ pub struct RobotDescription {
     pub joints: JointLimits,
     pub home: Home,
     pub foot_friction: f64,
+    /// How it is drawn; without it, the collision box and motors as high as the trunk.
+    #[serde(default)]
+    pub visual: Option<Visual>,
 }
 
 impl RobotDescription {
@@ -126,6 +130,19 @@ impl RobotDescription {
             }
         }
         c.map(|v| v / self.total_mass_kg())
+    }
+
+    /// How the robot is drawn: its `visual` block, or the collision box with hip motors as
+    /// high as it.
+    pub fn visual(&self) -> Visual {
+        self.visual.clone().unwrap_or_else(|| {
+            let size = self.trunk.half_extents_m.map(|h| 2.0 * h);
+            Visual {
+                trunk_size_m: size,
+                hip_motor_radius_m: size[2] / 2.0,
+                hip_motor_length_m: size[2],
+            }
+        })
     }
 
     /// Hip roll joint of `leg` in the trunk frame, m.
@@ -160,8 +177,12 @@ impl Validate for RobotDescription {
                 com_m: t.com_m,
             },
         )?;
-        for (i, v) in t.visual_size_m.iter().flatten().enumerate() {
-            check::positive(&format!("trunk.visual_size_m[{i}]"), *v)?;
+        if let Some(v) = &self.visual {
+            for (i, x) in v.trunk_size_m.iter().enumerate() {
+                check::positive(&format!("visual.trunk_size_m[{i}]"), *x)?;
+            }
+            check::positive("visual.hip_motor_radius_m", v.hip_motor_radius_m)?;
+            check::positive("visual.hip_motor_length_m", v.hip_motor_length_m)?;
         }
         for (i, v) in t.half_extents_m.iter().enumerate() {
             check::positive(&format!("trunk.half_extents_m[{i}]"), *v)?;

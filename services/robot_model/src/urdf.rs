@@ -104,11 +104,26 @@ pub fn urdf(robot: &RobotDescription) -> String {
     let t = &robot.trunk;
     let _ = writeln!(s, "  <link name=\"{}\">", frame::TRUNK);
     inertial(&mut s, t.mass_kg, t.com_m, t.inertia_diag_kgm2);
+    let visual = robot.visual();
+    let _ = writeln!(
+        s,
+        "    <visual>\n      <geometry><box size=\"{}\"/></geometry>\n    </visual>",
+        xyz(visual.trunk_size_m)
+    );
+    // The hip roll motors, fixed to the trunk around each hip roll axis (x).
+    for leg in Leg::ALL {
+        let _ = writeln!(
+            s,
+            "    <visual>\n      <origin xyz=\"{}\" rpy=\"0 1.5707963267948966 0\"/>\n      <geometry><cylinder length=\"{}\" \
+             radius=\"{}\"/></geometry>\n    </visual>",
+            xyz(robot.hip_position_m(leg)),
+            visual.hip_motor_length_m,
+            visual.hip_motor_radius_m
+        );
+    }
     let _ = write!(
         s,
-        "    <visual>\n      <geometry><box size=\"{}\"/></geometry>\n    </visual>\n    <collision>\n      \
-         <geometry><box size=\"{}\"/></geometry>\n    </collision>\n  </link>\n",
-        xyz(t.visual_size_m()),
+        "    <collision>\n      <geometry><box size=\"{}\"/></geometry>\n    </collision>\n  </link>\n",
         xyz(t.half_extents_m.map(|h| 2.0 * h))
     );
     let g = &robot.legs;
