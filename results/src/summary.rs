@@ -225,6 +225,14 @@ pub struct McapFigures {
     /// Of the streams with a sample every tick (sensors, ground truth): ticks missing from the
     /// log (the supervisor fell behind its subscriber buffer).
     pub lost: BTreeMap<String, u64>,
+    /// The per-tick streams (sensors, ground truth, estimates, commands) are recorded every this
+    /// many ticks (the launch file's `record.every_ticks`; 1: every sample).
+    #[serde(default = "every_tick")]
+    pub every_ticks: u64,
+}
+
+fn every_tick() -> u64 {
+    1
 }
 
 /// `replay` of summary.json.

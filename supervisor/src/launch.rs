@@ -287,6 +287,32 @@ pub struct LaunchFile {
     /// How the run is drawn on the well-known Foxglove channels (record and live view).
     #[serde(default)]
     pub visualization: crate::viz::VizSettings,
+    /// What the run's folder keeps.
+    #[serde(default)]
+    pub record: RecordSettings,
+}
+
+/// The launch file's `record` block: what the run's folder keeps. The default keeps every
+/// sample; a long run may keep less (a minute of every sample is ~70 MB of run.mcap and
+/// ~60 MB of truth.csv).
+#[derive(Clone, Debug, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct RecordSettings {
+    /// run.mcap keeps the per-tick streams (sensors, ground truth, estimates, commands) every
+    /// this many ticks; plans, status, control, faults and terrain patches are all kept.
+    pub every_ticks: u64,
+    /// Write truth.csv (every tick's ground truth as text; run.mcap has it too, bit for bit,
+    /// when `every_ticks` is 1).
+    pub truth_csv: bool,
+}
+
+impl Default for RecordSettings {
+    fn default() -> Self {
+        Self {
+            every_ticks: 1,
+            truth_csv: true,
+        }
+    }
 }
 
 fn default_cpu_latency() -> Option<u32> {
@@ -304,6 +330,12 @@ impl Validate for LaunchFile {
             config_io::check::positive("wall_timeout_s", t)?;
         }
         self.visualization.check()?;
+        if self.record.every_ticks == 0 {
+            return Err(Invalid::new(
+                "record.every_ticks",
+                "must be ≥ 1 (1 keeps every sample)",
+            ));
+        }
         let mut seen = HashMap::new();
         let mut roles = BTreeMap::new();
         for (i, p) in self.processes.iter().enumerate() {

@@ -126,12 +126,21 @@ impl Logged {
         }
     }
 
-    /// The tick of a stream that has a sample every tick.
+    /// The tick of a stream that has a sample every tick (whose loss is counted).
     fn per_tick(&self) -> Option<u64> {
         match self {
             Logged::Sensors(x) => Some(x.header.tick),
             Logged::Truth(x) => Some(x.header.tick),
             _ => None,
+        }
+    }
+
+    /// The tick of a 1 kHz stream (recorded every `record.every_ticks`).
+    fn high_rate(&self) -> Option<u64> {
+        match self {
+            Logged::Estimate(x) => Some(x.header.tick),
+            Logged::Command(x) => Some(x.header.tick),
+            _ => self.per_tick(),
         }
     }
 }
@@ -402,6 +411,8 @@ pub struct RecordOptions<'a> {
     pub viz: VizSettings,
     /// Serve the live view here (`--foxglove`).
     pub live: Option<SocketAddr>,
+    /// Keep the 1 kHz streams every this many ticks (≥ 1).
+    pub every_ticks: u64,
 }
 
 /// The live server, stopped when the run's record ends.
@@ -472,9 +483,10 @@ enum Sink {
 /// The run's log.
 pub struct McapLog {
     sink: Sink,
-    /// Per-tick streams: the last tick logged, and the ticks missing.
+    /// Per-tick streams: the last tick logged, and the ticks missing (of those to be kept).
     last_tick: BTreeMap<&'static str, u64>,
     lost: Counts,
+    every_ticks: u64,
     events: EventTap,
     live: Option<Live>,
 }
@@ -546,6 +558,7 @@ impl McapLog {
             sink,
             last_tick: BTreeMap::new(),
             lost: BTreeMap::new(),
+            every_ticks: options.every_ticks.max(1),
             events,
             live,
         })
@@ -577,10 +590,14 @@ impl McapLog {
     /// broken (on the writer's thread: it has stopped), later samples are not to be logged.
     pub fn log(&mut self, sample: Logged) -> Result<()> {
         let topic = sample.topic();
+        let every = self.every_ticks;
+        if sample.high_rate().is_some_and(|tick| tick % every != 0) {
+            return Ok(());
+        }
         if let Some(tick) = sample.per_tick() {
             let lost = self.lost.entry(topic).or_default();
             if let Some(last) = self.last_tick.insert(topic, tick) {
-                *lost += tick.saturating_sub(last + 1);
+                *lost += (tick.saturating_sub(last) / every).saturating_sub(1);
             }
         }
         match &mut self.sink {

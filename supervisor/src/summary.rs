@@ -133,7 +133,8 @@ impl Observer for ReplayRecorder {
 pub struct Meters {
     /// The fall verdict, heights, locomotion: from the ground truth.
     truth: TruthMeter,
-    truth_csv: TruthCsv,
+    /// None: the launch file's `record.truth_csv` is off.
+    truth_csv: Option<TruthCsv>,
     estimator: EstimatorMeter,
     course: CourseMeter,
     latency: LatencyMeter,
@@ -200,7 +201,9 @@ fn write_summary(
         replay,
         mut errors,
     } = meters;
-    errors.write(TRUTH_FILE, || truth_csv.finish());
+    if let Some(csv) = truth_csv {
+        errors.write(TRUTH_FILE, || csv.finish());
+    }
     errors.write(record::SERIES_FILE, || truth.write_series(&out_dir));
     let rec = truth.finish();
     let (mcap_messages, mcap_lost, mcap_error) = mcap.finish();
@@ -273,6 +276,7 @@ fn write_summary(
                 .into_iter()
                 .map(|(k, v)| (k.to_owned(), v))
                 .collect(),
+            every_ticks: launch.file.record.every_ticks,
         },
         replay: ReplayFigures {
             file: replay::FILE.to_owned(),
@@ -442,7 +446,11 @@ impl Meters {
                     launch.gait_cycle_s,
                 ),
             ),
-            truth_csv: TruthCsv::create(out_dir)?,
+            truth_csv: if launch.file.record.truth_csv {
+                Some(TruthCsv::create(out_dir)?)
+            } else {
+                None
+            },
             estimator: EstimatorMeter::new(&launch.estimator_mode, &launch.scenario),
             course: CourseMeter::new(&launch.scenario),
             latency: LatencyMeter::new(),
@@ -453,6 +461,7 @@ impl Meters {
                     robot: &launch.robot,
                     viz: launch.file.visualization.clone(),
                     live,
+                    every_ticks: launch.file.record.every_ticks,
                 },
             )?,
             replay: ReplayRecorder::new(
@@ -515,8 +524,9 @@ impl Meters {
 
     pub fn truth(&mut self, t: &GroundTruth) {
         self.log(Logged::Truth(*t));
-        if self.truth.add(t) {
-            let csv = &mut self.truth_csv;
+        if self.truth.add(t)
+            && let Some(csv) = &mut self.truth_csv
+        {
             self.errors.write(TRUTH_FILE, || csv.add(t));
         }
         self.observers().for_each(|o| o.add_truth(t));

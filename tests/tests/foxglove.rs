@@ -235,3 +235,43 @@ fn a_live_foxglove_client_sees_the_estimate_the_frames_and_the_scene_as_the_robo
     assert!(!run.summary().fell);
     assert_clean(&run);
 }
+
+#[test]
+fn a_long_run_may_keep_every_tenth_tick_and_no_truth_csv_with_the_same_figures() {
+    // Every sample (the default) against `record: (every_ticks: 10, truth_csv: false)`: the
+    // figures come from the samples, not from what the folder keeps.
+    let full = run_launch("configs/launch/trot_forward_0_3.ron", "recfull", &[]);
+    let launch = stack_launch(
+        "trot_lean_record",
+        "trot_forward_0_3.ron",
+        "",
+        "record: (every_ticks: 10, truth_csv: false),",
+    );
+    let lean = run_launch(&launch.display().to_string(), "reclean", &[]);
+    assert!(lean.output.status.success(), "{}", lean.stderr());
+    let (a, b) = (full.summary(), lean.summary());
+    assert!(!lean.out.join("truth.csv").exists());
+    assert_eq!(b.mcap.every_ticks, 10);
+    assert_eq!(b.mcap.messages["/sim/ground_truth"], b.ticks / 10 + 1);
+    assert_eq!(a.mcap.messages["/vmc/command"], a.ticks + 1);
+    assert_eq!(b.mcap.messages["/vmc/command"], b.ticks / 10 + 1);
+    assert_eq!(b.mcap.lost["/sim/ground_truth"], 0, "{:?}", b.mcap);
+    // Plans, status and control are all kept.
+    assert_eq!(
+        b.mcap.messages["/planner/plan"],
+        a.mcap.messages["/planner/plan"]
+    );
+    assert_eq!(
+        locomotion(&b).velocity.mean_forward_mps,
+        locomotion(&a).velocity.mean_forward_mps
+    );
+    assert_eq!(b.fell, a.fell);
+    // The lean record is within a quarter of a megabyte per second of run.
+    let bytes = std::fs::metadata(lean.out.join("run.mcap"))
+        .expect("run.mcap")
+        .len();
+    let per_s = bytes as f64 / b.sim_time_s;
+    assert!(per_s <= 0.25e6, "{per_s} B/s");
+    assert_clean(&full);
+    assert_clean(&lean);
+}
