@@ -102,7 +102,12 @@ fn tables() -> String {
         "`#[repr(C)]`, little-endian, x86-64 alignment (`f64`/`u64` 8, `u32` 4, `u8` 1). An \
          array `[T; N]` is N values of T in a row; `[[f64; 3]; 4]` is 4 rows of 3. Offsets and \
          sizes in bytes. Sample types travel under their iceoryx2 type name, with no user \
-         header (`()`).\n"
+         header (`()`). Every byte is a named field (no padding the compiler added), and the \
+         layout is CDR's: in run.mcap and the live view (`--foxglove`) a sample is its own \
+         bytes after the CDR header `00 01 00 00`, under the `ros2msg` schema \
+         `{}/msg/<Type>` generated from these tables (`shm_types::spec::ros2msg`; a 2-D array \
+         is flattened row by row, `_pad` is `pad`).\n",
+        spec::ROS2_PACKAGE
     );
     for t in spec::layouts() {
         write_layout(&mut s, &t);
