@@ -23,7 +23,7 @@ struct Sim {
     patch_period: u64,
     watchdog_ticks: u64,
     last_tick: u64,
-    torque_limit_nm: f64,
+    torque_limits_nm: [f64; shm_types::NUM_JOINTS],
     /// The command applied in the last step (its stamp, the step's start), and the last
     /// cycle's compute time, for the next ground truth.
     applied: (u64, u64),
@@ -56,7 +56,7 @@ impl Source for Sim {
             patch_period: scenario.sim.patch_period_ticks(),
             watchdog_ticks,
             last_tick: scenario.ticks(),
-            torque_limit_nm: robot.joints.torque_limit_nm,
+            torque_limits_nm: robot.joints.torque_limits_nm(),
             applied: (0, 0),
             last_cycle_ns: 0,
             publish_ns: 0,
@@ -71,8 +71,8 @@ impl Source for Sim {
     fn last_tick(&self) -> u64 {
         self.last_tick
     }
-    fn torque_limit_nm(&self) -> f64 {
-        self.torque_limit_nm
+    fn torque_limits_nm(&self) -> [f64; shm_types::NUM_JOINTS] {
+        self.torque_limits_nm
     }
     fn hold_ticks(&self) -> u64 {
         self.watchdog_ticks

@@ -85,9 +85,9 @@ pub fn robot_on_flat_ground(
     let _ = writeln!(body, "    </body>");
     let mut motors = String::new();
     for leg in Leg::ALL {
-        for name in names {
+        for (k, name) in names.iter().enumerate() {
             let joint = format!("{}_{name}_joint", leg.name());
-            let lim = j.torque_limit_nm;
+            let lim = j.of(k).torque_nm;
             let _ = match drive {
                 Drive::Torque => writeln!(
                     motors,

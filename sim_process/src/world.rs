@@ -176,8 +176,8 @@ impl Simulation {
 
     /// Advances one tick under `input`; `held` marks a command held from an earlier tick.
     pub fn step(&mut self, input: StepInput, held: bool) {
-        let limit = self.robot.joints.torque_limit_nm;
-        let speed_limit = self.robot.joints.speed_limit_rad_s;
+        let limit = self.robot.joints.torque_limits_nm();
+        let speed_limit = self.robot.joints.speed_limits_rad_s();
         let (_, qd) = self.joint_state();
         let mut tau = [0.0; NUM_JOINTS];
         self.last_flags = if held { truth_flags::COMMAND_HELD } else { 0 };
@@ -185,12 +185,12 @@ impl Simulation {
             StepInput::Torques(t) => {
                 for k in 0..NUM_JOINTS {
                     let mut v = if t[k].is_finite() {
-                        t[k].clamp(-limit, limit)
+                        t[k].clamp(-limit[k], limit[k])
                     } else {
                         0.0
                     };
                     // A motor at its speed limit cannot push further in that direction.
-                    if qd[k].abs() >= speed_limit && v * qd[k] > 0.0 {
+                    if qd[k].abs() >= speed_limit[k] && v * qd[k] > 0.0 {
                         v = 0.0;
                     }
                     tau[k] = v;
@@ -201,7 +201,7 @@ impl Simulation {
                 self.last_flags |= truth_flags::WATCHDOG;
                 let c = self.scenario.sim.watchdog_damping_nms_rad;
                 for k in 0..NUM_JOINTS {
-                    tau[k] = (-c * qd[k]).clamp(-limit, limit);
+                    tau[k] = (-c * qd[k]).clamp(-limit[k], limit[k]);
                 }
             }
         }

@@ -172,11 +172,13 @@ fn the_watchdog_applies_joint_damping_only_and_says_so() {
     assert_ne!(t.flags & shm_types::truth_flags::WATCHDOG, 0);
     // The applied torques are damping of the joint rates of the step, well inside the limits.
     let c = flat().sim.watchdog_damping_nms_rad;
+    let speed = r.joints.speed_limits_rad_s();
     assert!(
         t.joints
             .torque_nm
             .iter()
-            .all(|tau| tau.abs() <= c * r.joints.speed_limit_rad_s)
+            .zip(&speed)
+            .all(|(tau, v)| tau.abs() <= c * v)
     );
     assert!(
         t.joints.torque_nm.iter().any(|tau| *tau != 0.0),

@@ -150,15 +150,23 @@ fn physically_invalid_values_are_refused_naming_the_field() {
         ),
         (
             "robots/a1.ron",
-            "torque_limit_nm: 33.5",
-            "torque_limit_nm: -1.0",
-            "joints.torque_limit_nm",
+            "hip_pitch: (torque_nm: 33.5",
+            "hip_pitch: (torque_nm: -1.0",
+            "joints.hip_pitch.torque_nm",
         ),
         (
             "scenarios/stand.ron",
             "dt_s: 0.001",
             "dt_s: 0.0",
             "sim.dt_s",
+        ),
+        // A robot file of the old form, one torque limit for all joints: refused, with the
+        // per-joint form to write instead.
+        (
+            "robots/a1.ron",
+            "hip_roll: (torque_nm: 33.5, speed_rad_s: 21.0, range_rad: (-0.803, 0.803)),",
+            "torque_limit_nm: 33.5,",
+            "joints.torque_limit_nm",
         ),
     ];
     for (file, from, to, field) in cases {

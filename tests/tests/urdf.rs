@@ -93,6 +93,6 @@ fn the_urdf_puts_every_foot_where_the_kinematics_do_at_three_postures() {
         .iter()
         .find(|j| j.name == "LF_hip_roll")
         .expect("LF_hip_roll");
-    assert_eq!(roll.limit.effort, robot.joints.torque_limit_nm);
-    assert_eq!(roll.limit.velocity, robot.joints.speed_limit_rad_s);
+    assert_eq!(roll.limit.effort, robot.joints.hip_roll.torque_nm);
+    assert_eq!(roll.limit.velocity, robot.joints.hip_roll.speed_rad_s);
 }

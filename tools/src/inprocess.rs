@@ -241,7 +241,7 @@ pub fn execute(args: &RunArgs, launch: &Launch) -> Result<SummaryOut> {
     let dt = scenario.sim.dt_s;
     let mut drives = Drives::new((scenario.sim.watchdog_s / dt).ceil() as u64);
     let patch_period = scenario.sim.patch_period_ticks();
-    let limit = robot.joints.torque_limit_nm;
+    let limit = robot.joints.torque_limits_nm();
     let (mut sim_stage, mut est_stage, mut plan_stage, mut vmc_stage) = (
         Stage::default(),
         Stage::default(),
@@ -313,7 +313,11 @@ pub fn execute(args: &RunArgs, launch: &Launch) -> Result<SummaryOut> {
             commands += 1;
             // The sim's own checks of a command (`sim_process`'s CommandGate).
             let valid = shm_types::Sample::is_finite(&command)
-                && command.torque_nm.iter().all(|t| t.abs() <= limit)
+                && command
+                    .torque_nm
+                    .iter()
+                    .zip(&limit)
+                    .all(|(t, l)| t.abs() <= *l)
                 && ControlMode::from_wire(command.mode).is_some();
             if valid {
                 fresh = Some((command.torque_nm, command.header.stamp_ns));

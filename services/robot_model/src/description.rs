@@ -4,7 +4,7 @@ use std::path::Path;
 
 use config_io::{ConfigError, Invalid, Validate, check};
 use serde::Deserialize;
-use shm_types::{JOINTS_PER_LEG, Leg};
+use shm_types::{JOINTS_PER_LEG, Leg, NUM_JOINTS};
 
 /// Mass properties of one rigid link. `com_m` is in the link's joint frame, given for the left
 /// front leg; other legs mirror it.
@@ -56,25 +56,114 @@ pub struct LegGeometry {
     pub foot_radius_m: f64,
 }
 
-/// Actuator limits, the same on every joint, and joint ranges.
-#[derive(Clone, Debug, Deserialize, PartialEq)]
+/// One joint's actuator and range.
+#[derive(Clone, Copy, Debug, Deserialize, PartialEq)]
 #[serde(deny_unknown_fields)]
+pub struct JointLimit {
+    /// The drive's torque limit, N·m: the sim saturates at it, the command gate refuses beyond
+    /// it, the VMC saturates its own output at it.
+    pub torque_nm: f64,
+    /// The drive's speed limit, rad/s: at it the motor cannot push further that way.
+    pub speed_rad_s: f64,
+    /// The joint's range, rad.
+    pub range_rad: (f64, f64),
+}
+
+/// Each joint's limits (every leg's joint of a kind alike).
+#[derive(Clone, Debug, Deserialize, PartialEq)]
+#[serde(try_from = "JointLimitsFile")]
 pub struct JointLimits {
-    pub torque_limit_nm: f64,
-    pub speed_limit_rad_s: f64,
-    pub hip_roll_range_rad: (f64, f64),
-    pub hip_pitch_range_rad: (f64, f64),
-    pub knee_range_rad: (f64, f64),
+    pub hip_roll: JointLimit,
+    pub hip_pitch: JointLimit,
+    pub knee: JointLimit,
+}
+
+/// `joints` as written: per joint, or the one-limit-for-all form files had before, which is
+/// refused with what to write instead.
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct JointLimitsFile {
+    #[serde(default, deserialize_with = "present")]
+    hip_roll: Option<JointLimit>,
+    #[serde(default, deserialize_with = "present")]
+    hip_pitch: Option<JointLimit>,
+    #[serde(default, deserialize_with = "present")]
+    knee: Option<JointLimit>,
+    #[serde(default, deserialize_with = "present")]
+    torque_limit_nm: Option<f64>,
+    #[serde(default, deserialize_with = "present")]
+    speed_limit_rad_s: Option<f64>,
+    #[serde(default, deserialize_with = "present")]
+    hip_roll_range_rad: Option<(f64, f64)>,
+    #[serde(default, deserialize_with = "present")]
+    hip_pitch_range_rad: Option<(f64, f64)>,
+    #[serde(default, deserialize_with = "present")]
+    knee_range_rad: Option<(f64, f64)>,
+}
+
+/// A field written as its plain value (RON would want `Some(…)` for an `Option`); absent: None.
+fn present<'de, D: serde::Deserializer<'de>, T: Deserialize<'de>>(
+    d: D,
+) -> Result<Option<T>, D::Error> {
+    T::deserialize(d).map(Some)
+}
+
+impl TryFrom<JointLimitsFile> for JointLimits {
+    type Error = String;
+
+    fn try_from(f: JointLimitsFile) -> Result<Self, String> {
+        if let Some(torque) = f.torque_limit_nm {
+            let speed = f.speed_limit_rad_s.unwrap_or(f64::NAN);
+            let joint = |name: &str, range: Option<(f64, f64)>| {
+                let (lo, hi) = range.unwrap_or((f64::NAN, f64::NAN));
+                format!(
+                    "{name}: (torque_nm: {torque}, speed_rad_s: {speed}, range_rad: ({lo}, {hi}))"
+                )
+            };
+            return Err(format!(
+                "`joints.torque_limit_nm`: one torque limit for every joint is no longer read; \
+                 give each joint its own, e.g. for these values `joints: ({}, {}, {})`",
+                joint("hip_roll", f.hip_roll_range_rad),
+                joint("hip_pitch", f.hip_pitch_range_rad),
+                joint("knee", f.knee_range_rad),
+            ));
+        }
+        let missing = |name: &str| {
+            format!(
+                "`joints.{name}`: missing; give (torque_nm: …, speed_rad_s: …, range_rad: (…, …))"
+            )
+        };
+        Ok(Self {
+            hip_roll: f.hip_roll.ok_or_else(|| missing("hip_roll"))?,
+            hip_pitch: f.hip_pitch.ok_or_else(|| missing("hip_pitch"))?,
+            knee: f.knee.ok_or_else(|| missing("knee"))?,
+        })
+    }
 }
 
 impl JointLimits {
+    /// The limits of joint `j` of a leg (0 hip roll, 1 hip pitch, 2 knee).
+    pub fn of(&self, j: usize) -> &JointLimit {
+        match j {
+            0 => &self.hip_roll,
+            1 => &self.hip_pitch,
+            _ => &self.knee,
+        }
+    }
+
     /// Range of joint `j` (0 hip roll, 1 hip pitch, 2 knee).
     pub fn range(&self, j: usize) -> (f64, f64) {
-        match j {
-            0 => self.hip_roll_range_rad,
-            1 => self.hip_pitch_range_rad,
-            _ => self.knee_range_rad,
-        }
+        self.of(j).range_rad
+    }
+
+    /// The torque limit of every joint of the robot (index `shm_types::joint_index`), N·m.
+    pub fn torque_limits_nm(&self) -> [f64; NUM_JOINTS] {
+        std::array::from_fn(|k| self.of(k % JOINTS_PER_LEG).torque_nm)
+    }
+
+    /// The speed limit of every joint of the robot, rad/s.
+    pub fn speed_limits_rad_s(&self) -> [f64; NUM_JOINTS] {
+        std::array::from_fn(|k| self.of(k % JOINTS_PER_LEG).speed_rad_s)
     }
 }
 
@@ -197,15 +286,12 @@ impl Validate for RobotDescription {
         check::positive("legs.calf_length_m", g.calf_length_m)?;
         check::positive("legs.foot_radius_m", g.foot_radius_m)?;
         let j = &self.joints;
-        check::positive("joints.torque_limit_nm", j.torque_limit_nm)?;
-        check::positive("joints.speed_limit_rad_s", j.speed_limit_rad_s)?;
-        let names = [
-            "joints.hip_roll_range_rad",
-            "joints.hip_pitch_range_rad",
-            "joints.knee_range_rad",
-        ];
-        for (k, name) in names.iter().enumerate() {
-            let (lo, hi) = j.range(k);
+        for (k, joint) in ["hip_roll", "hip_pitch", "knee"].iter().enumerate() {
+            let l = j.of(k);
+            check::positive(&format!("joints.{joint}.torque_nm"), l.torque_nm)?;
+            check::positive(&format!("joints.{joint}.speed_rad_s"), l.speed_rad_s)?;
+            let name = &format!("joints.{joint}.range_rad");
+            let (lo, hi) = l.range_rad;
             check::range(name, lo, hi)?;
             let q = self.home.q_rad[k];
             if !(lo..=hi).contains(&q) {
@@ -256,6 +342,26 @@ mod tests {
     }
 
     #[test]
+    fn a_file_with_one_torque_limit_for_all_joints_is_told_what_to_write() {
+        let old = "joints: (torque_limit_nm: 33.5, speed_limit_rad_s: 21.0, \
+                   hip_roll_range_rad: (-0.8, 0.8), hip_pitch_range_rad: (-1.0, 4.1), \
+                   knee_range_rad: (-2.6, -0.9)),";
+        let text = a1_text();
+        let start = text.find("    joints: (").expect("a joints block");
+        let end = start + text[start..].find("\n    ),\n").expect("its end") + "\n    ),\n".len();
+        let text = format!("{}    {old}\n{}", &text[..start], &text[end..]);
+        let e = config_io::parse::<RobotDescription>(Path::new("a1.ron"), &text)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("a1.ron"), "{e}");
+        assert!(e.contains("joints.torque_limit_nm"), "{e}");
+        assert!(
+            e.contains("knee: (torque_nm: 33.5, speed_rad_s: 21, range_rad: (-2.6, -0.9))"),
+            "{e}"
+        );
+    }
+
+    #[test]
     fn physically_invalid_values_are_refused_by_field() {
         let cases = [
             ("mass_kg: 4.713", "mass_kg: 0.0", "trunk.mass_kg"),
@@ -265,9 +371,9 @@ mod tests {
                 "legs.thigh_length_m",
             ),
             (
-                "torque_limit_nm: 33.5",
-                "torque_limit_nm: 0.0",
-                "joints.torque_limit_nm",
+                "knee: (torque_nm: 33.5",
+                "knee: (torque_nm: 0.0",
+                "joints.knee.torque_nm",
             ),
         ];
         for (from, to, field) in cases {

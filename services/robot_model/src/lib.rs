@@ -9,6 +9,7 @@ pub mod leg_gait;
 pub mod urdf;
 
 pub use description::{
-    Home, JointLimits, LegGeometry, LinkInertia, RobotDescription, TrunkDescription, Visual,
+    Home, JointLimit, JointLimits, LegGeometry, LinkInertia, RobotDescription, TrunkDescription,
+    Visual,
 };
 pub use kinematics::{IkError, Kinematics, LegKinematics};

@@ -133,7 +133,10 @@ pub fn urdf(robot: &RobotDescription) -> String {
         let [hip, thigh, calf, foot] = frame::leg_links(leg);
         let [roll, pitch, knee] = frame::leg_joints(leg);
         let d = g.thigh_offset_m * leg.side_sign();
-        let limits = |k: usize| (j.range(k), j.torque_limit_nm, j.speed_limit_rad_s);
+        let limits = |k: usize| {
+            let l = j.of(k);
+            (l.range_rad, l.torque_nm, l.speed_rad_s)
+        };
         let (x, y) = ([1.0, 0.0, 0.0], [0.0, 1.0, 0.0]);
         let (r0, r1, r2) = (limits(0), limits(1), limits(2));
         joint(

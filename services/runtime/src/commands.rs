@@ -22,7 +22,8 @@ pub struct TickCommand {
 /// The commands of one run, as they arrive.
 #[derive(Debug)]
 pub struct CommandPicker {
-    limit_nm: f64,
+    /// Each joint's torque limit, N·m.
+    limit_nm: [f64; shm_types::NUM_JOINTS],
     over_limit: u64,
     /// The newest command that came after its own tick had passed: what a drive would apply
     /// next (the controller is alive, just late).
@@ -30,7 +31,7 @@ pub struct CommandPicker {
 }
 
 impl CommandPicker {
-    pub fn new(limit_nm: f64) -> Self {
+    pub fn new(limit_nm: [f64; shm_types::NUM_JOINTS]) -> Self {
         Self {
             limit_nm,
             over_limit: 0,
@@ -62,7 +63,11 @@ impl CommandPicker {
             let Received::Valid(c) = r else {
                 continue;
             };
-            if c.torque_nm.iter().any(|t| t.abs() > self.limit_nm) {
+            if c.torque_nm
+                .iter()
+                .zip(&self.limit_nm)
+                .any(|(t, limit)| t.abs() > *limit)
+            {
                 self.over_limit += 1;
                 continue;
             }
@@ -108,7 +113,7 @@ mod tests {
 
     #[test]
     fn the_ticks_command_is_applied_with_its_stamp() {
-        let mut p = CommandPicker::new(30.0);
+        let mut p = CommandPicker::new([30.0; shm_types::NUM_JOINTS]);
         let t = p.for_tick(5, [command(5, 1.0)]);
         assert!(t.done);
         assert_eq!(t.command, Some(([1.0; 12], 1005)));
@@ -116,7 +121,7 @@ mod tests {
 
     #[test]
     fn a_command_beyond_the_limit_is_refused_and_counted_but_the_tick_is_done() {
-        let mut p = CommandPicker::new(30.0);
+        let mut p = CommandPicker::new([30.0; shm_types::NUM_JOINTS]);
         let t = p.for_tick(5, [command(5, 31.0)]);
         assert_eq!(t.command, None);
         assert!(t.done, "the VMC has done tick 5, badly");
@@ -124,8 +129,28 @@ mod tests {
     }
 
     #[test]
+    fn each_joint_is_held_to_its_own_limit() {
+        // Knees may give 35 N·m, the hips 23.7 (a Go1's drives).
+        let limits = std::array::from_fn(|k| if k % 3 == 2 { 35.0 } else { 23.7 });
+        let mut p = CommandPicker::new(limits);
+        let mut c = JointCommand::default();
+        c.header.tick = 5;
+        c.torque_nm[2] = 30.0;
+        let t = p.for_tick(5, [Received::Valid(c)]);
+        assert!(t.command.is_some(), "30 N·m at a knee is within its limit");
+        c.header.tick = 6;
+        c.torque_nm[1] = 30.0;
+        let t = p.for_tick(6, [Received::Valid(c)]);
+        assert_eq!(
+            (t.command, p.over_limit()),
+            (None, 1),
+            "30 N·m at a hip is not"
+        );
+    }
+
+    #[test]
     fn a_withheld_tick_is_done_without_a_command() {
-        let mut p = CommandPicker::new(30.0);
+        let mut p = CommandPicker::new([30.0; shm_types::NUM_JOINTS]);
         let h = Header {
             tick: 7,
             ..Default::default()
@@ -136,7 +161,7 @@ mod tests {
 
     #[test]
     fn a_late_command_is_kept_until_the_ticks_own_supersedes_it() {
-        let mut p = CommandPicker::new(30.0);
+        let mut p = CommandPicker::new([30.0; shm_types::NUM_JOINTS]);
         // Commands of ticks 3 and 4 arrive at tick 6: the newest is what a drive would apply.
         let t = p.for_tick(6, [command(3, 3.0), command(4, 4.0)]);
         assert_eq!(t.command, None);

@@ -49,7 +49,7 @@ pub trait Source: Sized {
     /// The run's last tick: once it is published the source has finished.
     fn last_tick(&self) -> u64;
     /// The drives' torque limit, N·m: a command beyond it is refused.
-    fn torque_limit_nm(&self) -> f64;
+    fn torque_limits_nm(&self) -> [f64; shm_types::NUM_JOINTS];
     /// How old a late command may be to be applied, ticks (the watchdog's window).
     fn hold_ticks(&self) -> u64;
     /// Publishes the samples of the current tick.
@@ -150,7 +150,7 @@ pub fn run<S: Source>(args: &ProcessArgs) -> Result<()> {
         .only_from(ProducerKind::Vmc);
     let mut gate = CommandGate {
         inbox: &commands,
-        picker: CommandPicker::new(source.torque_limit_nm()),
+        picker: CommandPicker::new(source.torque_limits_nm()),
     };
     let lockstep_ports = match args.mode {
         ClockMode::Lockstep => Some(LockstepPorts {

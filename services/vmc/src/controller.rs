@@ -74,7 +74,9 @@ pub struct Controller {
     /// The robot's centre of mass in the trunk frame, horizontal (x, y), m.
     com_xy_m: [f64; 2],
     foot_radius_m: f64,
-    torque_limit_nm: f64,
+    /// Each joint's torque limit (the robot's), N·m: the output saturates there, so no command
+    /// is ever refused by the drives' gate.
+    torque_limit_nm: [f64; NUM_JOINTS],
     home: [f64; NUM_JOINTS],
     phase: Phase,
     machine: StateMachine,
@@ -125,7 +127,7 @@ impl Controller {
                 [x, y]
             },
             foot_radius_m: robot.legs.foot_radius_m,
-            torque_limit_nm: robot.joints.torque_limit_nm,
+            torque_limit_nm: robot.joints.torque_limits_nm(),
             home: std::array::from_fn(|k| robot.home.q_rad[k % 3]),
             cfg,
             phase: Phase::Stand,
@@ -359,7 +361,8 @@ impl Controller {
                 self.swing_leg(leg, l, &trunk, plan)
             };
             for j in 0..3 {
-                tau[3 * leg.index() + j] = self.saturate(t_leg[j]);
+                let k = 3 * leg.index() + j;
+                tau[k] = self.saturate(k, t_leg[j]);
             }
         }
         (ControlMode::Vmc, tau)
@@ -496,7 +499,8 @@ impl Controller {
             // feet sideways together and drives the trunk over).
             let t = self.stance_torques(l, trunk, f, false);
             for j in 0..3 {
-                tau[3 * leg.index() + j] = self.saturate(t[j]);
+                let k = 3 * leg.index() + j;
+                tau[k] = self.saturate(k, t[j]);
             }
         }
         tau
@@ -583,19 +587,20 @@ impl Controller {
         let g = &self.cfg.safe_stand;
         std::array::from_fn(|k| {
             let target = q0[k] + s * (self.home[k] - q0[k]);
-            self.saturate(g.kp_nm_rad * (target - q[k]) - g.kd_nms_rad * qd[k])
+            self.saturate(k, g.kp_nm_rad * (target - q[k]) - g.kd_nms_rad * qd[k])
         })
     }
 
     /// Damping only: τ = −kd q̇.
     pub fn damping(&self, qd: &[f64; NUM_JOINTS]) -> [f64; NUM_JOINTS] {
-        std::array::from_fn(|k| self.saturate(-self.cfg.damping.kd_nms_rad * qd[k]))
+        std::array::from_fn(|k| self.saturate(k, -self.cfg.damping.kd_nms_rad * qd[k]))
     }
 
-    /// Torque saturation at the robot's limit; a non-finite value becomes 0.
-    fn saturate(&self, tau: f64) -> f64 {
+    /// Torque saturation of joint `k` at its limit; a non-finite value becomes 0.
+    fn saturate(&self, k: usize, tau: f64) -> f64 {
         if tau.is_finite() {
-            tau.clamp(-self.torque_limit_nm, self.torque_limit_nm)
+            let limit = self.torque_limit_nm[k];
+            tau.clamp(-limit, limit)
         } else {
             0.0
         }

@@ -297,7 +297,7 @@ pub struct LegTestNode {
     id_dynamics: LegDynamics,
     /// Every leg's home joint angles, rad.
     home_q: [f64; JOINTS_PER_LEG],
-    torque_limit_nm: f64,
+    torque_limit_nm: [f64; shm_types::NUM_JOINTS],
     /// The compute time of the two laws of the last step, ns.
     stage_ns: [u64; 2],
 }
@@ -312,7 +312,7 @@ impl LegTestNode {
             kin: robot_model::Kinematics::new(robot),
             id_dynamics: LegDynamics::new(robot, cfg.id_leg),
             home_q: robot.home.q_rad,
-            torque_limit_nm: robot.joints.torque_limit_nm,
+            torque_limit_nm: robot.joints.torque_limits_nm(),
             cfg,
             stage_ns: [0; 2],
         }
@@ -366,9 +366,11 @@ impl LegTestNode {
         self.stage_ns = [vmc_ns, started.elapsed().as_nanos() as u64];
         let limit = self.torque_limit_nm;
         for j in 0..JOINTS_PER_LEG {
-            torque_nm[shm_types::joint_index(vmc_leg, j)] = tau_vmc[j].clamp(-limit, limit);
+            let k = shm_types::joint_index(vmc_leg, j);
+            torque_nm[k] = tau_vmc[j].clamp(-limit[k], limit[k]);
             if let Some(tau) = tau_id {
-                torque_nm[shm_types::joint_index(id_leg, j)] = tau[j].clamp(-limit, limit);
+                let k = shm_types::joint_index(id_leg, j);
+                torque_nm[k] = tau[j].clamp(-limit[k], limit[k]);
             }
         }
         torque_nm
@@ -542,8 +544,11 @@ mod tests {
                 assert_eq!(tau[shm_types::joint_index(leg, j)], 0.0, "{leg:?} at home");
             }
         }
-        let limit = robot.joints.torque_limit_nm;
-        assert!(tau.iter().all(|t| t.abs() <= limit), "{tau:?}");
+        let limit = robot.joints.torque_limits_nm();
+        assert!(
+            tau.iter().zip(&limit).all(|(t, l)| t.abs() <= *l),
+            "{tau:?}"
+        );
         assert!(tau.iter().any(|t| *t != 0.0), "the legs under test act");
     }
 }

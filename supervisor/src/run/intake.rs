@@ -71,12 +71,12 @@ impl Supervisor<'_> {
                 self.on_plan(&p)?;
             }
         }
-        let limit = self.launch.robot.joints.torque_limit_nm;
+        let limit = self.launch.robot.joints.torque_limits_nm();
         while let Some(r) = self.ports.command.receive()? {
             self.lockstep.marks.command = self.lockstep.marks.command.max(r.done_tick());
             if let runtime::Received::Valid(c) = r {
                 self.meters.command(&c);
-                if c.torque_nm.iter().any(|t| t.abs() > limit) {
+                if c.torque_nm.iter().zip(&limit).any(|(t, l)| t.abs() > *l) {
                     self.seen.commands_over_limit += 1;
                     continue;
                 }
