@@ -360,9 +360,9 @@ impl Controller {
                 }
                 self.swing_leg(leg, l, &trunk, plan)
             };
-            for j in 0..3 {
+            for (j, t) in t_leg.iter().enumerate() {
                 let k = 3 * leg.index() + j;
-                tau[k] = self.saturate(k, t_leg[j]);
+                tau[k] = self.saturate(k, *t);
             }
         }
         (ControlMode::Vmc, tau)
@@ -498,9 +498,9 @@ impl Controller {
             // of eq. (15) is for the two-leg stance of the trot (with four legs it pushes all
             // feet sideways together and drives the trunk over).
             let t = self.stance_torques(l, trunk, f, false);
-            for j in 0..3 {
+            for (j, t) in t.iter().enumerate() {
                 let k = 3 * leg.index() + j;
-                tau[k] = self.saturate(k, t[j]);
+                tau[k] = self.saturate(k, *t);
             }
         }
         tau
