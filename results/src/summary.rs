@@ -125,6 +125,10 @@ pub struct Velocity {
     /// Mean commanded and achieved yaw rate, rad/s.
     pub command_yaw_rate_rad_s: f64,
     pub mean_yaw_rate_rad_s: f64,
+    /// The planner's speed limit, m/s, when the window's command was beyond it and the plan
+    /// was clamped to it (the launch said so in a `warning` event before the run).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub clamped_to_mps: Option<f64>,
 }
 
 /// Attitude ranges `[min, max]`, rad.

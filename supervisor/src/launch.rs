@@ -629,6 +629,9 @@ pub struct Launch {
     pub estimator_mode: String,
     /// The planner's period in ticks (its plans fall on multiples of it).
     pub planner_period_ticks: u64,
+    /// The horizontal speed the planner caps every plan at, m/s, when it says
+    /// (`--check-config`).
+    pub planner_speed_limit_mps: Option<f64>,
     /// Scheduled swaps with their resolved paths (configs checked like the launch file's).
     pub swaps: Vec<ResolvedSwap>,
     /// The leg test's gait and legs when the VMC runs it (`--leg-test`).
@@ -682,6 +685,28 @@ pub fn resolve_swap(
     })
 }
 
+/// The scenario's commands beyond the planner's speed limit, each as the warning a person
+/// reads before the run: when, how fast, and what the plan is clamped to.
+pub fn speed_clamps(scenario: &Scenario, limit_mps: Option<f64>) -> Vec<String> {
+    let Some(limit) = limit_mps else {
+        return Vec::new();
+    };
+    scenario
+        .commands
+        .iter()
+        .filter_map(|c| {
+            let speed = c.forward_mps.hypot(c.lateral_mps);
+            (speed > limit).then(|| {
+                format!(
+                    "the command at {} s asks {speed:.3} m/s; the planner's speed limit is \
+                     {limit:.3} m/s (its v_max_mps), so its plans are clamped to it",
+                    c.at_s
+                )
+            })
+        })
+        .collect()
+}
+
 impl Launch {
     /// Loads the launch file at `path` and everything it names; binaries are looked up in
     /// `bin_dir` unless a process names its own command.
@@ -696,6 +721,7 @@ impl Launch {
         let mut processes = Vec::new();
         let mut gait_cycle_s = DEFAULT_GAIT_CYCLE_S;
         let mut planner_period_ticks = 1;
+        let mut planner_speed_limit_mps = None;
         let mut estimator_mode = String::new();
         let mut leg_test = None;
         for spec in &file.processes {
@@ -740,6 +766,7 @@ impl Launch {
             if let Some(p) = facts.planner {
                 gait_cycle_s = p.gait_cycle_s;
                 planner_period_ticks = ((p.period_s / scenario.sim.dt_s).round() as u64).max(1);
+                planner_speed_limit_mps = p.speed_limit_mps;
             }
             if let Some(mode) = facts.estimator_mode {
                 estimator_mode = mode;
@@ -780,6 +807,7 @@ impl Launch {
         }
         Ok(Self {
             planner_period_ticks,
+            planner_speed_limit_mps,
             swaps,
             file,
             names,

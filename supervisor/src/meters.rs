@@ -243,6 +243,7 @@ impl LocomotionMeter {
                 } else {
                     0.0
                 },
+                clamped_to_mps: None,
             },
             attitude_rad: Attitude {
                 roll: self.roll,

@@ -205,7 +205,14 @@ fn write_summary(
         errors.write(TRUTH_FILE, || csv.finish());
     }
     errors.write(record::SERIES_FILE, || truth.write_series(&out_dir));
-    let rec = truth.finish();
+    let mut rec = truth.finish();
+    // A window's command beyond the planner's speed limit was clamped to it: say so beside it.
+    if let (Some(l), Some(limit)) = (rec.locomotion.as_mut(), launch.planner_speed_limit_mps) {
+        let v = &mut l.velocity;
+        if v.command_mps.hypot(v.command_lateral_mps) > limit + 1e-9 {
+            v.clamped_to_mps = Some(limit);
+        }
+    }
     let (mcap_messages, mcap_lost, mcap_error) = mcap.finish();
     if let Some(e) = mcap_error {
         errors.failed(mcap_log::FILE, format!("{e:#}"));

@@ -29,6 +29,8 @@ fn forward(launch: &str, command: f64) {
     let l = locomotion(&s);
     let v = l.velocity.mean_forward_mps;
     assert!((l.velocity.command_mps - command).abs() < 1e-9);
+    // Within the planner's speed limit: nothing clamped.
+    assert_eq!(l.velocity.clamped_to_mps, None, "{launch}");
     assert!(
         (v - command).abs() <= 0.1 * command,
         "{launch}: mean forward {v} m/s for {command} m/s"

@@ -212,6 +212,11 @@ pub fn execute(args: &RunArgs, launch: &Launch) -> Result<SummaryOut> {
     let mut meters = Recording::start(fresh)?;
     let mut log = EventLog::create(&out_dir, started)?;
     log.tap = Some(tap);
+    for message in
+        supervisor::launch::speed_clamps(&launch.scenario, launch.planner_speed_limit_mps)
+    {
+        log.log("planner", Event::Warning { message });
+    }
     let (robot, scenario) = (&launch.robot, &launch.scenario);
     let load_err = |what: &str| format!("{}: the {what}'s config", launch.path.display());
     let est_path = config_of(launch, "estimator")

@@ -25,6 +25,7 @@ impl Task for Planner {
     /// The plan period the deadlines judge, and the gait cycle of eq. (38)'s stability figure.
     fn facts(p: &PlannerConfig) -> ConfigFacts {
         ConfigFacts::planner(1.0 / p.rate_hz, p.stance_s + p.swing_s)
+            .with_speed_limit_mps(p.velocity.v_max_mps)
     }
     fn open(cfg: PlannerConfig, setup: &Setup) -> Result<Self> {
         Ok(Self {

@@ -31,9 +31,19 @@ impl ConfigFacts {
             planner: Some(PlannerFacts {
                 period_s,
                 gait_cycle_s,
+                speed_limit_mps: None,
             }),
             ..Default::default()
         }
+    }
+
+    /// With the speed the planner caps every plan at, m/s: a scenario commanding more is
+    /// clamped, which the supervisor says before the run and in summary.json.
+    pub fn with_speed_limit_mps(mut self, limit: f64) -> Self {
+        if let Some(p) = &mut self.planner {
+            p.speed_limit_mps = Some(limit);
+        }
+        self
     }
 }
 
@@ -42,6 +52,9 @@ impl ConfigFacts {
 pub struct PlannerFacts {
     pub period_s: f64,
     pub gait_cycle_s: f64,
+    /// The horizontal speed every plan is capped at, m/s (none: the planner does not say).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub speed_limit_mps: Option<f64>,
 }
 
 /// The leg test's gait and the legs under each law (paper names: RF, LF, RH, LH).
