@@ -170,8 +170,14 @@ pub struct EstimatorFigures {
     pub compared: u64,
     /// RMS of the horizontal velocity error over the measurement window, m/s.
     pub velocity_rmse_mps: f64,
+    /// RMS of the vertical velocity error over the measurement window, m/s.
+    #[serde(default)]
+    pub vertical_velocity_rmse_mps: f64,
     /// Horizontal position error at the end of the run, m.
     pub position_drift_m: f64,
+    /// |height error| of the trunk at the end of the run, m.
+    #[serde(default)]
+    pub height_drift_m: f64,
     /// Largest horizontal position error, m.
     pub max_position_error_m: f64,
     /// Largest |yaw error|, rad.

@@ -281,11 +281,14 @@ fn stability(samples: &[[f64; 3]]) -> Option<f64> {
 pub struct EstimatorMeter {
     mode: String,
     from_s: f64,
-    truth: std::collections::VecDeque<(u64, [f64; 2], [f64; 2], f64)>,
+    /// Per tick of the truth: tick, trunk position and velocity (world), yaw.
+    truth: std::collections::VecDeque<(u64, [f64; 3], [f64; 3], f64)>,
     n: u64,
     n_window: u64,
     sum_v2: f64,
+    sum_vz2: f64,
     last_error: f64,
+    last_height_error: f64,
     max_error: f64,
     yaw: f64,
 }
@@ -302,7 +305,9 @@ impl EstimatorMeter {
             n: 0,
             n_window: 0,
             sum_v2: 0.0,
+            sum_vz2: 0.0,
             last_error: 0.0,
+            last_height_error: 0.0,
             max_error: 0.0,
             yaw: 0.0,
         }
@@ -315,11 +320,8 @@ impl EstimatorMeter {
         let yaw = roll_pitch_yaw(&s.trunk_orientation_wxyz)[2];
         self.truth.push_back((
             s.header.tick,
-            [s.trunk_position_m[0], s.trunk_position_m[1]],
-            [
-                s.trunk_linear_velocity_mps[0],
-                s.trunk_linear_velocity_mps[1],
-            ],
+            s.trunk_position_m,
+            s.trunk_linear_velocity_mps,
             yaw,
         ));
     }
@@ -332,6 +334,7 @@ impl EstimatorMeter {
         self.n += 1;
         let ep = ((e.position_m[0] - p[0]).powi(2) + (e.position_m[1] - p[1]).powi(2)).sqrt();
         self.last_error = ep;
+        self.last_height_error = (e.position_m[2] - p[2]).abs();
         self.max_error = self.max_error.max(ep);
         let ey = roll_pitch_yaw(&e.orientation_wxyz)[2] - yaw;
         let ey =
@@ -341,6 +344,7 @@ impl EstimatorMeter {
             self.n_window += 1;
             self.sum_v2 += (e.linear_velocity_mps[0] - v[0]).powi(2)
                 + (e.linear_velocity_mps[1] - v[1]).powi(2);
+            self.sum_vz2 += (e.linear_velocity_mps[2] - v[2]).powi(2);
         }
     }
 
@@ -353,7 +357,13 @@ impl EstimatorMeter {
             } else {
                 0.0
             },
+            vertical_velocity_rmse_mps: if self.n_window > 0 {
+                (self.sum_vz2 / self.n_window as f64).sqrt()
+            } else {
+                0.0
+            },
             position_drift_m: self.last_error,
+            height_drift_m: self.last_height_error,
             max_position_error_m: self.max_error,
             yaw_drift_rad: self.yaw,
             rejected_samples,
