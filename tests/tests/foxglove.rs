@@ -115,11 +115,11 @@ fn a_recorded_run_reads_back_in_an_independent_mcap_reader_sample_for_sample() {
         .iter()
         .map(|v| v.parse().expect("a number"))
         .collect();
-    let decoded: Vec<f64> = last["position_m"]
+    let decoded: Vec<f64> = last["position_bits"]
         .as_array()
         .expect("a position")
         .iter()
-        .map(|v| v.as_f64().expect("a number"))
+        .map(|v| f64::from_bits(v.as_u64().expect("the bits of a double")))
         .collect();
     assert_eq!(decoded, position);
     // The frame tree names every link, and the robot walked in it.

@@ -401,7 +401,11 @@ impl Controller {
 
     /// Stance-phase VMC of one leg with attitude control, eq. (20): returns τ = −Jᵀ F − Δτ1.
     /// `share` is the number of legs the trunk's weight is divided among (eq. 12–13, 24);
-    /// `slope_ff` is (k_Fx, k_Fy) of eq. (30).
+    /// `slope_ff` is (k_Fx, k_Fy) of eq. (30). `roll_at_hips`: the vertical damper acts on the
+    /// hip's own vertical velocity, the roll rate's share ω_x y included (the four-leg stand,
+    /// whose roll only the legs' heights hold: on the trunk's vertical velocity alone, the
+    /// demo's stop rolled ±0.18 rad at 4 Hz and took 4 s to settle).
+    #[allow(clippy::too_many_arguments)]
     fn stance_force(
         &self,
         leg: Leg,
@@ -410,6 +414,7 @@ impl Controller {
         z_leg: f64,
         share: f64,
         slope_ff: [f64; 2],
+        roll_at_hips: bool,
     ) -> Vector3<f64> {
         let c = &self.cfg;
         let s = &c.stance;
@@ -441,10 +446,15 @@ impl Controller {
         let weight = self.mass_kg * GRAVITY_MPS2 / share;
         let fx_slope = -slope_ff[0] * weight * trunk.pitch.sin();
         let fy_slope = slope_ff[1] * weight * trunk.roll.sin();
+        let hip_vz = if roll_at_hips {
+            trunk.velocity.z + trunk.omega_body.x * l.hip.y
+        } else {
+            trunk.velocity.z
+        };
         Vector3::new(
             s.k_x_n_m * e.x + s.d_x_ns_m * (hip_v_d.x - hip_v.x) + mu * yaw_term + fx_slope,
             s.k_y_n_m * e.y + s.d_y_ns_m * (hip_v_d.y - hip_v.y) + fy_slope,
-            s.k_z_n_m * (z_d - z) + s.d_z_ns_m * (0.0 - trunk.velocity.z) + gravity,
+            s.k_z_n_m * (z_d - z) + s.d_z_ns_m * (0.0 - hip_vz) + gravity,
         )
     }
 
@@ -478,7 +488,7 @@ impl Controller {
         share: f64,
         slope_ff: [f64; 2],
     ) -> [f64; 3] {
-        let f = self.stance_force(leg, l, trunk, z_leg, share, slope_ff);
+        let f = self.stance_force(leg, l, trunk, z_leg, share, slope_ff, false);
         self.stance_torques(l, trunk, f, true)
     }
 
@@ -493,7 +503,7 @@ impl Controller {
         let mut tau = [0.0; NUM_JOINTS];
         for leg in Leg::ALL {
             let l = &legs[leg.index()];
-            let f = self.stance_force(leg, l, trunk, z_leg, NUM_LEGS as f64, [0.0; 2]);
+            let f = self.stance_force(leg, l, trunk, z_leg, NUM_LEGS as f64, [0.0; 2], true);
             // Four legs on the ground hold the roll through their heights; the hip-roll torque
             // of eq. (15) is for the two-leg stance of the trot (with four legs it pushes all
             // feet sideways together and drives the trunk over).
