@@ -65,6 +65,13 @@ fn forward_trot_at_0_5() {
 }
 
 #[test]
+fn forward_trot_at_1_0() {
+    // The planner's gait timing by speed trots it (with 0.25 s at every speed it fell at
+    // 7.1 s).
+    forward("configs/launch/trot_forward_1_0.ron", 1.0);
+}
+
+#[test]
 fn lateral_trot_at_0_2() {
     let s = trot("configs/launch/trot_lateral_0_2.ron", "lat");
     let v = locomotion(&s).velocity.mean_lateral_mps;

@@ -75,9 +75,49 @@ pub struct PlannerConfig {
     pub k_fy: f64,
     pub velocity: VelocityPlanning,
     pub tracking: Tracking,
+    /// Gait timing by speed: T_sp0 and T_sw at increasing speeds, interpolated on the
+    /// estimated horizontal speed; below the first point, `stance_s` and `swing_s`. Empty:
+    /// those at every speed.
+    #[serde(default)]
+    pub gait_by_speed: Vec<GaitAtSpeed>,
+}
+
+/// The gait's timing at one speed.
+#[derive(Clone, Copy, Debug, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct GaitAtSpeed {
+    pub speed_mps: f64,
+    /// T_sp0 of eq. (26) at this speed, s.
+    pub stance_s: f64,
+    pub swing_s: f64,
 }
 
 impl PlannerConfig {
+    /// T_sp0 and T_sw at the horizontal speed `speed_mps` (`gait_by_speed`, interpolated).
+    pub fn timing_at(&self, speed_mps: f64) -> (f64, f64) {
+        let mut from = GaitAtSpeed {
+            speed_mps: 0.0,
+            stance_s: self.stance_s,
+            swing_s: self.swing_s,
+        };
+        for to in &self.gait_by_speed {
+            if speed_mps <= to.speed_mps {
+                let span = to.speed_mps - from.speed_mps;
+                let s = if span > 0.0 {
+                    ((speed_mps - from.speed_mps) / span).clamp(0.0, 1.0)
+                } else {
+                    1.0
+                };
+                return (
+                    from.stance_s + s * (to.stance_s - from.stance_s),
+                    from.swing_s + s * (to.swing_s - from.swing_s),
+                );
+            }
+            from = *to;
+        }
+        (from.stance_s, from.swing_s)
+    }
+
     pub fn load(path: &FilePath) -> Result<Self, ConfigError> {
         config_io::load(path)
     }
@@ -96,6 +136,18 @@ impl Validate for PlannerConfig {
         check::non_negative("step_height_m", self.step_height_m)?;
         check::positive("stance_s", self.stance_s)?;
         check::positive("swing_s", self.swing_s)?;
+        let mut last = 0.0;
+        for (i, g) in self.gait_by_speed.iter().enumerate() {
+            if !(g.speed_mps.is_finite() && g.speed_mps > last) {
+                return Err(Invalid::new(
+                    format!("gait_by_speed[{i}].speed_mps"),
+                    format!("{}: speeds must rise from above 0", g.speed_mps),
+                ));
+            }
+            check::positive(&format!("gait_by_speed[{i}].stance_s"), g.stance_s)?;
+            check::positive(&format!("gait_by_speed[{i}].swing_s"), g.swing_s)?;
+            last = g.speed_mps;
+        }
         check::non_negative("k_sp", self.k_sp)?;
         check::non_negative("k_sw_mps", self.k_sw_mps)?;
         for (f, v) in [("k_fx", self.k_fx), ("k_fy", self.k_fy)] {
@@ -226,12 +278,15 @@ impl Planner {
     pub fn plan(&mut self, scenario: &Scenario, estimate: &StateEstimate, t_s: f64) -> PlanSample {
         let cfg = &self.cfg;
         let [roll, pitch, yaw] = roll_pitch_yaw(&estimate.orientation_wxyz);
+        // The gait's timing follows the speed the robot has (not the command, which may jump).
+        let speed = estimate.linear_velocity_mps[0].hypot(estimate.linear_velocity_mps[1]);
+        let (stance_s, swing_s) = cfg.timing_at(speed);
         let mut plan = PlanSample {
             height_m: cfg.height_m,
             step_height_m: cfg.step_height_m,
             // Step length adjustment, eq. (26): shorter stance on slopes.
-            stance_s: cfg.stance_s * (cfg.k_sp * pitch).cos(),
-            swing_s: cfg.swing_s,
+            stance_s: stance_s * (cfg.k_sp * pitch).cos(),
+            swing_s,
             valid_for_s: cfg.valid_for_s,
             exploratory: u32::from(cfg.exploratory),
             k_sw_mps: cfg.k_sw_mps,
@@ -388,6 +443,29 @@ mod tests {
             orientation_wxyz: [1.0, 0.0, 0.0, 0.0],
             ..Default::default()
         }
+    }
+
+    #[test]
+    fn the_gait_steps_faster_as_the_robot_speeds_up() {
+        let mut c = cfg();
+        c.gait_by_speed = vec![
+            GaitAtSpeed {
+                speed_mps: 0.5,
+                stance_s: 0.25,
+                swing_s: 0.25,
+            },
+            GaitAtSpeed {
+                speed_mps: 1.0,
+                stance_s: 0.15,
+                swing_s: 0.15,
+            },
+        ];
+        assert_eq!(c.timing_at(0.0), (c.stance_s, c.swing_s));
+        let (st, sw) = c.timing_at(0.75);
+        assert!((st - 0.2).abs() < 1e-12 && (sw - 0.2).abs() < 1e-12);
+        assert_eq!(c.timing_at(3.0), (0.15, 0.15));
+        c.gait_by_speed[1].speed_mps = 0.4;
+        assert!(c.validate().is_err(), "speeds must rise");
     }
 
     #[test]

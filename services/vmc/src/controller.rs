@@ -93,6 +93,9 @@ pub struct Controller {
     yaw_desired: f64,
     /// Reference position (world x, y): ∫ of the commanded velocity since the trot began.
     position_ref: [f64; 2],
+    /// The current step's swing time T_sw, s: the plan's at its lift-off, kept to its end (a
+    /// plan that shortens the swing mid-step would cut the cycloid short).
+    step_swing_s: f64,
     /// Stand: start height, start time.
     stand_from_m: f64,
     stand_t0: f64,
@@ -140,6 +143,7 @@ impl Controller {
             yaw_rate_cmd: 0.0,
             yaw_desired: 0.0,
             position_ref: [0.0; 2],
+            step_swing_s: 0.0,
             stand_from_m: 0.0,
             stand_t0: 0.0,
             pd_start: None,
@@ -316,10 +320,13 @@ impl Controller {
         }
 
         // Trot.
+        if self.step_swing_s <= 0.0 {
+            self.step_swing_s = plan.swing_s;
+        }
         if let Some(switch) = self.machine.advance(
             dt,
             &contact,
-            plan.swing_s,
+            self.step_swing_s,
             self.cfg.touchdown_min_fraction,
             self.cfg.touchdown_timeout_s,
         ) {
@@ -335,6 +342,7 @@ impl Controller {
             for leg in self.machine.state.swing_legs() {
                 self.liftoff[leg.index()] = legs[leg.index()].foot;
             }
+            self.step_swing_s = plan.swing_s;
             self.touchdown = [None; NUM_LEGS];
             self.lifted = [false; NUM_LEGS];
         }
@@ -346,7 +354,8 @@ impl Controller {
             } else {
                 // Exploratory gait, eq. (27): a swing foot that touches down early stays there.
                 let i = leg.index();
-                let early = self.machine.phase_s >= self.cfg.touchdown_min_fraction * plan.swing_s;
+                let early =
+                    self.machine.phase_s >= self.cfg.touchdown_min_fraction * self.step_swing_s;
                 // Only a foot that has left the ground can touch down.
                 self.lifted[i] |= !contact[i];
                 if plan.exploratory == 1
@@ -378,6 +387,8 @@ impl Controller {
 
     fn begin_trot(&mut self, trunk: &Trunk, legs: &[LegState; NUM_LEGS]) {
         self.phase = Phase::Trot;
+        // Taken from the next plan seen.
+        self.step_swing_s = 0.0;
         self.position_ref = [trunk.position.x, trunk.position.y];
         self.machine = StateMachine::new(MainState::S2);
         self.yaw_desired = trunk.yaw;
@@ -556,7 +567,7 @@ impl Controller {
             [start.x, start.y, start.z],
             end,
             plan.step_height_m,
-            plan.swing_s,
+            self.step_swing_s,
             self.machine.phase_s,
             plan.k_sw_mps,
         );
