@@ -83,6 +83,23 @@ fn lateral_trot_at_0_2() {
 }
 
 #[test]
+fn lateral_trot_at_0_5() {
+    let s = trot("configs/launch/trot_lateral_0_5.ron", "lat05");
+    let v = locomotion(&s).velocity.mean_lateral_mps;
+    assert!((v - 0.5).abs() <= 0.05, "mean lateral {v} m/s");
+    attitude_within(&s, 0.15);
+    assert!(locomotion(&s).yaw_drift_rad <= 0.05);
+}
+
+#[test]
+fn turn_at_1_0_rad_s() {
+    let s = trot("configs/launch/trot_turn_1_0.ron", "turn10");
+    let w = locomotion(&s).velocity.mean_yaw_rate_rad_s;
+    assert!((w - 1.0).abs() <= 0.1, "mean yaw rate {w} rad/s");
+    attitude_within(&s, 0.1);
+}
+
+#[test]
 fn turn_at_0_5_rad_s() {
     let s = trot("configs/launch/trot_turn_0_5.ron", "turn");
     let w = locomotion(&s).velocity.mean_yaw_rate_rad_s;
