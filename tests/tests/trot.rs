@@ -72,6 +72,39 @@ fn forward_trot_at_1_0() {
 }
 
 #[test]
+fn a_ramp_up_to_the_speed_limit_and_back_down_to_a_stand_stays_upright() {
+    let run = run_launch("configs/launch/speed_ramp.ron", "ramp", &[]);
+    assert!(run.output.status.success(), "{}", run.stderr());
+    let s = run.summary();
+    assert!(!s.fell, "fell at {:?} s", s.fell_at_s);
+    // Measured: roll −0.100…0.061, pitch −0.032…0.060 rad through the whole ramp.
+    attitude_within(&s, 0.12);
+    // It went through the range: up to 1.0 m/s (the trunk's speed every 10 ms), and down to
+    // a stand at the end.
+    let series = std::fs::read_to_string(run.out.join("series.csv")).expect("series.csv");
+    let speeds: Vec<(f64, f64)> = series
+        .lines()
+        .skip(1)
+        .filter_map(|l| {
+            let c: Vec<&str> = l.split(',').collect();
+            Some((c.first()?.parse().ok()?, c.get(4)?.parse().ok()?))
+        })
+        .collect();
+    let top = speeds.iter().map(|(_, v)| *v).fold(f64::MIN, f64::max);
+    assert!(top >= 0.95, "top speed {top} m/s");
+    let end: Vec<f64> = speeds
+        .iter()
+        .filter(|(t, _)| *t >= 16.0)
+        .map(|(_, v)| v.abs())
+        .collect();
+    assert!(
+        !end.is_empty() && end.iter().all(|v| *v < 0.05),
+        "still moving: {end:?}"
+    );
+    assert_clean(&run);
+}
+
+#[test]
 fn lateral_trot_at_0_2() {
     let s = trot("configs/launch/trot_lateral_0_2.ron", "lat");
     let v = locomotion(&s).velocity.mean_lateral_mps;
