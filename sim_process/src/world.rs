@@ -487,6 +487,7 @@ fn ground_plane(z_m: f32, friction: f32, groups: InteractionGroups) -> ColliderB
     ColliderBuilder::halfspace(rapier3d::na::Unit::new_unchecked(Vector::Z))
         .translation(Vector::new(0.0, 0.0, z_m))
         .friction(friction)
+        .friction_combine_rule(CoefficientCombineRule::Min)
         .collision_groups(groups)
 }
 
@@ -503,6 +504,7 @@ fn build_ground(world: &mut PhysicsWorld, terrain: &TerrainMap, scenario: &Scena
             let collider = ColliderBuilder::trimesh(vertices, mesh.triangles)
                 .expect("terrain meshes are built valid")
                 .friction(friction)
+                .friction_combine_rule(CoefficientCombineRule::Min)
                 .collision_groups(groups);
             world.insert_collider(collider, None);
             // Flat ground beyond the mesh.
@@ -524,6 +526,7 @@ fn build_ground(world: &mut PhysicsWorld, terrain: &TerrainMap, scenario: &Scena
                             (b.height_m / 2.0) as f32,
                         ))
                         .friction(friction)
+                        .friction_combine_rule(CoefficientCombineRule::Min)
                         .collision_groups(groups),
                         None,
                     );

@@ -49,3 +49,50 @@ fn kinematic_back_calculation_is_reported_beside_it() {
     assert!(rmse.is_finite() && rmse < 0.1, "velocity RMSE {rmse} m/s");
     assert!(locomotion(&s).distance_m > 4.0);
 }
+
+#[test]
+fn on_slippery_ground_the_estimate_holds_while_stance_feet_slide() {
+    let run = run_launch("configs/launch/slippery.ron", "slippery", &[]);
+    assert!(run.output.status.success(), "{}", run.stderr());
+    let s = run.summary();
+    assert!(!s.fell, "fell at {:?} s", s.fell_at_s);
+    // The ground is slippery indeed: stance feet slide about a centimetre (an independent
+    // reader of run.mcap's ground truth).
+    let out = std::process::Command::new(python())
+        .arg(root().join("tests/fixtures/foot_slip.py"))
+        .arg(run.out.join("run.mcap"))
+        .arg("4.5")
+        .output()
+        .expect("python runs");
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let slip: serde_json::Value = serde_json::from_slice(&out.stdout).expect("JSON");
+    let mean = slip["mean_m"].as_f64().expect("a mean slide");
+    assert!(slip["stances"].as_u64() > Some(100), "{slip}");
+    assert!(
+        (0.005..=0.02).contains(&mean),
+        "mean slide {mean} m per stance: {slip}"
+    );
+    // Issue 19's targets for the estimate.
+    let e = estimator(&s);
+    let distance = locomotion(&s).distance_m;
+    assert!(
+        e.velocity_rmse_mps <= 0.01,
+        "velocity RMSE {}",
+        e.velocity_rmse_mps
+    );
+    assert!(
+        e.position_drift_m <= 0.02 * distance,
+        "drift {} m over {distance} m",
+        e.position_drift_m
+    );
+    assert!(
+        e.height_drift_m <= 0.01,
+        "height drift {} m",
+        e.height_drift_m
+    );
+    assert_clean(&run);
+}

@@ -25,7 +25,8 @@ pub struct Scenario {
     pub seed: u64,
     pub sim: SimSettings,
     pub terrain: Terrain,
-    /// Ground friction coefficient (combined with the feet's by the mean).
+    /// Ground friction coefficient; a contact takes the smaller of the ground's and the foot's
+    /// (a slippery ground is slippery whatever the feet).
     #[serde(default = "default_friction")]
     pub ground_friction: f64,
     #[serde(default)]
