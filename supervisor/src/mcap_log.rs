@@ -218,10 +218,12 @@ impl Channels {
         }
         let drawn = match sample {
             Logged::Truth(t) => {
-                if let Some(live) = &self.live {
+                let drawn = self.viz.truth(t);
+                // The clients' clock is the sim's, at the drawing rate (not every tick).
+                if let (Some(live), Some(_)) = (&self.live, &drawn.transforms) {
                     live.broadcast_time(meta.log_time.unwrap_or_default());
                 }
-                self.viz.truth(t)
+                drawn
             }
             Logged::Estimate(e) => self.viz.estimate(e),
             Logged::TerrainPatch(p) => self.viz.terrain(p),

@@ -38,6 +38,9 @@ pub struct VizSettings {
     pub footholds: usize,
     /// The commanded path drawn ahead of the trunk, s.
     pub path_horizon_s: f64,
+    /// The terrain under the robot redrawn per second of sim time (it moves with the trunk by
+    /// a patch's width in about a second of a fast trot).
+    pub terrain_rate_hz: f64,
 }
 
 impl Default for VizSettings {
@@ -47,6 +50,7 @@ impl Default for VizSettings {
             force_m_per_n: 0.004,
             footholds: 16,
             path_horizon_s: 2.0,
+            terrain_rate_hz: 2.0,
         }
     }
 }
@@ -64,6 +68,7 @@ impl VizSettings {
         }
         check::non_negative("visualization.force_m_per_n", self.force_m_per_n)?;
         check::non_negative("visualization.path_horizon_s", self.path_horizon_s)?;
+        check::positive("visualization.terrain_rate_hz", self.terrain_rate_hz)?;
         Ok(())
     }
 }
@@ -156,6 +161,9 @@ fn transform(
         rotation: quaternion(&q),
     }
 }
+
+/// Points of the commanded path's line.
+const PATH_POINTS: usize = 20;
 
 /// Draws the run at the settings' rate.
 pub struct Viz {
@@ -279,14 +287,13 @@ impl Viz {
         self.plan = Some(*p);
     }
 
-    /// The terrain under the robot as a triangle mesh of the patch, twice a second (it moves
-    /// with the trunk by a patch's width in about a second of a fast trot).
+    /// The terrain under the robot as a triangle mesh of the patch, at `terrain_rate_hz`.
     pub fn terrain(&mut self, p: &TerrainPatch) -> Drawn {
         let now = p.header.sim_time_s;
         if now + 1e-9 < self.next_terrain_s {
             return Drawn::default();
         }
-        self.next_terrain_s = now + 0.5;
+        self.next_terrain_s = now + 1.0 / self.settings.terrain_rate_hz;
         let n = PATCH_CELLS;
         let half = n as f64 / 2.0;
         let points = (0..n * n)
@@ -489,7 +496,7 @@ impl Viz {
     /// The plan's command integrated ahead of the trunk for the path horizon.
     fn path(&self, t: &GroundTruth) -> Option<LinePrimitive> {
         let p = self.plan?;
-        let steps = 20;
+        let steps = PATH_POINTS;
         let dt = self.settings.path_horizon_s / steps as f64;
         let (roll_pitch_yaw, at) = (
             wxyz(&t.trunk_orientation_wxyz).euler_angles(),
