@@ -58,18 +58,11 @@ fn on_slippery_ground_the_estimate_holds_while_stance_feet_slide() {
     assert!(!s.fell, "fell at {:?} s", s.fell_at_s);
     // The ground is slippery indeed: stance feet slide about a centimetre (an independent
     // reader of run.mcap's ground truth).
-    let out = std::process::Command::new(python())
-        .arg(root().join("tests/fixtures/foot_slip.py"))
-        .arg(run.out.join("run.mcap"))
-        .arg("4.5")
-        .output()
-        .expect("python runs");
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let slip: serde_json::Value = serde_json::from_slice(&out.stdout).expect("JSON");
+    let slip = python_json(&[
+        &fixture("foot_slip.py"),
+        &run.out.join("run.mcap").display().to_string(),
+        "4.5",
+    ]);
     let mean = slip["mean_m"].as_f64().expect("a mean slide");
     assert!(slip["stances"].as_u64() > Some(100), "{slip}");
     assert!(

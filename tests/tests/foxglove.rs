@@ -5,7 +5,7 @@
 //! them), not on this project's code but for the contract's ctypes structs.
 
 use std::io::{BufRead, BufReader};
-use std::process::{Command, Stdio};
+use std::process::Stdio;
 
 use crate::common::*;
 use serde_json::Value;
@@ -22,28 +22,6 @@ const CONTRACT: [(&str, &str); 9] = [
     ("/supervisor/control", "qv/msg/Control"),
     ("/events", "foxglove.Log"),
 ];
-
-fn fixture(name: &str) -> String {
-    root()
-        .join("tests/fixtures")
-        .join(name)
-        .display()
-        .to_string()
-}
-
-fn python_json(args: &[&str]) -> Value {
-    let out = Command::new(python())
-        .args(args)
-        .env("PYTHONPATH", root().join("python"))
-        .output()
-        .expect("python runs");
-    assert!(
-        out.status.success(),
-        "{args:?}:\n{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    serde_json::from_slice(&out.stdout).expect("a JSON report")
-}
 
 /// The link frames of the robot's tree, as the URDF names them.
 fn link_frames() -> Vec<String> {

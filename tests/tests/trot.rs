@@ -104,11 +104,14 @@ fn a_ramp_up_to_the_speed_limit_and_back_down_to_a_stand_stays_upright() {
     assert_clean(&run);
 }
 
-#[test]
-fn lateral_trot_at_0_2() {
-    let s = trot("configs/launch/trot_lateral_0_2.ron", "lat");
+/// A lateral trot at `command` m/s: the mean within 10 %, upright, on its heading.
+fn lateral(launch: &str, command: f64) {
+    let s = trot(launch, "lat");
     let v = locomotion(&s).velocity.mean_lateral_mps;
-    assert!((v - 0.2).abs() <= 0.02, "mean lateral {v} m/s");
+    assert!(
+        (v - command).abs() <= 0.1 * command,
+        "{launch}: mean lateral {v} m/s"
+    );
     // Walking sideways the trunk leans into the motion (measured: roll down to about −0.11 rad
     // on the leading side); the issue's ±0.1 rad is for the forward trots.
     attitude_within(&s, 0.15);
@@ -116,12 +119,13 @@ fn lateral_trot_at_0_2() {
 }
 
 #[test]
+fn lateral_trot_at_0_2() {
+    lateral("configs/launch/trot_lateral_0_2.ron", 0.2);
+}
+
+#[test]
 fn lateral_trot_at_0_5() {
-    let s = trot("configs/launch/trot_lateral_0_5.ron", "lat05");
-    let v = locomotion(&s).velocity.mean_lateral_mps;
-    assert!((v - 0.5).abs() <= 0.05, "mean lateral {v} m/s");
-    attitude_within(&s, 0.15);
-    assert!(locomotion(&s).yaw_drift_rad <= 0.05);
+    lateral("configs/launch/trot_lateral_0_5.ron", 0.5);
 }
 
 #[test]

@@ -392,3 +392,27 @@ pub fn stack_launch(name: &str, scenario: &str, planner: &str, extra: &str) -> T
     );
     temp_file(&format!("{name}.ron"), &text)
 }
+
+/// A fixture of the tests, `tests/fixtures/NAME`, as an argument.
+pub fn fixture(name: &str) -> String {
+    root()
+        .join("tests/fixtures")
+        .join(name)
+        .display()
+        .to_string()
+}
+
+/// Runs a Python fixture with `args` and reads the JSON report it prints.
+pub fn python_json(args: &[&str]) -> serde_json::Value {
+    let out = std::process::Command::new(python())
+        .args(args)
+        .env("PYTHONPATH", root().join("python"))
+        .output()
+        .expect("python runs");
+    assert!(
+        out.status.success(),
+        "{args:?}:\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    serde_json::from_slice(&out.stdout).expect("a JSON report")
+}
