@@ -606,6 +606,17 @@ pub struct JointCommand {
     pub torque_nm: [f64; NUM_JOINTS],
 }
 
+impl JointCommand {
+    /// Whether every torque is within its joint's limit (`limits_nm`, contract joint order):
+    /// the drives' gate refuses a command beyond one, it does not saturate it.
+    pub fn within(&self, limits_nm: &[f64; NUM_JOINTS]) -> bool {
+        self.torque_nm
+            .iter()
+            .zip(limits_nm)
+            .all(|(t, limit)| t.abs() <= *limit)
+    }
+}
+
 impl Sample for JointCommand {
     fn header(&self) -> &Header {
         &self.header

@@ -318,11 +318,7 @@ pub fn execute(args: &RunArgs, launch: &Launch) -> Result<SummaryOut> {
             commands += 1;
             // The sim's own checks of a command (`sim_process`'s CommandGate).
             let valid = shm_types::Sample::is_finite(&command)
-                && command
-                    .torque_nm
-                    .iter()
-                    .zip(&limit)
-                    .all(|(t, l)| t.abs() <= *l)
+                && command.within(&limit)
                 && ControlMode::from_wire(command.mode).is_some();
             if valid {
                 fresh = Some((command.torque_nm, command.header.stamp_ns));

@@ -63,11 +63,7 @@ impl CommandPicker {
             let Received::Valid(c) = r else {
                 continue;
             };
-            if c.torque_nm
-                .iter()
-                .zip(&self.limit_nm)
-                .any(|(t, limit)| t.abs() > *limit)
-            {
+            if !c.within(&self.limit_nm) {
                 self.over_limit += 1;
                 continue;
             }

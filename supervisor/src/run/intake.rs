@@ -76,7 +76,7 @@ impl Supervisor<'_> {
             self.lockstep.marks.command = self.lockstep.marks.command.max(r.done_tick());
             if let runtime::Received::Valid(c) = r {
                 self.meters.command(&c);
-                if c.torque_nm.iter().zip(&limit).any(|(t, l)| t.abs() > *l) {
+                if !c.within(&limit) {
                     self.seen.commands_over_limit += 1;
                     continue;
                 }
