@@ -300,21 +300,22 @@ impl EventTap {
 /// not garbage) and the SDK, which only logs a sink's errors, does not log one per message.
 struct FailOnce {
     file: File,
-    failed: Arc<std::sync::Mutex<Option<String>>>,
+    failed: FirstError,
 }
+
+/// A file's first failed write, shared by the file and the writer that reports it.
+type FirstError = Arc<std::sync::OnceLock<String>>;
 
 impl FailOnce {
     fn check<T: Default>(&mut self, r: std::io::Result<T>) -> std::io::Result<T> {
         r.or_else(|e| {
-            if let Ok(mut f) = self.failed.lock() {
-                f.get_or_insert_with(|| e.to_string());
-            }
+            let _ = self.failed.set(e.to_string());
             Ok(T::default())
         })
     }
 
     fn broken(&self) -> bool {
-        self.failed.lock().map_or(true, |f| f.is_some())
+        self.failed.get().is_some()
     }
 }
 
@@ -354,7 +355,7 @@ struct Writer {
     channels: Channels,
     mcap: McapWriterHandle<BufWriter<FailOnce>>,
     /// The file's first failed write.
-    failed: Arc<std::sync::Mutex<Option<String>>>,
+    failed: FirstError,
     events: EventTap,
     /// Kept for the run's length: the context's channels live as long as it does.
     _ctx: Arc<Context>,
@@ -368,7 +369,7 @@ impl Writer {
 
     /// The file's first failed write, as the error that ends it.
     fn broken(&self) -> Result<()> {
-        match self.failed.lock().ok().and_then(|f| f.clone()) {
+        match self.failed.get() {
             Some(e) => Err(anyhow::anyhow!("writing {}: {e}", self.path.display())),
             None => Ok(()),
         }
@@ -382,7 +383,7 @@ impl Writer {
             channels,
             mcap,
             events,
-            failed: _,
+            failed,
             _ctx,
         } = *self;
         let mut counts = channels.counts;
@@ -393,16 +394,13 @@ impl Writer {
         let file = mcap
             .close()
             .with_context(|| format!("finishing {}", path.display()))?;
-        match file.into_inner().map(|f| f.failed) {
-            Ok(failed) => match failed.lock().ok().and_then(|f| f.clone()) {
-                Some(e) => Err(anyhow::anyhow!("finishing {}: {e}", path.display())),
-                None => Ok(counts),
-            },
-            Err(e) => Err(anyhow::anyhow!(
-                "finishing {}: {}",
-                path.display(),
-                e.error()
-            )),
+        // Its last buffered bytes go through the file too, which keeps their error.
+        if let Err(e) = file.into_inner() {
+            let _ = failed.set(e.error().to_string());
+        }
+        match failed.get() {
+            Some(e) => Err(anyhow::anyhow!("finishing {}: {e}", path.display())),
+            None => Ok(counts),
         }
     }
 }
@@ -498,7 +496,7 @@ impl McapLog {
     /// cannot be created or the live view's address cannot be served (nothing has started).
     pub fn create(dir: &Path, threaded: bool, options: RecordOptions) -> Result<Self> {
         let path = dir.join(FILE);
-        let failed = Arc::new(std::sync::Mutex::new(None));
+        let failed = FirstError::default();
         let file = FailOnce {
             file: File::create(&path).with_context(|| format!("creating {}", path.display()))?,
             failed: failed.clone(),
