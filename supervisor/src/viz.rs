@@ -162,6 +162,31 @@ fn transform(
     }
 }
 
+/// A drawing's rate in sim time: due at the first sample, then once a period has passed.
+#[derive(Clone, Copy, Debug)]
+struct Every {
+    period_s: f64,
+    next_s: f64,
+}
+
+impl Every {
+    fn hz(rate_hz: f64) -> Self {
+        Self {
+            period_s: 1.0 / rate_hz,
+            next_s: f64::NEG_INFINITY,
+        }
+    }
+
+    /// Whether a drawing is due at sim time `now_s` (a tick's rounding is forgiven).
+    fn due(&mut self, now_s: f64) -> bool {
+        if now_s + 1e-9 < self.next_s {
+            return false;
+        }
+        self.next_s = now_s + self.period_s;
+        true
+    }
+}
+
 /// Points of the commanded path's line.
 const PATH_POINTS: usize = 20;
 
@@ -173,9 +198,9 @@ pub struct Viz {
     visual: robot_model::Visual,
     hips_m: [[f64; 3]; 4],
     foot_radius_m: f64,
-    next_draw_s: f64,
-    next_estimate_s: f64,
-    next_terrain_s: f64,
+    draw: Every,
+    draw_estimate: Every,
+    draw_terrain: Every,
     footholds: VecDeque<[f64; 3]>,
     in_contact: [bool; 4],
     plan: Option<PlanSample>,
@@ -195,31 +220,26 @@ pub struct Drawn {
 impl Viz {
     pub fn new(settings: VizSettings, robot: &RobotDescription) -> Self {
         Self {
+            draw: Every::hz(settings.rate_hz),
+            draw_estimate: Every::hz(settings.rate_hz),
+            draw_terrain: Every::hz(settings.terrain_rate_hz),
             settings,
             kin: Kinematics::new(robot),
             visual: robot.visual(),
             hips_m: Leg::ALL.map(|leg| robot.hip_position_m(leg)),
             foot_radius_m: robot.legs.foot_radius_m,
-            next_draw_s: 0.0,
-            next_estimate_s: 0.0,
-            next_terrain_s: 0.0,
             footholds: VecDeque::new(),
             in_contact: [false; 4],
             plan: None,
         }
     }
 
-    fn period_s(&self) -> f64 {
-        1.0 / self.settings.rate_hz
-    }
-
     /// The ground truth: the robot's frames and its scene, at the rate.
     pub fn truth(&mut self, t: &GroundTruth) -> Drawn {
         let now = t.header.sim_time_s;
-        if now + 1e-9 < self.next_draw_s {
+        if !self.draw.due(now) {
             return Drawn::default();
         }
-        self.next_draw_s = now + self.period_s();
         Drawn {
             transforms: Some(self.frames(t)),
             scene: Some(self.scene(t)),
@@ -265,10 +285,9 @@ impl Viz {
             self.in_contact[i] = contact;
         }
         let now = e.header.sim_time_s;
-        if now + 1e-9 < self.next_estimate_s {
+        if !self.draw_estimate.due(now) {
             return Drawn::default();
         }
-        self.next_estimate_s = now + self.period_s();
         Drawn {
             estimate: Some(FrameTransforms {
                 transforms: vec![transform(
@@ -290,10 +309,9 @@ impl Viz {
     /// The terrain under the robot as a triangle mesh of the patch, at `terrain_rate_hz`.
     pub fn terrain(&mut self, p: &TerrainPatch) -> Drawn {
         let now = p.header.sim_time_s;
-        if now + 1e-9 < self.next_terrain_s {
+        if !self.draw_terrain.due(now) {
             return Drawn::default();
         }
-        self.next_terrain_s = now + 1.0 / self.settings.terrain_rate_hz;
         let n = PATCH_CELLS;
         let half = n as f64 / 2.0;
         let points = (0..n * n)
