@@ -87,8 +87,10 @@ impl EventLog {
                 return;
             }
         };
-        if !miss {
-            tracing::info!("supervisor: {} {process} {text}", line.event.kind());
+        match line.event {
+            Event::DeadlineMiss { .. } => {}
+            Event::Warning { .. } => tracing::warn!("supervisor: warning {process} {text}"),
+            _ => tracing::info!("supervisor: {} {process} {text}", line.event.kind()),
         }
         if let Some(tap) = &self.tap {
             tap.log(&line, &text);

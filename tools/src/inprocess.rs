@@ -212,11 +212,7 @@ pub fn execute(args: &RunArgs, launch: &Launch) -> Result<SummaryOut> {
     let mut meters = Recording::start(fresh)?;
     let mut log = EventLog::create(&out_dir, started)?;
     log.tap = Some(tap);
-    for message in
-        supervisor::launch::speed_clamps(&launch.scenario, launch.planner_speed_limit_mps)
-    {
-        log.log("planner", Event::Warning { message });
-    }
+    launch.warn_of_speed_clamps(&mut log);
     let (robot, scenario) = (&launch.robot, &launch.scenario);
     let load_err = |what: &str| format!("{}: the {what}'s config", launch.path.display());
     let est_path = config_of(launch, "estimator")
@@ -316,7 +312,7 @@ pub fn execute(args: &RunArgs, launch: &Launch) -> Result<SummaryOut> {
             let command = stamped(command, ProducerKind::Vmc, ns);
             meters.add(Sample::Command(command));
             commands += 1;
-            // The sim's own checks of a command (`sim_process`'s CommandGate).
+            // The sim's own checks of a command (`runtime::commands::CommandPicker`).
             let valid = shm_types::Sample::is_finite(&command)
                 && command.within(&limit)
                 && ControlMode::from_wire(command.mode).is_some();

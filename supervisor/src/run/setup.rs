@@ -54,10 +54,7 @@ pub(super) fn execute(args: &RunArgs, launch: &Launch) -> Result<SummaryOut> {
     let mut log = EventLog::create(&out_dir, started)?;
     log.names = launch.names.clone();
     log.tap = Some(meters.event_tap());
-    for message in crate::launch::speed_clamps(&launch.scenario, launch.planner_speed_limit_mps) {
-        tracing::warn!("supervisor: {message}");
-        log.log("planner", crate::events::Event::Warning { message });
-    }
+    launch.warn_of_speed_clamps(&mut log);
     if let Some(addr) = meters.live_addr() {
         tracing::info!("supervisor: live view on ws://{addr} (Foxglove: Open connection)");
         if args.foxglove_wait {
