@@ -49,7 +49,19 @@ fn a_hot_swap_changes_the_velocity_and_no_tick_lacks_a_plan() {
         .filter(|e| e.process == "planner" && matches!(e.event, Event::Stopped { instance: 0, .. }))
         .collect();
     assert_eq!(stopped.len(), 1, "{ev:?}");
-    assert!(stopped[0].sim_time_s < switch_s + 2.0);
+    // Its stop is requested at the swap's commit (within 2 s of sim time of the switch); its
+    // exit is seen after a wall-clock wait for the process, while the lockstep sim runs on, so
+    // the exit's sim time depends on the machine's load (it once came later than 2 s).
+    let ended = events_of(&ev, "swap_ended")
+        .into_iter()
+        .find(|e| e.process == "planner")
+        .unwrap_or_else(|| panic!("no swap_ended: {ev:?}"));
+    assert!(
+        ended.sim_time_s < switch_s + 2.0,
+        "stop requested at {} s",
+        ended.sim_time_s
+    );
+    assert!(stopped[0].sim_time_s >= ended.sim_time_s);
     // The new planner planned at 200 Hz from its start to the end of the run.
     let expected = (30.0 - switch_s) * 200.0;
     let cycles = s.process_counters["planner1"].cycles as f64;
