@@ -332,29 +332,29 @@ fn rough_ground_slows_the_plan_and_is_crossed() {
 
 #[test]
 fn a_command_beyond_the_planners_speed_limit_is_clamped_and_said_so() {
-    // 1.5 m/s asked of a planner whose v_max_mps is 1.0 (configs/controllers/planner.ron).
+    // 2.0 m/s asked of a planner whose v_max_mps is 1.5 (configs/controllers/planner.ron).
     let text = std::fs::read_to_string(root().join("configs/scenarios/trot_forward_0_5.ron"))
         .expect("the scenario")
-        .replace("forward_mps: 0.5", "forward_mps: 1.5")
+        .replace("forward_mps: 0.5", "forward_mps: 2.0")
         .replace("duration_s: 22.0", "duration_s: 8.0");
-    let scenario = temp_file("trot_forward_1_5_capped.ron", &text);
+    let scenario = temp_file("trot_forward_2_0_capped.ron", &text);
     let launch = stack_launch("trot_capped", &scenario.display().to_string(), "", "");
     let run = run_launch(&launch.display().to_string(), "capped", &[]);
     assert!(run.output.status.success(), "{}", run.stderr());
     let s = run.summary();
     let v = &locomotion(&s).velocity;
-    assert_eq!(v.command_mps, 1.5);
-    assert_eq!(v.clamped_to_mps, Some(1.0));
-    assert!((v.mean_forward_mps - 1.0).abs() < 0.1, "{v:?}");
+    assert_eq!(v.command_mps, 2.0);
+    assert_eq!(v.clamped_to_mps, Some(1.5));
+    assert!((v.mean_forward_mps - 1.5).abs() < 0.15, "{v:?}");
     // Said before the run: a warning event of the planner, and on stderr.
     let warned = run.events().into_iter().any(|e| {
-        matches!(&e.event, Event::Warning { message } if message.contains("1.500 m/s")
-            && message.contains("1.000 m/s"))
+        matches!(&e.event, Event::Warning { message } if message.contains("2.000 m/s")
+            && message.contains("1.500 m/s"))
             && e.process == "planner"
     });
     assert!(warned, "no warning event");
     assert!(
-        run.stderr().contains("speed limit is 1.000 m/s"),
+        run.stderr().contains("speed limit is 1.500 m/s"),
         "{}",
         run.stderr()
     );

@@ -82,7 +82,7 @@ pub struct PlannerConfig {
     pub gait_by_speed: Vec<GaitAtSpeed>,
 }
 
-/// The gait's timing at one speed.
+/// The gait at one speed.
 #[derive(Clone, Copy, Debug, Deserialize, PartialEq)]
 #[serde(deny_unknown_fields)]
 pub struct GaitAtSpeed {
@@ -90,15 +90,19 @@ pub struct GaitAtSpeed {
     /// T_sp0 of eq. (26) at this speed, s.
     pub stance_s: f64,
     pub swing_s: f64,
+    /// H of eq. (23), m.
+    pub step_height_m: f64,
 }
 
 impl PlannerConfig {
-    /// T_sp0 and T_sw at the horizontal speed `speed_mps` (`gait_by_speed`, interpolated).
-    pub fn timing_at(&self, speed_mps: f64) -> (f64, f64) {
+    /// The gait (T_sp0, T_sw, H) at the horizontal speed `speed_mps`: `gait_by_speed`
+    /// interpolated, from the file's own timing at rest.
+    pub fn gait_at(&self, speed_mps: f64) -> GaitAtSpeed {
         let mut from = GaitAtSpeed {
             speed_mps: 0.0,
             stance_s: self.stance_s,
             swing_s: self.swing_s,
+            step_height_m: self.step_height_m,
         };
         for to in &self.gait_by_speed {
             if speed_mps <= to.speed_mps {
@@ -108,14 +112,17 @@ impl PlannerConfig {
                 } else {
                     1.0
                 };
-                return (
-                    from.stance_s + s * (to.stance_s - from.stance_s),
-                    from.swing_s + s * (to.swing_s - from.swing_s),
-                );
+                let mix = |a: f64, b: f64| a + s * (b - a);
+                return GaitAtSpeed {
+                    speed_mps,
+                    stance_s: mix(from.stance_s, to.stance_s),
+                    swing_s: mix(from.swing_s, to.swing_s),
+                    step_height_m: mix(from.step_height_m, to.step_height_m),
+                };
             }
             from = *to;
         }
-        (from.stance_s, from.swing_s)
+        GaitAtSpeed { speed_mps, ..from }
     }
 
     pub fn load(path: &FilePath) -> Result<Self, ConfigError> {
@@ -146,6 +153,10 @@ impl Validate for PlannerConfig {
             }
             check::positive(&format!("gait_by_speed[{i}].stance_s"), g.stance_s)?;
             check::positive(&format!("gait_by_speed[{i}].swing_s"), g.swing_s)?;
+            check::non_negative(
+                &format!("gait_by_speed[{i}].step_height_m"),
+                g.step_height_m,
+            )?;
             last = g.speed_mps;
         }
         check::non_negative("k_sp", self.k_sp)?;
@@ -280,13 +291,13 @@ impl Planner {
         let [roll, pitch, yaw] = roll_pitch_yaw(&estimate.orientation_wxyz);
         // The gait's timing follows the speed the robot has (not the command, which may jump).
         let speed = estimate.linear_velocity_mps[0].hypot(estimate.linear_velocity_mps[1]);
-        let (stance_s, swing_s) = cfg.timing_at(speed);
+        let gait = cfg.gait_at(speed);
         let mut plan = PlanSample {
             height_m: cfg.height_m,
-            step_height_m: cfg.step_height_m,
+            step_height_m: gait.step_height_m,
             // Step length adjustment, eq. (26): shorter stance on slopes.
-            stance_s: stance_s * (cfg.k_sp * pitch).cos(),
-            swing_s,
+            stance_s: gait.stance_s * (cfg.k_sp * pitch).cos(),
+            swing_s: gait.swing_s,
             valid_for_s: cfg.valid_for_s,
             exploratory: u32::from(cfg.exploratory),
             k_sw_mps: cfg.k_sw_mps,
@@ -453,17 +464,28 @@ mod tests {
                 speed_mps: 0.5,
                 stance_s: 0.25,
                 swing_s: 0.25,
+                step_height_m: 0.06,
             },
             GaitAtSpeed {
                 speed_mps: 1.0,
                 stance_s: 0.15,
                 swing_s: 0.15,
+                step_height_m: 0.04,
             },
         ];
-        assert_eq!(c.timing_at(0.0), (c.stance_s, c.swing_s));
-        let (st, sw) = c.timing_at(0.75);
-        assert!((st - 0.2).abs() < 1e-12 && (sw - 0.2).abs() < 1e-12);
-        assert_eq!(c.timing_at(3.0), (0.15, 0.15));
+        let rest = c.gait_at(0.0);
+        assert_eq!(
+            (rest.stance_s, rest.swing_s, rest.step_height_m),
+            (c.stance_s, c.swing_s, c.step_height_m)
+        );
+        let mid = c.gait_at(0.75);
+        assert!((mid.stance_s - 0.2).abs() < 1e-12 && (mid.swing_s - 0.2).abs() < 1e-12);
+        assert!((mid.step_height_m - 0.05).abs() < 1e-12);
+        let fast = c.gait_at(3.0);
+        assert_eq!(
+            (fast.stance_s, fast.swing_s, fast.step_height_m),
+            (0.15, 0.15, 0.04)
+        );
         c.gait_by_speed[1].speed_mps = 0.4;
         assert!(c.validate().is_err(), "speeds must rise");
     }

@@ -43,6 +43,33 @@ pub struct RollGains {
     pub k_alpha_nm_rad: f64,
     /// d_α, N·m·s/rad.
     pub d_alpha_nms_rad: f64,
+    /// Integral gain on the roll error at rest (ours), N·m/(rad·s): a sustained roll moment (a
+    /// lateral trot, a fast one) leaves no standing lean. The integral restarts with every gait.
+    pub k_i_alpha_nm_rad_s: f64,
+    /// The integral gain at a speed; between rest and it, interpolated on the commanded speed.
+    pub integral_at_speed: IntegralAtSpeed,
+    /// The integral's torque is held within ±this, N·m.
+    pub integral_limit_nm: f64,
+    /// The integral takes the roll error low-passed at this frequency, Hz: the lean, not the
+    /// trot's own roll sway from one diagonal to the other.
+    pub integral_cutoff_hz: f64,
+}
+
+/// The roll integral's gain at one commanded speed.
+#[derive(Clone, Debug, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct IntegralAtSpeed {
+    pub speed_mps: f64,
+    pub k_i_alpha_nm_rad_s: f64,
+}
+
+impl RollGains {
+    /// The integral gain at the commanded horizontal speed `speed_mps`, N·m/(rad·s).
+    pub fn k_i_at(&self, speed_mps: f64) -> f64 {
+        let fast = &self.integral_at_speed;
+        let s = (speed_mps / fast.speed_mps).clamp(0.0, 1.0);
+        self.k_i_alpha_nm_rad_s + s * (fast.k_i_alpha_nm_rad_s - self.k_i_alpha_nm_rad_s)
+    }
 }
 
 /// Pitch control through the stance hip heights, eq. (16).
@@ -152,6 +179,15 @@ impl Validate for VmcConfig {
         }
         check::non_negative("roll.k_alpha_nm_rad", self.roll.k_alpha_nm_rad)?;
         check::non_negative("roll.d_alpha_nms_rad", self.roll.d_alpha_nms_rad)?;
+        check::non_negative("roll.k_i_alpha_nm_rad_s", self.roll.k_i_alpha_nm_rad_s)?;
+        let fast = &self.roll.integral_at_speed;
+        check::positive("roll.integral_at_speed.speed_mps", fast.speed_mps)?;
+        check::non_negative(
+            "roll.integral_at_speed.k_i_alpha_nm_rad_s",
+            fast.k_i_alpha_nm_rad_s,
+        )?;
+        check::non_negative("roll.integral_limit_nm", self.roll.integral_limit_nm)?;
+        check::positive("roll.integral_cutoff_hz", self.roll.integral_cutoff_hz)?;
         check::non_negative("pitch.k_beta_m", self.pitch.k_beta_m)?;
         check::non_negative("pitch.d_beta_m_s", self.pitch.d_beta_m_s)?;
         check::non_negative("yaw.k_gamma_n_rad", self.yaw.k_gamma_n_rad)?;

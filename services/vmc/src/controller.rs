@@ -96,6 +96,10 @@ pub struct Controller {
     /// The current step's swing time T_sw, s: the plan's at its lift-off, kept to its end (a
     /// plan that shortens the swing mid-step would cut the cycloid short).
     step_swing_s: f64,
+    /// The roll integral's torque per stance leg (eq. 15's Δτ1, ours), N·m, and the low-passed
+    /// roll error it integrates, rad.
+    roll_integral_nm: f64,
+    roll_error_filtered_rad: f64,
     /// Stand: start height, start time.
     stand_from_m: f64,
     stand_t0: f64,
@@ -144,6 +148,8 @@ impl Controller {
             yaw_desired: 0.0,
             position_ref: [0.0; 2],
             step_swing_s: 0.0,
+            roll_integral_nm: 0.0,
+            roll_error_filtered_rad: 0.0,
             stand_from_m: 0.0,
             stand_t0: 0.0,
             pd_start: None,
@@ -156,6 +162,11 @@ impl Controller {
 
     pub fn phase(&self) -> Phase {
         self.phase
+    }
+
+    /// The roll integral's torque per stance leg, N·m (0 outside a trot).
+    pub fn roll_integral_nm(&self) -> f64 {
+        self.roll_integral_nm
     }
 
     /// Main state of the trot's state machine.
@@ -320,6 +331,12 @@ impl Controller {
         }
 
         // Trot.
+        let r = &self.cfg.roll;
+        let alpha = 1.0 - (-std::f64::consts::TAU * r.integral_cutoff_hz * dt).exp();
+        self.roll_error_filtered_rad += alpha * ((0.0 - trunk.roll) - self.roll_error_filtered_rad);
+        let k_i = r.k_i_at(self.v_cmd[0].hypot(self.v_cmd[1]));
+        self.roll_integral_nm = (self.roll_integral_nm + k_i * self.roll_error_filtered_rad * dt)
+            .clamp(-r.integral_limit_nm, r.integral_limit_nm);
         if self.step_swing_s <= 0.0 {
             self.step_swing_s = plan.swing_s;
         }
@@ -383,12 +400,16 @@ impl Controller {
         self.stand_from_m = legs.iter().map(|l| -l.foot.z).sum::<f64>() / NUM_LEGS as f64;
         self.stand_t0 = t;
         self.yaw_desired = trunk.yaw;
+        self.roll_integral_nm = 0.0;
+        self.roll_error_filtered_rad = 0.0;
     }
 
     fn begin_trot(&mut self, trunk: &Trunk, legs: &[LegState; NUM_LEGS]) {
         self.phase = Phase::Trot;
         // Taken from the next plan seen.
         self.step_swing_s = 0.0;
+        self.roll_integral_nm = 0.0;
+        self.roll_error_filtered_rad = 0.0;
         self.position_ref = [trunk.position.x, trunk.position.y];
         self.machine = StateMachine::new(MainState::S2);
         self.yaw_desired = trunk.yaw;
@@ -482,10 +503,11 @@ impl Controller {
         if !roll {
             return [tau.x, tau.y, tau.z];
         }
-        // −Δτ1 with Δτ1 = k_α (α_d − α) + d_α (α̇_d − α̇).
+        // −Δτ1 with Δτ1 = k_α (α_d − α) + d_α (α̇_d − α̇), plus the bounded integral (ours).
         let c = &self.cfg.roll;
-        let d_tau1 =
-            c.k_alpha_nm_rad * (0.0 - trunk.roll) + c.d_alpha_nms_rad * (0.0 - trunk.omega_body.x);
+        let d_tau1 = c.k_alpha_nm_rad * (0.0 - trunk.roll)
+            + c.d_alpha_nms_rad * (0.0 - trunk.omega_body.x)
+            + self.roll_integral_nm;
         [tau.x - d_tau1, tau.y, tau.z]
     }
 
