@@ -4,13 +4,17 @@ use crate::common::*;
 
 /// Runs `launch` and checks what every trot must show: completed, no fall, nothing left behind.
 fn trot(launch: &str, label: &str) -> Summary {
-    let run = run_launch(launch, label, &[]);
+    trotted(&run_launch(launch, label, &[]), launch)
+}
+
+/// What every trot must show, of a `run` of `launch`.
+fn trotted(run: &Run, launch: &str) -> Summary {
     assert!(run.output.status.success(), "{launch}: {}", run.stderr());
     let s = run.summary();
     assert_eq!(s.outcome, Outcome::Completed);
     assert!(!s.fell, "{launch} fell at {:?} s", s.fell_at_s);
     assert_eq!(s.rejected_samples, 0);
-    assert_clean(&run);
+    assert_clean(run);
     s
 }
 
@@ -73,8 +77,8 @@ fn forward_trot_at_1_0() {
 
 #[test]
 fn forward_trot_at_1_5() {
-    // The planner's top speed: a longer, lower swing than stance and the VMC's roll integral
-    // (without it, 1 of 8 noise seeds fell).
+    // The planner's top speed: a longer, lower swing than stance, the VMC's roll integral
+    // (without it, 1 of 8 noise seeds fell) and the gait read on the low-passed speed.
     forward("configs/launch/trot_forward_1_5.ron", 1.5);
 }
 
@@ -92,10 +96,9 @@ fn a_trot_forward_while_turning_keeps_both_commands() {
         "mean yaw rate {} rad/s",
         v.mean_yaw_rate_rad_s
     );
-    // Measured: roll −0.200…0.218 rad, pitch −0.065…0.057. The issue's ±0.1 is not met: the
-    // roll swings with the circle (about 10 s), which neither the turn nor the forward trot
-    // alone shows (issue 19's note).
-    attitude_within(&s, 0.25);
+    // Measured: roll −0.080…0.084 rad, pitch −0.017…0.044 (over 6 noise seeds |roll| up to
+    // 0.130). With the gait timing on the unfiltered speed estimate it rolled to ±0.2.
+    attitude_within(&s, 0.1);
 }
 
 #[test]
@@ -104,32 +107,80 @@ fn a_ramp_up_to_the_speed_limit_and_back_down_to_a_stand_stays_upright() {
     assert!(run.output.status.success(), "{}", run.stderr());
     let s = run.summary();
     assert!(!s.fell, "fell at {:?} s", s.fell_at_s);
-    // Measured: roll −0.143…0.094, pitch −0.027…0.084 rad through the whole ramp; its
-    // largest roll is on the way through 0.8 m/s, between two points of the gait table.
-    attitude_within(&s, 0.16);
+    // Measured: roll −0.122…0.103, pitch −0.027…0.077 rad through the whole ramp (over 6
+    // noise seeds |roll| 0.086–0.128); the stop at its end stays within −0.039…0.010.
+    attitude_within(&s, 0.15);
     // It went through the range: up to 1.5 m/s (the trunk's speed every 10 ms), and down to
     // a stand at the end.
-    let series = std::fs::read_to_string(run.out.join("series.csv")).expect("series.csv");
-    let speeds: Vec<(f64, f64)> = series
-        .lines()
-        .skip(1)
-        .filter_map(|l| {
-            let c: Vec<&str> = l.split(',').collect();
-            Some((c.first()?.parse().ok()?, c.get(4)?.parse().ok()?))
-        })
-        .collect();
-    let top = speeds.iter().map(|(_, v)| *v).fold(f64::MIN, f64::max);
+    let rows = series(&run);
+    let top = rows.iter().map(|r| r.forward_mps).fold(f64::MIN, f64::max);
     assert!(top >= 1.45, "top speed {top} m/s");
-    let end: Vec<f64> = speeds
+    let end: Vec<f64> = rows
         .iter()
-        .filter(|(t, _)| *t >= 16.0)
-        .map(|(_, v)| v.abs())
+        .filter(|r| r.sim_time_s >= 16.0)
+        .map(|r| r.forward_mps.abs())
         .collect();
     assert!(
         !end.is_empty() && end.iter().all(|v| *v < 0.05),
         "still moving: {end:?}"
     );
+    // The stop (the stand command at 13 s) without a wobble.
+    stops_within(&rows, 13.0, 0.05);
     assert_clean(&run);
+}
+
+/// One row of series.csv (every 10 ms of the run).
+#[derive(Debug)]
+struct SeriesRow {
+    sim_time_s: f64,
+    forward_mps: f64,
+    roll_rad: f64,
+    pitch_rad: f64,
+}
+
+fn series(run: &Run) -> Vec<SeriesRow> {
+    let text = std::fs::read_to_string(run.out.join("series.csv")).expect("series.csv");
+    let mut lines = text.lines();
+    let header: Vec<&str> = lines.next().expect("a header").split(',').collect();
+    let col = |name: &str| {
+        header
+            .iter()
+            .position(|h| *h == name)
+            .unwrap_or_else(|| panic!("series.csv has no {name}"))
+    };
+    let (t, v, r, p) = (
+        col("sim_time_s"),
+        col("forward_mps"),
+        col("roll_rad"),
+        col("pitch_rad"),
+    );
+    lines
+        .map(|l| {
+            let c: Vec<f64> = l.split(',').map(|x| x.parse().expect("a number")).collect();
+            SeriesRow {
+                sim_time_s: c[t],
+                forward_mps: c[v],
+                roll_rad: c[r],
+                pitch_rad: c[p],
+            }
+        })
+        .collect()
+}
+
+/// From the stand command at `stop_s` to the end, roll and pitch stay within ±`limit` rad.
+fn stops_within(rows: &[SeriesRow], stop_s: f64, limit: f64) {
+    let after: Vec<&SeriesRow> = rows.iter().filter(|r| r.sim_time_s >= stop_s).collect();
+    assert!(
+        after.len() > 100,
+        "the run ends {} rows after the stop",
+        after.len()
+    );
+    for r in after {
+        assert!(
+            r.roll_rad.abs() <= limit && r.pitch_rad.abs() <= limit,
+            "wobbled at the stop: {r:?}"
+        );
+    }
 }
 
 /// A lateral trot at `command` m/s: the mean within 10 %, upright, on its heading.
@@ -178,10 +229,16 @@ fn turn_at_0_5_rad_s() {
 
 #[test]
 fn demo_stands_up_trots_turns_and_stops() {
-    let s = trot("configs/launch/demo.ron", "demo");
+    let run = run_launch("configs/launch/demo.ron", "demo", &[]);
+    let s = trotted(&run, "configs/launch/demo.ron");
     // 0.3 m/s for 5 s then a 90° left turn of 3 s: well over a metre and a half travelled.
     let l = locomotion(&s);
     assert!(l.distance_m > 1.5, "{}", l.distance_m);
     let yaw = l.attitude_rad.yaw;
     assert!(yaw[1] > 1.2, "turned left: {yaw:?}");
+    // The stop into the stand (commanded at 12 s) without a wobble. Measured to the end: roll
+    // −0.002…0.027 rad, pitch −0.011…−0.003; before the fade of eq. (15) and the stand's roll
+    // through the hip heights it rolled to 0.064 (and ±0.18 before the stand's damper acted
+    // at the hips).
+    stops_within(&series(&run), 12.0, 0.05);
 }

@@ -80,6 +80,10 @@ pub struct PlannerConfig {
     /// those at every speed.
     #[serde(default)]
     pub gait_by_speed: Vec<GaitAtSpeed>,
+    /// The speed `gait_by_speed` is read at: the estimate's low-passed at this frequency, Hz;
+    /// without it, the estimate's own.
+    #[serde(default)]
+    pub gait_speed_cutoff_hz: Option<f64>,
 }
 
 /// The gait at one speed.
@@ -158,6 +162,9 @@ impl Validate for PlannerConfig {
                 g.step_height_m,
             )?;
             last = g.speed_mps;
+        }
+        if let Some(f) = self.gait_speed_cutoff_hz {
+            check::positive("gait_speed_cutoff_hz", f)?;
         }
         check::non_negative("k_sp", self.k_sp)?;
         check::non_negative("k_sw_mps", self.k_sw_mps)?;
@@ -245,6 +252,8 @@ pub struct Planner {
     error_integral_m_s: [f64; 2],
     /// Sim time of the last path-following plan, s.
     last_follow_s: Option<f64>,
+    /// The speed the gait follows (the estimate's, low-passed) and its sim time, m/s and s.
+    gait_speed: Option<(f64, f64)>,
 }
 
 /// Longest step of the error integral: a gap in the plans (a restart) does not wind it up, s.
@@ -258,6 +267,7 @@ impl Planner {
             s_tci_m: 0.0,
             error_integral_m_s: [0.0; 2],
             last_follow_s: None,
+            gait_speed: None,
         }
     }
 
@@ -289,9 +299,20 @@ impl Planner {
     pub fn plan(&mut self, scenario: &Scenario, estimate: &StateEstimate, t_s: f64) -> PlanSample {
         let cfg = &self.cfg;
         let [roll, pitch, yaw] = roll_pitch_yaw(&estimate.orientation_wxyz);
-        // The gait's timing follows the speed the robot has (not the command, which may jump).
+        // The gait's timing follows the speed the robot has (not the command, which may jump),
+        // low-passed: the trot's sway and a turn's side-slip move the estimate by ±0.1 m/s
+        // within a step.
         let speed = estimate.linear_velocity_mps[0].hypot(estimate.linear_velocity_mps[1]);
-        let gait = cfg.gait_at(speed);
+        let gait_speed = match (self.gait_speed, cfg.gait_speed_cutoff_hz) {
+            (Some((last, at_s)), Some(cutoff_hz)) => {
+                let dt = (t_s - at_s).clamp(0.0, MAX_INTEGRAL_STEP_S);
+                let alpha = 1.0 - (-std::f64::consts::TAU * cutoff_hz * dt).exp();
+                last + alpha * (speed - last)
+            }
+            _ => speed,
+        };
+        self.gait_speed = Some((gait_speed, t_s));
+        let gait = cfg.gait_at(gait_speed);
         let mut plan = PlanSample {
             height_m: cfg.height_m,
             step_height_m: gait.step_height_m,
@@ -496,6 +517,35 @@ mod tests {
         assert!(terrain_complexity(&patch(|_, _| 0.3), area) < 1e-12);
         assert!(terrain_complexity(&patch(|x, y| 0.2 * x - 0.1 * y), area) < 1e-9);
         assert!((terrain_complexity(&checkerboard(), area) - 0.02).abs() < 1e-3);
+    }
+
+    #[test]
+    fn the_gait_follows_the_speed_low_passed_not_each_sway() {
+        let text = "Scenario(name: \"t\", duration_s: 10.0, seed: 1, sim: (dt_s: 0.001, substeps: 4), terrain: Flat, commands: [(at_s: 0.0, gait: Trot, forward_mps: 1.5)])";
+        let s: Scenario = config_io::parse(FilePath::new("t.ron"), text).unwrap();
+        let c = cfg();
+        let cutoff_hz = c
+            .gait_speed_cutoff_hz
+            .expect("planner.ron low-passes the gait's speed");
+        let mut planner = Planner::new(c.clone(), &s);
+        let mut e = StateEstimate {
+            orientation_wxyz: [1.0, 0.0, 0.0, 0.0],
+            ..Default::default()
+        };
+        // The first plan reads the speed as it is.
+        e.linear_velocity_mps = [1.5, 0.0, 0.0];
+        assert_eq!(planner.plan(&s, &e, 0.0).stance_s, c.gait_at(1.5).stance_s);
+        // A sway to 0.5 m/s for one 5 ms plan barely moves it.
+        e.linear_velocity_mps = [0.5, 0.0, 0.0];
+        let swayed = planner.plan(&s, &e, 0.005).stance_s;
+        let one_step = 1.0 - (-std::f64::consts::TAU * cutoff_hz * 0.005).exp();
+        assert!((swayed - c.gait_at(1.5 - one_step).stance_s).abs() < 1e-12);
+        // Held at 0.5 m/s the gait gets there.
+        let mut last = swayed;
+        for k in 2..2000 {
+            last = planner.plan(&s, &e, k as f64 * 0.005).stance_s;
+        }
+        assert!((last - c.gait_at(0.5).stance_s).abs() < 1e-9, "{last}");
     }
 
     #[test]

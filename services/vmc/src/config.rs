@@ -145,6 +145,10 @@ pub struct VmcConfig {
     pub touchdown_min_fraction: f64,
     pub touchdown_timeout_s: f64,
     pub stand_ramp_s: f64,
+    /// After a trot, eq. (15) on the two legs that carried the trunk fades out over this, s.
+    pub stand_roll_fade_s: f64,
+    /// The four-leg stand's roll gain through the hip heights (as k_β of eq. 16), m.
+    pub stand_roll_m: f64,
     pub accel_limit_mps2: f64,
     pub yaw_accel_limit_rad_s2: f64,
     /// Rate at which a jump of the planner's desired heading is caught up, rad/s.
@@ -204,6 +208,8 @@ impl Validate for VmcConfig {
         }
         check::positive("touchdown_timeout_s", self.touchdown_timeout_s)?;
         check::non_negative("stand_ramp_s", self.stand_ramp_s)?;
+        check::non_negative("stand_roll_fade_s", self.stand_roll_fade_s)?;
+        check::non_negative("stand_roll_m", self.stand_roll_m)?;
         check::positive("accel_limit_mps2", self.accel_limit_mps2)?;
         check::positive("yaw_accel_limit_rad_s2", self.yaw_accel_limit_rad_s2)?;
         check::positive("yaw_catch_up_rad_s", self.yaw_catch_up_rad_s)?;

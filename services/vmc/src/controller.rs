@@ -100,6 +100,8 @@ pub struct Controller {
     /// roll error it integrates, rad.
     roll_integral_nm: f64,
     roll_error_filtered_rad: f64,
+    /// Stand after a trot: the legs that carried the trunk at the stop, whose eq. (15) fades.
+    stand_roll_legs: [bool; NUM_LEGS],
     /// Stand: start height, start time.
     stand_from_m: f64,
     stand_t0: f64,
@@ -150,6 +152,7 @@ impl Controller {
             step_swing_s: 0.0,
             roll_integral_nm: 0.0,
             roll_error_filtered_rad: 0.0,
+            stand_roll_legs: [false; NUM_LEGS],
             stand_from_m: 0.0,
             stand_t0: 0.0,
             pd_start: None,
@@ -323,7 +326,7 @@ impl Controller {
                         1.0
                     };
                     let z_d = self.stand_from_m + s * (z_leg - self.stand_from_m);
-                    return (ControlMode::Vmc, self.stand_torques(&trunk, &legs, z_d));
+                    return (ControlMode::Vmc, self.stand_torques(&trunk, &legs, z_d, t));
                 }
             }
             Phase::Trot => {}
@@ -352,9 +355,15 @@ impl Controller {
                 crate::gait::Switch::Timeout => self.timeouts += 1,
             }
             if !want_trot && self.v_cmd == [0.0, 0.0] {
+                // The pair that carried the trunk is the new state's swing pair.
+                let carried = self.machine.state.swing_legs();
                 self.begin_stand(&trunk, &legs, t);
+                self.stand_roll_legs = Leg::ALL.map(|l| carried.contains(&l));
                 self.stand_from_m = z_leg;
-                return (ControlMode::Vmc, self.stand_torques(&trunk, &legs, z_leg));
+                return (
+                    ControlMode::Vmc,
+                    self.stand_torques(&trunk, &legs, z_leg, t),
+                );
             }
             for leg in self.machine.state.swing_legs() {
                 self.liftoff[leg.index()] = legs[leg.index()].foot;
@@ -400,8 +409,9 @@ impl Controller {
         self.stand_from_m = legs.iter().map(|l| -l.foot.z).sum::<f64>() / NUM_LEGS as f64;
         self.stand_t0 = t;
         self.yaw_desired = trunk.yaw;
-        self.roll_integral_nm = 0.0;
-        self.roll_error_filtered_rad = 0.0;
+        // The roll integral fades out with eq. (15) on the legs below (and restarts with the
+        // next trot).
+        self.stand_roll_legs = [false; NUM_LEGS];
     }
 
     fn begin_trot(&mut self, trunk: &Trunk, legs: &[LegState; NUM_LEGS]) {
@@ -454,7 +464,12 @@ impl Controller {
         let beta_err = 0.0 - trunk.pitch;
         let beta_rate_err = 0.0 - trunk.omega_body.y;
         let dz = c.pitch.k_beta_m * beta_err.sin() + c.pitch.d_beta_m_s * beta_rate_err;
-        let z_d = z_leg - leg.fore_aft_sign() * dz;
+        let mut z_d = z_leg - leg.fore_aft_sign() * dz;
+        if roll_at_hips {
+            // The four-leg stand's roll through the hip heights, as eq. (16) does the pitch
+            // (ours): left hips down when the left side is up (α > 0).
+            z_d -= leg.side_sign() * c.stand_roll_m * trunk.roll.sin();
+        }
         let z = -l.foot.z;
         // Yaw through opposite forward forces, eq. (18)–(19): right legs push forward for +yaw.
         let mu = -leg.side_sign();
@@ -490,17 +505,18 @@ impl Controller {
         )
     }
 
-    /// τ = −Jᵀ F (eq. 11) plus, with `roll`, the roll control of eq. (15) on the hip roll joint.
+    /// τ = −Jᵀ F (eq. 11) plus the roll control of eq. (15) on the hip roll joint, weighted by
+    /// `roll_weight` (1 in the trot's stance, fading to 0 in a stand after it).
     fn stance_torques(
         &self,
         l: &LegState,
         trunk: &Trunk,
         force_heading: Vector3<f64>,
-        roll: bool,
+        roll_weight: f64,
     ) -> [f64; 3] {
         let force_body = trunk.body.inverse() * (trunk.heading * force_heading);
         let tau = -(l.jacobian.transpose() * force_body);
-        if !roll {
+        if roll_weight <= 0.0 {
             return [tau.x, tau.y, tau.z];
         }
         // −Δτ1 with Δτ1 = k_α (α_d − α) + d_α (α̇_d − α̇), plus the bounded integral (ours).
@@ -508,7 +524,7 @@ impl Controller {
         let d_tau1 = c.k_alpha_nm_rad * (0.0 - trunk.roll)
             + c.d_alpha_nms_rad * (0.0 - trunk.omega_body.x)
             + self.roll_integral_nm;
-        [tau.x - d_tau1, tau.y, tau.z]
+        [tau.x - roll_weight * d_tau1, tau.y, tau.z]
     }
 
     #[allow(clippy::too_many_arguments)]
@@ -522,17 +538,27 @@ impl Controller {
         slope_ff: [f64; 2],
     ) -> [f64; 3] {
         let f = self.stance_force(leg, l, trunk, z_leg, share, slope_ff, false);
-        self.stance_torques(l, trunk, f, true)
+        self.stance_torques(l, trunk, f, 1.0)
     }
 
     /// Four-leg stand: every leg in stance VMC sharing the weight by four; x, y held at the
-    /// reference by the k_x^sp, k_y^sp springs.
+    /// reference by the k_x^sp, k_y^sp springs. After a trot, eq. (15) on the two legs that
+    /// carried the trunk fades out over `stand_roll_fade_s` from the stop (`t_s`).
     fn stand_torques(
         &self,
         trunk: &Trunk,
         legs: &[LegState; NUM_LEGS],
         z_leg: f64,
+        t_s: f64,
     ) -> [f64; NUM_JOINTS] {
+        let fade = if self.cfg.stand_roll_fade_s > 0.0 {
+            (1.0 - (t_s - self.stand_t0) / self.cfg.stand_roll_fade_s).clamp(0.0, 1.0)
+        } else {
+            0.0
+        };
+        let roll_weight = self
+            .stand_roll_legs
+            .map(|carried| if carried { fade } else { 0.0 });
         let mut tau = [0.0; NUM_JOINTS];
         for leg in Leg::ALL {
             let l = &legs[leg.index()];
@@ -540,7 +566,7 @@ impl Controller {
             // Four legs on the ground hold the roll through their heights; the hip-roll torque
             // of eq. (15) is for the two-leg stance of the trot (with four legs it pushes all
             // feet sideways together and drives the trunk over).
-            let t = self.stance_torques(l, trunk, f, false);
+            let t = self.stance_torques(l, trunk, f, roll_weight[leg.index()]);
             for (j, t) in t.iter().enumerate() {
                 let k = 3 * leg.index() + j;
                 tau[k] = self.saturate(k, *t);

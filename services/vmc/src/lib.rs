@@ -83,7 +83,7 @@ mod tests {
     }
 
     #[test]
-    fn a_standing_lean_builds_the_roll_integral_to_its_limit_and_a_stop_resets_it() {
+    fn a_standing_lean_builds_the_roll_integral_to_its_limit_and_the_next_trot_restarts_it() {
         let mut c = controller();
         let limit = 15.0;
         // A trunk leaning 0.05 rad, feet down, legs at home.
@@ -125,11 +125,20 @@ mod tests {
             "{}",
             c.roll_integral_nm()
         );
-        // A stop: at the next switch of the state machine the stand begins with none.
+        // A stop: the stand fades eq. (15) out, integral included, and holds it meanwhile; the
+        // next trot (after the stand's ramp) starts from none.
         plan.gait = Gait::Stand.to_wire();
         run(&mut c, &plan, 12.0, 12.6);
         assert_eq!(c.phase(), Phase::Stand);
-        assert_eq!(c.roll_integral_nm(), 0.0);
+        assert!((c.roll_integral_nm() + limit).abs() < 1e-9);
+        plan.gait = Gait::Trot.to_wire();
+        run(&mut c, &plan, 12.6, 14.0);
+        assert_eq!(c.phase(), Phase::Trot);
+        assert!(
+            c.roll_integral_nm().abs() < 0.5 * limit,
+            "{}",
+            c.roll_integral_nm()
+        );
     }
 
     #[test]
