@@ -94,6 +94,10 @@ class estimate_flags:
     """Bits."""
     PREDICTED = 1
     FROM_TRUTH = 2
+    SLIPPING_RF = 4
+    SLIPPING_LF = 8
+    SLIPPING_RH = 16
+    SLIPPING_LH = 32
 
 
 class ProducerId(ctypes.Structure):

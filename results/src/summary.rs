@@ -173,6 +173,10 @@ pub struct EstimatorFigures {
     /// RMS of the vertical velocity error over the measurement window, m/s.
     #[serde(default)]
     pub vertical_velocity_rmse_mps: f64,
+    /// The share of the window's compared estimates that found a stance foot slipping (and
+    /// weighed it down).
+    #[serde(default)]
+    pub slipping_fraction: f64,
     /// Horizontal position error at the end of the run, m.
     pub position_drift_m: f64,
     /// |height error| of the trunk at the end of the run, m.

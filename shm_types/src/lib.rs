@@ -429,6 +429,14 @@ pub mod estimate_flags {
     pub const PREDICTED: u32 = 1;
     /// Passed through from the simulator's ground truth (debugging only).
     pub const FROM_TRUTH: u32 = 2;
+    /// The leg's stance foot was found slipping and weighed down (one bit per leg from
+    /// `SLIPPING_RF`, in the legs' order).
+    pub const SLIPPING_RF: u32 = 4;
+
+    /// The bit of `leg`'s slipping foot.
+    pub const fn slipping(leg: crate::Leg) -> u32 {
+        SLIPPING_RF << leg.index()
+    }
 }
 
 /// The estimated trunk state. Service [`ServiceNames::estimate`].

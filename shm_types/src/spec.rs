@@ -297,6 +297,10 @@ pub fn flags() -> Vec<FlagBits> {
             bits: vec![
                 ("PREDICTED", estimate_flags::PREDICTED),
                 ("FROM_TRUTH", estimate_flags::FROM_TRUTH),
+                ("SLIPPING_RF", estimate_flags::slipping(crate::Leg::RF)),
+                ("SLIPPING_LF", estimate_flags::slipping(crate::Leg::LF)),
+                ("SLIPPING_RH", estimate_flags::slipping(crate::Leg::RH)),
+                ("SLIPPING_LH", estimate_flags::slipping(crate::Leg::LH)),
             ],
         },
     ]

@@ -287,6 +287,8 @@ pub struct EstimatorMeter {
     n_window: u64,
     sum_v2: f64,
     sum_vz2: f64,
+    /// Estimates in the window that found a stance foot slipping.
+    n_slipping: u64,
     last_error: f64,
     last_height_error: f64,
     max_error: f64,
@@ -306,6 +308,7 @@ impl EstimatorMeter {
             n_window: 0,
             sum_v2: 0.0,
             sum_vz2: 0.0,
+            n_slipping: 0,
             last_error: 0.0,
             last_height_error: 0.0,
             max_error: 0.0,
@@ -345,6 +348,10 @@ impl EstimatorMeter {
             self.sum_v2 += (e.linear_velocity_mps[0] - v[0]).powi(2)
                 + (e.linear_velocity_mps[1] - v[1]).powi(2);
             self.sum_vz2 += (e.linear_velocity_mps[2] - v[2]).powi(2);
+            let slipping = shm_types::Leg::ALL
+                .iter()
+                .any(|l| e.flags & shm_types::estimate_flags::slipping(*l) != 0);
+            self.n_slipping += u64::from(slipping);
         }
     }
 
@@ -359,6 +366,11 @@ impl EstimatorMeter {
             },
             vertical_velocity_rmse_mps: if self.n_window > 0 {
                 (self.sum_vz2 / self.n_window as f64).sqrt()
+            } else {
+                0.0
+            },
+            slipping_fraction: if self.n_window > 0 {
+                self.n_slipping as f64 / self.n_window as f64
             } else {
                 0.0
             },

@@ -77,8 +77,9 @@ fn forward_trot_at_1_0() {
 
 #[test]
 fn forward_trot_at_1_5() {
-    // The planner's top speed: a longer, lower swing than stance, the VMC's roll integral
-    // (without it, 1 of 8 noise seeds fell) and the gait read on the low-passed speed.
+    // The planner's top speed: a swing longer than the stance, the VMC's roll integral (without
+    // it |roll| reached 0.201 rad in 1 of 6 noise seeds) and the gait read on the low-passed
+    // speed. Measured: 1.500 m/s, roll −0.082…0.081, pitch −0.028…0.074.
     forward("configs/launch/trot_forward_1_5.ron", 1.5);
 }
 
@@ -96,8 +97,8 @@ fn a_trot_forward_while_turning_keeps_both_commands() {
         "mean yaw rate {} rad/s",
         v.mean_yaw_rate_rad_s
     );
-    // Measured: roll −0.080…0.084 rad, pitch −0.017…0.044 (over 6 noise seeds |roll| up to
-    // 0.130). With the gait timing on the unfiltered speed estimate it rolled to ±0.2.
+    // Measured: roll −0.090…0.085 rad, pitch −0.018…0.047 (over 6 noise seeds |roll| up to
+    // 0.091). With the gait read on the unfiltered speed estimate it rolled to ±0.2.
     attitude_within(&s, 0.1);
 }
 
@@ -107,9 +108,10 @@ fn a_ramp_up_to_the_speed_limit_and_back_down_to_a_stand_stays_upright() {
     assert!(run.output.status.success(), "{}", run.stderr());
     let s = run.summary();
     assert!(!s.fell, "fell at {:?} s", s.fell_at_s);
-    // Measured: roll −0.122…0.103, pitch −0.027…0.077 rad through the whole ramp (over 6
-    // noise seeds |roll| 0.086–0.128); the stop at its end stays within −0.039…0.010.
-    attitude_within(&s, 0.15);
+    // Measured: roll −0.090…0.062, pitch −0.028…0.075 rad through the whole ramp (over 6
+    // noise seeds |roll| 0.080–0.114: it is weakest on the way through 0.8 m/s); the stop at
+    // its end stays within −0.002…0.026.
+    attitude_within(&s, 0.1);
     // It went through the range: up to 1.5 m/s (the trunk's speed every 10 ms), and down to
     // a stand at the end.
     let rows = series(&run);
@@ -237,7 +239,7 @@ fn demo_stands_up_trots_turns_and_stops() {
     let yaw = l.attitude_rad.yaw;
     assert!(yaw[1] > 1.2, "turned left: {yaw:?}");
     // The stop into the stand (commanded at 12 s) without a wobble. Measured to the end: roll
-    // −0.002…0.027 rad, pitch −0.011…−0.003; before the fade of eq. (15) and the stand's roll
+    // −0.001…0.025 rad, pitch −0.011…−0.004; before the fade of eq. (15) and the stand's roll
     // through the hip heights it rolled to 0.064 (and ±0.18 before the stand's damper acted
     // at the hips).
     stops_within(&series(&run), 12.0, 0.05);

@@ -34,6 +34,12 @@ pub struct KalmanNoise {
     /// back linearly over `touchdown_blend_s`.
     pub touchdown_inflation: f64,
     pub touchdown_blend_s: f64,
+    /// A stance foot slips when the trunk velocity its kinematics give is further than this,
+    /// horizontally, from the IMU's prediction and from the other stance feet's mean, m/s.
+    pub slip_threshold_mps: f64,
+    /// A slipping foot's measurement noise is this many times higher, and its position moves
+    /// as a swing foot's may (it counts for little until it grips again).
+    pub slip_inflation: f64,
 }
 
 /// One leg's kinematic measurement, in the world frame relative to the trunk.
@@ -56,6 +62,10 @@ pub struct Kalman {
     pub x: StateVec,
     pub p: StateMat,
     noise: KalmanNoise,
+    /// Which stance feet the last update found slipping.
+    slipping: [bool; NUM_LEGS],
+    /// Leg measurements weighed down for a slip, since the start.
+    pub slip_detections: u64,
 }
 
 impl Kalman {
@@ -70,7 +80,18 @@ impl Kalman {
         for i in 3..6 {
             p[(i, i)] = 1e-2;
         }
-        Self { x, p, noise }
+        Self {
+            x,
+            p,
+            noise,
+            slipping: [false; NUM_LEGS],
+            slip_detections: 0,
+        }
+    }
+
+    /// Which stance feet the last update found slipping.
+    pub fn slipping(&self) -> [bool; NUM_LEGS] {
+        self.slipping
     }
 
     /// The same filter with the trunk moving at `velocity` (a hand-over from a running one).
@@ -132,7 +153,7 @@ impl Kalman {
             p[(3 + i, 3 + i)] += n.accel_std_mps2.powi(2) * dt_s;
         }
         for (leg, s) in stance.iter().enumerate() {
-            let std = if *s {
+            let std = if *s && !self.slipping[leg] {
                 n.foot_stance_std_m
             } else {
                 n.foot_swing_std_m
@@ -153,13 +174,20 @@ impl Kalman {
     /// test), and each row of H has one or two entries, so a measurement costs one rank-one
     /// update of P (28 µs → ~2 µs in criterion).
     pub fn update(&mut self, legs: &[LegMeasurement; NUM_LEGS]) {
+        self.slipping = slipping_feet(legs, &self.velocity(), self.noise.slip_threshold_mps);
         for (i, l) in legs.iter().enumerate() {
             // A leg in the air says nothing of the trunk (its foot goes anywhere): no
             // measurement, where a 100 m noise gave the same estimate at twice the cost.
             if l.trust <= 0.0 {
                 continue;
             }
-            let (position_var, velocity_var) = measurement_variances(&self.noise, l.trust);
+            let (mut position_var, mut velocity_var) = measurement_variances(&self.noise, l.trust);
+            if self.slipping[i] {
+                self.slip_detections += 1;
+                let scale = self.noise.slip_inflation.powi(2);
+                position_var *= scale;
+                velocity_var *= scale;
+            }
             for k in 0..3 {
                 // Foot minus trunk.
                 self.scalar_update(
@@ -209,6 +237,37 @@ impl Kalman {
     }
 }
 
+/// The stance feet (trust > 0) that slip: the trunk velocity a foot's kinematics give (its
+/// rolling velocity minus its velocity relative to the trunk) is, horizontally, further than
+/// `threshold_mps` from `predicted` (the IMU's) and, when other stance feet are down, from their
+/// mean. Both, so that a bad prediction (a hit) does not disown every foot, and a foot that
+/// agrees with the prediction is kept whatever the others do.
+pub fn slipping_feet(
+    legs: &[LegMeasurement; NUM_LEGS],
+    predicted: &Vector3<f64>,
+    threshold_mps: f64,
+) -> [bool; NUM_LEGS] {
+    let implied = legs.map(|l| l.rolling_velocity_mps - l.foot_relative_velocity_mps);
+    let horizontal = |v: Vector3<f64>| v.x.hypot(v.y);
+    std::array::from_fn(|i| {
+        if legs[i].trust <= 0.0 {
+            return false;
+        }
+        if horizontal(implied[i] - predicted) <= threshold_mps {
+            return false;
+        }
+        let others: Vec<Vector3<f64>> = (0..NUM_LEGS)
+            .filter(|j| *j != i && legs[*j].trust > 0.0)
+            .map(|j| implied[j])
+            .collect();
+        if others.is_empty() {
+            return true;
+        }
+        let mean = others.iter().sum::<Vector3<f64>>() / others.len() as f64;
+        horizontal(implied[i] - mean) > threshold_mps
+    })
+}
+
 /// The variances of a stance leg's foot-position and foot-velocity measurements at `trust`
 /// (1 in firm stance, less just after a touchdown: the noise is inflated then).
 fn measurement_variances(n: &KalmanNoise, trust: f64) -> (f64, f64) {
@@ -234,6 +293,8 @@ mod tests {
             foot_velocity_std_mps: 0.05,
             touchdown_inflation: 10.0,
             touchdown_blend_s: 0.03,
+            slip_threshold_mps: 0.1,
+            slip_inflation: 30.0,
         }
     }
 
@@ -252,11 +313,23 @@ mod tests {
         v: Vector3<f64>,
         accel_bias: Vector3<f64>,
         seconds: f64,
+        each: impl FnMut(f64, &Kalman, Vector3<f64>),
+    ) {
+        run_slipping(noise(), v, accel_bias, Vector3::zeros(), seconds, each);
+    }
+
+    /// [`run`], with the RF foot sliding at `slip` (world) through every stance of it.
+    fn run_slipping(
+        noise: KalmanNoise,
+        v: Vector3<f64>,
+        accel_bias: Vector3<f64>,
+        slip: Vector3<f64>,
+        seconds: f64,
         mut each: impl FnMut(f64, &Kalman, Vector3<f64>),
     ) {
         let p0 = Vector3::new(0.0, 0.0, 0.27);
         let mut feet = feet();
-        let mut kf = Kalman::new(noise(), p0, feet);
+        let mut kf = Kalman::new(noise, p0, feet);
         let steps = (seconds / DT) as usize;
         let mut since = [1.0; NUM_LEGS];
         for k in 1..=steps {
@@ -268,6 +341,9 @@ mod tests {
             for i in 0..NUM_LEGS {
                 if stance[i] {
                     since[i] += DT;
+                    if i == 0 {
+                        feet[i] += slip * DT;
+                    }
                 } else {
                     // Swing feet land ahead of where they lifted.
                     feet[i] += v * DT * 2.0;
@@ -277,7 +353,11 @@ mod tests {
             kf.predict(DT, &accel_bias, &stance, &[Vector3::zeros(); NUM_LEGS]);
             let legs = std::array::from_fn(|i| LegMeasurement {
                 foot_relative_m: feet[i] - p,
-                foot_relative_velocity_mps: if stance[i] { -v } else { v },
+                foot_relative_velocity_mps: match (stance[i], i) {
+                    (true, 0) => slip - v,
+                    (true, _) => -v,
+                    (false, _) => v,
+                },
                 rolling_velocity_mps: Vector3::zeros(),
                 trust: if stance[i] {
                     (since[i] / 0.03).clamp(1e-3, 1.0)
@@ -443,6 +523,67 @@ mod tests {
         assert!(
             largest < 0.001,
             "the estimate jumped {largest} m in one tick"
+        );
+    }
+
+    fn stance(implied_trunk_velocity: Vector3<f64>) -> LegMeasurement {
+        LegMeasurement {
+            foot_relative_m: Vector3::zeros(),
+            foot_relative_velocity_mps: -implied_trunk_velocity,
+            rolling_velocity_mps: Vector3::zeros(),
+            trust: 1.0,
+        }
+    }
+
+    #[test]
+    fn a_foot_is_slipping_only_against_both_the_prediction_and_the_other_feet() {
+        let v = Vector3::new(0.3, 0.0, 0.0);
+        let swing = LegMeasurement {
+            trust: 0.0,
+            ..stance(Vector3::new(5.0, 0.0, 0.0))
+        };
+        let slide = Vector3::new(0.0, 0.2, 0.0);
+        // RF says the trunk moves 0.2 m/s sideways; LH, the prediction: RF slips.
+        let legs = [stance(v + slide), swing, swing, stance(v)];
+        assert_eq!(slipping_feet(&legs, &v, 0.1), [true, false, false, false]);
+        // Within the threshold: no slip (and a swing foot never slips).
+        let legs = [stance(v + 0.5 * slide), swing, swing, stance(v)];
+        assert_eq!(slipping_feet(&legs, &v, 0.1), [false; 4]);
+        // The feet agree with each other, not with the prediction (a hit the IMU has not
+        // integrated yet): the feet are right, none slips.
+        let legs = [stance(v + slide), swing, swing, stance(v + slide)];
+        assert_eq!(slipping_feet(&legs, &v, 0.1), [false; 4]);
+        // A foot alone on the ground is judged by the prediction.
+        let legs = [stance(v + slide), swing, swing, swing];
+        assert_eq!(slipping_feet(&legs, &v, 0.1), [true, false, false, false]);
+    }
+
+    #[test]
+    fn a_slipping_stance_foot_is_weighed_down() {
+        let v = Vector3::new(0.3, 0.0, 0.0);
+        // RF slides 0.3 m/s backwards through its stances (7.5 cm per stance).
+        let slip = Vector3::new(-0.3, 0.0, 0.0);
+        let errors = |n: KalmanNoise| {
+            let (mut sum, mut count, mut detections) = (0.0, 0, 0);
+            run_slipping(n, v, Vector3::zeros(), slip, 4.0, |t, kf, _| {
+                if t > 1.0 {
+                    sum += (kf.velocity() - v).norm_squared();
+                    count += 1;
+                }
+                detections = kf.slip_detections;
+            });
+            ((sum / count as f64).sqrt(), detections)
+        };
+        let (blind, none) = errors(KalmanNoise {
+            slip_threshold_mps: f64::INFINITY,
+            ..noise()
+        });
+        let (weighed, detections) = errors(noise());
+        assert_eq!(none, 0);
+        assert!(detections > 1000, "{detections} slipping measurements seen");
+        assert!(
+            weighed < 0.3 * blind,
+            "velocity RMSE {weighed} m/s with detection, {blind} without"
         );
     }
 }

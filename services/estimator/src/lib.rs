@@ -112,6 +112,10 @@ impl Validate for EstimatorConfig {
             return Err(Invalid::new("kalman.touchdown_inflation", "must be ≥ 1"));
         }
         check::non_negative("kalman.touchdown_blend_s", k.touchdown_blend_s)?;
+        check::positive("kalman.slip_threshold_mps", k.slip_threshold_mps)?;
+        if k.slip_inflation.is_nan() || k.slip_inflation < 1.0 {
+            return Err(Invalid::new("kalman.slip_inflation", "must be ≥ 1"));
+        }
         let l = &self.limits;
         for (f, v) in [
             ("limits.joint_position_rad", l.joint_position_rad),
@@ -368,6 +372,7 @@ impl Estimator {
             self.grounded = true;
         }
         let since = self.contacts.since_touchdown_s();
+        let mut slipping = [false; NUM_LEGS];
         let (position, velocity) = match self.cfg.mode {
             EstimatorMode::Kalman | EstimatorMode::Truth => {
                 let blend = self.cfg.kalman.touchdown_blend_s;
@@ -391,6 +396,7 @@ impl Estimator {
                     kf.predict(dt, &accel, &contact, &legs.map(|l| l.rolling));
                 }
                 kf.update(&measurements);
+                slipping = kf.slipping();
                 (kf.position(), kf.velocity())
             }
             EstimatorMode::Kinematic => self.back_calculate(&legs, &contact, dt),
@@ -403,6 +409,11 @@ impl Estimator {
             joints: sensor.joints,
             foot_force_n: sensor.foot_force_n,
             contact: contact.map(u8::from),
+            flags: Leg::ALL
+                .iter()
+                .filter(|l| slipping[l.index()])
+                .map(|l| estimate_flags::slipping(*l))
+                .sum(),
             ..Default::default()
         };
         // The sample's tick and time: a prediction goes on from them (with the default header
