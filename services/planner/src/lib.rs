@@ -256,8 +256,9 @@ pub struct Planner {
     gait_speed: Option<(f64, f64)>,
 }
 
-/// Longest step of the error integral: a gap in the plans (a restart) does not wind it up, s.
-const MAX_INTEGRAL_STEP_S: f64 = 0.05;
+/// Longest step of the planner's states (the error integral, the gait's speed filter): a gap in
+/// the plans (a restart) does not wind them up, s.
+const MAX_STATE_STEP_S: f64 = 0.05;
 
 impl Planner {
     pub fn new(cfg: PlannerConfig, scenario: &Scenario) -> Self {
@@ -305,7 +306,7 @@ impl Planner {
         let speed = estimate.linear_velocity_mps[0].hypot(estimate.linear_velocity_mps[1]);
         let gait_speed = match (self.gait_speed, cfg.gait_speed_cutoff_hz) {
             (Some((last, at_s)), Some(cutoff_hz)) => {
-                let dt = (t_s - at_s).clamp(0.0, MAX_INTEGRAL_STEP_S);
+                let dt = (t_s - at_s).clamp(0.0, MAX_STATE_STEP_S);
                 let alpha = 1.0 - (-std::f64::consts::TAU * cutoff_hz * dt).exp();
                 last + alpha * (speed - last)
             }
@@ -391,7 +392,7 @@ impl Planner {
         let tr = &cfg.tracking;
         let dt = self
             .last_follow_s
-            .map_or(0.0, |l| (t_s - l).clamp(0.0, MAX_INTEGRAL_STEP_S));
+            .map_or(0.0, |l| (t_s - l).clamp(0.0, MAX_STATE_STEP_S));
         self.last_follow_s = Some(t_s);
         let i = &mut self.error_integral_m_s;
         // Conditional integration: while eq. (31) holds the robot below the desired point's

@@ -167,7 +167,8 @@ impl Controller {
         self.phase
     }
 
-    /// The roll integral's torque per stance leg, N·m (0 outside a trot).
+    /// The roll integral's torque per stance leg, N·m: built in a trot, held while a stand
+    /// after it fades eq. (15) out, restarted from 0 by the next trot.
     pub fn roll_integral_nm(&self) -> f64 {
         self.roll_integral_nm
     }
@@ -409,8 +410,8 @@ impl Controller {
         self.stand_from_m = legs.iter().map(|l| -l.foot.z).sum::<f64>() / NUM_LEGS as f64;
         self.stand_t0 = t;
         self.yaw_desired = trunk.yaw;
-        // The roll integral fades out with eq. (15) on the legs below (and restarts with the
-        // next trot).
+        // No fade of eq. (15) unless the caller, stopping a trot, names the legs that carried
+        // the trunk; the roll integral is kept for that fade and restarts with the next trot.
         self.stand_roll_legs = [false; NUM_LEGS];
     }
 
