@@ -256,15 +256,16 @@ pub fn slipping_feet(
         if horizontal(implied[i] - predicted) <= threshold_mps {
             return false;
         }
-        let others: Vec<Vector3<f64>> = (0..NUM_LEGS)
+        // The other stance feet's mean, without an allocation in the 1 kHz loop.
+        let (sum, count) = (0..NUM_LEGS)
             .filter(|j| *j != i && legs[*j].trust > 0.0)
-            .map(|j| implied[j])
-            .collect();
-        if others.is_empty() {
+            .fold((Vector3::zeros(), 0usize), |(sum, n), j| {
+                (sum + implied[j], n + 1)
+            });
+        if count == 0 {
             return true;
         }
-        let mean = others.iter().sum::<Vector3<f64>>() / others.len() as f64;
-        horizontal(implied[i] - mean) > threshold_mps
+        horizontal(implied[i] - sum / count as f64) > threshold_mps
     })
 }
 
