@@ -336,7 +336,7 @@ impl Controller {
 
         // Trot.
         let r = &self.cfg.roll;
-        let alpha = 1.0 - (-std::f64::consts::TAU * r.integral_cutoff_hz * dt).exp();
+        let alpha = low_pass_weight(r.integral_cutoff_hz, dt);
         self.roll_error_filtered_rad += alpha * ((0.0 - trunk.roll) - self.roll_error_filtered_rad);
         let k_i = r.k_i_at(self.v_cmd[0].hypot(self.v_cmd[1]));
         self.roll_integral_nm = (self.roll_integral_nm + k_i * self.roll_error_filtered_rad * dt)
@@ -636,7 +636,7 @@ impl Controller {
 
     fn filter_foot_forces(&mut self, force: &[f64; NUM_LEGS], dt: f64) {
         if let Gravity::FootForce { cutoff_hz } = self.cfg.gravity {
-            let alpha = 1.0 - (-std::f64::consts::TAU * cutoff_hz * dt).exp();
+            let alpha = low_pass_weight(cutoff_hz, dt);
             for (f, m) in self.foot_force_filtered.iter_mut().zip(force) {
                 *f += alpha * (m - *f);
             }
@@ -675,6 +675,11 @@ impl Controller {
             0.0
         }
     }
+}
+
+/// The weight of a new sample in a first-order low-pass at `cutoff_hz` over a step of `dt_s`.
+fn low_pass_weight(cutoff_hz: f64, dt_s: f64) -> f64 {
+    1.0 - (-std::f64::consts::TAU * cutoff_hz * dt_s).exp()
 }
 
 fn wrap(a: f64) -> f64 {
