@@ -356,24 +356,20 @@ impl EstimatorMeter {
     }
 
     pub fn finish(&self, rejected_samples: u64) -> Option<EstimatorFigures> {
+        // A sum's mean over the window's estimates (0 for an empty window).
+        let window_mean = |sum: f64| {
+            if self.n_window > 0 {
+                sum / self.n_window as f64
+            } else {
+                0.0
+            }
+        };
         (self.n > 0).then(|| EstimatorFigures {
             mode: self.mode.clone(),
             compared: self.n,
-            velocity_rmse_mps: if self.n_window > 0 {
-                (self.sum_v2 / self.n_window as f64).sqrt()
-            } else {
-                0.0
-            },
-            vertical_velocity_rmse_mps: if self.n_window > 0 {
-                (self.sum_vz2 / self.n_window as f64).sqrt()
-            } else {
-                0.0
-            },
-            slipping_fraction: if self.n_window > 0 {
-                self.n_slipping as f64 / self.n_window as f64
-            } else {
-                0.0
-            },
+            velocity_rmse_mps: window_mean(self.sum_v2).sqrt(),
+            vertical_velocity_rmse_mps: window_mean(self.sum_vz2).sqrt(),
+            slipping_fraction: window_mean(self.n_slipping as f64),
             position_drift_m: self.last_error,
             height_drift_m: self.last_height_error,
             max_position_error_m: self.max_error,
