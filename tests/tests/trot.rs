@@ -104,10 +104,9 @@ fn a_trot_forward_while_turning_keeps_both_commands() {
 
 #[test]
 fn a_ramp_up_to_the_speed_limit_and_back_down_to_a_stand_stays_upright() {
-    let run = run_launch("configs/launch/speed_ramp.ron", "ramp", &[]);
-    assert!(run.output.status.success(), "{}", run.stderr());
-    let s = run.summary();
-    assert!(!s.fell, "fell at {:?} s", s.fell_at_s);
+    let launch = "configs/launch/speed_ramp.ron";
+    let run = run_launch(launch, "ramp", &[]);
+    let s = trotted(&run, launch);
     // Measured: roll −0.090…0.062, pitch −0.028…0.075 rad through the whole ramp (over 6
     // noise seeds |roll| 0.080–0.114: it is weakest on the way through 0.8 m/s); the stop at
     // its end stays within −0.002…0.026.
@@ -128,7 +127,6 @@ fn a_ramp_up_to_the_speed_limit_and_back_down_to_a_stand_stays_upright() {
     );
     // The stop (the stand command at 13 s) without a wobble.
     stops_within(&rows, 13.0, 0.05);
-    assert_clean(&run);
 }
 
 /// One row of series.csv (every 10 ms of the run).
