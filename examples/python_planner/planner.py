@@ -58,7 +58,6 @@ class Cruise(task.Task):
             swing_s=cfg["swing_s"],
             valid_for_s=2.0 / cfg["rate_hz"],
             planned_speed_mps=cfg["forward_mps"],
-            next_tick=next_tick,
         )
 
 

@@ -80,7 +80,9 @@ def producer_id(kind, instance):
 
 def header(tick, sim_time_s, inputs=None):
     """A header for an output of `tick`; producer, stamp and version are set at publish."""
-    h = c.Header(tick=tick, sim_time_s=sim_time_s, contract_version=c.CONTRACT_VERSION)
+    h = c.Header(
+        tick=tick, sim_time_s=sim_time_s, contract_version=c.CONTRACT_VERSION, next_tick=tick + 1
+    )
     if inputs is not None:
         h.inputs = inputs
     return h

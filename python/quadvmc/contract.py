@@ -2,7 +2,7 @@
 
 import ctypes
 
-CONTRACT_VERSION = 5
+CONTRACT_VERSION = 6
 
 # Names under a run's domain (str.format with domain=...).
 FILE_PREFIX = "iox2_qv_{domain}_"
@@ -54,6 +54,16 @@ class ProcessState:
     RUNNING = 1
     FINISHED = 2
     STOPPING = 3
+
+class Awaits:
+    """Wire values (u32)."""
+    NOTHING = 0
+    SENSORS = 1
+    GROUNDTRUTH = 2
+    ESTIMATE = 3
+    PLAN = 4
+    COMMAND = 5
+    RELEASE = 6
 
 class SystemMode:
     """Wire values (u32)."""
@@ -137,6 +147,7 @@ class Header(ctypes.Structure):
         ("inputs", Provenance),
         ("flags", ctypes.c_uint32),
         ("_pad", ctypes.c_uint32),
+        ("next_tick", ctypes.c_uint64),
     ]
 
 
@@ -241,7 +252,6 @@ class PlanSample(ctypes.Structure):
         ("stance_s", ctypes.c_double),
         ("swing_s", ctypes.c_double),
         ("valid_for_s", ctypes.c_double),
-        ("next_tick", ctypes.c_uint64),
         ("yaw_absolute", ctypes.c_uint32),
         ("exploratory", ctypes.c_uint32),
         ("yaw_rad", ctypes.c_double),
@@ -297,7 +307,8 @@ class ProcessStatus(ctypes.Structure):
     _fields_ = [
         ("header", Header),
         ("state", ctypes.c_uint32),
-        ("_pad", ctypes.c_uint32),
+        ("awaits", ctypes.c_uint32),
+        ("awaits_tick", ctypes.c_uint64),
         ("pid", ctypes.c_uint64),
         ("cycles", ctypes.c_uint64),
         ("rejected_samples", ctypes.c_uint64),
@@ -406,19 +417,19 @@ class CtlResponse(ctypes.Structure):
 RUST_LAYOUT = {
     "ProducerId": (8, 4, {"kind": (0, 4), "instance": (4, 4)}),
     "Provenance": (56, 8, {"sensor_tick": (0, 8), "sensor_stamp_ns": (8, 8), "estimate_tick": (16, 8), "estimate_stamp_ns": (24, 8), "plan_tick": (32, 8), "plan_stamp_ns": (40, 8), "plan_instance": (48, 4), "_pad": (52, 4)}),
-    "Header": (104, 8, {"tick": (0, 8), "sim_time_s": (8, 8), "stamp_ns": (16, 8), "producer": (24, 8), "contract_version": (32, 4), "compute_ns": (36, 4), "inputs": (40, 56), "flags": (96, 4), "_pad": (100, 4)}),
+    "Header": (112, 8, {"tick": (0, 8), "sim_time_s": (8, 8), "stamp_ns": (16, 8), "producer": (24, 8), "contract_version": (32, 4), "compute_ns": (36, 4), "inputs": (40, 56), "flags": (96, 4), "_pad": (100, 4), "next_tick": (104, 8)}),
     "JointState": (288, 8, {"position_rad": (0, 96), "velocity_rad_s": (96, 96), "torque_nm": (192, 96)}),
     "Imu": (80, 8, {"orientation_wxyz": (0, 32), "angular_velocity_rad_s": (32, 24), "linear_acceleration_mps2": (56, 24)}),
-    "SensorSample": (504, 8, {"header": (0, 104), "joints": (104, 288), "imu": (392, 80), "foot_force_n": (472, 32)}),
-    "GroundTruth": (736, 8, {"header": (0, 104), "trunk_position_m": (104, 24), "trunk_orientation_wxyz": (128, 32), "trunk_linear_velocity_mps": (160, 24), "trunk_angular_velocity_rad_s": (184, 24), "foot_position_m": (208, 96), "foot_normal_force_n": (304, 96), "joints": (400, 288), "terrain_height_m": (688, 8), "flags": (696, 4), "_pad": (700, 4), "late_commands": (704, 8), "watchdog_ticks": (712, 8), "applied_command_stamp_ns": (720, 8), "applied_at_ns": (728, 8)}),
-    "StateEstimate": (728, 8, {"header": (0, 104), "position_m": (104, 24), "orientation_wxyz": (128, 32), "linear_velocity_mps": (160, 24), "angular_velocity_rad_s": (184, 24), "foot_position_body_m": (208, 96), "foot_position_world_m": (304, 96), "joints": (400, 288), "foot_force_n": (688, 32), "contact": (720, 4), "flags": (724, 4)}),
-    "PlanSample": (256, 8, {"header": (0, 104), "gait": (104, 4), "_pad": (108, 4), "forward_mps": (112, 8), "lateral_mps": (120, 8), "yaw_rate_rad_s": (128, 8), "height_m": (136, 8), "step_height_m": (144, 8), "stance_s": (152, 8), "swing_s": (160, 8), "valid_for_s": (168, 8), "next_tick": (176, 8), "yaw_absolute": (184, 4), "exploratory": (188, 4), "yaw_rad": (192, 8), "foothold_offset_m": (200, 16), "k_fx": (216, 8), "k_fy": (224, 8), "k_sw_mps": (232, 8), "s_tci_m": (240, 8), "planned_speed_mps": (248, 8)}),
-    "JointCommand": (208, 8, {"header": (0, 104), "mode": (104, 4), "_pad": (108, 4), "torque_nm": (112, 96)}),
-    "TerrainPatch": (2176, 8, {"header": (0, 104), "center_m": (104, 16), "cell_m": (120, 8), "height_m": (128, 2048)}),
-    "ProcessStatus": (208, 8, {"header": (0, 104), "state": (104, 4), "_pad": (108, 4), "pid": (112, 8), "cycles": (120, 8), "rejected_samples": (128, 8), "late_samples": (136, 8), "max_compute_ns": (144, 8), "total_compute_ns": (152, 8), "faults_applied": (160, 8), "overruns": (168, 8), "stage_total_compute_ns": (176, 16), "stage_max_compute_ns": (192, 16)}),
-    "Control": (144, 8, {"header": (0, 104), "mode": (104, 4), "active_planner": (108, 4), "active_from_tick": (112, 8), "previous_planner": (120, 4), "active_vmc": (124, 4), "active_estimator": (128, 4), "down": (132, 4), "from_tick": (136, 8)}),
-    "LockstepRelease": (112, 8, {"header": (0, 104), "through_tick": (104, 8)}),
-    "FaultOrder": (144, 8, {"header": (0, 104), "target": (104, 8), "kind": (112, 4), "corruption": (116, 4), "from_tick": (120, 8), "ticks": (128, 8), "delay_us": (136, 8)}),
+    "SensorSample": (512, 8, {"header": (0, 112), "joints": (112, 288), "imu": (400, 80), "foot_force_n": (480, 32)}),
+    "GroundTruth": (744, 8, {"header": (0, 112), "trunk_position_m": (112, 24), "trunk_orientation_wxyz": (136, 32), "trunk_linear_velocity_mps": (168, 24), "trunk_angular_velocity_rad_s": (192, 24), "foot_position_m": (216, 96), "foot_normal_force_n": (312, 96), "joints": (408, 288), "terrain_height_m": (696, 8), "flags": (704, 4), "_pad": (708, 4), "late_commands": (712, 8), "watchdog_ticks": (720, 8), "applied_command_stamp_ns": (728, 8), "applied_at_ns": (736, 8)}),
+    "StateEstimate": (736, 8, {"header": (0, 112), "position_m": (112, 24), "orientation_wxyz": (136, 32), "linear_velocity_mps": (168, 24), "angular_velocity_rad_s": (192, 24), "foot_position_body_m": (216, 96), "foot_position_world_m": (312, 96), "joints": (408, 288), "foot_force_n": (696, 32), "contact": (728, 4), "flags": (732, 4)}),
+    "PlanSample": (256, 8, {"header": (0, 112), "gait": (112, 4), "_pad": (116, 4), "forward_mps": (120, 8), "lateral_mps": (128, 8), "yaw_rate_rad_s": (136, 8), "height_m": (144, 8), "step_height_m": (152, 8), "stance_s": (160, 8), "swing_s": (168, 8), "valid_for_s": (176, 8), "yaw_absolute": (184, 4), "exploratory": (188, 4), "yaw_rad": (192, 8), "foothold_offset_m": (200, 16), "k_fx": (216, 8), "k_fy": (224, 8), "k_sw_mps": (232, 8), "s_tci_m": (240, 8), "planned_speed_mps": (248, 8)}),
+    "JointCommand": (216, 8, {"header": (0, 112), "mode": (112, 4), "_pad": (116, 4), "torque_nm": (120, 96)}),
+    "TerrainPatch": (2184, 8, {"header": (0, 112), "center_m": (112, 16), "cell_m": (128, 8), "height_m": (136, 2048)}),
+    "ProcessStatus": (224, 8, {"header": (0, 112), "state": (112, 4), "awaits": (116, 4), "awaits_tick": (120, 8), "pid": (128, 8), "cycles": (136, 8), "rejected_samples": (144, 8), "late_samples": (152, 8), "max_compute_ns": (160, 8), "total_compute_ns": (168, 8), "faults_applied": (176, 8), "overruns": (184, 8), "stage_total_compute_ns": (192, 16), "stage_max_compute_ns": (208, 16)}),
+    "Control": (152, 8, {"header": (0, 112), "mode": (112, 4), "active_planner": (116, 4), "active_from_tick": (120, 8), "previous_planner": (128, 4), "active_vmc": (132, 4), "active_estimator": (136, 4), "down": (140, 4), "from_tick": (144, 8)}),
+    "LockstepRelease": (120, 8, {"header": (0, 112), "through_tick": (112, 8)}),
+    "FaultOrder": (152, 8, {"header": (0, 112), "target": (112, 8), "kind": (120, 4), "corruption": (124, 4), "from_tick": (128, 8), "ticks": (136, 8), "delay_us": (144, 8)}),
     "CtlRequest": (1544, 4, {"contract_version": (0, 4), "command": (4, 4), "process": (8, 512), "path": (520, 512), "program": (1032, 512)}),
     "CtlResponse": (4104, 4, {"ok": (0, 4), "_pad": (4, 4), "text": (8, 4096)}),
 }

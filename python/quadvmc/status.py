@@ -39,6 +39,11 @@ class StatusReporter:
         if running and time.monotonic() - self.last_report >= c.REPORT_PERIOD_S:
             self._publish()
 
+    def set_awaits(self, awaits, tick):
+        """Lockstep: what the process is blocked on (a `contract.Awaits`, the sample's tick)."""
+        self.status.awaits = awaits
+        self.status.awaits_tick = tick
+
     def set_input_counters(self, rejected, late):
         self.status.rejected_samples = rejected
         self.status.late_samples = late

@@ -28,8 +28,24 @@ class Task:
         return 1
 
     def step(self, sample, tick, next_tick):
-        """The output for `sample`, due at `tick`; the next is due at `next_tick`. None: nothing."""
+        """The output for `sample`, due at `tick`; the next is due at `next_tick` (the loop sets
+        the output's `header.next_tick`). None: nothing usable (lockstep: a withheld marker)."""
         raise NotImplementedError
+
+
+# What a stage waits for, by the kind of producer of its input.
+_AWAITS_OUTPUT_OF = {
+    c.ProducerKind.SIM: c.Awaits.SENSORS,
+    c.ProducerKind.ESTIMATOR: c.Awaits.ESTIMATE,
+    c.ProducerKind.PLANNER: c.Awaits.PLAN,
+    c.ProducerKind.VMC: c.Awaits.COMMAND,
+}
+
+
+def _withheld(h, next_tick):
+    """The header of a withheld marker for input header `h`'s tick; the next output comes at
+    `next_tick`."""
+    return c.Header(tick=h.tick, sim_time_s=h.sim_time_s, inputs=h.inputs, next_tick=next_tick)
 
 
 def run(task, args):
@@ -45,6 +61,9 @@ def run(task, args):
     outputs = Outbox(node, domain, out_leaf, out_type, me)
     period = max(1, task.period_ticks())
     next_tick = 0
+    # Lockstep: the input tick the loop waits for next (the heartbeat says so).
+    awaited = _AWAITS_OUTPUT_OF[in_from]
+    next_input_tick = 0
     waitset = (
         iox2.WaitSetBuilder.new()
         .signal_handling_mode(iox2.SignalHandlingMode.HandleTerminationRequests)
@@ -54,6 +73,7 @@ def run(task, args):
     status.set_state(c.ProcessState.READY)
     try:
         while True:
+            status.set_awaits(awaited, next_input_tick)
             _, result = waitset.wait_and_process_with_timeout(
                 iox2.Duration.from_secs_f64(WAIT_SLICE_S)
             )
@@ -71,6 +91,7 @@ def run(task, args):
                     pending = [r]
             published = False
             for kind, sample, h in pending:
+                next_input_tick = max(next_input_tick, h.tick + 1)
                 if h.tick < next_tick:
                     continue
                 if kind == VALID and not is_valid_payload(sample):
@@ -81,16 +102,22 @@ def run(task, args):
                     next_tick = (h.tick // period + 1) * period
                     out = task.step(sample, h.tick, next_tick)
                     if out is None:
+                        if lockstep:
+                            # Nothing usable: the consumers waiting for this tick go on.
+                            outputs.publish_withheld(_withheld(h, next_tick))
+                            published = True
                         continue
+                    out.header.next_tick = next_tick
                     compute_ns = time.perf_counter_ns() - started
                     out.header.compute_ns = min(compute_ns, 2**32 - 1)
                     outputs.publish(out)
                     status.cycle(out.header.tick, out.header.sim_time_s, compute_ns)
                     published = True
                 elif lockstep and kind in (WITHHELD, REJECTED):
-                    # Nothing comes for this tick: its consumers go on without it.
-                    hdr = c.Header(tick=h.tick, sim_time_s=h.sim_time_s, inputs=h.inputs)
-                    outputs.publish_withheld(hdr)
+                    # Nothing comes for this tick: its consumers go on without it. The
+                    # schedule is not taken: the next input is due at once (a planner plans on
+                    # the first valid estimate after a withheld one, whatever its period).
+                    outputs.publish_withheld(_withheld(h, h.tick + 1))
                     published = True
             if not published:
                 outputs.update_connections()

@@ -20,7 +20,7 @@ use iceoryx2::prelude::ZeroCopySend;
 pub mod spec;
 
 /// Version of this contract; bumped on any change of layout or meaning.
-pub const CONTRACT_VERSION: u32 = 5;
+pub const CONTRACT_VERSION: u32 = 6;
 /// Legs of the robot.
 pub const NUM_LEGS: usize = 4;
 /// Actuated joints in one leg: hip roll, hip pitch, knee.
@@ -174,6 +174,11 @@ pub struct Header {
     /// [`header_flags`]: what kind of sample this is.
     pub flags: u32,
     pub _pad: u32,
+    /// The tick of this producer's next output on this service (a sample or a withheld
+    /// marker): lockstep consumers need not wait for this stream before it. tick + 1 for a stage
+    /// that answers every tick (0 is read as that); a planner's next due tick (a plan must say
+    /// it: `next_tick > tick`).
+    pub next_tick: u64,
 }
 
 /// Bits of [`Header::flags`].
@@ -198,6 +203,7 @@ impl Header {
             inputs,
             flags: 0,
             _pad: 0,
+            next_tick: tick + 1,
         }
     }
 
@@ -211,6 +217,12 @@ impl Header {
             ProducerId::default(),
             Provenance::from_estimate(estimate),
         )
+    }
+
+    /// The tick of the producer's next output on this stream ([`Header::next_tick`]; 0 or a
+    /// tick not past this one reads as `tick + 1`).
+    pub fn next(&self) -> u64 {
+        self.next_tick.max(self.tick.saturating_add(1))
     }
 
     /// Whether this is a lockstep "nothing for this tick" marker ([`header_flags::WITHHELD`]).
@@ -529,9 +541,6 @@ pub struct PlanSample {
     pub swing_s: f64,
     /// How long after its sim time this plan may be used before it is stale, s.
     pub valid_for_s: f64,
-    /// Tick at which the planner publishes its next plan (lockstep: the VMC waits for it there,
-    /// which keeps runs deterministic).
-    pub next_tick: u64,
     /// 1: `yaw_rad` is the desired heading (path following); 0: integrate `yaw_rate_rad_s`.
     pub yaw_absolute: u32,
     /// 1: exploratory swing, eq. (27) — end the swing on early touchdown.
@@ -584,6 +593,7 @@ impl Sample for PlanSample {
             && self.stance_s > 0.0
             && self.swing_s > 0.0
             && self.valid_for_s > 0.0
+            && self.header.next_tick > self.header.tick
     }
 }
 
@@ -733,6 +743,70 @@ pub enum ProcessState {
     Stopping = 3,
 }
 
+/// What a process is blocked on (lockstep), as its heartbeat says: the stream whose sample of
+/// [`ProcessStatus::awaits_tick`] it needs before it can go on. The supervisor finds a
+/// deadlock from these (every live process waits, and none of the awaited samples is on its
+/// way).
+#[repr(u32)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum Awaits {
+    /// Not blocked, or not said.
+    #[default]
+    Nothing = 0,
+    /// `sim/sensors` (an estimator's input).
+    Sensors = 1,
+    /// `sim/ground_truth` (the truth-mode estimator's side input).
+    GroundTruth = 2,
+    /// `estimator/estimate` (the planner's and the VMC's input).
+    Estimate = 3,
+    /// `planner/plan` of the active planner (the VMC, before the command of a tick a plan is
+    /// due at).
+    Plan = 4,
+    /// `vmc/command` of the active VMC (the sim, before it steps).
+    Command = 5,
+    /// `supervisor/lockstep`, the clock gate (the sim, before it publishes a tick).
+    Release = 6,
+}
+
+impl Awaits {
+    /// The stream a process of `kind` publishes, as a thing to wait for.
+    pub fn output_of(kind: ProducerKind) -> Self {
+        match kind {
+            ProducerKind::Sim => Awaits::Sensors,
+            ProducerKind::Estimator => Awaits::Estimate,
+            ProducerKind::Planner => Awaits::Plan,
+            ProducerKind::Vmc => Awaits::Command,
+            ProducerKind::Supervisor => Awaits::Release,
+            ProducerKind::Unknown => Awaits::Nothing,
+        }
+    }
+
+    /// Who publishes the awaited stream.
+    pub fn producer(self) -> Option<ProducerKind> {
+        match self {
+            Awaits::Nothing => None,
+            Awaits::Sensors | Awaits::GroundTruth => Some(ProducerKind::Sim),
+            Awaits::Estimate => Some(ProducerKind::Estimator),
+            Awaits::Plan => Some(ProducerKind::Planner),
+            Awaits::Command => Some(ProducerKind::Vmc),
+            Awaits::Release => Some(ProducerKind::Supervisor),
+        }
+    }
+
+    /// The service leaf it names (`estimator/estimate`).
+    pub fn service(self) -> &'static str {
+        match self {
+            Awaits::Nothing => "",
+            Awaits::Sensors => "sim/sensors",
+            Awaits::GroundTruth => "sim/ground_truth",
+            Awaits::Estimate => "estimator/estimate",
+            Awaits::Plan => "planner/plan",
+            Awaits::Command => "vmc/command",
+            Awaits::Release => "supervisor/lockstep",
+        }
+    }
+}
+
 /// Heartbeat and counters of one process, published at readiness, a few times a second while
 /// running, and at shutdown. Service [`ServiceNames::status`] (one service, many publishers).
 #[repr(C)]
@@ -743,7 +817,10 @@ pub struct ProcessStatus {
     pub header: Header,
     /// A [`ProcessState`] as `u32`.
     pub state: u32,
-    pub _pad: u32,
+    /// Lockstep: an [`Awaits`] as `u32`, what the process is blocked on as it reports.
+    pub awaits: u32,
+    /// The tick of the awaited sample (with `awaits`).
+    pub awaits_tick: u64,
     /// Operating-system process id.
     pub pid: u64,
     /// Cycles (samples produced) so far.
@@ -1258,13 +1335,19 @@ mod tests {
             orientation_wxyz: [1.0, 0.0, 0.0, 0.0],
             ..Default::default()
         });
-        refused(PlanSample {
+        let plan = PlanSample {
+            header: Header::new(10, 0.01, ProducerId::default(), Provenance::default()),
             height_m: 0.3,
             stance_s: 0.2,
             swing_s: 0.2,
             valid_for_s: 0.1,
             ..Default::default()
-        });
+        };
+        refused(plan);
+        // A plan must say when the next comes: the VMC would otherwise wait for it every tick.
+        let mut silent = plan;
+        silent.header.next_tick = 10;
+        assert!(!silent.is_consistent());
         refused(JointCommand::default());
     }
 
@@ -1309,6 +1392,18 @@ wire_enum!(
     ]
 );
 wire_enum!(Gait, [Gait::Stand, Gait::Trot]);
+wire_enum!(
+    Awaits,
+    [
+        Awaits::Nothing,
+        Awaits::Sensors,
+        Awaits::GroundTruth,
+        Awaits::Estimate,
+        Awaits::Plan,
+        Awaits::Command,
+        Awaits::Release
+    ]
+);
 wire_enum!(
     SystemMode,
     [

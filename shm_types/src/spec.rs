@@ -108,7 +108,8 @@ pub fn layouts() -> Vec<TypeLayout> {
                 compute_ns,
                 inputs,
                 flags,
-                _pad
+                _pad,
+                next_tick
             ]
         ),
         layout!(JointState, None, [position_rad, velocity_rad_s, torque_nm]),
@@ -179,7 +180,6 @@ pub fn layouts() -> Vec<TypeLayout> {
                 stance_s,
                 swing_s,
                 valid_for_s,
-                next_tick,
                 yaw_absolute,
                 exploratory,
                 yaw_rad,
@@ -207,7 +207,8 @@ pub fn layouts() -> Vec<TypeLayout> {
             [
                 header,
                 state,
-                _pad,
+                awaits,
+                awaits_tick,
                 pid,
                 cycles,
                 rejected_samples,
@@ -271,6 +272,7 @@ pub fn enums() -> Vec<EnumValues> {
         values::<Gait>("Gait"),
         values::<ControlMode>("ControlMode"),
         values::<ProcessState>("ProcessState"),
+        values::<Awaits>("Awaits"),
         values::<SystemMode>("SystemMode"),
         values::<FaultKind>("FaultKind"),
         values::<Corruption>("Corruption"),

@@ -379,7 +379,7 @@ impl Deadlines {
         let late = self.over(&self.planner, latency);
         let tick_ns = self.tick_ns;
         let period = self.planner_period;
-        let due = self.last_plan_next_tick.replace(p.next_tick);
+        let due = self.last_plan_next_tick.replace(p.header.next());
         let Some(s) = self.planner.as_mut() else {
             return;
         };

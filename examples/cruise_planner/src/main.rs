@@ -51,7 +51,7 @@ impl Task for Cruise {
     fn period_ticks(&self) -> u64 {
         self.1
     }
-    fn step(&mut self, e: &StateEstimate, due: Due) -> Option<PlanSample> {
+    fn step(&mut self, e: &StateEstimate, _: Due) -> Option<PlanSample> {
         let c = &self.0;
         Some(PlanSample {
             header: Header::from_estimate(e),
@@ -64,7 +64,6 @@ impl Task for Cruise {
             swing_s: c.swing_s,
             valid_for_s: 2.0 / c.rate_hz,
             planned_speed_mps: c.forward_mps,
-            next_tick: due.next_tick,
             ..Default::default()
         })
     }

@@ -52,8 +52,10 @@ impl PlannerNode {
         let mut plan = self
             .planner
             .plan(&self.scenario, estimate, estimate.header.sim_time_s);
-        plan.next_tick = due.next_tick;
-        plan.header = Header::from_estimate(estimate);
+        plan.header = Header {
+            next_tick: due.next_tick,
+            ..Header::from_estimate(estimate)
+        };
         Some(plan)
     }
 }
@@ -87,7 +89,7 @@ mod tests {
         assert!(p > 1);
         // Started mid-period (a restart): plans at once, then on the period's multiples.
         let first = n.on_estimate(&estimate(p + 2)).unwrap();
-        assert_eq!(first.next_tick, 2 * p);
+        assert_eq!(first.header.next_tick, 2 * p);
         assert!(n.on_estimate(&estimate(p + 3)).is_none());
         assert!(n.on_estimate(&estimate(2 * p)).is_some());
     }

@@ -12,7 +12,8 @@ use iceoryx2::node::NodeWaitFailure;
 use iceoryx2::prelude::*;
 use iceoryx2::waitset::WaitSetRunResult;
 use shm_types::{
-    Control, ControlLatch, JointCommand, LockstepRelease, ProcessState, ProducerKind, ServiceNames,
+    Awaits, Control, ControlLatch, JointCommand, LockstepRelease, ProcessState, ProducerKind,
+    ServiceNames,
 };
 
 use crate::commands::{CommandPicker, TickCommand, Torques};
@@ -271,9 +272,11 @@ fn released(
     k: u64,
     status: &mut StatusReporter,
 ) -> Result<Wait<()>> {
+    status.set_awaits(Awaits::Release, k);
     loop {
         l.take_in()?;
         if l.through_tick.is_some_and(|t| t >= k) {
+            status.set_awaits(Awaits::Nothing, 0);
             return Ok(Wait::Done(()));
         }
         if let Wait::Terminate = wait_once(waitset, status)? {
@@ -292,13 +295,16 @@ fn command_lockstep(
     k: u64,
     status: &mut StatusReporter,
 ) -> Result<Wait<Option<(Torques, u64)>>> {
+    status.set_awaits(Awaits::Command, k);
     loop {
         let tick = commands.for_tick(k)?;
         if tick.command.is_some() || tick.done {
+            status.set_awaits(Awaits::Nothing, 0);
             return Ok(Wait::Done(tick.command));
         }
         l.take_in()?;
         if !l.expects_command(k) {
+            status.set_awaits(Awaits::Nothing, 0);
             return Ok(Wait::Done(None));
         }
         if let Wait::Terminate = wait_once(waitset, status)? {

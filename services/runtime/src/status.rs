@@ -4,7 +4,7 @@ use std::time::{Duration, Instant};
 
 use anyhow::Result;
 use iceoryx2::prelude::*;
-use shm_types::{ProcessState, ProcessStatus, ProducerId, Provenance, WireEnum};
+use shm_types::{Awaits, ProcessState, ProcessStatus, ProducerId, Provenance, WireEnum};
 
 use crate::ports::{Outbox, Qos};
 
@@ -83,6 +83,13 @@ impl StatusReporter {
             *total += compute_ns;
             *max = (*max).max(compute_ns);
         }
+    }
+
+    /// Lockstep: what the process is blocked on from now (the sample of `tick` of `awaits`),
+    /// said in every heartbeat until it changes ([`Awaits::Nothing`] once it goes on).
+    pub fn set_awaits(&mut self, awaits: Awaits, tick: u64) {
+        self.status.awaits = awaits.to_wire();
+        self.status.awaits_tick = tick;
     }
 
     /// Sets the rejected and late input counters.

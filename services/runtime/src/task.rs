@@ -16,7 +16,9 @@ use clap::Parser;
 use iceoryx2::port::listener::Listener;
 use iceoryx2::prelude::*;
 use iceoryx2::waitset::WaitSetRunResult;
-use shm_types::{Control, Corrupt, Header, ProcessState, ProducerKind, Sample, ServiceNames};
+use shm_types::{
+    Awaits, Control, Corrupt, Header, ProcessState, ProducerKind, Sample, ServiceNames,
+};
 
 use crate::ports::Qos;
 use crate::{
@@ -87,10 +89,11 @@ pub trait Task: Sized {
     fn rejected(&self) -> u64 {
         0
     }
-    /// Lockstep: whether what the output of `tick` needs besides its input is in (the VMC:
-    /// the plan due at that tick). The runtime waits, reading the side inputs, until it is.
-    fn ready(&mut self, _tick: u64, _control: &Control) -> bool {
-        true
+    /// Lockstep: what the output of `tick` still needs besides its input (the VMC: the plan
+    /// due at that tick), `None` once it is in. The runtime waits, reading the side inputs,
+    /// and says what for in its heartbeat ([`shm_types::ProcessStatus::awaits`]).
+    fn awaits(&mut self, _tick: u64, _control: &Control) -> Option<Awaits> {
+        None
     }
     /// The output for `input`, due at `due.tick`; its header's tick, time and inputs are the
     /// task's, the rest is stamped at publish. `None`: nothing usable for this tick (lockstep:
@@ -347,12 +350,16 @@ pub fn run<T: Task>(args: &ProcessArgs, config: T::Config, standby: bool) -> Res
         task.poll()
     };
     let mut last_valid_at = Instant::now();
+    // Lockstep: the input tick the loop waits for next (the heartbeat says so).
+    let input_awaited = Awaits::output_of(from);
+    let mut next_input_tick = 0;
 
     loop {
         let timeout = match task.silence() {
             Some(after) if !lockstep => after,
             _ => crate::WAIT_SLICE,
         };
+        status.set_awaits(input_awaited, next_input_tick);
         if !wait(&mut status, timeout)? {
             return Ok(());
         }
@@ -399,15 +406,23 @@ pub fn run<T: Task>(args: &ProcessArgs, config: T::Config, standby: bool) -> Res
             last_valid_at = Instant::now();
         }
         for r in pending {
+            if let Some(t) = r.done_tick() {
+                next_input_tick = next_input_tick.max(t + 1);
+            }
             let out = match r {
                 Received::Valid(input) if schedule.due(input.header().tick) => {
                     let tick = input.header().tick;
-                    while lockstep && !task.ready(tick, &gate.control_at(tick)) {
+                    while lockstep {
+                        let Some(awaited) = task.awaits(tick, &gate.control_at(tick)) else {
+                            break;
+                        };
+                        status.set_awaits(awaited, tick);
                         if !wait(&mut status, crate::WAIT_SLICE)? {
                             return Ok(());
                         }
                         take_in(&mut task, &mut gate)?;
                     }
+                    status.set_awaits(Awaits::Nothing, 0);
                     let started = Instant::now();
                     let due = Due {
                         control: gate.control_at(tick),
@@ -421,21 +436,28 @@ pub fn run<T: Task>(args: &ProcessArgs, config: T::Config, standby: bool) -> Res
                     match stepped {
                         Some(mut out) => {
                             let h = *out.header();
-                            *out.header_mut() = outputs.header(h.tick, h.sim_time_s, h.inputs);
-                            out.header_mut()
-                                .set_compute_ns(started.elapsed().as_nanos() as u64);
+                            let header = out.header_mut();
+                            *header = outputs.header(h.tick, h.sim_time_s, h.inputs);
+                            header.next_tick = due.next_tick;
+                            header.set_compute_ns(started.elapsed().as_nanos() as u64);
                             Output::Sample(out)
                         }
-                        None if lockstep => {
-                            Output::Withheld(withheld_header(&outputs, input.header()))
-                        }
+                        // Nothing usable from this input: the next is due at the schedule's
+                        // next tick, as after an output.
+                        None if lockstep => Output::Withheld(withheld_header(
+                            &outputs,
+                            input.header(),
+                            due.next_tick,
+                        )),
                         None => continue,
                     }
                 }
                 // Lockstep, a due tick without a usable input: the consumers waiting for this
-                // tick learn that nothing comes.
+                // tick learn that nothing comes. The schedule is not taken: the next input is
+                // due at once, so a planner plans on the first valid estimate after a withheld
+                // one, whatever its period.
                 Received::Withheld(h) | Received::Rejected(Some(h)) if schedule.due(h.tick) => {
-                    Output::Withheld(withheld_header(&outputs, &h))
+                    Output::Withheld(withheld_header(&outputs, &h, h.tick + 1))
                 }
                 _ => continue,
             };
@@ -468,8 +490,13 @@ pub fn run<T: Task>(args: &ProcessArgs, config: T::Config, standby: bool) -> Res
     }
 }
 
-fn withheld_header<T: Sample>(outputs: &Outbox<T>, input: &Header) -> Header {
-    outputs.header(input.tick, input.sim_time_s, input.inputs)
+/// The header of a withheld marker for `input`'s tick, whose producer's next output comes at
+/// `next_tick`.
+fn withheld_header<T: Sample>(outputs: &Outbox<T>, input: &Header, next_tick: u64) -> Header {
+    Header {
+        next_tick,
+        ..outputs.header(input.tick, input.sim_time_s, input.inputs)
+    }
 }
 
 #[cfg(test)]

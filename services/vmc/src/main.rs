@@ -9,7 +9,7 @@ use clap::Parser;
 use robot_model::RobotDescription;
 use runtime::{ClockMode, Due, ProcessArgs, Received, Setup, Side, Task};
 use shm_types::{
-    Control, ControlMode, JointCommand, PlanSample, ProducerKind, StateEstimate, WireEnum,
+    Awaits, Control, ControlMode, JointCommand, PlanSample, ProducerKind, StateEstimate, WireEnum,
 };
 use vmc::{VmcConfig, VmcNode};
 
@@ -85,7 +85,7 @@ impl Task for Vmc {
             match r {
                 Received::Valid(p) => self.node.offer_plan(p),
                 Received::Withheld(h) | Received::Rejected(Some(h)) if self.lockstep => {
-                    self.node.offer_plan_done(h.producer.instance, h.tick);
+                    self.node.offer_plan_done(&h);
                 }
                 _ => {}
             }
@@ -94,8 +94,8 @@ impl Task for Vmc {
     }
     /// Lockstep: the plan due at this tick must be the one used, for determinism; it comes for
     /// as long as its planner is up.
-    fn ready(&mut self, tick: u64, control: &Control) -> bool {
-        !self.node.awaits_plan(control, tick)
+    fn awaits(&mut self, tick: u64, control: &Control) -> Option<Awaits> {
+        self.node.awaits_plan(control, tick).then_some(Awaits::Plan)
     }
     fn step(&mut self, estimate: &StateEstimate, due: Due) -> Option<JointCommand> {
         Some(self.node.step(estimate, &due.control))

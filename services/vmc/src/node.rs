@@ -33,9 +33,10 @@ impl VmcNode {
         self.latch.offer(plan);
     }
 
-    /// Lockstep: planner `instance` has done `tick` without a usable plan.
-    pub fn offer_plan_done(&mut self, instance: u32, tick: u64) {
-        self.latch.offer_done(instance, tick);
+    /// Lockstep: the planner has done `header`'s tick without a usable plan (a withheld
+    /// marker, a refused plan) and says when its next output comes.
+    pub fn offer_plan_done(&mut self, header: &Header) {
+        self.latch.offer_done(header);
     }
 
     /// Lockstep: whether the plan that serves `tick` is still to come (see

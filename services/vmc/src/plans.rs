@@ -2,53 +2,54 @@
 //! (two planners publish during a hot swap), held while it is stale, replaced by a stop-and-stand
 //! once it is older than its validity plus the hold.
 
-use shm_types::{Control, Gait, PlanSample, WireEnum};
+use shm_types::{Control, Gait, Header, PlanSample, WireEnum};
 
 /// Planner instances remembered at once (the active one, a swap candidate, and one spare).
 const MAX_INSTANCES: usize = 3;
 
-/// The newest plan of each planner instance seen, and (lockstep) the newest tick each instance
-/// has done, with a plan or a withheld marker.
+/// The newest plan of each planner instance seen, and (lockstep) each instance's frontier: the
+/// tick of its next output, as its newest plan or withheld marker said ([`Header::next`]).
 #[derive(Clone, Debug, Default)]
 pub struct PlanLatch {
     latest: Vec<PlanSample>,
-    done: Vec<(u32, u64)>,
+    frontier: Vec<(u32, u64)>,
 }
 
 impl PlanLatch {
-    /// Lockstep: planner `instance` has done `tick` (a plan, a withheld marker, or a plan the
-    /// VMC refused).
-    pub fn offer_done(&mut self, instance: u32, tick: u64) {
-        match self.done.iter_mut().find(|(i, _)| *i == instance) {
-            Some((_, t)) => *t = (*t).max(tick),
+    /// Lockstep: planner `header.producer.instance` has done `header.tick` (a plan, a withheld
+    /// marker, or a plan the VMC refused) and publishes nothing more before `header.next()`.
+    pub fn offer_done(&mut self, header: &Header) {
+        let (instance, next) = (header.producer.instance, header.next());
+        match self.frontier.iter_mut().find(|(i, _)| *i == instance) {
+            Some((_, f)) => *f = (*f).max(next),
             None => {
-                if self.done.len() == MAX_INSTANCES {
-                    self.done.remove(0);
+                if self.frontier.len() == MAX_INSTANCES {
+                    self.frontier.remove(0);
                 }
-                self.done.push((instance, tick));
+                self.frontier.push((instance, next));
             }
         }
     }
 
-    /// Lockstep: whether the plan that serves `tick` is still to come from the instance
-    /// `control` names: the newest plan of that instance is due for renewal by `tick`, and the
-    /// instance has not yet done `tick`. No wait for a planner that is down.
+    /// Lockstep: whether an output of the instance `control` names for `tick` is still to come
+    /// at or before `tick`: its frontier is not past `tick` (or it has published nothing yet).
+    /// A withheld plan moves the frontier on like a plan: the last plan is held. No wait for a
+    /// planner that is down.
     pub fn awaits_plan(&self, control: &Control, tick: u64) -> bool {
         if control.is_down(shm_types::ProducerKind::Planner) {
             return false;
         }
         let instance = control.planner_for(tick);
-        let renewed = self
-            .for_tick(control, tick)
-            .is_some_and(|p| p.next_tick > tick);
-        let done = self.done.iter().any(|&(i, t)| i == instance && t >= tick);
-        !renewed && !done
+        !self
+            .frontier
+            .iter()
+            .any(|&(i, f)| i == instance && f > tick)
     }
 
     /// Takes in a received plan (a newer one of the same instance replaces it).
     pub fn offer(&mut self, plan: PlanSample) {
         let instance = plan.header.producer.instance;
-        self.offer_done(instance, plan.header.tick);
+        self.offer_done(&plan.header);
         if let Some(p) = self
             .latest
             .iter_mut()
@@ -120,7 +121,17 @@ mod tests {
         p.header.tick = tick;
         p.header.sim_time_s = tick as f64 * 0.001;
         p.header.producer = ProducerId::new(ProducerKind::Planner, instance);
+        p.header.next_tick = tick + 5;
         p
+    }
+
+    fn withheld(instance: u32, tick: u64, next_tick: u64) -> Header {
+        Header {
+            tick,
+            next_tick,
+            producer: ProducerId::new(ProducerKind::Planner, instance),
+            ..Default::default()
+        }
     }
 
     #[test]
@@ -146,18 +157,57 @@ mod tests {
         let mut latch = PlanLatch::default();
         let mut control = Control::default();
         assert!(latch.awaits_plan(&control, 0), "no plan yet");
-        let mut p = plan(0, 0, 0.1);
-        p.next_tick = 5;
-        latch.offer(p);
+        latch.offer(plan(0, 0, 0.1));
         assert!(!latch.awaits_plan(&control, 4));
         assert!(latch.awaits_plan(&control, 5), "due for renewal at 5");
-        // The planner withheld its plan of tick 5: the old one is held.
-        latch.offer_done(0, 5);
-        assert!(!latch.awaits_plan(&control, 5));
-        assert!(latch.awaits_plan(&control, 6));
+        // The planner withheld its plan of tick 5 (its next is due at 10): the old one is held
+        // until then.
+        latch.offer_done(&withheld(0, 5, 10));
+        for tick in 5..10 {
+            assert!(!latch.awaits_plan(&control, tick), "tick {tick}");
+        }
+        assert!(latch.awaits_plan(&control, 10));
         // A planner that is down is not waited for.
         control.set_down(shm_types::ProducerKind::Planner, true);
-        assert!(!latch.awaits_plan(&control, 6));
+        assert!(!latch.awaits_plan(&control, 10));
+    }
+
+    #[test]
+    fn a_withheld_input_makes_the_next_input_due() {
+        // The estimate of tick 5 was withheld: the planner's marker says its next output comes
+        // with the next estimate (tick 6), where the VMC waits again.
+        let mut latch = PlanLatch::default();
+        let control = Control::default();
+        latch.offer(plan(0, 0, 0.1));
+        latch.offer_done(&withheld(0, 5, 6));
+        assert!(!latch.awaits_plan(&control, 5));
+        assert!(latch.awaits_plan(&control, 6));
+        // A marker without a next tick (0) reads as the next tick.
+        latch.offer_done(&withheld(0, 6, 0));
+        assert!(latch.awaits_plan(&control, 7));
+    }
+
+    #[test]
+    fn a_dropped_window_of_plans_never_leaves_the_vmc_waiting_between_due_ticks() {
+        // Drop(ticks: 10) from tick 25 660 at a period of 5: the plans of 25 660 and 25 665 are
+        // withheld markers, each naming the next due tick; the plan of 25 670 comes.
+        let mut latch = PlanLatch::default();
+        let control = Control::default();
+        latch.offer(plan(0, 25_655, 0.3));
+        for marker in [25_660, 25_665] {
+            assert!(latch.awaits_plan(&control, marker));
+            latch.offer_done(&withheld(0, marker, marker + 5));
+            for tick in marker..marker + 5 {
+                assert!(!latch.awaits_plan(&control, tick), "tick {tick}");
+            }
+        }
+        assert!(latch.awaits_plan(&control, 25_670));
+        latch.offer(plan(0, 25_670, 0.3));
+        assert!(!latch.awaits_plan(&control, 25_674));
+        assert_eq!(
+            latch.for_tick(&control, 25_672).unwrap().header.tick,
+            25_670
+        );
     }
 
     #[test]
