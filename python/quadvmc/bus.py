@@ -161,7 +161,8 @@ def is_valid_payload(sample):
     if isinstance(sample, c.PlanSample):
         gaits = {c.Gait.STAND, c.Gait.TROT}
         positive = (sample.height_m, sample.stance_s, sample.swing_s, sample.valid_for_s)
-        return sample.gait in gaits and all(v > 0 for v in positive)
+        says_next = sample.header.next_tick > sample.header.tick
+        return sample.gait in gaits and all(v > 0 for v in positive) and says_next
     return True
 
 

@@ -21,6 +21,19 @@ pub struct EventLine {
     pub event: Event,
 }
 
+/// One link of a lockstep deadlock's chain: `process` waits for the sample of `tick` on
+/// `service`, which `from` has not published.
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub struct DeadlockLink {
+    pub process: String,
+    pub service: String,
+    pub tick: u64,
+    /// Who publishes it (a process's name; `supervisor` for the clock gate).
+    pub from: String,
+    /// The first tick of that stream not yet published, if it has published any.
+    pub stream_at: Option<u64>,
+}
+
 /// Why a stage missed its deadline.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
@@ -157,6 +170,13 @@ pub enum Event {
     Warning {
         message: String,
     },
+    /// Lockstep: every live process waits on another and none of the samples awaited is on
+    /// its way; the run ends failed.
+    Deadlock {
+        chain: Vec<DeadlockLink>,
+        /// How long nothing had moved when it was found (wall time), ms.
+        still_ms: f64,
+    },
     RunEnded {
         outcome: Outcome,
         reason: String,
@@ -191,6 +211,7 @@ impl Event {
             Event::StopRequested => "stop_requested",
             Event::RecordingError { .. } => "recording_error",
             Event::Warning { .. } => "warning",
+            Event::Deadlock { .. } => "deadlock",
             Event::RunEnded { .. } => "run_ended",
         }
     }

@@ -9,7 +9,7 @@
 mod event;
 mod summary;
 
-pub use event::{Event, EventLine, MissCause, read_events};
+pub use event::{DeadlockLink, Event, EventLine, MissCause, read_events};
 pub use summary::*;
 
 /// The file names of a run folder.

@@ -14,6 +14,9 @@ pub const HEARTBEAT_TIMEOUT: Duration = Duration::from_millis(500);
 pub struct Heartbeat {
     last_heard: Instant,
     unresponsive: bool,
+    /// What its newest status said it waits for: the stream, the tick, the status's stamp
+    /// (CLOCK_MONOTONIC, ns). Lockstep's deadlock detector reads it.
+    pub awaits: Option<(shm_types::Awaits, u64, u64)>,
 }
 
 impl Heartbeat {
@@ -22,6 +25,7 @@ impl Heartbeat {
         Self {
             last_heard: now,
             unresponsive: false,
+            awaits: None,
         }
     }
 

@@ -6,6 +6,7 @@
 pub mod children;
 pub mod ctl;
 pub mod deadlines;
+pub mod deadlock;
 pub mod events;
 pub mod faults;
 pub mod health;

@@ -160,6 +160,11 @@ impl Gate {
         self.released.map_or(0, |r| r + 1)
     }
 
+    /// The last tick released so far (the sim may publish up to it).
+    pub fn released(&self) -> Option<u64> {
+        self.released
+    }
+
     /// The last tick the sim may publish now; `Some` when it differs from the last one given.
     pub fn release(&mut self) -> Option<u64> {
         let window = if self.paced {

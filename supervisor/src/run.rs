@@ -39,6 +39,7 @@ mod intake;
 mod serve;
 mod setup;
 mod swap;
+mod waits;
 
 use crate::health::PolicyView;
 use holds::{Action, Busy};
@@ -154,6 +155,8 @@ struct Supervisor<'a> {
     stop_requested: bool,
     /// Set while the children are being stopped: outputs missing then are no misses.
     stopping: bool,
+    /// Lockstep: the deadlock detector.
+    deadlock: crate::deadlock::Detector,
     /// A reason to end the run as failed.
     fatal: Option<String>,
 }
@@ -202,6 +205,21 @@ struct Seen {
     rejected: [u64; 3],
     /// Each estimator instance's rejected count at its last status.
     estimator_rejected: BTreeMap<u32, u64>,
+    /// How far each stream has come: the first tick its producer has not answered.
+    frontier: Frontiers,
+}
+
+/// The first tick each stream's producer has not answered yet (a sample, a withheld marker or a
+/// refused sample with a trusted header), as the samples' [`shm_types::Header::next`] say.
+#[derive(Default, Debug, Clone, PartialEq, Eq)]
+struct Frontiers {
+    sensors: Option<u64>,
+    truth: Option<u64>,
+    /// Any estimator instance's (the VMC and the planner take every instance's).
+    estimate: Option<u64>,
+    /// Per planner instance (the VMC waits for the one `Control` names).
+    plans: BTreeMap<u32, u64>,
+    command: Option<u64>,
 }
 
 /// Lockstep's state: the clock gate, what the last drain had seen, what is done at each hold.
@@ -271,6 +289,9 @@ impl<'a> Supervisor<'a> {
             self.serve_ctl()?;
             self.step_swap()?;
             self.step_lockstep()?;
+            if let Some(chain) = self.look_for_deadlock() {
+                bail!("deadlock: {}", crate::deadlock::describe(&chain));
+            }
             self.children.enforce_grace();
             self.draw_status_line();
             if self.stop_requested {

@@ -116,3 +116,143 @@ fn what_needs_processes_is_refused_in_process_naming_the_field() {
         "{err}"
     );
 }
+
+/// A lockstep trot (trot_forward_0_1's scenario) with `faults` (launch-file syntax).
+fn trot_with_faults(name: &str, faults: &str) -> TempFile {
+    stack_launch(
+        name,
+        "trot_forward_0_1.ron",
+        "",
+        &format!("wall_timeout_s: Some(120.0),\n    faults: [{faults}],"),
+    )
+}
+
+#[test]
+fn a_dropped_window_of_plans_injected_from_ctl_completes_in_lockstep() {
+    // `ctl inject planner 'Drop(ticks: 10)'` once stopped the sim for good: the VMC waited for
+    // a plan between two due ticks.
+    let launch = trot_with_faults("ctl_drop", "");
+    let mut bg = Background::start(launch.to_str().unwrap(), "ctldrop");
+    bg.wait_for_sim_time(5.0);
+    let (ok, text) = bg.ctl(&["inject", "planner", "Drop(ticks: 10)"]);
+    assert!(ok, "{text}");
+    let run = bg.finish();
+    assert!(run.output.status.success(), "{}", run.stderr());
+    let s = run.summary();
+    assert_eq!(s.outcome, Outcome::Completed);
+    assert!(!s.fell, "fell at {:?} s", s.fell_at_s);
+    let drop = s
+        .supervisor
+        .faults
+        .iter()
+        .find(|f| f.kind == "drop")
+        .expect("the drop in the summary");
+    assert_eq!(drop.process, "planner");
+    assert_eq!(s.supervisor.commands_seen, s.ticks + 1);
+    assert_clean(&run);
+}
+
+#[test]
+fn stages_that_withhold_between_due_ticks_complete_and_twice_the_same() {
+    // Windows that end between two plan ticks (the planner's period is 5 ticks): a dropped or
+    // corrupted estimate at a due tick makes the next estimate due; dropped and corrupted plans
+    // are held until the planner's next due tick; dropped commands are held by the sim.
+    let faults = "
+        (at_s: 3.0031, process: \"estimator\", fault: Drop(ticks: 3)),
+        (at_s: 4.0022, process: \"estimator\", fault: Corrupt(ticks: 4, value: Nan)),
+        (at_s: 5.0004, process: \"planner\", fault: Drop(ticks: 7)),
+        (at_s: 6.0003, process: \"planner\", fault: Corrupt(ticks: 8, value: OutOfRange)),
+        (at_s: 7.0011, process: \"vmc\", fault: Drop(ticks: 3)),
+        (at_s: 8.0013, process: \"vmc\", fault: Corrupt(ticks: 2, value: Inf)),
+    ";
+    let launch = trot_with_faults("withheld", faults);
+    let (a, b) = run_twice(launch.to_str().unwrap(), "withheld");
+    for run in [&a, &b] {
+        assert!(run.output.status.success(), "{}", run.stderr());
+        let s = run.summary();
+        assert_eq!(s.outcome, Outcome::Completed);
+        assert!(!s.fell, "fell at {:?} s", s.fell_at_s);
+        assert_eq!(s.supervisor.faults.len(), 6, "{:?}", s.supervisor.faults);
+        // Every tick had its command but those the faults took: a withheld one for each
+        // estimate dropped or corrupted (3 + 4), the VMC's dropped (3) and corrupted (2) ones.
+        assert_eq!(s.supervisor.commands_seen, s.ticks + 1 - 12);
+        assert_clean(run);
+    }
+    assert!(
+        a.truth() == b.truth(),
+        "two runs with the same faults differ"
+    );
+}
+
+#[test]
+fn a_process_that_waits_for_what_it_never_gets_is_reported_as_a_deadlock_and_fails_the_run() {
+    // A planner that stops answering at tick 3000: the VMC waits for the plan due then, the sim
+    // for the VMC's command, the estimator for the sim's sensors, the planner for an estimate.
+    let wrapper = executable_file(
+        "silent_planner",
+        &format!(
+            "#!/bin/sh\nPYTHONPATH={} exec {} {} \"$@\"\n",
+            root().join("python").display(),
+            python().display(),
+            fixture("silent_planner.py"),
+        ),
+    );
+    let config = temp_file("silent.json", r#"{"silent_from_tick": 3000}"#);
+    let launch = stack_launch(
+        "deadlock",
+        "trot_forward_0_1.ron",
+        "",
+        "wall_timeout_s: Some(120.0),",
+    );
+    // The planner entry: the silent planner with its config.
+    let text = std::fs::read_to_string(&*launch).unwrap().replace(
+        &format!(
+            "config: Some(\"{}\"), ",
+            root().join("configs/controllers/planner.ron").display()
+        ),
+        &format!(
+            "config: Some(\"{}\"), command: Some(\"{}\"), ",
+            config.display(),
+            wrapper.display()
+        ),
+    );
+    let launch = temp_file("deadlock.ron", &text);
+    let run = run_launch(launch.to_str().unwrap(), "deadlock", &[]);
+    assert_eq!(run.output.status.code(), Some(1), "{}", run.stderr());
+    let s = run.summary();
+    assert_eq!(s.outcome, Outcome::Failed);
+    assert!(s.reason.starts_with("deadlock:"), "{}", s.reason);
+    let chain = s
+        .supervisor
+        .deadlock
+        .as_ref()
+        .expect("the chain in summary.json");
+    let vmc = chain
+        .iter()
+        .find(|l| l.process == "vmc")
+        .expect("the vmc waits");
+    assert_eq!(
+        (vmc.service.as_str(), vmc.from.as_str()),
+        ("planner/plan", "planner")
+    );
+    assert_eq!(vmc.tick, 3000, "{chain:?}");
+    let planner = chain
+        .iter()
+        .find(|l| l.process == "planner")
+        .expect("the planner waits");
+    assert_eq!(planner.service, "estimator/estimate");
+    let sim = chain
+        .iter()
+        .find(|l| l.process == "sim")
+        .expect("the sim waits");
+    assert_eq!((sim.service.as_str(), sim.tick), ("vmc/command", 3000));
+    // Said in events.jsonl, at the sim time the stack stopped.
+    let events = run.events();
+    let said = events
+        .iter()
+        .find(|e| matches!(e.event, Event::Deadlock { .. }))
+        .expect("a deadlock event");
+    assert!((said.sim_time_s - 3.0).abs() < 0.01, "{}", said.sim_time_s);
+    assert!(s.sim_time_s < 3.01, "the sim went on to {} s", s.sim_time_s);
+    assert_clean(&run);
+}

@@ -326,6 +326,16 @@ impl<T: Sample> Received<T> {
         }
     }
 
+    /// The first tick the producer has not answered yet, as this sample says
+    /// ([`Header::next`]), if it can be trusted.
+    pub fn next_tick(&self) -> Option<u64> {
+        match self {
+            Received::Valid(v) => Some(v.header().next()),
+            Received::Withheld(h) | Received::Rejected(Some(h)) => Some(h.next()),
+            Received::Rejected(None) => None,
+        }
+    }
+
     /// The producer of the sample, if it can be trusted.
     pub fn producer(&self) -> Option<shm_types::ProducerId> {
         match self {

@@ -412,10 +412,10 @@ pub fn run<T: Task>(args: &ProcessArgs, config: T::Config, standby: bool) -> Res
             let out = match r {
                 Received::Valid(input) if schedule.due(input.header().tick) => {
                     let tick = input.header().tick;
-                    while lockstep {
-                        let Some(awaited) = task.awaits(tick, &gate.control_at(tick)) else {
-                            break;
-                        };
+                    while let Some(awaited) = lockstep
+                        .then(|| task.awaits(tick, &gate.control_at(tick)))
+                        .flatten()
+                    {
                         status.set_awaits(awaited, tick);
                         if !wait(&mut status, crate::WAIT_SLICE)? {
                             return Ok(());

@@ -13,7 +13,9 @@ impl Supervisor<'_> {
             }
         }
         self.ports.sensors.clear_events();
+        let f = &mut self.seen.frontier;
         while let Some(r) = self.ports.sensors.receive()? {
+            f.sensors = f.sensors.max(r.next_tick());
             if let runtime::Received::Valid(s) = r {
                 self.meters.sensors(s);
             }
@@ -25,6 +27,7 @@ impl Supervisor<'_> {
             }
         }
         while let Some(r) = self.ports.truth.receive()? {
+            self.seen.frontier.truth = self.seen.frontier.truth.max(r.next_tick());
             if let runtime::Received::Valid(t) = r {
                 self.meters.truth(&t);
                 self.clock.time_s = t.header.sim_time_s;
@@ -40,6 +43,7 @@ impl Supervisor<'_> {
             }
         }
         while let Some(r) = self.ports.estimate.receive()? {
+            self.seen.frontier.estimate = self.seen.frontier.estimate.max(r.next_tick());
             if r.producer().map(|p| p.instance) == Some(self.health.control.active_estimator) {
                 self.lockstep.marks.estimate = self.lockstep.marks.estimate.max(r.done_tick());
             }
@@ -52,6 +56,10 @@ impl Supervisor<'_> {
             }
         }
         while let Some(r) = self.ports.plan.receive()? {
+            if let (Some(p), Some(next)) = (r.producer(), r.next_tick()) {
+                let f = self.seen.frontier.plans.entry(p.instance).or_default();
+                *f = (*f).max(next);
+            }
             if let Some(p) = r.producer()
                 && p.instance == self.health.control.active_planner
             {
@@ -73,6 +81,7 @@ impl Supervisor<'_> {
         }
         let limit = self.launch.robot.joints.torque_limits_nm();
         while let Some(r) = self.ports.command.receive()? {
+            self.seen.frontier.command = self.seen.frontier.command.max(r.next_tick());
             self.lockstep.marks.command = self.lockstep.marks.command.max(r.done_tick());
             if let runtime::Received::Valid(c) = r {
                 self.meters.command(&c);
@@ -125,6 +134,8 @@ impl Supervisor<'_> {
             return Ok(());
         };
         let c = &mut self.children.list[index];
+        c.heartbeat.awaits =
+            shm_types::Awaits::from_wire(s.awaits).map(|a| (a, s.awaits_tick, s.header.stamp_ns));
         if c.heartbeat.heard(Instant::now()) {
             let name = c.name.clone();
             self.log.log(&name, Event::Responsive { pid: s.pid as u32 });

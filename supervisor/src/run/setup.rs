@@ -249,6 +249,7 @@ impl<'a> Supervisor<'a> {
             clock: SimClock::default(),
             stop_requested: false,
             stopping: false,
+            deadlock: Default::default(),
             fatal: None,
         }
     }
@@ -307,6 +308,7 @@ impl<'a> Supervisor<'a> {
             faults,
             ticks_without_valid_plan: self.seen.ticks_without_valid_plan,
             commands_seen: self.seen.commands,
+            deadlock: self.deadlock.found().map(<[_]>::to_vec),
         }
     }
 }
