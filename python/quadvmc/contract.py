@@ -64,6 +64,7 @@ class Awaits:
     PLAN = 4
     COMMAND = 5
     RELEASE = 6
+    CONTROL = 7
 
 class SystemMode:
     """Wire values (u32)."""

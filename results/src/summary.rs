@@ -424,6 +424,10 @@ pub struct FaultRecord {
     /// injection to the next fault on it or the end).
     pub injected: u64,
     pub recovered_at_s: Option<f64>,
+    /// Into the process's hot standby, whose outputs the stack does not use: nothing of the
+    /// stack's shows it but the standby's exit (a kill) or heartbeat (a stall).
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub standby: bool,
 }
 
 /// What the supervisor itself measured: deadlines, modes, restarts, swaps and faults.

@@ -766,6 +766,9 @@ pub enum Awaits {
     Command = 5,
     /// `supervisor/lockstep`, the clock gate (the sim, before it publishes a tick).
     Release = 6,
+    /// `supervisor/control` (a stage with a hot standby, before its first step: which instance
+    /// is active, and from which tick, is the control's word).
+    Control = 7,
 }
 
 impl Awaits {
@@ -789,7 +792,7 @@ impl Awaits {
             Awaits::Estimate => Some(ProducerKind::Estimator),
             Awaits::Plan => Some(ProducerKind::Planner),
             Awaits::Command => Some(ProducerKind::Vmc),
-            Awaits::Release => Some(ProducerKind::Supervisor),
+            Awaits::Release | Awaits::Control => Some(ProducerKind::Supervisor),
         }
     }
 
@@ -803,6 +806,7 @@ impl Awaits {
             Awaits::Plan => "planner/plan",
             Awaits::Command => "vmc/command",
             Awaits::Release => "supervisor/lockstep",
+            Awaits::Control => "supervisor/control",
         }
     }
 }
@@ -1401,7 +1405,8 @@ wire_enum!(
         Awaits::Estimate,
         Awaits::Plan,
         Awaits::Command,
-        Awaits::Release
+        Awaits::Release,
+        Awaits::Control
     ]
 );
 wire_enum!(

@@ -57,7 +57,10 @@ pub enum Life {
 
 /// One child process of the run.
 pub struct Child {
+    /// Its key inside the supervisor (its role's name).
     pub name: String,
+    /// Its launch entry's name (logs, errors and the record name it so).
+    pub display: String,
     pub instance: u32,
     pub spec: ResolvedProcess,
     pub restart: Restart,
@@ -73,6 +76,8 @@ pub struct Child {
     pub standby: bool,
     /// CLOCK_MONOTONIC at its (re)start, ns: a status stamped before it is an earlier life's.
     pub started_ns: u64,
+    /// Lockstep: the first tick the sim had not been released to publish at its (re)start.
+    pub started_tick: u64,
     /// Its restart policy's book: the restarts within the window.
     budget: RestartBudget,
     proc: Option<std::process::Child>,
@@ -80,9 +85,9 @@ pub struct Child {
 }
 
 impl Child {
-    /// Log file of this child (restarts append to it).
+    /// Log file of this child (restarts append to it), named as the launch file names it.
     pub fn log_path(&self, out_dir: &Path) -> PathBuf {
-        log_path(out_dir, &self.name, self.instance)
+        log_path(out_dir, &self.display, self.instance)
     }
 
     pub fn is_alive(&self) -> bool {
@@ -246,6 +251,7 @@ impl Children {
             .unwrap_or_else(|| Restart::default_for(&spec.spec.name));
         let mut child = Child {
             name: spec.spec.name.clone(),
+            display: ctx.launch.names.display(&spec.spec.name).to_owned(),
             instance,
             spec: spec.clone(),
             restart,
@@ -256,6 +262,7 @@ impl Children {
             heartbeat: Heartbeat::new(Instant::now()),
             standby,
             started_ns: 0,
+            started_tick: 0,
             budget: RestartBudget::default(),
             proc: None,
             pidfd: None,
@@ -467,9 +474,9 @@ fn start(c: &mut Child, ctx: &SpawnContext) -> Result<()> {
         .arg(&ctx.launch.scenario_path)
         .arg("--mode")
         .arg(ctx.mode.as_str());
-    if c.instance != 0 {
-        cmd.arg("--instance").arg(c.instance.to_string());
-    }
+    // Always, as the contract lists it (a process written from it read its absence as "not
+    // instance 0").
+    cmd.arg("--instance").arg(c.instance.to_string());
     if c.standby {
         cmd.arg("--standby");
     }

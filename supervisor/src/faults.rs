@@ -61,6 +61,7 @@ impl Entry {
                 detection_sim_ms: None,
                 detected: 0,
                 recovered_at_s: None,
+                standby: false,
             },
             applied_base,
             counting: matches!(kind, "delay" | "drop" | "corrupt"),
@@ -68,6 +69,14 @@ impl Entry {
             injected_at: Instant::now(),
             over: false,
         }
+    }
+
+    /// Into the process's hot standby: its outputs reach nobody, so the stage's misses are
+    /// not its doing.
+    pub fn into_standby(mut self) -> Self {
+        self.record.standby = true;
+        self.counting = false;
+        self
     }
 
     fn detect(&mut self, by: Detection, n: u64, sim_time_s: f64) {

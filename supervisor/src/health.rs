@@ -17,6 +17,8 @@ pub struct Heartbeat {
     /// What its newest status said it waits for: the stream, the tick, the status's stamp
     /// (CLOCK_MONOTONIC, ns). Lockstep's deadlock detector reads it.
     pub awaits: Option<(shm_types::Awaits, u64, u64)>,
+    /// The newest tick its status says it has done (a cycle), if any.
+    pub done_tick: Option<u64>,
 }
 
 impl Heartbeat {
@@ -26,6 +28,7 @@ impl Heartbeat {
             last_heard: now,
             unresponsive: false,
             awaits: None,
+            done_tick: None,
         }
     }
 

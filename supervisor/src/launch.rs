@@ -193,6 +193,10 @@ pub struct ScheduledFault {
     pub at_s: f64,
     pub process: String,
     pub fault: Fault,
+    /// Into the process's hot standby (the instance that is not active then), not the active
+    /// one: its entry must have `standby: true`.
+    #[serde(default)]
+    pub standby: bool,
 }
 
 /// The faults the supervisor can inject.
@@ -474,6 +478,13 @@ impl Validate for LaunchFile {
                 ));
             }
             config_io::check::non_negative(&format!("faults[{i}].at_s"), f.at_s)?;
+            let has_standby = |i: &usize| self.processes[*i].standby;
+            if f.standby && !seen.get(f.process.as_str()).is_some_and(has_standby) {
+                return Err(Invalid::new(
+                    format!("faults[{i}].standby"),
+                    format!("`{}` has no hot standby (`standby: true`)", f.process),
+                ));
+            }
             match f.fault {
                 Fault::Delay { delay_ms, .. } => {
                     config_io::check::positive(&format!("faults[{i}].fault.delay_ms"), delay_ms)?
@@ -554,6 +565,16 @@ impl ProcessNames {
     /// The launch file's name of the process known as `key`.
     pub fn display<'a>(&'a self, key: &'a str) -> &'a str {
         self.renamed.get(key).map_or(key, String::as_str)
+    }
+
+    /// The launch file's name of the instance known as `key` (`vmc1`: the VMC entry's hot
+    /// standby, named as the entry is, with its instance).
+    pub fn display_instance(&self, key: &str) -> String {
+        let base = key.trim_end_matches(|c: char| c.is_ascii_digit());
+        match self.renamed.get(base) {
+            Some(name) => format!("{name}{}", &key[base.len()..]),
+            None => key.to_owned(),
+        }
     }
 
     /// The key of the process the launch file (or a `ctl` user) calls `name`; a role's name

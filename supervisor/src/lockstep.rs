@@ -34,7 +34,16 @@ pub struct Marks {
     /// The newest tick a swap's candidate has planned (none yet: the drain's last complete
     /// tick stays where it was).
     pub candidate_plan: Option<u64>,
+    /// Each hot standby that is up: the newest tick it has done, as its heartbeat says (none
+    /// yet: the tick before its start, if it started after tick 0).
+    pub standbys: Standbys,
 }
+
+/// The hot standbys' progress: nobody waits for their outputs (they publish none until named),
+/// so the gate does, as for a swap's candidate: the sim runs at most the unpaced window beyond
+/// the slowest, which then misses none of the inputs it must take in order to be, at a
+/// takeover, what the active instance was (its buffers hold 16).
+pub type Standbys = [Option<Option<u64>>; 2];
 
 /// Which stages the sim waits for (those that are up).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -68,6 +77,8 @@ pub struct Gate {
     holds: BTreeSet<u64>,
     /// The last `through_tick` published.
     released: Option<u64>,
+    /// The last drain's [`Marks::standbys`].
+    standbys: Standbys,
 }
 
 impl Gate {
@@ -82,6 +93,7 @@ impl Gate {
             previous: None,
             holds: BTreeSet::new(),
             released: None,
+            standbys: [None; 2],
         }
     }
 
@@ -92,6 +104,8 @@ impl Gate {
     /// One drain has ended with `marks`, while the sim waited for `expected`.
     pub fn on_drain(&mut self, marks: Marks, expected: Expected) {
         self.paced = expected.commands && expected.candidate_period.is_none();
+        // A standby's heartbeat says what it has done: no sample of its is still on its way.
+        self.standbys = marks.standbys;
         if let Some((m, e)) = self.previous.replace((marks, expected)) {
             let through = if e.commands {
                 // A command comes after every sample of its tick (the sim's, the estimate, the
@@ -173,6 +187,13 @@ impl Gate {
             self.unpaced_window
         };
         let ahead = self.complete_through.map_or(window - 1, |c| c + window);
+        let standby_cap = self
+            .standbys
+            .iter()
+            .flatten()
+            .map(|done| done.map_or(self.unpaced_window - 1, |d| d + self.unpaced_window))
+            .min();
+        let ahead = standby_cap.map_or(ahead, |cap| ahead.min(cap));
         let through = match self.next_hold() {
             Some(h) => ahead.min(h.saturating_sub(1)),
             None => ahead,
@@ -208,7 +229,31 @@ mod tests {
             command: Some(command),
             plan: Some(estimate / 5 * 5),
             candidate_plan: None,
+            standbys: [None; 2],
         }
+    }
+
+    #[test]
+    fn a_standby_that_lags_holds_the_sim_within_its_buffer() {
+        let mut g = Gate::new(128, 8);
+        // A standby that has done nothing yet (started with the stack): the first ticks only.
+        let fresh = Marks {
+            standbys: [Some(None), None],
+            ..marks(0, 0, 0)
+        };
+        g.on_drain(fresh, ALL);
+        assert_eq!(g.release(), Some(7));
+        // The active chain is at 60, the standby VMC at 40, the standby estimator at 55.
+        let lagging = Marks {
+            standbys: [Some(Some(55)), Some(Some(40))],
+            ..marks(60, 60, 60)
+        };
+        g.on_drain(lagging, ALL);
+        g.on_drain(lagging, ALL);
+        assert_eq!(g.release(), Some(48));
+        // Without standbys up, the window of what the supervisor has taken in.
+        g.on_drain(marks(60, 60, 60), ALL);
+        assert_eq!(g.release(), Some(188));
     }
 
     #[test]

@@ -253,7 +253,7 @@ fn write_summary(
         processes: launch
             .processes
             .iter()
-            .map(|p| p.spec.name.clone())
+            .map(|p| launch.names.display(&p.spec.name).to_owned())
             .collect(),
         rejected_samples: tallies.values().map(|f| f.counters.rejected_samples).sum(),
         late_commands: rec.late_commands,
@@ -271,7 +271,7 @@ fn write_summary(
         supervisor: sup_figures,
         process_counters: tallies
             .iter()
-            .map(|(k, v)| (k.clone(), v.counters.clone()))
+            .map(|(k, v)| (launch.names.display_instance(k), v.counters.clone()))
             .collect(),
         mcap: McapFigures {
             file: mcap_log::FILE.to_owned(),

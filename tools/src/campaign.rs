@@ -7,7 +7,7 @@ use std::path::{Path, PathBuf};
 use anyhow::{Context, Result};
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use results::FaultRecord;
+use results::{FaultRecord, Summary};
 
 use crate::CampaignArgs;
 use supervisor::RunArgs;
@@ -19,26 +19,42 @@ const FIRST_FAULT_S: f64 = 4.0;
 /// Sim time after the last fault, s.
 const TAIL_S: f64 = 4.0;
 
-/// One random fault in launch-file syntax.
-fn random_fault(rng: &mut ChaCha8Rng) -> (&'static str, String) {
-    let controllers = ["estimator", "planner", "vmc"];
-    let who = controllers[rng.random_range(0..3)];
-    // Windows in outputs: the planner publishes one plan per 5 ticks.
+/// One random fault in launch-file syntax: its process, the fault, and whether it goes into
+/// the process's hot standby. Every kind on every process: the estimator and the VMC (and their
+/// standbys), the planner, and the sim (stalls and rogue publishers: a kill ends the run).
+fn random_fault(rng: &mut ChaCha8Rng) -> (&'static str, String, bool) {
+    let processes = ["estimator", "planner", "vmc", "sim"];
+    let who = processes[rng.random_range(0..4)];
+    if who == "sim" {
+        return match rng.random_range(0..2) {
+            0 => (
+                "sim",
+                format!("Stall(duration_ms: {})", rng.random_range(5..50)),
+                false,
+            ),
+            _ => ("sim", "Rogue(samples: 5)".to_owned(), false),
+        };
+    }
+    // The estimator and the VMC run a hot standby (realtime_trot.ron): one fault in four goes
+    // into it.
+    let standby = who != "planner" && rng.random_range(0..4) == 0;
+    // Windows in outputs, from any tick: the planner publishes one plan per 5 ticks, so its
+    // windows (and the estimator's) often end between two plan ticks.
     let per_output: u64 = if who == "planner" { 5 } else { 1 };
-    match rng.random_range(0..7) {
+    let fault = match rng.random_range(0..7) {
         0 => {
             let ms = [2.0, 5.0, 20.0][rng.random_range(0..3)];
             let n = 10 * per_output;
-            (who, format!("Delay(delay_ms: {ms:.1}, ticks: {n})"))
+            format!("Delay(delay_ms: {ms:.1}, ticks: {n})")
         }
-        1 => {
-            let n = rng.random_range(1..6) * per_output;
-            (who, format!("Drop(ticks: {n})"))
-        }
+        1 => format!(
+            "Drop(ticks: {})",
+            rng.random_range(1..6) * per_output + rng.random_range(0..3)
+        ),
         2 => {
             let v = ["Nan", "Inf", "OutOfRange"][rng.random_range(0..3)];
-            let n = rng.random_range(1..6) * per_output;
-            (who, format!("Corrupt(ticks: {n}, value: {v})"))
+            let n = rng.random_range(1..6) * per_output + rng.random_range(0..3);
+            format!("Corrupt(ticks: {n}, value: {v})")
         }
         3 => {
             // Short enough for the robot to ride through on held commands.
@@ -47,16 +63,19 @@ fn random_fault(rng: &mut ChaCha8Rng) -> (&'static str, String) {
             } else {
                 rng.random_range(5.0..20.0)
             };
-            (who, format!("Stall(duration_ms: {ms:.0})"))
+            format!("Stall(duration_ms: {ms:.0})")
         }
-        4 => {
-            let whose = ["estimator", "planner", "vmc", "sim"][rng.random_range(0..4)];
-            (whose, "Rogue(samples: 5)".to_owned())
-        }
-        5 => (who, "Kill(sigterm: true)".to_owned()),
-        _ => (who, "Kill()".to_owned()),
-    }
+        4 => "Rogue(samples: 5)".to_owned(),
+        5 => "Kill(sigterm: true)".to_owned(),
+        _ => "Kill()".to_owned(),
+    };
+    (who, fault, standby)
 }
+
+/// Faults per planner swap drawn: a swap lands a few ms after a fault (mid-fault).
+const FAULTS_PER_SWAP: usize = 10;
+/// The planners a swap goes to, in turn (relative to the configs folder).
+const SWAP_CONFIGS: [&str; 2] = ["controllers/planner_slow.ron", "controllers/planner.ron"];
 
 /// The text of `realtime_trot.ron` (its processes, deadlines and CPUs) as a launch file named
 /// `name` for `scenario_file` (beside it), its robot and controllers named by absolute paths so
@@ -93,16 +112,28 @@ fn write_run(args: &CampaignArgs, root: &Path, dir: &Path) -> Result<PathBuf> {
 
     let mut rng = ChaCha8Rng::seed_from_u64(args.seed);
     let spacing = span_s / args.faults as f64;
+    let configs = root.join("configs").canonicalize()?;
     let mut faults = String::new();
+    let mut swaps = String::new();
     for i in 0..args.faults {
-        let (process, fault) = random_fault(&mut rng);
+        let (process, fault, standby) = random_fault(&mut rng);
         let at = FIRST_FAULT_S + spacing * (i as f64 + rng.random_range(0.0..0.5));
-        faults += &format!("        (at_s: {at:.3}, process: \"{process}\", fault: {fault}),\n");
+        let standby = if standby { ", standby: true" } else { "" };
+        faults +=
+            &format!("        (at_s: {at:.3}, process: \"{process}\", fault: {fault}{standby}),\n");
+        if i % FAULTS_PER_SWAP == FAULTS_PER_SWAP / 2 {
+            let config = configs.join(SWAP_CONFIGS[(i / FAULTS_PER_SWAP) % SWAP_CONFIGS.len()]);
+            let at = at + rng.random_range(0.002..0.020);
+            swaps += &format!(
+                "        (at_s: {at:.3}, process: \"planner\", config: \"{}\"),\n",
+                config.display()
+            );
+        }
     }
     let launch = realtime_trot_as(root, "campaign", "campaign_scenario.ron")?;
     let launch = match launch.rfind(')') {
         Some(end) => format!(
-            "{}    faults: [\n{faults}    ],\n)\n",
+            "{}    faults: [\n{faults}    ],\n    swaps: [\n{swaps}    ],\n)\n",
             launch[..end].trim_end()
         ),
         None => anyhow::bail!("{BASE_LAUNCH} does not end its Launch(...)"),
@@ -132,19 +163,54 @@ pub fn run(args: &CampaignArgs) -> Result<()> {
     std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
     let launch = write_run(args, &root, &dir)?;
     let domain = format!("campaign{}x{}", std::process::id(), args.seed);
+    let s = run_once(args, &launch, &dir.join("run"), &domain)?;
+    report(args, &s, &dir.join("run"), &domain)?;
+    if !args.twice {
+        return Ok(());
+    }
+    anyhow::ensure!(
+        s.mode == "lockstep",
+        "--twice compares lockstep runs (a realtime run's trace depends on the machine)"
+    );
+    let again = format!("{domain}b");
+    let s2 = run_once(args, &launch, &dir.join("run2"), &again)?;
+    report(args, &s2, &dir.join("run2"), &again)?;
+    let (a, b) = (
+        std::fs::read(dir.join("run/truth.csv"))?,
+        std::fs::read(dir.join("run2/truth.csv"))?,
+    );
+    match a.iter().zip(&b).position(|(x, y)| x != y) {
+        None if a.len() == b.len() => {
+            println!("  twice: truth.csv identical ({} bytes)", a.len());
+            Ok(())
+        }
+        at => anyhow::bail!(
+            "the two runs' truth.csv differ (from byte {}; {} and {} bytes)",
+            at.unwrap_or(a.len().min(b.len())),
+            a.len(),
+            b.len()
+        ),
+    }
+}
+
+/// One run of the campaign's launch file into `out`; its summary.
+fn run_once(args: &CampaignArgs, launch: &Path, out: &Path, domain: &str) -> Result<Summary> {
     let run_args = RunArgs {
-        launch,
-        out: Some(dir.join("run")),
+        launch: launch.to_owned(),
+        out: Some(out.to_owned()),
         mode: args.mode,
-        domain: Some(domain.clone()),
+        domain: Some(domain.to_owned()),
         bin_dir: args.bin_dir.clone(),
         in_process: false,
         foxglove: None,
         foxglove_wait: false,
     };
     let code = crate::run(run_args);
-    let s = results::Summary::read(&dir.join("run"))
-        .with_context(|| format!("the run wrote no summary (exit {code:?})"))?;
+    Summary::read(out).with_context(|| format!("the run wrote no summary (exit {code:?})"))
+}
+
+/// What became of one run's faults.
+fn report(args: &CampaignArgs, s: &Summary, dir: &Path, domain: &str) -> Result<()> {
     let faults = &s.supervisor.faults;
     let detected: Vec<&FaultRecord> = faults
         .iter()
@@ -168,8 +234,8 @@ pub fn run(args: &CampaignArgs) -> Result<()> {
         .filter_map(|f| f.detection_ms)
         .collect();
     kills.sort_by(f64::total_cmp);
-    let leftover_files = runtime::Domain::new(&domain)?.leftover_files();
-    let leftover_procs = processes_of(&domain);
+    let leftover_files = runtime::Domain::new(domain)?.leftover_files();
+    let leftover_procs = processes_of(domain);
     println!(
         "campaign: seed {}, {} faults over {} min, {} mode",
         args.seed, args.faults, args.minutes, s.mode
@@ -202,10 +268,45 @@ pub fn run(args: &CampaignArgs) -> Result<()> {
         leftover_files.len(),
         leftover_procs.len()
     );
-    for f in faults.iter().filter(|f| f.detected_at_s.is_none()) {
+    let swaps = &s.supervisor.swaps;
+    let completed = swaps
+        .iter()
+        .filter(|sw| sw.outcome == results::SwapOutcome::Completed)
+        .count();
+    println!(
+        "  swaps: {} ({completed} completed, {} rolled back); standby takeovers {}",
+        swaps.len(),
+        swaps.len() - completed,
+        s.supervisor.standby_takeovers
+    );
+    // In lockstep a delay or a stall is wall-clock only: the sim waits, the trace is the same
+    // (the stall test holds it byte for byte), so there is nothing to detect.
+    let lockstep = s.mode == "lockstep";
+    let wall_clock_only =
+        |f: &FaultRecord| lockstep && matches!(f.kind.as_str(), "delay" | "stall");
+    let (standby, active): (Vec<&FaultRecord>, Vec<&FaultRecord>) =
+        faults.iter().partition(|f| f.standby);
+    println!(
+        "  into standbys: {} ({} detected); wall-clock only in lockstep: {}",
+        standby.len(),
+        standby.iter().filter(|f| f.detected_at_s.is_some()).count(),
+        active.iter().filter(|f| wall_clock_only(f)).count()
+    );
+    for f in active
+        .iter()
+        .filter(|f| f.detected_at_s.is_none() && !wall_clock_only(f))
+    {
         println!("  undetected: {f:?}");
     }
-    println!("  details: {}", dir.join("run/summary.json").display());
+    println!("  details: {}", dir.join("summary.json").display());
+    let leaked = leftover_files.len() + leftover_procs.len();
+    anyhow::ensure!(
+        s.outcome == results::Outcome::Completed && !s.fell && leaked == 0,
+        "the campaign's run {}{}{}",
+        s.outcome.as_str(),
+        if s.fell { ", fell" } else { "" },
+        if leaked > 0 { ", leaked" } else { "" }
+    );
     Ok(())
 }
 

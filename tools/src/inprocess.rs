@@ -287,11 +287,13 @@ pub fn execute(args: &RunArgs, launch: &Launch) -> Result<SummaryOut> {
             estimator.offer_truth(truth);
         }
         let est_started = Instant::now();
-        let estimate = estimator.on_sensor(&sensors).map(|e| {
-            let ns = est_started.elapsed().as_nanos() as u64;
-            est_stage.add(ns);
-            stamped(e, ProducerKind::Estimator, ns)
-        });
+        let estimate = estimator
+            .on_sensor(&sensors, estimator::HandOver::Never)
+            .map(|e| {
+                let ns = est_started.elapsed().as_nanos() as u64;
+                est_stage.add(ns);
+                stamped(e, ProducerKind::Estimator, ns)
+            });
         let mut fresh = None;
         if let Some(e) = &estimate {
             meters.add(Sample::Estimate(*e));

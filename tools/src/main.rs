@@ -144,6 +144,10 @@ pub struct CampaignArgs {
     pub out: Option<PathBuf>,
     #[arg(long)]
     pub bin_dir: Option<PathBuf>,
+    /// Lockstep: run the campaign a second time and compare the two truth.csv byte for byte
+    /// (exit 1 when they differ).
+    #[arg(long)]
+    pub twice: bool,
 }
 
 fn main() -> ExitCode {

@@ -19,7 +19,7 @@ use serde::Deserialize;
 use shm_types::{GroundTruth, Leg, NUM_LEGS, SensorSample, StateEstimate, estimate_flags};
 
 pub use kalman::{Kalman, KalmanNoise, LegMeasurement};
-pub use node::EstimatorNode;
+pub use node::{EstimatorNode, HandOver};
 
 use shm_types::GRAVITY_MPS2;
 

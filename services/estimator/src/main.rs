@@ -9,10 +9,10 @@ use std::path::Path;
 use std::time::Duration;
 
 use anyhow::Result;
-use estimator::{EstimatorConfig, EstimatorMode, EstimatorNode};
+use estimator::{EstimatorConfig, EstimatorMode, EstimatorNode, HandOver};
 use robot_model::RobotDescription;
-use runtime::{ConfigFacts, Due, Inbox, Received, Setup, Side, Task};
-use shm_types::{Control, GroundTruth, ProducerKind, SensorSample, StateEstimate};
+use runtime::{ClockMode, ConfigFacts, Due, Inbox, Received, Setup, Side, Task};
+use shm_types::{Awaits, Control, GroundTruth, ProducerKind, SensorSample, StateEstimate};
 
 struct Estimator {
     node: EstimatorNode,
@@ -22,6 +22,18 @@ struct Estimator {
     peers: Option<Inbox<StateEstimate>>,
     instance: u32,
     missing_after: Duration,
+    lockstep: bool,
+}
+
+impl Estimator {
+    /// How this instance goes on from the active one's state at `control`'s tick.
+    fn handover(&self, control: &Control) -> HandOver {
+        match (self.lockstep, control.active_estimator == self.instance) {
+            (false, _) => HandOver::Newest,
+            (true, true) => HandOver::Never,
+            (true, false) => HandOver::AtTick,
+        }
+    }
 }
 
 impl Task for Estimator {
@@ -53,16 +65,30 @@ impl Task for Estimator {
             }
             _ => None,
         };
+        // A standby reads the active instance's estimates from before it reports ready: in
+        // lockstep it hands over from the one of its first tick, which the active one
+        // publishes once the supervisor has seen this one ready and let the sim go on.
+        let peers = match setup.standby {
+            true => Some(setup.inbox(&setup.names().estimate(), ProducerKind::Estimator)?),
+            false => None,
+        };
         Ok(Self {
             node,
             truth,
-            peers: None,
+            peers,
             instance: setup.args.instance,
             missing_after: Duration::from_secs_f64(missing_after),
+            lockstep: setup.args.mode == ClockMode::Lockstep,
         })
     }
     fn standby(&mut self, setup: &Setup, named: bool) -> Result<()> {
-        if named {
+        // Lockstep: the peer's estimates are read until the hand-over, named or not (the tick it
+        // hands over at is the one in force, not the newest control's).
+        let needed = match self.lockstep {
+            true => !self.node.handed_over(),
+            false => !named,
+        };
+        if !needed {
             self.peers = None;
             return Ok(());
         }
@@ -93,8 +119,15 @@ impl Task for Estimator {
     fn accepts(&mut self, s: &SensorSample) -> bool {
         self.node.accepts(s)
     }
-    fn step(&mut self, s: &SensorSample, _: Due) -> Option<StateEstimate> {
-        self.node.on_sensor(s)
+    /// Lockstep, a standby: the active instance's estimate of its first tick, to hand over
+    /// from.
+    fn awaits(&mut self, tick: u64, control: &Control) -> Option<Awaits> {
+        (self.handover(control) == HandOver::AtTick && self.node.awaits_peer(tick))
+            .then_some(Awaits::Estimate)
+    }
+    fn step(&mut self, s: &SensorSample, due: Due) -> Option<StateEstimate> {
+        let handover = self.handover(&due.control);
+        self.node.on_sensor(s, handover)
     }
     fn silence(&self) -> Option<Duration> {
         self.node.can_bridge().then_some(self.missing_after)

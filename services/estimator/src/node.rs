@@ -16,6 +16,23 @@ use crate::{Estimator, EstimatorConfig, EstimatorMode, SensorLimits, from_truth}
 
 /// Ground-truth samples kept to match a sensor sample's tick (truth mode).
 const TRUTH_WINDOW: usize = 64;
+/// The running instance's estimates a standby keeps to hand over from the one of its first
+/// tick (lockstep; the gate keeps a standby within 8 ticks of the sim).
+const PEER_WINDOW: usize = 64;
+
+/// How a standby goes on from the running instance's state.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum HandOver {
+    /// Realtime: from the newest peer estimate it has, at its first sample and after a gap in
+    /// its own (a stall).
+    Newest,
+    /// Lockstep: from the peer's estimate of exactly its first sample's tick (it waits for it,
+    /// [`EstimatorNode::awaits_peer`]), so what it goes on from does not depend on when it
+    /// read its peer; no gaps (the gate paces the sim on it).
+    AtTick,
+    /// The instance active at this tick: its own state.
+    Never,
+}
 
 /// Why a configuration cannot run on a robot.
 #[derive(Debug, thiserror::Error)]
@@ -42,8 +59,8 @@ pub struct EstimatorNode {
     last_inputs: Provenance,
     resync_after_s: f64,
     last_sample_s: Option<f64>,
-    /// The running instance's newest estimate (a standby's view of it).
-    peer: Option<StateEstimate>,
+    /// The running instance's newest estimates (a standby's view of it).
+    peers: VecDeque<StateEstimate>,
     /// A restarted standby sees the active's estimates only from its next publish on, which may
     /// come after its own first sensor sample: it hands over at the first peer estimate it has.
     handed_over: bool,
@@ -76,7 +93,7 @@ impl EstimatorNode {
             last_tick: None,
             last_inputs: Provenance::default(),
             last_sample_s: None,
-            peer: None,
+            peers: VecDeque::with_capacity(PEER_WINDOW),
             handed_over: false,
         })
     }
@@ -95,23 +112,58 @@ impl EstimatorNode {
 
     /// Takes in the running instance's estimate (a standby's view of it).
     pub fn offer_peer(&mut self, e: StateEstimate) {
-        self.peer = Some(e);
+        if self.peers.len() == PEER_WINDOW {
+            self.peers.pop_front();
+        }
+        self.peers.push_back(e);
     }
 
-    /// The estimate of `sensor`'s tick; `None` when the sample is out of the configured ranges
-    /// (counted, the state kept) or, in truth mode, no ground truth has come yet.
-    pub fn on_sensor(&mut self, sensor: &SensorSample) -> Option<StateEstimate> {
+    /// Whether it has gone on from a peer's state yet.
+    pub fn handed_over(&self) -> bool {
+        self.handed_over
+    }
+
+    /// Lockstep, a standby: whether it still needs the peer's estimate of `tick` to hand over
+    /// from before it can estimate `tick` ([`HandOver::AtTick`]): until one of that tick or a
+    /// later one has come (a later one: that tick's was published before this reader was
+    /// there; it hands over at the first tick it has both for, and never waits for nothing).
+    pub fn awaits_peer(&self, tick: u64) -> bool {
+        !self.handed_over && !self.peers.iter().any(|p| p.header.tick >= tick)
+    }
+
+    /// The estimate of `sensor`'s tick, handing over from a peer as `handover` says; `None`
+    /// when the sample is out of the configured ranges (counted, the state kept) or, in truth
+    /// mode, no ground truth has come yet.
+    pub fn on_sensor(
+        &mut self,
+        sensor: &SensorSample,
+        handover: HandOver,
+    ) -> Option<StateEstimate> {
         if !self.accepts(sensor) {
             return None;
         }
         let tick = sensor.header.tick;
         let t = sensor.header.sim_time_s;
-        // A standby goes on from the active instance's state once it has one and after a gap
-        // in its own (a stall): its own would be the scenario's start point, or stale.
-        let gap = self
-            .last_sample_s
-            .is_none_or(|l| t - l > self.resync_after_s);
-        if let (Some(p), true) = (self.peer, gap || !self.handed_over) {
+        let peer = match handover {
+            // A standby goes on from the active instance's state once it has one and after a
+            // gap in its own (a stall): its own would be the scenario's start point, or stale.
+            HandOver::Newest => {
+                let gap = self
+                    .last_sample_s
+                    .is_none_or(|l| t - l > self.resync_after_s);
+                self.peers.back().filter(|_| gap || !self.handed_over)
+            }
+            HandOver::AtTick if !self.handed_over => {
+                self.peers.iter().find(|p| p.header.tick == tick)
+            }
+            HandOver::AtTick | HandOver::Never => None,
+        };
+        if let Some(p) = peer.copied() {
+            tracing::info!(
+                "estimator: goes on from instance {}'s estimate of tick {} at tick {tick}",
+                p.header.producer.instance,
+                p.header.tick
+            );
             self.estimator.hand_over(&p);
             self.handed_over = true;
         }
@@ -216,10 +268,10 @@ mod tests {
     #[test]
     fn an_out_of_range_sample_gives_no_estimate_and_is_counted() {
         let (mut n, mut s) = node("kalman");
-        assert!(n.on_sensor(&s).is_some());
+        assert!(n.on_sensor(&s, HandOver::Never).is_some());
         s.header.tick = 1;
         s.imu.angular_velocity_rad_s[0] = 1e6;
-        assert!(n.on_sensor(&s).is_none());
+        assert!(n.on_sensor(&s, HandOver::Never).is_none());
         assert_eq!(n.out_of_range(), 1);
     }
 
@@ -230,7 +282,7 @@ mod tests {
         s.header.tick = 7;
         s.header.sim_time_s = 0.007;
         s.header.stamp_ns = 123;
-        n.on_sensor(&s).unwrap();
+        n.on_sensor(&s, HandOver::Never).unwrap();
         let p = n.predict().unwrap();
         assert_eq!(p.header.tick, 8);
         assert_ne!(p.flags & estimate_flags::PREDICTED, 0);
@@ -247,7 +299,7 @@ mod tests {
             ..Default::default()
         });
         s.header.sim_time_s = 0.001;
-        let e = n.on_sensor(&s).unwrap();
+        let e = n.on_sensor(&s, HandOver::Newest).unwrap();
         assert!((e.position_m[0] - 3.0).abs() < 0.01, "{:?}", e.position_m);
         assert!((e.position_m[1] + 1.0).abs() < 0.01, "{:?}", e.position_m);
     }
@@ -256,12 +308,12 @@ mod tests {
     fn the_truth_mode_waits_for_a_ground_truth_and_flags_an_unmatched_one() {
         let (mut n, mut s) = node("truth");
         s.header.tick = 5;
-        assert!(n.on_sensor(&s).is_none());
+        assert!(n.on_sensor(&s, HandOver::Never).is_none());
         let mut t = GroundTruth::default();
         t.header.tick = 4;
         t.trunk_orientation_wxyz = [1.0, 0.0, 0.0, 0.0];
         n.offer_truth(t);
-        let e = n.on_sensor(&s).unwrap();
+        let e = n.on_sensor(&s, HandOver::Never).unwrap();
         assert_ne!(e.flags & estimate_flags::PREDICTED, 0);
     }
 }

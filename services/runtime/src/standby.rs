@@ -78,6 +78,11 @@ impl<T: Sample> Standby<T> {
         }
     }
 
+    /// Whether a control has come.
+    pub fn heard(&self) -> bool {
+        self.latch.heard()
+    }
+
     /// Whether the newest control names this instance (in force or about to be).
     pub fn named(&self) -> bool {
         if self.latch.heard() {

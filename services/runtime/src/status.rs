@@ -16,6 +16,8 @@ pub struct StatusReporter {
     outbox: Outbox<ProcessStatus>,
     status: ProcessStatus,
     last_report: Instant,
+    /// Report every cycle (a lockstep standby: the supervisor paces the sim on its progress).
+    every_cycle: bool,
 }
 
 impl StatusReporter {
@@ -34,6 +36,7 @@ impl StatusReporter {
             outbox,
             status,
             last_report: Instant::now(),
+            every_cycle: false,
         })
     }
 
@@ -54,10 +57,16 @@ impl StatusReporter {
         if s.state == ProcessState::Ready.to_wire() {
             return self.set_state(ProcessState::Running);
         }
-        if self.last_report.elapsed() >= REPORT_PERIOD {
+        if self.every_cycle || self.last_report.elapsed() >= REPORT_PERIOD {
             self.publish()?;
         }
         Ok(())
+    }
+
+    /// Whether to report every cycle (a lockstep standby, whose outputs nobody sees: the
+    /// supervisor paces the sim on its heartbeat) or every [`REPORT_PERIOD`].
+    pub fn report_every_cycle(&mut self, on: bool) {
+        self.every_cycle = on;
     }
 
     /// Reports, when due, a process that is alive but has nothing to compute (in lockstep the

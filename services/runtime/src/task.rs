@@ -160,6 +160,8 @@ impl Schedule {
 /// What a task is opened with: the run's arguments and scenario, its node, and its side inputs.
 pub struct Setup<'a> {
     pub args: &'a ProcessArgs,
+    /// Started as a hot standby (`--standby`).
+    pub standby: bool,
     pub scenario: &'a scenario::Scenario,
     node: &'a Node<ipc::Service>,
     names: &'a ServiceNames,
@@ -310,6 +312,7 @@ pub fn run<T: Task>(args: &ProcessArgs, config: T::Config, standby: bool) -> Res
     let side_rejected = Rc::new(Cell::new(0));
     let setup = Setup {
         args,
+        standby,
         scenario: &scenario,
         node: &node,
         names,
@@ -353,6 +356,7 @@ pub fn run<T: Task>(args: &ProcessArgs, config: T::Config, standby: bool) -> Res
     // Lockstep: the input tick the loop waits for next (the heartbeat says so).
     let input_awaited = Awaits::output_of(from);
     let mut next_input_tick = 0;
+    let mut inputs_pending = false;
 
     loop {
         let timeout = match task.silence() {
@@ -360,11 +364,19 @@ pub fn run<T: Task>(args: &ProcessArgs, config: T::Config, standby: bool) -> Res
             _ => crate::WAIT_SLICE,
         };
         status.set_awaits(input_awaited, next_input_tick);
+        // Inputs that came while the last one waited for its side inputs are pending already.
+        let timeout = if inputs_pending {
+            std::time::Duration::ZERO
+        } else {
+            timeout
+        };
+        inputs_pending = false;
         if !wait(&mut status, timeout)? {
             return Ok(());
         }
         inputs.clear_events();
         take_in(&mut task, &mut gate)?;
+        status.report_every_cycle(lockstep && !gate.named());
         if let Some(out) = gate.take_retained() {
             faults.publish_output(&outputs, out)?;
         }
@@ -412,14 +424,26 @@ pub fn run<T: Task>(args: &ProcessArgs, config: T::Config, standby: bool) -> Res
             let out = match r {
                 Received::Valid(input) if schedule.due(input.header().tick) => {
                     let tick = input.header().tick;
+                    // A stage with a standby steps under the control in force at the tick: a
+                    // restarted one has none until the supervisor's reaches it (once it is seen
+                    // ready), and the default's instances are not the run's.
                     while let Some(awaited) = lockstep
-                        .then(|| task.awaits(tick, &gate.control_at(tick)))
+                        .then(|| match controls.is_some() && !gate.heard() {
+                            true => Some(Awaits::Control),
+                            false => task.awaits(tick, &gate.control_at(tick)),
+                        })
                         .flatten()
                     {
                         status.set_awaits(awaited, tick);
                         if !wait(&mut status, crate::WAIT_SLICE)? {
                             return Ok(());
                         }
+                        // The inputs' wake-ups are for the outer loop (they stay in the
+                        // buffer): left pending, they would make every wait here return at
+                        // once, and a standby spinning at its real-time priority starved the
+                        // planner it waited for (a lockstep campaign stopped at 2.9 s).
+                        inputs.clear_events();
+                        inputs_pending = true;
                         take_in(&mut task, &mut gate)?;
                     }
                     status.set_awaits(Awaits::Nothing, 0);

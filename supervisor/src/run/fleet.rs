@@ -52,7 +52,7 @@ impl Supervisor<'_> {
             if let Some(e) = self.children.reap().first() {
                 bail!(
                     "process `{}` exited while starting ({}); see {}",
-                    self.children.list[e.index].name,
+                    self.children.list[e.index].display,
                     e.status,
                     self.children.list[e.index]
                         .log_path(self.ctx.out_dir)
@@ -67,7 +67,7 @@ impl Supervisor<'_> {
                     if Instant::now() > deadline {
                         bail!(
                             "process `{}` did not become ready within {} s (see {})",
-                            spec.name,
+                            self.children.list[index].display,
                             self.launch.file.ready_timeout_s,
                             self.children.list[index]
                                 .log_path(self.ctx.out_dir)
@@ -227,11 +227,13 @@ impl Supervisor<'_> {
                     );
                 }
                 AfterExit::Stay => {
+                    let name = self.launch.names.display(&name);
                     self.fatal = Some(format!(
                         "process `{name}` exited ({cause}) and its restart policy does not restart it"
                     ));
                 }
                 AfterExit::Exhausted => {
+                    let name = self.launch.names.display(&name);
                     self.fatal = Some(format!(
                         "process `{name}` exited ({cause}) once more than its restart policy allows"
                     ));
@@ -330,6 +332,7 @@ impl Supervisor<'_> {
             HOT_STANDBY.contains(&name.as_str()) && instance != self.active_instance(&name);
         self.children
             .respawn(index, self.ctx, standby, self.clock.time_s)?;
+        self.children.list[index].started_tick = self.next_free_hold();
         if !standby && let Some(stage) = self.health.deadlines.stage_mut(&name) {
             stage.restart();
         }

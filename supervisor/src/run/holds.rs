@@ -21,6 +21,8 @@ pub enum Action {
     Fault {
         process: String,
         fault: Fault,
+        /// Into the process's hot standby.
+        standby: bool,
         answer: Option<Pending>,
     },
     Swap {
@@ -61,6 +63,7 @@ impl Supervisor<'_> {
                 Action::Fault {
                     process: f.process,
                     fault: f.fault,
+                    standby: f.standby,
                     answer: None,
                 },
             );
@@ -110,6 +113,7 @@ impl Supervisor<'_> {
                 .filter(|sw| self.children.list[sw.candidate].life == Life::Up)
                 .map(|sw| sw.period_ticks),
         };
+        self.lockstep.marks.standbys = self.standby_progress();
         let Some(gate) = self.lockstep.gate.as_mut() else {
             return Ok(());
         };
@@ -147,6 +151,20 @@ impl Supervisor<'_> {
             out.publish(r)?;
         }
         Ok(())
+    }
+
+    /// The hot standbys that are up (estimator, VMC) and the newest tick each has done, or
+    /// the tick before its start while it has done none.
+    fn standby_progress(&self) -> crate::lockstep::Standbys {
+        let progress = |name: &str| {
+            self.children
+                .list
+                .iter()
+                .filter(|c| c.name == name && c.standby && self.is_up(c))
+                .map(|c| c.heartbeat.done_tick.or(c.started_tick.checked_sub(1)))
+                .min()
+        };
+        [progress("estimator"), progress("vmc")]
     }
 
     /// A hold for every change of a deadline policy or of the watchdog, a window after the
@@ -187,9 +205,10 @@ impl Supervisor<'_> {
                 Action::Fault {
                     process,
                     fault,
+                    standby,
                     answer,
                 } => {
-                    let result = self.inject(&process, fault);
+                    let result = self.inject(&process, fault, standby);
                     if let Err(e) = &result {
                         self.log.log(
                             &process,

@@ -32,7 +32,7 @@ impl Supervisor<'_> {
             .is_some_and(|f| f.at_s <= self.clock.time_s)
         {
             let f = self.inject.scheduled.remove(0);
-            if let Err(e) = self.inject(&f.process, f.fault) {
+            if let Err(e) = self.inject(&f.process, f.fault, f.standby) {
                 self.log.log(
                     &f.process,
                     Event::FaultRefused {
@@ -60,11 +60,22 @@ impl Supervisor<'_> {
         Ok(())
     }
 
-    /// Injects `fault` into the current process `process`.
-    pub(super) fn inject(&mut self, process: &str, fault: Fault) -> Result<()> {
-        let index = self
-            .in_use(process)
-            .with_context(|| format!("no running process `{process}`"))?;
+    /// Injects `fault` into the current process `process` (`standby`: into its hot standby).
+    pub(super) fn inject(&mut self, process: &str, fault: Fault, standby: bool) -> Result<()> {
+        let named = self.launch.names.display(process).to_owned();
+        let index = match standby {
+            false => self
+                .in_use(process)
+                .with_context(|| format!("no running process `{named}`"))?,
+            true => {
+                let active = self.active_instance(process);
+                self.children
+                    .list
+                    .iter()
+                    .rposition(|c| c.name == process && c.instance != active && self.is_up(c))
+                    .with_context(|| format!("no hot standby of `{named}` is up"))?
+            }
+        };
         let instance = self.children.list[index].instance;
         let pid = self.children.list[index].pid;
         // Faults on outputs start a few ticks ahead, so the order is there before its tick; in
@@ -90,7 +101,7 @@ impl Supervisor<'_> {
                     libc::SIGKILL
                 };
                 if !self.children.signal(index, sig) {
-                    bail!("`{process}` is not running");
+                    bail!("`{named}` is not running");
                 }
                 self.inject.kills.push((index, Instant::now()));
                 if hold.is_some() {
@@ -100,7 +111,7 @@ impl Supervisor<'_> {
             }
             Fault::Stall { duration_ms } => {
                 if !self.children.signal(index, libc::SIGSTOP) {
-                    bail!("`{process}` is not running");
+                    bail!("`{named}` is not running");
                 }
                 let until = Instant::now() + Duration::from_secs_f64(duration_ms / 1000.0);
                 self.inject
@@ -141,6 +152,9 @@ impl Supervisor<'_> {
             .map_or(0, |f| f.counters.faults_applied);
         let mut record =
             faults::Entry::new(fault.name(), process, self.clock.time_s, window, applied);
+        if standby {
+            record = record.into_standby();
+        }
         if window.1 > window.0 && window.1 != u64::MAX {
             record.start_s = window.0 as f64 * self.launch.scenario.sim.dt_s;
         }

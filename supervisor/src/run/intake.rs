@@ -136,6 +136,9 @@ impl Supervisor<'_> {
         let c = &mut self.children.list[index];
         c.heartbeat.awaits =
             shm_types::Awaits::from_wire(s.awaits).map(|a| (a, s.awaits_tick, s.header.stamp_ns));
+        if s.cycles > 0 {
+            c.heartbeat.done_tick = c.heartbeat.done_tick.max(Some(s.header.tick));
+        }
         if c.heartbeat.heard(Instant::now()) {
             let name = c.name.clone();
             self.log.log(&name, Event::Responsive { pid: s.pid as u32 });
@@ -145,6 +148,9 @@ impl Supervisor<'_> {
             && matches!(state, Some(ProcessState::Ready | ProcessState::Running))
         {
             c.life = Life::Up;
+            // Its control inbox gets the newest control now (the service's history), not at
+            // the next change or repeat: in lockstep it waits for it before its first step.
+            self.ports.control.update_connections()?;
         }
         if state == Some(ProcessState::Running) && !c.running {
             c.running = true;

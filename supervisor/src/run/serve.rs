@@ -78,11 +78,12 @@ impl Supervisor<'_> {
                                 Action::Fault {
                                     process,
                                     fault,
+                                    standby: false,
                                     answer: Some(pending),
                                 },
                             );
                         }
-                        Ok(f) => match self.inject(&process, f) {
+                        Ok(f) => match self.inject(&process, f, false) {
                             Ok(()) => ctl::answer(pending, true, "injected"),
                             Err(e) => ctl::answer(pending, false, &format!("{e:#}")),
                         },

@@ -60,6 +60,8 @@ impl Supervisor<'_> {
             Awaits::Plan => f.plans.get(&control.planner_for(tick)).copied(),
             Awaits::Command => f.command,
             Awaits::Release => released.map(|r| r + 1),
+            // The supervisor hands its newest control to every process it sees ready.
+            Awaits::Control => Some(u64::MAX),
         };
         let producer = |a: Awaits, tick: u64| match a {
             Awaits::Plan => match control.planner_for(tick) {
