@@ -9,7 +9,8 @@ import iceoryx2 as iox2
 
 from . import contract as c
 
-_DOMAIN = re.compile(r"^[A-Za-z0-9-]{1,64}$")
+# 1-39 characters: iceoryx2's listener sockets hold no longer a name (docs/contract.md, section 1).
+_DOMAIN = re.compile(r"^[A-Za-z0-9-]{1,39}$")
 
 
 def monotonic_ns():
@@ -22,7 +23,7 @@ class Domain:
 
     def __init__(self, name):
         if not _DOMAIN.match(name):
-            raise ValueError(f"domain `{name}`: use 1-64 letters, digits or `-`")
+            raise ValueError(f"domain `{name}`: use 1-39 letters, digits or `-`")
         self.name = name
         self.config = iox2.config.default()
         g = self.config.global_cfg

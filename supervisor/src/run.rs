@@ -79,8 +79,15 @@ pub fn main(args: RunArgs) -> ExitCode {
 }
 
 /// The run's launch file, loaded and checked with the process binaries of `--bin-dir` (default:
-/// the running binary's folder); a refusal is printed and is exit code 2.
+/// the running binary's folder), and its `--domain`; a refusal is printed and is exit code 2.
 pub fn load_launch(args: &RunArgs) -> std::result::Result<Launch, ExitCode> {
+    // A domain the run cannot use is refused before anything (its folder, its files) exists.
+    if let Some(d) = &args.domain
+        && let Err(e) = Domain::new(d)
+    {
+        eprintln!("supervisor: refused: --domain: {e:#}");
+        return Err(ExitCode::from(2));
+    }
     let Some(bin_dir) = args.bin_dir.clone().or_else(own_dir) else {
         eprintln!("supervisor: cannot find the folder of the process binaries; pass --bin-dir");
         return Err(ExitCode::from(2));

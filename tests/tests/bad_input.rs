@@ -288,3 +288,49 @@ fn a_leg_test_without_a_held_trunk_is_refused() {
     assert_eq!(code, 2, "{err}");
     assert!(err.contains("vmc.ron") && err.contains("LegTest"), "{err}");
 }
+
+#[test]
+fn a_domain_longer_than_iceoryx2_can_hold_is_refused_up_front_with_the_limit() {
+    // 39 characters run (a listener's socket path, its id at the longest, is 107 bytes); 40
+    // are refused before the run's folder or any file exists.
+    let long = "d".repeat(runtime::MAX_DOMAIN_LEN + 1);
+    let out = std::env::temp_dir().join(format!("qv-test-{}", unique("longdomain")));
+    let o = std::process::Command::new(supervisor())
+        .current_dir(root())
+        .args([
+            "run",
+            "configs/launch/stand.ron",
+            "--domain",
+            &long,
+            "--out",
+        ])
+        .arg(&out)
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(2), "{err}");
+    assert!(err.contains("--domain") && err.contains("1–39"), "{err}");
+    assert!(!out.exists(), "the run's folder was made");
+    assert!(leftover_files(&long).is_empty());
+    let longest = format!("t{}", unique("max"));
+    let longest = format!(
+        "{longest}{}",
+        "x".repeat(runtime::MAX_DOMAIN_LEN - longest.len())
+    );
+    let o = std::process::Command::new(supervisor())
+        .current_dir(root())
+        .args([
+            "run",
+            "configs/launch/stand.ron",
+            "--domain",
+            &longest,
+            "--out",
+        ])
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(leftover_files(&longest).is_empty());
+    assert!(processes_of(&longest).is_empty());
+    let _ = std::fs::remove_dir_all(out);
+}

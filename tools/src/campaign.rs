@@ -130,7 +130,21 @@ fn write_run(args: &CampaignArgs, root: &Path, dir: &Path) -> Result<PathBuf> {
             );
         }
     }
-    let launch = realtime_trot_as(root, "campaign", "campaign_scenario.ron")?;
+    let mut launch = realtime_trot_as(root, "campaign", "campaign_scenario.ron")?;
+    // The campaign tests detection and recovery, not the restart budget (5 in 60 s by
+    // default): at 100 faults in 2 min one instance of the VMC was killed 6 times in 60 s
+    // (seed 10), which ended the run on its budget. Every fault may be a kill.
+    for process in ["estimator", "planner", "vmc"] {
+        let entry = format!("name: \"{process}\",");
+        anyhow::ensure!(launch.contains(&entry), "{BASE_LAUNCH} has no `{entry}`");
+        launch = launch.replace(
+            &entry,
+            &format!(
+                "{entry} restart: Some((when: Always, max_restarts: {}, window_s: 60.0)),",
+                args.faults
+            ),
+        );
+    }
     let launch = match launch.rfind(')') {
         Some(end) => format!(
             "{}    faults: [\n{faults}    ],\n    swaps: [\n{swaps}    ],\n)\n",

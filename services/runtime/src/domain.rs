@@ -7,6 +7,13 @@ use iceoryx2::node::NodeView;
 use iceoryx2::prelude::*;
 use shm_types::ServiceNames;
 
+/// The longest domain name. iceoryx2 names each listener's Unix socket
+/// `/tmp/iceoryx2/iox2_qv_<domain>_<id>.event`, and a socket path holds at most 107 bytes: the
+/// root folder (14), the prefix around the domain (9), the suffix (6) and the listener's id, a
+/// u128 in decimal (up to 39 digits; 30–33 seen, growing with the ports a process has made)
+/// leave 39. At 49 a run failed at its first listener (`ResourceCreationFailed`).
+pub const MAX_DOMAIN_LEN: usize = 39;
+
 /// The iceoryx2 world of one run.
 #[derive(Clone, Debug)]
 pub struct Domain {
@@ -19,11 +26,12 @@ impl Domain {
     /// rest of its file names).
     pub fn new(name: &str) -> Result<Self> {
         if name.is_empty()
-            || name.len() > 64
+            || name.len() > MAX_DOMAIN_LEN
             || !name.chars().all(|c| c.is_ascii_alphanumeric() || c == '-')
         {
             anyhow::bail!(
-                "domain `{name}`: use 1–64 letters, digits or `-` (it names files and services)"
+                "domain `{name}`: use 1–{MAX_DOMAIN_LEN} letters, digits or `-` (it names files, \
+                 services and iceoryx2's sockets, whose paths hold no more)"
             );
         }
         let names = ServiceNames::new(name);

@@ -21,7 +21,7 @@ pub mod task;
 
 pub use args::{ClockMode, ProcessArgs};
 pub use check::ConfigFacts;
-pub use domain::Domain;
+pub use domain::{Domain, MAX_DOMAIN_LEN};
 pub use faults::{Action, Faults};
 pub use iceoryx2;
 pub use ports::{Inbox, Outbox, Received};
