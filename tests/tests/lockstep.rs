@@ -256,3 +256,45 @@ fn a_process_that_waits_for_what_it_never_gets_is_reported_as_a_deadlock_and_fai
     assert!(s.sim_time_s < 3.01, "the sim went on to {} s", s.sim_time_s);
     assert_clean(&run);
 }
+
+#[test]
+fn a_lockstep_campaign_of_every_fault_on_every_process_completes_twice_the_same() {
+    // Seed 7 draws every kind (delays, drops and corruptions between due ticks, stalls of
+    // every process and the sim, rogue publishers, kills of actives and of standbys) and four
+    // planner swaps landing mid-fault, into a trot with hot standbys. The campaign fails on a
+    // fall, a failed run or a leak, and `--twice` on two truth.csv that differ.
+    let out = std::env::temp_dir().join(format!("qv-test-{}", unique("campaign")));
+    let o = std::process::Command::new(bin_dir().join("tools"))
+        .current_dir(root())
+        .args([
+            "campaign",
+            "--faults",
+            "40",
+            "--minutes",
+            "0.5",
+            "--seed",
+            "7",
+        ])
+        .args(["--mode", "lockstep", "--twice", "--out"])
+        .arg(&out)
+        .output()
+        .expect("tools runs");
+    let text = String::from_utf8_lossy(&o.stdout);
+    assert!(
+        o.status.success(),
+        "{text}\n{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    assert!(text.contains("twice: truth.csv identical"), "{text}");
+    let s = Summary::read(&out.join("run")).expect("the first run's summary");
+    assert_eq!(s.outcome, Outcome::Completed);
+    assert!(!s.fell);
+    let faults = &s.supervisor.faults;
+    assert_eq!(faults.len(), 40, "{faults:?}");
+    let standby_killed =
+        |f: &&results::FaultRecord| f.standby && matches!(f.kind.as_str(), "kill" | "terminate");
+    assert!(faults.iter().any(|f| standby_killed(&f)), "{faults:?}");
+    assert!(s.supervisor.standby_takeovers > 0);
+    assert!(!s.supervisor.swaps.is_empty());
+    let _ = std::fs::remove_dir_all(&out);
+}
