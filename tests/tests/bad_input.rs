@@ -293,20 +293,23 @@ fn a_leg_test_without_a_held_trunk_is_refused() {
 fn a_domain_longer_than_iceoryx2_can_hold_is_refused_up_front_with_the_limit() {
     // 39 characters run (a listener's socket path, its id at the longest, is 107 bytes); 40
     // are refused before the run's folder or any file exists.
-    let long = "d".repeat(runtime::MAX_DOMAIN_LEN + 1);
     let out = std::env::temp_dir().join(format!("qv-test-{}", unique("longdomain")));
-    let o = std::process::Command::new(supervisor())
-        .current_dir(root())
-        .args([
-            "run",
-            "configs/launch/stand.ron",
-            "--domain",
-            &long,
-            "--out",
-        ])
-        .arg(&out)
-        .output()
-        .unwrap();
+    let stand_in = |domain: &str| {
+        std::process::Command::new(supervisor())
+            .current_dir(root())
+            .args([
+                "run",
+                "configs/launch/stand.ron",
+                "--domain",
+                domain,
+                "--out",
+            ])
+            .arg(&out)
+            .output()
+            .unwrap()
+    };
+    let long = "d".repeat(runtime::MAX_DOMAIN_LEN + 1);
+    let o = stand_in(&long);
     let err = String::from_utf8_lossy(&o.stderr);
     assert_eq!(o.status.code(), Some(2), "{err}");
     assert!(err.contains("--domain") && err.contains("1–39"), "{err}");
@@ -317,18 +320,7 @@ fn a_domain_longer_than_iceoryx2_can_hold_is_refused_up_front_with_the_limit() {
         "{longest}{}",
         "x".repeat(runtime::MAX_DOMAIN_LEN - longest.len())
     );
-    let o = std::process::Command::new(supervisor())
-        .current_dir(root())
-        .args([
-            "run",
-            "configs/launch/stand.ron",
-            "--domain",
-            &longest,
-            "--out",
-        ])
-        .arg(&out)
-        .output()
-        .unwrap();
+    let o = stand_in(&longest);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     assert!(leftover_files(&longest).is_empty());
     assert!(processes_of(&longest).is_empty());
