@@ -2,6 +2,7 @@
 
 import ctypes
 import math
+import os
 import re
 import time
 
@@ -137,6 +138,49 @@ class Outbox:
 
 VALID, WITHHELD, REJECTED = "valid", "withheld", "rejected"
 
+# Whom a reader takes samples from (docs/contract.md, section 3): the processes the run's
+# supervisor started (its descendants), or the supervisor itself on its own services. An
+# iceoryx2 port id is the creating process's (seconds, nanoseconds, pid, counter) as a u128.
+SUPERVISOR_PID = int(os.environ.get("QV_SUPERVISOR_PID") or os.getppid())
+
+
+def pid_of_port(port_id):
+    return (port_id >> 64) & 0xFFFFFFFF
+
+
+def _parent(pid):
+    try:
+        with open(f"/proc/{pid}/stat", encoding="utf-8", errors="replace") as f:
+            stat = f.read()
+        return int(stat[stat.rindex(")") + 1 :].split()[1])
+    except (OSError, ValueError, IndexError):
+        return None
+
+
+def descends_from(pid, ancestor):
+    for _ in range(64):
+        parent = _parent(pid)
+        if parent == ancestor:
+            return True
+        if parent is None or parent <= 1 or parent == pid:
+            return False
+        pid = parent
+    return False
+
+
+def admitted(port_id, expected_kind, cache):
+    """Whether a sample from port `port_id` may be taken by a reader of `expected_kind`'s
+    samples (the supervisor's from the supervisor, anything else from its descendants)."""
+    verdict = cache.get(port_id)
+    if verdict is None:
+        pid = pid_of_port(port_id)
+        if expected_kind == c.ProducerKind.SUPERVISOR:
+            verdict = pid == SUPERVISOR_PID
+        else:
+            verdict = descends_from(pid, SUPERVISOR_PID)
+        cache[port_id] = verdict
+    return verdict
+
 
 def _floats(value):
     """Every float of a ctypes value (struct, array, scalar)."""
@@ -180,6 +224,7 @@ class Inbox:
         self.subscriber = samples.subscriber_builder().buffer_size(buffer or spec[1]).create()
         self.listener = events.listener_builder().create()
         self.rejected = 0
+        self._admitted = {}
 
     def clear_events(self):
         self.listener.try_wait()
@@ -189,9 +234,13 @@ class Inbox:
         s = self.subscriber.receive()
         if s is None:
             return None
+        port = s.header.publisher_id.value
         value = self.type()
         ctypes.memmove(ctypes.byref(value), s.payload_ptr, ctypes.sizeof(value))
         s.delete()
+        if not admitted(port, self.expected, self._admitted):
+            self.rejected += 1
+            return REJECTED, value, None
         h = value.header
         trusted = (
             h.contract_version == c.CONTRACT_VERSION

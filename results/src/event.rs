@@ -170,6 +170,14 @@ pub enum Event {
     Warning {
         message: String,
     },
+    /// Samples from a port that is not the run's (a process the supervisor did not start) on a
+    /// service it watches: refused by every reader; said once per port. `injected`: the
+    /// supervisor's own rogue publisher (a `Rogue` fault).
+    RogueSample {
+        service: String,
+        pid: u32,
+        injected: bool,
+    },
     /// Lockstep: every live process waits on another and none of the samples awaited is on
     /// its way; the run ends failed.
     Deadlock {
@@ -212,6 +220,7 @@ impl Event {
             Event::RecordingError { .. } => "recording_error",
             Event::Warning { .. } => "warning",
             Event::Deadlock { .. } => "deadlock",
+            Event::RogueSample { .. } => "rogue_sample",
             Event::RunEnded { .. } => "run_ended",
         }
     }

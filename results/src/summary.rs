@@ -449,6 +449,10 @@ pub struct SupervisorFigures {
     pub ticks_without_valid_plan: u64,
     /// Commands seen by the supervisor (every one, unless its buffer overflowed).
     pub commands_seen: u64,
+    /// Samples refused for their port (a process the supervisor did not start, or its own
+    /// `Rogue` fault), per service it watches.
+    #[serde(default)]
+    pub rogue_samples: BTreeMap<String, u64>,
     /// Lockstep: the chain of a deadlock that ended the run (who waits for whom, at which
     /// tick).
     #[serde(default, skip_serializing_if = "Option::is_none")]

@@ -466,6 +466,13 @@ fn start(c: &mut Child, ctx: &SpawnContext) -> Result<()> {
         .open(&log_path)
         .with_context(|| format!("opening {}", log_path.display()))?;
     let mut cmd = Command::new(&p.program);
+    // Its samples are taken from the ports of this supervisor's descendants only, and the
+    // supervisor's from its own (runtime::trust): a wrapper that forks leaves the real process
+    // a grandchild, whose parent is not the supervisor.
+    cmd.env(
+        runtime::trust::SUPERVISOR_PID_ENV,
+        std::process::id().to_string(),
+    );
     cmd.arg("--domain")
         .arg(ctx.domain)
         .arg("--robot")

@@ -10,8 +10,8 @@ use runtime::iceoryx2::prelude::*;
 use runtime::ports::Qos;
 use runtime::{Domain, Inbox, Outbox, Received};
 use shm_types::{
-    PlanSample, ProcessState, ProcessStatus, ProducerId, ProducerKind, SensorSample, StateEstimate,
-    WireEnum,
+    Header, PlanSample, ProcessState, ProcessStatus, ProducerId, ProducerKind, SensorSample,
+    StateEstimate, WireEnum,
 };
 
 const ESTIMATES: u64 = 3;
@@ -159,4 +159,229 @@ fn watch_status(
             }
         }
     }
+}
+
+/// Publishes forged samples of every service the stack reads, each claiming the producer that
+/// service trusts (the right kind, instance 0 or another), in bursts while the sim goes from 1 s
+/// to 15 s; returns the bursts sent.
+fn forge_until(domain_name: &str, until_s: f64) -> u32 {
+    use shm_types::{
+        Control, FaultKind, FaultOrder, JointCommand, LockstepRelease, Provenance, SystemMode,
+    };
+    let domain = Domain::new(domain_name).unwrap();
+    let names = domain.names();
+    let node = domain.node("rogue").unwrap();
+    let status = Inbox::<ProcessStatus>::new(&node, &names.status(), Qos::STATUS).unwrap();
+    let waitset = runtime::waitset().unwrap();
+    let _guard = runtime::attach(&waitset, &status).unwrap();
+    let id = |kind, instance| ProducerId::new(kind, instance);
+    let commands = Outbox::<JointCommand>::new(
+        &node,
+        &names.command(),
+        Qos::CONTROL,
+        id(ProducerKind::Vmc, 0),
+    )
+    .unwrap();
+    let standby_commands = Outbox::<JointCommand>::new(
+        &node,
+        &names.command(),
+        Qos::CONTROL,
+        id(ProducerKind::Vmc, 7),
+    )
+    .unwrap();
+    let plans = Outbox::<PlanSample>::new(
+        &node,
+        &names.plan(),
+        Qos::CONTROL,
+        id(ProducerKind::Planner, 0),
+    )
+    .unwrap();
+    let sensors = Outbox::<SensorSample>::new(
+        &node,
+        &names.sensors(),
+        Qos::SENSORS,
+        id(ProducerKind::Sim, 0),
+    )
+    .unwrap();
+    let sup = id(ProducerKind::Supervisor, 0);
+    let controls = Outbox::<Control>::new(&node, &names.control(), Qos::CONTROL, sup).unwrap();
+    let orders = Outbox::<FaultOrder>::new(&node, &names.fault(), Qos::CONTROL, sup).unwrap();
+    let release =
+        Outbox::<LockstepRelease>::new(&node, &names.lockstep(), Qos::CONTROL, sup).unwrap();
+    let statuses = Outbox::<ProcessStatus>::new(
+        &node,
+        &names.status(),
+        Qos::STATUS,
+        id(ProducerKind::Sim, 0),
+    )
+    .unwrap();
+    let deadline = Instant::now() + Duration::from_secs(120);
+    let (mut next_s, mut bursts) = (1.0, 0);
+    watch_status(&waitset, &status, deadline, |s| {
+        let t = s.header.sim_time_s;
+        if s.header.producer.kind != ProducerKind::Sim.to_wire() || t < next_s {
+            return Err(format!("the sim at {t} s"));
+        }
+        next_s = t + 1.0;
+        bursts += 1;
+        let tick = s.header.tick;
+        let header = |k: u64| {
+            Header::new(
+                k,
+                k as f64 * 0.001,
+                ProducerId::default(),
+                Provenance::default(),
+            )
+        };
+        for k in tick + 1..tick + 20 {
+            let mut c = JointCommand {
+                header: header(k),
+                mode: shm_types::ControlMode::Vmc.to_wire(),
+                ..Default::default()
+            };
+            c.torque_nm = [
+                33.0, -33.0, 33.0, -33.0, 33.0, -33.0, 33.0, -33.0, 33.0, -33.0, 33.0, -33.0,
+            ];
+            commands.publish(c).unwrap();
+            standby_commands.publish(c).unwrap();
+            plans
+                .publish(PlanSample {
+                    header: Header {
+                        next_tick: k + 5,
+                        ..header(k)
+                    },
+                    gait: shm_types::Gait::Trot.to_wire(),
+                    forward_mps: 1.0,
+                    height_m: 0.27,
+                    step_height_m: 0.06,
+                    stance_s: 0.25,
+                    swing_s: 0.25,
+                    valid_for_s: 10.0,
+                    ..Default::default()
+                })
+                .unwrap();
+        }
+        let mut ahead = SensorSample {
+            header: header(tick + 1000),
+            ..Default::default()
+        };
+        ahead.imu.orientation_wxyz = [1.0, 0.0, 0.0, 0.0];
+        sensors.publish(ahead).unwrap();
+        controls
+            .publish(Control {
+                header: header(tick),
+                mode: SystemMode::SafeStand.to_wire(),
+                active_vmc: 7,
+                ..Default::default()
+            })
+            .unwrap();
+        orders
+            .publish(FaultOrder {
+                header: header(tick),
+                target: id(ProducerKind::Estimator, 0),
+                kind: FaultKind::Drop.to_wire(),
+                from_tick: tick + 10,
+                ticks: 1000,
+                ..Default::default()
+            })
+            .unwrap();
+        release
+            .publish(LockstepRelease {
+                header: header(tick),
+                through_tick: tick + 100_000,
+            })
+            .unwrap();
+        statuses
+            .publish(ProcessStatus {
+                header: header(tick),
+                state: ProcessState::Finished.to_wire(),
+                rejected_samples: 11_000_000_000_000,
+                ..Default::default()
+            })
+            .unwrap();
+        (t >= until_s)
+            .then_some(())
+            .ok_or(format!("the sim at {t} s"))
+    });
+    bursts
+}
+
+#[test]
+fn a_rogue_publisher_of_every_service_changes_nothing_and_is_counted() {
+    // The adversary, in the test's own process (not the supervisor's child): commands
+    // of ±33 N·m as the VMC (instance 0 and 7), plans at 1 m/s as the planner, sensors 1 000
+    // ticks ahead as the sim, a Control naming another VMC and a safe stand, a FaultOrder
+    // dropping the estimator's outputs, a clock gate released 100 000 ticks ahead, and a sim's
+    // status saying Finished with 1.1e13 rejected samples. Lockstep: the trace is the clean
+    // run's, byte for byte.
+    let launch = "configs/launch/trot_forward_0_1.ron";
+    let (reference, (run, bursts)) = std::thread::scope(|s| {
+        let reference = s.spawn(|| run_launch(launch, "clean", &[]));
+        let (mut cmd, domain, out) = run_command(launch, "forged");
+        let supervisor = cmd
+            .stdout(Stdio::null())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap();
+        let bursts = forge_until(&domain, 15.0);
+        let output = supervisor.wait_with_output().unwrap();
+        (
+            reference.join().unwrap(),
+            (
+                Run {
+                    domain,
+                    out,
+                    output,
+                },
+                bursts,
+            ),
+        )
+    });
+    assert!(bursts >= 10, "{bursts} bursts");
+    for r in [&reference, &run] {
+        assert!(r.output.status.success(), "{}", r.stderr());
+    }
+    assert!(
+        reference.truth() == run.truth(),
+        "the forged samples changed the trace"
+    );
+    let s = run.summary();
+    assert!(!s.fell);
+    assert_eq!(s.supervisor.commands_seen, s.ticks + 1);
+    assert!(s.supervisor.faults.is_empty(), "{:?}", s.supervisor.faults);
+    assert!(
+        s.rejected_samples < 1_000_000,
+        "a forged status counted: {}",
+        s.rejected_samples
+    );
+    let rogue = &s.supervisor.rogue_samples;
+    for service in ["vmc/command", "planner/plan", "sim/sensors", "status"] {
+        assert!(
+            rogue.get(service).is_some_and(|n| *n > 0),
+            "{service}: {rogue:?}"
+        );
+    }
+    assert_eq!(
+        rogue["vmc/command"],
+        2 * 19 * u64::from(bursts),
+        "{rogue:?}"
+    );
+    let said: Vec<_> = run
+        .events()
+        .into_iter()
+        .filter_map(|e| match e.event {
+            Event::RogueSample {
+                service, injected, ..
+            } => Some((service, injected)),
+            _ => None,
+        })
+        .collect();
+    // One line per rogue port: two of commands, one of each other service watched.
+    assert_eq!(
+        said.iter().filter(|(s, _)| s == "vmc/command").count(),
+        2,
+        "{said:?}"
+    );
+    assert!(said.iter().all(|(_, injected)| !injected), "{said:?}");
+    assert_clean(&run);
 }

@@ -18,6 +18,7 @@ pub mod source;
 pub mod standby;
 pub mod status;
 pub mod task;
+pub mod trust;
 
 pub use args::{ClockMode, ProcessArgs};
 pub use check::ConfigFacts;

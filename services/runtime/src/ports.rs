@@ -360,6 +360,13 @@ pub struct Inbox<T: Sample> {
     rejected: std::cell::Cell<u64>,
     /// Samples from any other kind of producer are rejected (a rogue publisher on the service).
     expected: Option<ProducerKind>,
+    /// Whose ports it takes samples from ([`crate::trust`]); others are rejected and counted.
+    admit: crate::trust::Admit,
+    gatekeeper: std::cell::RefCell<crate::trust::Gatekeeper>,
+    /// Samples refused for their port (a process the supervisor did not start), and the pids of
+    /// the ports not yet reported ([`Inbox::take_rogues`]).
+    rogue: std::cell::Cell<u64>,
+    new_rogues: std::cell::RefCell<Vec<u32>>,
 }
 
 impl<T: Sample> Inbox<T> {
@@ -380,13 +387,39 @@ impl<T: Sample> Inbox<T> {
             listener,
             rejected: std::cell::Cell::new(0),
             expected: None,
+            admit: crate::trust::Admit::Anyone,
+            gatekeeper: Default::default(),
+            rogue: std::cell::Cell::new(0),
+            new_rogues: Default::default(),
         })
     }
 
-    /// Accepts samples from producers of `kind` only; others are rejected and counted.
+    /// Accepts samples from producers of `kind` only, from the ports of the run's processes
+    /// (the supervisor's, for its own kind); others are rejected and counted.
     pub fn only_from(mut self, kind: ProducerKind) -> Self {
         self.expected = Some(kind);
+        self.admit = match kind {
+            ProducerKind::Supervisor => crate::trust::Admit::Supervisor,
+            _ => crate::trust::Admit::Stack,
+        };
         self
+    }
+
+    /// Accepts samples of any kind of producer, from the ports of the run's processes only
+    /// (the supervisor's status inbox).
+    pub fn from_stack(mut self) -> Self {
+        self.admit = crate::trust::Admit::Stack;
+        self
+    }
+
+    /// Samples refused so far because their port is not the run's (also in [`Inbox::rejected`]).
+    pub fn rogue(&self) -> u64 {
+        self.rogue.get()
+    }
+
+    /// The pids of the rogue ports seen since the last call, each port once.
+    pub fn take_rogues(&self) -> Vec<u32> {
+        std::mem::take(&mut self.new_rogues.borrow_mut())
     }
 
     /// The listener to attach to a WaitSet.
@@ -408,6 +441,20 @@ impl<T: Sample> Inbox<T> {
         else {
             return Ok(None);
         };
+        let port = sample.origin().value();
+        let mut gatekeeper = self.gatekeeper.borrow_mut();
+        let known = gatekeeper.knows(port);
+        if !gatekeeper.admits(self.admit, port) {
+            self.rejected.set(self.rejected.get() + 1);
+            self.rogue.set(self.rogue.get() + 1);
+            if !known {
+                self.new_rogues
+                    .borrow_mut()
+                    .push(crate::trust::pid_of_port(port));
+            }
+            return Ok(Some(Received::Rejected(None)));
+        }
+        drop(gatekeeper);
         let value = *sample.payload();
         let header = *value.header();
         let from_expected = self

@@ -73,38 +73,49 @@ pub fn main<S: Source>() -> std::process::ExitCode {
     })
 }
 
-/// Lockstep's inputs from the supervisor: the clock gate and the control (which stages are
-/// down).
+/// Lockstep's clock gate from the supervisor.
 struct LockstepPorts {
     release: Inbox<LockstepRelease>,
-    controls: Inbox<Control>,
 }
 
 struct Lockstep<'a> {
     ports: &'a LockstepPorts,
     through_tick: Option<u64>,
-    control: ControlLatch,
 }
 
 impl Lockstep<'_> {
     fn take_in(&mut self) -> Result<()> {
         let p = self.ports;
         p.release.clear_events();
-        p.controls.clear_events();
         if let Some(r) = p.release.latest()? {
             self.through_tick = Some(r.through_tick);
         }
-        while let Some(c) = p.controls.receive()? {
+        Ok(())
+    }
+}
+
+/// The supervisor's controls: which stages are down and which VMC instance is active, from
+/// which tick.
+struct Controls<'a> {
+    inbox: &'a Inbox<Control>,
+    latch: ControlLatch,
+}
+
+impl Controls<'_> {
+    fn take_in(&mut self) -> Result<()> {
+        self.inbox.clear_events();
+        while let Some(c) = self.inbox.receive()? {
             if let Received::Valid(c) = c {
-                self.control.offer(c);
+                self.latch.offer(c);
             }
         }
         Ok(())
     }
 
-    /// Whether a command is coming for `tick`: the VMC and the estimate it needs are up.
+    /// Lockstep: whether a command is coming for `tick`: the VMC and the estimate it needs are
+    /// up.
     fn expects_command(&mut self, tick: u64) -> bool {
-        let c = self.control.for_tick(tick);
+        let c = self.latch.for_tick(tick);
         !c.is_down(ProducerKind::Vmc) && !c.is_down(ProducerKind::Estimator)
     }
 }
@@ -117,16 +128,19 @@ struct CommandGate<'a> {
 
 impl CommandGate<'_> {
     fn rejected(&self) -> u64 {
-        self.inbox.rejected() + self.picker.over_limit()
+        self.inbox.rejected() + self.picker.over_limit() + self.picker.not_active()
     }
 
-    fn for_tick(&mut self, k: u64) -> Result<TickCommand> {
+    /// Tick `k`'s command from the VMC instance `controls` names active for it.
+    fn for_tick(&mut self, k: u64, controls: &mut Controls) -> Result<TickCommand> {
+        controls.take_in()?;
+        let active = controls.latch.for_tick(k).active_vmc;
         self.inbox.clear_events();
         let mut received = Vec::new();
         while let Some(r) = self.inbox.receive()? {
             received.push(r);
         }
-        Ok(self.picker.for_tick(k, received))
+        Ok(self.picker.for_tick(k, active, received))
     }
 }
 
@@ -157,24 +171,27 @@ pub fn run<S: Source>(args: &ProcessArgs) -> Result<()> {
         ClockMode::Lockstep => Some(LockstepPorts {
             release: Inbox::new(&node, &names.lockstep(), Qos::CONTROL)?
                 .only_from(ProducerKind::Supervisor),
-            controls: Inbox::new(&node, &names.control(), Qos::CONTROL)?
-                .only_from(ProducerKind::Supervisor),
         }),
         ClockMode::Realtime => None,
+    };
+    let control_inbox =
+        Inbox::new(&node, &names.control(), Qos::CONTROL)?.only_from(ProducerKind::Supervisor);
+    let mut controls = Controls {
+        inbox: &control_inbox,
+        latch: ControlLatch::default(),
     };
     let waitset = crate::waitset()?;
     let _guard = crate::attach(&waitset, &commands)?;
     let _lockstep_guards = match &lockstep_ports {
         Some(l) => Some((
             crate::attach(&waitset, &l.release)?,
-            crate::attach(&waitset, &l.controls)?,
+            crate::attach(&waitset, &control_inbox)?,
         )),
         None => None,
     };
     let mut lockstep = lockstep_ports.as_ref().map(|ports| Lockstep {
         ports,
         through_tick: None,
-        control: ControlLatch::default(),
     });
     status.set_state(ProcessState::Ready)?;
 
@@ -201,10 +218,12 @@ pub fn run<S: Source>(args: &ProcessArgs) -> Result<()> {
             return Ok(());
         }
         let fresh = match lockstep.as_mut() {
-            Some(l) => match command_lockstep(&waitset, &mut gate, l, k, &mut status)? {
-                Wait::Terminate => return Ok(()),
-                Wait::Done(c) => c,
-            },
+            Some(l) => {
+                match command_lockstep(&waitset, &mut gate, l, &mut controls, k, &mut status)? {
+                    Wait::Terminate => return Ok(()),
+                    Wait::Done(c) => c,
+                }
+            }
             None => {
                 sleep_until_ns(due_ns);
                 due_ns += period_ns;
@@ -220,7 +239,7 @@ pub fn run<S: Source>(args: &ProcessArgs) -> Result<()> {
                 if terminating(&node) {
                     return Ok(());
                 }
-                gate.for_tick(k)?.command
+                gate.for_tick(k, &mut controls)?.command
             }
         };
         if fresh.is_none() {
@@ -292,18 +311,21 @@ fn command_lockstep(
     waitset: &WaitSet<ipc::Service>,
     commands: &mut CommandGate,
     l: &mut Lockstep,
+    controls: &mut Controls,
     k: u64,
     status: &mut StatusReporter,
 ) -> Result<Wait<Option<(Torques, u64)>>> {
     status.set_awaits(Awaits::Command, k);
     loop {
-        let tick = commands.for_tick(k)?;
+        let tick = commands.for_tick(k, controls)?;
         if tick.command.is_some() || tick.done {
             status.set_awaits(Awaits::Nothing, 0);
             return Ok(Wait::Done(tick.command));
         }
+        // The clock gate's wake-ups too: left pending they make every wait return at once
+        // (the sim spun here, twice the CPU of its steps).
         l.take_in()?;
-        if !l.expects_command(k) {
+        if !controls.expects_command(k) {
             status.set_awaits(Awaits::Nothing, 0);
             return Ok(Wait::Done(None));
         }

@@ -92,6 +92,20 @@ impl Supervisor<'_> {
                 self.on_command(&c);
             }
         }
+        // A port that is not the run's: its samples were refused; said once per port.
+        let own = std::process::id();
+        for (service, _, pids) in self.ports.rogues() {
+            for pid in pids {
+                self.log.log(
+                    "supervisor",
+                    Event::RogueSample {
+                        service: service.to_owned(),
+                        pid,
+                        injected: pid == own,
+                    },
+                );
+            }
+        }
         for (file, message) in self.meters.errors.take_unreported() {
             self.log
                 .log("supervisor", Event::RecordingError { file, message });

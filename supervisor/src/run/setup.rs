@@ -27,8 +27,32 @@ pub(super) struct Ports {
     pub(super) lockstep: Option<Outbox<LockstepRelease>>,
 }
 
+impl Ports {
+    /// Each watched service's samples refused for their port (not the run's), and the pids of
+    /// the rogue ports not yet said.
+    pub(super) fn rogues(&self) -> Vec<(&'static str, u64, Vec<u32>)> {
+        fn one<T: shm_types::Sample>(
+            service: &'static str,
+            inbox: &Inbox<T>,
+        ) -> (&'static str, u64, Vec<u32>) {
+            (service, inbox.rogue(), inbox.take_rogues())
+        }
+        vec![
+            one("status", &self.status),
+            one("sim/sensors", &self.sensors),
+            one("sim/terrain_patch", &self.terrain_patch),
+            one("sim/ground_truth", &self.truth),
+            one("estimator/estimate", &self.estimate),
+            one("planner/plan", &self.plan),
+            one("vmc/command", &self.command),
+        ]
+    }
+}
+
 pub(super) fn execute(args: &RunArgs, launch: &Launch) -> Result<SummaryOut> {
     let mode: ClockMode = args.mode.unwrap_or(launch.file.mode.into());
+    // The root of the run's trust: its processes are this one's descendants.
+    runtime::trust::set_supervisor(std::process::id());
     let out_dir = output_folder(args, launch)?;
     let domain_name = args.domain.clone().unwrap_or_else(unique_domain);
     // Resources of earlier runs that died (a killed supervisor, a crashed test): remove before
@@ -73,7 +97,7 @@ pub(super) fn execute(args: &RunArgs, launch: &Launch) -> Result<SummaryOut> {
         let names = domain.names();
         let me = ProducerId::new(ProducerKind::Supervisor, 0);
         let ports = Ports {
-            status: Inbox::new(&node, &names.status(), Qos::STATUS)?,
+            status: Inbox::new(&node, &names.status(), Qos::STATUS)?.from_stack(),
             sensors: Inbox::new(&node, &names.sensors(), Qos::SENSORS.watched())?
                 .only_from(ProducerKind::Sim),
             terrain_patch: Inbox::new(&node, &names.terrain_patch(), Qos::CONTROL.watched())?
@@ -307,6 +331,13 @@ impl<'a> Supervisor<'a> {
             swaps,
             faults,
             ticks_without_valid_plan: self.seen.ticks_without_valid_plan,
+            rogue_samples: self
+                .ports
+                .rogues()
+                .into_iter()
+                .filter(|(_, n, _)| *n > 0)
+                .map(|(service, n, _)| (service.to_owned(), n))
+                .collect(),
             commands_seen: self.seen.commands,
             deadlock: self.deadlock.found().map(<[_]>::to_vec),
         }
