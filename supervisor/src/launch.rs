@@ -224,7 +224,56 @@ pub enum Fault {
     Rogue { samples: u32 },
 }
 
+/// The longest delay of one output: longer is a stall of the process (`Stall`), which the
+/// heartbeat watch is there to see; a delayed output still comes.
+pub const MAX_FAULT_DELAY_MS: f64 = 1_000.0;
+/// The most ticks a fault on outputs lasts: 1 000 s at 1 kHz.
+pub const MAX_FAULT_TICKS: u64 = 1_000_000;
+/// The longest stall: a minute, beyond any deadline or heartbeat timeout of the stack.
+pub const MAX_STALL_MS: f64 = 60_000.0;
+/// The most samples of one rogue burst (published inside the supervisor's loop: 10 000 take
+/// a few milliseconds).
+pub const MAX_ROGUE_SAMPLES: u32 = 10_000;
+
 impl Fault {
+    /// Every value in its range, or the first one out of it (`field` names the fault).
+    pub fn validate(&self, field: &str) -> Result<(), Invalid> {
+        use config_io::check::{up_to, within};
+        let ticks = |t: u64| {
+            within(
+                &format!("{field}.ticks"),
+                t as f64,
+                1.0,
+                MAX_FAULT_TICKS as f64,
+            )
+        };
+        match *self {
+            Fault::Delay { delay_ms, ticks: t } => {
+                up_to(&format!("{field}.delay_ms"), delay_ms, MAX_FAULT_DELAY_MS)?;
+                ticks(t)
+            }
+            Fault::Drop { ticks: t } | Fault::Corrupt { ticks: t, .. } => ticks(t),
+            Fault::Kill { .. } => Ok(()),
+            Fault::Stall { duration_ms } => {
+                up_to(&format!("{field}.duration_ms"), duration_ms, MAX_STALL_MS)
+            }
+            Fault::Rogue { samples } => within(
+                &format!("{field}.samples"),
+                f64::from(samples),
+                1.0,
+                f64::from(MAX_ROGUE_SAMPLES),
+            ),
+        }
+    }
+
+    /// A fault on the process's outputs, applied by the process itself (the sim takes none).
+    pub fn on_outputs(&self) -> bool {
+        matches!(
+            self,
+            Fault::Delay { .. } | Fault::Drop { .. } | Fault::Corrupt { .. }
+        )
+    }
+
     pub fn name(&self) -> &'static str {
         match self {
             Fault::Delay { .. } => "delay",
@@ -256,6 +305,21 @@ impl From<Corruption> for shm_types::Corruption {
         }
     }
 }
+
+/// The longest a process may take to become ready, s.
+pub const MAX_READY_TIMEOUT_S: f64 = 600.0;
+/// The longest wall-clock limit of a run (and restart window), s: a week.
+pub const MAX_WALL_TIMEOUT_S: f64 = 604_800.0;
+/// The longest restart back-off, ms.
+pub const MAX_BACKOFF_MS: f64 = 600_000.0;
+/// The largest per-tick budget, µs (a second).
+pub const MAX_BUDGET_US: f64 = 1e6;
+/// The latest a swap or fault is scheduled, s of sim time (a scenario's longest).
+pub const MAX_AT_S: f64 = scenario::ranges::MAX_DURATION_S;
+/// The thinnest a record may keep the per-tick streams.
+pub const MAX_EVERY_TICKS: u64 = 1_000_000;
+/// CPUs a process may be pinned to (glibc's CPU_SETSIZE).
+pub const MAX_CPUS: usize = 1024;
 
 fn default_ready_timeout() -> f64 {
     10.0
@@ -329,9 +393,10 @@ fn default_swap_warmup() -> f64 {
 
 impl Validate for LaunchFile {
     fn validate(&self) -> Result<(), Invalid> {
-        config_io::check::positive("ready_timeout_s", self.ready_timeout_s)?;
+        use config_io::check::{up_to, within};
+        up_to("ready_timeout_s", self.ready_timeout_s, MAX_READY_TIMEOUT_S)?;
         if let Some(t) = self.wall_timeout_s {
-            config_io::check::positive("wall_timeout_s", t)?;
+            up_to("wall_timeout_s", t, MAX_WALL_TIMEOUT_S)?;
         }
         self.visualization.check()?;
         if self.record.every_ticks == 0 {
@@ -339,6 +404,15 @@ impl Validate for LaunchFile {
                 "record.every_ticks",
                 "must be ≥ 1 (1 keeps every sample)",
             ));
+        }
+        within(
+            "record.every_ticks",
+            self.record.every_ticks as f64,
+            1.0,
+            MAX_EVERY_TICKS as f64,
+        )?;
+        if let Some(us) = self.cpu_latency_us {
+            within("cpu_latency_us", f64::from(us), 0.0, 1e6)?;
         }
         let mut seen = HashMap::new();
         let mut roles = BTreeMap::new();
@@ -401,10 +475,23 @@ impl Validate for LaunchFile {
                 ));
             }
             if let Some(d) = &p.deadline {
-                config_io::check::positive(
+                up_to(
                     &format!("processes[{i}].deadline.budget_us"),
                     d.budget_us,
+                    MAX_BUDGET_US,
                 )?;
+                let count = |f: &str, n: u32| {
+                    within(
+                        &format!("processes[{i}].deadline.{f}"),
+                        f64::from(n),
+                        1.0,
+                        1e6,
+                    )
+                };
+                count("recover_after", d.recover_after)?;
+                if let MissPolicy::SafeStand { after } = d.on_miss {
+                    count("on_miss.after", after)?;
+                }
                 let fits = match d.on_miss {
                     MissPolicy::Count => true,
                     MissPolicy::HoldPlan => role == Role::Planner,
@@ -429,9 +516,10 @@ impl Validate for LaunchFile {
             }
             if let Some(r) = &p.restart {
                 let f = |n: &str| format!("processes[{i}].restart.{n}");
-                config_io::check::positive(&f("window_s"), r.window_s)?;
-                config_io::check::positive(&f("backoff_ms"), r.backoff_ms)?;
-                config_io::check::positive(&f("max_backoff_ms"), r.max_backoff_ms)?;
+                within(&f("max_restarts"), f64::from(r.max_restarts), 0.0, 1e4)?;
+                up_to(&f("window_s"), r.window_s, MAX_WALL_TIMEOUT_S)?;
+                up_to(&f("backoff_ms"), r.backoff_ms, MAX_BACKOFF_MS)?;
+                up_to(&f("max_backoff_ms"), r.max_backoff_ms, MAX_BACKOFF_MS)?;
                 if role == Role::Sim && r.when != RestartWhen::Never {
                     return Err(Invalid::new(
                         f("when"),
@@ -447,6 +535,14 @@ impl Validate for LaunchFile {
                     "SCHED_FIFO priorities are 1–99",
                 ));
             }
+            if let Some(cpu) = p.rt.cpu
+                && cpu >= MAX_CPUS
+            {
+                return Err(Invalid::new(
+                    format!("processes[{i}].rt.cpu"),
+                    format!("CPU {cpu}: CPUs are numbered 0–{}", MAX_CPUS - 1),
+                ));
+            }
         }
         if let Err(e) = self.start_order() {
             return Err(Invalid::new(
@@ -454,7 +550,7 @@ impl Validate for LaunchFile {
                 e.reason,
             ));
         }
-        config_io::check::positive("swap_warmup_s", self.swap_warmup_s)?;
+        up_to("swap_warmup_s", self.swap_warmup_s, 60.0)?;
         let role_of = |name: &str| {
             self.processes
                 .iter()
@@ -468,7 +564,7 @@ impl Validate for LaunchFile {
                     "only the planner can be hot-swapped",
                 ));
             }
-            config_io::check::non_negative(&format!("swaps[{i}].at_s"), sw.at_s)?;
+            within(&format!("swaps[{i}].at_s"), sw.at_s, 0.0, MAX_AT_S)?;
         }
         for (i, f) in self.faults.iter().enumerate() {
             if !seen.contains_key(f.process.as_str()) {
@@ -477,7 +573,7 @@ impl Validate for LaunchFile {
                     format!("`{}` is not in the launch file", f.process),
                 ));
             }
-            config_io::check::non_negative(&format!("faults[{i}].at_s"), f.at_s)?;
+            within(&format!("faults[{i}].at_s"), f.at_s, 0.0, MAX_AT_S)?;
             let has_standby = |i: &usize| self.processes[*i].standby;
             if f.standby && !seen.get(f.process.as_str()).is_some_and(has_standby) {
                 return Err(Invalid::new(
@@ -485,21 +581,8 @@ impl Validate for LaunchFile {
                     format!("`{}` has no hot standby (`standby: true`)", f.process),
                 ));
             }
-            match f.fault {
-                Fault::Delay { delay_ms, .. } => {
-                    config_io::check::positive(&format!("faults[{i}].fault.delay_ms"), delay_ms)?
-                }
-                Fault::Stall { duration_ms } => config_io::check::positive(
-                    &format!("faults[{i}].fault.duration_ms"),
-                    duration_ms,
-                )?,
-                _ => {}
-            }
-            let on_outputs = matches!(
-                f.fault,
-                Fault::Delay { .. } | Fault::Drop { .. } | Fault::Corrupt { .. }
-            );
-            if role_of(&f.process) == Some(Role::Sim) && on_outputs {
+            f.fault.validate(&format!("faults[{i}].fault"))?;
+            if role_of(&f.process) == Some(Role::Sim) && f.fault.on_outputs() {
                 return Err(Invalid::new(
                     format!("faults[{i}].fault"),
                     "the sim takes Kill, Stall and Rogue faults only",
@@ -879,14 +962,24 @@ fn check_process_config(
     if !out.status.success() {
         bail!("{}", String::from_utf8_lossy(&out.stderr).trim_end());
     }
-    serde_json::from_slice(&out.stdout).with_context(|| {
+    let facts: ConfigFacts = serde_json::from_slice(&out.stdout).with_context(|| {
         format!(
             "{} {} printed no facts: {}",
             program.display(),
             runtime::check::FLAG,
             String::from_utf8_lossy(&out.stdout)
         )
-    })
+    })?;
+    facts.validate().map_err(|i| {
+        anyhow::anyhow!(
+            "{} {} answered `{}`: {}",
+            program.display(),
+            runtime::check::FLAG,
+            i.field,
+            i.reason
+        )
+    })?;
+    Ok(facts)
 }
 
 /// `program --check-config config args…`, answered within [`CHECK_TIMEOUT`].

@@ -9,6 +9,7 @@ pub mod deadlines;
 pub mod deadlock;
 pub mod events;
 pub mod faults;
+pub mod guard;
 pub mod health;
 pub mod latency;
 pub mod launch;
@@ -59,4 +60,9 @@ pub struct RunArgs {
     /// robot's frames (`/tf`), so the viewer sees the run from its first tick.
     #[arg(long, requires = "foxglove")]
     pub foxglove_wait: bool,
+    /// Checks the launch file and every file it names (robot, scenario, each process's config
+    /// through its `--check-config`), then exits: 0 accepted, 2 refused (the error names the
+    /// file and the field). Nothing is started, no file is written.
+    #[arg(long, conflicts_with_all = ["in_process", "foxglove"])]
+    pub check: bool,
 }

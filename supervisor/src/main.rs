@@ -44,6 +44,15 @@ enum Command {
     Run(RunArgs),
     /// Talks to a running supervisor: status, hot swap, fault injection, stop.
     Ctl(CtlArgs),
+    /// The run's guard, started by `run` itself: ends the run's processes and removes its
+    /// files if the supervisor dies without doing it.
+    #[command(hide = true)]
+    Guard {
+        #[arg(long)]
+        supervisor: u32,
+        #[arg(long)]
+        domain: String,
+    },
     /// Writes a robot description as URDF (links named as the run's frame transforms).
     Urdf {
         /// The robot description (RON), e.g. configs/robots/a1.ron.
@@ -54,13 +63,22 @@ enum Command {
     },
 }
 
+/// `--timeout-s`: a number of seconds in (0, 3600].
+fn timeout_s(text: &str) -> Result<f64, String> {
+    let s: f64 = text.parse().map_err(|e| format!("{e}"))?;
+    config_io::check::up_to("timeout_s", s, 3600.0)
+        .map(|()| s)
+        .map_err(|i| i.reason)
+}
+
 #[derive(clap::Args, Debug)]
 pub struct CtlArgs {
     /// Domain of the run (default: the only run going on).
     #[arg(long)]
     pub domain: Option<String>,
-    /// Seconds to wait for the answer (a swap answers when it has completed or rolled back).
-    #[arg(long, default_value_t = 60.0)]
+    /// Seconds to wait for the answer (a swap answers when it has completed or rolled back),
+    /// at most an hour.
+    #[arg(long, default_value_t = 60.0, value_parser = timeout_s)]
     pub timeout_s: f64,
     #[command(subcommand)]
     pub command: CtlCommand,
@@ -97,6 +115,10 @@ fn main() -> ExitCode {
     // beyond it fails (EFBIG) and is reported as a recording error, as a full disk's is.
     // SAFETY: setting a signal's disposition to ignore, before any thread is started.
     unsafe { libc::signal(libc::SIGXFSZ, libc::SIG_IGN) };
+    // Every file of a run is its user's alone (the run folder, the logs, the owner file; the
+    // children inherit it): another user cannot read the record nor alter what drives it.
+    // SAFETY: umask only sets this process's file creation mask.
+    unsafe { libc::umask(0o077) };
     let cli = Cli::parse();
     match cli.command {
         Command::Run(args) if args.in_process => {
@@ -107,6 +129,7 @@ fn main() -> ExitCode {
         Command::Run(args) => run::main(args),
         Command::Ctl(args) => ctl_main(args),
         Command::Urdf { robot, out } => urdf_main(&robot, out.as_deref()),
+        Command::Guard { supervisor, domain } => supervisor::guard::main(supervisor, &domain),
     }
 }
 
@@ -235,7 +258,7 @@ fn ctl_main(args: CtlArgs) -> ExitCode {
         ctl::call(
             &d,
             &request,
-            std::time::Duration::from_secs_f64(args.timeout_s.max(0.0)),
+            std::time::Duration::from_secs_f64(args.timeout_s),
         )
     });
     match result {

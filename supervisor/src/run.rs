@@ -75,6 +75,10 @@ pub fn main(args: RunArgs) -> ExitCode {
         Ok(l) => l,
         Err(code) => return code,
     };
+    if args.check {
+        println!("{}: accepted", args.launch.display());
+        return ExitCode::SUCCESS;
+    }
     exit_with(execute(&args, &launch))
 }
 
@@ -82,11 +86,22 @@ pub fn main(args: RunArgs) -> ExitCode {
 /// the running binary's folder), and its `--domain`; a refusal is printed and is exit code 2.
 pub fn load_launch(args: &RunArgs) -> std::result::Result<Launch, ExitCode> {
     // A domain the run cannot use is refused before anything (its folder, its files) exists.
-    if let Some(d) = &args.domain
-        && let Err(e) = Domain::new(d)
-    {
-        eprintln!("supervisor: refused: --domain: {e:#}");
-        return Err(ExitCode::from(2));
+    if let Some(d) = &args.domain {
+        match Domain::new(d) {
+            Err(e) => {
+                eprintln!("supervisor: refused: --domain: {e:#}");
+                return Err(ExitCode::from(2));
+            }
+            Ok(domain) if !args.check => {
+                if let Some(pid) = domain.in_use_by() {
+                    eprintln!(
+                        "supervisor: refused: --domain: `{d}` is in use: the supervisor {pid} runs in it (pick another, or stop that run first)"
+                    );
+                    return Err(ExitCode::from(2));
+                }
+            }
+            Ok(_) => {}
+        }
     }
     let Some(bin_dir) = args.bin_dir.clone().or_else(own_dir) else {
         eprintln!("supervisor: cannot find the folder of the process binaries; pass --bin-dir");
@@ -166,6 +181,9 @@ struct Supervisor<'a> {
     deadlock: crate::deadlock::Detector,
     /// A reason to end the run as failed.
     fatal: Option<String>,
+    /// Swap candidates whose `--check-config` runs off the loop (a hanging one must not blind
+    /// the supervisor), with the ctl request waiting for each.
+    checks: Vec<serve::SwapCheck>,
 }
 
 /// Health: the deadlines, what the policies say, and the system mode sent to the stack.
@@ -307,7 +325,10 @@ impl<'a> Supervisor<'a> {
             // The sim finishes right after publishing the last tick's sensors: the command the
             // controllers compute from them is still on its way. In lockstep it comes for as
             // long as the VMC is up; in real time it may be late.
+            // An answer for the last tick that is no command (a withheld marker: the chain had
+            // nothing valid to act on) ends it as well: the run ends by its scenario's clock.
             let last_command_in = self.seen.last_command_tick.is_some_and(|k| k >= last_tick)
+                || self.seen.frontier.command.is_some_and(|n| n > last_tick)
                 || match self.mode {
                     ClockMode::Lockstep => !self.commands_expected(),
                     ClockMode::Realtime => self

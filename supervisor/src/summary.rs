@@ -48,16 +48,33 @@ struct Counters {
 pub fn output_folder(args: &RunArgs, launch: &Launch) -> Result<PathBuf> {
     let out_dir = match &args.out {
         Some(d) => d.clone(),
-        None => {
-            let secs = std::time::SystemTime::now()
-                .duration_since(std::time::UNIX_EPOCH)
-                .map_or(0, |d| d.as_secs());
-            PathBuf::from("runs").join(format!("{}-{secs}", launch.file.name))
-        }
+        None => fresh_folder(&PathBuf::from("runs"), &launch.file.name)?,
     };
     std::fs::create_dir_all(out_dir.join("logs"))
         .with_context(|| format!("creating {}", out_dir.display()))?;
     Ok(out_dir)
+}
+
+/// A folder of `parent` no run has used: `<name>-<unix time>`, then `-2`, `-3`… when two runs
+/// start within a second (made with `create_dir`, which fails on one that exists).
+fn fresh_folder(parent: &std::path::Path, name: &str) -> Result<PathBuf> {
+    let secs = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.as_secs());
+    std::fs::create_dir_all(parent).with_context(|| format!("creating {}", parent.display()))?;
+    for n in 1..10_000 {
+        let leaf = match n {
+            1 => format!("{name}-{secs}"),
+            n => format!("{name}-{secs}-{n}"),
+        };
+        let dir = parent.join(leaf);
+        match std::fs::create_dir(&dir) {
+            Ok(()) => return Ok(dir),
+            Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => continue,
+            Err(e) => return Err(e).with_context(|| format!("creating {}", dir.display())),
+        }
+    }
+    anyhow::bail!("{}: no free run folder for `{name}`", parent.display())
 }
 
 /// A meter of the run: it sees every sample it cares for, in the order the supervisor takes
@@ -569,5 +586,17 @@ impl Meters {
         let f = self.tallies.entry(key).or_default();
         f.update(s);
         Some(f)
+    }
+}
+
+#[cfg(test)]
+mod folder_tests {
+    #[test]
+    fn two_runs_of_one_launch_in_one_second_get_two_folders() {
+        let parent = std::env::temp_dir().join(format!("qv-fresh-{}", std::process::id()));
+        let a = super::fresh_folder(&parent, "demo").unwrap();
+        let b = super::fresh_folder(&parent, "demo").unwrap();
+        assert_ne!(a, b);
+        let _ = std::fs::remove_dir_all(&parent);
     }
 }

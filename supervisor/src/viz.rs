@@ -55,6 +55,9 @@ impl Default for VizSettings {
     }
 }
 
+/// The most footholds drawn (each is a marker of every scene update).
+pub const MAX_FOOTHOLDS: usize = 1_000;
+
 impl VizSettings {
     /// The launch file's fields, named `visualization.*` in an error.
     pub fn check(&self) -> Result<(), config_io::Invalid> {
@@ -66,9 +69,24 @@ impl VizSettings {
                 format!("{} Hz: at most 1000 (the sim's tick rate)", self.rate_hz),
             ));
         }
-        check::non_negative("visualization.force_m_per_n", self.force_m_per_n)?;
-        check::non_negative("visualization.path_horizon_s", self.path_horizon_s)?;
-        check::positive("visualization.terrain_rate_hz", self.terrain_rate_hz)?;
+        check::within("visualization.force_m_per_n", self.force_m_per_n, 0.0, 1.0)?;
+        check::within(
+            "visualization.footholds",
+            self.footholds as f64,
+            0.0,
+            MAX_FOOTHOLDS as f64,
+        )?;
+        check::within(
+            "visualization.path_horizon_s",
+            self.path_horizon_s,
+            0.0,
+            60.0,
+        )?;
+        check::up_to(
+            "visualization.terrain_rate_hz",
+            self.terrain_rate_hz,
+            1000.0,
+        )?;
         Ok(())
     }
 }

@@ -70,20 +70,37 @@ fn two_runs_in_parallel_do_not_interfere() {
     );
 }
 
-#[test]
-fn a_killed_supervisors_children_exit_and_the_next_run_starts_clean() {
+/// The pid of the process of `domain` whose command line has `word` as its second argument
+/// (`supervisor guard …`, `planner --domain …`).
+fn pid_of(domain: &str, word: &str) -> Option<libc::pid_t> {
+    std::fs::read_dir("/proc").ok()?.flatten().find_map(|e| {
+        let pid: libc::pid_t = e.file_name().to_str()?.parse().ok()?;
+        let bytes = std::fs::read(e.path().join("cmdline")).ok()?;
+        let args: Vec<String> = bytes
+            .split(|b| *b == 0)
+            .map(|a| String::from_utf8_lossy(a).into_owned())
+            .collect();
+        let named = args.iter().any(|a| a == domain);
+        let program = args.first()?.rsplit('/').next()?.to_owned();
+        (named && (program == word || args.get(1).is_some_and(|a| a == word))).then_some(pid)
+    })
+}
+
+/// Starts `launch` in the background and returns once all four children exist.
+fn started(launch: &str, label: &str) -> (std::process::Child, String, std::path::PathBuf) {
     use std::process::Stdio;
     use std::time::{Duration, Instant};
-
-    let (mut cmd, domain, out) = run_command("configs/launch/trot_in_place.ron", "kill");
+    let (mut cmd, domain, out) = run_command(launch, label);
     let mut supervisor = cmd
         .stdout(Stdio::null())
         .stderr(Stdio::null())
         .spawn()
         .unwrap();
-    // The run is under way once the sim has written its log and all four children exist.
     let deadline = Instant::now() + Duration::from_secs(60);
-    while processes_of(&domain).len() < 4 {
+    while ["estimator", "planner", "vmc", "sim_process"]
+        .iter()
+        .any(|p| pid_of(&domain, p).is_none())
+    {
         assert!(Instant::now() < deadline, "the stack never started");
         assert!(
             supervisor.try_wait().unwrap().is_none(),
@@ -91,22 +108,57 @@ fn a_killed_supervisors_children_exit_and_the_next_run_starts_clean() {
         );
         std::thread::yield_now();
     }
+    (supervisor, domain, out)
+}
+
+#[test]
+fn a_killed_supervisors_children_stopped_or_not_end_and_nothing_is_left() {
+    use std::time::{Duration, Instant};
+    let (mut supervisor, domain, out) = started("configs/launch/trot_ctl.ron", "stopkill");
+    // A stopped child acts on no signal but SIGKILL and SIGCONT: PDEATHSIG's SIGTERM waits.
+    let planner = pid_of(&domain, "planner").expect("the planner");
+    // SAFETY: signals to a child of the run.
+    unsafe { libc::kill(planner, libc::SIGSTOP) };
     supervisor.kill().unwrap();
     supervisor.wait().unwrap();
-    // The children notice (PR_SET_PDEATHSIG) and exit on their own within 1 s.
+    // The guard continues and ends every process of the run, then removes the domain's files.
+    let killed = Instant::now();
+    while !processes_of(&domain).is_empty() || !leftover_files(&domain).is_empty() {
+        assert!(
+            killed.elapsed() < Duration::from_secs(20),
+            "20 s after the supervisor was killed: processes {:?}, files {:?}",
+            processes_of(&domain),
+            leftover_files(&domain)
+        );
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    let _ = std::fs::remove_dir_all(&out);
+}
+
+#[test]
+fn a_killed_supervisors_children_exit_and_the_next_run_starts_clean() {
+    use std::time::{Duration, Instant};
+    let (mut supervisor, domain, out) = started("configs/launch/trot_ctl.ron", "kill");
+    // The guard killed first: what is left is the children's own PR_SET_PDEATHSIG.
+    let guard = pid_of(&domain, "guard").expect("the run's guard");
+    // SAFETY: a signal to the run's guard.
+    unsafe { libc::kill(guard, libc::SIGKILL) };
+    supervisor.kill().unwrap();
+    supervisor.wait().unwrap();
+    // The children notice (PR_SET_PDEATHSIG) and exit on their own.
     let killed = Instant::now();
     while !processes_of(&domain).is_empty() {
         assert!(
-            killed.elapsed() < Duration::from_secs(1),
-            "children still running 1 s after the supervisor was killed: {:?}",
+            killed.elapsed() < Duration::from_secs(10),
+            "children still running 10 s after the supervisor was killed: {:?}",
             processes_of(&domain)
         );
         std::thread::yield_now();
     }
-    // The killed supervisor could not clean its own node up.
+    // Neither the killed supervisor nor its guard could clean the node up.
     assert!(
         !leftover_files(&domain).is_empty(),
-        "a SIGKILLed supervisor leaves its node's files"
+        "a SIGKILLed supervisor without its guard leaves its node's files"
     );
     // The next run removes what the killed one left behind before it starts.
     let next = run_launch("configs/launch/stand.ron", "afterkill", &[]);

@@ -18,4 +18,5 @@ mod results;
 mod supervisor;
 mod third_party;
 mod trot;
+mod trust;
 mod urdf;

@@ -20,6 +20,7 @@ fn run_once(args: &BenchLockstepArgs, in_process: bool, out: PathBuf) -> Result<
         in_process,
         foxglove: None,
         foxglove_wait: false,
+        check: false,
     });
     let summary = results::Summary::read(&out)
         .with_context(|| format!("the run wrote no summary ({code:?})"))?;

@@ -90,8 +90,17 @@ pub struct BenchArgs {
     /// Pings of the raw hop and ticks of the in-process pipeline.
     #[arg(long, default_value_t = 10_000)]
     pub samples: usize,
-    #[arg(long, default_value_t = 1000.0)]
+    /// Ping rate, Hz (at most 100 kHz).
+    #[arg(long, default_value_t = 1000.0, value_parser = rate_hz)]
     pub rate_hz: f64,
+}
+
+/// `--rate-hz`: a rate in (0, 100 000] Hz.
+fn rate_hz(text: &str) -> Result<f64, String> {
+    let r: f64 = text.parse().map_err(|e| format!("{e}"))?;
+    config_io::check::up_to("rate_hz", r, 1e5)
+        .map(|()| r)
+        .map_err(|i| i.reason)
 }
 
 #[derive(clap::Args, Debug)]

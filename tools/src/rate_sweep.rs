@@ -110,6 +110,7 @@ pub fn run(args: &RateSweepArgs) -> Result<()> {
             in_process: false,
             foxglove: None,
             foxglove_wait: false,
+            check: false,
         });
         let s = results::Summary::read(&out)
             .with_context(|| format!("the {rate:.0} Hz run wrote no summary"))?;

@@ -22,11 +22,12 @@ impl Validate for CruiseConfig {
         if !(0.0..=1.0).contains(&self.forward_mps) {
             return Err(Invalid::new("forward_mps", "must be in [0, 1] m/s"));
         }
-        check::finite("yaw_rate_rad_s", &[self.yaw_rate_rad_s])?;
-        check::positive("rate_hz", self.rate_hz)?;
-        check::positive("height_m", self.height_m)?;
-        check::positive("stance_s", self.stance_s)?;
-        check::positive("swing_s", self.swing_s)
+        check::within("yaw_rate_rad_s", self.yaw_rate_rad_s, -2.0, 2.0)?;
+        check::within("rate_hz", self.rate_hz, 0.1, 1000.0)?;
+        check::up_to("height_m", self.height_m, 2.0)?;
+        check::within("step_height_m", self.step_height_m, 0.0, 2.0)?;
+        check::up_to("stance_s", self.stance_s, 10.0)?;
+        check::up_to("swing_s", self.swing_s, 10.0)
     }
 }
 

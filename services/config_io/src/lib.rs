@@ -10,11 +10,12 @@ use serde::de::DeserializeOwned;
 /// Why a configuration file was refused.
 #[derive(Debug, thiserror::Error)]
 pub enum ConfigError {
-    #[error("{path}: cannot read the file: {source}")]
+    // The io error is in the message, not a `#[source]`: a chain printed with `{:#}` would
+    // tell it twice.
+    #[error("{path}: cannot read the file: {error}")]
     Read {
         path: PathBuf,
-        #[source]
-        source: std::io::Error,
+        error: std::io::Error,
     },
     #[error("{path}:{line}:{column}: {message}")]
     Parse {
@@ -53,13 +54,40 @@ pub trait Validate {
     fn validate(&self) -> Result<(), Invalid>;
 }
 
+/// The largest configuration file, bytes (the largest shipped is a few kB).
+pub const MAX_FILE_BYTES: u64 = 16 << 20;
+
 /// Reads, parses and validates the RON file at `path`.
 pub fn load<T: DeserializeOwned + Validate>(path: &Path) -> Result<T, ConfigError> {
-    let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Read {
+    let text = read_text(path).map_err(|error| ConfigError::Read {
         path: path.to_owned(),
-        source,
+        error,
     })?;
     parse(path, &text)
+}
+
+/// The text of the regular file at `path`, at most [`MAX_FILE_BYTES`]: a FIFO, a device or a
+/// folder given as a config is refused at once instead of blocking or filling the memory.
+pub fn read_text(path: &Path) -> std::io::Result<String> {
+    use std::io::{Error, ErrorKind, Read};
+    use std::os::unix::fs::OpenOptionsExt;
+    let file = std::fs::OpenOptions::new()
+        .read(true)
+        .custom_flags(libc::O_NONBLOCK)
+        .open(path)?;
+    let meta = file.metadata()?;
+    if !meta.is_file() {
+        return Err(Error::new(ErrorKind::InvalidInput, "not a regular file"));
+    }
+    if meta.len() > MAX_FILE_BYTES {
+        return Err(Error::new(
+            ErrorKind::InvalidInput,
+            format!("{} bytes: at most {MAX_FILE_BYTES}", meta.len()),
+        ));
+    }
+    let mut text = String::new();
+    file.take(MAX_FILE_BYTES).read_to_string(&mut text)?;
+    Ok(text)
 }
 
 /// Parses and validates RON `text` that came from `path` (named in errors).
@@ -85,12 +113,24 @@ pub fn parse<T: DeserializeOwned + Validate>(path: &Path, text: &str) -> Result<
 pub mod check {
     use super::Invalid;
 
+    /// A value as an error shows it: 1e300 as `1e300`, not three hundred digits.
+    pub fn shown(v: f64) -> String {
+        if v.is_finite() && v != 0.0 && !(1e-4..1e9).contains(&v.abs()) {
+            format!("{v:e}")
+        } else {
+            format!("{v}")
+        }
+    }
+
     /// `value` must be finite and > 0.
     pub fn positive(field: &str, value: f64) -> Result<(), Invalid> {
         if value.is_finite() && value > 0.0 {
             Ok(())
         } else {
-            Err(Invalid::new(field, format!("must be > 0, got {value}")))
+            Err(Invalid::new(
+                field,
+                format!("must be > 0, got {}", shown(value)),
+            ))
         }
     }
 
@@ -99,7 +139,39 @@ pub mod check {
         if value.is_finite() && value >= 0.0 {
             Ok(())
         } else {
-            Err(Invalid::new(field, format!("must be ≥ 0, got {value}")))
+            Err(Invalid::new(
+                field,
+                format!("must be ≥ 0, got {}", shown(value)),
+            ))
+        }
+    }
+
+    /// `value` must be finite and in `[lo, hi]`: the physical range of the field.
+    pub fn within(field: &str, value: f64, lo: f64, hi: f64) -> Result<(), Invalid> {
+        if value.is_finite() && (lo..=hi).contains(&value) {
+            Ok(())
+        } else {
+            Err(Invalid::new(
+                field,
+                format!(
+                    "must be in [{}, {}], got {}",
+                    shown(lo),
+                    shown(hi),
+                    shown(value)
+                ),
+            ))
+        }
+    }
+
+    /// `value` must be finite, > 0 and ≤ `hi`.
+    pub fn up_to(field: &str, value: f64, hi: f64) -> Result<(), Invalid> {
+        if value.is_finite() && value > 0.0 && value <= hi {
+            Ok(())
+        } else {
+            Err(Invalid::new(
+                field,
+                format!("must be > 0 and ≤ {}, got {}", shown(hi), shown(value)),
+            ))
         }
     }
 
@@ -107,7 +179,10 @@ pub mod check {
     pub fn finite(field: &str, values: &[f64]) -> Result<(), Invalid> {
         match values.iter().find(|v| !v.is_finite()) {
             None => Ok(()),
-            Some(v) => Err(Invalid::new(field, format!("must be finite, got {v}"))),
+            Some(v) => Err(Invalid::new(
+                field,
+                format!("must be finite, got {}", shown(*v)),
+            )),
         }
     }
 

@@ -89,8 +89,9 @@ impl EstimatorConfig {
 
 impl Validate for EstimatorConfig {
     fn validate(&self) -> Result<(), Invalid> {
-        check::non_negative("contact_off_n", self.contact_off_n)?;
-        check::positive("contact_on_n", self.contact_on_n)?;
+        // Ranges: a robot of up to a tonne (forces to 1e5 N), rates a sensor can report.
+        check::within("contact_off_n", self.contact_off_n, 0.0, 1e4)?;
+        check::up_to("contact_on_n", self.contact_on_n, 1e4)?;
         if self.contact_on_n < self.contact_off_n {
             return Err(Invalid::new(
                 "contact_on_n",
@@ -106,35 +107,45 @@ impl Validate for EstimatorConfig {
             ("kalman.kinematics_std_m", k.kinematics_std_m),
             ("kalman.foot_velocity_std_mps", k.foot_velocity_std_mps),
         ] {
-            check::positive(f, v)?;
+            check::up_to(f, v, 1e3)?;
         }
-        if k.touchdown_inflation.is_nan() || k.touchdown_inflation < 1.0 {
-            return Err(Invalid::new("kalman.touchdown_inflation", "must be ≥ 1"));
-        }
-        check::non_negative("kalman.touchdown_blend_s", k.touchdown_blend_s)?;
-        check::positive("kalman.slip_threshold_mps", k.slip_threshold_mps)?;
-        if k.slip_inflation.is_nan() || k.slip_inflation < 1.0 {
-            return Err(Invalid::new("kalman.slip_inflation", "must be ≥ 1"));
-        }
+        check::within(
+            "kalman.touchdown_inflation",
+            k.touchdown_inflation,
+            1.0,
+            1e6,
+        )?;
+        check::within("kalman.touchdown_blend_s", k.touchdown_blend_s, 0.0, 10.0)?;
+        check::up_to("kalman.slip_threshold_mps", k.slip_threshold_mps, 100.0)?;
+        check::within("kalman.slip_inflation", k.slip_inflation, 1.0, 1e6)?;
         let l = &self.limits;
-        for (f, v) in [
-            ("limits.joint_position_rad", l.joint_position_rad),
-            ("limits.joint_velocity_rad_s", l.joint_velocity_rad_s),
-            ("limits.gyro_rad_s", l.gyro_rad_s),
-            ("limits.accel_mps2", l.accel_mps2),
-            ("limits.foot_force_n", l.foot_force_n),
+        for (f, v, hi) in [
+            ("limits.joint_position_rad", l.joint_position_rad, 1e3),
+            ("limits.joint_velocity_rad_s", l.joint_velocity_rad_s, 1e4),
+            ("limits.gyro_rad_s", l.gyro_rad_s, 1e4),
+            ("limits.accel_mps2", l.accel_mps2, 1e4),
+            ("limits.foot_force_n", l.foot_force_n, 1e5),
             (
                 "limits.quaternion_norm_tolerance",
                 l.quaternion_norm_tolerance,
+                1.0,
             ),
         ] {
-            check::positive(f, v)?;
+            check::up_to(f, v, hi)?;
         }
-        check::positive("missing_after_periods", self.missing_after_periods)?;
-        check::non_negative("foot_compression_m", self.foot_compression_m)?;
-        check::positive(
+        // A minute of sensor periods at 1 kHz: a longer silence is a dead sim, not a gap.
+        check::up_to("missing_after_periods", self.missing_after_periods, 6e4)?;
+        check::within(
+            "max_consecutive_predictions",
+            self.max_consecutive_predictions as f64,
+            0.0,
+            6e4,
+        )?;
+        check::within("foot_compression_m", self.foot_compression_m, 0.0, 0.1)?;
+        check::up_to(
             "standby_resync_after_periods",
             self.standby_resync_after_periods,
+            6e4,
         )
     }
 }

@@ -139,57 +139,90 @@ impl PlannerConfig {
     }
 }
 
+/// The fastest plan rate: the sim's tick rate (a plan per tick).
+pub const MAX_RATE_HZ: f64 = 1_000.0;
+/// The slowest: a plan every 10 s outlives any gait cycle.
+pub const MIN_RATE_HZ: f64 = 0.1;
+/// The highest trunk a legged robot of this stack stands at, m (the A1's is 0.3).
+pub const MAX_HEIGHT_M: f64 = 2.0;
+/// The fastest a plan may ask for, m/s (the fastest quadrupeds run at ~4).
+pub const MAX_SPEED_MPS: f64 = 20.0;
+/// The longest stance or swing phase, s.
+pub const MAX_PHASE_S: f64 = 10.0;
+
 impl Validate for PlannerConfig {
     fn validate(&self) -> Result<(), Invalid> {
-        check::positive("rate_hz", self.rate_hz)?;
-        check::positive("valid_for_s", self.valid_for_s)?;
-        check::positive("height_m", self.height_m)?;
-        check::non_negative("step_height_m", self.step_height_m)?;
-        check::positive("stance_s", self.stance_s)?;
-        check::positive("swing_s", self.swing_s)?;
+        check::within("rate_hz", self.rate_hz, MIN_RATE_HZ, MAX_RATE_HZ)?;
+        check::up_to("valid_for_s", self.valid_for_s, 60.0)?;
+        check::up_to("height_m", self.height_m, MAX_HEIGHT_M)?;
+        check::within("step_height_m", self.step_height_m, 0.0, MAX_HEIGHT_M)?;
+        check::up_to("stance_s", self.stance_s, MAX_PHASE_S)?;
+        check::up_to("swing_s", self.swing_s, MAX_PHASE_S)?;
         let mut last = 0.0;
         for (i, g) in self.gait_by_speed.iter().enumerate() {
-            if !(g.speed_mps.is_finite() && g.speed_mps > last) {
+            check::up_to(
+                &format!("gait_by_speed[{i}].speed_mps"),
+                g.speed_mps,
+                MAX_SPEED_MPS,
+            )?;
+            if g.speed_mps <= last {
                 return Err(Invalid::new(
                     format!("gait_by_speed[{i}].speed_mps"),
                     format!("{}: speeds must rise from above 0", g.speed_mps),
                 ));
             }
-            check::positive(&format!("gait_by_speed[{i}].stance_s"), g.stance_s)?;
-            check::positive(&format!("gait_by_speed[{i}].swing_s"), g.swing_s)?;
-            check::non_negative(
+            check::up_to(
+                &format!("gait_by_speed[{i}].stance_s"),
+                g.stance_s,
+                MAX_PHASE_S,
+            )?;
+            check::up_to(
+                &format!("gait_by_speed[{i}].swing_s"),
+                g.swing_s,
+                MAX_PHASE_S,
+            )?;
+            check::within(
                 &format!("gait_by_speed[{i}].step_height_m"),
                 g.step_height_m,
+                0.0,
+                MAX_HEIGHT_M,
             )?;
             last = g.speed_mps;
         }
         if let Some(f) = self.gait_speed_cutoff_hz {
-            check::positive("gait_speed_cutoff_hz", f)?;
+            check::up_to("gait_speed_cutoff_hz", f, MAX_RATE_HZ)?;
         }
-        check::non_negative("k_sp", self.k_sp)?;
-        check::non_negative("k_sw_mps", self.k_sw_mps)?;
-        for (f, v) in [("k_fx", self.k_fx), ("k_fy", self.k_fy)] {
-            if !(0.0..=1.0).contains(&v) {
-                return Err(Invalid::new(f, format!("must be within 0…1, got {v}")));
-            }
-        }
+        check::within("k_sp", self.k_sp, 0.0, 100.0)?;
+        check::within("k_sw_mps", self.k_sw_mps, 0.0, MAX_SPEED_MPS)?;
+        check::within("k_fx", self.k_fx, 0.0, 1.0)?;
+        check::within("k_fy", self.k_fy, 0.0, 1.0)?;
         let v = &self.velocity;
-        check::positive("velocity.k_tci", v.k_tci)?;
-        check::positive("velocity.k_r", v.k_r)?;
-        check::positive("velocity.k_x", v.k_x)?;
-        check::positive("velocity.v_max_mps", v.v_max_mps)?;
-        check::positive("velocity.tci_area_m[0]", v.tci_area_m[0])?;
-        check::positive("velocity.tci_area_m[1]", v.tci_area_m[1])?;
-        check::non_negative("tracking.k_position_per_s", self.tracking.k_position_per_s)?;
-        check::non_negative(
+        check::up_to("velocity.k_tci", v.k_tci, 1e3)?;
+        check::up_to("velocity.k_r", v.k_r, 1e3)?;
+        check::up_to("velocity.k_x", v.k_x, 1e3)?;
+        check::up_to("velocity.v_max_mps", v.v_max_mps, MAX_SPEED_MPS)?;
+        check::up_to("velocity.tci_area_m[0]", v.tci_area_m[0], 10.0)?;
+        check::up_to("velocity.tci_area_m[1]", v.tci_area_m[1], 10.0)?;
+        let t = &self.tracking;
+        check::within("tracking.k_position_per_s", t.k_position_per_s, 0.0, 100.0)?;
+        check::within(
             "tracking.max_correction_mps",
-            self.tracking.max_correction_mps,
+            t.max_correction_mps,
+            0.0,
+            MAX_SPEED_MPS,
         )?;
-        check::non_negative(
+        check::within(
             "tracking.k_integral_per_s2",
-            self.tracking.k_integral_per_s2,
+            t.k_integral_per_s2,
+            0.0,
+            100.0,
         )?;
-        check::non_negative("tracking.max_integral_mps", self.tracking.max_integral_mps)
+        check::within(
+            "tracking.max_integral_mps",
+            t.max_integral_mps,
+            0.0,
+            MAX_SPEED_MPS,
+        )
     }
 }
 

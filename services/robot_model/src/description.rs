@@ -247,16 +247,53 @@ impl RobotDescription {
     }
 }
 
+/// The physical ranges of a robot file: a legged robot from a gram-link toy to a tonne.
+mod ranges {
+    /// Lightest link, kg (a link of zero mass makes a singular body).
+    pub const MIN_LINK_KG: f64 = 1e-3;
+    pub const MAX_LINK_KG: f64 = 1e3;
+    /// Smallest principal inertia, kg·m² (a 1 g point 1 cm off its axis).
+    pub const MIN_INERTIA_KGM2: f64 = 1e-7;
+    pub const MAX_INERTIA_KGM2: f64 = 1e3;
+    /// Shortest link or body size, m.
+    pub const MIN_LENGTH_M: f64 = 1e-3;
+    /// Longest leg segment, body size or offset, m.
+    pub const MAX_LENGTH_M: f64 = 5.0;
+    pub const MAX_TORQUE_NM: f64 = 1e4;
+    pub const MAX_SPEED_RAD_S: f64 = 1e3;
+    /// Joint limits within one turn either way, rad.
+    pub const MAX_ANGLE_RAD: f64 = std::f64::consts::TAU;
+    /// Coulomb friction coefficient (rubber on concrete ~1).
+    pub const MAX_FRICTION: f64 = 10.0;
+}
+
 fn link(name: &str, l: &LinkInertia) -> Result<(), Invalid> {
-    check::positive(&format!("{name}.mass_kg"), l.mass_kg)?;
+    use ranges::*;
+    check::within(
+        &format!("{name}.mass_kg"),
+        l.mass_kg,
+        MIN_LINK_KG,
+        MAX_LINK_KG,
+    )?;
     for (i, v) in l.inertia_diag_kgm2.iter().enumerate() {
-        check::positive(&format!("{name}.inertia_diag_kgm2[{i}]"), *v)?;
+        let f = format!("{name}.inertia_diag_kgm2[{i}]");
+        check::within(&f, *v, MIN_INERTIA_KGM2, MAX_INERTIA_KGM2)?;
     }
-    check::finite(&format!("{name}.com_m"), &l.com_m)
+    for (i, v) in l.com_m.iter().enumerate() {
+        check::within(
+            &format!("{name}.com_m[{i}]"),
+            *v,
+            -MAX_LENGTH_M,
+            MAX_LENGTH_M,
+        )?;
+    }
+    Ok(())
 }
 
 impl Validate for RobotDescription {
     fn validate(&self) -> Result<(), Invalid> {
+        use ranges::*;
+        let length = |f: &str, v: f64| check::within(f, v, MIN_LENGTH_M, MAX_LENGTH_M);
         let t = &self.trunk;
         link(
             "trunk",
@@ -268,30 +305,40 @@ impl Validate for RobotDescription {
         )?;
         if let Some(v) = &self.visual {
             for (i, x) in v.trunk_size_m.iter().enumerate() {
-                check::positive(&format!("visual.trunk_size_m[{i}]"), *x)?;
+                length(&format!("visual.trunk_size_m[{i}]"), *x)?;
             }
-            check::positive("visual.hip_motor_radius_m", v.hip_motor_radius_m)?;
-            check::positive("visual.hip_motor_length_m", v.hip_motor_length_m)?;
+            length("visual.hip_motor_radius_m", v.hip_motor_radius_m)?;
+            length("visual.hip_motor_length_m", v.hip_motor_length_m)?;
         }
         for (i, v) in t.half_extents_m.iter().enumerate() {
-            check::positive(&format!("trunk.half_extents_m[{i}]"), *v)?;
+            length(&format!("trunk.half_extents_m[{i}]"), *v)?;
         }
         link("hip", &self.hip)?;
         link("thigh", &self.thigh)?;
         link("calf", &self.calf)?;
         let g = &self.legs;
-        check::finite("legs.hip_offset_m", &g.hip_offset_m)?;
-        check::non_negative("legs.thigh_offset_m", g.thigh_offset_m)?;
-        check::positive("legs.thigh_length_m", g.thigh_length_m)?;
-        check::positive("legs.calf_length_m", g.calf_length_m)?;
-        check::positive("legs.foot_radius_m", g.foot_radius_m)?;
+        for (i, v) in g.hip_offset_m.iter().enumerate() {
+            let f = format!("legs.hip_offset_m[{i}]");
+            check::within(&f, *v, -MAX_LENGTH_M, MAX_LENGTH_M)?;
+        }
+        check::within("legs.thigh_offset_m", g.thigh_offset_m, 0.0, MAX_LENGTH_M)?;
+        length("legs.thigh_length_m", g.thigh_length_m)?;
+        length("legs.calf_length_m", g.calf_length_m)?;
+        length("legs.foot_radius_m", g.foot_radius_m)?;
         let j = &self.joints;
         for (k, joint) in ["hip_roll", "hip_pitch", "knee"].iter().enumerate() {
             let l = j.of(k);
-            check::positive(&format!("joints.{joint}.torque_nm"), l.torque_nm)?;
-            check::positive(&format!("joints.{joint}.speed_rad_s"), l.speed_rad_s)?;
+            check::up_to(
+                &format!("joints.{joint}.torque_nm"),
+                l.torque_nm,
+                MAX_TORQUE_NM,
+            )?;
+            let f = format!("joints.{joint}.speed_rad_s");
+            check::up_to(&f, l.speed_rad_s, MAX_SPEED_RAD_S)?;
             let name = &format!("joints.{joint}.range_rad");
             let (lo, hi) = l.range_rad;
+            check::within(name, lo, -MAX_ANGLE_RAD, MAX_ANGLE_RAD)?;
+            check::within(name, hi, -MAX_ANGLE_RAD, MAX_ANGLE_RAD)?;
             check::range(name, lo, hi)?;
             let q = self.home.q_rad[k];
             if !(lo..=hi).contains(&q) {
@@ -301,8 +348,12 @@ impl Validate for RobotDescription {
                 ));
             }
         }
-        check::positive("home.trunk_height_m", self.home.trunk_height_m)?;
-        check::non_negative("foot_friction", self.foot_friction)
+        check::up_to(
+            "home.trunk_height_m",
+            self.home.trunk_height_m,
+            MAX_LENGTH_M,
+        )?;
+        check::within("foot_friction", self.foot_friction, 0.0, MAX_FRICTION)
     }
 }
 

@@ -47,6 +47,23 @@ impl ConfigFacts {
     }
 }
 
+impl ConfigFacts {
+    /// Every fact in its physical range (a process's check is not trusted to have bounded
+    /// them): Ok, or the fact and why.
+    pub fn validate(&self) -> Result<(), config_io::Invalid> {
+        use config_io::check::{up_to, within};
+        if let Some(p) = &self.planner {
+            // A plan every tick of a 100 kHz sim to one every 10 s.
+            within("planner.period_s", p.period_s, 1e-5, 10.0)?;
+            up_to("planner.gait_cycle_s", p.gait_cycle_s, 20.0)?;
+            if let Some(v) = p.speed_limit_mps {
+                up_to("planner.speed_limit_mps", v, 20.0)?;
+            }
+        }
+        Ok(())
+    }
+}
+
 /// The planner's timing: its plan period and its gait cycle (stance + swing), s.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct PlannerFacts {

@@ -173,11 +173,46 @@ impl Domain {
         std::path::Path::new("/dev/shm").join(format!("{}owner", self.names.file_prefix()))
     }
 
-    /// Marks this process (the supervisor) as the domain's owner until [`Domain::release`].
+    /// Marks this process (the supervisor) as the domain's owner until [`Domain::release`]: the
+    /// owner file is made anew (never through a link, owner-only). A domain whose owner is
+    /// alive is refused: another run is going on in it.
     pub fn claim(&self) -> Result<()> {
+        use std::io::Write;
+        use std::os::unix::fs::OpenOptionsExt;
         let path = self.owner_file();
-        std::fs::write(&path, std::process::id().to_string())
-            .with_context(|| format!("writing {}", path.display()))
+        for _ in 0..2 {
+            let made = std::fs::OpenOptions::new()
+                .write(true)
+                .create_new(true)
+                .mode(0o600)
+                .custom_flags(libc::O_NOFOLLOW)
+                .open(&path);
+            match made {
+                Ok(mut f) => {
+                    return f
+                        .write_all(std::process::id().to_string().as_bytes())
+                        .with_context(|| format!("writing {}", path.display()));
+                }
+                Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => {
+                    if let Some(pid) = self.in_use_by() {
+                        anyhow::bail!(
+                            "domain `{}` is in use: the supervisor {pid} runs in it (another --domain, or stop that run first)",
+                            self.names.domain()
+                        );
+                    }
+                    // An owner that died, or a file that names none: an abandoned domain.
+                    std::fs::remove_file(&path)
+                        .with_context(|| format!("removing the stale {}", path.display()))?;
+                }
+                Err(e) => return Err(e).with_context(|| format!("creating {}", path.display())),
+            }
+        }
+        anyhow::bail!("{}: another process keeps making it", path.display())
+    }
+
+    /// The supervisor running in this domain now, if one is.
+    pub fn in_use_by(&self) -> Option<libc::pid_t> {
+        self.owner().filter(|_| !self.owner_is_dead())
     }
 
     /// Gives the domain up (its last step, after the clean-up).
@@ -185,17 +220,70 @@ impl Domain {
         let _ = std::fs::remove_file(self.owner_file());
     }
 
-    /// Whether the domain was claimed by a process that no longer exists.
+    /// The pid the owner file names (read without following a link, without blocking on a
+    /// FIFO, at most a few bytes).
+    fn owner(&self) -> Option<libc::pid_t> {
+        read_small(&self.owner_file())?.trim().parse().ok()
+    }
+
+    /// Whether the domain was claimed by a process that no longer exists, or its owner file
+    /// names none (a domain's files without a readable owner are what a dead run left: a
+    /// supervisor claims its domain before it makes any file of it).
     fn owner_is_dead(&self) -> bool {
-        let Some(pid) = std::fs::read_to_string(self.owner_file())
-            .ok()
-            .and_then(|s| s.trim().parse::<libc::pid_t>().ok())
-        else {
-            return false;
+        let Some(pid) = self.owner() else {
+            return true;
         };
         // SAFETY: signal 0 only checks whether the process exists.
-        (unsafe { libc::kill(pid, 0) } != 0)
-            && std::io::Error::last_os_error().raw_os_error() == Some(libc::ESRCH)
+        pid <= 0
+            || ((unsafe { libc::kill(pid, 0) } != 0)
+                && std::io::Error::last_os_error().raw_os_error() == Some(libc::ESRCH))
+    }
+
+    /// Makes the domain's global management segment owner-only. iceoryx2 creates it readable
+    /// and writable by every user (a stranger who wrote 16 bytes into it broke every later
+    /// node creation of the run); the run's processes are all of this user. Refused when the
+    /// file is another user's.
+    pub fn restrict_global_segment(&self) -> Result<()> {
+        for f in self.leftover_files() {
+            let is_global = f
+                .file_name()
+                .and_then(|n| n.to_str())
+                .is_some_and(|n| n.ends_with(".global_mgmt"));
+            if !is_global {
+                continue;
+            }
+            let c = std::ffi::CString::new(f.as_os_str().as_encoded_bytes())?;
+            // SAFETY: open/fstat/fchmod/close on a path we own the string of; O_NOFOLLOW and
+            // O_NONBLOCK: never through a link, never blocked by a FIFO planted there.
+            unsafe {
+                let fd = libc::open(
+                    c.as_ptr(),
+                    libc::O_RDONLY | libc::O_NOFOLLOW | libc::O_NONBLOCK,
+                );
+                if fd < 0 {
+                    return Err(std::io::Error::last_os_error())
+                        .with_context(|| format!("opening {}", f.display()));
+                }
+                let mut st: libc::stat = std::mem::zeroed();
+                let ok = libc::fstat(fd, &mut st) == 0;
+                let mine = ok
+                    && st.st_uid == libc::geteuid()
+                    && (st.st_mode & libc::S_IFMT) == libc::S_IFREG;
+                let chmod = mine && libc::fchmod(fd, 0o600) == 0;
+                libc::close(fd);
+                if !mine {
+                    anyhow::bail!(
+                        "{} is not this user's own file: refused (another user made it)",
+                        f.display()
+                    );
+                }
+                if !chmod {
+                    return Err(std::io::Error::last_os_error())
+                        .with_context(|| format!("making {} owner-only", f.display()));
+                }
+            }
+        }
+        Ok(())
     }
 
     /// Removes everything an abandoned domain left: its dead nodes' resources, its global
@@ -216,17 +304,51 @@ impl Domain {
     }
 }
 
+/// How deep a scan of /dev/shm or iceoryx2's folder goes (iceoryx2 nests two levels).
+const SCAN_DEPTH: usize = 4;
+
 fn collect_with_prefix(dir: &std::path::Path, prefix: &str, out: &mut Vec<std::path::PathBuf>) {
+    collect_below(dir, prefix, out, SCAN_DEPTH);
+}
+
+/// Files and folders named `prefix…` under `dir`, `depth` levels down at most. Links are never
+/// followed (any user can make a loop of them under /dev/shm).
+fn collect_below(
+    dir: &std::path::Path,
+    prefix: &str,
+    out: &mut Vec<std::path::PathBuf>,
+    depth: usize,
+) {
     let Ok(entries) = std::fs::read_dir(dir) else {
         return;
     };
     for entry in entries.flatten() {
-        let path = entry.path();
         let name = entry.file_name().to_string_lossy().into_owned();
-        if name.starts_with(prefix) {
-            out.push(path);
-        } else if path.is_dir() {
-            collect_with_prefix(&path, prefix, out);
+        let Ok(kind) = entry.file_type() else {
+            continue;
+        };
+        if name.starts_with(prefix) && !kind.is_symlink() {
+            out.push(entry.path());
+        } else if kind.is_dir() && depth > 1 {
+            collect_below(&entry.path(), prefix, out, depth - 1);
         }
     }
+}
+
+/// The text of a small regular file: read without following a link and without blocking (a
+/// FIFO is no file), at most 64 bytes.
+fn read_small(path: &std::path::Path) -> Option<String> {
+    use std::io::Read;
+    use std::os::unix::fs::OpenOptionsExt;
+    let f = std::fs::OpenOptions::new()
+        .read(true)
+        .custom_flags(libc::O_NOFOLLOW | libc::O_NONBLOCK)
+        .open(path)
+        .ok()?;
+    if !f.metadata().ok()?.is_file() {
+        return None;
+    }
+    let mut text = String::new();
+    f.take(64).read_to_string(&mut text).ok()?;
+    Some(text)
 }

@@ -273,32 +273,87 @@ impl Scenario {
     }
 }
 
+/// The physical ranges of a scenario.
+pub mod ranges {
+    /// The longest scenario, s (a day).
+    pub const MAX_DURATION_S: f64 = 86_400.0;
+    /// The finest sim period, s (100 kHz).
+    pub const MIN_DT_S: f64 = 1e-5;
+    /// The coarsest, s: a legged robot's contacts need at least 100 Hz.
+    pub const MAX_DT_S: f64 = 0.01;
+    /// The most substeps of one tick.
+    pub const MAX_SUBSTEPS: usize = 1_000;
+    /// The farthest any point of the world is from the origin, m.
+    pub const MAX_WORLD_M: f64 = 1e4;
+    /// The longest path, m: it is sampled every centimetre.
+    pub const MAX_PATH_M: f64 = 1e4;
+    /// The fastest commanded speed, m/s, or turn, rad/s.
+    pub const MAX_SPEED: f64 = 20.0;
+    /// The largest push, N.
+    pub const MAX_PUSH_N: f64 = 1e5;
+    /// The largest noise or bias of a sensor, in its unit.
+    pub const MAX_SENSOR_ERROR: f64 = 1e3;
+}
+
+/// An upper bound of the length of `curve`, m (the path is sampled every centimetre).
+fn path_length_bound_m(curve: &Curve) -> f64 {
+    let dist = |a: [f64; 2], b: [f64; 2]| ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2)).sqrt();
+    match curve {
+        Curve::Line { from_m, to_m } => dist(*from_m, *to_m),
+        Curve::Arc {
+            radius_m,
+            start_angle_rad,
+            end_angle_rad,
+            ..
+        } => radius_m * (end_angle_rad - start_angle_rad).abs(),
+        // Each wavelength climbs and falls the amplitude twice.
+        Curve::Sine {
+            origin_m,
+            amplitude_m,
+            wavelength_m,
+            x_end_m,
+        } => (x_end_m - origin_m[0]).abs() * (1.0 + 4.0 * amplitude_m.abs() / wavelength_m),
+        Curve::Waypoints(w) => w.windows(2).map(|p| dist(p[0], p[1])).sum(),
+    }
+}
+
 impl Validate for Scenario {
     fn validate(&self) -> Result<(), Invalid> {
-        check::positive("duration_s", self.duration_s)?;
+        use ranges::*;
+        let time = |f: &str, v: f64| check::within(f, v, 0.0, MAX_DURATION_S);
+        let world = |f: &str, v: &[f64]| {
+            for (i, x) in v.iter().enumerate() {
+                check::within(&format!("{f}[{i}]"), *x, -MAX_WORLD_M, MAX_WORLD_M)?;
+            }
+            Ok::<(), Invalid>(())
+        };
+        check::up_to("duration_s", self.duration_s, MAX_DURATION_S)?;
         let s = &self.sim;
-        check::positive("sim.dt_s", s.dt_s)?;
-        if s.dt_s > 0.01 {
-            return Err(Invalid::new(
+        check::up_to("sim.dt_s", s.dt_s, MAX_DT_S).map_err(|_| {
+            Invalid::new(
                 "sim.dt_s",
                 format!(
-                    "{} s is too coarse for a legged robot (at most 0.01)",
+                    "{} s: must be > 0 and at most {MAX_DT_S} (coarser is too coarse for a legged robot)",
                     s.dt_s
                 ),
-            ));
-        }
-        if s.substeps == 0 {
-            return Err(Invalid::new("sim.substeps", "must be ≥ 1"));
-        }
-        check::positive("sim.contact_frequency_hz", s.contact_frequency_hz)?;
-        check::positive("sim.watchdog_s", s.watchdog_s)?;
-        check::non_negative("sim.watchdog_damping_nms_rad", s.watchdog_damping_nms_rad)?;
-        check::positive("sim.patch_rate_hz", s.patch_rate_hz)?;
-        check::positive("sim.patch_cell_m", s.patch_cell_m)?;
-        check::non_negative("ground_friction", self.ground_friction)?;
-        check::non_negative("settle_s", self.settle_s)?;
+            )
+        })?;
+        check::within("sim.dt_s", s.dt_s, MIN_DT_S, MAX_DT_S)?;
+        check::within("sim.substeps", s.substeps as f64, 1.0, MAX_SUBSTEPS as f64)?;
+        check::up_to("sim.contact_frequency_hz", s.contact_frequency_hz, 1e5)?;
+        check::up_to("sim.watchdog_s", s.watchdog_s, 60.0)?;
+        check::within(
+            "sim.watchdog_damping_nms_rad",
+            s.watchdog_damping_nms_rad,
+            0.0,
+            1e4,
+        )?;
+        check::up_to("sim.patch_rate_hz", s.patch_rate_hz, 1.0 / s.dt_s)?;
+        check::within("sim.patch_cell_m", s.patch_cell_m, 1e-3, 10.0)?;
+        check::within("ground_friction", self.ground_friction, 0.0, 10.0)?;
+        time("settle_s", self.settle_s)?;
         if let Some(m) = self.measure_from_s {
-            check::non_negative("measure_from_s", m)?;
+            time("measure_from_s", m)?;
         }
         match &self.terrain {
             Terrain::Flat => {}
@@ -306,9 +361,10 @@ impl Validate for Scenario {
                 start_x_m,
                 segments,
             } => {
-                check::finite("terrain.start_x_m", &[*start_x_m])?;
+                world("terrain.start_x_m", &[*start_x_m])?;
                 for (i, seg) in segments.iter().enumerate() {
-                    check::positive(&format!("terrain.segments[{i}].length_m"), seg.length_m)?;
+                    let f = format!("terrain.segments[{i}].length_m");
+                    check::up_to(&f, seg.length_m, MAX_WORLD_M)?;
                     if !(seg.angle_rad.is_finite() && seg.angle_rad.abs() < 1.0) {
                         return Err(Invalid::new(
                             format!("terrain.segments[{i}].angle_rad"),
@@ -323,10 +379,10 @@ impl Validate for Scenario {
                 size_m,
                 flat_radius_m,
             } => {
-                check::non_negative("terrain.amplitude_m", *amplitude_m)?;
-                check::positive("terrain.cell_m", *cell_m)?;
-                check::positive("terrain.size_m", *size_m)?;
-                check::non_negative("terrain.flat_radius_m", *flat_radius_m)?;
+                check::within("terrain.amplitude_m", *amplitude_m, 0.0, 10.0)?;
+                check::within("terrain.cell_m", *cell_m, 1e-3, 100.0)?;
+                check::up_to("terrain.size_m", *size_m, MAX_WORLD_M)?;
+                check::within("terrain.flat_radius_m", *flat_radius_m, 0.0, MAX_WORLD_M)?;
                 if size_m / cell_m > 2000.0 {
                     return Err(Invalid::new(
                         "terrain.cell_m",
@@ -336,15 +392,25 @@ impl Validate for Scenario {
             }
             Terrain::Steps { boxes } => {
                 for (i, b) in boxes.iter().enumerate() {
-                    check::finite(&format!("terrain.boxes[{i}].center_m"), &b.center_m)?;
-                    check::positive(&format!("terrain.boxes[{i}].size_m[0]"), b.size_m[0])?;
-                    check::positive(&format!("terrain.boxes[{i}].size_m[1]"), b.size_m[1])?;
-                    check::positive(&format!("terrain.boxes[{i}].height_m"), b.height_m)?;
+                    world(&format!("terrain.boxes[{i}].center_m"), &b.center_m)?;
+                    for k in 0..2 {
+                        let f = format!("terrain.boxes[{i}].size_m[{k}]");
+                        check::up_to(&f, b.size_m[k], MAX_WORLD_M)?;
+                    }
+                    check::up_to(&format!("terrain.boxes[{i}].height_m"), b.height_m, 100.0)?;
                 }
             }
         }
-        check::finite("initial.xy_m", &self.initial.xy_m)?;
-        check::non_negative("initial.clearance_m", self.initial.clearance_m)?;
+        world("initial.xy_m", &self.initial.xy_m)?;
+        check::within("initial.yaw_rad", self.initial.yaw_rad, -100.0, 100.0)?;
+        // A drop of a metre is a fall, not a start.
+        check::within("initial.clearance_m", self.initial.clearance_m, 0.0, 1.0)?;
+        if let Some(q) = &self.initial.q_rad {
+            for (i, v) in q.iter().enumerate() {
+                let f = format!("initial.q_rad[{i}]");
+                check::within(&f, *v, -std::f64::consts::TAU, std::f64::consts::TAU)?;
+            }
+        }
         let n = &self.sensors;
         for (f, v) in [
             ("sensors.joint_position_std_rad", n.joint_position_std_rad),
@@ -357,32 +423,86 @@ impl Validate for Scenario {
             ("sensors.orientation_std_rad", n.orientation_std_rad),
             ("sensors.foot_force_std_n", n.foot_force_std_n),
         ] {
-            check::non_negative(f, v)?;
+            check::within(f, v, 0.0, MAX_SENSOR_ERROR)?;
+        }
+        for (f, bias) in [
+            ("sensors.gyro_bias_rad_s", n.gyro_bias_rad_s),
+            ("sensors.accel_bias_mps2", n.accel_bias_mps2),
+        ] {
+            for (i, v) in bias.iter().enumerate() {
+                let f = format!("{f}[{i}]");
+                check::within(&f, *v, -MAX_SENSOR_ERROR, MAX_SENSOR_ERROR)?;
+            }
         }
         for (i, p) in self.disturbances.iter().enumerate() {
-            check::non_negative(&format!("disturbances[{i}].at_s"), p.at_s)?;
-            check::positive(&format!("disturbances[{i}].duration_s"), p.duration_s)?;
-            check::finite(&format!("disturbances[{i}].force_n"), &p.force_n)?;
-            check::finite(&format!("disturbances[{i}].point_m"), &p.point_m)?;
+            time(&format!("disturbances[{i}].at_s"), p.at_s)?;
+            check::up_to(&format!("disturbances[{i}].duration_s"), p.duration_s, 1e3)?;
+            for k in 0..3 {
+                let f = format!("disturbances[{i}].force_n[{k}]");
+                check::within(&f, p.force_n[k], -MAX_PUSH_N, MAX_PUSH_N)?;
+                let f = format!("disturbances[{i}].point_m[{k}]");
+                check::within(&f, p.point_m[k], -10.0, 10.0)?;
+            }
         }
         if let Some(p) = &self.path {
-            check::non_negative("path.start_s", p.start_s)?;
-            check::positive("path.speed_mps", p.speed_mps)?;
+            time("path.start_s", p.start_s)?;
+            check::up_to("path.speed_mps", p.speed_mps, MAX_SPEED)?;
             match &p.curve {
-                Curve::Arc { radius_m, .. } => check::positive("path.curve.radius_m", *radius_m)?,
-                Curve::Sine { wavelength_m, .. } => {
-                    check::positive("path.curve.wavelength_m", *wavelength_m)?
+                Curve::Line { from_m, to_m } => {
+                    world("path.curve.from_m", from_m)?;
+                    world("path.curve.to_m", to_m)?;
                 }
-                Curve::Waypoints(w) if w.len() < 2 => {
-                    return Err(Invalid::new("path.curve", "needs at least two waypoints"));
+                Curve::Arc {
+                    center_m,
+                    radius_m,
+                    start_angle_rad,
+                    end_angle_rad,
+                } => {
+                    world("path.curve.center_m", center_m)?;
+                    check::up_to("path.curve.radius_m", *radius_m, MAX_WORLD_M)?;
+                    check::within(
+                        "path.curve.start_angle_rad",
+                        *start_angle_rad,
+                        -100.0,
+                        100.0,
+                    )?;
+                    check::within("path.curve.end_angle_rad", *end_angle_rad, -100.0, 100.0)?;
                 }
-                _ => {}
+                Curve::Sine {
+                    origin_m,
+                    amplitude_m,
+                    wavelength_m,
+                    x_end_m,
+                } => {
+                    world("path.curve.origin_m", origin_m)?;
+                    let a = *amplitude_m;
+                    check::within("path.curve.amplitude_m", a, -MAX_WORLD_M, MAX_WORLD_M)?;
+                    check::within("path.curve.wavelength_m", *wavelength_m, 0.01, MAX_WORLD_M)?;
+                    world("path.curve.x_end_m", &[*x_end_m])?;
+                }
+                Curve::Waypoints(w) => {
+                    if w.len() < 2 {
+                        return Err(Invalid::new("path.curve", "needs at least two waypoints"));
+                    }
+                    for (i, p) in w.iter().enumerate() {
+                        world(&format!("path.curve[{i}]"), p)?;
+                    }
+                }
+            }
+            let length = path_length_bound_m(&p.curve);
+            if length > MAX_PATH_M {
+                return Err(Invalid::new(
+                    "path.curve",
+                    format!(
+                        "up to {length:.0} m long: at most {MAX_PATH_M} m (it is sampled every centimetre)"
+                    ),
+                ));
             }
         }
         let mut last = f64::NEG_INFINITY;
         for (i, c) in self.commands.iter().enumerate() {
             let field = format!("commands[{i}]");
-            check::non_negative(&format!("{field}.at_s"), c.at_s)?;
+            time(&format!("{field}.at_s"), c.at_s)?;
             if c.at_s < last {
                 return Err(Invalid::new(
                     format!("{field}.at_s"),
@@ -390,7 +510,13 @@ impl Validate for Scenario {
                 ));
             }
             last = c.at_s;
-            check::finite(&field, &[c.forward_mps, c.lateral_mps, c.yaw_rate_rad_s])?;
+            for (f, v) in [
+                ("forward_mps", c.forward_mps),
+                ("lateral_mps", c.lateral_mps),
+                ("yaw_rate_rad_s", c.yaw_rate_rad_s),
+            ] {
+                check::within(&format!("{field}.{f}"), v, -MAX_SPEED, MAX_SPEED)?;
+            }
         }
         Ok(())
     }

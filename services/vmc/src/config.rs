@@ -168,56 +168,95 @@ impl VmcConfig {
     }
 }
 
+/// The largest gain of the file in its own unit (N/m, N·s/m, N·m/rad, …): a leg's stiffness of
+/// 1e6 N/m is far beyond any motor's; the A1's largest is 2 000.
+pub const MAX_GAIN: f64 = 1e6;
+/// The longest ramp, fade, hold or timeout, s.
+pub const MAX_TIME_S: f64 = 60.0;
+/// The fastest filter, Hz (the sim's tick rate).
+pub const MAX_RATE_HZ: f64 = 1_000.0;
+/// The largest force of a feed-forward or press, N.
+pub const MAX_FORCE_N: f64 = 1e4;
+
 impl Validate for VmcConfig {
     fn validate(&self) -> Result<(), Invalid> {
+        let gain = |f: &str, v: f64| check::within(f, v, 0.0, MAX_GAIN);
+        let time = |f: &str, v: f64| check::within(f, v, 0.0, MAX_TIME_S);
         let s = &self.stance;
-        check::non_negative("stance.k_x_n_m", s.k_x_n_m)?;
-        check::non_negative("stance.k_y_n_m", s.k_y_n_m)?;
-        check::positive("stance.position_error_limit_m", s.position_error_limit_m)?;
-        check::non_negative("stance.k_z_n_m", s.k_z_n_m)?;
-        check::non_negative("stance.d_x_ns_m", s.d_x_ns_m)?;
-        check::non_negative("stance.d_y_ns_m", s.d_y_ns_m)?;
-        check::non_negative("stance.d_z_ns_m", s.d_z_ns_m)?;
+        gain("stance.k_x_n_m", s.k_x_n_m)?;
+        gain("stance.k_y_n_m", s.k_y_n_m)?;
+        check::up_to(
+            "stance.position_error_limit_m",
+            s.position_error_limit_m,
+            10.0,
+        )?;
+        gain("stance.k_z_n_m", s.k_z_n_m)?;
+        gain("stance.d_x_ns_m", s.d_x_ns_m)?;
+        gain("stance.d_y_ns_m", s.d_y_ns_m)?;
+        gain("stance.d_z_ns_m", s.d_z_ns_m)?;
         if let Gravity::FootForce { cutoff_hz } = self.gravity {
-            check::positive("gravity.cutoff_hz", cutoff_hz)?;
+            check::up_to("gravity.cutoff_hz", cutoff_hz, MAX_RATE_HZ)?;
         }
-        check::non_negative("roll.k_alpha_nm_rad", self.roll.k_alpha_nm_rad)?;
-        check::non_negative("roll.d_alpha_nms_rad", self.roll.d_alpha_nms_rad)?;
-        check::non_negative("roll.k_i_alpha_nm_rad_s", self.roll.k_i_alpha_nm_rad_s)?;
+        gain("roll.k_alpha_nm_rad", self.roll.k_alpha_nm_rad)?;
+        gain("roll.d_alpha_nms_rad", self.roll.d_alpha_nms_rad)?;
+        gain("roll.k_i_alpha_nm_rad_s", self.roll.k_i_alpha_nm_rad_s)?;
         let fast = &self.roll.integral_at_speed;
-        check::positive("roll.integral_at_speed.speed_mps", fast.speed_mps)?;
-        check::non_negative(
+        check::up_to("roll.integral_at_speed.speed_mps", fast.speed_mps, 20.0)?;
+        gain(
             "roll.integral_at_speed.k_i_alpha_nm_rad_s",
             fast.k_i_alpha_nm_rad_s,
         )?;
-        check::non_negative("roll.integral_limit_nm", self.roll.integral_limit_nm)?;
-        check::positive("roll.integral_cutoff_hz", self.roll.integral_cutoff_hz)?;
-        check::non_negative("pitch.k_beta_m", self.pitch.k_beta_m)?;
-        check::non_negative("pitch.d_beta_m_s", self.pitch.d_beta_m_s)?;
-        check::non_negative("yaw.k_gamma_n_rad", self.yaw.k_gamma_n_rad)?;
-        check::non_negative("yaw.d_gamma_ns_rad", self.yaw.d_gamma_ns_rad)?;
+        check::within(
+            "roll.integral_limit_nm",
+            self.roll.integral_limit_nm,
+            0.0,
+            MAX_FORCE_N,
+        )?;
+        check::up_to(
+            "roll.integral_cutoff_hz",
+            self.roll.integral_cutoff_hz,
+            MAX_RATE_HZ,
+        )?;
+        gain("pitch.k_beta_m", self.pitch.k_beta_m)?;
+        gain("pitch.d_beta_m_s", self.pitch.d_beta_m_s)?;
+        gain("yaw.k_gamma_n_rad", self.yaw.k_gamma_n_rad)?;
+        gain("yaw.d_gamma_ns_rad", self.yaw.d_gamma_ns_rad)?;
         for i in 0..3 {
-            check::non_negative(&format!("swing.k_n_m[{i}]"), self.swing.k_n_m[i])?;
-            check::non_negative(&format!("swing.d_ns_m[{i}]"), self.swing.d_ns_m[i])?;
+            gain(&format!("swing.k_n_m[{i}]"), self.swing.k_n_m[i])?;
+            gain(&format!("swing.d_ns_m[{i}]"), self.swing.d_ns_m[i])?;
         }
-        check::finite("swing.weight_ff_n", &[self.swing.weight_ff_n])?;
-        check::non_negative("swing.touchdown_press_n", self.swing.touchdown_press_n)?;
-        check::finite("foothold", &[self.foothold.k_vx_s, self.foothold.k_vy_s])?;
-        if !(0.0..=1.0).contains(&self.touchdown_min_fraction) {
-            return Err(Invalid::new("touchdown_min_fraction", "must be within 0…1"));
-        }
-        check::positive("touchdown_timeout_s", self.touchdown_timeout_s)?;
-        check::non_negative("stand_ramp_s", self.stand_ramp_s)?;
-        check::non_negative("stand_roll_fade_s", self.stand_roll_fade_s)?;
-        check::non_negative("stand_roll_m", self.stand_roll_m)?;
-        check::positive("accel_limit_mps2", self.accel_limit_mps2)?;
-        check::positive("yaw_accel_limit_rad_s2", self.yaw_accel_limit_rad_s2)?;
-        check::positive("yaw_catch_up_rad_s", self.yaw_catch_up_rad_s)?;
-        check::positive("safe_stand.kp_nm_rad", self.safe_stand.kp_nm_rad)?;
-        check::non_negative("safe_stand.kd_nms_rad", self.safe_stand.kd_nms_rad)?;
-        check::non_negative("stand_pd_ramp_s", self.stand_pd_ramp_s)?;
-        check::non_negative("damping.kd_nms_rad", self.damping.kd_nms_rad)?;
-        check::non_negative("stale_plan_hold_s", self.stale_plan_hold_s)?;
-        check::positive("tilt_limit_rad", self.tilt_limit_rad)
+        check::within(
+            "swing.weight_ff_n",
+            self.swing.weight_ff_n,
+            -MAX_FORCE_N,
+            MAX_FORCE_N,
+        )?;
+        check::within(
+            "swing.touchdown_press_n",
+            self.swing.touchdown_press_n,
+            0.0,
+            MAX_FORCE_N,
+        )?;
+        check::within("foothold.k_vx_s", self.foothold.k_vx_s, -10.0, 10.0)?;
+        check::within("foothold.k_vy_s", self.foothold.k_vy_s, -10.0, 10.0)?;
+        check::within(
+            "touchdown_min_fraction",
+            self.touchdown_min_fraction,
+            0.0,
+            1.0,
+        )?;
+        check::up_to("touchdown_timeout_s", self.touchdown_timeout_s, MAX_TIME_S)?;
+        time("stand_ramp_s", self.stand_ramp_s)?;
+        time("stand_roll_fade_s", self.stand_roll_fade_s)?;
+        gain("stand_roll_m", self.stand_roll_m)?;
+        check::up_to("accel_limit_mps2", self.accel_limit_mps2, 1e3)?;
+        check::up_to("yaw_accel_limit_rad_s2", self.yaw_accel_limit_rad_s2, 1e3)?;
+        check::up_to("yaw_catch_up_rad_s", self.yaw_catch_up_rad_s, 1e3)?;
+        check::up_to("safe_stand.kp_nm_rad", self.safe_stand.kp_nm_rad, MAX_GAIN)?;
+        gain("safe_stand.kd_nms_rad", self.safe_stand.kd_nms_rad)?;
+        time("stand_pd_ramp_s", self.stand_pd_ramp_s)?;
+        gain("damping.kd_nms_rad", self.damping.kd_nms_rad)?;
+        time("stale_plan_hold_s", self.stale_plan_hold_s)?;
+        check::up_to("tilt_limit_rad", self.tilt_limit_rad, std::f64::consts::PI)
     }
 }

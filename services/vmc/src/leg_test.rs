@@ -62,15 +62,25 @@ fn leg_named(name: &str) -> Option<Leg> {
 
 impl Validate for LegTestFile {
     fn validate(&self) -> Result<(), Invalid> {
-        check::positive("step_length_m", self.step_length_m)?;
-        check::positive("step_height_m", self.step_height_m)?;
-        check::positive("swing_s", self.swing_s)?;
-        check::positive("stance_s", self.stance_s)?;
-        check::non_negative("start_s", self.start_s)?;
-        check::positive("id.omega_rad_s", self.id.omega_rad_s)?;
-        check::positive("id.zeta", self.id.zeta)?;
-        check::non_negative("hold.kp_nm_rad", self.hold.kp_nm_rad)?;
-        check::non_negative("hold.kd_nms_rad", self.hold.kd_nms_rad)?;
+        check::up_to("step_length_m", self.step_length_m, 2.0)?;
+        check::up_to("step_height_m", self.step_height_m, 2.0)?;
+        check::up_to("swing_s", self.swing_s, 10.0)?;
+        check::up_to("stance_s", self.stance_s, 10.0)?;
+        check::within("start_s", self.start_s, 0.0, 3600.0)?;
+        check::up_to("id.omega_rad_s", self.id.omega_rad_s, 1e4)?;
+        check::up_to("id.zeta", self.id.zeta, 100.0)?;
+        check::within(
+            "hold.kp_nm_rad",
+            self.hold.kp_nm_rad,
+            0.0,
+            crate::config::MAX_GAIN,
+        )?;
+        check::within(
+            "hold.kd_nms_rad",
+            self.hold.kd_nms_rad,
+            0.0,
+            crate::config::MAX_GAIN,
+        )?;
         for (field, name) in [("vmc_leg", &self.vmc_leg), ("id_leg", &self.id_leg)] {
             if leg_named(name).is_none() {
                 return Err(Invalid::new(

@@ -136,7 +136,7 @@ impl Supervisor<'_> {
             takeovers[i] = self.take_over_from_the_dead(&name, instance, detections[i])?;
         }
         let removed = self.ctx_domain_cleanup();
-        for (((e, detection_ms), takeover), (_, action)) in exits
+        for (((e, detection_ms), takeover), (i, action)) in exits
             .into_iter()
             .zip(detections)
             .zip(takeovers)
@@ -223,6 +223,19 @@ impl Supervisor<'_> {
                         &name,
                         Event::RestartScheduled {
                             backoff_ms: wait.as_secs_f64() * 1e3,
+                        },
+                    );
+                }
+                // A hot standby that stays down leaves the active chain as it was: the run goes
+                // on without a standby (its deaths are its own, not the robot's).
+                AfterExit::Stay | AfterExit::Exhausted if !facts[i].active => {
+                    let shown = self.launch.names.display(&name).to_owned();
+                    self.log.log(
+                        &name,
+                        Event::Warning {
+                            message: format!(
+                                "the hot standby of `{shown}` (instance {instance}) exited ({cause}) and is not restarted (its restart policy); the run goes on without a standby"
+                            ),
                         },
                     );
                 }

@@ -76,6 +76,9 @@ impl Supervisor<'_> {
                     .with_context(|| format!("no hot standby of `{named}` is up"))?
             }
         };
+        if self.children.list[index].spec.role == crate::role::Role::Sim && fault.on_outputs() {
+            bail!("the sim takes Kill, Stall and Rogue faults only");
+        }
         let instance = self.children.list[index].instance;
         let pid = self.children.list[index].pid;
         // Faults on outputs start a few ticks ahead, so the order is there before its tick; in

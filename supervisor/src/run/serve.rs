@@ -8,8 +8,65 @@ pub(super) struct StatusLine {
     pub(super) last: Instant,
 }
 
+/// A swap candidate's config being checked off the loop.
+pub(super) struct SwapCheck {
+    process: String,
+    pending: ctl::Pending,
+    result: std::sync::mpsc::Receiver<Result<crate::launch::SwapTarget>>,
+}
+
 impl Supervisor<'_> {
+    /// The swaps whose candidate's check has answered: begun (or set at a hold), or refused.
+    fn finish_checks(&mut self) {
+        let mut i = 0;
+        while i < self.checks.len() {
+            let checked = match self.checks[i].result.try_recv() {
+                Ok(r) => r,
+                Err(std::sync::mpsc::TryRecvError::Empty) => {
+                    i += 1;
+                    continue;
+                }
+                Err(std::sync::mpsc::TryRecvError::Disconnected) => Err(anyhow!(
+                    "the check of the candidate's config ended without an answer"
+                )),
+            };
+            let SwapCheck {
+                process, pending, ..
+            } = self.checks.swap_remove(i);
+            match checked {
+                Ok(target) if self.lockstep.gate.is_some() => {
+                    let at = self.next_free_hold();
+                    self.at_hold(
+                        at,
+                        Action::Swap {
+                            process,
+                            target,
+                            answer: Some(pending),
+                        },
+                    );
+                }
+                Ok(target) => {
+                    if let Err(e) = self.begin_swap(&process, target, Some(pending)) {
+                        tracing::warn!("supervisor: swap refused: {e:#}");
+                    }
+                }
+                Err(e) => {
+                    // The candidate's own check (or the launch's rules) refused it.
+                    let reason = format!("{e:#}");
+                    self.log.log(
+                        &process,
+                        Event::SwapRefused {
+                            reason: reason.clone(),
+                        },
+                    );
+                    ctl::answer(pending, false, &format!("refused: {reason}"));
+                }
+            }
+        }
+    }
+
     pub(super) fn serve_ctl(&mut self) -> Result<()> {
+        self.finish_checks();
         while let Some((request, pending)) = self.ctl.next()? {
             match request {
                 Request::Status => {
@@ -28,48 +85,49 @@ impl Supervisor<'_> {
                 } => {
                     // The launch file's name, or the role's.
                     let process = self.launch.names.key(&process).to_owned();
-                    let base = self.launch.path.parent().unwrap_or(Path::new("."));
-                    let checked = crate::launch::resolve_swap(
-                        &process,
-                        Path::new(&config),
-                        program.as_deref(),
-                        base,
-                        &self.launch.bin_dir,
-                        self.launch.scenario.sim.dt_s,
-                    );
-                    match checked {
-                        Ok(target) if self.lockstep.gate.is_some() => {
-                            let at = self.next_free_hold();
-                            self.at_hold(
-                                at,
-                                Action::Swap {
-                                    process,
-                                    target,
-                                    answer: Some(pending),
-                                },
-                            );
-                        }
-                        Ok(target) => {
-                            if let Err(e) = self.begin_swap(&process, target, Some(pending)) {
-                                tracing::warn!("supervisor: swap refused: {e:#}");
-                            }
-                        }
-                        Err(e) => {
-                            // The candidate's own check (or the launch's rules) refused it.
-                            let reason = format!("{e:#}");
-                            self.log.log(
-                                &process,
-                                Event::SwapRefused {
-                                    reason: reason.clone(),
-                                },
-                            );
-                            ctl::answer(pending, false, &format!("refused: {reason}"));
-                        }
+                    let base = self
+                        .launch
+                        .path
+                        .parent()
+                        .unwrap_or(Path::new("."))
+                        .to_owned();
+                    let bin_dir = self.launch.bin_dir.clone();
+                    let dt_s = self.launch.scenario.sim.dt_s;
+                    let (tx, rx) = std::sync::mpsc::channel();
+                    let who = process.clone();
+                    // The candidate's check runs its program (up to its 10 s bound): on a
+                    // thread, so the loop goes on watching the stack meanwhile.
+                    let spawned =
+                        std::thread::Builder::new()
+                            .name("swap-check".into())
+                            .spawn(move || {
+                                let _ = tx.send(crate::launch::resolve_swap(
+                                    &who,
+                                    Path::new(&config),
+                                    program.as_deref(),
+                                    &base,
+                                    &bin_dir,
+                                    dt_s,
+                                ));
+                            });
+                    match spawned {
+                        Ok(_) => self.checks.push(SwapCheck {
+                            process,
+                            pending,
+                            result: rx,
+                        }),
+                        Err(e) => ctl::answer(pending, false, &format!("refused: {e}")),
                     }
                 }
                 Request::Inject { process, fault_ron } => {
                     let process = self.launch.names.key(&process).to_owned();
-                    let parsed: Result<Fault, _> = ron::from_str(&fault_ron);
+                    let parsed = ron::from_str::<Fault>(&fault_ron)
+                        .map_err(|e| e.to_string())
+                        .and_then(|f| {
+                            f.validate("fault")
+                                .map(|()| f)
+                                .map_err(|i| format!("field `{}`: {}", i.field, i.reason))
+                        });
                     match parsed {
                         Ok(fault) if self.lockstep.gate.is_some() => {
                             let at = self.next_free_hold();

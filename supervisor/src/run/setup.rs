@@ -53,7 +53,6 @@ pub(super) fn execute(args: &RunArgs, launch: &Launch) -> Result<SummaryOut> {
     let mode: ClockMode = args.mode.unwrap_or(launch.file.mode.into());
     // The root of the run's trust: its processes are this one's descendants.
     runtime::trust::set_supervisor(std::process::id());
-    let out_dir = output_folder(args, launch)?;
     let domain_name = args.domain.clone().unwrap_or_else(unique_domain);
     // Resources of earlier runs that died (a killed supervisor, a crashed test): remove before
     // starting, this domain's and every abandoned one's.
@@ -64,9 +63,28 @@ pub(super) fn execute(args: &RunArgs, launch: &Launch) -> Result<SummaryOut> {
             stale.names().domain()
         );
     }
+    // Claimed before anything of the run exists: a domain another run is going on in is
+    // refused with nothing touched (its owner file, its folder, its files).
     let domain = Domain::new(&domain_name)?;
     domain.claim()?;
+    let out_dir = match output_folder(args, launch) {
+        Ok(d) => d,
+        Err(e) => {
+            domain.release();
+            return Err(e);
+        }
+    };
     domain.remove_dead_nodes();
+    // Started before any child: if this process is killed, the guard ends the run's processes
+    // (stopped ones included) and removes its files.
+    let guard = match args.bin_dir.clone().or_else(super::own_dir) {
+        Some(dir) => crate::guard::Guard::start(&dir, &domain_name)
+            .map_err(|e| {
+                tracing::warn!("supervisor: {e:#}; a SIGKILL of the supervisor would leave its run")
+            })
+            .ok(),
+        None => None,
+    };
 
     let _latency = launch.file.cpu_latency_us.and_then(|us| {
         runtime::realtime::CpuLatency::request(us)
@@ -94,6 +112,8 @@ pub(super) fn execute(args: &RunArgs, launch: &Launch) -> Result<SummaryOut> {
     );
     let (result, sup_figures) = {
         let node = domain.node("supervisor")?;
+        // The supervisor's node is the domain's first: it made the global segment.
+        domain.restrict_global_segment()?;
         let names = domain.names();
         let me = ProducerId::new(ProducerKind::Supervisor, 0);
         let ports = Ports {
@@ -163,6 +183,9 @@ pub(super) fn execute(args: &RunArgs, launch: &Launch) -> Result<SummaryOut> {
         tracing::debug!("supervisor: global segment: {e:#}");
     }
     domain.release();
+    if let Some(g) = guard {
+        g.dismiss();
+    }
     let leftover: Vec<String> = domain
         .leftover_files()
         .iter()
@@ -275,6 +298,7 @@ impl<'a> Supervisor<'a> {
             stopping: false,
             deadlock: Default::default(),
             fatal: None,
+            checks: Vec::new(),
         }
     }
 

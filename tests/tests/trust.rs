@@ -1,0 +1,142 @@
+//! Trust nothing from outside the run: another user, a planted link loop, a second supervisor.
+
+use crate::common::*;
+
+/// Whether this test process runs as root (the suite does on CI and the project's machines;
+/// what needs root says so when it is not).
+fn root_user() -> bool {
+    // SAFETY: geteuid only reads the process's effective user id.
+    unsafe { libc::geteuid() == 0 }
+}
+
+/// Every file and folder under `dir` (links not followed).
+fn tree(dir: &std::path::Path, out: &mut Vec<std::path::PathBuf>) {
+    let Ok(entries) = std::fs::read_dir(dir) else {
+        return;
+    };
+    for e in entries.flatten() {
+        out.push(e.path());
+        if e.file_type().is_ok_and(|t| t.is_dir()) {
+            tree(&e.path(), out);
+        }
+    }
+}
+
+#[test]
+fn another_user_can_neither_read_nor_alter_any_file_of_a_run() {
+    if !root_user() {
+        eprintln!("skipped: needs root to act as the user nobody");
+        return;
+    }
+    let mut run = Background::start("configs/launch/trot_ctl.ron", "nobody");
+    run.wait_for_sim_time(1.0);
+    // The run's shared memory, iceoryx2's sockets and service files, and its folder.
+    let mut files = leftover_files(&run.domain);
+    let folder = run.out.clone();
+    let mut in_folder = Vec::new();
+    tree(&folder, &mut in_folder);
+    // The test made the folder (and the supervisor's stdout/stderr files): the supervisor made
+    // the rest.
+    in_folder.retain(|p| !p.to_string_lossy().contains("supervisor.std"));
+    files.extend(in_folder);
+    assert!(files.len() > 50, "the run's files: {files:?}");
+    // As nobody (uid and gid 65534): test -r / -w ask the kernel with that user's rights.
+    let o = std::process::Command::new("/bin/sh")
+        .arg("-c")
+        .arg(r#"for f; do [ -r "$f" ] && echo "readable $f"; [ -w "$f" ] && echo "writable $f"; done; true"#)
+        .arg("sh")
+        .args(&files)
+        .uid(65534)
+        .gid(65534)
+        .output()
+        .unwrap();
+    let open = String::from_utf8_lossy(&o.stdout).into_owned();
+    let (ok, _) = run.ctl(&["stop"]);
+    assert!(ok);
+    let done = run.finish();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    // A folder nobody may list but not enter is no leak: only files and their folders count.
+    assert!(
+        open.is_empty(),
+        "files of the run another user can open:\n{open}"
+    );
+    assert_clean(&done);
+}
+
+use std::os::unix::process::CommandExt;
+
+#[test]
+fn a_link_loop_under_dev_shm_neither_hangs_a_run_nor_ctl() {
+    if !root_user() {
+        eprintln!("skipped: needs root for a mount namespace of its own");
+        return;
+    }
+    // A /dev/shm of the test's own (a private mount namespace), with the loop any user can
+    // make there; the run and a ctl that scans for runs, inside it.
+    let (_, domain, out) = run_command("configs/launch/stand.ron", "linkloop");
+    let script = format!(
+        "mount -t tmpfs none /dev/shm && mkdir /dev/shm/x && ln -s . /dev/shm/x/a && \
+         ln -s . /dev/shm/x/b && {sup} run configs/launch/stand.ron --out {out} --domain {domain} \
+         && {sup} ctl status; echo \"ctl: $?\"",
+        sup = supervisor().display(),
+        out = out.display(),
+    );
+    let o = std::process::Command::new("timeout")
+        .args([
+            "120",
+            "unshare",
+            "--mount",
+            "--propagation",
+            "private",
+            "sh",
+            "-c",
+        ])
+        .arg(&script)
+        .current_dir(root())
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&o.stdout);
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert!(o.status.success(), "{stdout}\n{stderr}");
+    // The run completed; ctl found no run going on and said so (exit 2), at once.
+    assert!(out.join("summary.json").is_file(), "{stderr}");
+    assert!(stdout.contains("ctl: 2"), "{stdout}\n{stderr}");
+    assert!(stderr.contains("no run is going on"), "{stderr}");
+    let _ = std::fs::remove_dir_all(&out);
+}
+
+#[test]
+fn a_second_supervisor_on_a_busy_domain_is_refused_and_touches_nothing() {
+    let mut first = Background::start("configs/launch/trot_ctl.ron", "busy");
+    first.wait_for_sim_time(1.0);
+    let before = leftover_files(&first.domain);
+    let out = std::env::temp_dir().join(unique("busy-second"));
+    let o = std::process::Command::new(supervisor())
+        .current_dir(root())
+        .args([
+            "run",
+            "configs/launch/stand.ron",
+            "--domain",
+            &first.domain,
+            "--out",
+        ])
+        .arg(&out)
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&o.stderr).into_owned();
+    // The first run still answers ctl: its owner file is its own.
+    let status = first.status().expect("the first run answers");
+    let (ok, _) = first.ctl(&["stop"]);
+    assert!(ok);
+    let done = first.finish();
+    assert_eq!(o.status.code(), Some(2), "{stderr}");
+    assert!(stderr.contains("is in use"), "{stderr}");
+    assert!(!out.exists(), "the refused run made its folder");
+    assert!(
+        status["sim_time_s"].as_f64().is_some_and(|t| t >= 1.0),
+        "{status}"
+    );
+    assert!(!before.is_empty());
+    assert!(done.output.status.code().is_some());
+    assert_clean(&done);
+}
