@@ -99,6 +99,11 @@ impl EventLog {
         if let Err(e) = writeln!(self.out, "{text}") {
             self.failed(&e);
         }
+        // Each event on disk at once: a killed supervisor's events.jsonl ends at its last one.
+        // (Misses, the only frequent kind, are capped lines and flushed with the next event.)
+        if !miss {
+            self.flush();
+        }
     }
 
     pub fn flush(&mut self) {

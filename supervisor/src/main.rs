@@ -18,8 +18,9 @@ use clap::{Parser, Subcommand};
 use supervisor::{RunArgs, ctl, run};
 
 /// The subcommands that are the `tools` binary's, handed over to it.
-const TOOL_COMMANDS: [&str; 7] = [
+const TOOL_COMMANDS: [&str; 8] = [
     "report",
+    "repair",
     "profile",
     "campaign",
     "rate-sweep",

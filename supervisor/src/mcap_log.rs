@@ -423,9 +423,14 @@ pub struct Live {
     subscribed: crossbeam::channel::Receiver<String>,
 }
 
-/// Tells the run which topics live clients subscribe to (the server's callbacks must not
-/// block: a send on an unbounded channel does not).
+/// Tells the run which topics live clients subscribe to. The server's callbacks must not block,
+/// and a client may subscribe and unsubscribe millions of times: the channel is bounded and a
+/// subscription it has no room for is dropped (only `--foxglove-wait` reads it, before the
+/// stack starts; an unbounded one kept ~70 B per subscribe for the whole run).
 struct Subscriptions(crossbeam::channel::Sender<String>);
+
+/// The subscriptions kept for `--foxglove-wait` to read.
+const SUBSCRIPTIONS_KEPT: usize = 1024;
 
 impl foxglove::websocket::ServerListener for Subscriptions {
     fn on_subscribe(
@@ -433,13 +438,13 @@ impl foxglove::websocket::ServerListener for Subscriptions {
         _client: foxglove::websocket::Client,
         channel: foxglove::websocket::ChannelView,
     ) {
-        let _ = self.0.send(channel.topic().to_owned());
+        let _ = self.0.try_send(channel.topic().to_owned());
     }
 }
 
 impl Live {
     fn start(ctx: &Arc<Context>, addr: SocketAddr) -> Result<Self> {
-        let (tx, subscribed) = crossbeam::channel::unbounded();
+        let (tx, subscribed) = crossbeam::channel::bounded(SUBSCRIPTIONS_KEPT);
         let handle = WebSocketServer::new()
             .name("quadvmc supervisor")
             .bind(addr.ip().to_string(), addr.port())
@@ -511,6 +516,10 @@ impl McapLog {
                     // than level 1 at the same writer-thread load on the demo.
                     .compression_level(1)
                     .compression_threads(0)
+                    // Each chunk is made in memory and written whole: a killed supervisor's
+                    // file ends at a complete chunk (`supervisor repair` indexes it), and a
+                    // full disk fails a write instead of a seek back into a chunk's header.
+                    .disable_seeking(true)
                     .profile(""),
             )
             .create(BufWriter::new(file))

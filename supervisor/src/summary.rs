@@ -397,8 +397,14 @@ pub fn human(s: &Summary, out_dir: &Path) -> String {
         },
         s.rejected_samples
     );
+    // Only what is there to open (a full disk may have left one out, or empty).
     for file in [replay::FILE, mcap_log::FILE, results::files::SUMMARY] {
-        let _ = writeln!(t, "  {}", out_dir.join(file).display());
+        let path = out_dir.join(file);
+        if std::fs::metadata(&path).is_ok_and(|m| m.len() > 0) {
+            let _ = writeln!(t, "  {}", path.display());
+        } else {
+            let _ = writeln!(t, "  {} was not written", path.display());
+        }
     }
     t
 }

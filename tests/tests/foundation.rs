@@ -114,13 +114,15 @@ fn started(launch: &str, label: &str) -> (std::process::Child, String, std::path
 #[test]
 fn a_killed_supervisors_children_stopped_or_not_end_and_nothing_is_left() {
     use std::time::{Duration, Instant};
-    let (mut supervisor, domain, out) = started("configs/launch/trot_ctl.ron", "stopkill");
+    // Killed a few seconds into the trot: the record has chunks to keep.
+    let mut run = Background::start("configs/launch/trot_ctl.ron", "stopkill");
+    run.wait_for_sim_time(5.0);
+    let (domain, out) = (run.domain.clone(), run.out.clone());
     // A stopped child acts on no signal but SIGKILL and SIGCONT: PDEATHSIG's SIGTERM waits.
     let planner = pid_of(&domain, "planner").expect("the planner");
     // SAFETY: signals to a child of the run.
     unsafe { libc::kill(planner, libc::SIGSTOP) };
-    supervisor.kill().unwrap();
-    supervisor.wait().unwrap();
+    run.kill();
     // The guard continues and ends every process of the run, then removes the domain's files.
     let killed = Instant::now();
     while !processes_of(&domain).is_empty() || !leftover_files(&domain).is_empty() {
@@ -132,6 +134,28 @@ fn a_killed_supervisors_children_stopped_or_not_end_and_nothing_is_left() {
         );
         std::thread::sleep(Duration::from_millis(10));
     }
+    // The record up to the kill: every event line whole, and run.mcap mended into a file an
+    // indexed reader reads, with the messages up to its last complete chunk.
+    let events = results::read_events(&out).expect("events.jsonl reads");
+    assert!(
+        events
+            .iter()
+            .any(|e| matches!(e.event, Event::Ready { .. })),
+        "{events:?}"
+    );
+    let o = std::process::Command::new(crate::common::supervisor())
+        .arg("repair")
+        .arg(out.join("run.mcap"))
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let bytes = std::fs::read(out.join("run.repaired.mcap")).expect("the repaired file");
+    let summary = mcap::Summary::read(&bytes)
+        .expect("an indexed file")
+        .expect("with a summary");
+    let stats = summary.stats.expect("statistics");
+    assert!(stats.message_count > 1000, "{stats:?}");
+    assert!(!summary.chunk_indexes.is_empty());
     let _ = std::fs::remove_dir_all(&out);
 }
 

@@ -190,3 +190,125 @@ fn one_fault_of_each_kind_is_detected_and_the_robot_trots_on() {
     assert!((v - 0.3).abs() < 0.08, "{v} m/s after the last restart");
     assert_clean(&run);
 }
+
+/// The realtime trot of trot_ctl.ron's scenario with the VMC's hot standby, to drive with ctl.
+fn realtime_with_vmc_standby(name: &str) -> TempFile {
+    let c = root().join("configs");
+    let text = format!(
+        r#"Launch(
+    name: "{name}",
+    robot: "{robot}",
+    scenario: "{scenario}",
+    mode: Realtime,
+    processes: [
+        (name: "estimator", config: Some("{ctrl}/estimator.ron")),
+        (name: "planner", config: Some("{ctrl}/planner.ron")),
+        (name: "vmc", config: Some("{ctrl}/vmc.ron"), standby: true),
+        (name: "sim"),
+    ],
+)"#,
+        robot = c.join("robots/a1.ron").display(),
+        scenario = c.join("scenarios/trot_60s.ron").display(),
+        ctrl = c.join("controllers").display(),
+    );
+    temp_file(&format!("{name}.ron"), &text)
+}
+
+#[test]
+fn a_swap_candidate_whose_check_hangs_blinds_nothing_a_vmc_kill_meanwhile_is_taken_over() {
+    let _alone = ALONE.lock().unwrap_or_else(|e| e.into_inner());
+    let launch = realtime_with_vmc_standby("hanging_check");
+    let mut run = Background::start(launch.to_str().unwrap(), "hangcheck");
+    run.wait_for_sim_time(4.0);
+    // The swap's check hangs (until its 10 s bound); the VMC is killed while it does.
+    let swap = {
+        let domain = run.domain.clone();
+        std::thread::spawn(move || {
+            std::process::Command::new(supervisor())
+                .current_dir(root())
+                .args(["ctl", "--domain", &domain, "swap", "planner", "--command"])
+                .arg(fixture("hanging_check.sh"))
+                .args(["--config", "configs/controllers/planner.ron"])
+                .output()
+                .expect("ctl runs")
+        })
+    };
+    // ctl answers status while the check hangs: the loop is not blinded.
+    let status = run.wait_for_sim_time(5.0);
+    assert_eq!(status["swap_in_progress"], false, "{status}");
+    let (ok, text) = run.ctl(&["inject", "vmc", "Kill()"]);
+    assert!(ok, "{text}");
+    let refused = swap.join().expect("the swap's ctl");
+    run.wait_for_sim_time(8.0);
+    let (ok, _) = run.ctl(&["stop"]);
+    assert!(ok);
+    let done = run.finish();
+    let s = done.summary();
+    // The candidate's check timed out and the swap was refused.
+    assert!(!refused.status.success());
+    assert!(
+        String::from_utf8_lossy(&refused.stderr).contains("did not answer within"),
+        "{}",
+        String::from_utf8_lossy(&refused.stderr)
+    );
+    let kill = s
+        .supervisor
+        .incidents
+        .iter()
+        .find(|i| i.process == "vmc")
+        .expect("the VMC's death");
+    // Seen at once (the hang blinded the supervisor for 8 s before) and taken over by the
+    // standby: the sim's watchdog never drove the robot.
+    assert!(kill.standby_took_over, "{kill:?}");
+    assert!(kill.detection_ms.is_some_and(|ms| ms < 1000.0), "{kill:?}");
+    assert_eq!(s.watchdog_ticks, 0);
+    assert!(!s.fell);
+    assert_clean(&done);
+}
+
+/// The supervisor's resident memory, bytes.
+fn rss_bytes(pid: u32) -> u64 {
+    let status = std::fs::read_to_string(format!("/proc/{pid}/status")).expect("its status");
+    let kb: u64 = status
+        .lines()
+        .find_map(|l| l.strip_prefix("VmRSS:"))
+        .and_then(|v| v.split_whitespace().next()?.parse().ok())
+        .expect("VmRSS");
+    kb * 1024
+}
+
+#[test]
+fn a_subscribe_flood_from_a_live_client_leaves_the_supervisors_memory_bounded() {
+    let _alone = ALONE.lock().unwrap_or_else(|e| e.into_inner());
+    let mut run = Background::start_with(
+        "configs/launch/trot_ctl.ron",
+        "flood",
+        &["--mode", "realtime", "--foxglove", "127.0.0.1:0"],
+    );
+    run.wait_for_sim_time(2.0);
+    let url = std::fs::read_to_string(run.out.join("supervisor.stderr"))
+        .unwrap()
+        .lines()
+        .find_map(|l| {
+            l.split_once("live view on ")
+                .and_then(|(_, r)| r.split_whitespace().next().map(str::to_owned))
+        })
+        .expect("the live view's address");
+    let before = rss_bytes(run.pid());
+    let report = python_json(&[&fixture("foxglove_flood.py"), &url, "30"]);
+    let after = rss_bytes(run.pid());
+    let (ok, _) = run.ctl(&["stop"]);
+    assert!(ok);
+    let done = run.finish();
+    assert!(done.output.status.code().is_some(), "{}", done.stderr());
+    let pairs = report["pairs"].as_u64().expect("pairs");
+    eprintln!("flood: {pairs} pairs, RSS {before} → {after} bytes");
+    assert!(pairs > 100_000, "{report}");
+    // ~70 B were kept per subscribe: 12.6 M pairs took it from 20 MB to 817 MB, and this
+    // client's ~570 000 added 40 MB.
+    assert!(
+        after < before + 16 * 1024 * 1024,
+        "{pairs} subscribe/unsubscribe pairs: RSS {before} → {after} bytes"
+    );
+    assert_clean(&done);
+}

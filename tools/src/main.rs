@@ -18,6 +18,7 @@ mod pipeline;
 mod plot;
 mod profile;
 mod rate_sweep;
+mod repair;
 mod report;
 
 use std::path::PathBuf;
@@ -76,6 +77,13 @@ enum Command {
         /// The workspace root.
         #[arg(long, default_value = ".")]
         root: PathBuf,
+    },
+    /// Mends the run.mcap of a run that did not end (a killed supervisor, a full disk): its
+    /// messages up to the last complete chunk, written again as an indexed file
+    /// (RUN.repaired.mcap beside it).
+    Repair {
+        /// The run's run.mcap.
+        file: PathBuf,
     },
     /// The echo end of the benchmark's raw hop (started by bench-pipeline).
     #[command(hide = true)]
@@ -162,6 +170,9 @@ pub struct CampaignArgs {
 fn main() -> ExitCode {
     runtime::init_logging("tools");
     runtime::quiet_iceoryx2();
+    // What the tools write of a run is its user's alone, as the supervisor's files are.
+    // SAFETY: umask only sets this process's file creation mask.
+    unsafe { libc::umask(0o077) };
     let cli = Cli::parse();
     match cli.command {
         Command::InProcess(args) => inprocess::main(args),
@@ -175,6 +186,7 @@ fn main() -> ExitCode {
         Command::BenchLockstep(args) => exit_code("bench-lockstep", bench_lockstep::run(&args), 1),
         Command::Report { dirs, out } => exit_code("tools report", report::main(&dirs, &out), 2),
         Command::Profile { dir } => exit_code("tools profile", profile::main(&dir), 2),
+        Command::Repair { file } => exit_code("tools repair", repair::main(&file), 2),
     }
 }
 

@@ -222,7 +222,13 @@ pub struct Background {
 
 impl Background {
     pub fn start(launch: &str, label: &str) -> Self {
+        Self::start_with(launch, label, &[])
+    }
+
+    /// With more arguments of `supervisor run` (its INFO lines in supervisor.stderr).
+    pub fn start_with(launch: &str, label: &str, extra: &[&str]) -> Self {
         let (mut cmd, domain, out) = run_command(launch, label);
+        cmd.args(extra).env("RUST_LOG", "info");
         std::fs::create_dir_all(&out).expect("output folder");
         // Files, not pipes: a pipe nobody reads would block the supervisor once full.
         let file = |n: &str| std::fs::File::create(out.join(n)).expect("log file");
@@ -232,6 +238,13 @@ impl Background {
             .spawn()
             .expect("supervisor starts");
         Self { domain, out, child }
+    }
+
+    /// Kills the supervisor (SIGKILL) and reaps it; its children and folder stay as it left
+    /// them.
+    pub fn kill(&mut self) {
+        self.child.kill().expect("SIGKILL");
+        self.child.wait().expect("reaped");
     }
 
     /// The supervisor's process id.
