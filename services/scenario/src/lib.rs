@@ -295,28 +295,6 @@ pub mod ranges {
     pub const MAX_SENSOR_ERROR: f64 = 1e3;
 }
 
-/// An upper bound of the length of `curve`, m (the path is sampled every centimetre).
-fn path_length_bound_m(curve: &Curve) -> f64 {
-    let dist = |a: [f64; 2], b: [f64; 2]| ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2)).sqrt();
-    match curve {
-        Curve::Line { from_m, to_m } => dist(*from_m, *to_m),
-        Curve::Arc {
-            radius_m,
-            start_angle_rad,
-            end_angle_rad,
-            ..
-        } => radius_m * (end_angle_rad - start_angle_rad).abs(),
-        // Each wavelength climbs and falls the amplitude twice.
-        Curve::Sine {
-            origin_m,
-            amplitude_m,
-            wavelength_m,
-            x_end_m,
-        } => (x_end_m - origin_m[0]).abs() * (1.0 + 4.0 * amplitude_m.abs() / wavelength_m),
-        Curve::Waypoints(w) => w.windows(2).map(|p| dist(p[0], p[1])).sum(),
-    }
-}
-
 impl Validate for Scenario {
     fn validate(&self) -> Result<(), Invalid> {
         use ranges::*;
@@ -489,7 +467,7 @@ impl Validate for Scenario {
                     }
                 }
             }
-            let length = path_length_bound_m(&p.curve);
+            let length = p.curve.length_bound_m();
             if length > MAX_PATH_M {
                 return Err(Invalid::new(
                     "path.curve",

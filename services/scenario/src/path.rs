@@ -30,6 +30,32 @@ pub enum Curve {
     Waypoints(Vec<[f64; 2]>),
 }
 
+impl Curve {
+    /// An upper bound of the curve's length, m: the path is sampled every centimetre, so a
+    /// scenario's path is bounded by it before it is made.
+    pub fn length_bound_m(&self) -> f64 {
+        let dist =
+            |a: [f64; 2], b: [f64; 2]| ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2)).sqrt();
+        match self {
+            Curve::Line { from_m, to_m } => dist(*from_m, *to_m),
+            Curve::Arc {
+                radius_m,
+                start_angle_rad,
+                end_angle_rad,
+                ..
+            } => radius_m * (end_angle_rad - start_angle_rad).abs(),
+            // Each wavelength climbs and falls the amplitude twice.
+            Curve::Sine {
+                origin_m,
+                amplitude_m,
+                wavelength_m,
+                x_end_m,
+            } => (x_end_m - origin_m[0]).abs() * (1.0 + 4.0 * amplitude_m.abs() / wavelength_m),
+            Curve::Waypoints(w) => w.windows(2).map(|p| dist(p[0], p[1])).sum(),
+        }
+    }
+}
+
 /// How the desired point moves along the path.
 #[derive(Clone, Copy, Debug, Deserialize, PartialEq, Eq, Default)]
 pub enum TimeLaw {
