@@ -400,8 +400,11 @@ pub fn human(s: &Summary, out_dir: &Path) -> String {
     // Only what is there to open (a full disk may have left one out, or empty).
     for file in [replay::FILE, mcap_log::FILE, results::files::SUMMARY] {
         let path = out_dir.join(file);
-        if std::fs::metadata(&path).is_ok_and(|m| m.len() > 0) {
+        let failed = s.recording.first_errors.keys().any(|f| f.ends_with(file));
+        if std::fs::metadata(&path).is_ok_and(|m| m.len() > 0) && !failed {
             let _ = writeln!(t, "  {}", path.display());
+        } else if failed && std::fs::metadata(&path).is_ok_and(|m| m.len() > 0) {
+            let _ = writeln!(t, "  {} is incomplete (its writing failed)", path.display());
         } else {
             let _ = writeln!(t, "  {} was not written", path.display());
         }

@@ -140,3 +140,58 @@ fn a_second_supervisor_on_a_busy_domain_is_refused_and_touches_nothing() {
     assert!(done.output.status.code().is_some());
     assert_clean(&done);
 }
+
+#[test]
+fn a_full_disk_ends_the_record_cleanly_and_the_run_says_what_was_not_written() {
+    if !root_user() {
+        eprintln!("skipped: needs root for a mount namespace of its own");
+        return;
+    }
+    // The run's folder on a 5 MB tmpfs of the test's own (a private mount namespace): the
+    // record fills it within seconds of the demo.
+    let (_, domain, out) = run_command("configs/launch/demo.ron", "fulldisk");
+    std::fs::create_dir_all(&out).unwrap();
+    let script = format!(
+        "mount -t tmpfs -o size=5m none {out} && {sup} run configs/launch/demo.ron --out {out}/run \
+         --domain {domain} && {sup} repair {out}/run/run.mcap --out {out}.repaired.mcap",
+        sup = supervisor().display(),
+        out = out.display(),
+    );
+    let o = std::process::Command::new("timeout")
+        .args([
+            "120",
+            "unshare",
+            "--mount",
+            "--propagation",
+            "private",
+            "sh",
+            "-c",
+        ])
+        .arg(&script)
+        .current_dir(root())
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&o.stdout);
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    // The run completed through it; nothing panicked; the final lines say what is missing.
+    assert!(o.status.success(), "{stdout}\n{stderr}");
+    assert!(!stderr.contains("panicked"), "{stderr}");
+    assert!(stderr.contains("No space left on device"), "{stderr}");
+    assert!(stdout.contains("completed"), "{stdout}");
+    assert!(stdout.contains("run.mcap is incomplete"), "{stdout}");
+    // The messages up to the last complete chunk are kept, in a file an indexed reader reads.
+    assert!(
+        stdout.contains("messages up to the last complete record"),
+        "{stdout}"
+    );
+    let repaired = out.with_extension("repaired.mcap");
+    let bytes = std::fs::read(&repaired).expect("the repaired file");
+    let summary = mcap::Summary::read(&bytes)
+        .expect("indexed")
+        .expect("a summary");
+    assert!(summary.stats.expect("statistics").message_count > 1000);
+    let _ = std::fs::remove_file(&repaired);
+    assert!(processes_of(&domain).is_empty());
+    assert!(leftover_files(&domain).is_empty());
+    let _ = std::fs::remove_dir_all(&out);
+}

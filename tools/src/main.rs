@@ -84,6 +84,9 @@ enum Command {
     Repair {
         /// The run's run.mcap.
         file: PathBuf,
+        /// Where to write the mended file (default: RUN.repaired.mcap beside it).
+        #[arg(long)]
+        out: Option<PathBuf>,
     },
     /// The echo end of the benchmark's raw hop (started by bench-pipeline).
     #[command(hide = true)]
@@ -186,7 +189,9 @@ fn main() -> ExitCode {
         Command::BenchLockstep(args) => exit_code("bench-lockstep", bench_lockstep::run(&args), 1),
         Command::Report { dirs, out } => exit_code("tools report", report::main(&dirs, &out), 2),
         Command::Profile { dir } => exit_code("tools profile", profile::main(&dir), 2),
-        Command::Repair { file } => exit_code("tools repair", repair::main(&file), 2),
+        Command::Repair { file, out } => {
+            exit_code("tools repair", repair::main(&file, out.as_deref()), 2)
+        }
     }
 }
 

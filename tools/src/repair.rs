@@ -16,10 +16,10 @@ pub struct Repaired {
     pub stopped_by: Option<String>,
 }
 
-/// Repairs `path` into `<stem>.repaired.mcap`.
-pub fn repair(path: &Path) -> Result<Repaired> {
+/// Repairs `path` into `out` (default `<stem>.repaired.mcap` beside it).
+pub fn repair(path: &Path, out: Option<&Path>) -> Result<Repaired> {
     let bytes = std::fs::read(path).with_context(|| format!("reading {}", path.display()))?;
-    let out = path.with_extension("repaired.mcap");
+    let out = out.map_or_else(|| path.with_extension("repaired.mcap"), Path::to_owned);
     let file =
         std::fs::File::create(&out).with_context(|| format!("creating {}", out.display()))?;
     let mut writer = mcap::WriteOptions::new()
@@ -57,8 +57,8 @@ pub fn repair(path: &Path) -> Result<Repaired> {
 }
 
 /// The command: prints what was kept.
-pub fn main(path: &Path) -> Result<()> {
-    let r = repair(path)?;
+pub fn main(path: &Path, out: Option<&Path>) -> Result<()> {
+    let r = repair(path, out)?;
     match &r.stopped_by {
         Some(why) => println!(
             "{}: {} messages up to the last complete record ({why}); written to {}",
