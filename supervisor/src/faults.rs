@@ -21,6 +21,9 @@ pub struct Entry {
     pub injected_at: Instant,
     /// Set when the fault has ended (window over, process continued or restarted).
     pub over: bool,
+    /// A delay long enough to silence its process's heartbeat: until when a silence is its
+    /// doing (the delays of its window, and the heartbeat's timeout after them).
+    pub silences_until: Option<Instant>,
 }
 
 impl std::ops::Deref for Entry {
@@ -68,6 +71,7 @@ impl Entry {
             start_s: at_s,
             injected_at: Instant::now(),
             over: false,
+            silences_until: None,
         }
     }
 
@@ -148,10 +152,13 @@ impl FaultBook {
         }
     }
 
-    /// A stage found silent (stalled or dead).
+    /// A stage found silent (stalled, dead, or blocked in a long delay).
     pub fn on_silent(&mut self, process: &str, sim_time_s: f64) {
-        for r in self.open(process, &["stall"]) {
-            r.detect(Detection::Silent, 0, sim_time_s);
+        let now = Instant::now();
+        for r in self.open(process, &["stall", "delay"]) {
+            if r.kind == "stall" || r.silences_until.is_some_and(|until| now <= until) {
+                r.detect(Detection::Silent, 0, sim_time_s);
+            }
         }
     }
 
@@ -244,6 +251,21 @@ mod tests {
         assert_eq!((r.missing, r.late), (5, 0), "the 5 ticks of 105–109");
         assert_eq!(r.detected_by, Some(Detection::DeadlineMiss));
         assert_eq!(r.detected_at_s, Some(0.12));
+    }
+
+    #[test]
+    fn a_silence_while_a_long_delay_lasts_detects_it_and_a_short_delays_does_not() {
+        let mut book = FaultBook::default();
+        let mut long = Entry::new("delay", "estimator", 3.0, (3000, 3005), 0);
+        long.silences_until = Some(Instant::now() + std::time::Duration::from_secs(60));
+        book.add(long);
+        // A 5 ms delay: no silence is its doing.
+        book.add(Entry::new("delay", "planner", 3.0, (3000, 3010), 0));
+        book.on_silent("estimator", 3.5);
+        book.on_silent("planner", 3.5);
+        assert_eq!(book.records[0].detected_by, Some(Detection::Silent));
+        assert_eq!(book.records[0].detected_at_s, Some(3.5));
+        assert_eq!(book.records[1].detected_by, None);
     }
 
     #[test]

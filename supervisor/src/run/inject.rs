@@ -161,6 +161,13 @@ impl Supervisor<'_> {
         if window.1 > window.0 && window.1 != u64::MAX {
             record.start_s = window.0 as f64 * self.launch.scenario.sim.dt_s;
         }
+        // A delay of an output beyond the heartbeat's timeout silences the process: that
+        // silence is how the fault is detected where no deadline is set.
+        if let Fault::Delay { delay_ms, ticks } = fault {
+            let delays = Duration::from_secs_f64(delay_ms * ticks as f64 / 1000.0);
+            record.silences_until =
+                Some(Instant::now() + delays + 2 * crate::health::HEARTBEAT_TIMEOUT);
+        }
         self.inject.book.add(record);
         self.log.log(
             process,
