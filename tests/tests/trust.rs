@@ -195,3 +195,51 @@ fn a_full_disk_ends_the_record_cleanly_and_the_run_says_what_was_not_written() {
     assert!(leftover_files(&domain).is_empty());
     let _ = std::fs::remove_dir_all(&out);
 }
+
+#[test]
+fn a_file_size_limit_fails_the_run_at_its_start_and_the_next_run_removes_what_it_left() {
+    // prlimit --fsize reaches the shared-memory segments: the sim's sensor segment cannot
+    // grow, it exits while starting, and iceoryx2 leaves the segment it began, 0 bytes.
+    let (_, domain, out) = run_command("configs/launch/stand.ron", "fsize");
+    let o = std::process::Command::new("prlimit")
+        .arg("--fsize=2000000")
+        .arg(supervisor())
+        .args([
+            "run",
+            "configs/launch/stand.ron",
+            "--domain",
+            &domain,
+            "--out",
+        ])
+        .arg(&out)
+        .current_dir(root())
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(1), "{stderr}");
+    assert!(stderr.contains("exited while starting"), "{stderr}");
+    assert!(processes_of(&domain).is_empty());
+    // The run's own account of what it left (read from its summary: another test's run may
+    // already have swept the domain).
+    let summary: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(out.join("summary.json")).expect("summary.json"))
+            .expect("JSON");
+    let left = summary["leftover_files"]
+        .as_array()
+        .expect("leftover_files");
+    assert!(
+        left.iter()
+            .any(|f| f.as_str().is_some_and(|f| f.ends_with(".data"))),
+        "the unfinished segment this test is about: {left:?}"
+    );
+    // What it left (a segment never finished, of no owner) is an abandoned domain's.
+    let next = run_launch("configs/launch/stand.ron", "afterfsize", &[]);
+    assert!(next.output.status.success(), "{}", next.stderr());
+    assert!(
+        leftover_files(&domain).is_empty(),
+        "{:?}",
+        leftover_files(&domain)
+    );
+    assert_clean(&next);
+    let _ = std::fs::remove_dir_all(&out);
+}
