@@ -65,6 +65,21 @@ impl Supervisor<'_> {
         }
     }
 
+    /// The run ends: the swaps still being checked are answered (their ctl would wait until
+    /// its timeout otherwise).
+    pub(super) fn abandon_checks(&mut self) {
+        for c in self.checks.drain(..) {
+            ctl::answer(
+                c.pending,
+                false,
+                &format!(
+                    "refused: the run ended before the check of the new {} answered",
+                    c.process
+                ),
+            );
+        }
+    }
+
     pub(super) fn serve_ctl(&mut self) -> Result<()> {
         self.finish_checks();
         while let Some((request, pending)) = self.ctl.next()? {

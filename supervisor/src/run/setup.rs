@@ -170,6 +170,7 @@ pub(super) fn execute(args: &RunArgs, launch: &Launch) -> Result<SummaryOut> {
             &mut log,
         );
         let outcome = sup.run();
+        sup.abandon_checks();
         sup.stopping = true;
         sup.children.stop_all();
         // Final counters arrive with each process's Stopping status.
