@@ -13,16 +13,16 @@ NODE = "qv/{domain}/{role}{instance}"
 MAX_NODES = 32
 MAX_BORROWED_SAMPLES = 2
 SERVICES = {
-    "sim/sensors": ("SensorSample", 16, 8192, 1, 4, 4),
-    "sim/ground_truth": ("GroundTruth", 8192, 8192, 16, 16, 4),
-    "sim/terrain_patch": ("TerrainPatch", 16, 256, 1, 4, 8),
-    "estimator/estimate": ("StateEstimate", 16, 256, 1, 4, 8),
-    "planner/plan": ("PlanSample", 16, 256, 1, 4, 8),
-    "vmc/command": ("JointCommand", 16, 256, 1, 4, 8),
+    "sim/sensors": ("SensorSample", 16, 8192, 1, 2, 4),
+    "sim/ground_truth": ("GroundTruth", 8192, 8192, 16, 1, 4),
+    "sim/terrain_patch": ("TerrainPatch", 16, 256, 1, 1, 8),
+    "estimator/estimate": ("StateEstimate", 16, 256, 1, 3, 8),
+    "planner/plan": ("PlanSample", 16, 256, 1, 3, 8),
+    "vmc/command": ("JointCommand", 16, 256, 1, 3, 8),
     "status": ("ProcessStatus", 256, 256, 16, 16, 4),
-    "supervisor/control": ("Control", 16, 256, 1, 4, 8),
-    "supervisor/fault": ("FaultOrder", 16, 256, 1, 4, 8),
-    "supervisor/lockstep": ("LockstepRelease", 16, 256, 1, 4, 8),
+    "supervisor/control": ("Control", 16, 256, 1, 1, 8),
+    "supervisor/fault": ("FaultOrder", 16, 256, 1, 1, 8),
+    "supervisor/lockstep": ("LockstepRelease", 16, 256, 1, 1, 8),
 }
 
 # A running process's heartbeat period, s.

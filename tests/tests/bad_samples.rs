@@ -165,9 +165,7 @@ fn watch_status(
 /// service trusts (the right kind, instance 0 or another), in bursts while the sim goes from 1 s
 /// to 15 s; returns the bursts sent.
 fn forge_until(domain_name: &str, until_s: f64) -> u32 {
-    use shm_types::{
-        Control, FaultKind, FaultOrder, JointCommand, LockstepRelease, Provenance, SystemMode,
-    };
+    use shm_types::{Control, FaultOrder, JointCommand, LockstepRelease, Provenance};
     let domain = Domain::new(domain_name).unwrap();
     let names = domain.names();
     let node = domain.node("rogue").unwrap();
@@ -203,11 +201,7 @@ fn forge_until(domain_name: &str, until_s: f64) -> u32 {
         id(ProducerKind::Sim, 0),
     )
     .unwrap();
-    let sup = id(ProducerKind::Supervisor, 0);
-    let controls = Outbox::<Control>::new(&node, &names.control(), Qos::CONTROL, sup).unwrap();
-    let orders = Outbox::<FaultOrder>::new(&node, &names.fault(), Qos::CONTROL, sup).unwrap();
-    let release =
-        Outbox::<LockstepRelease>::new(&node, &names.lockstep(), Qos::CONTROL, sup).unwrap();
+
     let statuses = Outbox::<ProcessStatus>::new(
         &node,
         &names.status(),
@@ -221,6 +215,25 @@ fn forge_until(domain_name: &str, until_s: f64) -> u32 {
         let t = s.header.sim_time_s;
         if s.header.producer.kind != ProducerKind::Sim.to_wire() || t < next_s {
             return Err(format!("the sim at {t} s"));
+        }
+        if bursts == 0 {
+            // The supervisor's own services take one publisher, the supervisor's (open once
+            // the run is under way): a stray process cannot even open one more (the
+            // contract's QoS caps each service at what the graph needs).
+            let sup = id(ProducerKind::Supervisor, 0);
+            let capped = [
+                Outbox::<Control>::new(&node, &names.control(), Qos::CONTROL, sup).map(drop),
+                Outbox::<FaultOrder>::new(&node, &names.fault(), Qos::CONTROL, sup).map(drop),
+                Outbox::<LockstepRelease>::new(&node, &names.lockstep(), Qos::CONTROL, sup)
+                    .map(drop),
+            ];
+            for opened in capped {
+                let e = format!(
+                    "{:#}",
+                    opened.expect_err("a stray supervisor publisher opened")
+                );
+                assert!(e.contains("ExceedsMaxSupportedPublishers"), "{e}");
+            }
         }
         next_s = t + 1.0;
         bursts += 1;
@@ -267,30 +280,6 @@ fn forge_until(domain_name: &str, until_s: f64) -> u32 {
         };
         ahead.imu.orientation_wxyz = [1.0, 0.0, 0.0, 0.0];
         sensors.publish(ahead).unwrap();
-        controls
-            .publish(Control {
-                header: header(tick),
-                mode: SystemMode::SafeStand.to_wire(),
-                active_vmc: 7,
-                ..Default::default()
-            })
-            .unwrap();
-        orders
-            .publish(FaultOrder {
-                header: header(tick),
-                target: id(ProducerKind::Estimator, 0),
-                kind: FaultKind::Drop.to_wire(),
-                from_tick: tick + 10,
-                ticks: 1000,
-                ..Default::default()
-            })
-            .unwrap();
-        release
-            .publish(LockstepRelease {
-                header: header(tick),
-                through_tick: tick + 100_000,
-            })
-            .unwrap();
         statuses
             .publish(ProcessStatus {
                 header: header(tick),
@@ -310,10 +299,9 @@ fn forge_until(domain_name: &str, until_s: f64) -> u32 {
 fn a_rogue_publisher_of_every_service_changes_nothing_and_is_counted() {
     // The adversary, in the test's own process (not the supervisor's child): commands
     // of ±33 N·m as the VMC (instance 0 and 7), plans at 1 m/s as the planner, sensors 1 000
-    // ticks ahead as the sim, a Control naming another VMC and a safe stand, a FaultOrder
-    // dropping the estimator's outputs, a clock gate released 100 000 ticks ahead, and a sim's
-    // status saying Finished with 1.1e13 rejected samples. Lockstep: the trace is the clean
-    // run's, byte for byte.
+    // ticks ahead as the sim, and a sim's status saying Finished with 1.1e13 rejected samples;
+    // a Control, a FaultOrder and a clock gate it cannot even open (checked in forge_until).
+    // Lockstep: the trace is the clean run's, byte for byte.
     let launch = "configs/launch/trot_forward_0_1.ron";
     let (reference, (run, bursts)) = std::thread::scope(|s| {
         let reference = s.spawn(|| run_launch(launch, "clean", &[]));

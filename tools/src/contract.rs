@@ -70,7 +70,12 @@ fn tables() -> String {
          per subscriber and {MAX_NODES} nodes. Beside each runs an **event** service of the \
          same name (max notifiers = max publishers, max listeners = max subscribers, \
          {MAX_NODES} nodes, default event settings): a publisher notifies it after every \
-         sample, and readers wait on it. A reader asks for a buffer of at most its max.\n"
+         sample, and readers wait on it. A reader asks for a buffer of at most its max. The \
+         publishers are capped at what the graph needs (a standby, a swap's candidate and the \
+         supervisor's `Rogue` fault included): a process beyond them cannot open one, and every \
+         opener must ask for exactly the cap (iceoryx2 refuses one that asks for more). A \
+         service is made by its first opener, so a stray process that opens one before the run \
+         can hold its only slot: the run then fails at its start, naming the service.\n"
     );
     let _ = writeln!(
         s,

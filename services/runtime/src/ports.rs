@@ -34,6 +34,15 @@ impl Qos {
         }
     }
 
+    /// The same settings, for a service whose publishers are capped at `n`: what its graph
+    /// needs, so a stray process cannot even open one more.
+    pub const fn publishers(self, n: usize) -> Qos {
+        Qos {
+            max_publishers: n,
+            ..self
+        }
+    }
+
     /// The same service, read with a buffer of `buffer` samples (at most `max_buffer`).
     pub const fn with_buffer(self, buffer: usize) -> Qos {
         Qos { buffer, ..self }
@@ -104,42 +113,48 @@ pub const SERVICES: &[ServiceSpec] = &[
     ServiceSpec {
         leaf: "sim/sensors",
         sample: "SensorSample",
-        qos: Qos::SENSORS,
+        // Publishers: the sim; the supervisor's `Rogue` fault.
+        qos: Qos::SENSORS.publishers(2),
         publishers: "sim",
         subscribers: "estimator (buffer 16), supervisor (8192, recorded)",
     },
     ServiceSpec {
         leaf: "sim/ground_truth",
         sample: "GroundTruth",
-        qos: Qos::RECORDED,
+        // Publishers: the sim.
+        qos: Qos::RECORDED.publishers(1),
         publishers: "sim",
         subscribers: "supervisor (recorded), estimator in truth mode (buffer 16)",
     },
     ServiceSpec {
         leaf: "sim/terrain_patch",
         sample: "TerrainPatch",
-        qos: Qos::CONTROL,
+        // Publishers: the sim.
+        qos: Qos::CONTROL.publishers(1),
         publishers: "sim",
         subscribers: "planner (latest value), supervisor (256)",
     },
     ServiceSpec {
         leaf: "estimator/estimate",
         sample: "StateEstimate",
-        qos: Qos::CONTROL,
+        // Publishers: the estimator, its standby; the supervisor's `Rogue` fault.
+        qos: Qos::CONTROL.publishers(3),
         publishers: "estimator (and its hot standby)",
         subscribers: "planner, vmc, a standby estimator, supervisor (256)",
     },
     ServiceSpec {
         leaf: "planner/plan",
         sample: "PlanSample",
-        qos: Qos::CONTROL,
+        // Publishers: the planner, a swap's candidate; the supervisor's `Rogue` fault.
+        qos: Qos::CONTROL.publishers(3),
         publishers: "planner (two during a hot swap)",
         subscribers: "vmc, supervisor (256)",
     },
     ServiceSpec {
         leaf: "vmc/command",
         sample: "JointCommand",
-        qos: Qos::CONTROL,
+        // Publishers: the VMC, its standby; the supervisor's `Rogue` fault.
+        qos: Qos::CONTROL.publishers(3),
         publishers: "vmc (and its hot standby)",
         subscribers: "sim, supervisor (256)",
     },
@@ -153,21 +168,24 @@ pub const SERVICES: &[ServiceSpec] = &[
     ServiceSpec {
         leaf: "supervisor/control",
         sample: "Control",
-        qos: Qos::CONTROL,
+        // Publishers: the supervisor.
+        qos: Qos::CONTROL.publishers(1),
         publishers: "supervisor",
         subscribers: "sim, estimator, vmc",
     },
     ServiceSpec {
         leaf: "supervisor/fault",
         sample: "FaultOrder",
-        qos: Qos::CONTROL,
+        // Publishers: the supervisor.
+        qos: Qos::CONTROL.publishers(1),
         publishers: "supervisor",
         subscribers: "estimator, planner, vmc (each applies the orders addressed to it)",
     },
     ServiceSpec {
         leaf: "supervisor/lockstep",
         sample: "LockstepRelease",
-        qos: Qos::CONTROL,
+        // Publishers: the supervisor.
+        qos: Qos::CONTROL.publishers(1),
         publishers: "supervisor (lockstep runs)",
         subscribers: "sim",
     },
@@ -184,11 +202,22 @@ impl Qos {
     }
 }
 
+/// The publishers the contract's table allows the service `name` (`qv/<domain>/<leaf>`), else
+/// `qos`'s: every opener asks for the same, as iceoryx2 refuses one that asks for more.
+fn max_publishers(name: &str, qos: Qos) -> usize {
+    let leaf = name.splitn(3, '/').nth(2).unwrap_or("");
+    SERVICES
+        .iter()
+        .find(|s| s.leaf == leaf)
+        .map_or(qos.max_publishers, |s| s.qos.max_publishers)
+}
+
 fn service<T: Sample>(
     node: &Node<ipc::Service>,
     name: &str,
     qos: Qos,
 ) -> Result<iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, T, ()>> {
+    let qos = qos.publishers(max_publishers(name, qos));
     let service_name = ServiceName::new(name).map_err(|e| anyhow!("service name {name}: {e:?}"))?;
     node.service_builder(&service_name)
         .publish_subscribe::<T>()
@@ -209,6 +238,7 @@ fn event(
     name: &str,
     qos: Qos,
 ) -> Result<iceoryx2::service::port_factory::event::PortFactory<ipc::Service>> {
+    let qos = qos.publishers(max_publishers(name, qos));
     let service_name = ServiceName::new(name).map_err(|e| anyhow!("service name {name}: {e:?}"))?;
     node.service_builder(&service_name)
         .event()

@@ -37,7 +37,7 @@ impl Supervisor<'_> {
                 .on_back(process, &["corrupt", "rogue"], Some(self.clock.tick), t);
         }
         let now = Instant::now();
-        self.inject.rogues.retain(|(until, _)| now < *until);
+        self.inject.rogues.retain(|(until, _, _)| now < *until);
         let mut i = 0;
         while i < self.inject.stalled.len() {
             let (index, until, record) = self.inject.stalled[i];

@@ -13,7 +13,8 @@ pub(super) struct Injector {
     /// Stalled children: (index, when to continue, fault record).
     pub(super) stalled: Vec<(usize, Instant, usize)>,
     /// Rogue publishers, kept a while so their samples are read before the port goes.
-    pub(super) rogues: Vec<(Instant, Box<dyn std::any::Any>)>,
+    /// Rogue ports kept open a while, with their service's name.
+    pub(super) rogues: Vec<(Instant, String, Box<dyn std::any::Any>)>,
     /// Kills the supervisor sent: (child index, when), for the detection time.
     pub(super) kills: Vec<(usize, Instant)>,
 }
@@ -180,60 +181,75 @@ impl Supervisor<'_> {
         Ok(())
     }
 
-    pub(super) fn keep_rogue<T: 'static>(&mut self, port: T) {
+    /// Keeps the rogue port of `service` open a while (its samples stay readable).
+    pub(super) fn keep_rogue<T: 'static>(&mut self, service: String, port: T) {
         self.inject
             .rogues
-            .push((Instant::now() + ROGUE_KEEP, Box::new(port)));
+            .push((Instant::now() + ROGUE_KEEP, service, Box::new(port)));
+    }
+
+    /// The rogue port of `service`: the one still kept from an earlier burst (the service's
+    /// publishers are capped at what the graph needs, one rogue included), else a new one.
+    fn rogue_port<T: shm_types::Sample + 'static>(
+        &mut self,
+        service: &str,
+        qos: Qos,
+    ) -> Result<Outbox<T>> {
+        if let Some(i) = self.inject.rogues.iter().position(|(_, s, _)| s == service) {
+            let (_, _, port) = self.inject.rogues.swap_remove(i);
+            if let Ok(out) = port.downcast::<Outbox<T>>() {
+                return Ok(*out);
+            }
+        }
+        let me = ProducerId::new(ProducerKind::Unknown, 666);
+        Outbox::<T>::new(self.node, service, qos, me)
     }
 
     /// A rogue publisher on `process`'s output service: plausible samples from a producer that
     /// is not `process`, which every consumer must refuse.
     pub(super) fn rogue(&mut self, process: &str, samples: u32) -> Result<()> {
         let names = self.domain.names();
-        let me = ProducerId::new(ProducerKind::Unknown, 666);
-        let node = self.node;
         match process {
             "estimator" => {
-                let out = Outbox::<StateEstimate>::new(node, &names.estimate(), Qos::CONTROL, me)?;
+                let service = names.estimate();
+                let out = self.rogue_port::<StateEstimate>(&service, Qos::CONTROL)?;
                 let mut e = self.seen.last_estimate.unwrap_or_default();
                 e.orientation_wxyz = [1.0, 0.0, 0.0, 0.0];
                 e.position_m[0] += 1.0;
                 for _ in 0..samples {
                     out.publish(e)?;
                 }
-                self.keep_rogue(out);
+                self.keep_rogue(service, out);
             }
             "planner" => {
-                let out = Outbox::<PlanSample>::new(node, &names.plan(), Qos::CONTROL, me)?;
+                let service = names.plan();
+                let out = self.rogue_port::<PlanSample>(&service, Qos::CONTROL)?;
                 let mut p = self.seen.last_plan.unwrap_or_default();
                 p.forward_mps = 1.0;
                 for _ in 0..samples {
                     out.publish(p)?;
                 }
-                self.keep_rogue(out);
+                self.keep_rogue(service, out);
             }
             "vmc" => {
-                let out = Outbox::<JointCommand>::new(node, &names.command(), Qos::CONTROL, me)?;
+                let service = names.command();
+                let out = self.rogue_port::<JointCommand>(&service, Qos::CONTROL)?;
                 let mut c = JointCommand::default();
                 c.header.tick = self.clock.tick + 1;
                 for _ in 0..samples {
                     out.publish(c)?;
                 }
-                self.keep_rogue(out);
+                self.keep_rogue(service, out);
             }
             _ => {
-                let out = Outbox::<shm_types::SensorSample>::new(
-                    node,
-                    &names.sensors(),
-                    Qos::SENSORS,
-                    me,
-                )?;
+                let service = names.sensors();
+                let out = self.rogue_port::<shm_types::SensorSample>(&service, Qos::SENSORS)?;
                 let mut s = shm_types::SensorSample::default();
                 s.imu.orientation_wxyz = [1.0, 0.0, 0.0, 0.0];
                 for _ in 0..samples {
                     out.publish(s)?;
                 }
-                self.keep_rogue(out);
+                self.keep_rogue(service, out);
             }
         }
         Ok(())
