@@ -78,6 +78,9 @@ pub struct Summary {
     pub replay: ReplayFigures,
     /// The recording's write errors (the run goes on through them).
     pub recording: RecordingFigures,
+    /// How faithful the simulator was (from the ground truth).
+    #[serde(default)]
+    pub sim: SimFigures,
     /// The VMC-against-inverse-dynamics leg test (paper §VII-D).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub leg_test: Option<LegTestFigures>,
@@ -297,6 +300,26 @@ pub struct LegTestFigures {
     pub id: LegFigures,
     /// ID's mean compute time over VMC's (paper: 0.75 ms / 0.51 ms = 1.47).
     pub compute_ratio_id_to_vmc: f64,
+}
+
+/// `sim` of summary.json: what the ground truth shows of the simulator itself.
+#[derive(Clone, Debug, Default, Serialize, Deserialize, PartialEq)]
+pub struct SimFigures {
+    /// The joints' constraint error: per tick and foot, the distance between the foot sphere's
+    /// centre as the simulator's calf body has it and where the trunk pose and the joint angles
+    /// put it through the kinematics of eq. (1), mm. A rigid joint chain gives 0; a solver's
+    /// joints that come apart give more (the Go1-class robot on impulse joints: 5.8–20.3 mm at
+    /// most). None: no ground truth.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub joint_error_mm: Option<Spread>,
+}
+
+/// A distribution in brief: its median, 95th percentile and largest value.
+#[derive(Clone, Copy, Debug, Default, Serialize, Deserialize, PartialEq)]
+pub struct Spread {
+    pub p50: f64,
+    pub p95: f64,
+    pub max: f64,
 }
 
 /// Percentiles of one hop or compute time, µs.

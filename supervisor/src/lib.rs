@@ -9,6 +9,7 @@ pub mod deadlines;
 pub mod deadlock;
 pub mod events;
 pub mod faults;
+pub mod fidelity;
 pub mod guard;
 pub mod health;
 pub mod latency;

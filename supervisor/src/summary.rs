@@ -153,6 +153,8 @@ pub struct Meters {
     /// None: the launch file's `record.truth_csv` is off.
     truth_csv: Option<TruthCsv>,
     estimator: EstimatorMeter,
+    /// The joints' constraint error (`sim.joint_error_mm`).
+    fidelity: crate::fidelity::JointErrorMeter,
     course: CourseMeter,
     latency: LatencyMeter,
     pub(crate) tallies: BTreeMap<String, ProcessTally>,
@@ -210,6 +212,7 @@ fn write_summary(
         truth,
         truth_csv,
         estimator,
+        fidelity,
         course,
         latency,
         tallies,
@@ -286,6 +289,9 @@ fn write_summary(
         latency_us: latency.finish(),
         compute_us: latency.compute(),
         supervisor: sup_figures,
+        sim: results::SimFigures {
+            joint_error_mm: fidelity.finish(),
+        },
         process_counters: tallies
             .iter()
             .map(|(k, v)| (launch.names.display_instance(k), v.counters.clone()))
@@ -485,6 +491,7 @@ impl Meters {
                 None
             },
             estimator: EstimatorMeter::new(&launch.estimator_mode, &launch.scenario),
+            fidelity: crate::fidelity::JointErrorMeter::new(&launch.robot),
             course: CourseMeter::new(&launch.scenario),
             latency: LatencyMeter::new(),
             mcap: McapLog::create(
@@ -544,8 +551,9 @@ impl Meters {
 
     /// The meters behind the [`Observer`] interface.
     fn observers(&mut self) -> impl Iterator<Item = &mut dyn Observer> {
-        let always: [&mut dyn Observer; 4] = [
+        let always: [&mut dyn Observer; 5] = [
             &mut self.estimator,
+            &mut self.fidelity,
             &mut self.course,
             &mut self.latency,
             &mut self.replay,

@@ -14,6 +14,14 @@ fn trotted(run: &Run, launch: &str) -> Summary {
     assert_eq!(s.outcome, Outcome::Completed);
     assert!(!s.fell, "{launch} fell at {:?} s", s.fell_at_s);
     assert_eq!(s.rejected_samples, 0);
+    // The simulator's joints hold together: the feet where the joint angles put them (the A1
+    // on the default sim: p95 0.08 mm in the demo, 0.24 mm at 1.5 m/s, at most 1.45 mm; a
+    // Go1-class robot whose joints came apart: 5.8–20.3 mm at most).
+    let gap = s.sim.joint_error_mm.expect("sim.joint_error_mm");
+    assert!(
+        gap.p95 <= 0.5 && gap.max <= 5.0,
+        "{launch}: joint error {gap:?} mm"
+    );
     assert_clean(run);
     s
 }
