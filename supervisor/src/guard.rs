@@ -96,14 +96,8 @@ pub fn main(supervisor: u32, domain: &str) -> ExitCode {
         // SAFETY: signal 0 only checks whether the process exists.
         let exists = unsafe { libc::kill(supervisor as libc::pid_t, 0) } == 0;
         // A zombie (its parent has not reaped it yet) is gone all the same.
-        let zombie = std::fs::read_to_string(format!("/proc/{supervisor}/stat"))
-            .ok()
-            .and_then(|s| {
-                s.rsplit(')')
-                    .next()
-                    .map(|r| r.trim_start().starts_with('Z'))
-            })
-            .unwrap_or(false);
+        let zombie = runtime::trust::stat_fields(supervisor)
+            .is_some_and(|f| f.first().is_some_and(|state| state == "Z"));
         exists && !zombie
     };
     let deadline = Instant::now() + Duration::from_secs(60);

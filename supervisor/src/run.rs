@@ -93,10 +93,8 @@ pub fn load_launch(args: &RunArgs) -> std::result::Result<Launch, ExitCode> {
                 return Err(ExitCode::from(2));
             }
             Ok(domain) if !args.check => {
-                if let Some(pid) = domain.in_use_by() {
-                    eprintln!(
-                        "supervisor: refused: --domain: `{d}` is in use: the supervisor {pid} runs in it (pick another, or stop that run first)"
-                    );
+                if let Err(e) = domain.ensure_free() {
+                    eprintln!("supervisor: refused: --domain: {e:#}");
                     return Err(ExitCode::from(2));
                 }
             }

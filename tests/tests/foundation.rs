@@ -185,13 +185,6 @@ fn a_killed_supervisors_children_exit_and_the_next_run_starts_clean() {
         "a SIGKILLed supervisor without its guard leaves its node's files"
     );
     // The next run removes what the killed one left behind before it starts.
-    let next = run_launch("configs/launch/stand.ron", "afterkill", &[]);
-    assert!(next.output.status.success(), "{}", next.stderr());
-    assert!(
-        leftover_files(&domain).is_empty(),
-        "files of the killed run remain: {:?}",
-        leftover_files(&domain)
-    );
-    assert_clean(&next);
+    assert_the_next_run_removes_what_was_left(&domain);
     let _ = std::fs::remove_dir_all(&out);
 }

@@ -65,6 +65,25 @@ fn another_user_can_neither_read_nor_alter_any_file_of_a_run() {
 
 use std::os::unix::process::CommandExt;
 
+/// Runs `script` with `sh` from the workspace root in a private mount namespace of its own
+/// (its mounts vanish with it), within 120 s.
+fn in_a_mount_namespace(script: &str) -> std::process::Output {
+    std::process::Command::new("timeout")
+        .args([
+            "120",
+            "unshare",
+            "--mount",
+            "--propagation",
+            "private",
+            "sh",
+            "-c",
+        ])
+        .arg(script)
+        .current_dir(root())
+        .output()
+        .unwrap()
+}
+
 #[test]
 fn a_link_loop_under_dev_shm_neither_hangs_a_run_nor_ctl() {
     if !root_user() {
@@ -81,20 +100,7 @@ fn a_link_loop_under_dev_shm_neither_hangs_a_run_nor_ctl() {
         sup = supervisor().display(),
         out = out.display(),
     );
-    let o = std::process::Command::new("timeout")
-        .args([
-            "120",
-            "unshare",
-            "--mount",
-            "--propagation",
-            "private",
-            "sh",
-            "-c",
-        ])
-        .arg(&script)
-        .current_dir(root())
-        .output()
-        .unwrap();
+    let o = in_a_mount_namespace(&script);
     let stdout = String::from_utf8_lossy(&o.stdout);
     let stderr = String::from_utf8_lossy(&o.stderr);
     assert!(o.status.success(), "{stdout}\n{stderr}");
@@ -157,20 +163,7 @@ fn a_full_disk_ends_the_record_cleanly_and_the_run_says_what_was_not_written() {
         sup = supervisor().display(),
         out = out.display(),
     );
-    let o = std::process::Command::new("timeout")
-        .args([
-            "120",
-            "unshare",
-            "--mount",
-            "--propagation",
-            "private",
-            "sh",
-            "-c",
-        ])
-        .arg(&script)
-        .current_dir(root())
-        .output()
-        .unwrap();
+    let o = in_a_mount_namespace(&script);
     let stdout = String::from_utf8_lossy(&o.stdout);
     let stderr = String::from_utf8_lossy(&o.stderr);
     // The run completed through it; nothing panicked; the final lines say what is missing.
@@ -233,13 +226,6 @@ fn a_file_size_limit_fails_the_run_at_its_start_and_the_next_run_removes_what_it
         "the unfinished segment this test is about: {left:?}"
     );
     // What it left (a segment never finished, of no owner) is an abandoned domain's.
-    let next = run_launch("configs/launch/stand.ron", "afterfsize", &[]);
-    assert!(next.output.status.success(), "{}", next.stderr());
-    assert!(
-        leftover_files(&domain).is_empty(),
-        "{:?}",
-        leftover_files(&domain)
-    );
-    assert_clean(&next);
+    assert_the_next_run_removes_what_was_left(&domain);
     let _ = std::fs::remove_dir_all(&out);
 }

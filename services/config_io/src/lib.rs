@@ -69,24 +69,30 @@ pub fn load<T: DeserializeOwned + Validate>(path: &Path) -> Result<T, ConfigErro
 /// The text of the regular file at `path`, at most [`MAX_FILE_BYTES`]: a FIFO, a device or a
 /// folder given as a config is refused at once instead of blocking or filling the memory.
 pub fn read_text(path: &Path) -> std::io::Result<String> {
+    read_regular(path, MAX_FILE_BYTES, 0)
+}
+
+/// The text of the regular file at `path`, opened without blocking (and with `open_flags`, e.g.
+/// `O_NOFOLLOW`); refused when it is no regular file or longer than `max_bytes`.
+pub fn read_regular(path: &Path, max_bytes: u64, open_flags: i32) -> std::io::Result<String> {
     use std::io::{Error, ErrorKind, Read};
     use std::os::unix::fs::OpenOptionsExt;
     let file = std::fs::OpenOptions::new()
         .read(true)
-        .custom_flags(libc::O_NONBLOCK)
+        .custom_flags(libc::O_NONBLOCK | open_flags)
         .open(path)?;
     let meta = file.metadata()?;
     if !meta.is_file() {
         return Err(Error::new(ErrorKind::InvalidInput, "not a regular file"));
     }
-    if meta.len() > MAX_FILE_BYTES {
+    if meta.len() > max_bytes {
         return Err(Error::new(
             ErrorKind::InvalidInput,
-            format!("{} bytes: at most {MAX_FILE_BYTES}", meta.len()),
+            format!("{} bytes: at most {max_bytes}", meta.len()),
         ));
     }
     let mut text = String::new();
-    file.take(MAX_FILE_BYTES).read_to_string(&mut text)?;
+    file.take(max_bytes).read_to_string(&mut text)?;
     Ok(text)
 }
 

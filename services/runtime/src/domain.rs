@@ -194,12 +194,7 @@ impl Domain {
                         .with_context(|| format!("writing {}", path.display()));
                 }
                 Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => {
-                    if let Some(pid) = self.in_use_by() {
-                        anyhow::bail!(
-                            "domain `{}` is in use: the supervisor {pid} runs in it (another --domain, or stop that run first)",
-                            self.names.domain()
-                        );
-                    }
+                    self.ensure_free()?;
                     // An owner that died, or a file that names none: an abandoned domain.
                     std::fs::remove_file(&path)
                         .with_context(|| format!("removing the stale {}", path.display()))?;
@@ -210,9 +205,15 @@ impl Domain {
         anyhow::bail!("{}: another process keeps making it", path.display())
     }
 
-    /// The supervisor running in this domain now, if one is.
-    pub fn in_use_by(&self) -> Option<libc::pid_t> {
-        self.owner().filter(|_| !self.owner_is_dead())
+    /// Ok when no supervisor runs in this domain now; else which one does.
+    pub fn ensure_free(&self) -> Result<()> {
+        match self.owner().filter(|_| !self.owner_is_dead()) {
+            None => Ok(()),
+            Some(pid) => anyhow::bail!(
+                "domain `{}` is in use: the supervisor {pid} runs in it (pick another --domain, or stop that run first)",
+                self.names.domain()
+            ),
+        }
     }
 
     /// Gives the domain up (its last step, after the clean-up).
@@ -338,17 +339,5 @@ fn collect_below(
 /// The text of a small regular file: read without following a link and without blocking (a
 /// FIFO is no file), at most 64 bytes.
 fn read_small(path: &std::path::Path) -> Option<String> {
-    use std::io::Read;
-    use std::os::unix::fs::OpenOptionsExt;
-    let f = std::fs::OpenOptions::new()
-        .read(true)
-        .custom_flags(libc::O_NOFOLLOW | libc::O_NONBLOCK)
-        .open(path)
-        .ok()?;
-    if !f.metadata().ok()?.is_file() {
-        return None;
-    }
-    let mut text = String::new();
-    f.take(64).read_to_string(&mut text).ok()?;
-    Some(text)
+    config_io::read_regular(path, 64, libc::O_NOFOLLOW).ok()
 }

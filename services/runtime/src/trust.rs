@@ -48,12 +48,18 @@ pub enum Admit {
     Supervisor,
 }
 
-/// The parent of `pid` (`/proc/PID/stat`, field 4), if it is alive.
-fn parent_of(pid: u32) -> Option<u32> {
+/// The fields of `/proc/PID/stat` after the command name (field 3 on: the state, the parent,
+/// …), if the process exists.
+pub fn stat_fields(pid: u32) -> Option<Vec<String>> {
     let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).ok()?;
     // The command name (field 2) is in parentheses and may hold spaces and parentheses.
     let after = &stat[stat.rfind(')')? + 1..];
-    after.split_whitespace().nth(1)?.parse().ok()
+    Some(after.split_whitespace().map(str::to_owned).collect())
+}
+
+/// The parent of `pid` (`/proc/PID/stat`, field 4), if it is alive.
+fn parent_of(pid: u32) -> Option<u32> {
+    stat_fields(pid)?.get(1)?.parse().ok()
 }
 
 /// Whether `pid` descends from `ancestor` (a child, a grandchild, …; not `ancestor` itself).

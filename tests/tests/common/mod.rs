@@ -175,6 +175,19 @@ pub fn assert_clean(run: &Run) {
     assert!(procs.is_empty(), "processes left behind: {procs:?}");
 }
 
+/// Runs a stand (in a domain of its own) and asserts that it removed, before it started, every
+/// file `domain`'s dead run left, and left nothing itself.
+pub fn assert_the_next_run_removes_what_was_left(domain: &str) {
+    let next = run_launch("configs/launch/stand.ron", "next", &[]);
+    assert!(next.output.status.success(), "{}", next.stderr());
+    assert!(
+        leftover_files(domain).is_empty(),
+        "files of the dead run remain: {:?}",
+        leftover_files(domain)
+    );
+    assert_clean(&next);
+}
+
 /// A file in a folder of the test's own; the folder goes when it is dropped (unless the test
 /// failed: then it is kept to look at).
 pub struct TempFile {
