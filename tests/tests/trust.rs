@@ -147,6 +147,67 @@ fn a_second_supervisor_on_a_busy_domain_is_refused_and_touches_nothing() {
     assert_clean(&done);
 }
 
+/// `supervisor run LAUNCH --domain DOMAIN`, and what it printed on stderr.
+fn run_on_domain(launch: &str, domain: &str, out: &std::path::Path) -> (Option<i32>, String) {
+    let o = std::process::Command::new(supervisor())
+        .current_dir(root())
+        .args(["run", launch, "--domain", domain, "--out"])
+        .arg(out)
+        .output()
+        .unwrap();
+    (
+        o.status.code(),
+        String::from_utf8_lossy(&o.stderr).into_owned(),
+    )
+}
+
+#[test]
+fn a_stray_process_holding_a_node_of_the_domain_is_refused_before_the_run_starts() {
+    let name = unique("stray");
+    let domain = runtime::Domain::new(&name).unwrap();
+    // A process of this user that opened the domain first (the caps leave it the slots of
+    // the services it opens): here, this test's own node.
+    let node = domain.node("stray").unwrap();
+    let out = std::env::temp_dir().join(unique("stray-run"));
+    let (code, stderr) = run_on_domain("configs/launch/stand.ron", &name, &out);
+    drop(node);
+    domain.remove_dead_nodes();
+    let _ = domain.remove_global_segment();
+    assert_eq!(code, Some(2), "{stderr}");
+    assert!(
+        stderr.contains("processes of no run hold its nodes") && stderr.contains("stray"),
+        "{stderr}"
+    );
+    assert!(!out.exists(), "the refused run made its folder");
+    assert!(
+        leftover_files(&name).is_empty(),
+        "{:?}",
+        leftover_files(&name)
+    );
+}
+
+#[test]
+fn a_file_another_user_planted_in_the_domain_is_refused_before_the_run_starts() {
+    if !root_user() {
+        eprintln!("skipped: needs root to make a file of the user nobody");
+        return;
+    }
+    let name = unique("planted");
+    let planted = std::path::PathBuf::from(format!("/dev/shm/iox2_qv_{name}_planted"));
+    std::fs::write(&planted, b"").unwrap();
+    std::os::unix::fs::chown(&planted, Some(65534), Some(65534)).unwrap();
+    let out = std::env::temp_dir().join(unique("planted-run"));
+    let (code, stderr) = run_on_domain("configs/launch/stand.ron", &name, &out);
+    std::fs::remove_file(&planted).unwrap();
+    assert_eq!(code, Some(2), "{stderr}");
+    assert!(
+        stderr.contains(&planted.display().to_string())
+            && stderr.contains("belongs to the user 65534"),
+        "{stderr}"
+    );
+    assert!(!out.exists(), "the refused run made its folder");
+}
+
 #[test]
 fn a_full_disk_ends_the_record_cleanly_and_the_run_says_what_was_not_written() {
     if !root_user() {

@@ -189,9 +189,10 @@ impl Domain {
                 .open(&path);
             match made {
                 Ok(mut f) => {
-                    return f
-                        .write_all(std::process::id().to_string().as_bytes())
-                        .with_context(|| format!("writing {}", path.display()));
+                    f.write_all(std::process::id().to_string().as_bytes())
+                        .with_context(|| format!("writing {}", path.display()))?;
+                    // Nodes or files made before the claim are not this run's.
+                    return self.ensure_untouched().inspect_err(|_| self.release());
                 }
                 Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => {
                     self.ensure_free()?;
@@ -205,15 +206,42 @@ impl Domain {
         anyhow::bail!("{}: another process keeps making it", path.display())
     }
 
-    /// Ok when no supervisor runs in this domain now; else which one does.
+    /// Ok when the domain is free for a run: no supervisor runs in it now, no process holds a
+    /// node of it (a stray one would hold the slots of the services it opened: each has only
+    /// the publishers the graph needs), and none of its files, nor iceoryx2's folder, is
+    /// another user's (a file planted there would be trusted by every process of the run).
     pub fn ensure_free(&self) -> Result<()> {
-        match self.owner().filter(|_| !self.owner_is_dead()) {
-            None => Ok(()),
-            Some(pid) => anyhow::bail!(
-                "domain `{}` is in use: the supervisor {pid} runs in it (pick another --domain, or stop that run first)",
-                self.names.domain()
-            ),
+        let domain = self.names.domain();
+        if let Some(pid) = self.owner().filter(|_| !self.owner_is_dead()) {
+            anyhow::bail!(
+                "domain `{domain}` is in use: the supervisor {pid} runs in it (pick another --domain, or stop that run first)"
+            );
         }
+        self.ensure_untouched()
+    }
+
+    /// Ok when no process holds a node of the domain and none of its files is another user's.
+    fn ensure_untouched(&self) -> Result<()> {
+        let domain = self.names.domain();
+        let alive = self.alive_nodes();
+        if !alive.is_empty() {
+            anyhow::bail!(
+                "domain `{domain}` is in use: processes of no run hold its nodes {} (end them, or pick another --domain)",
+                alive.join(", ")
+            );
+        }
+        let root = self.config.global.root_path().to_string();
+        let mut checked = vec![std::path::PathBuf::from(root.trim_end_matches('/'))];
+        checked.extend(self.leftover_files());
+        for f in checked {
+            if let Some(uid) = foreign_owner(&f) {
+                anyhow::bail!(
+                    "domain `{domain}`: {} belongs to the user {uid}, not to this one: refused (a file of a run must be its own; remove it, or pick another --domain)",
+                    f.display()
+                );
+            }
+        }
+        Ok(())
     }
 
     /// Gives the domain up (its last step, after the clean-up).
@@ -303,6 +331,17 @@ impl Domain {
         }
         removed
     }
+}
+
+/// The owner of `path` when it is neither this user nor root (root's files are trusted by
+/// every user: it could write any of them anyway). A missing path has none; a link counts as
+/// its own owner's.
+fn foreign_owner(path: &std::path::Path) -> Option<u32> {
+    use std::os::unix::fs::MetadataExt;
+    let uid = std::fs::symlink_metadata(path).ok()?.uid();
+    // SAFETY: geteuid has no preconditions.
+    let me = unsafe { libc::geteuid() };
+    (uid != me && uid != 0).then_some(uid)
 }
 
 /// How deep a scan of /dev/shm or iceoryx2's folder goes (iceoryx2 nests two levels).
