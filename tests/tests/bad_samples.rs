@@ -21,11 +21,12 @@ const PLANS: u64 = 1;
 #[test]
 fn non_finite_samples_are_rejected_counted_and_never_become_torques() {
     let (mut cmd, domain_name, out) = run_command("configs/launch/stand.ron", "nan");
-    let supervisor = cmd
+    let mut supervisor = cmd
         .stdout(Stdio::null())
         .stderr(Stdio::piped())
         .spawn()
         .unwrap();
+    wait_until_the_run_answers(&domain_name, &mut supervisor);
 
     {
         let domain = Domain::new(&domain_name).unwrap();
@@ -306,11 +307,12 @@ fn a_rogue_publisher_of_every_service_changes_nothing_and_is_counted() {
     let (reference, (run, bursts)) = std::thread::scope(|s| {
         let reference = s.spawn(|| run_launch(launch, "clean", &[]));
         let (mut cmd, domain, out) = run_command(launch, "forged");
-        let supervisor = cmd
+        let mut supervisor = cmd
             .stdout(Stdio::null())
             .stderr(Stdio::piped())
             .spawn()
             .unwrap();
+        wait_until_the_run_answers(&domain, &mut supervisor);
         let bursts = forge_until(&domain, 15.0);
         let output = supervisor.wait_with_output().unwrap();
         (

@@ -140,6 +140,32 @@ fn collect(dir: &Path, prefix: &str, out: &mut Vec<PathBuf>) {
     }
 }
 
+/// Waits until the run of `domain` answers `ctl status`: its supervisor has checked the domain
+/// free and is under way, so a process of the test may join it now (one that joined before
+/// would be refused as a stray). Panics if `supervisor` ends first or after 60 s.
+pub fn wait_until_the_run_answers(domain: &str, supervisor: &mut std::process::Child) {
+    let started = std::time::Instant::now();
+    loop {
+        let o = Command::new(self::supervisor())
+            .current_dir(root())
+            .args(["ctl", "--domain", domain, "--timeout-s", "5", "status"])
+            .output()
+            .expect("supervisor ctl runs");
+        if o.status.success() {
+            return;
+        }
+        assert!(
+            supervisor.try_wait().expect("try_wait").is_none(),
+            "the run of {domain} ended before it answered"
+        );
+        assert!(
+            started.elapsed().as_secs() < 60,
+            "{domain} did not answer in 60 s"
+        );
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+}
+
 /// Processes whose command line mentions `domain`.
 pub fn processes_of(domain: &str) -> Vec<String> {
     let mut found = Vec::new();
