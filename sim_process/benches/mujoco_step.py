@@ -1,4 +1,4 @@
-"""MuJoCo's side of `sim_vs_mujoco`: loads the MJCF the bench wrote from configs/robots/a1.ron,
+"""MuJoCo's side of `sim_vs_mujoco`: loads the MJCF the bench wrote from a robot file of configs/robots,
 stands the robot under the joint PD of its position actuators for a second, then answers the
 bench on stdin, one line at a time: `step N` steps N times and prints the µs per step;
 `height` prints the trunk's height, m. The bench alternates these batches with rapier's, so

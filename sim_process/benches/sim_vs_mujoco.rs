@@ -1,6 +1,6 @@
-//! The simulator's step beside MuJoCo's on the same robot and ground, in one run: the A1 of
-//! `configs/robots/a1.ron` standing on flat ground under a joint PD (kp 180 N·m/rad, kd 3
-//! N·m·s/rad, within the torque limit), 1 kHz. MuJoCo runs from its Python package on an MJCF
+//! The simulator's step beside MuJoCo's on the same robot and ground, in one run, for each robot
+//! of `configs/robots/` (the A1, the Go1) standing on flat ground under a joint PD (kp 180
+//! N·m/rad, kd 3 N·m·s/rad, within the torque limits), 1 kHz, at each setting of [`SETTINGS`]. MuJoCo runs from its Python package on an MJCF
 //! built from the same file (`sim::mjcf`; it computes the PD inside its step, position
 //! actuators), rapier's caller before each step (a few ns). Batches of the two alternate, so
 //! that both see the same machine; each is reported by its fastest batch (the least disturbed)
@@ -25,9 +25,22 @@ const BATCHES: usize = 15;
 const KP: f64 = 180.0;
 const KD: f64 = 3.0;
 
-fn scenario(substeps: usize, joints: &str) -> Scenario {
+/// The simulator settings measured (a scenario's `sim:` fields after `dt_s`): the old default,
+/// the faithful candidates of the settings table (issue 29), and the multibody.
+const SETTINGS: &[&str] = &[
+    "substeps: 2",
+    "substeps: 2, pgs_iterations: 4",
+    "substeps: 3, pgs_iterations: 3",
+    "substeps: 4, pgs_iterations: 2",
+    "substeps: 6",
+    "substeps: 8",
+    "substeps: 1, joints: Multibody",
+    "substeps: 8, joints: Multibody",
+];
+
+fn scenario(settings: &str) -> Scenario {
     let text = format!(
-        "Scenario(name: \"bench\", duration_s: 1000.0, seed: 3, sim: (dt_s: 0.001, substeps: {substeps}, joints: {joints}), terrain: Flat)"
+        "Scenario(name: \"bench\", duration_s: 1000.0, seed: 3, sim: (dt_s: 0.001, {settings}), terrain: Flat)"
     );
     config_io::parse(Path::new("bench.ron"), &text).expect("bench scenario")
 }
@@ -39,10 +52,10 @@ struct Rapier {
 }
 
 impl Rapier {
-    fn new(robot: &RobotDescription, substeps: usize, joints: &str) -> Self {
+    fn new(robot: &RobotDescription, settings: &str) -> Self {
         let home = std::array::from_fn(|k| robot.home.q_rad[k % 3]);
         let mut r = Self {
-            sim: Simulation::new(robot, &scenario(substeps, joints)),
+            sim: Simulation::new(robot, &scenario(settings)),
             home,
         };
         r.batch(1000);
@@ -80,7 +93,7 @@ impl MuJoCo {
         let python = std::env::var("MUJOCO_PYTHON").unwrap_or_else(|_| "python3".into());
         let dir = std::env::temp_dir().join(format!("qv-mujoco-{}", std::process::id()));
         std::fs::create_dir_all(&dir).map_err(|e| e.to_string())?;
-        let xml = dir.join("a1.xml");
+        let xml = dir.join(format!("{}.xml", robot.name));
         let drive = sim::mjcf::Drive::Pd { kp: KP, kd: KD };
         let text = sim::mjcf::robot_on_flat_ground(robot, 0.001, robot.foot_friction, drive);
         std::fs::write(&xml, text).map_err(|e| e.to_string())?;
@@ -153,27 +166,33 @@ fn summary(mut times: Vec<f64>) -> (f64, f64) {
 
 fn main() {
     // `cargo bench` passes `--bench`; nothing else is taken.
-    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../configs/robots/a1.ron");
-    let robot = RobotDescription::load(&path).expect("a1.ron");
-    let mut mujoco = MuJoCo::start(&robot);
+    let robots = Path::new(env!("CARGO_MANIFEST_DIR")).join("../configs/robots");
+    for name in ["a1", "go1"] {
+        let path = robots.join(format!("{name}.ron"));
+        let robot = RobotDescription::load(&path).expect("a robot file of the project");
+        bench(&robot);
+    }
+}
+
+fn bench(robot: &RobotDescription) {
+    let mut mujoco = MuJoCo::start(robot);
+    println!("\n{}:\n", robot.name);
     println!(
         "| simulator | µs per step, fastest of {BATCHES} × {STEPS} | median | trunk height, m | × MuJoCo (fastest, median) |"
     );
     println!("| --- | --- | --- | --- | --- |");
     let mut rows = Vec::new();
     let mut mj_times = Vec::new();
-    for joints in ["Impulse", "Multibody"] {
-        for substeps in [1, 2, 4] {
-            let mut r = Rapier::new(&robot, substeps, joints);
-            let mut times = Vec::new();
-            for _ in 0..BATCHES {
-                if let Ok(m) = mujoco.as_mut() {
-                    mj_times.push(m.ask(&format!("step {STEPS}")));
-                }
-                times.push(r.batch(STEPS));
+    for settings in SETTINGS {
+        let mut r = Rapier::new(robot, settings);
+        let mut times = Vec::new();
+        for _ in 0..BATCHES {
+            if let Ok(m) = mujoco.as_mut() {
+                mj_times.push(m.ask(&format!("step {STEPS}")));
             }
-            rows.push((joints, substeps, summary(times), r.height()));
+            times.push(r.batch(STEPS));
         }
+        rows.push((settings, summary(times), r.height()));
     }
     let mj = match mujoco.as_mut() {
         Ok(m) => {
@@ -190,12 +209,10 @@ fn main() {
             None
         }
     };
-    for (joints, substeps, (fast, median), z) in rows {
+    for (settings, (fast, median), z) in rows {
         let ratio = mj.map_or("—".into(), |(f, m)| {
             format!("{:.2}, {:.2}", fast / f, median / m)
         });
-        println!(
-            "| rapier3d 0.36, {joints} joints, {substeps} substep(s) | {fast:.2} | {median:.2} | {z:.4} | {ratio} |"
-        );
+        println!("| rapier3d 0.36, {settings} | {fast:.2} | {median:.2} | {z:.4} | {ratio} |");
     }
 }

@@ -80,6 +80,8 @@ impl Simulation {
         world.gravity = Vector::new(0.0, 0.0, -GRAVITY_MPS2 as f32);
         world.integration_parameters.dt = scenario.sim.dt_s as f32;
         world.integration_parameters.num_solver_iterations = scenario.sim.substeps;
+        world.integration_parameters.num_internal_pgs_iterations = scenario.sim.pgs_iterations;
+        world.integration_parameters.warmstart_joints = scenario.sim.warmstart_joints;
         // No continuous collision detection: a foot moves at most a few mm a step against its
         // 20 mm radius, nothing can tunnel (the step: 4 % less).
         world.integration_parameters.max_ccd_substeps = 0;
@@ -240,22 +242,15 @@ impl Simulation {
             }
         }
 
-        let before = *self.world.bodies[self.bodies.trunk].rotation();
         self.world.step();
         self.tick += 1;
-        let trunk = &self.world.bodies[self.bodies.trunk];
-        // The multibody's root velocity is the rate of its pose. An impulse-joint trunk's is the
-        // solver's, which its joints' position correction then turns against under large joint
-        // torques (measured: 1.8 rad/s of roll rate against 0.9 of actual rotation, a stance hip
-        // at its torque limit); the rotation it went through is what a gyro measures (180 N
-        // hit: roll −0.24 → −0.14 rad).
-        self.trunk_rate = match self.bodies.joints {
-            Joints::Impulse => {
-                (*trunk.rotation() * before.inverse()).to_scaled_axis()
-                    / self.scenario.sim.dt_s as f32
-            }
-            Joints::Multibody { .. } => trunk.angvel(),
-        };
+        // The gyro reads the trunk's angular velocity, as a real one does. At 2 substeps the
+        // impulse joints' position correction turned the solver's velocity against the
+        // rotation under large joint torques (1.8 rad/s of roll rate against 0.9 of actual
+        // rotation, a stance hip at its torque limit) and the rotation over the step stood in
+        // for it; at the default 8 the velocity is right (hits: estimator RMSE 0.0017 m/s, 0.0021 with
+        // the rotation over the step; the kinematic estimator at 0.3 m/s: 0.018, 0.112).
+        self.trunk_rate = self.world.bodies[self.bodies.trunk].angvel();
 
         let v = self.trunk_velocity();
         let dt = self.scenario.sim.dt_s;

@@ -16,8 +16,8 @@ use supervisor::RunArgs;
 const BASE_SCENARIO: &str = "configs/scenarios/trot_60s.ron";
 /// The base files' control rate, Hz, and solver iterations.
 const BASE_RATE_HZ: f64 = 1000.0;
-const BASE_SIM: &str = "sim: (dt_s: 0.001, substeps: 2)";
-const BASE_ITERATIONS: f64 = 2.0;
+const BASE_SIM: &str = "sim: (dt_s: 0.001)";
+const BASE_ITERATIONS: f64 = scenario::DEFAULT_SUBSTEPS as f64;
 
 /// Multiplies the number that follows each `key` on the lines `scale` accepts by `factor`.
 fn scale_numbers(

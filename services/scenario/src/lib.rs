@@ -66,6 +66,7 @@ pub struct SimSettings {
     /// Physics and control period, s (1 kHz: 0.001).
     pub dt_s: f64,
     /// Solver substeps per step (rapier's `num_solver_iterations`).
+    #[serde(default = "default_substeps")]
     pub substeps: usize,
     /// How the legs' joints are simulated.
     #[serde(default)]
@@ -77,6 +78,14 @@ pub struct SimSettings {
     /// joints: the estimate drifted 70 mm, against 1.1 mm at 2000).
     #[serde(default = "default_contact_frequency")]
     pub contact_frequency_hz: f64,
+    /// Whether the solver starts each substep's joint impulses from the last step's (rapier's
+    /// `warmstart_joints`; impulse joints only).
+    #[serde(default)]
+    pub warmstart_joints: bool,
+    /// Gauss–Seidel sweeps of the constraints within each substep (rapier's
+    /// `num_internal_pgs_iterations`; its default 1).
+    #[serde(default = "default_one")]
+    pub pgs_iterations: usize,
     /// Hardware watchdog: after this long without a fresh command the drives apply damping, s.
     #[serde(default = "default_watchdog")]
     pub watchdog_s: f64,
@@ -91,6 +100,21 @@ pub struct SimSettings {
     pub patch_cell_m: f64,
 }
 
+/// The default solver substeps: the fastest setting that is faithful on the A1 and the Go1
+/// (`sim_vs_mujoco` bench and the settings table of ARCHITECTURE.md, "What the simulator
+/// promises"): over every trot launch file the joints' error stays ≤ 0.019 mm at p95 and
+/// ≤ 0.16 mm at worst, and the trot's cost of transport within 2 % of 12 substeps and of the
+/// multibody at 8. At 2 (the old default) the Go1's joints came 1.8 mm apart and the A1's cost
+/// of transport was 14 % high; 6 substeps is 4–5 % high, at the edge of what holds.
+pub const DEFAULT_SUBSTEPS: usize = 8;
+
+fn default_substeps() -> usize {
+    DEFAULT_SUBSTEPS
+}
+
+fn default_one() -> usize {
+    1
+}
 fn default_contact_frequency() -> f64 {
     2000.0
 }
@@ -111,14 +135,18 @@ fn default_patch_cell() -> f64 {
 #[derive(Clone, Copy, Debug, Default, Deserialize, PartialEq, Eq)]
 pub enum JointModel {
     /// Rigid bodies held together by the solver's joint constraints (rapier's impulse joints):
-    /// 18 µs a step at 2 substeps, 2.9 × MuJoCo's on the same robot (`sim_vs_mujoco` bench,
-    /// fastest batches), the same stand as the multibody to 0.1 mm, the feet within 0.1 mm of
-    /// where the joint angles put them.
+    /// at the default 8 substeps, 72–74 µs a step, 10 × MuJoCo 4.2's on the same robot
+    /// (`sim_vs_mujoco` bench, fastest batches); the feet within 0.16 mm of where the joint
+    /// angles put them in every trot. The constraints are solved iteratively: with fewer
+    /// substeps the links come apart under the trot's torques (2 substeps, 24 µs: 1.8 mm).
     #[default]
     Impulse,
     /// One reduced-coordinate multibody (rapier's multibody joints), the trunk its free root:
-    /// exact articulated dynamics, at the cost of a dense 18 × 18 mass matrix every substep
-    /// (82 µs a step at 2 substeps, 150 at 4: 13 and 24 × MuJoCo's).
+    /// articulated dynamics, at the cost of a dense 18 × 18 mass matrix every substep (56 µs a
+    /// step at 1 substep, 350 at 8: 7.7 and 48 × MuJoCo's). Its links' poses, as rapier reports
+    /// them, sit up to 0.6 mm from the kinematics of its own joint coordinates in a trot
+    /// (0.002 mm standing): not a separation, which its joints cannot have; the cause is in how
+    /// rapier 0.36 updates a multibody's link poses, not found.
     Multibody,
 }
 
@@ -318,6 +346,12 @@ impl Validate for Scenario {
         })?;
         check::within("sim.dt_s", s.dt_s, MIN_DT_S, MAX_DT_S)?;
         check::within("sim.substeps", s.substeps as f64, 1.0, MAX_SUBSTEPS as f64)?;
+        check::within(
+            "sim.pgs_iterations",
+            s.pgs_iterations as f64,
+            1.0,
+            MAX_SUBSTEPS as f64,
+        )?;
         check::up_to("sim.contact_frequency_hz", s.contact_frequency_hz, 1e5)?;
         check::up_to("sim.watchdog_s", s.watchdog_s, 60.0)?;
         check::within(
