@@ -4,7 +4,51 @@
 
 use shm_types::NUM_JOINTS;
 
+use robot_model::RobotDescription;
+use scenario::Scenario;
+use shm_types::truth_flags;
+
 use crate::StepInput;
+
+/// The torques the drives apply for `input` at joint rates `qd`, N·m, and the ground truth's
+/// flags for them: a command is clamped to each joint's torque limit (not finite: 0), and a
+/// motor at its speed limit cannot push further in that direction; the watchdog applies the
+/// scenario's joint damping. `held` marks a command held from an earlier tick.
+pub fn drive_torques(
+    input: StepInput,
+    held: bool,
+    qd: &[f64; NUM_JOINTS],
+    robot: &RobotDescription,
+    scenario: &Scenario,
+) -> (Torques, u32) {
+    let limit = robot.joints.torque_limits_nm();
+    let speed_limit = robot.joints.speed_limits_rad_s();
+    let mut tau = [0.0; NUM_JOINTS];
+    let mut flags = if held { truth_flags::COMMAND_HELD } else { 0 };
+    match input {
+        StepInput::Torques(t) => {
+            for k in 0..NUM_JOINTS {
+                let mut v = if t[k].is_finite() {
+                    t[k].clamp(-limit[k], limit[k])
+                } else {
+                    0.0
+                };
+                if qd[k].abs() >= speed_limit[k] && v * qd[k] > 0.0 {
+                    v = 0.0;
+                }
+                tau[k] = v;
+            }
+        }
+        StepInput::Watchdog => {
+            flags |= truth_flags::WATCHDOG;
+            let c = scenario.sim.watchdog_damping_nms_rad;
+            for k in 0..NUM_JOINTS {
+                tau[k] = (-c * qd[k]).clamp(-limit[k], limit[k]);
+            }
+        }
+    }
+    (tau, flags)
+}
 
 /// Joint torques of one command, N·m, contract order.
 pub type Torques = [f64; NUM_JOINTS];

@@ -13,11 +13,14 @@
 //!   links it joins.
 
 pub mod drives;
+pub mod hardware;
 pub mod mjcf;
+pub mod mujoco;
 mod noise;
 mod robot;
+pub mod sensors;
 mod world;
 
 pub use drives::{Drives, Torques};
 pub use robot::RobotBodies;
-pub use world::{Simulation, StepInput};
+pub use world::{Simulation, StepInput, terrain_patch};

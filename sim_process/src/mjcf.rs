@@ -74,7 +74,8 @@ pub fn robot_on_flat_ground(
         let _ = writeln!(
             body,
             r#"{pad}<geom type="capsule" fromto="0 0 0 0 0 {calf}" size="0.01" contype="0" conaffinity="0" mass="0"/>
-{pad}<geom type="sphere" pos="0 0 {calf}" size="{r}" contype="1" conaffinity="1" friction="{friction}" mass="0"/>"#,
+{pad}<geom name="{leg}_foot" type="sphere" pos="0 0 {calf}" size="{r}" contype="1" conaffinity="1" friction="{friction}" mass="0"/>"#,
+            leg = leg.name(),
             calf = -g.calf_length_m,
             r = g.foot_radius_m,
         );

@@ -2,14 +2,14 @@
 
 use rapier3d::prelude::*;
 use robot_model::{Kinematics, RobotDescription};
-use scenario::{Scenario, SensorNoise, TerrainMap};
+use scenario::{Scenario, TerrainMap};
 use shm_types::{
-    GroundTruth, Imu, JointState, NUM_JOINTS, NUM_LEGS, PATCH_CELLS, SensorSample, TerrainPatch,
-    truth_flags,
+    GroundTruth, JointState, NUM_JOINTS, NUM_LEGS, PATCH_CELLS, SensorSample, TerrainPatch,
 };
 
-use crate::noise::Noise;
+use crate::drives::drive_torques;
 use crate::robot::{self, GROUND_GROUP, Joints, RobotBodies};
+use crate::sensors::SensorModel;
 
 use shm_types::GRAVITY_MPS2;
 
@@ -29,19 +29,33 @@ pub struct Simulation {
     robot: RobotDescription,
     scenario: Scenario,
     terrain: TerrainMap,
-    noise: Noise,
-    gyro_bias: [f64; 3],
-    accel_bias: [f64; 3],
+    sensors: SensorModel,
     tick: u64,
     applied_torque: [f64; NUM_JOINTS],
-    /// Trunk reference-point velocity at the previous tick (for the accelerometer).
-    prev_velocity: [f64; 3],
-    /// The trunk's rotation rate over the last step, world frame, rad/s (what the gyro reads).
+    /// The trunk's angular velocity after the last step, world frame, rad/s (what the gyro reads).
     trunk_rate: Vector,
-    acceleration: [f64; 3],
     last_flags: u32,
     late_commands: u64,
     watchdog_ticks: u64,
+}
+
+/// The terrain's height patch of cells of `cell_m` centred on `center_m` (header left for the
+/// caller).
+pub fn terrain_patch(terrain: &TerrainMap, center_m: [f64; 2], cell_m: f64) -> TerrainPatch {
+    let mut patch = TerrainPatch {
+        center_m,
+        cell_m,
+        ..Default::default()
+    };
+    let half = PATCH_CELLS as f64 / 2.0;
+    for i in 0..PATCH_CELLS {
+        for j in 0..PATCH_CELLS {
+            let x = center_m[0] + (j as f64 - half + 0.5) * cell_m;
+            let y = center_m[1] + (i as f64 - half + 0.5) * cell_m;
+            patch.height_m[i * PATCH_CELLS + j] = terrain.height_at(x, y);
+        }
+    }
+    patch
 }
 
 fn to64(a: Vector) -> [f64; 3] {
@@ -134,23 +148,16 @@ impl Simulation {
             scenario.sim.joints,
         );
 
-        let noise = Noise::new(scenario.seed);
-        let gyro_bias = scenario.sensors.gyro_bias_rad_s;
-        let accel_bias = scenario.sensors.accel_bias_mps2;
         Self {
             world,
             bodies,
             robot: robot.clone(),
             scenario: scenario.clone(),
             terrain,
-            noise,
-            gyro_bias,
-            accel_bias,
+            sensors: SensorModel::new(scenario),
             tick: 0,
             applied_torque: [0.0; NUM_JOINTS],
-            prev_velocity: [0.0; 3],
             trunk_rate: Vector::ZERO,
-            acceleration: [0.0; 3],
             last_flags: 0,
             late_commands: 0,
             watchdog_ticks: 0,
@@ -178,34 +185,11 @@ impl Simulation {
 
     /// Advances one tick under `input`; `held` marks a command held from an earlier tick.
     pub fn step(&mut self, input: StepInput, held: bool) {
-        let limit = self.robot.joints.torque_limits_nm();
-        let speed_limit = self.robot.joints.speed_limits_rad_s();
         let (_, qd) = self.joint_state();
-        let mut tau = [0.0; NUM_JOINTS];
-        self.last_flags = if held { truth_flags::COMMAND_HELD } else { 0 };
-        match input {
-            StepInput::Torques(t) => {
-                for k in 0..NUM_JOINTS {
-                    let mut v = if t[k].is_finite() {
-                        t[k].clamp(-limit[k], limit[k])
-                    } else {
-                        0.0
-                    };
-                    // A motor at its speed limit cannot push further in that direction.
-                    if qd[k].abs() >= speed_limit[k] && v * qd[k] > 0.0 {
-                        v = 0.0;
-                    }
-                    tau[k] = v;
-                }
-            }
-            StepInput::Watchdog => {
-                self.watchdog_ticks += 1;
-                self.last_flags |= truth_flags::WATCHDOG;
-                let c = self.scenario.sim.watchdog_damping_nms_rad;
-                for k in 0..NUM_JOINTS {
-                    tau[k] = (-c * qd[k]).clamp(-limit[k], limit[k]);
-                }
-            }
+        let (tau, flags) = drive_torques(input, held, &qd, &self.robot, &self.scenario);
+        self.last_flags = flags;
+        if matches!(input, StepInput::Watchdog) {
+            self.watchdog_ticks += 1;
         }
         self.applied_torque = tau;
 
@@ -253,9 +237,7 @@ impl Simulation {
         self.trunk_rate = self.world.bodies[self.bodies.trunk].angvel();
 
         let v = self.trunk_velocity();
-        let dt = self.scenario.sim.dt_s;
-        self.acceleration = std::array::from_fn(|i| (v[i] - self.prev_velocity[i]) / dt);
-        self.prev_velocity = v;
+        self.sensors.stepped(v, self.scenario.sim.dt_s);
     }
 
     /// Joint angles and rates, contract order.
@@ -363,67 +345,13 @@ impl Simulation {
     /// What the sensors read at the current tick, with the scenario's noise and biases, from
     /// its ground truth (`truth`: [`Simulation::ground_truth`] of this tick).
     pub fn sensors(&mut self, truth: &GroundTruth) -> SensorSample {
-        let n: SensorNoise = self.scenario.sensors.clone();
-        let trunk = &self.world.bodies[self.bodies.trunk];
-        let rot = *trunk.rotation();
-        let inv = rot.inverse();
-        let w_body = to64(inv * self.trunk_rate);
-        let a = self.acceleration;
-        let specific = Vector::new(a[0] as f32, a[1] as f32, (a[2] + GRAVITY_MPS2) as f32);
-        let a_body = to64(inv * specific);
-        let noisy_rot = if n.orientation_std_rad > 0.0 {
-            let e = Vector::new(
-                self.noise.gauss(n.orientation_std_rad) as f32,
-                self.noise.gauss(n.orientation_std_rad) as f32,
-                self.noise.gauss(n.orientation_std_rad) as f32,
-            );
-            rot * Rotation::from_scaled_axis(e)
-        } else {
-            rot
-        };
-        let mut s = SensorSample {
-            joints: truth.joints,
-            imu: Imu {
-                orientation_wxyz: quat_wxyz(&noisy_rot),
-                angular_velocity_rad_s: std::array::from_fn(|i| {
-                    w_body[i] + self.gyro_bias[i] + self.noise.gauss(n.gyro_std_rad_s)
-                }),
-                linear_acceleration_mps2: std::array::from_fn(|i| {
-                    a_body[i] + self.accel_bias[i] + self.noise.gauss(n.accel_std_mps2)
-                }),
-            },
-            foot_force_n: std::array::from_fn(|i| {
-                let f = truth.foot_normal_force_n[i];
-                let normal = (f[0] * f[0] + f[1] * f[1] + f[2] * f[2]).sqrt();
-                (normal + self.noise.gauss(n.foot_force_std_n)).max(0.0)
-            }),
-            ..Default::default()
-        };
-        for k in 0..NUM_JOINTS {
-            s.joints.position_rad[k] += self.noise.gauss(n.joint_position_std_rad);
-            s.joints.velocity_rad_s[k] += self.noise.gauss(n.joint_velocity_std_rad_s);
-        }
-        s
+        self.sensors.read(truth, &self.scenario)
     }
 
     /// The terrain height patch centred under the trunk (header left for the caller).
     pub fn terrain_patch(&self) -> TerrainPatch {
         let p = to64(self.trunk_origin());
-        let cell = self.scenario.sim.patch_cell_m;
-        let mut patch = TerrainPatch {
-            center_m: [p[0], p[1]],
-            cell_m: cell,
-            ..Default::default()
-        };
-        let half = PATCH_CELLS as f64 / 2.0;
-        for i in 0..PATCH_CELLS {
-            for j in 0..PATCH_CELLS {
-                let x = p[0] + (j as f64 - half + 0.5) * cell;
-                let y = p[1] + (i as f64 - half + 0.5) * cell;
-                patch.height_m[i * PATCH_CELLS + j] = self.terrain.height_at(x, y);
-            }
-        }
-        patch
+        terrain_patch(&self.terrain, [p[0], p[1]], self.scenario.sim.patch_cell_m)
     }
 
     /// Sets gravity, m/s² (for tests; scenarios use Earth's).

@@ -13,6 +13,7 @@ mod foxglove;
 mod latency;
 mod leg_test;
 mod lockstep;
+mod mujoco;
 mod planner;
 mod results;
 mod supervisor;
