@@ -28,21 +28,6 @@ fn config_io_parse(text: &str) -> Scenario {
     config_io::parse(Path::new("inline.ron"), text).unwrap()
 }
 
-fn quat_rotate(q: [f64; 4], v: [f64; 3]) -> [f64; 3] {
-    let [w, x, y, z] = q;
-    let u = [x, y, z];
-    let cross = |a: [f64; 3], b: [f64; 3]| {
-        [
-            a[1] * b[2] - a[2] * b[1],
-            a[2] * b[0] - a[0] * b[2],
-            a[0] * b[1] - a[1] * b[0],
-        ]
-    };
-    let t = cross(u, v).map(|c| 2.0 * c);
-    let c = cross(u, t);
-    std::array::from_fn(|i| v[i] + w * t[i] + c[i])
-}
-
 #[test]
 fn feet_are_where_the_kinematics_put_them() {
     let r = robot();
@@ -60,7 +45,7 @@ fn feet_are_where_the_kinematics_put_them() {
             let i = leg.index();
             let ql = [q[3 * i], q[3 * i + 1], q[3 * i + 2]];
             let body = kin.leg(leg).foot(&ql);
-            let world = quat_rotate(rot, [body.x, body.y, body.z]);
+            let world = sim::sensors::rotate(rot, [body.x, body.y, body.z]);
             for c in 0..3 {
                 let err = (p[c] + world[c] - truth.foot_position_m[i][c]).abs();
                 assert!(err < 1e-5, "{leg:?} q={ql:?} axis {c}: error {err} m");
@@ -271,7 +256,7 @@ fn kinematic_gap_m(sim: &mut Simulation, r: &RobotDescription, ticks: usize) -> 
             let i = leg.index();
             let q = &truth.joints.position_rad;
             let body = kin.leg(leg).foot(&[q[3 * i], q[3 * i + 1], q[3 * i + 2]]);
-            let world = quat_rotate(rot, [body.x, body.y, body.z]);
+            let world = sim::sensors::rotate(rot, [body.x, body.y, body.z]);
             let gap = (0..3)
                 .map(|c| (p[c] + world[c] - truth.foot_position_m[i][c]).powi(2))
                 .sum::<f64>()

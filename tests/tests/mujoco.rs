@@ -30,11 +30,7 @@ fn mujoco_present() -> bool {
 /// and its roll and pitch within ±`attitude_rad`.
 fn trotted_on_mujoco(launch: &str, attitude_rad: f64) -> Summary {
     let run = run_launch(launch, "mujoco", &[]);
-    assert!(run.output.status.success(), "{launch}: {}", run.stderr());
-    let s = run.summary();
-    assert_eq!(s.outcome, Outcome::Completed);
-    assert!(!s.fell, "{launch} fell at {:?} s", s.fell_at_s);
-    assert_eq!(s.rejected_samples, 0);
+    let s = completed_upright(&run, launch);
     let gap = s.sim.joint_error_mm.expect("sim.joint_error_mm");
     assert!(gap.max <= 0.001, "{launch}: joint error {gap:?} mm");
     let l = locomotion(&s);

@@ -9,11 +9,7 @@ fn trot(launch: &str, label: &str) -> Summary {
 
 /// What every trot must show, of a `run` of `launch`.
 fn trotted(run: &Run, launch: &str) -> Summary {
-    assert!(run.output.status.success(), "{launch}: {}", run.stderr());
-    let s = run.summary();
-    assert_eq!(s.outcome, Outcome::Completed);
-    assert!(!s.fell, "{launch} fell at {:?} s", s.fell_at_s);
-    assert_eq!(s.rejected_samples, 0);
+    let s = completed_upright(run, launch);
     // The simulator's joints hold together: the feet where the joint angles put them (at the
     // default 8 substeps, over every trot: the A1 p95 ≤ 0.011 mm, at most 0.11; the Go1 0.019
     // and 0.16. At 2 substeps the Go1's came 1.8 mm apart, 5.8–20.3 mm in an earlier Go1 file).

@@ -20,6 +20,7 @@ mod profile;
 mod rate_sweep;
 mod repair;
 mod report;
+mod sim2sim;
 
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -42,6 +43,10 @@ enum Command {
     /// A fault campaign: N random faults over M minutes of trot from a seed; prints detections
     /// (p50, p99, max), recoveries, falls and leaks. Not part of the test suite.
     Campaign(CampaignArgs),
+    /// The same launch files on each robot (A1, Go1) and each simulator (rapier3d, MuJoCo),
+    /// as processes: one table of their figures and falls (OUT/sim2sim.md). Not part of the
+    /// test suite.
+    Sim2sim(Sim2SimArgs),
     /// The pipeline benchmark: the raw iceoryx2 hop, the stack's hops, and the same pipeline
     /// in one process over crossbeam, with ratios. Not part of the test suite.
     BenchPipeline(BenchArgs),
@@ -141,6 +146,18 @@ pub struct RateSweepArgs {
 }
 
 #[derive(clap::Args, Debug)]
+pub struct Sim2SimArgs {
+    /// Launch files by name (`trot_forward_1_0`: configs/launch/trot_forward_1_0.ron, and its
+    /// go1/, mujoco/ and mujoco/go1_ twins); default: the trots, the sine, the hits, slippery.
+    pub launches: Vec<String>,
+    /// Output folder (default: runs/sim2sim).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    #[arg(long)]
+    pub bin_dir: Option<PathBuf>,
+}
+
+#[derive(clap::Args, Debug)]
 pub struct EchoArgs {
     #[arg(long)]
     pub domain: String,
@@ -180,6 +197,7 @@ fn main() -> ExitCode {
     match cli.command {
         Command::InProcess(args) => inprocess::main(args),
         Command::Campaign(args) => exit_code("tools campaign", campaign::run(&args), 1),
+        Command::Sim2sim(args) => exit_code("tools sim2sim", sim2sim::run(&args), 1),
         Command::BenchPipeline(args) => exit_code("bench-pipeline", pipeline::run(&args), 1),
         Command::BenchEcho(args) => exit_code("bench-echo", pipeline::run_echo(&args), 2),
         Command::Contract { check, root } => {
@@ -193,6 +211,36 @@ fn main() -> ExitCode {
             exit_code("tools repair", repair::main(&file, out.as_deref()), 2)
         }
     }
+}
+
+/// A run of `launch` as processes (`supervisor run`), into `out`, in clock `mode`.
+fn run_processes(
+    launch: PathBuf,
+    out: &std::path::Path,
+    mode: runtime::ClockMode,
+    bin_dir: Option<PathBuf>,
+) -> ExitCode {
+    run(RunArgs {
+        launch,
+        out: Some(out.to_path_buf()),
+        mode: Some(mode),
+        domain: None,
+        bin_dir,
+        in_process: false,
+        foxglove: None,
+        foxglove_wait: false,
+        check: false,
+    })
+}
+
+/// `out`, or `runs/<default>`, made.
+fn output_dir(out: &Option<PathBuf>, default: &str) -> anyhow::Result<PathBuf> {
+    use anyhow::Context;
+    let dir = out
+        .clone()
+        .unwrap_or_else(|| PathBuf::from("runs").join(default));
+    std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
+    Ok(dir)
 }
 
 /// A run, as processes (`supervisor run`) or in this process.

@@ -11,7 +11,6 @@ use std::path::{Path, PathBuf};
 use anyhow::{Context, Result, bail, ensure};
 
 use crate::RateSweepArgs;
-use supervisor::RunArgs;
 
 const BASE_SCENARIO: &str = "configs/scenarios/trot_60s.ron";
 /// The base files' control rate, Hz, and solver iterations.
@@ -91,27 +90,18 @@ pub fn run(args: &RateSweepArgs) -> Result<()> {
     }
     ensure!(args.seconds > 0.0, "--seconds must be positive");
     let root = std::env::current_dir()?;
-    let dir = args
-        .out
-        .clone()
-        .unwrap_or_else(|| PathBuf::from("runs").join("rate-sweep"));
-    std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
+    let dir = crate::output_dir(&args.out, "rate-sweep")?;
     let mut rows = Vec::new();
     for &rate in &args.rates_hz {
         let launch = write_run(&root, &dir, rate, args.seconds)?;
         let out = dir.join(format!("{rate:.0}hz"));
         eprintln!("rate-sweep: {rate:.0} Hz for {} s …", args.seconds);
-        crate::run(RunArgs {
+        crate::run_processes(
             launch,
-            out: Some(out.clone()),
-            mode: Some(runtime::ClockMode::Realtime),
-            domain: None,
-            bin_dir: args.bin_dir.clone(),
-            in_process: false,
-            foxglove: None,
-            foxglove_wait: false,
-            check: false,
-        });
+            &out,
+            runtime::ClockMode::Realtime,
+            args.bin_dir.clone(),
+        );
         let s = results::Summary::read(&out)
             .with_context(|| format!("the {rate:.0} Hz run wrote no summary"))?;
         rows.push((rate, s));

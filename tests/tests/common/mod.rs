@@ -166,6 +166,17 @@ pub fn wait_until_the_run_answers(domain: &str, supervisor: &mut std::process::C
     }
 }
 
+/// The summary of a `run` of `launch` that exited 0, completed and did not fall, with no
+/// sample rejected.
+pub fn completed_upright(run: &Run, launch: &str) -> Summary {
+    assert!(run.output.status.success(), "{launch}: {}", run.stderr());
+    let s = run.summary();
+    assert_eq!(s.outcome, Outcome::Completed, "{launch}");
+    assert!(!s.fell, "{launch} fell at {:?} s", s.fell_at_s);
+    assert_eq!(s.rejected_samples, 0, "{launch}");
+    s
+}
+
 /// Processes whose command line mentions `domain`.
 pub fn processes_of(domain: &str) -> Vec<String> {
     let mut found = Vec::new();
