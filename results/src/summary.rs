@@ -308,8 +308,8 @@ pub struct SimFigures {
     /// The joints' constraint error: per tick and foot, the distance between the foot sphere's
     /// centre as the simulator's calf body has it and where the trunk pose and the joint angles
     /// put it through the kinematics of eq. (1), mm. A rigid joint chain gives 0; a solver's
-    /// joints that come apart give more (the Go1-class robot on impulse joints: 5.8–20.3 mm at
-    /// most). None: no ground truth.
+    /// joints that come apart give more (the Go1 on impulse joints at 2 substeps: 1.8 mm at most;
+    /// at the default 8, 0.16). None: no ground truth.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub joint_error_mm: Option<Spread>,
 }
