@@ -7,6 +7,7 @@
 use std::fmt::Write;
 
 use robot_model::RobotDescription;
+use scenario::TerrainMap;
 use shm_types::Leg;
 
 /// How the joints are driven.
@@ -22,6 +23,92 @@ pub enum Drive {
 /// MJCF text of `robot` on flat ground, stepping at `dt_s`.
 pub fn robot_on_flat_ground(
     robot: &RobotDescription,
+    dt_s: f64,
+    friction: f64,
+    drive: Drive,
+) -> String {
+    robot_on_terrain(robot, &TerrainMap::Flat, dt_s, friction, drive)
+}
+
+/// The terrain's bodies as MJCF: its assets and its world geoms. Slopes are boxes whose top
+/// faces are the profile's segments (a MuJoCo mesh collides as its convex hull, so not the
+/// rapier world's triangle mesh), rough ground a height field on the map's own grid (MuJoCo
+/// triangulates its cells as rapier's mesh does not always: the diagonal may differ), steps
+/// boxes; beyond them the flat ground at the map's base height, as on rapier.
+fn terrain(map: &TerrainMap, friction: f64) -> (String, String) {
+    let (mut assets, mut geoms) = (String::new(), String::new());
+    let ground = |z: f64| {
+        format!(
+            r#"    <geom type="plane" size="0 0 1" pos="0 0 {z}" contype="1" conaffinity="1" friction="{friction}"/>
+"#
+        )
+    };
+    geoms.push_str(&ground(map.base_height_m()));
+    if let Some(xs) = map.profile_with_margins() {
+        const THICKNESS_M: f64 = 0.1;
+        for w in xs.windows(2) {
+            let ((x0, z0), (x1, z1)) = (w[0], w[1]);
+            let (dx, dz) = (x1 - x0, z1 - z0);
+            let (len, angle) = ((dx * dx + dz * dz).sqrt(), dz.atan2(dx));
+            // The box's centre: under the segment's midpoint by half its thickness, along
+            // the segment's upward normal (−sin, cos).
+            let cx = (x0 + x1) / 2.0 + angle.sin() * THICKNESS_M / 2.0;
+            let cz = (z0 + z1) / 2.0 - angle.cos() * THICKNESS_M / 2.0;
+            let _ = writeln!(
+                geoms,
+                r#"    <geom type="box" size="{} {} {}" pos="{cx} 0 {cz}" euler="0 {} 0" contype="1" conaffinity="1" friction="{friction}"/>"#,
+                len / 2.0,
+                scenario::SLOPE_HALF_WIDTH_M,
+                THICKNESS_M / 2.0,
+                -angle,
+            );
+        }
+    }
+    if let TerrainMap::Grid {
+        n, half_m, heights, ..
+    } = map
+    {
+        let lo = heights.iter().copied().fold(f64::INFINITY, f64::min);
+        let hi = heights.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+        // MuJoCo scales the elevations to [0, 1] of the field's height; its first row is +y.
+        let span = (hi - lo).max(1e-6);
+        let mut elevation = String::new();
+        for i in (0..*n).rev() {
+            for j in 0..*n {
+                let _ = write!(elevation, "{} ", heights[i * n + j] - lo);
+            }
+        }
+        let _ = writeln!(
+            assets,
+            r#"    <hfield name="rough" nrow="{n}" ncol="{n}" size="{half_m} {half_m} {span} 0.1" elevation="{}"/>"#,
+            elevation.trim_end()
+        );
+        let _ = writeln!(
+            geoms,
+            r#"    <geom type="hfield" hfield="rough" pos="0 0 {lo}" contype="1" conaffinity="1" friction="{friction}"/>"#
+        );
+    }
+    if let TerrainMap::Boxes(boxes) = map {
+        for b in boxes {
+            let _ = writeln!(
+                geoms,
+                r#"    <geom type="box" size="{} {} {}" pos="{} {} {}" contype="1" conaffinity="1" friction="{friction}"/>"#,
+                b.size_m[0] / 2.0,
+                b.size_m[1] / 2.0,
+                b.height_m / 2.0,
+                b.center_m[0],
+                b.center_m[1],
+                b.height_m / 2.0,
+            );
+        }
+    }
+    (assets, geoms)
+}
+
+/// MJCF text of `robot` on the terrain `map`, stepping at `dt_s`.
+pub fn robot_on_terrain(
+    robot: &RobotDescription,
+    map: &TerrainMap,
     dt_s: f64,
     friction: f64,
     drive: Drive,
@@ -103,13 +190,15 @@ pub fn robot_on_flat_ground(
             };
         }
     }
+    let (assets, geoms) = terrain(map, friction);
     format!(
         r#"<mujoco model="{name}">
   <compiler angle="radian"/>
   <option timestep="{dt_s}" gravity="0 0 -{gravity}"/>
+  <asset>
+{assets}  </asset>
   <worldbody>
-    <geom type="plane" size="0 0 1" contype="1" conaffinity="1" friction="{friction}"/>
-{body}  </worldbody>
+{geoms}{body}  </worldbody>
   <actuator>
 {motors}  </actuator>
 </mujoco>

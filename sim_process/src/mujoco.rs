@@ -8,15 +8,15 @@
 //! default (semi-implicit Euler) at the scenario's period.
 //!
 //! One exchange per tick over the child's stdin/stdout, little-endian f64: the torques and the
-//! push go in, the state comes out. Flat ground only, for now: another terrain, or a trunk held
-//! in place, is refused at start with the reason.
+//! push go in, the state comes out. The terrain is the scenario's (`mjcf::robot_on_terrain`); a
+//! trunk held in place is not built on MuJoCo and is refused at start with the reason.
 
 use std::io::{BufReader, BufWriter, Read, Write};
 use std::process::{Child, ChildStdin, ChildStdout, Command, Stdio};
 
 use anyhow::{Context, Result, bail};
 use robot_model::{Kinematics, RobotDescription};
-use scenario::{Scenario, Terrain, TerrainMap};
+use scenario::{Scenario, TerrainMap};
 use shm_types::{GroundTruth, JointState, NUM_JOINTS, NUM_LEGS, SensorSample, TerrainPatch};
 
 use crate::drives::drive_torques;
@@ -149,13 +149,6 @@ impl World for MujocoWorld {
     const ENGINE: &'static str = "MuJoCo";
 
     fn open(robot: &RobotDescription, scenario: &Scenario) -> Result<Self> {
-        if !matches!(scenario.terrain, Terrain::Flat) {
-            bail!(
-                "sim_mujoco: scenario `{}`: terrain {:?} is not built on MuJoCo yet (flat ground only)",
-                scenario.name,
-                scenario.terrain
-            );
-        }
         if scenario.initial.trunk_held {
             bail!(
                 "sim_mujoco: scenario `{}`: initial.trunk_held is not built on MuJoCo yet",
@@ -165,7 +158,9 @@ impl World for MujocoWorld {
         // A contact's friction is the smaller of the ground's and the foot's, as on rapier
         // (MuJoCo would take the larger of two geoms' own).
         let friction = scenario.ground_friction.min(robot.foot_friction);
-        let xml = mjcf::robot_on_flat_ground(robot, scenario.sim.dt_s, friction, Drive::Torque);
+        let terrain = TerrainMap::new(&scenario.terrain, scenario.seed);
+        let xml =
+            mjcf::robot_on_terrain(robot, &terrain, scenario.sim.dt_s, friction, Drive::Torque);
         // The start pose: as on rapier, the lowest foot `clearance_m` above the ground.
         let q_leg = scenario.initial.q_rad.unwrap_or(robot.home.q_rad);
         let q: [f64; NUM_JOINTS] = std::array::from_fn(|k| q_leg[k % shm_types::JOINTS_PER_LEG]);
@@ -177,7 +172,15 @@ impl World for MujocoWorld {
             .fold(f64::INFINITY, f64::min)
             - robot.legs.foot_radius_m;
         let [x, y] = scenario.initial.xy_m;
-        let z = -lowest + scenario.initial.clearance_m;
+        let ground = kin
+            .legs
+            .iter()
+            .map(|l| {
+                let p = l.foot(&q_leg);
+                terrain.height_at(x + p.x, y + p.y)
+            })
+            .fold(f64::NEG_INFINITY, f64::max);
+        let z = ground - lowest + scenario.initial.clearance_m;
         let half_yaw = scenario.initial.yaw_rad / 2.0;
         let mut qpos = vec![x, y, z, half_yaw.cos(), 0.0, 0.0, half_yaw.sin()];
         qpos.extend_from_slice(&q);
@@ -199,7 +202,7 @@ impl World for MujocoWorld {
             state: [0.0; STATE_LEN],
             robot: robot.clone(),
             scenario: scenario.clone(),
-            terrain: TerrainMap::new(&scenario.terrain, scenario.seed),
+            terrain,
             sensors: SensorModel::new(scenario),
             tick: 0,
             applied_torque: [0.0; NUM_JOINTS],
@@ -309,6 +312,76 @@ mod tests {
     fn a1() -> RobotDescription {
         let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../configs/robots/a1.ron");
         RobotDescription::load(std::path::Path::new(path)).unwrap()
+    }
+
+    /// The ground's height under (x, y) in MuJoCo's model of `map`, by a ray from above, for
+    /// each point; None without MuJoCo.
+    fn mujoco_heights(map: &TerrainMap, points: &[[f64; 2]]) -> Option<Vec<f64>> {
+        let xml = mjcf::robot_on_terrain(&a1(), map, 0.001, 0.8, Drive::Torque);
+        let dir = std::env::temp_dir().join(format!("qv-mjcf-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).ok()?;
+        let path = dir.join("terrain.xml");
+        std::fs::write(&path, xml).ok()?;
+        let probe = r#"
+import sys, numpy as np, mujoco
+m = mujoco.MjModel.from_xml_path(sys.argv[1]); d = mujoco.MjData(m); mujoco.mj_forward(m, d)
+trunk = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "trunk")
+g = np.zeros(1, dtype=np.int32)
+for a in sys.argv[2:]:
+    x, y = map(float, a.split(","))
+    # Only the world's geoms (the ground), not the robot standing at the origin.
+    print(5.0 - mujoco.mj_ray(m, d, np.array([x, y, 5.0]), np.array([0, 0, -1.0]), None, 1, trunk, g))
+"#;
+        let args: Vec<String> = points
+            .iter()
+            .map(|p| format!("{},{}", p[0], p[1]))
+            .collect();
+        let out = Command::new(python())
+            .args(["-c", probe])
+            .arg(&path)
+            .args(&args)
+            .output();
+        let _ = std::fs::remove_dir_all(&dir);
+        let out = out.ok().filter(|o| o.status.success())?;
+        String::from_utf8_lossy(&out.stdout)
+            .lines()
+            .map(|l| l.trim().parse().ok())
+            .collect()
+    }
+
+    #[test]
+    fn mujocos_slope_and_rough_ground_are_the_terrain_maps_heights() {
+        let scenario = |terrain: &str| -> TerrainMap {
+            let text = format!(
+                "Scenario(name: \"t\", duration_s: 1.0, seed: 3, sim: (dt_s: 0.001), terrain: {terrain})"
+            );
+            let s: Scenario = config_io::parse(std::path::Path::new("t.ron"), &text).unwrap();
+            TerrainMap::new(&s.terrain, s.seed)
+        };
+        let slope = scenario(
+            "Slopes(start_x_m: 0.5, segments: [(name: \"up\", length_m: 1.5, angle_rad: 0.2), (name: \"top\", length_m: 1.0, angle_rad: 0.0), (name: \"down\", length_m: 1.5, angle_rad: -0.2)])",
+        );
+        let rough =
+            scenario("Rough(amplitude_m: 0.02, cell_m: 0.1, size_m: 16.0, flat_radius_m: 0.4)");
+        // Off the robot's footprint at the origin; on cell corners and inside cells.
+        let points: Vec<[f64; 2]> = (0..40)
+            .map(|i| [1.0 + 0.137 * i as f64, -1.3 + 0.071 * i as f64])
+            .collect();
+        for (name, map, tolerance_m) in [("slope", &slope, 1e-6), ("rough", &rough, 0.004)] {
+            let Some(heights) = mujoco_heights(map, &points) else {
+                eprintln!("skipped: no MuJoCo");
+                return;
+            };
+            for (p, h) in points.iter().zip(&heights) {
+                let want = map.height_at(p[0], p[1]);
+                // A cell's two triangles may split along the other diagonal: within the
+                // cell's height range, which at ±2 cm is a few mm.
+                assert!(
+                    (h - want).abs() <= tolerance_m,
+                    "{name} at {p:?}: MuJoCo {h}, map {want}"
+                );
+            }
+        }
     }
 
     #[test]

@@ -430,8 +430,11 @@ fn build_ground(world: &mut PhysicsWorld, terrain: &TerrainMap, scenario: &Scena
                 .friction_combine_rule(CoefficientCombineRule::Min)
                 .collision_groups(groups);
             world.insert_collider(collider, None);
-            // Flat ground beyond the mesh.
-            world.insert_collider(ground_plane(-0.001, friction, groups), None);
+            // Flat ground beyond the mesh, under its lowest point.
+            world.insert_collider(
+                ground_plane(terrain.base_height_m() as f32, friction, groups),
+                None,
+            );
         }
         None => {
             world.insert_collider(ground_plane(0.0, friction, groups), None);

@@ -3,7 +3,7 @@
 //! message, where `.venv`'s Python has no `mujoco` (`.ci/run` installs it).
 //!
 //! What holds on MuJoCo's soft contact, measured: every trot of the A1 at 0.3, 1.0 and 1.5 m/s,
-//! sideways, turning and combined, the sine and the hits complete; the Go1's too, but its
+//! sideways, turning and combined, the sine, the hits, the slope and rough ground complete; the Go1's too, but its
 //! 0.3 m/s rolls to ±0.42 rad. Both fall on slippery ground (μ 0.4: the A1 at 4.6 s, the Go1 at
 //! 3.3 s), and the estimator's velocity RMSE is 0.015–0.13 m/s (0.002–0.008 on rapier): its legs
 //! assume a rigid contact. Those are issue 29's item 5, not held here.
@@ -88,4 +88,14 @@ fn the_go1_on_mujoco_trots_at_1_0_m_s_and_takes_the_hits() {
     // Measured: 1.0 m/s roll −0.019…0.035; hits −0.191…0.200.
     trotted_on_mujoco("configs/launch/mujoco/go1_trot_forward_1_0.ron", 0.15);
     trotted_on_mujoco("configs/launch/mujoco/go1_hits.ron", 0.3);
+}
+
+#[test]
+fn the_a1_on_mujoco_climbs_the_slope() {
+    if !mujoco_present() {
+        return;
+    }
+    // MuJoCo's slope is boxes under the profile's segments (exact: sim_process's unit test).
+    // Measured: 0.099 m/s of 0.1, pitch ±0.124 (the slope's), roll −0.086…0.090.
+    trotted_on_mujoco("configs/launch/mujoco/slope.ron", 0.15);
 }

@@ -12,7 +12,7 @@ use config_io::{ConfigError, Invalid, Validate, check};
 use serde::Deserialize;
 
 pub use path::{Curve, Path, PathPoint, PathSpec, TimeLaw};
-pub use terrain::{TerrainMap, TerrainMesh};
+pub use terrain::{SLOPE_HALF_WIDTH_M, TerrainMap, TerrainMesh};
 
 /// The scenario file.
 #[derive(Clone, Debug, Deserialize, PartialEq)]

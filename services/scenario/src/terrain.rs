@@ -6,7 +6,8 @@ use rand_chacha::ChaCha8Rng;
 use crate::{BoxStep, Terrain};
 
 /// Half-width (y) of sloped terrain and margin beyond its ends, m.
-const SLOPE_HALF_WIDTH_M: f64 = 5.0;
+/// Half the width (along y) of a slope profile's ground, m.
+pub const SLOPE_HALF_WIDTH_M: f64 = 5.0;
 const SLOPE_MARGIN_M: f64 = 20.0;
 
 /// A triangle mesh in world coordinates (z up).
@@ -136,15 +137,36 @@ impl TerrainMap {
 
     /// The triangle mesh of a sloped or rough terrain; `None` for terrain the simulator builds
     /// from primitives (flat ground, boxes).
+    /// A slope profile's breakpoints (x, z), with its flat run-in and run-out.
+    pub fn profile_with_margins(&self) -> Option<Vec<(f64, f64)>> {
+        let TerrainMap::Profile(pts) = self else {
+            return None;
+        };
+        let first = pts.first().copied().unwrap_or((0.0, 0.0));
+        let last = pts.last().copied().unwrap_or((0.0, 0.0));
+        let mut xs = Vec::with_capacity(pts.len() + 2);
+        xs.push((first.0 - SLOPE_MARGIN_M, first.1));
+        xs.extend(pts.iter().copied());
+        xs.push((last.0 + SLOPE_MARGIN_M, last.1));
+        Some(xs)
+    }
+
+    /// The height of the flat ground beyond a mesh, m: 1 mm under the mesh's lowest point, so
+    /// that it never rises through the mesh (at z = −1 mm it did, and rough ground of ±2 cm
+    /// lost every hollow deeper than a millimetre to it).
+    pub fn base_height_m(&self) -> f64 {
+        let lowest = match self {
+            TerrainMap::Grid { heights, .. } => heights.iter().copied().fold(0.0, f64::min),
+            TerrainMap::Profile(pts) => pts.iter().map(|p| p.1).fold(0.0, f64::min),
+            TerrainMap::Flat | TerrainMap::Boxes(_) => return 0.0,
+        };
+        lowest - 0.001
+    }
+
     pub fn mesh(&self) -> Option<TerrainMesh> {
         match self {
-            TerrainMap::Profile(pts) => {
-                let mut xs: Vec<(f64, f64)> = Vec::with_capacity(pts.len() + 2);
-                let first = pts.first().copied().unwrap_or((0.0, 0.0));
-                let last = pts.last().copied().unwrap_or((0.0, 0.0));
-                xs.push((first.0 - SLOPE_MARGIN_M, first.1));
-                xs.extend(pts.iter().copied());
-                xs.push((last.0 + SLOPE_MARGIN_M, last.1));
+            TerrainMap::Profile(_) => {
+                let xs = self.profile_with_margins()?;
                 let mut m = TerrainMesh::default();
                 for (x, z) in &xs {
                     m.vertices.push([*x, -SLOPE_HALF_WIDTH_M, *z]);
