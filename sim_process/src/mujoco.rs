@@ -15,7 +15,7 @@ use std::io::{BufReader, BufWriter, Read, Write};
 use std::process::{Child, ChildStdin, ChildStdout, Command, Stdio};
 
 use anyhow::{Context, Result, bail};
-use robot_model::{Kinematics, RobotDescription};
+use robot_model::RobotDescription;
 use scenario::{Scenario, TerrainMap};
 use shm_types::{GroundTruth, JointState, NUM_JOINTS, NUM_LEGS, SensorSample, TerrainPatch};
 
@@ -23,6 +23,7 @@ use crate::drives::drive_torques;
 use crate::hardware::World;
 use crate::mjcf::{self, Drive};
 use crate::sensors::{SensorModel, rotate};
+use crate::world::start_height_m;
 use crate::{StepInput, terrain_patch};
 
 /// The MuJoCo side: loads the model, places the robot, then answers one step per request.
@@ -164,23 +165,8 @@ impl World for MujocoWorld {
         // The start pose: as on rapier, the lowest foot `clearance_m` above the ground.
         let q_leg = scenario.initial.q_rad.unwrap_or(robot.home.q_rad);
         let q: [f64; NUM_JOINTS] = std::array::from_fn(|k| q_leg[k % shm_types::JOINTS_PER_LEG]);
-        let kin = Kinematics::new(robot);
-        let lowest = kin
-            .legs
-            .iter()
-            .map(|l| l.foot(&q_leg).z)
-            .fold(f64::INFINITY, f64::min)
-            - robot.legs.foot_radius_m;
         let [x, y] = scenario.initial.xy_m;
-        let ground = kin
-            .legs
-            .iter()
-            .map(|l| {
-                let p = l.foot(&q_leg);
-                terrain.height_at(x + p.x, y + p.y)
-            })
-            .fold(f64::NEG_INFINITY, f64::max);
-        let z = ground - lowest + scenario.initial.clearance_m;
+        let z = start_height_m(robot, &terrain, scenario, &q);
         let half_yaw = scenario.initial.yaw_rad / 2.0;
         let mut qpos = vec![x, y, z, half_yaw.cos(), 0.0, 0.0, half_yaw.sin()];
         qpos.extend_from_slice(&q);

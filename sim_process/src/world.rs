@@ -58,6 +58,37 @@ pub fn terrain_patch(terrain: &TerrainMap, center_m: [f64; 2], cell_m: f64) -> T
     patch
 }
 
+/// The trunk's start height, m: its lowest foot `initial.clearance_m` above the highest ground
+/// under its feet, at the joint angles `q` (contract order), above `initial.xy_m`.
+pub fn start_height_m(
+    robot: &RobotDescription,
+    terrain: &TerrainMap,
+    scenario: &Scenario,
+    q: &[f64; NUM_JOINTS],
+) -> f64 {
+    let kin = Kinematics::new(robot);
+    let leg_q = |i: usize| -> [f64; 3] { std::array::from_fn(|j| q[3 * i + j]) };
+    // Lowest foot below the trunk at the start posture, with the foot's radius.
+    let lowest = kin
+        .legs
+        .iter()
+        .enumerate()
+        .map(|(i, l)| l.foot(&leg_q(i)).z)
+        .fold(f64::INFINITY, f64::min)
+        - robot.legs.foot_radius_m;
+    let [x, y] = scenario.initial.xy_m;
+    let ground = kin
+        .legs
+        .iter()
+        .enumerate()
+        .map(|(i, l)| {
+            let p = l.foot(&leg_q(i));
+            terrain.height_at(x + p.x, y + p.y)
+        })
+        .fold(f64::NEG_INFINITY, f64::max);
+    ground - lowest + scenario.initial.clearance_m
+}
+
 fn to64(a: Vector) -> [f64; 3] {
     [a.x as f64, a.y as f64, a.z as f64]
 }
@@ -114,27 +145,8 @@ impl Simulation {
         let terrain = TerrainMap::new(&scenario.terrain, scenario.seed);
         build_ground(&mut world, &terrain, scenario);
 
-        let kin = Kinematics::new(robot);
-        let leg_q = |i: usize| -> [f64; 3] { std::array::from_fn(|j| q[3 * i + j]) };
-        // Lowest foot below the trunk at the start posture, with the foot's radius.
-        let lowest = kin
-            .legs
-            .iter()
-            .enumerate()
-            .map(|(i, l)| l.foot(&leg_q(i)).z)
-            .fold(f64::INFINITY, f64::min)
-            - robot.legs.foot_radius_m;
         let [x, y] = scenario.initial.xy_m;
-        let ground = kin
-            .legs
-            .iter()
-            .enumerate()
-            .map(|(i, l)| {
-                let p = l.foot(&leg_q(i));
-                terrain.height_at(x + p.x, y + p.y)
-            })
-            .fold(f64::NEG_INFINITY, f64::max);
-        let z = ground - lowest + scenario.initial.clearance_m;
+        let z = start_height_m(robot, &terrain, scenario, q);
         let pose = Pose::from_parts(
             Vector::new(x as f32, y as f32, z as f32),
             Rotation::from_rotation_z(scenario.initial.yaw_rad as f32),

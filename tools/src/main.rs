@@ -148,7 +148,8 @@ pub struct RateSweepArgs {
 #[derive(clap::Args, Debug)]
 pub struct Sim2SimArgs {
     /// Launch files by name (`trot_forward_1_0`: configs/launch/trot_forward_1_0.ron, and its
-    /// go1/, mujoco/ and mujoco/go1_ twins); default: the trots, the sine, the hits, slippery.
+    /// go1/, mujoco/ and mujoco/go1_ twins); default: the trots, the sine, the hits, the slope,
+    /// rough and slippery ground.
     pub launches: Vec<String>,
     /// Output folder (default: runs/sim2sim).
     #[arg(long)]

@@ -11,8 +11,9 @@ use anyhow::{Context, Result};
 
 use crate::Sim2SimArgs;
 
-/// The launch files run when none is named: the set (trots, sine, hits, slippery).
-const DEFAULT_LAUNCHES: [&str; 9] = [
+/// The launch files run when none is named: the trots, the paper's three simulations (sine,
+/// hits, slope), rough and slippery ground.
+const DEFAULT_LAUNCHES: [&str; 11] = [
     "trot_forward_0_3",
     "trot_forward_1_0",
     "trot_forward_1_5",
@@ -21,6 +22,8 @@ const DEFAULT_LAUNCHES: [&str; 9] = [
     "trot_combined",
     "sine",
     "hits",
+    "slope",
+    "rough",
     "slippery",
 ];
 
