@@ -6,7 +6,7 @@ use shm_types::NUM_JOINTS;
 
 use robot_model::RobotDescription;
 use scenario::Scenario;
-use shm_types::truth_flags;
+use shm_types::{GroundTruth, truth_flags};
 
 use crate::StepInput;
 
@@ -48,6 +48,49 @@ pub fn drive_torques(
         }
     }
     (tau, flags)
+}
+
+/// What the drives did, as the ground truth reports it: the torques of the last step and its
+/// flags, and the counts of late commands and of watchdog ticks. The same for every simulator.
+#[derive(Clone, Debug, Default)]
+pub struct DriveRecord {
+    applied_torque_nm: Torques,
+    flags: u32,
+    late_commands: u64,
+    watchdog_ticks: u64,
+}
+
+impl DriveRecord {
+    /// The torques of this step for `input` at joint rates `qd` ([`drive_torques`]), recorded.
+    pub fn apply(
+        &mut self,
+        input: StepInput,
+        held: bool,
+        qd: &[f64; NUM_JOINTS],
+        robot: &RobotDescription,
+        scenario: &Scenario,
+    ) -> Torques {
+        let (tau, flags) = drive_torques(input, held, qd, robot, scenario);
+        self.flags = flags;
+        if matches!(input, StepInput::Watchdog) {
+            self.watchdog_ticks += 1;
+        }
+        self.applied_torque_nm = tau;
+        tau
+    }
+
+    /// Counts a tick whose command did not arrive in time.
+    pub fn count_late_command(&mut self) {
+        self.late_commands += 1;
+    }
+
+    /// The ground truth's fields of the drives: applied torques, flags, counters.
+    pub fn fill(&self, truth: &mut GroundTruth) {
+        truth.joints.torque_nm = self.applied_torque_nm;
+        truth.flags = self.flags;
+        truth.late_commands = self.late_commands;
+        truth.watchdog_ticks = self.watchdog_ticks;
+    }
 }
 
 /// Joint torques of one command, N·m, contract order.

@@ -19,7 +19,7 @@ use robot_model::RobotDescription;
 use scenario::{Scenario, TerrainMap};
 use shm_types::{GroundTruth, JointState, NUM_JOINTS, NUM_LEGS, SensorSample, TerrainPatch};
 
-use crate::drives::drive_torques;
+use crate::drives::DriveRecord;
 use crate::hardware::World;
 use crate::mjcf::{self, Drive};
 use crate::sensors::{SensorModel, rotate};
@@ -30,6 +30,7 @@ use crate::{StepInput, terrain_patch};
 const SCRIPT: &str = r#"
 import struct, sys
 import mujoco
+import numpy as np
 inp, out = sys.stdin.buffer, sys.stdout.buffer
 def read(n):
     b = inp.read(8 * n)
@@ -43,7 +44,6 @@ d.qpos[:] = read(19)
 mujoco.mj_forward(m, d)
 trunk = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "trunk")
 feet = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, n + "_foot") for n in ("RF", "LF", "RH", "LH")]
-import numpy as np
 f6 = np.zeros(6)
 def state():
     forces = np.zeros((4, 3))
@@ -70,9 +70,11 @@ state()
 while True:
     r = read(18)
     d.ctrl[:] = r[:12]
-    f, p = np.array(r[12:15]), np.array(r[15:18])
+    # The push: its force, and its torque about the trunk frame's origin moved to the centre of
+    # mass, where MuJoCo applies it.
+    f, t = np.array(r[12:15]), np.array(r[15:18])
     d.xfrc_applied[trunk, :3] = f
-    d.xfrc_applied[trunk, 3:] = np.cross(p - d.xipos[trunk], f)
+    d.xfrc_applied[trunk, 3:] = t + np.cross(d.xpos[trunk] - d.xipos[trunk], f)
     mujoco.mj_step(m, d)
     state()
 "#;
@@ -107,10 +109,7 @@ pub struct MujocoWorld {
     terrain: TerrainMap,
     sensors: SensorModel,
     tick: u64,
-    applied_torque: [f64; NUM_JOINTS],
-    last_flags: u32,
-    late_commands: u64,
-    watchdog_ticks: u64,
+    drives: DriveRecord,
 }
 
 impl MujocoWorld {
@@ -191,10 +190,7 @@ impl World for MujocoWorld {
             terrain,
             sensors: SensorModel::new(scenario),
             tick: 0,
-            applied_torque: [0.0; NUM_JOINTS],
-            last_flags: 0,
-            late_commands: 0,
-            watchdog_ticks: 0,
+            drives: DriveRecord::default(),
         };
         world
             .to_mujoco
@@ -218,7 +214,7 @@ impl World for MujocoWorld {
     fn ground_truth(&self) -> GroundTruth {
         let p: [f64; 3] = self.slice(0);
         let (q, qd) = self.joints();
-        GroundTruth {
+        let mut truth = GroundTruth {
             trunk_position_m: p,
             trunk_orientation_wxyz: self.slice(3),
             trunk_linear_velocity_mps: self.slice(7),
@@ -230,14 +226,13 @@ impl World for MujocoWorld {
             joints: JointState {
                 position_rad: q,
                 velocity_rad_s: qd,
-                torque_nm: self.applied_torque,
+                ..Default::default()
             },
             terrain_height_m: self.terrain.height_at(p[0], p[1]),
-            flags: self.last_flags,
-            late_commands: self.late_commands,
-            watchdog_ticks: self.watchdog_ticks,
             ..Default::default()
-        }
+        };
+        self.drives.fill(&mut truth);
+        truth
     }
 
     fn terrain_patch(&self) -> TerrainPatch {
@@ -251,26 +246,25 @@ impl World for MujocoWorld {
 
     fn step(&mut self, input: StepInput, held: bool) -> Result<()> {
         let (_, qd) = self.joints();
-        let (tau, flags) = drive_torques(input, held, &qd, &self.robot, &self.scenario);
-        self.last_flags = flags;
-        if matches!(input, StepInput::Watchdog) {
-            self.watchdog_ticks += 1;
-        }
-        self.applied_torque = tau;
-        // The pushes of this tick: forces in the world at points of the trunk frame.
+        let tau = self
+            .drives
+            .apply(input, held, &qd, &self.robot, &self.scenario);
+        // The pushes of this tick (forces in the world at points of the trunk frame), summed
+        // into one force and its torque about the trunk frame's origin.
         let t = self.time_s();
-        let (mut force, mut point) = ([0.0; 3], self.slice::<3>(0));
-        for push in &self.scenario.disturbances {
-            if t >= push.at_s && t < push.at_s + push.duration_s {
-                let r = rotate(self.slice(3), push.point_m);
-                let origin: [f64; 3] = self.slice(0);
-                force = push.force_n;
-                point = std::array::from_fn(|i| origin[i] + r[i]);
+        let (mut force, mut torque) = ([0.0; 3], [0.0; 3]);
+        for push in self.scenario.disturbances.iter().filter(|p| p.acts_at(t)) {
+            let [rx, ry, rz] = rotate(self.slice(3), push.point_m);
+            let [fx, fy, fz] = push.force_n;
+            let moment = [ry * fz - rz * fy, rz * fx - rx * fz, rx * fy - ry * fx];
+            for i in 0..3 {
+                force[i] += push.force_n[i];
+                torque[i] += moment[i];
             }
         }
         let mut request = tau.to_vec();
         request.extend_from_slice(&force);
-        request.extend_from_slice(&point);
+        request.extend_from_slice(&torque);
         self.write(&request)?;
         self.read_state()?;
         self.tick += 1;
@@ -280,7 +274,7 @@ impl World for MujocoWorld {
     }
 
     fn count_late_command(&mut self) {
-        self.late_commands += 1;
+        self.drives.count_late_command();
     }
 }
 

@@ -7,7 +7,7 @@ use shm_types::{
     GroundTruth, JointState, NUM_JOINTS, NUM_LEGS, PATCH_CELLS, SensorSample, TerrainPatch,
 };
 
-use crate::drives::drive_torques;
+use crate::drives::DriveRecord;
 use crate::robot::{self, GROUND_GROUP, Joints, RobotBodies};
 use crate::sensors::SensorModel;
 
@@ -31,12 +31,7 @@ pub struct Simulation {
     terrain: TerrainMap,
     sensors: SensorModel,
     tick: u64,
-    applied_torque: [f64; NUM_JOINTS],
-    /// The trunk's angular velocity after the last step, world frame, rad/s (what the gyro reads).
-    trunk_rate: Vector,
-    last_flags: u32,
-    late_commands: u64,
-    watchdog_ticks: u64,
+    drives: DriveRecord,
 }
 
 /// The terrain's height patch of cells of `cell_m` centred on `center_m` (header left for the
@@ -168,11 +163,7 @@ impl Simulation {
             terrain,
             sensors: SensorModel::new(scenario),
             tick: 0,
-            applied_torque: [0.0; NUM_JOINTS],
-            trunk_rate: Vector::ZERO,
-            last_flags: 0,
-            late_commands: 0,
-            watchdog_ticks: 0,
+            drives: DriveRecord::default(),
         }
     }
 
@@ -192,18 +183,15 @@ impl Simulation {
 
     /// Counts a tick whose command did not arrive in time (its predecessor is held).
     pub fn count_late_command(&mut self) {
-        self.late_commands += 1;
+        self.drives.count_late_command();
     }
 
     /// Advances one tick under `input`; `held` marks a command held from an earlier tick.
     pub fn step(&mut self, input: StepInput, held: bool) {
         let (_, qd) = self.joint_state();
-        let (tau, flags) = drive_torques(input, held, &qd, &self.robot, &self.scenario);
-        self.last_flags = flags;
-        if matches!(input, StepInput::Watchdog) {
-            self.watchdog_ticks += 1;
-        }
-        self.applied_torque = tau;
+        let tau = self
+            .drives
+            .apply(input, held, &qd, &self.robot, &self.scenario);
 
         for (_, rb) in self.world.bodies.iter_mut() {
             rb.reset_forces(false);
@@ -219,7 +207,7 @@ impl Simulation {
         }
         let t = self.time_s();
         for push in &self.scenario.disturbances {
-            if t >= push.at_s && t < push.at_s + push.duration_s {
+            if push.acts_at(t) {
                 let com = self.bodies.trunk_com;
                 let trunk = &mut self.world.bodies[self.bodies.trunk];
                 let point = trunk.position().transform_point(
@@ -240,13 +228,6 @@ impl Simulation {
 
         self.world.step();
         self.tick += 1;
-        // The gyro reads the trunk's angular velocity, as a real one does. At 2 substeps the
-        // impulse joints' position correction turned the solver's velocity against the
-        // rotation under large joint torques (1.8 rad/s of roll rate against 0.9 of actual
-        // rotation, a stance hip at its torque limit) and the rotation over the step stood in
-        // for it; at the default 8 the velocity is right (hits: estimator RMSE 0.0017 m/s, 0.0021 with
-        // the rotation over the step; the kinematic estimator at 0.3 m/s: 0.018, 0.112).
-        self.trunk_rate = self.world.bodies[self.bodies.trunk].angvel();
 
         let v = self.trunk_velocity();
         self.sensors.stepped(v, self.scenario.sim.dt_s);
@@ -334,24 +315,29 @@ impl Simulation {
         let trunk = &self.world.bodies[self.bodies.trunk];
         let (q, qd) = self.joint_state();
         let p = to64(self.trunk_origin());
-        GroundTruth {
+        let mut truth = GroundTruth {
             trunk_position_m: p,
             trunk_orientation_wxyz: quat_wxyz(trunk.rotation()),
             trunk_linear_velocity_mps: self.trunk_velocity(),
-            trunk_angular_velocity_rad_s: to64(self.trunk_rate),
+            // The gyro reads the trunk's angular velocity, as a real one does. At 2 substeps the
+            // impulse joints' position correction turned the solver's velocity against the
+            // rotation under large joint torques (1.8 rad/s of roll rate against 0.9 of actual
+            // rotation, a stance hip at its torque limit) and the rotation over the step stood in
+            // for it; at the default 8 the velocity is right (hits: estimator RMSE 0.0017 m/s, 0.0021 with
+            // the rotation over the step; the kinematic estimator at 0.3 m/s: 0.018, 0.112).
+            trunk_angular_velocity_rad_s: to64(trunk.angvel()),
             foot_position_m: self.foot_positions(),
             foot_normal_force_n: self.foot_forces(),
             joints: JointState {
                 position_rad: q,
                 velocity_rad_s: qd,
-                torque_nm: self.applied_torque,
+                ..Default::default()
             },
             terrain_height_m: self.terrain.height_at(p[0], p[1]),
-            flags: self.last_flags,
-            late_commands: self.late_commands,
-            watchdog_ticks: self.watchdog_ticks,
             ..Default::default()
-        }
+        };
+        self.drives.fill(&mut truth);
+        truth
     }
 
     /// What the sensors read at the current tick, with the scenario's noise and biases, from

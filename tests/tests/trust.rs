@@ -111,42 +111,6 @@ fn a_link_loop_under_dev_shm_neither_hangs_a_run_nor_ctl() {
     let _ = std::fs::remove_dir_all(&out);
 }
 
-#[test]
-fn a_second_supervisor_on_a_busy_domain_is_refused_and_touches_nothing() {
-    let mut first = Background::start("configs/launch/trot_ctl.ron", "busy");
-    first.wait_for_sim_time(1.0);
-    let before = leftover_files(&first.domain);
-    let out = std::env::temp_dir().join(unique("busy-second"));
-    let o = std::process::Command::new(supervisor())
-        .current_dir(root())
-        .args([
-            "run",
-            "configs/launch/stand.ron",
-            "--domain",
-            &first.domain,
-            "--out",
-        ])
-        .arg(&out)
-        .output()
-        .unwrap();
-    let stderr = String::from_utf8_lossy(&o.stderr).into_owned();
-    // The first run still answers ctl: its owner file is its own.
-    let status = first.status().expect("the first run answers");
-    let (ok, _) = first.ctl(&["stop"]);
-    assert!(ok);
-    let done = first.finish();
-    assert_eq!(o.status.code(), Some(2), "{stderr}");
-    assert!(stderr.contains("is in use"), "{stderr}");
-    assert!(!out.exists(), "the refused run made its folder");
-    assert!(
-        status["sim_time_s"].as_f64().is_some_and(|t| t >= 1.0),
-        "{status}"
-    );
-    assert!(!before.is_empty());
-    assert!(done.output.status.code().is_some());
-    assert_clean(&done);
-}
-
 /// `supervisor run LAUNCH --domain DOMAIN`, and what it printed on stderr.
 fn run_on_domain(launch: &str, domain: &str, out: &std::path::Path) -> (Option<i32>, String) {
     let o = std::process::Command::new(supervisor())
@@ -159,6 +123,30 @@ fn run_on_domain(launch: &str, domain: &str, out: &std::path::Path) -> (Option<i
         o.status.code(),
         String::from_utf8_lossy(&o.stderr).into_owned(),
     )
+}
+
+#[test]
+fn a_second_supervisor_on_a_busy_domain_is_refused_and_touches_nothing() {
+    let mut first = Background::start("configs/launch/trot_ctl.ron", "busy");
+    first.wait_for_sim_time(1.0);
+    let before = leftover_files(&first.domain);
+    let out = std::env::temp_dir().join(unique("busy-second"));
+    let (code, stderr) = run_on_domain("configs/launch/stand.ron", &first.domain, &out);
+    // The first run still answers ctl: its owner file is its own.
+    let status = first.status().expect("the first run answers");
+    let (ok, _) = first.ctl(&["stop"]);
+    assert!(ok);
+    let done = first.finish();
+    assert_eq!(code, Some(2), "{stderr}");
+    assert!(stderr.contains("is in use"), "{stderr}");
+    assert!(!out.exists(), "the refused run made its folder");
+    assert!(
+        status["sim_time_s"].as_f64().is_some_and(|t| t >= 1.0),
+        "{status}"
+    );
+    assert!(!before.is_empty());
+    assert!(done.output.status.code().is_some());
+    assert_clean(&done);
 }
 
 #[test]

@@ -257,6 +257,13 @@ pub struct Push {
     pub point_m: [f64; 3],
 }
 
+impl Push {
+    /// Whether the push acts at sim time `t_s`.
+    pub fn acts_at(&self, t_s: f64) -> bool {
+        t_s >= self.at_s && t_s < self.at_s + self.duration_s
+    }
+}
+
 /// Gait named in a command.
 #[derive(Clone, Copy, Debug, Deserialize, PartialEq, Eq, Default)]
 pub enum GaitCommand {

@@ -5,9 +5,9 @@ use rand_chacha::ChaCha8Rng;
 
 use crate::{BoxStep, Terrain};
 
-/// Half-width (y) of sloped terrain and margin beyond its ends, m.
 /// Half the width (along y) of a slope profile's ground, m.
 pub const SLOPE_HALF_WIDTH_M: f64 = 5.0;
+/// The flat run-in and run-out beyond a slope profile's ends, m.
 const SLOPE_MARGIN_M: f64 = 20.0;
 
 /// A triangle mesh in world coordinates (z up).
@@ -135,8 +135,6 @@ impl TerrainMap {
         }
     }
 
-    /// The triangle mesh of a sloped or rough terrain; `None` for terrain the simulator builds
-    /// from primitives (flat ground, boxes).
     /// A slope profile's breakpoints (x, z), with its flat run-in and run-out.
     pub fn profile_with_margins(&self) -> Option<Vec<(f64, f64)>> {
         let TerrainMap::Profile(pts) = self else {
@@ -163,6 +161,8 @@ impl TerrainMap {
         lowest - 0.001
     }
 
+    /// The triangle mesh of a sloped or rough terrain; `None` for terrain the simulator builds
+    /// from primitives (flat ground, boxes).
     pub fn mesh(&self) -> Option<TerrainMesh> {
         match self {
             TerrainMap::Profile(_) => {
