@@ -95,7 +95,10 @@ impl MuJoCo {
         std::fs::create_dir_all(&dir).map_err(|e| e.to_string())?;
         let xml = dir.join(format!("{}.xml", robot.name));
         let drive = sim::mjcf::Drive::Pd { kp: KP, kd: KD };
-        let text = sim::mjcf::robot_on_flat_ground(robot, 0.001, robot.foot_friction, drive);
+        // MuJoCo as `sim_mujoco` runs it: the scenario default friction options.
+        let options = scenario::MujocoFriction::default();
+        let text =
+            sim::mjcf::robot_on_flat_ground(robot, 0.001, robot.foot_friction, options, drive);
         std::fs::write(&xml, text).map_err(|e| e.to_string())?;
         let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("benches/mujoco_step.py");
         let home: Vec<String> = (0..NUM_JOINTS)

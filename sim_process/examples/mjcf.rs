@@ -16,6 +16,7 @@ fn main() -> ExitCode {
                     &robot,
                     0.001,
                     robot.foot_friction,
+                    scenario::MujocoFriction::default(),
                     sim::mjcf::Drive::Torque,
                 )
             );

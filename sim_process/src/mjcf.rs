@@ -7,7 +7,7 @@
 use std::fmt::Write;
 
 use robot_model::RobotDescription;
-use scenario::TerrainMap;
+use scenario::{MujocoFriction, TerrainMap};
 use shm_types::Leg;
 
 /// How the joints are driven.
@@ -25,9 +25,10 @@ pub fn robot_on_flat_ground(
     robot: &RobotDescription,
     dt_s: f64,
     friction: f64,
+    options: MujocoFriction,
     drive: Drive,
 ) -> String {
-    robot_on_terrain(robot, &TerrainMap::Flat, dt_s, friction, drive)
+    robot_on_terrain(robot, &TerrainMap::Flat, dt_s, friction, options, drive)
 }
 
 /// The terrain's bodies as MJCF: its assets and its world geoms. Slopes are boxes whose top
@@ -105,12 +106,13 @@ fn terrain(map: &TerrainMap, friction: f64) -> (String, String) {
     (assets, geoms)
 }
 
-/// MJCF text of `robot` on the terrain `map`, stepping at `dt_s`.
+/// MJCF text of `robot` on the terrain `map`, stepping at `dt_s`, with the friction `options`.
 pub fn robot_on_terrain(
     robot: &RobotDescription,
     map: &TerrainMap,
     dt_s: f64,
     friction: f64,
+    options: MujocoFriction,
     drive: Drive,
 ) -> String {
     let v = |a: [f64; 3]| format!("{} {} {}", a[0], a[1], a[2]);
@@ -194,7 +196,7 @@ pub fn robot_on_terrain(
     format!(
         r#"<mujoco model="{name}">
   <compiler angle="radian"/>
-  <option timestep="{dt_s}" gravity="0 0 -{gravity}"/>
+  <option timestep="{dt_s}" gravity="0 0 -{gravity}" cone="{cone}" impratio="{impratio}"/>
   <asset>
 {assets}  </asset>
   <worldbody>
@@ -205,6 +207,8 @@ pub fn robot_on_terrain(
 "#,
         name = robot.name,
         gravity = shm_types::GRAVITY_MPS2,
+        cone = options.cone.mjcf(),
+        impratio = options.impratio,
     )
 }
 
@@ -216,7 +220,7 @@ mod tests {
     fn every_joint_has_a_motor_and_every_body_closes() {
         let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../configs/robots/a1.ron");
         let robot = RobotDescription::load(std::path::Path::new(path)).unwrap();
-        let x = robot_on_flat_ground(&robot, 0.001, 0.8, Drive::Torque);
+        let x = robot_on_flat_ground(&robot, 0.001, 0.8, MujocoFriction::default(), Drive::Torque);
         assert_eq!(x.matches("<motor ").count(), shm_types::NUM_JOINTS);
         assert_eq!(x.matches("<body ").count(), 1 + shm_types::NUM_JOINTS);
         assert_eq!(x.matches("</body>").count(), 1 + shm_types::NUM_JOINTS);

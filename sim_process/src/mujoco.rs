@@ -159,8 +159,14 @@ impl World for MujocoWorld {
         // (MuJoCo would take the larger of two geoms' own).
         let friction = scenario.ground_friction.min(robot.foot_friction);
         let terrain = TerrainMap::new(&scenario.terrain, scenario.seed);
-        let xml =
-            mjcf::robot_on_terrain(robot, &terrain, scenario.sim.dt_s, friction, Drive::Torque);
+        let xml = mjcf::robot_on_terrain(
+            robot,
+            &terrain,
+            scenario.sim.dt_s,
+            friction,
+            scenario.sim.mujoco,
+            Drive::Torque,
+        );
         // The start pose: as on rapier, the lowest foot `clearance_m` above the ground.
         let q_leg = scenario.initial.q_rad.unwrap_or(robot.home.q_rad);
         let q: [f64; NUM_JOINTS] = std::array::from_fn(|k| q_leg[k % shm_types::JOINTS_PER_LEG]);
@@ -297,7 +303,7 @@ mod tests {
     /// The ground's height under (x, y) in MuJoCo's model of `map`, by a ray from above, for
     /// each point; None without MuJoCo.
     fn mujoco_heights(map: &TerrainMap, points: &[[f64; 2]]) -> Option<Vec<f64>> {
-        let xml = mjcf::robot_on_terrain(&a1(), map, 0.001, 0.8, Drive::Torque);
+        let xml = mjcf::robot_on_terrain(&a1(), map, 0.001, 0.8, Default::default(), Drive::Torque);
         let dir = std::env::temp_dir().join(format!("qv-mjcf-{}", std::process::id()));
         std::fs::create_dir_all(&dir).ok()?;
         let path = dir.join("terrain.xml");

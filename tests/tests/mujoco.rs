@@ -2,11 +2,11 @@
 //! of `sim_process`, the same launch files otherwise (configs/launch/mujoco/). Skipped, with a
 //! message, where `.venv`'s Python has no `mujoco` (`.ci/run` installs it).
 //!
-//! What holds on MuJoCo's soft contact, measured: every trot of the A1 at 0.3, 1.0 and 1.5 m/s,
-//! sideways, turning and combined, the sine, the hits, the slope and rough ground complete; the Go1's too, but its
-//! 0.3 m/s rolls to ±0.42 rad. Both fall on slippery ground (μ 0.4: the A1 at 4.6 s, the Go1 at
-//! 3.3 s), and the estimator's velocity RMSE is 0.015–0.13 m/s (0.002–0.008 on rapier): its legs
-//! assume a rigid contact. Those are issue 29's item 5, not held here.
+//! What holds on MuJoCo's soft contact (with the friction options of MuJoCo Menagerie's own A1
+//! and Go1 models, `scenario::MujocoFriction`), measured: every trot of both robots at 0.3, 1.0
+//! and 1.5 m/s, sideways, turning and combined, the sine, the hits, the slope, rough and slippery
+//! ground complete, within 1 % of the command, roll within ±0.07 but on the hits and rough
+//! ground; the estimator's velocity RMSE ≤ 0.022 m/s, its drift ≤ 0.71 % of the distance.
 
 use crate::common::*;
 
@@ -27,8 +27,10 @@ fn mujoco_present() -> bool {
 
 /// A MuJoCo run of `launch` that completed upright, with MuJoCo's exact joints (the feet where
 /// the joint angles put them, to rounding: 0.0001 mm), its speeds within 10 % of the commands,
-/// and its roll and pitch within ±`attitude_rad`.
-fn trotted_on_mujoco(launch: &str, attitude_rad: f64) -> Summary {
+/// its roll and pitch within ±`attitude_rad`, and the estimator's velocity RMSE within
+/// `rmse_mps` and its drift within 2 % of the distance walked (issue 29's bounds: a stance foot
+/// that sinks or skids on the soft contact is not a trunk motion).
+fn trotted_on_mujoco(launch: &str, attitude_rad: f64, rmse_mps: f64) -> Summary {
     let run = run_launch(launch, "mujoco", &[]);
     let s = completed_upright(&run, launch);
     let gap = s.sim.joint_error_mm.expect("sim.joint_error_mm");
@@ -53,41 +55,64 @@ fn trotted_on_mujoco(launch: &str, attitude_rad: f64) -> Summary {
             "{launch}: {key} range {r:?} beyond ±{attitude_rad}"
         );
     }
-    // The estimator on soft contact: measured 0.035–0.070 m/s in these runs (the goal, 0.02,
-    // is not held yet); a bound against its getting worse.
-    let rmse = estimator(&s).velocity_rmse_mps;
-    assert!(rmse <= 0.08, "{launch}: estimator RMSE {rmse} m/s");
+    let e = estimator(&s);
+    assert!(
+        e.velocity_rmse_mps <= rmse_mps,
+        "{launch}: estimator RMSE {} m/s",
+        e.velocity_rmse_mps
+    );
+    assert!(
+        e.position_drift_m <= 0.02 * l.distance_m,
+        "{launch}: estimator drift {} m over {} m",
+        e.position_drift_m,
+        l.distance_m
+    );
     assert_clean(&run);
     s
 }
 
 #[test]
-fn the_a1_on_mujoco_trots_at_0_3_and_1_0_m_s() {
+fn the_a1_on_mujoco_trots_at_0_3_and_1_0_m_s_and_knows_its_speed_within_2_cm_s() {
     if !mujoco_present() {
         return;
     }
-    // Measured: roll ±0.143 at 0.3 m/s (±0.065 on rapier), −0.020…0.068 at 1.0.
-    trotted_on_mujoco("configs/launch/mujoco/trot_forward_0_3.ron", 0.15);
-    trotted_on_mujoco("configs/launch/mujoco/trot_forward_1_0.ron", 0.15);
+    // Measured: roll ±0.064 at 0.3 m/s, ±0.015 at 1.0; RMSE 0.0088 and 0.0179 m/s, drift
+    // 0.012 m of 5.7 and 0.125 m of 17.6 (0.7 %).
+    trotted_on_mujoco("configs/launch/mujoco/trot_forward_0_3.ron", 0.15, 0.02);
+    trotted_on_mujoco("configs/launch/mujoco/trot_forward_1_0.ron", 0.15, 0.02);
 }
 
 #[test]
-fn the_a1_on_mujoco_takes_the_hits() {
+fn the_go1_on_mujoco_trots_at_0_3_and_1_0_m_s_and_knows_its_speed_within_2_cm_s() {
     if !mujoco_present() {
         return;
     }
-    // The pushes roll it (measured −0.254…0.241 rad; rapier −0.252…0.108).
-    trotted_on_mujoco("configs/launch/mujoco/hits.ron", 0.3);
+    // Measured: roll ±0.057 at 0.3 m/s (±0.42 before the estimator judged each foot by the
+    // IMU alone and MuJoCo took Menagerie's friction), ±0.014 at 1.0; RMSE 0.0080 and 0.0144
+    // m/s, drift 0.016 m and 0.063 m of 17.6 (0.4 %).
+    trotted_on_mujoco("configs/launch/mujoco/go1_trot_forward_0_3.ron", 0.15, 0.02);
+    trotted_on_mujoco("configs/launch/mujoco/go1_trot_forward_1_0.ron", 0.15, 0.02);
 }
 
 #[test]
-fn the_go1_on_mujoco_trots_at_1_0_m_s_and_takes_the_hits() {
+fn both_robots_on_mujoco_take_the_hits() {
     if !mujoco_present() {
         return;
     }
-    // Measured: 1.0 m/s roll −0.019…0.035; hits −0.191…0.200.
-    trotted_on_mujoco("configs/launch/mujoco/go1_trot_forward_1_0.ron", 0.15);
-    trotted_on_mujoco("configs/launch/mujoco/go1_hits.ron", 0.3);
+    // The pushes roll them (measured ±0.235 the A1, ±0.228 the Go1; on rapier ±0.26, ±0.15).
+    trotted_on_mujoco("configs/launch/mujoco/hits.ron", 0.3, 0.02);
+    trotted_on_mujoco("configs/launch/mujoco/go1_hits.ron", 0.3, 0.02);
+}
+
+#[test]
+fn both_robots_on_mujoco_trot_on_slippery_ground() {
+    if !mujoco_present() {
+        return;
+    }
+    // μ 0.4. Measured: roll ±0.078 the A1, ±0.071 the Go1; RMSE 0.0097 and 0.0092 m/s. On
+    // MuJoCo's default friction (pyramidal, impratio 1) the A1 fell at 4.6 s, the Go1 at 3.3 s.
+    trotted_on_mujoco("configs/launch/mujoco/slippery.ron", 0.15, 0.02);
+    trotted_on_mujoco("configs/launch/mujoco/go1_slippery.ron", 0.15, 0.02);
 }
 
 #[test]
@@ -96,6 +121,6 @@ fn the_a1_on_mujoco_climbs_the_slope() {
         return;
     }
     // MuJoCo's slope is boxes under the profile's segments (exact: sim_process's unit test).
-    // Measured: 0.099 m/s of 0.1, pitch ±0.124 (the slope's), roll −0.086…0.090.
-    trotted_on_mujoco("configs/launch/mujoco/slope.ron", 0.15);
+    // Measured: 0.100 m/s of 0.1, roll ±0.059, RMSE 0.0043 m/s.
+    trotted_on_mujoco("configs/launch/mujoco/slope.ron", 0.15, 0.02);
 }

@@ -98,6 +98,56 @@ pub struct SimSettings {
     /// Cell size of the terrain height patch, m.
     #[serde(default = "default_patch_cell")]
     pub patch_cell_m: f64,
+    /// MuJoCo's friction options, for `sim_mujoco` (rapier has no counterpart).
+    #[serde(default)]
+    pub mujoco: MujocoFriction,
+}
+
+/// MuJoCo's friction cone and its impedance ratio (MJCF `<option cone=… impratio=…>`).
+///
+/// The default is what MuJoCo Menagerie's own models of the Unitree A1 and Go1 use (`a1.xml`,
+/// `go1.xml`: `cone="elliptic" impratio="100"`, "increased impratio to reduce slippage"): with a
+/// high ratio MuJoCo's soft friction holds a loaded foot as a rubber foot holds, where its
+/// default (pyramidal, 1) let the stance feet creep under the trot's forward load. Measured with
+/// the stack unchanged, on MuJoCo's default the A1 fell on `slippery.ron` at 4.6 s and the Go1 at
+/// 3.3 s, and the Go1's 0.3 m/s trot rolled ±0.42 rad; with this one every launch file
+/// completes (`docs/sim2sim.md`). The contact's softness (MuJoCo's `solref`/`solimp`) stays
+/// MuJoCo's default: the compliant contact the controllers must stand.
+#[derive(Clone, Copy, Debug, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct MujocoFriction {
+    pub cone: FrictionCone,
+    /// Ratio of the frictional to the normal constraint impedance (MuJoCo's `impratio`, ≥ 1
+    /// with an elliptic cone to matter).
+    pub impratio: f64,
+}
+
+impl Default for MujocoFriction {
+    fn default() -> Self {
+        Self {
+            cone: FrictionCone::Elliptic,
+            impratio: 100.0,
+        }
+    }
+}
+
+/// MuJoCo's friction cone (MJCF `cone`).
+#[derive(Clone, Copy, Debug, Default, Deserialize, PartialEq, Eq)]
+pub enum FrictionCone {
+    /// MuJoCo's default: the cone approximated by a pyramid.
+    Pyramidal,
+    #[default]
+    Elliptic,
+}
+
+impl FrictionCone {
+    /// The MJCF attribute value.
+    pub fn mjcf(self) -> &'static str {
+        match self {
+            FrictionCone::Pyramidal => "pyramidal",
+            FrictionCone::Elliptic => "elliptic",
+        }
+    }
 }
 
 /// The default solver substeps: the fastest setting that is faithful on the A1 and the Go1
@@ -360,6 +410,7 @@ impl Validate for Scenario {
             MAX_SUBSTEPS as f64,
         )?;
         check::up_to("sim.contact_frequency_hz", s.contact_frequency_hz, 1e5)?;
+        check::within("sim.mujoco.impratio", s.mujoco.impratio, 1e-3, 1e4)?;
         check::up_to("sim.watchdog_s", s.watchdog_s, 60.0)?;
         check::within(
             "sim.watchdog_damping_nms_rad",
@@ -562,6 +613,21 @@ mod tests {
                 .unwrap_err()
                 .to_string();
         assert!(e.contains("`sim.dt_s`"), "{e}");
+    }
+
+    #[test]
+    fn mujocos_friction_defaults_to_menageries_and_a_zero_impratio_is_refused() {
+        let s: Scenario = config_io::parse(FilePath::new("t.ron"), MINIMAL).unwrap();
+        assert_eq!(s.sim.mujoco.cone, FrictionCone::Elliptic);
+        assert_eq!(s.sim.mujoco.impratio, 100.0);
+        let text = MINIMAL.replace(
+            "substeps: 4)",
+            "substeps: 4, mujoco: (cone: Pyramidal, impratio: 0.0))",
+        );
+        let e = config_io::parse::<Scenario>(FilePath::new("t.ron"), &text)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("`sim.mujoco.impratio`"), "{e}");
     }
 
     #[test]
