@@ -309,9 +309,18 @@ pub struct SimFigures {
     /// centre as the simulator's calf body has it and where the trunk pose and the joint angles
     /// put it through the kinematics of eq. (1), mm. A rigid joint chain gives 0; a solver's
     /// joints that come apart give more (the Go1 on impulse joints at 2 substeps: 1.8 mm at most;
-    /// at the default 8, 0.16). None: no ground truth.
+    /// at the default 8, 0.16). Over the legs with every joint inside its range; None: no
+    /// ground truth.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub joint_error_mm: Option<Spread>,
+    /// The largest joint error of a leg with a joint at its range limit (within 1 mrad), mm:
+    /// driven into its stop, the solver's limit fights the joint (a 180 N push's recovery: up to
+    /// 1.8 mm). None: no joint reached a limit.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub joint_error_at_limit_mm: Option<f64>,
+    /// Leg-ticks with a joint at its range limit.
+    #[serde(default)]
+    pub leg_ticks_at_joint_limit: u64,
 }
 
 /// A distribution in brief: its median, 95th percentile and largest value.

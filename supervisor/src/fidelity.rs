@@ -1,6 +1,8 @@
 //! What the ground truth shows of the simulator itself: the joints' constraint error, the gap
 //! between each foot as the simulator's calf body has it and where the trunk pose and the joint
-//! angles put it through the kinematics of eq. (1) (`sim.joint_error_mm` of summary.json).
+//! angles put it through the kinematics of eq. (1) (`sim.joint_error_mm` of summary.json). A leg
+//! with a joint at its range limit is counted apart (`sim.joint_error_at_limit_mm`): driven into
+//! its stop, the solver's limit fights the joint (the hits' recoveries: up to 1.8 mm).
 
 use nalgebra::{UnitQuaternion, Vector3};
 use robot_model::Kinematics;
@@ -11,23 +13,44 @@ use crate::summary::Observer;
 /// The resolution of the recorded gaps, mm (a tenth of a micrometre).
 const RESOLUTION_MM: f64 = 1e-4;
 
+/// A joint this close to an end of its range is at its limit, rad: rapier holds a joint pressed
+/// into its limit within 0.1 mrad of it (measured: the A1's hip roll at −0.80300 for −0.803).
+const AT_LIMIT_RAD: f64 = 1e-3;
+
 /// The joints' constraint error over the run.
 pub struct JointErrorMeter {
     kinematics: Kinematics,
-    /// Gaps in units of [`RESOLUTION_MM`].
+    /// Each joint of a leg's range, rad.
+    ranges_rad: [(f64, f64); JOINTS_PER_LEG],
+    /// Gaps of the legs with every joint inside its range, in units of [`RESOLUTION_MM`].
     gaps: hdrhistogram::Histogram<u64>,
     max_mm: f64,
+    /// The largest gap of a leg with a joint at its limit, and how many leg-ticks had one.
+    at_limit_max_mm: Option<f64>,
+    at_limit_leg_ticks: u64,
 }
 
 impl JointErrorMeter {
     pub fn new(robot: &robot_model::RobotDescription) -> Self {
         Self {
             kinematics: Kinematics::new(robot),
+            ranges_rad: std::array::from_fn(|j| robot.joints.range(j)),
             // Up to 1 m at 3 significant figures.
             gaps: hdrhistogram::Histogram::new_with_bounds(1, 10_000_000, 3)
                 .expect("constant, valid histogram bounds"),
             max_mm: 0.0,
+            at_limit_max_mm: None,
+            at_limit_leg_ticks: 0,
         }
+    }
+
+    /// Whether a joint of `leg` is at an end of its range in `t`.
+    fn has_joint_at_limit(&self, t: &GroundTruth, leg: Leg) -> bool {
+        let k = leg.index() * JOINTS_PER_LEG;
+        self.ranges_rad.iter().enumerate().any(|(j, (lo, hi))| {
+            let q = t.joints.position_rad[k + j];
+            q <= lo + AT_LIMIT_RAD || q >= hi - AT_LIMIT_RAD
+        })
     }
 
     /// The gap of each foot in `t`, mm.
@@ -55,16 +78,28 @@ impl JointErrorMeter {
             max: self.max_mm,
         })
     }
+
+    /// The largest gap of a leg with a joint at its limit (None: never at one), and the number
+    /// of leg-ticks at a limit.
+    pub fn at_limit(&self) -> (Option<f64>, u64) {
+        (self.at_limit_max_mm, self.at_limit_leg_ticks)
+    }
 }
 
 impl Observer for JointErrorMeter {
     fn add_truth(&mut self, t: &GroundTruth) {
-        for gap in self.gaps_mm(t) {
-            if gap.is_finite() {
-                self.max_mm = self.max_mm.max(gap);
-                let units = (gap / RESOLUTION_MM).round().clamp(1.0, 10_000_000.0) as u64;
-                self.gaps.saturating_record(units);
+        for (leg, gap) in Leg::ALL.into_iter().zip(self.gaps_mm(t)) {
+            if !gap.is_finite() {
+                continue;
             }
+            if self.has_joint_at_limit(t, leg) {
+                self.at_limit_leg_ticks += 1;
+                self.at_limit_max_mm = Some(self.at_limit_max_mm.unwrap_or(0.0).max(gap));
+                continue;
+            }
+            self.max_mm = self.max_mm.max(gap);
+            let units = (gap / RESOLUTION_MM).round().clamp(1.0, 10_000_000.0) as u64;
+            self.gaps.saturating_record(units);
         }
     }
 }
@@ -110,5 +145,14 @@ mod tests {
         m.add_truth(&t);
         let s = m.finish().unwrap();
         assert!((s.max - 2.0).abs() < 1e-9 && s.p50 < 1e-3, "{s:?}");
+        assert_eq!(m.at_limit(), (None, 0));
+        // The same 2 mm with the leg's hip roll at its range's lower end: counted apart.
+        t.joints.position_rad[2 * JOINTS_PER_LEG] = robot.joints.range(0).0;
+        t.foot_position_m[2][2] += 0.001;
+        m.add_truth(&t);
+        let (at_limit_max, leg_ticks) = m.at_limit();
+        assert_eq!(leg_ticks, 1);
+        assert!(at_limit_max.is_some_and(|g| g > 2.0), "{at_limit_max:?}");
+        assert!((m.finish().unwrap().max - 2.0).abs() < 1e-9);
     }
 }

@@ -291,6 +291,8 @@ fn write_summary(
         supervisor: sup_figures,
         sim: results::SimFigures {
             joint_error_mm: fidelity.finish(),
+            joint_error_at_limit_mm: fidelity.at_limit().0,
+            leg_ticks_at_joint_limit: fidelity.at_limit().1,
         },
         process_counters: tallies
             .iter()

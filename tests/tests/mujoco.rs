@@ -71,56 +71,60 @@ fn trotted_on_mujoco(launch: &str, attitude_rad: f64, rmse_mps: f64) -> Summary 
     s
 }
 
-#[test]
-fn the_a1_on_mujoco_trots_at_0_3_and_1_0_m_s_and_knows_its_speed_within_2_cm_s() {
+/// [`trotted_on_mujoco`] for each (launch, attitude bound, RMSE bound), if MuJoCo is here.
+fn on_mujoco(runs: &[(&str, f64, f64)]) {
     if !mujoco_present() {
         return;
     }
+    for (launch, attitude_rad, rmse_mps) in runs {
+        trotted_on_mujoco(launch, *attitude_rad, *rmse_mps);
+    }
+}
+
+#[test]
+fn the_a1_on_mujoco_trots_at_0_3_and_1_0_m_s_and_knows_its_speed_within_2_cm_s() {
     // Measured: roll ±0.064 at 0.3 m/s, ±0.015 at 1.0; RMSE 0.0088 and 0.0179 m/s, drift
     // 0.012 m of 5.7 and 0.125 m of 17.6 (0.7 %).
-    trotted_on_mujoco("configs/launch/mujoco/trot_forward_0_3.ron", 0.15, 0.02);
-    trotted_on_mujoco("configs/launch/mujoco/trot_forward_1_0.ron", 0.15, 0.02);
+    on_mujoco(&[
+        ("configs/launch/mujoco/trot_forward_0_3.ron", 0.15, 0.02),
+        ("configs/launch/mujoco/trot_forward_1_0.ron", 0.15, 0.02),
+    ]);
 }
 
 #[test]
 fn the_go1_on_mujoco_trots_at_0_3_and_1_0_m_s_and_knows_its_speed_within_2_cm_s() {
-    if !mujoco_present() {
-        return;
-    }
     // Measured: roll ±0.057 at 0.3 m/s (±0.42 before the estimator judged each foot by the
     // IMU alone and MuJoCo took Menagerie's friction), ±0.014 at 1.0; RMSE 0.0080 and 0.0144
     // m/s, drift 0.016 m and 0.063 m of 17.6 (0.4 %).
-    trotted_on_mujoco("configs/launch/mujoco/go1_trot_forward_0_3.ron", 0.15, 0.02);
-    trotted_on_mujoco("configs/launch/mujoco/go1_trot_forward_1_0.ron", 0.15, 0.02);
+    on_mujoco(&[
+        ("configs/launch/mujoco/go1_trot_forward_0_3.ron", 0.15, 0.02),
+        ("configs/launch/mujoco/go1_trot_forward_1_0.ron", 0.15, 0.02),
+    ]);
 }
 
 #[test]
 fn both_robots_on_mujoco_take_the_hits() {
-    if !mujoco_present() {
-        return;
-    }
-    // The pushes roll them (measured ±0.235 the A1, ±0.228 the Go1; on rapier ±0.26, ±0.15).
-    trotted_on_mujoco("configs/launch/mujoco/hits.ron", 0.3, 0.02);
-    trotted_on_mujoco("configs/launch/mujoco/go1_hits.ron", 0.3, 0.02);
+    // The pushes roll them (measured −0.235…0.098 the A1, −0.229…0.094 the Go1; on rapier
+    // −0.26 and −0.15 at most).
+    on_mujoco(&[
+        ("configs/launch/mujoco/hits.ron", 0.3, 0.02),
+        ("configs/launch/mujoco/go1_hits.ron", 0.3, 0.02),
+    ]);
 }
 
 #[test]
 fn both_robots_on_mujoco_trot_on_slippery_ground() {
-    if !mujoco_present() {
-        return;
-    }
     // μ 0.4. Measured: roll ±0.078 the A1, ±0.071 the Go1; RMSE 0.0097 and 0.0092 m/s. On
     // MuJoCo's default friction (pyramidal, impratio 1) the A1 fell at 4.6 s, the Go1 at 3.3 s.
-    trotted_on_mujoco("configs/launch/mujoco/slippery.ron", 0.15, 0.02);
-    trotted_on_mujoco("configs/launch/mujoco/go1_slippery.ron", 0.15, 0.02);
+    on_mujoco(&[
+        ("configs/launch/mujoco/slippery.ron", 0.15, 0.02),
+        ("configs/launch/mujoco/go1_slippery.ron", 0.15, 0.02),
+    ]);
 }
 
 #[test]
 fn the_a1_on_mujoco_climbs_the_slope() {
-    if !mujoco_present() {
-        return;
-    }
     // MuJoCo's slope is boxes under the profile's segments (exact: sim_process's unit test).
     // Measured: 0.100 m/s of 0.1, roll ±0.059, RMSE 0.0043 m/s.
-    trotted_on_mujoco("configs/launch/mujoco/slope.ron", 0.15, 0.02);
+    on_mujoco(&[("configs/launch/mujoco/slope.ron", 0.15, 0.02)]);
 }
