@@ -17,7 +17,11 @@
 
 use iceoryx2::prelude::ZeroCopySend;
 
+#[macro_use]
+mod wire;
 pub mod spec;
+
+pub use wire::Finite;
 
 /// Version of this contract; bumped on any change of layout or meaning.
 pub const CONTRACT_VERSION: u32 = 6;
@@ -121,6 +125,8 @@ pub struct ProducerId {
     pub instance: u32,
 }
 
+wire_type!(ProducerId, None, [kind, instance]);
+
 /// Tick and publish stamp of the inputs a sample was computed from. Fields of inputs a producer
 /// does not use stay zero. `sensor_*` is carried through every stage, so the end-to-end latency
 /// sensor → command is measurable at the command.
@@ -139,6 +145,21 @@ pub struct Provenance {
     pub plan_instance: u32,
     pub _pad: u32,
 }
+
+wire_type!(
+    Provenance,
+    None,
+    [
+        sensor_tick,
+        sensor_stamp_ns,
+        estimate_tick,
+        estimate_stamp_ns,
+        plan_tick,
+        plan_stamp_ns,
+        plan_instance,
+        _pad
+    ]
+);
 
 impl Provenance {
     /// The provenance of an output computed from `estimate`: the sensor sample's tick and
@@ -180,6 +201,23 @@ pub struct Header {
     /// it: `next_tick > tick`).
     pub next_tick: u64,
 }
+
+wire_type!(
+    Header,
+    None,
+    [
+        tick,
+        sim_time_s,
+        stamp_ns,
+        producer,
+        contract_version,
+        compute_ns,
+        inputs,
+        flags,
+        _pad,
+        next_tick
+    ]
+);
 
 /// Bits of [`Header::flags`].
 pub mod header_flags {
@@ -296,14 +334,6 @@ pub fn is_unit_quaternion(q: &[f64; 4]) -> bool {
     (n2 - 1.0).abs() < 1e-3
 }
 
-fn all_finite<const N: usize>(values: &[f64; N]) -> bool {
-    values.iter().all(|v| v.is_finite())
-}
-
-fn all_finite3<const N: usize>(values: &[[f64; 3]; N]) -> bool {
-    values.iter().all(all_finite)
-}
-
 /// Joint state as measured by the encoders, in contract joint order.
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, PartialEq, ZeroCopySend)]
@@ -316,6 +346,8 @@ pub struct JointState {
     /// Torque applied during the step that ended at this tick, N·m.
     pub torque_nm: [f64; NUM_JOINTS],
 }
+
+wire_type!(JointState, None, [position_rad, velocity_rad_s, torque_nm]);
 
 /// The trunk IMU.
 #[repr(C)]
@@ -333,6 +365,16 @@ pub struct Imu {
     pub linear_acceleration_mps2: [f64; 3],
 }
 
+wire_type!(
+    Imu,
+    None,
+    [
+        orientation_wxyz,
+        angular_velocity_rad_s,
+        linear_acceleration_mps2
+    ]
+);
+
 /// What the robot's hardware measures every tick. Service [`ServiceNames::sensors`].
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, PartialEq, ZeroCopySend)]
@@ -346,27 +388,15 @@ pub struct SensorSample {
     pub foot_force_n: [f64; NUM_LEGS],
 }
 
-impl Sample for SensorSample {
-    fn header(&self) -> &Header {
-        &self.header
-    }
-    fn header_mut(&mut self) -> &mut Header {
-        &mut self.header
-    }
-    fn is_finite(&self) -> bool {
-        all_finite(&self.joints.position_rad)
-            && all_finite(&self.joints.velocity_rad_s)
-            && all_finite(&self.joints.torque_nm)
-            && all_finite(&self.imu.orientation_wxyz)
-            && all_finite(&self.imu.angular_velocity_rad_s)
-            && all_finite(&self.imu.linear_acceleration_mps2)
-            && all_finite(&self.foot_force_n)
-            && self.header.sim_time_s.is_finite()
-    }
-    fn is_consistent(&self) -> bool {
-        is_unit_quaternion(&self.imu.orientation_wxyz)
-    }
-}
+wire_type!(
+    SensorSample,
+    Some("qv::SensorSample"),
+    [header, joints, imu, foot_force_n]
+);
+
+sample!(SensorSample, |s| is_unit_quaternion(
+    &s.imu.orientation_wxyz
+));
 
 /// Bit flags of [`GroundTruth::flags`].
 pub mod truth_flags {
@@ -414,26 +444,29 @@ pub struct GroundTruth {
     pub applied_at_ns: u64,
 }
 
-impl Sample for GroundTruth {
-    fn header(&self) -> &Header {
-        &self.header
-    }
-    fn header_mut(&mut self) -> &mut Header {
-        &mut self.header
-    }
-    fn is_finite(&self) -> bool {
-        all_finite(&self.trunk_position_m)
-            && all_finite(&self.trunk_orientation_wxyz)
-            && all_finite(&self.trunk_linear_velocity_mps)
-            && all_finite(&self.trunk_angular_velocity_rad_s)
-            && all_finite3(&self.foot_position_m)
-            && all_finite3(&self.foot_normal_force_n)
-            && all_finite(&self.joints.position_rad)
-            && all_finite(&self.joints.velocity_rad_s)
-            && all_finite(&self.joints.torque_nm)
-            && self.terrain_height_m.is_finite()
-    }
-}
+wire_type!(
+    GroundTruth,
+    Some("qv::GroundTruth"),
+    [
+        header,
+        trunk_position_m,
+        trunk_orientation_wxyz,
+        trunk_linear_velocity_mps,
+        trunk_angular_velocity_rad_s,
+        foot_position_m,
+        foot_normal_force_n,
+        joints,
+        terrain_height_m,
+        flags,
+        _pad,
+        late_commands,
+        watchdog_ticks,
+        applied_command_stamp_ns,
+        applied_at_ns
+    ]
+);
+
+sample!(GroundTruth);
 
 /// Bit flags of [`StateEstimate::flags`].
 pub mod estimate_flags {
@@ -480,29 +513,25 @@ pub struct StateEstimate {
     pub flags: u32,
 }
 
-impl Sample for StateEstimate {
-    fn header(&self) -> &Header {
-        &self.header
-    }
-    fn header_mut(&mut self) -> &mut Header {
-        &mut self.header
-    }
-    fn is_finite(&self) -> bool {
-        all_finite(&self.position_m)
-            && all_finite(&self.orientation_wxyz)
-            && all_finite(&self.linear_velocity_mps)
-            && all_finite(&self.angular_velocity_rad_s)
-            && all_finite3(&self.foot_position_body_m)
-            && all_finite3(&self.foot_position_world_m)
-            && all_finite(&self.joints.position_rad)
-            && all_finite(&self.joints.velocity_rad_s)
-            && all_finite(&self.joints.torque_nm)
-            && all_finite(&self.foot_force_n)
-    }
-    fn is_consistent(&self) -> bool {
-        is_unit_quaternion(&self.orientation_wxyz)
-    }
-}
+wire_type!(
+    StateEstimate,
+    Some("qv::StateEstimate"),
+    [
+        header,
+        position_m,
+        orientation_wxyz,
+        linear_velocity_mps,
+        angular_velocity_rad_s,
+        foot_position_body_m,
+        foot_position_world_m,
+        joints,
+        foot_force_n,
+        contact,
+        flags
+    ]
+);
+
+sample!(StateEstimate, |s| is_unit_quaternion(&s.orientation_wxyz));
 
 /// Gait the planner asks for.
 #[repr(u32)]
@@ -560,42 +589,39 @@ pub struct PlanSample {
     pub planned_speed_mps: f64,
 }
 
-impl Sample for PlanSample {
-    fn header(&self) -> &Header {
-        &self.header
-    }
-    fn header_mut(&mut self) -> &mut Header {
-        &mut self.header
-    }
-    fn is_finite(&self) -> bool {
-        all_finite(&[
-            self.forward_mps,
-            self.lateral_mps,
-            self.yaw_rate_rad_s,
-            self.height_m,
-            self.step_height_m,
-            self.stance_s,
-            self.swing_s,
-            self.valid_for_s,
-            self.yaw_rad,
-            self.foothold_offset_m[0],
-            self.foothold_offset_m[1],
-            self.k_fx,
-            self.k_fy,
-            self.k_sw_mps,
-            self.s_tci_m,
-            self.planned_speed_mps,
-        ])
-    }
-    fn is_consistent(&self) -> bool {
-        Gait::from_wire(self.gait).is_some()
-            && self.height_m > 0.0
-            && self.stance_s > 0.0
-            && self.swing_s > 0.0
-            && self.valid_for_s > 0.0
-            && self.header.next_tick > self.header.tick
-    }
-}
+wire_type!(
+    PlanSample,
+    Some("qv::PlanSample"),
+    [
+        header,
+        gait,
+        _pad,
+        forward_mps,
+        lateral_mps,
+        yaw_rate_rad_s,
+        height_m,
+        step_height_m,
+        stance_s,
+        swing_s,
+        valid_for_s,
+        yaw_absolute,
+        exploratory,
+        yaw_rad,
+        foothold_offset_m,
+        k_fx,
+        k_fy,
+        k_sw_mps,
+        s_tci_m,
+        planned_speed_mps
+    ]
+);
+
+sample!(PlanSample, |s| Gait::from_wire(s.gait).is_some()
+    && s.height_m > 0.0
+    && s.stance_s > 0.0
+    && s.swing_s > 0.0
+    && s.valid_for_s > 0.0
+    && s.header.next_tick > s.header.tick);
 
 /// What the bottom controller is doing.
 #[repr(u32)]
@@ -624,6 +650,12 @@ pub struct JointCommand {
     pub torque_nm: [f64; NUM_JOINTS],
 }
 
+wire_type!(
+    JointCommand,
+    Some("qv::JointCommand"),
+    [header, mode, _pad, torque_nm]
+);
+
 impl JointCommand {
     /// Whether every torque is within its joint's limit (`limits_nm`, contract joint order):
     /// the drives' gate refuses a command beyond one, it does not saturate it.
@@ -635,20 +667,7 @@ impl JointCommand {
     }
 }
 
-impl Sample for JointCommand {
-    fn header(&self) -> &Header {
-        &self.header
-    }
-    fn header_mut(&mut self) -> &mut Header {
-        &mut self.header
-    }
-    fn is_finite(&self) -> bool {
-        all_finite(&self.torque_nm)
-    }
-    fn is_consistent(&self) -> bool {
-        ControlMode::from_wire(self.mode).is_some()
-    }
-}
+sample!(JointCommand, |s| ControlMode::from_wire(s.mode).is_some());
 
 impl Corrupt for StateEstimate {
     fn corrupt(&mut self, how: Corruption) {
@@ -699,6 +718,12 @@ pub struct TerrainPatch {
     pub height_m: [f64; PATCH_CELLS * PATCH_CELLS],
 }
 
+wire_type!(
+    TerrainPatch,
+    Some("qv::TerrainPatch"),
+    [header, center_m, cell_m, height_m]
+);
+
 /// Serde writes arrays up to 32 long; longer ones as a sequence.
 #[cfg(feature = "serde")]
 fn as_sequence<S: serde::Serializer>(v: &[f64], s: S) -> Result<S::Ok, S::Error> {
@@ -716,17 +741,7 @@ impl Default for TerrainPatch {
     }
 }
 
-impl Sample for TerrainPatch {
-    fn header(&self) -> &Header {
-        &self.header
-    }
-    fn header_mut(&mut self) -> &mut Header {
-        &mut self.header
-    }
-    fn is_finite(&self) -> bool {
-        all_finite(&self.center_m) && self.cell_m.is_finite() && all_finite(&self.height_m)
-    }
-}
+sample!(TerrainPatch);
 
 /// Life-cycle state of a process.
 #[repr(u32)]
@@ -850,17 +865,28 @@ pub struct ProcessStatus {
     pub stage_max_compute_ns: [u64; 2],
 }
 
-impl Sample for ProcessStatus {
-    fn header(&self) -> &Header {
-        &self.header
-    }
-    fn header_mut(&mut self) -> &mut Header {
-        &mut self.header
-    }
-    fn is_finite(&self) -> bool {
-        self.header.sim_time_s.is_finite()
-    }
-}
+wire_type!(
+    ProcessStatus,
+    Some("qv::ProcessStatus"),
+    [
+        header,
+        state,
+        awaits,
+        awaits_tick,
+        pid,
+        cycles,
+        rejected_samples,
+        late_samples,
+        max_compute_ns,
+        total_compute_ns,
+        faults_applied,
+        overruns,
+        stage_total_compute_ns,
+        stage_max_compute_ns
+    ]
+);
+
+sample!(ProcessStatus);
 
 /// What the stack as a whole is doing, decided by the supervisor from the deadlines it watches.
 #[repr(u32)]
@@ -921,6 +947,22 @@ pub struct Control {
     pub from_tick: u64,
 }
 
+wire_type!(
+    Control,
+    Some("qv::Control"),
+    [
+        header,
+        mode,
+        active_planner,
+        active_from_tick,
+        previous_planner,
+        active_vmc,
+        active_estimator,
+        down,
+        from_tick
+    ]
+);
+
 impl Control {
     /// Whether the stage of `kind` is down.
     pub fn is_down(&self, kind: ProducerKind) -> bool {
@@ -947,20 +989,7 @@ impl Control {
     }
 }
 
-impl Sample for Control {
-    fn header(&self) -> &Header {
-        &self.header
-    }
-    fn header_mut(&mut self) -> &mut Header {
-        &mut self.header
-    }
-    fn is_finite(&self) -> bool {
-        self.header.sim_time_s.is_finite()
-    }
-    fn is_consistent(&self) -> bool {
-        SystemMode::from_wire(self.mode).is_some()
-    }
-}
+sample!(Control, |s| SystemMode::from_wire(s.mode).is_some());
 
 /// The [`Control`] in force at each tick: the newest one received whose `from_tick` has come;
 /// a newer one supersedes every older one, in force or pending.
@@ -1015,17 +1044,13 @@ pub struct LockstepRelease {
     pub through_tick: u64,
 }
 
-impl Sample for LockstepRelease {
-    fn header(&self) -> &Header {
-        &self.header
-    }
-    fn header_mut(&mut self) -> &mut Header {
-        &mut self.header
-    }
-    fn is_finite(&self) -> bool {
-        self.header.sim_time_s.is_finite()
-    }
-}
+wire_type!(
+    LockstepRelease,
+    Some("qv::LockstepRelease"),
+    [header, through_tick]
+);
+
+sample!(LockstepRelease);
 
 /// A fault a process applies to its own output (fault injection and the deadline tests).
 #[repr(u32)]
@@ -1071,6 +1096,12 @@ pub struct FaultOrder {
     pub delay_us: u64,
 }
 
+wire_type!(
+    FaultOrder,
+    Some("qv::FaultOrder"),
+    [header, target, kind, corruption, from_tick, ticks, delay_us]
+);
+
 impl FaultOrder {
     /// Whether the order covers the output of `tick`.
     pub fn covers(&self, tick: u64) -> bool {
@@ -1078,17 +1109,7 @@ impl FaultOrder {
     }
 }
 
-impl Sample for FaultOrder {
-    fn header(&self) -> &Header {
-        &self.header
-    }
-    fn header_mut(&mut self) -> &mut Header {
-        &mut self.header
-    }
-    fn is_finite(&self) -> bool {
-        self.header.sim_time_s.is_finite()
-    }
-}
+sample!(FaultOrder);
 
 /// Bytes of a text field of the control protocol.
 pub const CTL_TEXT_BYTES: usize = 4096;
@@ -1126,6 +1147,12 @@ pub struct CtlRequest {
     pub program: [u8; CTL_ARG_BYTES],
 }
 
+wire_type!(
+    CtlRequest,
+    Some("qv::CtlRequest"),
+    [contract_version, command, process, path, program]
+);
+
 /// The supervisor's answer.
 #[repr(C)]
 #[derive(Clone, Copy, Debug, PartialEq, ZeroCopySend)]
@@ -1137,6 +1164,8 @@ pub struct CtlResponse {
     /// JSON for `status`, a message otherwise; NUL-padded UTF-8.
     pub text: [u8; CTL_TEXT_BYTES],
 }
+
+wire_type!(CtlResponse, Some("qv::CtlResponse"), [ok, _pad, text]);
 
 /// Writes `s` into a NUL-padded fixed field; `None` when it does not fit.
 pub fn put_text<const N: usize>(s: &str) -> Option<[u8; N]> {
@@ -1319,6 +1348,35 @@ mod tests {
         let mut s = SensorSample::default();
         s.imu.angular_velocity_rad_s[1] = f64::INFINITY;
         assert!(!s.is_finite());
+    }
+
+    #[test]
+    fn every_float_of_every_sample_is_checked_the_headers_time_included() {
+        fn header_time_is_checked<T: Sample>() {
+            let mut v = T::default();
+            assert!(v.is_finite(), "{v:?}");
+            v.header_mut().sim_time_s = f64::NAN;
+            assert!(!v.is_finite(), "{}", core::any::type_name::<T>());
+        }
+        header_time_is_checked::<SensorSample>();
+        header_time_is_checked::<GroundTruth>();
+        header_time_is_checked::<StateEstimate>();
+        header_time_is_checked::<PlanSample>();
+        header_time_is_checked::<JointCommand>();
+        header_time_is_checked::<TerrainPatch>();
+        header_time_is_checked::<ProcessStatus>();
+        header_time_is_checked::<Control>();
+        header_time_is_checked::<LockstepRelease>();
+        header_time_is_checked::<FaultOrder>();
+        // A nested array of arrays (the feet's positions) and a scalar (the terrain's cell).
+        let mut t = GroundTruth::default();
+        t.foot_normal_force_n[3][1] = f64::NEG_INFINITY;
+        assert!(!t.is_finite());
+        let p = TerrainPatch {
+            cell_m: f64::NAN,
+            ..Default::default()
+        };
+        assert!(!p.is_finite());
     }
 
     #[test]

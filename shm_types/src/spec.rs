@@ -45,213 +45,39 @@ pub struct FlagBits {
     pub bits: Vec<(&'static str, u32)>,
 }
 
-fn size_of_field<T, F>(_: fn(&T) -> &F) -> usize {
+pub(crate) fn size_of_field<T, F>(_: fn(&T) -> &F) -> usize {
     core::mem::size_of::<F>()
 }
 
-fn type_of_field<T, F>(_: fn(&T) -> &F) -> String {
+pub(crate) fn type_of_field<T, F>(_: fn(&T) -> &F) -> String {
     core::any::type_name::<F>().replace("shm_types::", "")
 }
 
-/// The layout of a wire type; the pattern binding every field fails to compile when a field
-/// is added to the type and not here.
-macro_rules! layout {
-    ($t:ident, $type_name:expr, [$($f:ident),* $(,)?]) => {{
-        #[allow(dead_code)]
-        fn every_field_is_listed(v: $t) {
-            let $t { $($f: _),* } = v;
-        }
-        TypeLayout {
-            name: stringify!($t),
-            type_name: $type_name,
-            size: core::mem::size_of::<$t>(),
-            align: core::mem::align_of::<$t>(),
-            doc: type_doc(stringify!($t)),
-            fields: vec![$(FieldLayout {
-                name: stringify!($f),
-                offset: core::mem::offset_of!($t, $f),
-                size: size_of_field(|v: &$t| &v.$f),
-                rust_type: type_of_field(|v: &$t| &v.$f),
-                doc: field_doc(stringify!($t), stringify!($f)),
-            }),*],
-        }
-    }};
+/// A wire type's layout, from its one field list ([`wire_type!`](crate::wire)).
+pub trait WireType {
+    fn layout() -> TypeLayout;
 }
 
 /// Every wire type, nested structs before the types that hold them.
 pub fn layouts() -> Vec<TypeLayout> {
     vec![
-        layout!(ProducerId, None, [kind, instance]),
-        layout!(
-            Provenance,
-            None,
-            [
-                sensor_tick,
-                sensor_stamp_ns,
-                estimate_tick,
-                estimate_stamp_ns,
-                plan_tick,
-                plan_stamp_ns,
-                plan_instance,
-                _pad
-            ]
-        ),
-        layout!(
-            Header,
-            None,
-            [
-                tick,
-                sim_time_s,
-                stamp_ns,
-                producer,
-                contract_version,
-                compute_ns,
-                inputs,
-                flags,
-                _pad,
-                next_tick
-            ]
-        ),
-        layout!(JointState, None, [position_rad, velocity_rad_s, torque_nm]),
-        layout!(
-            Imu,
-            None,
-            [
-                orientation_wxyz,
-                angular_velocity_rad_s,
-                linear_acceleration_mps2
-            ]
-        ),
-        layout!(
-            SensorSample,
-            Some("qv::SensorSample"),
-            [header, joints, imu, foot_force_n]
-        ),
-        layout!(
-            GroundTruth,
-            Some("qv::GroundTruth"),
-            [
-                header,
-                trunk_position_m,
-                trunk_orientation_wxyz,
-                trunk_linear_velocity_mps,
-                trunk_angular_velocity_rad_s,
-                foot_position_m,
-                foot_normal_force_n,
-                joints,
-                terrain_height_m,
-                flags,
-                _pad,
-                late_commands,
-                watchdog_ticks,
-                applied_command_stamp_ns,
-                applied_at_ns
-            ]
-        ),
-        layout!(
-            StateEstimate,
-            Some("qv::StateEstimate"),
-            [
-                header,
-                position_m,
-                orientation_wxyz,
-                linear_velocity_mps,
-                angular_velocity_rad_s,
-                foot_position_body_m,
-                foot_position_world_m,
-                joints,
-                foot_force_n,
-                contact,
-                flags
-            ]
-        ),
-        layout!(
-            PlanSample,
-            Some("qv::PlanSample"),
-            [
-                header,
-                gait,
-                _pad,
-                forward_mps,
-                lateral_mps,
-                yaw_rate_rad_s,
-                height_m,
-                step_height_m,
-                stance_s,
-                swing_s,
-                valid_for_s,
-                yaw_absolute,
-                exploratory,
-                yaw_rad,
-                foothold_offset_m,
-                k_fx,
-                k_fy,
-                k_sw_mps,
-                s_tci_m,
-                planned_speed_mps
-            ]
-        ),
-        layout!(
-            JointCommand,
-            Some("qv::JointCommand"),
-            [header, mode, _pad, torque_nm]
-        ),
-        layout!(
-            TerrainPatch,
-            Some("qv::TerrainPatch"),
-            [header, center_m, cell_m, height_m]
-        ),
-        layout!(
-            ProcessStatus,
-            Some("qv::ProcessStatus"),
-            [
-                header,
-                state,
-                awaits,
-                awaits_tick,
-                pid,
-                cycles,
-                rejected_samples,
-                late_samples,
-                max_compute_ns,
-                total_compute_ns,
-                faults_applied,
-                overruns,
-                stage_total_compute_ns,
-                stage_max_compute_ns
-            ]
-        ),
-        layout!(
-            Control,
-            Some("qv::Control"),
-            [
-                header,
-                mode,
-                active_planner,
-                active_from_tick,
-                previous_planner,
-                active_vmc,
-                active_estimator,
-                down,
-                from_tick
-            ]
-        ),
-        layout!(
-            LockstepRelease,
-            Some("qv::LockstepRelease"),
-            [header, through_tick]
-        ),
-        layout!(
-            FaultOrder,
-            Some("qv::FaultOrder"),
-            [header, target, kind, corruption, from_tick, ticks, delay_us]
-        ),
-        layout!(
-            CtlRequest,
-            Some("qv::CtlRequest"),
-            [contract_version, command, process, path, program]
-        ),
-        layout!(CtlResponse, Some("qv::CtlResponse"), [ok, _pad, text]),
+        ProducerId::layout(),
+        Provenance::layout(),
+        Header::layout(),
+        JointState::layout(),
+        Imu::layout(),
+        SensorSample::layout(),
+        GroundTruth::layout(),
+        StateEstimate::layout(),
+        PlanSample::layout(),
+        JointCommand::layout(),
+        TerrainPatch::layout(),
+        ProcessStatus::layout(),
+        Control::layout(),
+        LockstepRelease::layout(),
+        FaultOrder::layout(),
+        CtlRequest::layout(),
+        CtlResponse::layout(),
     ]
 }
 
@@ -458,7 +284,7 @@ fn joined(lines: &[&str]) -> String {
         .replace("`]", "`")
 }
 
-fn type_doc(ty: &str) -> String {
+pub(crate) fn type_doc(ty: &str) -> String {
     let mut doc: Vec<&str> = Vec::new();
     for line in SOURCE.lines() {
         let t = line.trim_start();
@@ -474,7 +300,7 @@ fn type_doc(ty: &str) -> String {
     String::new()
 }
 
-fn field_doc(ty: &str, field: &str) -> String {
+pub(crate) fn field_doc(ty: &str, field: &str) -> String {
     let mut inside = false;
     let mut doc: Vec<&str> = Vec::new();
     for line in SOURCE.lines() {
