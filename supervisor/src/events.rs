@@ -30,6 +30,14 @@ impl Sink for EventLog {
     }
 }
 
+/// Says before the run, as the planner's `warning` events, which of the scenario's commands
+/// its speed limit clamps ([`crate::launch::speed_clamps`]).
+pub fn warn_of_speed_clamps(launch: &crate::launch::Launch, log: &mut impl Sink) {
+    for message in crate::launch::speed_clamps(&launch.scenario, launch.planner_speed_limit_mps) {
+        log.log("planner", Event::Warning { message });
+    }
+}
+
 pub struct EventLog {
     out: std::io::BufWriter<std::fs::File>,
     started: Instant,

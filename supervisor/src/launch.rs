@@ -812,14 +812,6 @@ pub fn speed_clamps(scenario: &Scenario, limit_mps: Option<f64>) -> Vec<String> 
 }
 
 impl Launch {
-    /// Says before the run, as the planner's `warning` events, which of the scenario's
-    /// commands its speed limit clamps ([`speed_clamps`]).
-    pub fn warn_of_speed_clamps(&self, log: &mut impl crate::events::Sink) {
-        for message in speed_clamps(&self.scenario, self.planner_speed_limit_mps) {
-            log.log("planner", crate::events::Event::Warning { message });
-        }
-    }
-
     /// Loads the launch file at `path` and everything it names; binaries are looked up in
     /// `bin_dir` unless a process names its own command.
     pub fn load(path: &Path, bin_dir: &Path) -> Result<Self> {

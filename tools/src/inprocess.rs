@@ -212,7 +212,7 @@ pub fn execute(args: &RunArgs, launch: &Launch) -> Result<SummaryOut> {
     let mut meters = Recording::start(fresh)?;
     let mut log = EventLog::create(&out_dir, started)?;
     log.tap = Some(tap);
-    launch.warn_of_speed_clamps(&mut log);
+    supervisor::events::warn_of_speed_clamps(launch, &mut log);
     let (robot, scenario) = (&launch.robot, &launch.scenario);
     let load_err = |what: &str| format!("{}: the {what}'s config", launch.path.display());
     let est_path = config_of(launch, "estimator")

@@ -547,7 +547,7 @@ mod tests {
         // Both feet move together on a compliant ground (a trot's switch): both slip.
         let legs = [stance(v + slide), swing, swing, stance(v + slide)];
         assert_eq!(slipping_feet(&legs, &v, 0.1), [true, false, false, true]);
-        // A wider gate (an uncertain prediction) keeps them.
+        // A wider gate keeps them.
         assert_eq!(slipping_feet(&legs, &v, 0.25), [false; 4]);
     }
 

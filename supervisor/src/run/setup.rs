@@ -96,7 +96,7 @@ pub(super) fn execute(args: &RunArgs, launch: &Launch) -> Result<SummaryOut> {
     let mut log = EventLog::create(&out_dir, started)?;
     log.names = launch.names.clone();
     log.tap = Some(meters.event_tap());
-    launch.warn_of_speed_clamps(&mut log);
+    crate::events::warn_of_speed_clamps(launch, &mut log);
     if let Some(addr) = meters.live_addr() {
         tracing::info!("supervisor: live view on ws://{addr} (Foxglove: Open connection)");
         if args.foxglove_wait {
