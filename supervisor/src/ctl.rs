@@ -45,7 +45,9 @@ fn service(
         (),
     >,
 > {
-    let name = ServiceName::new(&domain.names().ctl()).map_err(|e| anyhow!("{e:?}"))?;
+    let service = domain.names().ctl();
+    let name = ServiceName::new(&service)
+        .map_err(|e| anyhow!("the ctl service name `{service}`: {e:?}"))?;
     node.service_builder(&name)
         .request_response::<CtlRequest, CtlResponse>()
         .max_clients(8)
@@ -72,7 +74,11 @@ impl CtlServer {
     /// The next request, decoded; a malformed one is answered with the reason at once.
     pub fn next(&self) -> Result<Option<(Request, Pending)>> {
         loop {
-            let Some(active) = self.server.receive().map_err(|e| anyhow!("{e:?}"))? else {
+            let Some(active) = self
+                .server
+                .receive()
+                .map_err(|e| anyhow!("receiving a ctl request: {e:?}"))?
+            else {
                 return Ok(None);
             };
             match decode(active.payload()) {
@@ -176,7 +182,10 @@ pub fn call(domain: &Domain, request: &Request, timeout: Duration) -> Result<(bo
         .map_err(|e| anyhow!("sending the request: {e:?}"))?;
     let deadline = Instant::now() + timeout;
     loop {
-        if let Some(r) = pending.receive().map_err(|e| anyhow!("{e:?}"))? {
+        if let Some(r) = pending
+            .receive()
+            .map_err(|e| anyhow!("receiving the ctl response: {e:?}"))?
+        {
             let text = get_text(&r.text).unwrap_or("(not UTF-8)").to_owned();
             return Ok((r.ok == 1, text));
         }

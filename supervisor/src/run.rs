@@ -273,7 +273,7 @@ impl<'a> Supervisor<'a> {
         let r = self
             .waitset
             .wait_and_process_once(|_| CallbackProgression::Continue)
-            .map_err(|e| anyhow!("{e:?}"))?;
+            .map_err(|e| anyhow!("the supervisor's wait set: {e:?}"))?;
         drop(guards);
         Ok(!matches!(r, WaitSetRunResult::TerminationRequest))
     }

@@ -101,7 +101,7 @@ impl Domain {
     pub fn remove_global_segment(&self) -> Result<()> {
         // SAFETY: called by the supervisor after every process of the domain has exited.
         unsafe { iceoryx2::testing::remove_global_mgmt_segment::<ipc::Service>(&self.config) }
-            .map_err(|e| anyhow::anyhow!("{e:?}"))?;
+            .map_err(|e| anyhow::anyhow!("removing the domain's global iceoryx2 segment: {e:?}"))?;
         Ok(())
     }
 

@@ -336,7 +336,7 @@ pub fn run<T: Task>(args: &ProcessArgs, config: T::Config, standby: bool) -> Res
     let wait = |status: &mut crate::StatusReporter, timeout| -> Result<bool> {
         let woke = waitset
             .wait_and_process_once_with_timeout(|_| CallbackProgression::Continue, timeout)
-            .map_err(|e| anyhow::anyhow!("{e:?}"))?;
+            .map_err(|e| anyhow::anyhow!("waiting for the task's inputs: {e:?}"))?;
         status.idle()?;
         Ok(woke != WaitSetRunResult::TerminationRequest)
     };

@@ -142,14 +142,14 @@ pub(super) fn execute(args: &RunArgs, launch: &Launch) -> Result<SummaryOut> {
         let ctl = CtlServer::new(&node, &domain)?;
         let waitset = WaitSetBuilder::new()
             .create::<ipc::Service>()
-            .map_err(|e| anyhow!("{e:?}"))?;
+            .map_err(|e| anyhow!("creating the supervisor's wait set: {e:?}"))?;
         let poll = match mode {
             ClockMode::Lockstep => POLL_LOCKSTEP,
             ClockMode::Realtime => POLL,
         };
-        let _tick = waitset
-            .attach_interval(poll)
-            .map_err(|e| anyhow!("{e:?}"))?;
+        let _tick = waitset.attach_interval(poll).map_err(|e| {
+            anyhow!("attaching the {poll:?} poll to the supervisor's wait set: {e:?}")
+        })?;
         let _status = runtime::attach(&waitset, &ports.status)?;
         let ctx = SpawnContext {
             launch,
