@@ -70,19 +70,17 @@ impl JointErrorMeter {
         })
     }
 
-    /// The figures: None without a ground truth sample.
-    pub fn finish(&self) -> Option<results::Spread> {
-        (!self.gaps.is_empty()).then(|| results::Spread {
-            p50: self.gaps.value_at_quantile(0.5) as f64 * RESOLUTION_MM,
-            p95: self.gaps.value_at_quantile(0.95) as f64 * RESOLUTION_MM,
-            max: self.max_mm,
-        })
-    }
-
-    /// The largest gap of a leg with a joint at its limit (None: never at one), and the number
-    /// of leg-ticks at a limit.
-    pub fn at_limit(&self) -> (Option<f64>, u64) {
-        (self.at_limit_max_mm, self.at_limit_leg_ticks)
+    /// The figures of `sim` in summary.json (the spread is None without a ground truth sample).
+    pub fn finish(&self) -> results::SimFigures {
+        results::SimFigures {
+            joint_error_mm: (!self.gaps.is_empty()).then(|| results::Spread {
+                p50: self.gaps.value_at_quantile(0.5) as f64 * RESOLUTION_MM,
+                p95: self.gaps.value_at_quantile(0.95) as f64 * RESOLUTION_MM,
+                max: self.max_mm,
+            }),
+            joint_error_at_limit_mm: self.at_limit_max_mm,
+            leg_ticks_at_joint_limit: self.at_limit_leg_ticks,
+        }
     }
 }
 
@@ -143,16 +141,21 @@ mod tests {
         );
         assert!((gaps[2] - 2.0).abs() < 1e-9, "{gaps:?}");
         m.add_truth(&t);
-        let s = m.finish().unwrap();
+        let f = m.finish();
+        let s = f.joint_error_mm.unwrap();
         assert!((s.max - 2.0).abs() < 1e-9 && s.p50 < 1e-3, "{s:?}");
-        assert_eq!(m.at_limit(), (None, 0));
+        assert_eq!(
+            (f.joint_error_at_limit_mm, f.leg_ticks_at_joint_limit),
+            (None, 0)
+        );
         // The same 2 mm with the leg's hip roll at its range's lower end: counted apart.
         t.joints.position_rad[2 * JOINTS_PER_LEG] = robot.joints.range(0).0;
         t.foot_position_m[2][2] += 0.001;
         m.add_truth(&t);
-        let (at_limit_max, leg_ticks) = m.at_limit();
-        assert_eq!(leg_ticks, 1);
+        let f = m.finish();
+        assert_eq!(f.leg_ticks_at_joint_limit, 1);
+        let at_limit_max = f.joint_error_at_limit_mm;
         assert!(at_limit_max.is_some_and(|g| g > 2.0), "{at_limit_max:?}");
-        assert!((m.finish().unwrap().max - 2.0).abs() < 1e-9);
+        assert!((f.joint_error_mm.unwrap().max - 2.0).abs() < 1e-9);
     }
 }

@@ -289,11 +289,7 @@ fn write_summary(
         latency_us: latency.finish(),
         compute_us: latency.compute(),
         supervisor: sup_figures,
-        sim: results::SimFigures {
-            joint_error_mm: fidelity.finish(),
-            joint_error_at_limit_mm: fidelity.at_limit().0,
-            leg_ticks_at_joint_limit: fidelity.at_limit().1,
-        },
+        sim: fidelity.finish(),
         process_counters: tallies
             .iter()
             .map(|(k, v)| (launch.names.display_instance(k), v.counters.clone()))
