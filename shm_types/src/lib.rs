@@ -1,7 +1,7 @@
 //! The wire contract: every sample that crosses a process boundary.
 //!
 //! Rules that hold for every type here:
-//! - `#[repr(C)]`, [`ZeroCopySend`], fixed size: no heap, no pointers, so a sample lives in
+//! - `#[repr(C)]`, iceoryx2's `ZeroCopySend` (feature `iceoryx2`), fixed size: no heap, no pointers, so a sample lives in
 //!   iceoryx2 shared memory as is and every process reads it without copying or parsing.
 //! - SI units, named in the field (`_m`, `_mps`, `_rad`, `_rad_s`, `_nm`, `_n`, `_s`, `_ns`).
 //! - Frames: **world** is z up, x forward at the start, right-handed. **Body** (trunk) is x forward,
@@ -15,6 +15,7 @@
 //! Service names live in [`ServiceNames`], under a per-run domain, so two stacks on one machine
 //! never see each other.
 
+#[cfg(feature = "iceoryx2")]
 use iceoryx2::prelude::ZeroCopySend;
 
 #[macro_use]
@@ -117,7 +118,8 @@ impl ProducerKind {
 /// The producer of a sample: its kind and an instance number (two planners during a hot swap
 /// have different instances).
 #[repr(C)]
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, ZeroCopySend)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+#[cfg_attr(feature = "iceoryx2", derive(ZeroCopySend))]
 #[cfg_attr(feature = "serde", derive(serde::Serialize))]
 pub struct ProducerId {
     /// A [`ProducerKind`] as `u32`.
@@ -131,7 +133,8 @@ wire_type!(ProducerId, None, [kind, instance]);
 /// does not use stay zero. `sensor_*` is carried through every stage, so the end-to-end latency
 /// sensor → command is measurable at the command.
 #[repr(C)]
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, ZeroCopySend)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+#[cfg_attr(feature = "iceoryx2", derive(ZeroCopySend))]
 #[cfg_attr(feature = "serde", derive(serde::Serialize))]
 pub struct Provenance {
     pub sensor_tick: u64,
@@ -178,7 +181,8 @@ impl Provenance {
 
 /// The header every sample starts with.
 #[repr(C)]
-#[derive(Clone, Copy, Debug, Default, PartialEq, ZeroCopySend)]
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+#[cfg_attr(feature = "iceoryx2", derive(ZeroCopySend))]
 #[cfg_attr(feature = "serde", derive(serde::Serialize))]
 pub struct Header {
     /// Simulation tick this sample belongs to (the control tick for commands).
@@ -279,9 +283,23 @@ impl Header {
     }
 }
 
+/// What a sample needs to live in shared memory as it is: with the `iceoryx2` feature (the
+/// transport's crates enable it), iceoryx2's [`ZeroCopySend`]; without it nothing, so the nodes
+/// and their libraries build without a transport.
+#[cfg(feature = "iceoryx2")]
+pub trait Shareable: ZeroCopySend {}
+#[cfg(feature = "iceoryx2")]
+impl<T: ZeroCopySend> Shareable for T {}
+/// What a sample needs to live in shared memory as it is: nothing without a transport (the
+/// `iceoryx2` feature adds iceoryx2's `ZeroCopySend`).
+#[cfg(not(feature = "iceoryx2"))]
+pub trait Shareable {}
+#[cfg(not(feature = "iceoryx2"))]
+impl<T> Shareable for T {}
+
 /// Implemented by every sample type: access to its header and a finiteness check of its
 /// floating-point payload (a sample with a NaN or inf is rejected, never acted on).
-pub trait Sample: Copy + Default + core::fmt::Debug + ZeroCopySend + 'static {
+pub trait Sample: Copy + Default + core::fmt::Debug + Shareable + 'static {
     fn header(&self) -> &Header;
     fn header_mut(&mut self) -> &mut Header;
     /// True when every floating-point value of the payload is finite.
@@ -307,6 +325,27 @@ pub trait WireBytes: Sample {
                 core::mem::size_of::<Self>(),
             )
         }
+    }
+
+    /// The sample these bytes are ([`WireBytes::wire_bytes`] read back, a recording's), or
+    /// `None` if they are not its size. Nothing is checked beyond the size: a reader checks
+    /// the sample as a port does ([`Sample::is_finite`], the header).
+    fn from_wire_bytes(bytes: &[u8]) -> Option<Self> {
+        if bytes.len() != core::mem::size_of::<Self>() {
+            return None;
+        }
+        let mut sample = Self::default();
+        // SAFETY: every field of a wire type is an f64, u64, u32 or u8, or an array or wire
+        // struct of them (spec test `every_field_of_every_wire_type_is_made_of_plain_numbers`),
+        // so any bytes of its size are a value of it; the two regions do not overlap.
+        unsafe {
+            core::ptr::copy_nonoverlapping(
+                bytes.as_ptr(),
+                (&mut sample as *mut Self).cast::<u8>(),
+                bytes.len(),
+            );
+        }
+        Some(sample)
     }
 }
 
@@ -336,7 +375,8 @@ pub fn is_unit_quaternion(q: &[f64; 4]) -> bool {
 
 /// Joint state as measured by the encoders, in contract joint order.
 #[repr(C)]
-#[derive(Clone, Copy, Debug, Default, PartialEq, ZeroCopySend)]
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+#[cfg_attr(feature = "iceoryx2", derive(ZeroCopySend))]
 #[cfg_attr(feature = "serde", derive(serde::Serialize))]
 pub struct JointState {
     /// Joint angles, rad (zero: the robot description's zero pose).
@@ -351,7 +391,8 @@ wire_type!(JointState, None, [position_rad, velocity_rad_s, torque_nm]);
 
 /// The trunk IMU.
 #[repr(C)]
-#[derive(Clone, Copy, Debug, Default, PartialEq, ZeroCopySend)]
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+#[cfg_attr(feature = "iceoryx2", derive(ZeroCopySend))]
 #[cfg_attr(feature = "serde", derive(serde::Serialize))]
 pub struct Imu {
     /// Trunk orientation, body → world, `[w, x, y, z]`.
@@ -377,9 +418,10 @@ wire_type!(
 
 /// What the robot's hardware measures every tick. Service [`ServiceNames::sensors`].
 #[repr(C)]
-#[derive(Clone, Copy, Debug, Default, PartialEq, ZeroCopySend)]
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+#[cfg_attr(feature = "iceoryx2", derive(ZeroCopySend))]
 #[cfg_attr(feature = "serde", derive(serde::Serialize))]
-#[type_name("qv::SensorSample")]
+#[cfg_attr(feature = "iceoryx2", type_name("qv::SensorSample"))]
 pub struct SensorSample {
     pub header: Header,
     pub joints: JointState,
@@ -409,9 +451,10 @@ pub mod truth_flags {
 /// The simulator's ground truth, every tick. Service [`ServiceNames::ground_truth`]. For
 /// evaluation and the estimator's pass-through mode, never for control by default.
 #[repr(C)]
-#[derive(Clone, Copy, Debug, Default, PartialEq, ZeroCopySend)]
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+#[cfg_attr(feature = "iceoryx2", derive(ZeroCopySend))]
 #[cfg_attr(feature = "serde", derive(serde::Serialize))]
-#[type_name("qv::GroundTruth")]
+#[cfg_attr(feature = "iceoryx2", type_name("qv::GroundTruth"))]
 pub struct GroundTruth {
     pub header: Header,
     /// Trunk reference point in the world, m.
@@ -486,9 +529,10 @@ pub mod estimate_flags {
 
 /// The estimated trunk state. Service [`ServiceNames::estimate`].
 #[repr(C)]
-#[derive(Clone, Copy, Debug, Default, PartialEq, ZeroCopySend)]
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+#[cfg_attr(feature = "iceoryx2", derive(ZeroCopySend))]
 #[cfg_attr(feature = "serde", derive(serde::Serialize))]
-#[type_name("qv::StateEstimate")]
+#[cfg_attr(feature = "iceoryx2", type_name("qv::StateEstimate"))]
 pub struct StateEstimate {
     pub header: Header,
     /// Trunk reference point in the world, m.
@@ -546,9 +590,10 @@ pub enum Gait {
 
 /// The upper controller's plan, latched by the VMC. Service [`ServiceNames::plan`].
 #[repr(C)]
-#[derive(Clone, Copy, Debug, Default, PartialEq, ZeroCopySend)]
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+#[cfg_attr(feature = "iceoryx2", derive(ZeroCopySend))]
 #[cfg_attr(feature = "serde", derive(serde::Serialize))]
-#[type_name("qv::PlanSample")]
+#[cfg_attr(feature = "iceoryx2", type_name("qv::PlanSample"))]
 pub struct PlanSample {
     pub header: Header,
     /// A [`Gait`] as `u32`.
@@ -638,9 +683,10 @@ pub enum ControlMode {
 
 /// Joint torques for one tick. Service [`ServiceNames::command`].
 #[repr(C)]
-#[derive(Clone, Copy, Debug, Default, PartialEq, ZeroCopySend)]
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+#[cfg_attr(feature = "iceoryx2", derive(ZeroCopySend))]
 #[cfg_attr(feature = "serde", derive(serde::Serialize))]
-#[type_name("qv::JointCommand")]
+#[cfg_attr(feature = "iceoryx2", type_name("qv::JointCommand"))]
 pub struct JointCommand {
     pub header: Header,
     /// A [`ControlMode`] as `u32`.
@@ -703,9 +749,10 @@ impl Corrupt for JointCommand {
 /// A square patch of terrain heights around the trunk: the planner's "perception" for the
 /// terrain complexity index. Service [`ServiceNames::terrain_patch`].
 #[repr(C)]
-#[derive(Clone, Copy, Debug, PartialEq, ZeroCopySend)]
+#[derive(Clone, Copy, Debug, PartialEq)]
+#[cfg_attr(feature = "iceoryx2", derive(ZeroCopySend))]
 #[cfg_attr(feature = "serde", derive(serde::Serialize))]
-#[type_name("qv::TerrainPatch")]
+#[cfg_attr(feature = "iceoryx2", type_name("qv::TerrainPatch"))]
 pub struct TerrainPatch {
     pub header: Header,
     /// World x, y of the patch centre, m.
@@ -829,9 +876,10 @@ impl Awaits {
 /// Heartbeat and counters of one process, published at readiness, a few times a second while
 /// running, and at shutdown. Service [`ServiceNames::status`] (one service, many publishers).
 #[repr(C)]
-#[derive(Clone, Copy, Debug, Default, PartialEq, ZeroCopySend)]
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+#[cfg_attr(feature = "iceoryx2", derive(ZeroCopySend))]
 #[cfg_attr(feature = "serde", derive(serde::Serialize))]
-#[type_name("qv::ProcessStatus")]
+#[cfg_attr(feature = "iceoryx2", type_name("qv::ProcessStatus"))]
 pub struct ProcessStatus {
     pub header: Header,
     /// A [`ProcessState`] as `u32`.
@@ -918,9 +966,10 @@ impl SystemMode {
 /// process that (re)starts gets the last one from the service's history). Service
 /// [`ServiceNames::control`].
 #[repr(C)]
-#[derive(Clone, Copy, Debug, Default, PartialEq, ZeroCopySend)]
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+#[cfg_attr(feature = "iceoryx2", derive(ZeroCopySend))]
 #[cfg_attr(feature = "serde", derive(serde::Serialize))]
-#[type_name("qv::Control")]
+#[cfg_attr(feature = "iceoryx2", type_name("qv::Control"))]
 pub struct Control {
     pub header: Header,
     /// A [`SystemMode`] as `u32`.
@@ -1035,9 +1084,10 @@ impl ControlLatch {
 /// supervisor loses none) and holds it where it must act between two ticks (a scheduled
 /// fault, a restart, a swap). Service [`ServiceNames::lockstep`].
 #[repr(C)]
-#[derive(Clone, Copy, Debug, Default, PartialEq, ZeroCopySend)]
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+#[cfg_attr(feature = "iceoryx2", derive(ZeroCopySend))]
 #[cfg_attr(feature = "serde", derive(serde::Serialize))]
-#[type_name("qv::LockstepRelease")]
+#[cfg_attr(feature = "iceoryx2", type_name("qv::LockstepRelease"))]
 pub struct LockstepRelease {
     pub header: Header,
     /// The last tick the sim may publish.
@@ -1079,9 +1129,10 @@ pub enum Corruption {
 /// An order to one process: apply `kind` to its outputs of ticks `from_tick` up to
 /// `from_tick + ticks` (exclusive). Service [`ServiceNames::fault`].
 #[repr(C)]
-#[derive(Clone, Copy, Debug, Default, PartialEq, ZeroCopySend)]
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+#[cfg_attr(feature = "iceoryx2", derive(ZeroCopySend))]
 #[cfg_attr(feature = "serde", derive(serde::Serialize))]
-#[type_name("qv::FaultOrder")]
+#[cfg_attr(feature = "iceoryx2", type_name("qv::FaultOrder"))]
 pub struct FaultOrder {
     pub header: Header,
     /// Who applies it.
@@ -1133,8 +1184,9 @@ pub enum CtlCommand {
 
 /// A request to the running supervisor. Service [`ServiceNames::ctl`].
 #[repr(C)]
-#[derive(Clone, Copy, Debug, PartialEq, ZeroCopySend)]
-#[type_name("qv::CtlRequest")]
+#[derive(Clone, Copy, Debug, PartialEq)]
+#[cfg_attr(feature = "iceoryx2", derive(ZeroCopySend))]
+#[cfg_attr(feature = "iceoryx2", type_name("qv::CtlRequest"))]
 pub struct CtlRequest {
     pub contract_version: u32,
     /// A [`CtlCommand`] as `u32`.
@@ -1155,8 +1207,9 @@ wire_type!(
 
 /// The supervisor's answer.
 #[repr(C)]
-#[derive(Clone, Copy, Debug, PartialEq, ZeroCopySend)]
-#[type_name("qv::CtlResponse")]
+#[derive(Clone, Copy, Debug, PartialEq)]
+#[cfg_attr(feature = "iceoryx2", derive(ZeroCopySend))]
+#[cfg_attr(feature = "iceoryx2", type_name("qv::CtlResponse"))]
 pub struct CtlResponse {
     /// 1: done; 0: refused or failed (the reason is in `text`).
     pub ok: u32,
@@ -1256,13 +1309,23 @@ impl ServiceNames {
     /// The service whose samples wake a process of `kind`, and the kind that publishes them: the
     /// contract's graph (sim → estimator → planner, vmc → sim).
     pub fn input_of(&self, kind: ProducerKind) -> (String, ProducerKind) {
+        let from = Self::input_producer(kind);
+        let service = match from {
+            ProducerKind::Sim => self.sensors(),
+            ProducerKind::Estimator => self.estimate(),
+            ProducerKind::Vmc => self.command(),
+            _ => self.status(),
+        };
+        (service, from)
+    }
+
+    /// Who publishes the samples that wake a process of `kind` ([`ServiceNames::input_of`]).
+    pub fn input_producer(kind: ProducerKind) -> ProducerKind {
         match kind {
-            ProducerKind::Estimator => (self.sensors(), ProducerKind::Sim),
-            ProducerKind::Planner | ProducerKind::Vmc => (self.estimate(), ProducerKind::Estimator),
-            ProducerKind::Sim => (self.command(), ProducerKind::Vmc),
-            ProducerKind::Supervisor | ProducerKind::Unknown => {
-                (self.status(), ProducerKind::Unknown)
-            }
+            ProducerKind::Estimator => ProducerKind::Sim,
+            ProducerKind::Planner | ProducerKind::Vmc => ProducerKind::Estimator,
+            ProducerKind::Sim => ProducerKind::Vmc,
+            ProducerKind::Supervisor | ProducerKind::Unknown => ProducerKind::Unknown,
         }
     }
 

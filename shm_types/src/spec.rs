@@ -352,6 +352,36 @@ mod tests {
     }
 
     #[test]
+    fn every_field_of_every_wire_type_is_made_of_plain_numbers() {
+        let all = layouts();
+        for t in &all {
+            for f in &t.fields {
+                let parsed = FieldType::parse(&f.rust_type);
+                match parsed.flat().0 {
+                    FieldType::Scalar { .. } => {}
+                    FieldType::Struct(name) => assert!(
+                        layout_of(&all, name).is_some(),
+                        "{}.{}: {name} is not a wire type",
+                        t.name,
+                        f.name
+                    ),
+                    FieldType::Array(..) => unreachable!("flattened"),
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn a_sample_read_back_from_its_bytes_is_itself() {
+        let mut e = StateEstimate::default();
+        e.header.tick = 7;
+        e.position_m = [1.0, -2.0, 0.3];
+        let back = StateEstimate::from_wire_bytes(e.wire_bytes()).expect("its size");
+        assert_eq!(back, e);
+        assert!(StateEstimate::from_wire_bytes(&e.wire_bytes()[1..]).is_none());
+    }
+
+    #[test]
     fn every_sample_is_its_own_cdr_message() {
         for t in layouts() {
             assert!(

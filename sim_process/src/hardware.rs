@@ -1,19 +1,19 @@
-//! The sim process's [`Source`] (the robot's hardware on the runtime's source loop), over any
-//! [`World`]: publishes the ground truth, the terrain patch and the sensors of tick k, takes the
-//! joint command of tick k, steps, and does it again — in lockstep (waits for the command) or
-//! in real time (a fixed wall-clock period, late commands held). A hardware watchdog applies
-//! joint damping when commands stop coming. `sim_process` runs it on rapier ([`Simulation`]),
-//! `sim_mujoco` on MuJoCo ([`crate::mujoco::MujocoWorld`]).
+//! The robot's hardware as a [`Source`] over any [`World`]: makes the ground truth, the terrain
+//! patch and the sensors of tick k, takes the joint command of tick k, steps, and does it again
+//! — its executor waits for the command (lockstep) or keeps a fixed wall-clock period (real
+//! time, late commands held). A hardware watchdog applies joint damping when commands stop
+//! coming. `sim_process` runs it on rapier ([`Simulation`]), `sim_mujoco` on MuJoCo
+//! ([`crate::mujoco::MujocoWorld`]); the in-process runner drives the same source.
 
 use std::time::Instant;
 
 use anyhow::Result;
+use node::{Command, Setup, Source, TickSamples};
 use robot_model::RobotDescription;
-use runtime::Outbox;
-use runtime::ports::Qos;
-use runtime::source::{Command, Source, SourceSetup};
 use scenario::Scenario;
-use shm_types::{GroundTruth, Provenance, SensorSample, TerrainPatch};
+use shm_types::{
+    GroundTruth, Header, ProducerId, ProducerKind, Provenance, SensorSample, TerrainPatch,
+};
 
 use crate::{Drives, Simulation, StepInput};
 
@@ -64,9 +64,7 @@ impl World for Simulation {
 pub struct SimSource<W: World> {
     sim: W,
     drives: Drives,
-    truth: Outbox<GroundTruth>,
-    patch: Outbox<TerrainPatch>,
-    sensors: Outbox<SensorSample>,
+    me: ProducerId,
     patch_period: u64,
     watchdog_ticks: u64,
     last_tick: u64,
@@ -75,17 +73,15 @@ pub struct SimSource<W: World> {
     /// cycle's compute time, for the next ground truth.
     applied: (u64, u64),
     last_cycle_ns: u64,
-    /// This cycle's publishing time, ns.
+    /// This cycle's time making its samples, ns.
     publish_ns: u64,
     /// A step the world could not take (its engine died): the next publish reports it.
     failed: Option<anyhow::Error>,
 }
 
 impl<W: World> Source for SimSource<W> {
-    fn open(setup: &SourceSetup) -> Result<Self> {
-        let robot = RobotDescription::load(&setup.args.robot)?;
-        let scenario = setup.scenario;
-        let (node, names, me) = (setup.node, setup.names, setup.me);
+    fn open(setup: &Setup) -> Result<Self> {
+        let (robot, scenario) = (setup.robot, setup.scenario);
         let watchdog_ticks = (scenario.sim.watchdog_s / scenario.sim.dt_s).ceil() as u64;
         tracing::info!(
             "sim: {} on {:?}, {} ticks of {} s, {} ({} substeps for rapier), {}",
@@ -95,13 +91,11 @@ impl<W: World> Source for SimSource<W> {
             scenario.sim.dt_s,
             W::ENGINE,
             scenario.sim.substeps,
-            setup.args.mode.as_str()
+            setup.mode.as_str()
         );
         Ok(Self {
-            truth: Outbox::new(node, &names.ground_truth(), Qos::RECORDED, me)?,
-            patch: Outbox::new(node, &names.terrain_patch(), Qos::CONTROL, me)?,
-            sensors: Outbox::new(node, &names.sensors(), Qos::SENSORS, me)?,
-            sim: W::open(&robot, scenario)?,
+            me: ProducerId::new(ProducerKind::Sim, setup.instance),
+            sim: W::open(robot, scenario)?,
             drives: Drives::new(watchdog_ticks),
             patch_period: scenario.sim.patch_period_ticks(),
             watchdog_ticks,
@@ -128,27 +122,30 @@ impl<W: World> Source for SimSource<W> {
     fn hold_ticks(&self) -> u64 {
         self.watchdog_ticks
     }
-    fn publish(&mut self) -> Result<()> {
+    fn samples(&mut self) -> Result<TickSamples> {
         if let Some(e) = self.failed.take() {
             return Err(e);
         }
         let started = Instant::now();
         let (k, t) = (self.sim.tick(), self.sim.time_s());
+        let header = Header::new(k, t, self.me, Provenance::default());
         let mut truth = self.sim.ground_truth();
-        truth.header = self.truth.header(k, t, Provenance::default());
+        truth.header = header;
         truth.header.set_compute_ns(self.last_cycle_ns);
         (truth.applied_command_stamp_ns, truth.applied_at_ns) = self.applied;
-        self.truth.publish(truth)?;
-        if k.is_multiple_of(self.patch_period) {
-            let mut patch = self.sim.terrain_patch();
-            patch.header = self.patch.header(k, t, Provenance::default());
-            self.patch.publish(patch)?;
-        }
+        let patch = k.is_multiple_of(self.patch_period).then(|| {
+            let mut patch = Box::new(self.sim.terrain_patch());
+            patch.header = header;
+            patch
+        });
         let mut sensors = self.sim.sensors(&truth);
-        sensors.header = self.sensors.header(k, t, Provenance::default());
-        self.sensors.publish(sensors)?;
+        sensors.header = header;
         self.publish_ns = started.elapsed().as_nanos() as u64;
-        Ok(())
+        Ok(TickSamples {
+            truth,
+            patch,
+            sensors,
+        })
     }
     fn step(&mut self, c: Command) -> u64 {
         self.applied = (c.fresh.map_or(0, |(_, stamp)| stamp), c.step_at_ns);

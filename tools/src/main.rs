@@ -6,6 +6,7 @@
 //! ```text
 //! tools report RUN_DIR... [--out DIR]     tools profile RUN_DIR
 //! tools in-process LAUNCH [--out DIR]     tools campaign | rate-sweep | bench-pipeline | bench-lockstep
+//! tools resim RUN_DIR --process STAGE [--config FILE]
 //! ```
 //! `supervisor report …` (and the other commands) and `supervisor run --in-process …` hand over
 //! to this binary.
@@ -13,13 +14,13 @@
 mod bench_lockstep;
 mod campaign;
 mod contract;
-mod inprocess;
 mod pipeline;
 mod plot;
 mod profile;
 mod rate_sweep;
 mod repair;
 mod report;
+mod resim;
 mod sim2sim;
 
 use std::path::PathBuf;
@@ -93,6 +94,10 @@ enum Command {
         #[arg(long)]
         out: Option<PathBuf>,
     },
+    /// One stage of a recorded lockstep run driven again from its run.mcap: its outputs against
+    /// the recorded ones (identical bit for bit, or where they first depart), and with
+    /// `--config` another config's figures against the record.
+    Resim(resim::ResimArgs),
     /// The echo end of the benchmark's raw hop (started by bench-pipeline).
     #[command(hide = true)]
     BenchEcho(EchoArgs),
@@ -196,7 +201,7 @@ fn main() -> ExitCode {
     unsafe { libc::umask(0o077) };
     let cli = Cli::parse();
     match cli.command {
-        Command::InProcess(args) => inprocess::main(args),
+        Command::InProcess(args) => inproc::launch::main(args),
         Command::Campaign(args) => exit_code("tools campaign", campaign::run(&args), 1),
         Command::Sim2sim(args) => exit_code("tools sim2sim", sim2sim::run(&args), 1),
         Command::BenchPipeline(args) => exit_code("bench-pipeline", pipeline::run(&args), 1),
@@ -207,6 +212,7 @@ fn main() -> ExitCode {
         Command::RateSweep(args) => exit_code("tools rate-sweep", rate_sweep::run(&args), 1),
         Command::BenchLockstep(args) => exit_code("bench-lockstep", bench_lockstep::run(&args), 1),
         Command::Report { dirs, out } => exit_code("tools report", report::main(&dirs, &out), 2),
+        Command::Resim(args) => exit_code("tools resim", resim::main(&args), 2),
         Command::Profile { dir } => exit_code("tools profile", profile::main(&dir), 2),
         Command::Repair { file, out } => {
             exit_code("tools repair", repair::main(&file, out.as_deref()), 2)
@@ -247,7 +253,7 @@ fn output_dir(out: &Option<PathBuf>, default: &str) -> anyhow::Result<PathBuf> {
 /// A run, as processes (`supervisor run`) or in this process.
 fn run(args: RunArgs) -> ExitCode {
     if args.in_process {
-        inprocess::main(args)
+        inproc::launch::main(args)
     } else {
         supervisor::run::main(args)
     }

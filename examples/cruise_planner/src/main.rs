@@ -1,8 +1,9 @@
 //! A planner from outside the project: trot at a constant speed and turn rate. Its config
-//! is its own (`CruiseConfig`); the loop, ports and heartbeats are the runtime's.
+//! is its own (`CruiseConfig`); the loop is the node's `Driver`, the ports and heartbeats the
+//! process executor's (`runtime`).
 
 use config_io::{Invalid, Validate, check};
-use runtime::{ConfigFacts, Due, Setup, Task};
+use node::{ConfigFacts, Due, Setup, Task};
 use shm_types::{Gait, Header, PlanSample, ProducerKind, StateEstimate, WireEnum};
 
 #[derive(serde::Deserialize)]

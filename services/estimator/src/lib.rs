@@ -9,6 +9,7 @@
 
 pub mod kalman;
 pub mod node;
+pub mod task;
 
 use std::path::Path;
 
@@ -18,8 +19,9 @@ use robot_model::{Kinematics, RobotDescription};
 use serde::Deserialize;
 use shm_types::{GroundTruth, Leg, NUM_LEGS, SensorSample, StateEstimate, estimate_flags};
 
+pub use self::node::{EstimatorNode, HandOver};
 pub use kalman::{Kalman, KalmanNoise, LegMeasurement};
-pub use node::{EstimatorNode, HandOver};
+pub use task::EstimatorTask;
 
 use shm_types::GRAVITY_MPS2;
 

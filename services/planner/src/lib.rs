@@ -6,8 +6,10 @@
 //! (velocities and yaw rate), or following the scenario's path.
 
 pub mod node;
+pub mod task;
 
-pub use node::PlannerNode;
+pub use self::node::PlannerNode;
+pub use task::PlannerTask;
 
 use std::path::Path as FilePath;
 

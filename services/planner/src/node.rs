@@ -2,7 +2,7 @@
 //! planner started at, each computed from the estimate of its tick. No IPC: the planner process
 //! and the in-process runner both drive it.
 
-use runtime::Schedule;
+use node::Schedule;
 use scenario::Scenario;
 use shm_types::{Header, PlanSample, StateEstimate, TerrainPatch};
 

@@ -8,14 +8,11 @@
 
 pub mod args;
 pub mod check;
-pub mod commands;
 pub mod domain;
-pub mod faults;
 pub mod ports;
 pub mod process;
 pub mod realtime;
 pub mod source;
-pub mod standby;
 pub mod status;
 pub mod task;
 pub mod trust;
@@ -23,13 +20,11 @@ pub mod trust;
 pub use args::{ClockMode, ProcessArgs};
 pub use check::ConfigFacts;
 pub use domain::{Domain, MAX_DOMAIN_LEN};
-pub use faults::{Action, Faults};
 pub use iceoryx2;
-pub use ports::{Inbox, Outbox, Received};
+pub use node::{Received, commands};
+pub use ports::{Inbox, Outbox};
 pub use process::{Process, attach};
-pub use standby::{Output, Standby};
 pub use status::StatusReporter;
-pub use task::{Due, Latest, Schedule, Setup, Side, Task};
 
 /// The `main` of every process of the stack: logging set up, iceoryx2 quieted, `run` called;
 /// an error is logged with the process's name and exits with code 2.

@@ -7,6 +7,7 @@ use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
+use node::Received;
 use shm_types::{Header, ProducerId, ProducerKind, Sample, WireEnum, monotonic_ns};
 
 /// Quality of service of one sample service. One function decides it for every opener, so all
@@ -330,56 +331,6 @@ impl<T: Sample> Outbox<T> {
             .notify()
             .map_err(|e| anyhow!("notify: {e:?}"))?;
         Ok(stamp)
-    }
-}
-
-/// What an [`Inbox`] made of a received sample.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub enum Received<T> {
-    Valid(T),
-    /// Lockstep: the producer publishes nothing for this tick ([`Outbox::publish_withheld`]).
-    Withheld(Header),
-    /// Wrong contract version, a non-finite or inconsistent value, or an unexpected producer:
-    /// counted, never used. The header is given when it can be trusted (this contract version,
-    /// the expected kind of producer): in lockstep the producer has done that tick.
-    Rejected(Option<Header>),
-}
-
-impl<T: Sample> Received<T> {
-    /// The tick the producer has done with this sample, if that can be trusted: a valid sample,
-    /// a withheld marker, or a sample refused for its payload only.
-    pub fn done_tick(&self) -> Option<u64> {
-        match self {
-            Received::Valid(v) => Some(v.header().tick),
-            Received::Withheld(h) | Received::Rejected(Some(h)) => Some(h.tick),
-            Received::Rejected(None) => None,
-        }
-    }
-
-    /// The first tick the producer has not answered yet, as this sample says
-    /// ([`Header::next`]), if it can be trusted.
-    pub fn next_tick(&self) -> Option<u64> {
-        match self {
-            Received::Valid(v) => Some(v.header().next()),
-            Received::Withheld(h) | Received::Rejected(Some(h)) => Some(h.next()),
-            Received::Rejected(None) => None,
-        }
-    }
-
-    /// The producer of the sample, if it can be trusted.
-    pub fn producer(&self) -> Option<shm_types::ProducerId> {
-        match self {
-            Received::Valid(v) => Some(v.header().producer),
-            Received::Withheld(h) | Received::Rejected(Some(h)) => Some(h.producer),
-            Received::Rejected(None) => None,
-        }
-    }
-
-    pub fn valid(self) -> Option<T> {
-        match self {
-            Received::Valid(v) => Some(v),
-            _ => None,
-        }
     }
 }
 

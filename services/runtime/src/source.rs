@@ -1,8 +1,8 @@
-//! The loop of the process that owns the clock (the sim, or a robot's hardware driver), written
-//! once: a [`Source`] publishes the samples of its tick and steps with the tick's command;
-//! [`main`] does the rest — in lockstep it waits for the supervisor's clock gate and for the
-//! tick's command (for as long as the VMC and the estimator are up), in real time it keeps an
-//! absolute wall-clock schedule (an overrun slips it) and applies the newest command.
+//! The process executor of a [`Source`] (the sim, or a robot's hardware driver): its ports,
+//! the samples of each tick sent in order, and the clock — in lockstep it waits for the
+//! supervisor's clock gate and for the tick's command (for as long as the VMC and the estimator
+//! are up), in real time it keeps an absolute wall-clock schedule (an overrun slips it) and
+//! applies the newest command.
 
 use std::time::Duration;
 
@@ -13,51 +13,13 @@ use iceoryx2::prelude::*;
 use iceoryx2::waitset::WaitSetRunResult;
 use shm_types::{
     Awaits, Control, ControlLatch, JointCommand, LockstepRelease, ProcessState, ProducerKind,
-    ServiceNames,
 };
 
-use crate::commands::{CommandPicker, TickCommand, Torques};
+use node::commands::{CommandPicker, TickCommand, Torques};
+use node::{Command, Source};
+
 use crate::ports::Qos;
-use crate::{ClockMode, Inbox, Process, ProcessArgs, Received, StatusReporter};
-
-/// What a source is opened with.
-pub struct SourceSetup<'a> {
-    pub args: &'a ProcessArgs,
-    pub scenario: &'a scenario::Scenario,
-    pub node: &'a Node<ipc::Service>,
-    pub names: &'a ServiceNames,
-    pub me: shm_types::ProducerId,
-}
-
-/// The tick's command as the source applies it.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct Command {
-    /// The command of this tick and its publish stamp; none: it did not come (in time).
-    pub fresh: Option<(Torques, u64)>,
-    /// Real time only: the newest command that came after its own tick (a live but late
-    /// controller), at most `hold_ticks` old.
-    pub late: Option<Torques>,
-    /// CLOCK_MONOTONIC when the step began, ns.
-    pub step_at_ns: u64,
-}
-
-/// The process that owns the clock.
-pub trait Source: Sized {
-    fn open(setup: &SourceSetup) -> Result<Self>;
-    /// The tick about to be published, and its sim time, s.
-    fn tick(&self) -> u64;
-    fn time_s(&self) -> f64;
-    /// The run's last tick: once it is published the source has finished.
-    fn last_tick(&self) -> u64;
-    /// The drives' torque limit, N·m: a command beyond it is refused.
-    fn torque_limits_nm(&self) -> [f64; shm_types::NUM_JOINTS];
-    /// How old a late command may be to be applied, ticks (the watchdog's window).
-    fn hold_ticks(&self) -> u64;
-    /// Publishes the samples of the current tick.
-    fn publish(&mut self) -> Result<()>;
-    /// Steps with the tick's command; the compute time of the cycle, ns.
-    fn step(&mut self, command: Command) -> u64;
-}
+use crate::{ClockMode, Inbox, Outbox, Process, ProcessArgs, Received, StatusReporter};
 
 /// The command line of a source.
 #[derive(Parser, Debug)]
@@ -154,13 +116,19 @@ pub fn run<S: Source>(args: &ProcessArgs) -> Result<()> {
         domain,
     } = Process::start(args, ProducerKind::Sim.process_name(), ProducerKind::Sim)?;
     let names = domain.names();
-    let mut source = S::open(&SourceSetup {
-        args,
+    let robot = robot_model::RobotDescription::load(&args.robot)?;
+    let mut source = S::open(&node::Setup {
+        robot: &robot,
+        robot_path: &args.robot,
         scenario: &scenario,
-        node: &node,
-        names,
-        me,
+        scenario_path: &args.scenario,
+        mode: args.mode,
+        instance: args.instance,
+        standby: false,
     })?;
+    let truth = Outbox::new(&node, &names.ground_truth(), Qos::RECORDED, me)?;
+    let patch = Outbox::new(&node, &names.terrain_patch(), Qos::CONTROL, me)?;
+    let sensors = Outbox::new(&node, &names.sensors(), Qos::SENSORS, me)?;
     let commands = Inbox::new(&node, &names.command(), Qos::of(names, &names.command()))?
         .only_from(ProducerKind::Vmc);
     let mut gate = CommandGate {
@@ -210,7 +178,12 @@ pub fn run<S: Source>(args: &ProcessArgs) -> Result<()> {
         {
             return Ok(());
         }
-        source.publish()?;
+        let samples = source.samples()?;
+        truth.publish(samples.truth)?;
+        if let Some(p) = samples.patch {
+            patch.publish(*p)?;
+        }
+        sensors.publish(samples.sensors)?;
         if k >= source.last_tick() {
             status.set_state(ProcessState::Finished)?;
             tracing::info!("sim: scenario done at tick {k}; waiting to be stopped");

@@ -19,12 +19,14 @@ pub mod gait;
 pub mod leg_test;
 pub mod node;
 pub mod plans;
+pub mod task;
 pub mod trajectory;
 
+pub use self::node::VmcNode;
 pub use config::VmcConfig;
 pub use controller::{Controller, Phase};
-pub use node::VmcNode;
 pub use plans::{PlanLatch, PlanUse};
+pub use task::{LegTestTask, VmcTask};
 
 #[cfg(test)]
 mod tests {
