@@ -102,6 +102,68 @@ fn the_in_process_runner_gives_the_processes_truth_byte_for_byte() {
     }
 }
 
+/// `tools resim RUN_DIR --process STAGE [ARGS]`: its stdout; it must succeed.
+fn resim(run: &Run, stage: &str, args: &[&str]) -> String {
+    let out = std::process::Command::new(bin_dir().join("tools"))
+        .current_dir(root())
+        .arg("resim")
+        .arg(&run.out)
+        .args(["--process", stage])
+        .args(args)
+        .output()
+        .expect("tools runs");
+    let stdout = String::from_utf8_lossy(&out.stdout).into_owned();
+    assert!(
+        out.status.success(),
+        "resim {stage}: {stdout}{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    stdout
+}
+
+#[test]
+fn every_stage_of_a_recorded_trot_replays_bit_for_bit_and_another_config_is_measured() {
+    let launch = "configs/launch/trot_forward_0_3.ron";
+    let run = run_launch(launch, "resim", &[]);
+    assert!(run.output.status.success(), "{}", run.stderr());
+    let ticks = run.summary().ticks + 1;
+    for stage in ["sim", "estimator", "planner", "vmc"] {
+        let said = resim(&run, stage, &[]);
+        let identical = said
+            .lines()
+            .filter(|l| l.contains("identical to the record bit for bit"));
+        let streams = if stage == "sim" { 3 } else { 1 };
+        assert_eq!(identical.count(), streams, "{stage}: {said}");
+        if stage != "planner" {
+            assert!(
+                said.contains(&format!("{ticks} outputs replayed, {ticks} recorded")),
+                "{stage}: every tick's output: {said}"
+            );
+        }
+    }
+    // Another estimator (joint kinematics alone) on the same recorded inputs: it departs at
+    // once, and its figures against the recorded truth are worse than the record's.
+    let said = resim(
+        &run,
+        "estimator",
+        &["--config", "configs/controllers/estimator_kinematic.ron"],
+    );
+    assert!(said.contains("departs from the record at output"), "{said}");
+    let rmse: Vec<f64> = said
+        .lines()
+        .find(|l| l.contains("velocity RMSE against the recorded truth"))
+        .unwrap_or_else(|| panic!("no RMSE: {said}"))
+        .split(|c: char| !(c.is_ascii_digit() || c == '.'))
+        .filter_map(|w| w.parse().ok())
+        .collect();
+    let (now, then) = (rmse[0], rmse[1]);
+    assert!(
+        now > then && then > 0.0,
+        "kinematic {now} against the record's {then}: {said}"
+    );
+    assert_clean(&run);
+}
+
 #[test]
 fn what_needs_processes_is_refused_in_process_naming_the_field() {
     let run = run_launch(

@@ -8,7 +8,7 @@
 use std::path::PathBuf;
 
 use anyhow::{Context, Result, bail};
-use node::Task;
+use node::{Source, Task};
 use replay::{Record, Replayed};
 use shm_types::{GroundTruth, ProducerId, ProducerKind, ServiceNames, StateEstimate, WireBytes};
 use supervisor::launch::Launch;
@@ -16,6 +16,8 @@ use supervisor::launch::Launch;
 /// A stage that can be replayed.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
 pub enum Stage {
+    /// The rapier sim (`sim_process`): its ground truth, sensors and terrain patches.
+    Sim,
     Estimator,
     Planner,
     Vmc,
@@ -24,6 +26,7 @@ pub enum Stage {
 impl Stage {
     fn kind(self) -> ProducerKind {
         match self {
+            Stage::Sim => ProducerKind::Sim,
             Stage::Estimator => ProducerKind::Estimator,
             Stage::Planner => ProducerKind::Planner,
             Stage::Vmc => ProducerKind::Vmc,
@@ -76,6 +79,10 @@ pub fn main(args: &ResimArgs) -> Result<()> {
     let launch = Launch::load(&launch_path, &bin_dir)
         .with_context(|| format!("{} (the run's launch file)", launch_path.display()))?;
     let name = args.process.kind().process_name();
+    let mcap = args.run_dir.join(supervisor::mcap_log::FILE);
+    if args.process == Stage::Sim {
+        return resim_sim(&launch, &mcap);
+    }
     let config = match &args.config {
         Some(c) => c.clone(),
         None => launch
@@ -85,7 +92,6 @@ pub fn main(args: &ResimArgs) -> Result<()> {
             .and_then(|p| p.config.clone())
             .with_context(|| format!("{}: no {name} with a config", launch_path.display()))?,
     };
-    let mcap = args.run_dir.join(supervisor::mcap_log::FILE);
     let record = Record::open(&mcap)?;
     let setup = node::Setup {
         robot: &launch.robot,
@@ -106,6 +112,7 @@ pub fn main(args: &ResimArgs) -> Result<()> {
             say(name, &replayed);
             estimator_figures(&record, &launch, &replayed, args.instance)?;
         }
+        Stage::Sim => unreachable!("replayed above"),
         Stage::Planner => {
             let task = planner::PlannerTask::load(&config)
                 .and_then(|c| planner::PlannerTask::open(c, &setup))
@@ -145,8 +152,46 @@ pub fn main(args: &ResimArgs) -> Result<()> {
     Ok(())
 }
 
+/// The sim through the record's commands: its streams against the record.
+fn resim_sim(launch: &Launch, mcap: &std::path::Path) -> Result<()> {
+    let sim = launch
+        .processes
+        .iter()
+        .find(|p| p.role.kind() == ProducerKind::Sim)
+        .context("the launch file has no sim")?;
+    let program = sim.program.file_name().and_then(|n| n.to_str());
+    if program != Some("sim_process") {
+        bail!(
+            "{}: process `sim`: resim replays the rapier sim (`sim_process`), not {}",
+            launch.path.display(),
+            sim.program.display()
+        );
+    }
+    let setup = node::Setup {
+        robot: &launch.robot,
+        robot_path: &launch.robot_path,
+        scenario: &launch.scenario,
+        scenario_path: &launch.scenario_path,
+        mode: node::ClockMode::Lockstep,
+        instance: 0,
+        standby: false,
+    };
+    let source = sim::hardware::SimSource::<sim::Simulation>::open(&setup)?;
+    let record = Record::open(mcap)?;
+    let r = replay::replay_source(&record, source)?;
+    say_but("sim: ground truth", &r.truth, ", and when its step began");
+    say("sim: sensors", &r.sensors);
+    say("sim: terrain patches", &r.patches);
+    Ok(())
+}
+
 /// Prints whether the replay reproduced the record.
 fn say<O: WireBytes>(name: &str, r: &Replayed<O>) {
+    say_but(name, r, "");
+}
+
+/// [`say`], `but` naming the other fields that are the machine's.
+fn say_but<O: WireBytes>(name: &str, r: &Replayed<O>, but: &str) {
     println!(
         "{name}: {} outputs replayed, {} recorded",
         r.outputs.len(),
@@ -154,7 +199,7 @@ fn say<O: WireBytes>(name: &str, r: &Replayed<O>) {
     );
     match &r.first_difference {
         None => println!(
-            "{name}: identical to the record bit for bit (but each output's own stamp and compute time)"
+            "{name}: identical to the record bit for bit (but each output's own stamp and compute time{but})"
         ),
         Some(d) => println!(
             "{name}: departs from the record at output {} (tick {}): {}",

@@ -13,11 +13,12 @@ use std::path::Path;
 use std::time::Instant;
 
 use anyhow::{Context, Result, bail};
-use node::{Driver, DriverSetup, Output, Received, SideInput, SideSample, Task};
+use node::commands::CommandPicker;
+use node::{Driver, DriverSetup, Output, Received, SideInput, SideSample, Source, Task};
 use shm_types::spec::WireType;
 use shm_types::{
-    Control, FaultOrder, GroundTruth, Header, PlanSample, ProducerId, ProducerKind, Sample,
-    ServiceNames, StateEstimate, TerrainPatch, WireBytes,
+    Control, ControlLatch, FaultOrder, GroundTruth, Header, JointCommand, PlanSample, ProducerId,
+    ProducerKind, Sample, SensorSample, ServiceNames, StateEstimate, TerrainPatch, WireBytes,
 };
 
 /// CDR's encapsulation header the recorder writes before a sample's bytes.
@@ -264,10 +265,21 @@ where
 /// Compares `replayed` with `recorded` in order (each replayed output takes the recorded one's
 /// stamp and compute time, the transport's and the machine's); the first difference.
 pub fn compare<O: WireBytes + WireType>(replayed: &mut [O], recorded: &[O]) -> Option<Difference> {
+    compare_with(replayed, recorded, |_, _| {})
+}
+
+/// [`compare`], `machine` copying the other fields that are the machine's, not the stage's
+/// (the ground truth's `applied_at_ns`: when the step began).
+pub fn compare_with<O: WireBytes + WireType>(
+    replayed: &mut [O],
+    recorded: &[O],
+    machine: impl Fn(&mut O, &O),
+) -> Option<Difference> {
     for (i, (r, o)) in replayed.iter_mut().zip(recorded).enumerate() {
         let h: &mut Header = r.header_mut();
         h.stamp_ns = o.header().stamp_ns;
         h.compute_ns = o.header().compute_ns;
+        machine(r, o);
         if r.wire_bytes() != o.wire_bytes() {
             return Some(Difference {
                 index: i,
@@ -322,9 +334,87 @@ fn first_field(a: &[u8], b: &[u8], layout: &shm_types::spec::TypeLayout) -> Stri
     }
 }
 
-/// The producer kinds whose stages can be replayed.
-pub const ROLES: [ProducerKind; 3] = [
-    ProducerKind::Estimator,
-    ProducerKind::Planner,
-    ProducerKind::Vmc,
-];
+/// What a replayed source made, each stream against the record.
+#[derive(Debug)]
+pub struct ReplayedSource {
+    pub truth: Replayed<GroundTruth>,
+    pub sensors: Replayed<SensorSample>,
+    pub patches: Replayed<TerrainPatch>,
+}
+
+/// Steps `source` (the sim) through the record's commands, tick by tick, as its process's
+/// lockstep does (each tick's command picked as the process picks it, from the VMC instance
+/// the recorded controls name), and compares what it sent with the record.
+pub fn replay_source<S: Source>(record: &Record, mut source: S) -> Result<ReplayedSource> {
+    let names = ServiceNames::new("replay");
+    let me = ProducerId::new(ProducerKind::Sim, 0);
+    let commands: Vec<Received<JointCommand>> = record
+        .samples::<JointCommand>(&topic(&names, &names.command()))?
+        .into_iter()
+        .filter(|r| {
+            r.producer()
+                .is_none_or(|p| p.kind == ProducerKind::Vmc as u32)
+        })
+        .collect();
+    let controls: Vec<Control> = record.valid_from(
+        &topic(&names, &names.control()),
+        ProducerId::new(ProducerKind::Supervisor, 0),
+    )?;
+    let mut picker = CommandPicker::new(source.torque_limits_nm());
+    let mut latch = ControlLatch::default();
+    let (mut next_command, mut next_control) = (0, 0);
+    let (mut truth, mut sensors, mut patches) = (Vec::new(), Vec::new(), Vec::new());
+    loop {
+        let k = source.tick();
+        let samples = source.samples()?;
+        truth.push(samples.truth);
+        sensors.push(samples.sensors);
+        patches.extend(samples.patch.map(|p| *p));
+        if k >= source.last_tick() {
+            break;
+        }
+        while next_control < controls.len() && controls[next_control].header.tick <= k {
+            latch.offer(controls[next_control]);
+            next_control += 1;
+        }
+        let from = next_command;
+        while next_command < commands.len()
+            && commands[next_command].done_tick().is_none_or(|t| t <= k)
+        {
+            next_command += 1;
+        }
+        let active = latch.for_tick(k).active_vmc;
+        let fresh = picker
+            .for_tick(k, active, commands[from..next_command].iter().copied())
+            .command;
+        source.step(node::Command {
+            fresh,
+            late: None,
+            step_at_ns: shm_types::monotonic_ns(),
+        });
+    }
+    let t = |service: String| topic(&names, &service);
+    let recorded_truth: Vec<GroundTruth> = record.valid_from(&t(names.ground_truth()), me)?;
+    let recorded_sensors: Vec<SensorSample> = record.valid_from(&t(names.sensors()), me)?;
+    let recorded_patches: Vec<TerrainPatch> = record.valid_from(&t(names.terrain_patch()), me)?;
+    let truth_difference = compare_with(&mut truth, &recorded_truth, |r, o| {
+        r.applied_at_ns = o.applied_at_ns;
+    });
+    Ok(ReplayedSource {
+        truth: Replayed {
+            first_difference: truth_difference,
+            outputs: truth,
+            recorded: recorded_truth.len(),
+        },
+        sensors: Replayed {
+            first_difference: compare(&mut sensors, &recorded_sensors),
+            outputs: sensors,
+            recorded: recorded_sensors.len(),
+        },
+        patches: Replayed {
+            first_difference: compare(&mut patches, &recorded_patches),
+            outputs: patches,
+            recorded: recorded_patches.len(),
+        },
+    })
+}
