@@ -4,6 +4,7 @@
 //! over its budget (a VMC behind a late estimate is not at fault). In lockstep the sim waits for
 //! the stack, so only missing outputs count; wall-clock lateness is a realtime matter.
 
+use crate::role::Role;
 pub use results::MissCounts;
 use std::collections::{BTreeMap, VecDeque};
 
@@ -267,8 +268,13 @@ impl Deadlines {
         planner_period: u64,
         specs: &[(String, Option<Deadline>)],
     ) -> Self {
-        let find = |name: &'static str| {
-            let period = if name == "planner" { planner_period } else { 1 };
+        let find = |role: Role| {
+            let name = role.name();
+            let period = if role == Role::Planner {
+                planner_period
+            } else {
+                1
+            };
             specs
                 .iter()
                 .find(|(n, _)| n == name)
@@ -278,9 +284,9 @@ impl Deadlines {
         Self {
             wall_clock,
             tick_ns: ((tick_s * 1e9) as u64).max(1),
-            estimator: find("estimator"),
-            planner: find("planner"),
-            vmc: find("vmc"),
+            estimator: find(Role::Estimator),
+            planner: find(Role::Planner),
+            vmc: find(Role::Vmc),
             planner_period,
             last_plan_next_tick: None,
             recent_estimates: VecDeque::with_capacity(RECENT_TICKS),
@@ -314,21 +320,23 @@ impl Deadlines {
         out
     }
 
-    pub fn stage(&self, process: &str) -> Option<&Stage> {
-        match process {
-            "estimator" => self.estimator.as_ref(),
-            "planner" => self.planner.as_ref(),
-            "vmc" => self.vmc.as_ref(),
-            _ => None,
+    /// The deadline of `role`'s stage, if the launch file gives it one (the sim owns the
+    /// clock: it has none).
+    pub fn stage(&self, role: Role) -> Option<&Stage> {
+        match role {
+            Role::Estimator => self.estimator.as_ref(),
+            Role::Planner => self.planner.as_ref(),
+            Role::Vmc => self.vmc.as_ref(),
+            Role::Sim => None,
         }
     }
 
-    pub fn stage_mut(&mut self, process: &str) -> Option<&mut Stage> {
-        match process {
-            "estimator" => self.estimator.as_mut(),
-            "planner" => self.planner.as_mut(),
-            "vmc" => self.vmc.as_mut(),
-            _ => None,
+    pub fn stage_mut(&mut self, role: Role) -> Option<&mut Stage> {
+        match role {
+            Role::Estimator => self.estimator.as_mut(),
+            Role::Planner => self.planner.as_mut(),
+            Role::Vmc => self.vmc.as_mut(),
+            Role::Sim => None,
         }
     }
 

@@ -49,7 +49,7 @@ pub struct EventLog {
     /// The launch file's names of the processes (a line names a process as the file does).
     pub names: crate::launch::ProcessNames,
     /// The record's `/events` channel, once the record is open.
-    pub tap: Option<crate::mcap_log::EventTap>,
+    pub tap: Option<Box<dyn crate::recorder::EventSink>>,
 }
 
 impl EventLog {

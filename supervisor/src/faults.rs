@@ -7,10 +7,54 @@ pub use results::{Detection, FaultRecord};
 
 use crate::deadlines::MissNote;
 
+/// What a fault does, as a launch file names it (`launch::Fault`, its `kill` split by signal):
+/// the book's detectors and recoveries match on it, so a new kind is a compile error where
+/// it must be handled.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Kind {
+    Delay,
+    Drop,
+    Corrupt,
+    /// SIGKILL.
+    Kill,
+    /// SIGTERM.
+    Terminate,
+    Stall,
+    Rogue,
+}
+
+impl Kind {
+    /// Its name in summary.json and the events.
+    pub fn name(self) -> &'static str {
+        match self {
+            Kind::Delay => "delay",
+            Kind::Drop => "drop",
+            Kind::Corrupt => "corrupt",
+            Kind::Kill => "kill",
+            Kind::Terminate => "terminate",
+            Kind::Stall => "stall",
+            Kind::Rogue => "rogue",
+        }
+    }
+
+    /// Faults of a process's outputs: it applies them itself and counts them.
+    fn applied_by_the_process(self) -> bool {
+        matches!(self, Kind::Delay | Kind::Drop | Kind::Corrupt)
+    }
+
+    /// Faults that make a stage late or silent (deadline misses are theirs).
+    pub const LATENESS: [Kind; 3] = [Kind::Delay, Kind::Drop, Kind::Stall];
+    /// Faults whose samples the readers refuse.
+    pub const BAD_SAMPLES: [Kind; 2] = [Kind::Corrupt, Kind::Rogue];
+    /// Faults that end a process.
+    pub const EXITS: [Kind; 2] = [Kind::Kill, Kind::Terminate];
+}
+
 /// One injected fault: its record in summary.json, and the book-keeping behind it.
 #[derive(Clone, Debug)]
 pub struct Entry {
     pub record: FaultRecord,
+    pub kind: Kind,
     /// Sim time from which the fault affects outputs, s (the injection's, or its window's
     /// first tick).
     pub start_s: f64,
@@ -41,7 +85,7 @@ impl std::ops::DerefMut for Entry {
 
 impl Entry {
     pub fn new(
-        kind: &'static str,
+        kind: Kind,
         process: &str,
         at_s: f64,
         window: (u64, u64),
@@ -53,7 +97,7 @@ impl Entry {
                 missing: 0,
                 rejected: 0,
                 injected: 0,
-                kind: kind.to_owned(),
+                kind: kind.name().to_owned(),
                 process: process.to_owned(),
                 at_s,
                 from_tick: window.0,
@@ -66,8 +110,9 @@ impl Entry {
                 recovered_at_s: None,
                 standby: false,
             },
+            kind,
             applied_base,
-            counting: matches!(kind, "delay" | "drop" | "corrupt"),
+            counting: kind.applied_by_the_process(),
             start_s: at_s,
             injected_at: Instant::now(),
             over: false,
@@ -131,7 +176,7 @@ impl FaultBook {
         for n in notes {
             for r in self.records.iter_mut().filter(|r| {
                 r.process == n.process
-                    && matches!(r.kind.as_str(), "delay" | "drop" | "stall")
+                    && Kind::LATENESS.contains(&r.kind)
                     && n.last_tick >= r.from_tick
                     && n.first_tick < r.to_tick.max(r.from_tick + 1)
             }) {
@@ -155,8 +200,8 @@ impl FaultBook {
     /// A stage found silent (stalled, dead, or blocked in a long delay).
     pub fn on_silent(&mut self, process: &str, sim_time_s: f64) {
         let now = Instant::now();
-        for r in self.open(process, &["stall", "delay"]) {
-            if r.kind == "stall" || r.silences_until.is_some_and(|until| now <= until) {
+        for r in self.open(process, &[Kind::Stall, Kind::Delay]) {
+            if r.kind == Kind::Stall || r.silences_until.is_some_and(|until| now <= until) {
                 r.detect(Detection::Silent, 0, sim_time_s);
             }
         }
@@ -171,7 +216,7 @@ impl FaultBook {
             .records
             .iter_mut()
             .rev()
-            .find(|r| r.process == process && matches!(r.kind.as_str(), "corrupt" | "rogue"))
+            .find(|r| r.process == process && Kind::BAD_SAMPLES.contains(&r.kind))
         {
             r.rejected += n;
             r.detect(Detection::Rejected, n, sim_time_s);
@@ -180,18 +225,18 @@ impl FaultBook {
 
     /// `process` exited; the supervisor saw it at `seen`.
     pub fn on_exit(&mut self, process: &str, seen: Instant, sim_time_s: f64) {
-        for r in self.open(process, &["kill", "terminate"]) {
+        for r in self.open(process, &Kind::EXITS) {
             r.detect_at(Detection::Exit, 1, sim_time_s, seen);
         }
     }
 
     /// `process` is back: restarted and cycling (kills), or serving on time again past the
     /// fault's window (outputs faults, stalls).
-    pub fn on_back(&mut self, process: &str, kinds: &[&str], on_time_tick: Option<u64>, t: f64) {
+    pub fn on_back(&mut self, process: &str, kinds: &[Kind], on_time_tick: Option<u64>, t: f64) {
         for r in self
             .records
             .iter_mut()
-            .filter(|r| r.process == process && !r.over && kinds.contains(&r.kind.as_str()))
+            .filter(|r| r.process == process && !r.over && kinds.contains(&r.kind))
         {
             let past = on_time_tick.is_none_or(|k| k >= r.to_tick);
             if past && r.detected_at_s.is_some() {
@@ -212,11 +257,11 @@ impl FaultBook {
     fn open<'a>(
         &'a mut self,
         process: &'a str,
-        kinds: &'a [&str],
+        kinds: &'a [Kind],
     ) -> impl Iterator<Item = &'a mut Entry> {
         self.records
             .iter_mut()
-            .filter(move |r| r.process == process && !r.over && kinds.contains(&r.kind.as_str()))
+            .filter(move |r| r.process == process && !r.over && kinds.contains(&r.kind))
     }
 }
 
@@ -238,7 +283,7 @@ mod tests {
     fn misses_inside_a_faults_window_are_its_own() {
         let mut book = FaultBook::default();
         // A drop of the VMC's outputs over ticks [100, 110).
-        book.add(Entry::new("drop", "vmc", 0.1, (100, 110), 0));
+        book.add(Entry::new(Kind::Drop, "vmc", 0.1, (100, 110), 0));
         book.on_misses(
             &[
                 note("vmc", false, (95, 99), 5),    // before it: a natural miss
@@ -256,11 +301,11 @@ mod tests {
     #[test]
     fn a_silence_while_a_long_delay_lasts_detects_it_and_a_short_delays_does_not() {
         let mut book = FaultBook::default();
-        let mut long = Entry::new("delay", "estimator", 3.0, (3000, 3005), 0);
+        let mut long = Entry::new(Kind::Delay, "estimator", 3.0, (3000, 3005), 0);
         long.silences_until = Some(Instant::now() + std::time::Duration::from_secs(60));
         book.add(long);
         // A 5 ms delay: no silence is its doing.
-        book.add(Entry::new("delay", "planner", 3.0, (3000, 3010), 0));
+        book.add(Entry::new(Kind::Delay, "planner", 3.0, (3000, 3010), 0));
         book.on_silent("estimator", 3.5);
         book.on_silent("planner", 3.5);
         assert_eq!(book.records[0].detected_by, Some(Detection::Silent));
@@ -271,8 +316,8 @@ mod tests {
     #[test]
     fn an_exit_detects_a_kill_and_the_restart_recovers_it() {
         let mut book = FaultBook::default();
-        book.add(Entry::new("kill", "planner", 3.0, (0, 0), 0));
-        book.on_back("planner", &["kill"], None, 3.1);
+        book.add(Entry::new(Kind::Kill, "planner", 3.0, (0, 0), 0));
+        book.on_back("planner", &[Kind::Kill], None, 3.1);
         assert_eq!(
             book.records[0].recovered_at_s, None,
             "not before its detection"
@@ -280,7 +325,7 @@ mod tests {
         book.on_exit("planner", Instant::now(), 3.0);
         // Its restart died too before it was back: the same fault, detected at the first.
         book.on_exit("planner", Instant::now(), 3.05);
-        book.on_back("planner", &["kill"], None, 3.2);
+        book.on_back("planner", &[Kind::Kill], None, 3.2);
         book.on_exit("planner", Instant::now(), 4.0);
         let r = book.finish().remove(0);
         assert_eq!(r.detected_by, Some(Detection::Exit));
@@ -295,9 +340,9 @@ mod tests {
     #[test]
     fn a_later_fault_on_the_same_process_takes_over_its_counts() {
         let mut book = FaultBook::default();
-        book.add(Entry::new("corrupt", "vmc", 1.0, (1000, 1010), 0));
+        book.add(Entry::new(Kind::Corrupt, "vmc", 1.0, (1000, 1010), 0));
         book.on_applied("vmc", 10);
-        book.add(Entry::new("corrupt", "vmc", 2.0, (2000, 2010), 10));
+        book.add(Entry::new(Kind::Corrupt, "vmc", 2.0, (2000, 2010), 10));
         book.on_applied("vmc", 17);
         book.on_rejected("vmc", 7, 2.01);
         let rs = book.finish();

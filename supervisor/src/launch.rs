@@ -82,7 +82,7 @@ pub struct ProcessSpec {
 }
 
 /// The processes that can run a hot standby beside them (`standby: true`).
-pub const HOT_STANDBY: [&str; 2] = ["estimator", "vmc"];
+pub const HOT_STANDBY: [Role; 2] = [Role::Estimator, Role::Vmc];
 
 /// A stage's budget per tick: its output must be published within `budget_us` of the sensor
 /// sample it was computed from.
@@ -275,14 +275,20 @@ impl Fault {
     }
 
     pub fn name(&self) -> &'static str {
+        self.kind().name()
+    }
+
+    /// What it does, as the fault book tells faults apart.
+    pub fn kind(&self) -> crate::faults::Kind {
+        use crate::faults::Kind;
         match self {
-            Fault::Delay { .. } => "delay",
-            Fault::Drop { .. } => "drop",
-            Fault::Corrupt { .. } => "corrupt",
-            Fault::Kill { sigterm: false } => "kill",
-            Fault::Kill { sigterm: true } => "terminate",
-            Fault::Stall { .. } => "stall",
-            Fault::Rogue { .. } => "rogue",
+            Fault::Delay { .. } => Kind::Delay,
+            Fault::Drop { .. } => Kind::Drop,
+            Fault::Corrupt { .. } => Kind::Corrupt,
+            Fault::Kill { sigterm: false } => Kind::Kill,
+            Fault::Kill { sigterm: true } => Kind::Terminate,
+            Fault::Stall { .. } => Kind::Stall,
+            Fault::Rogue { .. } => Kind::Rogue,
         }
     }
 }
@@ -354,7 +360,7 @@ pub struct LaunchFile {
     pub cpu_latency_us: Option<u32>,
     /// How the run is drawn on the well-known Foxglove channels (record and live view).
     #[serde(default)]
-    pub visualization: crate::viz::VizSettings,
+    pub visualization: VizSettings,
     /// What the run's folder keeps.
     #[serde(default)]
     pub record: RecordSettings,
@@ -458,12 +464,12 @@ impl Validate for LaunchFile {
                     ),
                 ));
             }
-            if p.standby && !HOT_STANDBY.contains(&role.name()) {
+            if p.standby && !HOT_STANDBY.contains(&role) {
                 return Err(Invalid::new(
                     format!("processes[{i}].standby"),
                     format!(
                         "only the {} have a hot standby (asked for `{}`)",
-                        HOT_STANDBY.join(" and the "),
+                        HOT_STANDBY.map(Role::name).join(" and the "),
                         p.name
                     ),
                 ));
@@ -1101,5 +1107,73 @@ mod tests {
         assert_eq!(order.startable(&[false; 4]), [0]);
         assert_eq!(order.startable(&[true, false, false, false]), [1, 2]);
         assert!(f.validate().is_ok());
+    }
+}
+
+/// The launch file's `visualization` block: how often the well-known channels are drawn and
+/// how.
+#[derive(Clone, Debug, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct VizSettings {
+    /// Frame transforms and the scene per second of sim time (the contract's channels keep
+    /// every sample; these are for the eye: 30 Hz is a display's rate).
+    pub rate_hz: f64,
+    /// Foot-force arrow length per newton, m/N (the A1's stance forces of ~30–60 N give
+    /// arrows of a thigh's length).
+    pub force_m_per_n: f64,
+    /// Footholds shown (the newest; a trot places 4 per cycle).
+    pub footholds: usize,
+    /// The commanded path drawn ahead of the trunk, s.
+    pub path_horizon_s: f64,
+    /// The terrain under the robot redrawn per second of sim time (it moves with the trunk by
+    /// a patch's width in about a second of a fast trot).
+    pub terrain_rate_hz: f64,
+}
+
+impl Default for VizSettings {
+    fn default() -> Self {
+        Self {
+            rate_hz: 30.0,
+            force_m_per_n: 0.004,
+            footholds: 16,
+            path_horizon_s: 2.0,
+            terrain_rate_hz: 2.0,
+        }
+    }
+}
+
+/// The most footholds drawn (each is a marker of every scene update).
+pub const MAX_FOOTHOLDS: usize = 1_000;
+
+impl VizSettings {
+    /// The launch file's fields, named `visualization.*` in an error.
+    pub fn check(&self) -> Result<(), config_io::Invalid> {
+        use config_io::check;
+        check::positive("visualization.rate_hz", self.rate_hz)?;
+        if self.rate_hz > 1000.0 {
+            return Err(config_io::Invalid::new(
+                "visualization.rate_hz",
+                format!("{} Hz: at most 1000 (the sim's tick rate)", self.rate_hz),
+            ));
+        }
+        check::within("visualization.force_m_per_n", self.force_m_per_n, 0.0, 1.0)?;
+        check::within(
+            "visualization.footholds",
+            self.footholds as f64,
+            0.0,
+            MAX_FOOTHOLDS as f64,
+        )?;
+        check::within(
+            "visualization.path_horizon_s",
+            self.path_horizon_s,
+            0.0,
+            60.0,
+        )?;
+        check::up_to(
+            "visualization.terrain_rate_hz",
+            self.terrain_rate_hz,
+            1000.0,
+        )?;
+        Ok(())
     }
 }

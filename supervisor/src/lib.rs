@@ -1,32 +1,24 @@
 //! The real-time supervisor: launches the stack from a RON launch file, watches it (deadlines,
 //! heartbeats, deaths), restarts and hot-swaps, injects faults, serves `supervisor ctl`, and
-//! records the run. The `supervisor` binary is its command line; the offline tools (`tools`)
-//! reuse its launch loading and recording.
+//! hands every sample it takes in to the run's [`recorder::Recorder`] (the `record` crate; the
+//! binary composes the two).
 
 pub mod children;
+pub mod cli;
 pub mod ctl;
 pub mod deadlines;
 pub mod deadlock;
 pub mod events;
 pub mod faults;
-pub mod fidelity;
 pub mod guard;
 pub mod health;
-pub mod latency;
 pub mod launch;
-pub mod leg_test;
 pub mod lockstep;
-pub mod mcap_log;
-pub mod meters;
-pub mod record;
-pub mod recording;
-pub mod replay;
+pub mod recorder;
 pub mod role;
 pub mod run;
 pub mod start;
-pub mod summary;
 pub mod swap;
-pub mod viz;
 
 use std::path::PathBuf;
 
@@ -49,7 +41,7 @@ pub struct RunArgs {
     pub bin_dir: Option<PathBuf>,
     /// Runs the stack's libraries in one process, in lockstep (the same run folder, the same
     /// truth.csv as the processes', several times faster): for sweeps and long studies. Faults,
-    /// swaps and standbys need the processes. Carried out by `tools in-process`.
+    /// swaps and standbys need the processes.
     #[arg(long)]
     pub in_process: bool,
     /// Serves the run live over the Foxglove WebSocket protocol (Foxglove: Open connection →

@@ -28,8 +28,9 @@ use crate::events::{Event, EventLog};
 use crate::faults::{self, FaultBook};
 use crate::launch::{Fault, HOT_STANDBY, Launch, ResolvedProcess, ResolvedSwap, SwapTarget};
 use crate::lockstep::{Gate, Marks};
-use crate::mcap_log::Logged;
-pub use crate::summary::{Meters, ProcessTally, RunFacts, SummaryOut, end_run, output_folder};
+pub use crate::recorder::{
+    OpenRecorder, ProcessTally, Recorder, RunFacts, SummaryOut, Tallies, end_run, output_folder,
+};
 
 mod fleet;
 mod health;
@@ -70,7 +71,7 @@ const STATUS_LINE_PERIOD: Duration = Duration::from_millis(500);
 const ROGUE_KEEP: Duration = Duration::from_secs(1);
 
 /// Exit codes: 0 the run completed, 1 it failed while running, 2 bad input (nothing started).
-pub fn main(args: RunArgs) -> ExitCode {
+pub fn main(args: RunArgs, record: OpenRecorder) -> ExitCode {
     let launch = match load_launch(&args) {
         Ok(l) => l,
         Err(code) => return code,
@@ -79,7 +80,7 @@ pub fn main(args: RunArgs) -> ExitCode {
         println!("{}: accepted", args.launch.display());
         return ExitCode::SUCCESS;
     }
-    exit_with(execute(&args, &launch))
+    exit_with(execute(&args, &launch, record))
 }
 
 /// The run's launch file, loaded and checked with the process binaries of `--bin-dir` (default:
@@ -154,7 +155,9 @@ struct Supervisor<'a> {
     ctx: &'a SpawnContext<'a>,
     ports: &'a Ports,
     waitset: &'a WaitSet<ipc::Service>,
-    meters: &'a mut Meters,
+    recorder: &'a mut dyn Recorder,
+    /// Each process's counters, summed over its restarts.
+    tallies: Tallies,
     log: &'a mut EventLog,
     mode: ClockMode,
     /// The fleet: the children, their deaths and the standbys' takeovers.

@@ -102,16 +102,16 @@ fn the_in_process_runner_gives_the_processes_truth_byte_for_byte() {
     }
 }
 
-/// `tools resim RUN_DIR --process STAGE [ARGS]`: its stdout; it must succeed.
+/// `supervisor resim RUN_DIR --process STAGE [ARGS]`: its stdout; it must succeed.
 fn resim(run: &Run, stage: &str, args: &[&str]) -> String {
-    let out = std::process::Command::new(bin_dir().join("tools"))
+    let out = std::process::Command::new(supervisor())
         .current_dir(root())
         .arg("resim")
         .arg(&run.out)
         .args(["--process", stage])
         .args(args)
         .output()
-        .expect("tools runs");
+        .expect("the supervisor runs");
     let stdout = String::from_utf8_lossy(&out.stdout).into_owned();
     assert!(
         out.status.success(),
@@ -326,7 +326,7 @@ fn a_lockstep_campaign_of_every_fault_on_every_process_completes_twice_the_same(
     // planner swaps landing mid-fault, into a trot with hot standbys. The campaign fails on a
     // fall, a failed run or a leak, and `--twice` on two truth.csv that differ.
     let out = std::env::temp_dir().join(format!("qv-test-{}", unique("campaign")));
-    let o = std::process::Command::new(bin_dir().join("tools"))
+    let o = std::process::Command::new(supervisor())
         .current_dir(root())
         .args([
             "campaign",
@@ -340,7 +340,7 @@ fn a_lockstep_campaign_of_every_fault_on_every_process_completes_twice_the_same(
         .args(["--mode", "lockstep", "--twice", "--out"])
         .arg(&out)
         .output()
-        .expect("tools runs");
+        .expect("the supervisor runs");
     let text = String::from_utf8_lossy(&o.stdout);
     assert!(
         o.status.success(),

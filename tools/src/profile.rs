@@ -15,7 +15,7 @@ use anyhow::{Context, Result, bail};
 use hdrhistogram::Histogram;
 
 use crate::plot::{self, Axis, Panel, Series};
-use supervisor::latency::{self, COMPUTE_FILE, HISTOGRAM_FILE};
+use record::latency::{self, COMPUTE_FILE, HISTOGRAM_FILE};
 
 /// The compute plot shows the largest value of each bin of this much sim time, s.
 const COMPUTE_BIN_S: f64 = 0.01;
@@ -137,7 +137,7 @@ impl Profile {
                 "| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: |"
             );
             for (name, h) in hists {
-                let p = supervisor::latency::percentiles(h);
+                let p = record::latency::percentiles(h);
                 let _ = writeln!(
                     out,
                     "| {name} | {} | {:.1} | {:.1} | {:.1} | {:.1} | {:.1} | {:.1} |",

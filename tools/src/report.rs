@@ -364,7 +364,7 @@ pub fn report(dirs: &[PathBuf], out: &Path) -> Result<Vec<PathBuf>> {
         let s: Summary = serde_json::from_str(&text)
             .with_context(|| format!("{}: not a summary", path.display()))?;
         let row = Row::of(dir, &s);
-        let series_path = dir.join(supervisor::record::SERIES_FILE);
+        let series_path = dir.join(record::record::SERIES_FILE);
         if series_path.is_file() {
             let t = Table::read(&series_path)?;
             if !t.col("sim_time_s").is_empty() && s.leg_test.is_none() {
@@ -374,7 +374,7 @@ pub fn report(dirs: &[PathBuf], out: &Path) -> Result<Vec<PathBuf>> {
             }
             tables.insert(row.run.clone(), t);
         }
-        let leg_path = dir.join(supervisor::leg_test::SERIES_FILE);
+        let leg_path = dir.join(record::leg_test::SERIES_FILE);
         if leg_path.is_file() {
             let png = out.join(format!("{}_tracking.png", row.run));
             leg_plot(&Table::read(&leg_path)?, &png)?;

@@ -79,7 +79,7 @@ pub fn main(args: &ResimArgs) -> Result<()> {
     let launch = Launch::load(&launch_path, &bin_dir)
         .with_context(|| format!("{} (the run's launch file)", launch_path.display()))?;
     let name = args.process.kind().process_name();
-    let mcap = args.run_dir.join(supervisor::mcap_log::FILE);
+    let mcap = args.run_dir.join(record::mcap_log::FILE);
     if args.process == Stage::Sim {
         return resim_sim(&launch, &mcap);
     }
@@ -226,7 +226,7 @@ fn estimator_figures(
     )?;
     let figures = |estimates: &[StateEstimate]| {
         let mut meter =
-            supervisor::meters::EstimatorMeter::new(&launch.estimator_mode, &launch.scenario);
+            record::meters::EstimatorMeter::new(&launch.estimator_mode, &launch.scenario);
         let mut next = 0;
         for e in estimates {
             // The truth of a tick comes before its estimate.

@@ -15,11 +15,13 @@ use sim::Simulation;
 use sim::hardware::SimSource;
 use vmc::{VmcConfig, VmcTask};
 
+use record::Meters;
 use results::{Outcome, SupervisorFigures};
 use supervisor::RunArgs;
 use supervisor::events::{Event, EventLog};
 use supervisor::launch::Launch;
-use supervisor::run::{Meters, RunFacts, SummaryOut, end_run, output_folder};
+use supervisor::recorder::{Recorder, Tallies};
+use supervisor::run::{RunFacts, SummaryOut, end_run, output_folder};
 
 use crate::Sample;
 
@@ -89,14 +91,15 @@ const BATCH: usize = 512;
 struct Recording {
     batch: Vec<Sample>,
     tx: crossbeam::channel::Sender<Vec<Sample>>,
-    thread: std::thread::JoinHandle<Result<Meters>>,
+    thread: std::thread::JoinHandle<Result<(Meters, Tallies)>>,
 }
 
 impl Recording {
     fn start(mut meters: Meters) -> Result<Self> {
         let (tx, rx) = crossbeam::channel::unbounded::<Vec<Sample>>();
         let thread = std::thread::Builder::new().name("record".into()).spawn(
-            move || -> Result<Meters> {
+            move || -> Result<(Meters, Tallies)> {
+                let mut tallies = Tallies::default();
                 for batch in rx {
                     for s in batch {
                         match s {
@@ -108,11 +111,12 @@ impl Recording {
                             Sample::Command(c) => meters.command(&c),
                             Sample::Status(x) => {
                                 meters.status(&x);
+                                tallies.update(&x);
                             }
                         }
                     }
                 }
-                Ok(meters)
+                Ok((meters, tallies))
             },
         )?;
         Ok(Self {
@@ -131,7 +135,7 @@ impl Recording {
         }
     }
 
-    fn finish(self) -> Result<Meters> {
+    fn finish(self) -> Result<(Meters, Tallies)> {
         let _ = self.tx.send(self.batch);
         drop(self.tx);
         match self.thread.join() {
@@ -154,7 +158,7 @@ pub fn execute(args: &RunArgs, launch: &Launch) -> Result<SummaryOut> {
     // The recording thread writes the MCAP log itself: with a writer thread beside it, the
     // run had three busy threads on a machine of two CPUs.
     let fresh = Meters::new(&out_dir, launch, false, args.foxglove)?;
-    let tap = fresh.event_tap();
+    let tap = fresh.event_sink();
     let mut meters = Recording::start(fresh)?;
     let mut log = EventLog::create(&out_dir, started)?;
     log.tap = Some(tap);
@@ -194,16 +198,16 @@ pub fn execute(args: &RunArgs, launch: &Launch) -> Result<SummaryOut> {
         }
         meters.add(s);
     })?;
-    let mut meters = meters.finish()?;
+    let (mut meters, tallies) = meters.finish()?;
     // Until everything is recorded: the run is over when its record is.
     let wall = started.elapsed().as_secs_f64();
-    for (file, message) in meters.errors.take_unreported() {
+    for (file, message) in meters.take_errors() {
         log.log("in-process", Event::RecordingError { file, message });
     }
     end_run(
         &mut log,
         "in-process",
-        meters,
+        Box::new(meters),
         RunFacts {
             launch,
             mode,
@@ -215,5 +219,6 @@ pub fn execute(args: &RunArgs, launch: &Launch) -> Result<SummaryOut> {
             leftover_files: Vec::new(),
         },
         SupervisorFigures::uneventful(counts.commands),
+        &tallies,
     )
 }

@@ -160,7 +160,7 @@ impl Supervisor<'_> {
             if let Some((t, _)) = takeover {
                 self.inject
                     .book
-                    .on_back(&name, &["kill", "terminate"], None, t);
+                    .on_back(&name, &faults::Kind::EXITS, None, t);
             }
             self.log.log(
                 &name,
@@ -338,18 +338,18 @@ impl Supervisor<'_> {
     /// Starts child `index` again.
     pub(super) fn restart(&mut self, index: usize) -> Result<()> {
         let name = self.children.list[index].name.clone();
+        let role = self.children.list[index].spec.role;
         let instance = self.children.list[index].instance;
         // A VMC or estimator restarted while its standby is the active one is the new standby:
         // the stage's tracking goes on with the active one.
-        let standby =
-            HOT_STANDBY.contains(&name.as_str()) && instance != self.active_instance(&name);
+        let standby = HOT_STANDBY.contains(&role) && instance != self.active_instance(&name);
         self.children
             .respawn(index, self.ctx, standby, self.clock.time_s)?;
         self.children.list[index].started_tick = self.next_free_hold();
-        if !standby && let Some(stage) = self.health.deadlines.stage_mut(&name) {
+        if !standby && let Some(stage) = self.health.deadlines.stage_mut(role) {
             stage.restart();
         }
-        if name == "planner" {
+        if role == crate::role::Role::Planner {
             self.health
                 .deadlines
                 .planner_changed(self.health.planner_period_ticks);

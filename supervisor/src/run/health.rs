@@ -3,6 +3,7 @@
 
 use super::*;
 use crate::health::{Up, system_mode};
+use crate::role::Role;
 
 impl Supervisor<'_> {
     /// Detection and recovery of the injected faults; heartbeats; stalls to end.
@@ -18,23 +19,30 @@ impl Supervisor<'_> {
             self.ports.plan.rejected(),
             self.ports.command.rejected() + self.seen.commands_over_limit,
         ];
-        for (i, process) in ["estimator", "planner", "vmc"].into_iter().enumerate() {
+        for (i, role) in [Role::Estimator, Role::Planner, Role::Vmc]
+            .into_iter()
+            .enumerate()
+        {
+            let process = role.name();
             let delta = rejected[i].saturating_sub(self.seen.rejected[i]);
             self.inject.book.on_rejected(process, delta, t);
             let on_time = self
                 .health
                 .deadlines
-                .stage(process)
+                .stage(role)
                 .and_then(|s| s.last_on_time);
             self.inject
                 .book
-                .on_back(process, &["delay", "drop", "stall"], on_time, t);
+                .on_back(process, &faults::Kind::LATENESS, on_time, t);
         }
         self.seen.rejected = rejected;
-        for process in ["estimator", "planner", "vmc", "sim"] {
-            self.inject
-                .book
-                .on_back(process, &["corrupt", "rogue"], Some(self.clock.tick), t);
+        for role in Role::ALL {
+            self.inject.book.on_back(
+                role.name(),
+                &faults::Kind::BAD_SAMPLES,
+                Some(self.clock.tick),
+                t,
+            );
         }
         let now = Instant::now();
         self.inject.rogues.retain(|(until, _, _)| now < *until);
@@ -54,7 +62,7 @@ impl Supervisor<'_> {
             self.log.log(
                 &name,
                 Event::FaultEnded {
-                    fault: "stall".into(),
+                    fault: faults::Kind::Stall.name().into(),
                 },
             );
         }
@@ -90,9 +98,9 @@ impl Supervisor<'_> {
             };
         }
         let up = Up {
-            estimator: self.is_running("estimator"),
-            vmc: self.is_running("vmc"),
-            planner: !self.has_planner() || self.is_running("planner"),
+            estimator: self.is_running(Role::Estimator.name()),
+            vmc: self.is_running(Role::Vmc.name()),
+            planner: !self.has_planner() || self.is_running(Role::Planner.name()),
         };
         let mode = system_mode(self.health.policy, up);
         let mut next = self.health.control;
@@ -146,7 +154,7 @@ impl Supervisor<'_> {
                 .header(self.clock.tick, self.clock.time_s, Provenance::default());
         // The log gets the stamp the sample went out with.
         c.header.stamp_ns = self.ports.control.publish(c)?;
-        self.meters.log(Logged::Control(c));
+        self.recorder.control(c);
         Ok(())
     }
 }

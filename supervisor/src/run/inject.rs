@@ -147,15 +147,14 @@ impl Supervisor<'_> {
                     .fault
                     .header(self.clock.tick, self.clock.time_s, Provenance::default());
             o.header.stamp_ns = self.ports.fault.publish(o)?;
-            self.meters.log(Logged::Fault(o));
+            self.recorder.fault(o);
         }
         let applied = self
-            .meters
             .tallies
             .get(process)
             .map_or(0, |f| f.counters.faults_applied);
         let mut record =
-            faults::Entry::new(fault.name(), process, self.clock.time_s, window, applied);
+            faults::Entry::new(fault.kind(), process, self.clock.time_s, window, applied);
         if standby {
             record = record.into_standby();
         }

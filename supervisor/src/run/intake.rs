@@ -1,4 +1,4 @@
-//! Taking the streams in: every sample the stack publishes goes to the meters, the deadlines
+//! Taking the streams in: every sample the stack publishes goes to the recorder, the deadlines
 //! and the lockstep marks; statuses to the fleet's view of each process.
 
 use super::*;
@@ -17,19 +17,19 @@ impl Supervisor<'_> {
         while let Some(r) = self.ports.sensors.receive()? {
             f.sensors = f.sensors.max(r.next_tick());
             if let runtime::Received::Valid(s) = r {
-                self.meters.sensors(s);
+                self.recorder.sensors(s);
             }
         }
         self.ports.terrain_patch.clear_events();
         while let Some(r) = self.ports.terrain_patch.receive()? {
             if let runtime::Received::Valid(p) = r {
-                self.meters.terrain_patch(p);
+                self.recorder.terrain_patch(p);
             }
         }
         while let Some(r) = self.ports.truth.receive()? {
             self.seen.frontier.truth = self.seen.frontier.truth.max(r.next_tick());
             if let runtime::Received::Valid(t) = r {
-                self.meters.truth(&t);
+                self.recorder.truth(&t);
                 self.clock.time_s = t.header.sim_time_s;
                 self.clock.tick = t.header.tick;
                 self.lockstep.marks.truth = Some(t.header.tick);
@@ -48,7 +48,7 @@ impl Supervisor<'_> {
                 self.lockstep.marks.estimate = self.lockstep.marks.estimate.max(r.done_tick());
             }
             if let runtime::Received::Valid(e) = r {
-                self.meters.estimate(&e);
+                self.recorder.estimate(&e);
                 self.seen.last_estimate = Some(e);
                 if !self.stopping {
                     self.health.deadlines.on_estimate(&e, self.log);
@@ -84,7 +84,7 @@ impl Supervisor<'_> {
             self.seen.frontier.command = self.seen.frontier.command.max(r.next_tick());
             self.lockstep.marks.command = self.lockstep.marks.command.max(r.done_tick());
             if let runtime::Received::Valid(c) = r {
-                self.meters.command(&c);
+                self.recorder.command(&c);
                 if !c.within(&limit) {
                     self.seen.commands_over_limit += 1;
                     continue;
@@ -106,7 +106,7 @@ impl Supervisor<'_> {
                 );
             }
         }
-        for (file, message) in self.meters.errors.take_unreported() {
+        for (file, message) in self.recorder.take_errors() {
             self.log
                 .log("supervisor", Event::RecordingError { file, message });
         }
@@ -114,7 +114,8 @@ impl Supervisor<'_> {
     }
 
     pub(super) fn on_status(&mut self, s: &ProcessStatus) -> Result<()> {
-        let Some(f) = self.meters.status(s) else {
+        self.recorder.status(s);
+        let Some(f) = self.tallies.update(s) else {
             return Ok(());
         };
         let (rejected, applied) = (f.counters.rejected_samples, f.counters.faults_applied);
@@ -186,7 +187,7 @@ impl Supervisor<'_> {
             if restarted {
                 self.inject
                     .book
-                    .on_back(&name, &["kill", "terminate"], None, self.clock.time_s);
+                    .on_back(&name, &faults::Kind::EXITS, None, self.clock.time_s);
             }
         }
         Ok(())
@@ -196,7 +197,7 @@ impl Supervisor<'_> {
         self.seen.last_plan = Some(*p);
         let instance = p.header.producer.instance;
         let active = instance == self.health.control.planner_for(p.header.tick);
-        self.meters.plan(p, active);
+        self.recorder.plan(p, active);
         if let Some(sw) = self.swaps.current.as_mut()
             && instance == sw.to_instance
         {

@@ -49,7 +49,7 @@ impl Ports {
     }
 }
 
-pub(super) fn execute(args: &RunArgs, launch: &Launch) -> Result<SummaryOut> {
+pub(super) fn execute(args: &RunArgs, launch: &Launch, record: OpenRecorder) -> Result<SummaryOut> {
     let mode: ClockMode = args.mode.unwrap_or(launch.file.mode.into());
     // The root of the run's trust: its processes are this one's descendants.
     runtime::trust::set_supervisor(std::process::id());
@@ -92,16 +92,16 @@ pub(super) fn execute(args: &RunArgs, launch: &Launch) -> Result<SummaryOut> {
             .ok()
     });
     let started = Instant::now();
-    let mut meters = Meters::new(&out_dir, launch, true, args.foxglove)?;
+    let mut recorder = record(&out_dir, launch, true, args.foxglove)?;
     let mut log = EventLog::create(&out_dir, started)?;
     log.names = launch.names.clone();
-    log.tap = Some(meters.event_tap());
+    log.tap = Some(recorder.event_sink());
     crate::events::warn_of_speed_clamps(launch, &mut log);
-    if let Some(addr) = meters.live_addr() {
+    if let Some(addr) = recorder.live_addr() {
         tracing::info!("supervisor: live view on ws://{addr} (Foxglove: Open connection)");
         if args.foxglove_wait {
             tracing::info!("supervisor: waiting for a live client to subscribe to /tf");
-            meters.wait_for_viewer();
+            recorder.wait_for_viewer();
         }
     }
     tracing::info!(
@@ -110,7 +110,7 @@ pub(super) fn execute(args: &RunArgs, launch: &Launch) -> Result<SummaryOut> {
         mode.as_str(),
         out_dir.display()
     );
-    let (result, sup_figures) = {
+    let (result, sup_figures, tallies) = {
         let node = domain.node("supervisor")?;
         // The supervisor's node is the domain's first: it made the global segment.
         domain.restrict_global_segment()?;
@@ -166,7 +166,7 @@ pub(super) fn execute(args: &RunArgs, launch: &Launch) -> Result<SummaryOut> {
             &ports,
             &waitset,
             ctl,
-            &mut meters,
+            recorder.as_mut(),
             &mut log,
         );
         let outcome = sup.run();
@@ -176,7 +176,7 @@ pub(super) fn execute(args: &RunArgs, launch: &Launch) -> Result<SummaryOut> {
         // Final counters arrive with each process's Stopping status.
         let _ = sup.drain();
         let figures = sup.finish();
-        (outcome, figures)
+        (outcome, figures, std::mem::take(&mut sup.tallies))
     };
     let wall = started.elapsed().as_secs_f64();
     domain.remove_dead_nodes();
@@ -204,7 +204,7 @@ pub(super) fn execute(args: &RunArgs, launch: &Launch) -> Result<SummaryOut> {
     end_run(
         &mut log,
         "supervisor",
-        meters,
+        recorder,
         RunFacts {
             launch,
             mode,
@@ -216,6 +216,7 @@ pub(super) fn execute(args: &RunArgs, launch: &Launch) -> Result<SummaryOut> {
             leftover_files: leftover,
         },
         sup_figures,
+        &tallies,
     )
 }
 
@@ -230,7 +231,7 @@ impl<'a> Supervisor<'a> {
         ports: &'a Ports,
         waitset: &'a WaitSet<ipc::Service>,
         ctl: CtlServer,
-        meters: &'a mut Meters,
+        recorder: &'a mut dyn Recorder,
         log: &'a mut EventLog,
     ) -> Self {
         let specs: Vec<_> = launch
@@ -249,7 +250,8 @@ impl<'a> Supervisor<'a> {
             ctx,
             ports,
             waitset,
-            meters,
+            recorder,
+            tallies: Tallies::default(),
             log,
             mode,
             children: Children::default(),

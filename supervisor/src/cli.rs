@@ -1,5 +1,6 @@
-//! `supervisor`: launches the stack from a RON launch file, waits until every process is ready,
-//! runs the scenario, stops everything cleanly and writes the run's summary.
+//! `supervisor`'s own commands: launch the stack from a RON launch file, wait until every
+//! process is ready, run the scenario, stop everything cleanly and write the run's summary;
+//! talk to a running one (`ctl`); write a robot's URDF.
 //!
 //! ```text
 //! supervisor run configs/launch/demo.ron [--out DIR] [--mode lockstep|realtime]
@@ -7,40 +8,21 @@
 //! supervisor urdf configs/robots/a1.ron [--out a1.urdf]
 //! ```
 //!
-//! The offline tools (report, profile, campaign, rate-sweep, bench-pipeline, bench-lockstep) and
-//! the in-process runner are the `tools` binary's: `supervisor report …` and `supervisor run
-//! --in-process …` hand over to it, so the real-time supervisor links none of them.
+//! The front binary (`tools/`) adds the offline tools (report, profile, resim, campaign, …) and
+//! the in-process runner beside these commands, and the run's recorder (`record`): this
+//! library links none of them.
 
 use std::path::PathBuf;
 use std::process::ExitCode;
 
-use clap::{Parser, Subcommand};
-use supervisor::{RunArgs, ctl, run};
+use clap::Subcommand;
 
-/// The subcommands that are the `tools` binary's, handed over to it.
-const TOOL_COMMANDS: [&str; 8] = [
-    "report",
-    "repair",
-    "profile",
-    "campaign",
-    "rate-sweep",
-    "bench-pipeline",
-    "bench-lockstep",
-    "bench-echo",
-];
+use crate::recorder::OpenRecorder;
+use crate::{RunArgs, ctl, run};
 
-#[derive(Parser, Debug)]
-#[command(
-    about = "Launches, watches and stops the quadruped stack.",
-    after_help = "The offline tools (report, profile, campaign, rate-sweep, bench-pipeline, bench-lockstep) are the `tools` binary's: `supervisor report …` and the others hand over to it, as `supervisor run --in-process …` does to `tools in-process …`."
-)]
-struct Cli {
-    #[command(subcommand)]
-    command: Command,
-}
-
+/// The supervisor's commands (the front binary adds the offline tools beside them).
 #[derive(Subcommand, Debug)]
-enum Command {
+pub enum Command {
     /// Runs a launch file to the end of its scenario and writes DIR/summary.json.
     Run(RunArgs),
     /// Talks to a running supervisor: status, hot swap, fault injection, stop.
@@ -104,12 +86,9 @@ pub enum CtlCommand {
     Inject { process: String, fault: String },
 }
 
-fn main() -> ExitCode {
-    let argv: Vec<std::ffi::OsString> = std::env::args_os().collect();
-    let first = argv.get(1).and_then(|a| a.to_str());
-    if first.is_some_and(|c| TOOL_COMMANDS.contains(&c)) {
-        return hand_over(&argv[1..]);
-    }
+/// What the `supervisor` process sets up before anything: logging, and the file-size and
+/// file-mode rules of a run's files.
+pub fn prepare() {
     runtime::init_logging("supervisor");
     runtime::quiet_iceoryx2();
     // A file-size limit must not kill the robot's supervisor: with SIGXFSZ ignored a write
@@ -120,17 +99,20 @@ fn main() -> ExitCode {
     // children inherit it): another user cannot read the record nor alter what drives it.
     // SAFETY: umask only sets this process's file creation mask.
     unsafe { libc::umask(0o077) };
-    let cli = Cli::parse();
-    match cli.command {
+}
+
+/// Carries out a supervisor command; a run records through `record`. `run --in-process` is the
+/// in-process executor's (the front binary's `inproc`): refused here.
+pub fn dispatch(command: Command, record: OpenRecorder) -> ExitCode {
+    match command {
         Command::Run(args) if args.in_process => {
-            let mut rest = vec!["in-process".into()];
-            rest.extend(argv[2..].iter().filter(|a| *a != "--in-process").cloned());
-            hand_over(&rest)
+            eprintln!("supervisor: --in-process: this build has no in-process runner");
+            ExitCode::from(2)
         }
-        Command::Run(args) => run::main(args),
+        Command::Run(args) => run::main(args, record),
         Command::Ctl(args) => ctl_main(args),
         Command::Urdf { robot, out } => urdf_main(&robot, out.as_deref()),
-        Command::Guard { supervisor, domain } => supervisor::guard::main(supervisor, &domain),
+        Command::Guard { supervisor, domain } => crate::guard::main(supervisor, &domain),
     }
 }
 
@@ -162,25 +144,6 @@ fn urdf_main(robot: &std::path::Path, out: Option<&std::path::Path>) -> ExitCode
             ExitCode::from(1)
         }
     }
-}
-
-/// Runs `tools ARGS` (beside this binary) in this process's place.
-fn hand_over(args: &[std::ffi::OsString]) -> ExitCode {
-    use std::os::unix::process::CommandExt;
-    let tools = std::env::current_exe()
-        .ok()
-        .and_then(|e| e.parent().map(|d| d.join("tools")));
-    let Some(tools) = tools.filter(|t| t.is_file()) else {
-        eprintln!(
-            "supervisor: `{}` is the tools binary's, and it is not beside the supervisor (cargo build --release --workspace)",
-            args.first()
-                .map_or(String::new(), |a| a.to_string_lossy().into_owned())
-        );
-        return ExitCode::from(2);
-    };
-    let e = std::process::Command::new(&tools).args(args).exec();
-    eprintln!("supervisor: running {}: {e}", tools.display());
-    ExitCode::from(2)
 }
 
 /// `supervisor ctl`: exit code 0 when the supervisor did it, 1 when it refused or failed, 2 when

@@ -3,19 +3,18 @@
 //! [`end_run`] finishes them into `summary.json`. Nothing here can fail a run that has
 //! started: a recording error is counted and reported ([`RecordingErrors`]).
 
-use std::collections::BTreeMap;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
-use anyhow::{Context, Result};
-use results::{McapFigures, Outcome, ProcessCounters, ReplayFigures, Summary, SupervisorFigures};
-use runtime::ClockMode;
+use anyhow::Result;
+use results::{McapFigures, ReplayFigures, Summary, SupervisorFigures};
 use shm_types::{
     GroundTruth, JointCommand, PlanSample, ProcessStatus, ProducerKind, StateEstimate, WireEnum,
 };
 
-use crate::RunArgs;
+use supervisor::launch::Launch;
+use supervisor::recorder::{EventSink, Recorder, RunFacts, SummaryOut, Tallies};
+
 use crate::latency::LatencyMeter;
-use crate::launch::Launch;
 use crate::leg_test::LegTestMeter;
 use crate::mcap_log::{self, Logged, McapLog};
 use crate::meters::{CourseMeter, EstimatorMeter, LocomotionMeter};
@@ -23,59 +22,6 @@ use crate::record::{self, TRUTH_FILE, TruthCsv, TruthMeter};
 use crate::recording::RecordingErrors;
 use crate::replay::{self, ReplayRecorder};
 use crate::{latency, leg_test};
-
-/// A process's counters, summed over its restarts.
-#[derive(Clone, Debug, Default)]
-pub struct ProcessTally {
-    pub counters: ProcessCounters,
-    /// The counters of earlier lives (a restarted process counts from zero again).
-    carried: Counters,
-    current: Counters,
-    pid: u64,
-}
-
-#[derive(Clone, Copy, Debug, Default)]
-struct Counters {
-    cycles: u64,
-    rejected: u64,
-    late: u64,
-    faults: u64,
-    overruns: u64,
-    compute_ns: u64,
-}
-
-/// The run's folder: `--out`, or `runs/<launch name>-<unix time>`; created with its `logs/`.
-pub fn output_folder(args: &RunArgs, launch: &Launch) -> Result<PathBuf> {
-    let out_dir = match &args.out {
-        Some(d) => d.clone(),
-        None => fresh_folder(&PathBuf::from("runs"), &launch.file.name)?,
-    };
-    std::fs::create_dir_all(out_dir.join("logs"))
-        .with_context(|| format!("creating {}", out_dir.display()))?;
-    Ok(out_dir)
-}
-
-/// A folder of `parent` no run has used: `<name>-<unix time>`, then `-2`, `-3`… when two runs
-/// start within a second (made with `create_dir`, which fails on one that exists).
-fn fresh_folder(parent: &std::path::Path, name: &str) -> Result<PathBuf> {
-    let secs = std::time::SystemTime::now()
-        .duration_since(std::time::UNIX_EPOCH)
-        .map_or(0, |d| d.as_secs());
-    std::fs::create_dir_all(parent).with_context(|| format!("creating {}", parent.display()))?;
-    for n in 1..10_000 {
-        let leaf = match n {
-            1 => format!("{name}-{secs}"),
-            n => format!("{name}-{secs}-{n}"),
-        };
-        let dir = parent.join(leaf);
-        match std::fs::create_dir(&dir) {
-            Ok(()) => return Ok(dir),
-            Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => continue,
-            Err(e) => return Err(e).with_context(|| format!("creating {}", dir.display())),
-        }
-    }
-    anyhow::bail!("{}: no free run folder for `{name}`", parent.display())
-}
 
 /// A meter of the run: it sees every sample it cares for, in the order the supervisor takes
 /// them in, and cannot fail (its figures are finished into summary.json at the end).
@@ -157,7 +103,6 @@ pub struct Meters {
     fidelity: crate::fidelity::JointErrorMeter,
     course: CourseMeter,
     latency: LatencyMeter,
-    pub(crate) tallies: BTreeMap<String, ProcessTally>,
     /// The VMC-against-ID leg test, when the VMC runs it.
     leg_test: Option<LegTestMeter>,
     /// Every sample of the run (`run.mcap`).
@@ -167,44 +112,13 @@ pub struct Meters {
     pub errors: RecordingErrors,
 }
 
-/// What a run's summary says about the run itself.
-pub struct RunFacts<'a> {
-    pub launch: &'a Launch,
-    pub mode: ClockMode,
-    pub domain: String,
-    pub out_dir: PathBuf,
-    pub outcome: Outcome,
-    pub reason: String,
-    pub wall_time_s: f64,
-    pub leftover_files: Vec<String>,
-}
-
-/// Ends the run's record: the `run_ended` event of `by` (the run's outcome and reason), the
-/// event log flushed, then [`write_summary`] with the log's write errors counted.
-pub fn end_run(
-    log: &mut crate::events::EventLog,
-    by: &str,
-    meters: Meters,
-    run: RunFacts,
-    sup_figures: SupervisorFigures,
-) -> Result<SummaryOut> {
-    log.log(
-        by,
-        crate::events::Event::RunEnded {
-            outcome: run.outcome,
-            reason: run.reason.clone(),
-        },
-    );
-    log.flush();
-    write_summary(meters, run, sup_figures, log.write_errors)
-}
-
 /// Finishes the meters and writes `summary.json` and the files beside it; `events_write_errors`
 /// counts the writes of events.jsonl that failed.
 fn write_summary(
     meters: Meters,
     run: RunFacts,
     sup_figures: SupervisorFigures,
+    tallies: &Tallies,
     events_write_errors: u64,
 ) -> Result<SummaryOut> {
     let (launch, out_dir, wall) = (run.launch, run.out_dir, run.wall_time_s);
@@ -215,7 +129,6 @@ fn write_summary(
         fidelity,
         course,
         latency,
-        tallies,
         leg_test,
         mcap,
         replay,
@@ -275,7 +188,11 @@ fn write_summary(
             .iter()
             .map(|p| launch.names.display(&p.spec.name).to_owned())
             .collect(),
-        rejected_samples: tallies.values().map(|f| f.counters.rejected_samples).sum(),
+        rejected_samples: tallies
+            .0
+            .values()
+            .map(|f| f.counters.rejected_samples)
+            .sum(),
         late_commands: rec.late_commands,
         watchdog_ticks: rec.watchdog_ticks,
         truth_samples_lost: rec.truth_samples_lost,
@@ -291,6 +208,7 @@ fn write_summary(
         supervisor: sup_figures,
         sim: fidelity.finish(),
         process_counters: tallies
+            .0
             .iter()
             .map(|(k, v)| (launch.names.display_instance(k), v.counters.clone()))
             .collect(),
@@ -330,14 +248,6 @@ fn write_summary(
         reason: summary.reason,
         text,
     })
-}
-
-pub struct SummaryOut {
-    pub out_dir: PathBuf,
-    pub outcome: Outcome,
-    pub reason: String,
-    /// The run in a few lines for the terminal ([`human`]).
-    pub text: String,
 }
 
 /// The end of a run for a person at the terminal: outcome, fall, distance and speed against
@@ -416,53 +326,6 @@ pub fn human(s: &Summary, out_dir: &Path) -> String {
     t
 }
 
-impl Counters {
-    fn of(s: &ProcessStatus) -> Self {
-        Self {
-            cycles: s.cycles,
-            rejected: s.rejected_samples,
-            late: s.late_samples,
-            faults: s.faults_applied,
-            overruns: s.overruns,
-            compute_ns: s.total_compute_ns,
-        }
-    }
-
-    fn plus(self, o: Self) -> Self {
-        Self {
-            cycles: self.cycles + o.cycles,
-            rejected: self.rejected + o.rejected,
-            late: self.late + o.late,
-            faults: self.faults + o.faults,
-            overruns: self.overruns + o.overruns,
-            compute_ns: self.compute_ns + o.compute_ns,
-        }
-    }
-}
-
-impl ProcessTally {
-    fn update(&mut self, s: &ProcessStatus) {
-        if self.pid != 0 && self.pid != s.pid {
-            self.carried = self.carried.plus(self.current);
-        }
-        self.pid = s.pid;
-        self.current = Counters::of(s);
-        let t = self.carried.plus(self.current);
-        let c = &mut self.counters;
-        c.cycles = t.cycles;
-        c.rejected_samples = t.rejected;
-        c.late_samples = t.late;
-        c.faults_applied = t.faults;
-        c.overruns = t.overruns;
-        c.max_compute_us = c.max_compute_us.max(s.max_compute_ns as f64 / 1e3);
-        c.mean_compute_us = if t.cycles > 0 {
-            t.compute_ns as f64 / t.cycles as f64 / 1e3
-        } else {
-            0.0
-        };
-    }
-}
-
 impl Meters {
     /// `threaded_log`: the MCAP log on a writer thread of its own (see [`McapLog::create`]).
     /// Fails only when the run folder's files cannot be created (nothing has started).
@@ -512,7 +375,6 @@ impl Meters {
                 .leg_test
                 .as_ref()
                 .and_then(|facts| LegTestMeter::new(facts, &launch.robot)),
-            tallies: BTreeMap::new(),
             errors: RecordingErrors::default(),
         })
     }
@@ -587,31 +449,76 @@ impl Meters {
         self.observers().for_each(|o| o.add_command(c));
     }
 
-    /// A process's status; returns its counters (summed over its restarts).
-    pub fn status(&mut self, s: &ProcessStatus) -> Option<&ProcessTally> {
+    pub fn status(&mut self, s: &ProcessStatus) {
         self.log(Logged::Status(*s));
-        let kind = ProducerKind::from_wire(s.header.producer.kind)?;
-        let instance = s.header.producer.instance;
-        let key = if instance == 0 {
-            kind.process_name().to_owned()
-        } else {
-            format!("{}{instance}", kind.process_name())
-        };
         self.observers().for_each(|o| o.add_status(s));
-        let f = self.tallies.entry(key).or_default();
-        f.update(s);
-        Some(f)
     }
 }
 
-#[cfg(test)]
-mod folder_tests {
-    #[test]
-    fn two_runs_of_one_launch_in_one_second_get_two_folders() {
-        let parent = std::env::temp_dir().join(format!("qv-fresh-{}", std::process::id()));
-        let a = super::fresh_folder(&parent, "demo").unwrap();
-        let b = super::fresh_folder(&parent, "demo").unwrap();
-        assert_ne!(a, b);
-        let _ = std::fs::remove_dir_all(&parent);
+impl EventSink for mcap_log::EventTap {
+    fn log(&self, line: &results::EventLine, text: &str) {
+        mcap_log::EventTap::log(self, line, text);
     }
+}
+
+impl Recorder for Meters {
+    fn sensors(&mut self, s: shm_types::SensorSample) {
+        Meters::sensors(self, s);
+    }
+    fn terrain_patch(&mut self, p: shm_types::TerrainPatch) {
+        Meters::terrain_patch(self, p);
+    }
+    fn truth(&mut self, t: &GroundTruth) {
+        Meters::truth(self, t);
+    }
+    fn estimate(&mut self, e: &StateEstimate) {
+        Meters::estimate(self, e);
+    }
+    fn plan(&mut self, p: &PlanSample, active: bool) {
+        Meters::plan(self, p, active);
+    }
+    fn command(&mut self, c: &JointCommand) {
+        Meters::command(self, c);
+    }
+    fn status(&mut self, s: &ProcessStatus) {
+        Meters::status(self, s);
+    }
+    fn control(&mut self, c: shm_types::Control) {
+        self.log(Logged::Control(c));
+    }
+    fn fault(&mut self, o: shm_types::FaultOrder) {
+        self.log(Logged::Fault(o));
+    }
+    fn take_errors(&mut self) -> Vec<(String, String)> {
+        self.errors.take_unreported()
+    }
+    fn event_sink(&self) -> Box<dyn EventSink> {
+        Box::new(self.event_tap())
+    }
+    fn live_addr(&self) -> Option<std::net::SocketAddr> {
+        Meters::live_addr(self)
+    }
+    fn wait_for_viewer(&self) {
+        Meters::wait_for_viewer(self);
+    }
+    fn finish(
+        self: Box<Self>,
+        run: RunFacts,
+        figures: SupervisorFigures,
+        tallies: &Tallies,
+        events_write_errors: u64,
+    ) -> Result<SummaryOut> {
+        write_summary(*self, run, figures, tallies, events_write_errors)
+    }
+}
+
+/// The supervisor's [`supervisor::recorder::OpenRecorder`]: the meters and the record of a run
+/// in `out_dir`.
+pub fn open(
+    out_dir: &Path,
+    launch: &Launch,
+    threaded_log: bool,
+    live: Option<std::net::SocketAddr>,
+) -> Result<Box<dyn Recorder>> {
+    Ok(Box::new(Meters::new(out_dir, launch, threaded_log, live)?))
 }

@@ -17,79 +17,12 @@ use foxglove::messages::{
 };
 use nalgebra::{UnitQuaternion, Vector3 as V3};
 use robot_model::{Kinematics, RobotDescription};
-use serde::Deserialize;
 use shm_types::{
     GroundTruth, JOINTS_PER_LEG, Leg, PATCH_CELLS, PlanSample, StateEstimate, TerrainPatch,
     joint_index,
 };
 
-/// The launch file's `visualization` block: how often the well-known channels are drawn and
-/// how.
-#[derive(Clone, Debug, Deserialize, PartialEq)]
-#[serde(deny_unknown_fields, default)]
-pub struct VizSettings {
-    /// Frame transforms and the scene per second of sim time (the contract's channels keep
-    /// every sample; these are for the eye: 30 Hz is a display's rate).
-    pub rate_hz: f64,
-    /// Foot-force arrow length per newton, m/N (the A1's stance forces of ~30–60 N give
-    /// arrows of a thigh's length).
-    pub force_m_per_n: f64,
-    /// Footholds shown (the newest; a trot places 4 per cycle).
-    pub footholds: usize,
-    /// The commanded path drawn ahead of the trunk, s.
-    pub path_horizon_s: f64,
-    /// The terrain under the robot redrawn per second of sim time (it moves with the trunk by
-    /// a patch's width in about a second of a fast trot).
-    pub terrain_rate_hz: f64,
-}
-
-impl Default for VizSettings {
-    fn default() -> Self {
-        Self {
-            rate_hz: 30.0,
-            force_m_per_n: 0.004,
-            footholds: 16,
-            path_horizon_s: 2.0,
-            terrain_rate_hz: 2.0,
-        }
-    }
-}
-
-/// The most footholds drawn (each is a marker of every scene update).
-pub const MAX_FOOTHOLDS: usize = 1_000;
-
-impl VizSettings {
-    /// The launch file's fields, named `visualization.*` in an error.
-    pub fn check(&self) -> Result<(), config_io::Invalid> {
-        use config_io::check;
-        check::positive("visualization.rate_hz", self.rate_hz)?;
-        if self.rate_hz > 1000.0 {
-            return Err(config_io::Invalid::new(
-                "visualization.rate_hz",
-                format!("{} Hz: at most 1000 (the sim's tick rate)", self.rate_hz),
-            ));
-        }
-        check::within("visualization.force_m_per_n", self.force_m_per_n, 0.0, 1.0)?;
-        check::within(
-            "visualization.footholds",
-            self.footholds as f64,
-            0.0,
-            MAX_FOOTHOLDS as f64,
-        )?;
-        check::within(
-            "visualization.path_horizon_s",
-            self.path_horizon_s,
-            0.0,
-            60.0,
-        )?;
-        check::up_to(
-            "visualization.terrain_rate_hz",
-            self.terrain_rate_hz,
-            1000.0,
-        )?;
-        Ok(())
-    }
-}
+pub use supervisor::launch::{MAX_FOOTHOLDS, VizSettings};
 
 /// Frame names, shared with the URDF (`supervisor urdf`).
 pub use robot_model::urdf::frame;
