@@ -1,6 +1,18 @@
-"""The loop of a processing node, as `runtime::Task` in Rust: woken by each sample of its input,
-it answers the due ones (multiples of its period) with one output each; in lockstep every due
-tick gets an output or a withheld marker (docs/contract.md, sections 5 and 6)."""
+"""The loop of a processing node, as `node::Task` and its `Driver` in Rust: woken by each sample
+of its input, it answers the due ones (multiples of its period) with one output each; in
+lockstep every due tick gets an output or a withheld marker (docs/contract.md, sections 5 and 6).
+
+Of the Rust `Driver`'s decisions it keeps: the due ticks (a start mid-period answers at once),
+lockstep's withheld markers (for a withheld or refused input on a due tick, the schedule not
+taken; for a step that gives nothing, at the schedule's next tick), realtime's newest valid
+input, the readiness and heartbeat, and the update of connections between outputs.
+
+It leaves out, plainly: side inputs (a Python task reads no terrain patch, plans or ground
+truth beside its input: open an `Inbox` of your own), lockstep's waits for them (`awaits`),
+the supervisor's fault orders (a fault injected into a Python process is not applied: the
+supervisor sees no `faults_applied`), hot standby (`ACTIVE_OF`: a Python stage is its stage's
+one instance), the realtime silence bridge (`on_silence`) and the skipped-tick accounting of a
+superseded input. It is a planner's loop; a stage that needs these is written in Rust."""
 
 import time
 

@@ -1,7 +1,7 @@
 //! The contract as data: every wire type's layout (each field's offset, size and type, from the
 //! compiler, with its doc comment from this crate's source) and every wire enum's values. The
 //! tables of `docs/contract.md` and the Python package's ctypes structs are generated from it
-//! (`tools contract`), and tests compare both with it.
+//! (`supervisor contract`), and tests compare both with it.
 
 use crate::*;
 
