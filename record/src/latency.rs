@@ -18,11 +18,11 @@ use shm_types::{JointCommand, StateEstimate};
 pub struct LatencyMeter {
     hops: BTreeMap<&'static str, Histogram<u64>>,
     compute: BTreeMap<&'static str, Histogram<u64>>,
-    /// (sim time s, compute µs) per output, for `tools profile`'s plot over the run.
+    /// (sim time s, compute µs) per output, for `supervisor profile`'s plot over the run.
     compute_series: BTreeMap<&'static str, Vec<(f64, f32)>>,
 }
 
-/// The histograms' buckets, for `tools profile` (`kind,series,value_ns,count`).
+/// The histograms' buckets, for `supervisor profile` (`kind,series,value_ns,count`).
 pub const HISTOGRAM_FILE: &str = "latency_hist.csv";
 /// Compute time per output over the run (`process,sim_time_s,compute_us`).
 pub const COMPUTE_FILE: &str = "compute.csv";

@@ -40,7 +40,7 @@ pub struct LocomotionMeter {
     cycle_start: f64,
     stability: Vec<f64>,
     end_t: f64,
-    /// The run over time for `tools report`, one row per [`SERIES_PERIOD_S`].
+    /// The run over time for `supervisor report`, one row per [`SERIES_PERIOD_S`].
     series: Vec<SeriesRow>,
 }
 

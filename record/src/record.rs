@@ -12,7 +12,7 @@ use shm_types::{GroundTruth, NUM_JOINTS, roll_pitch_yaw};
 
 use crate::meters::{Locomotion, LocomotionMeter, SeriesRow};
 
-/// The trunk over time, for `tools report`.
+/// The trunk over time, for `supervisor report`.
 pub const SERIES_FILE: &str = "series.csv";
 
 /// Beyond this |roll| or |pitch| the robot has fallen, rad.

@@ -15,7 +15,7 @@ pub mod health;
 pub mod launch;
 pub mod lockstep;
 pub mod recorder;
-pub mod role;
+pub use node::role;
 pub mod run;
 pub mod start;
 pub mod swap;

@@ -1,4 +1,4 @@
-//! `tools bench-lockstep`: how much faster than real time a lockstep run goes, with the
+//! `supervisor bench-lockstep`: how much faster than real time a lockstep run goes, with the
 //! stack as processes and in one process (`--in-process`), several runs of each in one command,
 //! and whether their traces agree. Not a test (wall-clock figures of a noisy machine).
 

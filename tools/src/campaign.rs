@@ -1,4 +1,4 @@
-//! `tools campaign`: N random faults over M minutes of trot, from a seed, and what became of
+//! `supervisor campaign`: N random faults over M minutes of trot, from a seed, and what became of
 //! them — detections and their times, recoveries, falls, leaks. Not a test (it takes minutes);
 //! its figures go in the fault-injection issue's closing note.
 

@@ -1,4 +1,4 @@
-//! `tools bench-pipeline`: the latency of the stack set against what the machine can do at
+//! `supervisor bench-pipeline`: the latency of the stack set against what the machine can do at
 //! best, in one run —
 //! 1. the raw iceoryx2 hop between two bare processes, woken the way the stack's processes are
 //!    (a WaitSet on the event companion of a sample service), paced at the control rate;
@@ -227,7 +227,7 @@ fn in_process(
     Ok(hops)
 }
 
-/// `tools bench-pipeline`.
+/// `supervisor bench-pipeline`.
 pub fn run(args: &BenchArgs) -> Result<()> {
     let bin_dir = std::env::current_exe()?
         .parent()

@@ -1,4 +1,4 @@
-//! PNG line charts for `tools profile` (and the report): panels stacked vertically, each
+//! PNG line charts for `supervisor profile` (and the report): panels stacked vertically, each
 //! with its series and a legend. Text is drawn with a TTF font of the system (plotters'
 //! `ab_glyph`, no C libraries): `$SUPERVISOR_FONT`, else DejaVu Sans or Liberation Sans.
 

@@ -1,4 +1,4 @@
-//! `tools profile DIR`: the run's latency and compute profile — a table (printed, and in
+//! `supervisor profile DIR`: the run's latency and compute profile — a table (printed, and in
 //! `DIR/profile.md`) and two PNGs: `profile_latency.png`, the distribution of every hop (the
 //! fraction of samples above each latency, log–log), and `profile_compute.png`, each process's
 //! compute time over the run with its deadline budget drawn in.
@@ -262,7 +262,7 @@ fn max_per_bin(points: &[(f64, f64)], bin_s: f64) -> Vec<(f64, f64)> {
     out
 }
 
-/// `tools profile DIR`.
+/// `supervisor profile DIR`.
 pub fn main(dir: &Path) -> Result<()> {
     let profile = Profile::load(dir)?;
     print!("{}", profile.table());

@@ -1,4 +1,4 @@
-//! `tools rate-sweep`: the highest sustainable control rate. The realtime trot
+//! `supervisor rate-sweep`: the highest sustainable control rate. The realtime trot
 //! (`realtime_trot.ron`, its scenario `trot_60s.ron`) run in real time at each rate, with the
 //! control period, the per-stage budgets and the estimator's staleness threshold scaled to the
 //! rate (the same fractions of a period, the same staleness in seconds), and the solver

@@ -1,4 +1,4 @@
-//! `tools repair RUN.mcap`: the record of a run whose supervisor was killed (or whose disk
+//! `supervisor repair RUN.mcap`: the record of a run whose supervisor was killed (or whose disk
 //! filled) ends without its summary and footer, maybe inside a chunk. The messages up to the
 //! last complete chunk are read linearly and written again as a whole, indexed MCAP file
 //! beside it (`RUN.repaired.mcap`); the original is left as it is.

@@ -1,4 +1,4 @@
-//! `tools report DIR [DIR…]`: the paper's quantitative table for the runs (walking speed,
+//! `supervisor report DIR [DIR…]`: the paper's quantitative table for the runs (walking speed,
 //! CoT eq. 37, dynamic stability eq. 38, attitude, tracking errors, lateral deviation) with the
 //! paper's figures beside ours, as `report.md` and `report.json`, and PNG figures: the trunk's
 //! displacement, velocity, attitude, energy and stability over time for each run (the paper's
@@ -410,7 +410,7 @@ pub fn report(dirs: &[PathBuf], out: &Path) -> Result<Vec<PathBuf>> {
     Ok(written)
 }
 
-/// `tools report`.
+/// `supervisor report`.
 pub fn main(dirs: &[PathBuf], out: &Path) -> Result<()> {
     let written = report(dirs, out)?;
     if let Some(md) = written.first() {

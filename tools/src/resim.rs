@@ -1,4 +1,4 @@
-//! `tools resim RUN_DIR --process STAGE [--config FILE]`: one stage of a recorded lockstep run
+//! `supervisor resim RUN_DIR --process STAGE [--config FILE]`: one stage of a recorded lockstep run
 //! driven again from the run's record (`replay`): its recorded inputs, side inputs, controls
 //! and fault orders in, its outputs compared with the recorded ones. Unchanged, it says the
 //! outputs are identical bit for bit; with another config (or a changed build), where they
@@ -93,15 +93,7 @@ pub fn main(args: &ResimArgs) -> Result<()> {
             .with_context(|| format!("{}: no {name} with a config", launch_path.display()))?,
     };
     let record = Record::open(&mcap)?;
-    let setup = node::Setup {
-        robot: &launch.robot,
-        robot_path: &launch.robot_path,
-        scenario: &launch.scenario,
-        scenario_path: &launch.scenario_path,
-        mode: node::ClockMode::Lockstep,
-        instance: args.instance,
-        standby: false,
-    };
+    let setup = setup(&launch, args.instance);
     let open = |what: &str| format!("{}: the {what}", config.display());
     match args.process {
         Stage::Estimator => {
@@ -152,6 +144,19 @@ pub fn main(args: &ResimArgs) -> Result<()> {
     Ok(())
 }
 
+/// What instance `instance` of a stage of `launch`'s run is opened with (lockstep).
+fn setup(launch: &Launch, instance: u32) -> node::Setup<'_> {
+    node::Setup {
+        robot: &launch.robot,
+        robot_path: &launch.robot_path,
+        scenario: &launch.scenario,
+        scenario_path: &launch.scenario_path,
+        mode: node::ClockMode::Lockstep,
+        instance,
+        standby: false,
+    }
+}
+
 /// The sim through the record's commands: its streams against the record.
 fn resim_sim(launch: &Launch, mcap: &std::path::Path) -> Result<()> {
     let sim = launch
@@ -167,15 +172,7 @@ fn resim_sim(launch: &Launch, mcap: &std::path::Path) -> Result<()> {
             sim.program.display()
         );
     }
-    let setup = node::Setup {
-        robot: &launch.robot,
-        robot_path: &launch.robot_path,
-        scenario: &launch.scenario,
-        scenario_path: &launch.scenario_path,
-        mode: node::ClockMode::Lockstep,
-        instance: 0,
-        standby: false,
-    };
+    let setup = setup(launch, 0);
     let source = sim::hardware::SimSource::<sim::Simulation>::open(&setup)?;
     let record = Record::open(mcap)?;
     let r = replay::replay_source(&record, source)?;

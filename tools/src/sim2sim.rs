@@ -1,4 +1,4 @@
-//! `tools sim2sim`: the same launch files on each robot and each simulator, one table. A cell is
+//! `supervisor sim2sim`: the same launch files on each robot and each simulator, one table. A cell is
 //! a launch file of the project's: `configs/launch/NAME.ron` (the A1 on rapier),
 //! `go1/NAME.ron`, `mujoco/NAME.ron` and `mujoco/go1_NAME.ron`, each run as processes
 //! (`supervisor run`, lockstep). Writes OUT/sim2sim.md (and prints it) and each run's folder

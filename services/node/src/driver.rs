@@ -438,15 +438,21 @@ mod tests {
     };
 
     fn driver<const S: bool>(probe: Probe<S>, mode: ClockMode) -> Driver<Probe<S>> {
-        Driver::new(
-            probe,
-            DriverSetup {
-                me: ME,
-                standby: false,
-                mode,
-            },
-            Instant::now(),
-        )
+        driver_from(probe, mode, Instant::now())
+    }
+
+    /// A driver whose loop started at `start`.
+    fn driver_from<const S: bool>(
+        probe: Probe<S>,
+        mode: ClockMode,
+        start: Instant,
+    ) -> Driver<Probe<S>> {
+        let setup = DriverSetup {
+            me: ME,
+            standby: false,
+            mode,
+        };
+        Driver::new(probe, setup, start)
     }
 
     fn standby(mode: ClockMode) -> Driver<Probe<true>> {
@@ -731,15 +737,7 @@ mod tests {
             ..Default::default()
         };
         let start = Instant::now();
-        let mut d = Driver::new(
-            probe,
-            DriverSetup {
-                me: ME,
-                standby: false,
-                mode: ClockMode::Realtime,
-            },
-            start,
-        );
+        let mut d = driver_from(probe, ClockMode::Realtime, start);
         assert_eq!(d.wait_at_most(), Some(Duration::from_millis(3)));
         assert!(d.turn(start + Duration::from_millis(2)).sends.is_empty());
         let turn = d.turn(start + Duration::from_millis(3));
@@ -757,15 +755,7 @@ mod tests {
             ..Default::default()
         };
         let start = Instant::now();
-        let mut d = Driver::new(
-            probe,
-            DriverSetup {
-                me: ME,
-                standby: false,
-                mode: ClockMode::Realtime,
-            },
-            start,
-        );
+        let mut d = driver_from(probe, ClockMode::Realtime, start);
         d.offer_input(estimate(0));
         assert_eq!(sent(&d.turn(start + Duration::from_millis(2))), [Ok(0)]);
         assert!(d.turn(start + Duration::from_millis(4)).sends.is_empty());

@@ -4,7 +4,7 @@
 //! processes over iceoryx2, the in-process runner, a recording's replay — and only move
 //! samples. The pieces the executors share: [`Received`], [`Schedule`], [`Standby`], the
 //! [`commands::CommandPicker`] of a source, the [`faults::FaultBook`], the [`ConfigFacts`] a
-//! process tells the supervisor.
+//! process tells the supervisor, the stack's [`Role`]s.
 
 pub mod commands;
 pub mod driver;
@@ -12,6 +12,7 @@ pub mod facts;
 pub mod faults;
 pub mod mode;
 pub mod received;
+pub mod role;
 pub mod schedule;
 pub mod source;
 pub mod standby;
@@ -21,6 +22,7 @@ pub use driver::{Cycle, Driver, DriverSetup, Send, Turn};
 pub use facts::ConfigFacts;
 pub use mode::ClockMode;
 pub use received::Received;
+pub use role::Role;
 pub use schedule::{Due, Schedule};
 pub use source::{Command, Source, TickSamples};
 pub use standby::{Output, Standby};

@@ -65,6 +65,23 @@ struct Trunk {
     position: Vector3<f64>,
 }
 
+/// How a stance leg carries the trunk.
+#[derive(Clone, Copy, Debug)]
+struct Support {
+    /// The commanded trunk height above the foot centres (the plan's height less the foot
+    /// radius), m, before eq. (12)'s attitude terms.
+    height_m: f64,
+    /// The number of legs the trunk's weight is divided among (eq. 12–13, 24).
+    share: f64,
+    /// (k_Fx, k_Fy) of the virtual force adjustment, eq. (30).
+    slope_ff: [f64; 2],
+    /// The vertical damper acts on the hip's own vertical velocity, the roll rate's share ω_x y
+    /// included (the four-leg stand, whose roll only the legs' heights hold: on the trunk's
+    /// vertical velocity alone, the demo's stop rolled ±0.18 rad at 4 Hz and took 4 s to
+    /// settle).
+    roll_at_hips: bool,
+}
+
 /// The bottom controller.
 #[derive(Clone, Debug)]
 pub struct Controller {
@@ -377,7 +394,13 @@ impl Controller {
         for leg in Leg::ALL {
             let l = &legs[leg.index()];
             let t_leg = if self.machine.state.is_stance(leg) {
-                self.stance_leg(leg, l, &trunk, z_leg, 2.0, [plan.k_fx, plan.k_fy])
+                let support = Support {
+                    height_m: z_leg,
+                    share: 2.0,
+                    slope_ff: [plan.k_fx, plan.k_fy],
+                    roll_at_hips: false,
+                };
+                self.stance_leg(leg, l, &trunk, support)
             } else {
                 // Exploratory gait, eq. (27): a swing foot that touches down early stays there.
                 let i = leg.index();
@@ -442,23 +465,21 @@ impl Controller {
         (hip_v, hip_v_d)
     }
 
-    /// Stance-phase VMC of one leg with attitude control, eq. (20): returns τ = −Jᵀ F − Δτ1.
-    /// `share` is the number of legs the trunk's weight is divided among (eq. 12–13, 24);
-    /// `slope_ff` is (k_Fx, k_Fy) of eq. (30). `roll_at_hips`: the vertical damper acts on the
-    /// hip's own vertical velocity, the roll rate's share ω_x y included (the four-leg stand,
-    /// whose roll only the legs' heights hold: on the trunk's vertical velocity alone, the
-    /// demo's stop rolled ±0.18 rad at 4 Hz and took 4 s to settle).
-    #[allow(clippy::too_many_arguments)]
+    /// Stance-phase VMC of one leg with attitude control, eq. (20): returns τ = −Jᵀ F − Δτ1,
+    /// the leg carrying the trunk as `support` says.
     fn stance_force(
         &self,
         leg: Leg,
         l: &LegState,
         trunk: &Trunk,
-        z_leg: f64,
-        share: f64,
-        slope_ff: [f64; 2],
-        roll_at_hips: bool,
+        support: Support,
     ) -> Vector3<f64> {
+        let Support {
+            height_m: z_leg,
+            share,
+            slope_ff,
+            roll_at_hips,
+        } = support;
         let c = &self.cfg;
         let s = &c.stance;
         // Pitch through the hip heights, eq. (16): front hips up when the nose dips (β > 0).
@@ -528,17 +549,8 @@ impl Controller {
         [tau.x - roll_weight * d_tau1, tau.y, tau.z]
     }
 
-    #[allow(clippy::too_many_arguments)]
-    fn stance_leg(
-        &self,
-        leg: Leg,
-        l: &LegState,
-        trunk: &Trunk,
-        z_leg: f64,
-        share: f64,
-        slope_ff: [f64; 2],
-    ) -> [f64; 3] {
-        let f = self.stance_force(leg, l, trunk, z_leg, share, slope_ff, false);
+    fn stance_leg(&self, leg: Leg, l: &LegState, trunk: &Trunk, support: Support) -> [f64; 3] {
+        let f = self.stance_force(leg, l, trunk, support);
         self.stance_torques(l, trunk, f, 1.0)
     }
 
@@ -563,7 +575,13 @@ impl Controller {
         let mut tau = [0.0; NUM_JOINTS];
         for leg in Leg::ALL {
             let l = &legs[leg.index()];
-            let f = self.stance_force(leg, l, trunk, z_leg, NUM_LEGS as f64, [0.0; 2], true);
+            let support = Support {
+                height_m: z_leg,
+                share: NUM_LEGS as f64,
+                slope_ff: [0.0; 2],
+                roll_at_hips: true,
+            };
+            let f = self.stance_force(leg, l, trunk, support);
             // Four legs on the ground hold the roll through their heights; the hip-roll torque
             // of eq. (15) is for the two-leg stance of the trot (with four legs it pushes all
             // feet sideways together and drives the trunk over).
