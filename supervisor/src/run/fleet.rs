@@ -3,6 +3,7 @@
 
 use super::*;
 use crate::children::{self, ExitAction, ExitFacts};
+use crate::role::Role;
 
 /// "exit code 2", "signal 9 (SIGKILL)".
 pub(super) fn describe(status: std::process::ExitStatus) -> String {
@@ -275,10 +276,10 @@ impl Supervisor<'_> {
             return Ok(None);
         };
         let instance = self.children.list[index].instance;
-        match name {
-            "vmc" => self.health.control.active_vmc = instance,
-            "estimator" => self.health.control.active_estimator = instance,
-            _ => return Ok(None),
+        match self.children.list[index].spec.role {
+            Role::Vmc => self.health.control.active_vmc = instance,
+            Role::Estimator => self.health.control.active_estimator = instance,
+            Role::Sim | Role::Planner => return Ok(None),
         }
         self.publish_control()?;
         if let Err(e) = self.children.promote(index) {
@@ -305,11 +306,11 @@ impl Supervisor<'_> {
     /// The instance of `name` whose outputs the stack uses (a standby's or a swap candidate's
     /// are not).
     pub(super) fn active_instance(&self, name: &str) -> u32 {
-        match name {
-            "planner" => self.health.control.active_planner,
-            "vmc" => self.health.control.active_vmc,
-            "estimator" => self.health.control.active_estimator,
-            _ => 0,
+        match Role::from_name(name) {
+            Some(Role::Planner) => self.health.control.active_planner,
+            Some(Role::Vmc) => self.health.control.active_vmc,
+            Some(Role::Estimator) => self.health.control.active_estimator,
+            Some(Role::Sim) | None => 0,
         }
     }
 

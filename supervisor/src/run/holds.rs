@@ -12,6 +12,7 @@ use crate::events::Event;
 use crate::launch::Fault;
 use crate::launch::SwapTarget;
 use crate::lockstep::Expected;
+use crate::role::Role;
 use results::SwapOutcome;
 
 pub use crate::health::PolicyView;
@@ -164,7 +165,7 @@ impl Supervisor<'_> {
                 .map(|c| c.heartbeat.done_tick.or(c.started_tick.checked_sub(1)))
                 .min()
         };
-        [progress("estimator"), progress("vmc")]
+        [progress(Role::Estimator.name()), progress(Role::Vmc.name())]
     }
 
     /// A hold for every change of a deadline policy or of the watchdog, a window after the

@@ -2,6 +2,7 @@
 //! entered in the fault book.
 
 use super::*;
+use crate::role::Role;
 
 /// The fault injector's state.
 #[derive(Default)]
@@ -208,8 +209,8 @@ impl Supervisor<'_> {
     /// is not `process`, which every consumer must refuse.
     pub(super) fn rogue(&mut self, process: &str, samples: u32) -> Result<()> {
         let names = self.domain.names();
-        match process {
-            "estimator" => {
+        match Role::from_name(process) {
+            Some(Role::Estimator) => {
                 let service = names.estimate();
                 let out = self.rogue_port::<StateEstimate>(&service, Qos::CONTROL)?;
                 let mut e = self.seen.last_estimate.unwrap_or_default();
@@ -220,7 +221,7 @@ impl Supervisor<'_> {
                 }
                 self.keep_rogue(service, out);
             }
-            "planner" => {
+            Some(Role::Planner) => {
                 let service = names.plan();
                 let out = self.rogue_port::<PlanSample>(&service, Qos::CONTROL)?;
                 let mut p = self.seen.last_plan.unwrap_or_default();
@@ -230,7 +231,7 @@ impl Supervisor<'_> {
                 }
                 self.keep_rogue(service, out);
             }
-            "vmc" => {
+            Some(Role::Vmc) => {
                 let service = names.command();
                 let out = self.rogue_port::<JointCommand>(&service, Qos::CONTROL)?;
                 let mut c = JointCommand::default();
@@ -240,7 +241,7 @@ impl Supervisor<'_> {
                 }
                 self.keep_rogue(service, out);
             }
-            _ => {
+            Some(Role::Sim) | None => {
                 let service = names.sensors();
                 let out = self.rogue_port::<shm_types::SensorSample>(&service, Qos::SENSORS)?;
                 let mut s = shm_types::SensorSample::default();
