@@ -346,6 +346,10 @@ pub struct LaunchFile {
     /// Wall-clock limit of the whole run, s; default 60 s plus 20 × the scenario's duration.
     #[serde(default)]
     pub wall_timeout_s: Option<f64>,
+    /// Lockstep at most this many times real time (a run meant for driving or watching: 1);
+    /// none: as fast as the stack goes. `supervisor run --pace` overrides it.
+    #[serde(default)]
+    pub pace: Option<f64>,
     /// Sim time a swapped-in process publishes valid outputs before the switch, s.
     #[serde(default = "default_swap_warmup")]
     pub swap_warmup_s: f64,
@@ -403,6 +407,9 @@ impl Validate for LaunchFile {
         up_to("ready_timeout_s", self.ready_timeout_s, MAX_READY_TIMEOUT_S)?;
         if let Some(t) = self.wall_timeout_s {
             up_to("wall_timeout_s", t, MAX_WALL_TIMEOUT_S)?;
+        }
+        if let Some(x) = self.pace {
+            within("pace", x, 1e-3, crate::MAX_PACE)?;
         }
         self.visualization.check()?;
         if self.record.every_ticks == 0 {

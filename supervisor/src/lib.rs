@@ -39,6 +39,11 @@ pub struct RunArgs {
     /// Folder of the process binaries (default: the supervisor's own).
     #[arg(long)]
     pub bin_dir: Option<PathBuf>,
+    /// Lockstep at most X × real time (`--pace 1`: real time; `max`: as fast as the stack
+    /// goes), with the same trace. Default: the launch file's `pace`, else 1 with `--foxglove`
+    /// (a viewer watches at real time), else as fast as it goes. Lockstep only.
+    #[arg(long, value_name = "X|max", value_parser = parse_pace)]
+    pub pace: Option<Pace>,
     /// Runs the stack's libraries in one process, in lockstep (the same run folder, the same
     /// truth.csv as the processes', several times faster): for sweeps and long studies. Faults,
     /// swaps and standbys need the processes.
@@ -58,4 +63,60 @@ pub struct RunArgs {
     /// file and the field). Nothing is started, no file is written.
     #[arg(long, conflicts_with_all = ["in_process", "foxglove"])]
     pub check: bool,
+}
+
+/// `--pace`: how fast a lockstep run may go.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Pace {
+    /// As fast as the stack goes.
+    Max,
+    /// At most this many times real time.
+    Times(f64),
+}
+
+/// The most `--pace` asks for, × real time.
+pub const MAX_PACE: f64 = 1000.0;
+
+fn parse_pace(text: &str) -> Result<Pace, String> {
+    if text == "max" {
+        return Ok(Pace::Max);
+    }
+    let x: f64 = text
+        .parse()
+        .map_err(|_| format!("`{text}`: a number of times real time, or `max`"))?;
+    config_io::check::within("pace", x, 1e-3, MAX_PACE)
+        .map(|()| Pace::Times(x))
+        .map_err(|i| i.reason)
+}
+
+impl Pace {
+    /// How fast a lockstep run goes, × real time (`None`: as fast as it can): `--pace`, else
+    /// the launch file's `pace`, else real time with a live viewer, else unpaced.
+    pub fn resolve(arg: Option<Pace>, launch: Option<f64>, live_viewer: bool) -> Option<f64> {
+        match arg {
+            Some(Pace::Max) => None,
+            Some(Pace::Times(x)) => Some(x),
+            None => launch.or(live_viewer.then_some(1.0)),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_pace_is_the_flag_else_the_launch_files_else_real_time_for_a_viewer() {
+        assert_eq!(
+            Pace::resolve(Some(Pace::Times(2.0)), Some(1.0), true),
+            Some(2.0)
+        );
+        assert_eq!(Pace::resolve(Some(Pace::Max), Some(1.0), true), None);
+        assert_eq!(Pace::resolve(None, Some(0.5), true), Some(0.5));
+        assert_eq!(Pace::resolve(None, None, true), Some(1.0));
+        assert_eq!(Pace::resolve(None, None, false), None);
+        assert_eq!(parse_pace("max"), Ok(Pace::Max));
+        assert_eq!(parse_pace("1"), Ok(Pace::Times(1.0)));
+        assert!(parse_pace("0").is_err() && parse_pace("fast").is_err());
+    }
 }

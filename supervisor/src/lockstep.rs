@@ -19,6 +19,7 @@
 //!   the sample is read.
 
 use std::collections::BTreeSet;
+use std::time::Instant;
 
 /// The newest ticks one drain had seen.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
@@ -61,6 +62,37 @@ pub struct Expected {
     pub candidate_period: Option<u64>,
 }
 
+/// Lockstep at most so many ticks per second of wall time (`--pace`): the clock is released
+/// no faster than that, counted from the last release the pace did not limit (so a hold, or a
+/// stack slower than the pace, is never caught up in a burst). The trace does not change:
+/// only when ticks are released does.
+#[derive(Clone, Copy, Debug)]
+pub struct Pace {
+    ticks_per_s: f64,
+    /// When the pace was last re-based, and the tick released then.
+    base: Option<(Instant, u64)>,
+}
+
+impl Pace {
+    /// `times_real_time` × real time on a clock of `dt_s` per tick.
+    pub fn new(times_real_time: f64, dt_s: f64) -> Self {
+        Self {
+            ticks_per_s: times_real_time / dt_s,
+            base: None,
+        }
+    }
+
+    /// The last tick the pace lets out at `now`.
+    fn cap(&self, now: Instant) -> u64 {
+        match self.base {
+            None => 0,
+            Some((t, k)) => {
+                k + (now.saturating_duration_since(t).as_secs_f64() * self.ticks_per_s) as u64
+            }
+        }
+    }
+}
+
 /// The gate of one lockstep run.
 #[derive(Debug)]
 pub struct Gate {
@@ -79,6 +111,7 @@ pub struct Gate {
     released: Option<u64>,
     /// The last drain's [`Marks::standbys`].
     standbys: Standbys,
+    pace: Option<Pace>,
 }
 
 impl Gate {
@@ -94,7 +127,14 @@ impl Gate {
             holds: BTreeSet::new(),
             released: None,
             standbys: [None; 2],
+            pace: None,
         }
+    }
+
+    /// Released no faster than `pace`.
+    pub fn paced(mut self, pace: Option<Pace>) -> Self {
+        self.pace = pace;
+        self
     }
 
     pub fn window(&self) -> u64 {
@@ -179,8 +219,9 @@ impl Gate {
         self.released
     }
 
-    /// The last tick the sim may publish now; `Some` when it differs from the last one given.
-    pub fn release(&mut self) -> Option<u64> {
+    /// The last tick the sim may publish at `now`; `Some` when it differs from the last one
+    /// given.
+    pub fn release(&mut self, now: Instant) -> Option<u64> {
         let window = if self.paced {
             self.window
         } else {
@@ -203,7 +244,19 @@ impl Gate {
         if self.next_hold() == Some(0) && self.released.is_none() {
             return None;
         }
+        // The pace: no further than the wall clock lets; where something else limits the
+        // release, the pace starts again from it.
+        let (through, rebase) = match &self.pace {
+            Some(p) => {
+                let cap = p.cap(now);
+                (through.min(cap), through < cap || p.base.is_none())
+            }
+            None => (through, false),
+        };
         let through = self.released.map_or(through, |r| r.max(through));
+        if rebase && let Some(p) = &mut self.pace {
+            p.base = Some((now, through));
+        }
         (self.released != Some(through)).then(|| {
             self.released = Some(through);
             through
@@ -234,6 +287,40 @@ mod tests {
     }
 
     #[test]
+    fn a_paced_gate_releases_no_faster_than_the_wall_clock() {
+        use std::time::Duration;
+        // 1 × real time at 1 kHz: a tick a millisecond.
+        let mut g = Gate::new(128, 8).paced(Some(Pace::new(1.0, 0.001)));
+        let t0 = Instant::now();
+        g.on_drain(marks(0, 0, 0), ALL);
+        assert_eq!(g.release(t0), Some(0), "the clock starts at tick 0");
+        assert_eq!(g.release(t0 + Duration::from_micros(500)), None);
+        assert_eq!(g.release(t0 + Duration::from_millis(10)), Some(10));
+        // The stack keeps up: the wall clock is the limit.
+        g.on_drain(marks(100, 100, 100), ALL);
+        g.on_drain(marks(100, 100, 100), ALL);
+        assert_eq!(g.release(t0 + Duration::from_millis(50)), Some(50));
+    }
+
+    #[test]
+    fn a_paced_gate_held_for_a_while_does_not_catch_up_in_a_burst() {
+        use std::time::Duration;
+        let mut g = Gate::new(128, 8).paced(Some(Pace::new(1.0, 0.001)));
+        let t0 = Instant::now();
+        g.on_drain(marks(0, 0, 0), ALL);
+        assert_eq!(g.release(t0), Some(0));
+        // A hold before tick 5 (a swap waiting for its candidate) for a second.
+        g.hold_before(5);
+        assert_eq!(g.release(t0 + Duration::from_millis(5)), Some(4));
+        assert_eq!(g.release(t0 + Duration::from_millis(1000)), None);
+        g.lift(5);
+        g.on_drain(marks(4, 4, 4), ALL);
+        g.on_drain(marks(4, 4, 4), ALL);
+        // Lifted at 1 s: 2 ms later, 2 ticks more, not the 1 000 the hold lasted.
+        assert_eq!(g.release(t0 + Duration::from_millis(1002)), Some(6));
+    }
+
+    #[test]
     fn a_standby_that_lags_holds_the_sim_within_its_buffer() {
         let mut g = Gate::new(128, 8);
         // A standby that has done nothing yet (started with the stack): the first ticks only.
@@ -242,7 +329,7 @@ mod tests {
             ..marks(0, 0, 0)
         };
         g.on_drain(fresh, ALL);
-        assert_eq!(g.release(), Some(7));
+        assert_eq!(g.release(Instant::now()), Some(7));
         // The active chain is at 60, the standby VMC at 40, the standby estimator at 55.
         let lagging = Marks {
             standbys: [Some(Some(55)), Some(Some(40))],
@@ -250,10 +337,10 @@ mod tests {
         };
         g.on_drain(lagging, ALL);
         g.on_drain(lagging, ALL);
-        assert_eq!(g.release(), Some(48));
+        assert_eq!(g.release(Instant::now()), Some(48));
         // Without standbys up, the window of what the supervisor has taken in.
         g.on_drain(marks(60, 60, 60), ALL);
-        assert_eq!(g.release(), Some(188));
+        assert_eq!(g.release(Instant::now()), Some(188));
     }
 
     #[test]
@@ -271,7 +358,7 @@ mod tests {
         g.on_drain(marks(70, 70, 70), warming);
         g.on_drain(marks(75, 75, 75), warming);
         assert_eq!(g.complete_through(), Some(60));
-        assert_eq!(g.release(), Some(68));
+        assert_eq!(g.release(Instant::now()), Some(68));
         // It planned at 60: it has done the ticks up to 69, however far the others are.
         let planned = Marks {
             candidate_plan: Some(60),
@@ -280,29 +367,29 @@ mod tests {
         g.on_drain(planned, warming);
         g.on_drain(marks(78, 78, 78), warming);
         assert_eq!(g.complete_through(), Some(69));
-        assert_eq!(g.release(), Some(77));
+        assert_eq!(g.release(Instant::now()), Some(77));
     }
 
     #[test]
     fn the_sim_runs_at_most_a_window_ahead_of_what_was_taken_in() {
         let mut g = Gate::new(100, 8);
-        assert_eq!(g.release(), Some(99));
+        assert_eq!(g.release(Instant::now()), Some(99));
         // A drain saw commands up to 40: not yet complete (its samples may still be pending).
         g.on_drain(marks(41, 40, 40), ALL);
-        assert_eq!(g.release(), None);
+        assert_eq!(g.release(Instant::now()), None);
         // The next drain has taken in everything published before command 40.
         g.on_drain(marks(80, 80, 79), ALL);
         assert_eq!(g.complete_through(), Some(40));
-        assert_eq!(g.release(), Some(140));
+        assert_eq!(g.release(Instant::now()), Some(140));
         // A stalled supervisor (no drains) releases nothing more: the sim waits.
-        assert_eq!(g.release(), None);
+        assert_eq!(g.release(Instant::now()), None);
     }
 
     #[test]
     fn a_hold_stops_the_sim_before_its_tick_until_every_stage_has_done_the_tick_before() {
         let mut g = Gate::new(100, 8);
         g.hold_before(50);
-        assert_eq!(g.release(), Some(49));
+        assert_eq!(g.release(Instant::now()), Some(49));
         assert_eq!(g.reached(), None);
         g.on_drain(marks(49, 49, 48), ALL);
         g.on_drain(marks(49, 49, 49), ALL);
@@ -314,17 +401,17 @@ mod tests {
         g.on_drain(marks(49, 49, 49), ALL);
         assert_eq!(g.reached(), Some(50));
         g.lift(50);
-        assert_eq!(g.release(), Some(149));
+        assert_eq!(g.release(Instant::now()), Some(149));
     }
 
     #[test]
     fn what_was_released_is_never_taken_back() {
         let mut g = Gate::new(100, 8);
-        assert_eq!(g.release(), Some(99));
+        assert_eq!(g.release(Instant::now()), Some(99));
         // A hold asked for inside the released window (a ctl request) lands after it.
         g.hold_before(g.first_unreleased());
         assert_eq!(g.next_hold(), Some(100));
-        assert_eq!(g.release(), None);
+        assert_eq!(g.release(Instant::now()), None);
     }
 
     #[test]
@@ -332,9 +419,9 @@ mod tests {
         let mut g = Gate::new(10, 8);
         g.hold_before(0);
         assert_eq!(g.reached(), Some(0));
-        assert_eq!(g.release(), None);
+        assert_eq!(g.release(Instant::now()), None);
         g.lift(0);
-        assert_eq!(g.release(), Some(9));
+        assert_eq!(g.release(Instant::now()), Some(9));
     }
 
     #[test]
@@ -354,7 +441,7 @@ mod tests {
             "the estimator is behind the sim"
         );
         // Unpaced, the sim runs only a few ticks beyond it (its buffer holds 16).
-        assert_eq!(g.release(), Some(33));
+        assert_eq!(g.release(Instant::now()), Some(33));
         let mut m = marks(40, 40, 12);
         m.plan = Some(30);
         g.on_drain(m, no_vmc);

@@ -76,6 +76,13 @@ pub fn main(args: RunArgs, record: OpenRecorder) -> ExitCode {
         Ok(l) => l,
         Err(code) => return code,
     };
+    let mode = args.mode.unwrap_or(launch.file.mode.into());
+    if mode == ClockMode::Realtime && args.pace.is_some() {
+        eprintln!(
+            "supervisor: refused: --pace: a realtime run goes at real time; pacing is lockstep's"
+        );
+        return ExitCode::from(2);
+    }
     if args.check {
         println!("{}: accepted", args.launch.display());
         return ExitCode::SUCCESS;

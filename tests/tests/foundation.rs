@@ -115,7 +115,11 @@ fn started(launch: &str, label: &str) -> (std::process::Child, String, std::path
 fn a_killed_supervisors_children_stopped_or_not_end_and_nothing_is_left() {
     use std::time::{Duration, Instant};
     // Killed a few seconds into the trot: the record has chunks to keep.
-    let mut run = Background::start("configs/launch/trot_ctl.ron", "stopkill");
+    let mut run = Background::start_with(
+        "configs/launch/trot_ctl.ron",
+        "stopkill",
+        &["--pace", "max"],
+    );
     run.wait_for_sim_time(5.0);
     let (domain, out) = (run.domain.clone(), run.out.clone());
     // A stopped child acts on no signal but SIGKILL and SIGCONT: PDEATHSIG's SIGTERM waits.

@@ -165,6 +165,47 @@ fn every_stage_of_a_recorded_trot_replays_bit_for_bit_and_another_config_is_meas
 }
 
 #[test]
+fn a_run_paced_at_real_time_takes_the_scenarios_time_and_leaves_its_trace_unchanged() {
+    let launch = "configs/launch/stand.ron";
+    let (paced, unpaced) = std::thread::scope(|s| {
+        let p = s.spawn(|| run_launch(launch, "paced", &["--pace", "1"]));
+        let u = run_launch(launch, "unpaced", &[]);
+        (p.join().expect("the paced run"), u)
+    });
+    for run in [&paced, &unpaced] {
+        assert!(run.output.status.success(), "{}", run.stderr());
+    }
+    assert!(
+        paced.truth() == unpaced.truth(),
+        "the paced truth.csv differs from the unpaced one"
+    );
+    // A lower bound only: pacing holds the clock back, however loaded the machine.
+    let s = paced.summary();
+    assert!(
+        s.wall_time_s >= 0.9 * s.sim_time_s,
+        "paced at 1: {} s of sim time in {} s",
+        s.sim_time_s,
+        s.wall_time_s
+    );
+    assert!(
+        paced.stderr().contains("paced at 1× real time"),
+        "{}",
+        paced.stderr()
+    );
+    let refused = run_launch(launch, "pace-rt", &["--pace", "1", "--mode", "realtime"]);
+    assert_eq!(
+        refused.output.status.code(),
+        Some(2),
+        "{}",
+        refused.stderr()
+    );
+    assert!(refused.stderr().contains("--pace"), "{}", refused.stderr());
+    for run in [&paced, &unpaced, &refused] {
+        assert_clean(run);
+    }
+}
+
+#[test]
 fn what_needs_processes_is_refused_in_process_naming_the_field() {
     let run = run_launch(
         "configs/launch/lockstep_stalls.ron",

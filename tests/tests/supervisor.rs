@@ -76,7 +76,11 @@ fn a_hot_swap_changes_the_velocity_and_no_tick_lacks_a_plan() {
 
 #[test]
 fn a_swap_to_a_planner_that_never_becomes_ready_is_rolled_back() {
-    let mut bg = Background::start("configs/launch/trot_ctl.ron", "rollback");
+    let mut bg = Background::start_with(
+        "configs/launch/trot_ctl.ron",
+        "rollback",
+        &["--pace", "max"],
+    );
     bg.wait_for_sim_time(4.0);
     let (ok, text) = bg.ctl(&[
         "swap",

@@ -83,7 +83,7 @@ fn swapped_in_by_its_launch_file(c: &Candidate, label: &str) {
 /// config then swaps in and the trot follows it.
 fn refused_by_its_own_check_then_swapped_by_ctl(c: &Candidate, label: &str) {
     let bad = temp_file(&format!("{label}_bad.ron"), c.bad_config);
-    let mut bg = Background::start("configs/launch/trot_ctl.ron", label);
+    let mut bg = Background::start_with("configs/launch/trot_ctl.ron", label, &["--pace", "max"]);
     bg.wait_for_sim_time(3.0);
     let swap = |config: &str| {
         bg.ctl(&[

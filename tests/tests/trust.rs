@@ -28,7 +28,8 @@ fn another_user_can_neither_read_nor_alter_any_file_of_a_run() {
         eprintln!("skipped: needs root to act as the user nobody");
         return;
     }
-    let mut run = Background::start("configs/launch/trot_ctl.ron", "nobody");
+    let mut run =
+        Background::start_with("configs/launch/trot_ctl.ron", "nobody", &["--pace", "max"]);
     run.wait_for_sim_time(1.0);
     // The run's shared memory, iceoryx2's sockets and service files, and its folder.
     let mut files = leftover_files(&run.domain);
@@ -127,7 +128,8 @@ fn run_on_domain(launch: &str, domain: &str, out: &std::path::Path) -> (Option<i
 
 #[test]
 fn a_second_supervisor_on_a_busy_domain_is_refused_and_touches_nothing() {
-    let mut first = Background::start("configs/launch/trot_ctl.ron", "busy");
+    let mut first =
+        Background::start_with("configs/launch/trot_ctl.ron", "busy", &["--pace", "max"]);
     first.wait_for_sim_time(1.0);
     let before = leftover_files(&first.domain);
     let out = std::env::temp_dir().join(unique("busy-second"));

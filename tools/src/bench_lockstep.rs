@@ -20,6 +20,7 @@ fn run_once(args: &BenchLockstepArgs, in_process: bool, out: PathBuf) -> Result<
         in_process,
         foxglove: None,
         foxglove_wait: false,
+        pace: None,
         check: false,
     });
     let summary = results::Summary::read(&out)

@@ -218,6 +218,7 @@ fn run_once(args: &CampaignArgs, launch: &Path, out: &Path, domain: &str) -> Res
         in_process: false,
         foxglove: None,
         foxglove_wait: false,
+        pace: None,
         check: false,
     };
     let code = crate::run(run_args);

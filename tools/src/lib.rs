@@ -239,6 +239,7 @@ fn run_processes(
         in_process: false,
         foxglove: None,
         foxglove_wait: false,
+        pace: None,
         check: false,
     })
 }

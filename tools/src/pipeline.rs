@@ -255,6 +255,7 @@ pub fn run(args: &BenchArgs) -> Result<()> {
         in_process: false,
         foxglove: None,
         foxglove_wait: false,
+        pace: None,
         check: false,
     });
     let text = std::fs::read_to_string(out.join("summary.json"))

@@ -2,6 +2,8 @@
 //! does (a scheduled fault, a restart, a swap's switch, a change of the system mode) lands at a
 //! hold ([`crate::lockstep::Gate`]), so it lands at the same tick whatever the machine's speed.
 
+use std::time::Instant;
+
 use anyhow::Result;
 use shm_types::ProducerKind;
 
@@ -142,7 +144,11 @@ impl Supervisor<'_> {
                 // Another hold at the same tick is acted at in the next loop.
             }
         }
-        let release = self.lockstep.gate.as_mut().and_then(|g| g.release());
+        let release = self
+            .lockstep
+            .gate
+            .as_mut()
+            .and_then(|g| g.release(Instant::now()));
         if let (Some(through), Some(out)) = (release, self.ports.lockstep.as_ref()) {
             let mut r = shm_types::LockstepRelease {
                 through_tick: through,

@@ -91,6 +91,12 @@ pub(super) fn execute(args: &RunArgs, launch: &Launch, record: OpenRecorder) -> 
             .map_err(|e| tracing::warn!("supervisor: CPU latency of {us} µs not held: {e}"))
             .ok()
     });
+    let pace = match mode {
+        ClockMode::Lockstep => {
+            crate::Pace::resolve(args.pace, launch.file.pace, args.foxglove.is_some())
+        }
+        ClockMode::Realtime => None,
+    };
     let started = Instant::now();
     let mut recorder = record(&out_dir, launch, true, args.foxglove)?;
     let mut log = EventLog::create(&out_dir, started)?;
@@ -104,8 +110,9 @@ pub(super) fn execute(args: &RunArgs, launch: &Launch, record: OpenRecorder) -> 
             recorder.wait_for_viewer();
         }
     }
+    let paced = pace.map_or(String::new(), |x| format!(", paced at {x}× real time"));
     tracing::info!(
-        "supervisor: run `{}` in domain {domain_name}, {}; output in {}",
+        "supervisor: run `{}` in domain {domain_name}, {}{paced}; output in {}",
         launch.file.name,
         mode.as_str(),
         out_dir.display()
@@ -169,6 +176,12 @@ pub(super) fn execute(args: &RunArgs, launch: &Launch, record: OpenRecorder) -> 
             recorder.as_mut(),
             &mut log,
         );
+        let dt_s = launch.scenario.sim.dt_s;
+        sup.lockstep.gate = sup
+            .lockstep
+            .gate
+            .take()
+            .map(|g| g.paced(pace.map(|x| crate::lockstep::Pace::new(x, dt_s))));
         let outcome = sup.run();
         sup.abandon_checks();
         sup.stopping = true;
