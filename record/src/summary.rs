@@ -246,6 +246,9 @@ fn write_summary(
         out_dir,
         outcome: summary.outcome,
         reason: summary.reason,
+        fell_at_s: summary
+            .fell
+            .then_some(summary.fell_at_s.unwrap_or(summary.sim_time_s)),
         text,
     })
 }

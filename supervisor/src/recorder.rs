@@ -82,6 +82,8 @@ pub struct SummaryOut {
     pub out_dir: PathBuf,
     pub outcome: Outcome,
     pub reason: String,
+    /// The robot fell, and when (sim time, s).
+    pub fell_at_s: Option<f64>,
     /// The run in a few lines for the terminal.
     pub text: String,
 }

@@ -81,7 +81,7 @@ pub fn main(args: RunArgs, record: OpenRecorder) -> ExitCode {
         eprintln!(
             "supervisor: refused: --pace: a realtime run goes at real time; pacing is lockstep's"
         );
-        return ExitCode::from(2);
+        return ExitCode::from(EXIT_REFUSED);
     }
     if args.check {
         println!("{}: accepted", args.launch.display());
@@ -98,12 +98,12 @@ pub fn load_launch(args: &RunArgs) -> std::result::Result<Launch, ExitCode> {
         match Domain::new(d) {
             Err(e) => {
                 eprintln!("supervisor: refused: --domain: {e:#}");
-                return Err(ExitCode::from(2));
+                return Err(ExitCode::from(EXIT_REFUSED));
             }
             Ok(domain) if !args.check => {
                 if let Err(e) = domain.ensure_free() {
                     eprintln!("supervisor: refused: --domain: {e:#}");
-                    return Err(ExitCode::from(2));
+                    return Err(ExitCode::from(EXIT_REFUSED));
                 }
             }
             Ok(_) => {}
@@ -111,34 +111,50 @@ pub fn load_launch(args: &RunArgs) -> std::result::Result<Launch, ExitCode> {
     }
     let Some(bin_dir) = args.bin_dir.clone().or_else(own_dir) else {
         eprintln!("supervisor: cannot find the folder of the process binaries; pass --bin-dir");
-        return Err(ExitCode::from(2));
+        return Err(ExitCode::from(EXIT_REFUSED));
     };
     Launch::load(&args.launch, &bin_dir).map_err(|e| {
         eprintln!("supervisor: refused: {e:#}");
-        ExitCode::from(2)
+        ExitCode::from(EXIT_REFUSED)
     })
 }
 
-/// A run's result as `supervisor run`'s exit code, with the summary's path on stdout.
+/// `supervisor run`'s exit codes: the scenario ran to its end with the robot up.
+pub const EXIT_UPRIGHT: u8 = 0;
+/// The run failed (a process could not be kept up, the wall-clock limit, …).
+pub const EXIT_FAILED: u8 = 1;
+/// Refused before anything started (bad input: the error names the file and the field).
+pub const EXIT_REFUSED: u8 = 2;
+/// The scenario ran to its end but the robot fell.
+pub const EXIT_FELL: u8 = 3;
+/// Stopped before its end: `supervisor ctl stop` or a signal (Ctrl-C).
+pub const EXIT_STOPPED: u8 = 4;
+
+/// A run's verdict as `supervisor run`'s exit code ([`EXIT_UPRIGHT`] and the others), with the
+/// run's lines on stdout (its summary.json's path last).
 pub fn exit_with(result: Result<SummaryOut>) -> ExitCode {
     match result {
         Ok(summary) => {
             // The run in a few lines, its summary.json's path last (scripts take the last line).
             print!("{}", summary.text);
-            if summary.outcome == Outcome::Completed {
-                ExitCode::SUCCESS
-            } else {
-                eprintln!(
-                    "supervisor: run {}: {}",
-                    summary.outcome.as_str(),
-                    summary.reason
-                );
-                ExitCode::from(1)
+            match (summary.outcome, summary.fell_at_s) {
+                (Outcome::Completed, None) => ExitCode::from(EXIT_UPRIGHT),
+                (Outcome::Completed, Some(t)) => {
+                    eprintln!("supervisor: run completed, but the robot fell at {t:.2} s");
+                    ExitCode::from(EXIT_FELL)
+                }
+                (outcome, _) => {
+                    eprintln!("supervisor: run {}: {}", outcome.as_str(), summary.reason);
+                    ExitCode::from(match outcome {
+                        Outcome::Stopped | Outcome::Interrupted => EXIT_STOPPED,
+                        _ => EXIT_FAILED,
+                    })
+                }
             }
         }
         Err(e) => {
             eprintln!("supervisor: {e:#}");
-            ExitCode::from(1)
+            ExitCode::from(EXIT_FAILED)
         }
     }
 }
