@@ -6,7 +6,7 @@
   events, checking every sample as the Rust side does.
 - `quadvmc.status`: the heartbeat (`ProcessStatus`) every process publishes.
 - `quadvmc.cli`: the command line every process takes, and `--check-config`.
-- `quadvmc.task`: the loop of a processing node (a planner), as `runtime::Task` in Rust.
+- `quadvmc.task`: the loop of a processing node (a planner), as `node::Task` and its `Driver` in Rust.
 
 The contract itself is `docs/contract.md`.
 """

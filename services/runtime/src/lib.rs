@@ -1,6 +1,8 @@
-//! What every process of the stack shares: the per-run [`Domain`] (iceoryx2 configuration and
-//! service names), typed [`Outbox`]/[`Inbox`] ports built from the contract, a [`StatusReporter`]
-//! heartbeat, the common command line ([`ProcessArgs`]) and [`realtime`] set-up.
+//! The process executor: a `node::Task` ([`task::run`]) or `node::Source` ([`source::run`]) as
+//! a process of the stack over iceoryx2 — the per-run [`Domain`] (iceoryx2 configuration and
+//! service names), typed [`Outbox`]/[`Inbox`] ports built from the contract, a
+//! [`StatusReporter`] heartbeat, the common command line ([`ProcessArgs`]) and [`realtime`]
+//! set-up. Every decision of the loop is the `node::Driver`'s; this crate moves samples.
 //!
 //! Processes wait on an iceoryx2 `WaitSet` attached to their inboxes' listeners: no busy loops.
 //! iceoryx2's signal handling turns SIGINT/SIGTERM into a `TerminationRequest` of the WaitSet,
