@@ -56,12 +56,14 @@ fn timeout_s(text: &str) -> Result<f64, String> {
 
 #[derive(clap::Args, Debug)]
 pub struct CtlArgs {
-    /// Domain of the run (default: the only run going on).
-    #[arg(long)]
+    /// Domain of the run (`supervisor run` prints it). `status` may leave it out when one run
+    /// is going on; a command that changes a run (stop, swap, inject) never: it is never aimed
+    /// at a run picked by default. Accepted anywhere on the line.
+    #[arg(long, global = true)]
     pub domain: Option<String>,
     /// Seconds to wait for the answer (a swap answers when it has completed or rolled back),
     /// at most an hour.
-    #[arg(long, default_value_t = 60.0, value_parser = timeout_s)]
+    #[arg(long, global = true, default_value_t = 60.0, value_parser = timeout_s)]
     pub timeout_s: f64,
     #[command(subcommand)]
     pub command: CtlCommand,
@@ -149,8 +151,23 @@ fn urdf_main(robot: &std::path::Path, out: Option<&std::path::Path>) -> ExitCode
 /// `supervisor ctl`: exit code 0 when the supervisor did it, 1 when it refused or failed, 2 when
 /// it could not be reached.
 fn ctl_main(args: CtlArgs) -> ExitCode {
+    let changes_the_run = !matches!(args.command, CtlCommand::Status);
     let domain = match args.domain.clone() {
         Some(d) => d,
+        // Another terminal's or another user's run could be the one going on: a command that
+        // changes a run must name it.
+        None if changes_the_run => {
+            let live = runtime::domain::live_domains();
+            eprintln!(
+                "supervisor ctl: a command that changes a run needs --domain (`supervisor run` prints it); runs going on: {}",
+                if live.is_empty() {
+                    "none".to_owned()
+                } else {
+                    live.join(", ")
+                }
+            );
+            return ExitCode::from(2);
+        }
         None => match runtime::domain::live_domains().as_slice() {
             [one] => one.clone(),
             [] => {
@@ -200,7 +217,25 @@ fn ctl_main(args: CtlArgs) -> ExitCode {
                     return ExitCode::from(2);
                 }
             };
-            let program = match command.as_deref().map(absolute).transpose() {
+            // A bare name is looked up as a launch file's `command:` is: beside the
+            // supervisor, then on PATH; a path is the working directory's.
+            let resolved = command.as_deref().map(|c| {
+                if c.to_str().is_some_and(|c| !c.contains('/')) {
+                    let beside = crate::run::own_dir().map(|d| d.join(c));
+                    let on_path = std::env::var_os("PATH").and_then(|path| {
+                        std::env::split_paths(&path)
+                            .map(|d| d.join(c))
+                            .find(|p| p.is_file())
+                    });
+                    beside
+                        .filter(|p| p.is_file())
+                        .or(on_path)
+                        .unwrap_or(c.to_owned())
+                } else {
+                    c.to_owned()
+                }
+            });
+            let program = match resolved.as_deref().map(absolute).transpose() {
                 Ok(p) => p,
                 Err(e) => {
                     eprintln!("supervisor ctl: the command {e}");

@@ -354,3 +354,67 @@ fn a_run_whose_robot_falls_exits_with_the_fall_code() {
     );
     assert_clean(&run);
 }
+
+#[test]
+fn ctl_never_changes_a_run_it_was_not_pointed_at_and_names_the_run_it_answers_from() {
+    let mut bg =
+        Background::start_with("configs/launch/trot_ctl.ron", "ctlaim", &["--pace", "max"]);
+    bg.wait_for_sim_time(2.0);
+    let ctl = |args: &[&str]| {
+        let o = std::process::Command::new(supervisor())
+            .current_dir(root())
+            .arg("ctl")
+            .args(args)
+            .output()
+            .expect("supervisor ctl runs");
+        (
+            o.status.code(),
+            String::from_utf8_lossy(&o.stdout).into_owned(),
+            String::from_utf8_lossy(&o.stderr).into_owned(),
+        )
+    };
+    // A command that changes a run, without --domain: refused, whatever runs are going on.
+    for change in [&["stop"][..], &["inject", "planner", "Drop(ticks: 5)"]] {
+        let (code, _, err) = ctl(change);
+        assert_eq!(code, Some(2), "{change:?}: {err}");
+        assert!(err.contains("needs --domain"), "{err}");
+    }
+    // --domain anywhere on the line; the answer names its run.
+    let (code, out, err) = ctl(&["status", "--domain", &bg.domain, "--timeout-s", "5"]);
+    assert_eq!(code, Some(0), "{err}");
+    let status: Value = serde_json::from_str(&out).expect("status is JSON");
+    assert_eq!(status["domain"], bg.domain.as_str(), "{status}");
+    assert!(
+        status["launch"]
+            .as_str()
+            .unwrap_or("")
+            .ends_with("trot_ctl.ron"),
+        "{status}"
+    );
+    // A bare --command is found as a launch file's is: beside the supervisor.
+    let (ok, text) = bg.ctl(&[
+        "swap",
+        "planner",
+        "--command",
+        "cruise_planner",
+        "--config",
+        "examples/cruise_planner/cruise.ron",
+    ]);
+    assert!(ok, "{text}");
+    let (ok, text) = bg.ctl(&["stop"]);
+    assert!(ok, "{text}");
+    let run = bg.finish();
+    assert_eq!(
+        run.output.status.code(),
+        Some(4),
+        "stopped: {}",
+        run.stderr()
+    );
+    assert!(
+        run.stderr()
+            .contains(&format!("supervisor ctl --domain {} status", run.domain)),
+        "the run prints its ctl line: {}",
+        run.stderr()
+    );
+    assert_clean(&run);
+}

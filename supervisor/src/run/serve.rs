@@ -186,6 +186,9 @@ impl Supervisor<'_> {
             })
             .collect();
         json!({
+            "domain": self.domain.names().domain(),
+            "launch": self.launch.path.display().to_string(),
+            "clock": self.mode.as_str(),
             "sim_time_s": self.clock.time_s,
             "tick": self.clock.tick,
             "wall_s": self.log.wall_s(),

@@ -117,6 +117,7 @@ pub(super) fn execute(args: &RunArgs, launch: &Launch, record: OpenRecorder) -> 
         mode.as_str(),
         out_dir.display()
     );
+    tracing::info!("supervisor: talk to it with `supervisor ctl --domain {domain_name} status`");
     let (result, sup_figures, tallies) = {
         let node = domain.node("supervisor")?;
         // The supervisor's node is the domain's first: it made the global segment.
