@@ -219,22 +219,21 @@ fn ctl_main(args: CtlArgs) -> ExitCode {
             };
             // A bare name is looked up as a launch file's `command:` is: beside the
             // supervisor, then on PATH; a path is the working directory's.
-            let resolved = command.as_deref().map(|c| {
-                if c.to_str().is_some_and(|c| !c.contains('/')) {
-                    let beside = crate::run::own_dir().map(|d| d.join(c));
-                    let on_path = std::env::var_os("PATH").and_then(|path| {
-                        std::env::split_paths(&path)
-                            .map(|d| d.join(c))
-                            .find(|p| p.is_file())
-                    });
-                    beside
-                        .filter(|p| p.is_file())
-                        .or(on_path)
-                        .unwrap_or(c.to_owned())
-                } else {
-                    c.to_owned()
-                }
+            let bin_dir = crate::run::own_dir().unwrap_or_default();
+            let found = command.as_deref().map(|c| {
+                crate::launch::find_program(
+                    &c.to_string_lossy(),
+                    std::path::Path::new("."),
+                    &bin_dir,
+                )
             });
+            let resolved = match found.transpose() {
+                Ok(p) => p,
+                Err(e) => {
+                    eprintln!("supervisor ctl: {e:#}");
+                    return ExitCode::from(2);
+                }
+            };
             let program = match resolved.as_deref().map(absolute).transpose() {
                 Ok(p) => p,
                 Err(e) => {

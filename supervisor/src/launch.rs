@@ -825,6 +825,20 @@ pub fn speed_clamps(scenario: &Scenario, limit_mps: Option<f64>) -> Vec<String> 
 }
 
 impl Launch {
+    /// What instance `instance` of a stage of this run is opened with, in `mode` (the in-process
+    /// runner and `resim` open the stages themselves).
+    pub fn setup(&self, mode: node::ClockMode, instance: u32) -> node::Setup<'_> {
+        node::Setup {
+            robot: &self.robot,
+            robot_path: &self.robot_path,
+            scenario: &self.scenario,
+            scenario_path: &self.scenario_path,
+            mode,
+            instance,
+            standby: false,
+        }
+    }
+
     /// Loads the launch file at `path` and everything it names; binaries are looked up in
     /// `bin_dir` unless a process names its own command.
     pub fn load(path: &Path, bin_dir: &Path) -> Result<Self> {
@@ -1022,7 +1036,7 @@ fn run_check(program: &Path, config: &Path, args: &[String]) -> Result<std::proc
 
 /// A command given as a path (relative to the launch file), or a name: one of the workspace's
 /// binaries (beside the supervisor, e.g. `cruise_planner`), else a program on PATH.
-fn find_program(command: &str, base: &Path, bin_dir: &Path) -> Result<PathBuf> {
+pub(crate) fn find_program(command: &str, base: &Path, bin_dir: &Path) -> Result<PathBuf> {
     if command.contains('/') {
         let p = base.join(command);
         if p.is_file() {

@@ -93,7 +93,7 @@ pub fn main(args: &ResimArgs) -> Result<()> {
             .with_context(|| format!("{}: no {name} with a config", launch_path.display()))?,
     };
     let record = Record::open(&mcap)?;
-    let setup = setup(&launch, args.instance);
+    let setup = launch.setup(node::ClockMode::Lockstep, args.instance);
     let open = |what: &str| format!("{}: the {what}", config.display());
     match args.process {
         Stage::Estimator => {
@@ -102,7 +102,7 @@ pub fn main(args: &ResimArgs) -> Result<()> {
                 .with_context(|| open("estimator"))?;
             let replayed = replay::replay_task(&record, task, args.instance)?;
             say(name, &replayed);
-            estimator_figures(&record, &launch, &replayed, args.instance)?;
+            estimator_figures(&record, &launch, &replayed)?;
         }
         Stage::Sim => unreachable!("replayed above"),
         Stage::Planner => {
@@ -117,13 +117,9 @@ pub fn main(args: &ResimArgs) -> Result<()> {
                 .with_context(|| open("vmc"))?;
             let replayed = replay::replay_task(&record, task, args.instance)?;
             say(name, &replayed);
-            let names = ServiceNames::new("replay");
-            let recorded: Vec<shm_types::JointCommand> = record.valid_from(
-                &replay::topic(&names, &names.command()),
-                ProducerId::new(ProducerKind::Vmc, args.instance),
-            )?;
+            let recorded = &replayed.recorded;
             let (mut sum, mut n) = (0.0, 0usize);
-            for (a, b) in replayed.outputs.iter().zip(&recorded) {
+            for (a, b) in replayed.outputs.iter().zip(recorded) {
                 sum += a
                     .torque_nm
                     .iter()
@@ -144,19 +140,6 @@ pub fn main(args: &ResimArgs) -> Result<()> {
     Ok(())
 }
 
-/// What instance `instance` of a stage of `launch`'s run is opened with (lockstep).
-fn setup(launch: &Launch, instance: u32) -> node::Setup<'_> {
-    node::Setup {
-        robot: &launch.robot,
-        robot_path: &launch.robot_path,
-        scenario: &launch.scenario,
-        scenario_path: &launch.scenario_path,
-        mode: node::ClockMode::Lockstep,
-        instance,
-        standby: false,
-    }
-}
-
 /// The sim through the record's commands: its streams against the record.
 fn resim_sim(launch: &Launch, mcap: &std::path::Path) -> Result<()> {
     let sim = launch
@@ -172,7 +155,7 @@ fn resim_sim(launch: &Launch, mcap: &std::path::Path) -> Result<()> {
             sim.program.display()
         );
     }
-    let setup = setup(launch, 0);
+    let setup = launch.setup(node::ClockMode::Lockstep, 0);
     let source = sim::hardware::SimSource::<sim::Simulation>::open(&setup)?;
     let record = Record::open(mcap)?;
     let r = replay::replay_source(&record, source)?;
@@ -192,7 +175,7 @@ fn say_but<O: WireBytes>(name: &str, r: &Replayed<O>, but: &str) {
     println!(
         "{name}: {} outputs replayed, {} recorded",
         r.outputs.len(),
-        r.recorded
+        r.recorded.len()
     );
     match &r.first_difference {
         None => println!(
@@ -210,16 +193,11 @@ fn estimator_figures(
     record: &Record,
     launch: &Launch,
     replayed: &Replayed<StateEstimate>,
-    instance: u32,
 ) -> Result<()> {
     let names = ServiceNames::new("replay");
     let truth: Vec<GroundTruth> = record.valid_from(
         &replay::topic(&names, &names.ground_truth()),
         ProducerId::new(ProducerKind::Sim, 0),
-    )?;
-    let recorded: Vec<StateEstimate> = record.valid_from(
-        &replay::topic(&names, &names.estimate()),
-        ProducerId::new(ProducerKind::Estimator, instance),
     )?;
     let figures = |estimates: &[StateEstimate]| {
         let mut meter =
@@ -235,7 +213,7 @@ fn estimator_figures(
         }
         meter.finish(0)
     };
-    if let (Some(now), Some(then)) = (figures(&replayed.outputs), figures(&recorded)) {
+    if let (Some(now), Some(then)) = (figures(&replayed.outputs), figures(&replayed.recorded)) {
         println!(
             "estimator: velocity RMSE against the recorded truth {:.5} m/s (the record's {:.5}), vertical {:.5} ({:.5}), position drift {:.4} m ({:.4})",
             now.velocity_rmse_mps,

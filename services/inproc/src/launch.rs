@@ -174,15 +174,7 @@ pub fn execute(args: &RunArgs, launch: &Launch) -> Result<SummaryOut> {
     let vmc_path = config_of(launch, "vmc")
         .with_context(|| format!("{}: no vmc config", launch.path.display()))?;
     let vmc_cfg = VmcConfig::load(vmc_path).with_context(|| load_err("vmc"))?;
-    let setup = node::Setup {
-        robot: &launch.robot,
-        robot_path: &launch.robot_path,
-        scenario: &launch.scenario,
-        scenario_path: &launch.scenario_path,
-        mode,
-        instance: 0,
-        standby: false,
-    };
+    let setup = launch.setup(mode, 0);
     let mut stack = OwnStack::open(&setup, est_cfg, planner, vmc_cfg)
         .with_context(|| format!("{}", launch.path.display()))?;
     log.log(

@@ -72,15 +72,7 @@ impl Record {
                             std::any::type_name::<T>()
                         )
                     })?;
-                let h = *sample.header();
-                let trusted = h.is_compatible() && h.sim_time_s.is_finite();
-                Ok(if trusted && h.is_withheld() {
-                    Received::Withheld(h)
-                } else if trusted && sample.is_finite() && sample.is_consistent() {
-                    Received::Valid(sample)
-                } else {
-                    Received::Rejected(trusted.then_some(h))
-                })
+                Ok(Received::of(sample, None))
             })
             .collect()
     }
@@ -111,8 +103,8 @@ pub struct Difference {
 pub struct Replayed<O> {
     /// The outputs the task made, in order (stamped with the recorded stamps where matched).
     pub outputs: Vec<O>,
-    /// The instance's outputs in the record.
-    pub recorded: usize,
+    /// The instance's outputs in the record, in order.
+    pub recorded: Vec<O>,
     /// `None`: every output equals the recorded one, bit for bit, and as many.
     pub first_difference: Option<Difference>,
 }
@@ -257,7 +249,7 @@ where
     let first_difference = compare(&mut outputs, &recorded);
     Ok(Replayed {
         outputs,
-        recorded: recorded.len(),
+        recorded,
         first_difference,
     })
 }
@@ -404,17 +396,17 @@ pub fn replay_source<S: Source>(record: &Record, mut source: S) -> Result<Replay
         truth: Replayed {
             first_difference: truth_difference,
             outputs: truth,
-            recorded: recorded_truth.len(),
+            recorded: recorded_truth,
         },
         sensors: Replayed {
             first_difference: compare(&mut sensors, &recorded_sensors),
             outputs: sensors,
-            recorded: recorded_sensors.len(),
+            recorded: recorded_sensors,
         },
         patches: Replayed {
             first_difference: compare(&mut patches, &recorded_patches),
             outputs: patches,
-            recorded: recorded_patches.len(),
+            recorded: recorded_patches,
         },
     })
 }

@@ -8,7 +8,7 @@ use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
 use node::Received;
-use shm_types::{Header, ProducerId, ProducerKind, Sample, WireEnum, monotonic_ns};
+use shm_types::{Header, ProducerId, ProducerKind, Sample, monotonic_ns};
 
 /// Quality of service of one sample service. One function decides it for every opener, so all
 /// processes agree on the service's settings.
@@ -436,20 +436,11 @@ impl<T: Sample> Inbox<T> {
             return Ok(Some(Received::Rejected(None)));
         }
         drop(gatekeeper);
-        let value = *sample.payload();
-        let header = *value.header();
-        let from_expected = self
-            .expected
-            .is_none_or(|k| header.producer.kind == k.to_wire());
-        let trusted = header.is_compatible() && from_expected && header.sim_time_s.is_finite();
-        if trusted && header.is_withheld() {
-            Ok(Some(Received::Withheld(header)))
-        } else if trusted && value.is_finite() && value.is_consistent() {
-            Ok(Some(Received::Valid(value)))
-        } else {
+        let verdict = Received::of(*sample.payload(), self.expected);
+        if let Received::Rejected(_) = verdict {
             self.rejected.set(self.rejected.get() + 1);
-            Ok(Some(Received::Rejected(trusted.then_some(header))))
         }
+        Ok(Some(verdict))
     }
 
     /// The samples pending that a stage acts on: in lockstep (`every_tick`) every one whose
