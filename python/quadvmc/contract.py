@@ -2,7 +2,7 @@
 
 import ctypes
 
-CONTRACT_VERSION = 6
+CONTRACT_VERSION = 7
 
 # Names under a run's domain (str.format with domain=...).
 FILE_PREFIX = "iox2_qv_{domain}_"
@@ -22,6 +22,7 @@ SERVICES = {
     "status": ("ProcessStatus", 256, 256, 16, 16, 4),
     "supervisor/control": ("Control", 16, 256, 1, 1, 8),
     "supervisor/fault": ("FaultOrder", 16, 256, 1, 1, 8),
+    "supervisor/operator": ("OperatorCommand", 16, 256, 1, 1, 8),
     "supervisor/lockstep": ("LockstepRelease", 16, 256, 1, 1, 8),
 }
 
@@ -41,6 +42,11 @@ class Gait:
     """Wire values (u32)."""
     STAND = 0
     TROT = 1
+
+class OperatorAfter:
+    """Wire values (u32)."""
+    RESUME = 0
+    STAND = 1
 
 class ControlMode:
     """Wire values (u32)."""
@@ -91,6 +97,7 @@ class CtlCommand:
     SWAP = 1
     STOP = 2
     INJECT = 3
+    DRIVE = 4
 
 class header_flags:
     """Bits."""
@@ -382,6 +389,25 @@ class FaultOrder(ctypes.Structure):
         return "qv::FaultOrder"
 
 
+class OperatorCommand(ctypes.Structure):
+    """An operator's velocity command (`supervisor ctl drive`, `supervisor ctl teleop`), the supervisor → the planner. From tick `header.tick` on and while the sim time is below `header.sim_time_s + valid_for_s` (the deadman), the planner plans it in place of the scenario's commands; then it does as `after` says. Only the supervisor publishes it, so a launch file decides whether a run takes operator commands; in lockstep it names the first tick after a hold, so it lands at the same tick in every run of the same records. Service `ServiceNames::operator`."""
+
+    _fields_ = [
+        ("header", Header),
+        ("gait", ctypes.c_uint32),
+        ("after", ctypes.c_uint32),
+        ("forward_mps", ctypes.c_double),
+        ("lateral_mps", ctypes.c_double),
+        ("yaw_rate_rad_s", ctypes.c_double),
+        ("valid_for_s", ctypes.c_double),
+    ]
+
+    @staticmethod
+    def type_name():
+        """The iceoryx2 type name Rust's side gives it."""
+        return "qv::OperatorCommand"
+
+
 class CtlRequest(ctypes.Structure):
     """A request to the running supervisor. Service `ServiceNames::ctl`."""
 
@@ -391,6 +417,7 @@ class CtlRequest(ctypes.Structure):
         ("process", (ctypes.c_uint8) * 512),
         ("path", (ctypes.c_uint8) * 512),
         ("program", (ctypes.c_uint8) * 512),
+        ("drive", OperatorCommand),
     ]
 
     @staticmethod
@@ -431,6 +458,7 @@ RUST_LAYOUT = {
     "Control": (152, 8, {"header": (0, 112), "mode": (112, 4), "active_planner": (116, 4), "active_from_tick": (120, 8), "previous_planner": (128, 4), "active_vmc": (132, 4), "active_estimator": (136, 4), "down": (140, 4), "from_tick": (144, 8)}),
     "LockstepRelease": (120, 8, {"header": (0, 112), "through_tick": (112, 8)}),
     "FaultOrder": (152, 8, {"header": (0, 112), "target": (112, 8), "kind": (120, 4), "corruption": (124, 4), "from_tick": (128, 8), "ticks": (136, 8), "delay_us": (144, 8)}),
-    "CtlRequest": (1544, 4, {"contract_version": (0, 4), "command": (4, 4), "process": (8, 512), "path": (520, 512), "program": (1032, 512)}),
+    "OperatorCommand": (152, 8, {"header": (0, 112), "gait": (112, 4), "after": (116, 4), "forward_mps": (120, 8), "lateral_mps": (128, 8), "yaw_rate_rad_s": (136, 8), "valid_for_s": (144, 8)}),
+    "CtlRequest": (1696, 8, {"contract_version": (0, 4), "command": (4, 4), "process": (8, 512), "path": (520, 512), "program": (1032, 512), "drive": (1544, 152)}),
     "CtlResponse": (4104, 4, {"ok": (0, 4), "_pad": (4, 4), "text": (8, 4096)}),
 }

@@ -30,8 +30,8 @@ use foxglove::{
 };
 use robot_model::RobotDescription;
 use shm_types::{
-    Control, FaultOrder, GroundTruth, Header, JointCommand, PlanSample, ProcessStatus,
-    SensorSample, StateEstimate, TerrainPatch, WireBytes,
+    Control, FaultOrder, GroundTruth, Header, JointCommand, OperatorCommand, PlanSample,
+    ProcessStatus, SensorSample, StateEstimate, TerrainPatch, WireBytes,
 };
 
 use crate::viz::{Drawn, Viz, VizSettings};
@@ -49,6 +49,7 @@ pub mod topic {
     pub const STATUS: &str = "/status";
     pub const CONTROL: &str = "/supervisor/control";
     pub const FAULT: &str = "/supervisor/fault";
+    pub const OPERATOR: &str = "/supervisor/operator";
     /// `foxglove.FrameTransforms`: the ground truth's frame tree.
     pub const TF: &str = "/tf";
     /// `foxglove.FrameTransforms`: the estimate's trunk frame (`trunk_estimate`).
@@ -61,7 +62,7 @@ pub mod topic {
     pub const EVENTS: &str = "/events";
 
     /// The contract's channels: (topic, wire type).
-    pub const CONTRACT: [(&str, &str); 9] = [
+    pub const CONTRACT: [(&str, &str); 10] = [
         (SENSORS, "SensorSample"),
         (TRUTH, "GroundTruth"),
         (TERRAIN_PATCH, "TerrainPatch"),
@@ -71,6 +72,7 @@ pub mod topic {
         (STATUS, "ProcessStatus"),
         (CONTROL, "Control"),
         (FAULT, "FaultOrder"),
+        (OPERATOR, "OperatorCommand"),
     ];
 }
 
@@ -91,6 +93,7 @@ pub enum Logged {
     Status(ProcessStatus),
     Control(Control),
     Fault(FaultOrder),
+    Operator(OperatorCommand),
 }
 
 impl Logged {
@@ -105,6 +108,7 @@ impl Logged {
             Logged::Status(_) => topic::STATUS,
             Logged::Control(_) => topic::CONTROL,
             Logged::Fault(_) => topic::FAULT,
+            Logged::Operator(_) => topic::OPERATOR,
         }
     }
 
@@ -123,6 +127,7 @@ impl Logged {
             Logged::Status(x) => w(x),
             Logged::Control(x) => w(x),
             Logged::Fault(x) => w(x),
+            Logged::Operator(x) => w(x),
         }
     }
 

@@ -492,6 +492,9 @@ impl Recorder for Meters {
     fn fault(&mut self, o: shm_types::FaultOrder) {
         self.log(Logged::Fault(o));
     }
+    fn operator(&mut self, c: &shm_types::OperatorCommand) {
+        self.log(Logged::Operator(*c));
+    }
     fn take_errors(&mut self) -> Vec<(String, String)> {
         self.errors.take_unreported()
     }

@@ -162,6 +162,17 @@ pub enum Event {
         reason: String,
     },
     StopRequested,
+    /// An operator's command (`supervisor ctl drive`, `ctl teleop`, `--operator-from`) that
+    /// changes what is asked, holding from `at_tick` for `valid_for_s` (its deadman); the
+    /// repeats that keep a command alive are no events.
+    OperatorCommand {
+        at_tick: u64,
+        gait: String,
+        forward_mps: f64,
+        lateral_mps: f64,
+        yaw_rate_rad_s: f64,
+        valid_for_s: f64,
+    },
     /// A recording file's write failed: the run goes on, the file has a hole.
     RecordingError {
         file: String,
@@ -217,6 +228,7 @@ impl Event {
             Event::SwapEnded { .. } => "swap_ended",
             Event::SwapRefused { .. } => "swap_refused",
             Event::StopRequested => "stop_requested",
+            Event::OperatorCommand { .. } => "operator_command",
             Event::RecordingError { .. } => "recording_error",
             Event::Warning { .. } => "warning",
             Event::Deadlock { .. } => "deadlock",

@@ -25,7 +25,7 @@ pub mod spec;
 pub use wire::Finite;
 
 /// Version of this contract; bumped on any change of layout or meaning.
-pub const CONTRACT_VERSION: u32 = 6;
+pub const CONTRACT_VERSION: u32 = 7;
 /// Legs of the robot.
 pub const NUM_LEGS: usize = 4;
 /// Actuated joints in one leg: hip roll, hip pitch, knee.
@@ -359,6 +359,7 @@ impl WireBytes for ProcessStatus {}
 impl WireBytes for Control {}
 impl WireBytes for FaultOrder {}
 impl WireBytes for LockstepRelease {}
+impl WireBytes for OperatorCommand {}
 
 /// How a fault-injected output of this type goes bad ([`FaultKind::Corrupt`]): the corruption
 /// is defined beside the type, so every producer of it corrupts it the same way and every
@@ -1162,6 +1163,71 @@ impl FaultOrder {
 
 sample!(FaultOrder);
 
+/// What the planner does once an [`OperatorCommand`]'s deadman has run out.
+#[repr(u32)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum OperatorAfter {
+    /// Back to the scenario's commands (or its path).
+    #[default]
+    Resume = 0,
+    /// Stand until the next operator command.
+    Stand = 1,
+}
+
+/// An operator's velocity command (`supervisor ctl drive`, `supervisor ctl teleop`), the
+/// supervisor → the planner. From tick `header.tick` on and while the sim time is below
+/// `header.sim_time_s + valid_for_s` (the deadman), the planner plans it in place of the
+/// scenario's commands; then it does as `after` says. Only the supervisor publishes it, so a
+/// launch file decides whether a run takes operator commands; in lockstep it names the first
+/// tick after a hold, so it lands at the same tick in every run of the same records. Service
+/// [`ServiceNames::operator`].
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+#[cfg_attr(feature = "iceoryx2", derive(ZeroCopySend))]
+#[cfg_attr(feature = "serde", derive(serde::Serialize))]
+#[cfg_attr(feature = "iceoryx2", type_name("qv::OperatorCommand"))]
+pub struct OperatorCommand {
+    /// `tick` and `sim_time_s`: the tick the command holds from (the supervisor's stamp).
+    pub header: Header,
+    /// A [`Gait`] as `u32`: `Stand` stands still whatever the velocities say.
+    pub gait: u32,
+    /// An [`OperatorAfter`] as `u32`.
+    pub after: u32,
+    /// Forward velocity in the heading frame, m/s (the planner's speed limits apply).
+    pub forward_mps: f64,
+    /// Lateral velocity in the heading frame, m/s.
+    pub lateral_mps: f64,
+    /// Yaw rate, rad/s.
+    pub yaw_rate_rad_s: f64,
+    /// The deadman: how long after its sim time the command holds, s.
+    pub valid_for_s: f64,
+}
+
+wire_type!(
+    OperatorCommand,
+    Some("qv::OperatorCommand"),
+    [
+        header,
+        gait,
+        after,
+        forward_mps,
+        lateral_mps,
+        yaw_rate_rad_s,
+        valid_for_s
+    ]
+);
+
+sample!(OperatorCommand, |s| Gait::from_wire(s.gait).is_some()
+    && OperatorAfter::from_wire(s.after).is_some()
+    && s.valid_for_s > 0.0);
+
+impl OperatorCommand {
+    /// Whether the command holds at `tick` of sim time `sim_time_s` (its deadman not run out).
+    pub fn holds_at(&self, tick: u64, sim_time_s: f64) -> bool {
+        tick >= self.header.tick && sim_time_s < self.header.sim_time_s + self.valid_for_s
+    }
+}
+
 /// Bytes of a text field of the control protocol.
 pub const CTL_TEXT_BYTES: usize = 4096;
 /// Bytes of a name or path field of the control protocol.
@@ -1180,6 +1246,8 @@ pub enum CtlCommand {
     Stop = 2,
     /// Injects the fault described (as RON) in `path`.
     Inject = 3,
+    /// Drives the robot with `drive` (its header and `after` are the supervisor's to set).
+    Drive = 4,
 }
 
 /// A request to the running supervisor. Service [`ServiceNames::ctl`].
@@ -1197,12 +1265,14 @@ pub struct CtlRequest {
     pub path: [u8; CTL_ARG_BYTES],
     /// Program to run instead of the project's own binary, NUL-padded UTF-8 (empty: default).
     pub program: [u8; CTL_ARG_BYTES],
+    /// For [`CtlCommand::Drive`], the operator's command.
+    pub drive: OperatorCommand,
 }
 
 wire_type!(
     CtlRequest,
     Some("qv::CtlRequest"),
-    [contract_version, command, process, path, program]
+    [contract_version, command, process, path, program, drive]
 );
 
 /// The supervisor's answer.
@@ -1300,6 +1370,10 @@ impl ServiceNames {
     /// [`LockstepRelease`], supervisor → sim (lockstep runs only).
     pub fn lockstep(&self) -> String {
         self.service("supervisor/lockstep")
+    }
+    /// [`OperatorCommand`], supervisor → planner (runs whose launch file takes them).
+    pub fn operator(&self) -> String {
+        self.service("supervisor/operator")
     }
     /// Request-response [`CtlRequest`] → [`CtlResponse`]: `supervisor ctl` → the supervisor.
     pub fn ctl(&self) -> String {
@@ -1517,6 +1591,7 @@ wire_enum!(
     ]
 );
 wire_enum!(Gait, [Gait::Stand, Gait::Trot]);
+wire_enum!(OperatorAfter, [OperatorAfter::Resume, OperatorAfter::Stand]);
 wire_enum!(
     Awaits,
     [
@@ -1553,7 +1628,8 @@ wire_enum!(
         CtlCommand::Status,
         CtlCommand::Swap,
         CtlCommand::Stop,
-        CtlCommand::Inject
+        CtlCommand::Inject,
+        CtlCommand::Drive
     ]
 );
 wire_enum!(

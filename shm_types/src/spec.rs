@@ -76,6 +76,7 @@ pub fn layouts() -> Vec<TypeLayout> {
         Control::layout(),
         LockstepRelease::layout(),
         FaultOrder::layout(),
+        OperatorCommand::layout(),
         CtlRequest::layout(),
         CtlResponse::layout(),
     ]
@@ -96,6 +97,7 @@ pub fn enums() -> Vec<EnumValues> {
     vec![
         values::<ProducerKind>("ProducerKind"),
         values::<Gait>("Gait"),
+        values::<OperatorAfter>("OperatorAfter"),
         values::<ControlMode>("ControlMode"),
         values::<ProcessState>("ProcessState"),
         values::<Awaits>("Awaits"),

@@ -17,7 +17,7 @@ use std::process::ExitCode;
 
 use clap::Subcommand;
 
-use crate::recorder::OpenRecorder;
+use crate::recorder::RecordIo;
 use crate::{RunArgs, ctl, run};
 
 /// The supervisor's commands (the front binary adds the offline tools beside them).
@@ -86,6 +86,47 @@ pub enum CtlCommand {
     },
     /// Injects a fault, given in the launch file's RON syntax, e.g. `Delay(delay_ms: 5.0, ticks: 10)`.
     Inject { process: String, fault: String },
+    /// Drives the robot (a launch file with `operator`): trots at these velocities (heading
+    /// frame) in place of the scenario's commands, for `--for` s of sim time; without
+    /// `--for`, held (its half-second deadman renewed) until Ctrl-C. The planner's speed limits
+    /// apply; once the command runs out the launch file's `operator` says what follows.
+    Drive {
+        /// m/s, forward positive.
+        #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
+        forward: f64,
+        /// m/s, left positive.
+        #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
+        lateral: f64,
+        /// rad/s, counter-clockwise positive.
+        #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
+        yaw: f64,
+        /// Stand still instead (the velocities are ignored).
+        #[arg(long)]
+        stand: bool,
+        /// How long the command holds, s of sim time (its deadman).
+        #[arg(long = "for", value_name = "S", value_parser = positive_s)]
+        for_s: Option<f64>,
+    },
+    /// Drives the robot from the keyboard: ↑/w ↓/s speed, ←/a →/d turn, z/c step sideways,
+    /// space stand, q quit; the command is shown live and held while the teleop runs.
+    Teleop {
+        /// Speed step per key press, m/s.
+        #[arg(long, default_value_t = 0.1, value_parser = positive_s)]
+        speed_step: f64,
+        /// Yaw-rate step per key press, rad/s.
+        #[arg(long, default_value_t = 0.2, value_parser = positive_s)]
+        yaw_step: f64,
+    },
+}
+
+/// A positive, finite number.
+fn positive_s(s: &str) -> Result<f64, String> {
+    let x: f64 = s.parse().map_err(|e| format!("{e}"))?;
+    if x.is_finite() && x > 0.0 {
+        Ok(x)
+    } else {
+        Err(format!("{s}: must be a positive number"))
+    }
 }
 
 /// What the `supervisor` process sets up before anything: logging, and the file-size and
@@ -105,7 +146,7 @@ pub fn prepare() {
 
 /// Carries out a supervisor command; a run records through `record`. `run --in-process` is the
 /// in-process executor's (the front binary's `inproc`): refused here.
-pub fn dispatch(command: Command, record: OpenRecorder) -> ExitCode {
+pub fn dispatch(command: Command, record: RecordIo) -> ExitCode {
     match command {
         Command::Run(args) if args.in_process => {
             eprintln!("supervisor: --in-process: this build has no in-process runner");
@@ -143,6 +184,17 @@ fn urdf_main(robot: &std::path::Path, out: Option<&std::path::Path>) -> ExitCode
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("supervisor urdf: {e}");
+            ExitCode::from(1)
+        }
+    }
+}
+
+/// A held command's (`drive`, `teleop`) exit code: 0 done, 1 refused or failed.
+fn held(result: anyhow::Result<()>) -> ExitCode {
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("supervisor ctl: {e:#}");
             ExitCode::from(1)
         }
     }
@@ -202,7 +254,36 @@ fn ctl_main(args: CtlArgs) -> ExitCode {
             .map(|p| p.display().to_string())
             .map_err(|e| format!("{}: {e}", p.display()))
     };
+    let connect = || runtime::Domain::new(&domain).and_then(|d| crate::ctl::CtlClient::connect(&d));
     let request = match args.command {
+        CtlCommand::Drive {
+            forward,
+            lateral,
+            yaw,
+            stand,
+            for_s,
+        } => {
+            let ask = match stand {
+                true => crate::teleop::Ask::STAND,
+                false => crate::teleop::Ask {
+                    trot: true,
+                    forward_mps: forward,
+                    lateral_mps: lateral,
+                    yaw_rate_rad_s: yaw,
+                },
+            };
+            return held(connect().and_then(|c| crate::teleop::drive(&c, ask, for_s)));
+        }
+        CtlCommand::Teleop {
+            speed_step,
+            yaw_step,
+        } => {
+            let steps = crate::teleop::Steps {
+                speed_mps: speed_step,
+                yaw_rate_rad_s: yaw_step,
+            };
+            return held(connect().and_then(|c| crate::teleop::teleop(&c, steps)));
+        }
         CtlCommand::Status => ctl::Request::Status,
         CtlCommand::Stop => ctl::Request::Stop,
         CtlCommand::Swap {

@@ -10,8 +10,8 @@ use runtime::iceoryx2::port::client::Client;
 use runtime::iceoryx2::port::server::Server;
 use runtime::iceoryx2::prelude::*;
 use shm_types::{
-    CONTRACT_VERSION, CTL_ARG_BYTES, CTL_TEXT_BYTES, CtlCommand, CtlRequest, CtlResponse, WireEnum,
-    get_text, put_text,
+    CONTRACT_VERSION, CTL_ARG_BYTES, CTL_TEXT_BYTES, CtlCommand, CtlRequest, CtlResponse,
+    OperatorCommand, Sample, WireEnum, get_text, put_text,
 };
 
 /// A request being answered (a swap is answered when it has completed or rolled back).
@@ -31,6 +31,8 @@ pub enum Request {
         process: String,
         fault_ron: String,
     },
+    /// An operator's command (its gait, velocities and deadman; the supervisor stamps it).
+    Drive(OperatorCommand),
 }
 
 fn service(
@@ -116,6 +118,13 @@ fn decode(r: &CtlRequest) -> Result<Request> {
             process,
             fault_ron: path,
         },
+        Some(CtlCommand::Drive) => {
+            let d = r.drive;
+            if !(d.is_finite() && d.is_consistent()) {
+                bail!("the drive command is not valid (a gait, finite speeds, a deadman > 0 s)");
+            }
+            Request::Drive(d)
+        }
         None => bail!("unknown command {}", r.command),
     })
 }
@@ -142,6 +151,10 @@ fn encode(request: &Request) -> Result<CtlRequest> {
         put_text::<CTL_ARG_BYTES>(s)
             .with_context(|| format!("{what} is longer than {CTL_ARG_BYTES} bytes"))
     };
+    let drive = match request {
+        Request::Drive(d) => *d,
+        _ => OperatorCommand::default(),
+    };
     let (command, process, path, program) = match request {
         Request::Status => (CtlCommand::Status, "", "", ""),
         Request::Stop => (CtlCommand::Stop, "", "", ""),
@@ -158,6 +171,7 @@ fn encode(request: &Request) -> Result<CtlRequest> {
         Request::Inject { process, fault_ron } => {
             (CtlCommand::Inject, process.as_str(), fault_ron.as_str(), "")
         }
+        Request::Drive(_) => (CtlCommand::Drive, "", "", ""),
     };
     Ok(CtlRequest {
         contract_version: CONTRACT_VERSION,
@@ -165,42 +179,71 @@ fn encode(request: &Request) -> Result<CtlRequest> {
         process: field(process, "the process name")?,
         path: field(path, "the path")?,
         program: field(program, "the program")?,
+        drive,
     })
+}
+
+/// `supervisor ctl`'s end of the service: one node and client for any number of requests (a
+/// teleop's ten a second).
+pub struct CtlClient {
+    domain: Domain,
+    _node: Node<ipc::Service>,
+    client: Client<ipc::Service, CtlRequest, (), CtlResponse, ()>,
+}
+
+impl CtlClient {
+    pub fn connect(domain: &Domain) -> Result<Self> {
+        let node = domain.node(&format!("ctl{}", std::process::id()))?;
+        let client = service(&node, domain)?
+            .client_builder()
+            .create()
+            .map_err(|e| anyhow!("creating the ctl client: {e:?}"))?;
+        Ok(Self {
+            domain: domain.clone(),
+            _node: node,
+            client,
+        })
+    }
+
+    /// Sleeps `d`; false once a termination was asked for (Ctrl-C, SIGTERM).
+    pub fn wait(&self, d: Duration) -> bool {
+        self._node.wait(d).is_ok()
+    }
+
+    /// Sends `request` and waits up to `timeout` for the answer: (done, its text).
+    pub fn call(&self, request: &Request, timeout: Duration) -> Result<(bool, String)> {
+        let req = encode(request)?;
+        let pending = self
+            .client
+            .send_copy(req)
+            .map_err(|e| anyhow!("sending the request: {e:?}"))?;
+        let deadline = Instant::now() + timeout;
+        loop {
+            if let Some(r) = pending
+                .receive()
+                .map_err(|e| anyhow!("receiving the ctl response: {e:?}"))?
+            {
+                let text = get_text(&r.text).unwrap_or("(not UTF-8)").to_owned();
+                return Ok((r.ok == 1, text));
+            }
+            if pending.number_of_server_connections() == 0 {
+                bail!(
+                    "the supervisor of domain `{}` is gone",
+                    self.domain.names().domain()
+                );
+            }
+            if Instant::now() > deadline {
+                bail!("no answer within {} s", timeout.as_secs_f64());
+            }
+            // A CLI waiting for a person's command: polling is fine here.
+            std::thread::sleep(Duration::from_millis(2));
+        }
+    }
 }
 
 /// `supervisor ctl`'s end: sends one request and waits for the answer.
 pub fn call(domain: &Domain, request: &Request, timeout: Duration) -> Result<(bool, String)> {
-    let node = domain.node(&format!("ctl{}", std::process::id()))?;
-    let svc = service(&node, domain)?;
-    let client: Client<ipc::Service, CtlRequest, (), CtlResponse, ()> = svc
-        .client_builder()
-        .create()
-        .map_err(|e| anyhow!("creating the ctl client: {e:?}"))?;
-    let req = encode(request)?;
-    let pending = client
-        .send_copy(req)
-        .map_err(|e| anyhow!("sending the request: {e:?}"))?;
-    let deadline = Instant::now() + timeout;
-    loop {
-        if let Some(r) = pending
-            .receive()
-            .map_err(|e| anyhow!("receiving the ctl response: {e:?}"))?
-        {
-            let text = get_text(&r.text).unwrap_or("(not UTF-8)").to_owned();
-            return Ok((r.ok == 1, text));
-        }
-        if pending.number_of_server_connections() == 0 {
-            bail!(
-                "the supervisor of domain `{}` is gone",
-                domain.names().domain()
-            );
-        }
-        if Instant::now() > deadline {
-            bail!("no answer within {} s", timeout.as_secs_f64());
-        }
-        // A CLI waiting for a person's command: polling is fine here.
-        std::thread::sleep(Duration::from_millis(5));
-    }
+    CtlClient::connect(domain)?.call(request, timeout)
 }
 
 #[cfg(test)]
@@ -226,8 +269,34 @@ mod tests {
                 process: "vmc".into(),
                 fault_ron: "Delay(delay_ms: 5.0, ticks: 10)".into(),
             },
+            Request::Drive(OperatorCommand {
+                gait: shm_types::Gait::Trot.to_wire(),
+                forward_mps: 0.4,
+                yaw_rate_rad_s: -0.3,
+                valid_for_s: 5.0,
+                ..Default::default()
+            }),
         ] {
             assert_eq!(decode(&encode(&r).unwrap()).unwrap(), r);
+        }
+    }
+
+    #[test]
+    fn a_drive_without_a_deadman_or_with_a_nan_is_refused() {
+        for bad in [
+            OperatorCommand {
+                gait: shm_types::Gait::Trot.to_wire(),
+                ..Default::default()
+            },
+            OperatorCommand {
+                gait: shm_types::Gait::Trot.to_wire(),
+                forward_mps: f64::NAN,
+                valid_for_s: 1.0,
+                ..Default::default()
+            },
+        ] {
+            let wire = encode(&Request::Drive(bad)).unwrap();
+            assert!(decode(&wire).unwrap_err().to_string().contains("not valid"));
         }
     }
 

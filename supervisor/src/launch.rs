@@ -368,6 +368,27 @@ pub struct LaunchFile {
     /// What the run's folder keeps.
     #[serde(default)]
     pub record: RecordSettings,
+    /// Whether the run takes operator commands (`supervisor ctl drive`, `ctl teleop`) and what
+    /// the planner does once one runs out: `Some(Resume)` the scenario's commands again,
+    /// `Some(Stand)` stand until the next. `None` (the default): refused.
+    #[serde(default)]
+    pub operator: Option<AfterOperator>,
+}
+
+/// The launch file's `operator`: what follows an operator command once its deadman runs out.
+#[derive(Clone, Copy, Debug, Deserialize, PartialEq, Eq)]
+pub enum AfterOperator {
+    Resume,
+    Stand,
+}
+
+impl From<AfterOperator> for shm_types::OperatorAfter {
+    fn from(a: AfterOperator) -> Self {
+        match a {
+            AfterOperator::Resume => shm_types::OperatorAfter::Resume,
+            AfterOperator::Stand => shm_types::OperatorAfter::Stand,
+        }
+    }
 }
 
 /// The launch file's `record` block: what the run's folder keeps. The default keeps every

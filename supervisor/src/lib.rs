@@ -19,6 +19,7 @@ pub use node::role;
 pub mod run;
 pub mod start;
 pub mod swap;
+pub mod teleop;
 
 use std::path::PathBuf;
 
@@ -44,6 +45,11 @@ pub struct RunArgs {
     /// (a viewer watches at real time), else as fast as it goes. Lockstep only.
     #[arg(long, value_name = "X|max", value_parser = parse_pace)]
     pub pace: Option<Pace>,
+    /// Drives the run with a recorded run's operator commands (`ctl drive`, `ctl teleop`), each
+    /// at its recorded tick: RUN is that run's folder or its run.mcap. Lockstep only; the run
+    /// is then the same as the recorded one (its launch file must take operator commands).
+    #[arg(long, value_name = "RUN")]
+    pub operator_from: Option<PathBuf>,
     /// Runs the stack's libraries in one process, in lockstep (the same run folder, the same
     /// truth.csv as the processes', several times faster): for sweeps and long studies. Faults,
     /// swaps and standbys need the processes.

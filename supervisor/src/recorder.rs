@@ -10,8 +10,8 @@ use anyhow::{Context, Result};
 use results::{Outcome, ProcessCounters, SupervisorFigures};
 use runtime::ClockMode;
 use shm_types::{
-    Control, FaultOrder, GroundTruth, JointCommand, PlanSample, ProcessStatus, ProducerKind,
-    SensorSample, StateEstimate, TerrainPatch, WireEnum,
+    Control, FaultOrder, GroundTruth, JointCommand, OperatorCommand, PlanSample, ProcessStatus,
+    ProducerKind, SensorSample, StateEstimate, TerrainPatch, WireEnum,
 };
 
 use crate::RunArgs;
@@ -30,6 +30,8 @@ pub trait Recorder: Send {
     fn status(&mut self, s: &ProcessStatus);
     fn control(&mut self, c: Control);
     fn fault(&mut self, o: FaultOrder);
+    /// An operator's command as published (its tick is the one it holds from).
+    fn operator(&mut self, c: &OperatorCommand);
     /// The files whose writing failed since the last call: (file, what failed).
     fn take_errors(&mut self) -> Vec<(String, String)>;
     /// Where the run's events go on the record (its `/events` channel).
@@ -59,6 +61,18 @@ pub type OpenRecorder = fn(
     threaded_log: bool,
     live: Option<std::net::SocketAddr>,
 ) -> Result<Box<dyn Recorder>>;
+
+/// Reads a recorded run's operator commands back, in order (`supervisor run --operator-from`):
+/// from its run folder or its run.mcap.
+pub type ReadOperator = fn(run: &Path) -> Result<Vec<OperatorCommand>>;
+
+/// The record's side of a run, as the binary composes it: opening the recorder, and reading a
+/// record back.
+#[derive(Clone, Copy)]
+pub struct RecordIo {
+    pub open: OpenRecorder,
+    pub operator_commands: ReadOperator,
+}
 
 /// An event of events.jsonl (and its JSON line), on the record.
 pub trait EventSink: Send {

@@ -15,9 +15,9 @@ use runtime::ports::Qos;
 use runtime::{ClockMode, Domain, Inbox, Outbox};
 use serde_json::json;
 use shm_types::{
-    Control, FaultKind, FaultOrder, GroundTruth, JointCommand, LockstepRelease, PlanSample,
-    ProcessState, ProcessStatus, ProducerId, ProducerKind, Provenance, StateEstimate, SystemMode,
-    WireEnum,
+    Control, FaultKind, FaultOrder, GroundTruth, JointCommand, LockstepRelease, OperatorCommand,
+    PlanSample, ProcessState, ProcessStatus, ProducerId, ProducerKind, Provenance, StateEstimate,
+    SystemMode, WireEnum,
 };
 
 use crate::RunArgs;
@@ -29,7 +29,8 @@ use crate::faults::{self, FaultBook};
 use crate::launch::{Fault, HOT_STANDBY, Launch, ResolvedProcess, ResolvedSwap, SwapTarget};
 use crate::lockstep::{Gate, Marks};
 pub use crate::recorder::{
-    OpenRecorder, ProcessTally, Recorder, RunFacts, SummaryOut, Tallies, end_run, output_folder,
+    OpenRecorder, ProcessTally, ReadOperator, RecordIo, Recorder, RunFacts, SummaryOut, Tallies,
+    end_run, output_folder,
 };
 
 mod fleet;
@@ -37,6 +38,7 @@ mod health;
 mod holds;
 mod inject;
 mod intake;
+mod operator;
 mod serve;
 mod setup;
 mod swap;
@@ -71,7 +73,7 @@ const STATUS_LINE_PERIOD: Duration = Duration::from_millis(500);
 const ROGUE_KEEP: Duration = Duration::from_secs(1);
 
 /// Exit codes: 0 the run completed, 1 it failed while running, 2 bad input (nothing started).
-pub fn main(args: RunArgs, record: OpenRecorder) -> ExitCode {
+pub fn main(args: RunArgs, record: RecordIo) -> ExitCode {
     let launch = match load_launch(&args) {
         Ok(l) => l,
         Err(code) => return code,
@@ -83,11 +85,46 @@ pub fn main(args: RunArgs, record: OpenRecorder) -> ExitCode {
         );
         return ExitCode::from(EXIT_REFUSED);
     }
+    let operator = match operator_records(&args, &launch, mode, record.operator_commands) {
+        Ok(o) => o,
+        Err(e) => {
+            eprintln!("supervisor: refused: --operator-from: {e:#}");
+            return ExitCode::from(EXIT_REFUSED);
+        }
+    };
     if args.check {
         println!("{}: accepted", args.launch.display());
         return ExitCode::SUCCESS;
     }
-    exit_with(execute(&args, &launch, record))
+    exit_with(execute(&args, &launch, record, operator))
+}
+
+/// `--operator-from`'s commands, read and checked before anything starts.
+fn operator_records(
+    args: &RunArgs,
+    launch: &Launch,
+    mode: ClockMode,
+    read: ReadOperator,
+) -> Result<Vec<shm_types::OperatorCommand>> {
+    let Some(run) = &args.operator_from else {
+        return Ok(Vec::new());
+    };
+    if mode == ClockMode::Realtime {
+        bail!("a realtime run's commands land when they come; replaying them is lockstep's");
+    }
+    if launch.file.operator.is_none() {
+        bail!(
+            "{} takes no operator commands (its `operator` field is None)",
+            launch.path.display()
+        );
+    }
+    let commands = read(run)?;
+    for (k, c) in commands.iter().enumerate() {
+        if !(shm_types::Sample::is_finite(c) && shm_types::Sample::is_consistent(c)) {
+            bail!("{}: its operator command {k} is not valid", run.display());
+        }
+    }
+    Ok(commands)
 }
 
 /// The run's launch file, loaded and checked with the process binaries of `--bin-dir` (default:
@@ -208,6 +245,7 @@ struct Supervisor<'a> {
     /// Swap candidates whose `--check-config` runs off the loop (a hanging one must not blind
     /// the supervisor), with the ctl request waiting for each.
     checks: Vec<serve::SwapCheck>,
+    operator: operator::Operator,
 }
 
 /// Health: the deadlines, what the policies say, and the system mode sent to the stack.
@@ -311,6 +349,7 @@ impl<'a> Supervisor<'a> {
             .set_down(ProducerKind::Planner, !self.has_planner());
         self.publish_control()?;
         self.schedule_lockstep();
+        self.schedule_operator();
         if !self.start_all()? {
             return Ok(Ended::Interrupted);
         }

@@ -317,3 +317,157 @@ fn a_subscribe_flood_from_a_live_client_leaves_the_supervisors_memory_bounded() 
     );
     assert_clean(&done);
 }
+
+/// A launch file of the project's stack on `scenario` that takes operator commands.
+fn drivable(name: &str, mode: &str, scenario: &str) -> TempFile {
+    let c = root().join("configs");
+    let text = format!(
+        r#"Launch(
+    name: "{name}",
+    robot: "{robot}",
+    scenario: "{scenario}",
+    mode: {mode},
+    operator: Some(Resume),
+    processes: [
+        (name: "estimator", config: Some("{ctrl}/estimator.ron")),
+        (name: "planner", config: Some("{ctrl}/planner.ron")),
+        (name: "vmc", config: Some("{ctrl}/vmc.ron")),
+        (name: "sim"),
+    ],
+)"#,
+        robot = c.join("robots/a1.ron").display(),
+        scenario = c.join("scenarios").join(scenario).display(),
+        ctrl = c.join("controllers").display(),
+    );
+    temp_file(&format!("{name}.ron"), &text)
+}
+
+#[test]
+fn ctl_drive_changes_the_speed_of_a_realtime_trot() {
+    let _alone = ALONE.lock().unwrap_or_else(|e| e.into_inner());
+    let launch = drivable("rtdrive", "Realtime", "trot_forward_0_3.ron");
+    let mut bg = Background::start(launch.to_str().unwrap(), "rtdrive");
+    bg.wait_for_sim_time(3.0);
+    let (ok, answer) = bg.ctl(&["drive", "--forward", "0.6", "--for", "6"]);
+    assert!(ok, "{answer}");
+    let from_s = driven_from_s(&answer);
+    bg.wait_for_sim_time(from_s + 7.0);
+    let (ok, text) = bg.ctl(&["stop"]);
+    assert!(ok, "{text}");
+    let run = bg.finish();
+    let s = run.summary();
+    assert!(!s.fell, "fell at {:?} s", s.fell_at_s);
+    let driven = mean_forward_mps(&run, from_s + 2.5, from_s + 6.0);
+    println!("realtime drive: {driven:.3} m/s for 0.6 from {from_s} s");
+    assert!(
+        (driven - 0.6).abs() <= 0.06,
+        "driven at 0.6 m/s from {from_s} s: {driven} m/s"
+    );
+    assert_clean(&run);
+}
+
+/// A tmux server of the test's own (its socket named for the test), ended on every way out.
+struct Tmux(String);
+
+impl Tmux {
+    fn cmd(&self) -> std::process::Command {
+        let mut c = std::process::Command::new("tmux");
+        c.args(["-L", &self.0]);
+        c
+    }
+    fn run(&self, args: &[&str]) -> bool {
+        self.cmd()
+            .args(args)
+            .status()
+            .expect("tmux runs (.ci/run installs it)")
+            .success()
+    }
+    fn screen(&self) -> String {
+        let o = self
+            .cmd()
+            .args(["capture-pane", "-p", "-t", "teleop"])
+            .output()
+            .expect("tmux runs");
+        String::from_utf8_lossy(&o.stdout).into_owned()
+    }
+    /// Polls the pane until it shows `text` (bounded).
+    fn wait_for(&self, text: &str) -> String {
+        let started = std::time::Instant::now();
+        loop {
+            let screen = self.screen();
+            if screen.contains(text) {
+                return screen;
+            }
+            assert!(
+                started.elapsed().as_secs() < 30,
+                "the teleop never showed `{text}`:\n{screen}"
+            );
+            std::thread::sleep(std::time::Duration::from_millis(50));
+        }
+    }
+}
+
+impl Drop for Tmux {
+    fn drop(&mut self) {
+        let _ = self
+            .cmd()
+            .arg("kill-server")
+            .stderr(std::process::Stdio::null())
+            .status();
+    }
+}
+
+#[test]
+fn ctl_teleop_driven_through_tmux_turns_the_robot() {
+    let _alone = ALONE.lock().unwrap_or_else(|e| e.into_inner());
+    let launch = drivable("teleop", "Lockstep", "trot_in_place.ron");
+    let mut bg = Background::start_with(launch.to_str().unwrap(), "teleop", &["--pace", "2"]);
+    bg.wait_for_sim_time(3.0);
+    let tmux = Tmux(format!("qv-{}", bg.domain));
+    let teleop = format!(
+        "cd {} && {} ctl --domain {} teleop",
+        root().display(),
+        supervisor().display(),
+        bg.domain
+    );
+    assert!(tmux.run(&[
+        "new-session",
+        "-d",
+        "-s",
+        "teleop",
+        "-x",
+        "160",
+        "-y",
+        "12",
+        &teleop
+    ]));
+    tmux.wait_for("q quit");
+    // Three presses of ← : 0.6 rad/s to the left, shown live.
+    for _ in 0..3 {
+        assert!(tmux.run(&["send-keys", "-t", "teleop", "Left"]));
+    }
+    let screen = tmux.wait_for("+0.60 rad/s yaw");
+    assert!(screen.contains("driving from tick"), "{screen}");
+    let t0 = bg.status().expect("status")["sim_time_s"].as_f64().unwrap();
+    bg.wait_for_sim_time(t0 + 4.0);
+    assert!(tmux.run(&["send-keys", "-t", "teleop", "q"]));
+    bg.wait_for_sim_time(t0 + 5.0);
+    let (ok, text) = bg.ctl(&["stop"]);
+    assert!(ok, "{text}");
+    let run = bg.finish();
+    assert!(!run.summary().fell);
+    let turned = heading_at(&run, t0 + 4.0) - heading_at(&run, t0 + 1.0);
+    println!("teleop: turned {turned:.3} rad in 3 s at 0.6 rad/s");
+    // 3 s at 0.6 rad/s: 1.8 rad; in place the heading holds (yaw drift ≤ 0.05 rad).
+    assert!(
+        (turned - 1.8).abs() <= 0.3,
+        "turned {turned} rad in 3 s at 0.6 rad/s"
+    );
+    let said: Vec<_> = run
+        .events()
+        .into_iter()
+        .filter(|e| e.event.kind() == "operator_command")
+        .collect();
+    assert!(said.len() >= 3, "every key press is an event: {said:?}");
+    assert_clean(&run);
+}

@@ -14,6 +14,7 @@ mod latency;
 mod leg_test;
 mod lockstep;
 mod mujoco;
+mod operator;
 mod planner;
 mod results;
 mod supervisor;

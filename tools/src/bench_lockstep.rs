@@ -21,6 +21,7 @@ fn run_once(args: &BenchLockstepArgs, in_process: bool, out: PathBuf) -> Result<
         foxglove: None,
         foxglove_wait: false,
         pace: None,
+        operator_from: None,
         check: false,
     });
     let summary = results::Summary::read(&out)

@@ -219,6 +219,7 @@ fn run_once(args: &CampaignArgs, launch: &Path, out: &Path, domain: &str) -> Res
         foxglove: None,
         foxglove_wait: false,
         pace: None,
+        operator_from: None,
         check: false,
     };
     let code = crate::run(run_args);

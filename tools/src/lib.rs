@@ -202,7 +202,7 @@ pub fn main() -> ExitCode {
     let cli = Cli::parse();
     match cli.command {
         Command::Supervisor(supervisor::cli::Command::Run(args)) => run(args),
-        Command::Supervisor(c) => supervisor::cli::dispatch(c, record::open),
+        Command::Supervisor(c) => supervisor::cli::dispatch(c, RECORD_IO),
         Command::Campaign(args) => exit_code("supervisor campaign", campaign::run(&args), 1),
         Command::Sim2sim(args) => exit_code("supervisor sim2sim", sim2sim::run(&args), 1),
         Command::BenchPipeline(args) => exit_code("bench-pipeline", pipeline::run(&args), 1),
@@ -240,6 +240,7 @@ fn run_processes(
         foxglove: None,
         foxglove_wait: false,
         pace: None,
+        operator_from: None,
         check: false,
     })
 }
@@ -254,12 +255,18 @@ fn output_dir(out: &Option<PathBuf>, default: &str) -> anyhow::Result<PathBuf> {
     Ok(dir)
 }
 
+/// The record's side of a run: the recorder (`record`), and a recorded run read back (`replay`).
+pub const RECORD_IO: supervisor::recorder::RecordIo = supervisor::recorder::RecordIo {
+    open: record::open,
+    operator_commands: replay::operator_commands,
+};
+
 /// A run, as processes (`supervisor run`) or in this process.
 fn run(args: RunArgs) -> ExitCode {
     if args.in_process {
         inproc::launch::main(args)
     } else {
-        supervisor::run::main(args, record::open)
+        supervisor::run::main(args, RECORD_IO)
     }
 }
 

@@ -256,6 +256,7 @@ pub fn run(args: &BenchArgs) -> Result<()> {
         foxglove: None,
         foxglove_wait: false,
         pace: None,
+        operator_from: None,
         check: false,
     });
     let text = std::fs::read_to_string(out.join("summary.json"))

@@ -37,6 +37,12 @@ pub fn main(args: RunArgs) -> std::process::ExitCode {
         eprintln!("supervisor: refused: {}: {why}", launch.path.display());
         return ExitCode::from(2);
     }
+    if args.operator_from.is_some() {
+        eprintln!(
+            "supervisor: refused: --operator-from: operator commands go through the supervisor; run the launch file as processes"
+        );
+        return ExitCode::from(2);
+    }
     supervisor::run::exit_with(execute(&args, &launch))
 }
 

@@ -395,7 +395,7 @@ mod tests {
                 }
                 SideSample::PeerEstimate(_) => self.peers += 1,
                 SideSample::GroundTruth(_) => self.truths += 1,
-                SideSample::TerrainPatch(_) => {}
+                SideSample::TerrainPatch(_) | SideSample::Operator(_) => {}
             }
         }
         fn period_ticks(&self) -> u64 {

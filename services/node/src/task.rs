@@ -12,8 +12,8 @@ use anyhow::Result;
 use robot_model::RobotDescription;
 use scenario::Scenario;
 use shm_types::{
-    Awaits, Control, Corrupt, GroundTruth, PlanSample, ProducerKind, Sample, ServiceNames,
-    StateEstimate, TerrainPatch,
+    Awaits, Control, Corrupt, GroundTruth, OperatorCommand, PlanSample, ProducerKind, Sample,
+    ServiceNames, StateEstimate, TerrainPatch,
 };
 
 use crate::{ClockMode, ConfigFacts, Due, Received};
@@ -47,7 +47,8 @@ pub trait Task: Sized {
     fn wants(&self, _side: SideInput, _named: bool) -> bool {
         false
     }
-    /// A sample of a side input it wants, in arrival order, before the wake-up's inputs.
+    /// A sample of a side input it wants, in arrival order, before the wake-up's inputs are
+    /// stepped ([`SideInput::after_inputs`] says which are taken in after them).
     fn offer(&mut self, _side: SideSample<'_>) {}
     /// Ticks between two outputs: an input is due an output at a multiple of it (or at once
     /// after a start mid-period).
@@ -130,14 +131,18 @@ pub enum SideInput {
     /// The estimates of the stage's instances, every valid one (a standby's view of the
     /// active one; its own come too).
     PeerEstimates,
+    /// The operator's commands, every valid one in order (the planner, in runs whose launch
+    /// file takes them).
+    Operator,
 }
 
 impl SideInput {
-    pub const ALL: [SideInput; 4] = [
+    pub const ALL: [SideInput; 5] = [
         SideInput::GroundTruth,
         SideInput::TerrainPatch,
         SideInput::Plans,
         SideInput::PeerEstimates,
+        SideInput::Operator,
     ];
 
     /// Who publishes it (samples from any other kind of producer are refused).
@@ -146,6 +151,7 @@ impl SideInput {
             SideInput::GroundTruth | SideInput::TerrainPatch => ProducerKind::Sim,
             SideInput::Plans => ProducerKind::Planner,
             SideInput::PeerEstimates => ProducerKind::Estimator,
+            SideInput::Operator => ProducerKind::Supervisor,
         }
     }
 
@@ -156,6 +162,7 @@ impl SideInput {
             SideInput::TerrainPatch => names.terrain_patch(),
             SideInput::Plans => names.plan(),
             SideInput::PeerEstimates => names.estimate(),
+            SideInput::Operator => names.operator(),
         }
     }
 
@@ -174,6 +181,14 @@ impl SideInput {
     pub fn every_verdict(self) -> bool {
         self == SideInput::Plans
     }
+
+    /// Whether it is taken in after the wake-up's inputs (before they are stepped): a sample
+    /// published before an input was sent is then there by that input's step, whatever the
+    /// timing. The operator's commands: the supervisor publishes one for tick k before it
+    /// releases tick k, so in lockstep the plan of k has it in every run.
+    pub fn after_inputs(self) -> bool {
+        self == SideInput::Operator
+    }
 }
 
 /// One sample of a side input, as delivered.
@@ -183,6 +198,7 @@ pub enum SideSample<'a> {
     TerrainPatch(&'a TerrainPatch),
     Plan(&'a Received<PlanSample>),
     PeerEstimate(&'a StateEstimate),
+    Operator(&'a OperatorCommand),
 }
 
 impl SideSample<'_> {
@@ -193,6 +209,7 @@ impl SideSample<'_> {
             SideSample::TerrainPatch(_) => SideInput::TerrainPatch,
             SideSample::Plan(_) => SideInput::Plans,
             SideSample::PeerEstimate(_) => SideInput::PeerEstimates,
+            SideSample::Operator(_) => SideInput::Operator,
         }
     }
 }

@@ -6,6 +6,7 @@
 //! (velocities and yaw rate), or following the scenario's path.
 
 pub mod node;
+pub mod operator;
 pub mod task;
 
 pub use self::node::PlannerNode;
@@ -15,6 +16,8 @@ use std::path::Path as FilePath;
 
 use config_io::{ConfigError, Invalid, Validate, check};
 use scenario::{GaitCommand, Path, Scenario};
+
+pub use operator::Steer;
 use serde::Deserialize;
 use shm_types::{
     Gait, PATCH_CELLS, PlanSample, StateEstimate, TerrainPatch, WireEnum, roll_pitch_yaw,
@@ -333,6 +336,18 @@ impl Planner {
 
     /// The plan at sim time `t_s` for the state `estimate` (header left for the caller).
     pub fn plan(&mut self, scenario: &Scenario, estimate: &StateEstimate, t_s: f64) -> PlanSample {
+        self.plan_steered(scenario, estimate, t_s, None)
+    }
+
+    /// [`Planner::plan`], with the operator's `steer` (while one holds) in place of the
+    /// scenario's commands and path.
+    pub fn plan_steered(
+        &mut self,
+        scenario: &Scenario,
+        estimate: &StateEstimate,
+        t_s: f64,
+        steer: Option<Steer>,
+    ) -> PlanSample {
         let cfg = &self.cfg;
         let [roll, pitch, yaw] = roll_pitch_yaw(&estimate.orientation_wxyz);
         // The gait's timing follows the speed the robot has (not the command, which may jump),
@@ -370,24 +385,37 @@ impl Planner {
         // Out of `self` while `follow` updates the error integral (no copy of the path's points
         // per plan); put back below.
         let path = self.path.take();
-        match path.as_ref().filter(|p| t_s >= p.spec().start_s) {
-            Some(path) => self.follow(path, estimate, yaw, t_s, &mut plan),
-            None => {
-                let cmd = scenario.command_at(t_s);
-                let trot = cmd.map(|c| c.gait) == Some(GaitCommand::Trot);
-                plan.gait = if trot { Gait::Trot } else { Gait::Stand }.to_wire();
-                let (f, l) = cmd.map_or((0.0, 0.0), |c| (c.forward_mps, c.lateral_mps));
-                let speed = f.hypot(l);
-                let cap = self.speed_cap();
-                let scale = if speed > cap { cap / speed } else { 1.0 };
-                plan.forward_mps = f * scale;
-                plan.lateral_mps = l * scale;
-                plan.yaw_rate_rad_s = cmd.map_or(0.0, |c| c.yaw_rate_rad_s);
-                plan.planned_speed_mps = speed * scale;
+        match (steer, path.as_ref().filter(|p| t_s >= p.spec().start_s)) {
+            (Some(steer), _) => self.steer(steer, &mut plan),
+            (None, Some(path)) => self.follow(path, estimate, yaw, t_s, &mut plan),
+            (None, None) => {
+                let steer = scenario.command_at(t_s).map_or(Steer::STAND, |c| Steer {
+                    gait: match c.gait {
+                        GaitCommand::Trot => Gait::Trot,
+                        GaitCommand::Stand => Gait::Stand,
+                    },
+                    forward_mps: c.forward_mps,
+                    lateral_mps: c.lateral_mps,
+                    yaw_rate_rad_s: c.yaw_rate_rad_s,
+                });
+                self.steer(steer, &mut plan);
             }
         }
         self.path = path;
         plan
+    }
+
+    /// A velocity command (the scenario's or the operator's) under the speed limits of eq. (31).
+    fn steer(&self, steer: Steer, plan: &mut PlanSample) {
+        plan.gait = steer.gait.to_wire();
+        let (f, l) = (steer.forward_mps, steer.lateral_mps);
+        let speed = f.hypot(l);
+        let cap = self.speed_cap();
+        let scale = if speed > cap { cap / speed } else { 1.0 };
+        plan.forward_mps = f * scale;
+        plan.lateral_mps = l * scale;
+        plan.yaw_rate_rad_s = steer.yaw_rate_rad_s;
+        plan.planned_speed_mps = speed * scale;
     }
 
     /// Trajectory tracking, eq. (31)–(35), with an integral of the position error (ours).

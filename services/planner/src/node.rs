@@ -4,8 +4,9 @@
 
 use node::Schedule;
 use scenario::Scenario;
-use shm_types::{Header, PlanSample, StateEstimate, TerrainPatch};
+use shm_types::{Header, OperatorCommand, PlanSample, StateEstimate, TerrainPatch};
 
+use crate::operator::Takeover;
 use crate::{Planner, PlannerConfig};
 
 /// One planner instance between its plans.
@@ -14,6 +15,7 @@ pub struct PlannerNode {
     scenario: Scenario,
     period_ticks: u64,
     schedule: Schedule,
+    operator: Takeover,
 }
 
 impl PlannerNode {
@@ -24,6 +26,7 @@ impl PlannerNode {
             schedule: Schedule::new(period_ticks),
             planner: Planner::new(cfg, scenario),
             scenario: scenario.clone(),
+            operator: Takeover::default(),
         }
     }
 
@@ -42,6 +45,11 @@ impl PlannerNode {
         self.planner.set_terrain(patch);
     }
 
+    /// Takes in an operator's command (for its tick on).
+    pub fn offer_operator(&mut self, c: &OperatorCommand) {
+        self.operator.offer(c);
+    }
+
     /// The plan of `estimate`'s tick, if one is due then.
     pub fn on_estimate(&mut self, estimate: &StateEstimate) -> Option<PlanSample> {
         let tick = estimate.header.tick;
@@ -49,9 +57,11 @@ impl PlannerNode {
             return None;
         }
         let due = self.schedule.take(tick);
+        let t_s = estimate.header.sim_time_s;
+        let steer = self.operator.at(tick, t_s);
         let mut plan = self
             .planner
-            .plan(&self.scenario, estimate, estimate.header.sim_time_s);
+            .plan_steered(&self.scenario, estimate, t_s, steer);
         plan.header = Header {
             next_tick: due.next_tick,
             ..Header::from_estimate(estimate)

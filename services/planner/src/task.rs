@@ -1,5 +1,6 @@
 //! The planner as a stage of the stack ([`node::Task`]): on the estimates of its due ticks, a
-//! plan ([`PlannerNode`]), with the newest terrain patch. No transport.
+//! plan ([`PlannerNode`]), with the newest terrain patch and the operator's commands. No
+//! transport.
 
 use std::path::Path;
 
@@ -30,11 +31,13 @@ impl Task for PlannerTask {
         Ok(Self(PlannerNode::new(cfg, setup.scenario)))
     }
     fn wants(&self, side: SideInput, _: bool) -> bool {
-        side == SideInput::TerrainPatch
+        matches!(side, SideInput::TerrainPatch | SideInput::Operator)
     }
     fn offer(&mut self, side: SideSample<'_>) {
-        if let SideSample::TerrainPatch(p) = side {
-            self.0.set_terrain(p);
+        match side {
+            SideSample::TerrainPatch(p) => self.0.set_terrain(p),
+            SideSample::Operator(c) => self.0.offer_operator(c),
+            _ => {}
         }
     }
     fn period_ticks(&self) -> u64 {

@@ -17,8 +17,9 @@ use node::commands::CommandPicker;
 use node::{Driver, DriverSetup, Output, Received, SideInput, SideSample, Source, Task};
 use shm_types::spec::WireType;
 use shm_types::{
-    Control, ControlLatch, FaultOrder, GroundTruth, Header, JointCommand, PlanSample, ProducerId,
-    ProducerKind, Sample, SensorSample, ServiceNames, StateEstimate, TerrainPatch, WireBytes,
+    Control, ControlLatch, FaultOrder, GroundTruth, Header, JointCommand, OperatorCommand,
+    PlanSample, ProducerId, ProducerKind, Sample, SensorSample, ServiceNames, StateEstimate,
+    TerrainPatch, WireBytes, WireEnum,
 };
 
 /// CDR's encapsulation header the recorder writes before a sample's bytes.
@@ -88,6 +89,33 @@ impl Record {
     }
 }
 
+/// A recorded run's operator commands, in order (`supervisor run --operator-from`): `run` is the
+/// run's folder or its run.mcap. One the ports would refuse is an error naming it.
+pub fn operator_commands(run: &Path) -> Result<Vec<OperatorCommand>> {
+    let path = if run.is_dir() {
+        run.join("run.mcap")
+    } else {
+        run.to_owned()
+    };
+    let names = ServiceNames::new("replay");
+    let topic = topic(&names, &names.operator());
+    let record = Record::open(&path)?;
+    record
+        .samples::<OperatorCommand>(&topic)?
+        .into_iter()
+        .enumerate()
+        .map(|(k, r)| match r {
+            Received::Valid(c) if c.header.producer.kind == ProducerKind::Supervisor.to_wire() => {
+                Ok(c)
+            }
+            _ => bail!(
+                "{}: {topic}: message {k} is not a valid operator command",
+                path.display()
+            ),
+        })
+        .collect()
+}
+
 /// Where a replayed output first departs from the recorded one.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Difference {
@@ -117,8 +145,9 @@ struct Sides {
     peers: Vec<Received<StateEstimate>>,
     controls: Vec<Received<Control>>,
     faults: Vec<Received<FaultOrder>>,
+    operator: Vec<Received<OperatorCommand>>,
     /// The next of each not yet delivered.
-    next: [usize; 6],
+    next: [usize; 7],
 }
 
 /// A sample's tick, if its header can be trusted.
@@ -136,7 +165,8 @@ impl Sides {
             peers: record.samples(&t(SideInput::PeerEstimates))?,
             controls: record.samples(&topic(names, &names.control()))?,
             faults: record.samples(&topic(names, &names.fault()))?,
-            next: [0; 6],
+            operator: record.samples(&t(SideInput::Operator))?,
+            next: [0; 7],
         })
     }
 
@@ -190,6 +220,11 @@ impl Sides {
         each!(3, self.peers, driver.wants(SideInput::PeerEstimates), |r| {
             if let Received::Valid(e) = r {
                 driver.offer_side(SideSample::PeerEstimate(e))
+            }
+        });
+        each!(6, self.operator, driver.wants(SideInput::Operator), |r| {
+            if let Received::Valid(c) = r {
+                driver.offer_side(SideSample::Operator(c))
             }
         });
         any

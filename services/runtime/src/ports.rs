@@ -183,6 +183,14 @@ pub const SERVICES: &[ServiceSpec] = &[
         subscribers: "estimator, planner, vmc (each applies the orders addressed to it)",
     },
     ServiceSpec {
+        leaf: "supervisor/operator",
+        sample: "OperatorCommand",
+        // Publishers: the supervisor (`ctl drive`, `ctl teleop`, a recording's commands).
+        qos: Qos::CONTROL.publishers(1),
+        publishers: "supervisor (launch files with `operator`)",
+        subscribers: "planner (and a swap's candidate)",
+    },
+    ServiceSpec {
         leaf: "supervisor/lockstep",
         sample: "LockstepRelease",
         // Publishers: the supervisor.

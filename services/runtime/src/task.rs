@@ -12,8 +12,8 @@ use iceoryx2::waitset::WaitSetRunResult;
 use node::{Driver, DriverSetup, Output, SideInput, SideSample, Task};
 use robot_model::RobotDescription;
 use shm_types::{
-    Awaits, Control, FaultOrder, GroundTruth, PlanSample, ProcessState, ProducerKind, Sample,
-    StateEstimate, TerrainPatch,
+    Awaits, Control, FaultOrder, GroundTruth, OperatorCommand, PlanSample, ProcessState,
+    ProducerKind, Sample, StateEstimate, TerrainPatch,
 };
 
 use crate::ports::Qos;
@@ -85,6 +85,7 @@ enum SidePort {
     Terrain(Inbox<TerrainPatch>),
     Plans(Inbox<PlanSample>),
     Peers(Inbox<StateEstimate>),
+    Operator(Inbox<OperatorCommand>),
 }
 
 impl SidePort {
@@ -112,7 +113,20 @@ impl SidePort {
             SideInput::PeerEstimates => {
                 SidePort::Peers(Inbox::new(node, &service, qos)?.only_from(from))
             }
+            SideInput::Operator => {
+                SidePort::Operator(Inbox::new(node, &service, qos)?.only_from(from))
+            }
         })
+    }
+
+    fn input(&self) -> SideInput {
+        match self {
+            SidePort::Truth(_) => SideInput::GroundTruth,
+            SidePort::Terrain(_) => SideInput::TerrainPatch,
+            SidePort::Plans(_) => SideInput::Plans,
+            SidePort::Peers(_) => SideInput::PeerEstimates,
+            SidePort::Operator(_) => SideInput::Operator,
+        }
     }
 
     fn listener(&self) -> &iceoryx2::port::listener::Listener<ipc::Service> {
@@ -121,6 +135,7 @@ impl SidePort {
             SidePort::Terrain(i) => i.listener(),
             SidePort::Plans(i) => i.listener(),
             SidePort::Peers(i) => i.listener(),
+            SidePort::Operator(i) => i.listener(),
         }
     }
 
@@ -130,6 +145,7 @@ impl SidePort {
             SidePort::Terrain(i) => i.rejected(),
             SidePort::Plans(i) => i.rejected(),
             SidePort::Peers(i) => i.rejected(),
+            SidePort::Operator(i) => i.rejected(),
         }
     }
 
@@ -164,6 +180,10 @@ impl SidePort {
             SidePort::Plans(i) => every(i, driver, |r| Some(SideSample::Plan(r))),
             SidePort::Peers(i) => every(i, driver, |r| match r {
                 Received::Valid(e) => Some(SideSample::PeerEstimate(e)),
+                _ => None,
+            }),
+            SidePort::Operator(i) => every(i, driver, |r| match r {
+                Received::Valid(o) => Some(SideSample::Operator(o)),
                 _ => None,
             }),
         }
@@ -277,15 +297,20 @@ pub fn run<T: Task>(args: &ProcessArgs, config: T::Config, standby: bool) -> Res
                 _ => {}
             }
         }
-        for port in waking
-            .iter()
-            .chain(others.iter().filter_map(|(_, p)| p.as_ref()))
-        {
+        let open = || {
+            waking
+                .iter()
+                .chain(others.iter().filter_map(|(_, p)| p.as_ref()))
+        };
+        for port in open().filter(|p| !p.input().after_inputs()) {
             port.deliver(&mut driver)?;
         }
         inputs.clear_events();
         while let Some(r) = inputs.receive()? {
             driver.offer_input(r);
+        }
+        for port in open().filter(|p| p.input().after_inputs()) {
+            port.deliver(&mut driver)?;
         }
         status.report_every_cycle(driver.reports_every_cycle());
         let turn = driver.turn(Instant::now());

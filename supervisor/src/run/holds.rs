@@ -33,6 +33,11 @@ pub enum Action {
         target: SwapTarget,
         answer: Option<Pending>,
     },
+    /// An operator's command, to hold from the hold's tick.
+    Drive {
+        command: shm_types::OperatorCommand,
+        answer: Option<Pending>,
+    },
     /// A dead child's restart, its backoff over.
     Restart(usize),
     /// The swap in progress has warmed up: switch, or roll back.
@@ -243,6 +248,13 @@ impl Supervisor<'_> {
                                 reason: format!("{e:#}"),
                             },
                         );
+                    }
+                }
+                Action::Drive { command, answer } => {
+                    let result = self.publish_operator(command, hold);
+                    match answer {
+                        Some(a) => self.answer_drive(a, result, hold),
+                        None => result?,
                     }
                 }
                 Action::Restart(index) => {

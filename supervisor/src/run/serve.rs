@@ -88,6 +88,7 @@ impl Supervisor<'_> {
                     let text = self.status_json().to_string();
                     ctl::answer(pending, true, &text);
                 }
+                Request::Drive(command) => self.drive(command, pending),
                 Request::Stop => {
                     self.log.log("supervisor", Event::StopRequested);
                     self.stop_requested = true;

@@ -23,6 +23,7 @@ pub(super) struct Ports {
     pub(super) command: Inbox<JointCommand>,
     pub(super) control: Outbox<Control>,
     pub(super) fault: Outbox<FaultOrder>,
+    pub(super) operator: Outbox<OperatorCommand>,
     /// Lockstep runs only.
     pub(super) lockstep: Option<Outbox<LockstepRelease>>,
 }
@@ -49,7 +50,12 @@ impl Ports {
     }
 }
 
-pub(super) fn execute(args: &RunArgs, launch: &Launch, record: OpenRecorder) -> Result<SummaryOut> {
+pub(super) fn execute(
+    args: &RunArgs,
+    launch: &Launch,
+    record: RecordIo,
+    operator: Vec<OperatorCommand>,
+) -> Result<SummaryOut> {
     let mode: ClockMode = args.mode.unwrap_or(launch.file.mode.into());
     // The root of the run's trust: its processes are this one's descendants.
     runtime::trust::set_supervisor(std::process::id());
@@ -98,7 +104,7 @@ pub(super) fn execute(args: &RunArgs, launch: &Launch, record: OpenRecorder) -> 
         ClockMode::Realtime => None,
     };
     let started = Instant::now();
-    let mut recorder = record(&out_dir, launch, true, args.foxglove)?;
+    let mut recorder = (record.open)(&out_dir, launch, true, args.foxglove)?;
     let mut log = EventLog::create(&out_dir, started)?;
     log.names = launch.names.clone();
     log.tap = Some(recorder.event_sink());
@@ -140,6 +146,7 @@ pub(super) fn execute(args: &RunArgs, launch: &Launch, record: OpenRecorder) -> 
                 .only_from(ProducerKind::Vmc),
             control: Outbox::new(&node, &names.control(), Qos::CONTROL, me)?,
             fault: Outbox::new(&node, &names.fault(), Qos::CONTROL, me)?,
+            operator: Outbox::new(&node, &names.operator(), Qos::CONTROL, me)?,
             lockstep: match mode {
                 ClockMode::Lockstep => {
                     Some(Outbox::new(&node, &names.lockstep(), Qos::CONTROL, me)?)
@@ -177,6 +184,7 @@ pub(super) fn execute(args: &RunArgs, launch: &Launch, record: OpenRecorder) -> 
             recorder.as_mut(),
             &mut log,
         );
+        sup.operator.recorded = operator;
         let dt_s = launch.scenario.sim.dt_s;
         sup.lockstep.gate = sup
             .lockstep
@@ -316,6 +324,7 @@ impl<'a> Supervisor<'a> {
             deadlock: Default::default(),
             fatal: None,
             checks: Vec::new(),
+            operator: Default::default(),
         }
     }
 

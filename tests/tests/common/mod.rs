@@ -334,14 +334,22 @@ impl Background {
     pub fn wait_for_sim_time(&mut self, t_s: f64) -> serde_json::Value {
         let started = std::time::Instant::now();
         loop {
-            if let Some(s) = self.status()
-                && s["sim_time_s"].as_f64().unwrap_or(0.0) >= t_s
-            {
-                return s;
-            }
+            let (ok, text) = self.ctl(&["--timeout-s", "5", "status"]);
+            // What this poll said, for the failure's message.
+            let last = match ok {
+                true => {
+                    let s: serde_json::Value =
+                        serde_json::from_str(&text).expect("status is JSON");
+                    if s["sim_time_s"].as_f64().unwrap_or(0.0) >= t_s {
+                        return s;
+                    }
+                    format!("sim time {} s", s["sim_time_s"])
+                }
+                false => text,
+            };
             assert!(
                 self.child.try_wait().expect("try_wait").is_none(),
-                "the run ended before sim time {t_s} s"
+                "the run ended before sim time {t_s} s; the last status: {last}"
             );
             assert!(
                 started.elapsed().as_secs() < 300,
@@ -478,4 +486,61 @@ pub fn python_json(args: &[&str]) -> serde_json::Value {
         String::from_utf8_lossy(&out.stderr)
     );
     serde_json::from_slice(&out.stdout).expect("a JSON report")
+}
+
+/// truth.csv's columns `names` at every tick, in order.
+pub fn truth_columns(run: &Run, names: &[&str]) -> Vec<Vec<f64>> {
+    let text = String::from_utf8(run.truth()).expect("truth.csv is text");
+    let mut lines = text.lines();
+    let header: Vec<&str> = lines.next().expect("header").split(',').collect();
+    let cols: Vec<usize> = names
+        .iter()
+        .map(|n| header.iter().position(|h| h == n).expect("column"))
+        .collect();
+    lines
+        .map(|line| {
+            let c: Vec<&str> = line.split(',').collect();
+            cols.iter()
+                .map(|&k| c[k].parse().expect("a number"))
+                .collect()
+        })
+        .collect()
+}
+
+/// The trunk's heading (yaw about world z, rad, unwrapped) at sim time `t_s`, from truth.csv.
+pub fn heading_at(run: &Run, t_s: f64) -> f64 {
+    let rows = truth_columns(run, &["sim_time_s", "qw", "qx", "qy", "qz"]);
+    let mut heading = 0.0f64;
+    let mut last: Option<f64> = None;
+    for r in rows {
+        let yaw = shm_types::roll_pitch_yaw(&[r[1], r[2], r[3], r[4]])[2];
+        heading = match last {
+            None => yaw,
+            Some(l) => {
+                let mut d = yaw - l;
+                while d > std::f64::consts::PI {
+                    d -= std::f64::consts::TAU;
+                }
+                while d < -std::f64::consts::PI {
+                    d += std::f64::consts::TAU;
+                }
+                heading + d
+            }
+        };
+        last = Some(yaw);
+        if r[0] >= t_s {
+            break;
+        }
+    }
+    heading
+}
+
+/// The sim time a `ctl drive` answer says the command holds from (`… (sim 4.213 s)`).
+pub fn driven_from_s(answer: &str) -> f64 {
+    answer
+        .split("(sim ")
+        .nth(1)
+        .and_then(|r| r.split(' ').next())
+        .and_then(|t| t.parse().ok())
+        .unwrap_or_else(|| panic!("no sim time in the answer `{answer}`"))
 }
