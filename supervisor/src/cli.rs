@@ -57,7 +57,7 @@ fn timeout_s(text: &str) -> Result<f64, String> {
 #[derive(clap::Args, Debug)]
 pub struct CtlArgs {
     /// Domain of the run (`supervisor run` prints it). `status` may leave it out when one run
-    /// is going on; a command that changes a run (stop, swap, inject) never: it is never aimed
+    /// is going on; a command that changes a run (stop, swap, inject, drive, teleop) never: it is never aimed
     /// at a run picked by default. Accepted anywhere on the line.
     #[arg(long, global = true)]
     pub domain: Option<String>,
@@ -107,6 +107,31 @@ pub enum CtlCommand {
         #[arg(long = "for", value_name = "S", value_parser = positive_s)]
         for_s: Option<f64>,
     },
+    /// Lists the runs going on on this machine: domain, clock, sim time, wall time, launch file.
+    List,
+    /// Prints a service's samples as JSON lines (`estimator/estimate`, `/sim/sensors`, …), the
+    /// newest at most `--rate` times a second.
+    Echo {
+        service: String,
+        /// Lines a second at most.
+        #[arg(long, default_value_t = 10.0, value_parser = positive_s)]
+        rate: f64,
+        /// Stop after this many lines (default: Ctrl-C).
+        #[arg(long)]
+        count: Option<u64>,
+    },
+    /// Prints a service's rate (from the samples' publish stamps) once a window.
+    Hz {
+        service: String,
+        /// The window, s.
+        #[arg(long, default_value_t = 1.0, value_parser = positive_s)]
+        window: f64,
+        /// Stop after this many windows (default: Ctrl-C).
+        #[arg(long)]
+        count: Option<u64>,
+    },
+    /// Prints the run's processes and the services each publishes and reads.
+    Graph,
     /// Drives the robot from the keyboard: ↑/w ↓/s speed, ←/a →/d turn, z/c step sideways,
     /// space stand, q quit; the command is shown live and held while the teleop runs.
     Teleop {
@@ -203,7 +228,13 @@ fn held(result: anyhow::Result<()>) -> ExitCode {
 /// `supervisor ctl`: exit code 0 when the supervisor did it, 1 when it refused or failed, 2 when
 /// it could not be reached.
 fn ctl_main(args: CtlArgs) -> ExitCode {
-    let changes_the_run = !matches!(args.command, CtlCommand::Status);
+    if matches!(args.command, CtlCommand::List) {
+        return held(crate::inspect::list());
+    }
+    let changes_the_run = !matches!(
+        args.command,
+        CtlCommand::Status | CtlCommand::Echo { .. } | CtlCommand::Hz { .. } | CtlCommand::Graph
+    );
     let domain = match args.domain.clone() {
         Some(d) => d,
         // Another terminal's or another user's run could be the one going on: a command that
@@ -274,6 +305,31 @@ fn ctl_main(args: CtlArgs) -> ExitCode {
             };
             return held(connect().and_then(|c| crate::teleop::drive(&c, ask, for_s)));
         }
+        CtlCommand::Echo {
+            service,
+            rate,
+            count,
+        } => {
+            return held(
+                runtime::Domain::new(&domain)
+                    .and_then(|d| crate::inspect::echo(&d, &service, rate, count)),
+            );
+        }
+        CtlCommand::Hz {
+            service,
+            window,
+            count,
+        } => {
+            let window = std::time::Duration::from_secs_f64(window);
+            return held(
+                runtime::Domain::new(&domain)
+                    .and_then(|d| crate::inspect::hz(&d, &service, window, count)),
+            );
+        }
+        CtlCommand::Graph => {
+            return held(runtime::Domain::new(&domain).and_then(|d| crate::inspect::graph(&d)));
+        }
+        CtlCommand::List => return held(crate::inspect::list()),
         CtlCommand::Teleop {
             speed_step,
             yaw_step,

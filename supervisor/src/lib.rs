@@ -12,6 +12,7 @@ pub mod events;
 pub mod faults;
 pub mod guard;
 pub mod health;
+pub mod inspect;
 pub mod launch;
 pub mod lockstep;
 pub mod recorder;

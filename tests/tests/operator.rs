@@ -74,3 +74,93 @@ fn a_launch_file_without_operator_refuses_a_drive_and_operator_records() {
         "{err}"
     );
 }
+
+#[test]
+fn ctl_lists_the_runs_echoes_and_times_a_service_and_draws_the_graph() {
+    let mut bg = Background::start_with("configs/launch/trot_ctl.ron", "inspect", &["--pace", "1"]);
+    bg.wait_for_sim_time(1.0);
+    let ctl = |args: &[&str]| {
+        let o = std::process::Command::new(supervisor())
+            .current_dir(root())
+            .arg("ctl")
+            .args(args)
+            .output()
+            .expect("supervisor ctl runs");
+        assert!(
+            o.status.success(),
+            "{args:?}: {}",
+            String::from_utf8_lossy(&o.stderr)
+        );
+        String::from_utf8_lossy(&o.stdout).into_owned()
+    };
+    let list = ctl(&["list"]);
+    let line = list
+        .lines()
+        .find(|l| l.starts_with(&bg.domain))
+        .unwrap_or_else(|| panic!("{} not listed:\n{list}", bg.domain));
+    assert!(
+        line.contains("lockstep") && line.ends_with("configs/launch/trot_ctl.ron"),
+        "{line}"
+    );
+    let d = bg.domain.clone();
+    let echoed = ctl(&[
+        "echo",
+        "/estimator/estimate",
+        "--count",
+        "3",
+        "--domain",
+        &d,
+    ]);
+    let samples: Vec<serde_json::Value> = echoed
+        .lines()
+        .map(|l| serde_json::from_str(l).expect("a JSON line"))
+        .collect();
+    assert_eq!(samples.len(), 3, "{echoed}");
+    for s in &samples {
+        assert_eq!(s["header"]["contract_version"], shm_types::CONTRACT_VERSION);
+        assert_eq!(
+            s["orientation_wxyz"].as_array().map(Vec::len),
+            Some(4),
+            "{s}"
+        );
+    }
+    let hz = ctl(&[
+        "hz",
+        "sim/sensors",
+        "--count",
+        "1",
+        "--window",
+        "0.5",
+        "--domain",
+        &d,
+    ]);
+    let rate: f64 = hz
+        .split(": ")
+        .nth(1)
+        .and_then(|r| r.split(' ').next())
+        .and_then(|r| r.parse().ok())
+        .unwrap_or_else(|| panic!("no rate in `{hz}`"));
+    // Paced at real time, at most 1 kHz of sensor samples (a timing figure: only its sense).
+    assert!(rate > 0.0 && rate < 1100.0, "{hz}");
+    let graph = ctl(&["graph", "--domain", &d]);
+    let after = |node: &str| {
+        graph
+            .split(&format!("  {node}\n"))
+            .nth(1)
+            .unwrap_or_else(|| panic!("no {node} in:\n{graph}"))
+            .lines()
+            .take(2)
+            .collect::<Vec<_>>()
+            .join("\n")
+    };
+    assert!(after("sim").contains("publishes: sim/sensors"), "{graph}");
+    assert!(after("planner0").contains("supervisor/operator"), "{graph}");
+    assert!(
+        after("vmc0").contains("reads:     estimator/estimate, planner/plan"),
+        "{graph}"
+    );
+    let (ok, text) = bg.ctl(&["stop"]);
+    assert!(ok, "{text}");
+    let run = bg.finish();
+    assert_clean(&run);
+}

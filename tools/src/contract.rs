@@ -52,7 +52,24 @@ fn with_tables(doc: &str) -> Result<String> {
     if e < b {
         bail!("`{END}` comes before `{BEGIN}`");
     }
-    Ok(format!("{}{BEGIN}\n{}{}", &doc[..b], tables(), &doc[e..]))
+    let doc = format!("{}{BEGIN}\n{}{}", &doc[..b], tables(), &doc[e..]);
+    with_version(&doc)
+}
+
+/// The prose's "the contract of version N" set to the code's [`shm_types::CONTRACT_VERSION`]
+/// (a process written from the doc alone takes its version from there).
+fn with_version(doc: &str) -> Result<String> {
+    const SAYS: &str = "the contract of version ";
+    let Some(at) = doc.find(SAYS).map(|i| i + SAYS.len()) else {
+        bail!("no `{SAYS}N` in the prose");
+    };
+    let digits = doc[at..].chars().take_while(char::is_ascii_digit).count();
+    Ok(format!(
+        "{}{}{}",
+        &doc[..at],
+        shm_types::CONTRACT_VERSION,
+        &doc[at + digits..]
+    ))
 }
 
 fn cell(text: &str) -> String {

@@ -255,6 +255,15 @@ impl Domain {
         read_small(&self.owner_file())?.trim().parse().ok()
     }
 
+    /// The live supervisor that owns the domain (`supervisor ctl`'s readers trust the ports of
+    /// its descendants, as the stack's own do).
+    pub fn owner_pid(&self) -> Option<u32> {
+        match self.owner_is_dead() {
+            true => None,
+            false => self.owner().and_then(|p| u32::try_from(p).ok()),
+        }
+    }
+
     /// Whether the domain was claimed by a process that no longer exists, or its owner file
     /// names none (a domain's files without a readable owner are what a dead run left: a
     /// supervisor claims its domain before it makes any file of it).

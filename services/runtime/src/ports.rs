@@ -2,6 +2,7 @@
 //! service of the same name that wakes the readers' WaitSets.
 
 use anyhow::{Context, Result, anyhow};
+use iceoryx2::identifiers::UniqueNodeId;
 use iceoryx2::port::listener::Listener;
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
@@ -240,6 +241,50 @@ fn service<T: Sample>(
         .open_or_create()
         .map_err(|e| anyhow!("{e:?}"))
         .with_context(|| format!("opening sample service {name}"))
+}
+
+/// The nodes with a publisher and with a subscriber on the sample service `name`, if it exists
+/// (`supervisor ctl graph`): opened, never created, so looking leaves nothing behind.
+pub fn ports_of<T: Sample>(
+    node: &Node<ipc::Service>,
+    name: &str,
+    qos: Qos,
+) -> Result<Option<(Vec<UniqueNodeId>, Vec<UniqueNodeId>)>> {
+    let qos = qos.publishers(max_publishers(name, qos));
+    let service_name = ServiceName::new(name).map_err(|e| anyhow!("service name {name}: {e:?}"))?;
+    let exists = ipc::Service::does_exist(
+        &service_name,
+        node.config(),
+        MessagingPattern::PublishSubscribe,
+    )
+    .map_err(|e| anyhow!("looking for service {name}: {e:?}"))?;
+    if !exists {
+        return Ok(None);
+    }
+    let factory = node
+        .service_builder(&service_name)
+        .publish_subscribe::<T>()
+        .enable_safe_overflow(true)
+        .subscriber_max_buffer_size(qos.max_buffer)
+        .history_size(qos.history)
+        .max_publishers(qos.max_publishers)
+        .max_subscribers(qos.max_subscribers)
+        .subscriber_max_borrowed_samples(MAX_BORROWED_SAMPLES)
+        .max_nodes(MAX_NODES)
+        .open()
+        .map_err(|e| anyhow!("{e:?}"))
+        .with_context(|| format!("opening sample service {name}"))?;
+    let (mut publishers, mut subscribers) = (Vec::new(), Vec::new());
+    let dynamic = factory.dynamic_config();
+    dynamic.list_publishers(|p| {
+        publishers.push(p.node_id);
+        CallbackProgression::Continue
+    });
+    dynamic.list_subscribers(|p| {
+        subscribers.push(p.node_id);
+        CallbackProgression::Continue
+    });
+    Ok(Some((publishers, subscribers)))
 }
 
 fn event(

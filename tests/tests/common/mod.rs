@@ -338,8 +338,7 @@ impl Background {
             // What this poll said, for the failure's message.
             let last = match ok {
                 true => {
-                    let s: serde_json::Value =
-                        serde_json::from_str(&text).expect("status is JSON");
+                    let s: serde_json::Value = serde_json::from_str(&text).expect("status is JSON");
                     if s["sim_time_s"].as_f64().unwrap_or(0.0) >= t_s {
                         return s;
                     }
