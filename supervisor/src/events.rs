@@ -95,10 +95,11 @@ impl EventLog {
                 return;
             }
         };
-        match line.event {
-            Event::DeadlineMiss { .. } => {}
-            Event::Warning { .. } => tracing::warn!("supervisor: warning {process} {text}"),
-            _ => tracing::info!("supervisor: {} {process} {text}", line.event.kind()),
+        // One line per event on stderr (events.jsonl has the whole record).
+        match (warns(&line.event), &line.event) {
+            (_, Event::DeadlineMiss { .. }) => {}
+            (true, _) => tracing::warn!("{}", human(&line, &text)),
+            (false, _) => tracing::info!("{}", human(&line, &text)),
         }
         if let Some(tap) = &self.tap {
             tap.log(&line, &text);
@@ -182,4 +183,46 @@ mod tests {
         );
         assert_eq!(log.write_errors, 0);
     }
+}
+
+/// Whether an event is a WARN on stderr: what a person watching must notice (a policy engaging,
+/// a stage silent or unresponsive, a mode change, a death, a refusal, a recording error, a
+/// rogue port).
+fn warns(e: &Event) -> bool {
+    matches!(
+        e,
+        Event::PolicyEngaged { .. }
+            | Event::StageSilent { .. }
+            | Event::Unresponsive { .. }
+            | Event::ModeChange { .. }
+            | Event::ProcessExited { .. }
+            | Event::FaultRefused { .. }
+            | Event::SwapRefused { .. }
+            | Event::RecordingError { .. }
+            | Event::Warning { .. }
+            | Event::Deadlock { .. }
+            | Event::RogueSample { .. }
+    )
+}
+
+/// An event as one line for a person: `[sim 12.345 s] planner: policy_engaged {"policy":…}`,
+/// its fields without the ones the line already says.
+fn human(line: &EventLine, json: &str) -> String {
+    let mut fields = match serde_json::from_str::<serde_json::Value>(json) {
+        Ok(serde_json::Value::Object(m)) => m,
+        _ => Default::default(),
+    };
+    for k in ["wall_s", "sim_time_s", "process", "kind"] {
+        fields.remove(k);
+    }
+    let rest = match fields.is_empty() {
+        true => String::new(),
+        false => format!(" {}", serde_json::Value::Object(fields)),
+    };
+    format!(
+        "[sim {:.3} s] {}: {}{rest}",
+        line.sim_time_s,
+        line.process,
+        line.event.kind()
+    )
 }

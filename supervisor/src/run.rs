@@ -151,9 +151,36 @@ pub fn load_launch(args: &RunArgs) -> std::result::Result<Launch, ExitCode> {
         return Err(ExitCode::from(EXIT_REFUSED));
     };
     Launch::load(&args.launch, &bin_dir).map_err(|e| {
-        eprintln!("supervisor: refused: {e:#}");
+        eprintln!(
+            "supervisor: refused: {e:#}{}",
+            nearby_launch_files(&args.launch)
+        );
         ExitCode::from(EXIT_REFUSED)
     })
+}
+
+/// For a launch file that does not exist: the launch files beside where it was looked for (or
+/// in `configs/launch/`), to pick from.
+fn nearby_launch_files(launch: &Path) -> String {
+    if launch.exists() {
+        return String::new();
+    }
+    let dir = launch
+        .parent()
+        .filter(|d| d.is_dir() && !d.as_os_str().is_empty())
+        .unwrap_or(Path::new("configs/launch"));
+    let mut names: Vec<String> = std::fs::read_dir(dir)
+        .into_iter()
+        .flatten()
+        .flatten()
+        .map(|e| e.file_name().to_string_lossy().into_owned())
+        .filter(|n| n.ends_with(".ron"))
+        .collect();
+    if names.is_empty() {
+        return String::new();
+    }
+    names.sort();
+    format!("\nlaunch files in {}: {}", dir.display(), names.join(", "))
 }
 
 /// `supervisor run`'s exit codes: the scenario ran to its end with the robot up.
@@ -174,6 +201,9 @@ pub fn exit_with(result: Result<SummaryOut>) -> ExitCode {
         Ok(summary) => {
             // The run in a few lines, its summary.json's path last (scripts take the last line).
             print!("{}", summary.text);
+            if !summary.text.ends_with('\n') {
+                println!();
+            }
             match (summary.outcome, summary.fell_at_s) {
                 (Outcome::Completed, None) => ExitCode::from(EXIT_UPRIGHT),
                 (Outcome::Completed, Some(t)) => {

@@ -58,16 +58,54 @@ pub fn waitset() -> anyhow::Result<iceoryx2::prelude::WaitSet<iceoryx2::prelude:
         .map_err(|e| anyhow::anyhow!("creating a WaitSet: {e:?}"))
 }
 
-/// Sets up logging to stderr for a process (`RUST_LOG` overrides the level).
+/// Sets up logging to stderr for a process (`RUST_LOG` overrides the level). Colour only on a
+/// terminal and without `NO_COLOR`; on a terminal each line first clears the line it lands on
+/// (the supervisor's live status line), so a log line never runs on after it.
 pub fn init_logging(process: &str) {
+    use std::io::IsTerminal;
     let filter = tracing_subscriber::EnvFilter::try_from_default_env()
         .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info"));
+    let terminal = std::io::stderr().is_terminal();
+    let colour = terminal && std::env::var_os("NO_COLOR").is_none_or(|v| v.is_empty());
     let _ = tracing_subscriber::fmt()
         .with_env_filter(filter)
-        .with_writer(std::io::stderr)
+        .with_writer(Stderr { terminal })
+        .with_ansi(colour)
         .with_target(false)
         .try_init();
     tracing::debug!(process, "logging ready");
+}
+
+/// stderr for the log; on a terminal a line starts by clearing the one it lands on.
+struct Stderr {
+    terminal: bool,
+}
+
+impl<'a> tracing_subscriber::fmt::MakeWriter<'a> for Stderr {
+    type Writer = LogLine;
+    fn make_writer(&'a self) -> LogLine {
+        LogLine {
+            clear_first: self.terminal,
+        }
+    }
+}
+
+/// One log line on its way to stderr.
+struct LogLine {
+    clear_first: bool,
+}
+
+impl std::io::Write for LogLine {
+    fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
+        let mut err = std::io::stderr().lock();
+        if std::mem::take(&mut self.clear_first) {
+            err.write_all(b"\r\x1b[2K")?;
+        }
+        err.write(buf)
+    }
+    fn flush(&mut self) -> std::io::Result<()> {
+        std::io::stderr().flush()
+    }
 }
 
 /// Quiets iceoryx2's own console logger unless asked for (its warnings about e.g. dead nodes are

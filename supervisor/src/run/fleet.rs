@@ -79,7 +79,6 @@ impl Supervisor<'_> {
                     continue;
                 }
                 starting.swap_remove(k);
-                tracing::info!("supervisor: {} ready", spec.name);
                 self.log.log(
                     &spec.name,
                     Event::Ready {

@@ -202,7 +202,8 @@ impl Supervisor<'_> {
         })
     }
 
-    /// `sim 12.3 s | RTF 2.1 | 1000 Hz | misses 0 | mode nominal | restarts 0` on a terminal.
+    /// `sim 12.30 / 22.00 s | 0.31 m/s (plan 0.30) | RTF 2.1 | 1000 Hz | misses 0 | mode
+    /// nominal | restarts 0` on a terminal (log lines clear it first: `runtime::init_logging`).
     pub(super) fn draw_status_line(&mut self) {
         if !self.status_line.on || self.status_line.last.elapsed() < STATUS_LINE_PERIOD {
             return;
@@ -217,9 +218,18 @@ impl Supervisor<'_> {
             .sum();
         let restarts: u32 = self.children.list.iter().map(|c| c.restarts).sum();
         let rate = self.clock.tick as f64 / wall.max(1e-9);
+        // The trunk's speed over the ground (the estimate's) against the active plan's.
+        let speed = self.seen.last_estimate.map_or(0.0, |e| {
+            e.linear_velocity_mps[0].hypot(e.linear_velocity_mps[1])
+        });
+        let planned = self
+            .seen
+            .last_plan
+            .map_or(0.0, |p| p.forward_mps.hypot(p.lateral_mps));
         eprint!(
-            "\r\x1b[2Ksim {:7.2} s | RTF {:5.2} | {:6.0} Hz | misses {} | mode {} | restarts {}",
+            "\r\x1b[2Ksim {:7.2} / {:.2} s | {speed:4.2} m/s (plan {planned:4.2}) | RTF {:5.2} | {:6.0} Hz | misses {} | mode {} | restarts {}",
             self.clock.time_s,
+            self.launch.scenario.duration_s,
             self.clock.time_s / wall.max(1e-9),
             rate,
             misses,
