@@ -5,6 +5,7 @@
 //! truth.csv and the series ([`record`]), the 3-D replay page ([`replay`]). The supervisor knows
 //! it as a [`supervisor::recorder::Recorder`] opened by [`open`].
 
+pub mod commands;
 pub mod fidelity;
 pub mod latency;
 pub mod leg_test;

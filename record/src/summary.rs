@@ -102,6 +102,8 @@ pub struct Meters {
     /// The joints' constraint error (`sim.joint_error_mm`).
     fidelity: crate::fidelity::JointErrorMeter,
     course: CourseMeter,
+    /// The command stretches, asked against done (`commands`).
+    commands: crate::commands::CommandMeter,
     latency: LatencyMeter,
     /// The VMC-against-ID leg test, when the VMC runs it.
     leg_test: Option<LegTestMeter>,
@@ -128,6 +130,7 @@ fn write_summary(
         estimator,
         fidelity,
         course,
+        commands,
         latency,
         leg_test,
         mcap,
@@ -199,6 +202,7 @@ fn write_summary(
         locomotion: rec.locomotion,
         estimator,
         segments: course.segments(),
+        commands: commands.finish(),
         lateral_deviation_m: course.lateral_deviation_m(),
         path_tracking: course.path_tracking(),
         planner: course.planner(),
@@ -293,12 +297,18 @@ pub fn human(s: &Summary, out_dir: &Path) -> String {
             v.command_yaw_rate_rad_s
         );
     }
+    command_lines(&mut t, &s.commands);
     let sup = &s.supervisor;
+    supervisor_lines(&mut t, s);
     let misses: u64 = sup.deadline_misses.values().sum();
     let restarts: u32 = sup.restarts.values().sum();
+    let deadlines = match sup.deadlines.is_empty() {
+        true => "no deadlines set (the launch file's `deadline` fields)".to_owned(),
+        false => format!("deadline misses {misses}"),
+    };
     let _ = writeln!(
         t,
-        "  deadline misses {misses}{}, restarts {restarts}, rejected samples {}",
+        "  {deadlines}{}, restarts {restarts}, rejected samples {}",
         if misses > 0 {
             format!(
                 " ({})",
@@ -329,6 +339,116 @@ pub fn human(s: &Summary, out_dir: &Path) -> String {
     t
 }
 
+/// End-of-run lines shown at most for this many command stretches (all are in summary.json).
+const MAX_COMMAND_LINES: usize = 12;
+
+/// A line per command stretch: what was asked, against what the robot did.
+fn command_lines(t: &mut String, commands: &[results::CommandSegment]) {
+    use std::fmt::Write;
+    for c in commands.iter().take(MAX_COMMAND_LINES) {
+        let asked = match (c.gait.as_str(), c.asked) {
+            ("trot", Some([f, l, y])) => format!("trot {f:.2} m/s fwd, {l:.2} left, {y:.2} rad/s"),
+            ("path", _) => "the scenario's path".to_owned(),
+            (g, _) => g.to_owned(),
+        };
+        let did = match c.did {
+            Some([f, l, y]) => format!(
+                " → did {f:.3} m/s fwd, {l:.3} left, {y:.3} rad/s (from {:.1} s)",
+                c.measured_from_s
+            ),
+            None => String::new(),
+        };
+        let _ = writeln!(
+            t,
+            "  {:5.1}–{:5.1} s {}: {asked}{did}",
+            c.from_s, c.to_s, c.source
+        );
+    }
+    if commands.len() > MAX_COMMAND_LINES {
+        let _ = writeln!(
+            t,
+            "  … {} more command stretches in summary.json `commands`",
+            commands.len() - MAX_COMMAND_LINES
+        );
+    }
+}
+
+/// The supervisor's story: swaps and their outcome, faults injected and whether detected, mode
+/// changes, and the realtime counters.
+fn supervisor_lines(t: &mut String, s: &Summary) {
+    use std::fmt::Write;
+    let sup = &s.supervisor;
+    for sw in &sup.swaps {
+        let _ = writeln!(
+            t,
+            "  swap of {} at {:.1} s: {}{}",
+            sw.process,
+            sw.requested_at_s,
+            match sw.outcome {
+                results::SwapOutcome::Completed => "completed",
+                results::SwapOutcome::RolledBack => "rolled back",
+            },
+            match (&sw.switch_tick, sw.reason.is_empty()) {
+                (Some(k), _) => format!(" (switched at tick {k})"),
+                (None, false) => format!(" ({})", sw.reason),
+                (None, true) => String::new(),
+            }
+        );
+    }
+    if !sup.faults.is_empty() {
+        let detected = sup
+            .faults
+            .iter()
+            .filter(|f| f.detected_by.is_some())
+            .count();
+        let _ = writeln!(
+            t,
+            "  faults injected {}, detected {detected}, not detected {}",
+            sup.faults.len(),
+            sup.faults.len() - detected
+        );
+        for f in sup.faults.iter().filter(|f| f.detected_by.is_none()) {
+            let why = match sup.deadlines.contains_key(&f.process) {
+                true => "",
+                false => " (it has no deadline set)",
+            };
+            let _ = writeln!(
+                t,
+                "    not detected: {} on {} at {:.1} s{why}",
+                f.kind, f.process, f.at_s
+            );
+        }
+    }
+    if !sup.mode_changes.is_empty() {
+        let shown: Vec<String> = sup
+            .mode_changes
+            .iter()
+            .take(6)
+            .map(|m| format!("{} → {} at {:.2} s", m.from, m.to, m.at_s))
+            .collect();
+        let more = sup.mode_changes.len().saturating_sub(shown.len());
+        let _ = writeln!(
+            t,
+            "  mode changes {}: {}{}",
+            sup.mode_changes.len(),
+            shown.join(", "),
+            if more > 0 {
+                format!(", … {more} more")
+            } else {
+                String::new()
+            }
+        );
+    }
+    if s.mode == "realtime" {
+        let overruns = s.process_counters.get("sim").map_or(0, |c| c.overruns);
+        let _ = writeln!(
+            t,
+            "  realtime: late commands {}, sim overruns {overruns}, watchdog ticks {}",
+            s.late_commands, s.watchdog_ticks
+        );
+    }
+}
+
 impl Meters {
     /// `threaded_log`: the MCAP log on a writer thread of its own (see [`McapLog::create`]).
     /// Fails only when the run folder's files cannot be created (nothing has started).
@@ -357,6 +477,7 @@ impl Meters {
             estimator: EstimatorMeter::new(&launch.estimator_mode, &launch.scenario),
             fidelity: crate::fidelity::JointErrorMeter::new(&launch.robot),
             course: CourseMeter::new(&launch.scenario),
+            commands: crate::commands::CommandMeter::new(&launch.scenario),
             latency: LatencyMeter::new(),
             mcap: McapLog::create(
                 out_dir,
@@ -434,6 +555,7 @@ impl Meters {
             self.errors.write(TRUTH_FILE, || csv.add(t));
         }
         self.observers().for_each(|o| o.add_truth(t));
+        self.commands.add_truth(t);
     }
 
     pub fn estimate(&mut self, e: &StateEstimate) {
@@ -494,6 +616,7 @@ impl Recorder for Meters {
     }
     fn operator(&mut self, c: &shm_types::OperatorCommand) {
         self.log(Logged::Operator(*c));
+        self.commands.add_operator(c);
     }
     fn take_errors(&mut self) -> Vec<(String, String)> {
         self.errors.take_unreported()

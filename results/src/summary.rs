@@ -65,6 +65,9 @@ pub struct Summary {
     /// Mean forward velocity per stretch of a sloped course.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub segments: Option<Vec<Segment>>,
+    /// The run's command stretches, scenario's and operator's, asked against done.
+    #[serde(default)]
+    pub commands: Vec<CommandSegment>,
     /// Largest lateral distance from where the measurement window began, m.
     pub lateral_deviation_m: f64,
     /// Tracking of the scenario's path.
@@ -191,6 +194,24 @@ pub struct EstimatorFigures {
     pub yaw_drift_rad: f64,
     /// Input samples the estimator rejected.
     pub rejected_samples: u64,
+}
+
+/// One stretch of the run under one command, the scenario's or the operator's: what was asked
+/// and what the robot did (its mean velocities in the heading frame, from `measured_from_s`,
+/// a settling time after the command's start; none when the stretch is shorter).
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+pub struct CommandSegment {
+    pub from_s: f64,
+    pub to_s: f64,
+    /// `scenario`, `operator` or `path` (the scenario's path followed).
+    pub source: String,
+    /// `trot` or `stand`; `path` for a path.
+    pub gait: String,
+    /// Forward and lateral m/s, yaw rate rad/s, as asked (none for a path).
+    pub asked: Option<[f64; 3]>,
+    pub measured_from_s: f64,
+    /// Forward and lateral m/s, yaw rate rad/s, as done.
+    pub did: Option<[f64; 3]>,
 }
 
 /// Mean forward velocity on one stretch of the course.

@@ -47,7 +47,9 @@ fn a_recorded_run_reads_back_in_an_independent_mcap_reader_sample_for_sample() {
         "stayed up",
         "walked",
         "command 0.300",
-        "deadline misses 0",
+        // Each command stretch, asked against done; a run without deadlines says so.
+        "scenario: trot 0.30 m/s fwd",
+        "no deadlines set",
     ] {
         assert!(said.contains(words), "`{words}` not in:\n{said}");
     }

@@ -38,6 +38,16 @@ fn ctl_drive_changes_the_trots_speed_and_the_run_replays_from_its_recorded_comma
         .filter(|e| e.event.kind() == "operator_command")
         .collect();
     assert_eq!(said.len(), 1, "{said:?}");
+    // The end-of-run lines give the operator's stretch, asked against done.
+    let lines = String::from_utf8_lossy(&run.output.stdout).into_owned();
+    let stretch = lines
+        .lines()
+        .find(|l| l.contains("operator: trot 0.60 m/s fwd"))
+        .unwrap_or_else(|| panic!("no operator stretch in:\n{lines}"));
+    assert!(
+        stretch.contains("→ did 0.5") || stretch.contains("→ did 0.6"),
+        "{stretch}"
+    );
 
     // The recorded commands drive a second run, unpaced, to the same trace.
     let out = run.out.display().to_string();

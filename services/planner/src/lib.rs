@@ -280,6 +280,29 @@ pub fn terrain_complexity(patch: &TerrainPatch, area_m: [f64; 2]) -> f64 {
     var.sqrt()
 }
 
+/// What the scenario asks at sim time `t_s`: its command timeline's velocity, or its path.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Asked {
+    Steer(Steer),
+    Path,
+}
+
+/// The scenario's ask at `t_s` (the planner plans it where no operator command holds).
+pub fn asked_at(scenario: &Scenario, t_s: f64) -> Asked {
+    if scenario.path.as_ref().is_some_and(|p| t_s >= p.start_s) {
+        return Asked::Path;
+    }
+    Asked::Steer(scenario.command_at(t_s).map_or(Steer::STAND, |c| Steer {
+        gait: match c.gait {
+            GaitCommand::Trot => Gait::Trot,
+            GaitCommand::Stand => Gait::Stand,
+        },
+        forward_mps: c.forward_mps,
+        lateral_mps: c.lateral_mps,
+        yaw_rate_rad_s: c.yaw_rate_rad_s,
+    }))
+}
+
 /// The planner's state between plans.
 #[derive(Clone, Debug)]
 pub struct Planner {
@@ -388,18 +411,11 @@ impl Planner {
         match (steer, path.as_ref().filter(|p| t_s >= p.spec().start_s)) {
             (Some(steer), _) => self.steer(steer, &mut plan),
             (None, Some(path)) => self.follow(path, estimate, yaw, t_s, &mut plan),
-            (None, None) => {
-                let steer = scenario.command_at(t_s).map_or(Steer::STAND, |c| Steer {
-                    gait: match c.gait {
-                        GaitCommand::Trot => Gait::Trot,
-                        GaitCommand::Stand => Gait::Stand,
-                    },
-                    forward_mps: c.forward_mps,
-                    lateral_mps: c.lateral_mps,
-                    yaw_rate_rad_s: c.yaw_rate_rad_s,
-                });
-                self.steer(steer, &mut plan);
-            }
+            (None, None) => match asked_at(scenario, t_s) {
+                Asked::Steer(steer) => self.steer(steer, &mut plan),
+                // No path object although the scenario has one: cannot happen (made at new).
+                Asked::Path => self.steer(Steer::STAND, &mut plan),
+            },
         }
         self.path = path;
         plan
