@@ -16,6 +16,7 @@ mod lockstep;
 mod mujoco;
 mod operator;
 mod planner;
+mod readme;
 mod results;
 mod supervisor;
 mod third_party;
