@@ -129,6 +129,48 @@ impl EventLog {
     }
 }
 
+/// Whether an event is a WARN on stderr: what a person watching must notice (a policy engaging,
+/// a stage silent or unresponsive, a mode change, a death, a refusal, a recording error, a
+/// rogue port).
+fn warns(e: &Event) -> bool {
+    matches!(
+        e,
+        Event::PolicyEngaged { .. }
+            | Event::StageSilent { .. }
+            | Event::Unresponsive { .. }
+            | Event::ModeChange { .. }
+            | Event::ProcessExited { .. }
+            | Event::FaultRefused { .. }
+            | Event::SwapRefused { .. }
+            | Event::RecordingError { .. }
+            | Event::Warning { .. }
+            | Event::Deadlock { .. }
+            | Event::RogueSample { .. }
+    )
+}
+
+/// An event as one line for a person: `[sim 12.345 s] planner: policy_engaged {"policy":…}`,
+/// its fields without the ones the line already says.
+fn human(line: &EventLine, json: &str) -> String {
+    let mut fields = match serde_json::from_str::<serde_json::Value>(json) {
+        Ok(serde_json::Value::Object(m)) => m,
+        _ => Default::default(),
+    };
+    for k in ["wall_s", "sim_time_s", "process", "kind"] {
+        fields.remove(k);
+    }
+    let rest = match fields.is_empty() {
+        true => String::new(),
+        false => format!(" {}", serde_json::Value::Object(fields)),
+    };
+    format!(
+        "[sim {:.3} s] {}: {}{rest}",
+        line.sim_time_s,
+        line.process,
+        line.event.kind()
+    )
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -183,46 +225,4 @@ mod tests {
         );
         assert_eq!(log.write_errors, 0);
     }
-}
-
-/// Whether an event is a WARN on stderr: what a person watching must notice (a policy engaging,
-/// a stage silent or unresponsive, a mode change, a death, a refusal, a recording error, a
-/// rogue port).
-fn warns(e: &Event) -> bool {
-    matches!(
-        e,
-        Event::PolicyEngaged { .. }
-            | Event::StageSilent { .. }
-            | Event::Unresponsive { .. }
-            | Event::ModeChange { .. }
-            | Event::ProcessExited { .. }
-            | Event::FaultRefused { .. }
-            | Event::SwapRefused { .. }
-            | Event::RecordingError { .. }
-            | Event::Warning { .. }
-            | Event::Deadlock { .. }
-            | Event::RogueSample { .. }
-    )
-}
-
-/// An event as one line for a person: `[sim 12.345 s] planner: policy_engaged {"policy":…}`,
-/// its fields without the ones the line already says.
-fn human(line: &EventLine, json: &str) -> String {
-    let mut fields = match serde_json::from_str::<serde_json::Value>(json) {
-        Ok(serde_json::Value::Object(m)) => m,
-        _ => Default::default(),
-    };
-    for k in ["wall_s", "sim_time_s", "process", "kind"] {
-        fields.remove(k);
-    }
-    let rest = match fields.is_empty() {
-        true => String::new(),
-        false => format!(" {}", serde_json::Value::Object(fields)),
-    };
-    format!(
-        "[sim {:.3} s] {}: {}{rest}",
-        line.sim_time_s,
-        line.process,
-        line.event.kind()
-    )
 }
