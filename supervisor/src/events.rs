@@ -34,7 +34,10 @@ impl Sink for EventLog {
 /// its speed limit clamps ([`crate::launch::speed_clamps`]).
 pub fn warn_of_speed_clamps(launch: &crate::launch::Launch, log: &mut impl Sink) {
     for message in crate::launch::speed_clamps(&launch.scenario, launch.planner_speed_limit_mps) {
-        log.log("planner", Event::Warning { message });
+        log.log(
+            crate::role::Role::Planner.name(),
+            Event::Warning { message },
+        );
     }
 }
 

@@ -160,7 +160,7 @@ impl Restart {
     /// The policy of a process the launch file gives none.
     pub fn default_for(process: &str) -> Self {
         Self {
-            when: if process == "sim" {
+            when: if process == Role::Sim.name() {
                 RestartWhen::Never
             } else {
                 RestartWhen::Always

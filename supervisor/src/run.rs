@@ -32,6 +32,7 @@ pub use crate::recorder::{
     OpenRecorder, ProcessTally, ReadOperator, RecordIo, Recorder, RunFacts, SummaryOut, Tallies,
     end_run, output_folder,
 };
+use crate::role::Role;
 
 mod fleet;
 mod health;
@@ -461,7 +462,7 @@ impl<'a> Supervisor<'a> {
         self.launch
             .processes
             .iter()
-            .any(|p| p.spec.name == "planner")
+            .any(|p| p.role == Role::Planner)
     }
 
     /// Lockstep: whether the sim waits for a command every tick (the VMC and the estimate it
@@ -474,11 +475,11 @@ impl<'a> Supervisor<'a> {
     /// The child the run uses for `name`: for the planner the active instance (not a swap's
     /// candidate).
     fn in_use(&self, name: &str) -> Option<usize> {
-        match name {
-            "planner" | "vmc" | "estimator" => {
+        match Role::from_name(name) {
+            Some(Role::Planner | Role::Vmc | Role::Estimator) => {
                 self.children.instance(name, self.active_instance(name))
             }
-            _ => self.children.current(name),
+            Some(Role::Sim) | None => self.children.current(name),
         }
     }
 }

@@ -327,7 +327,7 @@ impl Supervisor<'_> {
             self.health.control.active_from_tick = at;
             let plans = sw.valid_plans;
             self.log.log(
-                "planner",
+                Role::Planner.name(),
                 Event::SwapSwitching {
                     at_tick: at,
                     warmup_plans: plans,

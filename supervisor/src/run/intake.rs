@@ -142,7 +142,7 @@ impl Supervisor<'_> {
             if active {
                 self.inject
                     .book
-                    .on_rejected("sim", delta, self.clock.time_s);
+                    .on_rejected(Role::Sim.name(), delta, self.clock.time_s);
             }
         }
         let Some(index) = self.children.by_producer(kind, instance, s.header.stamp_ns) else {

@@ -151,7 +151,7 @@ impl Supervisor<'_> {
                 self.health.control.active_from_tick = at_tick;
                 self.health.planner_period_ticks = sw.period_ticks;
                 self.log.log(
-                    "planner",
+                    Role::Planner.name(),
                     Event::SwapSwitching {
                         at_tick,
                         warmup_plans: sw.valid_plans,
@@ -201,7 +201,7 @@ impl Supervisor<'_> {
         let ms = sw.requested.elapsed().as_secs_f64() * 1e3;
         let completed = outcome == SwapOutcome::Completed;
         self.log.log(
-            "planner",
+            Role::Planner.name(),
             Event::SwapEnded {
                 outcome,
                 to_instance: sw.to_instance,
@@ -230,7 +230,7 @@ impl Supervisor<'_> {
             ctl::answer(a, completed, &text);
         }
         self.swaps.done.push(SwapRecord {
-            process: "planner".into(),
+            process: Role::Planner.name().into(),
             config: sw.config.display().to_string(),
             requested_at_s: sw.requested_at_s,
             from_instance: sw.from_instance,

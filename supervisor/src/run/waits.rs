@@ -65,8 +65,8 @@ impl Supervisor<'_> {
         };
         let producer = |a: Awaits, tick: u64| match a {
             Awaits::Plan => match control.planner_for(tick) {
-                0 => names.display("planner").to_owned(),
-                i => format!("{}{i}", names.display("planner")),
+                0 => names.display(Role::Planner.name()).to_owned(),
+                i => format!("{}{i}", names.display(Role::Planner.name())),
             },
             a => a
                 .producer()
