@@ -389,19 +389,23 @@ fn ctl_main(args: CtlArgs) -> ExitCode {
             fault_ron: fault,
         },
     };
+    let status = matches!(request, ctl::Request::Status);
+    let timeout = std::time::Duration::from_secs_f64(args.timeout_s);
     let result = runtime::Domain::new(&domain).and_then(|d| {
-        ctl::call(
-            &d,
-            &request,
-            std::time::Duration::from_secs_f64(args.timeout_s),
-        )
+        let client = crate::ctl::CtlClient::connect(&d)?;
+        // Every answer names its run; a status is the JSON that does.
+        let who = (!status).then(|| client.run_label(timeout));
+        Ok((client.call(&request, timeout)?, who))
     });
-    match result {
-        Ok((true, text)) => {
-            println!("{text}");
+    match result.map(|((ok, text), who)| (ok, text, who)) {
+        Ok((true, text, who)) => {
+            match who {
+                Some(who) => println!("{who}: {text}"),
+                None => println!("{text}"),
+            }
             ExitCode::SUCCESS
         }
-        Ok((false, text)) => {
+        Ok((false, text, _)) => {
             eprintln!("supervisor ctl: {text}");
             ExitCode::from(1)
         }

@@ -205,6 +205,21 @@ impl CtlClient {
         })
     }
 
+    /// `run D (launch L)`: the run this client talks to, from its status (or its domain alone).
+    pub fn run_label(&self, timeout: Duration) -> String {
+        let domain = self.domain.names().domain();
+        let launch = self
+            .call(&Request::Status, timeout)
+            .ok()
+            .filter(|(ok, _)| *ok)
+            .and_then(|(_, text)| serde_json::from_str::<serde_json::Value>(&text).ok())
+            .and_then(|s| s["launch"].as_str().map(str::to_owned));
+        match launch {
+            Some(l) => format!("run {domain} ({l})"),
+            None => format!("run {domain}"),
+        }
+    }
+
     /// Sleeps `d`; false once a termination was asked for (Ctrl-C, SIGTERM).
     pub fn wait(&self, d: Duration) -> bool {
         self._node.wait(d).is_ok()

@@ -112,12 +112,17 @@ fn send(client: &CtlClient, ask: &Ask, valid_for_s: f64) -> Result<String> {
 /// `ctl drive`: with `for_s`, one command valid that long; without, the command renewed until
 /// Ctrl-C (or SIGTERM), then left to run out.
 pub fn drive(client: &CtlClient, ask: Ask, for_s: Option<f64>) -> Result<()> {
+    let who = client.run_label(ANSWER_TIMEOUT);
     if let Some(s) = for_s {
-        println!("{} for {s} s: {}", ask.describe(), send(client, &ask, s)?);
+        println!(
+            "{who}: {} for {s} s: {}",
+            ask.describe(),
+            send(client, &ask, s)?
+        );
         return Ok(());
     }
     println!(
-        "{}: {} (held until Ctrl-C)",
+        "{who}: {}: {} (held until Ctrl-C)",
         ask.describe(),
         send(client, &ask, DEADMAN_S)?
     );
@@ -171,6 +176,7 @@ fn key_of(event: &crossterm::event::Event) -> Option<Key> {
 
 /// `ctl teleop`: keys in the terminal, the command shown live and renewed ten times a second.
 pub fn teleop(client: &CtlClient, steps: Steps) -> Result<()> {
+    println!("teleop of {}", client.run_label(ANSWER_TIMEOUT));
     println!(
         "teleop: ↑/w ↓/s speed, ←/a →/d turn, z/c step sideways, space stand, q quit (steps {} m/s, {} rad/s)",
         steps.speed_mps, steps.yaw_rate_rad_s

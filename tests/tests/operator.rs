@@ -19,6 +19,10 @@ fn ctl_drive_changes_the_trots_speed_and_the_run_replays_from_its_recorded_comma
     bg.wait_for_sim_time(4.0);
     let (ok, answer) = bg.ctl(&["drive", "--forward", "0.6", "--for", "8"]);
     assert!(ok, "{answer}");
+    assert!(
+        answer.starts_with(&format!("run {} (", bg.domain)),
+        "names its run: {answer}"
+    );
     let from_s = driven_from_s(&answer);
     let run = bg.finish();
     assert_eq!(run.output.status.code(), Some(0), "{}", run.stderr());

@@ -265,6 +265,13 @@ pub fn run<T: Task>(args: &ProcessArgs, config: T::Config, standby: bool) -> Res
     }
     status.set_state(ProcessState::Ready)?;
     status.set_awaits(Awaits::output_of(from), 0);
+    tracing::info!(
+        "{node_name}: ready ({}{}), reading {input_service}, an output every {} ticks",
+        args.mode.as_str(),
+        if standby { ", hot standby" } else { "" },
+        driver.task().period_ticks()
+    );
+    let mut cycles = 0u64;
     loop {
         // Every wait is bounded ([`crate::WAIT_SLICE`]); realtime's by the task's silence.
         let timeout = driver.wait_at_most().unwrap_or(crate::WAIT_SLICE);
@@ -275,6 +282,11 @@ pub fn run<T: Task>(args: &ProcessArgs, config: T::Config, standby: bool) -> Res
         status.idle()?;
         // An interrupt (another signal, e.g. SIGCONT after a stall) is no reason to stop.
         if woke == WaitSetRunResult::TerminationRequest {
+            tracing::info!(
+                "{node_name}: stopping after {cycles} cycles ({} inputs rejected, {} late)",
+                inputs.rejected() + driver.task().rejected(),
+                driver.task().late()
+            );
             return Ok(());
         }
         if let Some(c) = &controls {
@@ -337,6 +349,7 @@ pub fn run<T: Task>(args: &ProcessArgs, config: T::Config, standby: bool) -> Res
         for c in &turn.cycles {
             status.cycle(c.tick, c.sim_time_s, c.compute_ns)?;
         }
+        cycles += turn.cycles.len() as u64;
         status.set_awaits(turn.awaits.0, turn.awaits.1);
         // The terrain's refusals count; a standby's view of its peers does not (their
         // samples are the inputs' consumers' to judge).
