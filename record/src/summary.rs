@@ -443,7 +443,7 @@ fn supervisor_lines(t: &mut String, s: &Summary) {
         let overruns = s.process_counters.get("sim").map_or(0, |c| c.overruns);
         let _ = writeln!(
             t,
-            "  realtime: late commands {}, sim overruns {overruns}, watchdog ticks {}",
+            "  realtime: late commands {}, sim overruns {overruns}, ticks on the sim's watchdog {}",
             s.late_commands, s.watchdog_ticks
         );
     }

@@ -94,18 +94,9 @@ fn ctl_lists_the_runs_echoes_and_times_a_service_and_draws_the_graph() {
     let mut bg = Background::start_with("configs/launch/trot_ctl.ron", "inspect", &["--pace", "1"]);
     bg.wait_for_sim_time(1.0);
     let ctl = |args: &[&str]| {
-        let o = std::process::Command::new(supervisor())
-            .current_dir(root())
-            .arg("ctl")
-            .args(args)
-            .output()
-            .expect("supervisor ctl runs");
-        assert!(
-            o.status.success(),
-            "{args:?}: {}",
-            String::from_utf8_lossy(&o.stderr)
-        );
-        String::from_utf8_lossy(&o.stdout).into_owned()
+        let (code, out, err) = ctl_output(args);
+        assert_eq!(code, Some(0), "{args:?}: {err}");
+        out
     };
     let list = ctl(&["list"]);
     let line = list

@@ -360,19 +360,7 @@ fn ctl_never_changes_a_run_it_was_not_pointed_at_and_names_the_run_it_answers_fr
     let mut bg =
         Background::start_with("configs/launch/trot_ctl.ron", "ctlaim", &["--pace", "max"]);
     bg.wait_for_sim_time(2.0);
-    let ctl = |args: &[&str]| {
-        let o = std::process::Command::new(supervisor())
-            .current_dir(root())
-            .arg("ctl")
-            .args(args)
-            .output()
-            .expect("supervisor ctl runs");
-        (
-            o.status.code(),
-            String::from_utf8_lossy(&o.stdout).into_owned(),
-            String::from_utf8_lossy(&o.stderr).into_owned(),
-        )
-    };
+    let ctl = ctl_output;
     // A command that changes a run, without --domain: refused, whatever runs are going on.
     for change in [&["stop"][..], &["inject", "planner", "Drop(ticks: 5)"]] {
         let (code, _, err) = ctl(change);

@@ -222,14 +222,16 @@ fn max_publishers(name: &str, qos: Qos) -> usize {
         .map_or(qos.max_publishers, |s| s.qos.max_publishers)
 }
 
-fn service<T: Sample>(
+/// The sample service `name` as every opener asks for it ([`Qos`], the contract's caps).
+fn service_builder<T: Sample>(
     node: &Node<ipc::Service>,
     name: &str,
     qos: Qos,
-) -> Result<iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, T, ()>> {
+) -> Result<iceoryx2::service::builder::publish_subscribe::Builder<T, (), ipc::Service>> {
     let qos = qos.publishers(max_publishers(name, qos));
     let service_name = ServiceName::new(name).map_err(|e| anyhow!("service name {name}: {e:?}"))?;
-    node.service_builder(&service_name)
+    Ok(node
+        .service_builder(&service_name)
         .publish_subscribe::<T>()
         .enable_safe_overflow(true)
         .subscriber_max_buffer_size(qos.max_buffer)
@@ -237,7 +239,15 @@ fn service<T: Sample>(
         .max_publishers(qos.max_publishers)
         .max_subscribers(qos.max_subscribers)
         .subscriber_max_borrowed_samples(MAX_BORROWED_SAMPLES)
-        .max_nodes(MAX_NODES)
+        .max_nodes(MAX_NODES))
+}
+
+fn service<T: Sample>(
+    node: &Node<ipc::Service>,
+    name: &str,
+    qos: Qos,
+) -> Result<iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, T, ()>> {
+    service_builder::<T>(node, name, qos)?
         .open_or_create()
         .map_err(|e| anyhow!("{e:?}"))
         .with_context(|| format!("opening sample service {name}"))
@@ -250,7 +260,6 @@ pub fn ports_of<T: Sample>(
     name: &str,
     qos: Qos,
 ) -> Result<Option<(Vec<UniqueNodeId>, Vec<UniqueNodeId>)>> {
-    let qos = qos.publishers(max_publishers(name, qos));
     let service_name = ServiceName::new(name).map_err(|e| anyhow!("service name {name}: {e:?}"))?;
     let exists = ipc::Service::does_exist(
         &service_name,
@@ -261,16 +270,7 @@ pub fn ports_of<T: Sample>(
     if !exists {
         return Ok(None);
     }
-    let factory = node
-        .service_builder(&service_name)
-        .publish_subscribe::<T>()
-        .enable_safe_overflow(true)
-        .subscriber_max_buffer_size(qos.max_buffer)
-        .history_size(qos.history)
-        .max_publishers(qos.max_publishers)
-        .max_subscribers(qos.max_subscribers)
-        .subscriber_max_borrowed_samples(MAX_BORROWED_SAMPLES)
-        .max_nodes(MAX_NODES)
+    let factory = service_builder::<T>(node, name, qos)?
         .open()
         .map_err(|e| anyhow!("{e:?}"))
         .with_context(|| format!("opening sample service {name}"))?;

@@ -543,3 +543,18 @@ pub fn driven_from_s(answer: &str) -> f64 {
         .and_then(|t| t.parse().ok())
         .unwrap_or_else(|| panic!("no sim time in the answer `{answer}`"))
 }
+
+/// `supervisor ctl <args>` from the workspace root: exit code, stdout, stderr.
+pub fn ctl_output(args: &[&str]) -> (Option<i32>, String, String) {
+    let o = Command::new(supervisor())
+        .current_dir(root())
+        .arg("ctl")
+        .args(args)
+        .output()
+        .expect("supervisor ctl runs");
+    (
+        o.status.code(),
+        String::from_utf8_lossy(&o.stdout).into_owned(),
+        String::from_utf8_lossy(&o.stderr).into_owned(),
+    )
+}
