@@ -547,6 +547,7 @@ mod tests {
             n.status(),
             n.control(),
             n.fault(),
+            n.operator(),
             n.lockstep(),
         ];
         for s in &services {
