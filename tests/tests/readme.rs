@@ -49,7 +49,7 @@ fn every_command_of_the_readme_runs() {
     for c in commands.iter().filter(|c| c.contains(" run ")) {
         let words = args_of(c, "");
         let demo = c.ends_with("configs/launch/demo.ron");
-        let (mut cmd, _, _) = run_command(&words[1], "readme");
+        let (mut cmd, _, out) = run_command(&words[1], "readme");
         if !demo {
             cmd.args(&words[2..]);
             if !words.iter().any(|w| w == "--check") {
@@ -57,6 +57,8 @@ fn every_command_of_the_readme_runs() {
             }
         }
         let o = cmd.output().expect("supervisor runs");
+        // The run's folder goes with the test, as a `Run`'s does.
+        let _ = std::fs::remove_dir_all(&out);
         assert!(
             o.status.success(),
             "`{c}` exited {:?}: {}",
