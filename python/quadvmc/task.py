@@ -7,8 +7,9 @@ lockstep's withheld markers (for a withheld or refused input on a due tick, the 
 taken; for a step that gives nothing, at the schedule's next tick), realtime's newest valid
 input, the readiness and heartbeat, and the update of connections between outputs.
 
-It leaves out, plainly: side inputs (a Python task reads no terrain patch, plans or ground
-truth beside its input: open an `Inbox` of your own), lockstep's waits for them (`awaits`),
+It leaves out, plainly: side inputs (a Python task reads no terrain patch, plans, ground
+truth or operator commands beside its input: open an `Inbox` of your own; a Python planner
+does not take `supervisor ctl drive`), lockstep's waits for them (`awaits`),
 the supervisor's fault orders (a fault injected into a Python process is not applied: the
 supervisor sees no `faults_applied`), hot standby (`ACTIVE_OF`: a Python stage is its stage's
 one instance), the realtime silence bridge (`on_silence`) and the skipped-tick accounting of a

@@ -362,7 +362,11 @@ fn ctl_never_changes_a_run_it_was_not_pointed_at_and_names_the_run_it_answers_fr
     bg.wait_for_sim_time(2.0);
     let ctl = ctl_output;
     // A command that changes a run, without --domain: refused, whatever runs are going on.
-    for change in [&["stop"][..], &["inject", "planner", "Drop(ticks: 5)"]] {
+    for change in [
+        &["stop"][..],
+        &["inject", "planner", "Drop(ticks: 5)"],
+        &["drive", "--forward", "0.3", "--for", "1"],
+    ] {
         let (code, _, err) = ctl(change);
         assert_eq!(code, Some(2), "{change:?}: {err}");
         assert!(err.contains("needs --domain"), "{err}");
