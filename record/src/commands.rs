@@ -6,7 +6,7 @@ use planner::operator::Takeover;
 use planner::{Asked, Steer};
 use results::CommandSegment;
 use scenario::Scenario;
-use shm_types::{Gait, GroundTruth, OperatorCommand, roll_pitch_yaw};
+use shm_types::{GroundTruth, OperatorCommand, roll_pitch_yaw};
 
 /// How long after a command's start its stretch is measured from: the trot's speed follows a
 /// step of the command within about a second (the gait's cycles, the planner's low-pass).
@@ -99,10 +99,7 @@ impl CommandMeter {
                 lateral_mps,
                 yaw_rate_rad_s,
             }) => (
-                match gait {
-                    Gait::Trot => "trot",
-                    Gait::Stand => "stand",
-                },
+                gait.name(),
                 Some([forward_mps, lateral_mps, yaw_rate_rad_s]),
             ),
         };
@@ -134,7 +131,7 @@ impl CommandMeter {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use shm_types::WireEnum;
+    use shm_types::{Gait, WireEnum};
 
     fn scenario() -> Scenario {
         let root = std::path::Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/.."));

@@ -589,6 +589,15 @@ pub enum Gait {
     Trot = 1,
 }
 
+impl Gait {
+    pub const fn name(self) -> &'static str {
+        match self {
+            Gait::Stand => "stand",
+            Gait::Trot => "trot",
+        }
+    }
+}
+
 /// The upper controller's plan, latched by the VMC. Service [`ServiceNames::plan`].
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, PartialEq)]

@@ -193,25 +193,7 @@ fn one_fault_of_each_kind_is_detected_and_the_robot_trots_on() {
 
 /// The realtime trot of trot_ctl.ron's scenario with the VMC's hot standby, to drive with ctl.
 fn realtime_with_vmc_standby(name: &str) -> TempFile {
-    let c = root().join("configs");
-    let text = format!(
-        r#"Launch(
-    name: "{name}",
-    robot: "{robot}",
-    scenario: "{scenario}",
-    mode: Realtime,
-    processes: [
-        (name: "estimator", config: Some("{ctrl}/estimator.ron")),
-        (name: "planner", config: Some("{ctrl}/planner.ron")),
-        (name: "vmc", config: Some("{ctrl}/vmc.ron"), standby: true),
-        (name: "sim"),
-    ],
-)"#,
-        robot = c.join("robots/a1.ron").display(),
-        scenario = c.join("scenarios/trot_60s.ron").display(),
-        ctrl = c.join("controllers").display(),
-    );
-    temp_file(&format!("{name}.ron"), &text)
+    launch_file(name, "Realtime", "trot_60s.ron", "", "standby: true", "")
 }
 
 #[test]
@@ -320,26 +302,7 @@ fn a_subscribe_flood_from_a_live_client_leaves_the_supervisors_memory_bounded() 
 
 /// A launch file of the project's stack on `scenario` that takes operator commands.
 fn drivable(name: &str, mode: &str, scenario: &str) -> TempFile {
-    let c = root().join("configs");
-    let text = format!(
-        r#"Launch(
-    name: "{name}",
-    robot: "{robot}",
-    scenario: "{scenario}",
-    mode: {mode},
-    operator: Some(Resume),
-    processes: [
-        (name: "estimator", config: Some("{ctrl}/estimator.ron")),
-        (name: "planner", config: Some("{ctrl}/planner.ron")),
-        (name: "vmc", config: Some("{ctrl}/vmc.ron")),
-        (name: "sim"),
-    ],
-)"#,
-        robot = c.join("robots/a1.ron").display(),
-        scenario = c.join("scenarios").join(scenario).display(),
-        ctrl = c.join("controllers").display(),
-    );
-    temp_file(&format!("{name}.ron"), &text)
+    launch_file(name, mode, scenario, "", "", "operator: Some(Resume),")
 }
 
 #[test]

@@ -194,26 +194,12 @@ fn killed_processes_are_detected_restarted_and_the_trot_resumes() {
 
 #[test]
 fn a_killed_sim_ends_the_run_cleanly_and_says_why() {
-    let c = root().join("configs");
-    let launch = format!(
-        r#"Launch(
-    name: "sim_killed",
-    robot: "{robot}",
-    scenario: "{scenario}",
-    mode: Lockstep,
-    processes: [
-        (name: "estimator", config: Some("{ctrl}/estimator.ron")),
-        (name: "planner", config: Some("{ctrl}/planner.ron")),
-        (name: "vmc", config: Some("{ctrl}/vmc.ron")),
-        (name: "sim"),
-    ],
-    faults: [(at_s: 3.0, process: "sim", fault: Kill())],
-)"#,
-        robot = c.join("robots/a1.ron").display(),
-        scenario = c.join("scenarios/trot_30s.ron").display(),
-        ctrl = c.join("controllers").display(),
+    let path = stack_launch(
+        "sim_killed",
+        "trot_30s.ron",
+        "",
+        r#"faults: [(at_s: 3.0, process: "sim", fault: Kill())],"#,
     );
-    let path = temp_file("sim_killed.ron", &launch);
     let run = run_launch(path.to_str().unwrap(), "simkill", &[]);
     assert_eq!(run.output.status.code(), Some(1), "{}", run.stderr());
     let s = run.summary();

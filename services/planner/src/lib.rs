@@ -408,14 +408,15 @@ impl Planner {
         // Out of `self` while `follow` updates the error integral (no copy of the path's points
         // per plan); put back below.
         let path = self.path.take();
-        match (steer, path.as_ref().filter(|p| t_s >= p.spec().start_s)) {
-            (Some(steer), _) => self.steer(steer, &mut plan),
-            (None, Some(path)) => self.follow(path, estimate, yaw, t_s, &mut plan),
-            (None, None) => match asked_at(scenario, t_s) {
-                Asked::Steer(steer) => self.steer(steer, &mut plan),
-                // No path object although the scenario has one: cannot happen (made at new).
-                Asked::Path => self.steer(Steer::STAND, &mut plan),
-            },
+        // The operator's steer, else the scenario's ask (its path from its start on).
+        match (
+            steer.map_or_else(|| asked_at(scenario, t_s), Asked::Steer),
+            &path,
+        ) {
+            (Asked::Steer(steer), _) => self.steer(steer, &mut plan),
+            (Asked::Path, Some(path)) => self.follow(path, estimate, yaw, t_s, &mut plan),
+            // No path object although the scenario has one: cannot happen (made at new).
+            (Asked::Path, None) => self.steer(Steer::STAND, &mut plan),
         }
         self.path = path;
         plan

@@ -92,10 +92,7 @@ impl Supervisor<'_> {
                 Event::OperatorCommand {
                     at_tick: tick,
                     gait: shm_types::Gait::from_wire(command.gait)
-                        .map_or("?", |g| match g {
-                            shm_types::Gait::Stand => "stand",
-                            shm_types::Gait::Trot => "trot",
-                        })
+                        .map_or("?", shm_types::Gait::name)
                         .to_owned(),
                     forward_mps: command.forward_mps,
                     lateral_mps: command.lateral_mps,

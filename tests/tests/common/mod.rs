@@ -440,6 +440,19 @@ pub fn executable_file(name: &str, text: &str) -> TempFile {
 /// every path absolute: `planner` is the planner entry's fields after its name and config
 /// (e.g. `command: Some("…")`), `extra` more of the launch file's fields (`swaps: […],`).
 pub fn stack_launch(name: &str, scenario: &str, planner: &str, extra: &str) -> TempFile {
+    launch_file(name, "Lockstep", scenario, planner, "", extra)
+}
+
+/// [`stack_launch`] in `mode` (`Lockstep`, `Realtime`), with `vmc` the VMC entry's fields
+/// after its name and config (e.g. `standby: true`).
+pub fn launch_file(
+    name: &str,
+    mode: &str,
+    scenario: &str,
+    planner: &str,
+    vmc: &str,
+    extra: &str,
+) -> TempFile {
     let c = root().join("configs");
     let ctrl = c.join("controllers");
     let text = format!(
@@ -447,12 +460,12 @@ pub fn stack_launch(name: &str, scenario: &str, planner: &str, extra: &str) -> T
     name: "{name}",
     robot: "{robot}",
     scenario: "{scenario}",
-    mode: Lockstep,
+    mode: {mode},
     {extra}
     processes: [
         (name: "estimator", config: Some("{ctrl}/estimator.ron")),
         (name: "planner", config: Some("{ctrl}/planner.ron"), {planner}),
-        (name: "vmc", config: Some("{ctrl}/vmc.ron")),
+        (name: "vmc", config: Some("{ctrl}/vmc.ron"), {vmc}),
         (name: "sim"),
     ],
 )"#,
