@@ -55,7 +55,7 @@ fn reader<T: Sample>(
         bail!("no run is going on in domain `{}`", domain.names().domain());
     };
     runtime::trust::set_supervisor(owner);
-    Ok(Inbox::<T>::new(node, &domain.names().service(spec.leaf), qos)?.from_stack())
+    Ok(Inbox::<T>::polled(node, &domain.names().service(spec.leaf), qos)?.from_stack())
 }
 
 /// Something done with the sample type of a service.

@@ -125,9 +125,10 @@ pub fn panels_png(path: &Path, panels: &[Panel]) -> Result<()> {
     if panels.is_empty() {
         bail!("{}: nothing to plot", path.display());
     }
-    let draw = || -> std::result::Result<(), Box<dyn std::error::Error>> {
-        let height = PANEL_HEIGHT_PX * panels.len() as u32;
-        let root = BitMapBackend::new(path, (WIDTH_PX, height)).into_drawing_area();
+    let height = PANEL_HEIGHT_PX * panels.len() as u32;
+    let mut rgb = vec![0u8; WIDTH_PX as usize * height as usize * 3];
+    let draw = |rgb: &mut [u8]| -> std::result::Result<(), Box<dyn std::error::Error>> {
+        let root = BitMapBackend::with_buffer(rgb, (WIDTH_PX, height)).into_drawing_area();
         root.fill(&WHITE)?;
         for (area, panel) in root.split_evenly((panels.len(), 1)).iter().zip(panels) {
             let all = || panel.series.iter().flat_map(|s| s.points.iter());
@@ -174,7 +175,60 @@ pub fn panels_png(path: &Path, panels: &[Panel]) -> Result<()> {
         root.present()?;
         Ok(())
     };
-    draw()
+    draw(&mut rgb)
         .map_err(|e| anyhow!("{e}"))
-        .with_context(|| format!("drawing {}", path.display()))
+        .with_context(|| format!("drawing {}", path.display()))?;
+    write_png(path, WIDTH_PX, height, &rgb)
+}
+
+/// Writes an RGB image as a PNG: indexed when it has at most 256 colours (a chart's flat
+/// colours and the font's grey edges mostly are), else RGB; best deflate either way. The
+/// charts were 660–860 KB as plotters' default RGB encoding wrote them.
+fn write_png(path: &Path, width: u32, height: u32, rgb: &[u8]) -> Result<()> {
+    let file =
+        std::fs::File::create(path).with_context(|| format!("creating {}", path.display()))?;
+    let mut encoder = png::Encoder::new(std::io::BufWriter::new(file), width, height);
+    encoder.set_depth(png::BitDepth::Eight);
+    encoder.set_compression(png::Compression::Best);
+    let indexed = palette_of(rgb);
+    let data = match &indexed {
+        Some((palette, indices)) => {
+            encoder.set_color(png::ColorType::Indexed);
+            encoder.set_palette(palette.as_slice());
+            encoder.set_filter(png::FilterType::NoFilter);
+            indices.as_slice()
+        }
+        None => {
+            encoder.set_color(png::ColorType::Rgb);
+            encoder.set_adaptive_filter(png::AdaptiveFilterType::Adaptive);
+            rgb
+        }
+    };
+    let write = || -> std::result::Result<(), png::EncodingError> {
+        let mut writer = encoder.write_header()?;
+        writer.write_image_data(data)?;
+        writer.finish()
+    };
+    write().with_context(|| format!("writing {}", path.display()))
+}
+
+/// The palette (RGB triples) and each pixel's index, if the image has at most 256 colours.
+fn palette_of(rgb: &[u8]) -> Option<(Vec<u8>, Vec<u8>)> {
+    let mut index_of = std::collections::HashMap::<[u8; 3], u8>::new();
+    let mut palette = Vec::new();
+    let mut indices = Vec::with_capacity(rgb.len() / 3);
+    for px in rgb.chunks_exact(3) {
+        let colour = [px[0], px[1], px[2]];
+        let index = match index_of.get(&colour) {
+            Some(&i) => i,
+            None => {
+                let i = u8::try_from(index_of.len()).ok()?;
+                index_of.insert(colour, i);
+                palette.extend_from_slice(&colour);
+                i
+            }
+        };
+        indices.push(index);
+    }
+    Some((palette, indices))
 }

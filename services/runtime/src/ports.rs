@@ -387,10 +387,14 @@ impl<T: Sample> Outbox<T> {
     }
 }
 
-/// Receives samples of one type; its listener wakes a WaitSet when they arrive.
+/// Receives samples of one type; its listener (if it has one) wakes a WaitSet when they arrive.
 pub struct Inbox<T: Sample> {
     subscriber: Subscriber<ipc::Service, T, ()>,
-    listener: Listener<ipc::Service>,
+    /// None for a polled inbox ([`Inbox::polled`]).
+    listener: Option<Listener<ipc::Service>>,
+    /// The event service, held open by a polled inbox too: its opener decides its settings
+    /// (the supervisor's open every service before a stage process can).
+    _events: iceoryx2::service::port_factory::event::PortFactory<ipc::Service>,
     rejected: std::cell::Cell<u64>,
     /// Samples from any other kind of producer are rejected (a rogue publisher on the service).
     expected: Option<ProducerKind>,
@@ -404,21 +408,41 @@ pub struct Inbox<T: Sample> {
 }
 
 impl<T: Sample> Inbox<T> {
+    /// An inbox whose samples wake the WaitSet its listener is attached to.
     pub fn new(node: &Node<ipc::Service>, name: &str, qos: Qos) -> Result<Self> {
+        Self::open(node, name, qos, true)
+    }
+
+    /// An inbox read on a clock of its reader's own (the supervisor's poll, `ctl echo`),
+    /// without a listener: every publish notifies each listener of its service with a datagram,
+    /// and the supervisor's six unread ones cost each tick of a lockstep run six system calls
+    /// and wake-ups for nothing.
+    pub fn polled(node: &Node<ipc::Service>, name: &str, qos: Qos) -> Result<Self> {
+        Self::open(node, name, qos, false)
+    }
+
+    fn open(node: &Node<ipc::Service>, name: &str, qos: Qos, wakes: bool) -> Result<Self> {
+        let events = event(node, name, qos)?;
+        let listener = if wakes {
+            let listener = events
+                .listener_builder()
+                .create()
+                .map_err(|e| anyhow!("{e:?}"))
+                .with_context(|| format!("creating a listener on {name}"))?;
+            Some(listener)
+        } else {
+            None
+        };
         let subscriber = service::<T>(node, name, qos)?
             .subscriber_builder()
             .buffer_size(qos.buffer)
             .create()
             .map_err(|e| anyhow!("{e:?}"))
             .with_context(|| format!("creating a subscriber on {name}"))?;
-        let listener = event(node, name, qos)?
-            .listener_builder()
-            .create()
-            .map_err(|e| anyhow!("{e:?}"))
-            .with_context(|| format!("creating a listener on {name}"))?;
         Ok(Self {
             subscriber,
             listener,
+            _events: events,
             rejected: std::cell::Cell::new(0),
             expected: None,
             admit: crate::trust::Admit::Anyone,
@@ -456,14 +480,16 @@ impl<T: Sample> Inbox<T> {
         std::mem::take(&mut self.new_rogues.borrow_mut())
     }
 
-    /// The listener to attach to a WaitSet.
-    pub fn listener(&self) -> &Listener<ipc::Service> {
-        &self.listener
+    /// The listener to attach to a WaitSet; None for a polled inbox.
+    pub fn listener(&self) -> Option<&Listener<ipc::Service>> {
+        self.listener.as_ref()
     }
 
     /// Consumes pending wake-ups (else the WaitSet would wake again at once).
     pub fn clear_events(&self) {
-        let _ = self.listener.try_wait(|_| {});
+        if let Some(listener) = &self.listener {
+            let _ = listener.try_wait(|_| {});
+        }
     }
 
     /// Next sample in arrival order, copied out of shared memory and checked.

@@ -45,11 +45,13 @@ pub fn attach<'w, 'a, T: Sample>(
     attach_listener(waitset, inbox.listener())
 }
 
-/// Attaches `listener` to `waitset`.
+/// Attaches `listener` to `waitset`; a polled inbox has none to attach (a wiring error).
 pub(crate) fn attach_listener<'w, 'a>(
     waitset: &'w WaitSet<ipc::Service>,
-    listener: &'a iceoryx2::port::listener::Listener<ipc::Service>,
+    listener: Option<&'a iceoryx2::port::listener::Listener<ipc::Service>>,
 ) -> Result<WaitSetGuard<'w, 'a, ipc::Service>> {
+    let listener =
+        listener.ok_or_else(|| anyhow!("a polled inbox has no listener to attach to a WaitSet"))?;
     waitset
         .attach_notification(listener)
         .map_err(|e| anyhow!("attaching a listener to the WaitSet: {e:?}"))

@@ -102,20 +102,24 @@ impl SidePort {
             qos = qos.with_buffer(Qos::CONTROL.buffer);
         }
         let from = side.producer();
+        // Only a waking side input needs a listener: one that is not attached would still be
+        // sent a datagram by every publish.
+        macro_rules! open {
+            () => {
+                if side.wakes() {
+                    Inbox::new(node, &service, qos)?
+                } else {
+                    Inbox::polled(node, &service, qos)?
+                }
+                .only_from(from)
+            };
+        }
         Ok(match side {
-            SideInput::GroundTruth => {
-                SidePort::Truth(Inbox::new(node, &service, qos)?.only_from(from))
-            }
-            SideInput::TerrainPatch => {
-                SidePort::Terrain(Inbox::new(node, &service, qos)?.only_from(from))
-            }
-            SideInput::Plans => SidePort::Plans(Inbox::new(node, &service, qos)?.only_from(from)),
-            SideInput::PeerEstimates => {
-                SidePort::Peers(Inbox::new(node, &service, qos)?.only_from(from))
-            }
-            SideInput::Operator => {
-                SidePort::Operator(Inbox::new(node, &service, qos)?.only_from(from))
-            }
+            SideInput::GroundTruth => SidePort::Truth(open!()),
+            SideInput::TerrainPatch => SidePort::Terrain(open!()),
+            SideInput::Plans => SidePort::Plans(open!()),
+            SideInput::PeerEstimates => SidePort::Peers(open!()),
+            SideInput::Operator => SidePort::Operator(open!()),
         })
     }
 
@@ -129,7 +133,7 @@ impl SidePort {
         }
     }
 
-    fn listener(&self) -> &iceoryx2::port::listener::Listener<ipc::Service> {
+    fn listener(&self) -> Option<&iceoryx2::port::listener::Listener<ipc::Service>> {
         match self {
             SidePort::Truth(i) => i.listener(),
             SidePort::Terrain(i) => i.listener(),

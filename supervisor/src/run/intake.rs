@@ -12,7 +12,6 @@ impl Supervisor<'_> {
                 self.on_status(&s)?;
             }
         }
-        self.ports.sensors.clear_events();
         let f = &mut self.seen.frontier;
         while let Some(r) = self.ports.sensors.receive()? {
             f.sensors = f.sensors.max(r.next_tick());
@@ -20,7 +19,6 @@ impl Supervisor<'_> {
                 self.recorder.sensors(s);
             }
         }
-        self.ports.terrain_patch.clear_events();
         while let Some(r) = self.ports.terrain_patch.receive()? {
             if let runtime::Received::Valid(p) = r {
                 self.recorder.terrain_patch(p);

@@ -132,17 +132,17 @@ pub(super) fn execute(
         let me = ProducerId::new(ProducerKind::Supervisor, 0);
         let ports = Ports {
             status: Inbox::new(&node, &names.status(), Qos::STATUS)?.from_stack(),
-            sensors: Inbox::new(&node, &names.sensors(), Qos::SENSORS.watched())?
+            sensors: Inbox::polled(&node, &names.sensors(), Qos::SENSORS.watched())?
                 .only_from(ProducerKind::Sim),
-            terrain_patch: Inbox::new(&node, &names.terrain_patch(), Qos::CONTROL.watched())?
+            terrain_patch: Inbox::polled(&node, &names.terrain_patch(), Qos::CONTROL.watched())?
                 .only_from(ProducerKind::Sim),
-            truth: Inbox::new(&node, &names.ground_truth(), Qos::RECORDED)?
+            truth: Inbox::polled(&node, &names.ground_truth(), Qos::RECORDED)?
                 .only_from(ProducerKind::Sim),
-            estimate: Inbox::new(&node, &names.estimate(), Qos::CONTROL.watched())?
+            estimate: Inbox::polled(&node, &names.estimate(), Qos::CONTROL.watched())?
                 .only_from(ProducerKind::Estimator),
-            plan: Inbox::new(&node, &names.plan(), Qos::CONTROL.watched())?
+            plan: Inbox::polled(&node, &names.plan(), Qos::CONTROL.watched())?
                 .only_from(ProducerKind::Planner),
-            command: Inbox::new(&node, &names.command(), Qos::CONTROL.watched())?
+            command: Inbox::polled(&node, &names.command(), Qos::CONTROL.watched())?
                 .only_from(ProducerKind::Vmc),
             control: Outbox::new(&node, &names.control(), Qos::CONTROL, me)?,
             fault: Outbox::new(&node, &names.fault(), Qos::CONTROL, me)?,
