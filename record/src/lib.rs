@@ -9,6 +9,7 @@ pub mod commands;
 pub mod fidelity;
 pub mod latency;
 pub mod leg_test;
+pub mod live_front;
 pub mod mcap_log;
 pub mod meters;
 pub mod record;

@@ -420,10 +420,26 @@ pub struct RecordOptions<'a> {
     pub every_ticks: u64,
 }
 
+/// What the log's end says.
+pub struct Finished {
+    /// Messages per topic.
+    pub messages: Counts,
+    /// Ticks missing from the per-tick streams.
+    pub lost: Counts,
+    /// The error that ended the file early, if one did.
+    pub error: Option<anyhow::Error>,
+    /// The live view's clients, when it was served.
+    pub live: Option<results::LiveFigures>,
+}
+
 /// The live server, stopped when the run's record ends.
 pub struct Live {
     handle: Arc<WebSocketServerHandle>,
+    /// The address clients connect to: the front, which hands them to the SDK's loopback port.
     pub addr: SocketAddr,
+    front: crate::live_front::Front,
+    /// What the clients were sent and lost.
+    meter: Arc<crate::live_front::LiveMeter>,
     /// The topics clients subscribe to, as they do.
     subscribed: crossbeam::channel::Receiver<String>,
 }
@@ -450,26 +466,36 @@ impl foxglove::websocket::ServerListener for Subscriptions {
 impl Live {
     fn start(ctx: &Arc<Context>, addr: SocketAddr) -> Result<Self> {
         let (tx, subscribed) = crossbeam::channel::bounded(SUBSCRIPTIONS_KEPT);
+        // The SDK on a loopback port of its own, the front on the user's address: every client
+        // connects, whatever name of the protocol it offers (crate::live_front).
         let handle = WebSocketServer::new()
             .name("quadvmc supervisor")
-            .bind(addr.ip().to_string(), addr.port())
+            .bind("127.0.0.1", 0)
             .capabilities([foxglove::websocket::Capability::Time])
             .listener(Arc::new(Subscriptions(tx)))
             .context(ctx)
             .start_blocking()
+            .context("starting the Foxglove SDK's server on loopback")?;
+        let backend = SocketAddr::from(([127, 0, 0, 1], handle.port()));
+        let meter = Arc::new(crate::live_front::LiveMeter::default());
+        let front = crate::live_front::Front::start(addr, backend, meter.clone())
             .with_context(|| format!("serving the live view on {addr}"))?;
-        let addr = SocketAddr::new(addr.ip(), handle.port());
         Ok(Self {
             handle: Arc::new(handle),
-            addr,
+            addr: front.addr,
+            front,
+            meter,
             subscribed,
         })
     }
 
-    fn stop(self) {
+    /// Stops the server and the front; what the clients were sent and lost.
+    fn stop(self) -> results::LiveFigures {
         if let Ok(h) = Arc::try_unwrap(self.handle) {
             h.stop().wait_blocking();
         }
+        drop(self.front);
+        self.meter.figures()
     }
 }
 
@@ -588,6 +614,14 @@ impl McapLog {
         self.live.as_ref().map(|l| l.addr)
     }
 
+    /// The live clients' losses said since the last call (for the run's `warning` events).
+    pub fn take_live_warnings(&self) -> Vec<String> {
+        self.live
+            .as_ref()
+            .map(|l| l.meter.take_warnings())
+            .unwrap_or_default()
+    }
+
     /// Blocks until a live client subscribes to `topic` (`--foxglove-wait`: a viewer sees the
     /// run from its first tick). Returns at once without a live view.
     pub fn wait_for_subscriber(&self, topic: &str) {
@@ -644,9 +678,8 @@ impl McapLog {
         Ok(())
     }
 
-    /// Ends the file (summary, indexes); returns the messages per topic, the ticks missing
-    /// from the per-tick streams, and the error that ended the file early, if one did.
-    pub fn finish(mut self) -> (Counts, Counts, Option<anyhow::Error>) {
+    /// Ends the file (summary, indexes) and the live view.
+    pub fn finish(mut self) -> Finished {
         let flushed = self.flush();
         let live = self.live.take();
         let lost = std::mem::take(&mut self.lost);
@@ -664,12 +697,16 @@ impl McapLog {
             }
         };
         // The writer's channels are gone: the server's last handle stops it.
-        if let Some(live) = live {
-            live.stop();
-        }
-        match (flushed, ended) {
-            (Ok(()), Ok(counts)) => (counts, lost, None),
-            (Err(e), _) | (_, Err(e)) => (BTreeMap::new(), lost, Some(e)),
+        let live = live.map(Live::stop);
+        let (messages, error) = match (flushed, ended) {
+            (Ok(()), Ok(counts)) => (counts, None),
+            (Err(e), _) | (_, Err(e)) => (BTreeMap::new(), Some(e)),
+        };
+        Finished {
+            messages,
+            lost,
+            error,
+            live,
         }
     }
 }

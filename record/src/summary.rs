@@ -149,7 +149,12 @@ fn write_summary(
             v.clamped_to_mps = Some(limit);
         }
     }
-    let (mcap_messages, mcap_lost, mcap_error) = mcap.finish();
+    let mcap_log::Finished {
+        messages: mcap_messages,
+        lost: mcap_lost,
+        error: mcap_error,
+        live,
+    } = mcap.finish();
     if let Some(e) = mcap_error {
         errors.failed(mcap_log::FILE, format!("{e:#}"));
     }
@@ -216,6 +221,7 @@ fn write_summary(
             .iter()
             .map(|(k, v)| (launch.names.display_instance(k), v.counters.clone()))
             .collect(),
+        foxglove: live,
         mcap: McapFigures {
             file: mcap_log::FILE.to_owned(),
             messages: mcap_messages
@@ -620,6 +626,9 @@ impl Recorder for Meters {
     }
     fn take_errors(&mut self) -> Vec<(String, String)> {
         self.errors.take_unreported()
+    }
+    fn take_warnings(&mut self) -> Vec<String> {
+        self.mcap.take_live_warnings()
     }
     fn event_sink(&self) -> Box<dyn EventSink> {
         Box::new(self.event_tap())

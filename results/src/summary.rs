@@ -77,6 +77,9 @@ pub struct Summary {
     pub planner: Option<PlannerFigures>,
     /// The run's log of every sample.
     pub mcap: McapFigures,
+    /// The live view's clients (`--foxglove`): what they were sent and lost, per topic.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub foxglove: Option<LiveFigures>,
     /// The run's 3-D replay page.
     pub replay: ReplayFigures,
     /// The recording's write errors (the run goes on through them).
@@ -271,6 +274,24 @@ pub struct McapFigures {
 
 fn every_tick() -> u64 {
     1
+}
+
+/// `foxglove` of summary.json: the live clients that connected, and per topic what they were
+/// sent and what was dropped because a client read slower than the run sent (the record keeps
+/// every message whatever a client does).
+#[derive(Clone, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct LiveFigures {
+    pub clients: u64,
+    pub sent: u64,
+    pub dropped: u64,
+    pub topics: BTreeMap<String, TopicCount>,
+}
+
+/// One topic's messages over all live clients.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct TopicCount {
+    pub sent: u64,
+    pub dropped: u64,
 }
 
 /// `replay` of summary.json.

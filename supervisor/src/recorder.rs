@@ -34,6 +34,10 @@ pub trait Recorder: Send {
     fn operator(&mut self, c: &OperatorCommand);
     /// The files whose writing failed since the last call: (file, what failed).
     fn take_errors(&mut self) -> Vec<(String, String)>;
+    /// What the record warns of since the last call (a live client losing messages).
+    fn take_warnings(&mut self) -> Vec<String> {
+        Vec::new()
+    }
     /// Where the run's events go on the record (its `/events` channel).
     fn event_sink(&self) -> Box<dyn EventSink>;
     /// The live view's address, when it is served (`--foxglove`).

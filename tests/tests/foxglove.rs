@@ -162,46 +162,85 @@ fn a_live_foxglove_client_sees_the_estimate_the_frames_and_the_scene_as_the_robo
         .expect("the supervisor names the live view's address");
     // The rest of stderr is drained so the supervisor never blocks on a full pipe.
     let drain = std::thread::spawn(move || lines.map_while(Result::ok).collect::<Vec<_>>());
-    // 90 frames at 30 Hz: 3 s of the run, the trot under way.
+    // 90 frames at 30 Hz: 3 s of the run, the trot under way. Three clients at once, one per
+    // offer: the SDK's name, the classic clients' name alone (refused with HTTP 400 by the SDK
+    // on its own), and both.
     let want = 90;
-    let report = python_json(&[
-        &fixture("foxglove_client.py"),
-        &url,
-        &want.to_string(),
-        "/estimator/estimate",
-        "/viz/scene",
-        "/tf",
-    ]);
+    let offers = [
+        "foxglove.sdk.v1",
+        "foxglove.websocket.v1",
+        "foxglove.websocket.v1,foxglove.sdk.v1",
+    ];
+    let clients: Vec<_> = offers
+        .iter()
+        .enumerate()
+        .map(|(i, offer)| {
+            let url = url.clone();
+            // The first client takes every channel besides (counted, not decoded): at real
+            // time it loses nothing.
+            let mut offer_args = vec!["--offer", *offer];
+            if i == 0 {
+                offer_args.insert(0, "--every");
+            }
+            std::thread::spawn(move || {
+                let fixture = fixture("foxglove_client.py");
+                let want = want.to_string();
+                let mut args = vec![fixture.as_str()];
+                args.extend(offer_args);
+                args.extend([
+                    url.as_str(),
+                    &want,
+                    "/estimator/estimate",
+                    "/viz/scene",
+                    "/tf",
+                ]);
+                python_json(&args)
+            })
+        })
+        .collect();
+    let reports: Vec<Value> = clients
+        .into_iter()
+        .map(|c| c.join().expect("a client's report"))
+        .collect();
     let status = supervisor.wait().expect("the supervisor ends");
     let log = drain.join().expect("stderr").join("\n");
     assert!(status.success(), "{log}");
-    for (topic, schema) in [
-        ("/estimator/estimate", "qv/msg/StateEstimate"),
-        ("/viz/scene", "foxglove.SceneUpdate"),
-        ("/tf", "foxglove.FrameTransforms"),
-    ] {
-        let r = &report[topic];
-        assert_eq!(r["schema_name"], schema, "{topic}: {r}");
-        assert!(r["count"].as_u64() >= Some(want), "{topic}: {r}");
-        // Received in the order of the run's time.
-        assert!(
-            r["last"]["log_time_ns"].as_u64() > r["first"]["log_time_ns"].as_u64(),
-            "{topic}: {r}"
-        );
-    }
-    let estimate = &report["/estimator/estimate"];
-    assert!(estimate["last"]["tick"].as_u64() > estimate["first"]["tick"].as_u64());
-    // The trunk frame moved forward: the robot trots in what the client saw.
-    let tf = &report["/tf"];
-    let x = |m: &Value| m["trunk_m"][0].as_f64().expect("the trunk frame's x");
-    let (first, last) = (x(&tf["first"]), x(&tf["last"]));
-    assert!(last > first + 0.01, "trunk frame from {first} to {last} m");
-    let advertised = report["_advertised"].to_string();
-    for (topic, _) in CONTRACT {
-        assert!(
-            advertised.contains(topic),
-            "{topic} not advertised: {advertised}"
-        );
+    for (report, offer) in reports.iter().zip(offers) {
+        // The classic name is answered with the classic name; an offer with the SDK's gets it.
+        let chosen = if offer.contains("foxglove.sdk.v1") {
+            "foxglove.sdk.v1"
+        } else {
+            "foxglove.websocket.v1"
+        };
+        assert_eq!(report["_subprotocol"], chosen, "offer {offer}");
+        for (topic, schema) in [
+            ("/estimator/estimate", "qv/msg/StateEstimate"),
+            ("/viz/scene", "foxglove.SceneUpdate"),
+            ("/tf", "foxglove.FrameTransforms"),
+        ] {
+            let r = &report[topic];
+            assert_eq!(r["schema_name"], schema, "{topic}: {r}");
+            assert!(r["count"].as_u64() >= Some(want), "{topic}: {r}");
+            // Received in the order of the run's time.
+            assert!(
+                r["last"]["log_time_ns"].as_u64() > r["first"]["log_time_ns"].as_u64(),
+                "{topic}: {r}"
+            );
+        }
+        let estimate = &report["/estimator/estimate"];
+        assert!(estimate["last"]["tick"].as_u64() > estimate["first"]["tick"].as_u64());
+        // The trunk frame moved forward: the robot trots in what the client saw.
+        let tf = &report["/tf"];
+        let x = |m: &Value| m["trunk_m"][0].as_f64().expect("the trunk frame's x");
+        let (first, last) = (x(&tf["first"]), x(&tf["last"]));
+        assert!(last > first + 0.01, "trunk frame from {first} to {last} m");
+        let advertised = report["_advertised"].to_string();
+        for (topic, _) in CONTRACT {
+            assert!(
+                advertised.contains(topic),
+                "{topic} not advertised: {advertised}"
+            );
+        }
     }
     let run = Run {
         domain,
@@ -212,7 +251,106 @@ fn a_live_foxglove_client_sees_the_estimate_the_frames_and_the_scene_as_the_robo
             stderr: log.into_bytes(),
         },
     };
-    assert!(!run.summary().fell);
+    let summary = run.summary();
+    assert!(!summary.fell);
+    // Nothing lost at real time, and said so: every client's messages were sent.
+    let live = summary.foxglove.as_ref().expect("summary.json's foxglove");
+    assert_eq!(live.clients, 3, "{live:?}");
+    assert_eq!(live.dropped, 0, "{live:?}");
+    let every = &reports[0]["_counts"];
+    for (topic, _) in &CONTRACT[..7] {
+        let got = every[topic].as_u64().unwrap_or(0);
+        assert!(got > 0, "{topic}: {every}");
+        assert!(live.topics[*topic].sent >= got, "{topic}: {live:?}");
+    }
+    assert_clean(&run);
+}
+
+/// An unpaced lockstep run sends faster than a client that reads nothing for 3 s can take:
+/// the front drops the oldest messages beyond its buffer, counts them per topic in
+/// summary.json, says so in a `warning` event and to the client in a `status` message; the
+/// record keeps every sample.
+#[test]
+fn a_slow_live_client_of_an_unpaced_run_is_told_of_its_losses_and_they_are_counted() {
+    let (mut cmd, domain, out) = run_command("configs/launch/trot_forward_0_3.ron", "liveslow");
+    let mut supervisor = cmd
+        .args([
+            "--foxglove",
+            "127.0.0.1:0",
+            "--foxglove-wait",
+            "--pace",
+            "max",
+        ])
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("supervisor starts");
+    let stderr = supervisor.stderr.take().expect("stderr");
+    let mut lines = BufReader::new(stderr).lines();
+    let url = lines
+        .by_ref()
+        .map_while(Result::ok)
+        .find_map(|l| {
+            l.split_once("live view on ")
+                .and_then(|(_, rest)| rest.split_whitespace().next().map(str::to_owned))
+        })
+        .expect("the supervisor names the live view's address");
+    let drain = std::thread::spawn(move || lines.map_while(Result::ok).collect::<Vec<_>>());
+    let report = python_json(&[
+        &fixture("foxglove_client.py"),
+        "--every",
+        "--stall",
+        "3",
+        &url,
+        "0",
+        "/tf",
+    ]);
+    let status = supervisor.wait().expect("the supervisor ends");
+    let log = drain.join().expect("stderr").join("\n");
+    assert!(status.success(), "{log}");
+    let run = Run {
+        domain,
+        out,
+        output: std::process::Output {
+            status,
+            stdout: Vec::new(),
+            stderr: log.into_bytes(),
+        },
+    };
+    let summary = run.summary();
+    let live = summary.foxglove.as_ref().expect("summary.json's foxglove");
+    eprintln!("slow client: sent {}, dropped {}", live.sent, live.dropped);
+    assert_eq!(live.clients, 1, "{live:?}");
+    assert!(live.dropped > 0, "{live:?}");
+    let sensors = live.topics["/sim/sensors"];
+    assert!(sensors.dropped > 0, "{live:?}");
+    // What the client counted is what the front says it sent.
+    assert_eq!(
+        report["_counts"]["/sim/sensors"].as_u64(),
+        Some(sensors.sent),
+        "{live:?}"
+    );
+    // Said to the client, as a warning of the protocol, and in the run's events.
+    let notices = report["_status"].as_array().expect("status messages");
+    assert!(
+        notices.iter().any(|n| n["level"] == 1
+            && n["message"]
+                .as_str()
+                .is_some_and(|m| m.contains("/sim/sensors"))),
+        "{notices:?}"
+    );
+    assert!(run.events().iter().any(|e| matches!(
+        &e.event,
+        results::Event::Warning { message } if message.contains("reads slower")
+    )));
+    // The record lost nothing.
+    assert!(
+        summary.mcap.lost.values().all(|&n| n == 0),
+        "{:?}",
+        summary.mcap.lost
+    );
+    // Ticks 0 to the last, each one sensor sample.
+    assert_eq!(summary.mcap.messages["/sim/sensors"], summary.ticks + 1);
     assert_clean(&run);
 }
 

@@ -108,6 +108,9 @@ impl Supervisor<'_> {
             self.log
                 .log("supervisor", Event::RecordingError { file, message });
         }
+        for message in self.recorder.take_warnings() {
+            self.log.log("supervisor", Event::Warning { message });
+        }
         Ok(())
     }
 
