@@ -11,8 +11,9 @@
 //!   and `/events` (`foxglove.Log`, one per line of events.jsonl).
 //!
 //! zstd-compressed chunks. A message's log time is its sample's sim time (the timeline is the
-//! robot's, the same in lockstep and real time); the sample's CLOCK_MONOTONIC stamp is in its
-//! header.
+//! robot's, the same in lockstep and real time), or its channel's last log time when that is
+//! later (never back within a channel); the sample's sim time and CLOCK_MONOTONIC stamp are in
+//! its header.
 
 use std::collections::BTreeMap;
 use std::fs::File;
@@ -167,6 +168,8 @@ struct Channels {
     terrain: Channel<SceneUpdate>,
     viz: Viz,
     counts: Counts,
+    /// Per contract topic, the last log time given (ns).
+    last_log_ns: BTreeMap<&'static str, u64>,
     /// One message's bytes (reused).
     buffer: Vec<u8>,
     /// The live server, to be told the sim time (it serves with the Time capability).
@@ -205,6 +208,7 @@ impl Channels {
             terrain: ctx.channel_builder(topic::TERRAIN).build(),
             viz: Viz::new(viz, robot),
             counts: BTreeMap::new(),
+            last_log_ns: BTreeMap::new(),
             buffer: Vec::with_capacity(4096),
             live,
         })
@@ -218,7 +222,19 @@ impl Channels {
         self.buffer.extend_from_slice(bytes);
         let meta = at(header.sim_time_s);
         if let Some(c) = self.contract.get(topic) {
-            c.log_with_meta(&self.buffer, meta);
+            // Log times never go back within a channel: the samples of several producers
+            // (every process's /status, a standby's estimates) come in a little out of order,
+            // and a reader streaming the file in order saw time step back 10-13 times a run.
+            // The sample's own sim time stays in its header.
+            let last = self.last_log_ns.entry(topic).or_default();
+            let log_ns = meta.log_time.unwrap_or_default().max(*last);
+            *last = log_ns;
+            c.log_with_meta(
+                &self.buffer,
+                PartialMetadata {
+                    log_time: Some(log_ns),
+                },
+            );
             *self.counts.entry(topic).or_default() += 1;
         }
         let drawn = match sample {

@@ -113,7 +113,10 @@ fn transform(
     }
 }
 
-/// A drawing's rate in sim time: due at the first sample, then once a period has passed.
+/// A drawing's rate in sim time: due at the first sample, then at the first sample on or after
+/// each period of a grid from it. The rate is exact however the samples fall: a period counted
+/// from the drawing's own sample moved every drawing to the next tick, 29.4 Hz for 30 (25 with
+/// a sample every 10 ticks).
 #[derive(Clone, Copy, Debug)]
 struct Every {
     period_s: f64,
@@ -133,7 +136,15 @@ impl Every {
         if now_s + 1e-9 < self.next_s {
             return false;
         }
-        self.next_s = now_s + self.period_s;
+        self.next_s = if self.next_s.is_finite() {
+            self.next_s + self.period_s
+        } else {
+            now_s + self.period_s
+        };
+        // After a gap in the samples, one drawing, not a burst to catch up.
+        while self.next_s <= now_s + 1e-9 {
+            self.next_s += self.period_s;
+        }
         true
     }
 }
@@ -571,5 +582,23 @@ mod tests {
         };
         let e = s.check().expect_err("a rate of 0 Hz");
         assert_eq!(e.field, "visualization.rate_hz", "{e:?}");
+    }
+
+    #[test]
+    fn a_drawing_rate_is_kept_exactly_whatever_the_sample_period() {
+        for (sample_s, expected) in [(0.001_f64, 300), (0.010, 300), (0.004, 300)] {
+            let mut every = Every::hz(30.0);
+            let samples = (10.0 / sample_s).round() as usize;
+            let draws = (0..samples)
+                .filter(|i| every.due(*i as f64 * sample_s))
+                .count();
+            assert_eq!(draws, expected, "a sample every {sample_s} s");
+        }
+        // A gap of a second: one drawing after it, then the rate again.
+        let mut every = Every::hz(30.0);
+        assert!(every.due(0.0));
+        assert!(every.due(1.0));
+        assert!(!every.due(1.01));
+        assert!(every.due(1.034));
     }
 }

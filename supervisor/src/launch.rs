@@ -398,7 +398,8 @@ impl From<AfterOperator> for shm_types::OperatorAfter {
 #[serde(deny_unknown_fields, default)]
 pub struct RecordSettings {
     /// run.mcap keeps the per-tick streams (sensors, ground truth, estimates, commands) every
-    /// this many ticks; plans, status, control, faults and terrain patches are all kept.
+    /// this many ticks; plans, status, control, faults and terrain patches are all kept. The
+    /// live view is served from the same channels: it is thinned alike.
     pub every_ticks: u64,
     /// Write truth.csv (every tick's ground truth as text; run.mcap has it too, bit for bit,
     /// when `every_ticks` is 1).

@@ -50,13 +50,11 @@ fn the_mcap_log_holds_every_service_with_its_messages() {
             |at: usize| u64::from_le_bytes(m.data[4 + at..12 + at].try_into().expect("8 bytes"));
         // Header: tick (u64), then sim_time_s (f64).
         let sim_ns = (f64::from_bits(word(8)) * 1e9).round() as u64;
-        // Log time is the sample's sim time, in order within a topic.
-        assert_eq!(m.log_time, sim_ns, "{topic}: tick {}", word(0));
-        if topic != "/status" {
-            let last = last_log_time.entry(topic.clone()).or_insert(0);
-            assert!(m.log_time >= *last, "{topic}: log time goes back");
-            *last = m.log_time;
-        }
+        // Log time is the sample's sim time, or the topic's last log time when that is later
+        // (the statuses of several processes): it never goes back within a topic.
+        let last = last_log_time.entry(topic.clone()).or_insert(0);
+        assert_eq!(m.log_time, sim_ns.max(*last), "{topic}: tick {}", word(0));
+        *last = m.log_time;
     }
     for (topic, _) in WELL_KNOWN {
         assert!(counts.contains_key(topic), "no {topic}");

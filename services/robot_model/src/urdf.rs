@@ -30,6 +30,20 @@ pub mod frame {
     }
 }
 
+/// The links' colours (RGBA), by material: presentation only, for viewers that show a URDF
+/// (Foxglove's URDF layer drew every link white without them).
+const MATERIALS: [(&str, [f64; 4]); 3] = [
+    ("body", [0.22, 0.24, 0.27, 1.0]),
+    ("leg", [0.68, 0.70, 0.73, 1.0]),
+    ("foot", [0.08, 0.08, 0.08, 1.0]),
+];
+
+/// The foot link's mass: the foot's mass is the calf's (the sim's foot sphere is a massless
+/// collider, `sim_process/src/robot.rs`). Without an inertial, MuJoCo's URDF import inferred
+/// 33.5 g per foot from the sphere's volume; URDF and some importers refuse a zero mass.
+const FOOT_MASS_KG: f64 = 1e-6;
+const FOOT_INERTIA_KGM2: f64 = 1e-12;
+
 fn xyz(v: [f64; 3]) -> String {
     format!("{} {} {}", v[0], v[1], v[2])
 }
@@ -60,7 +74,7 @@ fn link_of(s: &mut String, name: &str, l: &LinkInertia, leg: Leg, shape: &str) {
 fn cylinder(origin_xyz: [f64; 3], rpy: &str, length_m: f64, radius_m: f64) -> String {
     format!(
         "    <visual>\n      <origin xyz=\"{}\" rpy=\"{rpy}\"/>\n      <geometry><cylinder length=\"{length_m}\" \
-         radius=\"{radius_m}\"/></geometry>\n    </visual>\n",
+         radius=\"{radius_m}\"/></geometry>\n      <material name=\"leg\"/>\n    </visual>\n",
         xyz(origin_xyz)
     )
 }
@@ -101,13 +115,19 @@ pub fn urdf(robot: &RobotDescription) -> String {
         "<?xml version=\"1.0\"?>\n<!-- Generated from the robot description by `supervisor urdf`. -->\n<robot name=\"{}\">",
         robot.name
     );
+    for (name, [r, g, b, a]) in MATERIALS {
+        let _ = writeln!(
+            s,
+            "  <material name=\"{name}\">\n    <color rgba=\"{r} {g} {b} {a}\"/>\n  </material>"
+        );
+    }
     let t = &robot.trunk;
     let _ = writeln!(s, "  <link name=\"{}\">", frame::TRUNK);
     inertial(&mut s, t.mass_kg, t.com_m, t.inertia_diag_kgm2);
     let visual = robot.visual();
     let _ = writeln!(
         s,
-        "    <visual>\n      <geometry><box size=\"{}\"/></geometry>\n    </visual>",
+        "    <visual>\n      <geometry><box size=\"{}\"/></geometry>\n      <material name=\"body\"/>\n    </visual>",
         xyz(visual.trunk_size_m)
     );
     // The hip roll motors, fixed to the trunk around each hip roll axis (x).
@@ -115,7 +135,7 @@ pub fn urdf(robot: &RobotDescription) -> String {
         let _ = writeln!(
             s,
             "    <visual>\n      <origin xyz=\"{}\" rpy=\"0 1.5707963267948966 0\"/>\n      <geometry><cylinder length=\"{}\" \
-             radius=\"{}\"/></geometry>\n    </visual>",
+             radius=\"{}\"/></geometry>\n      <material name=\"body\"/>\n    </visual>",
             xyz(robot.hip_position_m(leg)),
             visual.hip_motor_length_m,
             visual.hip_motor_radius_m
@@ -192,9 +212,11 @@ pub fn urdf(robot: &RobotDescription) -> String {
             [0.0, 0.0, -g.calf_length_m],
             None,
         );
+        let _ = writeln!(s, "  <link name=\"{foot}\">");
+        inertial(&mut s, FOOT_MASS_KG, [0.0; 3], [FOOT_INERTIA_KGM2; 3]);
         let _ = write!(
             s,
-            "  <link name=\"{foot}\">\n    <visual>\n      <geometry><sphere radius=\"{r}\"/></geometry>\n    </visual>\n    \
+            "    <visual>\n      <geometry><sphere radius=\"{r}\"/></geometry>\n      <material name=\"foot\"/>\n    </visual>\n    \
              <collision>\n      <geometry><sphere radius=\"{r}\"/></geometry>\n    </collision>\n  </link>\n"
         );
     }
@@ -221,5 +243,11 @@ mod tests {
             }
         }
         assert_eq!(text.matches("type=\"revolute\"").count(), 12);
+        // Every link has an inertial (the feet's negligible) and every visual a material.
+        assert_eq!(text.matches("<inertial>").count(), 1 + 4 * 4);
+        assert_eq!(
+            text.matches("<visual>").count(),
+            text.matches("<material name=\"").count() - MATERIALS.len()
+        );
     }
 }
