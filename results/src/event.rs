@@ -162,6 +162,15 @@ pub enum Event {
         reason: String,
     },
     StopRequested,
+    /// A push of the scenario's on the trunk begins (logged at the first ground truth of its
+    /// tick): its force (N) and point of application in the trunk frame (m), as the scenario
+    /// gives them.
+    Push {
+        at_s: f64,
+        duration_s: f64,
+        force_n: [f64; 3],
+        point_m: [f64; 3],
+    },
     /// An operator's command (`supervisor ctl drive`, `ctl teleop`, `--operator-from`) that
     /// changes what is asked, holding from `at_tick` for `valid_for_s` (its deadman); the
     /// repeats that keep a command alive are no events.
@@ -228,6 +237,7 @@ impl Event {
             Event::SwapEnded { .. } => "swap_ended",
             Event::SwapRefused { .. } => "swap_refused",
             Event::StopRequested => "stop_requested",
+            Event::Push { .. } => "push",
             Event::OperatorCommand { .. } => "operator_command",
             Event::RecordingError { .. } => "recording_error",
             Event::Warning { .. } => "warning",

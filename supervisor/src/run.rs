@@ -325,6 +325,8 @@ struct Seen {
     estimator_rejected: BTreeMap<u32, u64>,
     /// How far each stream has come: the first tick its producer has not answered.
     frontier: Frontiers,
+    /// The scenario's pushes said in events.jsonl so far (by index).
+    pushes_said: Vec<bool>,
 }
 
 /// The first tick each stream's producer has not answered yet (a sample, a withheld marker or a

@@ -163,9 +163,11 @@ fn the_report_holds_the_paper_table_and_figures() {
         "leg_vmc_vs_id_tracking.png",
     ] {
         let bytes = std::fs::read(out.join(png)).unwrap_or_else(|e| panic!("{png}: {e}"));
+        // A figure, and one small enough to put in a note or a page (they were 660-860 KB).
         assert!(
-            bytes.starts_with(b"\x89PNG") && bytes.len() > 20_000,
-            "{png}"
+            bytes.starts_with(b"\x89PNG") && bytes.len() > 20_000 && bytes.len() <= 250_000,
+            "{png}: {} bytes",
+            bytes.len()
         );
     }
     assert_clean(&leg);
@@ -268,6 +270,23 @@ fn hits_are_shrugged_off() {
     // sideways speed within 2×.
     let (roll_before, vy_before) = settled(run, 6.0, 13.0);
     let hits: [f64; 3] = [13.2, 16.4, 19.0];
+    // Each push is in events.jsonl once, at the sim time it begins (the figures mark them).
+    let pushes: Vec<(f64, f64)> = run
+        .events()
+        .iter()
+        .filter_map(|e| match &e.event {
+            results::Event::Push { at_s, .. } => Some((*at_s, e.sim_time_s)),
+            _ => None,
+        })
+        .collect();
+    assert_eq!(pushes.len(), hits.len(), "{pushes:?}");
+    for ((at_s, logged_s), hit) in pushes.iter().zip(hits) {
+        assert_eq!(*at_s, hit);
+        assert!(
+            (logged_s - hit).abs() <= 0.0015,
+            "push at {hit} s logged at {logged_s} s"
+        );
+    }
     for (k, hit) in hits.iter().enumerate() {
         // From 2 s after this hit until the next one (at most 1 s).
         let until = hits.get(k + 1).copied().unwrap_or(hit + 3.0).min(hit + 3.0);

@@ -51,7 +51,19 @@ pub struct Panel<'a> {
     pub x: Axis<'a>,
     pub y: Axis<'a>,
     pub series: Vec<Series>,
+    /// What happened when (pushes, faults, mode changes): a vertical line at each x, labelled.
+    pub marks: Vec<Mark>,
 }
+
+/// An event on a time axis.
+#[derive(Clone, Debug)]
+pub struct Mark {
+    pub x: f64,
+    pub label: String,
+}
+
+/// Marks are grey, behind the data.
+const MARK: RGBColor = RGBColor(150, 150, 150);
 
 fn font() -> Result<()> {
     static FONT_LOADED: OnceLock<std::result::Result<(), String>> = OnceLock::new();
@@ -151,6 +163,17 @@ pub fn panels_png(path: &Path, panels: &[Panel]) -> Result<()> {
                 .y_label_formatter(&|v| tick_label(*v, yl))
                 .label_style((FONT, 13))
                 .draw()?;
+            for m in panel.marks.iter().filter(|m| m.x >= xr.0 && m.x <= xr.1) {
+                chart.draw_series(std::iter::once(PathElement::new(
+                    vec![(m.x, yr.0), (m.x, yr.1)],
+                    MARK.stroke_width(1),
+                )))?;
+                chart.draw_series(std::iter::once(Text::new(
+                    m.label.clone(),
+                    (m.x, yr.1),
+                    (FONT, 11).into_font().color(&MARK.mix(1.0)),
+                )))?;
+            }
             let mut colours = PALETTE.iter().cycle();
             for s in &panel.series {
                 let colour = if s.limit {

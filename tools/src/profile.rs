@@ -206,6 +206,7 @@ impl Profile {
                     log10: true,
                 },
                 series,
+                marks: Vec::new(),
             }],
         )?;
         let compute_png = dir.join("profile_compute.png");
@@ -241,6 +242,7 @@ impl Profile {
                         log10: false,
                     },
                     series,
+                    marks: Vec::new(),
                 }
             })
             .collect();

@@ -12,10 +12,10 @@ use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result, bail};
-use results::Summary;
+use results::{Event, Summary};
 use serde::Serialize;
 
-use crate::plot::{self, Axis, Panel, Series};
+use crate::plot::{self, Axis, Mark, Panel, Series};
 
 /// One run's row of the table.
 #[derive(Clone, Debug, Serialize, PartialEq)]
@@ -228,8 +228,40 @@ fn axis(label: &'static str) -> Axis<'static> {
     }
 }
 
-/// Fig. 13 / 16 / 18 for one run: displacement, velocity, attitude, energy, stability.
-fn motion_plot(name: &str, t: &Table, path: &Path) -> Result<()> {
+/// What to mark on a run's time axes, from its events.jsonl: the pushes, the faults injected,
+/// the mode changes and the swaps' ends (none when the folder has no events).
+fn marks_of(dir: &Path) -> Vec<Mark> {
+    let Ok(events) = results::read_events(dir) else {
+        return Vec::new();
+    };
+    events
+        .iter()
+        .filter_map(|e| {
+            let label = match &e.event {
+                Event::Push { force_n, .. } => {
+                    let n = force_n.iter().map(|f| f * f).sum::<f64>().sqrt();
+                    format!("push {n:.0} N")
+                }
+                Event::FaultInjected { fault, .. } => {
+                    let kind = fault.split('(').next().unwrap_or(fault);
+                    format!("{kind} {}", e.process)
+                }
+                Event::ModeChange { to, .. } => format!("→ {to}"),
+                Event::SwapEnded { outcome, .. } => format!("swap {outcome:?}"),
+                _ => return None,
+            };
+            let x = match &e.event {
+                Event::Push { at_s, .. } => *at_s,
+                _ => e.sim_time_s,
+            };
+            Some(Mark { x, label })
+        })
+        .collect()
+}
+
+/// Fig. 13 / 16 / 18 for one run: displacement, velocity, attitude, energy, stability; the
+/// run's events marked on the time axes.
+fn motion_plot(name: &str, t: &Table, marks: &[Mark], path: &Path) -> Result<()> {
     let time = "sim_time_s";
     let panels = vec![
         Panel {
@@ -241,6 +273,7 @@ fn motion_plot(name: &str, t: &Table, path: &Path) -> Result<()> {
                 series("y", t.xy(time, "y_m")),
                 series("z", t.xy(time, "z_m")),
             ],
+            marks: marks.to_vec(),
         },
         Panel {
             title: format!("{name}: velocity (heading frame)"),
@@ -251,6 +284,7 @@ fn motion_plot(name: &str, t: &Table, path: &Path) -> Result<()> {
                 series("lateral", t.xy(time, "lateral_mps")),
                 series("commanded forward", t.xy(time, "command_forward_mps")),
             ],
+            marks: marks.to_vec(),
         },
         Panel {
             title: format!("{name}: attitude"),
@@ -261,24 +295,28 @@ fn motion_plot(name: &str, t: &Table, path: &Path) -> Result<()> {
                 series("pitch", t.xy(time, "pitch_rad")),
                 series("yaw", t.xy(time, "yaw_rad")),
             ],
+            marks: marks.to_vec(),
         },
         Panel {
             title: format!("{name}: mechanical work ∫Σ|τ θ̇| dt (eq. 37)"),
             x: TIME,
             y: axis("J"),
             series: vec![series("work", t.xy(time, "work_j"))],
+            marks: marks.to_vec(),
         },
         Panel {
             title: format!("{name}: dynamic stability per gait cycle (eq. 38)"),
             x: TIME,
             y: axis("1/rad"),
             series: vec![series("stability", t.xy(time, "stability"))],
+            marks: marks.to_vec(),
         },
         Panel {
             title: format!("{name}: path of the trunk"),
             x: axis("x, m"),
             y: axis("y, m"),
             series: vec![series("trunk", t.xy("x_m", "y_m"))],
+            marks: Vec::new(),
         },
     ];
     plot::panels_png(path, &panels)
@@ -295,6 +333,7 @@ fn slope_plot(with: &Table, without: &Table, path: &Path) -> Result<()> {
                 series("with k_F", with.xy("x_m", "forward_mps")),
                 series("k_F = 0", without.xy("x_m", "forward_mps")),
             ],
+            marks: Vec::new(),
         },
         Panel {
             title: "slope: pitch along the course".into(),
@@ -304,6 +343,7 @@ fn slope_plot(with: &Table, without: &Table, path: &Path) -> Result<()> {
                 series("with k_F", with.xy("x_m", "pitch_rad")),
                 series("k_F = 0", without.xy("x_m", "pitch_rad")),
             ],
+            marks: Vec::new(),
         },
     ];
     plot::panels_png(path, &panels)
@@ -321,6 +361,7 @@ fn leg_plot(t: &Table, path: &Path) -> Result<()> {
             series("VMC", t.xy("vmc_foot_x_m", "vmc_foot_z_m")),
             series("ID", t.xy("id_foot_x_m", "id_foot_z_m")),
         ],
+        marks: Vec::new(),
     }];
     for (j, joint) in ["hip roll", "hip pitch", "knee"].iter().enumerate() {
         panels.push(Panel {
@@ -332,6 +373,7 @@ fn leg_plot(t: &Table, path: &Path) -> Result<()> {
                 series("VMC", t.xy(time, &format!("vmc_q{j}_rad"))),
                 series("ID", t.xy(time, &format!("id_q{j}_rad"))),
             ],
+            marks: Vec::new(),
         });
     }
     plot::panels_png(path, &panels)
@@ -369,7 +411,7 @@ pub fn report(dirs: &[PathBuf], out: &Path) -> Result<Vec<PathBuf>> {
             let t = Table::read(&series_path)?;
             if !t.col("sim_time_s").is_empty() && s.leg_test.is_none() {
                 let png = out.join(format!("{}_motion.png", row.run));
-                motion_plot(&row.run, &t, &png)?;
+                motion_plot(&row.run, &t, &marks_of(dir), &png)?;
                 written.push(png);
             }
             tables.insert(row.run.clone(), t);

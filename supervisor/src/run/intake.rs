@@ -32,6 +32,7 @@ impl Supervisor<'_> {
                 self.clock.tick = t.header.tick;
                 self.lockstep.marks.truth = Some(t.header.tick);
                 self.log.sim_time_s = self.clock.time_s;
+                self.say_pushes(t.header.sim_time_s);
                 let watchdog = t.watchdog_ticks > self.health.watchdog_ticks;
                 if watchdog != self.health.watchdog_active {
                     self.lockstep.watchdog_flips.push((t.header.tick, watchdog));
@@ -112,6 +113,28 @@ impl Supervisor<'_> {
             self.log.log("supervisor", Event::Warning { message });
         }
         Ok(())
+    }
+
+    /// Each of the scenario's pushes, once, at the first ground truth of its time (events.jsonl,
+    /// `/events`: the figures and the replay mark them).
+    fn say_pushes(&mut self, sim_time_s: f64) {
+        let pushes = &self.launch.scenario.disturbances;
+        self.seen.pushes_said.resize(pushes.len(), false);
+        for (p, said) in pushes.iter().zip(self.seen.pushes_said.iter_mut()) {
+            // From the tick the sim applies it (`scenario::Push::acts_at`).
+            if !*said && sim_time_s >= p.at_s {
+                *said = true;
+                self.log.log(
+                    "sim",
+                    Event::Push {
+                        at_s: p.at_s,
+                        duration_s: p.duration_s,
+                        force_n: p.force_n,
+                        point_m: p.point_m,
+                    },
+                );
+            }
+        }
     }
 
     pub(super) fn on_status(&mut self, s: &ProcessStatus) -> Result<()> {

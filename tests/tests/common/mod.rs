@@ -177,7 +177,9 @@ pub fn completed_upright(run: &Run, launch: &str) -> Summary {
     s
 }
 
-/// Processes whose command line mentions `domain`.
+/// Processes of the run in `domain`: an argument of their command line is the domain (the
+/// stack's `--domain D`), not only mentions it (`supervisor report` of the run's folder
+/// `/tmp/qv-test-D`, run by another test at the same time, is not the run's).
 pub fn processes_of(domain: &str) -> Vec<String> {
     let mut found = Vec::new();
     let Ok(entries) = std::fs::read_dir("/proc") else {
@@ -186,9 +188,12 @@ pub fn processes_of(domain: &str) -> Vec<String> {
     for e in entries.flatten() {
         let cmdline = e.path().join("cmdline");
         if let Ok(bytes) = std::fs::read(&cmdline) {
-            let text = String::from_utf8_lossy(&bytes).replace('\0', " ");
-            if text.contains(domain) && !text.contains("system_tests") {
-                found.push(text);
+            let text = String::from_utf8_lossy(&bytes);
+            let of_run = text.split('\0').any(|arg| {
+                arg == domain || arg.strip_suffix(domain).is_some_and(|a| a.ends_with('='))
+            });
+            if of_run && !text.contains("system_tests") {
+                found.push(text.replace('\0', " "));
             }
         }
     }
