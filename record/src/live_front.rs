@@ -729,18 +729,19 @@ mod tests {
         (addr, thread)
     }
 
+    fn front_to(backend: SocketAddr) -> (Front, Arc<LiveMeter>) {
+        let meter = Arc::new(LiveMeter::default());
+        let front = Front::start("127.0.0.1:0".parse().expect("addr"), backend, meter.clone())
+            .expect("front");
+        (front, meter)
+    }
+
     /// Through real sockets: the renamed request reaches the backend, the client's masked
     /// frame reaches it whole, the frames come back, and every one is counted as sent.
     #[test]
     fn a_connection_is_handed_through_frame_by_frame_and_counted() {
         let (backend_addr, server) = backend(20);
-        let meter = Arc::new(LiveMeter::default());
-        let front = Front::start(
-            "127.0.0.1:0".parse().expect("addr"),
-            backend_addr,
-            meter.clone(),
-        )
-        .expect("front");
+        let (front, meter) = front_to(backend_addr);
         let mut c = TcpStream::connect(front.addr).expect("connect");
         c.write_all(request(CLASSIC).as_bytes()).expect("request");
         let (answer, rest) = read_head(&mut c).expect("answer");
@@ -784,13 +785,7 @@ mod tests {
     fn a_client_that_does_not_read_loses_the_oldest_messages_and_they_are_counted() {
         let messages = 4 * CLIENT_BUFFER_BYTES / 60_000;
         let (backend_addr, server) = backend(messages);
-        let meter = Arc::new(LiveMeter::default());
-        let front = Front::start(
-            "127.0.0.1:0".parse().expect("addr"),
-            backend_addr,
-            meter.clone(),
-        )
-        .expect("front");
+        let (front, meter) = front_to(backend_addr);
         let mut c = TcpStream::connect(front.addr).expect("connect");
         c.write_all(request("foxglove.sdk.v1").as_bytes())
             .expect("request");

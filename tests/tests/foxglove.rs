@@ -139,29 +139,68 @@ fn a_recorded_run_reads_back_in_an_independent_mcap_reader_sample_for_sample() {
     assert_clean(&run);
 }
 
+/// A run served live on a port of the kernel's choosing (tests run in parallel): the
+/// supervisor says which; the rest of its stderr is drained so it never blocks on a full pipe.
+struct LiveRun {
+    supervisor: std::process::Child,
+    url: String,
+    drain: std::thread::JoinHandle<Vec<String>>,
+    domain: String,
+    out: std::path::PathBuf,
+}
+
+impl LiveRun {
+    fn start(launch: &str, label: &str, args: &[&str]) -> Self {
+        let (mut cmd, domain, out) = run_command(launch, label);
+        let mut supervisor = cmd
+            .args(["--foxglove", "127.0.0.1:0", "--foxglove-wait"])
+            .args(args)
+            .env("RUST_LOG", "info")
+            .stdout(Stdio::null())
+            .stderr(Stdio::piped())
+            .spawn()
+            .expect("supervisor starts");
+        let stderr = supervisor.stderr.take().expect("stderr");
+        let mut lines = BufReader::new(stderr).lines();
+        let url = lines
+            .by_ref()
+            .map_while(Result::ok)
+            .find_map(|l| {
+                l.split_once("live view on ")
+                    .and_then(|(_, rest)| rest.split_whitespace().next().map(str::to_owned))
+            })
+            .expect("the supervisor names the live view's address");
+        let drain = std::thread::spawn(move || lines.map_while(Result::ok).collect::<Vec<_>>());
+        Self {
+            supervisor,
+            url,
+            drain,
+            domain,
+            out,
+        }
+    }
+
+    /// Waits for the run's end; it must have succeeded.
+    fn finish(mut self) -> Run {
+        let status = self.supervisor.wait().expect("the supervisor ends");
+        let log = self.drain.join().expect("stderr").join("\n");
+        assert!(status.success(), "{log}");
+        Run {
+            domain: self.domain,
+            out: self.out,
+            output: std::process::Output {
+                status,
+                stdout: Vec::new(),
+                stderr: log.into_bytes(),
+            },
+        }
+    }
+}
+
 #[test]
 fn a_live_foxglove_client_sees_the_estimate_the_frames_and_the_scene_as_the_robot_walks() {
-    let (mut cmd, domain, out) = run_command("configs/launch/trot_forward_0_3.ron", "live");
-    // Port 0: the kernel picks a free one (tests run in parallel); the supervisor says which.
-    let mut supervisor = cmd
-        .args(["--foxglove", "127.0.0.1:0", "--foxglove-wait"])
-        .env("RUST_LOG", "info")
-        .stdout(Stdio::null())
-        .stderr(Stdio::piped())
-        .spawn()
-        .expect("supervisor starts");
-    let stderr = supervisor.stderr.take().expect("stderr");
-    let mut lines = BufReader::new(stderr).lines();
-    let url = lines
-        .by_ref()
-        .map_while(Result::ok)
-        .find_map(|l| {
-            l.split_once("live view on ")
-                .and_then(|(_, rest)| rest.split_whitespace().next().map(str::to_owned))
-        })
-        .expect("the supervisor names the live view's address");
-    // The rest of stderr is drained so the supervisor never blocks on a full pipe.
-    let drain = std::thread::spawn(move || lines.map_while(Result::ok).collect::<Vec<_>>());
+    let live = LiveRun::start("configs/launch/trot_forward_0_3.ron", "live", &[]);
+    let url = live.url.clone();
     // 90 frames at 30 Hz: 3 s of the run, the trot under way. Three clients at once, one per
     // offer: the SDK's name, the classic clients' name alone (refused with HTTP 400 by the SDK
     // on its own), and both.
@@ -202,9 +241,7 @@ fn a_live_foxglove_client_sees_the_estimate_the_frames_and_the_scene_as_the_robo
         .into_iter()
         .map(|c| c.join().expect("a client's report"))
         .collect();
-    let status = supervisor.wait().expect("the supervisor ends");
-    let log = drain.join().expect("stderr").join("\n");
-    assert!(status.success(), "{log}");
+    let run = live.finish();
     for (report, offer) in reports.iter().zip(offers) {
         // The classic name is answered with the classic name; an offer with the SDK's gets it.
         let chosen = if offer.contains("foxglove.sdk.v1") {
@@ -242,15 +279,6 @@ fn a_live_foxglove_client_sees_the_estimate_the_frames_and_the_scene_as_the_robo
             );
         }
     }
-    let run = Run {
-        domain,
-        out,
-        output: std::process::Output {
-            status,
-            stdout: Vec::new(),
-            stderr: log.into_bytes(),
-        },
-    };
     let summary = run.summary();
     assert!(!summary.fell);
     // Nothing lost at real time, and said so: every client's messages were sent.
@@ -272,51 +300,21 @@ fn a_live_foxglove_client_sees_the_estimate_the_frames_and_the_scene_as_the_robo
 /// record keeps every sample.
 #[test]
 fn a_slow_live_client_of_an_unpaced_run_is_told_of_its_losses_and_they_are_counted() {
-    let (mut cmd, domain, out) = run_command("configs/launch/trot_forward_0_3.ron", "liveslow");
-    let mut supervisor = cmd
-        .args([
-            "--foxglove",
-            "127.0.0.1:0",
-            "--foxglove-wait",
-            "--pace",
-            "max",
-        ])
-        .stdout(Stdio::null())
-        .stderr(Stdio::piped())
-        .spawn()
-        .expect("supervisor starts");
-    let stderr = supervisor.stderr.take().expect("stderr");
-    let mut lines = BufReader::new(stderr).lines();
-    let url = lines
-        .by_ref()
-        .map_while(Result::ok)
-        .find_map(|l| {
-            l.split_once("live view on ")
-                .and_then(|(_, rest)| rest.split_whitespace().next().map(str::to_owned))
-        })
-        .expect("the supervisor names the live view's address");
-    let drain = std::thread::spawn(move || lines.map_while(Result::ok).collect::<Vec<_>>());
+    let live = LiveRun::start(
+        "configs/launch/trot_forward_0_3.ron",
+        "liveslow",
+        &["--pace", "max"],
+    );
     let report = python_json(&[
         &fixture("foxglove_client.py"),
         "--every",
         "--stall",
         "3",
-        &url,
+        &live.url,
         "0",
         "/tf",
     ]);
-    let status = supervisor.wait().expect("the supervisor ends");
-    let log = drain.join().expect("stderr").join("\n");
-    assert!(status.success(), "{log}");
-    let run = Run {
-        domain,
-        out,
-        output: std::process::Output {
-            status,
-            stdout: Vec::new(),
-            stderr: log.into_bytes(),
-        },
-    };
+    let run = live.finish();
     let summary = run.summary();
     let live = summary.foxglove.as_ref().expect("summary.json's foxglove");
     eprintln!("slow client: sent {}, dropped {}", live.sent, live.dropped);
