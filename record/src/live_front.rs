@@ -47,8 +47,11 @@ const HEAD_TIMEOUT: Duration = Duration::from_secs(5);
 pub const CLIENT_BUFFER_BYTES: usize = 8 * 1024 * 1024;
 /// Frames written to a client at a time, out of its buffer.
 const WRITE_BATCH_BYTES: usize = 256 * 1024;
-/// The largest frame taken from either side.
+/// The largest frame taken from the SDK (a scene or a terrain mesh is well under it).
 const MAX_FRAME_BYTES: u64 = 64 * 1024 * 1024;
+/// The largest frame taken from a client: its requests are small JSON (subscribe lists), and a
+/// client must not make the supervisor hold 64 MB for it.
+const MAX_CLIENT_FRAME_BYTES: u64 = 1024 * 1024;
 /// A client is told of its losses (and the run's events say them) at most this often.
 const NOTICE_EVERY: Duration = Duration::from_secs(1);
 /// The protocol's binary opcode of a message's data (server to client).
@@ -206,7 +209,7 @@ fn hand_through(mut client: TcpStream, backend: SocketAddr, meter: &Arc<LiveMete
             .name("foxglove-up".into())
             .spawn(move || {
                 let mut from = std::io::Cursor::new(client_rest).chain(&mut from);
-                while let Ok(frame) = Frame::read(&mut from) {
+                while let Ok(frame) = Frame::read_at_most(&mut from, MAX_CLIENT_FRAME_BYTES) {
                     link.on_client_frame(&frame);
                     if to.write_all(&frame.raw).is_err() {
                         break;
@@ -255,6 +258,10 @@ impl Frame {
     const CLOSE: u8 = 0x8;
 
     fn read(r: &mut impl Read) -> std::io::Result<Frame> {
+        Self::read_at_most(r, MAX_FRAME_BYTES)
+    }
+
+    fn read_at_most(r: &mut impl Read, max_bytes: u64) -> std::io::Result<Frame> {
         let mut raw = vec![0u8; 2];
         r.read_exact(&mut raw)?;
         let (fin, opcode) = (raw[0] & 0x80 != 0, raw[0] & 0x0f);
@@ -274,10 +281,10 @@ impl Frame {
             }
             n => u64::from(n),
         };
-        if len > MAX_FRAME_BYTES {
+        if len > max_bytes {
             return Err(std::io::Error::new(
                 ErrorKind::InvalidData,
-                "a frame over 64 MiB",
+                format!("a frame of {len} bytes, over {max_bytes}"),
             ));
         }
         let mask = if masked {
@@ -670,6 +677,16 @@ mod tests {
     fn a_request_without_the_header_is_left_for_the_sdk_to_refuse() {
         let original = "GET / HTTP/1.1\r\nHost: x\r\n\r\n".to_owned();
         assert_eq!(rename_offer(&original), (original.clone(), false));
+    }
+
+    #[test]
+    fn a_client_frame_over_its_limit_is_refused_before_it_is_read() {
+        // A masked text frame that says it holds 2 MiB, and holds nothing.
+        let mut header = vec![0x81, 0x80 | 127];
+        header.extend_from_slice(&(2u64 << 20).to_be_bytes());
+        header.extend_from_slice(&[1, 2, 3, 4]);
+        let read = Frame::read_at_most(&mut header.as_slice(), MAX_CLIENT_FRAME_BYTES);
+        assert!(read.is_err_and(|e| e.kind() == ErrorKind::InvalidData));
     }
 
     #[test]

@@ -18,6 +18,28 @@ const FONT_PATHS: [&str; 4] = [
 const FONT: &str = "sans-serif";
 const PANEL_HEIGHT_PX: u32 = 300;
 const WIDTH_PX: u32 = 1100;
+const MARGIN_PX: u32 = 8;
+const X_LABEL_AREA_PX: u32 = 36;
+const Y_LABEL_AREA_PX: u32 = 64;
+const CAPTION_PX: u32 = 18;
+
+/// The plotting area of a panel, px (about: plotters lays the caption out itself).
+fn plot_area_px() -> (f64, f64) {
+    let w = WIDTH_PX - Y_LABEL_AREA_PX - 2 * MARGIN_PX;
+    let h = PANEL_HEIGHT_PX - X_LABEL_AREA_PX - CAPTION_PX - 4 * MARGIN_PX;
+    (f64::from(w), f64::from(h))
+}
+
+/// The ranges widened about their centres so that a unit spans as many pixels on both axes.
+fn equal_scale(x: (f64, f64), y: (f64, f64)) -> ((f64, f64), (f64, f64)) {
+    let (w, h) = plot_area_px();
+    let per_px = ((x.1 - x.0) / w).max((y.1 - y.0) / h);
+    let widen = |r: (f64, f64), px: f64| {
+        let (mid, half) = ((r.0 + r.1) / 2.0, per_px * px / 2.0);
+        (mid - half, mid + half)
+    };
+    (widen(x, w), widen(y, h))
+}
 
 /// The series' colours, in order.
 const PALETTE: [RGBColor; 6] = [
@@ -53,6 +75,8 @@ pub struct Panel<'a> {
     pub series: Vec<Series>,
     /// What happened when (pushes, faults, mode changes): a vertical line at each x, labelled.
     pub marks: Vec<Mark>,
+    /// A metre is as long on both axes (a path): the shorter range is widened.
+    pub equal_axes: bool,
 }
 
 /// An event on a time axis.
@@ -148,11 +172,16 @@ pub fn panels_png(path: &Path, panels: &[Panel]) -> Result<()> {
             else {
                 continue;
             };
+            let (xr, yr) = if panel.equal_axes {
+                equal_scale(xr, yr)
+            } else {
+                (xr, yr)
+            };
             let mut chart = ChartBuilder::on(area)
-                .caption(&panel.title, (FONT, 18))
-                .margin(8)
-                .x_label_area_size(36)
-                .y_label_area_size(64)
+                .caption(&panel.title, (FONT, CAPTION_PX))
+                .margin(MARGIN_PX)
+                .x_label_area_size(X_LABEL_AREA_PX)
+                .y_label_area_size(Y_LABEL_AREA_PX)
                 .build_cartesian_2d(xr.0..xr.1, yr.0..yr.1)?;
             let (xl, yl) = (panel.x.log10, panel.y.log10);
             chart
@@ -254,4 +283,19 @@ fn palette_of(rgb: &[u8]) -> Option<(Vec<u8>, Vec<u8>)> {
         indices.push(index);
     }
     Some((palette, indices))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn equal_axes_give_a_metre_the_same_pixels_both_ways() {
+        let ((x0, x1), (y0, y1)) = equal_scale((0.0, 2.0), (-0.1, 0.1));
+        let (w, h) = plot_area_px();
+        assert!(((x1 - x0) / w - (y1 - y0) / h).abs() < 1e-12);
+        // The longer range is kept, the shorter one widened about its centre.
+        assert_eq!((x0, x1), (0.0, 2.0));
+        assert!((y0 + y1).abs() < 1e-12 && y1 > 0.1);
+    }
 }

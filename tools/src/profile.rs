@@ -207,6 +207,7 @@ impl Profile {
                 },
                 series,
                 marks: Vec::new(),
+                equal_axes: false,
             }],
         )?;
         let compute_png = dir.join("profile_compute.png");
@@ -243,6 +244,7 @@ impl Profile {
                     },
                     series,
                     marks: Vec::new(),
+                    equal_axes: false,
                 }
             })
             .collect();

@@ -274,6 +274,7 @@ fn motion_plot(name: &str, t: &Table, marks: &[Mark], path: &Path) -> Result<()>
                 series("z", t.xy(time, "z_m")),
             ],
             marks: marks.to_vec(),
+            equal_axes: false,
         },
         Panel {
             title: format!("{name}: velocity (heading frame)"),
@@ -285,6 +286,7 @@ fn motion_plot(name: &str, t: &Table, marks: &[Mark], path: &Path) -> Result<()>
                 series("commanded forward", t.xy(time, "command_forward_mps")),
             ],
             marks: marks.to_vec(),
+            equal_axes: false,
         },
         Panel {
             title: format!("{name}: attitude"),
@@ -296,6 +298,7 @@ fn motion_plot(name: &str, t: &Table, marks: &[Mark], path: &Path) -> Result<()>
                 series("yaw", t.xy(time, "yaw_rad")),
             ],
             marks: marks.to_vec(),
+            equal_axes: false,
         },
         Panel {
             title: format!("{name}: mechanical work ∫Σ|τ θ̇| dt (eq. 37)"),
@@ -303,6 +306,7 @@ fn motion_plot(name: &str, t: &Table, marks: &[Mark], path: &Path) -> Result<()>
             y: axis("J"),
             series: vec![series("work", t.xy(time, "work_j"))],
             marks: marks.to_vec(),
+            equal_axes: false,
         },
         Panel {
             title: format!("{name}: dynamic stability per gait cycle (eq. 38)"),
@@ -310,6 +314,7 @@ fn motion_plot(name: &str, t: &Table, marks: &[Mark], path: &Path) -> Result<()>
             y: axis("1/rad"),
             series: vec![series("stability", t.xy(time, "stability"))],
             marks: marks.to_vec(),
+            equal_axes: false,
         },
         Panel {
             title: format!("{name}: path of the trunk"),
@@ -317,6 +322,7 @@ fn motion_plot(name: &str, t: &Table, marks: &[Mark], path: &Path) -> Result<()>
             y: axis("y, m"),
             series: vec![series("trunk", t.xy("x_m", "y_m"))],
             marks: Vec::new(),
+            equal_axes: true,
         },
     ];
     plot::panels_png(path, &panels)
@@ -334,6 +340,7 @@ fn slope_plot(with: &Table, without: &Table, path: &Path) -> Result<()> {
                 series("k_F = 0", without.xy("x_m", "forward_mps")),
             ],
             marks: Vec::new(),
+            equal_axes: false,
         },
         Panel {
             title: "slope: pitch along the course".into(),
@@ -344,6 +351,7 @@ fn slope_plot(with: &Table, without: &Table, path: &Path) -> Result<()> {
                 series("k_F = 0", without.xy("x_m", "pitch_rad")),
             ],
             marks: Vec::new(),
+            equal_axes: false,
         },
     ];
     plot::panels_png(path, &panels)
@@ -362,6 +370,7 @@ fn leg_plot(t: &Table, path: &Path) -> Result<()> {
             series("ID", t.xy("id_foot_x_m", "id_foot_z_m")),
         ],
         marks: Vec::new(),
+        equal_axes: true,
     }];
     for (j, joint) in ["hip roll", "hip pitch", "knee"].iter().enumerate() {
         panels.push(Panel {
@@ -374,6 +383,7 @@ fn leg_plot(t: &Table, path: &Path) -> Result<()> {
                 series("ID", t.xy(time, &format!("id_q{j}_rad"))),
             ],
             marks: Vec::new(),
+            equal_axes: false,
         });
     }
     plot::panels_png(path, &panels)

@@ -104,22 +104,27 @@ impl SidePort {
         let from = side.producer();
         // Only a waking side input needs a listener: one that is not attached would still be
         // sent a datagram by every publish.
-        macro_rules! open {
-            () => {
-                if side.wakes() {
-                    Inbox::new(node, &service, qos)?
-                } else {
-                    Inbox::polled(node, &service, qos)?
-                }
-                .only_from(from)
+        fn open<T: shm_types::Sample>(
+            node: &Node<ipc::Service>,
+            service: &str,
+            qos: Qos,
+            wakes: bool,
+            from: shm_types::ProducerKind,
+        ) -> Result<Inbox<T>> {
+            let inbox = if wakes {
+                Inbox::new(node, service, qos)?
+            } else {
+                Inbox::polled(node, service, qos)?
             };
+            Ok(inbox.only_from(from))
         }
+        let wakes = side.wakes();
         Ok(match side {
-            SideInput::GroundTruth => SidePort::Truth(open!()),
-            SideInput::TerrainPatch => SidePort::Terrain(open!()),
-            SideInput::Plans => SidePort::Plans(open!()),
-            SideInput::PeerEstimates => SidePort::Peers(open!()),
-            SideInput::Operator => SidePort::Operator(open!()),
+            SideInput::GroundTruth => SidePort::Truth(open(node, &service, qos, wakes, from)?),
+            SideInput::TerrainPatch => SidePort::Terrain(open(node, &service, qos, wakes, from)?),
+            SideInput::Plans => SidePort::Plans(open(node, &service, qos, wakes, from)?),
+            SideInput::PeerEstimates => SidePort::Peers(open(node, &service, qos, wakes, from)?),
+            SideInput::Operator => SidePort::Operator(open(node, &service, qos, wakes, from)?),
         })
     }
 

@@ -116,7 +116,7 @@ impl Supervisor<'_> {
     }
 
     /// Each of the scenario's pushes, once, at the first ground truth of its time (events.jsonl,
-    /// `/events`: the figures and the replay mark them).
+    /// `/events`: the report's figures mark them).
     fn say_pushes(&mut self, sim_time_s: f64) {
         let pushes = &self.launch.scenario.disturbances;
         self.seen.pushes_said.resize(pushes.len(), false);
