@@ -75,6 +75,14 @@ impl LiveMeter {
         self.inner.lock().unwrap_or_else(|e| e.into_inner())
     }
 
+    /// Adds messages per topic to one of the topics' counts.
+    fn count(&self, per_topic: BTreeMap<String, u64>, of: fn(&mut TopicCount) -> &mut u64) {
+        let mut m = self.lock();
+        for (topic, n) in per_topic {
+            *of(m.topics.entry(topic).or_default()) += n;
+        }
+    }
+
     /// The losses said since the last call, for the run's events.
     pub fn take_warnings(&self) -> Vec<String> {
         std::mem::take(&mut self.lock().warnings)
@@ -514,36 +522,28 @@ impl Link {
                 let message = format!(
                     "live client {peer} reads slower than the run sends: dropped {said} (the record keeps every message; try --pace 1)"
                 );
-                let mut m = meter.lock();
-                for (topic, n) in &unsaid {
-                    m.topics.entry(topic.clone()).or_default().dropped += n;
-                }
-                m.warnings.push(message.clone());
-                drop(m);
+                meter.count(unsaid, |c| &mut c.dropped);
+                meter.lock().warnings.push(message.clone());
                 if client.write_all(&Frame::status_warning(&message)).is_err() {
+                    self.give_back(frames);
                     break;
                 }
             }
             let mut sent: BTreeMap<String, u64> = BTreeMap::new();
+            let mut frames = frames.into_iter();
             let mut failed = false;
-            for (frame, topic) in &frames {
-                if !failed && client.write_all(&frame.raw).is_err() {
+            while let Some((frame, topic)) = frames.next() {
+                if client.write_all(&frame.raw).is_err() {
+                    // Not written: held again, so the link's end counts it with the rest.
+                    self.give_back(std::iter::once((frame, topic)).chain(frames).collect());
                     failed = true;
+                    break;
                 }
                 if let Some(topic) = topic {
-                    let count = sent.entry(topic.clone()).or_default();
-                    if !failed {
-                        *count += 1;
-                    } else if !self.lock().client_left {
-                        *self.lock().unsaid.entry(topic.clone()).or_default() += 1;
-                    }
+                    *sent.entry(topic).or_default() += 1;
                 }
             }
-            let mut m = meter.lock();
-            for (topic, n) in sent {
-                m.topics.entry(topic).or_default().sent += n;
-            }
-            drop(m);
+            meter.count(sent, |c| &mut c.sent);
             if failed {
                 break;
             }
@@ -559,9 +559,15 @@ impl Link {
             }
         }
         drop(s);
-        let mut m = meter.lock();
-        for (topic, n) in lost {
-            m.topics.entry(topic).or_default().dropped += n;
+        meter.count(lost, |c| &mut c.dropped);
+    }
+
+    /// Puts frames taken for writing back at the front of what is held, in order.
+    fn give_back(&self, frames: Vec<(Frame, Option<String>)>) {
+        let mut s = self.lock();
+        for held in frames.into_iter().rev() {
+            s.held_bytes += held.0.raw.len();
+            s.held.push_front(held);
         }
     }
 }

@@ -237,22 +237,19 @@ fn marks_of(dir: &Path) -> Vec<Mark> {
     events
         .iter()
         .filter_map(|e| {
-            let label = match &e.event {
-                Event::Push { force_n, .. } => {
+            let (x, label) = match &e.event {
+                // At the push's own time: the line's is the newest truth's when it was said.
+                Event::Push { at_s, force_n, .. } => {
                     let n = force_n.iter().map(|f| f * f).sum::<f64>().sqrt();
-                    format!("push {n:.0} N")
+                    (*at_s, format!("push {n:.0} N"))
                 }
                 Event::FaultInjected { fault, .. } => {
                     let kind = fault.split('(').next().unwrap_or(fault);
-                    format!("{kind} {}", e.process)
+                    (e.sim_time_s, format!("{kind} {}", e.process))
                 }
-                Event::ModeChange { to, .. } => format!("→ {to}"),
-                Event::SwapEnded { outcome, .. } => format!("swap {outcome:?}"),
+                Event::ModeChange { to, .. } => (e.sim_time_s, format!("→ {to}")),
+                Event::SwapEnded { outcome, .. } => (e.sim_time_s, format!("swap {outcome:?}")),
                 _ => return None,
-            };
-            let x = match &e.event {
-                Event::Push { at_s, .. } => *at_s,
-                _ => e.sim_time_s,
             };
             Some(Mark { x, label })
         })
