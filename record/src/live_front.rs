@@ -16,7 +16,7 @@
 //! client and drops the oldest, saying only a throttled INFO line (five unpaced lockstep runs
 //! with a client subscribed to every channel lost 17.1, 10.4, 0, 37.5 and 7.3 % of their
 //! messages). The front reads the SDK's frames as they come, so that queue stays short, and
-//! holds them for its client within [`CLIENT_BUFFER_BYTES`]; when a client reads slower than the
+//! holds them for its client within the launch file's `visualization.live_buffer_mb`; when a client reads slower than the
 //! run sends, the oldest message data frames go first (never a text or control frame), counted
 //! per topic ([`LiveMeter`]: summary.json's `foxglove`, a `warning` event) and said to the client
 //! itself in a `status` message of the protocol, which Foxglove shows as a notice.
@@ -41,10 +41,6 @@ const SDK_V1: &str = "foxglove.sdk.v1";
 const MAX_HEAD_BYTES: usize = 16 * 1024;
 /// A client that has not sent its upgrade request by then is dropped.
 const HEAD_TIMEOUT: Duration = Duration::from_secs(5);
-/// Frames held for one client that reads slower than the run sends: about 2 s of every
-/// channel at `--pace 1`, and within the 16 MB a client that never reads may cost the
-/// supervisor (the subscribe-flood test).
-pub const CLIENT_BUFFER_BYTES: usize = 8 * 1024 * 1024;
 /// Frames written to a client at a time, out of its buffer.
 const WRITE_BATCH_BYTES: usize = 256 * 1024;
 /// The largest frame taken from the SDK (a scene or a terrain mesh is well under it).
@@ -115,8 +111,14 @@ type Links = Arc<Mutex<Vec<(TcpStream, std::thread::JoinHandle<()>)>>>;
 const END_GRACE: Duration = Duration::from_secs(1);
 
 impl Front {
-    /// Listens on `addr` (port 0: the kernel picks one) and hands each connection to `backend`.
-    pub fn start(addr: SocketAddr, backend: SocketAddr, meter: Arc<LiveMeter>) -> Result<Self> {
+    /// Listens on `addr` (port 0: the kernel picks one) and hands each connection to `backend`,
+    /// holding at most `buffer_bytes` for each client.
+    pub fn start(
+        addr: SocketAddr,
+        backend: SocketAddr,
+        meter: Arc<LiveMeter>,
+        buffer_bytes: usize,
+    ) -> Result<Self> {
         let listener =
             TcpListener::bind(addr).with_context(|| format!("listening for Foxglove on {addr}"))?;
         let addr = listener.local_addr()?;
@@ -138,7 +140,7 @@ impl Front {
                     let Ok(thread) = std::thread::Builder::new()
                         .name("foxglove-client".into())
                         .spawn(move || {
-                            if let Err(e) = hand_through(client, backend, &meter) {
+                            if let Err(e) = hand_through(client, backend, &meter, buffer_bytes) {
                                 tracing::info!("Foxglove client dropped at its handshake: {e:#}");
                             }
                         })
@@ -184,7 +186,12 @@ impl Drop for Front {
 
 /// One connection: the upgrade request (renamed if classic), the answer (renamed back), then
 /// the frames both ways: the client's as they come, the server's through the client's buffer.
-fn hand_through(mut client: TcpStream, backend: SocketAddr, meter: &Arc<LiveMeter>) -> Result<()> {
+fn hand_through(
+    mut client: TcpStream,
+    backend: SocketAddr,
+    meter: &Arc<LiveMeter>,
+    buffer_bytes: usize,
+) -> Result<()> {
     client.set_nodelay(true)?;
     client.set_read_timeout(Some(HEAD_TIMEOUT))?;
     let (request, client_rest) = read_head(&mut client).context("reading the upgrade request")?;
@@ -210,7 +217,7 @@ fn hand_through(mut client: TcpStream, backend: SocketAddr, meter: &Arc<LiveMete
     let peer = client
         .peer_addr()
         .map_or_else(|_| "?".to_owned(), |a| a.to_string());
-    let link = Arc::new(Link::default());
+    let link = Arc::new(Link::new(buffer_bytes));
     let up = {
         let (link, mut from, mut to) = (link.clone(), client.try_clone()?, server.try_clone()?);
         std::thread::Builder::new()
@@ -375,10 +382,11 @@ impl Frame {
 }
 
 /// One client's link: the topics of its subscriptions, and the server's frames held for it.
-#[derive(Default)]
 struct Link {
     state: Mutex<LinkState>,
     ready: Condvar,
+    /// What is held at most, bytes.
+    buffer_bytes: usize,
 }
 
 #[derive(Default)]
@@ -409,6 +417,14 @@ impl LinkState {
 }
 
 impl Link {
+    fn new(buffer_bytes: usize) -> Self {
+        Self {
+            state: Mutex::default(),
+            ready: Condvar::new(),
+            buffer_bytes,
+        }
+    }
+
     fn lock(&self) -> MutexGuard<'_, LinkState> {
         self.state.lock().unwrap_or_else(|e| e.into_inner())
     }
@@ -465,7 +481,7 @@ impl Link {
         s.held_bytes += frame.raw.len();
         let topic = frame.message_subscription().map(|sub| s.topic_of(sub));
         s.held.push_back((frame, topic));
-        while s.held_bytes > CLIENT_BUFFER_BYTES {
+        while s.held_bytes > self.buffer_bytes {
             let Some(i) = s.held.iter().position(|(_, topic)| topic.is_some()) else {
                 break;
             };
@@ -752,10 +768,13 @@ mod tests {
         (addr, thread)
     }
 
+    /// The launch file's default, 8 MB.
+    const BUFFER_BYTES: usize = 8 * 1024 * 1024;
+
     fn front_to(backend: SocketAddr) -> (Front, Arc<LiveMeter>) {
         let meter = Arc::new(LiveMeter::default());
-        let front = Front::start("127.0.0.1:0".parse().expect("addr"), backend, meter.clone())
-            .expect("front");
+        let addr = "127.0.0.1:0".parse().expect("addr");
+        let front = Front::start(addr, backend, meter.clone(), BUFFER_BYTES).expect("front");
         (front, meter)
     }
 
@@ -806,7 +825,7 @@ mod tests {
     /// message data beyond it, and counts every message as sent or dropped.
     #[test]
     fn a_client_that_does_not_read_loses_the_oldest_messages_and_they_are_counted() {
-        let messages = 4 * CLIENT_BUFFER_BYTES / 60_000;
+        let messages = 4 * BUFFER_BYTES / 60_000;
         let (backend_addr, server) = backend(messages);
         let (front, meter) = front_to(backend_addr);
         let mut c = TcpStream::connect(front.addr).expect("connect");

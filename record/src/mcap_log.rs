@@ -480,7 +480,8 @@ impl foxglove::websocket::ServerListener for Subscriptions {
 }
 
 impl Live {
-    fn start(ctx: &Arc<Context>, addr: SocketAddr) -> Result<Self> {
+    /// Serves `addr`, holding at most `buffer_bytes` for each client.
+    fn start(ctx: &Arc<Context>, addr: SocketAddr, buffer_bytes: usize) -> Result<Self> {
         let (tx, subscribed) = crossbeam::channel::bounded(SUBSCRIPTIONS_KEPT);
         // The SDK on a loopback port of its own, the front on the user's address: every client
         // connects, whatever name of the protocol it offers (crate::live_front).
@@ -494,7 +495,7 @@ impl Live {
             .context("starting the Foxglove SDK's server on loopback")?;
         let backend = SocketAddr::from(([127, 0, 0, 1], handle.port()));
         let meter = Arc::new(crate::live_front::LiveMeter::default());
-        let front = crate::live_front::Front::start(addr, backend, meter.clone())
+        let front = crate::live_front::Front::start(addr, backend, meter.clone(), buffer_bytes)
             .with_context(|| format!("serving the live view on {addr}"))?;
         Ok(Self {
             handle: Arc::new(handle),
@@ -571,7 +572,11 @@ impl McapLog {
             )
             .create(BufWriter::new(file))
             .with_context(|| format!("starting {}", path.display()))?;
-        let live = options.live.map(|a| Live::start(&ctx, a)).transpose()?;
+        let buffer_bytes = (options.viz.live_buffer_mb * 1024.0 * 1024.0) as usize;
+        let live = options
+            .live
+            .map(|a| Live::start(&ctx, a, buffer_bytes))
+            .transpose()?;
         let events = EventTap {
             channel: Arc::new(ctx.channel_builder(topic::EVENTS).build()),
             written: Arc::new(AtomicU64::new(0)),

@@ -1,5 +1,5 @@
 //! The robot as MuJoCo's MJCF, built from the same [`RobotDescription`] as the rapier world: the
-//! reference the simulator's speed is measured against (`cargo bench -p sim_process --bench
+//! reference the simulator's speed is measured against (`cargo bench -p benches --bench
 //! sim_vs_mujoco`). The same bodies, inertias, joints, limits and colliders (the trunk box and the
 //! foot spheres touch the ground; the legs' capsules are drawn only, as the rapier legs have no
 //! colliders), on a plane, at the scenario's time step, torque-driven.

@@ -1,6 +1,6 @@
 //! The supervisor's children: starting them with their command line, noticing at once when one
-//! exits (a pidfd per child, attached to the supervisor's WaitSet), restarting with backoff,
-//! and stopping them.
+//! exits (a pidfd per child, in one epoll set attached to the supervisor's WaitSet), restarting
+//! with backoff, and stopping them.
 
 use std::collections::VecDeque;
 use std::os::unix::process::CommandExt;
@@ -39,6 +39,54 @@ impl FileDescriptorBased for PidFd {
 }
 
 impl SynchronousMultiplexing for PidFd {}
+
+/// An epoll set of the children's pidfds, itself readable while a child has exited and is not
+/// yet reaped: attached to the supervisor's WaitSet once, so a death wakes the wait at once
+/// without attaching every pidfd at every wait (each attach reads iceoryx2's epoll capacity
+/// from /proc: five system calls a child a wake-up, 2.5 a tick of a lockstep trot). A pidfd
+/// leaves the set when it is closed, at its child's reaping.
+#[derive(Debug)]
+pub struct ExitWatch(FileDescriptor);
+
+impl ExitWatch {
+    pub fn new() -> Result<Self> {
+        // SAFETY: epoll_create1 takes flags and returns a new descriptor or −1.
+        let fd = unsafe { libc::epoll_create1(libc::EPOLL_CLOEXEC) };
+        FileDescriptor::new(fd)
+            .map(ExitWatch)
+            .ok_or_else(|| anyhow::anyhow!("epoll_create1: {}", std::io::Error::last_os_error()))
+    }
+
+    /// Watches `pidfd` until it is closed.
+    fn watch(&self, pidfd: &PidFd) -> std::io::Result<()> {
+        let mut event = libc::epoll_event {
+            events: libc::EPOLLIN as u32,
+            u64: 0,
+        };
+        // SAFETY: both descriptors are open (owned by `self` and `pidfd`); the event is ours.
+        let r = unsafe {
+            libc::epoll_ctl(
+                self.0.native_handle(),
+                libc::EPOLL_CTL_ADD,
+                pidfd.0.native_handle(),
+                &mut event,
+            )
+        };
+        if r == 0 {
+            Ok(())
+        } else {
+            Err(std::io::Error::last_os_error())
+        }
+    }
+}
+
+impl FileDescriptorBased for ExitWatch {
+    fn file_descriptor(&self) -> &FileDescriptor {
+        &self.0
+    }
+}
+
+impl SynchronousMultiplexing for ExitWatch {}
 
 /// Where a child is in its life.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -228,6 +276,8 @@ pub struct SpawnContext<'a> {
     pub domain: &'a str,
     pub mode: ClockMode,
     pub out_dir: &'a Path,
+    /// Where each child's pidfd goes.
+    pub exits: &'a ExitWatch,
 }
 
 #[derive(Default)]
@@ -298,11 +348,6 @@ impl Children {
         c.restarts += 1;
         c.budget.restarted(now_s);
         start(c, ctx)
-    }
-
-    /// The pidfds of the live children, to wait on.
-    pub fn pidfds(&self) -> impl Iterator<Item = &PidFd> {
-        self.list.iter().filter_map(|c| c.pidfd.as_ref())
     }
 
     /// Reaps the children that exited.
@@ -525,11 +570,19 @@ fn start(c: &mut Child, ctx: &SpawnContext) -> Result<()> {
     c.pid = proc.id();
     c.started_ns = started_ns;
     c.pidfd = PidFd::open(c.pid);
-    if c.pidfd.is_none() {
-        tracing::warn!(
+    match &c.pidfd {
+        None => tracing::warn!(
             "supervisor: no pidfd for {} (kernel < 5.3?): its exit is seen at the next poll",
             c.name
-        );
+        ),
+        Some(fd) => {
+            if let Err(e) = ctx.exits.watch(fd) {
+                tracing::warn!(
+                    "supervisor: {}'s pidfd is not watched ({e}): its exit is seen at the next poll",
+                    c.name
+                );
+            }
+        }
     }
     c.proc = Some(proc);
     c.running = false;

@@ -47,7 +47,7 @@ fn late_by(tick: u64, latency_ns: u64, budget_us: f64) -> Event {
 /// Misses of one stage over a span of ticks, for the fault records.
 #[derive(Clone, Copy, Debug)]
 pub struct MissNote {
-    pub process: &'static str,
+    pub role: Role,
     /// Late outputs (else missing ones).
     pub late: bool,
     pub first_tick: u64,
@@ -58,7 +58,7 @@ pub struct MissNote {
 /// One stage's deadline and its counts.
 #[derive(Debug)]
 pub struct Stage {
-    process: &'static str,
+    role: Role,
     budget_ns: u64,
     pub policy: MissPolicy,
     recover_after: u32,
@@ -88,7 +88,7 @@ pub struct Stage {
 }
 
 impl Stage {
-    fn new(process: &'static str, d: &Deadline, period: u64) -> Self {
+    fn new(role: Role, d: &Deadline, period: u64) -> Self {
         Self {
             last_on_time: None,
             period,
@@ -96,7 +96,7 @@ impl Stage {
             notes: Vec::new(),
             judged_tick: 0,
             flips: Vec::new(),
-            process,
+            role,
             budget_ns: (d.budget_us * 1e3) as u64,
             policy: d.on_miss,
             recover_after: d.recover_after,
@@ -108,6 +108,11 @@ impl Stage {
             stale: 0,
             last_tick: None,
         }
+    }
+
+    /// The stage's process.
+    pub fn role(&self) -> Role {
+        self.role
     }
 
     pub fn misses(&self) -> u64 {
@@ -122,7 +127,7 @@ impl Stage {
         }
         self.stale = stale;
         self.notes.push(MissNote {
-            process: self.process,
+            role: self.role,
             late: matches!(
                 event,
                 Event::DeadlineMiss {
@@ -135,7 +140,7 @@ impl Stage {
             count: n,
         });
         self.consecutive_misses = self.consecutive_misses.saturating_add(n as u32);
-        log.log(self.process, event);
+        log.log(self.role.name(), event);
         match self.policy {
             // A late estimate that is still fresh (stale by fewer ticks than the limit) keeps
             // the safe stand away, and counts towards leaving it.
@@ -158,7 +163,7 @@ impl Stage {
             self.engaged = true;
             self.flips.push((self.judged_tick, true));
             log.log(
-                self.process,
+                self.role.name(),
                 Event::PolicyEngaged {
                     policy: format!("{:?}", self.policy),
                     misses_in_a_row: self.consecutive_misses,
@@ -187,7 +192,7 @@ impl Stage {
             self.stale = tick - last;
             self.consecutive_ok = 0;
             log.log(
-                self.process,
+                self.role.name(),
                 Event::StageSilent {
                     last_tick: last,
                     tick,
@@ -217,7 +222,7 @@ impl Stage {
             self.engaged = false;
             self.flips.push((self.judged_tick, false));
             log.log(
-                self.process,
+                self.role.name(),
                 Event::PolicyReleased {
                     on_time_in_a_row: self.consecutive_ok,
                 },
@@ -253,9 +258,8 @@ pub struct Deadlines {
     wall_clock: bool,
     /// One tick, ns.
     tick_ns: u64,
-    pub estimator: Option<Stage>,
-    pub planner: Option<Stage>,
-    pub vmc: Option<Stage>,
+    /// The stages the launch file gives a deadline (the sim owns the clock: it has none).
+    stages: BTreeMap<Role, Stage>,
     planner_period: u64,
     last_plan_next_tick: Option<u64>,
     recent_estimates: VecDeque<u64>,
@@ -266,27 +270,23 @@ impl Deadlines {
         wall_clock: bool,
         tick_s: f64,
         planner_period: u64,
-        specs: &[(String, Option<Deadline>)],
+        specs: &[(Role, Option<Deadline>)],
     ) -> Self {
-        let find = |role: Role| {
-            let name = role.name();
-            let period = if role == Role::Planner {
-                planner_period
-            } else {
-                1
-            };
-            specs
-                .iter()
-                .find(|(n, _)| n == name)
-                .and_then(|(_, d)| d.as_ref())
-                .map(|d| Stage::new(name, d, period))
-        };
+        let stages = specs
+            .iter()
+            .filter_map(|(role, d)| {
+                let period = match role {
+                    Role::Sim => return None,
+                    Role::Planner => planner_period,
+                    Role::Estimator | Role::Vmc => 1,
+                };
+                d.as_ref().map(|d| (*role, Stage::new(*role, d, period)))
+            })
+            .collect();
         Self {
             wall_clock,
             tick_ns: ((tick_s * 1e9) as u64).max(1),
-            estimator: find(Role::Estimator),
-            planner: find(Role::Planner),
-            vmc: find(Role::Vmc),
+            stages,
             planner_period,
             last_plan_next_tick: None,
             recent_estimates: VecDeque::with_capacity(RECENT_TICKS),
@@ -295,57 +295,47 @@ impl Deadlines {
 
     /// The sim's newest tick: stages far behind it are silent. Returns those that just fell
     /// silent.
-    pub fn on_clock(&mut self, tick: u64, log: &mut dyn Sink) -> Vec<&'static str> {
-        let mut silent = Vec::new();
-        for s in [&mut self.estimator, &mut self.planner, &mut self.vmc]
-            .into_iter()
-            .flatten()
-        {
-            if s.on_clock(tick, log) {
-                silent.push(s.process);
-            }
-        }
-        silent
+    pub fn on_clock(&mut self, tick: u64, log: &mut dyn Sink) -> Vec<Role> {
+        self.stages
+            .values_mut()
+            .filter_map(|s| s.on_clock(tick, log).then_some(s.role))
+            .collect()
     }
 
     /// The misses noted since the last call.
     pub fn take_notes(&mut self) -> Vec<MissNote> {
         let mut out = Vec::new();
-        for s in [&mut self.estimator, &mut self.planner, &mut self.vmc]
-            .into_iter()
-            .flatten()
-        {
+        for s in self.stages.values_mut() {
             out.append(&mut s.notes);
         }
         out
     }
 
-    /// The deadline of `role`'s stage, if the launch file gives it one (the sim owns the
-    /// clock: it has none).
+    /// The deadline of `role`'s stage, if the launch file gives it one.
     pub fn stage(&self, role: Role) -> Option<&Stage> {
-        match role {
-            Role::Estimator => self.estimator.as_ref(),
-            Role::Planner => self.planner.as_ref(),
-            Role::Vmc => self.vmc.as_ref(),
-            Role::Sim => None,
-        }
+        self.stages.get(&role)
     }
 
     pub fn stage_mut(&mut self, role: Role) -> Option<&mut Stage> {
-        match role {
-            Role::Estimator => self.estimator.as_mut(),
-            Role::Planner => self.planner.as_mut(),
-            Role::Vmc => self.vmc.as_mut(),
-            Role::Sim => None,
-        }
+        self.stages.get_mut(&role)
+    }
+
+    /// The stages with a deadline, by role.
+    pub fn stages(&self) -> impl Iterator<Item = &Stage> {
+        self.stages.values()
+    }
+
+    /// Whether `role`'s policy is engaged now.
+    pub fn engaged(&self, role: Role) -> bool {
+        self.stage(role).is_some_and(|s| s.engaged)
     }
 
     fn latency_ns(stamp: u64, from: u64) -> u64 {
         stamp.saturating_sub(from)
     }
 
-    fn over(&self, stage: &Option<Stage>, latency_ns: u64) -> bool {
-        self.wall_clock && stage.as_ref().is_some_and(|s| latency_ns > s.budget_ns)
+    fn over(&self, role: Role, latency_ns: u64) -> bool {
+        self.wall_clock && self.stage(role).is_some_and(|s| latency_ns > s.budget_ns)
     }
 
     pub fn on_estimate(&mut self, e: &StateEstimate, log: &mut dyn Sink) {
@@ -357,9 +347,9 @@ impl Deadlines {
         // A prediction bridges a missing sensor sample: the sim's lateness, not the estimator's.
         let predicted = e.flags & estimate_flags::PREDICTED != 0;
         let latency = Self::latency_ns(e.header.stamp_ns, e.header.inputs.sensor_stamp_ns);
-        let late = !predicted && self.over(&self.estimator, latency);
+        let late = !predicted && self.over(Role::Estimator, latency);
         let tick_ns = self.tick_ns;
-        let Some(s) = self.estimator.as_mut() else {
+        let Some(s) = self.stages.get_mut(&Role::Estimator) else {
             return;
         };
         let gap = s.last_tick.map_or(0, |l| tick.saturating_sub(l + 1));
@@ -384,11 +374,11 @@ impl Deadlines {
     /// A plan of the active planner.
     pub fn on_plan(&mut self, p: &PlanSample, log: &mut dyn Sink) {
         let latency = Self::latency_ns(p.header.stamp_ns, p.header.inputs.sensor_stamp_ns);
-        let late = self.over(&self.planner, latency);
+        let late = self.over(Role::Planner, latency);
         let tick_ns = self.tick_ns;
         let period = self.planner_period;
         let due = self.last_plan_next_tick.replace(p.header.next());
-        let Some(s) = self.planner.as_mut() else {
+        let Some(s) = self.stages.get_mut(&Role::Planner) else {
             return;
         };
         let tick = p.header.tick;
@@ -422,7 +412,7 @@ impl Deadlines {
     pub fn planner_changed(&mut self, period_ticks: u64) {
         self.last_plan_next_tick = None;
         self.planner_period = period_ticks.max(1);
-        if let Some(s) = self.planner.as_mut() {
+        if let Some(s) = self.stages.get_mut(&Role::Planner) {
             s.period = period_ticks.max(1);
             s.restart();
         }
@@ -433,16 +423,16 @@ impl Deadlines {
         let i = &c.header.inputs;
         let total = Self::latency_ns(c.header.stamp_ns, i.sensor_stamp_ns);
         let upstream = Self::latency_ns(i.estimate_stamp_ns, i.sensor_stamp_ns);
-        let estimator_late = self.over(&self.estimator, upstream);
-        let late = !estimator_late && self.over(&self.vmc, total);
+        let estimator_late = self.over(Role::Estimator, upstream);
+        let late = !estimator_late && self.over(Role::Vmc, total);
         let tick_ns = self.tick_ns;
-        let gap_ticks: Vec<u64> = match self.vmc.as_ref().and_then(|s| s.last_tick) {
+        let gap_ticks: Vec<u64> = match self.stage(Role::Vmc).and_then(|s| s.last_tick) {
             Some(l) if tick > l + 1 => (l + 1..tick)
                 .filter(|k| self.recent_estimates.contains(k))
                 .collect(),
             _ => Vec::new(),
         };
-        let Some(s) = self.vmc.as_mut() else {
+        let Some(s) = self.stages.get_mut(&Role::Vmc) else {
             return;
         };
         s.judged_tick = tick;
@@ -466,12 +456,11 @@ impl Deadlines {
 
     /// `deadline_misses` of summary.json.
     pub fn summary(&self) -> BTreeMap<String, MissCounts> {
-        [&self.estimator, &self.planner, &self.vmc]
-            .into_iter()
-            .flatten()
+        self.stages
+            .values()
             .map(|s| {
                 (
-                    s.process.to_owned(),
+                    s.role.name().to_owned(),
                     MissCounts {
                         total: s.misses(),
                         late: s.late,
@@ -504,11 +493,11 @@ mod tests {
     fn deadlines() -> Deadlines {
         let specs = [
             (
-                "estimator".to_owned(),
+                Role::Estimator,
                 deadline(400.0, MissPolicy::SafeStand { after: 20 }),
             ),
-            ("planner".to_owned(), deadline(1000.0, MissPolicy::HoldPlan)),
-            ("vmc".to_owned(), deadline(600.0, MissPolicy::Watchdog)),
+            (Role::Planner, deadline(1000.0, MissPolicy::HoldPlan)),
+            (Role::Vmc, deadline(600.0, MissPolicy::Watchdog)),
         ];
         Deadlines::new(true, 0.001, 5, &specs)
     }
@@ -576,13 +565,13 @@ mod tests {
         d.on_command(&command(4, 100, 200), &mut log);
         let vmc = &d.summary()["vmc"];
         assert_eq!((vmc.missing, vmc.late), (3, 0));
-        assert!(d.vmc.as_ref().unwrap().engaged);
+        assert!(d.engaged(Role::Vmc));
         // Three on time in a row (recover_after) release it.
         for k in 5..=7 {
             d.on_estimate(&estimate(k, 100), &mut log);
             d.on_command(&command(k, 100, 200), &mut log);
         }
-        assert!(!d.vmc.as_ref().unwrap().engaged);
+        assert!(!d.engaged(Role::Vmc));
         let kinds: Vec<&str> = log.iter().map(|(_, e)| e.kind()).collect();
         assert_eq!(
             kinds,
@@ -597,14 +586,14 @@ mod tests {
         d.on_estimate(&estimate(0, 100), &mut log);
         // The estimator's limit is its SafeStand's 20 ticks.
         assert!(d.on_clock(20, &mut log).is_empty());
-        assert_eq!(d.on_clock(21, &mut log), ["estimator"]);
+        assert_eq!(d.on_clock(21, &mut log), [Role::Estimator]);
         assert!(d.on_clock(30, &mut log).is_empty(), "said once");
-        assert!(d.estimator.as_ref().unwrap().engaged, "the safe stand");
+        assert!(d.engaged(Role::Estimator), "the safe stand");
     }
 
     #[test]
     fn lockstep_counts_no_wall_clock_lateness() {
-        let specs = [("vmc".to_owned(), deadline(600.0, MissPolicy::Watchdog))];
+        let specs = [(Role::Vmc, deadline(600.0, MissPolicy::Watchdog))];
         let mut d = Deadlines::new(false, 0.001, 5, &specs);
         let mut log: Vec<(String, Event)> = Vec::new();
         for k in 0..5 {

@@ -6,6 +6,7 @@ use std::time::Instant;
 pub use results::{Detection, FaultRecord};
 
 use crate::deadlines::MissNote;
+use crate::role::Role;
 
 /// What a fault does, as a launch file names it (`launch::Fault`, its `kill` split by signal):
 /// the book's detectors and recoveries match on it, so a new kind is a compile error where
@@ -55,6 +56,8 @@ impl Kind {
 pub struct Entry {
     pub record: FaultRecord,
     pub kind: Kind,
+    /// The process it was injected into (its record names it as the launch file does).
+    pub role: Role,
     /// Sim time from which the fault affects outputs, s (the injection's, or its window's
     /// first tick).
     pub start_s: f64,
@@ -84,13 +87,7 @@ impl std::ops::DerefMut for Entry {
 }
 
 impl Entry {
-    pub fn new(
-        kind: Kind,
-        process: &str,
-        at_s: f64,
-        window: (u64, u64),
-        applied_base: u64,
-    ) -> Self {
+    pub fn new(kind: Kind, role: Role, at_s: f64, window: (u64, u64), applied_base: u64) -> Self {
         Self {
             record: FaultRecord {
                 late: 0,
@@ -98,7 +95,7 @@ impl Entry {
                 rejected: 0,
                 injected: 0,
                 kind: kind.name().to_owned(),
-                process: process.to_owned(),
+                process: role.name().to_owned(),
                 at_s,
                 from_tick: window.0,
                 to_tick: window.1,
@@ -111,6 +108,7 @@ impl Entry {
                 standby: false,
             },
             kind,
+            role,
             applied_base,
             counting: kind.applied_by_the_process(),
             start_s: at_s,
@@ -153,19 +151,19 @@ pub struct FaultBook {
 impl FaultBook {
     pub fn add(&mut self, r: Entry) {
         // The process's later applications belong to the new fault.
-        for o in self.records.iter_mut().filter(|o| o.process == r.process) {
+        for o in self.records.iter_mut().filter(|o| o.role == r.role) {
             o.counting = false;
         }
         self.records.push(r);
     }
 
     /// The process's `faults_applied` so far (summed over its restarts).
-    pub fn on_applied(&mut self, process: &str, applied: u64) {
+    pub fn on_applied(&mut self, role: Role, applied: u64) {
         if let Some(r) = self
             .records
             .iter_mut()
             .rev()
-            .find(|r| r.process == process && r.counting)
+            .find(|r| r.role == role && r.counting)
         {
             r.injected = applied.saturating_sub(r.applied_base);
         }
@@ -175,7 +173,7 @@ impl FaultBook {
     pub fn on_misses(&mut self, notes: &[MissNote], sim_time_s: f64) {
         for n in notes {
             for r in self.records.iter_mut().filter(|r| {
-                r.process == n.process
+                r.role == n.role
                     && Kind::LATENESS.contains(&r.kind)
                     && n.last_tick >= r.from_tick
                     && n.first_tick < r.to_tick.max(r.from_tick + 1)
@@ -198,17 +196,17 @@ impl FaultBook {
     }
 
     /// A stage found silent (stalled, dead, or blocked in a long delay).
-    pub fn on_silent(&mut self, process: &str, sim_time_s: f64) {
+    pub fn on_silent(&mut self, role: Role, sim_time_s: f64) {
         let now = Instant::now();
-        for r in self.open(process, &[Kind::Stall, Kind::Delay]) {
+        for r in self.open(role, &[Kind::Stall, Kind::Delay]) {
             if r.kind == Kind::Stall || r.silences_until.is_some_and(|until| now <= until) {
                 r.detect(Detection::Silent, 0, sim_time_s);
             }
         }
     }
 
-    /// Samples of `process`'s output stream that the supervisor's inbox rejected.
-    pub fn on_rejected(&mut self, process: &str, n: u64, sim_time_s: f64) {
+    /// Samples of `role`'s output stream that the supervisor's inbox rejected.
+    pub fn on_rejected(&mut self, role: Role, n: u64, sim_time_s: f64) {
         if n == 0 {
             return;
         }
@@ -216,28 +214,24 @@ impl FaultBook {
             .records
             .iter_mut()
             .rev()
-            .find(|r| r.process == process && Kind::BAD_SAMPLES.contains(&r.kind))
+            .find(|r| r.role == role && Kind::BAD_SAMPLES.contains(&r.kind))
         {
             r.rejected += n;
             r.detect(Detection::Rejected, n, sim_time_s);
         }
     }
 
-    /// `process` exited; the supervisor saw it at `seen`.
-    pub fn on_exit(&mut self, process: &str, seen: Instant, sim_time_s: f64) {
-        for r in self.open(process, &Kind::EXITS) {
+    /// `role`'s process exited; the supervisor saw it at `seen`.
+    pub fn on_exit(&mut self, role: Role, seen: Instant, sim_time_s: f64) {
+        for r in self.open(role, &Kind::EXITS) {
             r.detect_at(Detection::Exit, 1, sim_time_s, seen);
         }
     }
 
-    /// `process` is back: restarted and cycling (kills), or serving on time again past the
-    /// fault's window (outputs faults, stalls).
-    pub fn on_back(&mut self, process: &str, kinds: &[Kind], on_time_tick: Option<u64>, t: f64) {
-        for r in self
-            .records
-            .iter_mut()
-            .filter(|r| r.process == process && !r.over && kinds.contains(&r.kind))
-        {
+    /// `role`'s process is back: restarted and cycling (kills), or serving on time again past
+    /// the fault's window (outputs faults, stalls).
+    pub fn on_back(&mut self, role: Role, kinds: &[Kind], on_time_tick: Option<u64>, t: f64) {
+        for r in self.open(role, kinds) {
             let past = on_time_tick.is_none_or(|k| k >= r.to_tick);
             if past && r.detected_at_s.is_some() {
                 r.recovered_at_s = Some(t);
@@ -254,14 +248,15 @@ impl FaultBook {
             .collect()
     }
 
+    /// The faults of `role` of these kinds that are not over.
     fn open<'a>(
         &'a mut self,
-        process: &'a str,
+        role: Role,
         kinds: &'a [Kind],
     ) -> impl Iterator<Item = &'a mut Entry> {
         self.records
             .iter_mut()
-            .filter(move |r| r.process == process && !r.over && kinds.contains(&r.kind))
+            .filter(move |r| r.role == role && !r.over && kinds.contains(&r.kind))
     }
 }
 
@@ -269,9 +264,9 @@ impl FaultBook {
 mod tests {
     use super::*;
 
-    fn note(process: &'static str, late: bool, ticks: (u64, u64), count: u64) -> MissNote {
+    fn note(role: Role, late: bool, ticks: (u64, u64), count: u64) -> MissNote {
         MissNote {
-            process,
+            role,
             late,
             first_tick: ticks.0,
             last_tick: ticks.1,
@@ -283,12 +278,12 @@ mod tests {
     fn misses_inside_a_faults_window_are_its_own() {
         let mut book = FaultBook::default();
         // A drop of the VMC's outputs over ticks [100, 110).
-        book.add(Entry::new(Kind::Drop, "vmc", 0.1, (100, 110), 0));
+        book.add(Entry::new(Kind::Drop, Role::Vmc, 0.1, (100, 110), 0));
         book.on_misses(
             &[
-                note("vmc", false, (95, 99), 5),    // before it: a natural miss
-                note("vmc", false, (105, 114), 10), // half in it
-                note("estimator", true, (104, 104), 1),
+                note(Role::Vmc, false, (95, 99), 5), // before it: a natural miss
+                note(Role::Vmc, false, (105, 114), 10), // half in it
+                note(Role::Estimator, true, (104, 104), 1),
             ],
             0.12,
         );
@@ -301,13 +296,13 @@ mod tests {
     #[test]
     fn a_silence_while_a_long_delay_lasts_detects_it_and_a_short_delays_does_not() {
         let mut book = FaultBook::default();
-        let mut long = Entry::new(Kind::Delay, "estimator", 3.0, (3000, 3005), 0);
+        let mut long = Entry::new(Kind::Delay, Role::Estimator, 3.0, (3000, 3005), 0);
         long.silences_until = Some(Instant::now() + std::time::Duration::from_secs(60));
         book.add(long);
         // A 5 ms delay: no silence is its doing.
-        book.add(Entry::new(Kind::Delay, "planner", 3.0, (3000, 3010), 0));
-        book.on_silent("estimator", 3.5);
-        book.on_silent("planner", 3.5);
+        book.add(Entry::new(Kind::Delay, Role::Planner, 3.0, (3000, 3010), 0));
+        book.on_silent(Role::Estimator, 3.5);
+        book.on_silent(Role::Planner, 3.5);
         assert_eq!(book.records[0].detected_by, Some(Detection::Silent));
         assert_eq!(book.records[0].detected_at_s, Some(3.5));
         assert_eq!(book.records[1].detected_by, None);
@@ -316,17 +311,17 @@ mod tests {
     #[test]
     fn an_exit_detects_a_kill_and_the_restart_recovers_it() {
         let mut book = FaultBook::default();
-        book.add(Entry::new(Kind::Kill, "planner", 3.0, (0, 0), 0));
-        book.on_back("planner", &[Kind::Kill], None, 3.1);
+        book.add(Entry::new(Kind::Kill, Role::Planner, 3.0, (0, 0), 0));
+        book.on_back(Role::Planner, &[Kind::Kill], None, 3.1);
         assert_eq!(
             book.records[0].recovered_at_s, None,
             "not before its detection"
         );
-        book.on_exit("planner", Instant::now(), 3.0);
+        book.on_exit(Role::Planner, Instant::now(), 3.0);
         // Its restart died too before it was back: the same fault, detected at the first.
-        book.on_exit("planner", Instant::now(), 3.05);
-        book.on_back("planner", &[Kind::Kill], None, 3.2);
-        book.on_exit("planner", Instant::now(), 4.0);
+        book.on_exit(Role::Planner, Instant::now(), 3.05);
+        book.on_back(Role::Planner, &[Kind::Kill], None, 3.2);
+        book.on_exit(Role::Planner, Instant::now(), 4.0);
         let r = book.finish().remove(0);
         assert_eq!(r.detected_by, Some(Detection::Exit));
         assert_eq!(
@@ -340,11 +335,11 @@ mod tests {
     #[test]
     fn a_later_fault_on_the_same_process_takes_over_its_counts() {
         let mut book = FaultBook::default();
-        book.add(Entry::new(Kind::Corrupt, "vmc", 1.0, (1000, 1010), 0));
-        book.on_applied("vmc", 10);
-        book.add(Entry::new(Kind::Corrupt, "vmc", 2.0, (2000, 2010), 10));
-        book.on_applied("vmc", 17);
-        book.on_rejected("vmc", 7, 2.01);
+        book.add(Entry::new(Kind::Corrupt, Role::Vmc, 1.0, (1000, 1010), 0));
+        book.on_applied(Role::Vmc, 10);
+        book.add(Entry::new(Kind::Corrupt, Role::Vmc, 2.0, (2000, 2010), 10));
+        book.on_applied(Role::Vmc, 17);
+        book.on_rejected(Role::Vmc, 7, 2.01);
         let rs = book.finish();
         assert_eq!((rs[0].injected, rs[1].injected), (10, 7));
         assert_eq!(

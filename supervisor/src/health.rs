@@ -6,6 +6,8 @@ use std::time::{Duration, Instant};
 
 use shm_types::SystemMode;
 
+use crate::role::Role;
+
 /// A running process whose heartbeat (every 100 ms) has not come for this long is unresponsive.
 pub const HEARTBEAT_TIMEOUT: Duration = Duration::from_millis(500);
 
@@ -62,6 +64,18 @@ pub struct PolicyView {
     pub planner: bool,
     pub vmc: bool,
     pub watchdog: bool,
+}
+
+impl PolicyView {
+    /// The view of the stages whose policy `engaged` says is on, and of the watchdog.
+    pub fn of(engaged: impl Fn(Role) -> bool, watchdog: bool) -> Self {
+        Self {
+            estimator: engaged(Role::Estimator),
+            planner: engaged(Role::Planner),
+            vmc: engaged(Role::Vmc),
+            watchdog,
+        }
+    }
 }
 
 /// Which stages are up (a launch without a planner counts its planner as up).

@@ -1171,6 +1171,10 @@ pub struct VizSettings {
     /// The terrain under the robot redrawn per second of sim time (it moves with the trunk by
     /// a patch's width in about a second of a fast trot).
     pub terrain_rate_hz: f64,
+    /// What the live view (`--foxglove`) holds for a client that reads slower than the run
+    /// sends, MB; beyond it the oldest messages are dropped and counted. 8 MB is about 2 s of
+    /// every channel at `--pace 1`.
+    pub live_buffer_mb: f64,
 }
 
 impl Default for VizSettings {
@@ -1181,12 +1185,18 @@ impl Default for VizSettings {
             footholds: 16,
             path_horizon_s: 2.0,
             terrain_rate_hz: 2.0,
+            live_buffer_mb: 8.0,
         }
     }
 }
 
 /// The most footholds drawn (each is a marker of every scene update).
 pub const MAX_FOOTHOLDS: usize = 1_000;
+/// The live view's buffer per client, MB: many frames of the largest message (a flat trot's
+/// terrain mesh is 10.6 KB; a message larger than the buffer never reaches a slow client), at
+/// most what one client may cost the supervisor.
+pub const MIN_LIVE_BUFFER_MB: f64 = 0.25;
+pub const MAX_LIVE_BUFFER_MB: f64 = 1024.0;
 
 impl VizSettings {
     /// The launch file's fields, named `visualization.*` in an error.
@@ -1216,6 +1226,13 @@ impl VizSettings {
             "visualization.terrain_rate_hz",
             self.terrain_rate_hz,
             1000.0,
+        )?;
+        // At least a terrain mesh's frame; at most what a client may cost the supervisor.
+        check::within(
+            "visualization.live_buffer_mb",
+            self.live_buffer_mb,
+            MIN_LIVE_BUFFER_MB,
+            MAX_LIVE_BUFFER_MB,
         )?;
         Ok(())
     }

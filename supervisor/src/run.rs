@@ -354,24 +354,20 @@ struct LockstepState {
     busy: Vec<Busy>,
     /// Every change of the sim's watchdog (tick, on), for lockstep's view of it.
     watchdog_flips: Vec<(u64, bool)>,
-    /// Policy changes already given a hold (per source: estimator, planner, VMC, watchdog).
-    flips_seen: [usize; 4],
+    /// Policy changes already given a hold, per stage.
+    flips_seen: BTreeMap<Role, usize>,
+    /// Changes of the sim's watchdog already given a hold.
+    watchdog_flips_seen: usize,
 }
 
 impl<'a> Supervisor<'a> {
     /// Waits one poll period (or until a child exits or a status arrives); false on a
     /// termination request to the supervisor.
     fn wait(&self) -> Result<bool> {
-        let guards: Vec<_> = self
-            .children
-            .pidfds()
-            .filter_map(|fd| self.waitset.attach_notification(fd).ok())
-            .collect();
         let r = self
             .waitset
             .wait_and_process_once(|_| CallbackProgression::Continue)
             .map_err(|e| anyhow!("the supervisor's wait set: {e:?}"))?;
-        drop(guards);
         Ok(!matches!(r, WaitSetRunResult::TerminationRequest))
     }
 

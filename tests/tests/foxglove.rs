@@ -300,11 +300,16 @@ fn a_live_foxglove_client_sees_the_estimate_the_frames_and_the_scene_as_the_robo
 /// record keeps every sample.
 #[test]
 fn a_slow_live_client_of_an_unpaced_run_is_told_of_its_losses_and_they_are_counted() {
-    let live = LiveRun::start(
-        "configs/launch/trot_forward_0_3.ron",
-        "liveslow",
-        &["--pace", "max"],
+    // A buffer of 0.25 MB (the default is 8): the 3 s the client stalls take it over at any
+    // speed of the machine (a flat trot sends 2.6 MB of every channel per second of sim time).
+    let launch = stack_launch(
+        "trot_slow_client",
+        "trot_forward_0_3.ron",
+        "",
+        "visualization: (live_buffer_mb: 0.25),",
     );
+    let launch = launch.display().to_string();
+    let live = LiveRun::start(&launch, "liveslow", &["--pace", "max"]);
     let report = python_json(&[
         &fixture("foxglove_client.py"),
         "--every",

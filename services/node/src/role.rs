@@ -52,6 +52,11 @@ impl Role {
         }
     }
 
+    /// The role whose samples carry `kind` (the supervisor's own and unknown ones have none).
+    pub fn of_kind(kind: ProducerKind) -> Option<Role> {
+        Role::ALL.into_iter().find(|r| r.kind() == kind)
+    }
+
     /// Whether its process takes a `config` file (checked with `--check-config`).
     pub fn takes_config(self) -> bool {
         !matches!(self, Role::Sim)

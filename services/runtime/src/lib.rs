@@ -25,7 +25,7 @@ pub use domain::{Domain, MAX_DOMAIN_LEN};
 pub use iceoryx2;
 pub use node::{Received, commands};
 pub use ports::{Inbox, Outbox};
-pub use process::{Process, attach};
+pub use process::{Process, Wakers, attach};
 pub use status::StatusReporter;
 
 /// The `main` of every process of the stack: logging set up, iceoryx2 quieted, `run` called;
@@ -58,21 +58,40 @@ pub fn waitset() -> anyhow::Result<iceoryx2::prelude::WaitSet<iceoryx2::prelude:
         .map_err(|e| anyhow::anyhow!("creating a WaitSet: {e:?}"))
 }
 
-/// Sets up logging to stderr for a process (`RUST_LOG` overrides the level). Colour only on a
-/// terminal and without `NO_COLOR`; on a terminal each line first clears the line it lands on
-/// (the supervisor's live status line), so a log line never runs on after it.
+/// Sets up logging to stderr for a process (`RUST_LOG` overrides the level: `debug`, or per
+/// target, `info,runtime=debug`). Colour only on a terminal and without `NO_COLOR`; on a
+/// terminal each line first clears the line it lands on (the supervisor's live status line), so
+/// a log line never runs on after it. The filter is by target and level only (no span or
+/// field filters: they need a regex engine, a quarter of a minute of every fresh build).
 pub fn init_logging(process: &str) {
     use std::io::IsTerminal;
-    let filter = tracing_subscriber::EnvFilter::try_from_default_env()
-        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info"));
+    use tracing_subscriber::filter::Targets;
+    use tracing_subscriber::layer::SubscriberExt;
+    use tracing_subscriber::util::SubscriberInitExt;
+    let default = Targets::new().with_default(tracing::Level::INFO);
+    let (filter, refused) = match std::env::var("RUST_LOG") {
+        Ok(v) if !v.trim().is_empty() => match v.parse::<Targets>() {
+            Ok(f) => (f, None),
+            Err(e) => (
+                default,
+                Some(format!("RUST_LOG={v:?} ignored ({e}): logging at info")),
+            ),
+        },
+        _ => (default, None),
+    };
     let terminal = std::io::stderr().is_terminal();
     let colour = terminal && std::env::var_os("NO_COLOR").is_none_or(|v| v.is_empty());
-    let _ = tracing_subscriber::fmt()
-        .with_env_filter(filter)
+    let fmt = tracing_subscriber::fmt::layer()
         .with_writer(Stderr { terminal })
         .with_ansi(colour)
-        .with_target(false)
+        .with_target(false);
+    let _ = tracing_subscriber::registry()
+        .with(fmt)
+        .with(filter)
         .try_init();
+    if let Some(warning) = refused {
+        tracing::warn!("{process}: {warning}");
+    }
     tracing::debug!(process, "logging ready");
 }
 

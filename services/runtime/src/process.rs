@@ -3,7 +3,7 @@
 
 use anyhow::{Result, anyhow};
 use iceoryx2::prelude::*;
-use iceoryx2::waitset::WaitSetGuard;
+use iceoryx2::waitset::{WaitSetGuard, WaitSetRunResult};
 use shm_types::{ProducerId, ProducerKind, Sample};
 
 use crate::{Domain, Inbox, ProcessArgs, StatusReporter};
@@ -55,4 +55,59 @@ pub(crate) fn attach_listener<'w, 'a>(
     waitset
         .attach_notification(listener)
         .map_err(|e| anyhow!("attaching a listener to the WaitSet: {e:?}"))
+}
+
+/// The listeners a process loop waits on, in one WaitSet. A wait consumes the wake-ups of the
+/// listeners that fired, and only theirs: consuming a listener's wake-ups costs two system
+/// calls whether it fired or not, and a lockstep trot's sim made ten of them a tick, eight
+/// finding nothing.
+pub struct Wakers<'w, 'a> {
+    waitset: &'w WaitSet<ipc::Service>,
+    attached: Vec<(
+        WaitSetGuard<'w, 'a, ipc::Service>,
+        &'a iceoryx2::port::listener::Listener<ipc::Service>,
+    )>,
+}
+
+impl<'w, 'a> Wakers<'w, 'a> {
+    pub fn new(waitset: &'w WaitSet<ipc::Service>) -> Self {
+        Self {
+            waitset,
+            attached: Vec::new(),
+        }
+    }
+
+    /// `inbox`'s samples wake the loop.
+    pub fn attach<T: Sample>(&mut self, inbox: &'a Inbox<T>) -> Result<()> {
+        self.attach_listener(inbox.listener())
+    }
+
+    /// `listener` wakes the loop; a polled inbox has none to attach (a wiring error).
+    pub(crate) fn attach_listener(
+        &mut self,
+        listener: Option<&'a iceoryx2::port::listener::Listener<ipc::Service>>,
+    ) -> Result<()> {
+        let guard = attach_listener(self.waitset, listener)?;
+        let listener = listener.ok_or_else(|| anyhow!("attached a polled inbox"))?;
+        self.attached.push((guard, listener));
+        Ok(())
+    }
+
+    /// Waits at most `timeout` for a sample (or a signal), and consumes the wake-ups of the
+    /// listeners that fired (left pending, they would end every later wait at once).
+    pub fn wait(&self, timeout: std::time::Duration) -> Result<WaitSetRunResult> {
+        self.waitset
+            .wait_and_process_once_with_timeout(
+                |id| {
+                    for (guard, listener) in &self.attached {
+                        if id.has_event_from(guard) {
+                            let _ = listener.try_wait(|_| {});
+                        }
+                    }
+                    CallbackProgression::Continue
+                },
+                timeout,
+            )
+            .map_err(|e| anyhow!("waiting on the WaitSet: {e:?}"))
+    }
 }

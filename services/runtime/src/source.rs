@@ -19,7 +19,7 @@ use node::commands::{CommandPicker, TickCommand, Torques};
 use node::{Command, Source};
 
 use crate::ports::Qos;
-use crate::{ClockMode, Inbox, Outbox, Process, ProcessArgs, Received, StatusReporter};
+use crate::{ClockMode, Inbox, Outbox, Process, ProcessArgs, Received, StatusReporter, Wakers};
 
 /// The command line of a source.
 #[derive(Parser, Debug)]
@@ -47,9 +47,7 @@ struct Lockstep<'a> {
 
 impl Lockstep<'_> {
     fn take_in(&mut self) -> Result<()> {
-        let p = self.ports;
-        p.release.clear_events();
-        if let Some(r) = p.release.latest()? {
+        if let Some(r) = self.ports.release.latest()? {
             self.through_tick = Some(r.through_tick);
         }
         Ok(())
@@ -65,7 +63,6 @@ struct Controls<'a> {
 
 impl Controls<'_> {
     fn take_in(&mut self) -> Result<()> {
-        self.inbox.clear_events();
         while let Some(c) = self.inbox.receive()? {
             if let Received::Valid(c) = c {
                 self.latch.offer(c);
@@ -97,7 +94,6 @@ impl CommandGate<'_> {
     fn for_tick(&mut self, k: u64, controls: &mut Controls) -> Result<TickCommand> {
         controls.take_in()?;
         let active = controls.latch.for_tick(k).active_vmc;
-        self.inbox.clear_events();
         let mut received = Vec::new();
         while let Some(r) = self.inbox.receive()? {
             received.push(r);
@@ -148,15 +144,14 @@ pub fn run<S: Source>(args: &ProcessArgs) -> Result<()> {
         inbox: &control_inbox,
         latch: ControlLatch::default(),
     };
+    // Realtime steps on the clock and reads what has come: only lockstep waits for samples.
     let waitset = crate::waitset()?;
-    let _guard = crate::attach(&waitset, &commands)?;
-    let _lockstep_guards = match &lockstep_ports {
-        Some(l) => Some((
-            crate::attach(&waitset, &l.release)?,
-            crate::attach(&waitset, &control_inbox)?,
-        )),
-        None => None,
-    };
+    let mut wakers = crate::Wakers::new(&waitset);
+    if let Some(l) = &lockstep_ports {
+        wakers.attach(&commands)?;
+        wakers.attach(&l.release)?;
+        wakers.attach(&control_inbox)?;
+    }
     let mut lockstep = lockstep_ports.as_ref().map(|ports| Lockstep {
         ports,
         through_tick: None,
@@ -174,7 +169,7 @@ pub fn run<S: Source>(args: &ProcessArgs) -> Result<()> {
         let k = source.tick();
         let t = source.time_s();
         if let Some(l) = lockstep.as_mut()
-            && let Wait::Terminate = released(&waitset, l, k, &mut status)?
+            && let Wait::Terminate = released(&wakers, l, k, &mut status)?
         {
             return Ok(());
         }
@@ -192,7 +187,7 @@ pub fn run<S: Source>(args: &ProcessArgs) -> Result<()> {
         }
         let fresh = match lockstep.as_mut() {
             Some(l) => {
-                match command_lockstep(&waitset, &mut gate, l, &mut controls, k, &mut status)? {
+                match command_lockstep(&wakers, &mut gate, l, &mut controls, k, &mut status)? {
                     Wait::Terminate => return Ok(()),
                     Wait::Done(c) => c,
                 }
@@ -244,10 +239,9 @@ enum Wait<T> {
 
 /// One bounded wait of the WaitSet; `Terminate` on SIGTERM/SIGINT (another signal, e.g. SIGCONT
 /// after a stall, is not a reason to stop). A process waiting here is alive: it reports so.
-fn wait_once(waitset: &WaitSet<ipc::Service>, status: &mut StatusReporter) -> Result<Wait<()>> {
-    let woke = waitset
-        .wait_and_process_once_with_timeout(|_| CallbackProgression::Continue, crate::WAIT_SLICE)
-        .map_err(|e| anyhow::anyhow!("{e:?}"))
+fn wait_once(wakers: &Wakers, status: &mut StatusReporter) -> Result<Wait<()>> {
+    let woke = wakers
+        .wait(crate::WAIT_SLICE)
         .context("waiting in lockstep")?;
     status.idle()?;
     Ok(match woke {
@@ -259,7 +253,7 @@ fn wait_once(waitset: &WaitSet<ipc::Service>, status: &mut StatusReporter) -> Re
 /// Lockstep: waits until the supervisor releases tick `k` (it holds the clock to take every
 /// sample in, or to act between two ticks). No timeout: a stalled supervisor stalls the run.
 fn released(
-    waitset: &WaitSet<ipc::Service>,
+    wakers: &Wakers,
     l: &mut Lockstep,
     k: u64,
     status: &mut StatusReporter,
@@ -271,7 +265,7 @@ fn released(
             status.set_awaits(Awaits::Nothing, 0);
             return Ok(Wait::Done(()));
         }
-        if let Wait::Terminate = wait_once(waitset, status)? {
+        if let Wait::Terminate = wait_once(wakers, status)? {
             return Ok(Wait::Terminate);
         }
     }
@@ -281,7 +275,7 @@ fn released(
 /// (the supervisor says when one is down: its pidfd, not a clock). No timeout: a stall of any
 /// process stalls the run and changes nothing in it.
 fn command_lockstep(
-    waitset: &WaitSet<ipc::Service>,
+    wakers: &Wakers,
     commands: &mut CommandGate,
     l: &mut Lockstep,
     controls: &mut Controls,
@@ -295,14 +289,12 @@ fn command_lockstep(
             status.set_awaits(Awaits::Nothing, 0);
             return Ok(Wait::Done(tick.command));
         }
-        // The clock gate's wake-ups too: left pending they make every wait return at once
-        // (the sim spun here, twice the CPU of its steps).
         l.take_in()?;
         if !controls.expects_command(k) {
             status.set_awaits(Awaits::Nothing, 0);
             return Ok(Wait::Done(None));
         }
-        if let Wait::Terminate = wait_once(waitset, status)? {
+        if let Wait::Terminate = wait_once(wakers, status)? {
             return Ok(Wait::Terminate);
         }
     }

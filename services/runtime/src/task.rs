@@ -166,7 +166,6 @@ impl SidePort {
             driver: &mut Driver<T>,
             wrap: impl Fn(&Received<S>) -> Option<SideSample<'_>>,
         ) -> Result<()> {
-            inbox.clear_events();
             while let Some(r) = inbox.receive()? {
                 if let Some(s) = wrap(&r) {
                     driver.offer_side(s);
@@ -180,7 +179,6 @@ impl SidePort {
                 _ => None,
             }),
             SidePort::Terrain(i) => {
-                i.clear_events();
                 if let Some(p) = i.latest()? {
                     driver.offer_side(SideSample::TerrainPatch(&p));
                 }
@@ -259,12 +257,13 @@ pub fn run<T: Task>(args: &ProcessArgs, config: T::Config, standby: bool) -> Res
         .map(|s| (s, None))
         .collect();
     let waitset = crate::waitset()?;
-    let mut guards = vec![crate::attach(&waitset, &inputs)?];
+    let mut wakers = crate::Wakers::new(&waitset);
+    wakers.attach(&inputs)?;
     for s in &waking {
-        guards.push(crate::process::attach_listener(&waitset, s.listener())?);
+        wakers.attach_listener(s.listener())?;
     }
     if let Some(c) = &controls {
-        guards.push(crate::attach(&waitset, c)?);
+        wakers.attach(c)?;
     }
     // Opened before ready, as the wakers.
     for (side, port) in &mut others {
@@ -284,9 +283,8 @@ pub fn run<T: Task>(args: &ProcessArgs, config: T::Config, standby: bool) -> Res
     loop {
         // Every wait is bounded ([`crate::WAIT_SLICE`]); realtime's by the task's silence.
         let timeout = driver.wait_at_most().unwrap_or(crate::WAIT_SLICE);
-        let woke = waitset
-            .wait_and_process_once_with_timeout(|_| CallbackProgression::Continue, timeout)
-            .map_err(|e| anyhow::anyhow!("{e:?}"))
+        let woke = wakers
+            .wait(timeout)
             .with_context(|| format!("{node_name}: waiting for its inputs"))?;
         status.idle()?;
         // An interrupt (another signal, e.g. SIGCONT after a stall) is no reason to stop.
@@ -299,7 +297,6 @@ pub fn run<T: Task>(args: &ProcessArgs, config: T::Config, standby: bool) -> Res
             return Ok(());
         }
         if let Some(c) = &controls {
-            c.clear_events();
             while let Some(r) = c.receive()? {
                 if let Received::Valid(c) = r {
                     driver.offer_control(c);
@@ -326,7 +323,6 @@ pub fn run<T: Task>(args: &ProcessArgs, config: T::Config, standby: bool) -> Res
         for port in open().filter(|p| !p.input().after_inputs()) {
             port.deliver(&mut driver)?;
         }
-        inputs.clear_events();
         while let Some(r) = inputs.receive()? {
             driver.offer_input(r);
         }

@@ -143,6 +143,7 @@ impl Supervisor<'_> {
             .zip(actions)
         {
             let name = self.children.list[e.index].name.clone();
+            let role = self.children.list[e.index].spec.role;
             let instance = self.children.list[e.index].instance;
             let cause = describe(e.status);
             if action == ExitAction::Stopped {
@@ -155,12 +156,12 @@ impl Supervisor<'_> {
                 );
                 continue;
             }
-            self.inject.book.on_exit(&name, e.seen, self.clock.time_s);
+            self.inject.book.on_exit(role, e.seen, self.clock.time_s);
             // Driven on by the standby: the fault is recovered at the takeover.
             if let Some((t, _)) = takeover {
                 self.inject
                     .book
-                    .on_back(&name, &faults::Kind::EXITS, None, t);
+                    .on_back(role, &faults::Kind::EXITS, None, t);
             }
             self.log.log(
                 &name,

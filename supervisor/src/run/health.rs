@@ -9,8 +9,8 @@ impl Supervisor<'_> {
     /// Detection and recovery of the injected faults; heartbeats; stalls to end.
     pub(super) fn watch_faults(&mut self) {
         let t = self.clock.time_s;
-        for process in self.health.deadlines.on_clock(self.clock.tick, self.log) {
-            self.inject.book.on_silent(process, t);
+        for role in self.health.deadlines.on_clock(self.clock.tick, self.log) {
+            self.inject.book.on_silent(role, t);
         }
         let notes = self.health.deadlines.take_notes();
         self.inject.book.on_misses(&notes, t);
@@ -23,9 +23,8 @@ impl Supervisor<'_> {
             .into_iter()
             .enumerate()
         {
-            let process = role.name();
             let delta = rejected[i].saturating_sub(self.seen.rejected[i]);
-            self.inject.book.on_rejected(process, delta, t);
+            self.inject.book.on_rejected(role, delta, t);
             let on_time = self
                 .health
                 .deadlines
@@ -33,16 +32,13 @@ impl Supervisor<'_> {
                 .and_then(|s| s.last_on_time);
             self.inject
                 .book
-                .on_back(process, &faults::Kind::LATENESS, on_time, t);
+                .on_back(role, &faults::Kind::LATENESS, on_time, t);
         }
         self.seen.rejected = rejected;
         for role in Role::ALL {
-            self.inject.book.on_back(
-                role.name(),
-                &faults::Kind::BAD_SAMPLES,
-                Some(self.clock.tick),
-                t,
-            );
+            self.inject
+                .book
+                .on_back(role, &faults::Kind::BAD_SAMPLES, Some(self.clock.tick), t);
         }
         let now = Instant::now();
         self.inject.rogues.retain(|(until, _, _)| now < *until);
@@ -71,14 +67,13 @@ impl Supervisor<'_> {
                 && c.running
                 && let Some(silence) = c.heartbeat.check(now)
             {
-                let name = c.name.clone();
                 self.log.log(
-                    &name,
+                    &c.name,
                     Event::Unresponsive {
                         silent_ms: silence.as_secs_f64() * 1e3,
                     },
                 );
-                self.inject.book.on_silent(&name, t);
+                self.inject.book.on_silent(c.spec.role, t);
             }
         }
     }
@@ -88,14 +83,9 @@ impl Supervisor<'_> {
     /// hold, [`PolicyView`]).
     pub(super) fn update_mode(&mut self) -> Result<()> {
         if self.mode == ClockMode::Realtime {
-            let engaged =
-                |s: &Option<crate::deadlines::Stage>| s.as_ref().is_some_and(|s| s.engaged);
-            self.health.policy = PolicyView {
-                estimator: engaged(&self.health.deadlines.estimator),
-                planner: engaged(&self.health.deadlines.planner),
-                vmc: engaged(&self.health.deadlines.vmc),
-                watchdog: self.health.watchdog_active,
-            };
+            let deadlines = &self.health.deadlines;
+            self.health.policy =
+                PolicyView::of(|role| deadlines.engaged(role), self.health.watchdog_active);
         }
         let up = Up {
             estimator: self.is_running(Role::Estimator.name()),

@@ -186,23 +186,17 @@ impl Supervisor<'_> {
             return;
         };
         let mut ticks = Vec::new();
-        let stages = [
-            &self.health.deadlines.estimator,
-            &self.health.deadlines.planner,
-            &self.health.deadlines.vmc,
-        ];
-        for (k, stage) in stages.into_iter().enumerate() {
-            if let Some(s) = stage {
-                ticks.extend(s.flip_ticks().skip(self.lockstep.flips_seen[k]));
-                self.lockstep.flips_seen[k] = s.flip_ticks().count();
-            }
+        for s in self.health.deadlines.stages() {
+            let seen = self.lockstep.flips_seen.entry(s.role()).or_default();
+            ticks.extend(s.flip_ticks().skip(*seen));
+            *seen = s.flip_ticks().count();
         }
         ticks.extend(
-            self.lockstep.watchdog_flips[self.lockstep.flips_seen[3]..]
+            self.lockstep.watchdog_flips[self.lockstep.watchdog_flips_seen..]
                 .iter()
                 .map(|(t, _)| *t),
         );
-        self.lockstep.flips_seen[3] = self.lockstep.watchdog_flips.len();
+        self.lockstep.watchdog_flips_seen = self.lockstep.watchdog_flips.len();
         for t in ticks {
             let at = (t + window).max(self.next_free_hold());
             self.at_hold(at, Action::PolicyView);
@@ -270,21 +264,22 @@ impl Supervisor<'_> {
                 }
                 Action::PolicyView => {
                     let as_of = hold.saturating_sub(window);
-                    let engaged = |s: &Option<crate::deadlines::Stage>| {
-                        s.as_ref().is_some_and(|s| s.engaged_as_of(as_of))
-                    };
-                    self.health.policy = PolicyView {
-                        estimator: engaged(&self.health.deadlines.estimator),
-                        planner: engaged(&self.health.deadlines.planner),
-                        vmc: engaged(&self.health.deadlines.vmc),
-                        watchdog: self
-                            .lockstep
-                            .watchdog_flips
-                            .iter()
-                            .rev()
-                            .find(|(t, _)| *t <= as_of)
-                            .is_some_and(|(_, on)| *on),
-                    };
+                    let deadlines = &self.health.deadlines;
+                    let watchdog = self
+                        .lockstep
+                        .watchdog_flips
+                        .iter()
+                        .rev()
+                        .find(|(t, _)| *t <= as_of)
+                        .is_some_and(|(_, on)| *on);
+                    self.health.policy = PolicyView::of(
+                        |role| {
+                            deadlines
+                                .stage(role)
+                                .is_some_and(|s| s.engaged_as_of(as_of))
+                        },
+                        watchdog,
+                    );
                 }
             }
         }

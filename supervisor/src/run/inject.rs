@@ -154,8 +154,7 @@ impl Supervisor<'_> {
             .tallies
             .get(process)
             .map_or(0, |f| f.counters.faults_applied);
-        let mut record =
-            faults::Entry::new(fault.kind(), process, self.clock.time_s, window, applied);
+        let mut record = faults::Entry::new(fault.kind(), role, self.clock.time_s, window, applied);
         if standby {
             record = record.into_standby();
         }

@@ -154,8 +154,8 @@ impl Supervisor<'_> {
         let instance = s.header.producer.instance;
         // A standby's (or a swap candidate's) counters are not the active process's.
         let active = instance == self.active_instance(kind.process_name());
-        if active {
-            self.inject.book.on_applied(kind.process_name(), applied);
+        if active && let Some(role) = Role::of_kind(kind) {
+            self.inject.book.on_applied(role, applied);
         }
         if kind == ProducerKind::Estimator {
             // Samples of the sim's streams the active estimator refused: a rogue on the
@@ -166,7 +166,7 @@ impl Supervisor<'_> {
             if active {
                 self.inject
                     .book
-                    .on_rejected(Role::Sim.name(), delta, self.clock.time_s);
+                    .on_rejected(Role::Sim, delta, self.clock.time_s);
             }
         }
         let Some(index) = self.children.by_producer(kind, instance, s.header.stamp_ns) else {
@@ -193,7 +193,7 @@ impl Supervisor<'_> {
         }
         if state == Some(ProcessState::Running) && !c.running {
             c.running = true;
-            let name = c.name.clone();
+            let (name, role) = (c.name.clone(), c.spec.role);
             let restarted = c.restarts > 0;
             if restarted
                 && let Some(inc) = self
@@ -211,7 +211,7 @@ impl Supervisor<'_> {
             if restarted {
                 self.inject
                     .book
-                    .on_back(&name, &faults::Kind::EXITS, None, self.clock.time_s);
+                    .on_back(role, &faults::Kind::EXITS, None, self.clock.time_s);
             }
         }
         Ok(())

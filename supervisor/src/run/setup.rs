@@ -166,11 +166,16 @@ pub(super) fn execute(
             anyhow!("attaching the {poll:?} poll to the supervisor's wait set: {e:?}")
         })?;
         let _status = runtime::attach(&waitset, &ports.status)?;
+        let exits = crate::children::ExitWatch::new()?;
+        let _exits = waitset
+            .attach_notification(&exits)
+            .map_err(|e| anyhow!("attaching the children's exits to the wait set: {e:?}"))?;
         let ctx = SpawnContext {
             launch,
             domain: &domain_name,
             mode,
             out_dir: &out_dir,
+            exits: &exits,
         };
         let mut sup = Supervisor::new(
             launch,
@@ -259,7 +264,7 @@ impl<'a> Supervisor<'a> {
         let specs: Vec<_> = launch
             .processes
             .iter()
-            .map(|p| (p.spec.name.clone(), p.spec.deadline.clone()))
+            .map(|p| (p.role, p.spec.deadline.clone()))
             .collect();
         let mut faults = launch.file.faults.clone();
         faults.sort_by(|a, b| a.at_s.total_cmp(&b.at_s));

@@ -12,7 +12,7 @@ use shm_types::{GRAVITY_MPS2, Leg};
 use vmc::leg_test::{self, LegDynamics, LegTestConfig};
 
 fn bench(c: &mut Criterion) {
-    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs");
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../configs");
     let robot = RobotDescription::load(&dir.join("robots/a1.ron")).expect("a1.ron");
     let cfg = LegTestConfig::load(&dir.join("controllers/leg_vmc_vs_id.ron")).expect("leg test");
     let kin = LegKinematics::new(&robot, Leg::LF);

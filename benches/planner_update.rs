@@ -9,7 +9,7 @@ use scenario::Scenario;
 use shm_types::{StateEstimate, TerrainPatch};
 
 fn bench(c: &mut Criterion) {
-    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs");
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../configs");
     let cfg = PlannerConfig::load(&dir.join("controllers/planner.ron")).expect("planner.ron");
     let scenario = Scenario::load(&dir.join("scenarios/sine.ron")).expect("sine.ron");
     let mut planner = Planner::new(cfg, &scenario);

@@ -7,7 +7,7 @@
 //! and its median. Set `MUJOCO_PYTHON` to a Python that has MuJoCo (`python3 -m venv v &&
 //! v/bin/pip install mujoco`), else the MuJoCo column is skipped with a message.
 //!
-//! `cargo bench -p sim_process --bench sim_vs_mujoco`
+//! `cargo bench -p benches --bench sim_vs_mujoco`
 
 use std::io::{BufRead, BufReader, Write};
 use std::path::Path;
@@ -100,7 +100,7 @@ impl MuJoCo {
         let text =
             sim::mjcf::robot_on_flat_ground(robot, 0.001, robot.foot_friction, options, drive);
         std::fs::write(&xml, text).map_err(|e| e.to_string())?;
-        let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("benches/mujoco_step.py");
+        let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("mujoco_step.py");
         let home: Vec<String> = (0..NUM_JOINTS)
             .map(|k| robot.home.q_rad[k % 3].to_string())
             .collect();

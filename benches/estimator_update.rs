@@ -9,7 +9,7 @@ use robot_model::RobotDescription;
 use shm_types::{NUM_JOINTS, SensorSample};
 
 fn bench(c: &mut Criterion) {
-    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs");
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../configs");
     let robot = RobotDescription::load(&dir.join("robots/a1.ron")).expect("a1.ron");
     let cfg = EstimatorConfig::load(&dir.join("controllers/estimator.ron")).expect("estimator.ron");
     let mut est = Estimator::new(cfg, &robot, [0.0, 0.0]);

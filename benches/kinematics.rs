@@ -4,7 +4,7 @@ use robot_model::{Kinematics, RobotDescription};
 use std::hint::black_box;
 
 fn bench(c: &mut Criterion) {
-    let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../../configs/robots/a1.ron");
+    let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../configs/robots/a1.ron");
     let robot = RobotDescription::load(std::path::Path::new(path)).expect("a1.ron");
     let k = Kinematics::new(&robot);
     let q = robot.home.q_rad;

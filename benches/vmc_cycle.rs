@@ -10,7 +10,7 @@ use shm_types::{Gait, Leg, NUM_JOINTS, PlanSample, StateEstimate, WireEnum};
 use vmc::{Controller, Phase, VmcConfig};
 
 fn bench(c: &mut Criterion) {
-    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs");
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../configs");
     let robot = RobotDescription::load(&dir.join("robots/a1.ron")).expect("a1.ron");
     let cfg = VmcConfig::load(&dir.join("controllers/vmc.ron")).expect("vmc.ron");
     let kin = Kinematics::new(&robot);
