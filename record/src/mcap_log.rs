@@ -8,7 +8,9 @@
 //!   `shm_types::WireBytes`) under its `ros2msg` schema from `shm_types::spec::ros2msg`;
 //! - the well-known Foxglove channels drawn from them ([`crate::viz`]): `/tf`
 //!   and `/tf_estimate` (`foxglove.FrameTransforms`), `/viz/scene` and `/viz/terrain` (`foxglove.SceneUpdate`),
-//!   and `/events` (`foxglove.Log`, one per line of events.jsonl).
+//!   `/viz/motion` (`qv.Motion`, JSON, for plots) and `/events` (`foxglove.Log`, one per line
+//!   of events.jsonl);
+//! - `/robot_description`, the URDF (`std_msgs/msg/String`), which Foxglove's 3D panel draws.
 //!
 //! zstd-compressed chunks. A message's log time is its sample's sim time (the timeline is the
 //! robot's, the same in lockstep and real time), or its channel's last log time when that is
@@ -61,6 +63,11 @@ pub mod topic {
     pub const TERRAIN: &str = "/viz/terrain";
     /// `foxglove.Log`: the run's events.
     pub const EVENTS: &str = "/events";
+    /// `qv.Motion` (JSON): speed against the command, attitude against the estimate's.
+    pub const MOTION: &str = "/viz/motion";
+    /// `std_msgs/msg/String`: the robot's URDF, for Foxglove's 3D panel, which draws it on
+    /// `/tf` by itself.
+    pub const ROBOT_DESCRIPTION: &str = "/robot_description";
 
     /// The contract's channels: (topic, wire type).
     pub const CONTRACT: [(&str, &str); 10] = [
@@ -166,6 +173,12 @@ struct Channels {
     tf_estimate: Channel<FrameTransforms>,
     scene: Channel<SceneUpdate>,
     terrain: Channel<SceneUpdate>,
+    motion: Arc<RawChannel>,
+    robot_description: Arc<RawChannel>,
+    /// The URDF as CDR, and the sim time it is next due at (a live client that connects late
+    /// gets it within [`ROBOT_DESCRIPTION_EVERY_S`]).
+    urdf_cdr: Vec<u8>,
+    urdf_due_s: f64,
     viz: Viz,
     counts: Counts,
     /// Per contract topic, the last log time given (ns).
@@ -200,8 +213,32 @@ impl Channels {
                 .with_context(|| format!("channel {topic}"))?;
             contract.insert(topic, channel);
         }
+        let motion = ctx
+            .channel_builder(topic::MOTION)
+            .message_encoding("json")
+            .schema(Schema::new(
+                "qv.Motion",
+                "jsonschema",
+                crate::viz::Motion::json_schema().into_bytes(),
+            ))
+            .build_raw()
+            .with_context(|| format!("channel {}", topic::MOTION))?;
+        let robot_description = ctx
+            .channel_builder(topic::ROBOT_DESCRIPTION)
+            .message_encoding("cdr")
+            .schema(Schema::new(
+                "std_msgs/msg/String",
+                "ros2msg",
+                b"string data".to_vec(),
+            ))
+            .build_raw()
+            .with_context(|| format!("channel {}", topic::ROBOT_DESCRIPTION))?;
         Ok(Self {
             contract,
+            motion,
+            robot_description,
+            urdf_cdr: cdr_string(&robot_model::urdf::urdf(robot)),
+            urdf_due_s: 0.0,
             tf: ctx.channel_builder(topic::TF).build(),
             tf_estimate: ctx.channel_builder(topic::TF_ESTIMATE).build(),
             scene: ctx.channel_builder(topic::SCENE).build(),
@@ -237,6 +274,13 @@ impl Channels {
             );
             *self.counts.entry(topic).or_default() += 1;
         }
+        if let Logged::Truth(t) = sample
+            && t.header.sim_time_s >= self.urdf_due_s
+        {
+            self.robot_description.log_with_meta(&self.urdf_cdr, meta);
+            *self.counts.entry(topic::ROBOT_DESCRIPTION).or_default() += 1;
+            self.urdf_due_s = t.header.sim_time_s + ROBOT_DESCRIPTION_EVERY_S;
+        }
         let drawn = match sample {
             Logged::Truth(t) => {
                 let drawn = self.viz.truth(t);
@@ -270,7 +314,28 @@ impl Channels {
             self.terrain.log_with_meta(&m, meta);
             *self.counts.entry(topic::TERRAIN).or_default() += 1;
         }
+        if let Some(m) = drawn.motion
+            && let Ok(json) = serde_json::to_vec(&m)
+        {
+            self.motion.log_with_meta(&json, meta);
+            *self.counts.entry(topic::MOTION).or_default() += 1;
+        }
     }
+}
+
+/// How often the URDF is logged again, s of sim time: a live client gets it within this of
+/// connecting (a file's reader has it from the first tick).
+const ROBOT_DESCRIPTION_EVERY_S: f64 = 5.0;
+
+/// `s` as a CDR `string` message (little-endian: the header, the length with its NUL, the
+/// bytes, the NUL).
+fn cdr_string(s: &str) -> Vec<u8> {
+    let mut out = Vec::with_capacity(9 + s.len());
+    out.extend_from_slice(&CDR_LE);
+    out.extend_from_slice(&(s.len() as u32 + 1).to_le_bytes());
+    out.extend_from_slice(s.as_bytes());
+    out.push(0);
+    out
 }
 
 /// The run's events as `foxglove.Log` messages on `/events` (logged from the supervisor's

@@ -6,7 +6,7 @@
 pub use results::{
     Attitude, EstimatorFigures, Locomotion, PathTracking, PlannerFigures, Segment, Velocity,
 };
-use scenario::Scenario;
+use scenario::{GaitCommand, Scenario};
 use shm_types::{GroundTruth, roll_pitch_yaw};
 
 use shm_types::GRAVITY_MPS2;
@@ -188,8 +188,16 @@ impl LocomotionMeter {
             .map(|(tau, w)| (tau * w).abs())
             .sum::<f64>()
             * dt;
-        self.cycle.push([roll, pitch, yaw]);
-        if t - self.cycle_start >= self.cycle_s {
+        // Eq. (38) is over gait cycles: a stand has none (its attitude hardly moves, and the
+        // reciprocal of its spread drowned the trot's values in the figure and the mean).
+        let trotting = cmd.is_some_and(|c| c.gait == GaitCommand::Trot);
+        if !trotting {
+            self.cycle.clear();
+            self.cycle_start = t;
+        } else {
+            self.cycle.push([roll, pitch, yaw]);
+        }
+        if trotting && t - self.cycle_start >= self.cycle_s {
             if let Some(sd) = stability(&self.cycle) {
                 self.stability.push(sd);
             }
@@ -210,9 +218,17 @@ impl LocomotionMeter {
                 command_forward_mps: cf,
                 attitude_rad: [roll, pitch, yaw],
                 work_j: self.work,
-                stability: self.stability.last().copied().unwrap_or(f64::NAN),
+                stability: match trotting {
+                    true => self.stability.last().copied().unwrap_or(f64::NAN),
+                    false => f64::NAN,
+                },
             });
         }
+    }
+
+    /// The scenario the figures are taken against.
+    pub fn scenario(&self) -> &Scenario {
+        &self.scenario
     }
 
     /// The run over time (`series.csv`).
@@ -562,5 +578,33 @@ mod tests {
             .collect();
         assert!((stability(&samples).unwrap() - 100.0).abs() < 1e-9);
         assert_eq!(stability(&[[0.0; 3]; 10]), None);
+    }
+
+    #[test]
+    fn a_stand_adds_no_gait_cycle_to_the_stability() {
+        // The demo: trot from 2 s to 12 s, then stand to 16 s. The trunk rolls ±0.01 rad
+        // while trotting (S_d = 100 per cycle) and ±1e-5 standing (10⁵, were it counted).
+        let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../configs/scenarios/demo.ron");
+        let scenario = Scenario::load(std::path::Path::new(path)).expect("demo.ron");
+        let mut meter = LocomotionMeter::new(&scenario, 12.0, 0.5);
+        let dt = scenario.sim.dt_s;
+        let mut truth = GroundTruth::default();
+        for k in 0..=(16.0 / dt) as u64 {
+            let t = k as f64 * dt;
+            let amplitude: f64 = if t < 12.0 { 0.01 } else { 1e-5 };
+            let roll = if k % 2 == 0 { amplitude } else { -amplitude };
+            truth.header.tick = k;
+            truth.header.sim_time_s = t;
+            truth.trunk_orientation_wxyz = [(roll / 2.0).cos(), (roll / 2.0).sin(), 0.0, 0.0];
+            meter.add(&truth);
+        }
+        let mean = meter
+            .finish()
+            .and_then(|l| l.dynamic_stability)
+            .expect("stability");
+        assert!((mean - 100.0).abs() < 1.0, "{mean}");
+        let standing = meter.series().iter().filter(|r| r.t_s > 12.5);
+        assert!(standing.clone().count() > 0);
+        assert!(standing.into_iter().all(|r| r.stability.is_nan()));
     }
 }

@@ -14,6 +14,10 @@ use crate::meters::{Locomotion, LocomotionMeter, SeriesRow};
 
 /// The trunk over time, for `supervisor report`.
 pub const SERIES_FILE: &str = "series.csv";
+/// The scenario's reference path (a path-following scenario's), for the report's path panel.
+pub const PATH_FILE: &str = "path.csv";
+/// The reference path's sample spacing in [`PATH_FILE`], m.
+const PATH_STEP_M: f64 = 0.05;
 
 /// Beyond this |roll| or |pitch| the robot has fallen, rad.
 const FALL_TILT_RAD: f64 = 0.8;
@@ -181,6 +185,28 @@ impl TruthMeter {
         }
         series
             .flush()
+            .with_context(|| format!("writing {}", path.display()))
+    }
+
+    /// The scenario's reference path as `path.csv` (x, y every [`PATH_STEP_M`]); nothing for
+    /// a scenario without one.
+    pub fn write_path(&self, dir: &Path) -> Result<()> {
+        let Some(spec) = self.locomotion.scenario().path.as_ref() else {
+            return Ok(());
+        };
+        let reference = scenario::Path::new(spec);
+        let path = dir.join(PATH_FILE);
+        let mut out = BufWriter::new(
+            File::create(&path).with_context(|| format!("creating {}", path.display()))?,
+        );
+        writeln!(out, "arc_m,x_m,y_m")?;
+        let n = (reference.length_m() / PATH_STEP_M).ceil() as usize;
+        for k in 0..=n {
+            let arc = (k as f64 * PATH_STEP_M).min(reference.length_m());
+            let [x, y] = reference.at(arc).position_m;
+            writeln!(out, "{arc:.3},{x:.5},{y:.5}")?;
+        }
+        out.flush()
             .with_context(|| format!("writing {}", path.display()))
     }
 

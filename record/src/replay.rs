@@ -1,7 +1,10 @@
 //! `DIR/replay.html`: a self-contained page that replays the run in 3-D — the robot posed from
 //! the ground truth's trunk pose and joint angles (a tree of joints as in the URDF), its foot
 //! forces, the terrain, the footholds and the commanded path — with shading and shadows, a
-//! camera that follows the trunk, play/pause and a time slider. The page (`replay.html` beside
+//! camera that follows the trunk, play/pause and a time slider. It tells what happened: a HUD
+//! of sim time, speed against the command and the system mode; marks on the slider for pushes,
+//! faults, swaps, mode changes and the fall, each labelled; a push drawn as an arrow where it
+//! acts, the fall said on screen, a ground that extends with the robot. The page (`replay.html` beside
 //! this file) draws with three.js, inlined at build time (`supervisor/assets/three`), so it
 //! needs no network; the run's data is inlined as JSON.
 
@@ -11,7 +14,7 @@ use anyhow::{Context, Result};
 use robot_model::RobotDescription;
 use scenario::{Scenario, TerrainMap};
 use serde::Serialize;
-use shm_types::{GroundTruth, Leg, NUM_JOINTS, NUM_LEGS};
+use shm_types::{GroundTruth, Leg, NUM_JOINTS, NUM_LEGS, PlanSample, roll_pitch_yaw};
 
 pub const FILE: &str = "replay.html";
 const TEMPLATE: &str = include_str!("replay.html");
@@ -31,8 +34,16 @@ struct Data {
     name: String,
     frame_period_s: f64,
     /// Per frame: t, trunk x y z, quaternion w x y z, the 12 joint angles (leg by leg: hip
-    /// roll, hip pitch, knee), then each foot's contact force x y z (world, N).
+    /// roll, hip pitch, knee), each foot's contact force x y z (world, N), then the trunk's
+    /// forward and lateral speed in the heading frame (m/s) and yaw rate (rad/s), and the
+    /// active plan's (the command the robot was given).
     frames: Vec<Vec<f32>>,
+    /// What happened, in time order: pushes, faults, swaps, mode changes, the fall.
+    marks: Vec<Mark>,
+    /// The scenario's pushes, drawn while they act.
+    pushes: Vec<Push>,
+    /// When the robot fell, s (summary.json's `fell_at_s`).
+    fell_at_s: Option<f64>,
     robot: Robot,
     /// Foot-force arrow length per newton, m/N (the launch file's `visualization`).
     force_m_per_n: f64,
@@ -77,6 +88,33 @@ impl Robot {
     }
 }
 
+/// A push as the page draws it: a world-frame force at a point of the trunk (trunk frame, m).
+#[derive(Serialize)]
+struct Push {
+    at_s: f64,
+    duration_s: f64,
+    force_n: [f64; 3],
+    point_m: [f64; 3],
+}
+
+/// One thing that happened, on the time slider.
+#[derive(Serialize)]
+struct Mark {
+    t_s: f64,
+    kind: MarkKind,
+    label: String,
+}
+
+#[derive(Serialize, Clone, Copy, PartialEq, Eq)]
+#[serde(rename_all = "snake_case")]
+enum MarkKind {
+    Push,
+    Fault,
+    Swap,
+    Mode,
+    Fall,
+}
+
 #[derive(Serialize)]
 struct Terrain {
     x0_m: f64,
@@ -96,6 +134,8 @@ pub struct ReplayRecorder {
     footholds: Vec<[f32; 4]>,
     contact: [bool; NUM_LEGS],
     bounds: [f64; 4],
+    /// The newest active plan's forward, lateral (m/s) and yaw rate (rad/s).
+    command: [f64; 3],
 }
 
 impl ReplayRecorder {
@@ -120,6 +160,14 @@ impl ReplayRecorder {
                 f64::NEG_INFINITY,
                 f64::NEG_INFINITY,
             ],
+            command: [0.0; 3],
+        }
+    }
+
+    /// A plan; `active`: of the planner instance the VMC uses.
+    pub fn add_plan(&mut self, p: &PlanSample, active: bool) {
+        if active {
+            self.command = [p.forward_mps, p.lateral_mps, p.yaw_rate_rad_s];
         }
     }
 
@@ -149,12 +197,24 @@ impl ReplayRecorder {
             self.bounds[2].max(p[0]),
             self.bounds[3].max(p[1]),
         ];
-        let mut frame: Vec<f32> = Vec::with_capacity(8 + NUM_JOINTS + 3 * NUM_LEGS);
+        let mut frame: Vec<f32> = Vec::with_capacity(14 + NUM_JOINTS + 3 * NUM_LEGS);
         frame.push(t as f32);
         frame.extend(p.map(|v| v as f32));
         frame.extend(s.trunk_orientation_wxyz.map(|v| v as f32));
         frame.extend(s.joints.position_rad.map(|v| v as f32));
         frame.extend(s.foot_normal_force_n.iter().flatten().map(|v| *v as f32));
+        let [_, _, yaw] = roll_pitch_yaw(&s.trunk_orientation_wxyz);
+        let (sy, cy) = yaw.sin_cos();
+        let v = s.trunk_linear_velocity_mps;
+        frame.extend(
+            [
+                cy * v[0] + sy * v[1],
+                -sy * v[0] + cy * v[1],
+                s.trunk_angular_velocity_rad_s[2],
+            ]
+            .map(|v| v as f32),
+        );
+        frame.extend(self.command.map(|v| v as f32));
         self.frames.push(frame);
     }
 
@@ -187,8 +247,55 @@ impl ReplayRecorder {
         }
     }
 
-    /// Writes `replay.html` into `dir`; returns the number of frames.
-    pub fn write(&self, dir: &Path) -> Result<usize> {
+    /// What happened: the scenario's pushes, the run's faults, swaps and mode changes (its
+    /// events.jsonl in `dir`, as far as it was written), and the fall.
+    fn marks(&self, dir: &Path, fell_at_s: Option<f64>) -> Vec<Mark> {
+        let mut marks: Vec<Mark> = self
+            .scenario
+            .disturbances
+            .iter()
+            .map(|p| {
+                let n = p.force_n.iter().map(|f| f * f).sum::<f64>().sqrt();
+                Mark {
+                    t_s: p.at_s,
+                    kind: MarkKind::Push,
+                    label: format!("push {n:.0} N for {:.2} s", p.duration_s),
+                }
+            })
+            .collect();
+        for e in results::read_events(dir).unwrap_or_default() {
+            let (kind, label) = match &e.event {
+                results::Event::FaultInjected { fault, .. } => {
+                    let name = fault.split('(').next().unwrap_or(fault);
+                    (MarkKind::Fault, format!("{name} of {}", e.process))
+                }
+                results::Event::SwapEnded { outcome, .. } => (
+                    MarkKind::Swap,
+                    format!("swap of {}: {outcome:?}", e.process),
+                ),
+                results::Event::ModeChange { to, .. } => (MarkKind::Mode, to.clone()),
+                _ => continue,
+            };
+            marks.push(Mark {
+                t_s: e.sim_time_s,
+                kind,
+                label,
+            });
+        }
+        if let Some(t) = fell_at_s {
+            marks.push(Mark {
+                t_s: t,
+                kind: MarkKind::Fall,
+                label: format!("fell at {t:.2} s"),
+            });
+        }
+        marks.sort_by(|a, b| a.t_s.total_cmp(&b.t_s));
+        marks
+    }
+
+    /// Writes `replay.html` into `dir` (after events.jsonl, whose faults, swaps and mode
+    /// changes it marks); returns the number of frames.
+    pub fn write(&self, dir: &Path, fell_at_s: Option<f64>) -> Result<usize> {
         let path = self
             .scenario
             .path
@@ -213,6 +320,19 @@ impl ReplayRecorder {
             footholds: self.footholds.clone(),
             path,
             terrain: self.terrain(),
+            marks: self.marks(dir, fell_at_s),
+            pushes: self
+                .scenario
+                .disturbances
+                .iter()
+                .map(|p| Push {
+                    at_s: p.at_s,
+                    duration_s: p.duration_s,
+                    force_n: p.force_n,
+                    point_m: p.point_m,
+                })
+                .collect(),
+            fell_at_s,
         };
         // `</` cannot end the script element early: JSON has no other way to hold it.
         let json = serde_json::to_string(&data)?.replace("</", "<\\/");

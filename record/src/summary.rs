@@ -87,6 +87,9 @@ impl Observer for ReplayRecorder {
     fn add_truth(&mut self, t: &GroundTruth) {
         self.add(t);
     }
+    fn add_plan(&mut self, p: &PlanSample, active: bool) {
+        ReplayRecorder::add_plan(self, p, active);
+    }
 }
 
 /// The measurements and the recording of a run: every sample of the stack goes through them.
@@ -141,6 +144,7 @@ fn write_summary(
         errors.write(TRUTH_FILE, || csv.finish());
     }
     errors.write(record::SERIES_FILE, || truth.write_series(&out_dir));
+    errors.write(record::PATH_FILE, || truth.write_path(&out_dir));
     let mut rec = truth.finish();
     // A window's command beyond the planner's speed limit was clamped to it: say so beside it.
     if let (Some(l), Some(limit)) = (rec.locomotion.as_mut(), launch.planner_speed_limit_mps) {
@@ -160,7 +164,9 @@ fn write_summary(
     }
     let mut replay_frames = 0;
     errors.write(replay::FILE, || {
-        replay.write(&out_dir).map(|n| replay_frames = n)
+        replay
+            .write(&out_dir, rec.fell_at_s)
+            .map(|n| replay_frames = n)
     });
     errors.write(latency::HISTOGRAM_FILE, || latency.write(&out_dir));
     if let Some(m) = &leg_test {

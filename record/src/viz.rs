@@ -1,8 +1,9 @@
 //! The run drawn in Foxglove's well-known schemas: the robot's frame tree (`FrameTransforms`,
 //! from the ground truth, and the estimate's trunk beside it) and a `SceneUpdate` of the
 //! trunk, legs, feet, foot forces, footholds, the commanded path and the terrain under the
-//! robot. Pure functions of samples and the robot: the record and the live server log what
-//! they return.
+//! robot; and the run's motion for plots ([`Motion`], JSON): speed against the command,
+//! attitude against the estimate's. Pure functions of samples and the robot: the record and the
+//! live server log what they return.
 //!
 //! Frames (the URDF's link names, `supervisor urdf`): `world` → `trunk` → `{LEG}_hip` (hip
 //! roll about x) → `{LEG}_thigh` (hip pitch about y) → `{LEG}_calf` (knee about y) →
@@ -19,7 +20,7 @@ use nalgebra::{UnitQuaternion, Vector3 as V3};
 use robot_model::{Kinematics, RobotDescription};
 use shm_types::{
     GroundTruth, JOINTS_PER_LEG, Leg, PATCH_CELLS, PlanSample, StateEstimate, TerrainPatch,
-    joint_index,
+    joint_index, roll_pitch_yaw,
 };
 
 pub use supervisor::launch::{MAX_FOOTHOLDS, VizSettings};
@@ -166,6 +167,60 @@ pub struct Viz {
     footholds: VecDeque<[f64; 3]>,
     in_contact: [bool; 4],
     plan: Option<PlanSample>,
+    /// The newest estimate's trunk: forward and lateral speed in its heading frame (m/s), roll
+    /// and pitch (rad), height (m).
+    estimated: Option<[f64; 5]>,
+}
+
+/// The run's motion at the drawing rate, for plots (`/viz/motion`, JSON): the trunk's velocity
+/// in its heading frame against the newest plan's command, its attitude and height against the
+/// newest estimate's. The contract's channels have it all, but as world-frame vectors and
+/// quaternions that a plot cannot turn.
+#[derive(Clone, Copy, Debug, Default, serde::Serialize, PartialEq)]
+pub struct Motion {
+    pub sim_time_s: f64,
+    pub forward_mps: f64,
+    pub lateral_mps: f64,
+    pub yaw_rate_rad_s: f64,
+    pub command_forward_mps: f64,
+    pub command_lateral_mps: f64,
+    pub command_yaw_rate_rad_s: f64,
+    pub roll_rad: f64,
+    pub pitch_rad: f64,
+    pub yaw_rad: f64,
+    /// Trunk above the terrain under it, m.
+    pub height_m: f64,
+    pub estimate_forward_mps: f64,
+    pub estimate_lateral_mps: f64,
+    pub estimate_roll_rad: f64,
+    pub estimate_pitch_rad: f64,
+    /// The estimate's trunk height in the world, m (it knows no terrain).
+    pub estimate_z_m: f64,
+}
+
+impl Motion {
+    /// Its JSON Schema: every field a number (the field list is the struct's, through serde).
+    pub fn json_schema() -> String {
+        let fields = serde_json::to_value(Motion::default()).unwrap_or_default();
+        let properties: serde_json::Map<String, serde_json::Value> = fields
+            .as_object()
+            .into_iter()
+            .flatten()
+            .map(|(k, _)| (k.clone(), serde_json::json!({ "type": "number" })))
+            .collect();
+        serde_json::json!({
+            "title": "qv.Motion",
+            "type": "object",
+            "properties": properties,
+        })
+        .to_string()
+    }
+}
+
+/// Forward and lateral speed in the heading frame of `yaw_rad`, from a world-frame velocity.
+fn heading_frame(v: &[f64; 3], yaw_rad: f64) -> [f64; 2] {
+    let (sy, cy) = yaw_rad.sin_cos();
+    [cy * v[0] + sy * v[1], -sy * v[0] + cy * v[1]]
 }
 
 /// A sample's drawing: what to log on which well-known channel.
@@ -177,6 +232,7 @@ pub struct Drawn {
     pub estimate: Option<FrameTransforms>,
     pub scene: Option<SceneUpdate>,
     pub terrain: Option<SceneUpdate>,
+    pub motion: Option<Motion>,
 }
 
 impl Viz {
@@ -193,6 +249,7 @@ impl Viz {
             footholds: VecDeque::new(),
             in_contact: [false; 4],
             plan: None,
+            estimated: None,
         }
     }
 
@@ -205,7 +262,36 @@ impl Viz {
         Drawn {
             transforms: Some(self.frames(t)),
             scene: Some(self.scene(t)),
+            motion: Some(self.motion(t)),
             ..Drawn::default()
+        }
+    }
+
+    /// The run's motion at the truth `t`, beside the newest plan and estimate.
+    pub fn motion(&self, t: &GroundTruth) -> Motion {
+        let [roll, pitch, yaw] = roll_pitch_yaw(&t.trunk_orientation_wxyz);
+        let [forward, lateral] = heading_frame(&t.trunk_linear_velocity_mps, yaw);
+        let command = self.plan.map_or([0.0; 3], |p| {
+            [p.forward_mps, p.lateral_mps, p.yaw_rate_rad_s]
+        });
+        let e = self.estimated.unwrap_or([f64::NAN; 5]);
+        Motion {
+            sim_time_s: t.header.sim_time_s,
+            forward_mps: forward,
+            lateral_mps: lateral,
+            yaw_rate_rad_s: t.trunk_angular_velocity_rad_s[2],
+            command_forward_mps: command[0],
+            command_lateral_mps: command[1],
+            command_yaw_rate_rad_s: command[2],
+            roll_rad: roll,
+            pitch_rad: pitch,
+            yaw_rad: yaw,
+            height_m: t.trunk_position_m[2] - t.terrain_height_m,
+            estimate_forward_mps: e[0],
+            estimate_lateral_mps: e[1],
+            estimate_roll_rad: e[2],
+            estimate_pitch_rad: e[3],
+            estimate_z_m: e[4],
         }
     }
 
@@ -246,6 +332,9 @@ impl Viz {
             }
             self.in_contact[i] = contact;
         }
+        let [roll, pitch, yaw] = roll_pitch_yaw(&e.orientation_wxyz);
+        let [forward, lateral] = heading_frame(&e.linear_velocity_mps, yaw);
+        self.estimated = Some([forward, lateral, roll, pitch, e.position_m[2]]);
         let now = e.header.sim_time_s;
         if !self.draw_estimate.due(now) {
             return Drawn::default();

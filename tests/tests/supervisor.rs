@@ -319,15 +319,7 @@ fn a_wrapper_script_that_forks_its_process_is_seen_ready() {
 
 #[test]
 fn a_run_whose_robot_falls_exits_with_the_fall_code() {
-    // The stand, shoved sideways far beyond what any controller holds.
-    let stand = std::fs::read_to_string(root().join("configs/scenarios/stand.ron")).unwrap();
-    let shove = "    disturbances: [(at_s: 2.0, duration_s: 0.2, force_n: (0.0, 400.0, 0.0), \
-                 point_m: (0.0, 0.0, 0.0))],\n    commands:";
-    let scenario = temp_file(
-        "shoved_stand.ron",
-        &stand.replacen("    commands:", shove, 1),
-    );
-    let launch = stack_launch("shoved", scenario.to_str().unwrap(), "", "");
+    let (_scenario, launch) = shoved_stand();
     let run = run_launch(launch.to_str().unwrap(), "fall", &[]);
     let s = run.summary();
     assert_eq!(s.outcome, Outcome::Completed, "{}", run.stderr());

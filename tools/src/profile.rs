@@ -1,7 +1,9 @@
 //! `supervisor profile DIR`: the run's latency and compute profile — a table (printed, and in
 //! `DIR/profile.md`) and two PNGs: `profile_latency.png`, the distribution of every hop (the
-//! fraction of samples above each latency, log–log), and `profile_compute.png`, each process's
-//! compute time over the run with its deadline budget drawn in.
+//! fraction of samples above each latency, log–log, each stage's deadline budget drawn at the
+//! hop it bounds with its late outputs counted), and `profile_compute.png`, each process's
+//! compute time over the run against its compute budget (one tick: each stage of a 1 kHz chain
+//! computes within it), its deadline misses marked where they happened.
 //!
 //! Read from what every run writes: the histograms' buckets (`latency_hist.csv`), the compute
 //! series (`compute.csv`) and the budgets in `summary.json`; the table is the summary's
@@ -14,11 +16,19 @@ use std::path::{Path, PathBuf};
 use anyhow::{Context, Result, bail};
 use hdrhistogram::Histogram;
 
-use crate::plot::{self, Axis, Panel, Series};
+use crate::plot::{self, Axis, Mark, Panel, Series};
 use record::latency::{self, COMPUTE_FILE, HISTOGRAM_FILE};
 
 /// The compute plot shows the largest value of each bin of this much sim time, s.
 const COMPUTE_BIN_S: f64 = 0.01;
+/// Misses closer together than this are one mark, s of sim time (a fault's window of misses).
+const MISS_GROUP_S: f64 = 0.5;
+
+/// The hop whose latency each stage's deadline bounds (budgets are from the sensor stamp).
+const BUDGET_HOP: [(&str, &str); 2] = [
+    ("estimator", "sensor_to_estimate"),
+    ("vmc", "sensor_to_command"),
+];
 
 pub struct Profile {
     pub hops: BTreeMap<String, Histogram<u64>>,
@@ -27,7 +37,11 @@ pub struct Profile {
     pub compute_series: BTreeMap<String, Vec<(f64, f64)>>,
     /// Deadline budgets per process, µs, and the tick period (the sim's budget in real time).
     pub budgets_us: BTreeMap<String, f64>,
-    pub realtime: bool,
+    /// Late and missing outputs per process (summary.json's `deadlines`).
+    pub misses: BTreeMap<String, (u64, u64)>,
+    /// Each deadline miss: process, sim time s (events.jsonl).
+    pub miss_times: Vec<(String, f64)>,
+    /// One tick, µs.
     pub period_us: Option<f64>,
 }
 
@@ -109,6 +123,18 @@ impl Profile {
             .iter()
             .map(|(p, m)| (p.clone(), m.budget_us))
             .collect();
+        let misses = summary
+            .supervisor
+            .deadlines
+            .iter()
+            .map(|(p, m)| (p.clone(), (m.late, m.missing)))
+            .collect();
+        let miss_times = results::read_events(dir)
+            .unwrap_or_default()
+            .into_iter()
+            .filter(|e| matches!(e.event, results::Event::DeadlineMiss { .. }))
+            .map(|e| (e.process, e.sim_time_s))
+            .collect();
         let period_us =
             (summary.ticks > 0).then(|| summary.sim_time_s / summary.ticks as f64 * 1e6);
         Ok(Self {
@@ -116,7 +142,8 @@ impl Profile {
             compute,
             compute_series,
             budgets_us,
-            realtime: summary.mode == "realtime",
+            misses,
+            miss_times,
             period_us,
         })
     }
@@ -164,19 +191,53 @@ impl Profile {
         points
     }
 
-    fn budget_of(&self, process: &str) -> Option<(f64, String)> {
-        if process == "sim" {
-            return self
-                .period_us
-                .filter(|_| self.realtime)
-                .map(|p| (p, format!("tick period {p:.0} µs")));
+    /// The budget a process's compute is held to: one tick (at 1 kHz each stage of the chain
+    /// computes within the tick; the deadline budgets are end to end, from the sensor stamp).
+    fn compute_budget(&self) -> Option<(f64, String)> {
+        self.period_us
+            .map(|p| (p, format!("compute budget: one tick, {p:.0} µs")))
+    }
+
+    /// The deadline budgets as vertical lines on the latency panel (log10 µs), each at the hop
+    /// it bounds, with the stage's late and missing outputs.
+    fn budget_lines(&self, floor: f64) -> Vec<Series> {
+        BUDGET_HOP
+            .iter()
+            .filter_map(|(process, hop)| {
+                let budget = *self.budgets_us.get(*process)?;
+                let (late, missing) = self.misses.get(*process).copied().unwrap_or_default();
+                let x = budget.log10();
+                Some(Series {
+                    label: format!(
+                        "{process} budget {budget:.0} µs ({}): {late} late, {missing} missing",
+                        hop.replace('_', " ")
+                    ),
+                    points: vec![(x, floor), (x, 0.0)],
+                    limit: true,
+                })
+            })
+            .collect()
+    }
+
+    /// `process`'s deadline misses as marks, those within [`MISS_GROUP_S`] of each other as one.
+    fn miss_marks(&self, process: &str) -> Vec<Mark> {
+        let mut marks: Vec<(f64, f64, u64)> = Vec::new();
+        for (_, t) in self.miss_times.iter().filter(|(p, _)| p == process) {
+            match marks.last_mut() {
+                Some((_, last, n)) if t - *last <= MISS_GROUP_S => {
+                    *last = *t;
+                    *n += 1;
+                }
+                _ => marks.push((*t, *t, 1)),
+            }
         }
-        self.budgets_us.get(process).map(|b| {
-            (
-                *b,
-                format!("deadline budget {b:.0} µs (from the sensor stamp)"),
-            )
-        })
+        marks
+            .into_iter()
+            .map(|(x, _, n)| Mark {
+                x,
+                label: format!("{n} miss{}", if n == 1 { "" } else { "es" }),
+            })
+            .collect()
     }
 
     /// Writes `profile.md`, `profile_latency.png` and `profile_compute.png` into `dir`.
@@ -184,7 +245,7 @@ impl Profile {
         let md = dir.join("profile.md");
         std::fs::write(&md, self.table()).with_context(|| format!("writing {}", md.display()))?;
         let latency_png = dir.join("profile_latency.png");
-        let series = self
+        let mut series: Vec<Series> = self
             .hops
             .iter()
             .map(|(name, h)| Series {
@@ -193,6 +254,11 @@ impl Profile {
                 limit: false,
             })
             .collect();
+        let floor = series
+            .iter()
+            .flat_map(|s| s.points.iter().map(|p| p.1))
+            .fold(0.0, f64::min);
+        series.extend(self.budget_lines(floor));
         plot::panels_png(
             &latency_png,
             &[Panel {
@@ -221,7 +287,7 @@ impl Profile {
                     points: binned,
                     limit: false,
                 }];
-                if let Some((budget, label)) = self.budget_of(process) {
+                if let Some((budget, label)) = self.compute_budget() {
                     let (t0, t1) = (
                         points.first().map_or(0.0, |p| p.0),
                         points.last().map_or(0.0, |p| p.0),
@@ -243,7 +309,7 @@ impl Profile {
                         log10: false,
                     },
                     series,
-                    marks: Vec::new(),
+                    marks: self.miss_marks(process),
                     equal_axes: false,
                 }
             })
@@ -279,6 +345,30 @@ pub fn main(dir: &Path) -> Result<()> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn misses_close_together_are_one_mark_with_their_count() {
+        let profile = Profile {
+            hops: BTreeMap::new(),
+            compute: BTreeMap::new(),
+            compute_series: BTreeMap::new(),
+            budgets_us: BTreeMap::new(),
+            misses: BTreeMap::new(),
+            miss_times: [
+                ("vmc", 1.0),
+                ("vmc", 1.3),
+                ("estimator", 1.4),
+                ("vmc", 1.7),
+                ("vmc", 5.0),
+            ]
+            .map(|(p, t)| (p.to_owned(), t))
+            .to_vec(),
+            period_us: Some(1000.0),
+        };
+        let marks = profile.miss_marks("vmc");
+        let marks: Vec<(f64, &str)> = marks.iter().map(|m| (m.x, m.label.as_str())).collect();
+        assert_eq!(marks, [(1.0, "3 misses"), (5.0, "1 miss")]);
+    }
 
     #[test]
     fn bins_keep_the_largest_value() {

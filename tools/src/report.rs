@@ -257,8 +257,15 @@ fn marks_of(dir: &Path) -> Vec<Mark> {
 }
 
 /// Fig. 13 / 16 / 18 for one run: displacement, velocity, attitude, energy, stability; the
-/// run's events marked on the time axes.
-fn motion_plot(name: &str, t: &Table, marks: &[Mark], path: &Path) -> Result<()> {
+/// run's events marked on the time axes; the trunk's path on equal axes, with the scenario's
+/// reference path when it has one.
+fn motion_plot(
+    name: &str,
+    t: &Table,
+    reference: Option<&Table>,
+    marks: &[Mark],
+    path: &Path,
+) -> Result<()> {
     let time = "sim_time_s";
     let panels = vec![
         Panel {
@@ -306,7 +313,7 @@ fn motion_plot(name: &str, t: &Table, marks: &[Mark], path: &Path) -> Result<()>
             equal_axes: false,
         },
         Panel {
-            title: format!("{name}: dynamic stability per gait cycle (eq. 38)"),
+            title: format!("{name}: dynamic stability per gait cycle while trotting (eq. 38)"),
             x: TIME,
             y: axis("1/rad"),
             series: vec![series("stability", t.xy(time, "stability"))],
@@ -317,7 +324,11 @@ fn motion_plot(name: &str, t: &Table, marks: &[Mark], path: &Path) -> Result<()>
             title: format!("{name}: path of the trunk"),
             x: axis("x, m"),
             y: axis("y, m"),
-            series: vec![series("trunk", t.xy("x_m", "y_m"))],
+            series: reference
+                .map(|r| series("reference", r.xy("x_m", "y_m")))
+                .into_iter()
+                .chain([series("trunk", t.xy("x_m", "y_m"))])
+                .collect(),
             marks: Vec::new(),
             equal_axes: true,
         },
@@ -418,7 +429,12 @@ pub fn report(dirs: &[PathBuf], out: &Path) -> Result<Vec<PathBuf>> {
             let t = Table::read(&series_path)?;
             if !t.col("sim_time_s").is_empty() && s.leg_test.is_none() {
                 let png = out.join(format!("{}_motion.png", row.run));
-                motion_plot(&row.run, &t, &marks_of(dir), &png)?;
+                let reference = dir.join(record::record::PATH_FILE);
+                let reference = match reference.is_file() {
+                    true => Some(Table::read(&reference)?),
+                    false => None,
+                };
+                motion_plot(&row.run, &t, reference.as_ref(), &marks_of(dir), &png)?;
                 written.push(png);
             }
             tables.insert(row.run.clone(), t);

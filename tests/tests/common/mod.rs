@@ -481,6 +481,20 @@ pub fn launch_file(
     temp_file(&format!("{name}.ron"), &text)
 }
 
+/// The stand, shoved sideways at 2 s far beyond what any controller holds: its scenario and
+/// its launch file (keep both while the run lasts).
+pub fn shoved_stand() -> (TempFile, TempFile) {
+    let stand = std::fs::read_to_string(root().join("configs/scenarios/stand.ron")).unwrap();
+    let shove = "    disturbances: [(at_s: 2.0, duration_s: 0.2, force_n: (0.0, 400.0, 0.0), \
+                 point_m: (0.0, 0.0, 0.0))],\n    commands:";
+    let scenario = temp_file(
+        "shoved_stand.ron",
+        &stand.replacen("    commands:", shove, 1),
+    );
+    let launch = stack_launch("shoved", scenario.to_str().unwrap(), "", "");
+    (scenario, launch)
+}
+
 /// A fixture of the tests, `tests/fixtures/NAME`, as an argument.
 pub fn fixture(name: &str) -> String {
     root()
