@@ -16,6 +16,7 @@ pub mod record;
 pub mod recording;
 pub mod replay;
 pub mod summary;
+pub mod teleop;
 pub mod viz;
 
 pub use summary::{Meters, Observer, human, open};

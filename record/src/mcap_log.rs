@@ -499,6 +499,8 @@ pub struct RecordOptions<'a> {
     pub live: Option<SocketAddr>,
     /// Keep the 1 kHz streams every this many ticks (≥ 1).
     pub every_ticks: u64,
+    /// Live clients may drive the robot (the launch file takes operator commands).
+    pub teleop: bool,
 }
 
 /// What the log's end says.
@@ -523,13 +525,17 @@ pub struct Live {
     meter: Arc<crate::live_front::LiveMeter>,
     /// The topics clients subscribe to, as they do.
     subscribed: crossbeam::channel::Receiver<String>,
+    /// Clients' teleop, where the launch file takes operator commands.
+    teleop: Option<Arc<Teleop>>,
+    /// The refused client messages already warned of.
+    refused_said: u64,
 }
 
 /// Tells the run which topics live clients subscribe to. The server's callbacks must not block,
 /// and a client may subscribe and unsubscribe millions of times: the channel is bounded and a
 /// subscription it has no room for is dropped (only `--foxglove-wait` reads it, before the
 /// stack starts; an unbounded one kept ~70 B per subscribe for the whole run).
-struct Subscriptions(crossbeam::channel::Sender<String>);
+struct Subscriptions(crossbeam::channel::Sender<String>, Option<Arc<Teleop>>);
 
 /// The subscriptions kept for `--foxglove-wait` to read.
 const SUBSCRIPTIONS_KEPT: usize = 1024;
@@ -542,19 +548,96 @@ impl foxglove::websocket::ServerListener for Subscriptions {
     ) {
         let _ = self.0.try_send(channel.topic().to_owned());
     }
+
+    fn on_message_data(
+        &self,
+        _client: foxglove::websocket::Client,
+        channel: &foxglove::websocket::ClientChannel,
+        payload: &[u8],
+    ) {
+        if let Some(teleop) = &self.1 {
+            teleop.offer(channel, payload);
+        }
+    }
+}
+
+/// A live client's teleop: the Twists it publishes on [`crate::teleop::TELEOP_TOPIC`], decoded
+/// for the supervisor (bounded: a client that floods it loses its oldest asks, not the
+/// supervisor's memory), and what was refused.
+struct Teleop {
+    tx: crossbeam::channel::Sender<crate::teleop::TeleopTwist>,
+    rx: crossbeam::channel::Receiver<crate::teleop::TeleopTwist>,
+    /// Messages not taken (another topic or type, or malformed), and the newest reason.
+    refused: std::sync::Mutex<(u64, String)>,
+}
+
+/// A client's asks kept between two of the supervisor's loops (it drains them every 1–5 ms; a
+/// Teleop panel sends a few a second).
+const TELEOP_KEPT: usize = 64;
+
+impl Teleop {
+    fn new() -> Self {
+        let (tx, rx) = crossbeam::channel::bounded(TELEOP_KEPT);
+        Self {
+            tx,
+            rx,
+            refused: std::sync::Mutex::default(),
+        }
+    }
+
+    fn offer(&self, channel: &foxglove::websocket::ClientChannel, payload: &[u8]) {
+        let why = if !crate::teleop::is_teleop(&channel.topic, &channel.schema_name) {
+            format!(
+                "{} ({}): only {} (geometry_msgs/Twist) drives the robot",
+                channel.topic,
+                channel.schema_name,
+                crate::teleop::TELEOP_TOPIC
+            )
+        } else {
+            match crate::teleop::decode(&channel.encoding, payload) {
+                Ok(twist) => {
+                    if let Err(crossbeam::channel::TrySendError::Full(twist)) =
+                        self.tx.try_send(twist)
+                    {
+                        let _ = self.rx.try_recv();
+                        let _ = self.tx.try_send(twist);
+                    }
+                    return;
+                }
+                Err(crate::teleop::Refused::Malformed(m)) => {
+                    format!("{}: {m}", crate::teleop::TELEOP_TOPIC)
+                }
+            }
+        };
+        let mut refused = self.refused.lock().unwrap_or_else(|e| e.into_inner());
+        refused.0 += 1;
+        refused.1 = why;
+    }
 }
 
 impl Live {
-    /// Serves `addr`, holding at most `buffer_bytes` for each client.
-    fn start(ctx: &Arc<Context>, addr: SocketAddr, buffer_bytes: usize) -> Result<Self> {
+    /// Serves `addr`, holding at most `buffer_bytes` for each client; `teleop`: clients may
+    /// publish Twists that drive the robot (the launch file takes operator commands).
+    fn start(
+        ctx: &Arc<Context>,
+        addr: SocketAddr,
+        buffer_bytes: usize,
+        teleop: bool,
+    ) -> Result<Self> {
         let (tx, subscribed) = crossbeam::channel::bounded(SUBSCRIPTIONS_KEPT);
+        let teleop = teleop.then(|| Arc::new(Teleop::new()));
+        let mut capabilities = vec![foxglove::websocket::Capability::Time];
+        if teleop.is_some() {
+            capabilities.push(foxglove::websocket::Capability::ClientPublish);
+        }
         // The SDK on a loopback port of its own, the front on the user's address: every client
         // connects, whatever name of the protocol it offers (crate::live_front).
         let handle = WebSocketServer::new()
             .name("quadvmc supervisor")
             .bind("127.0.0.1", 0)
-            .capabilities([foxglove::websocket::Capability::Time])
-            .listener(Arc::new(Subscriptions(tx)))
+            .capabilities(capabilities)
+            .supported_encodings(["json", "cdr"])
+            .listener(Arc::new(Subscriptions(tx, teleop.clone())))
             .context(ctx)
             .start_blocking()
             .context("starting the Foxglove SDK's server on loopback")?;
@@ -568,6 +651,8 @@ impl Live {
             front,
             meter,
             subscribed,
+            teleop,
+            refused_said: 0,
         })
     }
 
@@ -640,7 +725,7 @@ impl McapLog {
         let buffer_bytes = (options.viz.live_buffer_mb * 1024.0 * 1024.0) as usize;
         let live = options
             .live
-            .map(|a| Live::start(&ctx, a, buffer_bytes))
+            .map(|a| Live::start(&ctx, a, buffer_bytes, options.teleop))
             .transpose()?;
         let events = EventTap {
             channel: Arc::new(ctx.channel_builder(topic::EVENTS).build()),
@@ -701,10 +786,31 @@ impl McapLog {
     }
 
     /// The live clients' losses said since the last call (for the run's `warning` events).
-    pub fn take_live_warnings(&self) -> Vec<String> {
+    pub fn take_live_warnings(&mut self) -> Vec<String> {
+        let Some(live) = self.live.as_mut() else {
+            return Vec::new();
+        };
+        let mut warnings = live.meter.take_warnings();
+        if let Some(teleop) = &live.teleop {
+            let refused = teleop.refused.lock().unwrap_or_else(|e| e.into_inner());
+            if refused.0 > live.refused_said {
+                warnings.push(format!(
+                    "{} message(s) of live clients refused, the newest: {}",
+                    refused.0 - live.refused_said,
+                    refused.1
+                ));
+                live.refused_said = refused.0;
+            }
+        }
+        warnings
+    }
+
+    /// The Twists live clients published on the teleop topic since the last call.
+    pub fn take_teleop(&self) -> Vec<crate::teleop::TeleopTwist> {
         self.live
             .as_ref()
-            .map(|l| l.meter.take_warnings())
+            .and_then(|l| l.teleop.as_ref())
+            .map(|t| t.rx.try_iter().collect())
             .unwrap_or_default()
     }
 

@@ -499,6 +499,7 @@ impl Meters {
                     viz: launch.file.visualization.clone(),
                     live,
                     every_ticks: launch.file.record.every_ticks,
+                    teleop: launch.file.operator.is_some(),
                 },
             )?,
             replay: ReplayRecorder::new(
@@ -635,6 +636,9 @@ impl Recorder for Meters {
     }
     fn take_warnings(&mut self) -> Vec<String> {
         self.mcap.take_live_warnings()
+    }
+    fn take_teleop(&mut self) -> Vec<crate::teleop::TeleopTwist> {
+        self.mcap.take_teleop()
     }
     fn event_sink(&self) -> Box<dyn EventSink> {
         Box::new(self.event_tap())

@@ -38,6 +38,11 @@ pub trait Recorder: Send {
     fn take_warnings(&mut self) -> Vec<String> {
         Vec::new()
     }
+    /// The velocities a live client asked for since the last call (Foxglove's Teleop panel,
+    /// [`TELEOP_TOPIC`]), oldest first; only where the launch file takes operator commands.
+    fn take_teleop(&mut self) -> Vec<TeleopTwist> {
+        Vec::new()
+    }
     /// Where the run's events go on the record (its `/events` channel).
     fn event_sink(&self) -> Box<dyn EventSink>;
     /// The live view's address, when it is served (`--foxglove`).
@@ -55,6 +60,19 @@ pub trait Recorder: Send {
         tallies: &Tallies,
         events_write_errors: u64,
     ) -> Result<SummaryOut>;
+}
+
+/// The topic a live client publishes `geometry_msgs/Twist` on to drive the robot (Foxglove's
+/// Teleop panel's default).
+pub const TELEOP_TOPIC: &str = "/cmd_vel";
+
+/// A velocity a live client asked for: `linear.x`, `linear.y` and `angular.z` of its
+/// `geometry_msgs/Twist`, in the robot's heading frame.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct TeleopTwist {
+    pub forward_mps: f64,
+    pub lateral_mps: f64,
+    pub yaw_rate_rad_s: f64,
 }
 
 /// Opens a run's recorder in its folder: `threaded_log`, the log written on a thread of its

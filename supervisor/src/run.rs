@@ -404,6 +404,7 @@ impl<'a> Supervisor<'a> {
             self.update_mode()?;
             self.scheduled()?;
             self.serve_ctl()?;
+            self.take_teleop();
             self.step_swap()?;
             self.step_lockstep()?;
             if let Some(chain) = self.look_for_deadlock() {

@@ -396,3 +396,56 @@ fn a_long_run_may_keep_every_tenth_tick_and_no_truth_csv_with_the_same_figures()
     assert_clean(&full);
     assert_clean(&lean);
 }
+
+#[test]
+fn foxglove_teleop_on_cmd_vel_drives_the_trot_and_runs_out_with_its_deadman() {
+    // A launch that takes operator commands, paced so a client can drive it as it goes (the
+    // commands are recorded: the trace is a function of them).
+    let launch = stack_launch(
+        "teleop",
+        "trot_forward_0_3.ron",
+        "",
+        "operator: Some(Resume),",
+    );
+    let launch = launch.display().to_string();
+    let live = LiveRun::start(&launch, "liveteleop", &["--pace", "2"]);
+    // The Teleop panel's Twist at 0.6 m/s, ten a second for 3 s of wall time from 4 s of sim.
+    let report = python_json(&[&fixture("foxglove_teleop.py"), &live.url, "4", "3", "0.6"]);
+    let run = live.finish();
+    let caps = report["capabilities"].as_array().expect("capabilities");
+    assert!(caps.iter().any(|c| c == "clientPublish"), "{report}");
+    assert!(report["sent"].as_u64().is_some_and(|n| n >= 20), "{report}");
+    let driven: Vec<_> = run
+        .events()
+        .into_iter()
+        .filter_map(|e| match e.event {
+            results::Event::OperatorCommand {
+                at_tick,
+                forward_mps,
+                valid_for_s,
+                ..
+            } => Some((at_tick, forward_mps, valid_for_s)),
+            _ => None,
+        })
+        .collect();
+    // One command (its repeats keep the deadman alive and are no events), held 0.5 s each.
+    assert_eq!(driven.len(), 1, "{driven:?}");
+    let (at_tick, forward, valid_for_s) = driven[0];
+    assert_eq!((forward, valid_for_s), (0.6, 0.5));
+    let from_s = at_tick as f64 * 0.001;
+    let last_s = report["last_sim_s"].as_f64().expect("last_sim_s");
+    assert!(
+        last_s - from_s > 3.0,
+        "driven {from_s}–{last_s} s: too short to measure"
+    );
+    let speed = mean_forward_mps(&run, from_s + 2.0, last_s);
+    assert!(
+        (speed - 0.6).abs() <= 0.06,
+        "driven at 0.6 from {from_s} s: {speed} m/s"
+    );
+    // Released: the deadman runs out and the scenario's 0.3 resumes.
+    let after = mean_forward_mps(&run, last_s + 4.0, 22.0);
+    assert!((after - 0.3).abs() <= 0.03, "after the teleop: {after} m/s");
+    println!("foxglove teleop: {speed:.3} m/s for 0.6 from {from_s:.3} s, then {after:.3} for 0.3");
+    assert_clean(&run);
+}

@@ -155,6 +155,13 @@ fn layout_names_what_the_record_has(
                     plotted.push(p["value"].as_str().expect("a path").to_owned());
                 }
             }
+            // Foxglove's Teleop panel drives the robot on the supervisor's teleop topic, often
+            // enough that its commands' deadman (0.5 s) never runs out while a key is held.
+            "Teleop" => {
+                assert_eq!(config["topic"], "/cmd_vel", "{id}");
+                let rate = config["publishRate"].as_f64().expect("publishRate");
+                assert!(rate * 0.5 >= 2.0, "{id}: {rate} Hz");
+            }
             other => panic!("{id}: a {other} panel is not checked here"),
         }
     }

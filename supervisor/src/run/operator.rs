@@ -21,33 +21,65 @@ pub(super) struct Operator {
 impl Supervisor<'_> {
     /// A `ctl drive` request: refused where the launch file takes no operator commands; in
     /// lockstep published at the next hold, in realtime at once.
-    pub(super) fn drive(&mut self, mut command: OperatorCommand, answer: Pending) {
+    pub(super) fn drive(&mut self, command: OperatorCommand, answer: Pending) {
+        self.drive_from(command, Some(answer));
+    }
+
+    /// An operator command from `ctl drive` (answered) or a live client's teleop (not).
+    fn drive_from(&mut self, mut command: OperatorCommand, answer: Option<Pending>) {
         let Some(after) = self.launch.file.operator else {
-            ctl::answer(
-                answer,
-                false,
-                &format!(
-                    "refused: {} takes no operator commands (set its `operator`: Some(Resume) or Some(Stand))",
-                    self.launch.path.display()
-                ),
-            );
+            if let Some(answer) = answer {
+                ctl::answer(
+                    answer,
+                    false,
+                    &format!(
+                        "refused: {} takes no operator commands (set its `operator`: Some(Resume) or Some(Stand))",
+                        self.launch.path.display()
+                    ),
+                );
+            }
             return;
         };
         command.after = OperatorAfter::from(after).to_wire();
         if self.lockstep.gate.is_some() {
             let at = self.next_free_hold();
-            self.at_hold(
-                at,
-                Action::Drive {
-                    command,
-                    answer: Some(answer),
-                },
-            );
+            self.at_hold(at, Action::Drive { command, answer });
         } else {
             // The newest tick seen: the planner applies it from its next plan.
             let tick = self.clock.tick;
             let result = self.publish_operator(command, tick);
-            self.answer_drive(answer, result, tick);
+            match answer {
+                Some(answer) => self.answer_drive(answer, result, tick),
+                None => {
+                    if let Err(e) = result {
+                        self.log.log(
+                            "supervisor",
+                            Event::Warning {
+                                message: format!("a live client's teleop command: {e:#}"),
+                            },
+                        );
+                    }
+                }
+            }
+        }
+    }
+
+    /// The velocities live clients asked for (Foxglove's Teleop panel on
+    /// [`crate::recorder::TELEOP_TOPIC`]): each a trot command held for the teleop's deadman,
+    /// as `ctl teleop` sends them; a zero twist (no key held) asks nothing, so the command runs
+    /// out and the launch file's `operator` policy follows, as when `ctl teleop` is released.
+    pub(super) fn take_teleop(&mut self) {
+        for twist in self.recorder.take_teleop() {
+            let ask = crate::teleop::Ask {
+                trot: true,
+                forward_mps: twist.forward_mps,
+                lateral_mps: twist.lateral_mps,
+                yaw_rate_rad_s: twist.yaw_rate_rad_s,
+            };
+            if ask.forward_mps == 0.0 && ask.lateral_mps == 0.0 && ask.yaw_rate_rad_s == 0.0 {
+                continue;
+            }
+            self.drive_from(ask.command(crate::teleop::DEADMAN_S), None);
         }
     }
 
