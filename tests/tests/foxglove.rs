@@ -449,3 +449,72 @@ fn foxglove_teleop_on_cmd_vel_drives_the_trot_and_runs_out_with_its_deadman() {
     println!("foxglove teleop: {speed:.3} m/s for 0.6 from {from_s:.3} s, then {after:.3} for 0.3");
     assert_clean(&run);
 }
+
+/// Node.js for the test in Foxglove's own client libraries (`.ci/run` installs it and them).
+fn node() -> std::path::PathBuf {
+    let node = std::path::PathBuf::from("/usr/bin/node");
+    let modules = root().join("tests/fixtures/node/node_modules/@foxglove/ws-protocol");
+    assert!(
+        node.is_file() && modules.is_dir(),
+        "this test needs Node.js at {} and the packages of tests/fixtures/node (`.ci/run` \
+         installs Debian's nodejs and runs `npm ci` there)",
+        node.display()
+    );
+    node
+}
+
+#[test]
+fn foxgloves_own_client_on_each_subprotocol_decodes_every_channel_and_loses_nothing() {
+    let live = LiveRun::start("configs/launch/stand.ron", "livenode", &[]);
+    let out = std::process::Command::new(node())
+        .arg(root().join("tests/fixtures/node/foxglove_client.cjs"))
+        .arg(&live.url)
+        .args(["foxglove.websocket.v1", "foxglove.sdk.v1"])
+        .output()
+        .expect("node runs");
+    let run = live.finish();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let reports: Vec<Value> = serde_json::from_slice(&out.stdout).expect("the client's report");
+    let summary = run.summary();
+    let served = summary.foxglove.as_ref().expect("summary.json's foxglove");
+    assert_eq!((served.clients, served.dropped), (2, 0), "{served:?}");
+    for r in &reports {
+        // The server answers with the name each client offered, and every message decodes.
+        assert_eq!(r["chosen"], r["offered"], "{r}");
+        assert_eq!(r["failures"], serde_json::json!({}), "{r}");
+        assert_eq!(r["errors"], serde_json::json!([]), "{r}");
+    }
+    for (topic, count) in &served.topics {
+        let got: u64 = reports
+            .iter()
+            .map(|r| r["counts"][topic.as_str()].as_u64().unwrap_or(0))
+            .sum();
+        assert_eq!(got, count.sent, "{topic}: received against sent");
+        // A channel with steady traffic reaches each client, whichever subscribed first.
+        if count.sent >= 100 {
+            for r in &reports {
+                assert!(
+                    r["counts"][topic.as_str()].as_u64().unwrap_or(0) > 0,
+                    "{topic}: {r}"
+                );
+            }
+        }
+    }
+    for topic in [
+        "/sim/sensors",
+        "/estimator/estimate",
+        "/tf",
+        "/viz/scene",
+        "/viz/motion",
+    ] {
+        assert!(
+            served.topics.get(topic).is_some_and(|c| c.sent >= 100),
+            "{topic}: {served:?}"
+        );
+    }
+    assert_clean(&run);
+}
