@@ -130,6 +130,8 @@ pub struct Child {
     budget: RestartBudget,
     proc: Option<std::process::Child>,
     pidfd: Option<PidFd>,
+    /// Its pidfd is in the supervisor's exit watch.
+    watched: bool,
 }
 
 impl Child {
@@ -316,6 +318,7 @@ impl Children {
             budget: RestartBudget::default(),
             proc: None,
             pidfd: None,
+            watched: false,
         };
         start(&mut child, ctx)?;
         self.list.push(child);
@@ -348,6 +351,13 @@ impl Children {
         c.restarts += 1;
         c.budget.restarted(now_s);
         start(c, ctx)
+    }
+
+    /// Whether every running child's exit wakes the supervisor (its pidfd is watched).
+    pub fn all_watched(&self) -> bool {
+        self.list
+            .iter()
+            .all(|c| c.proc.is_none() || (c.pidfd.is_some() && c.watched))
     }
 
     /// Reaps the children that exited.
@@ -570,19 +580,19 @@ fn start(c: &mut Child, ctx: &SpawnContext) -> Result<()> {
     c.pid = proc.id();
     c.started_ns = started_ns;
     c.pidfd = PidFd::open(c.pid);
+    c.watched = false;
     match &c.pidfd {
         None => tracing::warn!(
             "supervisor: no pidfd for {} (kernel < 5.3?): its exit is seen at the next poll",
             c.name
         ),
-        Some(fd) => {
-            if let Err(e) = ctx.exits.watch(fd) {
-                tracing::warn!(
-                    "supervisor: {}'s pidfd is not watched ({e}): its exit is seen at the next poll",
-                    c.name
-                );
-            }
-        }
+        Some(fd) => match ctx.exits.watch(fd) {
+            Ok(()) => c.watched = true,
+            Err(e) => tracing::warn!(
+                "supervisor: {}'s pidfd is not watched ({e}): its exit is seen at the next poll",
+                c.name
+            ),
+        },
     }
     c.proc = Some(proc);
     c.running = false;

@@ -10,7 +10,7 @@ use std::time::{Duration, Instant};
 use anyhow::{Context, Result, anyhow, bail};
 use results::{Incident, ModeChange, Outcome, SupervisorFigures, SwapOutcome, SwapRecord};
 use runtime::iceoryx2::prelude::*;
-use runtime::iceoryx2::waitset::WaitSetRunResult;
+use runtime::iceoryx2::waitset::{WaitSetAttachmentId, WaitSetRunResult};
 use runtime::ports::Qos;
 use runtime::{ClockMode, Domain, Inbox, Outbox};
 use serde_json::json;
@@ -245,7 +245,9 @@ struct Supervisor<'a> {
     node: &'a Node<ipc::Service>,
     ctx: &'a SpawnContext<'a>,
     ports: &'a Ports,
-    waitset: &'a WaitSet<ipc::Service>,
+    waits: &'a Waits<'a>,
+    /// What the last wait was woken by.
+    woke: Woke,
     recorder: &'a mut dyn Recorder,
     /// Each process's counters, summed over its restarts.
     tallies: Tallies,
@@ -277,6 +279,22 @@ struct Supervisor<'a> {
     /// the supervisor), with the ctl request waiting for each.
     checks: Vec<serve::SwapCheck>,
     operator: operator::Operator,
+}
+
+/// The supervisor's WaitSet and what is attached to it: its poll, the processes' statuses, and
+/// the children's exits (one epoll set of their pidfds).
+pub(super) struct Waits<'a> {
+    waitset: &'a WaitSet<ipc::Service>,
+    status: WaitSetAttachmentId<ipc::Service>,
+    exits: WaitSetAttachmentId<ipc::Service>,
+}
+
+/// What woke the last wait: only then are the statuses' wake-ups consumed and the children
+/// reaped (each costs system calls: two a listener, one a child).
+#[derive(Clone, Copy, Debug, Default)]
+struct Woke {
+    status: bool,
+    exits: bool,
 }
 
 /// Health: the deadlines, what the policies say, and the system mode sent to the stack.
@@ -363,11 +381,18 @@ struct LockstepState {
 impl<'a> Supervisor<'a> {
     /// Waits one poll period (or until a child exits or a status arrives); false on a
     /// termination request to the supervisor.
-    fn wait(&self) -> Result<bool> {
-        let r = self
+    fn wait(&mut self) -> Result<bool> {
+        let mut woke = Woke::default();
+        let w = self.waits;
+        let r = w
             .waitset
-            .wait_and_process_once(|_| CallbackProgression::Continue)
+            .wait_and_process_once(|id| {
+                woke.status |= id == w.status;
+                woke.exits |= id == w.exits;
+                CallbackProgression::Continue
+            })
             .map_err(|e| anyhow!("the supervisor's wait set: {e:?}"))?;
+        self.woke = woke;
         Ok(!matches!(r, WaitSetRunResult::TerminationRequest))
     }
 

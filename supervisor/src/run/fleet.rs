@@ -98,6 +98,11 @@ impl Supervisor<'_> {
 
     /// Children that exited: log, clean their iceoryx2 resources, apply the restart policy.
     pub(super) fn handle_exits(&mut self) -> Result<()> {
+        // A child's death wakes the wait through its pidfd; one without a pidfd (a kernel
+        // before 5.3, or one the epoll set refused) is looked for at every wake-up.
+        if !std::mem::take(&mut self.woke.exits) && self.children.all_watched() {
+            return Ok(());
+        }
         let exits = self.children.reap();
         if exits.is_empty() {
             return Ok(());

@@ -6,7 +6,9 @@ use super::*;
 impl Supervisor<'_> {
     /// Takes in everything pending.
     pub(super) fn drain(&mut self) -> Result<()> {
-        self.ports.status.clear_events();
+        if std::mem::take(&mut self.woke.status) {
+            self.ports.status.clear_events();
+        }
         while let Some(r) = self.ports.status.receive()? {
             if let runtime::Received::Valid(s) = r {
                 self.on_status(&s)?;
@@ -125,7 +127,7 @@ impl Supervisor<'_> {
             if !*said && sim_time_s >= p.at_s {
                 *said = true;
                 self.log.log(
-                    "sim",
+                    Role::Sim.name(),
                     Event::Push {
                         at_s: p.at_s,
                         duration_s: p.duration_s,

@@ -165,11 +165,16 @@ pub(super) fn execute(
         let _tick = waitset.attach_interval(poll).map_err(|e| {
             anyhow!("attaching the {poll:?} poll to the supervisor's wait set: {e:?}")
         })?;
-        let _status = runtime::attach(&waitset, &ports.status)?;
+        let status = runtime::attach(&waitset, &ports.status)?;
         let exits = crate::children::ExitWatch::new()?;
-        let _exits = waitset
+        let exits_guard = waitset
             .attach_notification(&exits)
             .map_err(|e| anyhow!("attaching the children's exits to the wait set: {e:?}"))?;
+        let waits = Waits {
+            waitset: &waitset,
+            status: WaitSetAttachmentId::from_guard(&status),
+            exits: WaitSetAttachmentId::from_guard(&exits_guard),
+        };
         let ctx = SpawnContext {
             launch,
             domain: &domain_name,
@@ -184,7 +189,7 @@ pub(super) fn execute(
             mode,
             &ctx,
             &ports,
-            &waitset,
+            &waits,
             ctl,
             recorder.as_mut(),
             &mut log,
@@ -256,7 +261,7 @@ impl<'a> Supervisor<'a> {
         mode: ClockMode,
         ctx: &'a SpawnContext<'a>,
         ports: &'a Ports,
-        waitset: &'a WaitSet<ipc::Service>,
+        waits: &'a Waits<'a>,
         ctl: CtlServer,
         recorder: &'a mut dyn Recorder,
         log: &'a mut EventLog,
@@ -276,7 +281,8 @@ impl<'a> Supervisor<'a> {
             node,
             ctx,
             ports,
-            waitset,
+            waits,
+            woke: Woke::default(),
             recorder,
             tallies: Tallies::default(),
             log,
