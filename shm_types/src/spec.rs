@@ -205,6 +205,15 @@ pub fn ros2msg(name: &str) -> Option<String> {
     Some(text)
 }
 
+/// The `.msg` file of the wire type `name` for a ROS 2 package named [`ROS2_PACKAGE`]: its own
+/// fields (nested types by their `qv/Name`, each with a file of its own), as `rosidl` reads it.
+pub fn ros2msg_file(name: &str) -> Option<String> {
+    let all = layouts();
+    let mut text = format!("# {}\n", layout_of(&all, name)?.doc.replace('\n', "\n# "));
+    definition(&all, layout_of(&all, name)?, &mut text, &mut Vec::new());
+    Some(text)
+}
+
 fn definition(all: &[TypeLayout], t: &TypeLayout, text: &mut String, nested: &mut Vec<String>) {
     for f in &t.fields {
         let ty = FieldType::parse(&f.rust_type);
