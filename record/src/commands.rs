@@ -78,10 +78,9 @@ impl CommandMeter {
         o.last_s = t_s;
         if t_s - o.from_s >= SETTLE_S {
             let yaw = roll_pitch_yaw(&t.trunk_orientation_wxyz)[2];
-            let (s, c) = yaw.sin_cos();
-            let [vx, vy, _] = t.trunk_linear_velocity_mps;
-            o.sums[0] += c * vx + s * vy;
-            o.sums[1] += -s * vx + c * vy;
+            let [forward, lateral] = shm_types::heading_frame(&t.trunk_linear_velocity_mps, yaw);
+            o.sums[0] += forward;
+            o.sums[1] += lateral;
             o.sums[2] += t.trunk_angular_velocity_rad_s[2];
             o.n += 1;
         }

@@ -200,39 +200,26 @@ impl Channels {
         for (topic, ty) in topic::CONTRACT {
             let text = shm_types::spec::ros2msg(ty)
                 .with_context(|| format!("no ros2msg schema for {ty}"))?;
-            let schema = Schema::new(
-                format!("{}/msg/{ty}", shm_types::spec::ROS2_PACKAGE),
-                "ros2msg",
-                text.into_bytes(),
-            );
-            let channel = ctx
-                .channel_builder(topic)
-                .message_encoding("cdr")
-                .schema(schema)
-                .build_raw()
-                .with_context(|| format!("channel {topic}"))?;
+            let name = format!("{}/msg/{ty}", shm_types::spec::ROS2_PACKAGE);
+            let channel = raw_channel(ctx, topic, "cdr", name, "ros2msg", text.into_bytes())?;
             contract.insert(topic, channel);
         }
-        let motion = ctx
-            .channel_builder(topic::MOTION)
-            .message_encoding("json")
-            .schema(Schema::new(
-                "qv.Motion",
-                "jsonschema",
-                crate::viz::Motion::json_schema().into_bytes(),
-            ))
-            .build_raw()
-            .with_context(|| format!("channel {}", topic::MOTION))?;
-        let robot_description = ctx
-            .channel_builder(topic::ROBOT_DESCRIPTION)
-            .message_encoding("cdr")
-            .schema(Schema::new(
-                "std_msgs/msg/String",
-                "ros2msg",
-                b"string data".to_vec(),
-            ))
-            .build_raw()
-            .with_context(|| format!("channel {}", topic::ROBOT_DESCRIPTION))?;
+        let motion = raw_channel(
+            ctx,
+            topic::MOTION,
+            "json",
+            "qv.Motion".into(),
+            "jsonschema",
+            crate::viz::Motion::json_schema().into_bytes(),
+        )?;
+        let robot_description = raw_channel(
+            ctx,
+            topic::ROBOT_DESCRIPTION,
+            "cdr",
+            "std_msgs/msg/String".into(),
+            "ros2msg",
+            b"string data".to_vec(),
+        )?;
         Ok(Self {
             contract,
             motion,
@@ -321,6 +308,23 @@ impl Channels {
             *self.counts.entry(topic::MOTION).or_default() += 1;
         }
     }
+}
+
+/// A channel of messages the record encodes itself: `encoding` under the schema `name`, written
+/// in `schema_encoding`.
+fn raw_channel(
+    ctx: &Arc<Context>,
+    topic: &str,
+    encoding: &str,
+    name: String,
+    schema_encoding: &str,
+    schema: Vec<u8>,
+) -> Result<Arc<RawChannel>> {
+    ctx.channel_builder(topic)
+        .message_encoding(encoding)
+        .schema(Schema::new(name, schema_encoding, schema))
+        .build_raw()
+        .with_context(|| format!("channel {topic}"))
 }
 
 /// How often the URDF is logged again, s of sim time: a live client gets it within this of
@@ -527,8 +531,6 @@ pub struct Live {
     subscribed: crossbeam::channel::Receiver<String>,
     /// Clients' teleop, where the launch file takes operator commands.
     teleop: Option<Arc<Teleop>>,
-    /// The refused client messages already warned of.
-    refused_said: u64,
 }
 
 /// Tells the run which topics live clients subscribe to. The server's callbacks must not block,
@@ -567,7 +569,8 @@ impl foxglove::websocket::ServerListener for Subscriptions {
 struct Teleop {
     tx: crossbeam::channel::Sender<crate::teleop::TeleopTwist>,
     rx: crossbeam::channel::Receiver<crate::teleop::TeleopTwist>,
-    /// Messages not taken (another topic or type, or malformed), and the newest reason.
+    /// Messages not taken since the last warning (another topic or type, or malformed), and
+    /// the newest reason.
     refused: std::sync::Mutex<(u64, String)>,
 }
 
@@ -652,7 +655,6 @@ impl Live {
             meter,
             subscribed,
             teleop,
-            refused_said: 0,
         })
     }
 
@@ -786,20 +788,18 @@ impl McapLog {
     }
 
     /// The live clients' losses said since the last call (for the run's `warning` events).
-    pub fn take_live_warnings(&mut self) -> Vec<String> {
-        let Some(live) = self.live.as_mut() else {
+    pub fn take_live_warnings(&self) -> Vec<String> {
+        let Some(live) = self.live.as_ref() else {
             return Vec::new();
         };
         let mut warnings = live.meter.take_warnings();
         if let Some(teleop) = &live.teleop {
-            let refused = teleop.refused.lock().unwrap_or_else(|e| e.into_inner());
-            if refused.0 > live.refused_said {
+            let mut refused = teleop.refused.lock().unwrap_or_else(|e| e.into_inner());
+            let (n, newest) = std::mem::take(&mut *refused);
+            if n > 0 {
                 warnings.push(format!(
-                    "{} message(s) of live clients refused, the newest: {}",
-                    refused.0 - live.refused_said,
-                    refused.1
+                    "{n} message(s) of live clients refused, the newest: {newest}"
                 ));
-                live.refused_said = refused.0;
             }
         }
         warnings

@@ -7,7 +7,7 @@ pub use results::{
     Attitude, EstimatorFigures, Locomotion, PathTracking, PlannerFigures, Segment, Velocity,
 };
 use scenario::{GaitCommand, Scenario};
-use shm_types::{GroundTruth, roll_pitch_yaw};
+use shm_types::{GroundTruth, heading_frame, roll_pitch_yaw};
 
 use shm_types::GRAVITY_MPS2;
 /// Below this walked distance the cost of transport is not defined, m.
@@ -152,10 +152,7 @@ impl LocomotionMeter {
         self.yaw_drift = self
             .yaw_drift
             .max((yaw - self.yaw_start - self.cmd_yaw).abs());
-        let (sy, cy) = yaw_wrapped.sin_cos();
-        let v = s.trunk_linear_velocity_mps;
-        let forward = cy * v[0] + sy * v[1];
-        let lateral = -sy * v[0] + cy * v[1];
+        let [forward, lateral] = heading_frame(&s.trunk_linear_velocity_mps, yaw_wrapped);
         self.n += 1;
         self.sum_v[0] += forward;
         self.sum_v[1] += lateral;
@@ -191,14 +188,11 @@ impl LocomotionMeter {
         // Eq. (38) is over gait cycles: a stand has none (its attitude hardly moves, and the
         // reciprocal of its spread drowned the trot's values in the figure and the mean).
         let trotting = cmd.is_some_and(|c| c.gait == GaitCommand::Trot);
-        if !trotting {
-            self.cycle.clear();
-            self.cycle_start = t;
-        } else {
+        if trotting {
             self.cycle.push([roll, pitch, yaw]);
         }
-        if trotting && t - self.cycle_start >= self.cycle_s {
-            if let Some(sd) = stability(&self.cycle) {
+        if !trotting || t - self.cycle_start >= self.cycle_s {
+            if trotting && let Some(sd) = stability(&self.cycle) {
                 self.stability.push(sd);
             }
             self.cycle.clear();
@@ -218,9 +212,9 @@ impl LocomotionMeter {
                 command_forward_mps: cf,
                 attitude_rad: [roll, pitch, yaw],
                 work_j: self.work,
-                stability: match trotting {
-                    true => self.stability.last().copied().unwrap_or(f64::NAN),
-                    false => f64::NAN,
+                stability: match self.stability.last() {
+                    Some(sd) if trotting => *sd,
+                    _ => f64::NAN,
                 },
             });
         }
@@ -462,8 +456,7 @@ impl CourseMeter {
         }
         let [x, y] = [s.trunk_position_m[0], s.trunk_position_m[1]];
         let [roll, pitch, yaw] = roll_pitch_yaw(&s.trunk_orientation_wxyz);
-        let (sy, cy) = yaw.sin_cos();
-        let forward = cy * s.trunk_linear_velocity_mps[0] + sy * s.trunk_linear_velocity_mps[1];
+        let [forward, _] = heading_frame(&s.trunk_linear_velocity_mps, yaw);
         for seg in &mut self.segments {
             if x >= seg.1[0] && x < seg.1[1] {
                 seg.2 += forward;

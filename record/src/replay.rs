@@ -14,7 +14,9 @@ use anyhow::{Context, Result};
 use robot_model::RobotDescription;
 use scenario::{Scenario, TerrainMap};
 use serde::Serialize;
-use shm_types::{GroundTruth, Leg, NUM_JOINTS, NUM_LEGS, PlanSample, roll_pitch_yaw};
+use shm_types::{
+    GroundTruth, Leg, NUM_JOINTS, NUM_LEGS, PlanSample, heading_frame, roll_pitch_yaw,
+};
 
 pub const FILE: &str = "replay.html";
 const TEMPLATE: &str = include_str!("replay.html");
@@ -204,16 +206,8 @@ impl ReplayRecorder {
         frame.extend(s.joints.position_rad.map(|v| v as f32));
         frame.extend(s.foot_normal_force_n.iter().flatten().map(|v| *v as f32));
         let [_, _, yaw] = roll_pitch_yaw(&s.trunk_orientation_wxyz);
-        let (sy, cy) = yaw.sin_cos();
-        let v = s.trunk_linear_velocity_mps;
-        frame.extend(
-            [
-                cy * v[0] + sy * v[1],
-                -sy * v[0] + cy * v[1],
-                s.trunk_angular_velocity_rad_s[2],
-            ]
-            .map(|v| v as f32),
-        );
+        let [forward, lateral] = heading_frame(&s.trunk_linear_velocity_mps, yaw);
+        frame.extend([forward, lateral, s.trunk_angular_velocity_rad_s[2]].map(|v| v as f32));
         frame.extend(self.command.map(|v| v as f32));
         self.frames.push(frame);
     }

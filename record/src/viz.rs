@@ -20,7 +20,7 @@ use nalgebra::{UnitQuaternion, Vector3 as V3};
 use robot_model::{Kinematics, RobotDescription};
 use shm_types::{
     GroundTruth, JOINTS_PER_LEG, Leg, PATCH_CELLS, PlanSample, StateEstimate, TerrainPatch,
-    joint_index, roll_pitch_yaw,
+    heading_frame, joint_index, roll_pitch_yaw,
 };
 
 pub use supervisor::launch::{MAX_FOOTHOLDS, VizSettings};
@@ -215,12 +215,6 @@ impl Motion {
         })
         .to_string()
     }
-}
-
-/// Forward and lateral speed in the heading frame of `yaw_rad`, from a world-frame velocity.
-fn heading_frame(v: &[f64; 3], yaw_rad: f64) -> [f64; 2] {
-    let (sy, cy) = yaw_rad.sin_cos();
-    [cy * v[0] + sy * v[1], -sy * v[0] + cy * v[1]]
 }
 
 /// A sample's drawing: what to log on which well-known channel.

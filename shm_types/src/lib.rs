@@ -1674,6 +1674,16 @@ pub fn roll_pitch_yaw(q: &[f64; 4]) -> [f64; 3] {
     [roll, pitch, yaw]
 }
 
+/// Forward and lateral components (m/s) of a world-frame velocity in the heading frame of
+/// `yaw_rad` (x along the heading, y to its left).
+pub fn heading_frame(v_world: &[f64; 3], yaw_rad: f64) -> [f64; 2] {
+    let (s, c) = yaw_rad.sin_cos();
+    [
+        c * v_world[0] + s * v_world[1],
+        -s * v_world[0] + c * v_world[1],
+    ]
+}
+
 #[cfg(test)]
 mod euler_tests {
     #[test]

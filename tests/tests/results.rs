@@ -282,31 +282,38 @@ fn the_replay_of_a_shoved_stand_marks_the_push_draws_it_and_says_the_fall() {
         "the cause:\n{after:.3000}"
     );
     // While the push acts, its arrow is drawn (violet pixels beside the robot).
-    let profile = std::env::temp_dir().join(format!("qv-test-{}", unique("chromepush")));
-    let shot = profile.join("push.png");
-    let o = headless(&profile)
-        .arg(format!("--screenshot={}", shot.display()))
-        .arg(format!("file://{}?t=2.1", page.display()))
-        .output()
-        .expect("chromium runs");
-    assert!(shot.is_file(), "{}", String::from_utf8_lossy(&o.stderr));
-    let violet = pixels(&shot, |r, g, b| r > 80 && b > 140 && g < 90 && b > r + 30);
-    let _ = std::fs::remove_dir_all(&profile);
+    let shot = replay_screenshot(&page, "t=2.1", "chromepush");
+    let violet = count(&shot, |r, g, b| r > 80 && b > 140 && g < 90 && b > r + 30);
     assert!(violet > 200, "{violet} pixels of the push's arrow");
     assert_clean(&run);
 }
 
-/// The pixels of a PNG that `class` (r, g, b) takes.
-fn pixels(path: &std::path::Path, class: fn(i32, i32, i32) -> bool) -> usize {
-    let decoder = png::Decoder::new(std::io::BufReader::new(std::fs::File::open(path).unwrap()));
+/// The page's screenshot, opened at `query`: every pixel's (r, g, b).
+fn replay_screenshot(page: &std::path::Path, query: &str, label: &str) -> Vec<[i32; 3]> {
+    let profile = std::env::temp_dir().join(format!("qv-test-{}", unique(label)));
+    let shot = profile.join("replay.png");
+    let o = headless(&profile)
+        .arg(format!("--screenshot={}", shot.display()))
+        .arg(format!("file://{}?{query}", page.display()))
+        .output()
+        .expect("chromium runs");
+    assert!(shot.is_file(), "{}", String::from_utf8_lossy(&o.stderr));
+    let decoder = png::Decoder::new(std::io::BufReader::new(std::fs::File::open(&shot).unwrap()));
     let mut reader = decoder.read_info().expect("a PNG");
     let mut buf = vec![0; reader.output_buffer_size()];
     let info = reader.next_frame(&mut buf).expect("a frame");
     let channels = info.color_type.samples();
-    buf[..info.buffer_size()]
+    let pixels = buf[..info.buffer_size()]
         .chunks(channels)
-        .filter(|p| class(i32::from(p[0]), i32::from(p[1]), i32::from(p[2])))
-        .count()
+        .map(|p| [0, 1, 2].map(|i| i32::from(p[i])))
+        .collect();
+    let _ = std::fs::remove_dir_all(&profile);
+    pixels
+}
+
+/// The pixels that `class` (r, g, b) takes.
+fn count(pixels: &[[i32; 3]], class: fn(i32, i32, i32) -> bool) -> usize {
+    pixels.iter().filter(|[r, g, b]| class(*r, *g, *b)).count()
 }
 
 #[test]
@@ -318,20 +325,9 @@ fn the_replay_page_draws_the_robot_in_headless_chromium() {
     // 50 frames per second of the measured window.
     assert!(frames >= 50 * 15, "{frames} frames");
     let page = run.out.join("replay.html");
-    let url = format!("file://{}?t=10&check", page.display());
-    let profile = std::env::temp_dir().join(format!("qv-test-{}", unique("chromium")));
     // The page's script ran, found every frame, and rendered the trunk alone to check where
     // each hip joint's projected point falls: on the trunk's silhouette.
-    let dom = headless(&profile)
-        .arg("--dump-dom")
-        .arg(&url)
-        .output()
-        .expect("chromium runs");
-    let dom = String::from_utf8_lossy(&dom.stdout);
-    assert!(
-        dom.contains("data-ready=\"1\""),
-        "page not ready:\n{dom:.2000}"
-    );
+    let dom = replay_dom(&page, "t=10&check", "chromium");
     assert!(
         dom.contains(&format!("data-frames=\"{frames}\"")),
         "frames in the page:\n{dom:.2000}"
@@ -340,22 +336,12 @@ fn the_replay_page_draws_the_robot_in_headless_chromium() {
         dom.contains("t = 10.00 s"),
         "opened at t = 10 s:\n{dom:.2000}"
     );
-    let hips = dom
-        .split("data-hips=\"")
-        .nth(1)
-        .and_then(|r| r.split('"').next())
-        .unwrap_or_else(|| panic!("no hip check in the page:\n{dom:.2000}"));
+    let hips = attribute(&dom, "data-hips");
     let on_trunk = hips.split(';').filter(|h| h.starts_with("trunk@")).count();
     assert_eq!(on_trunk, 4, "hips against the trunk's silhouette: {hips}");
     // And the picture: shaded trunk, orange links and the terrain are on the screenshot.
-    let shot = profile.join("replay.png");
-    let o = headless(&profile)
-        .arg(format!("--screenshot={}", shot.display()))
-        .arg(format!("file://{}?t=10", page.display()))
-        .output()
-        .expect("chromium runs");
-    assert!(shot.is_file(), "{}", String::from_utf8_lossy(&o.stderr));
-    let count = |class: fn(i32, i32, i32) -> bool| pixels(&shot, class);
+    let shot = replay_screenshot(&page, "t=10", "chromiumshot");
+    let count = |class: fn(i32, i32, i32) -> bool| count(&shot, class);
     // Shading varies a material's colour: classify by hue and brightness.
     let trunk = count(|r, g, b| r < 90 && g < 100 && b < 110 && b >= r);
     let links = count(|r, g, b| r > 140 && (60..190).contains(&g) && b < 100 && r - g > 40);
@@ -364,6 +350,5 @@ fn the_replay_page_draws_the_robot_in_headless_chromium() {
         trunk > 400 && links > 200 && terrain > 10_000,
         "trunk {trunk}, link {links}, terrain {terrain} pixels"
     );
-    let _ = std::fs::remove_dir_all(&profile);
     assert_clean(&run);
 }
