@@ -4,8 +4,8 @@
 
 use crate::common::*;
 
-fn run(launch: &str, label: &str, mode: &str) -> Summary {
-    let run = run_launch(launch, label, &[]);
+fn run(launch: &'static str, label: &str, mode: &str) -> Summary {
+    let run = run_as_it_stands(launch, label);
     assert!(run.output.status.success(), "{}", run.stderr());
     let s = run.summary();
     assert_eq!(s.outcome, Outcome::Completed);

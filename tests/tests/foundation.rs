@@ -35,7 +35,7 @@ fn stand_holds_the_stand_height_and_leaves_nothing_behind() {
 
 #[test]
 fn two_lockstep_runs_give_identical_ground_truth() {
-    let a = run_launch("configs/launch/demo.ron", "deta", &[]);
+    let a = shared_run("configs/launch/demo.ron");
     let b = run_launch("configs/launch/demo.ron", "detb", &[]);
     assert!(a.output.status.success() && b.output.status.success());
     let (ta, tb) = (a.truth(), b.truth());

@@ -37,7 +37,7 @@ fn link_frames() -> Vec<String> {
 
 #[test]
 fn a_recorded_run_reads_back_in_an_independent_mcap_reader_sample_for_sample() {
-    let run = run_launch("configs/launch/trot_forward_0_3.ron", "mcapread", &[]);
+    let run = shared_run("configs/launch/trot_forward_0_3.ron");
     assert!(run.output.status.success(), "{}", run.stderr());
     let s = run.summary();
     // The run ends by saying how it went and where to look.
@@ -361,7 +361,7 @@ fn a_slow_live_client_of_an_unpaced_run_is_told_of_its_losses_and_they_are_count
 fn a_long_run_may_keep_every_tenth_tick_and_no_truth_csv_with_the_same_figures() {
     // Every sample (the default) against `record: (every_ticks: 10, truth_csv: false)`: the
     // figures come from the samples, not from what the folder keeps.
-    let full = run_launch("configs/launch/trot_forward_0_3.ron", "recfull", &[]);
+    let full = shared_run("configs/launch/trot_forward_0_3.ron");
     let launch = stack_launch(
         "trot_lean_record",
         "trot_forward_0_3.ron",
@@ -517,4 +517,52 @@ fn foxgloves_own_client_on_each_subprotocol_decodes_every_channel_and_loses_noth
         );
     }
     assert_clean(&run);
+}
+
+/// The supervisor's resident memory, bytes.
+fn rss_bytes(pid: u32) -> u64 {
+    let status = std::fs::read_to_string(format!("/proc/{pid}/status")).expect("its status");
+    let kb: u64 = status
+        .lines()
+        .find_map(|l| l.strip_prefix("VmRSS:"))
+        .and_then(|v| v.split_whitespace().next()?.parse().ok())
+        .expect("VmRSS");
+    kb * 1024
+}
+
+#[test]
+fn a_subscribe_flood_from_a_live_client_leaves_the_supervisors_memory_bounded() {
+    // Lockstep paced at real time (the launch file's): the flood lasts its 30 s of wall clock
+    // beside the run, and what is measured is memory, not time, so it needs no machine alone.
+    let mut run = Background::start_with(
+        "configs/launch/trot_ctl.ron",
+        "flood",
+        &["--foxglove", "127.0.0.1:0"],
+    );
+    run.wait_for_sim_time(2.0);
+    let url = std::fs::read_to_string(run.out.join("supervisor.stderr"))
+        .unwrap()
+        .lines()
+        .find_map(|l| {
+            l.split_once("live view on ")
+                .and_then(|(_, r)| r.split_whitespace().next().map(str::to_owned))
+        })
+        .expect("the live view's address");
+    let before = rss_bytes(run.pid());
+    let report = python_json(&[&fixture("foxglove_flood.py"), &url, "30"]);
+    let after = rss_bytes(run.pid());
+    let (ok, _) = run.ctl(&["stop"]);
+    assert!(ok);
+    let done = run.finish();
+    assert!(done.output.status.code().is_some(), "{}", done.stderr());
+    let pairs = report["pairs"].as_u64().expect("pairs");
+    eprintln!("flood: {pairs} pairs, RSS {before} → {after} bytes");
+    assert!(pairs > 100_000, "{report}");
+    // ~70 B were kept per subscribe: 12.6 M pairs took it from 20 MB to 817 MB, and this
+    // client's ~570 000 added 40 MB.
+    assert!(
+        after < before + 16 * 1024 * 1024,
+        "{pairs} subscribe/unsubscribe pairs: RSS {before} → {after} bytes"
+    );
+    assert_clean(&done);
 }

@@ -124,7 +124,7 @@ fn resim(run: &Run, stage: &str, args: &[&str]) -> String {
 #[test]
 fn every_stage_of_a_recorded_trot_replays_bit_for_bit_and_another_config_is_measured() {
     let launch = "configs/launch/trot_forward_0_3.ron";
-    let run = run_launch(launch, "resim", &[]);
+    let run = shared_run(launch);
     assert!(run.output.status.success(), "{}", run.stderr());
     let ticks = run.summary().ticks + 1;
     for stage in ["sim", "estimator", "planner", "vmc"] {

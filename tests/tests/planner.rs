@@ -1,87 +1,25 @@
 //! The upper planner and anti-disturbance control: the paper's three simulations and rough
 //! ground, full stack, lockstep, Kalman estimator.
 
-use std::sync::OnceLock;
-use std::sync::atomic::{AtomicBool, Ordering};
-
 use crate::common::*;
 use serde_json::{Value, json};
 
 /// The paper's three simulations (and the slope without k_F), run once for all the tests of
-/// this file, side by side.
-const PAPER_RUNS: [(&str, &str); 4] = [
-    ("configs/launch/slope.ron", "slope"),
-    ("configs/launch/slope_no_kf.ron", "slopenokf"),
-    ("configs/launch/hits.ron", "hits"),
-    ("configs/launch/sine.ron", "sine"),
+/// this binary, side by side.
+const PAPER_RUNS: [&str; 4] = [
+    "configs/launch/slope.ron",
+    "configs/launch/slope_no_kf.ron",
+    "configs/launch/hits.ron",
+    "configs/launch/sine.ron",
 ];
 
-/// Set when a test that used a shared run failed: its folder is then kept to look at.
-static KEEP_SHARED: AtomicBool = AtomicBool::new(false);
-static RUNS: OnceLock<Vec<(&'static str, Run)>> = OnceLock::new();
-
-/// At the test binary's exit (a static is never dropped): the shared runs' folders go, unless
-/// a test that used them failed.
-extern "C" fn remove_shared_runs() {
-    if KEEP_SHARED.load(Ordering::Relaxed) {
-        return;
-    }
-    for (_, run) in RUNS.get().into_iter().flatten() {
-        let _ = std::fs::remove_dir_all(&run.out);
-    }
-}
-
-/// Marks the shared runs to be kept when the test holding it panics.
-struct KeepOnFailure;
-
-impl Drop for KeepOnFailure {
-    fn drop(&mut self) {
-        if std::thread::panicking() {
-            KEEP_SHARED.store(true, Ordering::Relaxed);
+fn run(launch: &'static str, label: &str) -> (Held, Summary) {
+    let run = match PAPER_RUNS.iter().position(|l| *l == launch) {
+        Some(k) => {
+            let runs = shared_runs(PAPER_RUNS);
+            Held::Shared(runs.into_iter().nth(k).expect("one of the paper runs"))
         }
-    }
-}
-
-fn paper_runs() -> &'static [(&'static str, Run)] {
-    RUNS.get_or_init(|| {
-        // SAFETY: registers a plain function without arguments to run at exit.
-        unsafe { libc::atexit(remove_shared_runs) };
-        let started: Vec<_> = PAPER_RUNS
-            .iter()
-            .map(|&(launch, label)| {
-                (
-                    launch,
-                    std::thread::spawn(move || run_launch(launch, label, &[])),
-                )
-            })
-            .collect();
-        started
-            .into_iter()
-            .map(|(launch, h)| (launch, h.join().expect("the run's thread")))
-            .collect()
-    })
-}
-
-/// A paper run (shared by this file's tests) or a run of the test's own.
-enum Held {
-    Shared(&'static Run, KeepOnFailure),
-    Own(Run),
-}
-
-impl std::ops::Deref for Held {
-    type Target = Run;
-    fn deref(&self) -> &Run {
-        match self {
-            Held::Shared(run, _) => run,
-            Held::Own(run) => run,
-        }
-    }
-}
-
-fn run(launch: &str, label: &str) -> (Held, Summary) {
-    let run = match paper_runs().iter().find(|(l, _)| *l == launch) {
-        Some((_, run)) => Held::Shared(run, KeepOnFailure),
-        None => Held::Own(run_launch(launch, label, &[])),
+        None => run_as_it_stands(launch, label),
     };
     let s = checked(launch, &run);
     (run, s)
@@ -101,11 +39,10 @@ fn checked(launch: &str, run: &Run) -> Summary {
 
 #[test]
 fn the_report_holds_the_paper_table_and_figures() {
-    let _keep = KeepOnFailure;
+    let paper = shared_runs(PAPER_RUNS);
     let leg = run_launch("configs/launch/leg_vmc_vs_id.ron", "reportleg", &[]);
     assert!(leg.output.status.success(), "{}", leg.stderr());
-    let mut dirs: Vec<&std::path::Path> =
-        paper_runs().iter().map(|(_, r)| r.out.as_path()).collect();
+    let mut dirs: Vec<&std::path::Path> = paper.iter().map(|r| r.out.as_path()).collect();
     dirs.push(&leg.out);
     let out = std::env::temp_dir().join(format!("qv-test-{}", unique("report")));
     let o = std::process::Command::new(supervisor())

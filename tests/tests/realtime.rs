@@ -253,53 +253,6 @@ fn a_swap_candidate_whose_check_hangs_blinds_nothing_a_vmc_kill_meanwhile_is_tak
     assert_clean(&done);
 }
 
-/// The supervisor's resident memory, bytes.
-fn rss_bytes(pid: u32) -> u64 {
-    let status = std::fs::read_to_string(format!("/proc/{pid}/status")).expect("its status");
-    let kb: u64 = status
-        .lines()
-        .find_map(|l| l.strip_prefix("VmRSS:"))
-        .and_then(|v| v.split_whitespace().next()?.parse().ok())
-        .expect("VmRSS");
-    kb * 1024
-}
-
-#[test]
-fn a_subscribe_flood_from_a_live_client_leaves_the_supervisors_memory_bounded() {
-    let _alone = ALONE.lock().unwrap_or_else(|e| e.into_inner());
-    let mut run = Background::start_with(
-        "configs/launch/trot_ctl.ron",
-        "flood",
-        &["--mode", "realtime", "--foxglove", "127.0.0.1:0"],
-    );
-    run.wait_for_sim_time(2.0);
-    let url = std::fs::read_to_string(run.out.join("supervisor.stderr"))
-        .unwrap()
-        .lines()
-        .find_map(|l| {
-            l.split_once("live view on ")
-                .and_then(|(_, r)| r.split_whitespace().next().map(str::to_owned))
-        })
-        .expect("the live view's address");
-    let before = rss_bytes(run.pid());
-    let report = python_json(&[&fixture("foxglove_flood.py"), &url, "30"]);
-    let after = rss_bytes(run.pid());
-    let (ok, _) = run.ctl(&["stop"]);
-    assert!(ok);
-    let done = run.finish();
-    assert!(done.output.status.code().is_some(), "{}", done.stderr());
-    let pairs = report["pairs"].as_u64().expect("pairs");
-    eprintln!("flood: {pairs} pairs, RSS {before} → {after} bytes");
-    assert!(pairs > 100_000, "{report}");
-    // ~70 B were kept per subscribe: 12.6 M pairs took it from 20 MB to 817 MB, and this
-    // client's ~570 000 added 40 MB.
-    assert!(
-        after < before + 16 * 1024 * 1024,
-        "{pairs} subscribe/unsubscribe pairs: RSS {before} → {after} bytes"
-    );
-    assert_clean(&done);
-}
-
 /// A launch file of the project's stack on `scenario` that takes operator commands.
 fn drivable(name: &str, mode: &str, scenario: &str) -> TempFile {
     launch_file(name, mode, scenario, "", "", "operator: Some(Resume),")

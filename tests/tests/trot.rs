@@ -3,8 +3,8 @@
 use crate::common::*;
 
 /// Runs `launch` and checks what every trot must show: completed, no fall, nothing left behind.
-fn trot(launch: &str, label: &str) -> Summary {
-    trotted(&run_launch(launch, label, &[]), launch)
+fn trot(launch: &'static str, label: &str) -> Summary {
+    trotted(&run_as_it_stands(launch, label), launch)
 }
 
 /// What every trot must show, of a `run` of `launch`.
@@ -32,7 +32,7 @@ fn attitude_within(s: &Summary, limit: f64) {
     }
 }
 
-fn forward(launch: &str, command: f64) {
+fn forward(launch: &'static str, command: f64) {
     let s = trot(launch, "fwd");
     let l = locomotion(&s);
     let v = l.velocity.mean_forward_mps;
@@ -190,7 +190,7 @@ fn stops_within(rows: &[SeriesRow], stop_s: f64, limit: f64) {
 }
 
 /// A lateral trot at `command` m/s: the mean within 10 %, upright, on its heading.
-fn lateral(launch: &str, command: f64) {
+fn lateral(launch: &'static str, command: f64) {
     let s = trot(launch, "lat");
     let v = locomotion(&s).velocity.mean_lateral_mps;
     assert!(
@@ -235,7 +235,7 @@ fn turn_at_0_5_rad_s() {
 
 #[test]
 fn demo_stands_up_trots_turns_and_stops() {
-    let run = run_launch("configs/launch/demo.ron", "demo", &[]);
+    let run = shared_run("configs/launch/demo.ron");
     let s = trotted(&run, "configs/launch/demo.ron");
     // 0.3 m/s for 5 s then a 90° left turn of 3 s: well over a metre and a half travelled.
     let l = locomotion(&s);

@@ -6,6 +6,10 @@
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
+mod shared;
+#[allow(unused_imports)]
+pub use shared::{Held, SHARED_LAUNCHES, Shared, run_as_it_stands, shared_run, shared_runs};
+
 #[allow(unused_imports)]
 pub use results::{Event, EventLine, Outcome, Summary, SwapOutcome};
 
