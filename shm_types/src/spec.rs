@@ -240,6 +240,122 @@ fn definition(all: &[TypeLayout], t: &TypeLayout, text: &mut String, nested: &mu
     }
 }
 
+/// One field of a ROS 2 type description (REP 2011's `type_description_interfaces/Field`
+/// as it is hashed: no default value).
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct Ros2Field {
+    pub name: String,
+    /// `FieldType.type_id`: 1 a nested type, 2–22 the scalars and strings, +48 a fixed array.
+    pub type_id: u8,
+    /// The element count of a fixed array, else 0.
+    pub capacity: u64,
+    /// `pkg/msg/Type` of a nested type, else empty.
+    pub nested_type_name: String,
+}
+
+/// A ROS 2 type description: `pkg/msg/Type` and its fields in order.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct Ros2Type {
+    pub type_name: String,
+    pub fields: Vec<Ros2Field>,
+}
+
+/// `FieldType.FIELD_TYPE_NESTED_TYPE`; a fixed array of type `t` is `t + ROS2_ARRAY`.
+pub const ROS2_NESTED: u8 = 1;
+pub const ROS2_ARRAY: u8 = 48;
+
+/// The text RIHS01 hashes with SHA-256 (REP 2011): `root` and the types it refers to, sorted by
+/// name, as JSON with Python's `json.dumps` separators (`, ` and `: `), no default values.
+pub fn ros2_hash_json(root: &Ros2Type, referenced: &[Ros2Type]) -> String {
+    fn one(t: &Ros2Type) -> String {
+        let fields: Vec<String> = t
+            .fields
+            .iter()
+            .map(|f| {
+                format!(
+                    "{{\"name\": \"{}\", \"type\": {{\"type_id\": {}, \"capacity\": {}, \"string_capacity\": 0, \"nested_type_name\": \"{}\"}}}}",
+                    f.name, f.type_id, f.capacity, f.nested_type_name
+                )
+            })
+            .collect();
+        format!(
+            "{{\"type_name\": \"{}\", \"fields\": [{}]}}",
+            t.type_name,
+            fields.join(", ")
+        )
+    }
+    let mut referenced: Vec<&Ros2Type> = referenced.iter().collect();
+    referenced.sort_by(|a, b| a.type_name.cmp(&b.type_name));
+    let referenced: Vec<String> = referenced.into_iter().map(one).collect();
+    format!(
+        "{{\"type_description\": {}, \"referenced_type_descriptions\": [{}]}}",
+        one(root),
+        referenced.join(", ")
+    )
+}
+
+/// The ROS 2 type description of the wire type `name` (`qv/msg/<name>`, arrays of arrays
+/// flattened as in [`ros2msg`]) and of every type it refers to.
+pub fn ros2_type(name: &str) -> Option<(Ros2Type, Vec<Ros2Type>)> {
+    let all = layouts();
+    let describe = |t: &TypeLayout, nested: &mut Vec<String>| Ros2Type {
+        type_name: format!("{ROS2_PACKAGE}/msg/{}", t.name),
+        fields: t
+            .fields
+            .iter()
+            .map(|f| {
+                let ty = FieldType::parse(&f.rust_type);
+                let (elem, n) = ty.flat();
+                let (type_id, nested_type_name) = match elem {
+                    FieldType::Scalar { ros2, .. } => (ros2_type_id(ros2), String::new()),
+                    FieldType::Struct(s) => {
+                        if !nested.contains(s) {
+                            nested.push(s.clone());
+                        }
+                        (ROS2_NESTED, format!("{ROS2_PACKAGE}/msg/{s}"))
+                    }
+                    FieldType::Array(..) => unreachable!("flattened"),
+                };
+                let array = matches!(ty, FieldType::Array(..));
+                Ros2Field {
+                    name: ros2_field(f.name).to_owned(),
+                    type_id: if array { type_id + ROS2_ARRAY } else { type_id },
+                    capacity: if array { n as u64 } else { 0 },
+                    nested_type_name,
+                }
+            })
+            .collect(),
+    };
+    let mut nested = Vec::new();
+    let root = describe(layout_of(&all, name)?, &mut nested);
+    let mut referenced = Vec::new();
+    let mut i = 0;
+    while i < nested.len() {
+        referenced.push(describe(layout_of(&all, &nested[i].clone())?, &mut nested));
+        i += 1;
+    }
+    Some((root, referenced))
+}
+
+/// `FieldType.type_id` of a ROS 2 scalar (type_description_interfaces/msg/FieldType.msg).
+fn ros2_type_id(ros2: &str) -> u8 {
+    match ros2 {
+        "int8" => 2,
+        "uint8" => 3,
+        "int16" => 4,
+        "uint16" => 5,
+        "int32" => 6,
+        "uint32" => 7,
+        "int64" => 8,
+        "uint64" => 9,
+        "float32" => 10,
+        "float64" => 11,
+        "bool" => 15,
+        "byte" => 16,
+        _ => 0,
+    }
+}
+
 /// Every scalar of a value of type `t`, as (offset, size), in field order: from the compiler's
 /// layout (`c`) or from CDR's rule (each scalar aligned to its size from the start of the data).
 fn scalars(all: &[TypeLayout], t: &TypeLayout, base: usize, out: &mut Vec<(usize, usize)>) {

@@ -9,12 +9,9 @@ use anyhow::{Context, Result, anyhow, bail};
 use runtime::iceoryx2::identifiers::UniqueNodeId;
 use runtime::iceoryx2::node::NodeView;
 use runtime::iceoryx2::prelude::*;
-use runtime::ports::{Qos, SERVICES, ServiceSpec};
+use runtime::ports::{Qos, SERVICES, ServiceSpec, Visit, on_sample};
 use runtime::{Domain, Inbox, Received};
-use shm_types::{
-    Control, FaultOrder, GroundTruth, JointCommand, LockstepRelease, OperatorCommand, PlanSample,
-    ProcessStatus, Sample, SensorSample, StateEstimate, TerrainPatch,
-};
+use shm_types::{Sample, WireBytes};
 
 use crate::ctl::{CtlClient, Request};
 
@@ -56,30 +53,6 @@ fn reader<T: Sample>(
     };
     runtime::trust::set_supervisor(owner);
     Ok(Inbox::<T>::polled(node, &domain.names().service(spec.leaf), qos)?.from_stack())
-}
-
-/// Something done with the sample type of a service.
-trait Visit {
-    type Out;
-    fn visit<T: Sample + serde::Serialize>(self) -> Self::Out;
-}
-
-/// `v` on the sample type named `sample` (a [`ServiceSpec::sample`]).
-fn on_sample<V: Visit>(sample: &str, v: V) -> Option<V::Out> {
-    Some(match sample {
-        "SensorSample" => v.visit::<SensorSample>(),
-        "GroundTruth" => v.visit::<GroundTruth>(),
-        "TerrainPatch" => v.visit::<TerrainPatch>(),
-        "StateEstimate" => v.visit::<StateEstimate>(),
-        "PlanSample" => v.visit::<PlanSample>(),
-        "JointCommand" => v.visit::<JointCommand>(),
-        "ProcessStatus" => v.visit::<ProcessStatus>(),
-        "Control" => v.visit::<Control>(),
-        "FaultOrder" => v.visit::<FaultOrder>(),
-        "LockstepRelease" => v.visit::<LockstepRelease>(),
-        "OperatorCommand" => v.visit::<OperatorCommand>(),
-        _ => return None,
-    })
 }
 
 fn typed<V: Visit>(spec: &ServiceSpec, v: V) -> Result<V::Out> {
@@ -129,7 +102,7 @@ struct Echo<'a> {
 
 impl Visit for Echo<'_> {
     type Out = Result<()>;
-    fn visit<T: Sample + serde::Serialize>(self) -> Result<()> {
+    fn visit<T: WireBytes + serde::Serialize>(self) -> Result<()> {
         let node = self
             .domain
             .node(&format!("ctl-echo{}", std::process::id()))?;
@@ -214,7 +187,7 @@ struct Hz<'a> {
 
 impl Visit for Hz<'_> {
     type Out = Result<()>;
-    fn visit<T: Sample + serde::Serialize>(self) -> Result<()> {
+    fn visit<T: WireBytes + serde::Serialize>(self) -> Result<()> {
         let node = self.domain.node(&format!("ctl-hz{}", std::process::id()))?;
         // Every sample counts: the largest buffer the service allows.
         let qos = self.spec.qos.with_buffer(self.spec.qos.max_buffer);
@@ -280,7 +253,7 @@ struct Ports<'a> {
 
 impl Visit for Ports<'_> {
     type Out = Result<Option<(Vec<UniqueNodeId>, Vec<UniqueNodeId>)>>;
-    fn visit<T: Sample + serde::Serialize>(self) -> Self::Out {
+    fn visit<T: WireBytes + serde::Serialize>(self) -> Self::Out {
         runtime::ports::ports_of::<T>(self.node, &self.name, self.qos)
     }
 }
@@ -392,7 +365,7 @@ mod tests {
         struct Name;
         impl Visit for Name {
             type Out = &'static str;
-            fn visit<T: Sample + serde::Serialize>(self) -> &'static str {
+            fn visit<T: WireBytes + serde::Serialize>(self) -> &'static str {
                 std::any::type_name::<T>()
             }
         }

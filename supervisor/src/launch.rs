@@ -373,6 +373,98 @@ pub struct LaunchFile {
     /// `Some(Stand)` stand until the next. `None` (the default): refused.
     #[serde(default)]
     pub operator: Option<AfterOperator>,
+    /// The Zenoh bridge (`bridge`, a process off the control chain): the contract's services
+    /// on Zenoh as a ROS 2 node on rmw_zenoh sees them, and `ctl --zenoh` from another host.
+    /// `None` (the default): no bridge.
+    #[serde(default)]
+    pub bridge: Option<BridgeSettings>,
+}
+
+/// The launch file's `bridge` block.
+#[derive(Clone, Debug, Deserialize, serde::Serialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct BridgeSettings {
+    /// Zenoh endpoints the bridge listens on (`tcp/HOST:PORT`, `tls/HOST:PORT`); loopback
+    /// unless said otherwise.
+    pub listen: Vec<String>,
+    /// A Zenoh configuration file (JSON5; TLS certificates, users and passwords as Zenoh
+    /// configures them), relative to the launch file; `listen` still applies on top.
+    pub zenoh_config: Option<String>,
+    /// The ROS 2 domain id in the topics' keys and tokens (`ROS_DOMAIN_ID`).
+    pub ros_domain_id: u32,
+    /// Messages per second of sim time for the topics named (`"/sim/ground_truth": 50.0`);
+    /// the others go at their full rate.
+    pub rates_hz: BTreeMap<String, f64>,
+    /// Whether a remote `ctl` may change the run (stop, drive, swap, inject); `false`: only
+    /// `status`.
+    pub remote_writes: bool,
+    /// Before the stack starts, wait up to this long for a remote subscriber of every topic
+    /// (a recorder or a test that must see the first tick), s; `None`: do not wait.
+    pub wait_for_subscriber_s: Option<f64>,
+}
+
+/// The contract's services the bridge carries, as topics (`/sim/sensors`): all but the lockstep
+/// handshake, which is the run's own.
+pub fn bridge_topics() -> Vec<String> {
+    runtime::ports::SERVICES
+        .iter()
+        .filter(|s| s.leaf != "supervisor/lockstep")
+        .map(|s| format!("/{}", s.leaf))
+        .collect()
+}
+
+/// The bridge's endpoint when the launch file names none: loopback, Zenoh's port.
+pub const DEFAULT_BRIDGE_LISTEN: &str = "tcp/127.0.0.1:7447";
+/// The largest ROS 2 domain id (REP 2000's range for rmw_zenoh and DDS alike).
+pub const MAX_ROS_DOMAIN_ID: u32 = 232;
+
+impl Default for BridgeSettings {
+    fn default() -> Self {
+        Self {
+            listen: vec![DEFAULT_BRIDGE_LISTEN.to_owned()],
+            zenoh_config: None,
+            ros_domain_id: 0,
+            rates_hz: BTreeMap::new(),
+            remote_writes: false,
+            wait_for_subscriber_s: None,
+        }
+    }
+}
+
+impl BridgeSettings {
+    /// The launch file's fields, named `bridge.*` in an error; `topics`: the contract's.
+    pub fn check(&self, topics: &[String]) -> Result<(), config_io::Invalid> {
+        for (i, e) in self.listen.iter().enumerate() {
+            let ok = e
+                .split_once('/')
+                .is_some_and(|(proto, addr)| ["tcp", "tls"].contains(&proto) && !addr.is_empty());
+            if !ok {
+                return Err(config_io::Invalid::new(
+                    format!("bridge.listen[{i}]"),
+                    format!("`{e}`: a Zenoh endpoint `tcp/HOST:PORT` or `tls/HOST:PORT`"),
+                ));
+            }
+        }
+        if self.ros_domain_id > MAX_ROS_DOMAIN_ID {
+            return Err(config_io::Invalid::new(
+                "bridge.ros_domain_id",
+                format!("{}: at most {MAX_ROS_DOMAIN_ID}", self.ros_domain_id),
+            ));
+        }
+        if let Some(t) = self.wait_for_subscriber_s {
+            config_io::check::up_to("bridge.wait_for_subscriber_s", t, MAX_READY_TIMEOUT_S)?;
+        }
+        for (topic, hz) in &self.rates_hz {
+            if !topics.contains(topic) {
+                return Err(config_io::Invalid::new(
+                    format!("bridge.rates_hz[\"{topic}\"]"),
+                    format!("no such topic; the contract's: {}", topics.join(", ")),
+                ));
+            }
+            config_io::check::within(&format!("bridge.rates_hz[\"{topic}\"]"), *hz, 1e-3, 1000.0)?;
+        }
+        Ok(())
+    }
 }
 
 /// The launch file's `operator`: what follows an operator command once its deadman runs out.
@@ -434,6 +526,9 @@ impl Validate for LaunchFile {
             within("pace", x, 1e-3, crate::MAX_PACE)?;
         }
         self.visualization.check()?;
+        if let Some(b) = &self.bridge {
+            b.check(&bridge_topics())?;
+        }
         if self.record.every_ticks == 0 {
             return Err(Invalid::new(
                 "record.every_ticks",

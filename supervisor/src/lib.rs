@@ -3,6 +3,7 @@
 //! hands every sample it takes in to the run's [`recorder::Recorder`] (the `record` crate; the
 //! binary composes the two).
 
+pub mod bridge;
 pub mod children;
 pub mod cli;
 pub mod ctl;

@@ -9,7 +9,11 @@ use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
 use node::Received;
-use shm_types::{Header, ProducerId, ProducerKind, Sample, monotonic_ns};
+use shm_types::{
+    Control, FaultOrder, GroundTruth, Header, JointCommand, LockstepRelease, OperatorCommand,
+    PlanSample, ProcessStatus, ProducerId, ProducerKind, Sample, SensorSample, StateEstimate,
+    TerrainPatch, WireBytes, monotonic_ns,
+};
 
 /// Quality of service of one sample service. One function decides it for every opener, so all
 /// processes agree on the service's settings.
@@ -200,6 +204,30 @@ pub const SERVICES: &[ServiceSpec] = &[
         subscribers: "sim",
     },
 ];
+
+/// Something done with the sample type of a service (`ctl echo`, the Zenoh bridge).
+pub trait Visit {
+    type Out;
+    fn visit<T: WireBytes + serde::Serialize>(self) -> Self::Out;
+}
+
+/// `v` on the sample type named `sample` (a [`ServiceSpec::sample`]).
+pub fn on_sample<V: Visit>(sample: &str, v: V) -> Option<V::Out> {
+    Some(match sample {
+        "SensorSample" => v.visit::<SensorSample>(),
+        "GroundTruth" => v.visit::<GroundTruth>(),
+        "TerrainPatch" => v.visit::<TerrainPatch>(),
+        "StateEstimate" => v.visit::<StateEstimate>(),
+        "PlanSample" => v.visit::<PlanSample>(),
+        "JointCommand" => v.visit::<JointCommand>(),
+        "ProcessStatus" => v.visit::<ProcessStatus>(),
+        "Control" => v.visit::<Control>(),
+        "FaultOrder" => v.visit::<FaultOrder>(),
+        "LockstepRelease" => v.visit::<LockstepRelease>(),
+        "OperatorCommand" => v.visit::<OperatorCommand>(),
+        _ => return None,
+    })
+}
 
 impl Qos {
     /// The QoS of the service named `service` in the [`SERVICES`] table (the control QoS for a

@@ -155,6 +155,11 @@ pub(super) fn execute(
             },
         };
         let ctl = CtlServer::new(&node, &domain)?;
+        // Every service is open: the bridge reads from the first tick.
+        let bridge = match &launch.file.bridge {
+            Some(b) => Some(crate::bridge::Bridge::start(launch, b, &domain_name, &out_dir)?),
+            None => None,
+        };
         let waitset = WaitSetBuilder::new()
             .create::<ipc::Service>()
             .map_err(|e| anyhow!("creating the supervisor's wait set: {e:?}"))?;
@@ -207,6 +212,9 @@ pub(super) fn execute(
         sup.children.stop_all();
         // Final counters arrive with each process's Stopping status.
         let _ = sup.drain();
+        if let Some(b) = bridge {
+            b.stop(&out_dir);
+        }
         let figures = sup.finish();
         (outcome, figures, std::mem::take(&mut sup.tallies))
     };
