@@ -277,9 +277,14 @@ pub fn run(domain_name: &str, settings_ron: &str) -> Result<()> {
     let ctl = remote::Server::new(&session, &domain, settings.remote_writes)?;
     if let Some(wait_s) = settings.wait_for_subscriber_s {
         let deadline = std::time::Instant::now() + Duration::from_secs_f64(wait_s);
-        while !streams.iter().try_fold(true, |all, s| Ok::<_, anyhow::Error>(all && s.matched()?))? {
+        while !streams
+            .iter()
+            .try_fold(true, |all, s| Ok::<_, anyhow::Error>(all && s.matched()?))?
+        {
             if std::time::Instant::now() > deadline {
-                anyhow::bail!("no remote subscriber of every topic within bridge.wait_for_subscriber_s = {wait_s} s");
+                anyhow::bail!(
+                    "no remote subscriber of every topic within bridge.wait_for_subscriber_s = {wait_s} s"
+                );
             }
             // Off the chain, before the stack starts: a bounded poll of Zenoh's routing.
             if node.wait(POLL).is_err() {
@@ -326,7 +331,10 @@ pub fn run(domain_name: &str, settings_ron: &str) -> Result<()> {
 
 /// The bridge's command line.
 #[derive(clap::Parser, Debug)]
-#[command(name = "bridge", about = "The run's services on Zenoh (started by the supervisor)")]
+#[command(
+    name = "bridge",
+    about = "The run's services on Zenoh (started by the supervisor)"
+)]
 struct Args {
     /// The run's domain.
     #[arg(long)]

@@ -146,12 +146,32 @@ mod tests {
             "sensor_msgs/msg/Imu",
             vec![
                 field("header", ROS2_NESTED, 0, "std_msgs/msg/Header"),
-                field("orientation", ROS2_NESTED, 0, "geometry_msgs/msg/Quaternion"),
+                field(
+                    "orientation",
+                    ROS2_NESTED,
+                    0,
+                    "geometry_msgs/msg/Quaternion",
+                ),
                 field("orientation_covariance", FLOAT64 + ROS2_ARRAY, 9, ""),
-                field("angular_velocity", ROS2_NESTED, 0, "geometry_msgs/msg/Vector3"),
+                field(
+                    "angular_velocity",
+                    ROS2_NESTED,
+                    0,
+                    "geometry_msgs/msg/Vector3",
+                ),
                 field("angular_velocity_covariance", FLOAT64 + ROS2_ARRAY, 9, ""),
-                field("linear_acceleration", ROS2_NESTED, 0, "geometry_msgs/msg/Vector3"),
-                field("linear_acceleration_covariance", FLOAT64 + ROS2_ARRAY, 9, ""),
+                field(
+                    "linear_acceleration",
+                    ROS2_NESTED,
+                    0,
+                    "geometry_msgs/msg/Vector3",
+                ),
+                field(
+                    "linear_acceleration_covariance",
+                    FLOAT64 + ROS2_ARRAY,
+                    9,
+                    "",
+                ),
             ],
         );
         // Given out of order: the hash sorts them by name.
@@ -186,7 +206,10 @@ mod tests {
         let sensors = TypeId::of("SensorSample").expect("SensorSample");
         assert_eq!(
             topic_key(0, "/sim/sensors", &sensors),
-            format!("0/sim/sensors/qv::msg::dds_::SensorSample_/{}", sensors.hash)
+            format!(
+                "0/sim/sensors/qv::msg::dds_::SensorSample_/{}",
+                sensors.hash
+            )
         );
     }
 

@@ -66,7 +66,10 @@ impl Bridge {
         let mut child = cmd
             .spawn()
             .with_context(|| format!("starting the bridge ({})", program.display()))?;
-        let stdout = child.stdout.take().ok_or_else(|| anyhow!("the bridge's stdout"))?;
+        let stdout = child
+            .stdout
+            .take()
+            .ok_or_else(|| anyhow!("the bridge's stdout"))?;
         let (tx, lines) = mpsc::channel();
         std::thread::Builder::new()
             .name("bridge-out".into())
@@ -85,7 +88,10 @@ impl Bridge {
             );
         loop {
             let left = deadline.saturating_duration_since(Instant::now());
-            match bridge.lines.recv_timeout(left.min(Duration::from_millis(100))) {
+            match bridge
+                .lines
+                .recv_timeout(left.min(Duration::from_millis(100)))
+            {
                 Ok(line) if line == READY => break,
                 Ok(_) => {}
                 Err(mpsc::RecvTimeoutError::Timeout) => {

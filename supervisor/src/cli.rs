@@ -65,6 +65,11 @@ pub struct CtlArgs {
     /// at most an hour.
     #[arg(long, global = true, default_value_t = 60.0, value_parser = timeout_s)]
     pub timeout_s: f64,
+    /// Talk to a run on another host through its bridge (a launch file's `bridge` block):
+    /// its Zenoh endpoint, `tcp/HOST:7447`. `status` and `stop` (where the launch file allows
+    /// remote writes).
+    #[arg(long, global = true, value_name = "ENDPOINT")]
+    pub zenoh: Option<String>,
     #[command(subcommand)]
     pub command: CtlCommand,
 }
@@ -228,6 +233,10 @@ fn held(result: anyhow::Result<()>) -> ExitCode {
 /// `supervisor ctl`: exit code 0 when the supervisor did it, 1 when it refused or failed, 2 when
 /// it could not be reached.
 fn ctl_main(args: CtlArgs) -> ExitCode {
+    if args.zenoh.is_some() {
+        eprintln!("supervisor ctl: --zenoh: this build has no Zenoh client (the front binary's)");
+        return ExitCode::from(2);
+    }
     if matches!(args.command, CtlCommand::List) {
         return held(crate::inspect::list());
     }

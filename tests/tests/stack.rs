@@ -23,3 +23,4 @@ mod third_party;
 mod trot;
 mod trust;
 mod urdf;
+mod zenoh;

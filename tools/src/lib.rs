@@ -197,11 +197,57 @@ pub struct CampaignArgs {
 }
 
 /// The front binary's `main`.
+/// `supervisor ctl --zenoh ENDPOINT status|stop`: through the run's bridge on another host.
+/// Exit code 0 when done, 1 when refused, 2 when no run answered.
+fn remote_ctl(args: &supervisor::cli::CtlArgs) -> ExitCode {
+    use bridge::remote::RemoteRequest;
+    use supervisor::cli::CtlCommand;
+    let Some(endpoint) = args.zenoh.as_deref() else {
+        return ExitCode::from(2);
+    };
+    let request = match args.command {
+        CtlCommand::Status => RemoteRequest::Status,
+        CtlCommand::Stop => RemoteRequest::Stop,
+        _ => {
+            eprintln!("supervisor ctl --zenoh: status and stop only (the rest on the run's host)");
+            return ExitCode::from(2);
+        }
+    };
+    let timeout = std::time::Duration::from_secs_f64(args.timeout_s.min(10.0));
+    match bridge::remote::call(endpoint, args.domain.as_deref(), request, timeout) {
+        Ok(answers) => {
+            let mut all_ok = true;
+            for a in &answers {
+                if answers.len() > 1 {
+                    println!("{}: {}", a.domain, a.text);
+                } else if a.ok {
+                    println!("{}", a.text);
+                } else {
+                    eprintln!("supervisor ctl --zenoh: {}: {}", a.domain, a.text);
+                }
+                all_ok &= a.ok;
+            }
+            if all_ok {
+                ExitCode::SUCCESS
+            } else {
+                ExitCode::from(1)
+            }
+        }
+        Err(e) => {
+            eprintln!("supervisor ctl --zenoh: {e:#}");
+            ExitCode::from(2)
+        }
+    }
+}
+
 pub fn main() -> ExitCode {
     supervisor::cli::prepare();
     let cli = Cli::parse();
     match cli.command {
         Command::Supervisor(supervisor::cli::Command::Run(args)) => run(args),
+        Command::Supervisor(supervisor::cli::Command::Ctl(args)) if args.zenoh.is_some() => {
+            remote_ctl(&args)
+        }
         Command::Supervisor(c) => supervisor::cli::dispatch(c, RECORD_IO),
         Command::Campaign(args) => exit_code("supervisor campaign", campaign::run(&args), 1),
         Command::Sim2sim(args) => exit_code("supervisor sim2sim", sim2sim::run(&args), 1),

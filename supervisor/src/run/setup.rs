@@ -157,7 +157,12 @@ pub(super) fn execute(
         let ctl = CtlServer::new(&node, &domain)?;
         // Every service is open: the bridge reads from the first tick.
         let bridge = match &launch.file.bridge {
-            Some(b) => Some(crate::bridge::Bridge::start(launch, b, &domain_name, &out_dir)?),
+            Some(b) => Some(crate::bridge::Bridge::start(
+                launch,
+                b,
+                &domain_name,
+                &out_dir,
+            )?),
             None => None,
         };
         let waitset = WaitSetBuilder::new()

@@ -1,0 +1,214 @@
+//! The bridge (a launch file's `bridge` block): the run's services on Zenoh, read from another
+//! process with eclipse-zenoh as a ROS 2 node on rmw_zenoh reads them, and `ctl --zenoh`.
+
+use crate::common::*;
+use serde_json::Value;
+
+/// A free TCP port of the loopback (tests run side by side: each bridge listens on its own).
+fn free_port() -> u16 {
+    std::net::TcpListener::bind("127.0.0.1:0")
+        .and_then(|l| l.local_addr())
+        .expect("a free port")
+        .port()
+}
+
+/// A stand (5 s) paced at real time with a bridge on `endpoint` and the launch file's `more`
+/// bridge fields.
+fn bridged(name: &str, endpoint: &str, more: &str) -> TempFile {
+    stack_launch(
+        name,
+        "stand.ron",
+        "",
+        &format!(r#"pace: Some(1.0), bridge: Some((listen: ["{endpoint}"], {more})),"#),
+    )
+}
+
+/// The contract's ros2msg schemas by wire type, as a JSON file for the Python reader.
+fn schemas() -> TempFile {
+    let all: serde_json::Map<String, Value> = shm_types::spec::layouts()
+        .into_iter()
+        .filter(|t| t.type_name.is_some())
+        .filter_map(|t| Some((t.name.to_owned(), shm_types::spec::ros2msg(t.name)?.into())))
+        .collect();
+    temp_file("schemas.json", &Value::Object(all).to_string())
+}
+
+/// A liveliness token split as rmw_zenoh writes it (docs/design.md, "Graph Cache"):
+/// `@ros2_lv/<domain>/<zid>/<node id>/<entity id>/<kind>/<enclave>/<namespace>/<node>` and,
+/// for a publisher, `/<topic>/<type>/<type hash>/<qos>`, every name's `/` as `%`.
+fn parse_token(token: &str) -> Result<Vec<&str>, String> {
+    let p: Vec<&str> = token.split('/').collect();
+    let why = |w: &str| Err(format!("{token}: {w}"));
+    if p[0] != "@ros2_lv" {
+        return why("not in @ros2_lv");
+    }
+    if p[1].parse::<u32>().is_err() {
+        return why("the domain id is no number");
+    }
+    if p[2].is_empty() || !p[2].chars().all(|c| c.is_ascii_hexdigit()) || p[2].len() > 32 {
+        return why("the session id is not a Zenoh id (hex, ≤ 32)");
+    }
+    if p[3].parse::<u32>().is_err() || p[4].parse::<u32>().is_err() {
+        return why("node and entity ids are numbers");
+    }
+    match (p[5], p.len()) {
+        ("NN", 9) => {}
+        ("MP", 13) => {
+            if !p[9].starts_with('%') || p[9].contains('/') {
+                return why("the topic is mangled (`/` as `%`)");
+            }
+            if !(p[10].starts_with("qv::msg::dds_::") && p[10].ends_with('_')) {
+                return why("the type is DDS-style (`pkg::msg::dds_::Type_`)");
+            }
+            let hash = p[11].strip_prefix("RIHS01_").unwrap_or("");
+            if hash.len() != 64 || !hash.chars().all(|c| c.is_ascii_hexdigit()) {
+                return why("the type hash is RIHS01_ and 64 hex digits");
+            }
+            if p[12].split(':').count() != 6 {
+                return why("the QoS has its six fields");
+            }
+        }
+        _ => return why("neither a node (NN, 9 parts) nor a publisher (MP, 13 parts)"),
+    }
+    if p[6] != "%" || p[7] != "%" {
+        return why("enclave and namespace are empty (`%`)");
+    }
+    Ok(p)
+}
+
+#[test]
+fn a_python_zenoh_reader_gets_every_stream_through_the_bridge_as_the_summary_counts_it() {
+    let endpoint = format!("tcp/127.0.0.1:{}", free_port());
+    // The stack starts once the reader subscribes: it sees the first tick.
+    let launch = bridged("zenoh_read", &endpoint, "wait_for_subscriber_s: Some(60.0)");
+    let schemas = schemas();
+    let (run, report) = std::thread::scope(|s| {
+        let run = s.spawn(|| run_launch(launch.to_str().expect("utf-8"), "zread", &[]));
+        let report = python_json(&[
+            &fixture("zenoh_subscriber.py"),
+            &endpoint,
+            schemas.to_str().expect("utf-8"),
+            "120",
+        ]);
+        (run.join().expect("the run"), report)
+    });
+    assert!(run.output.status.success(), "{}", run.stderr());
+    let s = run.summary();
+    assert!(report["ended"].as_bool().unwrap(), "{report}");
+    assert_eq!(report["decode_failures"], Value::Array(vec![]), "{report}");
+    assert_eq!(
+        report["attachment_errors"],
+        Value::Array(vec![]),
+        "{report}"
+    );
+    // Every message the run recorded of a contract service reached the remote reader, from
+    // the first tick; the 1 kHz streams among them.
+    let counts = report["counts"].as_object().expect("counts");
+    for topic in [
+        "/sim/sensors",
+        "/sim/ground_truth",
+        "/estimator/estimate",
+        "/vmc/command",
+        "/planner/plan",
+        "/sim/terrain_patch",
+        "/status",
+    ] {
+        let recorded = s.mcap.messages[topic];
+        assert_eq!(counts[topic].as_u64(), Some(recorded), "{topic}: {report}");
+        assert_eq!(
+            report["bridge_sent"][topic].as_u64(),
+            Some(recorded),
+            "{topic}"
+        );
+        if topic != "/status" && topic != "/sim/terrain_patch" && topic != "/planner/plan" {
+            assert_eq!(recorded, s.ticks + 1, "{topic}: one a tick");
+        }
+        assert_eq!(report["first_tick"][topic], 0, "{topic}");
+    }
+    // The node and a publisher per topic, in rmw_zenoh's format; each publisher's type and
+    // hash are those of its topic's key.
+    let tokens: Vec<&str> = report["tokens"]
+        .as_array()
+        .expect("tokens")
+        .iter()
+        .filter_map(Value::as_str)
+        .collect();
+    let parsed: Vec<Vec<&str>> = tokens
+        .iter()
+        .map(|t| parse_token(t).unwrap_or_else(|e| panic!("{e}")))
+        .collect();
+    assert_eq!(
+        parsed.iter().filter(|p| p[5] == "NN").count(),
+        1,
+        "{tokens:?}"
+    );
+    for (topic, key) in report["keys"].as_object().expect("keys") {
+        let key = key.as_str().expect("a key");
+        let k: Vec<&str> = key.split('/').collect();
+        assert_eq!(k[0], "0", "{key}: ROS domain 0");
+        assert_eq!(format!("/{}", k[1..k.len() - 2].join("/")), *topic, "{key}");
+        let token = parsed
+            .iter()
+            .find(|p| p[5] == "MP" && p[9] == topic.replace('/', "%"))
+            .unwrap_or_else(|| panic!("no publisher token for {topic}: {tokens:?}"));
+        assert_eq!(
+            (token[10], token[11]),
+            (k[k.len() - 2], k[k.len() - 1]),
+            "{topic}"
+        );
+    }
+    // Shared memory to the remote reader, a stand paced at real time (figures for the note).
+    eprintln!("zenoh latency: {}", report["latency"]);
+    let bridged: Value = serde_json::from_str(
+        &std::fs::read_to_string(run.out.join("bridge.json")).expect("bridge.json"),
+    )
+    .expect("JSON");
+    for (topic, c) in bridged.as_object().expect("per topic") {
+        assert_eq!(c["lost"], 0, "{topic}: {c}");
+        assert_eq!(c["rejected"], 0, "{topic}: {c}");
+    }
+    assert_clean(&run);
+}
+
+#[test]
+fn ctl_over_zenoh_answers_status_and_refuses_a_stop_the_launch_file_does_not_allow() {
+    let endpoint = format!("tcp/127.0.0.1:{}", free_port());
+    let launch = bridged("zenoh_ctl", &endpoint, "");
+    let mut bg = Background::start(launch.to_str().expect("utf-8"), "zctl");
+    bg.wait_for_sim_time(1.0);
+    let remote = |args: &[&str]| {
+        let o = std::process::Command::new(supervisor())
+            .args(["ctl", "--zenoh", &endpoint])
+            .args(args)
+            .output()
+            .expect("supervisor ctl runs");
+        (
+            o.status.code(),
+            String::from_utf8_lossy(&o.stdout).into_owned(),
+            String::from_utf8_lossy(&o.stderr).into_owned(),
+        )
+    };
+    let (code, out, err) = remote(&["status"]);
+    assert_eq!(code, Some(0), "{out}{err}");
+    let status: Value = serde_json::from_str(&out).expect("the status as JSON");
+    assert_eq!(status["domain"], bg.domain.as_str(), "{status}");
+    assert!(status["sim_time_s"].as_f64().unwrap() >= 1.0, "{status}");
+    // No remote writes unless the launch file allows them.
+    let (code, _, err) = remote(&["stop"]);
+    assert_eq!(code, Some(1), "{err}");
+    assert!(err.contains("bridge.remote_writes"), "{err}");
+    let (ok, text) = bg.ctl(&["status"]);
+    assert!(ok, "{text}");
+    // An endpoint where no bridge listens: said, exit code 2.
+    let nobody = format!("tcp/127.0.0.1:{}", free_port());
+    let o = std::process::Command::new(supervisor())
+        .args(["ctl", "--zenoh", &nobody, "status"])
+        .output()
+        .expect("supervisor ctl runs");
+    assert_eq!(o.status.code(), Some(2));
+    let (ok, text) = bg.ctl(&["stop"]);
+    assert!(ok, "{text}");
+    let run = bg.finish();
+    assert_eq!(run.summary().outcome, Outcome::Stopped, "{}", run.stderr());
+    assert_clean(&run);
+}
