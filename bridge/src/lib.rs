@@ -40,9 +40,10 @@ pub struct Counts {
     pub sent: u64,
     /// Left out by the topic's `rates_hz`.
     pub thinned: u64,
-    /// Lost before the bridge read them (iceoryx2 overwrote them: the bridge fell behind),
-    /// from the gaps in each producer's ticks.
-    pub lost: u64,
+    /// Ticks of a per-tick stream with no sample from its producer: lost before the bridge read
+    /// them (iceoryx2 overwrote them: the bridge fell behind) or never published (a realtime
+    /// stage's missing sample, which summary.json's deadlines count too).
+    pub gaps: u64,
     /// Refused: not the run's own ports, not finite, or inconsistent.
     pub rejected: u64,
 }
@@ -66,7 +67,7 @@ struct Stream<T: WireBytes> {
     /// Every sample (None) or at most one per this much sim time, s.
     period_s: Option<f64>,
     next_s: f64,
-    /// The last tick seen per producer (kind and instance): a gap is a loss.
+    /// The last tick seen per producer (kind and instance): a gap is a tick without its sample.
     last_tick: std::collections::BTreeMap<(u32, u32), u64>,
     counts: Counts,
 }
@@ -92,7 +93,7 @@ impl<T: WireBytes> Forward for Stream<T> {
                 && self.period_s.is_none()
                 && per_tick(&self.topic)
             {
-                self.counts.lost += h.tick - last - 1;
+                self.counts.gaps += h.tick - last - 1;
             }
             if let Some(period) = self.period_s {
                 if h.sim_time_s + 1e-9 < self.next_s {

@@ -1,7 +1,8 @@
 //! `supervisor ctl --zenoh ENDPOINT …`: the bridge answers a run's ctl requests from another
 //! host on the Zenoh key `qv/ctl/<domain>`. A request is JSON (`{"request": "status"}`); the
 //! answer is JSON (`{"domain": …, "ok": …, "text": …}`). `status` is always answered; what
-//! changes the run (`stop`) only where the launch file's `bridge.remote_writes` allows it.
+//! changes the run (`stop`, `drive`) only where the launch file's `bridge.remote_writes`
+//! allows it.
 
 use std::time::Duration;
 
@@ -22,11 +23,20 @@ pub fn ctl_key(domain: &str) -> String {
 const SUPERVISOR_TIMEOUT: Duration = Duration::from_secs(2);
 
 /// A remote request.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum RemoteRequest {
     Status,
     Stop,
+    /// An operator command (a launch file with `operator`): trot at these heading-frame
+    /// velocities, or stand, for `for_s` of sim time (its deadman), as `ctl drive --for` does.
+    Drive {
+        forward_mps: f64,
+        lateral_mps: f64,
+        yaw_rate_rad_s: f64,
+        stand: bool,
+        for_s: f64,
+    },
 }
 
 impl RemoteRequest {
@@ -113,6 +123,25 @@ impl Server {
         let request = match asked.request {
             RemoteRequest::Status => Request::Status,
             RemoteRequest::Stop => Request::Stop,
+            RemoteRequest::Drive {
+                forward_mps,
+                lateral_mps,
+                yaw_rate_rad_s,
+                stand,
+                for_s,
+            } => {
+                let ask = match stand {
+                    true => supervisor::teleop::Ask::STAND,
+                    false => supervisor::teleop::Ask {
+                        trot: true,
+                        forward_mps,
+                        lateral_mps,
+                        yaw_rate_rad_s,
+                    },
+                };
+                // The supervisor checks it as a local drive's (finite, a deadman > 0).
+                Request::Drive(ask.command(for_s))
+            }
         };
         match self.client.call(&request, SUPERVISOR_TIMEOUT) {
             Ok(r) => r,

@@ -1178,6 +1178,49 @@ pub(crate) fn find_program(command: &str, base: &Path, bin_dir: &Path) -> Result
 mod tests {
     use super::*;
 
+    #[test]
+    fn a_bridge_block_defaults_to_loopback_and_a_bad_field_is_named() {
+        let ok = |more: &str| {
+            let text = format!(
+                r#"Launch(name: "t", robot: "r.ron", scenario: "s.ron", mode: Lockstep, processes: [(name: "estimator"), (name: "planner"), (name: "vmc"), (name: "sim")], {more})"#
+            );
+            ron::from_str::<LaunchFile>(&text).unwrap().validate()
+        };
+        let f: LaunchFile = ron::from_str(
+            r#"Launch(name: "t", robot: "r.ron", scenario: "s.ron", mode: Lockstep, processes: [], bridge: Some(()))"#,
+        )
+        .unwrap();
+        let b = f.bridge.expect("a bridge");
+        assert_eq!(b.listen, [DEFAULT_BRIDGE_LISTEN]);
+        assert!(!b.remote_writes);
+        assert!(ok(r#"bridge: Some((rates_hz: {"/sim/ground_truth": 50.0}))"#).is_ok());
+        for (more, field) in [
+            (
+                r#"bridge: Some((listen: ["udp/1.2.3.4:5"]))"#,
+                "bridge.listen[0]",
+            ),
+            (
+                r#"bridge: Some((ros_domain_id: 300))"#,
+                "bridge.ros_domain_id",
+            ),
+            (
+                r#"bridge: Some((rates_hz: {"/sim/nothing": 5.0}))"#,
+                "bridge.rates_hz[\"/sim/nothing\"]",
+            ),
+            (
+                r#"bridge: Some((rates_hz: {"/vmc/command": 0.0}))"#,
+                "bridge.rates_hz[\"/vmc/command\"]",
+            ),
+            (
+                r#"bridge: Some((wait_for_subscriber_s: Some(-1.0)))"#,
+                "bridge.wait_for_subscriber_s",
+            ),
+        ] {
+            let e = ok(more).expect_err(more);
+            assert_eq!(e.field, field, "{more}: {e:?}");
+        }
+    }
+
     fn launch(processes: &str) -> LaunchFile {
         let text = format!(
             r#"Launch(name: "t", robot: "r.ron", scenario: "s.ron", mode: Lockstep, processes: [{processes}])"#

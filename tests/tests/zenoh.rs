@@ -80,7 +80,12 @@ fn parse_token(token: &str) -> Result<Vec<&str>, String> {
 fn a_python_zenoh_reader_gets_every_stream_through_the_bridge_as_the_summary_counts_it() {
     let endpoint = format!("tcp/127.0.0.1:{}", free_port());
     // The stack starts once the reader subscribes: it sees the first tick.
-    let launch = bridged("zenoh_read", &endpoint, "wait_for_subscriber_s: Some(60.0)");
+    // The ground truth thinned to 50 Hz of sim time, the rest at their full rate.
+    let launch = bridged(
+        "zenoh_read",
+        &endpoint,
+        r#"wait_for_subscriber_s: Some(60.0), rates_hz: {"/sim/ground_truth": 50.0},"#,
+    );
     let schemas = schemas();
     let (run, report) = std::thread::scope(|s| {
         let run = s.spawn(|| run_launch(launch.to_str().expect("utf-8"), "zread", &[]));
@@ -106,7 +111,6 @@ fn a_python_zenoh_reader_gets_every_stream_through_the_bridge_as_the_summary_cou
     let counts = report["counts"].as_object().expect("counts");
     for topic in [
         "/sim/sensors",
-        "/sim/ground_truth",
         "/estimator/estimate",
         "/vmc/command",
         "/planner/plan",
@@ -125,6 +129,18 @@ fn a_python_zenoh_reader_gets_every_stream_through_the_bridge_as_the_summary_cou
         }
         assert_eq!(report["first_tick"][topic], 0, "{topic}");
     }
+    // The thinned one: every 20th tick's (5 s of sim time at 50 Hz, both ends).
+    let truth = counts["/sim/ground_truth"]
+        .as_u64()
+        .expect("the truth's count");
+    assert!(
+        (250..=252).contains(&truth),
+        "{truth} truth samples at 50 Hz"
+    );
+    assert_eq!(
+        report["bridge_sent"]["/sim/ground_truth"].as_u64(),
+        Some(truth)
+    );
     // The node and a publisher per topic, in rmw_zenoh's format; each publisher's type and
     // hash are those of its topic's key.
     let tokens: Vec<&str> = report["tokens"]
@@ -164,7 +180,7 @@ fn a_python_zenoh_reader_gets_every_stream_through_the_bridge_as_the_summary_cou
     )
     .expect("JSON");
     for (topic, c) in bridged.as_object().expect("per topic") {
-        assert_eq!(c["lost"], 0, "{topic}: {c}");
+        assert_eq!(c["gaps"], 0, "{topic}: {c}");
         assert_eq!(c["rejected"], 0, "{topic}: {c}");
     }
     assert_clean(&run);
@@ -210,5 +226,55 @@ fn ctl_over_zenoh_answers_status_and_refuses_a_stop_the_launch_file_does_not_all
     assert!(ok, "{text}");
     let run = bg.finish();
     assert_eq!(run.summary().outcome, Outcome::Stopped, "{}", run.stderr());
+    assert_clean(&run);
+}
+
+#[test]
+fn a_remote_drive_through_the_bridge_changes_the_trots_speed_where_the_launch_file_allows_it() {
+    let endpoint = format!("tcp/127.0.0.1:{}", free_port());
+    let launch = stack_launch(
+        "zenoh_drive",
+        "trot_forward_0_3.ron",
+        "",
+        &format!(
+            r#"operator: Some(Resume), bridge: Some((listen: ["{endpoint}"], remote_writes: true)),"#
+        ),
+    );
+    // Paced, so the test can drive it while it goes on (the trace does not depend on it).
+    let mut bg =
+        Background::start_with(launch.to_str().expect("utf-8"), "zdrive", &["--pace", "3"]);
+    bg.wait_for_sim_time(4.0);
+    let o = std::process::Command::new(supervisor())
+        .args([
+            "ctl",
+            "--zenoh",
+            &endpoint,
+            "drive",
+            "--forward",
+            "0.6",
+            "--for",
+            "6",
+        ])
+        .output()
+        .expect("supervisor ctl runs");
+    let answer = String::from_utf8_lossy(&o.stdout).into_owned();
+    assert!(
+        o.status.success(),
+        "{answer}{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    let from_s = driven_from_s(&answer);
+    let run = bg.finish();
+    assert_eq!(run.output.status.code(), Some(0), "{}", run.stderr());
+    assert!(
+        from_s < 12.0,
+        "the drive came late for the test: {from_s} s"
+    );
+    let driven = mean_forward_mps(&run, from_s + 2.5, from_s + 6.0);
+    println!("remote drive: {driven:.3} m/s for 0.6 from {from_s} s");
+    assert!(
+        (driven - 0.6).abs() <= 0.06,
+        "driven at 0.6 m/s from {from_s} s: {driven} m/s"
+    );
     assert_clean(&run);
 }

@@ -208,8 +208,27 @@ fn remote_ctl(args: &supervisor::cli::CtlArgs) -> ExitCode {
     let request = match args.command {
         CtlCommand::Status => RemoteRequest::Status,
         CtlCommand::Stop => RemoteRequest::Stop,
+        CtlCommand::Drive {
+            forward,
+            lateral,
+            yaw,
+            stand,
+            for_s: Some(for_s),
+        } => RemoteRequest::Drive {
+            forward_mps: forward,
+            lateral_mps: lateral,
+            yaw_rate_rad_s: yaw,
+            stand,
+            for_s,
+        },
+        CtlCommand::Drive { for_s: None, .. } => {
+            eprintln!("supervisor ctl --zenoh drive: give --for S (a held drive is local only)");
+            return ExitCode::from(2);
+        }
         _ => {
-            eprintln!("supervisor ctl --zenoh: status and stop only (the rest on the run's host)");
+            eprintln!(
+                "supervisor ctl --zenoh: status, stop and drive --for only (the rest on the run's host)"
+            );
             return ExitCode::from(2);
         }
     };
