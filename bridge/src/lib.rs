@@ -7,6 +7,7 @@
 //! changes the run only where the launch file's `bridge.remote_writes` allows it.
 
 pub mod remote;
+pub mod remote_task;
 pub mod ros2;
 
 use std::time::{Duration, SystemTime, UNIX_EPOCH};

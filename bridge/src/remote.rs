@@ -158,19 +158,7 @@ pub fn call(
     request: RemoteRequest,
     timeout: Duration,
 ) -> Result<Vec<Answer>> {
-    let mut config = zenoh::Config::default();
-    let set = |c: &mut zenoh::Config, key: &str, value: String| {
-        c.insert_json5(key, &value)
-            .map_err(|e| anyhow!("Zenoh setting {key} = {value}: {e}"))
-    };
-    set(&mut config, "mode", "\"client\"".into())?;
-    set(
-        &mut config,
-        "connect/endpoints",
-        serde_json::to_string(&[endpoint])?,
-    )?;
-    set(&mut config, "scouting/multicast/enabled", "false".into())?;
-    let session = zenoh::open(config)
+    let session = zenoh::open(client_config(endpoint, None)?)
         .wait()
         .map_err(|e| anyhow!("connecting to {endpoint}: {e}"))?;
     let key = ctl_key(domain.unwrap_or("*"));
@@ -194,4 +182,26 @@ pub fn call(
         );
     }
     Ok(answers)
+}
+
+/// A Zenoh client of `endpoint` (a run's bridge) that scouts nowhere, from `file` (JSON5: TLS,
+/// user and password as Zenoh configures them) if given.
+pub fn client_config(endpoint: &str, file: Option<&std::path::Path>) -> Result<zenoh::Config> {
+    let mut config = match file {
+        Some(path) => zenoh::Config::from_file(path)
+            .map_err(|e| anyhow!("Zenoh config {}: {e}", path.display()))?,
+        None => zenoh::Config::default(),
+    };
+    let set = |c: &mut zenoh::Config, key: &str, value: String| {
+        c.insert_json5(key, &value)
+            .map_err(|e| anyhow!("Zenoh setting {key} = {value}: {e}"))
+    };
+    set(&mut config, "mode", "\"client\"".into())?;
+    set(
+        &mut config,
+        "connect/endpoints",
+        serde_json::to_string(&[endpoint])?,
+    )?;
+    set(&mut config, "scouting/multicast/enabled", "false".into())?;
+    Ok(config)
 }

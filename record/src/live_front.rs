@@ -239,12 +239,23 @@ fn hand_through(
     };
     let down = {
         let (link, mut from) = (link.clone(), server.try_clone()?);
+        let (meter, peer) = (meter.clone(), peer.clone());
         std::thread::Builder::new()
             .name("foxglove-down".into())
             .spawn(move || {
                 let mut from = std::io::Cursor::new(server_rest).chain(&mut from);
+                // The run's events say a loss when it happens (the client hears of it with
+                // its next frames, which may come after the run has ended).
+                let mut warned: Option<Instant> = None;
                 while let Ok(frame) = Frame::read(&mut from) {
-                    link.push(frame);
+                    let dropped = link.push(frame);
+                    if !dropped.is_empty() && warned.is_none_or(|t| t.elapsed() >= NOTICE_EVERY) {
+                        warned = Some(Instant::now());
+                        meter.lock().warnings.push(format!(
+                            "live client {peer} reads slower than the run sends: dropping {} (the record keeps every message; try --pace 1)",
+                            dropped.join(", ")
+                        ));
+                    }
                 }
                 link.close();
             })?
@@ -463,8 +474,8 @@ impl Link {
     }
 
     /// Holds a server frame for the client; the oldest message data goes when the buffer is
-    /// full.
-    fn push(&self, frame: Frame) {
+    /// full. Returns the topics it dropped messages of.
+    fn push(&self, frame: Frame) -> Vec<String> {
         let mut s = self.lock();
         // An `unadvertise` is not taken: the SDK sends it on its control queue, which can
         // overtake the channel's last messages on its data queue, and a context never gives a
@@ -481,6 +492,7 @@ impl Link {
         s.held_bytes += frame.raw.len();
         let topic = frame.message_subscription().map(|sub| s.topic_of(sub));
         s.held.push_back((frame, topic));
+        let mut topics = Vec::new();
         while s.held_bytes > self.buffer_bytes {
             let Some(i) = s.held.iter().position(|(_, topic)| topic.is_some()) else {
                 break;
@@ -490,15 +502,19 @@ impl Link {
             };
             s.held_bytes -= dropped.raw.len();
             if let Some(topic) = topic {
+                if !topics.contains(&topic) {
+                    topics.push(topic.clone());
+                }
                 *s.unsaid.entry(topic).or_default() += 1;
             }
         }
         drop(s);
         self.ready.notify_one();
+        topics
     }
 
-    /// Writes the held frames to the client until either side closes; tells it (and the
-    /// meter) of its losses at most every [`NOTICE_EVERY`].
+    /// Writes the held frames to the client until either side closes; tells it of its losses
+    /// (counted in the meter) at most every [`NOTICE_EVERY`].
     fn write_to(&self, client: &mut TcpStream, meter: &LiveMeter, peer: &str) {
         let mut last_notice: Option<Instant> = None;
         loop {
@@ -539,7 +555,6 @@ impl Link {
                     "live client {peer} reads slower than the run sends: dropped {said} (the record keeps every message; try --pace 1)"
                 );
                 meter.count(unsaid, |c| &mut c.dropped);
-                meter.lock().warnings.push(message.clone());
                 if client.write_all(&Frame::status_warning(&message)).is_err() {
                     self.give_back(frames);
                     break;

@@ -435,15 +435,7 @@ impl BridgeSettings {
     /// The launch file's fields, named `bridge.*` in an error; `topics`: the contract's.
     pub fn check(&self, topics: &[String]) -> Result<(), config_io::Invalid> {
         for (i, e) in self.listen.iter().enumerate() {
-            let ok = e
-                .split_once('/')
-                .is_some_and(|(proto, addr)| ["tcp", "tls"].contains(&proto) && !addr.is_empty());
-            if !ok {
-                return Err(config_io::Invalid::new(
-                    format!("bridge.listen[{i}]"),
-                    format!("`{e}`: a Zenoh endpoint `tcp/HOST:PORT` or `tls/HOST:PORT`"),
-                ));
-            }
+            check_endpoint(&format!("bridge.listen[{i}]"), e)?;
         }
         if self.ros_domain_id > MAX_ROS_DOMAIN_ID {
             return Err(config_io::Invalid::new(
@@ -464,6 +456,20 @@ impl BridgeSettings {
             config_io::check::within(&format!("bridge.rates_hz[\"{topic}\"]"), *hz, 1e-3, 1000.0)?;
         }
         Ok(())
+    }
+}
+
+/// A Zenoh endpoint of the project's transports: `tcp/HOST:PORT` or `tls/HOST:PORT`.
+pub fn check_endpoint(field: &str, e: &str) -> Result<(), config_io::Invalid> {
+    let ok = e
+        .split_once('/')
+        .is_some_and(|(proto, addr)| ["tcp", "tls"].contains(&proto) && !addr.is_empty());
+    match ok {
+        true => Ok(()),
+        false => Err(config_io::Invalid::new(
+            field,
+            format!("`{e}`: a Zenoh endpoint `tcp/HOST:PORT` or `tls/HOST:PORT`"),
+        )),
     }
 }
 
@@ -950,6 +956,7 @@ impl Launch {
             robot_path: &self.robot_path,
             scenario: &self.scenario,
             scenario_path: &self.scenario_path,
+            domain: None,
             mode,
             instance,
             standby: false,

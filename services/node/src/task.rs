@@ -101,6 +101,9 @@ pub struct Setup<'a> {
     pub robot_path: &'a Path,
     pub scenario: &'a Scenario,
     pub scenario_path: &'a Path,
+    /// The run's domain, for a process of a run (a task that reaches beyond its process keys
+    /// its traffic by it: the remote task's Zenoh keys); `None` in one process or a replay.
+    pub domain: Option<&'a str>,
     pub mode: ClockMode,
     pub instance: u32,
     /// Started as a hot standby (`--standby`).

@@ -118,6 +118,7 @@ pub fn run<S: Source>(args: &ProcessArgs) -> Result<()> {
         robot_path: &args.robot,
         scenario: &scenario,
         scenario_path: &args.scenario,
+        domain: Some(&args.domain),
         mode: args.mode,
         instance: args.instance,
         standby: false,

@@ -229,6 +229,7 @@ pub fn run<T: Task>(args: &ProcessArgs, config: T::Config, standby: bool) -> Res
         robot_path: &args.robot,
         scenario: &scenario,
         scenario_path: &args.scenario,
+        domain: Some(&args.domain),
         mode: args.mode,
         instance: args.instance,
         standby,
