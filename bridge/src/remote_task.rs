@@ -120,6 +120,7 @@ pub struct ProxyConfig<C> {
 // ---- The messages -------------------------------------------------------------------------
 
 const STEP: u8 = 0x01;
+const END: u8 = 0x02;
 const GROUND_TRUTH: u8 = 0x10;
 const TERRAIN_PATCH: u8 = 0x11;
 const PLAN: u8 = 0x12;
@@ -155,7 +156,13 @@ impl Side {
 #[derive(Clone, Copy, Debug)]
 pub enum ToRemote<I> {
     Offer(Side),
-    Step { seq: u64, due: Due, input: I },
+    Step {
+        seq: u64,
+        due: Due,
+        input: I,
+    },
+    /// The proxy ends (its process stops).
+    End,
 }
 
 fn tagged(tag: u8, body: &[u8]) -> Vec<u8> {
@@ -252,6 +259,7 @@ pub fn decode_to_remote<I: WireBytes>(m: &[u8]) -> Result<ToRemote<I>> {
                 input: sample_of(&body[24 + control_len..])?,
             }
         }
+        END if body.is_empty() => ToRemote::End,
         GROUND_TRUTH => ToRemote::Offer(Side::GroundTruth(sample_of(body)?)),
         TERRAIN_PATCH => ToRemote::Offer(Side::TerrainPatch(sample_of(body)?)),
         PLAN => ToRemote::Offer(Side::Plan(Received::Valid(sample_of(body)?))),
@@ -298,6 +306,9 @@ const ANSWER_QUEUE: usize = 256;
 const INPUT_QUEUE: usize = 16_384;
 /// How often a wait for the other half looks again.
 const POLL: Duration = Duration::from_millis(10);
+/// How long the remote waits for a proxy whose token went (a partition takes it away too)
+/// before it takes the proxy for dead.
+const LOST_PROXY_GRACE: Duration = Duration::from_secs(15);
 /// How long the remote waits before it tries to reach a run that is not up yet.
 const RECONNECT: Duration = Duration::from_millis(250);
 
@@ -558,6 +569,16 @@ where
     }
 }
 
+impl<T: Task> Drop for Proxy<T> {
+    fn drop(&mut self) {
+        // The remote ends at once (its watch of the proxy's token is only for a proxy that
+        // dies without a word).
+        if let Err(e) = self.publisher.put(vec![END]).wait() {
+            tracing::warn!("{}: {e}", self.keys.inputs);
+        }
+    }
+}
+
 // ---- The remote -----------------------------------------------------------------------------
 
 /// `remote_planner`'s command line: the run to serve and the task's files on this host.
@@ -666,15 +687,26 @@ where
     use std::io::Write;
     std::io::stdout().flush()?;
     let mut seen = false;
+    let mut gone_since: Option<Instant> = None;
     let mut counts = RemoteCounts::default();
     let mut batch = Vec::new();
     loop {
         while let Ok(Some(ev)) = proxy.try_recv() {
             match ev.kind() {
-                SampleKind::Put => seen = true,
-                SampleKind::Delete if seen => return Ok(counts),
-                SampleKind::Delete => {}
+                SampleKind::Put => {
+                    seen = true;
+                    gone_since = None;
+                }
+                SampleKind::Delete => gone_since = Some(Instant::now()),
             }
+        }
+        if gone_since.is_some_and(|t| t.elapsed() >= LOST_PROXY_GRACE) {
+            tracing::warn!(
+                "{}: the proxy is gone without a word for {} s",
+                keys.proxy,
+                LOST_PROXY_GRACE.as_secs()
+            );
+            return Ok(counts);
         }
         if !seen && Instant::now() > wait_until {
             bail!(
@@ -709,6 +741,7 @@ where
             .rposition(|m| matches!(m, ToRemote::Step { .. }));
         for (i, m) in messages.iter().enumerate() {
             match m {
+                ToRemote::End => return Ok(counts),
                 ToRemote::Offer(side) => {
                     counts.offers += 1;
                     task.offer(side.as_sample());

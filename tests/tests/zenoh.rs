@@ -278,3 +278,42 @@ fn a_remote_drive_through_the_bridge_changes_the_trots_speed_where_the_launch_fi
     );
     assert_clean(&run);
 }
+
+#[test]
+fn a_remote_planner_through_the_bridge_leaves_the_lockstep_trace_as_the_local_planners() {
+    let endpoint = format!("tcp/127.0.0.1:{}", free_port());
+    let (launch, _proxy) = remote_planned(
+        "remote_lockstep",
+        "Lockstep",
+        "trot_forward_0_3.ron",
+        &endpoint,
+        &[&endpoint],
+        "",
+    );
+    let (mut cmd, domain, out) = run_command(launch.to_str().expect("utf-8"), "zremote");
+    let remote = RemotePlanner::start(&[], &endpoint, &domain, "lockstep", "trot_forward_0_3.ron");
+    let output = cmd.output().expect("supervisor runs");
+    let run = Run {
+        domain,
+        out,
+        output,
+    };
+    let counts = remote.finish();
+    assert!(run.output.status.success(), "{}", run.stderr());
+    let s = run.summary();
+    // Every plan was the remote's: one step a due estimate, every one answered and taken.
+    assert_eq!(
+        counts["steps"].as_u64(),
+        Some(s.mcap.messages["/planner/plan"]),
+        "{counts}"
+    );
+    assert_eq!(counts["rejected"], 0, "{counts}");
+    assert_eq!(s.rejected_samples, 0);
+    // The sim waited for the network, the trace did not change.
+    let local = shared_run("configs/launch/trot_forward_0_3.ron");
+    assert!(
+        run.truth() == local.truth(),
+        "the remote planner's truth.csv differs from the local planner's"
+    );
+    assert_clean(&run);
+}

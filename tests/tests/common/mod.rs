@@ -6,7 +6,10 @@
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
+mod remote;
 mod shared;
+#[allow(unused_imports)]
+pub use remote::{RemotePlanner, remote_planned};
 #[allow(unused_imports)]
 pub use shared::{Held, SHARED_LAUNCHES, Shared, run_as_it_stands, shared_run, shared_runs};
 
