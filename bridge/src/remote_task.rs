@@ -131,6 +131,8 @@ const PEER_ESTIMATE: u8 = 0x16;
 const OPERATOR: u8 = 0x17;
 
 /// A side sample as the remote holds it.
+// A message is decoded and used at once, never stored in bulk: its size does not matter.
+#[allow(clippy::large_enum_variant)]
 #[derive(Clone, Copy, Debug)]
 pub enum Side {
     GroundTruth(GroundTruth),
@@ -153,6 +155,7 @@ impl Side {
 }
 
 /// A message to the remote.
+#[allow(clippy::large_enum_variant)]
 #[derive(Clone, Copy, Debug)]
 pub enum ToRemote<I> {
     Offer(Side),
@@ -306,9 +309,6 @@ const ANSWER_QUEUE: usize = 256;
 const INPUT_QUEUE: usize = 16_384;
 /// How often a wait for the other half looks again.
 const POLL: Duration = Duration::from_millis(10);
-/// How long the remote waits for a proxy whose token went (a partition takes it away too)
-/// before it takes the proxy for dead.
-const LOST_PROXY_GRACE: Duration = Duration::from_secs(15);
 /// How long the remote waits before it tries to reach a run that is not up yet.
 const RECONNECT: Duration = Duration::from_millis(250);
 
@@ -536,10 +536,10 @@ where
                     }
                     return out;
                 }
-                Some((s, Some(out))) if !self.lockstep => {
-                    if self.late_answer.is_none_or(|(newest, _)| s > newest) {
-                        self.late_answer = Some((s, out));
-                    }
+                Some((s, Some(out)))
+                    if !self.lockstep && self.late_answer.is_none_or(|(newest, _)| s > newest) =>
+                {
+                    self.late_answer = Some((s, out));
                 }
                 _ => {}
             }
@@ -609,6 +609,10 @@ pub struct RemoteArgs {
     /// How long to wait for the run's proxy to appear, s.
     #[arg(long, default_value_t = 60.0)]
     pub wait_s: f64,
+    /// How long to wait for a proxy whose liveliness token went without its end message (a
+    /// partition takes the token away too) before taking it for dead, s.
+    #[arg(long, default_value_t = 15.0)]
+    pub lost_proxy_s: f64,
 }
 
 /// What the remote did, its last line on stdout (JSON).
@@ -700,11 +704,11 @@ where
                 SampleKind::Delete => gone_since = Some(Instant::now()),
             }
         }
-        if gone_since.is_some_and(|t| t.elapsed() >= LOST_PROXY_GRACE) {
+        if gone_since.is_some_and(|t| t.elapsed().as_secs_f64() >= args.lost_proxy_s) {
             tracing::warn!(
                 "{}: the proxy is gone without a word for {} s",
                 keys.proxy,
-                LOST_PROXY_GRACE.as_secs()
+                args.lost_proxy_s
             );
             return Ok(counts);
         }
@@ -787,13 +791,33 @@ where
 mod tests {
     use super::*;
 
+    /// A plan its consumers take.
+    fn a_plan() -> PlanSample {
+        PlanSample {
+            header: Header {
+                next_tick: 10,
+                ..Default::default()
+            },
+            height_m: 0.3,
+            stance_s: 0.2,
+            swing_s: 0.2,
+            valid_for_s: 0.1,
+            ..Default::default()
+        }
+    }
+
     #[test]
     fn every_message_reads_back_as_it_was_sent() {
-        let mut e = StateEstimate::default();
+        let mut e = StateEstimate {
+            orientation_wxyz: [1.0, 0.0, 0.0, 0.0],
+            ..Default::default()
+        };
         e.header.tick = 40;
         e.header.sim_time_s = 0.04;
-        let mut control = Control::default();
-        control.active_vmc = 1;
+        let control = Control {
+            active_vmc: 1,
+            ..Default::default()
+        };
         let due = Due {
             tick: 40,
             next_tick: 50,
@@ -807,8 +831,10 @@ mod tests {
             }
             other => panic!("{other:?}"),
         }
-        let mut h = Header::default();
-        h.tick = 30;
+        let h = Header {
+            tick: 30,
+            ..Default::default()
+        };
         for r in [
             Received::Withheld(h),
             Received::Rejected(Some(h)),
@@ -820,8 +846,9 @@ mod tests {
                 other => panic!("{other:?}"),
             }
         }
-        let mut plan = PlanSample::default();
+        let mut plan = a_plan();
         plan.header.tick = 40;
+        plan.header.next_tick = 50;
         let (seq, out) = decode_answer::<PlanSample>(&encode_answer(7, Some(&plan))).unwrap();
         assert_eq!((seq, out.map(|p| p.header.tick)), (7, Some(40)));
         let (seq, out) =
@@ -831,7 +858,7 @@ mod tests {
 
     #[test]
     fn a_malformed_or_non_finite_message_is_refused_with_its_reason() {
-        let mut plan = PlanSample::default();
+        let mut plan = a_plan();
         let good = encode_answer(1, Some(&plan));
         let e = decode_answer::<PlanSample>(&good[..good.len() - 1]).unwrap_err();
         assert!(e.to_string().contains("bytes"), "{e}");

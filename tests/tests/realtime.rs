@@ -387,3 +387,155 @@ fn ctl_teleop_driven_through_tmux_turns_the_robot() {
     assert!(said.len() >= 3, "every key press is an event: {said:?}");
     assert_clean(&run);
 }
+
+/// realtime_trot.ron's stack (its deadlines, priorities and CPUs; no standbys) on `scenario` (a
+/// path), `planner` the planner entry's command and config, `extra` more of the launch file's
+/// fields.
+fn realtime_stack(name: &str, scenario: &str, planner: &str, extra: &str) -> TempFile {
+    let c = root().join("configs");
+    let text = format!(
+        r#"Launch(
+    name: "{name}",
+    robot: "{robot}",
+    scenario: "{scenario}",
+    mode: Realtime,
+    {extra}
+    processes: [
+        (
+            name: "estimator",
+            config: Some("{ctrl}/estimator.ron"),
+            rt: (priority: Some(80), cpu: Some(1), lock_memory: true),
+            deadline: Some((budget_us: 400, on_miss: SafeStand(after: 20))),
+        ),
+        (
+            name: "planner",
+            {planner},
+            after: ["estimator"],
+            rt: (priority: Some(70), cpu: Some(1), lock_memory: true),
+            // A plan through the network: 5 ms (a local one has 2).
+            deadline: Some((budget_us: 5000, on_miss: HoldPlan)),
+        ),
+        (
+            name: "vmc",
+            config: Some("{ctrl}/vmc.ron"),
+            after: ["estimator", "planner"],
+            rt: (priority: Some(80), cpu: Some(1), lock_memory: true),
+            deadline: Some((budget_us: 700, on_miss: Watchdog)),
+        ),
+        (
+            name: "sim",
+            after: ["estimator", "planner", "vmc"],
+            rt: (priority: Some(90), cpu: Some(0), lock_memory: true),
+        ),
+    ],
+)"#,
+        robot = c.join("robots/a1.ron").display(),
+        ctrl = c.join("controllers").display(),
+    );
+    temp_file(&format!("{name}.ron"), &text)
+}
+
+/// The pid of the bridge of the run in `domain`.
+fn bridge_of(domain: &str) -> i32 {
+    std::fs::read_dir("/proc")
+        .expect("/proc")
+        .flatten()
+        .find_map(|e| {
+            let argv = std::fs::read(e.path().join("cmdline")).ok()?;
+            let argv: Vec<String> = argv
+                .split(|b| *b == 0)
+                .map(|a| String::from_utf8_lossy(a).into_owned())
+                .collect();
+            (argv[0].ends_with("/bridge") && argv.iter().any(|a| a == domain))
+                .then(|| e.file_name().to_str()?.parse().ok())?
+        })
+        .unwrap_or_else(|| panic!("no bridge of {domain}"))
+}
+
+/// The planner role served from a second host (a network namespace, through the bridge): the
+/// link cut for 2 s, then the bridge killed. The robot's chain never waits on the network; a
+/// lost remote planner is a late planner (its deadline counts it, the plan is held) and its
+/// plans come back with the link.
+#[test]
+fn a_remote_planner_cut_off_is_a_late_planner_whose_plans_come_back_with_the_link() {
+    let _alone = ALONE.lock().unwrap_or_else(|e| e.into_inner());
+    let host = OtherHost::new();
+    let port = std::net::TcpListener::bind("127.0.0.1:0")
+        .and_then(|l| l.local_addr())
+        .expect("a free port")
+        .port();
+    let here = format!("tcp/127.0.0.1:{port}");
+    let far = format!("tcp/{}:{port}", host.here_ip);
+    let trot = std::fs::read_to_string(root().join("configs/scenarios/trot_forward_0_3.ron"))
+        .expect("the scenario");
+    let scenario = temp_file(
+        "trot_13s.ron",
+        &trot.replacen("duration_s: 22.0", "duration_s: 13.0", 1),
+    );
+    let scenario = scenario.to_str().expect("utf-8").to_owned();
+    let proxy = proxy_config("remote_realtime", &here);
+    let launch = realtime_stack(
+        "remote_realtime",
+        &scenario,
+        &format!(
+            r#"command: Some("planner_proxy"), config: Some("{}")"#,
+            proxy.display()
+        ),
+        &format!(r#"ready_timeout_s: 60.0, bridge: Some((listen: ["{here}", "{far}"])),"#),
+    );
+    let mut bg = Background::start(launch.to_str().expect("utf-8"), "rtremote");
+    let remote = RemotePlanner::start_with(
+        &host.wrap(),
+        &far,
+        &bg.domain,
+        "realtime",
+        &scenario,
+        &["--lost-proxy-s", "3"],
+    );
+    let at = |s: &serde_json::Value| s["sim_time_s"].as_f64().expect("sim time");
+    let cut_at = at(&bg.wait_for_sim_time(5.0));
+    host.cut(true);
+    let restored_at = at(&bg.wait_for_sim_time(cut_at + 2.0));
+    host.cut(false);
+    let killed_at = at(&bg.wait_for_sim_time(10.0));
+    // SAFETY: a signal to the run's bridge, which this test's run started.
+    assert_eq!(
+        unsafe { libc::kill(bridge_of(&bg.domain), libc::SIGKILL) },
+        0
+    );
+    let run = bg.finish();
+    let counts = remote.finish();
+    assert!(run.output.status.success(), "{}", run.stderr());
+    let s = run.summary();
+    let changes = &s.supervisor.mode_changes;
+    println!(
+        "remote planner: cut {cut_at:.2}–{restored_at:.2} s, bridge killed at {killed_at:.2} s; \
+         remote {counts}; planner {:?}, estimator {:?}, vmc {:?}; modes {changes:?}",
+        misses(&s, "planner"),
+        misses(&s, "estimator"),
+        misses(&s, "vmc"),
+    );
+    assert!(!s.fell, "fell at {:?} s", s.fell_at_s);
+    let entered = |mode: &str, from: f64, to: f64| {
+        changes
+            .iter()
+            .any(|c| c.to == mode && c.at_s >= from && c.at_s <= to)
+    };
+    // Cut off: the plan held within a second (the planner's deadline is 5 ms, a plan every
+    // 10 ms); the plans back (nominal) within 4 s of the link (TCP's retransmission backs off
+    // while the link is down); the bridge killed: held again.
+    assert!(entered("hold_plan", cut_at, cut_at + 1.0), "{changes:?}");
+    assert!(
+        entered("nominal", restored_at, restored_at + 4.0),
+        "{changes:?}"
+    );
+    assert!(
+        entered("hold_plan", killed_at, killed_at + 1.0),
+        "{changes:?}"
+    );
+    assert!(misses(&s, "planner").missing > 0);
+    // The remote stepped through the whole run but the cut, and refused nothing.
+    assert!(counts["steps"].as_u64().expect("steps") > 500, "{counts}");
+    assert_eq!(counts["rejected"], 0, "{counts}");
+    assert_clean(&run);
+}

@@ -289,6 +289,7 @@ fn a_remote_planner_through_the_bridge_leaves_the_lockstep_trace_as_the_local_pl
         &endpoint,
         &[&endpoint],
         "",
+        "",
     );
     let (mut cmd, domain, out) = run_command(launch.to_str().expect("utf-8"), "zremote");
     let remote = RemotePlanner::start(&[], &endpoint, &domain, "lockstep", "trot_forward_0_3.ron");

@@ -9,7 +9,7 @@ use std::process::{Command, Output};
 mod remote;
 mod shared;
 #[allow(unused_imports)]
-pub use remote::{RemotePlanner, remote_planned};
+pub use remote::{OtherHost, RemotePlanner, proxy_config, remote_planned};
 #[allow(unused_imports)]
 pub use shared::{Held, SHARED_LAUNCHES, Shared, run_as_it_stands, shared_run, shared_runs};
 

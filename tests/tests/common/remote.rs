@@ -1,10 +1,22 @@
 //! A planner on "another host" for the tests: `remote_planner` serving a run whose planner role
 //! is `planner_proxy`, reached through the run's bridge (configs/remote/planner.ron's fields).
 
-use std::process::{Child, Command, Stdio};
+use std::process::{Child, Command};
 use std::time::Duration;
 
 use super::{TempFile, bin_dir, launch_file, root, temp_file};
+
+/// A `planner_proxy` config (configs/remote/planner.ron's fields) reaching the remote through
+/// `endpoint`, for the project's planner config.
+pub fn proxy_config(name: &str, endpoint: &str) -> TempFile {
+    temp_file(
+        &format!("{name}_proxy.ron"),
+        &format!(
+            r#"(endpoint: "{endpoint}", config: "{}", connect_timeout_s: 50.0)"#,
+            root().join("configs/controllers/planner.ron").display()
+        ),
+    )
+}
 
 /// A launch file of the project's stack on `scenario` in `mode` whose planner role is
 /// `planner_proxy` connecting to `endpoint`, with a bridge listening on `listen`; and the
@@ -15,22 +27,17 @@ pub fn remote_planned(
     scenario: &str,
     endpoint: &str,
     listen: &[&str],
+    planner_fields: &str,
     extra: &str,
 ) -> (TempFile, TempFile) {
     let planner = root().join("configs/controllers/planner.ron");
-    let proxy = temp_file(
-        &format!("{name}_proxy.ron"),
-        &format!(
-            r#"(endpoint: "{endpoint}", config: "{}", connect_timeout_s: 50.0)"#,
-            planner.display()
-        ),
-    );
+    let proxy = proxy_config(name, endpoint);
     let listen = serde_json::to_string(listen).expect("JSON of strings");
     let local = launch_file(
         name,
         mode,
         scenario,
-        r#"command: Some("planner_proxy")"#,
+        &format!(r#"command: Some("planner_proxy"), {planner_fields}"#),
         "",
         &format!("ready_timeout_s: 60.0, bridge: Some((listen: {listen})), {extra}"),
     );
@@ -44,6 +51,10 @@ pub fn remote_planned(
 /// A `remote_planner` process (killed if the test ends before it does).
 pub struct RemotePlanner {
     child: Option<Child>,
+    /// Its stdout and stderr (files: a pipe nobody reads would block it once full); its
+    /// stderr is told if the test fails.
+    stdout: TempFile,
+    stderr: TempFile,
 }
 
 impl RemotePlanner {
@@ -51,6 +62,18 @@ impl RemotePlanner {
     /// (under configs/scenarios/, or a path), through `endpoint`; `wrap`: a command it runs
     /// under (`ip netns exec NS`).
     pub fn start(wrap: &[&str], endpoint: &str, domain: &str, mode: &str, scenario: &str) -> Self {
+        Self::start_with(wrap, endpoint, domain, mode, scenario, &[])
+    }
+
+    /// With more of its arguments (`--lost-proxy-s 3`).
+    pub fn start_with(
+        wrap: &[&str],
+        endpoint: &str,
+        domain: &str,
+        mode: &str,
+        scenario: &str,
+        more: &[&str],
+    ) -> Self {
         let c = root().join("configs");
         let program = bin_dir().join("remote_planner");
         let mut cmd = match wrap.split_first() {
@@ -61,6 +84,11 @@ impl RemotePlanner {
             }
             None => Command::new(&program),
         };
+        let (stdout, stderr) = (
+            temp_file("remote_planner.stdout", ""),
+            temp_file("remote_planner.stderr", ""),
+        );
+        let file = |f: &TempFile| std::fs::File::create(&**f).expect("a log file");
         let child = cmd
             .current_dir(root())
             .args(["--zenoh", endpoint, "--domain", domain, "--mode", mode])
@@ -70,34 +98,34 @@ impl RemotePlanner {
             .arg(c.join("scenarios").join(scenario))
             .arg("--config")
             .arg(c.join("controllers/planner.ron"))
-            .stdout(Stdio::piped())
-            .stderr(Stdio::piped())
+            .args(more)
+            .stdout(file(&stdout))
+            .stderr(file(&stderr))
             .spawn()
             .expect("remote_planner starts");
-        Self { child: Some(child) }
+        Self {
+            child: Some(child),
+            stdout,
+            stderr,
+        }
     }
 
     /// Its end once the run's proxy has gone (within 60 s): the counts it printed last.
     pub fn finish(mut self) -> serde_json::Value {
-        let child = self.child.take().expect("a child");
+        let mut child = self.child.take().expect("a child");
         let pid = child.id();
         let (tx, rx) = std::sync::mpsc::channel();
-        std::thread::spawn(move || tx.send(child.wait_with_output()));
-        let out = match rx.recv_timeout(Duration::from_secs(60)) {
-            Ok(out) => out.expect("remote_planner's output"),
+        std::thread::spawn(move || tx.send(child.wait()));
+        let status = match rx.recv_timeout(Duration::from_secs(60)) {
+            Ok(status) => status.expect("remote_planner's exit"),
             Err(_) => {
                 // SAFETY: a signal to the child this test started.
                 unsafe { libc::kill(pid as i32, libc::SIGKILL) };
                 panic!("remote_planner did not end within 60 s of the run");
             }
         };
-        let stdout = String::from_utf8_lossy(&out.stdout);
-        assert!(
-            out.status.success(),
-            "remote_planner: {:?}\n{stdout}\n{}",
-            out.status,
-            String::from_utf8_lossy(&out.stderr)
-        );
+        let stdout = std::fs::read_to_string(&*self.stdout).unwrap_or_default();
+        assert!(status.success(), "remote_planner: {status:?}\n{stdout}");
         let last = stdout.lines().last().unwrap_or_default();
         serde_json::from_str(last).unwrap_or_else(|e| panic!("{e}: {stdout}"))
     }
@@ -109,5 +137,133 @@ impl Drop for RemotePlanner {
             let _ = child.kill();
             let _ = child.wait();
         }
+        if std::thread::panicking() {
+            let text = std::fs::read_to_string(&*self.stderr).unwrap_or_default();
+            eprintln!("remote_planner's stderr:\n{text}");
+        }
+    }
+}
+
+/// A second host for the test: a network namespace of its own joined to this one by a veth
+/// pair (`10.213.N.1` here, `10.213.N.2` there); gone when dropped. Needs root (CAP_NET_ADMIN)
+/// and iproute2 (`.ci/run` installs it).
+pub struct OtherHost {
+    pub name: String,
+    here: String,
+    there: String,
+    pub here_ip: String,
+    pub there_ip: String,
+}
+
+fn ip(args: &[&str]) {
+    let o = Command::new("ip")
+        .args(args)
+        .output()
+        .unwrap_or_else(|e| panic!("ip {args:?}: {e} (iproute2 is needed: .ci/run installs it)"));
+    assert!(
+        o.status.success(),
+        "ip {args:?}: {} (a second host needs root)",
+        String::from_utf8_lossy(&o.stderr)
+    );
+}
+
+fn tc(netns: Option<&str>, args: &[&str]) {
+    let mut cmd = match netns {
+        Some(ns) => {
+            let mut c = Command::new("ip");
+            c.args(["netns", "exec", ns, "tc"]);
+            c
+        }
+        None => Command::new("tc"),
+    };
+    let o = cmd.args(args).output().expect("tc runs");
+    assert!(
+        o.status.success(),
+        "tc {args:?}: {}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+}
+
+impl OtherHost {
+    pub fn new() -> Self {
+        // Interface names are at most 15 bytes; the subnet and names from the test's pid.
+        let n = std::process::id() % 250 + 1;
+        let name = format!("qvhost{}", std::process::id());
+        let (here, there) = (format!("qvh{n}"), format!("qvt{n}"));
+        let (here_ip, there_ip) = (format!("10.213.{n}.1"), format!("10.213.{n}.2"));
+        let _ = Command::new("ip").args(["netns", "del", &name]).output();
+        ip(&["netns", "add", &name]);
+        let host = Self {
+            name,
+            here,
+            there,
+            here_ip,
+            there_ip,
+        };
+        ip(&[
+            "link",
+            "add",
+            &host.here,
+            "type",
+            "veth",
+            "peer",
+            "name",
+            &host.there,
+            "netns",
+            &host.name,
+        ]);
+        ip(&[
+            "addr",
+            "add",
+            &format!("{}/24", host.here_ip),
+            "dev",
+            &host.here,
+        ]);
+        ip(&["link", "set", &host.here, "up"]);
+        let inside = |args: &[&str]| {
+            let mut all = vec!["netns", "exec", &host.name, "ip"];
+            all.extend_from_slice(args);
+            ip(&all);
+        };
+        inside(&[
+            "addr",
+            "add",
+            &format!("{}/24", host.there_ip),
+            "dev",
+            &host.there,
+        ]);
+        inside(&["link", "set", &host.there, "up"]);
+        inside(&["link", "set", "lo", "up"]);
+        host
+    }
+
+    /// The command prefix that runs a program there.
+    pub fn wrap(&self) -> [&str; 4] {
+        ["ip", "netns", "exec", &self.name]
+    }
+
+    /// Cuts the link both ways (every packet dropped: a queue of no packets on each end; this
+    /// machine's kernel has no netem) or restores it.
+    pub fn cut(&self, cut: bool) {
+        for (netns, iface) in [(None, &self.here), (Some(self.name.as_str()), &self.there)] {
+            match cut {
+                true => tc(
+                    netns,
+                    &[
+                        "qdisc", "replace", "dev", iface, "root", "pfifo", "limit", "0",
+                    ],
+                ),
+                false => tc(netns, &["qdisc", "del", "dev", iface, "root"]),
+            }
+        }
+    }
+}
+
+impl Drop for OtherHost {
+    fn drop(&mut self) {
+        // The veth pair goes with the namespace.
+        let _ = Command::new("ip")
+            .args(["netns", "del", &self.name])
+            .output();
     }
 }
