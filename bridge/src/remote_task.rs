@@ -87,9 +87,10 @@ fn default_connect_timeout_s() -> f64 {
 fn default_step_timeout_s() -> f64 {
     30.0
 }
-/// Half of a 100 Hz plan period: a loopback answer takes ~0.3 ms.
+/// Under the 5 ms period of the project's 200 Hz planner: the step returns before the next
+/// due estimate comes.
 fn default_realtime_wait_s() -> f64 {
-    0.005
+    0.003
 }
 
 /// The longest wait the config may set, s.

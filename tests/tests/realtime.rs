@@ -522,7 +522,7 @@ fn a_remote_planner_cut_off_is_a_late_planner_whose_plans_come_back_with_the_lin
             .any(|c| c.to == mode && c.at_s >= from && c.at_s <= to)
     };
     // Cut off: the plan held within a second (the planner's deadline is 5 ms, a plan every
-    // 10 ms); the plans back (nominal) within 4 s of the link (TCP's retransmission backs off
+    // 5 ms); the plans back (nominal) within 4 s of the link (TCP's retransmission backs off
     // while the link is down); the bridge killed: held again.
     assert!(entered("hold_plan", cut_at, cut_at + 1.0), "{changes:?}");
     assert!(
