@@ -591,19 +591,10 @@ pub struct RemoteArgs {
     /// A Zenoh configuration file (JSON5: TLS, user and password).
     #[arg(long)]
     pub zenoh_config: Option<PathBuf>,
-    /// The run's domain (its `supervisor run --domain`, or `ctl --zenoh … status`'s).
-    #[arg(long)]
-    pub domain: String,
-    /// The instance of the stage it serves (a swap candidate's: 1).
-    #[arg(long, default_value_t = 0)]
-    pub instance: u32,
-    /// The run's robot, scenario and clock mode, as the run has them.
-    #[arg(long)]
-    pub robot: PathBuf,
-    #[arg(long)]
-    pub scenario: PathBuf,
-    #[arg(long, value_enum, default_value_t = node::ClockMode::Lockstep)]
-    pub mode: node::ClockMode,
+    /// The run's domain (its `supervisor run --domain`), robot, scenario and clock mode as the
+    /// run has them, and the instance of the stage it serves (a swap candidate's: 1).
+    #[command(flatten)]
+    pub common: runtime::ProcessArgs,
     /// The task's config (the one the proxy's `config` names).
     #[arg(long)]
     pub config: PathBuf,
@@ -633,22 +624,19 @@ where
     T::Input: WireBytes,
     T::Output: WireBytes,
 {
-    let robot = robot_model::RobotDescription::load(&args.robot)?;
-    let scenario = scenario::Scenario::load(&args.scenario)?;
+    let c = &args.common;
+    // Its own --rt-priority, --cpu and --lock-memory, as a stage's (applied before Zenoh's
+    // threads start, so they inherit them).
+    for w in runtime::realtime::apply(c) {
+        tracing::warn!("{w}");
+    }
+    let robot = robot_model::RobotDescription::load(&c.robot)?;
+    let scenario = scenario::Scenario::load(&c.scenario)?;
     let config = T::load(&args.config)?;
-    let setup = Setup {
-        robot: &robot,
-        robot_path: &args.robot,
-        scenario: &scenario,
-        scenario_path: &args.scenario,
-        domain: Some(&args.domain),
-        mode: args.mode,
-        instance: args.instance,
-        standby: false,
-    };
+    let setup = c.setup(&robot, &scenario, false);
     let mut task = T::open(config, &setup)?;
     let lockstep = setup.lockstep();
-    let keys = Keys::new(&args.domain, T::KIND, args.instance);
+    let keys = Keys::new(&c.domain, T::KIND, c.instance);
     let wait_until = Instant::now() + Duration::from_secs_f64(args.wait_s);
     let config = crate::remote::client_config(&args.zenoh, args.zenoh_config.as_deref())?;
     // The run (and its bridge) may start after the remote: it tries again until --wait-s.

@@ -20,7 +20,7 @@ pub fn rihs01(root: &Ros2Type, referenced: &[Ros2Type]) -> String {
     format!("RIHS01_{hex}")
 }
 
-/// The ROS 2 identity of a contract wire type: `qv::msg::dds_::SensorSample_` (rmw_zenoh's
+/// The ROS 2 identity of a contract wire type: `qv_msgs::msg::dds_::SensorSample_` (rmw_zenoh's
 /// DDS-style type name) and its RIHS01 hash.
 #[derive(Clone, Debug, PartialEq, Eq)]
 pub struct TypeId {
@@ -200,14 +200,14 @@ mod tests {
     fn every_contract_type_has_a_ros_2_name_and_hash() {
         for (_, wire) in supervisor_topics() {
             let t = TypeId::of(wire).unwrap_or_else(|| panic!("{wire}"));
-            assert_eq!(t.dds_name, format!("qv::msg::dds_::{wire}_"));
+            assert_eq!(t.dds_name, format!("qv_msgs::msg::dds_::{wire}_"));
             assert_eq!(t.hash.len(), "RIHS01_".len() + 64, "{t:?}");
         }
         let sensors = TypeId::of("SensorSample").expect("SensorSample");
         assert_eq!(
             topic_key(0, "/sim/sensors", &sensors),
             format!(
-                "0/sim/sensors/qv::msg::dds_::SensorSample_/{}",
+                "0/sim/sensors/qv_msgs::msg::dds_::SensorSample_/{}",
                 sensors.hash
             )
         );
@@ -242,7 +242,7 @@ mod tests {
                 "%sim%sensors"
             ]
         );
-        assert_eq!(parts[10], "qv::msg::dds_::SensorSample_");
+        assert_eq!(parts[10], "qv_msgs::msg::dds_::SensorSample_");
         assert_eq!(parts[12], QOS);
         assert_eq!(
             node_token(0, "abc", 0),

@@ -136,8 +136,8 @@ pub fn flags() -> Vec<FlagBits> {
     ]
 }
 
-/// The ROS 2 package the wire types are named in (`qv/msg/SensorSample`).
-pub const ROS2_PACKAGE: &str = "qv";
+/// The ROS 2 package the wire types are named in (`qv_msgs/msg/SensorSample`).
+pub const ROS2_PACKAGE: &str = "qv_msgs";
 
 /// A field's type, parsed from its contract spelling (`f64`, `[[f64; 3]; 4]`, `Header`).
 #[derive(Clone, Debug, PartialEq, Eq)]
@@ -206,7 +206,7 @@ pub fn ros2msg(name: &str) -> Option<String> {
 }
 
 /// The `.msg` file of the wire type `name` for a ROS 2 package named [`ROS2_PACKAGE`]: its own
-/// fields (nested types by their `qv/Name`, each with a file of its own), as `rosidl` reads it.
+/// fields (nested types by their `qv_msgs/Name`, each with a file of its own), as `rosidl` reads it.
 pub fn ros2msg_file(name: &str) -> Option<String> {
     let all = layouts();
     let mut text = format!("# {}\n", layout_of(&all, name)?.doc.replace('\n', "\n# "));
@@ -294,7 +294,7 @@ pub fn ros2_hash_json(root: &Ros2Type, referenced: &[Ros2Type]) -> String {
     )
 }
 
-/// The ROS 2 type description of the wire type `name` (`qv/msg/<name>`, arrays of arrays
+/// The ROS 2 type description of the wire type `name` (`qv_msgs/msg/<name>`, arrays of arrays
 /// flattened as in [`ros2msg`]) and of every type it refers to.
 pub fn ros2_type(name: &str) -> Option<(Ros2Type, Vec<Ros2Type>)> {
     let all = layouts();
@@ -522,14 +522,14 @@ mod tests {
     #[test]
     fn a_ros2_definition_lists_every_field_and_its_nested_types_once() {
         let text = ros2msg("StateEstimate").expect("a wire type");
-        assert!(text.starts_with("qv/Header header\n"), "{text}");
+        assert!(text.starts_with("qv_msgs/Header header\n"), "{text}");
         assert!(
             text.contains("\nfloat64[12] foot_position_body_m\n"),
             "{text}"
         );
         assert!(text.contains("\nuint8[4] contact\n"), "{text}");
-        assert_eq!(text.matches("MSG: qv/Header\n").count(), 1);
-        assert_eq!(text.matches("MSG: qv/Provenance\n").count(), 1);
+        assert_eq!(text.matches("MSG: qv_msgs/Header\n").count(), 1);
+        assert_eq!(text.matches("MSG: qv_msgs/Provenance\n").count(), 1);
         assert!(text.contains("\nuint32 pad\n"), "{text}");
         assert_eq!(ros2msg("NoSuchType"), None);
     }

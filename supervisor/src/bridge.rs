@@ -5,7 +5,6 @@
 //! (written to the run's `bridge.json`).
 
 use std::io::{BufRead, BufReader};
-use std::os::unix::process::CommandExt;
 use std::path::Path;
 use std::process::{Child, Command, Stdio};
 use std::sync::mpsc;
@@ -53,16 +52,7 @@ impl Bridge {
             .stdin(Stdio::null())
             .stdout(Stdio::piped())
             .stderr(log);
-        // SAFETY: prctl is async-signal-safe; it runs in the child between fork and exec.
-        unsafe {
-            cmd.pre_exec(|| {
-                // The bridge gets SIGTERM when the supervisor dies, however it dies.
-                if libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGTERM) != 0 {
-                    return Err(std::io::Error::last_os_error());
-                }
-                Ok(())
-            });
-        }
+        crate::children::ends_with_the_supervisor(&mut cmd);
         let mut child = cmd
             .spawn()
             .with_context(|| format!("starting the bridge ({})", program.display()))?;

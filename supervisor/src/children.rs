@@ -563,16 +563,7 @@ fn start(c: &mut Child, ctx: &SpawnContext) -> Result<()> {
         .stdin(Stdio::null())
         .stdout(log.try_clone()?)
         .stderr(log);
-    // SAFETY: prctl is async-signal-safe; it runs in the child between fork and exec.
-    unsafe {
-        cmd.pre_exec(|| {
-            // The child gets SIGTERM when the supervisor dies, however it dies.
-            if libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGTERM) != 0 {
-                return Err(std::io::Error::last_os_error());
-            }
-            Ok(())
-        });
-    }
+    ends_with_the_supervisor(&mut cmd);
     let started_ns = shm_types::monotonic_ns();
     let proc = cmd
         .spawn()
@@ -601,6 +592,19 @@ fn start(c: &mut Child, ctx: &SpawnContext) -> Result<()> {
         since: Instant::now(),
     };
     Ok(())
+}
+
+/// The child of `cmd` gets SIGTERM when the supervisor dies, however it dies.
+pub(crate) fn ends_with_the_supervisor(cmd: &mut Command) {
+    // SAFETY: prctl is async-signal-safe; it runs in the child between fork and exec.
+    unsafe {
+        cmd.pre_exec(|| {
+            if libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGTERM) != 0 {
+                return Err(std::io::Error::last_os_error());
+            }
+            Ok(())
+        });
+    }
 }
 
 #[cfg(test)]

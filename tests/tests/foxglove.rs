@@ -12,14 +12,14 @@ use serde_json::Value;
 
 /// The contract's channels of a record: (topic, schema).
 const CONTRACT: [(&str, &str); 9] = [
-    ("/sim/sensors", "qv/msg/SensorSample"),
-    ("/sim/ground_truth", "qv/msg/GroundTruth"),
-    ("/sim/terrain_patch", "qv/msg/TerrainPatch"),
-    ("/estimator/estimate", "qv/msg/StateEstimate"),
-    ("/planner/plan", "qv/msg/PlanSample"),
-    ("/vmc/command", "qv/msg/JointCommand"),
-    ("/status", "qv/msg/ProcessStatus"),
-    ("/supervisor/control", "qv/msg/Control"),
+    ("/sim/sensors", "qv_msgs/msg/SensorSample"),
+    ("/sim/ground_truth", "qv_msgs/msg/GroundTruth"),
+    ("/sim/terrain_patch", "qv_msgs/msg/TerrainPatch"),
+    ("/estimator/estimate", "qv_msgs/msg/StateEstimate"),
+    ("/planner/plan", "qv_msgs/msg/PlanSample"),
+    ("/vmc/command", "qv_msgs/msg/JointCommand"),
+    ("/status", "qv_msgs/msg/ProcessStatus"),
+    ("/supervisor/control", "qv_msgs/msg/Control"),
     ("/events", "foxglove.Log"),
 ];
 
@@ -67,7 +67,7 @@ fn a_recorded_run_reads_back_in_an_independent_mcap_reader_sample_for_sample() {
     for (topic, schema) in CONTRACT {
         let c = &channels[topic];
         assert_eq!(c["schema_name"], schema, "{topic}: {c}");
-        let (schema_encoding, encoding) = if schema.starts_with("qv/") {
+        let (schema_encoding, encoding) = if schema.starts_with("qv_msgs/") {
             ("ros2msg", "cdr")
         } else {
             ("protobuf", "protobuf")
@@ -251,7 +251,7 @@ fn a_live_foxglove_client_sees_the_estimate_the_frames_and_the_scene_as_the_robo
         };
         assert_eq!(report["_subprotocol"], chosen, "offer {offer}");
         for (topic, schema) in [
-            ("/estimator/estimate", "qv/msg/StateEstimate"),
+            ("/estimator/estimate", "qv_msgs/msg/StateEstimate"),
             ("/viz/scene", "foxglove.SceneUpdate"),
             ("/tf", "foxglove.FrameTransforms"),
         ] {

@@ -76,7 +76,7 @@ fn the_mcap_log_holds_every_service_with_its_messages() {
         assert_eq!(m.channel.message_encoding, "cdr", "{topic}");
         assert_eq!(schema.encoding, "ros2msg", "{topic}");
         assert!(
-            schema.name.starts_with("qv/msg/"),
+            schema.name.starts_with("qv_msgs/msg/"),
             "{topic}: {}",
             schema.name
         );

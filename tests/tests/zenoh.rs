@@ -57,7 +57,7 @@ fn parse_token(token: &str) -> Result<Vec<&str>, String> {
             if !p[9].starts_with('%') || p[9].contains('/') {
                 return why("the topic is mangled (`/` as `%`)");
             }
-            if !(p[10].starts_with("qv::msg::dds_::") && p[10].ends_with('_')) {
+            if !(p[10].starts_with("qv_msgs::msg::dds_::") && p[10].ends_with('_')) {
                 return why("the type is DDS-style (`pkg::msg::dds_::Type_`)");
             }
             let hash = p[11].strip_prefix("RIHS01_").unwrap_or("");
@@ -192,18 +192,7 @@ fn ctl_over_zenoh_answers_status_and_refuses_a_stop_the_launch_file_does_not_all
     let launch = bridged("zenoh_ctl", &endpoint, "");
     let mut bg = Background::start(launch.to_str().expect("utf-8"), "zctl");
     bg.wait_for_sim_time(1.0);
-    let remote = |args: &[&str]| {
-        let o = std::process::Command::new(supervisor())
-            .args(["ctl", "--zenoh", &endpoint])
-            .args(args)
-            .output()
-            .expect("supervisor ctl runs");
-        (
-            o.status.code(),
-            String::from_utf8_lossy(&o.stdout).into_owned(),
-            String::from_utf8_lossy(&o.stderr).into_owned(),
-        )
-    };
+    let remote = |args: &[&str]| ctl_output(&[&["--zenoh", endpoint.as_str()], args].concat());
     let (code, out, err) = remote(&["status"]);
     assert_eq!(code, Some(0), "{out}{err}");
     let status: Value = serde_json::from_str(&out).expect("the status as JSON");

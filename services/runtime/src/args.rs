@@ -33,3 +33,25 @@ pub struct ProcessArgs {
     #[arg(long, default_value_t = false)]
     pub lock_memory: bool,
 }
+
+impl ProcessArgs {
+    /// What a task or source of this process is opened with (`standby`: started as a hot
+    /// standby).
+    pub fn setup<'a>(
+        &'a self,
+        robot: &'a robot_model::RobotDescription,
+        scenario: &'a scenario::Scenario,
+        standby: bool,
+    ) -> node::Setup<'a> {
+        node::Setup {
+            robot,
+            robot_path: &self.robot,
+            scenario,
+            scenario_path: &self.scenario,
+            domain: Some(&self.domain),
+            mode: self.mode,
+            instance: self.instance,
+            standby,
+        }
+    }
+}

@@ -113,16 +113,7 @@ pub fn run<S: Source>(args: &ProcessArgs) -> Result<()> {
     } = Process::start(args, ProducerKind::Sim.process_name(), ProducerKind::Sim)?;
     let names = domain.names();
     let robot = robot_model::RobotDescription::load(&args.robot)?;
-    let mut source = S::open(&node::Setup {
-        robot: &robot,
-        robot_path: &args.robot,
-        scenario: &scenario,
-        scenario_path: &args.scenario,
-        domain: Some(&args.domain),
-        mode: args.mode,
-        instance: args.instance,
-        standby: false,
-    })?;
+    let mut source = S::open(&args.setup(&robot, &scenario, false))?;
     let truth = Outbox::new(&node, &names.ground_truth(), Qos::RECORDED, me)?;
     let patch = Outbox::new(&node, &names.terrain_patch(), Qos::CONTROL, me)?;
     let sensors = Outbox::new(&node, &names.sensors(), Qos::SENSORS, me)?;

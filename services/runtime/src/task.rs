@@ -224,16 +224,7 @@ pub fn run<T: Task>(args: &ProcessArgs, config: T::Config, standby: bool) -> Res
         ),
         false => None,
     };
-    let setup = node::Setup {
-        robot: &robot,
-        robot_path: &args.robot,
-        scenario: &scenario,
-        scenario_path: &args.scenario,
-        domain: Some(&args.domain),
-        mode: args.mode,
-        instance: args.instance,
-        standby,
-    };
+    let setup = args.setup(&robot, &scenario, standby);
     let task = T::open(config, &setup)?;
     let mut driver = Driver::new(
         task,

@@ -9,4 +9,4 @@ uint8[512] path
 # Program to run instead of the project's own binary, NUL-padded UTF-8 (empty: default).
 uint8[512] program
 # For `CtlCommand::Drive`, the operator's command.
-qv/OperatorCommand drive
+qv_msgs/OperatorCommand drive

@@ -1,5 +1,5 @@
 # Heartbeat and counters of one process, published at readiness, a few times a second while running, and at shutdown. Service `ServiceNames::status` (one service, many publishers).
-qv/Header header
+qv_msgs/Header header
 # A `ProcessState` as `u32`.
 uint32 state
 # Lockstep: an `Awaits` as `u32`, what the process is blocked on as it reports.

@@ -1,5 +1,5 @@
 # A square patch of terrain heights around the trunk: the planner's "perception" for the terrain complexity index. Service `ServiceNames::terrain_patch`.
-qv/Header header
+qv_msgs/Header header
 # World x, y of the patch centre, m.
 float64[2] center_m
 # Cell size, m.

@@ -1,5 +1,5 @@
 # The supervisor's orders to the stack, published on every change and twice a second (a process that (re)starts gets the last one from the service's history). Service `ServiceNames::control`.
-qv/Header header
+qv_msgs/Header header
 # A `SystemMode` as `u32`.
 uint32 mode
 # The planner instance whose plans the VMC uses from tick `active_from_tick` on.

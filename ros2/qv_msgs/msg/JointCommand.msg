@@ -1,5 +1,5 @@
 # Joint torques for one tick. Service `ServiceNames::command`.
-qv/Header header
+qv_msgs/Header header
 # A `ControlMode` as `u32`.
 uint32 mode
 uint32 pad

@@ -5,11 +5,11 @@ uint64 tick
 float64 sim_time_s
 # CLOCK_MONOTONIC at publish, ns.
 uint64 stamp_ns
-qv/ProducerId producer
+qv_msgs/ProducerId producer
 uint32 contract_version
 # The producer's compute time for this sample, ns (saturating; 0 when not measured).
 uint32 compute_ns
-qv/Provenance inputs
+qv_msgs/Provenance inputs
 # `header_flags`: what kind of sample this is.
 uint32 flags
 uint32 pad

@@ -1,5 +1,5 @@
 # The estimated trunk state. Service `ServiceNames::estimate`.
-qv/Header header
+qv_msgs/Header header
 # Trunk reference point in the world, m.
 float64[3] position_m
 # Trunk orientation, body → world, `[w, x, y, z]`.
@@ -13,7 +13,7 @@ float64[12] foot_position_body_m
 # Foot positions in the world, m.
 float64[12] foot_position_world_m
 # Joint state, copied from the sensor sample it was computed from.
-qv/JointState joints
+qv_msgs/JointState joints
 # Contact normal force of each foot, N, copied from the sensor sample.
 float64[4] foot_force_n
 # Contact state per leg: 1 in contact, 0 not.

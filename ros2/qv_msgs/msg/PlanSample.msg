@@ -1,5 +1,5 @@
 # The upper controller's plan, latched by the VMC. Service `ServiceNames::plan`.
-qv/Header header
+qv_msgs/Header header
 # A `Gait` as `u32`.
 uint32 gait
 uint32 pad

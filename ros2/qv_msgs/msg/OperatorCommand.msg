@@ -1,6 +1,6 @@
 # An operator's velocity command (`supervisor ctl drive`, `supervisor ctl teleop`), the supervisor → the planner. From tick `header.tick` on and while the sim time is below `header.sim_time_s + valid_for_s` (the deadman), the planner plans it in place of the scenario's commands; then it does as `after` says. Only the supervisor publishes it, so a launch file decides whether a run takes operator commands; in lockstep it names the first tick after a hold, so it lands at the same tick in every run of the same records. Service `ServiceNames::operator`.
 # `tick` and `sim_time_s`: the tick the command holds from (the supervisor's stamp).
-qv/Header header
+qv_msgs/Header header
 # A `Gait` as `u32`: `Stand` stands still whatever the velocities say.
 uint32 gait
 # An `OperatorAfter` as `u32`.

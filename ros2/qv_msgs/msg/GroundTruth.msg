@@ -1,5 +1,5 @@
 # The simulator's ground truth, every tick. Service `ServiceNames::ground_truth`. For evaluation and the estimator's pass-through mode, never for control by default.
-qv/Header header
+qv_msgs/Header header
 # Trunk reference point in the world, m.
 float64[3] trunk_position_m
 # Trunk orientation, body → world, `[w, x, y, z]`.
@@ -12,7 +12,7 @@ float64[3] trunk_angular_velocity_rad_s
 float64[12] foot_position_m
 # The ground's normal force on each foot, world frame, N: along the contact normal, from the simulator's normal impulses over the step divided by the step. It has no friction (tangential) part.
 float64[12] foot_normal_force_n
-qv/JointState joints
+qv_msgs/JointState joints
 # Height of the terrain under the trunk reference point, m.
 float64 terrain_height_m
 # `truth_flags`.

@@ -1,7 +1,7 @@
 # An order to one process: apply `kind` to its outputs of ticks `from_tick` up to `from_tick + ticks` (exclusive). Service `ServiceNames::fault`.
-qv/Header header
+qv_msgs/Header header
 # Who applies it.
-qv/ProducerId target
+qv_msgs/ProducerId target
 # A `FaultKind` as `u32`.
 uint32 kind
 # For `FaultKind::Corrupt`, a `Corruption` as `u32`.
