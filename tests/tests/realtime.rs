@@ -521,18 +521,29 @@ fn a_remote_planner_cut_off_is_a_late_planner_whose_plans_come_back_with_the_lin
             .iter()
             .any(|c| c.to == mode && c.at_s >= from && c.at_s <= to)
     };
-    // Cut off: the plan held within a second (the planner's deadline is 5 ms, a plan every
-    // 5 ms); the plans back (nominal) within 4 s of the link (TCP's retransmission backs off
+    let mode_at = |t: f64| {
+        changes
+            .iter()
+            .rev()
+            .find(|c| c.at_s <= t)
+            .map_or("nominal", |c| c.to.as_str())
+    };
+    // Held at `t` or within a second of it (a remote plan late now and then, as at the run's
+    // start, may have put it there already).
+    let held = |t: f64| mode_at(t) == "hold_plan" || entered("hold_plan", t, t + 1.0);
+    // Cut off: the plan held (the planner's deadline is 5 ms, a plan every 5 ms) through the
+    // cut; the plans back (nominal) within 4 s of the link (TCP's retransmission backs off
     // while the link is down); the bridge killed: held again.
-    assert!(entered("hold_plan", cut_at, cut_at + 1.0), "{changes:?}");
+    assert!(held(cut_at), "{changes:?}");
+    assert!(
+        !entered("nominal", cut_at + 1.0, restored_at),
+        "nominal while cut off: {changes:?}"
+    );
     assert!(
         entered("nominal", restored_at, restored_at + 4.0),
         "{changes:?}"
     );
-    assert!(
-        entered("hold_plan", killed_at, killed_at + 1.0),
-        "{changes:?}"
-    );
+    assert!(held(killed_at), "{changes:?}");
     assert!(misses(&s, "planner").missing > 0);
     // The remote stepped through the whole run but the cut, and refused nothing.
     assert!(counts["steps"].as_u64().expect("steps") > 500, "{counts}");
