@@ -473,7 +473,7 @@ fn a_remote_planner_cut_off_is_a_late_planner_whose_plans_come_back_with_the_lin
         &trot.replacen("duration_s: 22.0", "duration_s: 13.0", 1),
     );
     let scenario = scenario.to_str().expect("utf-8").to_owned();
-    let proxy = proxy_config("remote_realtime", &here);
+    let proxy = proxy_config("remote_realtime", &here, "planner.ron");
     let launch = realtime_stack(
         "remote_realtime",
         &scenario,
@@ -490,6 +490,7 @@ fn a_remote_planner_cut_off_is_a_late_planner_whose_plans_come_back_with_the_lin
         &bg.domain,
         "realtime",
         &scenario,
+        "planner.ron",
         &["--lost-proxy-s", "3"],
     );
     let at = |s: &serde_json::Value| s["sim_time_s"].as_f64().expect("sim time");

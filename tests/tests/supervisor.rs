@@ -10,7 +10,11 @@ fn events_of<'a>(events: &'a [EventLine], kind: &str) -> Vec<&'a EventLine> {
 
 #[test]
 fn a_hot_swap_changes_the_velocity_and_no_tick_lacks_a_plan() {
-    let (run, again) = run_twice("configs/launch/hot_swap.ron", "swap");
+    let launch = "configs/launch/hot_swap.ron";
+    let (run, again) = std::thread::scope(|s| {
+        let again = s.spawn(|| run_launch(launch, "swap", &[]));
+        (shared_run(launch), again.join().expect("the second run"))
+    });
     assert!(run.output.status.success(), "{}", run.stderr());
     assert!(again.output.status.success(), "{}", again.stderr());
     // In lockstep the swap lands at the same tick in every run, however the two share the

@@ -307,3 +307,52 @@ fn a_remote_planner_through_the_bridge_leaves_the_lockstep_trace_as_the_local_pl
     );
     assert_clean(&run);
 }
+
+#[test]
+fn a_hot_swap_to_a_remote_planner_gives_the_trace_of_the_same_swap_to_a_local_one() {
+    // hot_swap.ron's swap at 10 s to planner_slow.ron, the new planner a remote one.
+    let endpoint = format!("tcp/127.0.0.1:{}", free_port());
+    let proxy = proxy_config("remote_swap", &endpoint, "planner_slow.ron");
+    let launch = launch_file(
+        "remote_swap",
+        "Lockstep",
+        "trot_30s.ron",
+        "",
+        "",
+        &format!(
+            r#"ready_timeout_s: 60.0, bridge: Some((listen: ["{endpoint}"])),
+            swaps: [(at_s: 10.0, process: "planner", command: Some("planner_proxy"), config: "{}")],"#,
+            proxy.display()
+        ),
+    );
+    let (mut cmd, domain, out) = run_command(launch.to_str().expect("utf-8"), "zswap");
+    // The swap's new planner is the stage's instance 1.
+    let remote = RemotePlanner::start_with(
+        &[],
+        &endpoint,
+        &domain,
+        "lockstep",
+        "trot_30s.ron",
+        "planner_slow.ron",
+        &["--instance", "1"],
+    );
+    let output = cmd.output().expect("supervisor runs");
+    let run = Run {
+        domain,
+        out,
+        output,
+    };
+    let counts = remote.finish();
+    assert!(run.output.status.success(), "{}", run.stderr());
+    let s = run.summary();
+    assert_eq!(s.supervisor.swaps.len(), 1, "{:?}", s.supervisor.swaps);
+    assert_eq!(s.supervisor.swaps[0].outcome, SwapOutcome::Completed);
+    assert!(counts["steps"].as_u64().expect("steps") > 0, "{counts}");
+    assert_eq!(counts["rejected"], 0, "{counts}");
+    let local = run_as_it_stands("configs/launch/hot_swap.ron", "zswaplocal");
+    assert!(
+        run.truth() == local.truth(),
+        "the swap to a remote planner's truth.csv differs from the swap to a local one's"
+    );
+    assert_clean(&run);
+}

@@ -7,13 +7,13 @@ use std::time::Duration;
 use super::{TempFile, bin_dir, launch_file, root, temp_file};
 
 /// A `planner_proxy` config (configs/remote/planner.ron's fields) reaching the remote through
-/// `endpoint`, for the project's planner config.
-pub fn proxy_config(name: &str, endpoint: &str) -> TempFile {
+/// `endpoint`, for the planner config `planner` (under configs/controllers/).
+pub fn proxy_config(name: &str, endpoint: &str, planner: &str) -> TempFile {
     temp_file(
         &format!("{name}_proxy.ron"),
         &format!(
             r#"(endpoint: "{endpoint}", config: "{}", connect_timeout_s: 50.0)"#,
-            root().join("configs/controllers/planner.ron").display()
+            root().join("configs/controllers").join(planner).display()
         ),
     )
 }
@@ -31,7 +31,7 @@ pub fn remote_planned(
     extra: &str,
 ) -> (TempFile, TempFile) {
     let planner = root().join("configs/controllers/planner.ron");
-    let proxy = proxy_config(name, endpoint);
+    let proxy = proxy_config(name, endpoint, "planner.ron");
     let listen = serde_json::to_string(listen).expect("JSON of strings");
     let local = launch_file(
         name,
@@ -59,19 +59,21 @@ pub struct RemotePlanner {
 
 impl RemotePlanner {
     /// Serves the planner of run `domain` in `mode` (`lockstep`, `realtime`) on `scenario`
-    /// (under configs/scenarios/, or a path), through `endpoint`; `wrap`: a command it runs
-    /// under (`ip netns exec NS`).
+    /// (under configs/scenarios/, or a path), through `endpoint`, with the project's planner
+    /// config; `wrap`: a command it runs under (`ip netns exec NS`).
     pub fn start(wrap: &[&str], endpoint: &str, domain: &str, mode: &str, scenario: &str) -> Self {
-        Self::start_with(wrap, endpoint, domain, mode, scenario, &[])
+        Self::start_with(wrap, endpoint, domain, mode, scenario, "planner.ron", &[])
     }
 
-    /// With more of its arguments (`--lost-proxy-s 3`).
+    /// With the planner config `config` (under configs/controllers/) and more of its
+    /// arguments (`--lost-proxy-s 3`, `--instance 1`).
     pub fn start_with(
         wrap: &[&str],
         endpoint: &str,
         domain: &str,
         mode: &str,
         scenario: &str,
+        config: &str,
         more: &[&str],
     ) -> Self {
         let c = root().join("configs");
@@ -97,7 +99,7 @@ impl RemotePlanner {
             .arg("--scenario")
             .arg(c.join("scenarios").join(scenario))
             .arg("--config")
-            .arg(c.join("controllers/planner.ron"))
+            .arg(c.join("controllers").join(config))
             .args(more)
             .stdout(file(&stdout))
             .stderr(file(&stderr))

@@ -77,9 +77,10 @@ pub fn shared_runs<const N: usize>(launches: [&'static str; N]) -> [Shared; N] {
 }
 
 /// The launch files whose run as it stands several tests read (the paper's runs are planner.rs's).
-pub const SHARED_LAUNCHES: [&str; 2] = [
+pub const SHARED_LAUNCHES: [&str; 3] = [
     "configs/launch/trot_forward_0_3.ron",
     "configs/launch/demo.ron",
+    "configs/launch/hot_swap.ron",
 ];
 
 /// A shared run or a run of the test's own.
