@@ -210,23 +210,14 @@ impl Visit for Open<'_> {
 /// The Zenoh configuration of `settings`: its file (if any), then its `listen` endpoints; a peer
 /// that neither scouts nor connects anywhere by itself (remote readers connect to it).
 pub fn zenoh_config(settings: &BridgeSettings) -> Result<zenoh::Config> {
-    let mut config = match &settings.zenoh_config {
-        Some(path) => zenoh::Config::from_file(path)
-            .map_err(|e| anyhow!("bridge.zenoh_config `{path}`: {e}"))?,
-        None => zenoh::Config::default(),
-    };
-    let set = |c: &mut zenoh::Config, key: &str, value: String| {
-        c.insert_json5(key, &value)
-            .map_err(|e| anyhow!("Zenoh setting {key} = {value}: {e}"))
-    };
-    set(&mut config, "mode", "\"peer\"".into())?;
-    set(
-        &mut config,
+    let listen: Vec<&str> = settings.listen.iter().map(String::as_str).collect();
+    remote::config_of(
+        settings.zenoh_config.as_deref().map(std::path::Path::new),
+        "bridge.zenoh_config",
+        "peer",
         "listen/endpoints",
-        serde_json::to_string(&settings.listen)?,
-    )?;
-    set(&mut config, "scouting/multicast/enabled", "false".into())?;
-    Ok(config)
+        &listen,
+    )
 }
 
 /// The bridge process: `bridge --domain D --settings RON` (the supervisor starts it).

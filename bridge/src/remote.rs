@@ -187,21 +187,37 @@ pub fn call(
 /// A Zenoh client of `endpoint` (a run's bridge) that scouts nowhere, from `file` (JSON5: TLS,
 /// user and password as Zenoh configures them) if given.
 pub fn client_config(endpoint: &str, file: Option<&std::path::Path>) -> Result<zenoh::Config> {
+    config_of(
+        file,
+        "Zenoh config",
+        "client",
+        "connect/endpoints",
+        &[endpoint],
+    )
+}
+
+/// The Zenoh config of `file` (named `file_field` in errors) if given, else the default, in
+/// `mode` with `endpoints` under `key` (`listen/endpoints`, `connect/endpoints`), scouting
+/// nowhere.
+pub(crate) fn config_of(
+    file: Option<&std::path::Path>,
+    file_field: &str,
+    mode: &str,
+    key: &str,
+    endpoints: &[&str],
+) -> Result<zenoh::Config> {
     let mut config = match file {
         Some(path) => zenoh::Config::from_file(path)
-            .map_err(|e| anyhow!("Zenoh config {}: {e}", path.display()))?,
+            .map_err(|e| anyhow!("{file_field} `{}`: {e}", path.display()))?,
         None => zenoh::Config::default(),
     };
-    let set = |c: &mut zenoh::Config, key: &str, value: String| {
-        c.insert_json5(key, &value)
+    let mut set = |key: &str, value: String| {
+        config
+            .insert_json5(key, &value)
             .map_err(|e| anyhow!("Zenoh setting {key} = {value}: {e}"))
     };
-    set(&mut config, "mode", "\"client\"".into())?;
-    set(
-        &mut config,
-        "connect/endpoints",
-        serde_json::to_string(&[endpoint])?,
-    )?;
-    set(&mut config, "scouting/multicast/enabled", "false".into())?;
+    set("mode", format!("\"{mode}\""))?;
+    set(key, serde_json::to_string(endpoints)?)?;
+    set("scouting/multicast/enabled", "false".into())?;
     Ok(config)
 }

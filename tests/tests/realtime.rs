@@ -8,7 +8,7 @@ mod common;
 use std::sync::Mutex;
 
 use common::*;
-use results::{Detection, FaultRecord, MissCounts};
+use results::{Detection, FaultRecord, MissCounts, ModeChange};
 
 static ALONE: Mutex<()> = Mutex::new(());
 
@@ -63,6 +63,22 @@ fn a_minute_of_realtime_trot_keeps_its_deadlines() {
     assert_clean(&run);
 }
 
+/// Whether the run entered `mode` between `from_s` and `to_s` of sim time.
+fn entered(changes: &[ModeChange], mode: &str, from_s: f64, to_s: f64) -> bool {
+    changes
+        .iter()
+        .any(|c| c.to == mode && c.at_s >= from_s && c.at_s <= to_s)
+}
+
+/// The run's mode at `t_s` of sim time.
+fn mode_at(changes: &[ModeChange], t_s: f64) -> &str {
+    changes
+        .iter()
+        .rev()
+        .find(|c| c.at_s <= t_s)
+        .map_or("nominal", |c| c.to.as_str())
+}
+
 fn faults(s: &Summary) -> &Vec<FaultRecord> {
     &s.supervisor.faults
 }
@@ -89,20 +105,10 @@ fn late_samples_are_all_detected_and_engage_their_policies() {
     // The policies: the VMC held the plan while the planner was late, stood safely while the
     // estimate was late beyond 20 ticks, and the stack came back to nominal each time.
     let changes = &s.supervisor.mode_changes;
-    let entered = |mode: &str, from: f64, to: f64| {
-        changes
-            .iter()
-            .any(|c| c.to == mode && c.at_s >= from && c.at_s <= to)
-    };
+    let entered = |mode: &str, from: f64, to: f64| entered(changes, mode, from, to);
     // In hold_plan within half a second of each late window's start (a natural miss just
     // before may have put it there already).
-    let mode_at = |t: f64| {
-        changes
-            .iter()
-            .rev()
-            .find(|c| c.at_s <= t)
-            .map_or("nominal", |c| c.to.as_str())
-    };
+    let mode_at = |t: f64| mode_at(changes, t);
     for at in [4.0, 6.0, 8.0] {
         let held = mode_at(at) == "hold_plan" || entered("hold_plan", at, at + 0.5);
         assert!(held, "{at}: {changes:?}");
@@ -517,18 +523,8 @@ fn a_remote_planner_cut_off_is_a_late_planner_whose_plans_come_back_with_the_lin
         misses(&s, "vmc"),
     );
     assert!(!s.fell, "fell at {:?} s", s.fell_at_s);
-    let entered = |mode: &str, from: f64, to: f64| {
-        changes
-            .iter()
-            .any(|c| c.to == mode && c.at_s >= from && c.at_s <= to)
-    };
-    let mode_at = |t: f64| {
-        changes
-            .iter()
-            .rev()
-            .find(|c| c.at_s <= t)
-            .map_or("nominal", |c| c.to.as_str())
-    };
+    let entered = |mode: &str, from: f64, to: f64| entered(changes, mode, from, to);
+    let mode_at = |t: f64| mode_at(changes, t);
     // Held at `t` or within a second of it (a remote plan late now and then, as at the run's
     // start, may have put it there already).
     let held = |t: f64| mode_at(t) == "hold_plan" || entered("hold_plan", t, t + 1.0);

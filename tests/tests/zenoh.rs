@@ -76,6 +76,24 @@ fn parse_token(token: &str) -> Result<Vec<&str>, String> {
     Ok(p)
 }
 
+/// A run of `launch` to its end with the remote planner `start` starts for its domain; the
+/// run and the counts the remote printed once the run's proxy was gone.
+fn run_with_remote(
+    launch: &TempFile,
+    label: &str,
+    start: impl FnOnce(&str) -> RemotePlanner,
+) -> (Run, Value) {
+    let (mut cmd, domain, out) = run_command(launch.to_str().expect("utf-8"), label);
+    let remote = start(&domain);
+    let output = cmd.output().expect("supervisor runs");
+    let run = Run {
+        domain,
+        out,
+        output,
+    };
+    (run, remote.finish())
+}
+
 #[test]
 fn a_python_zenoh_reader_gets_every_stream_through_the_bridge_as_the_summary_counts_it() {
     let endpoint = format!("tcp/127.0.0.1:{}", free_port());
@@ -280,15 +298,9 @@ fn a_remote_planner_through_the_bridge_leaves_the_lockstep_trace_as_the_local_pl
         "",
         "",
     );
-    let (mut cmd, domain, out) = run_command(launch.to_str().expect("utf-8"), "zremote");
-    let remote = RemotePlanner::start(&[], &endpoint, &domain, "lockstep", "trot_forward_0_3.ron");
-    let output = cmd.output().expect("supervisor runs");
-    let run = Run {
-        domain,
-        out,
-        output,
-    };
-    let counts = remote.finish();
+    let (run, counts) = run_with_remote(&launch, "zremote", |domain| {
+        RemotePlanner::start(&[], &endpoint, domain, "lockstep", "trot_forward_0_3.ron")
+    });
     assert!(run.output.status.success(), "{}", run.stderr());
     let s = run.summary();
     // Every plan was the remote's: one step a due estimate, every one answered and taken.
@@ -325,24 +337,18 @@ fn a_hot_swap_to_a_remote_planner_gives_the_trace_of_the_same_swap_to_a_local_on
             proxy.display()
         ),
     );
-    let (mut cmd, domain, out) = run_command(launch.to_str().expect("utf-8"), "zswap");
     // The swap's new planner is the stage's instance 1.
-    let remote = RemotePlanner::start_with(
-        &[],
-        &endpoint,
-        &domain,
-        "lockstep",
-        "trot_30s.ron",
-        "planner_slow.ron",
-        &["--instance", "1"],
-    );
-    let output = cmd.output().expect("supervisor runs");
-    let run = Run {
-        domain,
-        out,
-        output,
-    };
-    let counts = remote.finish();
+    let (run, counts) = run_with_remote(&launch, "zswap", |domain| {
+        RemotePlanner::start_with(
+            &[],
+            &endpoint,
+            domain,
+            "lockstep",
+            "trot_30s.ron",
+            "planner_slow.ron",
+            &["--instance", "1"],
+        )
+    });
     assert!(run.output.status.success(), "{}", run.stderr());
     let s = run.summary();
     assert_eq!(s.supervisor.swaps.len(), 1, "{:?}", s.supervisor.swaps);
