@@ -465,13 +465,20 @@ fn bridge_of(domain: &str) -> i32 {
 #[test]
 fn a_remote_planner_cut_off_is_a_late_planner_whose_plans_come_back_with_the_link() {
     let _alone = ALONE.lock().unwrap_or_else(|e| e.into_inner());
-    let host = OtherHost::new();
+    // A second host where the machine gives one (root); else the remote runs here and the cut
+    // is the remote stopped (SIGSTOP): silent with its link up, which the proxy sees the same.
+    let host = OtherHost::new()
+        .inspect_err(|why| println!("no second host ({why}): the cut is the remote stopped"))
+        .ok();
     let port = std::net::TcpListener::bind("127.0.0.1:0")
         .and_then(|l| l.local_addr())
         .expect("a free port")
         .port();
     let here = format!("tcp/127.0.0.1:{port}");
-    let far = format!("tcp/{}:{port}", host.here_ip);
+    let far = match &host {
+        Some(h) => format!("tcp/{}:{port}", h.here_ip),
+        None => here.clone(),
+    };
     let trot = std::fs::read_to_string(root().join("configs/scenarios/trot_forward_0_3.ron"))
         .expect("the scenario");
     let scenario = temp_file(
@@ -487,11 +494,16 @@ fn a_remote_planner_cut_off_is_a_late_planner_whose_plans_come_back_with_the_lin
             r#"command: Some("planner_proxy"), config: Some("{}")"#,
             proxy.display()
         ),
-        &format!(r#"ready_timeout_s: 60.0, bridge: Some((listen: ["{here}", "{far}"])),"#),
+        &format!(
+            "ready_timeout_s: 60.0, bridge: Some((listen: {})),",
+            serde_json::to_string(&[&here, &far][..if host.is_some() { 2 } else { 1 }])
+                .expect("JSON")
+        ),
     );
     let mut bg = Background::start(launch.to_str().expect("utf-8"), "rtremote");
+    let wrap: Vec<&str> = host.as_ref().map_or(Vec::new(), |h| h.wrap().to_vec());
     let remote = RemotePlanner::start_with(
-        &host.wrap(),
+        &wrap,
         &far,
         &bg.domain,
         "realtime",
@@ -501,9 +513,13 @@ fn a_remote_planner_cut_off_is_a_late_planner_whose_plans_come_back_with_the_lin
     );
     let at = |s: &serde_json::Value| s["sim_time_s"].as_f64().expect("sim time");
     let cut_at = at(&bg.wait_for_sim_time(5.0));
-    host.cut(true);
+    let cut = |on: bool| match &host {
+        Some(h) => h.cut(on),
+        None => remote.pause(on),
+    };
+    cut(true);
     let restored_at = at(&bg.wait_for_sim_time(cut_at + 2.0));
-    host.cut(false);
+    cut(false);
     let killed_at = at(&bg.wait_for_sim_time(10.0));
     // SAFETY: a signal to the run's bridge, which this test's run started.
     assert_eq!(

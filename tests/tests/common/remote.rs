@@ -112,6 +112,18 @@ impl RemotePlanner {
         }
     }
 
+    /// Stops (SIGSTOP) or continues (SIGCONT) it: a remote that goes silent, its link up.
+    pub fn pause(&self, paused: bool) {
+        let pid = self.child.as_ref().expect("running").id() as i32;
+        let signal = if paused { libc::SIGSTOP } else { libc::SIGCONT };
+        // SAFETY: a signal to the child this test started.
+        assert_eq!(
+            unsafe { libc::kill(pid, signal) },
+            0,
+            "kill({pid}, {signal})"
+        );
+    }
+
     /// Its end once the run's proxy has gone (within 60 s): the counts it printed last.
     pub fn finish(mut self) -> serde_json::Value {
         let mut child = self.child.take().expect("a child");
@@ -157,16 +169,20 @@ pub struct OtherHost {
     pub there_ip: String,
 }
 
-fn ip(args: &[&str]) {
+/// `ip ARGS`, or why it failed.
+fn ip(args: &[&str]) -> Result<(), String> {
     let o = Command::new("ip")
         .args(args)
         .output()
-        .unwrap_or_else(|e| panic!("ip {args:?}: {e} (iproute2 is needed: .ci/run installs it)"));
-    assert!(
-        o.status.success(),
-        "ip {args:?}: {} (a second host needs root)",
-        String::from_utf8_lossy(&o.stderr)
-    );
+        .map_err(|e| format!("ip: {e} (iproute2 is needed: .ci/run installs it)"))?;
+    match o.status.success() {
+        true => Ok(()),
+        false => Err(format!(
+            "ip {}: {}",
+            args.join(" "),
+            String::from_utf8_lossy(&o.stderr).trim()
+        )),
+    }
 }
 
 fn tc(netns: Option<&str>, args: &[&str]) {
@@ -187,56 +203,35 @@ fn tc(netns: Option<&str>, args: &[&str]) {
 }
 
 impl OtherHost {
-    pub fn new() -> Self {
+    /// The namespace, or why this machine gives none (not root: no CAP_SYS_ADMIN or
+    /// CAP_NET_ADMIN).
+    pub fn new() -> Result<Self, String> {
         // Interface names are at most 15 bytes; the subnet and names from the test's pid.
         let n = std::process::id() % 250 + 1;
         let name = format!("qvhost{}", std::process::id());
-        let (here, there) = (format!("qvh{n}"), format!("qvt{n}"));
-        let (here_ip, there_ip) = (format!("10.213.{n}.1"), format!("10.213.{n}.2"));
         let _ = Command::new("ip").args(["netns", "del", &name]).output();
-        ip(&["netns", "add", &name]);
+        ip(&["netns", "add", &name])?;
+        // From here a failure drops the host, and the namespace with it.
         let host = Self {
             name,
-            here,
-            there,
-            here_ip,
-            there_ip,
+            here: format!("qvh{n}"),
+            there: format!("qvt{n}"),
+            here_ip: format!("10.213.{n}.1"),
+            there_ip: format!("10.213.{n}.2"),
         };
+        let (ns, here, there) = (host.name.as_str(), host.here.as_str(), host.there.as_str());
+        let here_cidr = format!("{}/24", host.here_ip);
+        let there_cidr = format!("{}/24", host.there_ip);
+        let inside = |args: &[&str]| ip(&[&["netns", "exec", ns, "ip"], args].concat());
         ip(&[
-            "link",
-            "add",
-            &host.here,
-            "type",
-            "veth",
-            "peer",
-            "name",
-            &host.there,
-            "netns",
-            &host.name,
-        ]);
-        ip(&[
-            "addr",
-            "add",
-            &format!("{}/24", host.here_ip),
-            "dev",
-            &host.here,
-        ]);
-        ip(&["link", "set", &host.here, "up"]);
-        let inside = |args: &[&str]| {
-            let mut all = vec!["netns", "exec", &host.name, "ip"];
-            all.extend_from_slice(args);
-            ip(&all);
-        };
-        inside(&[
-            "addr",
-            "add",
-            &format!("{}/24", host.there_ip),
-            "dev",
-            &host.there,
-        ]);
-        inside(&["link", "set", &host.there, "up"]);
-        inside(&["link", "set", "lo", "up"]);
-        host
+            "link", "add", here, "type", "veth", "peer", "name", there, "netns", ns,
+        ])?;
+        ip(&["addr", "add", &here_cidr, "dev", here])?;
+        ip(&["link", "set", here, "up"])?;
+        inside(&["addr", "add", &there_cidr, "dev", there])?;
+        inside(&["link", "set", there, "up"])?;
+        inside(&["link", "set", "lo", "up"])?;
+        Ok(host)
     }
 
     /// The command prefix that runs a program there.
