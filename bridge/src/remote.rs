@@ -130,15 +130,8 @@ impl Server {
                 stand,
                 for_s,
             } => {
-                let ask = match stand {
-                    true => supervisor::teleop::Ask::STAND,
-                    false => supervisor::teleop::Ask {
-                        trot: true,
-                        forward_mps,
-                        lateral_mps,
-                        yaw_rate_rad_s,
-                    },
-                };
+                let ask =
+                    supervisor::teleop::Ask::drive(stand, forward_mps, lateral_mps, yaw_rate_rad_s);
                 // The supervisor checks it as a local drive's (finite, a deadman > 0).
                 Request::Drive(ask.command(for_s))
             }

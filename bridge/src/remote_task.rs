@@ -313,6 +313,63 @@ const POLL: Duration = Duration::from_millis(10);
 /// How long the remote waits before it tries to reach a run that is not up yet.
 const RECONNECT: Duration = Duration::from_millis(250);
 
+fn zerr(what: &str, key: &str, e: zenoh::Error) -> anyhow::Error {
+    anyhow!("{what} {key}: {e}")
+}
+
+type Inbound = zenoh::pubsub::Subscriber<FifoChannelHandler<zenoh::sample::Sample>>;
+
+/// One half's end of the link: what it reads (a queue of `queue` messages), what it sends, the
+/// other half's liveliness (with its history), and its own token, declared last: the other half
+/// seeing it means this one reads.
+struct Half {
+    incoming: Inbound,
+    outgoing: zenoh::pubsub::Publisher<'static>,
+    peer: Inbound,
+    _token: zenoh::liveliness::LivelinessToken,
+    _session: zenoh::Session,
+}
+
+impl Half {
+    fn open(
+        session: zenoh::Session,
+        (incoming, queue): (&str, usize),
+        (outgoing, congestion): (&str, CongestionControl),
+        peer: &str,
+        own: &str,
+    ) -> Result<Self> {
+        let incoming_sub = session
+            .declare_subscriber(incoming.to_owned())
+            .with(FifoChannel::new(queue))
+            .wait()
+            .map_err(|e| zerr("subscribing to", incoming, e))?;
+        let outgoing_pub = session
+            .declare_publisher(outgoing.to_owned())
+            .congestion_control(congestion)
+            .wait()
+            .map_err(|e| zerr("publishing on", outgoing, e))?;
+        let peer_sub = session
+            .liveliness()
+            .declare_subscriber(peer.to_owned())
+            .history(true)
+            .with(FifoChannel::new(16))
+            .wait()
+            .map_err(|e| zerr("watching", peer, e))?;
+        let token = session
+            .liveliness()
+            .declare_token(own.to_owned())
+            .wait()
+            .map_err(|e| zerr("declaring", own, e))?;
+        Ok(Self {
+            incoming: incoming_sub,
+            outgoing: outgoing_pub,
+            peer: peer_sub,
+            _token: token,
+            _session: session,
+        })
+    }
+}
+
 /// Stage `T` served by a remote task (see the module's doc).
 pub struct Proxy<T: Task> {
     /// Task `T` opened here on the same config: it answers the schedule (period, side inputs
@@ -322,10 +379,8 @@ pub struct Proxy<T: Task> {
     lockstep: bool,
     step_timeout: Duration,
     realtime_wait: Duration,
-    _session: zenoh::Session,
-    publisher: zenoh::pubsub::Publisher<'static>,
-    answers: zenoh::pubsub::Subscriber<FifoChannelHandler<zenoh::sample::Sample>>,
-    _token: zenoh::liveliness::LivelinessToken,
+    /// Answers in, side samples and steps out, the remote's liveliness.
+    link: Half,
     seq: u64,
     /// (seq, tick) of the steps an answer may still come for.
     asked: VecDeque<(u64, u64)>,
@@ -344,7 +399,7 @@ where
 {
     /// Publishes one message to the remote.
     fn put(&self, m: Vec<u8>) {
-        if let Err(e) = self.publisher.put(m).wait() {
+        if let Err(e) = self.link.outgoing.put(m).wait() {
             tracing::warn!("{}: {e}", self.keys.inputs);
         }
     }
@@ -406,42 +461,27 @@ where
         )?)
         .wait()
         .map_err(|e| anyhow!("connecting to {}: {e}", s.endpoint))?;
-        let zerr = |what: &str, key: &str, e: zenoh::Error| anyhow!("{what} {key}: {e}");
-        let answers = session
-            .declare_subscriber(keys.outputs.clone())
-            .with(FifoChannel::new(ANSWER_QUEUE))
-            .wait()
-            .map_err(|e| zerr("subscribing to", &keys.outputs, e))?;
         // Lockstep loses nothing (a full queue waits); realtime drops rather than wait.
         let congestion = match setup.lockstep() {
             true => CongestionControl::Block,
             false => CongestionControl::Drop,
         };
-        let publisher = session
-            .declare_publisher(keys.inputs.clone())
-            .congestion_control(congestion)
-            .wait()
-            .map_err(|e| zerr("publishing on", &keys.inputs, e))?;
-        let token = session
-            .liveliness()
-            .declare_token(keys.proxy.clone())
-            .wait()
-            .map_err(|e| zerr("declaring", &keys.proxy, e))?;
+        let link = Half::open(
+            session,
+            (&keys.outputs, ANSWER_QUEUE),
+            (&keys.inputs, congestion),
+            &keys.remote,
+            &keys.proxy,
+        )?;
         // Ready once the remote is there and reads what is sent.
         let deadline = Instant::now() + Duration::from_secs_f64(s.connect_timeout_s);
-        let remote = session
-            .liveliness()
-            .declare_subscriber(keys.remote.clone())
-            .history(true)
-            .with(FifoChannel::new(16))
-            .wait()
-            .map_err(|e| zerr("watching", &keys.remote, e))?;
         let mut there = false;
         loop {
-            while let Ok(Some(ev)) = remote.try_recv() {
+            while let Ok(Some(ev)) = link.peer.try_recv() {
                 there = ev.kind() == SampleKind::Put;
             }
-            let reads = publisher
+            let reads = link
+                .outgoing
                 .matching_status()
                 .wait()
                 .map_err(|e| zerr("the readers of", &keys.inputs, e))?
@@ -459,7 +499,7 @@ where
                 );
             }
             // A bounded wait for another host before the stage reports ready.
-            if let Ok(Some(ev)) = remote.recv_timeout(POLL) {
+            if let Ok(Some(ev)) = link.peer.recv_timeout(POLL) {
                 there = ev.kind() == SampleKind::Put;
             }
         }
@@ -475,10 +515,7 @@ where
             lockstep: setup.lockstep(),
             step_timeout: Duration::from_secs_f64(s.step_timeout_s),
             realtime_wait: Duration::from_secs_f64(s.realtime_wait_s),
-            _session: session,
-            publisher,
-            answers,
-            _token: token,
+            link,
             seq: 0,
             asked: VecDeque::with_capacity(ASKED_KEPT),
             late_answer: None,
@@ -526,7 +563,7 @@ where
         let deadline = Instant::now() + wait;
         loop {
             let left = deadline.saturating_duration_since(Instant::now());
-            let bytes = match self.answers.recv_timeout(left) {
+            let bytes = match self.link.incoming.recv_timeout(left) {
                 Ok(Some(sample)) => sample.payload().to_bytes().into_owned(),
                 Ok(None) | Err(_) => break,
             };
@@ -574,7 +611,7 @@ impl<T: Task> Drop for Proxy<T> {
     fn drop(&mut self) {
         // The remote ends at once (its watch of the proxy's token is only for a proxy that
         // dies without a word).
-        if let Err(e) = self.publisher.put(vec![END]).wait() {
+        if let Err(e) = self.link.outgoing.put(vec![END]).wait() {
             tracing::warn!("{}: {e}", self.keys.inputs);
         }
     }
@@ -653,29 +690,13 @@ where
             Err(_) => std::thread::sleep(RECONNECT),
         }
     };
-    let zerr = |what: &str, key: &str, e: zenoh::Error| anyhow!("{what} {key}: {e}");
-    let inputs = session
-        .declare_subscriber(keys.inputs.clone())
-        .with(FifoChannel::new(INPUT_QUEUE))
-        .wait()
-        .map_err(|e| zerr("subscribing to", &keys.inputs, e))?;
-    let answers = session
-        .declare_publisher(keys.outputs.clone())
-        .congestion_control(CongestionControl::Block)
-        .wait()
-        .map_err(|e| zerr("publishing on", &keys.outputs, e))?;
-    let proxy = session
-        .liveliness()
-        .declare_subscriber(keys.proxy.clone())
-        .history(true)
-        .with(FifoChannel::new(16))
-        .wait()
-        .map_err(|e| zerr("watching", &keys.proxy, e))?;
-    let _token = session
-        .liveliness()
-        .declare_token(keys.remote.clone())
-        .wait()
-        .map_err(|e| zerr("declaring", &keys.remote, e))?;
+    let link = Half::open(
+        session,
+        (&keys.inputs, INPUT_QUEUE),
+        (&keys.outputs, CongestionControl::Block),
+        &keys.proxy,
+        &keys.remote,
+    )?;
     println!("remote {} ready", T::KIND.process_name());
     use std::io::Write;
     std::io::stdout().flush()?;
@@ -684,7 +705,7 @@ where
     let mut counts = RemoteCounts::default();
     let mut batch = Vec::new();
     loop {
-        while let Ok(Some(ev)) = proxy.try_recv() {
+        while let Ok(Some(ev)) = link.peer.try_recv() {
             match ev.kind() {
                 SampleKind::Put => {
                     seen = true;
@@ -710,12 +731,12 @@ where
             );
         }
         batch.clear();
-        match inputs.recv_timeout(POLL) {
+        match link.incoming.recv_timeout(POLL) {
             Ok(Some(s)) => batch.push(s),
             Ok(None) => continue,
             Err(e) => bail!("{}: {e}", keys.inputs),
         }
-        while let Ok(Some(s)) = inputs.try_recv() {
+        while let Ok(Some(s)) = link.incoming.try_recv() {
             batch.push(s);
         }
         let mut messages = Vec::with_capacity(batch.len());
@@ -743,7 +764,7 @@ where
                 ToRemote::Step { seq, due, input } => {
                     counts.steps += 1;
                     let out = task.step(input, *due);
-                    answers
+                    link.outgoing
                         .put(encode_answer(*seq, out.as_ref()))
                         .wait()
                         .map_err(|e| zerr("answering on", &keys.outputs, e))?;

@@ -18,8 +18,6 @@ use crate::launch::{BridgeSettings, Launch};
 const READY: &str = "bridge ready";
 /// Its binary, beside the supervisor's.
 pub const BINARY: &str = "bridge";
-/// How long a stopped bridge may take to send what it holds and exit before it is killed.
-const STOP_GRACE: Duration = Duration::from_secs(3);
 /// The file of the run's folder with the bridge's counts per topic.
 pub const FILE: &str = "bridge.json";
 
@@ -117,25 +115,17 @@ impl Bridge {
         Ok(bridge)
     }
 
-    /// Ends the bridge (SIGTERM; killed after a grace) and writes its counts to `bridge.json`.
+    /// Ends the bridge (SIGTERM; killed after the children's grace) and writes its counts to
+    /// `bridge.json`.
     pub fn stop(mut self, out_dir: &Path) {
         if let Some(status) = self.child.try_wait().ok().flatten() {
             // Not restarted: the robot does not need it, and its remote readers saw its
             // liveliness tokens go.
             tracing::warn!("supervisor: the bridge had exited during the run ({status})");
         } else {
-            // SAFETY: kill(2) on our own child's pid.
-            unsafe { libc::kill(self.child.id() as libc::pid_t, libc::SIGTERM) };
-            let deadline = Instant::now() + STOP_GRACE;
-            while self.child.try_wait().ok().flatten().is_none() {
-                if Instant::now() > deadline {
-                    let _ = self.child.kill();
-                    break;
-                }
-                std::thread::sleep(Duration::from_millis(10));
-            }
+            // It sends what it holds and its counts before it exits.
+            crate::children::terminate(&mut self.child, BINARY);
         }
-        let _ = self.child.wait();
         // Its last line: what it sent per topic.
         if let Some(counts) = self.lines.try_iter().filter(|l| l.starts_with('{')).last()
             && let Err(e) = std::fs::write(out_dir.join(FILE), counts)

@@ -466,25 +466,31 @@ impl Children {
             let Some(mut p) = c.proc.take() else { continue };
             c.pidfd = None;
             c.life = Life::Gone;
-            if matches!(p.try_wait(), Ok(Some(_))) {
-                continue;
+            terminate(&mut p, &c.name);
+        }
+    }
+}
+
+/// Ends process `p` (named `name` in the log) unless it has exited: SIGTERM (a stopped one is
+/// continued first: it would not see it), SIGKILL after [`STOP_GRACE`]; reaped either way.
+pub(crate) fn terminate(p: &mut std::process::Child, name: &str) {
+    if matches!(p.try_wait(), Ok(Some(_))) {
+        return;
+    }
+    signal(p.id(), libc::SIGCONT);
+    signal(p.id(), libc::SIGTERM);
+    let deadline = Instant::now() + STOP_GRACE;
+    loop {
+        match p.try_wait() {
+            Ok(Some(_)) => break,
+            Ok(None) if Instant::now() < deadline => {
+                std::thread::sleep(Duration::from_millis(2));
             }
-            signal(p.id(), libc::SIGCONT);
-            signal(p.id(), libc::SIGTERM);
-            let deadline = Instant::now() + STOP_GRACE;
-            loop {
-                match p.try_wait() {
-                    Ok(Some(_)) => break,
-                    Ok(None) if Instant::now() < deadline => {
-                        std::thread::sleep(Duration::from_millis(2));
-                    }
-                    _ => {
-                        tracing::warn!("supervisor: {} ignored SIGTERM; killing it", c.name);
-                        let _ = p.kill();
-                        let _ = p.wait();
-                        break;
-                    }
-                }
+            _ => {
+                tracing::warn!("supervisor: {name} ignored SIGTERM; killing it");
+                let _ = p.kill();
+                let _ = p.wait();
+                break;
             }
         }
     }

@@ -303,15 +303,7 @@ fn ctl_main(args: CtlArgs) -> ExitCode {
             stand,
             for_s,
         } => {
-            let ask = match stand {
-                true => crate::teleop::Ask::STAND,
-                false => crate::teleop::Ask {
-                    trot: true,
-                    forward_mps: forward,
-                    lateral_mps: lateral,
-                    yaw_rate_rad_s: yaw,
-                },
-            };
+            let ask = crate::teleop::Ask::drive(stand, forward, lateral, yaw);
             return held(connect().and_then(|c| crate::teleop::drive(&c, ask, for_s)));
         }
         CtlCommand::Echo {

@@ -38,6 +38,19 @@ impl Ask {
         yaw_rate_rad_s: 0.0,
     };
 
+    /// `ctl drive`'s ask: stand, or trot at these heading-frame velocities.
+    pub fn drive(stand: bool, forward_mps: f64, lateral_mps: f64, yaw_rate_rad_s: f64) -> Ask {
+        match stand {
+            true => Ask::STAND,
+            false => Ask {
+                trot: true,
+                forward_mps,
+                lateral_mps,
+                yaw_rate_rad_s,
+            },
+        }
+    }
+
     /// The command on the wire, valid for `valid_for_s` (the supervisor stamps it).
     pub fn command(&self, valid_for_s: f64) -> OperatorCommand {
         OperatorCommand {

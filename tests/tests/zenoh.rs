@@ -251,25 +251,16 @@ fn a_remote_drive_through_the_bridge_changes_the_trots_speed_where_the_launch_fi
     let mut bg =
         Background::start_with(launch.to_str().expect("utf-8"), "zdrive", &["--pace", "3"]);
     bg.wait_for_sim_time(4.0);
-    let o = std::process::Command::new(supervisor())
-        .args([
-            "ctl",
-            "--zenoh",
-            &endpoint,
-            "drive",
-            "--forward",
-            "0.6",
-            "--for",
-            "6",
-        ])
-        .output()
-        .expect("supervisor ctl runs");
-    let answer = String::from_utf8_lossy(&o.stdout).into_owned();
-    assert!(
-        o.status.success(),
-        "{answer}{}",
-        String::from_utf8_lossy(&o.stderr)
-    );
+    let (code, answer, err) = ctl_output(&[
+        "--zenoh",
+        &endpoint,
+        "drive",
+        "--forward",
+        "0.6",
+        "--for",
+        "6",
+    ]);
+    assert_eq!(code, Some(0), "{answer}{err}");
     let from_s = driven_from_s(&answer);
     let run = bg.finish();
     assert_eq!(run.output.status.code(), Some(0), "{}", run.stderr());
