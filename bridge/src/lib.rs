@@ -25,6 +25,12 @@ const CDR_LE: [u8; 4] = [0x00, 0x01, 0x00, 0x00];
 /// How often the bridge takes in what came: a 1 kHz stream's samples in batches of ~2, well
 /// inside the smallest subscriber buffer (16).
 const POLL: Duration = Duration::from_millis(2);
+/// How long the bridge keeps its session after its end for a reader still subscribed: Zenoh's
+/// put returns once the end is queued, and closing the session cancels a write the socket has
+/// not taken yet (a reader behind), losing the end. A reader that unsubscribes once it has the
+/// end lets the bridge close at once. Inside the supervisor's grace before SIGKILL.
+const END_LINGER: Duration = Duration::from_secs(2);
+const _: () = assert!(END_LINGER.as_millis() < supervisor::children::STOP_GRACE.as_millis());
 /// The line the bridge prints on stdout once every port is open (the supervisor starts the
 /// stack after it).
 pub const READY: &str = "bridge ready";
@@ -319,6 +325,14 @@ pub fn run(domain_name: &str, settings_ron: &str) -> Result<()> {
         .map_err(|e| anyhow!("publishing {end}: {e}"))?;
     // The last line: the supervisor writes it to the run's bridge.json.
     println!("{}", serde_json::to_string(&counts)?);
+    // The end reaches the readers before the session closes (a bounded poll: SIGTERM has
+    // come, the node's waits return at once).
+    let linger_until = std::time::Instant::now() + END_LINGER;
+    while std::time::Instant::now() < linger_until
+        && streams.iter().any(|s| s.matched().unwrap_or(false))
+    {
+        std::thread::sleep(POLL);
+    }
     Ok(())
 }
 

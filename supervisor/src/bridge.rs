@@ -125,6 +125,15 @@ impl Bridge {
         } else {
             // It sends what it holds and its counts before it exits.
             crate::children::terminate(&mut self.child, BINARY);
+            // Reaped by then: its status says whether it sent its end.
+            if let Ok(Some(status)) = self.child.try_wait()
+                && !status.success()
+            {
+                tracing::warn!(
+                    "supervisor: the bridge ended with {status}; see {}",
+                    out_dir.join("bridge.stderr").display()
+                );
+            }
         }
         // Its last line: what it sent per topic.
         if let Some(counts) = self.lines.try_iter().filter(|l| l.starts_with('{')).last()

@@ -99,7 +99,12 @@ fn refused_by_its_own_check_then_swapped_by_ctl(c: &Candidate, label: &str) {
     assert!(!ok && text.contains(c.refusal), "{text}");
     let (ok, text) = swap(c.config);
     assert!(ok, "{text}");
-    bg.wait_for_sim_time(12.0);
+    // Answered once the swap completed: however long the candidate took to start (sim time
+    // runs on at `--pace max`), 9 s of trot after it.
+    let swapped_s = bg.wait_for_sim_time(0.0)["sim_time_s"]
+        .as_f64()
+        .expect("sim time");
+    bg.wait_for_sim_time(swapped_s + 9.0);
     let (ok, text) = bg.ctl(&["stop"]);
     assert!(ok, "{text}");
     let run = bg.finish();
@@ -112,7 +117,7 @@ fn refused_by_its_own_check_then_swapped_by_ctl(c: &Candidate, label: &str) {
         .into_iter()
         .any(|e| matches!(&e.event, Event::SwapRefused { reason } if reason.contains(c.refusal)));
     assert!(refused, "no swap_refused event with the checker's message");
-    let after = mean_forward_mps(&run, switch_s + 4.0, s.sim_time_s.min(20.0));
+    let after = mean_forward_mps(&run, switch_s + 4.0, s.sim_time_s.min(switch_s + 12.0));
     assert!(
         (after - c.cruise_mps).abs() < 0.1 * c.cruise_mps,
         "after the swap: {after} m/s, commanded {} m/s",

@@ -105,19 +105,46 @@ fn a_python_zenoh_reader_gets_every_stream_through_the_bridge_as_the_summary_cou
         r#"wait_for_subscriber_s: Some(60.0), rates_hz: {"/sim/ground_truth": 50.0},"#,
     );
     let schemas = schemas();
-    let (run, report) = std::thread::scope(|s| {
-        let run = s.spawn(|| run_launch(launch.to_str().expect("utf-8"), "zread", &[]));
-        let report = python_json(&[
+    let mut bg = Background::start(launch.to_str().expect("utf-8"), "zread");
+    let reader = std::process::Command::new(python())
+        .args([
             &fixture("zenoh_subscriber.py"),
             &endpoint,
             schemas.to_str().expect("utf-8"),
             "120",
-        ]);
-        (run.join().expect("the run"), report)
-    });
+        ])
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .expect("python runs");
+    // A reader behind at the run's end (stopped 1.5 s across it): it still gets every message
+    // and the end, which the bridge closing its session would lose (seen: the end and the
+    // last status samples).
+    bg.wait_for_sim_time(4.0);
+    let pause = |sig| {
+        // SAFETY: kill(2) on this test's own child.
+        assert_eq!(unsafe { libc::kill(reader.id() as libc::pid_t, sig) }, 0);
+    };
+    pause(libc::SIGSTOP);
+    std::thread::sleep(std::time::Duration::from_millis(1500));
+    pause(libc::SIGCONT);
+    let out = reader.wait_with_output().expect("the reader exits");
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let report: Value = serde_json::from_slice(&out.stdout).expect("a JSON report");
+    let run = bg.finish();
     assert!(run.output.status.success(), "{}", run.stderr());
     let s = run.summary();
-    assert!(report["ended"].as_bool().unwrap(), "{report}");
+    assert!(
+        report["ended"].as_bool().unwrap(),
+        "the bridge's end never came: {report}\nbridge.json: {:?}\nbridge.stderr: {}\n{}",
+        std::fs::read_to_string(run.out.join("bridge.json")),
+        std::fs::read_to_string(run.out.join("bridge.stderr")).unwrap_or_default(),
+        run.stderr()
+    );
     assert_eq!(report["decode_failures"], Value::Array(vec![]), "{report}");
     assert_eq!(
         report["attachment_errors"],
