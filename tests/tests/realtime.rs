@@ -459,16 +459,19 @@ fn bridge_of(domain: &str) -> i32 {
 }
 
 /// The planner role served from a second host (a network namespace, through the bridge): the
-/// link cut for 2 s, then the bridge killed. The robot's chain never waits on the network; a
-/// lost remote planner is a late planner (its deadline counts it, the plan is held) and its
-/// plans come back with the link.
+/// link delayed 50 ms each way for 2 s, then losing 10 % of its packets each way for 2 s, then
+/// cut for 2 s, then the bridge killed. The robot's chain never waits on the network; a lost
+/// remote planner is a late planner (its deadline counts it, the plan is held) and its plans
+/// come back with the link.
 #[test]
 fn a_remote_planner_cut_off_is_a_late_planner_whose_plans_come_back_with_the_link() {
     let _alone = ALONE.lock().unwrap_or_else(|e| e.into_inner());
     // A second host where the machine gives one (root); else the remote runs here and the cut
     // is the remote stopped (SIGSTOP): silent with its link up, which the proxy sees the same.
-    let host = OtherHost::new()
-        .inspect_err(|why| println!("no second host ({why}): the cut is the remote stopped"))
+    let mut host = OtherHost::new()
+        .inspect_err(|why| {
+            println!("no second host ({why}): no delay or loss, the cut is the remote stopped")
+        })
         .ok();
     let port = std::net::TcpListener::bind("127.0.0.1:0")
         .and_then(|l| l.local_addr())
@@ -482,8 +485,8 @@ fn a_remote_planner_cut_off_is_a_late_planner_whose_plans_come_back_with_the_lin
     let trot = std::fs::read_to_string(root().join("configs/scenarios/trot_forward_0_3.ron"))
         .expect("the scenario");
     let scenario = temp_file(
-        "trot_13s.ron",
-        &trot.replacen("duration_s: 22.0", "duration_s: 13.0", 1),
+        "trot_15s.ron",
+        &trot.replacen("duration_s: 22.0", "duration_s: 15.0", 1),
     );
     let scenario = scenario.to_str().expect("utf-8").to_owned();
     let proxy = proxy_config("remote_realtime", &here, "planner.ron");
@@ -512,7 +515,20 @@ fn a_remote_planner_cut_off_is_a_late_planner_whose_plans_come_back_with_the_lin
         &["--lost-proxy-s", "3"],
     );
     let at = |s: &serde_json::Value| s["sim_time_s"].as_f64().expect("sim time");
-    let cut_at = at(&bg.wait_for_sim_time(5.0));
+    // Delayed, then lossy (where there is a second host), then cut.
+    let delayed_at = at(&bg.wait_for_sim_time(3.0));
+    if let Some(h) = &mut host {
+        h.delay(Some(std::time::Duration::from_millis(50)));
+    }
+    let lossy_at = at(&bg.wait_for_sim_time(delayed_at + 2.0));
+    if let Some(h) = &mut host {
+        h.delay(None);
+        h.lose(Some(0.1));
+    }
+    let cut_at = at(&bg.wait_for_sim_time(lossy_at + 2.0));
+    if let Some(h) = &mut host {
+        h.lose(None);
+    }
     let cut = |on: bool| match &host {
         Some(h) => h.cut(on),
         None => remote.pause(on),
@@ -520,7 +536,7 @@ fn a_remote_planner_cut_off_is_a_late_planner_whose_plans_come_back_with_the_lin
     cut(true);
     let restored_at = at(&bg.wait_for_sim_time(cut_at + 2.0));
     cut(false);
-    let killed_at = at(&bg.wait_for_sim_time(10.0));
+    let killed_at = at(&bg.wait_for_sim_time(12.0));
     // SAFETY: a signal to the run's bridge, which this test's run started.
     assert_eq!(
         unsafe { libc::kill(bridge_of(&bg.domain), libc::SIGKILL) },
@@ -532,7 +548,8 @@ fn a_remote_planner_cut_off_is_a_late_planner_whose_plans_come_back_with_the_lin
     let s = run.summary();
     let changes = &s.supervisor.mode_changes;
     println!(
-        "remote planner: cut {cut_at:.2}–{restored_at:.2} s, bridge killed at {killed_at:.2} s; \
+        "remote planner: delayed {delayed_at:.2}–{lossy_at:.2} s, lossy {lossy_at:.2}–{cut_at:.2} s, \
+         cut {cut_at:.2}–{restored_at:.2} s, bridge killed at {killed_at:.2} s; \
          remote {counts}; planner {:?}, estimator {:?}, vmc {:?}; modes {changes:?}",
         misses(&s, "planner"),
         misses(&s, "estimator"),
@@ -547,6 +564,11 @@ fn a_remote_planner_cut_off_is_a_late_planner_whose_plans_come_back_with_the_lin
     // Cut off: the plan held (the planner's deadline is 5 ms, a plan every 5 ms) through the
     // cut; the plans back (nominal) within 4 s of the link (TCP's retransmission backs off
     // while the link is down); the bridge killed: held again.
+    // 100 ms away, a planner of a 5 ms deadline is a late one: held (its newest late plan
+    // still goes out; 10 % loss adds TCP's retransmissions to that).
+    if host.is_some() {
+        assert!(held(delayed_at + 0.2), "{changes:?}");
+    }
     assert!(held(cut_at), "{changes:?}");
     assert!(
         !entered("nominal", cut_at + 1.0, restored_at),

@@ -160,9 +160,17 @@ impl Drop for RemotePlanner {
 
 /// A second host for the test: a network namespace of its own joined to this one by a veth
 /// pair (`10.213.N.1` here, `10.213.N.2` there); gone when dropped. Needs root (CAP_NET_ADMIN)
-/// and iproute2 (`.ci/run` installs it).
+/// and iproute2 (`.ci/run` installs it); its link's delay and loss, iptables.
+///
+/// Its link's faults are made where this machine's kernel can make them (it has no netem): a
+/// cut by a queue of no packets on each end (tc), loss by netfilter's `statistic` match and delay
+/// by NFQUEUE to `netdelay` (tests/src/bin/netdelay.rs), both in the namespace, both ways.
 pub struct OtherHost {
     pub name: String,
+    /// `netdelay` while the link is delayed (its stdin closed, it lets its packets go and ends).
+    delayer: Option<Child>,
+    /// The probability each packet is dropped with, while the link loses packets.
+    loss: Option<f64>,
     here: String,
     there: String,
     pub here_ip: String,
@@ -214,6 +222,8 @@ impl OtherHost {
         // From here a failure drops the host, and the namespace with it.
         let host = Self {
             name,
+            delayer: None,
+            loss: None,
             here: format!("qvh{n}"),
             there: format!("qvt{n}"),
             here_ip: format!("10.213.{n}.1"),
@@ -256,8 +266,96 @@ impl OtherHost {
     }
 }
 
+impl OtherHost {
+    /// `iptables ARGS` in the namespace.
+    fn iptables(&self, args: &[&str]) {
+        let o = Command::new("ip")
+            .args(["netns", "exec", &self.name, "iptables", "-w"])
+            .args(args)
+            .output()
+            .expect("ip netns exec runs");
+        assert!(
+            o.status.success(),
+            "iptables {} (iptables is needed: .ci/run installs it): {}",
+            args.join(" "),
+            String::from_utf8_lossy(&o.stderr).trim()
+        );
+    }
+
+    /// The namespace's two rules matching its link's packets both ways, with `then` appended
+    /// (`-A`) or removed (`-D`).
+    fn both_ways(&self, action: &str, then: &[&str]) {
+        self.iptables(&[&[action, "INPUT", "-i", &self.there], then].concat());
+        self.iptables(&[&[action, "OUTPUT", "-o", &self.there], then].concat());
+    }
+
+    /// Every packet of the link, both ways, held `delay` (so the round trip is twice it), or
+    /// none. A packet still held when the delay ends goes then.
+    pub fn delay(&mut self, delay: Option<Duration>) {
+        const QUEUE: [&str; 5] = ["-j", "NFQUEUE", "--queue-num", "0", "--queue-bypass"];
+        match delay {
+            Some(d) => {
+                assert!(self.delayer.is_none(), "the link is delayed already");
+                let mut child = Command::new("ip")
+                    .args(["netns", "exec", &self.name])
+                    .arg(bin_dir().join("netdelay"))
+                    .args(["--queue", "0", "--delay-ms", &d.as_millis().to_string()])
+                    .stdin(std::process::Stdio::piped())
+                    .stdout(std::process::Stdio::piped())
+                    .spawn()
+                    .expect("netdelay starts (cargo build --release --workspace --bins)");
+                let mut line = String::new();
+                let stdout = child.stdout.take().expect("netdelay's stdout");
+                std::io::BufRead::read_line(&mut std::io::BufReader::new(stdout), &mut line)
+                    .expect("netdelay's first line");
+                assert_eq!(line.trim(), "netdelay ready", "netdelay did not start");
+                self.delayer = Some(child);
+                self.both_ways("-A", &QUEUE);
+            }
+            None => {
+                self.both_ways("-D", &QUEUE);
+                if let Some(mut child) = self.delayer.take() {
+                    drop(child.stdin.take());
+                    let status = child.wait().expect("netdelay exits");
+                    assert!(status.success(), "netdelay: {status}");
+                }
+            }
+        }
+    }
+
+    /// Each packet of the link, each way, dropped with probability `p`, or none.
+    pub fn lose(&mut self, p: Option<f64>) {
+        let rule = |p: f64| {
+            let p = p.to_string();
+            self.both_ways(
+                if self.loss.is_some() { "-D" } else { "-A" },
+                &[
+                    "-m",
+                    "statistic",
+                    "--mode",
+                    "random",
+                    "--probability",
+                    &p,
+                    "-j",
+                    "DROP",
+                ],
+            );
+        };
+        match (p, self.loss) {
+            (Some(p), None) => rule(p),
+            (None, Some(was)) => rule(was),
+            (p, was) => panic!("the loss is {was:?} already, not to be made {p:?}"),
+        }
+        self.loss = p;
+    }
+}
+
 impl Drop for OtherHost {
     fn drop(&mut self) {
+        if let Some(mut child) = self.delayer.take() {
+            drop(child.stdin.take());
+            let _ = child.wait();
+        }
         // The veth pair goes with the namespace.
         let _ = Command::new("ip")
             .args(["netns", "del", &self.name])
