@@ -177,6 +177,125 @@ pub fn call(
     Ok(answers)
 }
 
+/// `ctl --zenoh ENDPOINT list`: the runs behind `endpoint`, a line each, as `ctl list` prints
+/// this machine's.
+pub fn list(endpoint: &str, timeout: Duration) -> Result<()> {
+    let answers = call(endpoint, None, RemoteRequest::Status, timeout)?;
+    println!("{}", supervisor::inspect::list_header());
+    for a in &answers {
+        let status = a.ok.then_some(a.text.as_str());
+        println!("{}", supervisor::inspect::list_row(&a.domain, status));
+    }
+    Ok(())
+}
+
+/// What `ctl --zenoh … echo|hz` prints of a service's samples.
+#[derive(Clone, Copy, Debug)]
+pub enum Watch {
+    /// Its samples as JSON lines, the newest at most `rate_hz` times a second, `count` lines.
+    Echo { rate_hz: f64, count: Option<u64> },
+    /// Its rate over each `window` (from the samples' publish stamps), `count` windows.
+    Hz {
+        window: Duration,
+        count: Option<u64>,
+    },
+}
+
+/// How long a remote watch waits for a sample before it looks at its clock again.
+const WATCH_POLL: Duration = Duration::from_millis(20);
+/// The samples a remote watch queues (a 1 kHz stream for a second): Zenoh drops beyond it.
+const WATCH_QUEUE: usize = 1024;
+
+/// `ctl --zenoh ENDPOINT echo|hz SERVICE`: the contract's service as the bridge at `endpoint`
+/// publishes it (its key under any ROS domain id), every sample checked as a port checks one (a
+/// refused one is counted on stderr, never printed), printed as `ctl echo|hz` prints it here.
+pub fn watch(endpoint: &str, service: &str, what: Watch) -> Result<()> {
+    let spec = supervisor::inspect::service_spec(service)?;
+    let session = zenoh::open(client_config(endpoint, None)?)
+        .wait()
+        .map_err(|e| anyhow!("connecting to {endpoint}: {e}"))?;
+    let key = format!("*/{}/*/*", spec.leaf);
+    let subscriber = session
+        .declare_subscriber(key.as_str())
+        .with(zenoh::handlers::FifoChannel::new(WATCH_QUEUE))
+        .wait()
+        .map_err(|e| anyhow!("subscribing to {key} at {endpoint}: {e}"))?;
+    runtime::ports::on_sample(
+        spec.sample,
+        Watcher {
+            leaf: spec.leaf,
+            subscriber,
+            what,
+        },
+    )
+    .ok_or_else(|| anyhow!("`{}`: no reader for {}", spec.leaf, spec.sample))?
+}
+
+struct Watcher {
+    leaf: &'static str,
+    subscriber: zenoh::pubsub::Subscriber<FifoChannelHandler<zenoh::sample::Sample>>,
+    what: Watch,
+}
+
+impl runtime::ports::Visit for Watcher {
+    type Out = Result<()>;
+    fn visit<T: shm_types::WireBytes + serde::Serialize>(self) -> Result<()> {
+        let mut rejected = 0u64;
+        let mut newest: Option<T> = None;
+        let mut stamps = Vec::new();
+        let mut printed = 0u64;
+        let (count, mut next) = match self.what {
+            Watch::Echo { count, .. } => (count, std::time::Instant::now()),
+            Watch::Hz { count, window } => (count, std::time::Instant::now() + window),
+        };
+        while count.is_none_or(|n| printed < n) {
+            match self.subscriber.recv_timeout(WATCH_POLL) {
+                Ok(Some(sample)) => {
+                    let bytes = sample.payload().to_bytes();
+                    // CDR's 4-byte encapsulation header, then the sample's own bytes.
+                    match crate::remote_task::sample_of::<T>(bytes.get(4..).unwrap_or(&[])) {
+                        Ok(s) => {
+                            stamps.push(s.header().stamp_ns);
+                            newest = Some(s);
+                        }
+                        Err(e) => {
+                            rejected += 1;
+                            eprintln!("{}: refused a sample ({rejected} so far): {e:#}", self.leaf);
+                        }
+                    }
+                }
+                Ok(None) => {}
+                Err(e) => bail!("{}: the bridge's subscription ended: {e}", self.leaf),
+            }
+            if std::time::Instant::now() < next {
+                continue;
+            }
+            match self.what {
+                Watch::Echo { rate_hz, .. } => {
+                    if let Some(s) = newest.take() {
+                        println!("{}", serde_json::to_string(&s)?);
+                        printed += 1;
+                        next = std::time::Instant::now() + Duration::from_secs_f64(1.0 / rate_hz);
+                    }
+                }
+                Watch::Hz { window, .. } => {
+                    println!(
+                        "{}",
+                        supervisor::inspect::rate_line(self.leaf, &stamps, window)
+                    );
+                    printed += 1;
+                    // The window's last sample starts the next one.
+                    let last = stamps.last().copied();
+                    stamps.clear();
+                    stamps.extend(last);
+                    next = std::time::Instant::now() + window;
+                }
+            }
+        }
+        Ok(())
+    }
+}
+
 /// A Zenoh client of `endpoint` (a run's bridge) that scouts nowhere, from `file` (JSON5: TLS,
 /// user and password as Zenoh configures them) if given.
 pub fn client_config(endpoint: &str, file: Option<&std::path::Path>) -> Result<zenoh::Config> {

@@ -212,7 +212,7 @@ pub fn encode_step<I: WireBytes>(seq: u64, due: &Due, input: &I) -> Vec<u8> {
 }
 
 /// A sample of the wire from outside: its size, finite and consistent, or why not.
-fn sample_of<S: WireBytes>(bytes: &[u8]) -> Result<S> {
+pub(crate) fn sample_of<S: WireBytes>(bytes: &[u8]) -> Result<S> {
     let s = S::from_wire_bytes(bytes).ok_or_else(|| {
         anyhow!(
             "{} bytes, not a {} ({} bytes)",

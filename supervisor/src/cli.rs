@@ -66,8 +66,8 @@ pub struct CtlArgs {
     #[arg(long, global = true, default_value_t = 60.0, value_parser = timeout_s)]
     pub timeout_s: f64,
     /// Talk to a run on another host through its bridge (a launch file's `bridge` block):
-    /// its Zenoh endpoint, `tcp/HOST:7447`. `status`; `stop` and `drive --for S` where the
-    /// launch file allows remote writes.
+    /// its Zenoh endpoint, `tcp/HOST:7447`. `status`, `list`, `echo`, `hz`; `stop` and
+    /// `drive --for S` where the launch file allows remote writes.
     #[arg(long, global = true, value_name = "ENDPOINT")]
     pub zenoh: Option<String>,
     #[command(subcommand)]

@@ -24,10 +24,12 @@ const POLL: Duration = Duration::from_millis(5);
 /// Foxglove (`/estimator/estimate`) or its full name (`qv/<domain>/estimator/estimate`).
 pub fn find_service(domain: &Domain, name: &str) -> Result<&'static ServiceSpec> {
     let full = domain.names().service("");
-    let leaf = name
-        .strip_prefix(&full)
-        .unwrap_or(name)
-        .trim_start_matches('/');
+    service_spec(name.strip_prefix(&full).unwrap_or(name))
+}
+
+/// The contract's service `name` (its leaf, `estimator/estimate` or `/estimator/estimate`).
+pub fn service_spec(name: &str) -> Result<&'static ServiceSpec> {
+    let leaf = name.trim_start_matches('/');
     SERVICES.iter().find(|s| s.leaf == leaf).ok_or_else(|| {
         anyhow!(
             "no service `{name}` in the contract; its services: {}",
@@ -67,30 +69,39 @@ pub fn list() -> Result<()> {
         println!("no run is going on");
         return Ok(());
     }
-    println!(
-        "{:<24} {:<9} {:>10} {:>10}  launch",
-        "domain", "clock", "sim s", "wall s"
-    );
+    println!("{}", list_header());
     for d in live {
         let domain = Domain::new(&d)?;
         let status = CtlClient::connect(&domain)
             .and_then(|c| c.call(&Request::Status, LIST_TIMEOUT))
             .ok()
-            .and_then(|(ok, text)| ok.then_some(text))
-            .and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok());
-        match status {
-            Some(s) => println!(
-                "{:<24} {:<9} {:>10.2} {:>10.1}  {}",
-                d,
-                s["clock"].as_str().unwrap_or("?"),
-                s["sim_time_s"].as_f64().unwrap_or(f64::NAN),
-                s["wall_s"].as_f64().unwrap_or(f64::NAN),
-                s["launch"].as_str().unwrap_or("?"),
-            ),
-            None => println!("{d:<24} (its supervisor did not answer)"),
-        }
+            .and_then(|(ok, text)| ok.then_some(text));
+        println!("{}", list_row(&d, status.as_deref()));
     }
     Ok(())
+}
+
+/// The head of `ctl list`'s table.
+pub fn list_header() -> String {
+    format!(
+        "{:<24} {:<9} {:>10} {:>10}  launch",
+        "domain", "clock", "sim s", "wall s"
+    )
+}
+
+/// `ctl list`'s line of run `domain` from its status (JSON), or says it did not answer.
+pub fn list_row(domain: &str, status: Option<&str>) -> String {
+    match status.and_then(|t| serde_json::from_str::<serde_json::Value>(t).ok()) {
+        Some(s) => format!(
+            "{:<24} {:<9} {:>10.2} {:>10.1}  {}",
+            domain,
+            s["clock"].as_str().unwrap_or("?"),
+            s["sim_time_s"].as_f64().unwrap_or(f64::NAN),
+            s["wall_s"].as_f64().unwrap_or(f64::NAN),
+            s["launch"].as_str().unwrap_or("?"),
+        ),
+        None => format!("{domain:<24} (its supervisor did not answer)"),
+    }
 }
 
 struct Echo<'a> {
@@ -178,6 +189,17 @@ pub fn rate_of(stamps_ns: &[u64]) -> Option<Rate> {
     })
 }
 
+/// `ctl hz`'s line of service `leaf` over one `window`, from its samples' publish stamps.
+pub fn rate_line(leaf: &str, stamps_ns: &[u64], window: Duration) -> String {
+    match rate_of(stamps_ns) {
+        Some(r) => format!(
+            "{leaf}: {:.1} Hz over {} samples (period min {:.3} ms, max {:.3} ms, std {:.3} ms)",
+            r.mean_hz, r.samples, r.min_period_ms, r.max_period_ms, r.std_period_ms
+        ),
+        None => format!("{leaf}: no samples in {window:?}"),
+    }
+}
+
 struct Hz<'a> {
     domain: &'a Domain,
     spec: &'a ServiceSpec,
@@ -207,18 +229,7 @@ impl Visit for Hz<'_> {
             if started.elapsed() < self.window {
                 continue;
             }
-            match rate_of(&stamps) {
-                Some(r) => println!(
-                    "{}: {:.1} Hz over {} samples (period min {:.3} ms, max {:.3} ms, std {:.3} ms)",
-                    self.spec.leaf,
-                    r.mean_hz,
-                    r.samples,
-                    r.min_period_ms,
-                    r.max_period_ms,
-                    r.std_period_ms
-                ),
-                None => println!("{}: no samples in {:?}", self.spec.leaf, self.window),
-            }
+            println!("{}", rate_line(self.spec.leaf, &stamps, self.window));
             printed += 1;
             // The window's last sample starts the next one.
             let last = stamps.last().copied();

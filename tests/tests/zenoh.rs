@@ -232,7 +232,8 @@ fn a_python_zenoh_reader_gets_every_stream_through_the_bridge_as_the_summary_cou
 }
 
 #[test]
-fn ctl_over_zenoh_answers_status_and_refuses_a_stop_the_launch_file_does_not_allow() {
+fn ctl_over_zenoh_answers_status_list_echo_and_hz_and_refuses_a_stop_the_launch_file_does_not_allow()
+ {
     let endpoint = format!("tcp/127.0.0.1:{}", free_port());
     let launch = bridged("zenoh_ctl", &endpoint, "");
     let mut bg = Background::start(launch.to_str().expect("utf-8"), "zctl");
@@ -243,6 +244,34 @@ fn ctl_over_zenoh_answers_status_and_refuses_a_stop_the_launch_file_does_not_all
     let status: Value = serde_json::from_str(&out).expect("the status as JSON");
     assert_eq!(status["domain"], bg.domain.as_str(), "{status}");
     assert!(status["sim_time_s"].as_f64().unwrap() >= 1.0, "{status}");
+    // The runs behind the endpoint, and a service's samples and rate, as `ctl list`, `echo` and
+    // `hz` print them on the run's host.
+    let (code, out, err) = remote(&["list"]);
+    assert_eq!(code, Some(0), "{err}");
+    let row = out.lines().nth(1).unwrap_or("");
+    assert!(
+        row.starts_with(bg.domain.as_str()) && row.contains("lockstep"),
+        "{out}"
+    );
+    let (code, out, err) = remote(&["echo", "/estimator/estimate", "--count", "2"]);
+    assert_eq!(code, Some(0), "{err}");
+    let echoed: Vec<Value> = out
+        .lines()
+        .map(|l| serde_json::from_str(l).expect("a JSON line"))
+        .collect();
+    assert_eq!(echoed.len(), 2, "{out}");
+    let tick = |v: &Value| v["header"]["tick"].as_u64().expect("a tick");
+    assert!(tick(&echoed[1]) > tick(&echoed[0]), "{out}");
+    assert_eq!(
+        echoed[0]["header"]["producer"]["kind"], 2,
+        "the estimator's: {out}"
+    );
+    let (code, out, err) = remote(&["hz", "sim/sensors", "--window", "0.5", "--count", "1"]);
+    assert_eq!(code, Some(0), "{err}");
+    assert!(
+        out.starts_with("sim/sensors: ") && out.contains(" Hz over "),
+        "{out}"
+    );
     // No remote writes unless the launch file allows them.
     let (code, _, err) = remote(&["stop"]);
     assert_eq!(code, Some(1), "{err}");

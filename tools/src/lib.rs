@@ -196,15 +196,52 @@ pub struct CampaignArgs {
     pub twice: bool,
 }
 
-/// The front binary's `main`.
-/// `supervisor ctl --zenoh ENDPOINT status|stop`: through the run's bridge on another host.
-/// Exit code 0 when done, 1 when refused, 2 when no run answered.
+/// `supervisor ctl --zenoh ENDPOINT status|stop|drive|list|echo|hz`: through the run's bridge
+/// on another host. Exit code 0 when done, 1 when refused, 2 when no run answered.
 fn remote_ctl(args: &supervisor::cli::CtlArgs) -> ExitCode {
-    use bridge::remote::RemoteRequest;
+    use bridge::remote::{RemoteRequest, Watch};
     use supervisor::cli::CtlCommand;
     let Some(endpoint) = args.zenoh.as_deref() else {
         return ExitCode::from(2);
     };
+    let timeout = std::time::Duration::from_secs_f64(args.timeout_s.min(10.0));
+    let watched = match &args.command {
+        CtlCommand::List => Some(bridge::remote::list(endpoint, timeout)),
+        CtlCommand::Echo {
+            service,
+            rate,
+            count,
+        } => Some(bridge::remote::watch(
+            endpoint,
+            service,
+            Watch::Echo {
+                rate_hz: *rate,
+                count: *count,
+            },
+        )),
+        CtlCommand::Hz {
+            service,
+            window,
+            count,
+        } => Some(bridge::remote::watch(
+            endpoint,
+            service,
+            Watch::Hz {
+                window: std::time::Duration::from_secs_f64(*window),
+                count: *count,
+            },
+        )),
+        _ => None,
+    };
+    if let Some(result) = watched {
+        return match result {
+            Ok(()) => ExitCode::SUCCESS,
+            Err(e) => {
+                eprintln!("supervisor ctl --zenoh: {e:#}");
+                ExitCode::from(2)
+            }
+        };
+    }
     let request = match args.command {
         CtlCommand::Status => RemoteRequest::Status,
         CtlCommand::Stop => RemoteRequest::Stop,
@@ -227,12 +264,12 @@ fn remote_ctl(args: &supervisor::cli::CtlArgs) -> ExitCode {
         }
         _ => {
             eprintln!(
-                "supervisor ctl --zenoh: status, stop and drive --for only (the rest on the run's host)"
+                "supervisor ctl --zenoh: status, stop, drive --for, list, echo and hz only (the \
+                 rest on the run's host)"
             );
             return ExitCode::from(2);
         }
     };
-    let timeout = std::time::Duration::from_secs_f64(args.timeout_s.min(10.0));
     match bridge::remote::call(endpoint, args.domain.as_deref(), request, timeout) {
         Ok(answers) => {
             let mut all_ok = true;
@@ -259,6 +296,7 @@ fn remote_ctl(args: &supervisor::cli::CtlArgs) -> ExitCode {
     }
 }
 
+/// The front binary's `main`.
 pub fn main() -> ExitCode {
     supervisor::cli::prepare();
     let cli = Cli::parse();
