@@ -143,17 +143,32 @@ impl Server {
     }
 }
 
+/// A run's bridge as a client reaches it: its endpoint (`tcp/HOST:7447`, `tls/HOST:7447`) and
+/// the client's Zenoh config file, if any (JSON5: TLS, user and password as Zenoh configures them).
+#[derive(Clone, Copy, Debug)]
+pub struct Endpoint<'a> {
+    pub at: &'a str,
+    pub config: Option<&'a std::path::Path>,
+}
+
+impl Endpoint<'_> {
+    fn session(&self) -> Result<zenoh::Session> {
+        zenoh::open(client_config(self.at, self.config)?)
+            .wait()
+            .map_err(|e| anyhow!("connecting to {}: {e}", self.at))
+    }
+}
+
 /// `supervisor ctl --zenoh ENDPOINT`'s end: asks every run behind `endpoint` (or the one of
 /// `domain`) and returns their answers.
 pub fn call(
-    endpoint: &str,
+    endpoint: Endpoint,
     domain: Option<&str>,
     request: RemoteRequest,
     timeout: Duration,
 ) -> Result<Vec<Answer>> {
-    let session = zenoh::open(client_config(endpoint, None)?)
-        .wait()
-        .map_err(|e| anyhow!("connecting to {endpoint}: {e}"))?;
+    let session = endpoint.session()?;
+    let endpoint = endpoint.at;
     let key = ctl_key(domain.unwrap_or("*"));
     let replies = session
         .get(key.as_str())
@@ -179,7 +194,7 @@ pub fn call(
 
 /// `ctl --zenoh ENDPOINT list`: the runs behind `endpoint`, a line each, as `ctl list` prints
 /// this machine's.
-pub fn list(endpoint: &str, timeout: Duration) -> Result<()> {
+pub fn list(endpoint: Endpoint, timeout: Duration) -> Result<()> {
     let answers = call(endpoint, None, RemoteRequest::Status, timeout)?;
     println!("{}", supervisor::inspect::list_header());
     for a in &answers {
@@ -209,11 +224,10 @@ const WATCH_QUEUE: usize = 1024;
 /// `ctl --zenoh ENDPOINT echo|hz SERVICE`: the contract's service as the bridge at `endpoint`
 /// publishes it (its key under any ROS domain id), every sample checked as a port checks one (a
 /// refused one is counted on stderr, never printed), printed as `ctl echo|hz` prints it here.
-pub fn watch(endpoint: &str, service: &str, what: Watch) -> Result<()> {
+pub fn watch(endpoint: Endpoint, service: &str, what: Watch) -> Result<()> {
     let spec = supervisor::inspect::service_spec(service)?;
-    let session = zenoh::open(client_config(endpoint, None)?)
-        .wait()
-        .map_err(|e| anyhow!("connecting to {endpoint}: {e}"))?;
+    let session = endpoint.session()?;
+    let endpoint = endpoint.at;
     let key = format!("*/{}/*/*", spec.leaf);
     let subscriber = session
         .declare_subscriber(key.as_str())

@@ -70,6 +70,10 @@ pub struct CtlArgs {
     /// `drive --for S` where the launch file allows remote writes.
     #[arg(long, global = true, value_name = "ENDPOINT")]
     pub zenoh: Option<String>,
+    /// With `--zenoh`: the client's Zenoh config (JSON5; TLS, user and password as Zenoh
+    /// configures them), for a bridge that asks for them.
+    #[arg(long, global = true, value_name = "FILE", requires = "zenoh")]
+    pub zenoh_config: Option<PathBuf>,
     #[command(subcommand)]
     pub command: CtlCommand,
 }

@@ -409,3 +409,137 @@ fn a_hot_swap_to_a_remote_planner_gives_the_trace_of_the_same_swap_to_a_local_on
     );
     assert_clean(&run);
 }
+
+/// A certificate authority and the bridge's certificate it signed (for `127.0.0.1` and
+/// `localhost`), made with openssl in a folder of the test's own: `ca.crt`, `server.key` and
+/// `server.crt` beside the returned file.
+fn certificates() -> TempFile {
+    let ext = temp_file("ext.cnf", "subjectAltName=IP:127.0.0.1,DNS:localhost\n");
+    let dir = ext.parent().expect("the folder").to_owned();
+    let openssl = |args: &[&str]| {
+        let o = std::process::Command::new("openssl")
+            .current_dir(&dir)
+            .args(args)
+            .output()
+            .expect("openssl runs (.ci/run installs it)");
+        assert!(
+            o.status.success(),
+            "openssl {args:?}: {}",
+            String::from_utf8_lossy(&o.stderr)
+        );
+    };
+    fn new_key<'a>(key: &'a str, subject: &'a str) -> [&'a str; 9] {
+        [
+            "-newkey", "rsa:2048", "-nodes", "-keyout", key, "-subj", subject, "-days", "1",
+        ]
+    }
+    let ca = new_key("ca.key", "/CN=qv-test-ca");
+    openssl(&[&["req", "-x509"][..], &ca, &["-out", "ca.crt"]].concat());
+    // A request (no -days: that is the signature's).
+    let server = new_key("server.key", "/CN=localhost");
+    openssl(&[&["req"][..], &server[..7], &["-out", "server.csr"]].concat());
+    openssl(&[
+        "x509",
+        "-req",
+        "-in",
+        "server.csr",
+        "-CA",
+        "ca.crt",
+        "-CAkey",
+        "ca.key",
+        "-CAcreateserial",
+        "-out",
+        "server.crt",
+        "-days",
+        "1",
+        "-extfile",
+        "ext.cnf",
+    ]);
+    ext
+}
+
+#[test]
+fn a_bridge_behind_tls_and_a_password_answers_only_a_client_that_has_both() {
+    let certs = certificates();
+    let dir = certs.parent().expect("the folder");
+    let path = |f: &str| dir.join(f).display().to_string();
+    std::fs::write(dir.join("users.txt"), "operator:s3cret\n").expect("the users");
+    let json5 = |name: &str, text: String| {
+        std::fs::write(dir.join(name), text).expect("a Zenoh config");
+        dir.join(name)
+    };
+    // The bridge: TLS with its certificate, and a user and password from its dictionary.
+    let server = json5(
+        "server.json5",
+        format!(
+            r#"{{ transport: {{ link: {{ tls: {{ listen_private_key: "{}", listen_certificate: "{}" }} }},
+               auth: {{ usrpwd: {{ dictionary_file: "{}" }} }} }} }}"#,
+            path("server.key"),
+            path("server.crt"),
+            path("users.txt")
+        ),
+    );
+    let client = |name: &str, tls: bool, password: Option<&str>| {
+        let tls = match tls {
+            true => format!(
+                r#"link: {{ tls: {{ root_ca_certificate: "{}" }} }},"#,
+                path("ca.crt")
+            ),
+            false => String::new(),
+        };
+        let auth = password.map_or(String::new(), |p| {
+            format!(r#"auth: {{ usrpwd: {{ user: "operator", password: "{p}" }} }},"#)
+        });
+        json5(name, format!("{{ transport: {{ {tls} {auth} }} }}"))
+    };
+    let port = free_port();
+    let endpoint = format!("tls/127.0.0.1:{port}");
+    let launch = stack_launch(
+        "zenoh_tls",
+        "stand.ron",
+        "",
+        &format!(
+            r#"pace: Some(1.0), bridge: Some((listen: ["{endpoint}"], zenoh_config: Some("{}"))),"#,
+            server.display()
+        ),
+    );
+    let mut bg = Background::start(launch.to_str().expect("utf-8"), "ztls");
+    bg.wait_for_sim_time(1.0);
+    let status = |endpoint: &str, config: Option<&std::path::Path>| {
+        let mut args = vec!["--zenoh", endpoint, "--timeout-s", "3"];
+        let config = config.map(|c| c.to_str().expect("utf-8").to_owned());
+        if let Some(c) = &config {
+            args.extend(["--zenoh-config", c.as_str()]);
+        }
+        args.push("status");
+        ctl_output(&args)
+    };
+    // Both: answered.
+    let (code, out, err) = status(&endpoint, Some(&client("good.json5", true, Some("s3cret"))));
+    assert_eq!(code, Some(0), "{err}");
+    let answer: Value = serde_json::from_str(&out).expect("the status as JSON");
+    assert_eq!(answer["domain"], bg.domain.as_str(), "{answer}");
+    // A wrong password, none, a certificate it cannot check, no TLS: no session (exit code 2).
+    for (what, config) in [
+        (
+            "a wrong password",
+            Some(client("wrong.json5", true, Some("guess"))),
+        ),
+        ("no password", Some(client("nopw.json5", true, None))),
+        (
+            "no CA to check the bridge by",
+            Some(client("noca.json5", false, Some("s3cret"))),
+        ),
+    ] {
+        let (code, out, err) = status(&endpoint, config.as_deref());
+        assert_eq!(code, Some(2), "{what}: {out}{err}");
+    }
+    let plain = format!("tcp/127.0.0.1:{port}");
+    let (code, out, err) = status(&plain, Some(&client("plain.json5", false, Some("s3cret"))));
+    assert_eq!(code, Some(2), "plain TCP: {out}{err}");
+    let (ok, text) = bg.ctl(&["stop"]);
+    assert!(ok, "{text}");
+    let run = bg.finish();
+    assert_eq!(run.summary().outcome, Outcome::Stopped, "{}", run.stderr());
+    assert_clean(&run);
+}

@@ -201,8 +201,12 @@ pub struct CampaignArgs {
 fn remote_ctl(args: &supervisor::cli::CtlArgs) -> ExitCode {
     use bridge::remote::{RemoteRequest, Watch};
     use supervisor::cli::CtlCommand;
-    let Some(endpoint) = args.zenoh.as_deref() else {
+    let Some(at) = args.zenoh.as_deref() else {
         return ExitCode::from(2);
+    };
+    let endpoint = bridge::remote::Endpoint {
+        at,
+        config: args.zenoh_config.as_deref(),
     };
     let timeout = std::time::Duration::from_secs_f64(args.timeout_s.min(10.0));
     let watched = match &args.command {
