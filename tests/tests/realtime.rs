@@ -473,6 +473,13 @@ fn a_remote_planner_cut_off_is_a_late_planner_whose_plans_come_back_with_the_lin
             println!("no second host ({why}): no delay or loss, the cut is the remote stopped")
         })
         .ok();
+    // Delay and loss where the machine can make them (else said, and the cut and the kill
+    // only).
+    let delay_and_loss = host.as_ref().is_some_and(|h| {
+        h.can_delay_and_lose()
+            .inspect_err(|why| println!("no delay or loss on the link: {why}"))
+            .is_ok()
+    });
     let port = std::net::TcpListener::bind("127.0.0.1:0")
         .and_then(|l| l.local_addr())
         .expect("a free port")
@@ -515,18 +522,18 @@ fn a_remote_planner_cut_off_is_a_late_planner_whose_plans_come_back_with_the_lin
         &["--lost-proxy-s", "3"],
     );
     let at = |s: &serde_json::Value| s["sim_time_s"].as_f64().expect("sim time");
-    // Delayed, then lossy (where there is a second host), then cut.
+    // Delayed, then lossy (where the machine can make them), then cut.
     let delayed_at = at(&bg.wait_for_sim_time(3.0));
-    if let Some(h) = &mut host {
+    if let Some(h) = host.as_mut().filter(|_| delay_and_loss) {
         h.delay(Some(std::time::Duration::from_millis(50)));
     }
     let lossy_at = at(&bg.wait_for_sim_time(delayed_at + 2.0));
-    if let Some(h) = &mut host {
+    if let Some(h) = host.as_mut().filter(|_| delay_and_loss) {
         h.delay(None);
         h.lose(Some(0.1));
     }
     let cut_at = at(&bg.wait_for_sim_time(lossy_at + 2.0));
-    if let Some(h) = &mut host {
+    if let Some(h) = host.as_mut().filter(|_| delay_and_loss) {
         h.lose(None);
     }
     let cut = |on: bool| match &host {
@@ -566,7 +573,7 @@ fn a_remote_planner_cut_off_is_a_late_planner_whose_plans_come_back_with_the_lin
     // while the link is down); the bridge killed: held again.
     // 100 ms away, a planner of a 5 ms deadline is a late one: held (its newest late plan
     // still goes out; 10 % loss adds TCP's retransmissions to that).
-    if host.is_some() {
+    if delay_and_loss {
         assert!(held(delayed_at + 0.2), "{changes:?}");
     }
     assert!(held(cut_at), "{changes:?}");

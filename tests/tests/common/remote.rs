@@ -267,19 +267,58 @@ impl OtherHost {
 }
 
 impl OtherHost {
-    /// `iptables ARGS` in the namespace.
-    fn iptables(&self, args: &[&str]) {
+    /// `iptables ARGS` in the namespace, or why it failed.
+    fn try_iptables(&self, args: &[&str]) -> Result<(), String> {
         let o = Command::new("ip")
             .args(["netns", "exec", &self.name, "iptables", "-w"])
             .args(args)
             .output()
-            .expect("ip netns exec runs");
-        assert!(
-            o.status.success(),
-            "iptables {} (iptables is needed: .ci/run installs it): {}",
-            args.join(" "),
-            String::from_utf8_lossy(&o.stderr).trim()
-        );
+            .map_err(|e| format!("ip netns exec: {e}"))?;
+        match o.status.success() {
+            true => Ok(()),
+            false => Err(format!(
+                "iptables {} (iptables is needed: .ci/run installs it): {}",
+                args.join(" "),
+                String::from_utf8_lossy(&o.stderr).trim()
+            )),
+        }
+    }
+
+    fn iptables(&self, args: &[&str]) {
+        if let Err(e) = self.try_iptables(args) {
+            panic!("{e}");
+        }
+    }
+
+    /// Whether this machine can delay and lose the link's packets (iptables, and netfilter's
+    /// NFQUEUE and `statistic` in its kernel), or why not: a rule of each added and removed.
+    pub fn can_delay_and_lose(&self) -> Result<(), String> {
+        let there = self.there.as_str();
+        for rule in [
+            &[
+                "-o",
+                there,
+                "-j",
+                "NFQUEUE",
+                "--queue-num",
+                "0",
+                "--queue-bypass",
+            ][..],
+            &[
+                "-o",
+                there,
+                "-m",
+                "statistic",
+                "--mode",
+                "random",
+                "--probability",
+                "0",
+            ],
+        ] {
+            self.try_iptables(&[&["-A", "OUTPUT"][..], rule].concat())?;
+            self.try_iptables(&[&["-D", "OUTPUT"][..], rule].concat())?;
+        }
+        Ok(())
     }
 
     /// The namespace's two rules matching its link's packets both ways, with `then` appended
