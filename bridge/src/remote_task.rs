@@ -310,6 +310,8 @@ const ANSWER_QUEUE: usize = 256;
 const INPUT_QUEUE: usize = 16_384;
 /// How often a wait for the other half looks again.
 const POLL: Duration = Duration::from_millis(10);
+/// How long a proxy that sent its end waits for the remote to go before it closes its session.
+const END_LINGER: Duration = Duration::from_secs(1);
 /// How long the remote waits before it tries to reach a run that is not up yet.
 const RECONNECT: Duration = Duration::from_millis(250);
 
@@ -613,6 +615,19 @@ impl<T: Task> Drop for Proxy<T> {
         // dies without a word).
         if let Err(e) = self.link.outgoing.put(vec![END]).wait() {
             tracing::warn!("{}: {e}", self.keys.inputs);
+            return;
+        }
+        // Closing the session at once could cancel the end's write to a remote behind (as the
+        // bridge's end was lost): wait, bounded, for the remote to go once it has it.
+        let until = Instant::now() + END_LINGER;
+        while let Ok(Some(ev)) = self
+            .link
+            .peer
+            .recv_timeout(until.saturating_duration_since(Instant::now()))
+        {
+            if ev.kind() == SampleKind::Delete {
+                break;
+            }
         }
     }
 }
