@@ -269,19 +269,8 @@ impl OtherHost {
 impl OtherHost {
     /// `iptables ARGS` in the namespace, or why it failed.
     fn try_iptables(&self, args: &[&str]) -> Result<(), String> {
-        let o = Command::new("ip")
-            .args(["netns", "exec", &self.name, "iptables", "-w"])
-            .args(args)
-            .output()
-            .map_err(|e| format!("ip netns exec: {e}"))?;
-        match o.status.success() {
-            true => Ok(()),
-            false => Err(format!(
-                "iptables {} (iptables is needed: .ci/run installs it): {}",
-                args.join(" "),
-                String::from_utf8_lossy(&o.stderr).trim()
-            )),
-        }
+        ip(&[&["netns", "exec", &self.name, "iptables", "-w"][..], args].concat())
+            .map_err(|e| format!("{e} (iptables is needed: .ci/run installs it)"))
     }
 
     fn iptables(&self, args: &[&str]) {
