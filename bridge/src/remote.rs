@@ -268,10 +268,10 @@ impl runtime::ports::Visit for Watcher {
                     let bytes = sample.payload().to_bytes();
                     // CDR's 4-byte encapsulation header, then the sample's own bytes.
                     match crate::remote_task::sample_of::<T>(bytes.get(4..).unwrap_or(&[])) {
-                        Ok(s) => {
-                            stamps.push(s.header().stamp_ns);
-                            newest = Some(s);
-                        }
+                        Ok(s) => match self.what {
+                            Watch::Echo { .. } => newest = Some(s),
+                            Watch::Hz { .. } => stamps.push(s.header().stamp_ns),
+                        },
                         Err(e) => {
                             rejected += 1;
                             eprintln!("{}: refused a sample ({rejected} so far): {e:#}", self.leaf);
