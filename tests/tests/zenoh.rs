@@ -121,13 +121,13 @@ fn a_python_zenoh_reader_gets_every_stream_through_the_bridge_as_the_summary_cou
     // and the end, which the bridge closing its session would lose (seen: the end and the
     // last status samples).
     bg.wait_for_sim_time(4.0);
-    let pause = |sig| {
+    let signal = |sig| {
         // SAFETY: kill(2) on this test's own child.
         assert_eq!(unsafe { libc::kill(reader.id() as libc::pid_t, sig) }, 0);
     };
-    pause(libc::SIGSTOP);
+    signal(libc::SIGSTOP);
     std::thread::sleep(std::time::Duration::from_millis(1500));
-    pause(libc::SIGCONT);
+    signal(libc::SIGCONT);
     let out = reader.wait_with_output().expect("the reader exits");
     assert!(
         out.status.success(),
@@ -263,7 +263,8 @@ fn ctl_over_zenoh_answers_status_list_echo_and_hz_and_refuses_a_stop_the_launch_
     let tick = |v: &Value| v["header"]["tick"].as_u64().expect("a tick");
     assert!(tick(&echoed[1]) > tick(&echoed[0]), "{out}");
     assert_eq!(
-        echoed[0]["header"]["producer"]["kind"], 2,
+        echoed[0]["header"]["producer"]["kind"],
+        shm_types::ProducerKind::Estimator as u32,
         "the estimator's: {out}"
     );
     let (code, out, err) = remote(&["hz", "sim/sensors", "--window", "0.5", "--count", "1"]);
@@ -428,16 +429,23 @@ fn certificates() -> TempFile {
             String::from_utf8_lossy(&o.stderr)
         );
     };
-    fn new_key<'a>(key: &'a str, subject: &'a str) -> [&'a str; 9] {
+    fn new_key<'a>(key: &'a str, subject: &'a str) -> [&'a str; 7] {
         [
-            "-newkey", "rsa:2048", "-nodes", "-keyout", key, "-subj", subject, "-days", "1",
+            "-newkey", "rsa:2048", "-nodes", "-keyout", key, "-subj", subject,
         ]
     }
     let ca = new_key("ca.key", "/CN=qv-test-ca");
-    openssl(&[&["req", "-x509"][..], &ca, &["-out", "ca.crt"]].concat());
-    // A request (no -days: that is the signature's).
+    openssl(
+        &[
+            &["req", "-x509", "-days", "1"][..],
+            &ca,
+            &["-out", "ca.crt"],
+        ]
+        .concat(),
+    );
+    // A request: its days are the signature's.
     let server = new_key("server.key", "/CN=localhost");
-    openssl(&[&["req"][..], &server[..7], &["-out", "server.csr"]].concat());
+    openssl(&[&["req"][..], &server, &["-out", "server.csr"]].concat());
     openssl(&[
         "x509",
         "-req",

@@ -264,9 +264,7 @@ impl OtherHost {
             }
         }
     }
-}
 
-impl OtherHost {
     /// `iptables ARGS` in the namespace, or why it failed.
     fn try_iptables(&self, args: &[&str]) -> Result<(), String> {
         ip(&[&["netns", "exec", &self.name, "iptables", "-w"][..], args].concat())
@@ -280,32 +278,13 @@ impl OtherHost {
     }
 
     /// Whether this machine can delay and lose the link's packets (iptables, and netfilter's
-    /// NFQUEUE and `statistic` in its kernel), or why not: a rule of each added and removed.
+    /// NFQUEUE and `statistic` in its kernel), or why not: a rule of each added and removed (the
+    /// loss one dropping nothing).
     pub fn can_delay_and_lose(&self) -> Result<(), String> {
-        let there = self.there.as_str();
-        for rule in [
-            &[
-                "-o",
-                there,
-                "-j",
-                "NFQUEUE",
-                "--queue-num",
-                "0",
-                "--queue-bypass",
-            ][..],
-            &[
-                "-o",
-                there,
-                "-m",
-                "statistic",
-                "--mode",
-                "random",
-                "--probability",
-                "0",
-            ],
-        ] {
-            self.try_iptables(&[&["-A", "OUTPUT"][..], rule].concat())?;
-            self.try_iptables(&[&["-D", "OUTPUT"][..], rule].concat())?;
+        for rule in [&QUEUE[..], &loss_rule("0")] {
+            let rule = [&["-o", self.there.as_str()][..], rule].concat();
+            self.try_iptables(&[&["-A", "OUTPUT"][..], &rule].concat())?;
+            self.try_iptables(&[&["-D", "OUTPUT"][..], &rule].concat())?;
         }
         Ok(())
     }
@@ -320,7 +299,6 @@ impl OtherHost {
     /// Every packet of the link, both ways, held `delay` (so the round trip is twice it), or
     /// none. A packet still held when the delay ends goes then.
     pub fn delay(&mut self, delay: Option<Duration>) {
-        const QUEUE: [&str; 5] = ["-j", "NFQUEUE", "--queue-num", "0", "--queue-bypass"];
         match delay {
             Some(d) => {
                 assert!(self.delayer.is_none(), "the link is delayed already");
@@ -342,48 +320,53 @@ impl OtherHost {
             }
             None => {
                 self.both_ways("-D", &QUEUE);
-                if let Some(mut child) = self.delayer.take() {
-                    drop(child.stdin.take());
-                    let status = child.wait().expect("netdelay exits");
+                if let Some(status) = self.stop_delayer() {
+                    let status = status.expect("netdelay exits");
                     assert!(status.success(), "netdelay: {status}");
                 }
             }
         }
     }
 
+    /// Ends `netdelay` if it runs (its stdin closed, it lets its packets go) and reaps it.
+    fn stop_delayer(&mut self) -> Option<std::io::Result<std::process::ExitStatus>> {
+        let mut child = self.delayer.take()?;
+        drop(child.stdin.take());
+        Some(child.wait())
+    }
+
     /// Each packet of the link, each way, dropped with probability `p`, or none.
     pub fn lose(&mut self, p: Option<f64>) {
-        let rule = |p: f64| {
-            let p = p.to_string();
-            self.both_ways(
-                if self.loss.is_some() { "-D" } else { "-A" },
-                &[
-                    "-m",
-                    "statistic",
-                    "--mode",
-                    "random",
-                    "--probability",
-                    &p,
-                    "-j",
-                    "DROP",
-                ],
-            );
-        };
         match (p, self.loss) {
-            (Some(p), None) => rule(p),
-            (None, Some(was)) => rule(was),
+            (Some(p), None) => self.both_ways("-A", &loss_rule(&p.to_string())),
+            (None, Some(was)) => self.both_ways("-D", &loss_rule(&was.to_string())),
             (p, was) => panic!("the loss is {was:?} already, not to be made {p:?}"),
         }
         self.loss = p;
     }
 }
 
+/// The rule's end that queues a packet to `netdelay` (queue 0; let through while nothing
+/// listens on it).
+const QUEUE: [&str; 5] = ["-j", "NFQUEUE", "--queue-num", "0", "--queue-bypass"];
+
+/// The rule's end that drops a packet with probability `p`.
+fn loss_rule(p: &str) -> [&str; 8] {
+    [
+        "-m",
+        "statistic",
+        "--mode",
+        "random",
+        "--probability",
+        p,
+        "-j",
+        "DROP",
+    ]
+}
+
 impl Drop for OtherHost {
     fn drop(&mut self) {
-        if let Some(mut child) = self.delayer.take() {
-            drop(child.stdin.take());
-            let _ = child.wait();
-        }
+        let _ = self.stop_delayer();
         // The veth pair goes with the namespace.
         let _ = Command::new("ip")
             .args(["netns", "del", &self.name])
